@@ -1,0 +1,276 @@
+"""The trainer's command line: ``python -m trainer sim ...`` (also ``avnav sim ...``).
+
+Commands here work without the backend installed; ``backend/cli.py`` adds its own commands to
+the same parser for the ``avnav`` console script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+
+def _csv(kind: str, allowed: Sequence[str]):
+    def parse(text: str) -> tuple[str, ...]:
+        items = tuple(x.strip() for x in text.split(",") if x.strip())
+        bad = [x for x in items if x not in allowed]
+        if bad or not items:
+            raise argparse.ArgumentTypeError(f"{kind} must be a comma list of {', '.join(allowed)}")
+        return items
+
+    return parse
+
+
+def _family_names() -> list[str]:
+    from .sim.families import FAMILIES
+
+    return sorted(FAMILIES)
+
+
+# --------------------------------------------------------------------------------------------
+# sim info
+
+
+def cmd_sim_info(args) -> int:
+    from .sim import cache
+    from .sim.families import FAMILIES, get_family
+
+    families = [get_family(args.dataset)] if args.dataset else list(FAMILIES.values())
+    rows = []
+    for f in families:
+        cached = [
+            i for i in range(f.num_scenes) if (cache.scene_dir(f.scene_id(i)) / "graph.npz").exists()
+        ]
+        row = {
+            "family": f.name,
+            "scenes": dict(zip(("train", "val", "test"), f.counts, strict=True)),
+            "grid_m": f.grid,
+            "sample_rate_hz": f.fs,
+            "spectrogram": list(f.spectrogram_shape),
+            "footprint_m": list(f.size),
+            "rooms": list(f.rooms),
+            "cached_scenes": len(cached),
+        }
+        if args.scenes:
+            from .sim.scene import load_scene
+
+            nodes = [
+                load_scene(f, i).graph.num_nodes
+                for i in tqdm(range(f.num_scenes), desc=f"scenes {f.name}", disable=args.json)
+            ]
+            row["nodes_per_scene"] = {"min": min(nodes), "mean": float(np.mean(nodes)), "max": max(nodes)}
+        rows.append(row)
+    if args.json:
+        print(json.dumps({"cache": str(cache.cache_root()), "families": rows}, indent=2))
+        return 0
+    print(f"cache: {cache.cache_root()}")
+    for r in rows:
+        s = r["scenes"]
+        print(
+            f"{r['family']:>13}: {sum(s.values())} scenes ({s['train']}/{s['val']}/{s['test']}), "
+            f"grid {r['grid_m']} m, {r['sample_rate_hz']} Hz, spectrogram "
+            f"{'x'.join(map(str, r['spectrogram']))}, footprint {r['footprint_m'][0]}-"
+            f"{r['footprint_m'][1]} m, {r['rooms'][0]}-{r['rooms'][1]} rooms, "
+            f"{r['cached_scenes']} cached"
+        )
+        if "nodes_per_scene" in r:
+            n = r["nodes_per_scene"]
+            print(f"{'':>15}nodes per scene: {n['min']}-{n['max']} (mean {n['mean']:.0f})")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# sim demo
+
+
+def _play(env, episode_id: str, policy) -> dict:
+    env.reset(options={"episode_id": episode_id})
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy())
+        if terminated or truncated:
+            return info
+
+
+def cmd_sim_demo(args) -> int:
+    from .sim.agents import oracle_action, random_action
+    from .sim.env import AudioGoalEnv
+    from .sim.topdown import save_png, top_down_map
+
+    env = AudioGoalEnv(dataset=args.dataset, split=args.split, sounds=args.sounds, visual="depth")
+    core = env.core
+    if not 0 <= args.episode < len(core.fixed_episodes):
+        raise ValueError(f"--episode {args.episode} is outside 0..{len(core.fixed_episodes) - 1}")
+    episode = core.fixed_episodes[args.episode]
+    scene = core.dataset.scene(episode.scene_id)
+    graph = scene.graph
+    best = graph.positions[graph.shortest_path(episode.start, episode.heading, episode.goal)]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(args.seed)
+    print(
+        f"episode {episode.episode_id} in {episode.scene_id}: sound {episode.sound!r}, "
+        f"geodesic {episode.geodesic_distance:.1f} m, n* = {episode.num_action}"
+    )
+    obs, _ = env.reset(options={"episode_id": episode.episode_id})
+    print("observations: " + ", ".join(f"{k} {tuple(v.shape)} {v.dtype}" for k, v in obs.items()))
+    results = {}
+    images = []
+    for name, policy in (
+        ("random", lambda: random_action(core, 0, rng)),
+        ("shortest-path", lambda: oracle_action(core, 0)),
+    ):
+        t = time.perf_counter()
+        info = _play(env, episode.episode_id, policy)
+        elapsed = time.perf_counter() - t
+        results[name] = info
+        image = top_down_map(scene, info["trajectory"], best)
+        save_png(image, out / f"demo_{name}.png")
+        images.append(image)
+        print(
+            f"{name:>14}: SR {info['success']:.0%}  SPL {info['spl']:.3f}  SNA {info['sna']:.3f}  "
+            f"SoftSPL {info['softspl']:.3f}  steps {info['num_steps']:>3}  "
+            f"({info['num_steps'] / elapsed:.0f} steps/s, cold caches)"
+        )
+    gap = np.full((images[0].shape[0], 8, 3), 255, dtype=np.uint8)
+    save_png(np.concatenate([images[0], gap, images[1]], axis=1), out / "demo.png")
+    print(f"top-down maps: {out / 'demo.png'} (left: random, right: shortest path; green = shortest)")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# sim prewarm
+
+
+def cmd_sim_prewarm(args) -> int:
+    from .sim.datasets import ProceduralDataset
+    from .sim.families import get_family
+
+    dataset = ProceduralDataset(get_family(args.dataset))
+    depth, rgb = "depth" in args.views, "rgb" in args.views
+    for split in args.splits:
+        ids = dataset.scene_ids(split)
+        for scene_id in tqdm(ids, desc=f"{split}: scenes and graphs"):
+            _ = dataset.scene(scene_id).graph.hops
+        if split != "train":
+            for sounds in args.sounds:
+                t = time.perf_counter()
+                eps = dataset.episodes(split, sounds)
+                print(f"{split}/{sounds}: {len(eps)} episodes ({time.perf_counter() - t:.1f} s)")
+        if depth or rgb:
+            for scene_id in tqdm(ids, desc=f"{split}: views ({'+'.join(args.views)})"):
+                if dataset.stored_views(scene_id, depth, rgb) is None:
+                    dataset.store_views(scene_id, depth, rgb)
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# sim export-soundspaces
+
+
+def cmd_sim_export(args) -> int:
+    from .sim.soundspaces import export_soundspaces
+
+    bars: list[tqdm] = []
+
+    def progress(label: str, total: int):
+        bar = tqdm(total=total, desc=label, leave=False)
+        bars.append(bar)
+        return bar.update
+
+    counts = export_soundspaces(
+        args.dataset,
+        args.out,
+        splits=args.splits,
+        sounds=args.sounds,
+        max_episodes=args.max_episodes,
+        views=args.views,
+        progress=progress,
+    )
+    for bar in bars:
+        bar.close()
+    print(
+        f"wrote {counts['episodes']} episodes, {counts['scenes']} scenes, {counts['rirs']} RIR files "
+        f"and {counts['sounds']} sounds to {args.out}; read it back with "
+        f"dataset='soundspaces:{args.out}'"
+    )
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def add_sim_commands(sub: argparse._SubParsersAction) -> None:
+    sim = sub.add_parser("sim", help="the simulator on its own", description="The simulator on its own.")
+    cmds = sim.add_subparsers(dest="sim_command", required=True, metavar="COMMAND")
+    families = _family_names()
+
+    p = cmds.add_parser("info", help="families, their parameters and what is cached")
+    p.add_argument("--dataset", choices=families, help="one family only")
+    p.add_argument("--scenes", action="store_true", help="also load every scene and count nodes")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_sim_info)
+
+    p = cmds.add_parser(
+        "demo", help="one episode of a random and a shortest-path agent, with top-down maps"
+    )
+    p.add_argument("--dataset", choices=families, default="replica-like")
+    p.add_argument("--split", choices=("val", "test"), default="val")
+    p.add_argument("--sounds", choices=("heard", "unheard"), default="heard")
+    p.add_argument("--episode", type=int, default=0, help="index into the fixed episodes")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random agent")
+    p.add_argument("--out", default="demo", help="folder for the PNG maps (default: ./demo)")
+    p.set_defaults(func=cmd_sim_demo)
+
+    p = cmds.add_parser("prewarm", help="build scenes, graphs, episode sets and views ahead of time")
+    p.add_argument("--dataset", choices=families, default="replica-like")
+    p.add_argument("--splits", type=_csv("--splits", ("train", "val", "test")), default=("train", "val", "test"))
+    p.add_argument("--sounds", type=_csv("--sounds", ("heard", "unheard")), default=("heard", "unheard"))
+    p.add_argument(
+        "--views",
+        type=_csv("--views", ("depth", "rgb", "none")),
+        default=("depth",),
+        help="which views to render and store (default: depth; 'none' to skip)",
+    )
+    p.set_defaults(func=cmd_sim_prewarm)
+
+    p = cmds.add_parser("export-soundspaces", help="write a procedural family in the SoundSpaces 1.0 layout")
+    p.add_argument("--dataset", choices=families, default="tiny")
+    p.add_argument("--out", required=True, help="target folder (the SoundSpaces 'data' root)")
+    p.add_argument("--splits", type=_csv("--splits", ("train", "val", "test")), default=("val", "test"))
+    p.add_argument("--sounds", type=_csv("--sounds", ("heard", "unheard")), default=("heard",))
+    p.add_argument("--max-episodes", type=int, default=None, help="episodes per split (default: all)")
+    p.add_argument("--views", action="store_true", help="also write the observation pickles")
+    p.set_defaults(func=cmd_sim_export)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="avnav", description="AVNav Lab: audio-visual navigation experiments."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_sim_commands(sub)
+    return parser
+
+
+def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
+    """Parse and dispatch; library errors become one clear line and exit status 2."""
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(build_parser(), argv)

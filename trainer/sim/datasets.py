@@ -1,0 +1,170 @@
+"""Datasets: where scenes, impulse responses, views and episodes come from.
+
+``dataset="replica-like" | "mp3d-like" | "tiny"`` are procedural families (generated from
+seeds); ``"soundspaces:<root>"`` reads real SoundSpaces 1.0 data (soundspaces.py). The env only
+talks to this interface, so both kinds behave the same way.
+"""
+
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from . import cache
+from .acoustics import AcousticModel
+from .episodes import NUM_EPISODES, Episode, episodes_from_json, generate_episodes, read_json_gz, save_episodes
+from .families import Family, check_split, get_family, spectrogram_shape
+from .render import Renderer
+from .scene import Scene, load_scene
+from .sounds import SoundBank
+
+
+class Dataset(Protocol):
+    name: str
+    fs: int
+    grid: float
+    sounds: SoundBank
+
+    def scene_ids(self, split: str) -> list[str]: ...
+    def scene(self, scene_id: str) -> Scene: ...
+    def rirs(self, scene_id: str, source: int, receivers: np.ndarray) -> np.ndarray: ...
+    def views(self, scene_id: str, nodes: np.ndarray, depth: bool, rgb: bool) -> dict: ...
+    def stored_views(self, scene_id: str, depth: bool, rgb: bool) -> dict | None: ...
+    def require_views(self) -> None: ...
+    def episodes(self, split: str, sounds: str) -> list[Episode] | None: ...
+    def sound_names(self, split: str, sounds: str) -> tuple[str, ...]: ...
+
+    @property
+    def spectrogram_shape(self) -> tuple[int, int, int]: ...
+
+
+def quantize_depth(depth: np.ndarray) -> np.ndarray:
+    """Depth at float16 precision (0.5 mm at 1 m), as stored on disk by ``avnav sim prewarm``.
+
+    Rounding every frame, cached or fresh, keeps observations identical whatever the cache holds.
+    """
+    return depth.astype(np.float16).astype(np.float32)
+
+
+class ProceduralDataset:
+    """A procedural scene family (families.py)."""
+
+    def __init__(self, family: Family, sound_folder: str | Path | None = None):
+        self.family = family
+        self.name = family.name
+        self.fs = family.fs
+        self.grid = family.grid
+        self.sounds = SoundBank(family.fs, sound_folder)
+        self._scenes: dict[str, Scene] = {}
+        self._acoustics: dict[str, AcousticModel] = {}
+        self._renderers: dict[str, Renderer] = {}
+
+    @property
+    def spectrogram_shape(self) -> tuple[int, int, int]:
+        return spectrogram_shape(self.fs)
+
+    def scene_ids(self, split: str) -> list[str]:
+        return [self.family.scene_id(i) for i in self.family.scene_indices(split)]
+
+    def _index(self, scene_id: str) -> int:
+        prefix = self.family.name + "-"
+        if not scene_id.startswith(prefix) or not scene_id[len(prefix) :].isdigit():
+            raise ValueError(f"scene {scene_id!r} is not a scene of {self.family.name}")
+        return int(scene_id[len(prefix) :])
+
+    def scene(self, scene_id: str) -> Scene:
+        if scene_id not in self._scenes:
+            self._scenes[scene_id] = load_scene(self.family, self._index(scene_id))
+        return self._scenes[scene_id]
+
+    def acoustics(self, scene_id: str) -> AcousticModel:
+        if scene_id not in self._acoustics:
+            seed = zlib.crc32(f"{scene_id}:acoustics".encode())
+            self._acoustics[scene_id] = AcousticModel(self.scene(scene_id).plan, self.fs, seed)
+        return self._acoustics[scene_id]
+
+    def rirs(self, scene_id: str, source: int, receivers: np.ndarray) -> np.ndarray:
+        """Binaural RIRs (R, 4 headings, 2 ears, fs) from ``source`` to each receiver node."""
+        model = self.acoustics(scene_id)
+        pos = self.scene(scene_id).graph.positions
+        return np.stack([model.rir(pos[source], pos[r]) for r in receivers])
+
+    def views(self, scene_id: str, nodes: np.ndarray, depth: bool, rgb: bool) -> dict:
+        """Rendered views of all four headings of each node.
+
+        depth (N, 4, 128, 128, 1) float32 and/or rgb (N, 4, 128, 128, 3) uint8.
+        """
+        if scene_id not in self._renderers:
+            self._renderers[scene_id] = Renderer(self.scene(scene_id).mesh, self._index(scene_id))
+        renderer = self._renderers[scene_id]
+        positions = self.scene(scene_id).graph.positions
+        nodes = np.asarray(nodes, dtype=np.int64)
+        parts: dict[str, list[np.ndarray]] = {"depth": [], "rgb": []}
+        # 16 nodes (64 images, 1 M rays) per Embree call bounds the temporary memory.
+        for chunk in np.array_split(nodes, max(1, -(-len(nodes) // 16))):
+            pos = np.repeat(positions[chunk], 4, axis=0)
+            d, c = renderer.render(pos, np.tile(np.arange(4), len(chunk)), rgb=rgb)
+            if depth:
+                parts["depth"].append(quantize_depth(d).reshape(len(chunk), 4, *d.shape[1:]))
+            if rgb:
+                parts["rgb"].append(c.reshape(len(chunk), 4, *c.shape[1:]))
+        return {k: np.concatenate(v) for k, v in parts.items() if v}
+
+    def require_views(self) -> None:
+        """Procedural scenes can always be rendered."""
+
+    def stored_views(self, scene_id: str, depth: bool, rgb: bool) -> dict | None:
+        """All views written by ``avnav sim prewarm``, if every one asked for is there."""
+        d = cache.scene_dir(scene_id)
+        wanted = [k for k, on in (("depth", depth), ("rgb", rgb)) if on]
+        if not wanted or not all((d / f"{k}.npy").exists() for k in wanted):
+            return None
+        out = {k: np.load(d / f"{k}.npy") for k in wanted}
+        if "depth" in out:
+            out["depth"] = out["depth"].astype(np.float32)
+        return out
+
+    def store_views(self, scene_id: str, depth: bool, rgb: bool) -> None:
+        """Render every view of a scene and save it (depth as float16, exactly as served)."""
+        nodes = np.arange(self.scene(scene_id).graph.num_nodes)
+        views = self.views(scene_id, nodes, depth, rgb)
+        d = cache.scene_dir(scene_id)
+        if depth:
+            cache.save_npy(d / "depth.npy", views["depth"].astype(np.float16))
+        if rgb:
+            cache.save_npy(d / "rgb.npy", views["rgb"])
+
+    def sound_names(self, split: str, sounds: str) -> tuple[str, ...]:
+        return self.sounds.names(split, sounds)
+
+    def episodes(self, split: str, sounds: str) -> list[Episode] | None:
+        """The fixed val/test episodes (generated once, then read from the cache); None for train."""
+        check_split(split)
+        names = self.sound_names(split, sounds)
+        if split == "train":
+            return None
+        tag = zlib.crc32("\n".join(names).encode())
+        path = cache.cache_root() / "episodes" / self.name / f"{split}_{sounds}_{tag:08x}.json.gz"
+        if path.exists():
+            return episodes_from_json(read_json_gz(path), path, self.scene)
+        seed = zlib.crc32(f"{self.name}:{split}:{sounds}:episodes".encode())
+        scenes = [self.scene(s) for s in self.scene_ids(split)]
+        episodes = generate_episodes(np.random.default_rng(seed), scenes, names, NUM_EPISODES[split])
+        save_episodes(path, episodes, {s.scene_id: s for s in scenes})
+        return episodes
+
+
+def resolve_dataset(
+    dataset: str, sound_folder: str | Path | None = None, allow_pickle: bool = False
+) -> Dataset:
+    """The dataset named by an env's ``dataset`` argument."""
+    if not isinstance(dataset, str):
+        raise ValueError(f"dataset={dataset!r} must be a string")
+    if dataset.startswith("soundspaces:"):
+        from .soundspaces import SoundSpacesDataset
+
+        return SoundSpacesDataset.from_spec(dataset, sound_folder, allow_pickle)
+    return ProceduralDataset(get_family(dataset), sound_folder)

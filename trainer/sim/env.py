@@ -1,0 +1,402 @@
+"""The AudioGoal environment: ``avnav/AudioGoal-v0`` and its batched vector version.
+
+Both share one engine, :class:`AudioGoalCore`, that steps a batch of agents over a dataset split
+and fills observation buffers from the caches; the single env is a batch of one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from .datasets import Dataset, resolve_dataset
+from .episodes import Episode, sample_episode
+from .families import check_split
+from .metrics import sna, soft_spl, spl
+from .navgraph import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from .observations import NodeTable, audio_cache, audio_fft_size, binaural_audio, view_cache, view_shapes
+from .render import IMAGE_SIZE
+from .spectrogram import binaural_spectrogram
+from .topdown import top_down_map
+
+VISUAL_MODES = ("depth", "rgb", "both", "none")
+SOUND_SPLITS = ("heard", "unheard")
+SLACK_REWARD = -0.01
+SUCCESS_REWARD = 10.0
+
+
+@dataclass(slots=True)
+class _Agent:
+    episode: Episode
+    neighbors: np.ndarray
+    positions: np.ndarray
+    hops_to_goal: np.ndarray
+    node: int
+    heading: int
+    distance: float  # geodesic metres to the goal now
+    views: NodeTable | None
+    spectra: NodeTable | None
+    steps: int = 0
+    path_length: float = 0.0
+    collisions: int = 0
+    success: bool = False  # called STOP on the goal
+    trajectory: list = field(default_factory=list)
+
+
+class AudioGoalCore:
+    """A batch of AudioGoal agents over one dataset split (the engine behind both envs)."""
+
+    def __init__(
+        self,
+        dataset: str = "replica-like",
+        split: str = "train",
+        sounds: str = "heard",
+        visual: str = "depth",
+        audio: bool = True,
+        max_episode_steps: int = 500,
+        num_agents: int = 1,
+        sound_folder: str | None = None,
+        allow_pickle: bool = False,
+    ):
+        check_split(split)
+        if sounds not in SOUND_SPLITS:
+            raise ValueError(f"sounds={sounds!r} is not one of {SOUND_SPLITS}")
+        if visual not in VISUAL_MODES:
+            raise ValueError(f"visual={visual!r} is not one of {VISUAL_MODES}")
+        if not isinstance(audio, bool | np.bool_):
+            raise ValueError(f"audio={audio!r} must be True or False")
+        if not (isinstance(max_episode_steps, int) and max_episode_steps > 0):
+            raise ValueError(f"max_episode_steps={max_episode_steps!r} must be a positive integer")
+        if not (isinstance(num_agents, int) and num_agents > 0):
+            raise ValueError(f"num_envs={num_agents!r} must be a positive integer")
+        self.dataset: Dataset = resolve_dataset(dataset, sound_folder, allow_pickle)
+        self.split, self.sounds = split, sounds
+        self.depth = visual in ("depth", "both")
+        self.rgb = visual in ("rgb", "both")
+        if self.depth or self.rgb:
+            self.dataset.require_views()
+        self.audio = bool(audio)
+        self.max_episode_steps = max_episode_steps
+        self.num_agents = num_agents
+        self.scene_ids = self.dataset.scene_ids(split)
+        self.sound_names = self.dataset.sound_names(split, sounds)
+        self.fixed_episodes = self.dataset.episodes(split, sounds)
+        self._episode_index = {e.episode_id: e for e in self.fixed_episodes or ()}
+        self._cursor = 0
+        self._sampled = 0
+        self._views = view_cache()
+        self._spectra = audio_cache()
+        self._fft_size = audio_fft_size(self.dataset.fs)
+        self.single_observation_space = self._observation_space()
+        self.buffers = {
+            k: np.zeros((num_agents, *s.shape), dtype=s.dtype)
+            for k, s in self.single_observation_space.spaces.items()
+        }
+        self.agents: list[_Agent | None] = [None] * num_agents
+
+    def _observation_space(self) -> spaces.Dict:
+        s = {}
+        size = (IMAGE_SIZE, IMAGE_SIZE)
+        if self.depth:
+            s["depth"] = spaces.Box(0.0, 1.0, (*size, 1), np.float32)
+        if self.rgb:
+            s["rgb"] = spaces.Box(0, 255, (*size, 3), np.uint8)
+        if self.audio:
+            s["spectrogram"] = spaces.Box(0.0, np.inf, self.dataset.spectrogram_shape, np.float32)
+        return spaces.Dict(s)
+
+    # ---- episodes --------------------------------------------------------------------------
+
+    def next_episode(self, rng: np.random.Generator) -> Episode:
+        """The next fixed episode in order (val/test), or a random one (train)."""
+        if self.fixed_episodes and self.split == "train":  # SoundSpaces' fixed train set
+            return self.fixed_episodes[int(rng.integers(len(self.fixed_episodes)))]
+        if self.fixed_episodes:
+            ep = self.fixed_episodes[self._cursor % len(self.fixed_episodes)]
+            self._cursor += 1
+            return ep
+        scene = self.dataset.scene(self.scene_ids[int(rng.integers(len(self.scene_ids)))])
+        self._sampled += 1
+        return sample_episode(rng, scene, self.sound_names, f"train-{self._sampled}")
+
+    def episode(self, episode_id: str) -> Episode:
+        if episode_id not in self._episode_index:
+            raise ValueError(f"episode_id={episode_id!r} is not among the {self.split} episodes")
+        return self._episode_index[episode_id]
+
+    def restart(self) -> None:
+        self._cursor = 0
+        self._sampled = 0
+
+    def start(self, i: int, ep: Episode) -> None:
+        scene = self.dataset.scene(ep.scene_id)
+        graph = scene.graph
+        views = spectra = None
+        if self.depth or self.rgb:
+            views = self._views.get(ep.scene_id, lambda: self._view_table(ep.scene_id))
+        if self.audio:
+            key = (ep.scene_id, ep.goal, ep.sound)
+            spectra = self._spectra.get(key, lambda: self._audio_table(ep))
+        agent = _Agent(
+            episode=ep,
+            neighbors=graph.neighbors,
+            positions=graph.positions,
+            hops_to_goal=graph.hops[ep.goal],
+            node=ep.start,
+            heading=ep.heading,
+            distance=graph.geodesic(ep.start, ep.goal),
+            views=views,
+            spectra=spectra,
+        )
+        agent.trajectory.append(self._pose(agent))
+        self.agents[i] = agent
+
+    def _view_table(self, scene_id: str) -> NodeTable:
+        n = self.dataset.scene(scene_id).graph.num_nodes
+        table = NodeTable(
+            n,
+            view_shapes(self.depth, self.rgb),
+            lambda nodes: self.dataset.views(scene_id, nodes, self.depth, self.rgb),
+        )
+        stored = self.dataset.stored_views(scene_id, self.depth, self.rgb)
+        if stored is not None:
+            table.fill_all(stored)
+        return table
+
+    def _audio_table(self, ep: Episode) -> NodeTable:
+        ds = self.dataset
+        n = ds.scene(ep.scene_id).graph.num_nodes
+
+        def compute(nodes: np.ndarray) -> dict:
+            rirs = ds.rirs(ep.scene_id, ep.goal, nodes)
+            clip = ds.sounds.spectrum(ep.sound, self._fft_size)
+            return {"spectrogram": binaural_spectrogram(binaural_audio(clip, rirs, ds.fs))}
+
+        shape = (ds.spectrogram_shape, np.dtype(np.float32))
+        return NodeTable(n, {"spectrogram": shape}, compute)
+
+    # ---- stepping --------------------------------------------------------------------------
+
+    @staticmethod
+    def _pose(agent: _Agent) -> tuple[float, float, int]:
+        x, y = agent.positions[agent.node]
+        return (float(x), float(y), 90 * agent.heading % 360)
+
+    def step_agent(self, i: int, action: int) -> tuple[float, bool, bool]:
+        """Apply one action; returns (reward, terminated, truncated)."""
+        agent = self.agents[i]
+        agent.steps += 1
+        success = False
+        if action == STOP:
+            success = agent.node == agent.episode.goal
+            agent.success = success
+        elif action == MOVE_FORWARD:
+            nxt = int(agent.neighbors[agent.node, agent.heading])
+            if nxt >= 0:
+                agent.node = nxt
+                agent.path_length += self.dataset.grid
+            else:
+                agent.collisions += 1
+        elif action == TURN_LEFT:
+            agent.heading = (agent.heading + 1) % 4
+        elif action == TURN_RIGHT:
+            agent.heading = (agent.heading - 1) % 4
+        else:
+            raise ValueError(f"action {action!r} is not one of 0 (STOP), 1, 2, 3")
+        d_prev = agent.distance
+        agent.distance = float(agent.hops_to_goal[agent.node]) * self.dataset.grid
+        agent.trajectory.append(self._pose(agent))
+        reward = SLACK_REWARD + (d_prev - agent.distance) + SUCCESS_REWARD * success
+        terminated = action == STOP
+        truncated = not terminated and agent.steps >= self.max_episode_steps
+        return reward, terminated, truncated
+
+    def info(self, i: int) -> dict[str, Any]:
+        """The episode's metrics so far (final once the episode has ended)."""
+        agent = self.agents[i]
+        ep = agent.episode
+        success = agent.success
+        return {
+            "success": float(success),
+            "spl": spl(success, ep.geodesic_distance, agent.path_length),
+            "sna": sna(success, ep.num_action, agent.steps),
+            "softspl": soft_spl(agent.distance, ep.geodesic_distance, agent.path_length),
+            "distance_to_goal": agent.distance,
+            "geodesic_distance": ep.geodesic_distance,
+            "num_action": ep.num_action,
+            "num_steps": agent.steps,
+            "path_length": agent.path_length,
+            "collisions": agent.collisions,
+            "scene_id": ep.scene_id,
+            "episode_id": ep.episode_id,
+            "sound": ep.sound,
+            "trajectory": list(agent.trajectory),
+        }
+
+    def observe(self, i: int) -> None:
+        """Write agent ``i``'s observation into row ``i`` of the buffers."""
+        agent = self.agents[i]
+        node, heading = agent.node, agent.heading
+        if agent.views is not None:
+            if not agent.views.ready[node] and agent.views.ensure(node):
+                self._views.trim()
+            for k, a in agent.views.arrays.items():
+                self.buffers[k][i] = a[node, heading]
+        if agent.spectra is not None:
+            if not agent.spectra.ready[node] and agent.spectra.ensure(node):
+                self._spectra.trim()
+            self.buffers["spectrogram"][i] = agent.spectra.arrays["spectrogram"][node, heading]
+
+    def observation(self, i: int) -> dict[str, np.ndarray]:
+        return {k: v[i].copy() for k, v in self.buffers.items()}
+
+
+
+_ENV_DOC = """
+    ## Description
+    SoundSpaces' AudioGoal task on a procedural benchmark (or on real SoundSpaces data): the
+    agent starts somewhere in an unseen house, a sound plays at the goal, and it must walk to the
+    goal and call STOP there, seeing depth and/or RGB and hearing a binaural spectrogram.
+
+    ## Action Space
+    ``Discrete(4)``: 0 STOP, 1 MOVE_FORWARD (one grid step, 0.5 m replica-like / 1 m mp3d-like;
+    blocked moves leave the agent in place and count a collision), 2 TURN_LEFT (+90 deg),
+    3 TURN_RIGHT (-90 deg).
+
+    ## Observation Space
+    ``Dict`` with, depending on ``visual`` and ``audio``: ``depth`` ``Box(0, 1, (128, 128, 1),
+    float32)`` (metres along the optical axis / 10, clipped at 10 m); ``rgb`` ``Box(0, 255,
+    (128, 128, 3), uint8)``; ``spectrogram`` ``Box(0, inf, (65, 69, 2), float32)`` at 44.1 kHz
+    (replica-like) or ``(65, 26, 2)`` at 16 kHz (mp3d-like, tiny): log1p of the 4x4-pooled STFT
+    magnitude of 1 s of binaural audio, left ear first.
+
+    ## Rewards
+    ``-0.01 + (d_prev - d_now) + 10 * success`` with d the geodesic distance to the goal (m).
+
+    ## Starting State
+    A start node and heading and a goal node from the episode: sampled from the seed for the
+    train split (geodesic > 4 m or 40 % of the scene's diameter, geodesic / euclidean > 1.1 for
+    90 % of episodes), read in order from the fixed 500 val / 1000 test episodes otherwise.
+    ``reset(options={"episode_id": "17"})`` starts a given val/test episode.
+
+    ## Episode End
+    Terminated when the agent calls STOP (success if it stands on the goal node); truncated
+    after ``max_episode_steps`` actions. ``info`` carries ``success, spl, sna, softspl,
+    distance_to_goal, geodesic_distance, num_action (n*), num_steps, path_length, collisions,
+    scene_id, episode_id, sound, trajectory`` ((x, y, rotation in degrees) per step) and, on
+    every step, the metrics as they would be if the episode ended there.
+
+    ## Arguments
+    ``dataset`` ("replica-like", "mp3d-like", "tiny" or "soundspaces:<root>[#replica|#mp3d]"),
+    ``split`` ("train", "val", "test"), ``sounds`` ("heard": the telephone; "unheard": 73 / 11 / 18
+    sound classes for train / val / test), ``visual`` ("depth", "rgb", "both", "none"), ``audio``
+    (bool), ``max_episode_steps`` (500), ``sound_folder`` (a folder of 1 s wav files replacing the
+    procedural sounds), ``allow_pickle`` (SoundSpaces data only: read its Python pickles, which
+    can run code, so only for files you trust), ``render_mode`` ("rgb_array": a top-down map).
+"""
+
+
+class AudioGoalEnv(gym.Env):
+    __doc__ = "The AudioGoal task (``avnav/AudioGoal-v0``).\n" + _ENV_DOC
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, render_mode: str | None = None, **kwargs):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r} is not None or 'rgb_array'")
+        self.render_mode = render_mode
+        self.core = AudioGoalCore(num_agents=1, **kwargs)
+        self.observation_space = self.core.single_observation_space
+        self.action_space = spaces.Discrete(4)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.core.restart()
+        options = options or {}
+        if "episode" in options:
+            ep = options["episode"]
+        elif "episode_id" in options:
+            ep = self.core.episode(str(options["episode_id"]))
+        else:
+            ep = self.core.next_episode(self.np_random)
+        self.core.start(0, ep)
+        self.core.observe(0)
+        return self.core.observation(0), self.core.info(0)
+
+    def step(self, action):
+        if self.core.agents[0] is None:
+            raise RuntimeError("call reset() before step()")
+        reward, terminated, truncated = self.core.step_agent(0, int(action))
+        self.core.observe(0)
+        return self.core.observation(0), float(reward), terminated, truncated, self.core.info(0)
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self.core.agents[0] is None:
+            return None
+        agent = self.core.agents[0]
+        ep = agent.episode
+        scene = self.core.dataset.scene(ep.scene_id)
+        best = scene.graph.positions[scene.graph.shortest_path(ep.start, ep.heading, ep.goal)]
+        return top_down_map(scene, agent.trajectory, best)
+
+
+class AudioGoalVectorEnv(VectorEnv):
+    __doc__ = (
+        "``num_envs`` AudioGoal agents stepped together with numpy arrays (same-step autoreset).\n"
+        "\n    When an episode ends, ``infos['final_info']`` holds its metrics and "
+        "``infos['final_obs']`` its last observation, and the row starts the next episode.\n"
+        "    ``copy=False`` returns the internal buffers (valid until the next step).\n" + _ENV_DOC
+    )
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 16, copy: bool = True, **kwargs):
+        self.core = AudioGoalCore(num_agents=num_envs, **kwargs)
+        self.num_envs = num_envs
+        self.copy = copy
+        self.single_observation_space = self.core.single_observation_space
+        self.single_action_space = spaces.Discrete(4)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        self._rewards = np.zeros(num_envs, dtype=np.float64)
+        self._terminations = np.zeros(num_envs, dtype=bool)
+        self._truncations = np.zeros(num_envs, dtype=bool)
+
+    def _obs(self):
+        b = self.core.buffers
+        return {k: v.copy() for k, v in b.items()} if self.copy else b
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
+            self.core.restart()
+        rng = self.np_random
+        for i in range(self.num_envs):
+            self.core.start(i, self.core.next_episode(rng))
+            self.core.observe(i)
+        return self._obs(), {}
+
+    def step(self, actions):
+        actions = np.asarray(actions).reshape(self.num_envs)
+        infos: dict[str, Any] = {}
+        core, rng = self.core, self.np_random
+        for i in range(self.num_envs):
+            reward, term, trunc = core.step_agent(i, int(actions[i]))
+            self._rewards[i], self._terminations[i], self._truncations[i] = reward, term, trunc
+            core.observe(i)
+            if term or trunc:
+                final = {"final_obs": core.observation(i), "final_info": core.info(i)}
+                infos = self._add_info(infos, final, i)
+                core.start(i, core.next_episode(rng))
+                core.observe(i)
+        return (
+            self._obs(),
+            self._rewards.copy(),
+            self._terminations.copy(),
+            self._truncations.copy(),
+            infos,
+        )

@@ -1,0 +1,123 @@
+"""Observation caches: views per (node, heading), spectrograms per (goal, sound, node, heading).
+
+Observations depend only on those keys (simulator.md §7), so each is computed once, on first
+visit, for all four headings of a node at a time, and then read back by a copy (~0.2 us look-up
+plus ~10 us to copy 100 KB). Arrays are allocated with ``np.empty`` at full size: the operating
+system only commits the pages a node actually fills, and the caches count only those bytes
+against their budget. Whole tables are evicted least-recently-used when a budget is exceeded.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import OrderedDict
+from collections.abc import Callable
+
+import numpy as np
+import scipy.fft as sfft
+
+from .render import IMAGE_SIZE
+
+
+def _budget(env_var: str, default_mb: int) -> int:
+    return int(float(os.environ.get(env_var, default_mb)) * 2**20)
+
+
+class NodeTable:
+    """Per-node arrays of shape (num_nodes, 4, ...) filled on demand by ``compute(nodes)``."""
+
+    def __init__(
+        self,
+        num_nodes: int,
+        shapes: dict[str, tuple[tuple[int, ...], np.dtype]],
+        compute: Callable[[np.ndarray], dict[str, np.ndarray]],
+    ):
+        self.arrays = {k: np.empty((num_nodes, 4, *shape), dtype=dt) for k, (shape, dt) in shapes.items()}
+        self.ready = np.zeros(num_nodes, dtype=bool)
+        self._compute = compute
+        self._node_bytes = sum(a[0].nbytes for a in self.arrays.values())
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.ready.sum()) * self._node_bytes
+
+    def ensure(self, nodes) -> int:
+        """Compute the nodes not yet filled; returns how many were computed."""
+        nodes = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
+        missing = np.unique(nodes[~self.ready[nodes]])
+        if len(missing):
+            values = self._compute(missing)
+            for k, a in self.arrays.items():
+                a[missing] = values[k]
+            self.ready[missing] = True
+        return len(missing)
+
+    def fill_all(self, values: dict[str, np.ndarray]) -> None:
+        for k, a in self.arrays.items():
+            a[:] = values[k]
+        self.ready[:] = True
+
+
+class LRUTables:
+    """NodeTables by key, evicting the least recently used when their bytes exceed a budget."""
+
+    def __init__(self, budget_bytes: int):
+        self.budget = budget_bytes
+        self._tables: OrderedDict = OrderedDict()
+
+    def get(self, key, make: Callable[[], NodeTable]) -> NodeTable:
+        table = self._tables.get(key)
+        if table is None:
+            table = self._tables[key] = make()
+        self._tables.move_to_end(key)
+        return table
+
+    def trim(self) -> None:
+        """Drop old tables until within budget (the newest one always stays)."""
+        total = sum(t.nbytes for t in self._tables.values())
+        while total > self.budget and len(self._tables) > 1:
+            _, old = self._tables.popitem(last=False)
+            total -= old.nbytes
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.nbytes for t in self._tables.values())
+
+    def __len__(self) -> int:
+        return len(self._tables)
+
+
+def view_shapes(depth: bool, rgb: bool) -> dict:
+    shapes = {}
+    if depth:
+        shapes["depth"] = ((IMAGE_SIZE, IMAGE_SIZE, 1), np.dtype(np.float32))
+    if rgb:
+        shapes["rgb"] = ((IMAGE_SIZE, IMAGE_SIZE, 3), np.dtype(np.uint8))
+    return shapes
+
+
+VIEW_BUDGET_ENV = "AVNAV_VIEW_CACHE_MB"
+AUDIO_BUDGET_ENV = "AVNAV_AUDIO_CACHE_MB"
+
+
+def view_cache() -> LRUTables:
+    return LRUTables(_budget(VIEW_BUDGET_ENV, 4096))
+
+
+def audio_cache() -> LRUTables:
+    return LRUTables(_budget(AUDIO_BUDGET_ENV, 2048))
+
+
+def binaural_audio(clip_spectrum: np.ndarray, rirs: np.ndarray, fs: int) -> np.ndarray:
+    """``fftconvolve(clip, rir)[:fs]`` for every RIR (..., 2, L) as SoundSpaces: (..., 2, fs).
+
+    ``clip_spectrum`` is ``rfft(clip, n)`` with ``n = audio_fft_size(fs)``, cached per sound.
+    """
+    n = audio_fft_size(fs)
+    spectrum = sfft.rfft(rirs[..., :fs], n, axis=-1)
+    return sfft.irfft(spectrum * clip_spectrum, n, axis=-1)[..., :fs]
+
+
+def audio_fft_size(fs: int) -> int:
+    """FFT length for a linear convolution of a 1 s clip with a 1 s RIR."""
+    return sfft.next_fast_len(2 * fs - 1, real=True)
