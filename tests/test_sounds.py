@@ -44,7 +44,7 @@ def _window_rms(x: np.ndarray, fs: int, win: float = 0.05) -> np.ndarray:
 
 @functools.cache
 def _clip(name: str, fs: int, variant: int = 0) -> np.ndarray:
-    """Rendered once per test session (tests that check rendering itself call render_sound)."""
+    """Rendered once per test process (tests of rendering itself call render_sound)."""
     return render_sound(name, fs, variant)
 
 
@@ -269,12 +269,10 @@ def _features(x: np.ndarray) -> np.ndarray:
 def test_classes_are_distinguishable_by_nearest_centroid():
     train = np.array([[_features(_clip(n, FS, v)) for v in (1, 2, 3)] for n in SOUND_NAMES])
     test = np.array([_features(_clip(n, FS, 4)) for n in SOUND_NAMES])
-    mean, std = (
-        train.reshape(-1, train.shape[-1]).mean(0),
-        train.reshape(-1, train.shape[-1]).std(0),
-    )
-    centroids = ((train - mean) / (std + 1e-9)).mean(axis=1)
-    z = (test - mean) / (std + 1e-9)
+    flat = train.reshape(-1, train.shape[-1])
+    mean, std = flat.mean(axis=0), flat.std(axis=0) + 1e-9  # z-score every feature
+    centroids = ((train - mean) / std).mean(axis=1)
+    z = (test - mean) / std
     guess = np.argmin(((z[:, None, :] - centroids[None]) ** 2).sum(-1), axis=1)
     accuracy = float(np.mean(guess == np.arange(len(SOUND_NAMES))))
     confused = [(SOUND_NAMES[i], SOUND_NAMES[g]) for i, g in enumerate(guess) if g != i]
@@ -379,12 +377,12 @@ def test_sound_bank_from_folder_splits_its_files(tmp_path: Path):
     files = ["telephone.wav"] + [f"s{i:02d}.wav" for i in range(9)]
     _write_folder(tmp_path / "ten", files)
     bank = SoundBank(FS, tmp_path / "ten")
-    assert bank.names("train", "heard") == ("telephone.wav",)
+    assert bank.names("train", "heard") == ("telephone",)
     parts = {split: bank.names(split, "unheard") for split in ("train", "val", "test")}
     assert {k: len(v) for k, v in parts.items()} == {"train": 7, "val": 1, "test": 2}
-    assert sorted(sum(parts.values(), ())) == sorted(files)
-    clip = bank.get("s03.wav")
-    assert clip.shape == (FS,) and not clip.flags.writeable and bank.get("s03.wav") is clip
+    assert sorted(sum(parts.values(), ())) == sorted(f[:-4] for f in files)
+    clip = bank.get("s03")
+    assert clip.shape == (FS,) and not clip.flags.writeable and bank.get("s03") is clip
 
     _write_folder(tmp_path / "full", [f"x{i:03d}.wav" for i in range(102)])
     full = SoundBank(FS, tmp_path / "full")

@@ -46,7 +46,9 @@ def cmd_sim_info(args) -> int:
     rows = []
     for f in families:
         cached = [
-            i for i in range(f.num_scenes) if (cache.scene_dir(f.scene_id(i)) / "graph.npz").exists()
+            i
+            for i in range(f.num_scenes)
+            if (cache.scene_dir(f.scene_id(i)) / "graph.npz").exists()
         ]
         row = {
             "family": f.name,
@@ -65,7 +67,11 @@ def cmd_sim_info(args) -> int:
                 load_scene(f, i).graph.num_nodes
                 for i in tqdm(range(f.num_scenes), desc=f"scenes {f.name}", disable=args.json)
             ]
-            row["nodes_per_scene"] = {"min": min(nodes), "mean": float(np.mean(nodes)), "max": max(nodes)}
+            row["nodes_per_scene"] = {
+                "min": min(nodes),
+                "mean": float(np.mean(nodes)),
+                "max": max(nodes),
+            }
         rows.append(row)
     if args.json:
         print(json.dumps({"cache": str(cache.cache_root()), "families": rows}, indent=2))
@@ -140,7 +146,9 @@ def cmd_sim_demo(args) -> int:
         )
     gap = np.full((images[0].shape[0], 8, 3), 255, dtype=np.uint8)
     save_png(np.concatenate([images[0], gap, images[1]], axis=1), out / "demo.png")
-    print(f"top-down maps: {out / 'demo.png'} (left: random, right: shortest path; green = shortest)")
+    print(
+        f"top-down maps: {out / 'demo.png'} (left: random, right: shortest path; green = shortest)"
+    )
     return 0
 
 
@@ -196,9 +204,9 @@ def cmd_sim_export(args) -> int:
     for bar in bars:
         bar.close()
     print(
-        f"wrote {counts['episodes']} episodes, {counts['scenes']} scenes, {counts['rirs']} RIR files "
-        f"and {counts['sounds']} sounds to {args.out}; read it back with "
-        f"dataset='soundspaces:{args.out}'"
+        f"wrote {counts['episodes']} episodes, {counts['scenes']} scenes, "
+        f"{counts['rirs']} RIR files and {counts['sounds']} sounds to {args.out}; "
+        f"read it back with dataset='soundspaces:{args.out}'"
     )
     return 0
 
@@ -207,7 +215,9 @@ def cmd_sim_export(args) -> int:
 
 
 def add_sim_commands(sub: argparse._SubParsersAction) -> None:
-    sim = sub.add_parser("sim", help="the simulator on its own", description="The simulator on its own.")
+    sim = sub.add_parser(
+        "sim", help="the simulator on its own", description="The simulator on its own."
+    )
     cmds = sim.add_subparsers(dest="sim_command", required=True, metavar="COMMAND")
     families = _family_names()
 
@@ -228,10 +238,18 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="demo", help="folder for the PNG maps (default: ./demo)")
     p.set_defaults(func=cmd_sim_demo)
 
-    p = cmds.add_parser("prewarm", help="build scenes, graphs, episode sets and views ahead of time")
+    p = cmds.add_parser(
+        "prewarm", help="build scenes, graphs, episode sets and views ahead of time"
+    )
     p.add_argument("--dataset", choices=families, default="replica-like")
-    p.add_argument("--splits", type=_csv("--splits", ("train", "val", "test")), default=("train", "val", "test"))
-    p.add_argument("--sounds", type=_csv("--sounds", ("heard", "unheard")), default=("heard", "unheard"))
+    p.add_argument(
+        "--splits",
+        type=_csv("--splits", ("train", "val", "test")),
+        default=("train", "val", "test"),
+    )
+    p.add_argument(
+        "--sounds", type=_csv("--sounds", ("heard", "unheard")), default=("heard", "unheard")
+    )
     p.add_argument(
         "--views",
         type=_csv("--views", ("depth", "rgb", "none")),
@@ -240,12 +258,18 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.set_defaults(func=cmd_sim_prewarm)
 
-    p = cmds.add_parser("export-soundspaces", help="write a procedural family in the SoundSpaces 1.0 layout")
+    p = cmds.add_parser(
+        "export-soundspaces", help="write a procedural family in the SoundSpaces 1.0 layout"
+    )
     p.add_argument("--dataset", choices=families, default="tiny")
     p.add_argument("--out", required=True, help="target folder (the SoundSpaces 'data' root)")
-    p.add_argument("--splits", type=_csv("--splits", ("train", "val", "test")), default=("val", "test"))
+    p.add_argument(
+        "--splits", type=_csv("--splits", ("train", "val", "test")), default=("val", "test")
+    )
     p.add_argument("--sounds", type=_csv("--sounds", ("heard", "unheard")), default=("heard",))
-    p.add_argument("--max-episodes", type=int, default=None, help="episodes per split (default: all)")
+    p.add_argument(
+        "--max-episodes", type=int, default=None, help="episodes per split (default: all)"
+    )
     p.add_argument("--views", action="store_true", help="also write the observation pickles")
     p.set_defaults(func=cmd_sim_export)
 

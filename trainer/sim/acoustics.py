@@ -226,7 +226,9 @@ class AcousticModel:
         graph = direct.copy()
         graph[i[blocked], j[blocked]] = 0.0  # zero = no edge for csgraph
         graph[j[blocked], i[blocked]] = 0.0
-        self._cc_dist, self._cc_pred = shortest_path(graph, directed=False, return_predecessors=True)
+        self._cc_dist, self._cc_pred = shortest_path(
+            graph, directed=False, return_predecessors=True
+        )
 
     def _room_door_paths(self) -> dict[tuple[int, int], list[tuple[int, int]]]:
         """Fewest-door route between every pair of rooms: list of (door index, room entered)."""
@@ -367,11 +369,7 @@ class AcousticModel:
         for axis, lo, hi in ((0, r.x0, r.x1), (1, r.y0, r.y1)):
             if abs(d[axis]) > 1e-12:
                 ts += [(lo - src[axis]) / d[axis], (hi - src[axis]) / d[axis]]
-        inside = [
-            t
-            for t in ts
-            if 0 <= t <= 1 and r.contains(*(src + t * d + 0.0))
-        ]
+        inside = [t for t in ts if 0 <= t <= 1 and r.contains(*(src + t * d + 0.0))]
         return src + min(inside) * d if inside else None
 
     def _add_images(self, effective, rcv, room, lengths, gains, dirs, kinds) -> None:
@@ -469,7 +467,10 @@ class AcousticModel:
             s = np.clip(direction @ left_axis, -1.0, 1.0)  # sine of the lateral angle
             itd = woodworth_itd(np.arcsin(s))
             ears = []
-            for ear_tau, ear_angle in ((tau - itd / 2, np.arccos(s)), (tau + itd / 2, np.arccos(-s))):
+            for ear_tau, ear_angle in (
+                (tau - itd / 2, np.arccos(s)),
+                (tau + itd / 2, np.arccos(-s)),
+            ):
                 phase = np.exp(-2j * np.pi * f[None] * (ear_tau[:, None] + PRE_ROLL / fs))
                 ears.append((magnitude * head_shadow(f, ear_angle) * phase).sum(axis=0))
             x = sfft.irfft(np.array(ears), n, axis=1)[:, PRE_ROLL:]

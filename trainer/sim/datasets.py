@@ -8,6 +8,7 @@ talks to this interface, so both kinds behave the same way.
 from __future__ import annotations
 
 import zlib
+from functools import lru_cache
 from pathlib import Path
 from typing import Protocol
 
@@ -15,7 +16,14 @@ import numpy as np
 
 from . import cache
 from .acoustics import AcousticModel
-from .episodes import NUM_EPISODES, Episode, episodes_from_json, generate_episodes, read_json_gz, save_episodes
+from .episodes import (
+    NUM_EPISODES,
+    Episode,
+    episodes_from_json,
+    generate_episodes,
+    read_json_gz,
+    save_episodes,
+)
 from .families import Family, check_split, get_family, spectrogram_shape
 from .render import Renderer
 from .scene import Scene, load_scene
@@ -141,7 +149,10 @@ class ProceduralDataset:
         return self.sounds.names(split, sounds)
 
     def episodes(self, split: str, sounds: str) -> list[Episode] | None:
-        """The fixed val/test episodes (generated once, then read from the cache); None for train."""
+        """The fixed val/test episodes (generated once, then read from the cache).
+
+        None for train: train episodes are sampled on the fly.
+        """
         check_split(split)
         names = self.sound_names(split, sounds)
         if split == "train":
@@ -152,15 +163,22 @@ class ProceduralDataset:
             return episodes_from_json(read_json_gz(path), path, self.scene)
         seed = zlib.crc32(f"{self.name}:{split}:{sounds}:episodes".encode())
         scenes = [self.scene(s) for s in self.scene_ids(split)]
-        episodes = generate_episodes(np.random.default_rng(seed), scenes, names, NUM_EPISODES[split])
+        episodes = generate_episodes(
+            np.random.default_rng(seed), scenes, names, NUM_EPISODES[split]
+        )
         save_episodes(path, episodes, {s.scene_id: s for s in scenes})
         return episodes
 
 
+@lru_cache(maxsize=16)
 def resolve_dataset(
     dataset: str, sound_folder: str | Path | None = None, allow_pickle: bool = False
 ) -> Dataset:
-    """The dataset named by an env's ``dataset`` argument."""
+    """The dataset named by an env's ``dataset`` argument.
+
+    One object per process and arguments, so every env shares its scenes, acoustic models and
+    renderers.
+    """
     if not isinstance(dataset, str):
         raise ValueError(f"dataset={dataset!r} must be a string")
     if dataset.startswith("soundspaces:"):

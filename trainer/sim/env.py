@@ -19,7 +19,7 @@ from .episodes import Episode, sample_episode
 from .families import check_split
 from .metrics import sna, soft_spl, spl
 from .navgraph import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
-from .observations import NodeTable, audio_cache, audio_fft_size, binaural_audio, view_cache, view_shapes
+from .observations import NodeTable, audio_fft_size, binaural_audio, shared_cache, view_shapes
 from .render import IMAGE_SIZE
 from .spectrogram import binaural_spectrogram
 from .topdown import top_down_map
@@ -89,8 +89,9 @@ class AudioGoalCore:
         self._episode_index = {e.episode_id: e for e in self.fixed_episodes or ()}
         self._cursor = 0
         self._sampled = 0
-        self._views = view_cache()
-        self._spectra = audio_cache()
+        self._views = shared_cache("views")
+        self._spectra = shared_cache("audio")
+        self._sound_source = str(sound_folder or "procedural")
         self._fft_size = audio_fft_size(self.dataset.fs)
         self.single_observation_space = self._observation_space()
         self.buffers = {
@@ -138,9 +139,10 @@ class AudioGoalCore:
         graph = scene.graph
         views = spectra = None
         if self.depth or self.rgb:
-            views = self._views.get(ep.scene_id, lambda: self._view_table(ep.scene_id))
+            key = (self.dataset.name, ep.scene_id, self.depth, self.rgb)
+            views = self._views.get(key, lambda: self._view_table(ep.scene_id))
         if self.audio:
-            key = (ep.scene_id, ep.goal, ep.sound)
+            key = (self.dataset.name, self._sound_source, ep.scene_id, ep.goal, ep.sound)
             spectra = self._spectra.get(key, lambda: self._audio_table(ep))
         agent = _Agent(
             episode=ep,
@@ -256,7 +258,6 @@ class AudioGoalCore:
         return {k: v[i].copy() for k, v in self.buffers.items()}
 
 
-
 _ENV_DOC = """
     ## Description
     SoundSpaces' AudioGoal task on a procedural benchmark (or on real SoundSpaces data): the
@@ -360,7 +361,9 @@ class AudioGoalVectorEnv(VectorEnv):
         self.copy = copy
         self.single_observation_space = self.core.single_observation_space
         self.single_action_space = spaces.Discrete(4)
-        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.observation_space = gym.vector.utils.batch_space(
+            self.single_observation_space, num_envs
+        )
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
         self._rewards = np.zeros(num_envs, dtype=np.float64)
         self._terminations = np.zeros(num_envs, dtype=bool)

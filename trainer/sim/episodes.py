@@ -115,7 +115,9 @@ def save_episodes(
     from .cache import save_bytes
 
     data = {
-        "episodes": [episode_to_json(e, scenes[e.scene_id], scene_path(e.scene_id)) for e in episodes]
+        "episodes": [
+            episode_to_json(e, scenes[e.scene_id], scene_path(e.scene_id)) for e in episodes
+        ]
     }
     save_bytes(Path(path), gzip.compress(json.dumps(data).encode(), mtime=0))
 

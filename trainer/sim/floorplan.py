@@ -248,9 +248,17 @@ def _partition(rng: np.random.Generator, family: Family, nx: int, ny: int) -> li
         if side >= 2 * m + 2:
             p = int(rng.integers(m, side - m - 2 + 1))
             if long_x:
-                rects = [(0, 0, p, ny, "room"), (p, 0, p + 2, ny, "corridor"), (p + 2, 0, nx, ny, "room")]
+                rects = [
+                    (0, 0, p, ny, "room"),
+                    (p, 0, p + 2, ny, "corridor"),
+                    (p + 2, 0, nx, ny, "room"),
+                ]
             else:
-                rects = [(0, 0, nx, p, "room"), (0, p, nx, p + 2, "corridor"), (0, p + 2, nx, ny, "room")]
+                rects = [
+                    (0, 0, nx, p, "room"),
+                    (0, p, nx, p + 2, "corridor"),
+                    (0, p + 2, nx, ny, "room"),
+                ]
         else:
             rects = [(i0, j0, i1, j1, "room")]
     while len(rects) < target:
@@ -303,7 +311,7 @@ def _paint(nx: int, ny: int, rects: list[tuple]) -> np.ndarray:
 
 
 def _drop_a_room(rng: np.random.Generator, rects: list[tuple], grid: float) -> list[tuple]:
-    """Remove one room on the footprint's edge (an L- or U-shaped home) if the rest stays connected."""
+    """Drop a room on the footprint edge (an L- or U-shaped home) if the rest stays connected."""
     nx = max(r[2] for r in rects)
     ny = max(r[3] for r in rects)
     order = rng.permutation(len(rects))
@@ -445,7 +453,9 @@ def scene_rng(family: str, index: int, purpose: str) -> np.random.Generator:
 def generate_floor_plan(family: Family, index: int) -> FloorPlan:
     """The floor plan of scene ``index`` of ``family``; deterministic."""
     if not 0 <= index < family.num_scenes:
-        raise ValueError(f"scene index {index} is outside 0..{family.num_scenes - 1} for {family.name}")
+        raise ValueError(
+            f"scene index {index} is outside 0..{family.num_scenes - 1} for {family.name}"
+        )
     rng = scene_rng(family.name, index, "plan")
     g = family.grid
     nx, ny = (int(round(rng.uniform(*family.size) / g)) for _ in range(2))
@@ -493,7 +503,9 @@ def generate_floor_plan(family: Family, index: int) -> FloorPlan:
         run = pairs[p][int(rng.integers(len(pairs[p])))]
         centres = _door_centres(run, g)
         c = float(centres[int(rng.integers(len(centres)))])
-        doors.append(Door(run.vertical, run.line, c - DOOR_WIDTH / 2, c + DOOR_WIDTH / 2, run.rooms))
+        doors.append(
+            Door(run.vertical, run.line, c - DOOR_WIDTH / 2, c + DOOR_WIDTH / 2, run.rooms)
+        )
     walls = _cut_walls(runs, doors)
     boxes = _furnish(rng, family, cells, rooms, doors, walls)
     return FloorPlan(
@@ -539,7 +551,9 @@ def custom_plan(
         run = max(pairs[key], key=lambda r: r.hi - r.lo)
         centres = _door_centres(run, grid)
         c = float(centres[len(centres) // 2])
-        placed.append(Door(run.vertical, run.line, c - DOOR_WIDTH / 2, c + DOOR_WIDTH / 2, run.rooms))
+        placed.append(
+            Door(run.vertical, run.line, c - DOOR_WIDTH / 2, c + DOOR_WIDTH / 2, run.rooms)
+        )
     m = MATERIAL_INDEX
     return FloorPlan(
         scene_id=scene_id,
@@ -549,7 +563,16 @@ def custom_plan(
         height=height,
         cells=cells,
         rooms=tuple(
-            Room(r[0] * grid, r[1] * grid, r[2] * grid, r[3] * grid, "room", m[floor], m[wall], m[ceiling])
+            Room(
+                r[0] * grid,
+                r[1] * grid,
+                r[2] * grid,
+                r[3] * grid,
+                "room",
+                m[floor],
+                m[wall],
+                m[ceiling],
+            )
             for r in rooms
         ),
         doors=tuple(placed),

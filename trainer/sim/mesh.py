@@ -84,18 +84,32 @@ def build_mesh(plan: FloorPlan, rng: np.random.Generator | None = None) -> trime
     def side_material(room: int) -> int:
         return plan.rooms[room].wall
 
-    door_ends = {(d.vertical, round(d.line, 6), round(x, 6)) for d in plan.doors for x in (d.lo, d.hi)}
+    door_ends = {
+        (d.vertical, round(d.line, 6), round(x, 6)) for d in plan.doors for x in (d.lo, d.hi)
+    }
     for w in plan.walls:
         # Extend past the ends by half a thickness to close corners, except at a door jamb.
         lo_ext = 0.0 if (w.vertical, round(w.line, 6), round(w.lo, 6)) in door_ends else t / 2
         hi_ext = 0.0 if (w.vertical, round(w.line, 6), round(w.hi, 6)) in door_ends else t / 2
         for side, room in ((-1, w.rooms[0]), (1, w.rooms[1])):
             if room >= 0:
-                _wall_face(b, w, side * t / 2, w.lo - lo_ext, w.hi + hi_ext, 0.0, h, side_material(room), room)
+                _wall_face(
+                    b,
+                    w,
+                    side * t / 2,
+                    w.lo - lo_ext,
+                    w.hi + hi_ext,
+                    0.0,
+                    h,
+                    side_material(room),
+                    room,
+                )
     for d in plan.doors:
         wall = Wall(d.vertical, d.line, d.lo, d.hi, d.rooms)
         for side, room in ((-1, d.rooms[0]), (1, d.rooms[1])):
-            _wall_face(b, wall, side * t / 2, d.lo, d.hi, plan.door_height, h, side_material(room), room)
+            _wall_face(
+                b, wall, side * t / 2, d.lo, d.hi, plan.door_height, h, side_material(room), room
+            )
         mat, room = side_material(d.rooms[0]), d.rooms[0]
         a0, a1 = d.line - t / 2, d.line + t / 2
         z = plan.door_height

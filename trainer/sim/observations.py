@@ -32,7 +32,9 @@ class NodeTable:
         shapes: dict[str, tuple[tuple[int, ...], np.dtype]],
         compute: Callable[[np.ndarray], dict[str, np.ndarray]],
     ):
-        self.arrays = {k: np.empty((num_nodes, 4, *shape), dtype=dt) for k, (shape, dt) in shapes.items()}
+        self.arrays = {
+            k: np.empty((num_nodes, 4, *shape), dtype=dt) for k, (shape, dt) in shapes.items()
+        }
         self.ready = np.zeros(num_nodes, dtype=bool)
         self._compute = compute
         self._node_bytes = sum(a[0].nbytes for a in self.arrays.values())
@@ -100,12 +102,20 @@ VIEW_BUDGET_ENV = "AVNAV_VIEW_CACHE_MB"
 AUDIO_BUDGET_ENV = "AVNAV_AUDIO_CACHE_MB"
 
 
-def view_cache() -> LRUTables:
-    return LRUTables(_budget(VIEW_BUDGET_ENV, 4096))
+_SHARED: dict[str, LRUTables] = {}
 
 
-def audio_cache() -> LRUTables:
-    return LRUTables(_budget(AUDIO_BUDGET_ENV, 2048))
+def shared_cache(kind: str) -> LRUTables:
+    """The process-wide cache of views or spectrograms, shared by every env in the process.
+
+    Budgets (MiB) come from $AVNAV_VIEW_CACHE_MB (default 4096) and $AVNAV_AUDIO_CACHE_MB (2048).
+    """
+    if kind not in _SHARED:
+        env_var, default = {"views": (VIEW_BUDGET_ENV, 4096), "audio": (AUDIO_BUDGET_ENV, 2048)}[
+            kind
+        ]
+        _SHARED[kind] = LRUTables(_budget(env_var, default))
+    return _SHARED[kind]
 
 
 def binaural_audio(clip_spectrum: np.ndarray, rirs: np.ndarray, fs: int) -> np.ndarray:

@@ -82,7 +82,9 @@ def _load_or_build_mesh(scene: Scene) -> trimesh.Trimesh:
     path = cache.scene_dir(scene.scene_id) / "mesh.npz"
     if path.exists():
         with np.load(path) as z:
-            mesh = trimesh.Trimesh(z["vertices"], z["faces"], face_colors=z["colors"], process=False)
+            mesh = trimesh.Trimesh(
+                z["vertices"], z["faces"], face_colors=z["colors"], process=False
+            )
             mesh.face_attributes["material"] = z["material"]
             mesh.face_attributes["room"] = z["room"]
         return mesh

@@ -32,7 +32,7 @@ TELEPHONE = "telephone"
 TARGET_RMS = 0.1
 MIN_FS = 8000
 BAND_LIMIT = 0.45  # fraction of fs: all content stays below this, so nothing aliases
-MAX_CREST = 6.0  # peak / RMS before the final normalisation: peaks stay below 1 at RMS 0.1
+MAX_CREST = 5.0  # peak / RMS limit (14 dB): with band-limiting, peaks measured <= 0.86 at RMS 0.1
 SPLIT_SEED = 1020
 # SoundSpaces splits its 102 sounds 73/11/18. The CRFN paper reports 78/11/18, which sums to 107,
 # not 102, so it is taken to be a typo and the SoundSpaces sizes are used.
@@ -595,7 +595,7 @@ def _g_speech(
     # One filter per vowel, scaled to equal output level (formant gains differ by 20 dB),
     # measured on the first 0.1 s of source (>= 10 glottal periods).
     filters = {}
-    for v in set(vowels):
+    for v in dict.fromkeys(vowels):  # not set(): its order depends on the hash seed
         sos = _formant_sos(c, (f * scale for f in _VOWELS[v]))
         filters[v] = (sos, 1.0 / _rms(sosfilt(sos, src[: c.fs // 10])))
     warm = int(0.03 * c.fs)  # the resonators settle within ~30 ms
@@ -1158,7 +1158,8 @@ class SoundBank:
     """Source clips for the simulator, cached and read-only, with cached spectra.
 
     Without a folder the clips are procedural (``render_sound``, variant 0). With a folder the
-    clips are its wav files, keyed by file name: "heard" is the first file named
+    clips are its wav files, keyed by file name without ".wav" (episode files name sounds
+    "telephone.wav"; episodes call it "telephone"): "heard" is the first file named
     ``telephone*.wav``; "unheard" splits all of the folder's files (the telephone included, as
     SoundSpaces' 1s_all does) with the same fixed-seed permutation as the procedural classes,
     in sizes proportional to 73/11/18 (exactly 73/11/18 for 102 files).
@@ -1172,7 +1173,9 @@ class SoundBank:
         if self.folder is None:
             self._all, self._splits = (TELEPHONE, *SOUND_NAMES), UNHEARD_SPLITS
         else:
-            self._clips = load_wav_folder(self.folder, self.fs)
+            self._clips = {
+                Path(k).stem: v for k, v in load_wav_folder(self.folder, self.fs).items()
+            }
             for clip in self._clips.values():
                 clip.flags.writeable = False
             self._all = tuple(self._clips)

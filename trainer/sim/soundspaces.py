@@ -38,7 +38,11 @@ SAMPLE_RATES = {"replica": 44100, "mp3d": 16000}
 GRID_SIZES = {"replica": 0.5, "mp3d": 1.0}
 # points.txt z minus this is habitat's y (SoundSpaces' own conversion).
 HEIGHT_OFFSETS = {"replica": 1.5528907, "mp3d": 1.5}
-UNHEARD_FOLDERS = {"train": "train_multiple", "val": "val_multiple_unheard", "test": "test_multiple_unheard"}
+UNHEARD_FOLDERS = {
+    "train": "train_multiple",
+    "val": "val_multiple_unheard",
+    "test": "test_multiple_unheard",
+}
 
 
 def split_folder(split: str, sounds: str) -> str:
@@ -111,7 +115,9 @@ class SoundSpacesDataset:
         root_path = Path(root).expanduser()
         meta = root_path / "metadata"
         if not root or not meta.is_dir():
-            raise ValueError(f"dataset={spec!r}: {meta} does not exist (expected the SoundSpaces layout)")
+            raise ValueError(
+                f"dataset={spec!r}: {meta} does not exist (expected the SoundSpaces layout)"
+            )
         found = sorted(p.name for p in meta.iterdir() if p.is_dir())
         if not ds:
             if len(found) != 1:
@@ -128,11 +134,12 @@ class SoundSpacesDataset:
         return float(np.round(d.min(), 3))
 
     def _infer_fs(self) -> int:
-        rirs = self.root / "binaural_rirs" / self.ds
-        first = next(rirs.rglob("*.wav"), None)
-        if first is None:
-            raise ValueError(f"dataset={self.name!r}: no wav files under {rirs}")
-        return wavfile.read(first, mmap=True)[0]
+        """Sampling rate of a dataset not named replica/mp3d: of its RIRs, else of its sounds."""
+        for folder in (self.root / "binaural_rirs" / self.ds, self.root / "sounds" / "1s_all"):
+            first = next(folder.rglob("*.wav"), None) if folder.is_dir() else None
+            if first is not None:
+                return wavfile.read(first, mmap=True)[0]
+        raise ValueError(f"dataset={self.name!r}: no wav files to take the sampling rate from")
 
     @property
     def spectrogram_shape(self) -> tuple[int, int, int]:
@@ -229,7 +236,9 @@ class SoundSpacesDataset:
         except (ValueError, OSError) as exc:
             raise ValueError(f"RIR file {path} cannot be read: {exc}") from None
         if fs != self.fs or data.ndim != 2 or data.shape[1] != 2:
-            raise ValueError(f"RIR file {path}: expected 2 channels at {self.fs} Hz, got {data.shape} at {fs} Hz")
+            raise ValueError(
+                f"RIR file {path}: expected 2 channels at {self.fs} Hz, got {data.shape} at {fs} Hz"
+            )
         rir = np.zeros((2, self.fs), dtype=np.float32)
         n = min(len(data), self.fs)
         rir[:, :n] = data[:n].T
@@ -257,10 +266,15 @@ class SoundSpacesDataset:
             if on:
                 try:
                     out[key] = np.stack(
-                        [[np.asarray(obs[(int(idx[n]), 90 * k % 360)][key]) for k in range(4)] for n in nodes]
+                        [
+                            [np.asarray(obs[(int(idx[n]), 90 * k % 360)][key]) for k in range(4)]
+                            for n in nodes
+                        ]
                     )
                 except KeyError as exc:
-                    raise ValueError(f"scene_observations/{self.ds}/{scene_id}.pkl lacks {exc}") from None
+                    raise ValueError(
+                        f"scene_observations/{self.ds}/{scene_id}.pkl lacks {exc}"
+                    ) from None
         if "depth" in out:
             out["depth"] = out["depth"].reshape(*out["depth"].shape[:4], 1).astype(np.float32)
         return out
@@ -317,7 +331,9 @@ def export_soundspaces(
             eps = dataset.episodes(split, snd)
             if eps is None:  # train: draw a fixed sample to ship
                 scenes = [dataset.scene(s) for s in dataset.scene_ids(split)]
-                eps = generate_episodes(np.random.default_rng(0), scenes, names, max_episodes or 1000)
+                eps = generate_episodes(
+                    np.random.default_rng(0), scenes, names, max_episodes or 1000
+                )
             selected.append((split, snd, eps[:max_episodes] if max_episodes else eps))
     goals: dict[str, set[int]] = {}
     for _, _, eps in selected:
@@ -331,7 +347,8 @@ def export_soundspaces(
         folder = split_folder(split, snd)
         data = {
             "episodes": [
-                episode_to_json(e, dataset.scene(e.scene_id), scene_path(e.scene_id), 0.0) for e in eps
+                episode_to_json(e, dataset.scene(e.scene_id), scene_path(e.scene_id), 0.0)
+                for e in eps
             ]
         }
         path = out / "datasets" / "audionav" / ds / "v1" / folder / f"{folder}.json.gz"

@@ -86,14 +86,18 @@ def top_down_map(
     shortest_path: Sequence | np.ndarray | None = None,
     start: Sequence[float] | None = None,
     goal: Sequence[float] | None = None,
-    meters_per_pixel: float = 0.05,
+    meters_per_pixel: float | None = None,
 ) -> np.ndarray:
     """An RGB image (H, W, 3) uint8 of the scene with an episode drawn on it.
 
     ``trajectory``: the agent's positions over time, (T, 2) or (T, 3) rows of (x, y[, heading]);
     drawn dark -> light blue. ``shortest_path``: (K, 2) positions, drawn green under it.
     ``start``/``goal``: (x, y), drawn as blue and red dots (default: the ends of the paths).
+    ``meters_per_pixel`` defaults to a scale that makes the longer side 512 pixels.
     """
+    if meters_per_pixel is None:
+        x0, y0, x1, y1 = scene.bounds
+        meters_per_pixel = max(x1 - x0, y1 - y0) / 512
     img, frame = scene_image(scene, meters_per_pixel)
     draw = ImageDraw.Draw(img)
     width = max(2, int(round(0.08 / meters_per_pixel)))

@@ -1,0 +1,63 @@
+"""The simulator's command line, run as a user would."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def avnav(*args, cwd=ROOT):
+    return subprocess.run(
+        [sys.executable, "-m", "trainer", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        env={**os.environ},
+        timeout=600,
+    )
+
+
+def test_help_lists_the_sim_commands():
+    r = avnav("sim", "--help")
+    assert r.returncode == 0
+    for command in ("info", "demo", "prewarm", "export-soundspaces"):
+        assert command in r.stdout
+
+
+def test_demo_writes_maps_and_prints_metrics(tmp_path):
+    r = avnav("sim", "demo", "--dataset", "tiny", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert "shortest-path: SR 100%  SPL 1.000  SNA 1.000" in r.stdout
+    assert "random:" in r.stdout
+    image = Image.open(tmp_path / "demo.png")
+    assert max(image.size) > 512 and image.mode == "RGB"  # two 512-pixel maps side by side
+
+
+def test_info_json():
+    r = avnav("sim", "info", "--json")
+    assert r.returncode == 0, r.stderr
+    families = {f["family"]: f for f in json.loads(r.stdout)["families"]}
+    assert families["replica-like"]["scenes"] == {"train": 9, "val": 4, "test": 5}
+    assert families["mp3d-like"]["spectrogram"] == [65, 26, 2]
+
+
+def test_prewarm_stores_views(tmp_path):
+    r = avnav("sim", "prewarm", "--dataset", "tiny", "--splits", "val", "--sounds", "heard")
+    assert r.returncode == 0, r.stderr
+    cache = Path(os.environ["AVNAV_CACHE"])
+    assert list(cache.glob("sim-v*/scenes/tiny-004/depth.npy"))
+
+
+def test_mistakes_give_one_clear_line():
+    r = avnav("sim", "demo", "--episode", "5000", "--dataset", "tiny")
+    assert r.returncode == 2 and "--episode 5000 is outside" in r.stderr
+    assert "Traceback" not in r.stderr
+    r = avnav("sim", "prewarm", "--splits", "dev")
+    assert r.returncode == 2 and "--splits must be a comma list" in r.stderr
+    r = avnav("sim", "demo", "--dataset", "nope")
+    assert r.returncode == 2 and "invalid choice" in r.stderr

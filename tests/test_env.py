@@ -1,0 +1,235 @@
+"""avnav/AudioGoal-v0 and its vector env: API, spaces, rewards, info, seeding, errors."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from scipy.io import wavfile
+
+import trainer.sim  # noqa: F401  (registers the env)
+from trainer.sim.agents import oracle_action
+from trainer.sim.env import AudioGoalEnv, AudioGoalVectorEnv
+from trainer.sim.navgraph import MOVE_FORWARD, STOP, TURN_LEFT
+
+INFO_KEYS = {
+    "success",
+    "spl",
+    "sna",
+    "softspl",
+    "distance_to_goal",
+    "geodesic_distance",
+    "num_action",
+    "num_steps",
+    "scene_id",
+    "episode_id",
+    "sound",
+    "trajectory",
+}
+
+
+@pytest.mark.parametrize("dataset", ["replica-like", "mp3d-like", "tiny"])
+@pytest.mark.parametrize("sounds", ["heard", "unheard"])
+def test_check_env(dataset, sounds):
+    env = gym.make("avnav/AudioGoal-v0", dataset=dataset, sounds=sounds, render_mode="rgb_array")
+    check_env(env.unwrapped, skip_render_check=False)
+
+
+@pytest.mark.parametrize(
+    "dataset,visual,spec_shape",
+    [
+        ("replica-like", "both", (65, 69, 2)),
+        ("mp3d-like", "rgb", (65, 26, 2)),
+        ("tiny", "none", (65, 26, 2)),
+    ],
+)
+def test_observation_spaces(dataset, visual, spec_shape):
+    env = AudioGoalEnv(dataset=dataset, split="val", visual=visual)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space["spectrogram"].shape == spec_shape
+    assert obs["spectrogram"].shape == spec_shape and obs["spectrogram"].dtype == np.float32
+    assert obs["spectrogram"].min() >= 0 and obs["spectrogram"].max() > 1e-3
+    if visual in ("depth", "both"):
+        assert (
+            obs["depth"].shape == (128, 128, 1)
+            and 0 <= obs["depth"].min() <= obs["depth"].max() <= 1
+        )
+    if visual in ("rgb", "both"):
+        assert obs["rgb"].shape == (128, 128, 3) and obs["rgb"].dtype == np.uint8
+    if visual == "none":
+        assert set(obs) == {"spectrogram"}
+    assert env.observation_space.contains(obs)
+    assert env.action_space == gym.spaces.Discrete(4)
+
+
+def test_rewards_and_final_info_follow_soundspaces():
+    env = AudioGoalEnv(dataset="tiny", split="val", visual="none", audio=False)
+    _, info = env.reset(options={"episode_id": "3"})
+    core, grid = env.core, env.core.dataset.grid
+    d0 = info["geodesic_distance"]
+    steps = 0
+    while True:
+        action = oracle_action(core, 0)
+        before = core.agents[0].distance
+        _, reward, terminated, truncated, info = env.step(action)
+        steps += 1
+        if action == MOVE_FORWARD:
+            assert before - info["distance_to_goal"] == pytest.approx(grid)
+            assert reward == pytest.approx(-0.01 + grid)
+        elif action == STOP:
+            assert reward == pytest.approx(-0.01 + 10.0)
+            break
+        else:
+            assert reward == pytest.approx(-0.01)
+        assert not terminated and not truncated
+    assert terminated and not truncated
+    assert INFO_KEYS <= set(info)
+    assert info["success"] == 1.0 and info["spl"] == 1.0 and info["sna"] == 1.0
+    assert info["num_steps"] == steps == info["num_action"]
+    assert info["path_length"] == pytest.approx(d0)
+    traj = info["trajectory"]
+    assert len(traj) == steps + 1 and all(len(p) == 3 for p in traj)
+    assert traj[-1][:2] == tuple(
+        core.dataset.scene(info["scene_id"]).graph.positions[core.agents[0].episode.goal]
+    )
+
+
+def test_collision_stop_elsewhere_and_moving_away():
+    env = AudioGoalEnv(dataset="tiny", split="val", visual="none", audio=False)
+    env.reset(options={"episode_id": "0"})
+    agent = env.core.agents[0]
+    # Turn until facing a wall, then walk into it: the agent stays and a collision counts.
+    for _ in range(4):
+        if agent.neighbors[agent.node, agent.heading] < 0:
+            break
+        env.step(TURN_LEFT)
+    else:
+        while agent.neighbors[agent.node, agent.heading] >= 0:
+            env.step(MOVE_FORWARD)
+    node = agent.node
+    _, reward, *_, info = env.step(MOVE_FORWARD)
+    assert agent.node == node and info["collisions"] == 1 and reward == pytest.approx(-0.01)
+    _, reward, terminated, _, info = env.step(STOP)
+    assert terminated and info["success"] == 0.0 and info["spl"] == 0.0 and info["sna"] == 0.0
+    assert reward == pytest.approx(-0.01)
+    assert 0.0 <= info["softspl"] < 1.0
+
+
+def test_same_seed_same_episodes_and_observations():
+    def rollout(seed):
+        env = AudioGoalEnv(dataset="tiny", split="train", sounds="unheard")
+        obs, info = env.reset(seed=seed)
+        frames, ids = [obs], [(info["scene_id"], info["sound"], info["trajectory"][0])]
+        rng = np.random.default_rng(0)
+        for _ in range(30):
+            obs, _, term, trunc, info = env.step(int(rng.integers(4)))
+            frames.append(obs)
+            if term or trunc:
+                obs, info = env.reset()
+                ids.append((info["scene_id"], info["sound"], info["trajectory"][0]))
+        return frames, ids
+
+    a, ids_a = rollout(11)
+    b, ids_b = rollout(11)
+    assert ids_a == ids_b
+    for fa, fb in zip(a, b, strict=True):
+        assert all(np.array_equal(fa[k], fb[k]) for k in fa)
+    starts = {rollout(s)[1][0] for s in (1, 2, 3, 4)}
+    assert len(starts) > 1
+
+
+def test_episode_limit_truncates_with_metrics():
+    env = AudioGoalEnv(dataset="tiny", split="val", visual="none", audio=False, max_episode_steps=5)
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, terminated, truncated, info = env.step(TURN_LEFT)
+    assert truncated and not terminated and info["num_steps"] == 5 and info["success"] == 0.0
+    wrapped = gym.make("avnav/AudioGoal-v0", dataset="tiny", split="val", max_episode_steps=3)
+    wrapped.reset(seed=0)
+    for _ in range(3):
+        _, _, terminated, truncated, info = wrapped.step(TURN_LEFT)
+    assert truncated and info["num_steps"] == 3 and "spl" in info
+
+
+def test_vector_env_matches_single_env_and_autoresets():
+    vec = AudioGoalVectorEnv(num_envs=3, dataset="tiny", split="val")
+    single = AudioGoalEnv(dataset="tiny", split="val")
+    obs, _ = vec.reset(seed=0)
+    assert obs["depth"].shape == (3, 128, 128, 1) and obs["spectrogram"].shape == (3, 65, 26, 2)
+    assert vec.observation_space.contains(obs)
+    for i in range(3):  # rows take the fixed episodes in order
+        o, info = single.reset(options={"episode_id": str(i)})
+        assert info["episode_id"] == vec.core.agents[i].episode.episode_id
+        assert np.array_equal(o["depth"], obs["depth"][i])
+        assert np.array_equal(o["spectrogram"], obs["spectrogram"][i])
+    ended = 0
+    for _ in range(80):
+        actions = np.array([oracle_action(vec.core, i) for i in range(3)])
+        obs, rewards, term, trunc, infos = vec.step(actions)
+        assert rewards.shape == (3,) and term.dtype == bool
+        if term.any():
+            assert infos["_final_info"].tolist() == term.tolist()
+            assert (infos["final_info"]["success"][term] == 1.0).all()
+            assert infos["final_obs"][np.flatnonzero(term)[0]]["depth"].shape == (128, 128, 1)
+            ended += int(term.sum())
+    assert ended >= 6
+    made = gym.make_vec(
+        "avnav/AudioGoal-v0", num_envs=2, vectorization_mode="vector_entry_point", dataset="tiny"
+    )
+    assert made.num_envs == 2 and made.single_action_space == gym.spaces.Discrete(4)
+
+
+def test_render_is_a_top_down_map():
+    env = AudioGoalEnv(
+        dataset="tiny", split="val", visual="none", audio=False, render_mode="rgb_array"
+    )
+    env.reset(seed=0)
+    env.step(MOVE_FORWARD)
+    img = env.render()
+    assert (
+        img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8 and max(img.shape[:2]) == 512
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs,argument",
+    [
+        ({"dataset": "nope"}, "dataset"),
+        ({"dataset": 3}, "dataset"),
+        ({"split": "validation"}, "split"),
+        ({"sounds": "loud"}, "sounds"),
+        ({"visual": "lidar"}, "visual"),
+        ({"audio": "yes"}, "audio"),
+        ({"max_episode_steps": 0}, "max_episode_steps"),
+        ({"dataset": "soundspaces:/does/not/exist"}, "dataset"),
+    ],
+)
+def test_bad_arguments_name_themselves(kwargs, argument):
+    with pytest.raises(ValueError, match=argument):
+        AudioGoalEnv(**{"dataset": "tiny", **kwargs})
+
+
+def test_bad_sound_folders(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ValueError, match="sound_folder.*no .wav"):
+        AudioGoalEnv(dataset="tiny", sound_folder=str(empty))
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "telephone.wav").write_bytes(b"not a wav file at all" * 20)
+    with pytest.raises(ValueError, match="telephone.wav"):
+        AudioGoalEnv(dataset="tiny", sound_folder=str(broken))
+
+
+def test_user_sound_folder_replaces_the_procedural_sounds(tmp_path):
+    folder = tmp_path / "sounds"
+    folder.mkdir()
+    t = np.arange(22050) / 22050
+    wavfile.write(
+        folder / "telephone.wav", 22050, (0.3 * np.sin(2 * np.pi * 700 * t)).astype(np.float32)
+    )
+    env = AudioGoalEnv(dataset="tiny", split="val", sound_folder=str(folder), visual="none")
+    own, info = env.reset(seed=0)
+    base = AudioGoalEnv(dataset="tiny", split="val", visual="none")
+    procedural, _ = base.reset(seed=0)
+    assert info["sound"] == "telephone"
+    assert not np.allclose(own["spectrogram"], procedural["spectrogram"])
