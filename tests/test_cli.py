@@ -61,3 +61,11 @@ def test_mistakes_give_one_clear_line():
     assert r.returncode == 2 and "--splits must be a comma list" in r.stderr
     r = avnav("sim", "demo", "--dataset", "nope")
     assert r.returncode == 2 and "invalid choice" in r.stderr
+
+
+def test_baselines_json():
+    r = avnav("sim", "baselines", "--dataset", "tiny", "--episodes", "40", "--json")
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    assert rows["oracle"]["episodes"] == 40 and rows["oracle"]["spl"] == [1.0, 0.0]
+    assert 0.0 < rows["random"]["success"][0] < 1.0

@@ -216,7 +216,7 @@ def test_bad_sound_folders(tmp_path):
     broken = tmp_path / "broken"
     broken.mkdir()
     (broken / "telephone.wav").write_bytes(b"not a wav file at all" * 20)
-    with pytest.raises(ValueError, match="telephone.wav"):
+    with pytest.raises(ValueError, match="sound_folder: cannot read wav file .*telephone.wav"):
         AudioGoalEnv(dataset="tiny", sound_folder=str(broken))
 
 

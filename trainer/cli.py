@@ -153,6 +153,47 @@ def cmd_sim_demo(args) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# sim baselines
+
+
+def mean_interval(values) -> tuple[float, float]:
+    """Mean and the half-width of its 95 % normal interval."""
+    v = np.asarray(values, dtype=np.float64)
+    half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
+    return float(v.mean()), float(half)
+
+
+def cmd_sim_baselines(args) -> int:
+    from .sim.agents import AGENTS, run_agent
+
+    rows = {}
+    for agent in AGENTS:
+        with tqdm(total=args.episodes, desc=agent, leave=False) as bar:
+            infos = run_agent(
+                agent,
+                dataset=args.dataset,
+                split=args.split,
+                sounds=args.sounds,
+                num_episodes=args.episodes,
+                seed=args.seed,
+                progress=bar.update,
+            )
+        rows[agent] = {k: mean_interval([i[k] for i in infos]) for k in ("spl", "success", "sna")}
+        rows[agent]["episodes"] = len(infos)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{args.dataset} {args.split}/{args.sounds}, mean +- 95 % interval (%):")
+    for agent, r in rows.items():
+        cells = "  ".join(
+            f"{k.upper() if k != 'success' else 'SR'} {100 * m:5.1f} +- {100 * h:4.1f}"
+            for k, (m, h) in ((k, r[k]) for k in ("spl", "success", "sna"))
+        )
+        print(f"{agent:>7} ({r['episodes']} episodes): {cells}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # sim prewarm
 
 
@@ -237,6 +278,17 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random agent")
     p.add_argument("--out", default="demo", help="folder for the PNG maps (default: ./demo)")
     p.set_defaults(func=cmd_sim_demo)
+
+    p = cmds.add_parser(
+        "baselines", help="SPL / SR / SNA of the random and shortest-path agents on fixed episodes"
+    )
+    p.add_argument("--dataset", choices=families, default="replica-like")
+    p.add_argument("--split", choices=("val", "test"), default="val")
+    p.add_argument("--sounds", choices=("heard", "unheard"), default="heard")
+    p.add_argument("--episodes", type=int, default=None, help="first N episodes (default: all)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random agent")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_sim_baselines)
 
     p = cmds.add_parser(
         "prewarm", help="build scenes, graphs, episode sets and views ahead of time"

@@ -1119,12 +1119,12 @@ def _read_wav(path: Path, fs: int) -> np.ndarray:
     try:
         rate, data = wavfile.read(path)
     except Exception as exc:  # scipy raises ValueError, EOFError, struct.error, ...
-        raise ValueError(f"cannot read wav file {path}: {exc}") from exc
+        raise ValueError(f"sound_folder: cannot read wav file {path}: {exc}") from exc
     x = _to_float(data)
     if x.ndim == 2:
         x = x.mean(axis=1)
     if x.size == 0 or not np.any(x) or not np.all(np.isfinite(x)):
-        raise ValueError(f"wav file {path} is empty, all zeros or not finite")
+        raise ValueError(f"sound_folder: wav file {path} is empty, all zeros or not finite")
     if rate != fs:
         g = np.gcd(int(rate), fs)
         x = resample_poly(x, fs // g, int(rate) // g)

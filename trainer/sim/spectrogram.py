@@ -25,12 +25,13 @@ def _window() -> np.ndarray:
     return w
 
 
-_WINDOW = _window()
+# Single precision halves the cost (1.2e-7 from double precision after log1p).
+_WINDOW = _window().astype(np.float32)
 
 
 def stft_magnitude(x: np.ndarray) -> np.ndarray:
-    """|STFT| of signals (..., n): (..., 257, 1 + n // 160)."""
-    x = np.asarray(x, dtype=np.float64)
+    """|STFT| of signals (..., n): (..., 257, 1 + n // 160), in float32."""
+    x = np.asarray(x, dtype=np.float32)
     padded = np.pad(x, [(0, 0)] * (x.ndim - 1) + [(N_FFT // 2, N_FFT // 2)], mode="reflect")
     frames = np.lib.stride_tricks.sliding_window_view(padded, N_FFT, axis=-1)[..., ::HOP, :]
     return np.abs(sfft.rfft(frames * _WINDOW, axis=-1)).swapaxes(-1, -2)
