@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cache import save_bytes
 from .coords import habitat_to_plan, heading_to_quaternion, plan_to_habitat, quaternion_to_heading
 from .scene import Scene
 
@@ -112,8 +113,6 @@ def episode_to_json(ep: Episode, scene: Scene, scene_path: str, height: float = 
 def save_episodes(
     path: Path, episodes: Sequence[Episode], scenes: dict[str, Scene], scene_path=lambda s: s
 ) -> None:
-    from .cache import save_bytes
-
     data = {
         "episodes": [
             episode_to_json(e, scenes[e.scene_id], scene_path(e.scene_id)) for e in episodes

@@ -67,11 +67,6 @@ class Door:
     hi: float
     rooms: tuple[int, int]
 
-    def jambs(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        if self.vertical:
-            return (self.line, self.lo), (self.line, self.hi)
-        return (self.lo, self.line), (self.hi, self.line)
-
 
 @dataclass(frozen=True)
 class Wall:

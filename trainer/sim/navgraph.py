@@ -14,17 +14,12 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra, shortest_path
 
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
-ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
 
 # Unit step of each heading in lattice cells (di, dj).
 HEADING_STEPS = np.array([[0, 1], [-1, 0], [0, -1], [1, 0]], dtype=np.int64)
 
 # Lexicographic cost used to find, among the hop-shortest paths, the one with fewest turns.
 _HOP_WEIGHT = 4096
-
-
-def rotation_degrees(heading: int | np.ndarray) -> int | np.ndarray:
-    return 90 * np.asarray(heading) % 360 if isinstance(heading, np.ndarray) else 90 * heading % 360
 
 
 def heading_from_degrees(degrees: float) -> int:

@@ -85,9 +85,6 @@ class LRUTables:
     def nbytes(self) -> int:
         return sum(t.nbytes for t in self._tables.values())
 
-    def __len__(self) -> int:
-        return len(self._tables)
-
 
 def view_shapes(depth: bool, rgb: bool) -> dict:
     shapes = {}
