@@ -104,7 +104,7 @@ def top_down_map(
     traj = None if trajectory is None else np.asarray(trajectory, dtype=np.float64)[:, :2]
     best = None if shortest_path is None else np.asarray(shortest_path, dtype=np.float64)[:, :2]
     if best is not None and len(best):
-        _polyline(draw, frame.to_pixel(best), [SHORTEST_PATH], width + 2)
+        _polyline(draw, frame.to_pixel(best), [SHORTEST_PATH], width + 4)
     if traj is not None and len(traj):
         # Drop repeats (turns, collisions) so the colour ramp follows the distance walked.
         keep = np.ones(len(traj), dtype=bool)
