@@ -311,11 +311,11 @@ class AcousticModel:
             route.append(int(self._cc_pred[i, route[-1]]))
         return route[::-1]
 
-    def paths(self, src: np.ndarray, rcv: np.ndarray) -> tuple[Paths, tuple]:
-        """Discrete arrivals for a source and a listener (plan xy), and the effective source.
+    def paths(self, src: np.ndarray, rcv: np.ndarray) -> tuple[Paths, tuple[int, int]]:
+        """Discrete arrivals for a source and a listener (plan xy), and (source, listener) room.
 
-        The effective source is (position, distance already travelled, per-band gain so far):
-        where the sound that reflects inside the listener's room comes from.
+        Reflections start from the effective source (position, distance already travelled,
+        per-band gain so far): where the sound that reflects in the listener's room comes from.
         """
         src = np.asarray(src, dtype=np.float64)[:2]
         rcv = np.asarray(rcv, dtype=np.float64)[:2]
@@ -369,7 +369,7 @@ class AcousticModel:
         for axis, lo, hi in ((0, r.x0, r.x1), (1, r.y0, r.y1)):
             if abs(d[axis]) > 1e-12:
                 ts += [(lo - src[axis]) / d[axis], (hi - src[axis]) / d[axis]]
-        inside = [t for t in ts if 0 <= t <= 1 and r.contains(*(src + t * d + 0.0))]
+        inside = [t for t in ts if 0 <= t <= 1 and r.contains(*(src + t * d))]
         return src + min(inside) * d if inside else None
 
     def _add_images(self, effective, rcv, room, lengths, gains, dirs, kinds) -> None:
