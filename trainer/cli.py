@@ -156,14 +156,8 @@ def cmd_sim_demo(args) -> int:
 # sim baselines
 
 
-def mean_interval(values) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % normal interval."""
-    v = np.asarray(values, dtype=np.float64)
-    half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
-    return float(v.mean()), float(half)
-
-
 def cmd_sim_baselines(args) -> int:
+    from .evaluate import mean_interval
     from .sim.agents import AGENTS, run_agent
 
     rows = {}
@@ -326,11 +320,205 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_sim_export)
 
 
+# --------------------------------------------------------------------------------------------
+# train / eval / presets
+
+
+def _resolve_config(args):
+    from .config import load_config_file, make_config, parse_set
+    from .presets import PRESETS, preset_config
+
+    overrides = parse_set(args.set or [])
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    if args.resume:
+        saved = Path(args.resume) / "config.json"
+        if not saved.is_file():
+            raise FileNotFoundError(f"--resume {args.resume}: no config.json (not a run folder?)")
+        return make_config(json.loads(saved.read_text()), **overrides), None
+    if args.config:
+        base = load_config_file(args.config)
+        name = args.preset
+        if name:
+            base = {**PRESETS[name]["config"], **base} if name in PRESETS else preset_config(name)
+        return make_config(base, **overrides), name
+    if not args.preset:
+        raise ValueError("give --preset NAME (see `avnav presets`), --config FILE or --resume DIR")
+    return preset_config(args.preset, **overrides), args.preset
+
+
+def default_run_dir(name: str) -> Path:
+    import os
+
+    root = Path(os.environ.get("AVNAV_RUNS", "runs"))
+    return root / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def cmd_train(args) -> int:
+    import signal
+
+    from .rerun_sink import RerunSink
+    from .tracking import FanOut, JsonlSink
+    from .train import train
+
+    config, name = _resolve_config(args)
+    out = Path(args.resume or args.out or default_run_dir(name or "run"))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(config.model_dump(), indent=2))
+    stop = {"asked": False}
+
+    def on_sigint(signum, frame):
+        if stop["asked"]:
+            raise KeyboardInterrupt
+        stop["asked"] = True
+        tqdm.write("stopping after this step: checkpointing (Ctrl-C again to abort)")
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    tracker = FanOut(JsonlSink(out), RerunSink(out, dataset=config.dataset, run_name=out.name))
+    bar = tqdm(total=config.num_updates, desc=out.name, unit="update")
+
+    def on_update(update: int, values: dict) -> None:
+        bar.n = update
+        shown = {"fps": f"{values['perf/fps']:.0f}"}
+        for key, label in (("train/success", "SR"), ("train/spl", "SPL"), ("val/spl", "val SPL")):
+            if key in values:
+                shown[label] = f"{values[key]:.2f}"
+        bar.set_postfix(shown, refresh=True)
+
+    try:
+        result = train(
+            config,
+            out,
+            tracker,
+            resume=bool(args.resume),
+            should_stop=lambda: stop["asked"],
+            on_update=on_update,
+        )
+    except BaseException as exc:
+        tracker.set_status("failed", error=f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        bar.close()
+        tracker.close()
+        signal.signal(signal.SIGINT, previous)
+    if result.status == "stopped":
+        print(f"stopped at update {result.update}; resume with: avnav train --resume {out}")
+        return 130
+    best = f", best val SPL {result.best_val_spl:.3f}" if result.best_val_spl is not None else ""
+    print(f"finished {result.update} updates ({result.env_steps:,} frames){best}")
+    print(f"run folder: {out} (recording.rrd, metrics.jsonl, checkpoints/)")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from .checkpoint import load_policy
+    from .evaluate import evaluate
+
+    config, policy, ckpt = load_policy(args.checkpoint)
+    with tqdm(total=args.episodes, desc="episodes", leave=False, disable=args.json) as bar:
+        summary, records = evaluate(
+            policy,
+            config,
+            split=args.split,
+            sounds=args.sounds,
+            num_episodes=args.episodes,
+            deterministic=args.greedy,
+            blank=args.blank,
+            seed=args.seed,
+            progress=bar.update,
+            checkpoint_update=ckpt.get("update"),
+        )
+    summary.update(
+        checkpoint=str(args.checkpoint),
+        update=ckpt.get("update"),
+        split=args.split,
+        sounds=args.sounds or config.sounds,
+        blank=args.blank,
+    )
+    if args.records:
+        Path(args.records).write_text("".join(json.dumps(r.to_dict()) + "\n" for r in records))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    blank = f", {args.blank} blanked" if args.blank else ""
+    print(
+        f"{args.checkpoint} (update {ckpt.get('update')}) on {config.dataset} {args.split}/"
+        f"{summary['sounds']}{blank}, {summary['episodes']} episodes:"
+    )
+    for k in ("spl", "sr", "sna", "softspl"):
+        print(f"  {k.upper():>7} {100 * summary[k]:5.1f} % +- {100 * summary[k + '_ci95']:.1f}")
+    return 0
+
+
+def cmd_presets(args) -> int:
+    from .config import RunConfig
+    from .presets import PRESETS, preset_config
+
+    if args.fields:
+        for name, field in RunConfig.model_fields.items():
+            desc = f"  {field.description}" if field.description else ""
+            print(f"{name:>26} = {field.default!r}{desc}")
+        return 0
+    if args.show:
+        print(json.dumps(preset_config(args.show).model_dump(), indent=2))
+        return 0
+    if args.json:
+        print(
+            json.dumps(
+                {k: {**v, "config": preset_config(k).model_dump()} for k, v in PRESETS.items()},
+                indent=2,
+            )
+        )
+        return 0
+    group = None
+    for name, p in PRESETS.items():
+        if p["group"] != group:
+            group = p["group"]
+            print(f"\n{group}")
+        c = preset_config(name)
+        print(f"  {name:<32} {c.total_frames / 1e6:8.2f} M frames  {p['label']}")
+    return 0
+
+
+def add_trainer_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train one run (no database needed)")
+    p.add_argument("--preset", help="a preset name (see `avnav presets`)")
+    p.add_argument("--config", help="a JSON file of RunConfig fields (over the preset, if any)")
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="override a field (repeatable)"
+    )
+    p.add_argument("--seed", type=int, help="shorthand for --set seed=S")
+    p.add_argument("--out", help="run folder (default: $AVNAV_RUNS or ./runs, /<preset>-<time>)")
+    p.add_argument(
+        "--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint"
+    )
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("eval", help="evaluate a checkpoint on the fixed val/test episodes")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--split", choices=("val", "test"), default="val")
+    p.add_argument("--sounds", choices=("heard", "unheard"), help="default: the run's")
+    p.add_argument("--episodes", type=int, help="first N episodes (default: all)")
+    p.add_argument("--blank", choices=("audio", "visual"), help="modality probe: zero one input")
+    p.add_argument("--greedy", action="store_true", help="argmax actions (SoundSpaces samples)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--records", help="also write per-episode records (JSONL) to this file")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("presets", help="the paper's experiments and CPU-sized variants")
+    p.add_argument("--show", metavar="NAME", help="print one preset's full config")
+    p.add_argument("--fields", action="store_true", help="list RunConfig fields and defaults")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_presets)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="avnav", description="AVNav Lab: audio-visual navigation experiments."
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_trainer_commands(sub)
     add_sim_commands(sub)
     return parser
 

@@ -46,7 +46,8 @@ AIR_DB_PER_M = np.array([0.0004, 0.0011, 0.0023, 0.0042, 0.0083, 0.022, 0.076])
 MIN_DISTANCE = 0.3  # m; a source on the listener's own node is treated as 30 cm away
 DIFFRACTION_CAP_DB = 25.0
 CORNER_INSET = 0.01  # m; diffraction corners sit just inside the door opening
-PRE_ROLL = 64  # samples synthesised before t = 0 and dropped (fractional-delay pre-ringing)
+KERNEL = 512  # taps of each arrival's filter (see AcousticModel._render_paths)
+_KERNEL_WINDOW = np.hanning(KERNEL + 1)[:KERNEL]
 _EPS = 1e-9
 
 
@@ -432,9 +433,8 @@ class AcousticModel:
         src = np.asarray(src, dtype=np.float64)[:2]
         rcv = np.asarray(rcv, dtype=np.float64)[:2]
         paths, (s_room, r_room) = self.paths(src, rcv)
-        out = np.zeros((len(headings), 2, self.length), dtype=np.float32)
+        out = self._render_paths(paths, headings)
         self._add_tail(out, src, rcv, s_room, r_room, paths.first_arrival)
-        out += self._render_paths(paths, headings)
         return out
 
     def _add_tail(self, out, src, rcv, s_room, r_room, onset) -> None:
@@ -449,34 +449,48 @@ class AcousticModel:
         key = f"{src[0]:.3f},{src[1]:.3f}:{rcv[0]:.3f},{rcv[1]:.3f}".encode()
         offset = zlib.crc32(key) % self.length
         noise = self._noise[:, :, offset + i0 : offset + self.length]
-        tail = np.einsum("b,bt,bet->et", amp, env[:, :n], noise, optimize=True)
+        weights = amp[:, None] * env[:, :n]  # (7, n)
+        tail = np.einsum("bt,bet->et", weights, noise)
         out[:, :, i0:] += tail[None]
 
     def _render_paths(self, paths: Paths, headings) -> np.ndarray:
-        """Sum of all discrete arrivals through the head model, (H, 2, length)."""
+        """Sum of all discrete arrivals through the head model, (H, 2, length).
+
+        Each arrival is a short filter (KERNEL taps: its band gains, the head shadow of its
+        direction and the fractional part of its delay, designed in the frequency domain and
+        Hann-windowed) placed at the integer part of its delay. 512 taps resolve 86 Hz at
+        44.1 kHz, the spectrogram's own bin width, at a fixed cost whatever the path lengths.
+        """
         fs = self.fs
         keep = paths.length / SPEED_OF_SOUND * fs < self.length
         length, gain, direction = paths.length[keep], paths.gain[keep], paths.direction[keep]
         tau = length / SPEED_OF_SOUND
-        n = sfft.next_fast_len(int(np.ceil(tau.max() * fs)) + PRE_ROLL + 512)
-        f = sfft.rfftfreq(n, 1.0 / fs)
-        magnitude = gain @ _band_masks(n, fs)  # (P, F): band gains interpolated smoothly
-        out = np.zeros((len(headings), 2, self.length), dtype=np.float32)
-        for hi, heading in enumerate(headings):
-            _, left_axis = head_frame(np.deg2rad(90.0 * heading))
-            s = np.clip(direction @ left_axis, -1.0, 1.0)  # sine of the lateral angle
-            itd = woodworth_itd(np.arcsin(s))
-            ears = []
-            for ear_tau, ear_angle in (
-                (tau - itd / 2, np.arccos(s)),
-                (tau + itd / 2, np.arccos(-s)),
-            ):
-                phase = np.exp(-2j * np.pi * f[None] * (ear_tau[:, None] + PRE_ROLL / fs))
-                ears.append((magnitude * head_shadow(f, ear_angle) * phase).sum(axis=0))
-            x = sfft.irfft(np.array(ears), n, axis=1)[:, PRE_ROLL:]
-            m = min(x.shape[1], self.length)
-            out[hi, :, :m] = x[:, :m]
-        return out
+        f = sfft.rfftfreq(KERNEL, 1.0 / fs)
+        magnitude = gain @ _band_masks(KERNEL, fs)  # (P, F): band gains interpolated smoothly
+        h_count = len(headings)
+        sines = np.stack([direction @ head_frame(np.deg2rad(90.0 * h))[1] for h in headings])
+        sines = np.clip(sines, -1.0, 1.0)  # (H, P): sine of the lateral angle
+        itd = woodworth_itd(np.arcsin(sines))
+        delays = np.stack([tau - itd / 2, tau + itd / 2], axis=1) * fs  # (H, 2, P) samples
+        angles = np.stack([np.arccos(sines), np.arccos(-sines)], axis=1)  # (H, 2, P)
+        start = np.floor(delays).astype(np.int64)
+        frac = delays - start
+        half = KERNEL // 2
+        phase = np.exp(-2j * np.pi * f * ((frac[..., None] + half) / fs))
+        spectra = magnitude * head_shadow(f, angles) * phase  # (H, 2, P, F)
+        kernels = (sfft.irfft(spectra, KERNEL, axis=-1) * _KERNEL_WINDOW).astype(np.float32)
+        out = np.zeros((h_count, 2, self.length + KERNEL), dtype=np.float32)  # room to spill
+        offset = start - half  # kernel centre on the arrival; pre-ringing before t = 0 is cut
+        for hi in range(h_count):
+            for ear in range(2):
+                for p in range(kernels.shape[2]):
+                    o = offset[hi, ear, p]
+                    k = kernels[hi, ear, p]
+                    if o < 0:
+                        out[hi, ear, : KERNEL + o] += k[-o:]
+                    else:
+                        out[hi, ear, o : o + KERNEL] += k
+        return out[:, :, : self.length]
 
 
 def _wall_ends(w) -> tuple[tuple[float, float], tuple[float, float]]:

@@ -8,6 +8,8 @@ as SoundSpaces' random baseline does.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .env import AudioGoalCore, AudioGoalVectorEnv
@@ -27,6 +29,59 @@ def random_action(core: AudioGoalCore, i: int, rng: np.random.Generator) -> int:
     if agent.node == agent.episode.goal:
         return STOP
     return int(rng.integers(MOVE_FORWARD, TURN_RIGHT + 1))
+
+
+Policy = Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
+
+
+def play_episodes(
+    env: AudioGoalVectorEnv,
+    policy: Policy,
+    num_episodes: int,
+    seed: int = 0,
+    progress: Callable[[int], object] | None = None,
+    record_frames: int = 0,
+) -> list[dict]:
+    """Final infos of the first ``num_episodes`` episodes the env hands out, in order.
+
+    ``policy(obs, starts)`` gets the batched observations and which rows just started an
+    episode (to reset a recurrent state) and returns one action per row. With
+    ``record_frames=K`` the first K episodes also carry their observations under ``"frames"``.
+    The vector env hands episodes out in row order, so for a fixed episode list the k-th result
+    is the k-th episode; rows keep playing past the quota (an env never idles) but those
+    episodes are not counted.
+    """
+    n = env.num_envs
+    obs, _ = env.reset(seed=seed)
+    rows = list(range(n))  # issue number of the episode each row plays
+    issued = n
+    frames: dict[int, list] = {k: [] for k in range(min(record_frames, n))}
+    starts = np.ones(n, dtype=bool)
+    results: dict[int, dict] = {}
+    while len(results) < num_episodes:
+        for i in range(n):
+            if rows[i] in frames:
+                frames[rows[i]].append({k: v[i].copy() for k, v in obs.items()})
+        actions = policy(obs, starts)
+        obs, _, terminated, truncated, infos = env.step(actions)
+        starts = terminated | truncated
+        if not starts.any():
+            continue
+        final = infos["final_info"]
+        for i in np.flatnonzero(starts):
+            k = rows[i]
+            if k < num_episodes:
+                results[k] = {key: v[i] for key, v in final.items() if not key.startswith("_")}
+                if k in frames:
+                    frames[k].append(infos["final_obs"][i])
+                    results[k]["frames"] = frames.pop(k)
+                if progress is not None:
+                    progress(1)
+            rows[i] = issued
+            if issued < record_frames:
+                frames[issued] = []
+            issued += 1
+    return [results[k] for k in range(num_episodes)]
 
 
 def run_agent(
@@ -53,26 +108,10 @@ def run_agent(
     core = env.core
     total = num_episodes or len(core.fixed_episodes or ()) or 100
     rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    # rows[i]: the issue number of the episode row i plays. The vector env hands episodes out
-    # in row order, so numbers match the fixed list; episodes past ``total`` are not counted.
-    rows = list(range(num_envs))
-    issued = num_envs
-    results: dict[int, dict] = {}
-    while len(results) < total:
+
+    def policy(obs, starts) -> np.ndarray:
         if agent == "oracle":
-            actions = [oracle_action(core, i) for i in range(num_envs)]
-        else:
-            actions = [random_action(core, i, rng) for i in range(num_envs)]
-        _, _, _, _, infos = env.step(actions)
-        if "final_info" not in infos:
-            continue
-        final = infos["final_info"]
-        for i in np.flatnonzero(infos["_final_info"]):
-            if rows[i] < total:
-                results[rows[i]] = {k: v[i] for k, v in final.items() if not k.startswith("_")}
-                if progress is not None:
-                    progress(1)
-            rows[i] = issued
-            issued += 1
-    return [results[k] for k in range(total)]
+            return np.array([oracle_action(core, i) for i in range(num_envs)])
+        return np.array([random_action(core, i, rng) for i in range(num_envs)])
+
+    return play_episodes(env, policy, total, seed=seed, progress=progress)

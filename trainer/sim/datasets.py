@@ -38,8 +38,12 @@ class Dataset(Protocol):
 
     def scene_ids(self, split: str) -> list[str]: ...
     def scene(self, scene_id: str) -> Scene: ...
-    def rirs(self, scene_id: str, source: int, receivers: np.ndarray) -> np.ndarray: ...
-    def views(self, scene_id: str, nodes: np.ndarray, depth: bool, rgb: bool) -> dict: ...
+    def rirs_at(
+        self, scene_id: str, source: int, receivers: np.ndarray, headings: np.ndarray
+    ) -> np.ndarray: ...
+    def views_at(
+        self, scene_id: str, nodes: np.ndarray, headings: np.ndarray, depth: bool, rgb: bool
+    ) -> dict: ...
     def stored_views(self, scene_id: str, depth: bool, rgb: bool) -> dict | None: ...
     def require_views(self) -> None: ...
     def episodes(self, split: str, sounds: str) -> list[Episode] | None: ...
@@ -94,32 +98,46 @@ class ProceduralDataset:
             self._acoustics[scene_id] = AcousticModel(self.scene(scene_id).plan, self.fs, seed)
         return self._acoustics[scene_id]
 
-    def rirs(self, scene_id: str, source: int, receivers: np.ndarray) -> np.ndarray:
-        """Binaural RIRs (R, 4 headings, 2 ears, fs) from ``source`` to each receiver node."""
+    def rirs_at(
+        self, scene_id: str, source: int, receivers: np.ndarray, headings: np.ndarray
+    ) -> np.ndarray:
+        """Binaural RIRs (K, 2 ears, fs) from ``source`` to receiver k facing heading k."""
         model = self.acoustics(scene_id)
         pos = self.scene(scene_id).graph.positions
-        return np.stack([model.rir(pos[source], pos[r]) for r in receivers])
+        receivers, headings = np.asarray(receivers), np.asarray(headings)
+        out = np.empty((len(receivers), 2, self.fs), dtype=np.float32)
+        for r in np.unique(receivers):  # one geometry pass per receiver for all its headings
+            rows = np.flatnonzero(receivers == r)
+            out[rows] = model.rir(pos[source], pos[r], headings[rows].tolist())
+        return out
 
-    def views(self, scene_id: str, nodes: np.ndarray, depth: bool, rgb: bool) -> dict:
-        """Rendered views of all four headings of each node.
+    def rirs(self, scene_id: str, source: int, receivers: np.ndarray) -> np.ndarray:
+        """RIRs for all four headings of each receiver: (R, 4, 2, fs)."""
+        return all_headings(lambda n, h: self.rirs_at(scene_id, source, n, h), receivers)
 
-        depth (N, 4, 128, 128, 1) float32 and/or rgb (N, 4, 128, 128, 3) uint8.
-        """
+    def views_at(
+        self, scene_id: str, nodes: np.ndarray, headings: np.ndarray, depth: bool, rgb: bool
+    ) -> dict:
+        """Rendered views from node k facing heading k: depth (K, 128, 128, 1) float32 and/or
+        rgb (K, 128, 128, 3) uint8."""
         if scene_id not in self._renderers:
             self._renderers[scene_id] = Renderer(self.scene(scene_id).mesh, self._index(scene_id))
         renderer = self._renderers[scene_id]
         positions = self.scene(scene_id).graph.positions
-        nodes = np.asarray(nodes, dtype=np.int64)
+        nodes, headings = np.asarray(nodes, dtype=np.int64), np.asarray(headings, dtype=np.int64)
         parts: dict[str, list[np.ndarray]] = {"depth": [], "rgb": []}
-        # 16 nodes (64 images, 1 M rays) per Embree call bounds the temporary memory.
-        for chunk in np.array_split(nodes, max(1, -(-len(nodes) // 16))):
-            pos = np.repeat(positions[chunk], 4, axis=0)
-            d, c = renderer.render(pos, np.tile(np.arange(4), len(chunk)), rgb=rgb)
+        # 64 images (1 M rays) per Embree call bound the temporary memory.
+        for chunk in np.array_split(np.arange(len(nodes)), max(1, -(-len(nodes) // 64))):
+            d, c = renderer.render(positions[nodes[chunk]], headings[chunk], rgb=rgb)
             if depth:
-                parts["depth"].append(quantize_depth(d).reshape(len(chunk), 4, *d.shape[1:]))
+                parts["depth"].append(quantize_depth(d))
             if rgb:
-                parts["rgb"].append(c.reshape(len(chunk), 4, *c.shape[1:]))
+                parts["rgb"].append(c)
         return {k: np.concatenate(v) for k, v in parts.items() if v}
+
+    def views(self, scene_id: str, nodes: np.ndarray, depth: bool, rgb: bool) -> dict:
+        """Views of all four headings of each node: (N, 4, 128, 128, C)."""
+        return all_headings(lambda n, h: self.views_at(scene_id, n, h, depth, rgb), nodes)
 
     def require_views(self) -> None:
         """Procedural scenes can always be rendered."""
@@ -168,6 +186,15 @@ class ProceduralDataset:
         )
         save_episodes(path, episodes, {s.scene_id: s for s in scenes})
         return episodes
+
+
+def all_headings(fetch, nodes: np.ndarray):
+    """Call a per-(node, heading) fetch for every node x 4 headings; reshape to (N, 4, ...)."""
+    nodes = np.asarray(nodes, dtype=np.int64)
+    got = fetch(np.repeat(nodes, 4), np.tile(np.arange(4), len(nodes)))
+    if isinstance(got, dict):
+        return {k: v.reshape(len(nodes), 4, *v.shape[1:]) for k, v in got.items()}
+    return got.reshape(len(nodes), 4, *got.shape[1:])
 
 
 @lru_cache(maxsize=16)

@@ -163,7 +163,9 @@ class AudioGoalCore:
         table = NodeTable(
             n,
             view_shapes(self.depth, self.rgb),
-            lambda nodes: self.dataset.views(scene_id, nodes, self.depth, self.rgb),
+            lambda nodes, headings: self.dataset.views_at(
+                scene_id, nodes, headings, self.depth, self.rgb
+            ),
         )
         stored = self.dataset.stored_views(scene_id, self.depth, self.rgb)
         if stored is not None:
@@ -174,8 +176,8 @@ class AudioGoalCore:
         ds = self.dataset
         n = ds.scene(ep.scene_id).graph.num_nodes
 
-        def compute(nodes: np.ndarray) -> dict:
-            rirs = ds.rirs(ep.scene_id, ep.goal, nodes)
+        def compute(nodes: np.ndarray, headings: np.ndarray) -> dict:
+            rirs = ds.rirs_at(ep.scene_id, ep.goal, nodes, headings)
             clip = ds.sounds.spectrum(ep.sound, self._fft_size)
             return {"spectrogram": binaural_spectrogram(binaural_audio(clip, rirs, ds.fs))}
 
@@ -238,6 +240,7 @@ class AudioGoalCore:
             "episode_id": ep.episode_id,
             "sound": ep.sound,
             "trajectory": list(agent.trajectory),
+            "goal_position": tuple(float(v) for v in agent.positions[ep.goal]),
         }
 
     def observe(self, i: int) -> None:
@@ -245,12 +248,12 @@ class AudioGoalCore:
         agent = self.agents[i]
         node, heading = agent.node, agent.heading
         if agent.views is not None:
-            if not agent.views.ready[node] and agent.views.ensure(node):
+            if agent.views.ensure(node, heading):
                 self._views.trim()
             for k, a in agent.views.arrays.items():
                 self.buffers[k][i] = a[node, heading]
         if agent.spectra is not None:
-            if not agent.spectra.ready[node] and agent.spectra.ensure(node):
+            if agent.spectra.ensure(node, heading):
                 self._spectra.trim()
             self.buffers["spectrogram"][i] = agent.spectra.arrays["spectrogram"][node, heading]
 
@@ -289,7 +292,8 @@ _ENV_DOC = """
     Terminated when the agent calls STOP (success if it stands on the goal node); truncated
     after ``max_episode_steps`` actions. ``info`` carries ``success, spl, sna, softspl,
     distance_to_goal, geodesic_distance, num_action (n*), num_steps, path_length, collisions,
-    scene_id, episode_id, sound, trajectory`` ((x, y, rotation in degrees) per step) and, on
+    scene_id, episode_id, sound, trajectory`` ((x, y, rotation in degrees) per step),
+    ``goal_position`` (x, y) and, on
     every step, the metrics as they would be if the episode ended there.
 
     ## Arguments

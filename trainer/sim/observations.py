@@ -1,8 +1,7 @@
 """Observation caches: views per (node, heading), spectrograms per (goal, sound, node, heading).
 
 Observations depend only on those keys (simulator.md §7), so each is computed once, on first
-visit, for all four headings of a node at a time, and then read back by a copy (~0.2 us look-up
-plus ~10 us to copy 100 KB). Arrays are allocated with ``np.empty`` at full size: the operating
+use, and then read back by a copy (~0.2 us look-up plus ~10 us to copy 100 KB). Arrays are allocated with ``np.empty`` at full size: the operating
 system only commits the pages a node actually fills, and the caches count only those bytes
 against their budget. Whole tables are evicted least-recently-used when a budget is exceeded.
 """
@@ -24,35 +23,37 @@ def _budget(env_var: str, default_mb: int) -> int:
 
 
 class NodeTable:
-    """Per-node arrays of shape (num_nodes, 4, ...) filled on demand by ``compute(nodes)``."""
+    """Per-view arrays of shape (num_nodes, 4 headings, ...), filled on first use.
+
+    ``compute(nodes, headings)`` returns the arrays for those (node, heading) pairs.
+    """
 
     def __init__(
         self,
         num_nodes: int,
         shapes: dict[str, tuple[tuple[int, ...], np.dtype]],
-        compute: Callable[[np.ndarray], dict[str, np.ndarray]],
+        compute: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]],
     ):
         self.arrays = {
             k: np.empty((num_nodes, 4, *shape), dtype=dt) for k, (shape, dt) in shapes.items()
         }
-        self.ready = np.zeros(num_nodes, dtype=bool)
+        self.ready = np.zeros((num_nodes, 4), dtype=bool)
         self._compute = compute
-        self._node_bytes = sum(a[0].nbytes for a in self.arrays.values())
+        self._view_bytes = sum(a[0, 0].nbytes for a in self.arrays.values())
 
     @property
     def nbytes(self) -> int:
-        return int(self.ready.sum()) * self._node_bytes
+        return int(self.ready.sum()) * self._view_bytes
 
-    def ensure(self, nodes) -> int:
-        """Compute the nodes not yet filled; returns how many were computed."""
-        nodes = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
-        missing = np.unique(nodes[~self.ready[nodes]])
-        if len(missing):
-            values = self._compute(missing)
-            for k, a in self.arrays.items():
-                a[missing] = values[k]
-            self.ready[missing] = True
-        return len(missing)
+    def ensure(self, node: int, heading: int) -> bool:
+        """Compute one view if it is not filled yet; True if it was computed."""
+        if self.ready[node, heading]:
+            return False
+        values = self._compute(np.array([node]), np.array([heading]))
+        for k, a in self.arrays.items():
+            a[node, heading] = values[k][0]
+        self.ready[node, heading] = True
+        return True
 
     def fill_all(self, values: dict[str, np.ndarray]) -> None:
         for k, a in self.arrays.items():

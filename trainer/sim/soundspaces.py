@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.io import wavfile
 
-from .datasets import ProceduralDataset
+from .datasets import ProceduralDataset, all_headings
 from .episodes import Episode, episodes_from_json, generate_episodes, read_json_gz
 from .families import check_split, get_family, spectrogram_shape
 from .navgraph import HEADING_STEPS, NavGraph
@@ -219,14 +219,18 @@ class SoundSpacesDataset:
 
     # ---- observations ----------------------------------------------------------------------
 
-    def rirs(self, scene_id: str, source: int, receivers: np.ndarray) -> np.ndarray:
+    def rirs_at(
+        self, scene_id: str, source: int, receivers: np.ndarray, headings: np.ndarray
+    ) -> np.ndarray:
         idx = self._point_index[scene_id]
-        out = np.zeros((len(receivers), 4, 2, self.fs), dtype=np.float32)
-        for r_i, r in enumerate(receivers):
-            for k in range(4):
-                path = rir_path(self.root, self.ds, scene_id, k, int(idx[r]), int(idx[source]))
-                out[r_i, k] = self._read_rir(path)
+        out = np.zeros((len(receivers), 2, self.fs), dtype=np.float32)
+        for k, (r, h) in enumerate(zip(receivers, headings, strict=True)):
+            path = rir_path(self.root, self.ds, scene_id, int(h), int(idx[r]), int(idx[source]))
+            out[k] = self._read_rir(path)
         return out
+
+    def rirs(self, scene_id: str, source: int, receivers: np.ndarray) -> np.ndarray:
+        return all_headings(lambda n, h: self.rirs_at(scene_id, source, n, h), receivers)
 
     def _read_rir(self, path: Path) -> np.ndarray:
         if not path.is_file():
@@ -252,7 +256,9 @@ class SoundSpacesDataset:
                 "pass allow_pickle=True for files you trust, or visual='none'"
             )
 
-    def views(self, scene_id: str, nodes: np.ndarray, depth: bool, rgb: bool) -> dict:
+    def views_at(
+        self, scene_id: str, nodes: np.ndarray, headings: np.ndarray, depth: bool, rgb: bool
+    ) -> dict:
         self.require_views()
         if scene_id not in self._observations:
             path = self.root / "scene_observations" / self.ds / f"{scene_id}.pkl"
@@ -263,21 +269,24 @@ class SoundSpacesDataset:
         idx = self._point_index[scene_id]
         out = {}
         for key, on in (("depth", depth), ("rgb", rgb)):
-            if on:
-                try:
-                    out[key] = np.stack(
-                        [
-                            [np.asarray(obs[(int(idx[n]), 90 * k % 360)][key]) for k in range(4)]
-                            for n in nodes
-                        ]
-                    )
-                except KeyError as exc:
-                    raise ValueError(
-                        f"scene_observations/{self.ds}/{scene_id}.pkl lacks {exc}"
-                    ) from None
+            if not on:
+                continue
+            try:
+                frames = [
+                    np.asarray(obs[(int(idx[n]), 90 * int(h) % 360)][key])
+                    for n, h in zip(nodes, headings, strict=True)
+                ]
+            except KeyError as exc:
+                raise ValueError(
+                    f"scene_observations/{self.ds}/{scene_id}.pkl lacks {exc}"
+                ) from None
+            out[key] = np.stack(frames)
         if "depth" in out:
-            out["depth"] = out["depth"].reshape(*out["depth"].shape[:4], 1).astype(np.float32)
+            out["depth"] = out["depth"].reshape(*out["depth"].shape[:3], 1).astype(np.float32)
         return out
+
+    def views(self, scene_id: str, nodes: np.ndarray, depth: bool, rgb: bool) -> dict:
+        return all_headings(lambda n, h: self.views_at(scene_id, n, h, depth, rgb), nodes)
 
     def stored_views(self, scene_id: str, depth: bool, rgb: bool) -> dict | None:
         return None

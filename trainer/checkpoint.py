@@ -1,0 +1,114 @@
+"""Checkpoints: model, optimiser, RNG states and step counters, saved atomically.
+
+Loaded with ``torch.load(weights_only=True)``: a checkpoint holds tensors and plain data only,
+so opening one cannot run code. Only a checkpoint of the same network loads.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import ConfigError, RunConfig, make_config
+from .models.policy import AudioNavPolicy
+
+FORMAT = 1
+_NAME = re.compile(r"ckpt_(\d+)\.pt$")
+
+
+def observation_shapes(config: RunConfig) -> dict[str, tuple[int, ...]]:
+    """Observation shapes of the env a config describes, without building the env."""
+    from .sim.datasets import resolve_dataset
+
+    shapes: dict[str, tuple[int, ...]] = {}
+    if config.visual in ("depth", "both"):
+        shapes["depth"] = (128, 128, 1)
+    if config.visual in ("rgb", "both"):
+        shapes["rgb"] = (128, 128, 3)
+    if config.audio:
+        shapes["spectrogram"] = resolve_dataset(config.dataset).spectrogram_shape
+    return shapes
+
+
+def build_policy(config: RunConfig) -> AudioNavPolicy:
+    policy = AudioNavPolicy(
+        observation_shapes(config), config.fusion, config.beta_init, config.interaction_layers
+    )
+    # NHWC convolutions: the observations arrive channels-last.
+    return policy.to(memory_format=torch.channels_last)
+
+
+def checkpoint_path(out_dir: str | Path, update: int) -> Path:
+    return Path(out_dir) / "checkpoints" / f"ckpt_{update:06d}.pt"
+
+
+def list_checkpoints(out_dir: str | Path) -> list[tuple[int, Path]]:
+    """(update, path) of a run's numbered checkpoints, oldest first."""
+    folder = Path(out_dir) / "checkpoints"
+    found = [(int(m.group(1)), p) for p in folder.glob("ckpt_*.pt") if (m := _NAME.search(p.name))]
+    return sorted(found)
+
+
+def rng_state(env_rng: np.random.Generator | None = None) -> dict:
+    """The trainer's randomness: torch (action sampling, minibatches) and the env's episodes."""
+    return {
+        "torch": torch.get_rng_state(),
+        "env": None if env_rng is None else env_rng.bit_generator.state,
+    }
+
+
+def restore_rng(state: dict, env_rng: np.random.Generator | None = None) -> None:
+    torch.set_rng_state(state["torch"])
+    if env_rng is not None and state.get("env") is not None:
+        env_rng.bit_generator.state = state["env"]
+
+
+def save_checkpoint(path: Path, **content) -> None:
+    """Write through a temporary file and rename, so a kill never leaves half a checkpoint."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"format": FORMAT, **content}, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a damaged or foreign file
+        raise ValueError(f"checkpoint {path} cannot be read: {exc}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "model" not in ckpt:
+        raise ValueError(f"checkpoint {path} is not an AVNav Lab checkpoint")
+    return ckpt
+
+
+def load_policy(
+    path: str | Path, config: RunConfig | None = None
+) -> tuple[RunConfig, AudioNavPolicy, dict]:
+    """The policy of a checkpoint; with ``config``, refuse a checkpoint of another network."""
+    ckpt = load_checkpoint(path)
+    saved = make_config(ckpt["config"])
+    if config is not None and saved.model_signature() != config.model_signature():
+        diff = {
+            k: (v, config.model_signature()[k])
+            for k, v in saved.model_signature().items()
+            if config.model_signature()[k] != v
+        }
+        raise ConfigError(
+            f"checkpoint {path} holds a different network: "
+            + ", ".join(
+                f"{k}: {a!r} in the checkpoint, {b!r} in the config" for k, (a, b) in diff.items()
+            )
+        )
+    policy = build_policy(config or saved)
+    try:
+        policy.load_state_dict(ckpt["model"])
+    except RuntimeError as exc:
+        raise ConfigError(f"checkpoint {path} does not fit the network: {exc}") from None
+    return config or saved, policy, ckpt

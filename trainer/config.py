@@ -1,0 +1,154 @@
+"""``RunConfig``: the one description of a run, from the CLI, the API and presets alike.
+
+Defaults are SoundSpaces' AV-Nav PPO settings for Replica (soundspaces.md); presets.py holds the
+paper's experiments as plain overrides of these fields. Unknown fields are an error, and every
+field is checked before a run starts, so a typo fails in seconds with the field's name.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+Fusion = Literal["concat", "crfn", "crfn-nofc", "attention"]
+
+
+class RunConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    # The task (trainer/sim)
+    dataset: str = Field("replica-like", description="replica-like, mp3d-like, tiny")
+    sounds: Literal["heard", "unheard"] = Field(
+        "heard", description="telephone, or 73/11/18 sounds"
+    )
+    visual: Literal["depth", "rgb", "both", "none"] = "depth"
+    audio: bool = True
+    max_episode_steps: int = Field(500, ge=1, le=10_000)
+
+    # The network
+    fusion: Fusion = Field("concat", description="concat = SoundSpaces AV-Nav baseline")
+    beta_init: float = Field(0.2, gt=0.0, le=1.0, description="CRFN: initial beta_v, beta_a")
+    interaction_layers: int = Field(
+        1, ge=1, le=4, description="CRFN: Linear+ReLU layers in U_v, U_a"
+    )
+
+    # PPO (SoundSpaces: audiogoal_depth.yaml)
+    num_envs: int = Field(5, ge=1, le=256, description="parallel environments")
+    rollout_steps: int = Field(150, ge=1, le=10_000)
+    num_updates: int = Field(40_000, ge=1)
+    ppo_epochs: int = Field(4, ge=1, le=64)
+    num_mini_batch: int = Field(1, ge=1, description="must divide num_envs")
+    clip: float = Field(0.1, gt=0.0, le=1.0)
+    value_loss_coef: float = Field(0.5, ge=0.0)
+    entropy_coef: float = Field(0.20, ge=0.0)
+    lr: float = Field(2.5e-4, gt=0.0, le=1.0)
+    adam_eps: float = Field(1e-5, gt=0.0)
+    max_grad_norm: float = Field(0.5, gt=0.0)
+    gamma: float = Field(0.99, gt=0.0, le=1.0)
+    gae_lambda: float = Field(0.95, ge=0.0, le=1.0)
+    linear_lr_decay: bool = True
+    linear_clip_decay: bool = True
+
+    # Schedule
+    checkpoint_interval: int = Field(50, ge=1, description="updates between checkpoints")
+    keep_checkpoints: int = Field(2, ge=1, description="most recent checkpoints kept (+ best)")
+    eval_interval: int = Field(
+        0, ge=0, description="updates between val evaluations; 0 = at the end"
+    )
+    eval_episodes: int = Field(500, ge=1, le=1000, description="val episodes per evaluation")
+    eval_deterministic: bool = Field(False, description="greedy actions (SoundSpaces samples)")
+    train_episode_log_interval: int = Field(10, ge=1, description="updates between train maps")
+    stats_window: int = Field(50, ge=1, description="episodes in the train/* running means")
+
+    # System
+    seed: int = Field(0, ge=0)
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    bf16: bool = Field(False, description="bfloat16 autocast for the networks")
+    torch_threads: int = Field(0, ge=0, description="0 = one per core")
+    cpus: float = Field(1.0, gt=0.0, description="CPUs a cluster scheduler reserves")
+    gpus: float = Field(0.0, ge=0.0, description="GPUs a cluster scheduler reserves")
+
+    @field_validator("dataset")
+    @classmethod
+    def _known_dataset(cls, v: str) -> str:
+        from .sim.families import FAMILIES
+
+        if v in FAMILIES or v.startswith("soundspaces:"):
+            return v
+        raise ValueError(f"must be one of {sorted(FAMILIES)} or 'soundspaces:<root>'")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RunConfig:
+        if self.visual == "none" and not self.audio:
+            raise ValueError("visual='none' and audio=false leave the agent no input")
+        if self.fusion != "concat" and (self.visual == "none" or not self.audio):
+            raise ValueError(f"fusion={self.fusion!r} needs both modalities; use 'concat'")
+        if self.num_envs % self.num_mini_batch:
+            raise ValueError(
+                f"num_mini_batch={self.num_mini_batch} must divide num_envs={self.num_envs}"
+            )
+        return self
+
+    @property
+    def total_frames(self) -> int:
+        return self.num_updates * self.rollout_steps * self.num_envs
+
+    def model_signature(self) -> dict[str, Any]:
+        """The fields that fix the network's shape: a checkpoint only loads into the same."""
+        keys = ("dataset", "visual", "audio", "fusion", "interaction_layers")
+        return {k: getattr(self, k) for k in keys}
+
+
+class ConfigError(ValueError):
+    """A bad config, with one line per problem naming the field."""
+
+
+def describe(error: ValidationError) -> str:
+    lines = []
+    for e in error.errors():
+        field = ".".join(str(p) for p in e["loc"]) or "config"
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown field (see `avnav presets --fields`)"
+        lines.append(f"{field}: {msg}")
+    return "; ".join(lines)
+
+
+def make_config(base: dict | None = None, **overrides: Any) -> RunConfig:
+    try:
+        return RunConfig(**{**(base or {}), **overrides})
+    except ValidationError as exc:
+        raise ConfigError(describe(exc)) from None
+
+
+def parse_set(items: list[str]) -> dict[str, Any]:
+    """``--set key=value`` pairs; values are read as JSON when they parse, else as strings."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected key=value")
+        if key not in RunConfig.model_fields:
+            raise ConfigError(f"--set {key}: unknown field (see `avnav presets --fields`)")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"--config {path}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"--config {path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"--config {path}: expected a JSON object of RunConfig fields")
+    return data

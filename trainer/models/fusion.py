@@ -1,0 +1,99 @@
+"""Fusion of the visual and audio embeddings v_t, a_t (each 512) into the GRU's input.
+
+``concat``: SoundSpaces AV-Nav: [v, a] (1024).
+``crfn``: CRFN, Algorithm 1: h = (U_v(v) + U_a(a)) / 2 in a shared space (U = Linear + ReLU;
+the paper does not give their shape), then the fusion controller
+v^ = tanh(LayerNorm(v) + beta_v h), a^ = tanh(LayerNorm(a) + beta_a h) with learnable scalars
+beta_v, beta_a starting at ``beta_init``; output [v^, a^] (the paper does not say how v^ and a^
+reach the GRU; we concatenate them as SoundSpaces concatenates v and a).
+``crfn-nofc``: the "w/o fusion controller" ablation read literally: no LayerNorm, no learnable
+beta, no tanh: v^ = v + h, a^ = a + h.
+``attention``: self-attention over the two modality tokens in the style of FSAAVN (multi-head
+attention with a residual connection and LayerNorm), output the two attended tokens (1024).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+FUSIONS = ("concat", "crfn", "crfn-nofc", "attention")
+
+
+class ConcatFusion(nn.Module):
+    def __init__(self, size: int = 512):
+        super().__init__()
+        self.output_size = 2 * size
+
+    def forward(self, v: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return torch.cat([v, a], dim=-1)
+
+
+class Interaction(nn.Module):
+    """h_interact = (U_v(v) + U_a(a)) / 2."""
+
+    def __init__(self, size: int = 512, layers: int = 1):
+        super().__init__()
+
+        def mlp() -> nn.Sequential:
+            return nn.Sequential(
+                *[m for _ in range(layers) for m in (nn.Linear(size, size), nn.ReLU())]
+            )
+
+        self.u_v, self.u_a = mlp(), mlp()
+
+    def forward(self, v: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return 0.5 * (self.u_v(v) + self.u_a(a))
+
+
+class CRFNFusion(nn.Module):
+    def __init__(self, size: int = 512, beta_init: float = 0.2, interaction_layers: int = 1):
+        super().__init__()
+        self.interaction = Interaction(size, interaction_layers)
+        self.norm_v = nn.LayerNorm(size)
+        self.norm_a = nn.LayerNorm(size)
+        self.beta_v = nn.Parameter(torch.tensor(float(beta_init)))
+        self.beta_a = nn.Parameter(torch.tensor(float(beta_init)))
+        self.output_size = 2 * size
+
+    def forward(self, v: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        h = self.interaction(v, a)
+        v_hat = torch.tanh(self.norm_v(v) + self.beta_v * h)
+        a_hat = torch.tanh(self.norm_a(a) + self.beta_a * h)
+        return torch.cat([v_hat, a_hat], dim=-1)
+
+
+class CRFNNoFCFusion(nn.Module):
+    def __init__(self, size: int = 512, interaction_layers: int = 1):
+        super().__init__()
+        self.interaction = Interaction(size, interaction_layers)
+        self.output_size = 2 * size
+
+    def forward(self, v: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        h = self.interaction(v, a)
+        return torch.cat([v + h, a + h], dim=-1)
+
+
+class AttentionFusion(nn.Module):
+    def __init__(self, size: int = 512, heads: int = 4):
+        super().__init__()
+        self.attention = nn.MultiheadAttention(size, heads, batch_first=True)
+        self.norm = nn.LayerNorm(size)
+        self.output_size = 2 * size
+
+    def forward(self, v: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        tokens = torch.stack([v, a], dim=1)  # (B, 2, 512)
+        attended, _ = self.attention(tokens, tokens, tokens, need_weights=False)
+        return self.norm(tokens + attended).flatten(1)
+
+
+def make_fusion(kind: str, size: int = 512, beta_init: float = 0.2, interaction_layers: int = 1):
+    if kind == "concat":
+        return ConcatFusion(size)
+    if kind == "crfn":
+        return CRFNFusion(size, beta_init, interaction_layers)
+    if kind == "crfn-nofc":
+        return CRFNNoFCFusion(size, interaction_layers)
+    if kind == "attention":
+        return AttentionFusion(size)
+    raise ValueError(f"fusion={kind!r} is not one of {FUSIONS}")

@@ -1,0 +1,130 @@
+"""The recurrent actor-critic: encoders -> fusion -> GRU(512) -> actor and critic heads.
+
+As SoundSpaces' AudioNavBaselinePolicy: a 1-layer GRU whose hidden state is reset where an
+episode starts (``masks`` = 0), a categorical actor Linear(512, 4) (orthogonal, gain 0.01) and a
+critic Linear(512, 1) (orthogonal); GRU weights orthogonal, biases zero.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.distributions import Categorical
+
+from .encoders import OUTPUT_SIZE, AudioCNN, VisualCNN
+from .fusion import make_fusion
+
+HIDDEN_SIZE = 512
+NUM_ACTIONS = 4
+
+
+class RecurrentEncoder(nn.Module):
+    """A GRU that zeroes its state where ``masks`` is 0 (the first step of an episode)."""
+
+    def __init__(self, input_size: int, hidden_size: int = HIDDEN_SIZE):
+        super().__init__()
+        self.gru = nn.GRU(input_size, hidden_size)
+        for name, p in self.gru.named_parameters():
+            if "weight" in name:
+                nn.init.orthogonal_(p)
+            else:
+                nn.init.constant_(p, 0.0)
+
+    def step(
+        self, x: torch.Tensor, h: torch.Tensor, masks: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step for a batch: x (N, in), h (N, H), masks (N, 1)."""
+        out, h = self.gru(x.unsqueeze(0), (h * masks).unsqueeze(0))
+        return out.squeeze(0), h.squeeze(0)
+
+    def sequence(
+        self, x: torch.Tensor, h: torch.Tensor, masks: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A rollout: x (T, N, in), h (N, H) at t = 0, masks (T, N, 1); returns (T, N, H), h_T.
+
+        The GRU runs uninterrupted between the steps where some episode starts (habitat's trick:
+        few, long cuDNN/MKL calls instead of T single steps).
+        """
+        t_len = x.shape[0]
+        starts = (masks[1:, :, 0] == 0).any(dim=1).nonzero().flatten().add(1).tolist()
+        bounds = [0, *starts, t_len]
+        outputs = []
+        h = h.unsqueeze(0)
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            out, h = self.gru(x[a:b], h * masks[a].view(1, -1, 1))
+            outputs.append(out)
+        return torch.cat(outputs, dim=0), h.squeeze(0)
+
+
+class AudioNavPolicy(nn.Module):
+    """``observation_shapes``: the env's single observation space shapes by key."""
+
+    def __init__(
+        self,
+        observation_shapes: dict[str, tuple[int, ...]],
+        fusion: str = "concat",
+        beta_init: float = 0.2,
+        interaction_layers: int = 1,
+    ):
+        super().__init__()
+        depth, rgb = "depth" in observation_shapes, "rgb" in observation_shapes
+        audio = "spectrogram" in observation_shapes
+        if not (depth or rgb or audio):
+            raise ValueError("the policy needs at least one of depth, rgb, spectrogram")
+        self.visual_encoder = (
+            VisualCNN(depth, rgb, observation_shapes.get("depth", observation_shapes.get("rgb"))[0])
+            if (depth or rgb)
+            else None
+        )
+        self.audio_encoder = AudioCNN(*observation_shapes["spectrogram"][:2]) if audio else None
+        both = self.visual_encoder is not None and self.audio_encoder is not None
+        if both:
+            self.fusion = make_fusion(fusion, OUTPUT_SIZE, beta_init, interaction_layers)
+            fused = self.fusion.output_size
+        else:
+            if fusion != "concat":
+                raise ValueError(
+                    f"fusion={fusion!r} needs both modalities; a single-modality agent uses 'concat'"
+                )
+            self.fusion = None
+            fused = OUTPUT_SIZE
+        self.rnn = RecurrentEncoder(fused)
+        self.actor = nn.Linear(HIDDEN_SIZE, NUM_ACTIONS)
+        nn.init.orthogonal_(self.actor.weight, gain=0.01)
+        nn.init.constant_(self.actor.bias, 0.0)
+        self.critic = nn.Linear(HIDDEN_SIZE, 1)
+        nn.init.orthogonal_(self.critic.weight)
+        nn.init.constant_(self.critic.bias, 0.0)
+
+    def features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        v = self.visual_encoder(obs) if self.visual_encoder is not None else None
+        a = self.audio_encoder(obs) if self.audio_encoder is not None else None
+        if self.fusion is not None:
+            return self.fusion(v, a)
+        return v if v is not None else a
+
+    def act(self, obs, hidden, masks, deterministic: bool = False):
+        """One step: (value (N, 1), action (N,), log_prob (N,), hidden (N, H))."""
+        out, hidden = self.rnn.step(self.features(obs), hidden, masks)
+        dist = Categorical(logits=self.actor(out))
+        action = dist.probs.argmax(dim=-1) if deterministic else dist.sample()
+        return self.critic(out), action, dist.log_prob(action), hidden
+
+    def value(self, obs, hidden, masks) -> torch.Tensor:
+        out, _ = self.rnn.step(self.features(obs), hidden, masks)
+        return self.critic(out)
+
+    def evaluate_actions(self, obs, hidden, masks, actions):
+        """A rollout of T steps x N envs (obs flattened to T * N): values, log-probs, entropy."""
+        t_len, n = masks.shape[:2]
+        x = self.features(obs).view(t_len, n, -1)
+        out, _ = self.rnn.sequence(x, hidden, masks)
+        out = out.reshape(t_len * n, -1)
+        dist = Categorical(logits=self.actor(out))
+        return self.critic(out), dist.log_prob(actions), dist.entropy()
+
+    def modality_weights(self) -> dict[str, float]:
+        """beta_v and beta_a of a CRFN fusion controller (empty for the other fusions)."""
+        if self.fusion is not None and hasattr(self.fusion, "beta_v"):
+            return {"beta_v": self.fusion.beta_v.item(), "beta_a": self.fusion.beta_a.item()}
+        return {}

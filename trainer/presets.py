@@ -1,0 +1,101 @@
+"""Presets: named runs as plain data (overrides of ``RunConfig``'s SoundSpaces defaults).
+
+The paper's experiments first (Table 1 and the ablations of Tables 2-3 and the beta_init
+study), at the paper's scale: Replica 40,000 updates at lr 2.5e-4 with 5 envs, MP3D 60,000
+updates at lr 2.0e-4 with 10 envs (SoundSpaces uses 40,000 for MP3D; the CRFN paper 60,000).
+Then ``*-quick`` variants sized for a 2-core CPU, and ``smoke`` for tests.
+"""
+
+from __future__ import annotations
+
+from .config import RunConfig, make_config
+
+REPLICA = {"dataset": "replica-like", "num_envs": 5, "num_updates": 40_000, "lr": 2.5e-4}
+MP3D = {"dataset": "mp3d-like", "num_envs": 10, "num_updates": 60_000, "lr": 2.0e-4}
+FUSIONS = {
+    "concat": ({"fusion": "concat"}, "SoundSpaces AV-Nav baseline"),
+    "crfn": ({"fusion": "crfn", "beta_init": 0.2}, "CRFN, beta_init 0.2"),
+    "crfn-nofc": ({"fusion": "crfn-nofc"}, "CRFN w/o fusion controller"),
+}
+# Sized for a 2-core CPU (docs/BENCHMARKS.md has what they reach): more envs per forward pass,
+# two PPO epochs, a smaller entropy bonus so short runs commit to a policy.
+QUICK = {
+    "num_envs": 8,
+    "rollout_steps": 128,
+    "ppo_epochs": 2,
+    "num_mini_batch": 2,
+    "entropy_coef": 0.05,
+    "lr": 5e-4,
+    "checkpoint_interval": 25,
+    "eval_interval": 50,
+    "eval_episodes": 100,
+}
+
+PRESETS: dict[str, dict] = {}
+
+
+def _add(name: str, group: str, label: str, config: dict) -> None:
+    PRESETS[name] = {"group": group, "label": label, "config": config}
+
+
+for _ds, _base, _title in (("replica", REPLICA, "Replica"), ("mp3d", MP3D, "MP3D")):
+    for _sounds in ("heard", "unheard"):
+        _suffix = "" if _sounds == "heard" else "-unheard"
+        _table = f"Table 1 - {_title} depth, {'telephone' if _sounds == 'heard' else 'unheard'}"
+        for _fusion, (_override, _label) in FUSIONS.items():
+            group = _table if _fusion != "crfn-nofc" else f"w/o fusion controller - {_title}"
+            _add(
+                f"{_ds}-depth-{_fusion}{_suffix}",
+                group,
+                f"{_label} ({_title}, {_sounds})",
+                {**_base, **_override, "sounds": _sounds},
+            )
+    for _beta in (0.1, 0.2, 0.3):
+        _add(
+            f"{_ds}-depth-crfn-beta{_beta}",
+            f"beta_init 0.1/0.2/0.3 - {_title}",
+            f"CRFN, beta_init {_beta} ({_title}, heard)",
+            {**_base, "fusion": "crfn", "beta_init": _beta},
+        )
+
+for _ds, _dataset, _updates in (("replica", "replica-like", 400), ("tiny", "tiny", 250)):
+    for _fusion in ("concat", "crfn"):
+        _add(
+            f"{_ds}-depth-{_fusion}-quick",
+            "Quick (2-core CPU)",
+            f"{FUSIONS[_fusion][1]} on {_dataset}, CPU-sized",
+            {
+                "dataset": _dataset,
+                **FUSIONS[_fusion][0],
+                **QUICK,
+                "num_updates": _updates,
+            },
+        )
+
+_add(
+    "smoke",
+    "Tests",
+    "A few updates on tiny (under a minute on 2 cores)",
+    {
+        "dataset": "tiny",
+        "fusion": "crfn",
+        "num_envs": 2,
+        "rollout_steps": 8,
+        "num_updates": 3,
+        "ppo_epochs": 1,
+        "max_episode_steps": 40,
+        "checkpoint_interval": 2,
+        "eval_interval": 0,
+        "eval_episodes": 3,
+        "train_episode_log_interval": 1,
+    },
+)
+
+
+def preset_config(name: str, **overrides) -> RunConfig:
+    """The ``RunConfig`` of a preset, with ``overrides`` applied; unknown names are an error."""
+    if name not in PRESETS:
+        close = [p for p in PRESETS if name.split("-")[0] in p][:5]
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        raise ValueError(f"preset {name!r} is unknown{hint}; `avnav presets` lists them")
+    return make_config(PRESETS[name]["config"], **overrides)

@@ -1,0 +1,306 @@
+"""The training run: PPO on the batched AudioGoal env, with checkpoints, evaluation and tracking.
+
+``train(config, out_dir, tracker)`` is what ``avnav train`` and the backend's worker both call.
+Updates are numbered from 1; everything logged for update u is logged after update u, and the
+checkpoint of update u holds the state after it, so resuming from it continues at u + 1 and
+asks the tracker to forget anything logged after u.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .checkpoint import (
+    build_policy,
+    checkpoint_path,
+    list_checkpoints,
+    load_checkpoint,
+    restore_rng,
+    rng_state,
+    save_checkpoint,
+)
+from .config import ConfigError, RunConfig, make_config
+from .evaluate import episode_record, evaluate
+from .models.policy import HIDDEN_SIZE
+from .ppo import RolloutStorage, ppo_update
+from .sim.env import AudioGoalVectorEnv
+from .tracking import Tracker
+
+TRAIN_MAPS_PER_LOG = 4  # finished training episodes recorded each train_episode_log_interval
+
+
+@dataclass
+class RunResult:
+    status: str  # "finished" or "stopped"
+    update: int  # last completed update
+    env_steps: int
+    best_val_spl: float | None
+    checkpoint: Path | None
+
+
+def pick_device(config: RunConfig) -> torch.device:
+    if config.device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device: 'cuda' was asked for but no CUDA device is available")
+    if config.device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(config.device)
+
+
+class _EpisodeStats:
+    """Running means over the last ``window`` finished training episodes."""
+
+    def __init__(self, num_envs: int, window: int):
+        self.returns = np.zeros(num_envs)
+        self.window = {
+            k: deque(maxlen=window) for k in ("return", "success", "spl", "sna", "softspl")
+        }
+        self.finished = 0
+        self.recent: deque = deque(maxlen=TRAIN_MAPS_PER_LOG)
+
+    def add(self, rewards: np.ndarray, done: np.ndarray, infos: dict) -> None:
+        self.returns += rewards
+        for i in np.flatnonzero(done):
+            final = {k: v[i] for k, v in infos["final_info"].items() if not k.startswith("_")}
+            self.window["return"].append(self.returns[i])
+            for k in ("success", "spl", "sna", "softspl"):
+                self.window[k].append(float(final[k]))
+            self.recent.append(final)
+            self.returns[i] = 0.0
+            self.finished += 1
+
+    def scalars(self) -> dict[str, float]:
+        out = {f"train/{k}": float(np.mean(v)) for k, v in self.window.items() if v}
+        out["train/episodes"] = float(self.finished)
+        return out
+
+
+def _decayed(config: RunConfig, update: int) -> tuple[float, float]:
+    """Linear decay to 0 over the run (habitat's linear lr and clip schedules)."""
+    frac = 1.0 - (update - 1) / config.num_updates
+    lr = config.lr * frac if config.linear_lr_decay else config.lr
+    clip = config.clip * frac if config.linear_clip_decay else config.clip
+    return lr, clip
+
+
+def train(
+    config: RunConfig,
+    out_dir: str | Path,
+    tracker: Tracker,
+    resume: bool = False,
+    should_stop: Callable[[], bool] = lambda: False,
+    on_update: Callable[[int, dict], None] | None = None,
+) -> RunResult:
+    """Run (or resume) ``config`` in ``out_dir``; returns when finished or asked to stop."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    device = pick_device(config)
+    if config.torch_threads:
+        torch.set_num_threads(config.torch_threads)
+    torch.manual_seed(config.seed)
+
+    env = AudioGoalVectorEnv(
+        num_envs=config.num_envs,
+        dataset=config.dataset,
+        split="train",
+        sounds=config.sounds,
+        visual=config.visual,
+        audio=config.audio,
+        max_episode_steps=config.max_episode_steps,
+        copy=False,
+    )
+    policy = build_policy(config).to(device)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, eps=config.adam_eps)
+    start, env_steps, best_spl = 1, 0, None
+    obs, _ = env.reset(seed=config.seed)
+    if resume:
+        found = list_checkpoints(out_dir)
+        if not found:
+            raise FileNotFoundError(
+                f"--resume {out_dir}: no checkpoints in {out_dir / 'checkpoints'}"
+            )
+        ckpt = load_checkpoint(found[-1][1])
+        saved = make_config(ckpt["config"])
+        if saved.model_signature() != config.model_signature():
+            raise ConfigError(
+                f"--resume {out_dir}: its checkpoints hold a different network ({saved.model_signature()})"
+            )
+        policy.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        start, env_steps, best_spl = ckpt["update"] + 1, ckpt["env_steps"], ckpt.get("best_val_spl")
+        # Fresh episodes from the saved episode generator: the env itself is not checkpointed.
+        obs, _ = env.reset(seed=config.seed + ckpt["update"])
+        restore_rng(ckpt["rng"], env.np_random)
+        tracker.resume_from(ckpt["update"])
+    tracker.set_status(
+        "running", update=start - 1, env_steps=env_steps, progress=(start - 1) / config.num_updates
+    )
+
+    shapes = {k: s.shape for k, s in env.single_observation_space.spaces.items()}
+    dtypes = {
+        k: torch.uint8 if s.dtype == np.uint8 else torch.float32
+        for k, s in env.single_observation_space.spaces.items()
+    }
+    storage = RolloutStorage(
+        config.rollout_steps, config.num_envs, shapes, dtypes, HIDDEN_SIZE, device
+    )
+    for k, v in obs.items():
+        storage.obs[k][0].copy_(torch.from_numpy(v))
+    storage.masks[0].zero_()
+    stats = _EpisodeStats(config.num_envs, config.stats_window)
+    last_checkpoint: Path | None = None
+
+    def checkpoint(update: int) -> Path:
+        nonlocal last_checkpoint
+        path = checkpoint_path(out_dir, update)
+        save_checkpoint(
+            path,
+            config=config.model_dump(),
+            model=policy.state_dict(),
+            optimizer=optimizer.state_dict(),
+            update=update,
+            env_steps=env_steps,
+            best_val_spl=best_spl,
+            rng=rng_state(env.np_random),
+        )
+        for _, old in list_checkpoints(out_dir)[: -config.keep_checkpoints]:
+            old.unlink(missing_ok=True)
+        last_checkpoint = path
+        return path
+
+    def evaluate_now(update: int) -> dict[str, float]:
+        nonlocal best_spl
+        path = checkpoint(update)
+        summary, records = evaluate(
+            policy,
+            config,
+            "val",
+            num_episodes=config.eval_episodes,
+            seed=config.seed,
+            device=device,
+            record_frames=2,
+            checkpoint_update=update,
+        )
+        policy.train()
+        values = {f"val/{k}": summary[k] for k in ("spl", "sr", "sna", "softspl")}
+        tracker.log_scalars(update, env_steps, values)
+        tracker.log_episodes(update, env_steps, "eval", records)
+        if best_spl is None or summary["spl"] > best_spl:
+            best_spl = summary["spl"]
+            # The best checkpoint is for evaluation: the network without the optimiser (1/3).
+            save_checkpoint(
+                out_dir / "checkpoints" / "best.pt",
+                config=config.model_dump(),
+                model=policy.state_dict(),
+                update=update,
+                env_steps=env_steps,
+                val=values,
+            )
+        tracker.log_checkpoint(update, env_steps, str(path), values)
+        return values
+
+    update = start - 1
+    for update in range(start, config.num_updates + 1):
+        t0 = time.perf_counter()
+        lr, clip = _decayed(config, update)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        policy.eval()
+        stopped = False
+        for t in range(config.rollout_steps):
+            with torch.no_grad():
+                step_obs = {k: v[t] for k, v in storage.obs.items()}
+                value, action, log_prob, hidden = policy.act(
+                    step_obs, storage.hidden[t], storage.masks[t]
+                )
+            obs, rewards, terminated, truncated, infos = env.step(action.cpu().numpy())
+            done = terminated | truncated
+            stats.add(rewards, done, infos)
+            storage.insert(
+                {k: torch.from_numpy(v) for k, v in obs.items()},
+                hidden,
+                action,
+                log_prob,
+                value,
+                torch.as_tensor(rewards, dtype=torch.float32).view(-1, 1),
+                torch.as_tensor(~done, dtype=torch.float32).view(-1, 1),
+            )
+            if should_stop():
+                stopped = True
+                break
+        if stopped:
+            update -= 1
+            break
+        with torch.no_grad():
+            next_value = policy.value(
+                {k: v[-1] for k, v in storage.obs.items()}, storage.hidden[-1], storage.masks[-1]
+            )
+        storage.compute_returns(next_value, config.gamma, config.gae_lambda)
+        policy.train()
+        losses = ppo_update(
+            policy,
+            optimizer,
+            storage,
+            clip,
+            config.ppo_epochs,
+            config.num_mini_batch,
+            config.value_loss_coef,
+            config.entropy_coef,
+            config.max_grad_norm,
+            config.bf16,
+        )
+        storage.after_update()
+        env_steps += config.rollout_steps * config.num_envs
+        values = {
+            **stats.scalars(),
+            **losses,
+            **{f"fusion/{k}": v for k, v in policy.modality_weights().items()},
+            "perf/fps": config.rollout_steps * config.num_envs / (time.perf_counter() - t0),
+            "ppo/lr": lr,
+            "ppo/clip": clip,
+        }
+        tracker.log_scalars(update, env_steps, values)
+        if update % config.train_episode_log_interval == 0 and stats.recent:
+            records = [episode_record(i, env, "train", config.sounds) for i in stats.recent]
+            tracker.log_episodes(update, env_steps, "train", records)
+            stats.recent.clear()
+        last = update == config.num_updates
+        if (config.eval_interval and update % config.eval_interval == 0) or last:
+            values.update(evaluate_now(update))
+        elif update % config.checkpoint_interval == 0:
+            path = checkpoint(update)
+            tracker.log_checkpoint(update, env_steps, str(path), {})
+        tracker.set_status(
+            "running",
+            update=update,
+            env_steps=env_steps,
+            progress=update / config.num_updates,
+            fps=values["perf/fps"],
+        )
+        if on_update is not None:
+            on_update(update, values)
+        if should_stop():
+            break
+    else:
+        tracker.set_status("finished", update=update, env_steps=env_steps, progress=1.0)
+        return RunResult("finished", update, env_steps, best_spl, last_checkpoint)
+    # Stopped: keep the last completed update so a resume continues from exactly there.
+    if update >= start and (
+        last_checkpoint is None or not last_checkpoint.name.endswith(f"{update:06d}.pt")
+    ):
+        path = checkpoint(update)
+        tracker.log_checkpoint(update, env_steps, str(path), {})
+    return RunResult("stopped", update, env_steps, best_spl, last_checkpoint)
+
+
+def eta_seconds(config: RunConfig, update: int, fps: float) -> float:
+    if fps <= 0 or not math.isfinite(fps):
+        return float("inf")
+    return (config.num_updates - update) * config.rollout_steps * config.num_envs / fps
