@@ -359,10 +359,12 @@ def cmd_train(args) -> int:
 
     from .rerun_sink import RerunSink
     from .tracking import FanOut, JsonlSink
-    from .train import train
+    from .train import check_resumable, train
 
     config, name = _resolve_config(args)
     out = Path(args.resume or args.out or default_run_dir(name or "run"))
+    if args.resume:
+        check_resumable(out, config)  # before anything in the run folder is touched
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(config.model_dump(), indent=2))
     stop = {"asked": False}

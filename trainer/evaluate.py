@@ -33,7 +33,7 @@ def mean_interval(values) -> tuple[float, float]:
 
 
 def summarize(records: list[EpisodeRecord]) -> dict[str, float]:
-    """{"episodes": n, "spl": mean, "spl_ci95": half-width, "sr": ..., "sna": ..., "softspl": ...}."""
+    """{"episodes": n, "spl": mean, "spl_ci95": half-width, "sr", "sna", "softspl" alike}."""
     out: dict[str, float] = {"episodes": len(records)}
     for name, attr in SUMMARY_KEYS.items():
         mean, half = mean_interval([getattr(r, attr) for r in records])

@@ -90,6 +90,23 @@ def _decayed(config: RunConfig, update: int) -> tuple[float, float]:
     return lr, clip
 
 
+def check_resumable(out_dir: str | Path, config: RunConfig) -> dict:
+    """The last checkpoint of a run folder, if it holds the network ``config`` describes."""
+    found = list_checkpoints(out_dir)
+    if not found:
+        folder = Path(out_dir) / "checkpoints"
+        raise FileNotFoundError(f"--resume {out_dir}: no checkpoints in {folder}")
+    ckpt = load_checkpoint(found[-1][1])
+    saved = make_config(ckpt["config"]).model_signature()
+    wanted = config.model_signature()
+    if saved != wanted:
+        diff = ", ".join(
+            f"{k}: {saved[k]!r} saved, {wanted[k]!r} asked" for k in saved if saved[k] != wanted[k]
+        )
+        raise ConfigError(f"--resume {out_dir}: its checkpoints hold a different network ({diff})")
+    return ckpt
+
+
 def train(
     config: RunConfig,
     out_dir: str | Path,
@@ -121,17 +138,7 @@ def train(
     start, env_steps, best_spl = 1, 0, None
     obs, _ = env.reset(seed=config.seed)
     if resume:
-        found = list_checkpoints(out_dir)
-        if not found:
-            raise FileNotFoundError(
-                f"--resume {out_dir}: no checkpoints in {out_dir / 'checkpoints'}"
-            )
-        ckpt = load_checkpoint(found[-1][1])
-        saved = make_config(ckpt["config"])
-        if saved.model_signature() != config.model_signature():
-            raise ConfigError(
-                f"--resume {out_dir}: its checkpoints hold a different network ({saved.model_signature()})"
-            )
+        ckpt = check_resumable(out_dir, config)
         policy.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         start, env_steps, best_spl = ckpt["update"] + 1, ckpt["env_steps"], ckpt.get("best_val_spl")

@@ -84,7 +84,7 @@ class AudioNavPolicy(nn.Module):
         else:
             if fusion != "concat":
                 raise ValueError(
-                    f"fusion={fusion!r} needs both modalities; a single-modality agent uses 'concat'"
+                    f"fusion={fusion!r} needs both modalities; one-modality agents use 'concat'"
                 )
             self.fusion = None
             fused = OUTPUT_SIZE

@@ -1,0 +1,114 @@
+"""Networks: SoundSpaces parameter counts, CRFN's equations by hand, masking of the GRU."""
+
+import numpy as np
+import pytest
+import torch
+
+from trainer.models.fusion import CRFNFusion, CRFNNoFCFusion, make_fusion
+from trainer.models.policy import AudioNavPolicy
+
+REPLICA = {"depth": (128, 128, 1), "spectrogram": (65, 69, 2)}
+MP3D = {"depth": (128, 128, 1), "spectrogram": (65, 26, 2)}
+
+
+def count(module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def test_soundspaces_parameter_counts():
+    assert count(AudioNavPolicy(REPLICA, "concat")) == 4_346_693
+    assert count(AudioNavPolicy(MP3D, "concat")) == 4_952_453
+
+
+def test_crfn_adds_exactly_u_v_u_a_two_layernorms_and_two_scalars():
+    base = dict(AudioNavPolicy(REPLICA, "concat").named_parameters())
+    crfn = dict(AudioNavPolicy(REPLICA, "crfn").named_parameters())
+    extra = {k: v for k, v in crfn.items() if k not in base}
+    assert set(base) <= set(crfn)
+    assert sorted(extra) == sorted(
+        [
+            "fusion.interaction.u_v.0.weight",
+            "fusion.interaction.u_v.0.bias",
+            "fusion.interaction.u_a.0.weight",
+            "fusion.interaction.u_a.0.bias",
+            "fusion.norm_v.weight",
+            "fusion.norm_v.bias",
+            "fusion.norm_a.weight",
+            "fusion.norm_a.bias",
+            "fusion.beta_v",
+            "fusion.beta_a",
+        ]
+    )
+    assert sum(v.numel() for v in extra.values()) == 2 * (512 * 512 + 512) + 2 * 2 * 512 + 2
+    assert (
+        count(AudioNavPolicy(REPLICA, "crfn")) - count(AudioNavPolicy(REPLICA, "concat")) == 527_362
+    )
+
+
+def layer_norm(x: np.ndarray) -> np.ndarray:
+    return (x - x.mean(-1, keepdims=True)) / np.sqrt(x.var(-1, keepdims=True) + 1e-5)
+
+
+def test_crfn_forward_matches_algorithm_1_by_hand():
+    torch.manual_seed(0)
+    fusion = CRFNFusion(size=4, beta_init=0.3)
+    v = torch.randn(3, 4)
+    a = torch.randn(3, 4)
+    out = fusion(v, a).detach().numpy()
+    p = {k: t.detach().numpy() for k, t in fusion.named_parameters()}
+    vn, an = v.numpy(), a.numpy()
+    u_v = np.maximum(vn @ p["interaction.u_v.0.weight"].T + p["interaction.u_v.0.bias"], 0)
+    u_a = np.maximum(an @ p["interaction.u_a.0.weight"].T + p["interaction.u_a.0.bias"], 0)
+    h = 0.5 * (u_v + u_a)  # h_interact
+    v_hat = np.tanh(layer_norm(vn) + 0.3 * h)
+    a_hat = np.tanh(layer_norm(an) + 0.3 * h)
+    assert np.allclose(out, np.concatenate([v_hat, a_hat], axis=1), atol=1e-6)
+    # No fusion controller: v + h and a + h, nothing else.
+    nofc = CRFNNoFCFusion(size=4)
+    nofc.interaction.load_state_dict(fusion.interaction.state_dict())
+    assert np.allclose(nofc(v, a).detach().numpy(), np.concatenate([vn + h, an + h], 1), atol=1e-6)
+
+
+def test_betas_start_at_beta_init_and_learn():
+    policy = AudioNavPolicy(REPLICA, "crfn", beta_init=0.1)
+    assert policy.modality_weights() == pytest.approx({"beta_v": 0.1, "beta_a": 0.1})
+    obs = {"depth": torch.rand(2, 128, 128, 1), "spectrogram": torch.rand(2, 65, 69, 2)}
+    value, _, _, _ = policy.act(obs, torch.zeros(2, 512), torch.ones(2, 1))
+    value.sum().backward()
+    assert policy.fusion.beta_v.grad is not None and policy.fusion.beta_v.grad != 0
+    assert policy.fusion.beta_a.grad is not None and policy.fusion.beta_a.grad != 0
+
+
+def test_fusion_kinds_and_single_modality_agents():
+    for kind in ("concat", "crfn", "crfn-nofc", "attention"):
+        assert make_fusion(kind).output_size == 1024
+        out = make_fusion(kind)(torch.randn(5, 512), torch.randn(5, 512))
+        assert out.shape == (5, 1024)
+    with pytest.raises(ValueError, match="fusion='nope'"):
+        make_fusion("nope")
+    deaf = AudioNavPolicy({"depth": (128, 128, 1)})
+    blind = AudioNavPolicy({"spectrogram": (65, 69, 2)})
+    assert deaf.audio_encoder is None and blind.visual_encoder is None
+    assert deaf.rnn.gru.input_size == 512 == blind.rnn.gru.input_size
+    with pytest.raises(ValueError, match="needs both modalities"):
+        AudioNavPolicy({"depth": (128, 128, 1)}, "crfn")
+
+
+def test_rollout_sequence_equals_stepping_with_resets():
+    torch.manual_seed(1)
+    policy = AudioNavPolicy({"spectrogram": (65, 26, 2)})
+    t_len, n = 6, 3
+    obs = {"spectrogram": torch.rand(t_len * n, 65, 26, 2)}
+    masks = torch.ones(t_len, n, 1)
+    masks[0] = 0
+    masks[3, 1] = 0  # env 1 starts a new episode at t = 3
+    actions = torch.randint(0, 4, (t_len * n,))
+    values, log_probs, _ = policy.evaluate_actions(obs, torch.randn(n, 512), masks, actions)
+    h = torch.zeros(n, 512)
+    stepped = []
+    for t in range(t_len):
+        step_obs = {"spectrogram": obs["spectrogram"].view(t_len, n, 65, 26, 2)[t]}
+        out, h = policy.rnn.step(policy.features(step_obs), h, masks[t])
+        stepped.append(policy.critic(out))
+    assert torch.allclose(values, torch.cat(stepped), atol=1e-5)
+    assert log_probs.shape == (t_len * n,)

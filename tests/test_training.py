@@ -1,0 +1,161 @@
+"""Training end to end through the CLI: smoke run, recording, kill and resume, Ctrl-C, eval."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import rerun as rr
+
+from trainer.tracking import read_jsonl
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def avnav(*args, **kwargs):
+    return subprocess.run(
+        [sys.executable, "-m", "trainer", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        **kwargs,
+    )
+
+
+def start(*args):
+    return subprocess.Popen(
+        [sys.executable, "-m", "trainer", *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def scalar_series(rrd: Path, entity: str) -> list[int]:
+    """The update indices of an entity's scalar rows in a recording."""
+    updates = []
+    for chunk in rr.chunk.RrdReader(rrd).stream():
+        if chunk.entity_path == entity and not chunk.is_static:
+            updates += chunk.to_record_batch().column("update").to_pylist()
+    return sorted(updates)
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    r = avnav("train", "--preset", "smoke", "--out", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out, r
+
+
+def test_smoke_run_writes_a_readable_recording(smoke_run):
+    out, r = smoke_run
+    assert "finished 3 updates" in r.stdout
+    lines = read_jsonl(out / "metrics.jsonl")
+    assert [line["update"] for line in lines if "loss/value" in line] == [1, 2, 3]
+    assert {"fusion/beta_v", "fusion/beta_a", "train/return", "perf/fps", "ppo/approx_kl"} <= set(
+        lines[0]
+    )
+    assert any("val/spl" in line for line in lines)
+    assert scalar_series(out / "recording.rrd", "/fusion/beta_v") == [1, 2, 3]
+    assert json.loads((out / "status.json").read_text())["status"] == "finished"
+    assert (out / "checkpoints" / "best.pt").is_file()
+
+
+def test_eval_and_modality_probe_of_a_checkpoint(smoke_run):
+    out, _ = smoke_run
+    ckpt = out / "checkpoints" / "best.pt"
+    r = avnav("eval", "--checkpoint", str(ckpt), "--episodes", "4", "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout)
+    assert summary["episodes"] == 4 and 0 <= summary["spl"] <= 1 and "sr_ci95" in summary
+    r = avnav(
+        "eval", "--checkpoint", str(ckpt), "--episodes", "2", "--blank", "audio", "--split", "test"
+    )
+    assert r.returncode == 0 and "audio blanked" in r.stdout
+
+
+def test_kill_and_resume_leaves_no_gap_and_no_duplicate(tmp_path):
+    out = tmp_path / "run"
+    args = [
+        "--preset",
+        "smoke",
+        "--set",
+        "num_updates=10",
+        "--set",
+        "checkpoint_interval=3",
+        "--set",
+        "rollout_steps=4",
+        "--out",
+        str(out),
+    ]
+    proc = start("train", *args)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        done = [
+            line["update"] for line in read_jsonl(out / "metrics.jsonl") if "loss/value" in line
+        ]
+        if len(done) >= 7:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = max(done)
+    assert killed_at < 10
+    r = avnav("train", "--resume", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    updates = [line["update"] for line in read_jsonl(out / "metrics.jsonl") if "loss/value" in line]
+    assert updates == list(range(1, 11))
+    steps = [
+        line["env_steps"] for line in read_jsonl(out / "metrics.jsonl") if "loss/value" in line
+    ]
+    assert steps == [2 * 4 * u for u in range(1, 11)]  # 2 envs x 4 steps per update
+    series = scalar_series(out / "recording.rrd", "/train/episodes")
+    assert series == list(range(1, 11)), Counter(series)
+
+
+def test_ctrl_c_checkpoints_and_resume_finishes(tmp_path):
+    out = tmp_path / "run"
+    proc = start("train", "--preset", "smoke", "--set", "num_updates=30", "--out", str(out))
+    deadline = time.time() + 300
+    while time.time() < deadline and len(read_jsonl(out / "metrics.jsonl")) < 2:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "resume with: avnav train --resume" in stdout
+    stopped = max(line["update"] for line in read_jsonl(out / "metrics.jsonl"))
+    assert (out / "checkpoints" / f"ckpt_{stopped:06d}.pt").is_file()
+    r = avnav("train", "--resume", str(out), "--set", "num_updates=" + str(stopped + 1))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert max(line["update"] for line in read_jsonl(out / "metrics.jsonl")) == stopped + 1
+
+
+def test_bad_input_fails_before_training(tmp_path, smoke_run):
+    r = avnav("train", "--preset", "smoke", "--set", "fusion=nope", "--out", str(tmp_path / "a"))
+    assert r.returncode == 2 and "fusion" in r.stderr and "Traceback" not in r.stderr
+    r = avnav("train", "--preset", "smoke", "--set", "beta_init=-1", "--out", str(tmp_path / "b"))
+    assert r.returncode == 2 and "beta_init" in r.stderr
+    r = avnav("train", "--preset", "smoke", "--set", "colour=red", "--out", str(tmp_path / "c"))
+    assert r.returncode == 2 and "colour" in r.stderr
+    r = avnav("train", "--preset", "nope")
+    assert r.returncode == 2 and "preset 'nope' is unknown" in r.stderr
+    # A checkpoint of another network cannot be resumed into a different one.
+    out, _ = smoke_run
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "checkpoints").mkdir()
+    (other / "checkpoints" / "ckpt_000003.pt").write_bytes(
+        (out / "checkpoints" / "ckpt_000003.pt").read_bytes()
+    )
+    config = json.loads((out / "config.json").read_text()) | {"fusion": "concat"}
+    (other / "config.json").write_text(json.dumps(config))
+    r = avnav("train", "--resume", str(other))
+    assert r.returncode == 2 and "fusion" in r.stderr and "different network" in r.stderr
+    assert not (other / "metrics.jsonl").exists() or not read_jsonl(other / "metrics.jsonl")
