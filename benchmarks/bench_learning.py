@@ -1,0 +1,94 @@
+"""Does training learn? CRFN and the SoundSpaces baseline against the heuristic rows.
+
+    python benchmarks/bench_learning.py tiny      # tiny heard: both should reach val SR >= 0.8
+    python benchmarks/bench_learning.py replica   # replica-like heard: quick presets vs Random, DF
+
+Each run trains a ``*-quick`` preset in ``runs/bench-learning/`` (``--updates`` overrides its
+length), then evaluates the best-val checkpoint on all 500 fixed val episodes (sampled actions,
+as SoundSpaces). ``replica`` also plays the Random agent and a trained Direction Follower on the
+same episodes. Prints a table and, with ``--json``, writes it. Wall-clock minutes and frames are
+reported per run (this is a 2-core benchmark; results go to docs/BENCHMARKS.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def summary(infos) -> dict[str, float]:
+    return {k: float(np.mean([i[k] for i in infos])) for k in ("spl", "success", "sna")}
+
+
+def train_and_eval(preset: str, out: Path, updates: int | None, seed: int) -> dict:
+    from trainer.checkpoint import load_policy
+    from trainer.evaluate import evaluate
+    from trainer.presets import preset_config
+    from trainer.rerun_sink import RerunSink
+    from trainer.tracking import FanOut, JsonlSink
+    from trainer.train import train
+
+    overrides = {"seed": seed} | ({"num_updates": updates} if updates else {})
+    config = preset_config(preset, **overrides)
+    t = time.perf_counter()
+    tracker = FanOut(JsonlSink(out), RerunSink(out, dataset=config.dataset, run_name=preset))
+    last = {}
+    result = train(config, out, tracker, on_update=lambda u, v: last.update(v, update=u))
+    tracker.close()
+    minutes = (time.perf_counter() - t) / 60
+    config, policy, ckpt = load_policy(out / "checkpoints" / "best.pt")
+    s, _ = evaluate(policy, config, "val", seed=seed)
+    return {
+        "preset": preset,
+        "minutes": minutes,
+        "frames": result.env_steps,
+        "best_update": ckpt["update"],
+        "spl": s["spl"],
+        "success": s["sr"],
+        "sna": s["sna"],
+        "sr_ci95": s["sr_ci95"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("family", choices=("tiny", "replica"))
+    parser.add_argument("--fusions", default="concat,crfn")
+    parser.add_argument("--updates", type=int, help="override the presets' num_updates")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="runs/bench-learning")
+    parser.add_argument("--json", help="also write the table to this file")
+    args = parser.parse_args()
+    rows = []
+    for fusion in args.fusions.split(","):
+        preset = f"{args.family}-depth-{fusion}-quick"
+        out = Path(args.out) / f"{preset}-seed{args.seed}"
+        rows.append(train_and_eval(preset, out, args.updates, args.seed))
+        print(json.dumps(rows[-1]), flush=True)
+    if args.family == "replica":
+        from trainer.heuristics import run_direction_follower
+        from trainer.sim.agents import run_agent
+
+        t = time.perf_counter()
+        rows.append({"preset": "Random", **summary(run_agent("random", "replica-like", "val"))})
+        rows.append(
+            {"preset": "Direction Follower", **summary(run_direction_follower("replica-like", "val"))}
+        )
+        rows[-1]["minutes"] = (time.perf_counter() - t) / 60
+    print(f"\n{'method':>30}  SPL    SR     SNA   minutes  frames")
+    for r in rows:
+        print(
+            f"{r['preset']:>30}  {100 * r['spl']:5.1f}  {100 * r['success']:5.1f}  {100 * r['sna']:5.1f}"
+            f"  {r.get('minutes', 0):6.1f}  {r.get('frames', '')}"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps({"cpu_count": os.cpu_count(), "rows": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
