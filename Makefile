@@ -17,7 +17,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# PostgreSQL for the store tests comes from Debian (installed once if missing, as root).
 test: setup
+	scripts/ensure-test-services.sh
 	$(BIN)/python -m pytest -q
 
 # Until the dashboard lands: one episode each of a random and a shortest-path agent.

@@ -1,11 +1,140 @@
-"""The ``avnav`` console script: the trainer's commands (and, as they land, the backend's)."""
+"""The ``avnav`` console script: the trainer's commands plus the store and worker commands."""
 
 from __future__ import annotations
 
+import argparse
+import json
 from collections.abc import Sequence
 
 from trainer.cli import build_parser, run
 
 
+def _store():
+    from .settings import load_settings
+    from .store import Store
+
+    return Store(load_settings().database_url)
+
+
+def cmd_submit(args) -> int:
+    from trainer.config import load_config_file, parse_set
+    from trainer.presets import PRESETS, preset_config
+
+    from .sweeps import expand, parse_sweep
+
+    overrides = parse_set(args.set or [])
+    if args.config:
+        base = load_config_file(args.config)
+    elif args.preset:
+        base = preset_config(args.preset).model_dump()
+    else:
+        raise ValueError("give --preset NAME (see `avnav presets`) or --config FILE")
+    if args.preset and args.config and args.preset in PRESETS:
+        base = {**PRESETS[args.preset]["config"], **base}
+    base = {**base, **overrides}
+    grid = parse_sweep(args.sweep or [])
+    configs = expand(base, grid, args.seeds)  # every config is validated before anything is queued
+    sweep = (
+        {"base_config": base, "grid": grid, "seeds": args.seeds} if grid or args.seeds > 1 else None
+    )
+    ids = _store().create_runs(
+        configs, preset=args.preset, name=args.name, tags=args.tag or [], sweep=sweep
+    )
+    if args.json:
+        print(json.dumps(ids))
+    else:
+        print(" ".join(map(str, ids)))
+    return 0
+
+
+def cmd_runs(args) -> int:
+    runs = _store().list_runs(args.status)
+    rows = [
+        {
+            "id": r.id,
+            "name": r.name,
+            "status": r.status,
+            "preset": r.preset,
+            "fusion": r.fusion,
+            "dataset": r.dataset,
+            "seed": r.seed,
+            "progress": round(r.progress, 4),
+            "update": r.update,
+            "fps": r.fps,
+            "best_val_spl": r.best_val_spl,
+            "worker": r.worker_id,
+            "error": r.error,
+        }
+        for r in runs
+    ]
+    if args.json:
+        print(json.dumps(rows, indent=2, default=str))
+        return 0
+    if not rows:
+        print("no runs" + (f" with status {args.status}" if args.status else ""))
+        return 0
+    print(f"{'id':>5}  {'status':<9} {'progress':>8}  {'fusion':<10} {'dataset':<13} seed  name")
+    for r in rows:
+        print(
+            f"{r['id']:>5}  {r['status']:<9} {100 * r['progress']:7.1f}%  {r['fusion']:<10} "
+            f"{r['dataset'][:13]:<13} {r['seed']:>4}  {r['name']}"
+        )
+    return 0
+
+
+def cmd_cancel(args) -> int:
+    try:
+        status = _store().request_cancel(args.id)
+    except KeyError:
+        raise ValueError(f"run {args.id} does not exist") from None
+    if status == "running":
+        print(f"run {args.id}: asked to stop; its worker checkpoints and marks it cancelled")
+    else:
+        print(f"run {args.id}: {status}")
+    return 0
+
+
+def cmd_worker(args) -> int:
+    from .settings import load_settings
+    from .worker import Worker
+
+    settings = load_settings()
+    worker = Worker(_store(), settings, max_parallel=args.max_parallel)
+    worker.run(exit_when_idle=args.exit_when_idle)
+    return 0
+
+
+def add_backend_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("submit", help="queue runs (a preset, seeds, a sweep grid) in the database")
+    p.add_argument("--preset")
+    p.add_argument("--config", help="a JSON file of RunConfig fields")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE")
+    p.add_argument("--seeds", type=int, default=1, help="runs per grid point, seeds S, S+1, ...")
+    p.add_argument(
+        "--sweep", action="append", metavar="KEY=V1,V2", help="grid over a field (repeatable)"
+    )
+    p.add_argument("--name", help="a name for the runs (default: the preset)")
+    p.add_argument("--tag", action="append", help="a tag (repeatable)")
+    p.add_argument("--json", action="store_true", help="print the ids as JSON")
+    p.set_defaults(func=cmd_submit)
+
+    p = sub.add_parser("runs", help="list the runs in the database")
+    p.add_argument("--status", choices=("queued", "running", "finished", "failed", "cancelled"))
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_runs)
+
+    p = sub.add_parser("cancel", help="cancel a queued or running run")
+    p.add_argument("id", type=int)
+    p.set_defaults(func=cmd_cancel)
+
+    p = sub.add_parser("worker", help="claim queued runs and train them")
+    p.add_argument("--max-parallel", type=int, default=1, help="runs trained at once")
+    p.add_argument("--executor", choices=("local",), default="local")
+    p.add_argument("--exit-when-idle", action="store_true", help="stop when the queue is empty")
+    p.set_defaults(func=cmd_worker)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    return run(build_parser(), argv)
+    from .db import StoreError
+
+    return run(build_parser(add_backend_commands), argv, errors=(StoreError,))

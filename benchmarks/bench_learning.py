@@ -56,7 +56,9 @@ def train_and_eval(preset: str, out: Path, updates: int | None, seed: int) -> di
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("family", choices=("tiny", "replica"))
     parser.add_argument("--fusions", default="concat,crfn")
     parser.add_argument("--updates", type=int, help="override the presets' num_updates")
@@ -77,17 +79,22 @@ def main() -> None:
         t = time.perf_counter()
         rows.append({"preset": "Random", **summary(run_agent("random", "replica-like", "val"))})
         rows.append(
-            {"preset": "Direction Follower", **summary(run_direction_follower("replica-like", "val"))}
+            {
+                "preset": "Direction Follower",
+                **summary(run_direction_follower("replica-like", "val")),
+            }
         )
         rows[-1]["minutes"] = (time.perf_counter() - t) / 60
     print(f"\n{'method':>30}  SPL    SR     SNA   minutes  frames")
     for r in rows:
         print(
-            f"{r['preset']:>30}  {100 * r['spl']:5.1f}  {100 * r['success']:5.1f}  {100 * r['sna']:5.1f}"
-            f"  {r.get('minutes', 0):6.1f}  {r.get('frames', '')}"
+            f"{r['preset']:>30}  {100 * r['spl']:5.1f}  {100 * r['success']:5.1f}"
+            f"  {100 * r['sna']:5.1f}  {r.get('minutes', 0):6.1f}  {r.get('frames', '')}"
         )
     if args.json:
-        Path(args.json).write_text(json.dumps({"cpu_count": os.cpu_count(), "rows": rows}, indent=2))
+        Path(args.json).write_text(
+            json.dumps({"cpu_count": os.cpu_count(), "rows": rows}, indent=2)
+        )
 
 
 if __name__ == "__main__":

@@ -49,7 +49,9 @@ def flops_per_frame(policy, epochs: int) -> dict[str, float]:
     masks = torch.ones(t_len, n // 2, 1)
     with FlopCounterMode(display=False) as counter:
         values, logp, ent = policy.evaluate_actions(
-            fake_obs(t_len * n // 2), torch.zeros(n // 2, 512), masks,
+            fake_obs(t_len * n // 2),
+            torch.zeros(n // 2, 512),
+            masks,
             torch.zeros(t_len * n // 2, dtype=torch.long),
         )
         (values.sum() + logp.sum() + ent.sum()).backward()
@@ -69,7 +71,9 @@ def network_fps(policy, envs: int, steps: int, epochs: int, minibatches: int, bf
     t = time.perf_counter()
     with torch.no_grad(), autocast:
         for s in range(steps):
-            policy.act({k: v[s] for k, v in storage.obs.items()}, storage.hidden[s], storage.masks[s])
+            policy.act(
+                {k: v[s] for k, v in storage.obs.items()}, storage.hidden[s], storage.masks[s]
+            )
     storage.returns.normal_()
     ppo_update(policy, optimizer, storage, 0.1, epochs, minibatches, 0.5, 0.2, 0.5, bf16)
     return envs * steps / (time.perf_counter() - t)
@@ -81,17 +85,23 @@ def end_to_end_fps(preset: str, fusion: str, updates: int) -> dict[str, float]:
     from trainer.train import train
 
     config = preset_config(
-        preset, fusion=fusion, num_updates=updates + 1, eval_episodes=1, eval_interval=0,
+        preset,
+        fusion=fusion,
+        num_updates=updates + 1,
+        eval_episodes=1,
+        eval_interval=0,
         checkpoint_interval=10_000,
     )
     fps: list[float] = []
     out = tempfile.mkdtemp(prefix="avnav-bench-train-")
     train(config, out, JsonlSink(out), on_update=lambda u, v: fps.append(v["perf/fps"]))
-    return {"first_update_fps": fps[0], "fps": sum(fps[1:updates + 1]) / updates}
+    return {"first_update_fps": fps[0], "fps": sum(fps[1 : updates + 1]) / updates}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--updates", type=int, default=3, help="measured end-to-end updates")
     parser.add_argument("--json", help="also write the results to this file")
     parser.add_argument("--skip-e2e", action="store_true")
@@ -116,7 +126,11 @@ def main() -> None:
                 "network_fps_bf16": network_fps(policy, envs, steps, epochs, minibatches, True),
             }
             if not args.skip_e2e:
-                preset = "replica-depth-concat" if name == "soundspaces" else "replica-depth-concat-quick"
+                preset = (
+                    "replica-depth-concat"
+                    if name == "soundspaces"
+                    else "replica-depth-concat-quick"
+                )
                 row.update(end_to_end_fps(preset, fusion, args.updates))
             results[f"{fusion}/{name}"] = row
             print(f"{fusion:>7} {name:>11}: " + ", ".join(f"{k} {v:,.2f}" for k, v in row.items()))

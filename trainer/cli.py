@@ -158,13 +158,12 @@ def cmd_sim_demo(args) -> int:
 
 def cmd_sim_baselines(args) -> int:
     from .evaluate import mean_interval
-    from .sim.agents import AGENTS, run_agent
+    from .sim.agents import run_agent
 
     rows = {}
-    for agent in AGENTS:
+    for agent in args.agents:
         with tqdm(total=args.episodes, desc=agent, leave=False) as bar:
-            infos = run_agent(
-                agent,
+            kwargs = dict(
                 dataset=args.dataset,
                 split=args.split,
                 sounds=args.sounds,
@@ -172,6 +171,12 @@ def cmd_sim_baselines(args) -> int:
                 seed=args.seed,
                 progress=bar.update,
             )
+            if agent == "direction-follower":
+                from .heuristics import run_direction_follower
+
+                infos = run_direction_follower(**kwargs)
+            else:
+                infos = run_agent(agent, **kwargs)
         rows[agent] = {k: mean_interval([i[k] for i in infos]) for k in ("spl", "success", "sna")}
         rows[agent]["episodes"] = len(infos)
     if args.json:
@@ -183,7 +188,7 @@ def cmd_sim_baselines(args) -> int:
             f"{k.upper() if k != 'success' else 'SR'} {100 * m:5.1f} +- {100 * h:4.1f}"
             for k, (m, h) in ((k, r[k]) for k in ("spl", "success", "sna"))
         )
-        print(f"{agent:>7} ({r['episodes']} episodes): {cells}")
+        print(f"{agent:>18} ({r['episodes']} episodes): {cells}")
     return 0
 
 
@@ -281,6 +286,12 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sounds", choices=("heard", "unheard"), default="heard")
     p.add_argument("--episodes", type=int, default=None, help="first N episodes (default: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random agent")
+    p.add_argument(
+        "--agents",
+        type=_csv("--agents", ("random", "oracle", "direction-follower")),
+        default=("random", "oracle"),
+        help="comma list of random, oracle, direction-follower (trains a predictor, ~2 min)",
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_sim_baselines)
 
@@ -515,22 +526,27 @@ def add_trainer_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_presets)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(*more_commands) -> argparse.ArgumentParser:
+    """The ``avnav`` parser; each of ``more_commands`` adds sub-commands (the backend's)."""
     parser = argparse.ArgumentParser(
         prog="avnav", description="AVNav Lab: audio-visual navigation experiments."
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_trainer_commands(sub)
     add_sim_commands(sub)
+    for add in more_commands:
+        add(sub)
     return parser
 
 
-def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
-    """Parse and dispatch; library errors become one clear line and exit status 2."""
+def run(
+    parser: argparse.ArgumentParser, argv: Sequence[str] | None = None, errors: tuple = ()
+) -> int:
+    """Parse and dispatch; library errors (and ``errors``) become one clear line, status 2."""
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, *errors) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

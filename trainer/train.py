@@ -76,6 +76,17 @@ class _EpisodeStats:
             self.returns[i] = 0.0
             self.finished += 1
 
+    def state(self) -> dict:
+        # Plain floats: checkpoints load with weights_only=True, which refuses numpy scalars.
+        window = {k: [float(x) for x in v] for k, v in self.window.items()}
+        return {"window": window, "finished": int(self.finished)}
+
+    def restore(self, state: dict) -> None:
+        """Continue the running means of a checkpoint, so a resumed run logs them at once."""
+        for k, values in state["window"].items():
+            self.window[k].extend(values)
+        self.finished = state["finished"]
+
     def scalars(self) -> dict[str, float]:
         out = {f"train/{k}": float(np.mean(v)) for k, v in self.window.items() if v}
         out["train/episodes"] = float(self.finished)
@@ -90,13 +101,16 @@ def _decayed(config: RunConfig, update: int) -> tuple[float, float]:
     return lr, clip
 
 
-def check_resumable(out_dir: str | Path, config: RunConfig) -> dict:
-    """The last checkpoint of a run folder, if it holds the network ``config`` describes."""
-    found = list_checkpoints(out_dir)
-    if not found:
-        folder = Path(out_dir) / "checkpoints"
-        raise FileNotFoundError(f"--resume {out_dir}: no checkpoints in {folder}")
-    ckpt = load_checkpoint(found[-1][1])
+def check_resumable(out_dir: str | Path, config: RunConfig, path: str | Path | None = None) -> dict:
+    """The checkpoint to resume from (``path``, or the run folder's last), if it holds the
+    network ``config`` describes."""
+    if path is None:
+        found = list_checkpoints(out_dir)
+        if not found:
+            folder = Path(out_dir) / "checkpoints"
+            raise FileNotFoundError(f"--resume {out_dir}: no checkpoints in {folder}")
+        path = found[-1][1]
+    ckpt = load_checkpoint(path)
     saved = make_config(ckpt["config"]).model_signature()
     wanted = config.model_signature()
     if saved != wanted:
@@ -111,11 +125,16 @@ def train(
     config: RunConfig,
     out_dir: str | Path,
     tracker: Tracker,
-    resume: bool = False,
+    resume: bool | str | Path = False,
     should_stop: Callable[[], bool] = lambda: False,
     on_update: Callable[[int, dict], None] | None = None,
 ) -> RunResult:
-    """Run (or resume) ``config`` in ``out_dir``; returns when finished or asked to stop."""
+    """Run (or resume) ``config`` in ``out_dir``; returns when finished or asked to stop.
+
+    ``resume``: True for the run folder's last checkpoint, or the path of the one to use.
+    Whatever the tracker holds beyond the starting point is dropped first (a fresh start drops
+    everything), so a restarted run never duplicates points.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(config)
@@ -138,14 +157,14 @@ def train(
     start, env_steps, best_spl = 1, 0, None
     obs, _ = env.reset(seed=config.seed)
     if resume:
-        ckpt = check_resumable(out_dir, config)
+        ckpt = check_resumable(out_dir, config, None if resume is True else resume)
         policy.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         start, env_steps, best_spl = ckpt["update"] + 1, ckpt["env_steps"], ckpt.get("best_val_spl")
         # Fresh episodes from the saved episode generator: the env itself is not checkpointed.
         obs, _ = env.reset(seed=config.seed + ckpt["update"])
         restore_rng(ckpt["rng"], env.np_random)
-        tracker.resume_from(ckpt["update"])
+    tracker.resume_from(start - 1)
     tracker.set_status(
         "running", update=start - 1, env_steps=env_steps, progress=(start - 1) / config.num_updates
     )
@@ -162,6 +181,8 @@ def train(
         storage.obs[k][0].copy_(torch.from_numpy(v))
     storage.masks[0].zero_()
     stats = _EpisodeStats(config.num_envs, config.stats_window)
+    if resume and "episode_stats" in ckpt:
+        stats.restore(ckpt["episode_stats"])
     last_checkpoint: Path | None = None
 
     def checkpoint(update: int) -> Path:
@@ -176,6 +197,7 @@ def train(
             env_steps=env_steps,
             best_val_spl=best_spl,
             rng=rng_state(env.np_random),
+            episode_stats=stats.state(),
         )
         for _, old in list_checkpoints(out_dir)[: -config.keep_checkpoints]:
             old.unlink(missing_ok=True)

@@ -1,0 +1,96 @@
+"""One claimed run in its own process: ``python -m backend.child RUN_ID`` (started by a worker).
+
+The child trains with the database, JSONL and Rerun sinks, sends a heartbeat every few seconds
+from a thread (so a long evaluation does not look like a dead worker), stops at the next step
+when the run is cancelled or the worker is told to stop (SIGTERM), and records how the attempt
+ended: finished, cancelled, failed (with the error), or queued again to resume elsewhere.
+It dies with its worker (PR_SET_PDEATHSIG), so a killed worker leaves no orphan behind.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import traceback
+from pathlib import Path
+
+import torch
+
+from trainer.config import make_config
+from trainer.rerun_sink import RerunSink
+from trainer.tracking import FanOut, JsonlSink
+from trainer.train import train
+
+from .db_sink import DBSink
+from .settings import load_settings
+from .store import Store
+
+
+def resume_point(store: Store, run_id: int) -> str | None:
+    """The latest checkpoint the database has recorded whose file still exists."""
+    latest = store.latest_checkpoint(run_id)
+    return latest.path if latest is not None and Path(latest.path).is_file() else None
+
+
+def main(run_id: int) -> int:
+    settings = load_settings()
+    store = Store(settings.database_url)
+    worker_id = os.environ["AVNAV_WORKER_ID"]
+    run = store.get_run(run_id)
+    config = make_config(run.config)
+    threads = int(os.environ.get("AVNAV_TORCH_THREADS", "0"))
+    if not config.torch_threads and threads:
+        torch.set_num_threads(threads)
+    out = Path(run.run_dir)
+    stop = threading.Event()
+    why = {"reason": None}
+
+    def request_stop(reason: str) -> None:
+        why["reason"] = why["reason"] or reason
+        stop.set()
+
+    signal.signal(signal.SIGTERM, lambda *_: request_stop("requeue"))
+    signal.signal(signal.SIGINT, lambda *_: request_stop("requeue"))
+
+    def heartbeat() -> None:
+        while not stop.wait(settings.heartbeat_interval):
+            if not store.heartbeat(run_id, worker_id):
+                request_stop("lost")  # re-queued or taken over: this attempt must end
+            elif store.cancel_requested(run_id):
+                request_stop("cancel")
+
+    threading.Thread(target=heartbeat, daemon=True).start()
+    db = DBSink(store, run_id, worker_id)
+    tracker = FanOut(JsonlSink(out), db, RerunSink(out, dataset=config.dataset, run_name=run.name))
+    try:
+        result = train(
+            config,
+            out,
+            tracker,
+            resume=resume_point(store, run_id) or False,
+            should_stop=lambda: stop.is_set() or db.lost,
+        )
+    except BaseException as exc:  # the run failed: record why, whatever it was
+        tracker.close()
+        if why["reason"] != "lost":
+            text = "".join(traceback.format_exception(exc))[-4000:]
+            store.finish(run_id, "failed", error=text)
+        return 1
+    tracker.close()
+    stop.set()
+    if db.lost or why["reason"] == "lost":
+        return 0  # another attempt owns the run now; it records the outcome
+    progress = {"update": result.update, "env_steps": result.env_steps}
+    if result.status == "finished":
+        store.finish(run_id, "finished", progress=1.0, **progress)
+    elif why["reason"] == "cancel":
+        store.finish(run_id, "cancelled", **progress)
+    elif why["reason"] == "requeue":
+        store.finish(run_id, "queued", **progress)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(int(sys.argv[1])))

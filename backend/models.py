@@ -1,0 +1,122 @@
+"""The experiment store's schema (SQLAlchemy 2 typed ORM). Migrations live in migrations/."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, String, Text
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+STATUSES = ("queued", "running", "finished", "failed", "cancelled")
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC).replace(tzinfo=None)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Sweep(Base):
+    __tablename__ = "sweeps"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    preset: Mapped[str | None] = mapped_column(String(100))
+    base_config: Mapped[dict] = mapped_column(JSON)
+    grid: Mapped[dict] = mapped_column(JSON)  # field -> list of values
+    seeds: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Run(Base):
+    __tablename__ = "runs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    status: Mapped[str] = mapped_column(String(16), index=True, default="queued")
+    preset: Mapped[str | None] = mapped_column(String(100), index=True)
+    sweep_id: Mapped[int | None] = mapped_column(ForeignKey("sweeps.id"), index=True)
+    config: Mapped[dict] = mapped_column(JSON)
+    # Copies of config fields that lists filter and group by.
+    seed: Mapped[int] = mapped_column(Integer)
+    fusion: Mapped[str] = mapped_column(String(32), index=True)
+    dataset: Mapped[str] = mapped_column(String(300))
+    sounds: Mapped[str] = mapped_column(String(16))
+    tags: Mapped[list] = mapped_column(JSON, default=list)
+    notes: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column()
+    finished_at: Mapped[datetime | None] = mapped_column()
+    heartbeat_at: Mapped[datetime | None] = mapped_column()
+    worker_id: Mapped[str | None] = mapped_column(String(200))
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    update: Mapped[int] = mapped_column(Integer, default=0)
+    env_steps: Mapped[int] = mapped_column(Integer, default=0)
+    fps: Mapped[float | None] = mapped_column(Float)
+    error: Mapped[str | None] = mapped_column(Text)
+    run_dir: Mapped[str | None] = mapped_column(String(1000))
+    recording_path: Mapped[str | None] = mapped_column(String(1000))
+    best_val_spl: Mapped[float | None] = mapped_column(Float)
+    best_val_sr: Mapped[float | None] = mapped_column(Float)
+    best_val_sna: Mapped[float | None] = mapped_column(Float)
+
+
+class MetricPoint(Base):
+    __tablename__ = "metric_points"
+    __table_args__ = (Index("ix_metric_points_series", "run_id", "key", "update"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    key: Mapped[str] = mapped_column(String(100))
+    update: Mapped[int] = mapped_column(Integer)
+    env_steps: Mapped[int] = mapped_column(Integer)
+    value: Mapped[float] = mapped_column(Float)
+    wall_time: Mapped[float] = mapped_column(Float)
+
+
+class Episode(Base):
+    __tablename__ = "episodes"
+    __table_args__ = (
+        Index("ix_episodes_run_checkpoint", "run_id", "checkpoint_update"),
+        Index("ix_episodes_compare", "split", "sounds", "episode_id"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    kind: Mapped[str] = mapped_column(String(8))  # "eval" or "train"
+    update: Mapped[int] = mapped_column(Integer)  # when it was logged
+    env_steps: Mapped[int] = mapped_column(Integer)
+    checkpoint_update: Mapped[int | None] = mapped_column(Integer)
+    split: Mapped[str] = mapped_column(String(8))
+    sounds: Mapped[str] = mapped_column(String(16))
+    blank: Mapped[str | None] = mapped_column(String(16))  # modality probe (migration 0002)
+    episode_id: Mapped[str] = mapped_column(String(64))
+    scene_id: Mapped[str] = mapped_column(String(200))
+    sound: Mapped[str] = mapped_column(String(200))
+    success: Mapped[float] = mapped_column(Float)
+    spl: Mapped[float] = mapped_column(Float)
+    sna: Mapped[float] = mapped_column(Float)
+    softspl: Mapped[float] = mapped_column(Float)
+    num_steps: Mapped[int] = mapped_column(Integer)
+    num_action: Mapped[int] = mapped_column(Integer)
+    geodesic_distance: Mapped[float] = mapped_column(Float)
+    distance_to_goal: Mapped[float] = mapped_column(Float)
+    trajectory: Mapped[list] = mapped_column(JSON)
+    shortest_path: Mapped[list] = mapped_column(JSON)
+
+
+class Checkpoint(Base):
+    __tablename__ = "checkpoints"
+    __table_args__ = (Index("ix_checkpoints_run_update", "run_id", "update"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    update: Mapped[int] = mapped_column(Integer)
+    env_steps: Mapped[int] = mapped_column(Integer)
+    path: Mapped[str] = mapped_column(String(1000))
+    metrics: Mapped[dict] = mapped_column(JSON, default=dict)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -1,0 +1,50 @@
+"""Configuration from environment variables (the only place the backend reads them).
+
+| variable | default | meaning |
+| --- | --- | --- |
+| AVNAV_DATABASE_URL | sqlite:///./experiments.db | SQLAlchemy URL (postgresql+psycopg://...) |
+| AVNAV_RUNS | ./runs | run folders (checkpoints, recordings) |
+| AVNAV_TOKEN | (unset) | if set, required by every mutating API call |
+| AVNAV_HEARTBEAT_TIMEOUT | 60 | seconds without a heartbeat before a running run is re-queued |
+| AVNAV_HEARTBEAT_INTERVAL | 5 | seconds between a run's heartbeats |
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+DEFAULT_DATABASE_URL = "sqlite:///./experiments.db"
+
+
+@dataclass(frozen=True)
+class Settings:
+    database_url: str
+    runs_dir: Path
+    token: str | None
+    heartbeat_timeout: float
+    heartbeat_interval: float
+
+
+def _float(name: str, default: float) -> float:
+    raw = os.environ.get(name)
+    if raw is None or raw == "":
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ValueError(f"{name}={raw!r} is not a number") from None
+    if value <= 0:
+        raise ValueError(f"{name}={raw!r} must be positive")
+    return value
+
+
+def load_settings() -> Settings:
+    return Settings(
+        database_url=os.environ.get("AVNAV_DATABASE_URL") or DEFAULT_DATABASE_URL,
+        runs_dir=Path(os.environ.get("AVNAV_RUNS") or "runs"),
+        token=os.environ.get("AVNAV_TOKEN") or None,
+        heartbeat_timeout=_float("AVNAV_HEARTBEAT_TIMEOUT", 60.0),
+        heartbeat_interval=_float("AVNAV_HEARTBEAT_INTERVAL", 5.0),
+    )

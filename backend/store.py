@@ -1,0 +1,354 @@
+"""The experiment store: runs, sweeps, metric points, episodes and checkpoints in SQL.
+
+Every write is one short transaction on the writer engine (BEGIN IMMEDIATE on SQLite); reads use
+plain transactions. Claiming a run is a single conditional UPDATE, so two workers can never take
+the same run: on SQLite the write lock serialises them, on Postgres ``FOR UPDATE SKIP LOCKED``
+lets them take different ones.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator, Sequence
+from datetime import timedelta
+from typing import Any
+
+from sqlalchemy import Engine, delete, func, insert, select, update
+from sqlalchemy.exc import DBAPIError
+from sqlalchemy.orm import Session
+
+from trainer.config import RunConfig
+
+from .db import StoreError, describe_error, open_engine, writer
+from .models import Checkpoint, Episode, MetricPoint, Run, Sweep, utcnow
+
+EPISODE_FIELDS = (
+    "episode_id", "scene_id", "split", "sounds", "sound", "success", "spl", "sna", "softspl",
+    "num_steps", "num_action", "geodesic_distance", "distance_to_goal", "trajectory",
+    "shortest_path", "checkpoint_update", "blank",
+)  # fmt: skip
+
+
+class RunLost(RuntimeError):
+    """The run is no longer this worker's (it was re-queued or taken over): stop writing."""
+
+
+class Store:
+    def __init__(self, url: str, engine: Engine | None = None):
+        self.url = url
+        self.engine = engine or open_engine(url)
+        self._writer = writer(self.engine)
+
+    # ---- sessions --------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def write(self) -> Iterator[Session]:
+        try:
+            with Session(self._writer, expire_on_commit=False) as s, s.begin():
+                yield s
+        except DBAPIError as exc:
+            raise StoreError(describe_error(self.url, exc)) from None
+
+    @contextlib.contextmanager
+    def read(self) -> Iterator[Session]:
+        try:
+            with Session(self.engine, expire_on_commit=False) as s, s.begin():
+                yield s
+        except DBAPIError as exc:
+            raise StoreError(describe_error(self.url, exc)) from None
+
+    # ---- runs ------------------------------------------------------------------------------
+
+    def create_runs(
+        self,
+        configs: Sequence[RunConfig],
+        preset: str | None = None,
+        name: str | None = None,
+        tags: Sequence[str] = (),
+        sweep: dict | None = None,
+    ) -> list[int]:
+        """Queue one run per config (one transaction: all or nothing); returns their ids."""
+        with self.write() as s:
+            sweep_id = None
+            if sweep is not None:
+                row = Sweep(
+                    name=name or preset or "sweep",
+                    preset=preset,
+                    base_config=sweep["base_config"],
+                    grid=sweep["grid"],
+                    seeds=sweep["seeds"],
+                )
+                s.add(row)
+                s.flush()
+                sweep_id = row.id
+            runs = [
+                Run(
+                    name=name or preset or "run",
+                    status="queued",
+                    preset=preset,
+                    sweep_id=sweep_id,
+                    config=c.model_dump(),
+                    seed=c.seed,
+                    fusion=c.fusion,
+                    dataset=c.dataset,
+                    sounds=c.sounds,
+                    tags=list(tags),
+                    notes="",
+                    cancel_requested=False,
+                    attempts=0,
+                    progress=0.0,
+                    update=0,
+                    env_steps=0,
+                )
+                for c in configs
+            ]
+            s.add_all(runs)
+            s.flush()
+            return [r.id for r in runs]
+
+    def get_run(self, run_id: int) -> Run | None:
+        with self.read() as s:
+            return s.get(Run, run_id)
+
+    def list_runs(self, status: str | None = None, limit: int | None = None) -> list[Run]:
+        with self.read() as s:
+            q = select(Run).order_by(Run.id)
+            if status:
+                q = q.where(Run.status == status)
+            if limit:
+                q = q.limit(limit)
+            return list(s.scalars(q))
+
+    def claim(self, worker_id: str) -> Run | None:
+        """Atomically take the oldest queued run; None when the queue is empty."""
+        with self.write() as s:
+            oldest = (
+                select(Run.id)
+                .where(Run.status == "queued")
+                .order_by(Run.id)
+                .limit(1)
+                .with_for_update(skip_locked=True)
+                .scalar_subquery()
+            )
+            now = utcnow()
+            claimed = s.execute(
+                update(Run)
+                .where(Run.id == oldest, Run.status == "queued")
+                .values(
+                    status="running",
+                    worker_id=worker_id,
+                    heartbeat_at=now,
+                    started_at=func.coalesce(Run.started_at, now),
+                    attempts=Run.attempts + 1,
+                    error=None,
+                )
+                .returning(Run.id)
+            ).scalar_one_or_none()
+            return None if claimed is None else s.get(Run, claimed)
+
+    def heartbeat(self, run_id: int, worker_id: str, **progress: Any) -> bool:
+        """Record that the run is alive (and how far it is); False if it is not ours anymore."""
+        values = {"heartbeat_at": utcnow()}
+        values.update(
+            {k: v for k, v in progress.items() if k in ("progress", "update", "env_steps", "fps")}
+        )
+        with self.write() as s:
+            result = s.execute(
+                update(Run)
+                .where(Run.id == run_id, Run.worker_id == worker_id, Run.status == "running")
+                .values(**values)
+            )
+            return result.rowcount == 1
+
+    def set_paths(self, run_id: int, run_dir: str, recording: str) -> None:
+        with self.write() as s:
+            s.execute(
+                update(Run)
+                .where(Run.id == run_id)
+                .values(run_dir=run_dir, recording_path=recording)
+            )
+
+    def finish(self, run_id: int, status: str, error: str | None = None, **progress: Any) -> None:
+        """End a run's attempt: finished / failed / cancelled, or queued to be picked up again."""
+        values: dict[str, Any] = {"status": status, "error": error, "worker_id": None}
+        if status in ("finished", "failed", "cancelled"):
+            values["finished_at"] = utcnow()
+        values.update(
+            {k: v for k, v in progress.items() if k in ("progress", "update", "env_steps", "fps")}
+        )
+        with self.write() as s:
+            s.execute(update(Run).where(Run.id == run_id).values(**values))
+
+    def requeue_stale(self, timeout_s: float) -> list[int]:
+        """Put back in the queue the running runs whose heartbeat is older than ``timeout_s``."""
+        cutoff = utcnow() - timedelta(seconds=timeout_s)
+        with self.write() as s:
+            ids = list(
+                s.scalars(
+                    update(Run)
+                    .where(Run.status == "running", Run.heartbeat_at < cutoff)
+                    .values(status="queued", worker_id=None)
+                    .returning(Run.id)
+                )
+            )
+        return ids
+
+    def request_cancel(self, run_id: int) -> str:
+        """Cancel a queued run now, or ask its worker to stop a running one; the new status."""
+        with self.write() as s:
+            run = s.get(Run, run_id)
+            if run is None:
+                raise KeyError(run_id)
+            if run.status == "queued":
+                run.status, run.finished_at = "cancelled", utcnow()
+            elif run.status == "running":
+                run.cancel_requested = True
+            return run.status
+
+    def cancel_requested(self, run_id: int) -> bool:
+        with self.read() as s:
+            return bool(s.scalar(select(Run.cancel_requested).where(Run.id == run_id)))
+
+    # ---- series and records ----------------------------------------------------------------
+
+    @staticmethod
+    def _check_owner(s: Session, run_id: int, owner: str | None) -> None:
+        """Inside a write transaction: refuse to write for a run another attempt now owns."""
+        if owner is None:
+            return
+        current = s.execute(
+            select(Run.worker_id, Run.status).where(Run.id == run_id).with_for_update()
+        ).one_or_none()
+        if current is None or current[0] != owner or current[1] != "running":
+            raise RunLost(f"run {run_id} is no longer owned by {owner}")
+
+    def add_points(
+        self, run_id: int, rows: Sequence[tuple[int, int, str, float]], owner: str | None = None
+    ) -> None:
+        """Bulk insert (update, env_steps, key, value) rows (only while ``owner`` holds the run)."""
+        if not rows:
+            return
+        now = time.time()
+        with self.write() as s:
+            self._check_owner(s, run_id, owner)
+            s.execute(
+                insert(MetricPoint),
+                [
+                    {
+                        "run_id": run_id,
+                        "update": u,
+                        "env_steps": e,
+                        "key": k,
+                        "value": v,
+                        "wall_time": now,
+                    }
+                    for u, e, k, v in rows
+                ],
+            )
+
+    def add_episodes(self, run_id: int, rows: Sequence[dict], owner: str | None = None) -> None:
+        if not rows:
+            return
+        with self.write() as s:
+            self._check_owner(s, run_id, owner)
+            s.execute(insert(Episode), [{"run_id": run_id, **r} for r in rows])
+
+    def add_checkpoint(
+        self,
+        run_id: int,
+        update_: int,
+        env_steps: int,
+        path: str,
+        metrics: dict,
+        owner: str | None = None,
+    ) -> None:
+        with self.write() as s:
+            self._check_owner(s, run_id, owner)
+            s.add(
+                Checkpoint(
+                    run_id=run_id, update=update_, env_steps=env_steps, path=path, metrics=metrics
+                )
+            )
+            if "val/spl" in metrics:
+                run = s.get(Run, run_id)
+                if run.best_val_spl is None or metrics["val/spl"] > run.best_val_spl:
+                    run.best_val_spl = metrics["val/spl"]
+                    run.best_val_sr = metrics.get("val/sr")
+                    run.best_val_sna = metrics.get("val/sna")
+
+    def latest_checkpoint(self, run_id: int) -> Checkpoint | None:
+        with self.read() as s:
+            return s.scalars(
+                select(Checkpoint)
+                .where(Checkpoint.run_id == run_id)
+                .order_by(Checkpoint.update.desc())
+                .limit(1)
+            ).first()
+
+    def truncate_after(self, run_id: int, update_: int, owner: str | None = None) -> None:
+        """Forget what a run logged after ``update_`` (a resume from that checkpoint)."""
+        with self.write() as s:
+            self._check_owner(s, run_id, owner)
+            for table in (MetricPoint, Episode, Checkpoint):
+                s.execute(delete(table).where(table.run_id == run_id, table.update > update_))
+            run = s.get(Run, run_id)
+            best = s.execute(
+                select(Checkpoint.metrics).where(Checkpoint.run_id == run_id)
+            ).scalars()
+            spl = [m for m in best if "val/spl" in m]
+            top = max(spl, key=lambda m: m["val/spl"]) if spl else {}
+            run.best_val_spl, run.best_val_sr, run.best_val_sna = (
+                top.get("val/spl"),
+                top.get("val/sr"),
+                top.get("val/sna"),
+            )
+
+    def series(self, run_id: int, key: str) -> list[tuple[int, int, float]]:
+        """(update, env_steps, value) of one metric, in update order."""
+        with self.read() as s:
+            rows = s.execute(
+                select(MetricPoint.update, MetricPoint.env_steps, MetricPoint.value)
+                .where(MetricPoint.run_id == run_id, MetricPoint.key == key)
+                .order_by(MetricPoint.update)
+            )
+            return [tuple(r) for r in rows]
+
+    def series_buckets(
+        self, run_id: int, key: str, max_points: int, axis: str = "update"
+    ) -> list[tuple[int, int, float, float, float, int]]:
+        """One metric cut into at most ``max_points // 2`` buckets along ``axis``.
+
+        Per bucket: (first x, last x, min, max, mean, count); drawing min and max of every
+        bucket keeps the series' envelope, spikes included, in ``max_points`` points.
+        """
+        x = MetricPoint.update if axis == "update" else MetricPoint.env_steps
+        where = (MetricPoint.run_id == run_id, MetricPoint.key == key)
+        with self.read() as s:
+            lo, hi = s.execute(select(func.min(x), func.max(x)).where(*where)).one()
+            if lo is None:
+                return []
+            buckets = max(1, max_points // 2)
+            span = hi - lo + 1
+            b = (x - lo) * buckets // span  # integer bucket index, 0 .. buckets - 1
+            rows = s.execute(
+                select(
+                    func.min(x),
+                    func.max(x),
+                    func.min(MetricPoint.value),
+                    func.max(MetricPoint.value),
+                    func.avg(MetricPoint.value),
+                    func.count(),
+                )
+                .where(*where)
+                .group_by(b)
+                .order_by(func.min(x))
+            )
+            return [tuple(r) for r in rows]
+
+    def episodes(self, run_id: int, kind: str | None = None) -> list[Episode]:
+        with self.read() as s:
+            q = select(Episode).where(Episode.run_id == run_id).order_by(Episode.id)
+            if kind:
+                q = q.where(Episode.kind == kind)
+            return list(s.scalars(q))

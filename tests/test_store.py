@@ -1,0 +1,176 @@
+"""The experiment store on SQLite and on a real PostgreSQL server."""
+
+import os
+import sqlite3
+import stat
+import threading
+
+import pytest
+from sqlalchemy import text
+
+from backend.db import StoreError, current_revision, head_revision, make_engine, migrate
+from backend.db_sink import DBSink
+from backend.store import Store
+from trainer.presets import preset_config
+from trainer.tracking import EpisodeRecord
+
+
+def smoke(n=1, **kw):
+    return [preset_config("smoke", seed=i, **kw) for i in range(n)]
+
+
+def test_schema_is_created_and_migrated_once(db_url):
+    store = Store(db_url)
+    assert current_revision(store.engine) == head_revision() == "0002"
+    Store(db_url)  # a second opener finds the schema at head and changes nothing
+    assert store.create_runs(smoke(2)) == [1, 2]
+
+
+def test_claims_are_atomic_across_threads(db_url):
+    store = Store(db_url)
+    store.create_runs(smoke(20))
+    got: list[int] = []
+    lock = threading.Lock()
+
+    def claimer(name):
+        s = Store(db_url, engine=make_engine(db_url))
+        while (run := s.claim(name)) is not None:
+            with lock:
+                got.append(run.id)
+
+    threads = [threading.Thread(target=claimer, args=(f"w{i}",)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(got) == list(range(1, 21))  # every run once, none twice
+    assert store.claim("late") is None
+    assert {r.status for r in store.list_runs()} == {"running"}
+
+
+def test_heartbeat_stale_requeue_and_cancel(db_url):
+    store = Store(db_url)
+    a, b, c = store.create_runs(smoke(3))
+    run = store.claim("w1")
+    assert run.id == a and run.attempts == 1 and run.worker_id == "w1"
+    assert store.heartbeat(a, "w1", progress=0.5, update=3)
+    assert not store.heartbeat(a, "someone-else")
+    assert store.get_run(a).progress == 0.5
+    assert store.requeue_stale(3600) == []
+    assert store.requeue_stale(0) == [a]
+    assert store.get_run(a).status == "queued" and store.get_run(a).worker_id is None
+    assert store.claim("w2").attempts == 2
+    assert store.request_cancel(b) == "cancelled"  # queued: cancelled at once
+    assert store.request_cancel(a) == "running" and store.cancel_requested(a)
+    with pytest.raises(KeyError):
+        store.request_cancel(999)
+    store.finish(a, "cancelled")
+    assert store.get_run(a).finished_at is not None
+    assert [r.id for r in store.list_runs("queued")] == [c]
+
+
+def record(i, update):
+    return EpisodeRecord(
+        episode_id=str(i),
+        scene_id="tiny-004",
+        split="val",
+        sounds="heard",
+        sound="telephone",
+        success=1.0,
+        spl=0.5,
+        sna=0.4,
+        softspl=0.6,
+        num_steps=10,
+        num_action=8,
+        geodesic_distance=2.0,
+        distance_to_goal=0.0,
+        trajectory=[[0.25, 0.25, 0]],
+        shortest_path=[[0.25, 0.25]],
+        checkpoint_update=update,
+    )
+
+
+def test_db_sink_buffers_checkpoints_and_resumes(db_url):
+    store = Store(db_url)
+    (run,) = store.create_runs(smoke())
+    sink = DBSink(store, run, flush_seconds=3600)
+    for u in range(1, 7):
+        sink.log_scalars(u, 16 * u, {"train/return": float(u), "fusion/beta_v": 0.2})
+    assert store.series(run, "train/return") == []  # still buffered
+    sink.log_episodes(4, 64, "eval", [record(0, 4), record(1, 4)])
+    sink.log_checkpoint(4, 64, "ckpt_4.pt", {"val/spl": 0.5, "val/sr": 1.0, "val/sna": 0.4})
+    # Everything the checkpoint covers was written before it.
+    assert [u for u, _, _ in store.series(run, "train/return")] == [1, 2, 3, 4, 5, 6]
+    assert store.get_run(run).best_val_spl == 0.5
+    sink.log_checkpoint(6, 96, "ckpt_6.pt", {"val/spl": 0.7})
+    assert store.get_run(run).best_val_spl == 0.7
+    sink.resume_from(4)
+    assert [u for u, _, _ in store.series(run, "train/return")] == [1, 2, 3, 4]
+    assert store.latest_checkpoint(run).update == 4 and store.get_run(run).best_val_spl == 0.5
+    sink.log_scalars(5, 80, {"train/return": 5.5})
+    sink.close()
+    assert store.series(run, "train/return")[-1] == (5, 80, 5.5)
+    assert [e.episode_id for e in store.episodes(run)] == ["0", "1"]
+
+
+def test_points_are_written_in_bulk(db_url):
+    store = Store(db_url)
+    (run,) = store.create_runs(smoke())
+    store.add_points(run, [(u, u * 10, "loss/value", u / 2) for u in range(5000)])
+    series = store.series(run, "loss/value")
+    assert len(series) == 5000 and series[10] == (10, 100, 5.0)
+
+
+def test_upgrade_from_the_first_migration_keeps_data(db_url):
+    engine = make_engine(db_url)
+    migrate(engine, db_url, "0001")
+    assert current_revision(engine) == "0001"
+    with engine.begin() as conn:
+        conn.execute(
+            text(
+                "INSERT INTO runs (id, name, status, config, seed, fusion, dataset, sounds, tags,"
+                ' notes, created_at, cancel_requested, attempts, progress, "update", env_steps)'
+                " VALUES (1, 'old', 'finished', '{}', 0, 'crfn', 'tiny', 'heard', '[]', 'kept',"
+                " '2026-01-01 00:00:00', false, 1, 1.0, 5, 80)"
+            )
+        )
+        conn.execute(
+            text(
+                'INSERT INTO episodes (run_id, kind, "update", env_steps, checkpoint_update, split,'
+                " sounds, episode_id, scene_id, sound, success, spl, sna, softspl, num_steps,"
+                " num_action, geodesic_distance, distance_to_goal, trajectory, shortest_path)"
+                " VALUES (1, 'eval', 5, 80, 5, 'val', 'heard', '7', 'tiny-004', 'telephone', 1,"
+                " 0.9, 0.8, 0.9, 12, 11, 2.5, 0, '[[0, 0, 0]]', '[[0, 0]]')"
+            )
+        )
+    store = Store(db_url)  # migrates to head
+    assert current_revision(store.engine) == "0002"
+    assert store.get_run(1).notes == "kept"
+    (episode,) = store.episodes(1)
+    assert episode.episode_id == "7" and episode.spl == 0.9 and episode.blank is None
+
+
+def test_a_corrupt_or_read_only_sqlite_file_gives_a_clear_error(tmp_path):
+    corrupt = tmp_path / "corrupt.db"
+    corrupt.write_bytes(b"this is not a database" * 100)
+    with pytest.raises(StoreError, match="not a SQLite database or is corrupt"):
+        Store(f"sqlite:///{corrupt}")
+    assert corrupt.read_bytes().startswith(b"this is not")  # nothing overwritten
+    good = tmp_path / "ro" / "experiments.db"
+    good.parent.mkdir()
+    Store(f"sqlite:///{good}").create_runs(smoke())
+    for path in good.parent.iterdir():
+        os.chmod(path, stat.S_IRUSR | stat.S_IRGRP)
+    os.chmod(good.parent, stat.S_IRUSR | stat.S_IXUSR)
+    try:
+        if os.geteuid() == 0:  # root ignores permissions: use SQLite's own read-only mode
+            url = f"sqlite:///file:{good}?mode=ro&uri=true"
+        else:
+            url = f"sqlite:///{good}"
+        with pytest.raises(StoreError, match="read-only|cannot be opened"):
+            Store(url).create_runs(smoke())
+    finally:
+        os.chmod(good.parent, stat.S_IRWXU)
+    assert sqlite3.connect(good).execute("select count(*) from runs").fetchone() == (1,)
+    with pytest.raises(StoreError, match="does not exist"):
+        Store(f"sqlite:///{tmp_path / 'nowhere' / 'x.db'}")

@@ -1,0 +1,176 @@
+"""Workers on one SQLite file: parallel claims, crash recovery, cancel and SIGTERM."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from backend.store import Store
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def env(tmp_path):
+    return {
+        **os.environ,
+        "AVNAV_DATABASE_URL": f"sqlite:///{tmp_path / 'experiments.db'}",
+        "AVNAV_RUNS": str(tmp_path / "runs"),
+        "AVNAV_HEARTBEAT_INTERVAL": "1",
+        "AVNAV_HEARTBEAT_TIMEOUT": "6",
+        "AVNAV_TORCH_THREADS": "1",
+    }
+
+
+def avnav(env, *args, check=True):
+    r = subprocess.run(
+        [sys.executable, "-m", "backend", *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if check:
+        assert r.returncode == 0, r.stderr[-3000:]
+    return r
+
+
+def worker(env, log: Path, *args):
+    f = open(log, "w")
+    return subprocess.Popen(
+        [sys.executable, "-m", "backend", "worker", *args],
+        cwd=ROOT,
+        env=env,
+        stdout=f,
+        stderr=subprocess.STDOUT,
+    )
+
+
+def wait_for(predicate, timeout=300, every=0.5):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if predicate():
+            return True
+        time.sleep(every)
+    return False
+
+
+def all_logs(tmp_path: Path) -> str:
+    return "\n".join(p.read_text(errors="replace") for p in tmp_path.rglob("*.log"))
+
+
+def assert_series_complete(store: Store, run_id: int, updates: int) -> None:
+    for key in ("train/return", "fusion/beta_v", "loss/value", "perf/fps"):
+        got = [u for u, _, _ in store.series(run_id, key)]
+        assert got == list(range(1, updates + 1)), (run_id, key, Counter(got))
+
+
+def test_two_workers_finish_ten_runs_exactly_once(env, tmp_path):
+    ids = avnav(env, "submit", "--preset", "smoke", "--seeds", "10").stdout.split()
+    assert ids == [str(i) for i in range(1, 11)]
+    workers = [worker(env, tmp_path / f"worker{i}.log", "--exit-when-idle") for i in range(2)]
+    for w in workers:
+        assert w.wait(timeout=900) == 0
+    store = Store(env["AVNAV_DATABASE_URL"])
+    runs = store.list_runs()
+    assert [r.status for r in runs] == ["finished"] * 10
+    assert [r.attempts for r in runs] == [1] * 10
+    assert len({r.worker_id for r in runs}) == 1  # cleared when they finish
+    for r in runs:
+        assert_series_complete(store, r.id, 3)
+    logs = all_logs(tmp_path)
+    assert "database is locked" not in logs.lower()
+    started = Counter(
+        line.split("run ")[1].split()[0] for line in logs.splitlines() if " started (" in line
+    )
+    assert sorted(started) == sorted(ids) and set(started.values()) == {1}
+    # Both workers took some of the runs.
+    assert all("started" in (tmp_path / f"worker{i}.log").read_text() for i in range(2))
+
+
+def test_a_killed_worker_s_run_resumes_elsewhere_without_gaps(env, tmp_path):
+    avnav(
+        env,
+        "submit",
+        "--preset",
+        "smoke",
+        "--set",
+        "num_updates=10",
+        "--set",
+        "checkpoint_interval=2",
+        "--set",
+        "rollout_steps=4",
+    )
+    store = Store(env["AVNAV_DATABASE_URL"])
+    first = worker(env, tmp_path / "first.log")
+    assert wait_for(lambda: (c := store.latest_checkpoint(1)) is not None and c.update >= 4)
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    killed_at = store.get_run(1).update
+    assert store.get_run(1).status == "running"  # nobody has noticed yet
+    second = worker(env, tmp_path / "second.log", "--exit-when-idle")
+    assert second.wait(timeout=600) == 0
+    run = store.get_run(1)
+    assert run.status == "finished" and run.attempts == 2, run.error
+    assert killed_at < 10
+    assert "stale heartbeat" in (tmp_path / "second.log").read_text()
+    assert_series_complete(store, 1, 10)
+    assert [c.update for c in [store.latest_checkpoint(1)]] == [10]
+
+
+def test_cancel_a_running_run_and_sigterm_requeues(env, tmp_path):
+    avnav(
+        env,
+        "submit",
+        "--preset",
+        "smoke",
+        "--set",
+        "num_updates=400",
+        "--set",
+        "rollout_steps=2",
+        "--seeds",
+        "2",
+    )
+    store = Store(env["AVNAV_DATABASE_URL"])
+    w = worker(env, tmp_path / "w.log", "--max-parallel", "2")
+    assert wait_for(lambda: all(r.update >= 2 for r in store.list_runs()))
+    out = avnav(env, "cancel", "1").stdout
+    assert "asked to stop" in out
+    assert wait_for(lambda: store.get_run(1).status == "cancelled")
+    w.send_signal(signal.SIGTERM)
+    assert w.wait(timeout=300) == 0
+    run = store.get_run(2)
+    assert run.status == "queued" and run.worker_id is None and run.update >= 2
+    assert store.latest_checkpoint(2).update == run.update  # checkpointed before it let go
+    r = avnav(env, "cancel", "99", check=False)
+    assert r.returncode == 2 and "run 99 does not exist" in r.stderr
+
+
+def test_submit_rejects_bad_input_and_queues_nothing(env):
+    r = avnav(env, "submit", "--preset", "nope", check=False)
+    assert r.returncode == 2 and "preset 'nope' is unknown" in r.stderr
+    r = avnav(env, "submit", "--preset", "smoke", "--set", "lr=fast", check=False)
+    assert r.returncode == 2 and "lr" in r.stderr
+    r = avnav(env, "submit", "--preset", "smoke", "--sweep", "colour=red,blue", check=False)
+    assert r.returncode == 2 and "colour" in r.stderr
+    r = avnav(env, "submit", "--preset", "smoke", "--sweep", "fusion=concat,nope", check=False)
+    assert r.returncode == 2 and "fusion" in r.stderr
+    assert Store(env["AVNAV_DATABASE_URL"]).list_runs() == []
+    ids = avnav(
+        env, "submit", "--preset", "smoke", "--sweep", "fusion=concat,crfn", "--seeds", "2"
+    ).stdout.split()
+    assert len(ids) == 4
+    runs = Store(env["AVNAV_DATABASE_URL"]).list_runs()
+    assert sorted((r.fusion, r.seed) for r in runs) == [
+        ("concat", 0),
+        ("concat", 1),
+        ("crfn", 0),
+        ("crfn", 1),
+    ]
+    assert len({r.sweep_id for r in runs}) == 1
