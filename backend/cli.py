@@ -130,7 +130,11 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("worker", help="claim queued runs and train them")
     p.add_argument("--max-parallel", type=int, default=1, help="runs trained at once")
     p.add_argument("--executor", choices=("local",), default="local")
-    p.add_argument("--exit-when-idle", action="store_true", help="stop when the queue is empty")
+    p.add_argument(
+        "--exit-when-idle",
+        action="store_true",
+        help="stop once no run is queued or running (a dead worker's runs are waited for)",
+    )
     p.set_defaults(func=cmd_worker)
 
 

@@ -121,10 +121,14 @@ class Worker:
         print(f"worker {self.worker_id}: watching {self.settings.database_url}", flush=True)
         while not self.stopping:
             self.step()
-            if exit_when_idle and not self.children and not self.store.list_runs("queued", limit=1):
+            if exit_when_idle and not self.children and self._nothing_left():
                 break
             time.sleep(self.poll_seconds)
         self.shutdown()
+
+    def _nothing_left(self) -> bool:
+        """No queued run and no running one: a running run of a dead worker will come back."""
+        return not any(self.store.list_runs(status, limit=1) for status in ("queued", "running"))
 
     def shutdown(self, timeout: float = 120.0) -> None:
         """Ask every child to checkpoint and re-queue its run, then wait for them."""
