@@ -18,20 +18,14 @@ def _store():
 
 def cmd_submit(args) -> int:
     from trainer.config import load_config_file, parse_set
-    from trainer.presets import PRESETS, preset_config
 
-    from .sweeps import expand, parse_sweep
+    from .sweeps import base_config, expand, parse_sweep
 
     overrides = parse_set(args.set or [])
-    if args.config:
-        base = load_config_file(args.config)
-    elif args.preset:
-        base = preset_config(args.preset).model_dump()
-    else:
+    if not (args.preset or args.config):
         raise ValueError("give --preset NAME (see `avnav presets`) or --config FILE")
-    if args.preset and args.config and args.preset in PRESETS:
-        base = {**PRESETS[args.preset]["config"], **base}
-    base = {**base, **overrides}
+    fields = load_config_file(args.config) if args.config else {}
+    base = base_config(args.preset, {**fields, **overrides})
     grid = parse_sweep(args.sweep or [])
     configs = expand(base, grid, args.seeds)  # every config is validated before anything is queued
     sweep = (

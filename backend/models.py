@@ -67,7 +67,10 @@ class Run(Base):
 
 class MetricPoint(Base):
     __tablename__ = "metric_points"
-    __table_args__ = (Index("ix_metric_points_series", "run_id", "key", "update"),)
+    __table_args__ = (
+        Index("ix_metric_points_series", "run_id", "key", "update"),
+        {"sqlite_autoincrement": True},  # ids are stream cursors: never reused (migration 0003)
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
@@ -83,6 +86,7 @@ class Episode(Base):
     __table_args__ = (
         Index("ix_episodes_run_checkpoint", "run_id", "checkpoint_update"),
         Index("ix_episodes_compare", "split", "sounds", "episode_id"),
+        {"sqlite_autoincrement": True},
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)

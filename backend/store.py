@@ -161,6 +161,20 @@ class Store:
             )
             return result.rowcount == 1
 
+    def set_meta(
+        self, run_id: int, tags: Sequence[str] | None = None, notes: str | None = None
+    ) -> bool:
+        """Change a run's tags and/or notes; False if there is no such run."""
+        with self.write() as s:
+            run = s.get(Run, run_id)
+            if run is None:
+                return False
+            if tags is not None:
+                run.tags = list(dict.fromkeys(tags))  # unique, in the order given
+            if notes is not None:
+                run.notes = notes
+            return True
+
     def set_paths(self, run_id: int, run_dir: str, recording: str) -> None:
         with self.write() as s:
             s.execute(

@@ -31,20 +31,40 @@ def parse_sweep(items: list[str]) -> dict[str, list[Any]]:
     return grid
 
 
+def base_config(preset: str | None, fields: dict[str, Any]) -> dict[str, Any]:
+    """A preset's config with ``fields`` on top (validated when expanded); no preset: fields."""
+    if preset is None:
+        return dict(fields)
+    from trainer.presets import PRESETS
+
+    if preset not in PRESETS:
+        raise ConfigError(
+            f"preset {preset!r} is unknown; `avnav presets` lists them",
+            [("preset", f"{preset!r} is not a known preset")],
+        )
+    return {**PRESETS[preset]["config"], **fields}
+
+
 def expand(base: dict[str, Any], grid: dict[str, list[Any]], seeds: int = 1) -> list[RunConfig]:
     """Every combination of the grid, times ``seeds`` seeds (base seed, +1, ...), validated."""
     if seeds < 1:
         raise ConfigError(f"seeds: {seeds} must be at least 1")
     for key, values in grid.items():
         if key not in RunConfig.model_fields:
-            raise ConfigError(f"sweep.{key}: unknown field")
+            raise ConfigError(f"sweep.{key}: unknown field", [(f"grid.{key}", "unknown field")])
         if not isinstance(values, list) or not values:
-            raise ConfigError(f"sweep.{key}: needs a non-empty list of values")
+            raise ConfigError(
+                f"sweep.{key}: needs a non-empty list of values",
+                [(f"grid.{key}", "needs a non-empty list of values")],
+            )
     if "seed" in grid and seeds > 1:
         raise ConfigError("sweep.seed and seeds > 1 both set the seed; use one of them")
     count = count_runs(grid, seeds)
     if count > MAX_RUNS:
-        raise ConfigError(f"the sweep would queue {count} runs; the maximum is {MAX_RUNS}")
+        raise ConfigError(
+            f"the sweep would queue {count} runs; the maximum is {MAX_RUNS}",
+            [("grid", f"{count} runs; the maximum is {MAX_RUNS}")],
+        )
     keys = list(grid)
     base_seed = int(base.get("seed", 0))
     configs = []

@@ -6,10 +6,11 @@ import stat
 import threading
 
 import pytest
-from sqlalchemy import text
+from sqlalchemy import select, text
 
 from backend.db import StoreError, current_revision, head_revision, make_engine, migrate
 from backend.db_sink import DBSink
+from backend.models import MetricPoint
 from backend.store import Store
 from trainer.presets import preset_config
 from trainer.tracking import EpisodeRecord
@@ -21,7 +22,7 @@ def smoke(n=1, **kw):
 
 def test_schema_is_created_and_migrated_once(db_url):
     store = Store(db_url)
-    assert current_revision(store.engine) == head_revision() == "0002"
+    assert current_revision(store.engine) == head_revision() == "0003"
     Store(db_url)  # a second opener finds the schema at head and changes nothing
     assert store.create_runs(smoke(2)) == [1, 2]
 
@@ -144,10 +145,24 @@ def test_upgrade_from_the_first_migration_keeps_data(db_url):
             )
         )
     store = Store(db_url)  # migrates to head
-    assert current_revision(store.engine) == "0002"
+    assert current_revision(store.engine) == "0003"
     assert store.get_run(1).notes == "kept"
     (episode,) = store.episodes(1)
     assert episode.episode_id == "7" and episode.spl == 0.9 and episode.blank is None
+
+
+def test_point_ids_are_never_reused_after_a_truncation(db_url):
+    """Live streams resume from the last id a client saw: a resumed run's points must be newer."""
+    store = Store(db_url)
+    (run,) = store.create_runs(smoke())
+    store.add_points(run, [(u, u * 10, "train/return", float(u)) for u in range(1, 6)])
+    with store.read() as s:
+        before = max(s.scalars(select(MetricPoint.id)))
+    store.truncate_after(run, 3)
+    store.add_points(run, [(4, 40, "train/return", 4.5)])
+    with store.read() as s:
+        ids = sorted(s.scalars(select(MetricPoint.id)))
+    assert len(ids) == 4 and ids[-1] > before
 
 
 def test_a_corrupt_or_read_only_sqlite_file_gives_a_clear_error(tmp_path):

@@ -43,6 +43,9 @@ class RunConfig(BaseModel):
     num_mini_batch: int = Field(1, ge=1, description="must divide num_envs")
     clip: float = Field(0.1, gt=0.0, le=1.0)
     value_loss_coef: float = Field(0.5, ge=0.0)
+    clip_value_loss: bool = Field(
+        True, description="clip the value update to +-clip around the rollout's values"
+    )
     entropy_coef: float = Field(0.20, ge=0.0)
     lr: float = Field(2.5e-4, gt=0.0, le=1.0)
     adam_eps: float = Field(1e-5, gt=0.0)
@@ -103,25 +106,37 @@ class RunConfig(BaseModel):
 
 
 class ConfigError(ValueError):
-    """A bad config, with one line per problem naming the field."""
+    """A bad config, with one line per problem naming the field.
+
+    ``problems`` holds the same as (field, message) pairs, for forms that show each error next
+    to its field.
+    """
+
+    def __init__(self, message: str, problems: list[tuple[str, str]] | None = None):
+        super().__init__(message)
+        self.problems = problems or []
 
 
-def describe(error: ValidationError) -> str:
-    lines = []
+def problems(error: ValidationError) -> list[tuple[str, str]]:
+    out = []
     for e in error.errors():
         field = ".".join(str(p) for p in e["loc"]) or "config"
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown field (see `avnav presets --fields`)"
-        lines.append(f"{field}: {msg}")
-    return "; ".join(lines)
+        out.append((field, msg))
+    return out
+
+
+def describe(error: ValidationError) -> str:
+    return "; ".join(f"{field}: {msg}" for field, msg in problems(error))
 
 
 def make_config(base: dict | None = None, **overrides: Any) -> RunConfig:
     try:
         return RunConfig(**{**(base or {}), **overrides})
     except ValidationError as exc:
-        raise ConfigError(describe(exc)) from None
+        raise ConfigError(describe(exc), problems(exc)) from None
 
 
 def parse_set(items: list[str]) -> dict[str, Any]:

@@ -101,6 +101,7 @@ def ppo_update(
     entropy_coef: float,
     max_grad_norm: float,
     bf16: bool = False,
+    clip_value_loss: bool = True,
 ) -> dict[str, float]:
     """One PPO update over the rollout; returns the mean losses and diagnostics."""
     advantages = storage.returns[:-1] - storage.values[:-1]
@@ -121,14 +122,14 @@ def ppo_update(
             ratio = torch.exp(log_ratio)
             surrogate = torch.min(ratio * adv, torch.clamp(ratio, 1 - clip, 1 + clip) * adv)
             action_loss = -surrogate.mean()
-            old_values = batch["old_values"]
-            clipped = old_values + (values - old_values).clamp(-clip, clip)
-            value_loss = (
-                0.5
-                * torch.max(
-                    (values - batch["returns"]).pow(2), (clipped - batch["returns"]).pow(2)
-                ).mean()
-            )
+            value_error = (values - batch["returns"]).pow(2)
+            if clip_value_loss:
+                # habitat-lab's clip: each update moves a state's value by at most +-clip,
+                # which makes a critic slow to learn returns of size 10 (the success reward).
+                old_values = batch["old_values"]
+                clipped = old_values + (values - old_values).clamp(-clip, clip)
+                value_error = torch.max(value_error, (clipped - batch["returns"]).pow(2))
+            value_loss = 0.5 * value_error.mean()
             entropy_mean = entropy.mean()
             loss = value_loss * value_loss_coef + action_loss - entropy_mean * entropy_coef
             optimizer.zero_grad(set_to_none=True)

@@ -284,6 +284,7 @@ def train(
             config.entropy_coef,
             config.max_grad_norm,
             config.bf16,
+            config.clip_value_loss,
         )
         storage.after_update()
         env_steps += config.rollout_steps * config.num_envs

@@ -1,0 +1,81 @@
+"""The FastAPI application: routers, error handling, and the built dashboard at ``/``.
+
+``create_app(settings)`` opens (and migrates) the store once; tests build their own app on a
+temporary database, ``avnav serve`` and ``avnav up`` run it with uvicorn.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from trainer.config import ConfigError
+
+from ..db import StoreError
+from ..settings import Settings, load_settings
+from ..store import Store
+from .routers import episodes, events, meta, metrics, runs, sweeps
+
+FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
+
+
+def _problem(status: int, detail: str, problems: list[dict] | None = None) -> JSONResponse:
+    body: dict = {"detail": detail}
+    if problems:
+        body["problems"] = problems
+    return JSONResponse(body, status_code=status)
+
+
+def _field(loc: tuple) -> str:
+    """('body', 'config', 'beta_init') -> 'config.beta_init'; queries keep their name."""
+    parts = [str(p) for p in loc if p not in ("body", "query", "path", "header")]
+    return ".".join(parts) or "body"
+
+
+def create_app(settings: Settings | None = None, store: Store | None = None) -> FastAPI:
+    settings = settings or load_settings()
+    app = FastAPI(
+        title="AVNav Lab",
+        description="Launch, follow and compare audio-visual navigation runs (CRFN vs "
+        "the SoundSpaces baseline); export figures and tables.",
+        version="0.1.0",
+    )
+    app.state.settings = settings
+    app.state.store = store or Store(settings.database_url)
+
+    @app.exception_handler(ConfigError)
+    async def config_error(_: Request, exc: ConfigError):
+        problems = [{"field": f, "message": m} for f, m in exc.problems]
+        return _problem(422, str(exc), problems)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(_: Request, exc: RequestValidationError):
+        problems = [{"field": _field(tuple(e["loc"])), "message": e["msg"]} for e in exc.errors()]
+        detail = "; ".join(f"{p['field']}: {p['message']}" for p in problems)
+        return _problem(422, detail, problems)
+
+    @app.exception_handler(StoreError)
+    async def store_error(_: Request, exc: StoreError):
+        return _problem(503, str(exc))
+
+    for module in (meta, runs, sweeps, metrics, episodes, events):
+        app.include_router(module.router)
+
+    if (FRONTEND_DIST / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=FRONTEND_DIST, html=True), name="dashboard")
+    else:
+
+        @app.get("/", include_in_schema=False)
+        def no_dashboard():
+            return JSONResponse(
+                {
+                    "detail": "the dashboard is not built (run `make run` or `npm run build` "
+                    "in frontend/); the API is under /api, its docs at /docs"
+                }
+            )
+
+    return app

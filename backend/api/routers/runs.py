@@ -1,0 +1,123 @@
+"""Runs: list (filters, search, sort, pages), create, detail, cancel, tags and notes, files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse
+
+from ... import queries
+from ...models import Run
+from ...settings import Settings
+from ...store import Store
+from ...sweeps import base_config, expand
+from ..deps import RunId, get_settings, get_store, not_found, require_token
+from ..schemas import (
+    CheckpointOut,
+    CreatedRuns,
+    CreateRuns,
+    RunDetail,
+    RunOut,
+    RunPage,
+    RunPatch,
+    Status,
+)
+
+router = APIRouter(prefix="/api/runs", tags=["runs"])
+
+
+def get_run(store: Store, run_id: int) -> Run:
+    run = store.get_run(run_id)
+    if run is None:
+        raise not_found("run", run_id)
+    return run
+
+
+@router.get("", response_model=RunPage)
+def list_runs(
+    store: Store = Depends(get_store),
+    status: Status | None = None,
+    preset: str | None = Query(None, max_length=100),
+    fusion: str | None = Query(None, max_length=32),
+    tag: str | None = Query(None, max_length=100),
+    sweep_id: int | None = Query(None, ge=0, le=2**62),
+    q: str | None = Query(None, max_length=200, description="search name, preset, dataset, notes"),
+    sort: str = Query("-id", description=f"one of {', '.join(queries.SORTABLE)}; '-' = desc"),
+    limit: int = Query(50, ge=1, le=1000),
+    offset: int = Query(0, ge=0, le=2**62),
+):
+    where = queries.RunFilter(status, preset, fusion, tag, sweep_id, q)
+    try:
+        total, page = queries.list_runs(store, where, sort, limit, offset)
+    except ValueError as exc:
+        raise HTTPException(422, str(exc)) from None
+    return RunPage(total=total, limit=limit, offset=offset, items=[RunOut.of(r) for r in page])
+
+
+@router.post("", status_code=201, response_model=CreatedRuns, dependencies=[Depends(require_token)])
+def create_runs(body: CreateRuns, store: Store = Depends(get_store)):
+    """Queue one run (or one per seed) from a preset and/or ``RunConfig`` fields."""
+    configs = expand(base_config(body.preset, body.config), {}, body.seeds)
+    sweep = None
+    if body.seeds > 1:
+        sweep = {"base_config": configs[0].model_dump(), "grid": {}, "seeds": body.seeds}
+    ids = store.create_runs(configs, body.preset, body.name, body.tags, sweep)
+    return CreatedRuns(ids=ids, count=len(ids), sweep_id=store.get_run(ids[0]).sweep_id)
+
+
+@router.get("/{run_id}", response_model=RunDetail)
+def run_detail(run_id: RunId, store: Store = Depends(get_store)):
+    return RunDetail.of(get_run(store, run_id))
+
+
+@router.patch("/{run_id}", response_model=RunDetail, dependencies=[Depends(require_token)])
+def patch_run(run_id: RunId, body: RunPatch, store: Store = Depends(get_store)):
+    """Change a run's tags or notes (nothing else of a run is editable)."""
+    if not store.set_meta(run_id, tags=body.tags, notes=body.notes):
+        raise not_found("run", run_id)
+    return RunDetail.of(get_run(store, run_id))
+
+
+@router.post("/{run_id}/cancel", response_model=RunDetail, dependencies=[Depends(require_token)])
+def cancel_run(run_id: RunId, store: Store = Depends(get_store)):
+    """Cancel a queued run now; a running one stops at its next update (its worker saves it)."""
+    try:
+        store.request_cancel(run_id)
+    except KeyError:
+        raise not_found("run", run_id) from None
+    return RunDetail.of(get_run(store, run_id))
+
+
+@router.get("/{run_id}/checkpoints", response_model=list[CheckpointOut])
+def run_checkpoints(run_id: RunId, store: Store = Depends(get_store)):
+    get_run(store, run_id)
+    return queries.checkpoints(store, run_id)
+
+
+def inside_runs(settings: Settings, path: str | None, what: str) -> Path:
+    """A stored path, only if it lies inside the runs folder (nothing else is served)."""
+    if not path:
+        raise HTTPException(404, f"this run has no {what} yet")
+    root = settings.runs_dir.resolve()
+    resolved = Path(path).resolve()
+    if not resolved.is_relative_to(root):
+        raise HTTPException(403, f"the {what} is outside the runs folder; it is not served")
+    if not resolved.is_file():
+        raise HTTPException(404, f"the {what} file is missing")
+    return resolved
+
+
+@router.get(
+    "/{run_id}/recording.rrd",
+    response_class=FileResponse,
+    responses={200: {"content": {"application/octet-stream": {}}}},
+)
+async def recording(
+    run_id: RunId, store: Store = Depends(get_store), settings: Settings = Depends(get_settings)
+):
+    """The run's Rerun recording (open it with ``rerun FILE`` or GET .../rerun)."""
+    run = await run_in_threadpool(get_run, store, run_id)
+    path = inside_runs(settings, run.recording_path, "recording")
+    return FileResponse(path, media_type="application/octet-stream", filename=f"run{run_id}.rrd")

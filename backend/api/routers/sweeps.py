@@ -1,0 +1,31 @@
+"""Sweeps: a preset or base config, a grid over config fields, seeds -> N queued runs."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, HTTPException
+
+from ...store import Store
+from ...sweeps import MAX_RUNS, base_config, count_runs, expand
+from ..deps import get_store, require_token
+from ..schemas import SweepIn, SweepOut
+
+router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
+
+
+@router.post("", response_model=SweepOut, dependencies=[Depends(require_token)])
+def create_sweep(body: SweepIn, store: Store = Depends(get_store)):
+    """Every grid combination times ``seeds``; ``dry_run`` validates and counts only.
+
+    All runs are validated before any is queued, and they are queued in one transaction.
+    """
+    planned = count_runs(body.grid, body.seeds)
+    if planned > MAX_RUNS:
+        raise HTTPException(422, f"the sweep would queue {planned} runs; the maximum is {MAX_RUNS}")
+    base = base_config(body.preset, body.config)
+    configs = expand(base, body.grid, body.seeds)
+    if body.dry_run:
+        return SweepOut(ids=[], count=0, planned=planned, dry_run=True)
+    sweep = {"base_config": base, "grid": body.grid, "seeds": body.seeds}
+    ids = store.create_runs(configs, body.preset, body.name, body.tags, sweep)
+    sweep_id = store.get_run(ids[0]).sweep_id
+    return SweepOut(ids=ids, count=len(ids), sweep_id=sweep_id, planned=planned, dry_run=False)

@@ -1,0 +1,183 @@
+"""Request and response bodies of the API (they are also its OpenAPI schema)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..sweeps import MAX_RUNS
+
+Status = Literal["queued", "running", "finished", "failed", "cancelled"]
+Axis = Literal["update", "env_steps"]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class RunOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    name: str
+    status: Status
+    preset: str | None
+    sweep_id: int | None
+    seed: int
+    fusion: str
+    dataset: str
+    sounds: str
+    tags: list[str]
+    notes: str
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    heartbeat_at: datetime | None
+    worker_id: str | None
+    attempts: int
+    progress: float
+    update: int
+    env_steps: int
+    num_updates: int = 0
+    fps: float | None
+    eta_seconds: float | None = None
+    best_val_spl: float | None
+    best_val_sr: float | None
+    best_val_sna: float | None
+    has_recording: bool = False
+
+    @classmethod
+    def of(cls, run) -> RunOut:
+        out = cls.model_validate(run)
+        out.num_updates = int(run.config.get("num_updates", 0))
+        steps_per_update = int(run.config.get("num_envs", 1)) * int(
+            run.config.get("rollout_steps", 1)
+        )
+        if run.status == "running" and run.fps:
+            left = max(0, out.num_updates - run.update) * steps_per_update
+            out.eta_seconds = left / run.fps
+        out.has_recording = bool(run.recording_path)
+        return out
+
+
+class RunDetail(RunOut):
+    config: dict[str, Any]
+    error: str | None
+    cancel_requested: bool
+
+    @classmethod
+    def of(cls, run) -> RunDetail:
+        base = RunOut.of(run).model_dump()
+        return cls(
+            **base,
+            config=run.config,
+            error=run.error,
+            cancel_requested=run.cancel_requested,
+        )
+
+
+class RunPage(BaseModel):
+    total: int
+    limit: int
+    offset: int
+    items: list[RunOut]
+
+
+class CreateRuns(Strict):
+    """A preset (optional) with config fields on top, and how many seeds (seed, seed+1, ...)."""
+
+    preset: str | None = Field(None, description="a name from GET /api/presets")
+    config: dict[str, Any] = Field(default_factory=dict, description="RunConfig fields")
+    seeds: int = Field(1, ge=1, le=MAX_RUNS)
+    name: str | None = Field(None, max_length=200)
+    tags: list[str] = Field(default_factory=list, max_length=50)
+
+
+class CreatedRuns(BaseModel):
+    ids: list[int]
+    count: int
+    sweep_id: int | None = None
+
+
+class SweepIn(CreateRuns):
+    grid: dict[str, list[Any]] = Field(
+        default_factory=dict, description="RunConfig field -> the values to sweep over"
+    )
+    dry_run: bool = Field(False, description="only count (and validate) the runs")
+
+
+class SweepOut(CreatedRuns):
+    planned: int = Field(description="runs the grid x seeds expands to")
+    dry_run: bool
+
+
+class RunPatch(Strict):
+    tags: list[str] | None = Field(None, max_length=50)
+    notes: str | None = Field(None, max_length=20_000)
+
+
+class Series(BaseModel):
+    key: str
+    axis: Axis
+    count: int = Field(description="points in range before downsampling")
+    downsampled: bool
+    x: list[float]
+    y: list[float]
+    y_min: list[float]
+    y_max: list[float]
+
+
+class Metrics(BaseModel):
+    run_id: int
+    axis: Axis
+    series: list[Series]
+
+
+class EpisodeOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    run_id: int
+    kind: str
+    update: int
+    env_steps: int
+    checkpoint_update: int | None
+    split: str
+    sounds: str
+    blank: str | None
+    episode_id: str
+    scene_id: str
+    sound: str
+    success: float
+    spl: float
+    sna: float
+    softspl: float
+    num_steps: int
+    num_action: int
+    geodesic_distance: float
+    distance_to_goal: float
+    trajectory: list[list[float]]
+    shortest_path: list[list[float]]
+
+
+class EpisodePage(BaseModel):
+    total: int
+    limit: int
+    offset: int
+    items: list[EpisodeOut]
+
+
+class CheckpointOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    update: int
+    env_steps: int
+    metrics: dict[str, float]
+    created_at: datetime
+
+
+class Problem(BaseModel):
+    field: str
+    message: str

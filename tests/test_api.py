@@ -1,0 +1,213 @@
+"""The HTTP API through the real app on a file SQLite database (rows written by the store)."""
+
+import dataclasses
+
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.api.app import create_app
+from backend.settings import load_settings
+from backend.store import Store
+from trainer.presets import preset_config
+
+
+def episode_row(episode_id: str, spl: float, checkpoint: int = 2, **kw) -> dict:
+    return {
+        "episode_id": episode_id, "scene_id": "tiny-004", "split": "val", "sounds": "heard",
+        "sound": "telephone", "success": float(spl > 0), "spl": spl, "sna": spl / 2,
+        "softspl": spl, "num_steps": 12, "num_action": 10, "geodesic_distance": 2.5,
+        "distance_to_goal": 0.0, "trajectory": [[0.25, 0.25, 0], [0.75, 0.25, 0]],
+        "shortest_path": [[0.25, 0.25], [0.75, 0.25]], "checkpoint_update": checkpoint,
+        "blank": None, "kind": "eval", "update": checkpoint, "env_steps": 16 * checkpoint, **kw,
+    }  # fmt: skip
+
+
+@pytest.fixture
+def settings(tmp_path, monkeypatch):
+    monkeypatch.setenv("AVNAV_DATABASE_URL", f"sqlite:///{tmp_path / 'experiments.db'}")
+    monkeypatch.setenv("AVNAV_RUNS", str(tmp_path / "runs"))
+    monkeypatch.delenv("AVNAV_TOKEN", raising=False)
+    return load_settings()
+
+
+@pytest.fixture
+def client(settings):
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+@pytest.fixture
+def store(client):
+    return client.app.state.store
+
+
+def test_health_schema_and_presets(client):
+    health = client.get("/api/health").json()
+    assert health["status"] == "ok" and health["runs"] == {} and not health["token_required"]
+    schema = client.get("/api/config/schema").json()
+    assert schema["additionalProperties"] is False
+    assert set(schema["properties"]["fusion"]["enum"]) == {
+        "concat",
+        "crfn",
+        "crfn-nofc",
+        "attention",
+    }
+    presets = {p["name"]: p for p in client.get("/api/presets").json()}
+    assert presets["replica-depth-crfn"]["config"]["fusion"] == "crfn"
+    assert presets["replica-depth-crfn"]["group"].startswith("Table 1")
+    assert "smoke" in presets
+
+
+def test_create_list_filter_sort_and_paginate(client):
+    r = client.post("/api/runs", json={"preset": "smoke", "seeds": 3, "tags": ["ablation"]})
+    assert r.status_code == 201 and r.json()["ids"] == [1, 2, 3] and r.json()["sweep_id"] == 1
+    r = client.post(
+        "/api/runs", json={"preset": "smoke", "config": {"fusion": "concat"}, "name": "baseline"}
+    )
+    assert r.status_code == 201 and r.json()["ids"] == [4]
+    page = client.get("/api/runs", params={"limit": 2}).json()
+    assert page["total"] == 4 and [r["id"] for r in page["items"]] == [4, 3]
+    page = client.get("/api/runs", params={"limit": 2, "offset": 2}).json()
+    assert [r["id"] for r in page["items"]] == [2, 1]
+    assert [r["id"] for r in client.get("/api/runs?sort=id").json()["items"]] == [1, 2, 3, 4]
+    assert client.get("/api/runs?fusion=concat").json()["total"] == 1
+    assert client.get("/api/runs?tag=ablation").json()["total"] == 3
+    assert client.get("/api/runs?tag=ablat").json()["total"] == 0  # whole tags only
+    assert client.get("/api/runs?q=BASE").json()["items"][0]["name"] == "baseline"
+    assert client.get("/api/runs?status=queued").json()["total"] == 4
+    assert client.get("/api/runs?status=running").json()["total"] == 0
+    assert client.get("/api/runs?sweep_id=1").json()["total"] == 3
+    detail = client.get("/api/runs/2").json()
+    assert detail["config"]["seed"] == 1 and detail["seed"] == 1 and detail["status"] == "queued"
+    assert detail["num_updates"] == preset_config("smoke").num_updates
+
+
+def test_bad_input_is_a_clear_4xx(client):
+    r = client.post("/api/runs", json={"preset": "smoke", "config": {"beta_init": -1}})
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "beta_init"
+    r = client.post("/api/runs", json={"config": {"fusion": "nope"}})
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "fusion"
+    r = client.post("/api/runs", json={"config": {"output_dir": "/etc"}})  # no paths from clients
+    assert r.status_code == 422 and "unknown field" in r.json()["detail"]
+    r = client.post("/api/runs", json={"preset": "nope"})
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "preset"
+    r = client.post("/api/runs", json={"preset": "smoke", "surprise": 1})
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "surprise"
+    assert client.get("/api/runs/999").status_code == 404
+    assert client.get("/api/runs/999").json()["detail"] == "run 999 does not exist"
+    assert client.post("/api/runs/999/cancel").status_code == 404
+    assert client.get("/api/runs/999/metrics?keys=a").status_code == 404
+    assert client.get("/api/runs/999/episodes").status_code == 404
+    assert client.get("/api/runs/99999999999999999999").status_code == 422
+    assert client.get("/api/runs?sort=bogus").status_code == 422
+    assert client.get("/api/runs?limit=0").status_code == 422
+    assert client.get("/api/runs").json()["total"] == 0  # nothing was queued by the above
+
+
+def test_sweeps_count_before_and_after(client):
+    body = {"preset": "smoke", "grid": {"fusion": ["concat", "crfn"], "beta_init": [0.1, 0.3]}}
+    dry = client.post("/api/sweeps", json={**body, "seeds": 2, "dry_run": True}).json()
+    assert dry == {"ids": [], "count": 0, "sweep_id": None, "planned": 8, "dry_run": True}
+    assert client.get("/api/runs").json()["total"] == 0
+    done = client.post("/api/sweeps", json={**body, "seeds": 2}).json()
+    assert done["planned"] == done["count"] == 8 and done["ids"] == list(range(1, 9))
+    configs = [client.get(f"/api/runs/{i}").json()["config"] for i in done["ids"]]
+    combos = {(c["fusion"], c["beta_init"], c["seed"]) for c in configs}
+    assert len(combos) == 8 and {c["seed"] for c in configs} == {0, 1}
+    r = client.post("/api/sweeps", json={"preset": "smoke", "grid": {"nope": [1, 2]}})
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "grid.nope"
+    big = {"preset": "smoke", "grid": {"seed": list(range(1001))}}
+    r = client.post("/api/sweeps", json=big)
+    assert r.status_code == 422 and "maximum" in r.json()["detail"]
+    r = client.post("/api/sweeps", json={"preset": "smoke", "grid": {"beta_init": [0.1, -1]}})
+    assert r.status_code == 422 and "beta_init" in r.json()["detail"]
+    assert client.get("/api/runs").json()["total"] == 8  # the bad sweeps queued nothing
+
+
+def test_tags_notes_and_cancel(client):
+    client.post("/api/runs", json={"preset": "smoke"})
+    r = client.patch("/api/runs/1", json={"tags": ["crfn", "crfn", "paper"], "notes": "seed 0"})
+    assert r.status_code == 200 and r.json()["tags"] == ["crfn", "paper"]
+    assert r.json()["notes"] == "seed 0"
+    assert client.patch("/api/runs/1", json={"config": {}}).status_code == 422
+    r = client.post("/api/runs/1/cancel")
+    assert r.status_code == 200 and r.json()["status"] == "cancelled"
+
+
+def test_metrics_downsampling_keeps_min_and_max(client, store: Store):
+    (run,) = store.create_runs([preset_config("smoke")])
+    values = [float(u % 7) for u in range(1, 10_001)]
+    values[4321] = 100.0  # a spike
+    values[8765] = -50.0
+    rows = [(u, u * 16, "train/return", v) for u, v in zip(range(1, 10_001), values, strict=True)]
+    store.add_points(run, rows + [(u, u * 16, "fusion/beta_v", 0.2) for u in range(1, 11)])
+    assert client.get(f"/api/runs/{run}/metrics/keys").json() == ["fusion/beta_v", "train/return"]
+    r = client.get(f"/api/runs/{run}/metrics", params={"keys": "train/return", "max_points": 500})
+    (s,) = r.json()["series"]
+    assert s["downsampled"] and s["count"] == 10_000 and len(s["x"]) <= 500
+    assert max(s["y_max"]) == 100.0 and min(s["y_min"]) == -50.0
+    assert s["x"] == sorted(s["x"]) and 1 <= s["x"][0] and s["x"][-1] <= 10_000
+    r = client.get(
+        f"/api/runs/{run}/metrics",
+        params={"keys": "fusion/beta_v,train/return", "axis": "env_steps", "start": 32, "end": 80},
+    )
+    beta, ret = r.json()["series"]
+    assert beta["x"] == [32, 48, 64, 80] and beta["y"] == [0.2] * 4 and not beta["downsampled"]
+    assert ret["y"] == values[1:5]
+    assert client.get(f"/api/runs/{run}/metrics?keys=").status_code == 422
+    assert client.get(f"/api/runs/{run}/metrics?keys=a&axis=time").status_code == 422
+
+
+def test_episodes_filters_and_side_by_side(client, store: Store):
+    a, b = store.create_runs([preset_config("smoke"), preset_config("smoke", fusion="concat")])
+    store.add_episodes(a, [episode_row("7", 0.9), episode_row("8", 0.0)])
+    store.add_episodes(a, [episode_row("7", 0.95, checkpoint=4)])
+    store.add_episodes(a, [episode_row("7", 0.1, checkpoint=4, blank="audio")])
+    store.add_episodes(b, [episode_row("7", 0.5, checkpoint=4)])
+    page = client.get(f"/api/runs/{a}/episodes").json()
+    assert page["total"] == 4 and page["items"][0]["trajectory"][1] == [0.75, 0.25, 0]
+    assert client.get(f"/api/runs/{a}/episodes?checkpoint=2").json()["total"] == 2
+    assert client.get(f"/api/runs/{a}/episodes?blank=audio").json()["total"] == 1
+    assert client.get(f"/api/runs/{a}/episodes?blank=none").json()["total"] == 3
+    assert client.get(f"/api/runs/{a}/episodes?limit=1&offset=1").json()["items"][0]["spl"] == 0.0
+    both = client.get("/api/episodes/compare", params={"runs": f"{a},{b}", "episode_id": "7"})
+    got = both.json()
+    assert got[str(a)]["spl"] == 0.95 and got[str(b)]["spl"] == 0.5  # latest, unprobed
+    missing = client.get("/api/episodes/compare", params={"runs": f"{a}", "episode_id": "99"})
+    assert missing.json() == {str(a): None}
+    assert client.get("/api/episodes/compare?runs=x&episode_id=7").status_code == 422
+    assert client.get("/api/episodes/compare?runs=555&episode_id=7").status_code == 404
+
+
+def test_checkpoints_and_recording_stay_inside_the_runs_folder(client, store: Store, settings):
+    a, b = store.create_runs([preset_config("smoke")] * 2)
+    store.add_checkpoint(a, 2, 32, "x.pt", {"val/spl": 0.5, "val/sr": 0.6, "val/sna": 0.4})
+    assert client.get(f"/api/runs/{a}/checkpoints").json()[0]["metrics"]["val/spl"] == 0.5
+    assert client.get(f"/api/runs/{a}").json()["best_val_spl"] == 0.5
+    assert client.get(f"/api/runs/{a}/recording.rrd").status_code == 404  # none yet
+    rrd = settings.runs_dir / str(a) / "recording.rrd"
+    rrd.parent.mkdir(parents=True)
+    rrd.write_bytes(b"RRF2fake")
+    store.set_paths(a, str(rrd.parent), str(rrd))
+    r = client.get(f"/api/runs/{a}/recording.rrd")
+    assert r.status_code == 200 and r.content == b"RRF2fake"
+    outside = settings.runs_dir.parent / "secret.rrd"
+    outside.write_bytes(b"no")
+    store.set_paths(b, str(outside.parent), str(settings.runs_dir / ".." / "secret.rrd"))
+    assert client.get(f"/api/runs/{b}/recording.rrd").status_code == 403
+
+
+def test_a_token_guards_every_mutating_call(settings):
+    guarded = dataclasses.replace(settings, token="s3cret")
+    with TestClient(create_app(guarded)) as c:
+        assert c.get("/api/health").json()["token_required"]
+        assert c.post("/api/runs", json={"preset": "smoke"}).status_code == 401
+        assert c.post("/api/sweeps", json={"preset": "smoke"}).status_code == 401
+        bad = {"Authorization": "Bearer wrong"}
+        assert c.post("/api/runs", json={"preset": "smoke"}, headers=bad).status_code == 401
+        ok = {"Authorization": "Bearer s3cret"}
+        assert c.post("/api/runs", json={"preset": "smoke"}, headers=ok).status_code == 201
+        assert c.post("/api/runs/1/cancel").status_code == 401
+        assert c.patch("/api/runs/1", json={"notes": "x"}).status_code == 401
+        assert c.post("/api/runs/1/cancel", headers=ok).status_code == 200
+        assert c.get("/api/runs").status_code == 200  # reading needs no token
