@@ -38,3 +38,42 @@ def db_url(request, tmp_path):
         return f"sqlite:///{tmp_path / 'experiments.db'}"
     server = request.getfixturevalue("postgres_server")
     return server.create_database(f"test_{next(_databases)}")
+
+
+# ---- the API on a file SQLite database (test_api.py, test_results.py) -----------------------
+
+
+@pytest.fixture
+def settings(tmp_path, monkeypatch):
+    from backend.settings import load_settings
+
+    monkeypatch.setenv("AVNAV_DATABASE_URL", f"sqlite:///{tmp_path / 'experiments.db'}")
+    monkeypatch.setenv("AVNAV_RUNS", str(tmp_path / "runs"))
+    monkeypatch.delenv("AVNAV_TOKEN", raising=False)
+    return load_settings()
+
+
+@pytest.fixture
+def client(settings):
+    from fastapi.testclient import TestClient
+
+    from backend.api.app import create_app
+
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+@pytest.fixture
+def store(client):
+    return client.app.state.store
+
+
+def episode_row(episode_id: str, spl: float, checkpoint: int = 2, **kw) -> dict:
+    return {
+        "episode_id": episode_id, "scene_id": "tiny-004", "split": "val", "sounds": "heard",
+        "sound": "telephone", "success": float(spl > 0), "spl": spl, "sna": spl / 2,
+        "softspl": spl, "num_steps": 12, "num_action": 10, "geodesic_distance": 2.5,
+        "distance_to_goal": 0.0, "trajectory": [[0.25, 0.25, 0], [0.75, 0.25, 0]],
+        "shortest_path": [[0.25, 0.25], [0.75, 0.25]], "checkpoint_update": checkpoint,
+        "blank": None, "kind": "eval", "update": checkpoint, "env_steps": 16 * checkpoint, **kw,
+    }  # fmt: skip

@@ -18,7 +18,7 @@ from trainer.config import ConfigError
 from ..db import StoreError
 from ..settings import Settings, load_settings
 from ..store import Store
-from .routers import episodes, events, meta, metrics, runs, sweeps
+from .routers import episodes, events, meta, metrics, results, runs, sweeps
 
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
 
@@ -62,7 +62,7 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
     async def store_error(_: Request, exc: StoreError):
         return _problem(503, str(exc))
 
-    for module in (meta, runs, sweeps, metrics, episodes, events):
+    for module in (meta, runs, sweeps, metrics, episodes, events, results):
         app.include_router(module.router)
 
     if (FRONTEND_DIST / "index.html").is_file():

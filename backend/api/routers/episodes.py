@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from typing import Literal
 
-from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi import APIRouter, Depends, Query
 
 from ... import queries
 from ...store import Store
 from ..deps import RunId, get_store
 from ..schemas import EpisodeOut, EpisodePage
-from .runs import get_run
+from .runs import get_run, runs_by_ids
 
 router = APIRouter(tags=["episodes"])
 
@@ -45,13 +45,6 @@ def compare(
     sounds: Literal["heard", "unheard"] = "heard",
 ):
     """The same episode as each run last evaluated it (null where a run has not)."""
-    try:
-        ids = [int(r) for r in runs.split(",") if r.strip()]
-    except ValueError:
-        raise HTTPException(422, "runs: expected comma-separated run ids, e.g. 3,7") from None
-    if not ids or len(ids) > 16:
-        raise HTTPException(422, "runs: give 1 to 16 run ids")
-    for run_id in ids:
-        get_run(store, run_id)
+    ids = [r.id for r in runs_by_ids(store, runs, most=16)]
     found = queries.same_episode(store, ids, episode_id, split, sounds)
     return {str(k): v for k, v in found.items()}

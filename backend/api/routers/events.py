@@ -39,15 +39,24 @@ def parse_cursor(value: str | None) -> tuple[int, int, str]:
         ) from None
 
 
+def stream_start(
+    run_id: RunId,
+    store: Store = Depends(get_store),
+    last_event_id: str | None = Header(None, max_length=200),
+) -> tuple[int, int, str]:
+    """Checked before the stream starts, so a bad id or cursor is a plain 404 / 422."""
+    get_run(store, run_id)
+    return parse_cursor(last_event_id)
+
+
 @router.get("/api/runs/{run_id}/events", response_class=EventSourceResponse)
 async def run_events(
     run_id: RunId,
     request: Request,
     store: Store = Depends(get_store),
-    last_event_id: str | None = Header(None, max_length=200),
+    start: tuple[int, int, str] = Depends(stream_start),
 ) -> AsyncIterable[ServerSentEvent]:
-    await run_in_threadpool(get_run, store, run_id)
-    points_seen, episodes_seen, status_seen = parse_cursor(last_event_id)
+    points_seen, episodes_seen, status_seen = start
 
     def cursor() -> str:
         return f"{points_seen}.{episodes_seen}.{status_seen}"

@@ -35,6 +35,19 @@ def get_run(store: Store, run_id: int) -> Run:
     return run
 
 
+def runs_by_ids(store: Store, text: str, most: int = 200) -> list[Run]:
+    """``"3,7,9"`` -> those runs (422 if not ids, 404 naming the first missing one)."""
+    try:
+        ids = list(dict.fromkeys(int(r) for r in text.split(",") if r.strip()))
+    except ValueError:
+        raise HTTPException(422, "runs: expected comma-separated run ids, e.g. 3,7") from None
+    if not ids or len(ids) > most:
+        raise HTTPException(422, f"runs: give 1 to {most} run ids")
+    if any(not 0 <= i <= 2**62 for i in ids):
+        raise HTTPException(422, "runs: ids are positive integers")
+    return [get_run(store, i) for i in ids]
+
+
 @router.get("", response_model=RunPage)
 def list_runs(
     store: Store = Depends(get_store),

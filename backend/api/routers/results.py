@@ -1,0 +1,118 @@
+"""Seed aggregation, the results table, and figure/table export for papers."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi.responses import JSONResponse, Response
+
+from ... import aggregate, export
+from ...store import Store
+from ..deps import get_store
+from ..schemas import Axis
+from .runs import runs_by_ids
+
+router = APIRouter(tags=["results"])
+Band = Literal["std", "ci95"]
+Width = Literal["one", "two"]
+RUNS = Query(..., max_length=2000, description="comma-separated run ids")
+
+
+@router.get("/api/aggregate/curves")
+def aggregate_curves(
+    runs: str = RUNS,
+    key: str = Query(..., max_length=100),
+    axis: Axis = "update",
+    band: Band = "std",
+    points: int = Query(200, ge=2, le=5000),
+    store: Store = Depends(get_store),
+):
+    """Curves grouped by config minus seed: mean and band (``band_meaning`` says which)."""
+    return aggregate.curves(store, runs_by_ids(store, runs), key, axis, band, points)
+
+
+@router.get("/api/aggregate/table")
+def aggregate_table(
+    runs: str = RUNS,
+    split: Literal["val", "test"] = "val",
+    blank: Literal["audio", "visual"] | None = Query(None, description="modality probe"),
+    store: Store = Depends(get_store),
+):
+    """The paper's Table 1 for these runs (percentages with 95 % intervals)."""
+    table = aggregate.results_table(store, runs_by_ids(store, runs), split, blank)
+    return _public(table)
+
+
+def _public(table: dict) -> dict:
+    for row in table["rows"]:
+        for cell in row["cells"].values():
+            cell.pop("_per_episode", None)
+    return table
+
+
+def _download(body: bytes, fmt: str, name: str) -> Response:
+    media = {**export.FORMATS, "csv": "text/csv", "tex": "application/x-tex"}[fmt]
+    headers = {"Content-Disposition": f'attachment; filename="{name}.{fmt}"'}
+    return Response(body, media_type=media, headers=headers)
+
+
+@router.get(
+    "/api/export/figures/{name}.{fmt}",
+    response_class=Response,
+    responses={200: {"content": {m: {} for m in (*export.FORMATS.values(), "text/csv")}}},
+)
+def export_figure(
+    name: Literal["curves", "betas", "trajectories"],
+    fmt: Literal["pdf", "svg", "png", "csv"],
+    runs: str = RUNS,
+    keys: str = Query("val/spl", max_length=500, description="curves: comma-separated keys"),
+    axis: Axis = "update",
+    band: Band = "std",
+    width: Width = "two",
+    episodes: str = Query("", max_length=500, description="trajectories: episode ids"),
+    split: Literal["val", "test"] = "val",
+    sounds: Literal["heard", "unheard"] = "heard",
+    store: Store = Depends(get_store),
+):
+    """A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws."""
+    chosen = runs_by_ids(store, runs, most=16 if name == "trajectories" else 200)
+    try:
+        if name == "curves":
+            names = [k.strip() for k in keys.split(",") if k.strip()][:6]
+            if not names:
+                raise ValueError("keys: give at least one metric key")
+            figure = export.curves_figure(store, chosen, names, axis, band, width)
+        elif name == "betas":
+            figure = export.beta_figure(store, chosen, axis, band, width)
+        else:
+            ids = [e.strip() for e in episodes.split(",") if e.strip()][:8]
+            if not ids:
+                raise ValueError("episodes: give the episode ids to draw, e.g. 3,17")
+            figure = export.trajectory_grid(store, chosen, ids, split, sounds, width)
+    except ValueError as exc:
+        raise HTTPException(422, str(exc)) from None
+    return _download(figure.render(fmt), fmt, name)
+
+
+@router.get(
+    "/api/export/tables/{name}.{fmt}",
+    response_class=Response,
+    responses={200: {"content": {"application/x-tex": {}, "text/csv": {}}}},
+)
+def export_table(
+    name: Literal["results", "probe-audio", "probe-visual"],
+    fmt: Literal["tex", "csv", "json"],
+    runs: str = RUNS,
+    split: Literal["val", "test"] = "val",
+    store: Store = Depends(get_store),
+):
+    """The results table (or a modality probe's) as LaTeX booktabs, CSV or JSON."""
+    blank = None if name == "results" else name.removeprefix("probe-")
+    table = _public(aggregate.results_table(store, runs_by_ids(store, runs), split, blank))
+    if fmt == "json":
+        return JSONResponse(table)
+    if fmt == "tex":
+        caption = "" if blank is None else f"Modality probe: {blank} input blanked"
+        return _download(export.table_latex(table, caption).encode(), fmt, name)
+    return _download(export.table_csv(table), fmt, name)

@@ -1,0 +1,124 @@
+"""End to end: the API served by uvicorn, a real worker, a smoke run followed over SSE."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+
+import httpx
+import pytest
+import uvicorn
+from test_worker import ROOT
+
+from backend import queries
+from backend.api.app import create_app
+from backend.settings import load_settings
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def live(tmp_path, monkeypatch):
+    env = {
+        "AVNAV_DATABASE_URL": f"sqlite:///{tmp_path / 'experiments.db'}",
+        "AVNAV_RUNS": str(tmp_path / "runs"),
+        "AVNAV_HEARTBEAT_INTERVAL": "1",
+        "AVNAV_TORCH_THREADS": "1",
+    }
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    monkeypatch.delenv("AVNAV_TOKEN", raising=False)
+    app = create_app(load_settings())
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    while not server.started:
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}", app.state.store, env
+    server.should_exit = True
+    thread.join(timeout=10)
+
+
+def read_events(response, stop):
+    """Parse an SSE stream into (event, id, data) until ``stop(events)`` says so."""
+    events, fields = [], {}
+    for line in response.iter_lines():
+        if line == "":
+            if "data" in fields:
+                events.append(
+                    (fields.get("event", "message"), fields.get("id"), json.loads(fields["data"]))
+                )
+                if stop(events):
+                    return events
+            fields = {}
+        elif not line.startswith(":"):
+            name, _, value = line.partition(":")
+            fields[name] = value.removeprefix(" ")
+    return events
+
+
+def test_a_run_streams_live_and_a_reconnect_gets_the_rest_once(live, tmp_path):
+    base, store, env = live
+    body = {
+        "preset": "smoke",
+        "config": {"num_updates": 8, "eval_interval": 4, "eval_episodes": 2, "rollout_steps": 4},
+    }
+    r = httpx.post(f"{base}/api/runs", json=body)
+    assert r.status_code == 201
+    (run_id,) = r.json()["ids"]
+    log = open(tmp_path / "worker.log", "w")
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "backend", "worker", "--exit-when-idle"],
+        cwd=ROOT, env={**os.environ, **env}, stdout=log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        url = f"{base}/api/runs/{run_id}/events"
+
+        def first_part_done(events):  # beta points and one episode seen while it was running
+            kinds = Counter(e for e, _, _ in events)
+            return kinds["episode"] >= 1 and kinds["points"] >= 2
+
+        with httpx.Client(timeout=300) as client, client.stream("GET", url) as response:
+            assert response.headers["content-type"].startswith("text/event-stream")
+            first = read_events(response, first_part_done)
+        assert first[0][0] == "status"
+        last_id = first[-1][1]
+        statuses_live = [d["status"] for e, _, d in first if e == "status"]
+        assert "finished" not in statuses_live  # these arrived while the run was going
+        headers = {"Last-Event-ID": last_id}
+        with httpx.Client(timeout=300) as client, client.stream("GET", url, headers=headers) as r2:
+            rest = read_events(r2, lambda events: events[-1][0] == "end")
+        assert worker.wait(timeout=300) == 0
+    finally:
+        worker.kill()
+    assert rest[-1] == ("end", rest[-1][1], {"status": "finished"})
+    events = first + rest
+    points = [(p["key"], p["update"]) for e, _, d in events if e == "points" for p in d]
+    assert len(points) == len(set(points))  # nothing twice
+    stored = [
+        (k, u) for k in queries.metric_keys(store, run_id) for u, _, _ in store.series(run_id, k)
+    ]
+    assert sorted(points) == sorted(stored)  # nothing lost
+    betas = [u for k, u in points if k == "fusion/beta_v"]
+    assert betas == list(range(1, 9))
+    live_betas = [p for e, _, d in first if e == "points" for p in d if p["key"] == "fusion/beta_v"]
+    assert live_betas and all(0 < p["value"] < 1 for p in live_betas)
+    episodes = [d["id"] for e, _, d in events if e == "episode"]
+    assert len(episodes) == len(set(episodes)) == len(store.episodes(run_id))
+    assert any(e == "episode" for e, _, _ in first) and any(e == "episode" for e, _, _ in rest)
+    # The run list stream starts with every run's state.
+    with httpx.Client(timeout=30) as client, client.stream("GET", f"{base}/api/events") as r3:
+        (snapshot,) = read_events(r3, lambda events: True)
+    assert snapshot[0] == "runs" and snapshot[2][0]["status"] == "finished"
+    bad = httpx.get(url, headers={"Last-Event-ID": "garbage"})
+    assert bad.status_code == 422
+    assert httpx.get(f"{base}/api/runs/999/events").status_code == 404

@@ -1,0 +1,149 @@
+"""Seed aggregation, the results table and the paper exports, through the API."""
+
+import csv
+import io
+import re
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+from conftest import episode_row
+from PIL import Image
+
+from backend.store import Store
+from trainer.presets import preset_config
+
+
+@pytest.fixture
+def runs(store: Store):
+    """Two CRFN seeds (one stops early), two concat seeds, and one CRFN run on unheard."""
+    configs = [
+        preset_config("smoke", seed=0),
+        preset_config("smoke", seed=1),
+        preset_config("smoke", fusion="concat", seed=0),
+        preset_config("smoke", fusion="concat", seed=1),
+        preset_config("smoke", sounds="unheard", seed=0),
+    ]
+    ids = store.create_runs(configs)
+    for i, run in enumerate(ids):
+        last = 6 if i == 1 else 10
+        rows = []
+        for u in range(1, last + 1):
+            rows += [
+                (u, 16 * u, "fusion/beta_v", 0.2 + 0.01 * u + 0.1 * i),
+                (u, 16 * u, "fusion/beta_a", 0.2 - 0.01 * u),
+                (u, 16 * u, "val/spl", 0.1 * i),
+            ]
+        store.add_points(run, rows)
+        spls = {0: [0.5, 0.7], 1: [0.6, 0.8], 2: [0.2, 0.4], 3: [0.3, 0.1], 4: [0.9, 0.9]}[i]
+        store.add_episodes(
+            run,
+            [
+                episode_row(str(k), spl, sounds=configs[i].sounds, scene_id="tiny-000")
+                for k, spl in enumerate(spls)
+            ],  # fmt: skip
+        )
+    return ids
+
+
+def test_curves_are_grouped_by_config_minus_seed(client, runs):
+    r = client.get(
+        "/api/aggregate/curves",
+        params={"runs": ",".join(map(str, runs)), "key": "fusion/beta_v", "points": 10},
+    )
+    data = r.json()
+    assert data["band"] == "std" and "standard deviation" in data["band_meaning"]
+    by_label = {g["label"]: g for g in data["groups"]}
+    crfn = by_label["CRFN (β=0.2) (sounds=heard)"]
+    assert crfn["runs"] == runs[:2] and crfn["x"] == list(range(1, 11))
+    # Updates 1..6: both seeds (0.2 + 0.01u and 0.3 + 0.01u); 7..10 only seed 0.
+    assert crfn["n"] == [2] * 6 + [1] * 4
+    assert np.allclose(crfn["mean"][:6], [0.25 + 0.01 * u for u in range(1, 7)])
+    assert np.allclose(np.array(crfn["upper"][:6]) - crfn["mean"][:6], np.std([0.2, 0.3], ddof=1))
+    assert np.allclose(crfn["mean"][6:], [0.2 + 0.01 * u for u in range(7, 11)])
+    assert crfn["upper"][9] == crfn["lower"][9]  # one run: no band
+    ci = client.get(
+        "/api/aggregate/curves",
+        params={"runs": ",".join(map(str, runs[:2])), "key": "fusion/beta_v", "band": "ci95"},
+    ).json()
+    assert "95" in ci["band_meaning"]
+    half = ci["groups"][0]["upper"][0] - ci["groups"][0]["mean"][0]
+    assert half == pytest.approx(12.706 * 0.0707107 / np.sqrt(2), rel=1e-3)  # t(0.975, 1)
+    assert client.get("/api/aggregate/curves?runs=1&key=a&band=iqr").status_code == 422
+
+
+def test_results_table_in_the_papers_layout(client, runs):
+    table = client.get("/api/aggregate/table", params={"runs": ",".join(map(str, runs))}).json()
+    rows = {r["label"]: r for r in table["rows"]}
+    crfn, concat = rows["CRFN (β=0.2)"], rows["AV-Nav (concat)"]
+    assert crfn["runs"] == [runs[0], runs[1], runs[4]]  # heard and unheard in one row
+    heard = crfn["cells"]["heard"]
+    assert heard["n"] == 2 and heard["spl"] == pytest.approx(65.0)  # seeds 60 and 70
+    assert heard["spl_ci95"] == pytest.approx(1.96 * np.std([60, 70], ddof=1) / np.sqrt(2))
+    assert crfn["cells"]["unheard"]["spl"] == pytest.approx(90.0)
+    assert crfn["cells"]["unheard"]["n"] == 1
+    assert (
+        concat["cells"]["heard"]["spl"] == pytest.approx(25.0) and "unheard" not in concat["cells"]
+    )
+    tex = client.get(
+        "/api/export/tables/results.tex", params={"runs": ",".join(map(str, runs))}
+    ).text
+    assert tex.count("\\begin{tabular}") == tex.count("\\end{tabular}") == 1
+    for rule in ("\\toprule", "\\midrule", "\\bottomrule"):
+        assert tex.count(rule) == 1
+    line = next(x for x in tex.splitlines() if x.startswith("CRFN"))
+    assert line.startswith("CRFN ($\\beta$=0.2) & 65.0 $\\pm$") and "& 90.0 $\\pm$ 0.0" in line
+    assert line.count("&") == 6 and line.endswith("\\\\")
+    body = client.get("/api/export/tables/results.csv", params={"runs": ",".join(map(str, runs))})
+    rows_csv = list(csv.DictReader(io.StringIO(body.text)))
+    assert float(rows_csv[0]["heard_spl"]) == heard["spl"]
+    assert body.headers["content-type"].startswith("text/csv")
+
+
+def test_figures_are_valid_files_showing_the_series(client, runs):
+    ids = ",".join(map(str, runs))
+    pdf = client.get("/api/export/figures/betas.pdf", params={"runs": ids})
+    assert pdf.status_code == 200 and pdf.content.startswith(b"%PDF")
+    svg = client.get("/api/export/figures/betas.svg", params={"runs": ids})
+    root = ET.fromstring(svg.content)
+    assert root.tag.endswith("svg") and "β" in svg.text  # text stays text
+    png = client.get("/api/export/figures/curves.png", params={"runs": ids, "width": "one"})
+    image = Image.open(io.BytesIO(png.content))
+    assert image.format == "PNG" and image.size[0] > 500
+    table = client.get("/api/export/figures/betas.csv", params={"runs": ids}).text
+    rows = list(csv.DictReader(io.StringIO(table)))
+    series = {(r["panel"], r["series"]) for r in rows}
+    assert series == {("tiny", "fusion/beta_v"), ("tiny", "fusion/beta_a")}
+    beta_v = [
+        r
+        for r in rows
+        if r["series"] == "fusion/beta_v" and r["group"].startswith("CRFN (β=0.2) (sounds=heard)")
+    ]
+    assert float(beta_v[0]["mean"]) == pytest.approx(0.26)
+    grid = client.get(
+        "/api/export/figures/trajectories.png",
+        params={"runs": f"{runs[0]},{runs[2]}", "episodes": "0,1"},
+    )
+    assert grid.status_code == 200 and Image.open(io.BytesIO(grid.content)).format == "PNG"
+    steps = list(
+        csv.DictReader(
+            io.StringIO(
+                client.get(
+                    "/api/export/figures/trajectories.csv",
+                    params={"runs": f"{runs[0]},{runs[2]}", "episodes": "0"},
+                ).text
+            )
+        )
+    )
+    assert {r["spl"] for r in steps} == {"0.5", "0.2"} and len(steps) == 4
+
+
+def test_export_errors_say_what_is_wrong(client, runs):
+    concat = f"{runs[2]}"
+    r = client.get("/api/export/figures/betas.pdf", params={"runs": concat})
+    assert r.status_code == 422 and "CRFN" in r.json()["detail"]
+    r = client.get("/api/export/figures/trajectories.pdf", params={"runs": concat})
+    assert r.status_code == 422 and "episode" in r.json()["detail"]
+    assert client.get("/api/export/figures/betas.gif?runs=1").status_code == 422
+    assert client.get("/api/export/figures/betas.pdf?runs=999").status_code == 404
+    assert re.search("run 999", client.get("/api/export/tables/results.tex?runs=999").text)
