@@ -7,6 +7,7 @@
 | AVNAV_TOKEN | (unset) | if set, required by every mutating API call |
 | AVNAV_HEARTBEAT_TIMEOUT | 60 | seconds without a heartbeat before a running run is re-queued |
 | AVNAV_HEARTBEAT_INTERVAL | 5 | seconds between a run's heartbeats |
+| AVNAV_VIEWER_PORT | 8080 | the viser 3D viewer's port (0: any free port, off: none) |
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ class Settings:
     token: str | None
     heartbeat_timeout: float
     heartbeat_interval: float
+    viewer_port: int | None = 8080
 
 
 def _float(name: str, default: float) -> float:
@@ -47,4 +49,16 @@ def load_settings() -> Settings:
         token=os.environ.get("AVNAV_TOKEN") or None,
         heartbeat_timeout=_float("AVNAV_HEARTBEAT_TIMEOUT", 60.0),
         heartbeat_interval=_float("AVNAV_HEARTBEAT_INTERVAL", 5.0),
+        viewer_port=_port("AVNAV_VIEWER_PORT", 8080),
     )
+
+
+def _port(name: str, default: int) -> int | None:
+    raw = (os.environ.get(name) or "").strip().lower()
+    if raw == "":
+        return default
+    if raw == "off":
+        return None
+    if not raw.isdigit() or int(raw) > 65535:
+        raise ValueError(f"{name}={raw!r} is not a port number (0-65535) or 'off'")
+    return int(raw)

@@ -50,6 +50,7 @@ def settings(tmp_path, monkeypatch):
     monkeypatch.setenv("AVNAV_DATABASE_URL", f"sqlite:///{tmp_path / 'experiments.db'}")
     monkeypatch.setenv("AVNAV_RUNS", str(tmp_path / "runs"))
     monkeypatch.delenv("AVNAV_TOKEN", raising=False)
+    monkeypatch.setenv("AVNAV_VIEWER_PORT", "off")
     return load_settings()
 
 

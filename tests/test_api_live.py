@@ -36,6 +36,7 @@ def live(tmp_path, monkeypatch):
     for k, v in env.items():
         monkeypatch.setenv(k, v)
     monkeypatch.delenv("AVNAV_TOKEN", raising=False)
+    monkeypatch.setenv("AVNAV_VIEWER_PORT", "off")
     app = create_app(load_settings())
     port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))

@@ -15,6 +15,7 @@ import torch
 
 from .config import ConfigError, RunConfig, make_config
 from .models.policy import AudioNavPolicy
+from .sim.env import STOP
 
 FORMAT = 1
 _NAME = re.compile(r"ckpt_(\d+)\.pt$")
@@ -38,6 +39,13 @@ def build_policy(config: RunConfig) -> AudioNavPolicy:
     policy = AudioNavPolicy(
         observation_shapes(config), config.fusion, config.beta_init, config.interaction_layers
     )
+    if config.init == "he":
+        for encoder in (policy.visual_encoder, policy.audio_encoder):
+            for layer in encoder.modules() if encoder is not None else ():
+                if isinstance(layer, torch.nn.Conv2d | torch.nn.Linear):
+                    torch.nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
+    with torch.no_grad():
+        policy.actor.bias[STOP] = config.stop_logit_init
     # NHWC convolutions: the observations arrive channels-last.
     return policy.to(memory_format=torch.channels_last)
 

@@ -35,6 +35,19 @@ class RunConfig(BaseModel):
         1, ge=1, le=4, description="CRFN: Linear+ReLU layers in U_v, U_a"
     )
 
+    init: Literal["soundspaces", "he"] = Field(
+        "soundspaces",
+        description="encoder init: habitat's kaiming_normal_(a=gain('relu')), which starts "
+        "features ~0.6x smaller per layer, or proper He init (quick presets)",
+    )
+    stop_logit_init: float = Field(
+        0.0,
+        ge=-10.0,
+        le=10.0,
+        description="initial bias of the STOP logit; negative keeps early episodes from "
+        "ending after a few random steps",
+    )
+
     # PPO (SoundSpaces: audiogoal_depth.yaml)
     num_envs: int = Field(5, ge=1, le=256, description="parallel environments")
     rollout_steps: int = Field(150, ge=1, le=10_000)

@@ -6,6 +6,7 @@ temporary database, ``avnav serve`` and ``avnav up`` run it with uvicorn.
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -18,7 +19,7 @@ from trainer.config import ConfigError
 from ..db import StoreError
 from ..settings import Settings, load_settings
 from ..store import Store
-from .routers import episodes, events, meta, metrics, results, runs, sweeps
+from .routers import episodes, events, meta, metrics, results, runs, sweeps, viewer
 
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
 
@@ -36,9 +37,27 @@ def _field(loc: tuple) -> str:
     return ".".join(parts) or "body"
 
 
-def create_app(settings: Settings | None = None, store: Store | None = None) -> FastAPI:
+def create_app(
+    settings: Settings | None = None, store: Store | None = None, bind_host: str = "127.0.0.1"
+) -> FastAPI:
+    """``bind_host``: where the API listens; the 3D viewer listens on the same address."""
     settings = settings or load_settings()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI):
+        app.state.viewer = None
+        if settings.viewer_port is not None:
+            from ..viewer import Viewer
+
+            app.state.viewer = Viewer(app.state.store, host=bind_host, port=settings.viewer_port)
+        try:
+            yield
+        finally:
+            if app.state.viewer is not None:
+                app.state.viewer.stop()
+
     app = FastAPI(
+        lifespan=lifespan,
         title="AVNav Lab",
         description="Launch, follow and compare audio-visual navigation runs (CRFN vs "
         "the SoundSpaces baseline); export figures and tables.",
@@ -62,7 +81,7 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
     async def store_error(_: Request, exc: StoreError):
         return _problem(503, str(exc))
 
-    for module in (meta, runs, sweeps, metrics, episodes, events, results):
+    for module in (meta, runs, sweeps, metrics, episodes, events, results, viewer):
         app.include_router(module.router)
 
     if (FRONTEND_DIST / "index.html").is_file():

@@ -1,0 +1,45 @@
+"""The viser 3D viewer: where it listens, and what it shows."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
+from pydantic import BaseModel, ConfigDict, Field
+
+router = APIRouter(prefix="/api/viewer", tags=["viewer"])
+
+
+class Show(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    runs: list[int] = Field(min_length=1, max_length=8)
+    episode_id: str = Field(max_length=64)
+    split: Literal["val", "test"] = "val"
+    sounds: Literal["heard", "unheard"] = "heard"
+
+
+def _viewer(request: Request):
+    viewer = getattr(request.app.state, "viewer", None)
+    if viewer is None:
+        raise HTTPException(503, "the 3D viewer is off (AVNAV_VIEWER_PORT=off)")
+    return viewer
+
+
+@router.get("")
+def viewer_info(request: Request):
+    """The viewer's port (the dashboard embeds http://<this host>:<port>/ in an iframe)."""
+    viewer = _viewer(request)
+    sel = viewer.selection
+    return {"port": viewer.port, "runs": sel.runs, "episode_id": sel.episode_id}
+
+
+@router.post("/show")
+async def viewer_show(body: Show, request: Request):
+    """Draw one episode as each run last walked it (viewing only: no token needed)."""
+    viewer = _viewer(request)
+    for run_id in body.runs:
+        if request.app.state.store.get_run(run_id) is None:
+            raise HTTPException(404, f"run {run_id} does not exist")
+    return await run_in_threadpool(viewer.show, body.runs, body.episode_id, body.split, body.sounds)

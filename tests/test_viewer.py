@@ -1,0 +1,70 @@
+"""The viser 3D viewer: starts on a free port, draws scene and paths as nodes, stops cleanly."""
+
+import socket
+import time
+
+import httpx
+import pytest
+from conftest import episode_row
+from fastapi.testclient import TestClient
+
+from backend.api.app import create_app
+from backend.viewer import Viewer
+from trainer.presets import preset_config
+
+
+@pytest.fixture
+def viewer(store):
+    v = Viewer(store, port=0, poll=0.2)
+    yield v
+    v.stop()
+
+
+def port_open(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def test_scene_paths_and_live_updates(store, viewer):
+    a, b = store.create_runs([preset_config("smoke"), preset_config("smoke", fusion="concat")])
+    store.add_episodes(a, [episode_row("3", 0.8, scene_id="tiny-000")])
+    assert port_open(viewer.port)
+    page = httpx.get(f"http://127.0.0.1:{viewer.port}/")
+    assert page.status_code == 200 and "x-frame-options" not in page.headers  # embeddable
+    assert viewer.show([a, b], "3") == {"drawn": [a]}
+    nodes = viewer.node_names()
+    for name in ("/scene/mesh", "/episode/shortest_path", "/episode/start", "/episode/goal",
+                 f"/runs/run{a}"):  # fmt: skip
+        assert name in nodes
+    assert f"/runs/run{b}" not in nodes
+    # A running job evaluates the episode: the live viewer draws it without being asked.
+    store.add_episodes(b, [episode_row("3", 0.4, scene_id="tiny-000")])
+    deadline = time.time() + 10
+    while f"/runs/run{b}" not in viewer.node_names() and time.time() < deadline:
+        time.sleep(0.1)
+    assert f"/runs/run{b}" in viewer.node_names()
+    assert "SPL 0.40" in viewer._legend.content
+
+
+def test_the_app_starts_and_stops_its_viewer(settings, monkeypatch):
+    import dataclasses
+
+    with TestClient(create_app(dataclasses.replace(settings, viewer_port=0))) as client:
+        info = client.get("/api/viewer").json()
+        port = info["port"]
+        assert port_open(port)
+        client.post("/api/runs", json={"preset": "smoke"})
+        r = client.post("/api/viewer/show", json={"runs": [1], "episode_id": "9"})
+        assert r.status_code == 200 and r.json() == {"drawn": []}
+        assert (
+            client.post("/api/viewer/show", json={"runs": [7], "episode_id": "9"}).status_code
+            == 404
+        )
+        assert (
+            client.post("/api/viewer/show", json={"runs": [], "episode_id": "9"}).status_code == 422
+        )
+    assert not port_open(port)
+
+
+def test_no_viewer_when_it_is_off(client):
+    assert client.get("/api/viewer").status_code == 503
