@@ -17,6 +17,7 @@ from fastapi.staticfiles import StaticFiles
 from trainer.config import ConfigError
 
 from ..db import StoreError
+from ..rerun_web import RerunViewers
 from ..settings import Settings, load_settings
 from ..store import Store
 from .routers import episodes, events, meta, metrics, results, runs, sweeps, viewer
@@ -46,6 +47,7 @@ def create_app(
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         app.state.viewer = None
+        app.state.rerun = RerunViewers()
         if settings.viewer_port is not None:
             from ..viewer import Viewer
 
@@ -53,6 +55,7 @@ def create_app(
         try:
             yield
         finally:
+            app.state.rerun.close_all()
             if app.state.viewer is not None:
                 app.state.viewer.stop()
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 
@@ -134,3 +134,20 @@ async def recording(
     run = await run_in_threadpool(get_run, store, run_id)
     path = inside_runs(settings, run.recording_path, "recording")
     return FileResponse(path, media_type="application/octet-stream", filename=f"run{run_id}.rrd")
+
+
+@router.post("/{run_id}/rerun", dependencies=[Depends(require_token)])
+async def open_in_rerun(
+    run_id: RunId,
+    request: Request,
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
+    """Serve the recording in the Rerun web viewer of the installed SDK (on 127.0.0.1)."""
+    run = await run_in_threadpool(get_run, store, run_id)
+    path = inside_runs(settings, run.recording_path, "recording")
+    try:
+        url = await run_in_threadpool(request.app.state.rerun.open, path)
+    except RuntimeError as exc:
+        raise HTTPException(503, str(exc)) from None
+    return {"url": url}
