@@ -98,7 +98,38 @@ def cmd_worker(args) -> int:
     return 0
 
 
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def check_bind(host: str, token: str | None) -> None:
+    """Anything but loopback is reachable by others: only with a token guarding changes."""
+    if host not in LOOPBACK and not token:
+        raise ValueError(
+            f"--host {host}: binding a non-loopback address needs AVNAV_TOKEN set "
+            "(every mutating call must then carry it)"
+        )
+
+
+def cmd_serve(args) -> int:
+    import uvicorn
+
+    from .api.app import create_app
+    from .settings import load_settings
+
+    settings = load_settings()
+    check_bind(args.host, settings.token)
+    app = create_app(settings, bind_host=args.host)
+    print(f"AVNav Lab API on http://{args.host}:{args.port} (docs at /docs)", flush=True)
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    return 0
+
+
 def add_backend_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="the HTTP API and dashboard (no worker; see `avnav up`)")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (non-loopback needs a token)")
+    p.add_argument("--port", type=int, default=8000)
+    p.set_defaults(func=cmd_serve)
+
     p = sub.add_parser("submit", help="queue runs (a preset, seeds, a sweep grid) in the database")
     p.add_argument("--preset")
     p.add_argument("--config", help="a JSON file of RunConfig fields")

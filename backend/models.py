@@ -63,6 +63,23 @@ class Run(Base):
     best_val_spl: Mapped[float | None] = mapped_column(Float)
     best_val_sr: Mapped[float | None] = mapped_column(Float)
     best_val_sna: Mapped[float | None] = mapped_column(Float)
+    # Copies of the config's length, for progress and ETA in run lists (migration 0004).
+    num_updates: Mapped[int] = mapped_column(Integer, default=0)
+    frames_per_update: Mapped[int] = mapped_column(Integer, default=0)
+
+
+class Worker(Base):
+    """A worker process that is (or was) watching the queue; its heartbeat says it is alive."""
+
+    __tablename__ = "workers"
+
+    id: Mapped[str] = mapped_column(String(200), primary_key=True)
+    host: Mapped[str] = mapped_column(String(200))
+    pid: Mapped[int] = mapped_column(Integer)
+    max_parallel: Mapped[int] = mapped_column(Integer)
+    executor: Mapped[str] = mapped_column(String(16))
+    started_at: Mapped[datetime] = mapped_column(default=utcnow)
+    heartbeat_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class MetricPoint(Base):
@@ -79,6 +96,25 @@ class MetricPoint(Base):
     env_steps: Mapped[int] = mapped_column(Integer)
     value: Mapped[float] = mapped_column(Float)
     wall_time: Mapped[float] = mapped_column(Float)
+
+
+class MetricRollup(Base):
+    """min / max / sum / count of one series over updates [L b, L b + L - 1] (rollups.py)."""
+
+    __tablename__ = "metric_rollups"
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    key: Mapped[str] = mapped_column(String(100), primary_key=True)
+    level: Mapped[int] = mapped_column(Integer, primary_key=True)  # L: updates per row
+    bucket: Mapped[int] = mapped_column(Integer, primary_key=True)
+    upd_lo: Mapped[int] = mapped_column(Integer)
+    upd_hi: Mapped[int] = mapped_column(Integer)
+    env_lo: Mapped[int] = mapped_column(Integer)
+    env_hi: Mapped[int] = mapped_column(Integer)
+    vmin: Mapped[float] = mapped_column(Float)
+    vmax: Mapped[float] = mapped_column(Float)
+    vsum: Mapped[float] = mapped_column(Float)
+    n: Mapped[int] = mapped_column(Integer)
 
 
 class Episode(Base):

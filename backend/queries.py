@@ -8,9 +8,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from sqlalchemy import String, cast, func, or_, select
 
-from .models import Checkpoint, Episode, MetricPoint, Run
+from .models import Checkpoint, Episode, MetricPoint, MetricRollup, Run
+from .rollups import LEVELS
 from .store import Store
 
 SORTABLE = (
@@ -37,8 +39,8 @@ def _like(text: str) -> str:
 
 def list_runs(
     store: Store, where: RunFilter, sort: str = "-id", limit: int = 50, offset: int = 0
-) -> tuple[int, list[Run]]:
-    """(total matching, one page of runs)."""
+) -> tuple[int, list]:
+    """(total matching, one page of runs as rows with the columns of ``Run``)."""
     desc = sort.startswith("-")
     field = sort.removeprefix("-")
     if field not in SORTABLE:
@@ -67,10 +69,12 @@ def list_runs(
         )
     order = getattr(Run, field)
     order = order.desc() if desc else order.asc()
+    # Columns, not ORM objects: hydrating 1,000 runs would cost more than the query.
+    columns = [c for c in Run.__table__.c if c.name not in ("error", "config")]
     with store.read() as s:
         total = s.scalar(select(func.count()).select_from(Run).where(*conditions))
-        page = s.scalars(
-            select(Run).where(*conditions).order_by(order, Run.id).limit(limit).offset(offset)
+        page = s.execute(
+            select(*columns).where(*conditions).order_by(order, Run.id).limit(limit).offset(offset)
         )
         return int(total or 0), list(page)
 
@@ -79,6 +83,9 @@ def metric_keys(store: Store, run_id: int) -> list[str]:
     with store.read() as s:
         rows = s.scalars(select(MetricPoint.key).where(MetricPoint.run_id == run_id).distinct())
         return sorted(rows)
+
+
+RAW_POINTS = 65_536  # up to this many points in range, downsample from the points themselves
 
 
 def series(
@@ -92,49 +99,101 @@ def series(
 ) -> dict[str, Any]:
     """One metric along ``axis`` within [start, end], at most ``max_points`` points.
 
-    Short series come back whole. Long ones are cut into ``max_points // 2`` buckets along the
-    axis; each bucket gives its mean (``y``) and its min and max (``y_min``, ``y_max``), so a
-    chart that draws the band keeps every spike of the full series.
+    Short series come back whole. Longer ones are cut into ``max_points // 2`` equal-width
+    buckets along the axis; each bucket gives its mean (``y``) and its min and max (``y_min``,
+    ``y_max``), so a chart that draws the band keeps every spike of the full series. Long
+    ranges are summarised from the 64-update rollups (rollups.py), plus the points of the two
+    rollups the range cuts, so the envelope is exact.
     """
     x = MetricPoint.update if axis == "update" else MetricPoint.env_steps
+    r_lo, r_hi = (
+        (MetricRollup.upd_lo, MetricRollup.upd_hi)
+        if axis == "update"
+        else (MetricRollup.env_lo, MetricRollup.env_hi)
+    )
     where = [MetricPoint.run_id == run_id, MetricPoint.key == key]
+    r_where = [MetricRollup.run_id == run_id, MetricRollup.key == key]
     if start is not None:
         where.append(x >= start)
+        r_where.append(r_hi >= start)
     if end is not None:
         where.append(x <= end)
+        r_where.append(r_lo <= end)
     out: dict[str, Any] = {"key": key, "axis": axis, "downsampled": False}
     with store.read() as s:
-        count, lo, hi = s.execute(
-            select(func.count(), func.min(x), func.max(x)).where(*where)
-        ).one()
-        out["count"] = int(count)
-        if not count:
-            return out | {"x": [], "y": [], "y_min": [], "y_max": []}
-        if count <= max_points:
+        coarse = MetricRollup.level == LEVELS[-1]
+        estimate = s.scalar(
+            select(func.coalesce(func.sum(MetricRollup.n), 0)).where(*r_where, coarse)
+        )
+        if estimate <= RAW_POINTS:
             rows = s.execute(select(x, MetricPoint.value).where(*where).order_by(x)).all()
-            xs = [r[0] for r in rows]
-            ys = [r[1] for r in rows]
-            return out | {"x": xs, "y": ys, "y_min": ys, "y_max": ys}
-        buckets = max(1, max_points // 2)
-        b = (x - lo) * buckets // (hi - lo + 1)  # integer bucket index 0 .. buckets - 1
-        rows = s.execute(
-            select(
-                func.min(x),
-                func.max(x),
-                func.avg(MetricPoint.value),
-                func.min(MetricPoint.value),
-                func.max(MetricPoint.value),
-            )  # fmt: skip
-            .where(*where)
-            .group_by(b)
-            .order_by(func.min(x))
-        ).all()
-    return out | {
-        "downsampled": True,
-        "x": [(r[0] + r[1]) / 2 for r in rows],
-        "y": [float(r[2]) for r in rows],
-        "y_min": [r[3] for r in rows],
-        "y_max": [r[4] for r in rows],
+            xs = np.array([r[0] for r in rows], dtype=np.float64)
+            ys = np.array([r[1] for r in rows], dtype=np.float64)
+            out["count"] = len(rows)
+            if len(rows) <= max_points:
+                return out | {"x": xs.tolist(), "y": ys.tolist(), "y_min": ys.tolist(),
+                              "y_max": ys.tolist()}  # fmt: skip
+            parts = (xs, xs, ys, ys, ys, np.ones_like(ys))
+        else:
+            buckets = max(1, max_points // 2)
+            # The coarsest level that still gives half the buckets asked for (or the finest).
+            level = next((lv for lv in LEVELS[::-1] if estimate / lv >= buckets / 2), LEVELS[0])
+            columns = (r_lo, r_hi, MetricRollup.vmin, MetricRollup.vmax, MetricRollup.vsum,
+                       MetricRollup.n, MetricRollup.upd_lo, MetricRollup.upd_hi)  # fmt: skip
+            # Core, not the ORM session: several times less work per row.
+            rollups = (
+                s.connection()
+                .execute(
+                    select(*columns)
+                    .where(*r_where, MetricRollup.level == level)
+                    .order_by(MetricRollup.bucket)
+                )
+                .fetchall()
+            )
+            inside, cut = [], []  # cut: the (at most two) rollups the range ends fall in
+            for r in rollups:
+                whole = (start is None or r[0] >= start) and (end is None or r[1] <= end)
+                (inside if whole else cut).append(r)
+            edge = []
+            for r in cut:
+                edge += s.execute(
+                    select(x, MetricPoint.value).where(
+                        *where, MetricPoint.update.between(r[6], r[7])
+                    )
+                ).all()
+            a = np.array([r[:6] for r in inside], dtype=np.float64).reshape(-1, 6)
+            e = np.array(edge, dtype=np.float64).reshape(-1, 2)
+            parts = tuple(
+                np.concatenate([a[:, i], e[:, j]])
+                for i, j in ((0, 0), (1, 0), (2, 1), (3, 1), (4, 1))
+            ) + (np.concatenate([a[:, 5], np.ones(len(e))]),)
+            out["count"] = int(parts[5].sum())
+    return out | {"downsampled": True, **_buckets(*parts, max(1, max_points // 2))}
+
+
+def _buckets(x_lo, x_hi, vmin, vmax, vsum, n, buckets: int) -> dict[str, list[float]]:
+    """Merge (x range, min, max, sum, count) pieces into equal-width buckets along x."""
+    lo, hi = float(x_lo.min()), float(x_hi.max())
+    mid = (x_lo + x_hi) / 2
+    idx = np.minimum(((mid - lo) * buckets // (hi - lo + 1)).astype(np.int64), buckets - 1)
+    first = np.full(buckets, np.inf)
+    last = np.full(buckets, -np.inf)
+    bmin = np.full(buckets, np.inf)
+    bmax = np.full(buckets, -np.inf)
+    bsum = np.zeros(buckets)
+    bn = np.zeros(buckets)
+    np.minimum.at(first, idx, x_lo)
+    np.maximum.at(last, idx, x_hi)
+    np.minimum.at(bmin, idx, vmin)
+    np.maximum.at(bmax, idx, vmax)
+    np.add.at(bsum, idx, vsum)
+    np.add.at(bn, idx, n)
+    used = bn > 0
+    return {
+        "x": ((first[used] + last[used]) / 2).tolist(),
+        "y": (bsum[used] / bn[used]).tolist(),
+        "y_min": bmin[used].tolist(),
+        "y_max": bmax[used].tolist(),
     }
 
 

@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session
 
 from trainer.config import RunConfig
 
+from . import rollups
 from .db import StoreError, describe_error, open_engine, writer
 from .models import Checkpoint, Episode, MetricPoint, Run, Sweep, utcnow
 
@@ -100,6 +101,8 @@ class Store:
                     progress=0.0,
                     update=0,
                     env_steps=0,
+                    num_updates=c.num_updates,
+                    frames_per_update=c.num_envs * c.rollout_steps,
                 )
                 for c in configs
             ]
@@ -260,6 +263,7 @@ class Store:
                     for u, e, k, v in rows
                 ],
             )
+            rollups.after_insert(s, run_id, rows)
 
     def add_episodes(self, run_id: int, rows: Sequence[dict], owner: str | None = None) -> None:
         if not rows:
@@ -306,6 +310,7 @@ class Store:
             self._check_owner(s, run_id, owner)
             for table in (MetricPoint, Episode, Checkpoint):
                 s.execute(delete(table).where(table.run_id == run_id, table.update > update_))
+            rollups.after_truncate(s, run_id, update_)
             run = s.get(Run, run_id)
             best = s.execute(
                 select(Checkpoint.metrics).where(Checkpoint.run_id == run_id)
@@ -325,38 +330,6 @@ class Store:
                 select(MetricPoint.update, MetricPoint.env_steps, MetricPoint.value)
                 .where(MetricPoint.run_id == run_id, MetricPoint.key == key)
                 .order_by(MetricPoint.update)
-            )
-            return [tuple(r) for r in rows]
-
-    def series_buckets(
-        self, run_id: int, key: str, max_points: int, axis: str = "update"
-    ) -> list[tuple[int, int, float, float, float, int]]:
-        """One metric cut into at most ``max_points // 2`` buckets along ``axis``.
-
-        Per bucket: (first x, last x, min, max, mean, count); drawing min and max of every
-        bucket keeps the series' envelope, spikes included, in ``max_points`` points.
-        """
-        x = MetricPoint.update if axis == "update" else MetricPoint.env_steps
-        where = (MetricPoint.run_id == run_id, MetricPoint.key == key)
-        with self.read() as s:
-            lo, hi = s.execute(select(func.min(x), func.max(x)).where(*where)).one()
-            if lo is None:
-                return []
-            buckets = max(1, max_points // 2)
-            span = hi - lo + 1
-            b = (x - lo) * buckets // span  # integer bucket index, 0 .. buckets - 1
-            rows = s.execute(
-                select(
-                    func.min(x),
-                    func.max(x),
-                    func.min(MetricPoint.value),
-                    func.max(MetricPoint.value),
-                    func.avg(MetricPoint.value),
-                    func.count(),
-                )
-                .where(*where)
-                .group_by(b)
-                .order_by(func.min(x))
             )
             return [tuple(r) for r in rows]
 

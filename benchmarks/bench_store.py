@@ -24,6 +24,7 @@ KEYS = 20
 
 
 def bench(url: str, points: int) -> dict[str, float]:
+    from backend import queries
     from backend.db_sink import DBSink
     from backend.store import Store
     from trainer.presets import preset_config
@@ -44,9 +45,9 @@ def bench(url: str, points: int) -> dict[str, float]:
     full = store.series(run, "bench/long")
     read_full = time.perf_counter() - t
     t = time.perf_counter()
-    buckets = store.series_buckets(run, "bench/long", 2000)
+    down = queries.series(store, run, "bench/long", max_points=2000)
     read_down = time.perf_counter() - t
-    assert len(full) == points and len(buckets) <= 1000
+    assert len(full) == points and len(down["x"]) <= 1000 and down["count"] == points
     return {"ingest_points_per_s": ingest, "read_full_s": read_full, "read_2000_s": read_down}
 
 

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import pytest
 from conftest import episode_row
 from fastapi.testclient import TestClient
 
@@ -180,3 +181,52 @@ def test_a_token_guards_every_mutating_call(settings):
         assert c.patch("/api/runs/1", json={"notes": "x"}).status_code == 401
         assert c.post("/api/runs/1/cancel", headers=ok).status_code == 200
         assert c.get("/api/runs").status_code == 200  # reading needs no token
+
+
+def test_serving_beyond_loopback_needs_a_token(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "AVNAV_TOKEN"}
+    env["AVNAV_DATABASE_URL"] = f"sqlite:///{tmp_path / 'x.db'}"
+    r = subprocess.run(
+        [sys.executable, "-m", "backend", "serve", "--host", "0.0.0.0"],
+        env=env, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 2 and "needs AVNAV_TOKEN" in r.stderr
+
+
+def test_long_series_come_from_rollups_with_an_exact_envelope(client, store: Store):
+    """100,000 points (past the raw limit): count, spikes and range edges stay exact."""
+    import numpy as np
+
+    (run,) = store.create_runs([preset_config("smoke")])
+    n = 100_000
+    values = np.sin(np.arange(1, n + 1) / 500.0)
+    values[[10, 50_000, 77_777]] = [9.0, -9.0, 5.0]
+    for lo in range(0, n, 25_000):
+        store.add_points(
+            run,
+            [(u + 1, 16 * (u + 1), "loss/value", float(values[u])) for u in range(lo, lo + 25_000)],
+        )
+    got = client.get(f"/api/runs/{run}/metrics?keys=loss/value&max_points=1000").json()["series"][0]
+    assert got["downsampled"] and got["count"] == n and len(got["x"]) <= 500
+    assert max(got["y_max"]) == 9.0 and min(got["y_min"]) == -9.0
+    assert np.mean(got["y"]) == pytest.approx(values.mean(), abs=0.01)
+    # A range that cuts rollup buckets at both ends: the envelope of exactly those points.
+    params = {"keys": "loss/value", "start": 30_001, "end": 77_770, "max_points": 200}
+    part = client.get(f"/api/runs/{run}/metrics", params=params).json()["series"][0]
+    inside = values[30_000:77_770]
+    assert part["count"] == len(inside)
+    assert max(part["y_max"]) == inside.max() and min(part["y_min"]) == -9.0
+    assert part["x"][0] >= 30_001 and part["x"][-1] <= 77_770
+    coarse = client.get(f"/api/runs/{run}/metrics", params={**params, "max_points": 40}).json()
+    (coarse,) = coarse["series"]  # 1,024-update rollups, cut at both ends
+    assert coarse["count"] == len(inside) and len(coarse["x"]) <= 20
+    assert max(coarse["y_max"]) == inside.max() and min(coarse["y_min"]) == -9.0
+    # A resume from update 60,000 forgets the rest, rollups included.
+    store.truncate_after(run, 60_000)
+    after = client.get(f"/api/runs/{run}/metrics?keys=loss/value&max_points=1000").json()
+    assert after["series"][0]["count"] == 60_000 and max(after["series"][0]["y_max"]) == 9.0
+    assert max(after["series"][0]["x"]) <= 60_000

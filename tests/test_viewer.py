@@ -67,7 +67,7 @@ def test_the_app_starts_and_stops_its_viewer(settings, monkeypatch):
 
 
 def test_no_viewer_when_it_is_off(client):
-    assert client.get("/api/viewer").status_code == 503
+    assert client.get("/api/viewer").status_code == 404
 
 
 def test_open_in_rerun_serves_the_recording_on_loopback(client, store, settings):

@@ -50,16 +50,38 @@ class RunOut(BaseModel):
 
     @classmethod
     def of(cls, run) -> RunOut:
-        out = cls.model_validate(run)
-        out.num_updates = int(run.config.get("num_updates", 0))
-        steps_per_update = int(run.config.get("num_envs", 1)) * int(
-            run.config.get("rollout_steps", 1)
-        )
-        if run.status == "running" and run.fps:
-            left = max(0, out.num_updates - run.update) * steps_per_update
-            out.eta_seconds = left / run.fps
-        out.has_recording = bool(run.recording_path)
-        return out
+        return cls(**run_summary(run))
+
+
+def _iso(value: datetime | None) -> str | None:
+    return None if value is None else value.isoformat()
+
+
+def run_summary(run) -> dict[str, Any]:
+    """A run (ORM object or row) as RunOut's JSON, without pydantic (lists of 1,000 runs)."""
+    mapping = getattr(run, "_mapping", None)  # a row: by key is much faster than getattr
+    if mapping is not None:
+        out = {name: mapping[name] for name in SUMMARY_COLUMNS}
+    else:
+        out = {name: getattr(run, name) for name in SUMMARY_COLUMNS}
+    for name in ("created_at", "started_at", "finished_at", "heartbeat_at"):
+        out[name] = _iso(out[name])
+    eta = None
+    if out["status"] == "running" and out["fps"]:
+        left = max(0, out["num_updates"] - out["update"])
+        frames = mapping["frames_per_update"] if mapping is not None else run.frames_per_update
+        eta = left * frames / out["fps"]
+    recording = mapping["recording_path"] if mapping is not None else run.recording_path
+    out.update(eta_seconds=eta, has_recording=bool(recording))
+    return out
+
+
+SUMMARY_COLUMNS = (
+    "id", "name", "status", "preset", "sweep_id", "seed", "fusion", "dataset", "sounds", "tags",
+    "notes", "created_at", "started_at", "finished_at", "heartbeat_at", "worker_id", "attempts",
+    "progress", "update", "env_steps", "fps", "best_val_spl", "best_val_sr", "best_val_sna",
+    "num_updates",
+)  # fmt: skip
 
 
 class RunDetail(RunOut):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, JSONResponse
 
 from ... import queries
 from ...models import Run
@@ -19,10 +19,10 @@ from ..schemas import (
     CreatedRuns,
     CreateRuns,
     RunDetail,
-    RunOut,
     RunPage,
     RunPatch,
     Status,
+    run_summary,
 )
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -66,7 +66,8 @@ def list_runs(
         total, page = queries.list_runs(store, where, sort, limit, offset)
     except ValueError as exc:
         raise HTTPException(422, str(exc)) from None
-    return RunPage(total=total, limit=limit, offset=offset, items=[RunOut.of(r) for r in page])
+    items = [run_summary(r) for r in page]
+    return JSONResponse({"total": total, "limit": limit, "offset": offset, "items": items})
 
 
 @router.post("", status_code=201, response_model=CreatedRuns, dependencies=[Depends(require_token)])

@@ -23,7 +23,7 @@ class Show(BaseModel):
 def _viewer(request: Request):
     viewer = getattr(request.app.state, "viewer", None)
     if viewer is None:
-        raise HTTPException(503, "the 3D viewer is off (AVNAV_VIEWER_PORT=off)")
+        raise HTTPException(404, "the 3D viewer is off (AVNAV_VIEWER_PORT=off)")
     return viewer
 
 

@@ -1,0 +1,41 @@
+"""Schemathesis against /openapi.json: whatever a client sends, the API never answers 5xx."""
+
+import schemathesis
+from conftest import episode_row
+from hypothesis import HealthCheck, given
+from hypothesis import settings as hypothesis_settings
+
+from backend.api.app import create_app
+from trainer.presets import preset_config
+
+# Live streams never end by design, and opening Rerun starts processes: not fuzzed here.
+SKIP = ("/events", "/rerun")
+
+
+def test_no_server_errors(settings):
+    app = create_app(settings)
+    store = app.state.store
+    run, _ = store.create_runs([preset_config("smoke"), preset_config("smoke", fusion="concat")])
+    store.add_points(run, [(u, 16 * u, "fusion/beta_v", 0.2) for u in range(1, 50)])
+    store.add_episodes(run, [episode_row("1", 0.5, scene_id="tiny-000")])
+    schema = schemathesis.openapi.from_asgi("/openapi.json", app)
+    failures, tried = [], []
+    for result in schema.get_all_operations():
+        operation = result.ok()
+        if operation.path.endswith(SKIP):
+            continue
+        tried.append(f"{operation.method.upper()} {operation.path}")
+
+        @given(case=operation.as_strategy())
+        @hypothesis_settings(
+            max_examples=20, deadline=None, suppress_health_check=list(HealthCheck)
+        )
+        def fuzz(case):
+            response = case.call()
+            if response.status_code >= 500:
+                failures.append((case.method, case.formatted_path, case.query, case.body,
+                                 response.status_code, response.text[:300]))  # fmt: skip
+
+        fuzz()
+    assert len(tried) >= 18, tried
+    assert not failures, failures[:5]
