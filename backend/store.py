@@ -9,6 +9,8 @@ lets them take different ones.
 from __future__ import annotations
 
 import contextlib
+import os
+import socket
 import time
 from collections.abc import Iterator, Sequence
 from datetime import timedelta
@@ -22,7 +24,7 @@ from trainer.config import RunConfig
 
 from . import rollups
 from .db import StoreError, describe_error, open_engine, writer
-from .models import Checkpoint, Episode, MetricPoint, Run, Sweep, utcnow
+from .models import Checkpoint, Episode, MetricPoint, Run, Sweep, Worker, utcnow
 
 EPISODE_FIELDS = (
     "episode_id", "scene_id", "split", "sounds", "sound", "success", "spl", "sna", "softspl",
@@ -226,6 +228,29 @@ class Store:
     def cancel_requested(self, run_id: int) -> bool:
         with self.read() as s:
             return bool(s.scalar(select(Run.cancel_requested).where(Run.id == run_id)))
+
+    # ---- workers ---------------------------------------------------------------------------
+
+    def worker_alive(self, worker_id: str, max_parallel: int, executor: str = "local") -> None:
+        """Record (or refresh) a worker's heartbeat."""
+        host, pid = socket.gethostname(), os.getpid()
+        with self.write() as s:
+            row = s.get(Worker, worker_id)
+            if row is None:
+                s.add(Worker(id=worker_id, host=host, pid=pid, max_parallel=max_parallel,
+                             executor=executor))  # fmt: skip
+            else:
+                row.heartbeat_at = utcnow()
+
+    def worker_gone(self, worker_id: str) -> None:
+        with self.write() as s:
+            s.execute(delete(Worker).where(Worker.id == worker_id))
+
+    def active_workers(self, timeout_s: float) -> list[Worker]:
+        """Workers whose heartbeat is younger than ``timeout_s``."""
+        cutoff = utcnow() - timedelta(seconds=timeout_s)
+        with self.read() as s:
+            return list(s.scalars(select(Worker).where(Worker.heartbeat_at >= cutoff)))
 
     # ---- series and records ----------------------------------------------------------------
 

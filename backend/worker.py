@@ -99,6 +99,7 @@ class Worker:
 
     def step(self) -> None:
         """One pass of the loop (also used by tests)."""
+        self.store.worker_alive(self.worker_id, self.max_parallel)
         self._heartbeat()
         for run_id in self.store.requeue_stale(self.settings.heartbeat_timeout):
             print(
@@ -142,3 +143,4 @@ class Worker:
         for child in self.children.values():  # did not stop in time
             child.process.kill()
         self._reap()
+        self.store.worker_gone(self.worker_id)

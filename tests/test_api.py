@@ -14,6 +14,7 @@ from trainer.presets import preset_config
 def test_health_schema_and_presets(client):
     health = client.get("/api/health").json()
     assert health["status"] == "ok" and health["runs"] == {} and not health["token_required"]
+    assert health["workers"] == []  # the dashboard says "no worker is running"
     schema = client.get("/api/config/schema").json()
     assert schema["additionalProperties"] is False
     assert set(schema["properties"]["fusion"]["enum"]) == {

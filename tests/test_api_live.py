@@ -92,6 +92,8 @@ def test_a_run_streams_live_and_a_reconnect_gets_the_rest_once(live, tmp_path):
             assert response.headers["content-type"].startswith("text/event-stream")
             first = read_events(response, first_part_done)
         assert first[0][0] == "status"
+        workers = httpx.get(f"{base}/api/health").json()["workers"]
+        assert len(workers) == 1 and workers[0]["max_parallel"] == 1
         last_id = first[-1][1]
         statuses_live = [d["status"] for e, _, d in first if e == "status"]
         assert "finished" not in statuses_live  # these arrived while the run was going
@@ -102,6 +104,7 @@ def test_a_run_streams_live_and_a_reconnect_gets_the_rest_once(live, tmp_path):
     finally:
         worker.kill()
     assert rest[-1] == ("end", rest[-1][1], {"status": "finished"})
+    assert httpx.get(f"{base}/api/health").json()["workers"] == []  # it left cleanly
     events = first + rest
     points = [(p["key"], p["update"]) for e, _, d in events if e == "points" for p in d]
     assert len(points) == len(set(points))  # nothing twice

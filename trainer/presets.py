@@ -17,15 +17,29 @@ FUSIONS = {
     "crfn": ({"fusion": "crfn", "beta_init": 0.2}, "CRFN, beta_init 0.2"),
     "crfn-nofc": ({"fusion": "crfn-nofc"}, "CRFN w/o fusion controller"),
 }
-# Sized for a 2-core CPU (docs/BENCHMARKS.md has what they reach): more envs per forward pass,
-# two PPO epochs, a smaller entropy bonus so short runs commit to a policy.
+# Sized for a 2-core CPU (docs/BENCHMARKS.md has what they reach). SoundSpaces' settings need
+# millions of frames; these learn tiny in about a hundred thousand:
+# - no value-loss clipping: habitat's clip lets a value move 0.1 per update, far too slow for
+#   returns of 10 (the success reward), so the critic cannot tell stopping early from going on;
+# - He init: habitat's init starts the features ~0.6x smaller per layer (0.04 after the audio
+#   CNN), so the policy first sees a near-constant input;
+# - a STOP logit starting at -2.5: with STOP at 1/4, random episodes end after ~4 steps and
+#   never reach a goal >= 8 moves away;
+# - constant lr and clip (no linear decay over a short run), 16 envs x 64 steps, 4 epochs.
 QUICK = {
-    "num_envs": 8,
-    "rollout_steps": 128,
-    "ppo_epochs": 2,
+    "num_envs": 16,
+    "rollout_steps": 64,
+    "ppo_epochs": 4,
     "num_mini_batch": 2,
-    "entropy_coef": 0.05,
+    "clip": 0.2,
+    "entropy_coef": 0.01,
     "lr": 5e-4,
+    "linear_lr_decay": False,
+    "linear_clip_decay": False,
+    "clip_value_loss": False,
+    "init": "he",
+    "stop_logit_init": -2.5,
+    "max_episode_steps": 150,
     "checkpoint_interval": 25,
     "eval_interval": 50,
     "eval_episodes": 100,
@@ -58,7 +72,7 @@ for _ds, _base, _title in (("replica", REPLICA, "Replica"), ("mp3d", MP3D, "MP3D
             {**_base, "fusion": "crfn", "beta_init": _beta},
         )
 
-for _ds, _dataset, _updates in (("replica", "replica-like", 400), ("tiny", "tiny", 250)):
+for _ds, _dataset, _updates in (("replica", "replica-like", 400), ("tiny", "tiny", 150)):
     for _fusion in ("concat", "crfn"):
         _add(
             f"{_ds}-depth-{_fusion}-quick",

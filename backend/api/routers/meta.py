@@ -8,7 +8,7 @@ from sqlalchemy import func, select
 from trainer.config import RunConfig
 from trainer.presets import PRESETS
 
-from ...models import Run, utcnow
+from ...models import Run
 from ...settings import Settings
 from ...store import Store
 from ..deps import get_settings, get_store
@@ -18,19 +18,25 @@ router = APIRouter(prefix="/api", tags=["meta"])
 
 @router.get("/health")
 def health(store: Store = Depends(get_store), settings: Settings = Depends(get_settings)):
-    """Database reachable; run counts by status; whether any worker heartbeat is recent."""
+    """Database reachable; run counts by status; the workers with a recent heartbeat."""
     with store.read() as s:
         counts = dict(s.execute(select(Run.status, func.count()).group_by(Run.status)).all())
-        last_beat = s.scalar(select(func.max(Run.heartbeat_at)).where(Run.status == "running"))
-    fresh = last_beat is not None and (
-        (utcnow() - last_beat).total_seconds() < settings.heartbeat_timeout
-    )
+    workers = store.active_workers(settings.heartbeat_timeout)
     return {
         "status": "ok",
         "database": store.engine.url.render_as_string(hide_password=True),
         "runs": counts,
         "token_required": settings.token is not None,
-        "workers_active": fresh,
+        "workers": [
+            {
+                "id": w.id,
+                "host": w.host,
+                "max_parallel": w.max_parallel,
+                "executor": w.executor,
+                "heartbeat_at": w.heartbeat_at.isoformat(),
+            }  # fmt: skip
+            for w in workers
+        ],
     }
 
 
