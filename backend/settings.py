@@ -7,6 +7,7 @@
 | AVNAV_TOKEN | (unset) | if set, required by every mutating API call |
 | AVNAV_HEARTBEAT_TIMEOUT | 60 | seconds without a heartbeat before a running run is re-queued |
 | AVNAV_HEARTBEAT_INTERVAL | 5 | seconds between a run's heartbeats |
+| AVNAV_DATA | ./data | the only folder API clients may name SoundSpaces data in |
 | AVNAV_VIEWER_PORT | 8080 | the viser 3D viewer's port (0: any free port, off: none) |
 """
 
@@ -27,6 +28,7 @@ class Settings:
     heartbeat_timeout: float
     heartbeat_interval: float
     viewer_port: int | None = 8080
+    data_dir: Path = Path("data")
 
 
 def _float(name: str, default: float) -> float:
@@ -50,6 +52,7 @@ def load_settings() -> Settings:
         heartbeat_timeout=_float("AVNAV_HEARTBEAT_TIMEOUT", 60.0),
         heartbeat_interval=_float("AVNAV_HEARTBEAT_INTERVAL", 5.0),
         viewer_port=_port("AVNAV_VIEWER_PORT", 8080),
+        data_dir=Path(os.environ.get("AVNAV_DATA") or "data"),
     )
 
 

@@ -60,6 +60,10 @@ def test_bad_input_is_a_clear_4xx(client):
     assert r.status_code == 422 and r.json()["problems"][0]["field"] == "fusion"
     r = client.post("/api/runs", json={"config": {"output_dir": "/etc"}})  # no paths from clients
     assert r.status_code == 422 and "unknown field" in r.json()["detail"]
+    r = client.post("/api/runs", json={"config": {"dataset": "soundspaces:/etc"}})  # a path
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "dataset"
+    r = client.post("/api/sweeps", json={"grid": {"dataset": ["tiny", "soundspaces:../.."]}})
+    assert r.status_code == 422 and "AVNAV_DATA" in r.json()["detail"]
     r = client.post("/api/runs", json={"preset": "nope"})
     assert r.status_code == 422 and r.json()["problems"][0]["field"] == "preset"
     r = client.post("/api/runs", json={"preset": "smoke", "surprise": 1})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hmac
+from pathlib import Path as PathLib
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request
@@ -41,3 +42,16 @@ def not_found(what: str, key) -> HTTPException:
 
 # Path ids: bounded so that an absurd id is a 404 or 422, never a database overflow.
 RunId = Annotated[int, Path(ge=0, le=2**62, description="run id")]
+
+
+def check_client_configs(configs, settings: Settings) -> None:
+    """Configs from API clients name no paths outside AVNAV_DATA (``soundspaces:<root>``)."""
+    from trainer.config import ConfigError
+
+    root = settings.data_dir.resolve()
+    for config in configs:
+        if config.dataset.startswith("soundspaces:"):
+            path = PathLib(config.dataset.removeprefix("soundspaces:")).resolve()
+            if not path.is_relative_to(root):
+                message = f"SoundSpaces data must lie inside AVNAV_DATA ({root})"
+                raise ConfigError(f"dataset: {message}", [("dataset", message)])

@@ -13,7 +13,7 @@ from ...models import Run
 from ...settings import Settings
 from ...store import Store
 from ...sweeps import base_config, expand
-from ..deps import RunId, get_settings, get_store, not_found, require_token
+from ..deps import RunId, check_client_configs, get_settings, get_store, not_found, require_token
 from ..schemas import (
     CheckpointOut,
     CreatedRuns,
@@ -71,9 +71,14 @@ def list_runs(
 
 
 @router.post("", status_code=201, response_model=CreatedRuns, dependencies=[Depends(require_token)])
-def create_runs(body: CreateRuns, store: Store = Depends(get_store)):
+def create_runs(
+    body: CreateRuns,
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
     """Queue one run (or one per seed) from a preset and/or ``RunConfig`` fields."""
     configs = expand(base_config(body.preset, body.config), {}, body.seeds)
+    check_client_configs(configs, settings)
     sweep = None
     if body.seeds > 1:
         sweep = {"base_config": configs[0].model_dump(), "grid": {}, "seeds": body.seeds}

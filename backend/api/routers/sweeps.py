@@ -4,16 +4,21 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, HTTPException
 
+from ...settings import Settings
 from ...store import Store
 from ...sweeps import MAX_RUNS, base_config, count_runs, expand
-from ..deps import get_store, require_token
+from ..deps import check_client_configs, get_settings, get_store, require_token
 from ..schemas import SweepIn, SweepOut
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 
 
 @router.post("", response_model=SweepOut, dependencies=[Depends(require_token)])
-def create_sweep(body: SweepIn, store: Store = Depends(get_store)):
+def create_sweep(
+    body: SweepIn,
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
     """Every grid combination times ``seeds``; ``dry_run`` validates and counts only.
 
     All runs are validated before any is queued, and they are queued in one transaction.
@@ -23,6 +28,7 @@ def create_sweep(body: SweepIn, store: Store = Depends(get_store)):
         raise HTTPException(422, f"the sweep would queue {planned} runs; the maximum is {MAX_RUNS}")
     base = base_config(body.preset, body.config)
     configs = expand(base, body.grid, body.seeds)
+    check_client_configs(configs, settings)
     if body.dry_run:
         return SweepOut(ids=[], count=0, planned=planned, dry_run=True)
     sweep = {"base_config": base, "grid": body.grid, "seeds": body.seeds}
