@@ -124,7 +124,52 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def cmd_up(args) -> int:
+    """API + dashboard + viser in this process, one worker beside it; Ctrl-C stops both."""
+    import signal
+    import subprocess
+    import sys
+
+    import uvicorn
+
+    from .api.app import FRONTEND_DIST, create_app
+    from .settings import load_settings
+
+    settings = load_settings()
+    check_bind(args.host, settings.token)
+    app = create_app(settings, bind_host=args.host)  # creates and migrates the database first
+    worker = None
+    if args.max_parallel > 0:
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "backend", "worker", "--max-parallel", str(args.max_parallel)]
+        )
+    url = f"http://{args.host}:{args.port}/"
+    if not (FRONTEND_DIST / "index.html").is_file():
+        print("the dashboard is not built: `make run` builds it (the API works without it)")
+    print(f"AVNav Lab: {url}  (database {settings.database_url}; Ctrl-C stops)", flush=True)
+    try:
+        uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    finally:
+        if worker is not None and worker.poll() is None:
+            # The worker checkpoints its runs and puts them back in the queue.
+            worker.send_signal(signal.SIGTERM)
+            try:
+                worker.wait(timeout=180)
+            except subprocess.TimeoutExpired:
+                worker.kill()
+    print("AVNav Lab stopped", flush=True)
+    return 0
+
+
 def add_backend_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("up", help="dashboard, API, 3D viewer and a worker on 127.0.0.1:8000")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (non-loopback needs a token)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument(
+        "--max-parallel", type=int, default=1, help="runs the worker trains at once (0: no worker)"
+    )
+    p.set_defaults(func=cmd_up)
+
     p = sub.add_parser("serve", help="the HTTP API and dashboard (no worker; see `avnav up`)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (non-loopback needs a token)")
     p.add_argument("--port", type=int, default=8000)

@@ -8,8 +8,9 @@ For concat and crfn at 128x128 depth + the replica-like spectrogram:
 * the machine's fp32 matmul GFLOP/s (torch, all cores) -> roofline frames/s = GFLOP/s / FLOPs;
 * network-only frames/s: the rollout's forward passes and the PPO update on recorded-size fake
   observations (no simulator), in fp32 and with bf16 autocast;
-* end-to-end frames/s of ``trainer.train`` on replica-like (simulator included), for the
-  SoundSpaces configuration and the ``*-quick`` one, after a warm-up update.
+* end-to-end frames/s of ``trainer.train`` on replica-like (simulator included, its caches
+  cold as in a fresh run), for the SoundSpaces configuration and the ``*-quick`` one, after a
+  warm-up update.
 """
 
 from __future__ import annotations
@@ -108,14 +109,18 @@ def main() -> None:
     args = parser.parse_args()
     os.environ.setdefault("AVNAV_CACHE", tempfile.mkdtemp(prefix="avnav-bench-cache-"))
     from trainer.models.policy import AudioNavPolicy
+    from trainer.presets import QUICK
 
     results: dict = {"threads": torch.get_num_threads(), "matmul_gflops": matmul_gflops()}
     print(f"torch threads {results['threads']}, fp32 matmul {results['matmul_gflops']:.1f} GFLOP/s")
     for fusion in ("concat", "crfn"):
         policy = AudioNavPolicy(SHAPES, fusion).to(memory_format=torch.channels_last)
+        quick = tuple(
+            QUICK[k] for k in ("num_envs", "rollout_steps", "ppo_epochs", "num_mini_batch")
+        )
         for name, (envs, steps, epochs, minibatches) in {
             "soundspaces": (5, 150, 4, 1),
-            "quick": (8, 128, 2, 2),
+            "quick": quick,
         }.items():
             flops = flops_per_frame(policy, epochs)
             roofline = results["matmul_gflops"] * 1e9 / flops["per_frame"]
