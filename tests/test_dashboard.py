@@ -1,0 +1,159 @@
+"""The dashboard in real headless Chromium (Debian's build, driven by Playwright) against a live
+``avnav up`` on a temporary database. Screenshots of every page go to test-artifacts/.
+"""
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DIST = ROOT / "frontend" / "dist" / "index.html"
+SHOTS = ROOT / "test-artifacts" / "screenshots"
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+
+pytestmark = pytest.mark.skipif(
+    not DIST.exists() or not Path(CHROMIUM).exists(),
+    reason="needs the built dashboard (make test builds it) and Debian's chromium",
+)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("dashboard")
+    port = free_port()
+    env = {
+        **os.environ,
+        "AVNAV_DATABASE_URL": f"sqlite:///{folder / 'experiments.db'}",
+        "AVNAV_RUNS": str(folder / "runs"),
+        "AVNAV_VIEWER_PORT": "0",
+        "AVNAV_HEARTBEAT_INTERVAL": "1",
+        "AVNAV_TORCH_THREADS": "1",
+    }
+    env.pop("AVNAV_TOKEN", None)
+    log = open(folder / "up.log", "w")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "backend", "up", "--port", str(port)],
+        cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    base = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        try:
+            if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
+                break
+        except httpx.HTTPError:
+            time.sleep(0.3)
+    else:
+        process.kill()
+        raise RuntimeError((folder / "up.log").read_text())
+    yield base
+    process.terminate()
+    process.wait(timeout=200)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(
+            executable_path=CHROMIUM,
+            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+        )
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser):
+    context = browser.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+    page = context.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    yield page
+    context.close()
+    assert not errors, errors
+
+
+def shot(page, name: str) -> None:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
+
+
+def test_launch_watch_open_compare_export(server, page):
+    page.goto(f"{server}/#/launch")
+    page.wait_for_selector("select#preset option[value=smoke]", state="attached")
+    page.select_option("select#preset", "smoke")
+    page.fill('div.field[data-field="num_updates"] input', "6")
+    page.fill('div.field[data-field="eval_interval"] input', "3")
+    page.fill('div.field[data-field="eval_episodes"] input', "2")
+    page.wait_for_function("document.querySelector('#run-count').textContent.includes('1 run')")
+    shot(page, "launch")
+    page.click("button#launch")
+    page.wait_for_selector('table#runs tr[data-run-id="1"]')
+    shot(page, "runs")
+    # Status goes queued -> running -> finished without a reload.
+    status = page.locator('tr[data-run-id="1"] td.status')
+    seen = set()
+    deadline = time.time() + 400
+    while time.time() < deadline and "finished" not in seen:
+        seen.add(status.inner_text().strip())
+        time.sleep(0.2)
+    assert "finished" in seen and ("running" in seen or "queued" in seen), seen
+    # The run page: the beta chart gains points live (a second run, followed from the start).
+    r = httpx.post(
+        f"{server}/api/runs",
+        json={"preset": "smoke", "config": {"fusion": "concat", "eval_interval": 3,
+                                             "eval_episodes": 2, "num_updates": 6}},
+    )  # fmt: skip
+    page.goto(f"{server}/#/run/1")
+    page.wait_for_selector("#chart-betas canvas")
+    page.wait_for_selector("table#episodes tr[data-episode-id]")
+    page.locator("table#episodes tr[data-episode-id]").first.click()
+    page.wait_for_selector("svg#trajectory path.agent-path")
+    assert page.locator("svg#trajectory path.shortest-path").count() >= 1
+    shot(page, "run")
+    # Compare two runs and export a figure.
+    (second,) = r.json()["ids"]
+    deadline = time.time() + 400
+    while time.time() < deadline:
+        if httpx.get(f"{server}/api/runs/{second}").json()["status"] == "finished":
+            break
+        time.sleep(1)
+    page.goto(f"{server}/#/compare?runs=1,{second}")
+    page.wait_for_selector("#compare-chart canvas")
+    page.wait_for_selector("table#results")
+    shot(page, "compare")
+    with page.expect_download() as info:
+        page.click('a.export[data-format="pdf"]')
+    path = info.value.path()
+    assert Path(path).read_bytes().startswith(b"%PDF")
+
+
+def test_a_bad_field_shows_its_error_next_to_it(server, page):
+    page.goto(f"{server}/#/launch")
+    page.wait_for_selector("select#preset option[value=smoke]", state="attached")
+    page.select_option("select#preset", "smoke")
+    page.fill('div.field[data-field="beta_init"] input', "-1")
+    page.click("button#launch")
+    error = page.locator('div.field[data-field="beta_init"] .field-error')
+    error.wait_for()
+    assert "greater than 0" in error.inner_text()
+    assert (
+        page.locator('div.field[data-field="beta_init"] input').get_attribute("aria-invalid")
+        == "true"
+    )
+    shot(page, "launch-error")
