@@ -26,7 +26,12 @@ class RunConfig(BaseModel):
     )
     visual: Literal["depth", "rgb", "both", "none"] = "depth"
     audio: bool = True
-    max_episode_steps: int = Field(500, ge=1, le=10_000)
+    max_episode_steps: int = Field(
+        500, ge=1, le=10_000, description="training episodes are cut after this many actions"
+    )
+    eval_max_episode_steps: int = Field(
+        500, ge=1, le=10_000, description="evaluation episodes: the task's limit (SoundSpaces: 500)"
+    )
 
     # The network
     fusion: Fusion = Field("concat", description="concat = SoundSpaces AV-Nav baseline")

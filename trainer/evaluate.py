@@ -125,7 +125,7 @@ def evaluate(
         sounds=sounds,
         visual=config.visual,
         audio=config.audio,
-        max_episode_steps=config.max_episode_steps,
+        max_episode_steps=config.eval_max_episode_steps,
         copy=False,
     )
     greedy = config.eval_deterministic if deterministic is None else deterministic

@@ -98,6 +98,7 @@ _add(
         "num_updates": 3,
         "ppo_epochs": 1,
         "max_episode_steps": 40,
+        "eval_max_episode_steps": 40,
         "checkpoint_interval": 2,
         "eval_interval": 0,
         "eval_episodes": 3,
