@@ -120,7 +120,9 @@ def cmd_serve(args) -> int:
     check_bind(args.host, settings.token)
     app = create_app(settings, bind_host=args.host)
     print(f"AVNav Lab API on http://{args.host}:{args.port} (docs at /docs)", flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    uvicorn.run(
+        app, host=args.host, port=args.port, log_level="warning", timeout_graceful_shutdown=3
+    )
     return 0
 
 
@@ -148,7 +150,9 @@ def cmd_up(args) -> int:
         print("the dashboard is not built: `make run` builds it (the API works without it)")
     print(f"AVNav Lab: {url}  (database {settings.database_url}; Ctrl-C stops)", flush=True)
     try:
-        uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+        uvicorn.run(
+            app, host=args.host, port=args.port, log_level="warning", timeout_graceful_shutdown=3
+        )
     finally:
         if worker is not None and worker.poll() is None:
             # The worker checkpoints its runs and puts them back in the queue.

@@ -269,8 +269,13 @@ def same_episode(
 # ---- live streams -------------------------------------------------------------------------
 
 
-def points_after(store: Store, run_id: int, after: int, limit: int = 5000) -> list[tuple]:
+def points_after(
+    store: Store, run_id: int, after: int, keys: list[str] | None = None, limit: int = 5000
+) -> list[tuple]:
     """(id, key, update, env_steps, value) of the points newer than id ``after``."""
+    where = [MetricPoint.run_id == run_id, MetricPoint.id > after]
+    if keys is not None:
+        where.append(MetricPoint.key.in_(keys))
     with store.read() as s:
         rows = s.execute(
             select(
@@ -280,44 +285,48 @@ def points_after(store: Store, run_id: int, after: int, limit: int = 5000) -> li
                 MetricPoint.env_steps,
                 MetricPoint.value,
             )
-            .where(MetricPoint.run_id == run_id, MetricPoint.id > after)
+            .where(*where)
             .order_by(MetricPoint.id)
             .limit(limit)
         )
         return [tuple(r) for r in rows]
 
 
-def episodes_after(store: Store, run_id: int, after: int, limit: int = 200) -> list[Episode]:
+def last_point_id(store: Store, run_id: int) -> int:
     with store.read() as s:
-        q = (
-            select(Episode)
-            .where(Episode.run_id == run_id, Episode.id > after)
-            .order_by(Episode.id)
-            .limit(limit)
-        )
+        last = s.scalar(select(func.max(MetricPoint.id)).where(MetricPoint.run_id == run_id))
+        return int(last or 0)
+
+
+def episodes_after(
+    store: Store, run_id: int, after: int, kind: str | None = None, limit: int = 200
+) -> list[Episode]:
+    where = [Episode.run_id == run_id, Episode.id > after]
+    if kind is not None:
+        where.append(Episode.kind == kind)
+    with store.read() as s:
+        q = select(Episode).where(*where).order_by(Episode.id).limit(limit)
         return list(s.scalars(q))
-
-
-def run_states(store: Store) -> dict[int, tuple]:
-    """What the run list shows live, per run: status, progress, update, fps, best val SPL."""
-    with store.read() as s:
-        rows = s.execute(
-            select(
-                Run.id,
-                Run.status,
-                Run.progress,
-                Run.update,
-                Run.env_steps,
-                Run.fps,
-                Run.best_val_spl,
-                Run.best_val_sr,
-                Run.best_val_sna,
-            )  # fmt: skip
-        )
-        return {r[0]: tuple(r[1:]) for r in rows}
 
 
 STATE_FIELDS = (
     "status", "progress", "update", "env_steps", "fps", "best_val_spl", "best_val_sr",
-    "best_val_sna",
+    "best_val_sna", "num_updates", "frames_per_update",
 )  # fmt: skip
+
+
+def run_states(store: Store) -> dict[int, tuple]:
+    """What the run list shows live, per run (STATE_FIELDS)."""
+    with store.read() as s:
+        rows = s.execute(select(Run.id, *(getattr(Run, f) for f in STATE_FIELDS)))
+        return {r[0]: tuple(r[1:]) for r in rows}
+
+
+def state_row(run_id: int, state: tuple) -> dict[str, Any]:
+    """A run list stream row, with the ETA of a running run."""
+    row = {"id": run_id, **dict(zip(STATE_FIELDS, state, strict=True))}
+    eta = None
+    if row["status"] == "running" and row["fps"]:
+        left = max(0, row["num_updates"] - row["update"]) * row["frames_per_update"]
+        eta = left / row["fps"]
+    return row | {"eta_seconds": eta}

@@ -235,3 +235,46 @@ def test_long_series_come_from_rollups_with_an_exact_envelope(client, store: Sto
     after = client.get(f"/api/runs/{run}/metrics?keys=loss/value&max_points=1000").json()
     assert after["series"][0]["count"] == 60_000 and max(after["series"][0]["y_max"]) == 9.0
     assert max(after["series"][0]["x"]) <= 60_000
+
+
+def read_sse(client, url, **kw) -> list[tuple[str, str, object]]:
+    import json
+
+    events, fields = [], {}
+    with client.stream("GET", url, **kw) as r:
+        assert r.status_code == 200
+        for line in r.iter_lines():
+            if line == "":
+                if "data" in fields:
+                    events.append(
+                        (fields.get("event"), fields.get("id"), json.loads(fields["data"]))
+                    )
+                fields = {}
+            elif not line.startswith(":"):
+                name, _, value = line.partition(":")
+                fields[name] = value.removeprefix(" ")
+    return events
+
+
+def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
+    (run,) = store.create_runs([preset_config("smoke")])
+    store.add_points(
+        run, [(u, 16 * u, k, 0.1 * u) for u in (1, 2) for k in ("fusion/beta_v", "loss/value")]
+    )
+    store.add_episodes(run, [episode_row("1", 0.5), episode_row("2", 0.0, kind="train")])
+    store.finish(run, "finished", update=2, env_steps=32, progress=1.0)
+    events = read_sse(client, f"/api/runs/{run}/events")
+    assert [e for e, _, _ in events] == ["status", "points", "episode", "episode", "end"]
+    metrics = client.get(f"/api/runs/{run}/metrics?keys=loss/value").json()
+    store.add_points(run, [(3, 48, "fusion/beta_v", 0.3), (3, 48, "loss/value", 0.3)])
+    after = f"{metrics['last_point_id']}.0.finished"
+    rest = read_sse(
+        client,
+        f"/api/runs/{run}/events",
+        params={"after": after, "keys": "fusion/beta_v", "episodes": "eval"},
+    )
+    assert [e for e, _, _ in rest] == ["progress", "points", "episode", "end"]  # had status
+    assert rest[0][2]["update"] == 2
+    assert rest[1][2] == [{"key": "fusion/beta_v", "update": 3, "env_steps": 48, "value": 0.3}]
+    assert rest[2][2]["kind"] == "eval"
+    assert client.get(f"/api/runs/{run}/events?after=x.y").status_code == 422

@@ -155,6 +155,9 @@ class Metrics(BaseModel):
     run_id: int
     axis: Axis
     series: list[Series]
+    last_point_id: int = Field(
+        0, description="stream cursor: GET .../events?after=<last_point_id>.0. sends newer points"
+    )
 
 
 class EpisodeOut(BaseModel):

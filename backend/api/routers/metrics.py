@@ -38,7 +38,8 @@ def metrics(
         raise HTTPException(422, "keys: give at least one metric key")
     if len(names) > MAX_KEYS:
         raise HTTPException(422, f"keys: at most {MAX_KEYS} per request")
+    cursor = queries.last_point_id(store, run_id)  # read first: the stream may repeat, not skip
     series = [
         Series(**queries.series(store, run_id, k, axis, start, end, max_points)) for k in names
     ]
-    return Metrics(run_id=run_id, axis=axis, series=series)
+    return Metrics(run_id=run_id, axis=axis, series=series, last_point_id=cursor)
