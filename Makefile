@@ -4,7 +4,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test run lint format bench clean
+.PHONY: setup frontend test run lint format bench clean
+FRONT_STAMP := frontend/node_modules/.installed
+FRONT_SOURCES := $(shell find frontend/src -type f) frontend/index.html frontend/vite.config.ts frontend/tsconfig.json
 
 setup: $(STAMP)
 
@@ -17,14 +19,25 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# PostgreSQL for the store tests comes from Debian (installed once if missing, as root).
-test: setup
+# The dashboard (Vite + TypeScript) is rebuilt only when its sources change.
+$(FRONT_STAMP): frontend/package.json frontend/package-lock.json
+	cd frontend && npm ci --no-audit --no-fund
+	touch $(FRONT_STAMP)
+
+frontend/dist/index.html: $(FRONT_STAMP) $(FRONT_SOURCES)
+	cd frontend && npm run build
+
+frontend: frontend/dist/index.html
+
+# PostgreSQL and Chromium for the tests come from Debian (installed once if missing, as root).
+test: setup frontend
 	scripts/ensure-test-services.sh
+	cd frontend && npm test
 	$(BIN)/python -m pytest -q
 
-# Until the dashboard lands: one episode each of a random and a shortest-path agent.
-run: setup
-	$(BIN)/avnav sim demo --dataset replica-like --out demo
+# The dashboard, API, 3D viewer and one worker on http://127.0.0.1:8000 (Ctrl-C stops).
+run: setup frontend
+	$(BIN)/avnav up
 
 lint: setup
 	$(BIN)/ruff check .
@@ -38,4 +51,4 @@ bench: setup
 	$(BIN)/python benchmarks/bench_sim.py
 
 clean:
-	rm -rf $(VENV) demo .pytest_cache .ruff_cache
+	rm -rf $(VENV) demo .pytest_cache .ruff_cache frontend/node_modules frontend/dist test-artifacts

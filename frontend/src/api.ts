@@ -1,0 +1,170 @@
+// The HTTP API client: one function per endpoint the dashboard uses (docs/API.md).
+import type {
+  Axis,
+  Band,
+  ConfigSchema,
+  Curves,
+  Episode,
+  Health,
+  Metrics,
+  Page,
+  Preset,
+  Problem,
+  ResultsTable,
+  RunDetail,
+  RunSummary,
+  SweepOut,
+} from "./types";
+
+/** A 4xx/5xx answer, with the per-field problems of a 422 when the API gave them. */
+export class ApiError extends Error {
+  constructor(
+    readonly status: number,
+    readonly detail: string,
+    readonly problems: Problem[] = [],
+  ) {
+    super(detail || `HTTP ${status}`);
+  }
+}
+
+const TOKEN_KEY = "avnav-token";
+
+// With AVNAV_TOKEN set on the server, mutating calls need it; the user pastes it once.
+export function getToken(): string {
+  try {
+    return localStorage.getItem(TOKEN_KEY) ?? "";
+  } catch {
+    return "";
+  }
+}
+
+export function setToken(token: string): void {
+  try {
+    if (token) localStorage.setItem(TOKEN_KEY, token);
+    else localStorage.removeItem(TOKEN_KEY);
+  } catch {
+    /* private mode: the token lasts for this page only */
+  }
+}
+
+type Query = Record<string, string | number | boolean | null | undefined>;
+
+export function withQuery(path: string, query: Query = {}): string {
+  const params = new URLSearchParams();
+  for (const [k, v] of Object.entries(query)) {
+    if (v !== undefined && v !== null && v !== "") params.set(k, String(v));
+  }
+  // Commas and slashes are fine in a query: "runs=1,2&keys=val/spl" reads better in links.
+  const text = params.toString().replace(/%2C/gi, ",").replace(/%2F/gi, "/");
+  return text ? `${path}?${text}` : path;
+}
+
+async function request<T>(method: string, path: string, body?: unknown, signal?: AbortSignal): Promise<T> {
+  const headers: Record<string, string> = { Accept: "application/json" };
+  if (body !== undefined) headers["Content-Type"] = "application/json";
+  const token = getToken();
+  if (token && method !== "GET") headers.Authorization = `Bearer ${token}`;
+  let response: Response;
+  try {
+    response = await fetch(path, {
+      method,
+      headers,
+      body: body === undefined ? undefined : JSON.stringify(body),
+      signal,
+    });
+  } catch (err) {
+    if ((err as Error).name === "AbortError") throw err;
+    throw new ApiError(0, "the API cannot be reached (is `avnav serve` running?)");
+  }
+  const text = await response.text();
+  let data: unknown = null;
+  if (text) {
+    try {
+      data = JSON.parse(text);
+    } catch {
+      data = text;
+    }
+  }
+  if (!response.ok) {
+    const obj = (data ?? {}) as { detail?: unknown; problems?: Problem[] };
+    const detail = typeof obj.detail === "string" ? obj.detail : typeof data === "string" ? data : response.statusText;
+    throw new ApiError(response.status, detail, Array.isArray(obj.problems) ? obj.problems : []);
+  }
+  return data as T;
+}
+
+const get = <T>(path: string, query?: Query, signal?: AbortSignal) => request<T>("GET", withQuery(path, query), undefined, signal);
+const post = <T>(path: string, body: unknown) => request<T>("POST", path, body);
+
+// The schema and presets never change while the server runs: fetch them once.
+let schemaPromise: Promise<ConfigSchema> | null = null;
+let presetsPromise: Promise<Preset[]> | null = null;
+
+export const api = {
+  health: () => get<Health>("/api/health"),
+  configSchema: () => {
+    schemaPromise ??= get<ConfigSchema>("/api/config/schema").catch((e) => {
+      schemaPromise = null;
+      throw e;
+    });
+    return schemaPromise;
+  },
+  presets: () => {
+    presetsPromise ??= get<Preset[]>("/api/presets").catch((e) => {
+      presetsPromise = null;
+      throw e;
+    });
+    return presetsPromise;
+  },
+
+  listRuns: (query: Query, signal?: AbortSignal) => get<Page<RunSummary>>("/api/runs", query, signal),
+  run: (id: number) => get<RunDetail>(`/api/runs/${id}`),
+  createRuns: (body: unknown) => post<{ ids: number[]; count: number; sweep_id: number | null }>("/api/runs", body),
+  sweep: (body: unknown) => post<SweepOut>("/api/sweeps", body),
+  cancel: (id: number) => post<RunDetail>(`/api/runs/${id}/cancel`, {}),
+
+  metricKeys: (id: number) => get<string[]>(`/api/runs/${id}/metrics/keys`),
+  metrics: (id: number, keys: string[], axis: Axis = "update", maxPoints = 2000) =>
+    get<Metrics>(`/api/runs/${id}/metrics`, { keys: keys.join(","), axis, max_points: maxPoints }),
+
+  episodes: (id: number, query: Query) => get<Page<Episode>>(`/api/runs/${id}/episodes`, query),
+  compareEpisode: (runs: number[], episodeId: string, split: string, sounds: string) =>
+    get<Record<string, Episode | null>>("/api/episodes/compare", {
+      runs: runs.join(","),
+      episode_id: episodeId,
+      split,
+      sounds,
+    }),
+
+  curves: (runs: number[], key: string, axis: Axis, band: Band) =>
+    get<Curves>("/api/aggregate/curves", { runs: runs.join(","), key, axis, band, points: 300 }),
+  table: (runs: number[], split: string, blank?: "audio" | "visual") =>
+    get<ResultsTable>("/api/aggregate/table", { runs: runs.join(","), split, blank }),
+
+  viewer: () => get<{ port: number; runs: number[]; episode_id: string | null }>("/api/viewer"),
+  viewerShow: (body: { runs: number[]; episode_id: string; split: string; sounds: string }) =>
+    post<unknown>("/api/viewer/show", body),
+  openRerun: (id: number) => post<{ url: string }>(`/api/runs/${id}/rerun`, {}),
+};
+
+export const urls = {
+  recording: (id: number) => `/api/runs/${id}/recording.rrd`,
+  figure: (name: "curves" | "betas" | "trajectories", fmt: string, query: Query) =>
+    withQuery(`/api/export/figures/${name}.${fmt}`, query),
+  table: (name: "results" | "probe-audio" | "probe-visual", fmt: string, query: Query) =>
+    withQuery(`/api/export/tables/${name}.${fmt}`, query),
+};
+
+/** Runs `fn` over `items` with at most `limit` requests in flight (lists of many runs). */
+export async function mapLimit<T, R>(items: T[], limit: number, fn: (item: T) => Promise<R>): Promise<R[]> {
+  const out: R[] = new Array(items.length);
+  let next = 0;
+  const workers = Array.from({ length: Math.min(limit, items.length) }, async () => {
+    while (next < items.length) {
+      const i = next++;
+      out[i] = await fn(items[i]);
+    }
+  });
+  await Promise.all(workers);
+  return out;
+}

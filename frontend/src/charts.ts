@@ -1,0 +1,150 @@
+// uPlot line charts: one class for every curve on the run and compare pages.
+import uPlot from "uplot";
+import { h } from "./dom";
+import { tickLabels } from "./ticks";
+
+export const PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+// The same colours as the Rerun recording (trainer/rerun_sink.py), so both read alike.
+export const BETA_V_COLOR = "rgb(230,120,20)";
+export const BETA_A_COLOR = "rgb(40,110,220)";
+
+export function colorAt(i: number): string {
+  return PALETTE[i % PALETTE.length];
+}
+
+export function withAlpha(color: string, alpha: number): string {
+  if (color.startsWith("#") && color.length === 7) {
+    const [r, g, b] = [1, 3, 5].map((i) => parseInt(color.slice(i, i + 2), 16));
+    return `rgba(${r},${g},${b},${alpha})`;
+  }
+  return color.replace(/^rgb\(([^)]+)\)$/, `rgba($1,${alpha})`);
+}
+
+// uPlot pads a flat series to [0, 100]; a small symmetric margin reads better (e.g. SR = 0).
+function yRange(_u: uPlot, min: number, max: number): uPlot.Range.MinMax {
+  if (min === null || max === null || !Number.isFinite(min) || !Number.isFinite(max)) return [0, 1];
+  if (min === max) {
+    const pad = Math.abs(min) * 0.1 || 0.5;
+    return [min - pad, max + pad];
+  }
+  return uPlot.rangeNum(min, max, 0.1, true) as uPlot.Range.MinMax;
+}
+
+export interface LineDef {
+  label: string;
+  color: string;
+  width?: number;
+  dash?: number[];
+  /** false: drawn (e.g. a band edge) but left out of the legend. */
+  legend?: boolean;
+}
+
+export interface ChartOptions {
+  title?: string;
+  xLabel: string;
+  height?: number;
+  lines: LineDef[];
+  /** Filled bands between two lines (indices into `lines`). */
+  bands?: { upper: number; lower: number; color: string }[];
+}
+
+export type ChartData = [number[], ...(number | null)[][]];
+
+export class Chart {
+  private plot: uPlot | null = null;
+  private readonly holder: HTMLElement;
+  private readonly noteEl: HTMLElement;
+  private readonly observer: ResizeObserver | null;
+  private data: ChartData;
+
+  constructor(
+    readonly el: HTMLElement,
+    private readonly options: ChartOptions,
+  ) {
+    el.classList.add("chart");
+    this.holder = h("div", { class: "chart-plot" });
+    this.noteEl = h("div", { class: "chart-note", hidden: true });
+    el.append(this.holder, this.noteEl);
+    this.data = [[], ...options.lines.map(() => [])];
+    // Resizing on the next frame, not inside the observer, avoids "ResizeObserver loop" errors.
+    this.observer = typeof ResizeObserver === "undefined" ? null : new ResizeObserver(() => requestAnimationFrame(() => this.resize()));
+    this.observer?.observe(el);
+    this.build();
+  }
+
+  /** Shows a message over the chart (no data yet, an error); null hides it. */
+  setNote(text: string | null): void {
+    this.noteEl.hidden = text === null;
+    this.noteEl.textContent = text ?? "";
+  }
+
+  setData(data: ChartData): void {
+    this.data = data;
+    this.plot?.setData(data as uPlot.AlignedData);
+  }
+
+  destroy(): void {
+    this.observer?.disconnect();
+    this.plot?.destroy();
+    this.plot = null;
+  }
+
+  private width(): number {
+    return Math.max(200, Math.floor(this.el.clientWidth || 480));
+  }
+
+  private resize(): void {
+    if (!this.plot) return;
+    const width = this.width();
+    if (Math.abs(width - this.plot.width) > 1) this.plot.setSize({ width, height: this.options.height ?? 220 });
+  }
+
+  private build(): void {
+    const { lines, bands = [], title, xLabel } = this.options;
+    const opts: uPlot.Options = {
+      title,
+      width: this.width(),
+      height: this.options.height ?? 220,
+      scales: { x: { time: false }, y: { range: yRange } },
+      cursor: { drag: { x: true, y: false } },
+      legend: { live: true },
+      axes: [
+        { label: xLabel, stroke: "#555", grid: { stroke: "#eee" }, ticks: { stroke: "#ddd" }, size: 40, values: (_u, splits) => tickLabels(splits) },
+        { stroke: "#555", grid: { stroke: "#eee" }, ticks: { stroke: "#ddd" }, size: 60, values: (_u, splits) => tickLabels(splits) },
+      ],
+      series: [
+        { label: xLabel },
+        ...lines.map((l) => ({
+          label: l.label,
+          stroke: l.color,
+          width: l.width ?? 1.5,
+          dash: l.dash,
+          spanGaps: true,
+          points: { show: false },
+        })),
+      ],
+      bands: bands.map((b) => ({ series: [b.upper + 1, b.lower + 1] as [number, number], fill: b.color })),
+    };
+    this.plot = new uPlot(opts, this.data as uPlot.AlignedData, this.holder);
+    // uPlot has no per-series legend switch: hide the rows of band edges.
+    const rows = this.plot.root.querySelectorAll<HTMLElement>(".u-legend .u-series");
+    lines.forEach((l, i) => {
+      if (l.legend === false && rows[i + 1]) rows[i + 1].style.display = "none";
+    });
+  }
+}
+
+/** Schedules `fn` once per animation frame however often it is asked for (live streams). */
+export function frameThrottle(fn: () => void): () => void {
+  let pending = false;
+  return () => {
+    if (pending) return;
+    pending = true;
+    const run = () => {
+      pending = false;
+      fn();
+    };
+    if (typeof requestAnimationFrame === "function" && document.visibilityState !== "hidden") requestAnimationFrame(run);
+    else setTimeout(run, 250);
+  };
+}

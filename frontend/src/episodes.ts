@@ -1,0 +1,331 @@
+// The run page's evaluation episodes: a paged table grouped by checkpoint, and the opened
+// episode's top-down view with a time slider and the same episode from a baseline run.
+import { api } from "./api";
+import { clear, debounce, empty, errorBox, h, loading } from "./dom";
+import { int, num, pct } from "./format";
+import { trajectoryView, type TrajectoryView } from "./trajectory";
+import type { Episode, RunDetail, RunSummary } from "./types";
+
+const PAGE = 200;
+
+export interface EpisodesPanel {
+  /** A new episode came in on the run stream. */
+  onLiveEpisode(ep: Episode): void;
+  destroy(): void;
+}
+
+export function episodesPanel(
+  run: RunDetail,
+  root: HTMLElement,
+  onShow: (ep: Episode, baseline: number | null) => void,
+): EpisodesPanel {
+  let disposed = false;
+  let offset = 0;
+  let total = 0;
+  let items: Episode[] = [];
+  let opened: Episode | null = null;
+  let baseline: number | null = null;
+  let views: TrajectoryView[] = [];
+  let compareSeq = 0;
+
+  const filters = { split: "", sounds: "", blank: "" };
+  const tableBox = h("div", { class: "episodes-table" });
+  const pager = h("div", { class: "pager" });
+  const detail = h("div", { class: "episode-detail" }, empty("Click an episode to see its trajectory."));
+
+  const filter = (key: keyof typeof filters, label: string, options: [string, string][]) => {
+    const el = h("select", {
+      "aria-label": label,
+      class: `episode-filter-${key}`,
+      onchange: () => {
+        filters[key] = el.value;
+        offset = 0;
+        void load();
+      },
+    });
+    for (const [v, text] of options) el.append(h("option", { value: v }, text));
+    return el;
+  };
+
+  root.append(
+    h(
+      "div",
+      { class: "toolbar" },
+      filter("split", "split", [["", "any split"], ["val", "val"], ["test", "test"]]),
+      filter("sounds", "sounds", [["", "heard + unheard"], ["heard", "heard"], ["unheard", "unheard"]]),
+      filter("blank", "modality probe", [["", "all inputs"], ["none", "normal (no probe)"], ["audio", "audio blanked"], ["visual", "visual blanked"]]),
+    ),
+    h("div", { class: "episodes-layout" }, h("div", { class: "episodes-left" }, tableBox, pager), detail),
+  );
+
+  async function load(): Promise<void> {
+    if (!items.length) {
+      clear(tableBox);
+      tableBox.append(loading("Loading episodes…"));
+    }
+    try {
+      const page = await api.episodes(run.id, { kind: "eval", ...filters, limit: PAGE, offset });
+      if (disposed) return;
+      total = page.total;
+      items = page.items;
+      render();
+    } catch (err) {
+      if (disposed) return;
+      clear(tableBox);
+      tableBox.append(errorBox(err, () => void load()));
+    }
+  }
+
+  const reloadSoon = debounce(() => void load(), 2000);
+
+  function render(): void {
+    const scroll = tableBox.scrollTop; // live reloads must not jump the list
+    clear(tableBox);
+    clear(pager);
+    if (!items.length) {
+      const filtered = filters.split || filters.sounds || filters.blank;
+      tableBox.append(
+        empty(
+          filtered
+            ? "No evaluation episodes match these filters."
+            : run.status === "finished"
+              ? "This run has no evaluation episodes."
+              : "No evaluation episodes yet — they appear after the run evaluates a checkpoint.",
+        ),
+      );
+      return;
+    }
+    const tbody = h("tbody", {});
+    let group: string | null = null;
+    for (const ep of items) {
+      const key = `${ep.checkpoint_update ?? "—"}|${ep.split}|${ep.sounds}|${ep.blank ?? ""}`;
+      if (key !== group) {
+        group = key;
+        const same = items.filter((e) => `${e.checkpoint_update ?? "—"}|${e.split}|${e.sounds}|${e.blank ?? ""}` === key);
+        const mean = (f: "spl" | "success") => same.reduce((a, e) => a + e[f], 0) / same.length;
+        tbody.append(
+          h(
+            "tr",
+            { class: "group-row" },
+            h(
+              "th",
+              { colspan: 9, scope: "rowgroup" },
+              `Checkpoint at update ${ep.checkpoint_update === null ? "—" : int(ep.checkpoint_update)}`,
+              h(
+                "span",
+                { class: "muted" },
+                ` · ${ep.split} · ${ep.sounds}${ep.blank ? ` · ${ep.blank} blanked` : ""} · ${same.length} shown · SPL ${pct(mean("spl"))} · SR ${pct(mean("success"))}`,
+              ),
+            ),
+          ),
+        );
+      }
+      const tr = h(
+        "tr",
+        {
+          "data-episode-id": ep.episode_id,
+          "data-id": ep.id,
+          class: "clickable" + (opened?.id === ep.id ? " active" : ""),
+          tabindex: 0,
+          title: "open the trajectory",
+          onclick: () => open(ep),
+          onkeydown: (e: Event) => {
+            if ((e as KeyboardEvent).key === "Enter") open(ep);
+          },
+        },
+        h("td", {}, ep.episode_id),
+        h("td", {}, ep.scene_id),
+        h("td", {}, ep.sound),
+        h("td", { class: "num" }, ep.success >= 0.5 ? "✓" : "✗"),
+        h("td", { class: "num" }, pct(ep.spl)),
+        h("td", { class: "num" }, pct(ep.sna)),
+        h("td", { class: "num" }, String(ep.num_steps)),
+        h("td", { class: "num" }, num(ep.geodesic_distance, 1)),
+        h("td", { class: "num" }, num(ep.distance_to_goal, 2)),
+      );
+      tbody.append(tr);
+    }
+    const head = h(
+      "tr",
+      {},
+      ...["episode", "scene", "sound", "success", "SPL %", "SNA %", "steps", "geodesic m", "left m"].map((t) => h("th", { scope: "col" }, t)),
+    );
+    tableBox.append(h("table", { id: "episodes", class: "data compact" }, h("thead", {}, head), tbody));
+    tableBox.scrollTop = scroll;
+    if (total > PAGE) {
+      pager.append(
+        h("span", {}, `${int(offset + 1)}–${int(Math.min(total, offset + PAGE))} of ${int(total)}`),
+        h("button", { class: "btn btn-small", disabled: offset === 0, onclick: () => ((offset = Math.max(0, offset - PAGE)), void load()) }, "‹ Prev"),
+        h("button", { class: "btn btn-small", disabled: offset + PAGE >= total, onclick: () => ((offset += PAGE), void load()) }, "Next ›"),
+      );
+    } else {
+      pager.append(h("span", { class: "muted" }, `${int(total)} episode${total === 1 ? "" : "s"}`));
+    }
+  }
+
+  // --- the opened episode
+  const baselineSel = h("select", {
+    id: "baseline",
+    "aria-label": "compare with run",
+    onchange: () => {
+      baseline = baselineSel.value ? Number(baselineSel.value) : null;
+      if (opened) {
+        void showCompare(opened);
+        onShow(opened, baseline);
+      }
+    },
+  });
+  baselineSel.append(h("option", { value: "" }, "— choose a run —"));
+  const compareBox = h("div", { id: "compare-episode", class: "compare-episode" });
+  const slider = h("input", { id: "time-slider", type: "range", min: 0, max: 0, value: 0, step: 1, "aria-label": "time step" });
+  const stepLabel = h("div", { id: "step-label", class: "step-label" });
+  slider.addEventListener("input", () => setStep(Number(slider.value)));
+
+  // Other runs to compare with, the same task first (concat baselines on top of each block).
+  void api
+    .listRuns({ limit: 200, sort: "-id" })
+    .then((page) => {
+      if (disposed) return;
+      const others = page.items.filter((r) => r.id !== run.id);
+      const sameTask = (r: RunSummary) => r.dataset === run.dataset && r.sounds === run.sounds;
+      const byBaseline = (a: RunSummary, b: RunSummary) => Number(b.fusion === "concat") - Number(a.fusion === "concat") || b.id - a.id;
+      const blocks: [string, RunSummary[]][] = [
+        [`same task (${run.dataset}, ${run.sounds})`, others.filter(sameTask).sort(byBaseline)],
+        ["other runs", others.filter((r) => !sameTask(r)).sort(byBaseline)],
+      ];
+      for (const [label, runs] of blocks) {
+        if (!runs.length) continue;
+        const og = h("optgroup", { label });
+        for (const r of runs) og.append(h("option", { value: r.id }, `#${r.id} ${r.name || ""} (${r.fusion}, ${r.status})`));
+        baselineSel.append(og);
+      }
+      if (!others.length) baselineSel.append(h("option", { value: "", disabled: true }, "no other runs"));
+    })
+    .catch(() => baselineSel.append(h("option", { value: "", disabled: true }, "could not list runs")));
+
+  function setStep(t: number): void {
+    const main = views[0];
+    if (!main) return;
+    const pose = main.setStep(t);
+    for (const v of views.slice(1)) v.setStep(t);
+    if (pose) {
+      const heading = pose.heading === null ? "" : `, heading ${pose.heading.toFixed(0)}°`;
+      stepLabel.textContent = `step ${pose.step} / ${main.steps - 1} — x ${pose.x.toFixed(2)} m, y ${pose.y.toFixed(2)} m${heading}`;
+    } else {
+      stepLabel.textContent = "no trajectory recorded";
+    }
+  }
+
+  function open(ep: Episode): void {
+    opened = ep;
+    for (const tr of tableBox.querySelectorAll("tr.active")) tr.classList.remove("active");
+    tableBox.querySelector(`tr[data-id="${ep.id}"]`)?.classList.add("active");
+    const view = trajectoryView(ep, "trajectory", 380);
+    views = [view];
+    slider.max = String(Math.max(0, view.steps - 1));
+    slider.value = "0";
+    slider.disabled = view.steps < 2;
+    clear(detail);
+    detail.append(
+      h(
+        "div",
+        { class: "episode-head" },
+        h("h3", {}, `Episode ${ep.episode_id}`),
+        h("span", { class: "muted" }, `${ep.scene_id} · ${ep.sound} · ${ep.split}/${ep.sounds} · checkpoint ${ep.checkpoint_update ?? "—"}`),
+      ),
+      h(
+        "div",
+        { class: "episode-stats" },
+        stat("success", ep.success >= 0.5 ? "yes" : "no"),
+        stat("SPL", pct(ep.spl)),
+        stat("SNA", pct(ep.sna)),
+        stat("steps", String(ep.num_steps)),
+        stat("geodesic", `${num(ep.geodesic_distance, 1)} m`),
+        stat("left to goal", `${num(ep.distance_to_goal, 2)} m`),
+      ),
+      h(
+        "div",
+        { class: "trajectory-box" },
+        view.el,
+        h(
+          "div",
+          { class: "legend-list" },
+          h("div", {}, h("span", { class: "swatch swatch-path" }), "agent path (dark → light over time)"),
+          h("div", {}, h("span", { class: "swatch", style: "background:rgb(0,200,0)" }), "shortest path"),
+          h("div", {}, h("span", { class: "dot", style: "background:rgb(0,0,200)" }), "start"),
+          h("div", {}, h("span", { class: "dot", style: "background:rgb(200,0,0)" }), "goal"),
+          h("div", {}, h("span", { class: "dot", style: "background:#ffb000" }), "agent at the chosen step"),
+        ),
+      ),
+      h("div", { class: "slider-row" }, h("label", { for: "time-slider" }, "Time"), slider),
+      stepLabel,
+      h("p", { class: "field-hint" }, "The depth frame and spectrogram of each step are not served by the API: they are in the Rerun recording (Download .rrd / Open in Rerun)."),
+      h("div", { class: "baseline-row" }, h("label", { for: "baseline" }, "Compare with baseline"), baselineSel),
+      compareBox,
+    );
+    setStep(0);
+    void showCompare(ep);
+    onShow(ep, baseline);
+  }
+
+  async function showCompare(ep: Episode): Promise<void> {
+    const seq = ++compareSeq;
+    clear(compareBox);
+    views = views.slice(0, 1);
+    if (baseline === null) {
+      compareBox.append(h("div", { class: "muted" }, "Choose a run to see how it walked the same episode."));
+      return;
+    }
+    if (ep.split !== "val" && ep.split !== "test") {
+      compareBox.append(h("div", { class: "muted" }, `Only val and test episodes can be compared (this one is ${ep.split}).`));
+      return;
+    }
+    compareBox.append(loading("Loading the baseline's episode…"));
+    try {
+      const found = await api.compareEpisode([run.id, baseline], ep.episode_id, ep.split, ep.sounds);
+      if (disposed || seq !== compareSeq) return;
+      clear(compareBox);
+      const other = found[String(baseline)];
+      const side = (title: string, e: Episode | null | undefined, note: string) => {
+        if (!e) return h("div", { class: "compare-side" }, h("h4", {}, title), empty(note));
+        const v = trajectoryView(e, undefined, 260);
+        views.push(v);
+        return h(
+          "div",
+          { class: "compare-side" },
+          h("h4", {}, title, h("span", { class: "spl" }, ` SPL ${pct(e.spl)} · ${e.success >= 0.5 ? "success" : "failure"}`)),
+          h("div", { class: "muted" }, `checkpoint ${e.checkpoint_update ?? "—"} · ${e.num_steps} steps`),
+          v.el,
+        );
+      };
+      compareBox.append(
+        h(
+          "div",
+          { class: "compare-grid" },
+          side(`This run #${run.id}`, ep, ""),
+          side(`Run #${baseline}`, other, `Run #${baseline} has not evaluated episode ${ep.episode_id} on ${ep.split}/${ep.sounds}.`),
+        ),
+      );
+      setStep(Number(slider.value));
+    } catch (err) {
+      if (disposed || seq !== compareSeq) return;
+      clear(compareBox);
+      compareBox.append(errorBox(err, () => void showCompare(ep)));
+    }
+  }
+
+  void load();
+  return {
+    onLiveEpisode(ep) {
+      if (ep.kind === "eval") reloadSoon();
+    },
+    destroy() {
+      disposed = true;
+      reloadSoon.cancel();
+    },
+  };
+}
+
+function stat(label: string, value: string): HTMLElement {
+  return h("div", { class: "stat" }, h("div", { class: "stat-label" }, label), h("div", { class: "stat-value" }, value));
+}

@@ -1,0 +1,261 @@
+// One run: header, live curves, modality weights, evaluation episodes with their trajectories,
+// the 3D viewer and the Rerun recording.
+import { api, ApiError, urls } from "../api";
+import { reportConnection } from "../banners";
+import { append, clear, empty, errorBox, errorText, h, loading } from "../dom";
+import { date, duration, eta, int, num, pct } from "../format";
+import { episodesPanel, type EpisodesPanel } from "../episodes";
+import { runCharts, type RunCharts } from "../run-charts";
+import { SseClient } from "../sse";
+import { TERMINAL, type Episode, type LivePoint, type RunDetail, type RunSummary } from "../types";
+import { viewerPanel, type ViewerPanel } from "../viewer";
+
+export function mountRun(root: HTMLElement, id: number): () => void {
+  let disposed = false;
+  let stream: SseClient | null = null;
+  let charts: RunCharts | null = null;
+  let episodes: EpisodesPanel | null = null;
+  let viewer: ViewerPanel | null = null;
+  let run: RunDetail | null = null;
+  root.append(loading(`Loading run ${id}…`));
+
+  const start = async () => {
+    try {
+      run = await api.run(id);
+    } catch (err) {
+      if (disposed) return;
+      clear(root);
+      root.append(
+        err instanceof ApiError && err.status === 404
+          ? empty(`Run ${id} does not exist. `, h("a", { href: "#/runs" }, "Back to the runs"))
+          : errorBox(err, () => {
+              clear(root);
+              root.append(loading(`Loading run ${id}…`));
+              void start();
+            }),
+      );
+      return;
+    }
+    if (disposed) return;
+    build(run);
+  };
+
+  function build(r: RunDetail): void {
+    clear(root);
+    const header = h("div", { class: "run-header card" });
+    const chartGrid = h("div", { class: "chart-grid" });
+    const betas = h("div", { id: "chart-betas", class: "chart-card chart-betas" });
+    const episodesBox = h("div", {});
+    const viewerBox = h("div", {});
+    const fusion = String(r.config.fusion ?? r.fusion);
+    const betaInit = fusion === "crfn" && typeof r.config.beta_init === "number" ? (r.config.beta_init as number) : null;
+
+    if (betaInit === null) {
+      const why = fusion === "crfn-nofc" ? " (CRFN without the fusion controller: no learned β)" : "";
+      betas.append(empty(`Only CRFN learns modality weights; this run uses ${fusion}${why}.`));
+    }
+    root.append(
+      header,
+      h("section", { class: "card" }, h("h2", {}, "Training"), chartGrid),
+      h(
+        "section",
+        { class: "card" },
+        h("h2", {}, "Modality weights (β_v, β_a)"),
+        betas,
+        betaInit !== null ? h("div", { class: "field-hint" }, `Dashed: the initial value (beta_init = ${betaInit}).`) : null,
+      ),
+      h("section", { class: "card" }, h("h2", {}, "Evaluation episodes"), episodesBox),
+      h("section", { class: "card" }, h("h2", {}, "3D viewer"), viewerBox),
+    );
+    renderHeader(header, r);
+
+    charts = runCharts(r.id, chartGrid, betas, betaInit);
+    viewer = viewerPanel(viewerBox);
+    episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
+
+    // The series first, then the stream (its replay merges idempotently into them). A stopped
+    // run logs nothing more: no stream for it.
+    void charts.load().then(
+      () => !disposed && !TERMINAL.includes(r.status) && openStream(r),
+      () => !disposed && !TERMINAL.includes(r.status) && openStream(r),
+    );
+  }
+
+  function openStream(r: RunDetail): void {
+    stream = new SseClient({
+      url: `/api/runs/${r.id}/events`,
+      events: {
+        status: (data: RunSummary) => {
+          if (!run) return;
+          run = { ...run, ...data };
+          const header = root.querySelector<HTMLElement>(".run-header");
+          if (header) renderHeader(header, run);
+        },
+        points: (data: LivePoint[]) => {
+          charts?.addPoints(data);
+          advance(data);
+        },
+        episode: (data: Episode) => episodes?.onLiveEpisode(data),
+        end: () => {
+          // Everything is sent; without closing, EventSource would reconnect forever.
+          stream?.close();
+          api
+            .run(r.id)
+            .then((fresh) => {
+              if (disposed) return;
+              run = fresh;
+              const header = root.querySelector<HTMLElement>(".run-header");
+              if (header) renderHeader(header, fresh);
+            })
+            .catch(() => undefined); // the header keeps the stream's last status
+        },
+      },
+      onState: reportConnection,
+    });
+  }
+
+  // The stream sends `status` only when the status changes: progress and fps between those
+  // come from the points themselves (their update, env_steps and perf/fps).
+  let headerTimer: ReturnType<typeof setTimeout> | null = null;
+  function advance(points: LivePoint[]): void {
+    if (!run || !points.length) return;
+    let { update, env_steps: envSteps, fps } = run;
+    for (const p of points) {
+      if (p.update > update) update = p.update;
+      if (p.env_steps > envSteps) envSteps = p.env_steps;
+      if (p.key === "perf/fps") fps = p.value;
+    }
+    if (update === run.update && fps === run.fps) return;
+    const progress = run.num_updates ? Math.min(1, update / run.num_updates) : run.progress;
+    run = { ...run, update, env_steps: envSteps, fps, progress };
+    headerTimer ??= setTimeout(() => {
+      headerTimer = null;
+      const header = root.querySelector<HTMLElement>(".run-header");
+      if (header && run && !disposed) renderHeader(header, run);
+    }, 1000);
+  }
+
+  function renderHeader(el: HTMLElement, r: RunDetail): void {
+    clear(el);
+    const progress = Math.max(0, Math.min(1, r.progress || 0));
+    const left = eta(r) ?? r.eta_seconds;
+    const cancelBtn =
+      r.status === "queued" || r.status === "running"
+        ? h(
+            "button",
+            {
+              class: "btn btn-danger",
+              id: "cancel-run",
+              disabled: r.cancel_requested,
+              onclick: async (e: Event) => {
+                const btn = e.currentTarget as HTMLButtonElement;
+                btn.disabled = true;
+                btn.textContent = "Cancelling…";
+                try {
+                  const fresh = await api.cancel(r.id);
+                  if (!disposed) {
+                    run = fresh;
+                    renderHeader(el, fresh);
+                  }
+                } catch (err) {
+                  btn.disabled = false;
+                  btn.textContent = "Cancel";
+                  el.append(h("div", { class: "state state-error" }, errorText(err)));
+                }
+              },
+            },
+            r.cancel_requested ? "Cancelling…" : "Cancel",
+          )
+        : null;
+    const download = h(
+      "a",
+      {
+        id: "download-rrd",
+        class: "btn" + (r.has_recording ? "" : " disabled"),
+        href: r.has_recording ? urls.recording(r.id) : null,
+        download: r.has_recording ? `run${r.id}.rrd` : null,
+        "aria-disabled": r.has_recording ? null : "true",
+        title: r.has_recording ? "the Rerun recording (open with `rerun FILE`)" : "this run has no recording yet",
+      },
+      "Download .rrd",
+    );
+    const rerun = h(
+      "button",
+      {
+        id: "open-rerun",
+        class: "btn",
+        disabled: !r.has_recording,
+        title: r.has_recording ? "serve the recording in the Rerun web viewer (on the server's 127.0.0.1)" : "this run has no recording yet",
+        onclick: () => void openRerun(el, r.id),
+      },
+      "Open in Rerun",
+    );
+    append(el, [
+      h(
+        "div",
+        { class: "run-title" },
+        h("h1", {}, `#${r.id} ${r.name || ""}`),
+        h("span", { id: "run-status", class: `badge status-${r.status}`, "data-status": r.status }, r.status),
+        r.cancel_requested && !TERMINAL.includes(r.status) ? h("span", { class: "muted" }, "cancel requested") : null,
+        h("div", { class: "spacer" }),
+        cancelBtn,
+        download,
+        rerun,
+        h("a", { class: "btn", href: `#/compare?runs=${r.id}` }, "Compare…"),
+      ),
+      h(
+        "div",
+        { class: `progress progress-large progress-${r.status}`, role: "progressbar", "aria-valuenow": Math.round(progress * 100), "aria-valuemin": 0, "aria-valuemax": 100 },
+        h("div", { class: "progress-fill", style: `width:${(progress * 100).toFixed(1)}%` }),
+        h("span", { class: "progress-text" }, `${(progress * 100).toFixed(1)}% · update ${int(r.update)} / ${int(r.num_updates)} · ${int(r.env_steps)} frames`),
+      ),
+      h(
+        "dl",
+        { class: "meta" },
+        meta("fusion", r.fusion),
+        meta("beta_init", r.config.fusion === "crfn" ? String(r.config.beta_init) : "—"),
+        meta("dataset", r.dataset),
+        meta("sounds", r.sounds),
+        meta("visual", String(r.config.visual ?? "—")),
+        meta("seed", String(r.seed)),
+        meta("preset", r.preset ?? "—"),
+        meta("fps", num(r.fps, 0)),
+        meta("ETA", r.status === "running" ? duration(left) : "—"),
+        meta("best val SPL / SR / SNA", `${pct(r.best_val_spl)} / ${pct(r.best_val_sr)} / ${pct(r.best_val_sna)}`),
+        meta("created", date(r.created_at)),
+        meta("finished", date(r.finished_at)),
+        meta("worker", r.worker_id ?? "—"),
+        meta("tags", r.tags.join(", ") || "—"),
+      ),
+      r.error ? h("details", { class: "run-error", open: true }, h("summary", {}, "Error"), h("pre", {}, r.error)) : null,
+    ]);
+  }
+
+  async function openRerun(el: HTMLElement, runId: number): Promise<void> {
+    // Opened now, in the click, so that popup blockers allow it; pointed at the URL later.
+    const win = window.open("", "_blank");
+    try {
+      const { url } = await api.openRerun(runId);
+      if (win) win.location.href = url;
+      else window.open(url, "_blank");
+    } catch (err) {
+      win?.close();
+      el.append(h("div", { class: "state state-error" }, `Open in Rerun: ${errorText(err)}`));
+    }
+  }
+
+  void start();
+  return () => {
+    disposed = true;
+    if (headerTimer) clearTimeout(headerTimer);
+    stream?.close();
+    charts?.destroy();
+    episodes?.destroy();
+    viewer?.destroy();
+  };
+}
+
+function meta(label: string, value: string): HTMLElement {
+  // A div around each dt/dd pair keeps label and value together in the grid.
+  return h("div", { class: "meta-item" }, h("dt", {}, label), h("dd", {}, value));
+}

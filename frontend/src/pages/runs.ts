@@ -1,0 +1,406 @@
+// The runs page: one page of runs from the server (filter, search, sort are server-side), kept
+// live by the run-list stream, with selection for the compare page and cancel buttons.
+import { api, ApiError } from "../api";
+import { reportConnection } from "../banners";
+import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom";
+import { duration, eta, int, num, pct } from "../format";
+import { compareHash } from "../router";
+import { SseClient } from "../sse";
+import { TERMINAL, type RunState, type RunSummary, type Status } from "../types";
+
+const STATUSES: Status[] = ["queued", "running", "finished", "failed", "cancelled"];
+const FALLBACK_FUSIONS = ["concat", "crfn", "crfn-nofc", "attention"];
+const PAGE_SIZES = [50, 100];
+
+// Kept across visits, so going to a run and back returns to the same view.
+const view = { status: "", fusion: "", tag: "", q: "", sort: "-id", limit: 50, offset: 0 };
+export const selection = new Set<number>();
+
+interface Column {
+  title: string;
+  sort?: string;
+  /** Direction of the first click: metrics start with the best. */
+  desc?: boolean;
+  cls?: string;
+  tip?: string;
+}
+
+const COLUMNS: Column[] = [
+  { title: "", cls: "col-select" },
+  { title: "ID", sort: "id", desc: true, cls: "num" },
+  { title: "Status", sort: "status" },
+  { title: "Progress", sort: "progress", desc: true, cls: "col-progress" },
+  { title: "FPS", sort: "fps", desc: true, cls: "num", tip: "frames per second" },
+  { title: "ETA", cls: "num" },
+  { title: "Name", sort: "name" },
+  { title: "Fusion", sort: "fusion" },
+  { title: "Dataset", sort: "dataset" },
+  { title: "Sounds" },
+  { title: "Seed", sort: "seed", cls: "num" },
+  { title: "SPL", sort: "best_val_spl", desc: true, cls: "num", tip: "best val SPL (%)" },
+  { title: "SR", sort: "best_val_sr", desc: true, cls: "num", tip: "best val success rate (%)" },
+  { title: "SNA", sort: "best_val_sna", desc: true, cls: "num", tip: "best val SNA (%)" },
+  { title: "Tags" },
+  { title: "", cls: "col-actions" },
+];
+
+export function mountRuns(root: HTMLElement): () => void {
+  let disposed = false;
+  let rows = new Map<number, RunSummary>();
+  let total = 0;
+  let fetchStarted = 0;
+  let controller: AbortController | null = null;
+  const known = new Set<number>(); // every run id the stream has told us about
+  const latest = new Map<number, { state: RunState; at: number }>();
+  const cancelling = new Set<number>();
+
+  const compareBtn = h("button", { id: "compare-selected", class: "btn btn-primary", onclick: () => goCompare() });
+  const clearSel = h("button", { class: "btn btn-link", onclick: () => (selection.clear(), renderSelection(), renderTable()) }, "clear");
+  const body = h("div", { class: "table-wrap" });
+  const pager = h("div", { class: "pager" });
+
+  const q = h("input", {
+    type: "search",
+    id: "runs-q",
+    placeholder: "Search name, preset, dataset, notes…",
+    value: view.q,
+    "aria-label": "search runs",
+    oninput: debounce(() => setView({ q: q.value.trim() }), 300),
+  });
+  const statusSel = select("filter-status", "status", ["", ...STATUSES], view.status, (v) => setView({ status: v }));
+  const fusionSel = select("filter-fusion", "fusion", ["", ...FALLBACK_FUSIONS], view.fusion, (v) => setView({ fusion: v }));
+  const tag = h("input", {
+    type: "text",
+    id: "filter-tag",
+    placeholder: "tag",
+    value: view.tag,
+    "aria-label": "tag",
+    oninput: debounce(() => setView({ tag: tag.value.trim() }), 300),
+  });
+
+  root.append(
+    h(
+      "div",
+      { class: "page-head" },
+      h("h1", {}, "Runs"),
+      h("span", { class: "muted", id: "runs-total" }),
+      h("div", { class: "spacer" }),
+      h("a", { class: "btn", href: "#/launch" }, "+ Launch"),
+    ),
+    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, h("div", { class: "spacer" }), clearSel, compareBtn),
+    body,
+    pager,
+  );
+
+  // The fusion choices come from the config schema when it answers.
+  api
+    .configSchema()
+    .then((schema) => {
+      const values = schema.properties.fusion?.enum as string[] | undefined;
+      if (!values || disposed) return;
+      clear(fusionSel);
+      for (const v of ["", ...values]) fusionSel.append(h("option", { value: v, selected: v === view.fusion }, v || "any fusion"));
+    })
+    .catch(() => undefined);
+
+  function select(id: string, what: string, values: string[], current: string, onChange: (v: string) => void) {
+    const el = h("select", { id, "aria-label": what, onchange: () => onChange(el.value) });
+    for (const v of values) el.append(h("option", { value: v, selected: v === current }, v || `any ${what}`));
+    return el;
+  }
+
+  function setView(patch: Partial<typeof view>): void {
+    Object.assign(view, patch);
+    if (!("offset" in patch)) view.offset = 0;
+    void load();
+  }
+
+  const filtered = () => Boolean(view.status || view.fusion || view.tag || view.q);
+
+  async function load(showSpinner = true): Promise<void> {
+    controller?.abort();
+    const mine = (controller = new AbortController());
+    fetchStarted = Date.now();
+    if (showSpinner && rows.size === 0) {
+      clear(body);
+      body.append(loading("Loading runs…"));
+    }
+    try {
+      const page = await api.listRuns(
+        { status: view.status, fusion: view.fusion, tag: view.tag, q: view.q, sort: view.sort, limit: view.limit, offset: view.offset },
+        mine.signal,
+      );
+      if (disposed || mine !== controller) return;
+      total = page.total;
+      if (page.items.length === 0 && view.offset > 0 && total > 0) {
+        // The page emptied (runs removed): step back to the last one.
+        view.offset = Math.max(0, Math.floor((total - 1) / view.limit) * view.limit);
+        return load(showSpinner);
+      }
+      rows = new Map(page.items.map((r) => [r.id, overlay(r)]));
+      renderTable();
+      renderPager();
+    } catch (err) {
+      if ((err as Error).name === "AbortError" || disposed) return;
+      clear(body);
+      body.append(errorBox(err, () => void load()));
+    }
+  }
+
+  // A stream update that arrived while the page was being fetched is newer than the page.
+  function overlay(run: RunSummary): RunSummary {
+    const seen = latest.get(run.id);
+    return seen && seen.at >= fetchStarted ? { ...run, ...seen.state } : run;
+  }
+
+  const reload = debounce(() => void load(false), 1000);
+
+  function onStates(states: RunState[], snapshot: boolean): void {
+    let membershipChanged = false;
+    const now = Date.now();
+    if (snapshot) {
+      // A (re)connection: the snapshot is the whole list, so anything missing was removed.
+      const ids = new Set(states.map((s) => s.id));
+      if (known.size && [...known].some((id) => !ids.has(id))) membershipChanged = true;
+      known.clear();
+    }
+    for (const s of states) {
+      if (!known.has(s.id)) {
+        known.add(s.id);
+        if (!snapshot && !rows.has(s.id)) membershipChanged = true;
+      }
+      latest.set(s.id, { state: s, at: now });
+      const row = rows.get(s.id);
+      if (!row) continue;
+      if (view.status && s.status !== view.status) membershipChanged = true;
+      if (TERMINAL.includes(s.status)) cancelling.delete(s.id);
+      rows.set(s.id, { ...row, ...s });
+      renderRow(s.id);
+    }
+    if (snapshot && known.size !== total && !filtered()) membershipChanged = true;
+    if (membershipChanged) reload();
+  }
+
+  const stream = new SseClient({
+    url: "/api/events",
+    events: {
+      runs: (data: RunState[]) => onStates(data, true),
+      run: (data: RunState) => onStates([data], false),
+      removed: (data: { id: number }) => {
+        known.delete(data.id);
+        if (rows.has(data.id) || !filtered()) reload();
+      },
+    },
+    onState: reportConnection,
+  });
+
+  function sortHeader(col: Column): HTMLElement {
+    const th = h("th", { class: col.cls, title: col.tip, scope: "col" });
+    if (!col.sort) {
+      th.textContent = col.title;
+      return th;
+    }
+    const field = col.sort;
+    const active = view.sort === field || view.sort === `-${field}`;
+    const desc = view.sort.startsWith("-");
+    th.setAttribute("aria-sort", active ? (desc ? "descending" : "ascending") : "none");
+    th.append(
+      h(
+        "button",
+        {
+          class: "sort" + (active ? " active" : ""),
+          "data-sort": field,
+          onclick: () => {
+            const next = active ? (desc ? field : `-${field}`) : col.desc ? `-${field}` : field;
+            setView({ sort: next });
+          },
+        },
+        col.title,
+        h("span", { class: "sort-arrow" }, active ? (desc ? "▼" : "▲") : ""),
+      ),
+    );
+    return th;
+  }
+
+  function renderTable(): void {
+    clear(body);
+    const totalEl = document.getElementById("runs-total");
+    if (totalEl) totalEl.textContent = `${int(total)} run${total === 1 ? "" : "s"}`;
+    if (rows.size === 0) {
+      body.append(
+        filtered()
+          ? empty(
+              "No runs match these filters. ",
+              h(
+                "button",
+                {
+                  class: "btn btn-small",
+                  onclick: () => {
+                    q.value = tag.value = statusSel.value = fusionSel.value = "";
+                    setView({ status: "", fusion: "", tag: "", q: "" });
+                  },
+                },
+                "Clear filters",
+              ),
+            )
+          : empty("No runs yet — ", h("a", { href: "#/launch" }, "launch one")),
+      );
+      renderSelection();
+      return;
+    }
+    const all = h("input", {
+      type: "checkbox",
+      class: "select-page",
+      "aria-label": "select all runs on this page",
+      checked: [...rows.keys()].every((id) => selection.has(id)),
+      onchange: (e: Event) => {
+        const on = (e.target as HTMLInputElement).checked;
+        for (const id of rows.keys()) on ? selection.add(id) : selection.delete(id);
+        renderTable();
+      },
+    });
+    const head = h("tr", {}, ...COLUMNS.map(sortHeader));
+    head.firstElementChild!.append(all);
+    const tbody = h("tbody", {});
+    for (const run of rows.values()) tbody.append(rowFor(run));
+    body.append(h("table", { id: "runs", class: "data" }, h("thead", {}, head), tbody));
+    renderSelection();
+  }
+
+  function renderRow(id: number): void {
+    const old = body.querySelector(`tr[data-run-id="${id}"]`);
+    const run = rows.get(id);
+    if (old && run) old.replaceWith(rowFor(run));
+  }
+
+  function rowFor(run: RunSummary): HTMLTableRowElement {
+    const progress = Math.max(0, Math.min(1, run.progress || 0));
+    const canCancel = run.status === "queued" || run.status === "running";
+    const isCancelling = cancelling.has(run.id);
+    return h(
+      "tr",
+      { "data-run-id": run.id, class: selection.has(run.id) ? "selected" : "" },
+      h(
+        "td",
+        { class: "col-select" },
+        h("input", {
+          type: "checkbox",
+          class: "select-run",
+          value: run.id,
+          "aria-label": `select run ${run.id}`,
+          checked: selection.has(run.id),
+          onchange: (e: Event) => {
+            (e.target as HTMLInputElement).checked ? selection.add(run.id) : selection.delete(run.id);
+            (e.target as HTMLElement).closest("tr")?.classList.toggle("selected", selection.has(run.id));
+            renderSelection();
+          },
+        }),
+      ),
+      h("td", { class: "num" }, h("a", { href: `#/run/${run.id}` }, String(run.id))),
+      h("td", { class: "status" }, h("span", { class: `badge status-${run.status}` }, run.status)),
+      h(
+        "td",
+        { class: "col-progress" },
+        h(
+          "div",
+          {
+            class: `progress progress-${run.status}`,
+            role: "progressbar",
+            "aria-valuemin": 0,
+            "aria-valuemax": 100,
+            "aria-valuenow": Math.round(progress * 100),
+            title: `update ${int(run.update)} of ${int(run.num_updates)}`,
+          },
+          h("div", { class: "progress-fill", style: `width:${(progress * 100).toFixed(1)}%` }),
+          h("span", { class: "progress-text" }, `${Math.round(progress * 100)}%`),
+        ),
+      ),
+      h("td", { class: "num" }, run.status === "running" || run.fps ? num(run.fps, 0) : "—"),
+      h("td", { class: "num" }, duration(run.status === "running" ? eta(run) ?? run.eta_seconds : null)),
+      h("td", { class: "name" }, h("a", { href: `#/run/${run.id}`, title: run.preset ?? "" }, run.name || `run ${run.id}`)),
+      h("td", {}, run.fusion),
+      h("td", {}, run.dataset),
+      h("td", {}, run.sounds),
+      h("td", { class: "num" }, String(run.seed)),
+      h("td", { class: "num" }, pct(run.best_val_spl)),
+      h("td", { class: "num" }, pct(run.best_val_sr)),
+      h("td", { class: "num" }, pct(run.best_val_sna)),
+      h("td", { class: "tags" }, ...run.tags.map((t) => h("button", { class: "tag", title: `show runs tagged ${t}`, onclick: () => ((tag.value = t), setView({ tag: t })) }, t))),
+      h(
+        "td",
+        { class: "col-actions" },
+        canCancel
+          ? h(
+              "button",
+              {
+                class: "btn btn-small btn-danger cancel",
+                disabled: isCancelling,
+                title: run.status === "running" ? "its worker checkpoints and stops it" : "remove it from the queue",
+                onclick: () => void cancel(run.id),
+              },
+              isCancelling ? "Cancelling…" : "Cancel",
+            )
+          : null,
+      ),
+    );
+  }
+
+  async function cancel(id: number): Promise<void> {
+    cancelling.add(id);
+    renderRow(id);
+    try {
+      const detail = await api.cancel(id);
+      if (disposed) return;
+      const row = rows.get(id);
+      if (row) rows.set(id, { ...row, ...detail });
+      if (TERMINAL.includes(detail.status) || !detail.cancel_requested) cancelling.delete(id);
+      renderRow(id);
+    } catch (err) {
+      cancelling.delete(id);
+      renderRow(id);
+      alertError(err instanceof ApiError && err.status === 401 ? "this server needs its token (top right)" : errorText(err));
+    }
+  }
+
+  function alertError(text: string): void {
+    const note = h("div", { class: "state state-error toast", role: "alert" }, text);
+    root.prepend(note);
+    setTimeout(() => note.remove(), 6000);
+  }
+
+  function renderSelection(): void {
+    const n = selection.size;
+    compareBtn.textContent = n ? `Compare ${n} run${n === 1 ? "" : "s"}` : "Compare";
+    compareBtn.disabled = n === 0;
+    clearSel.hidden = n === 0;
+  }
+
+  function renderPager(): void {
+    clear(pager);
+    if (total === 0) return;
+    const from = view.offset + 1;
+    const to = Math.min(total, view.offset + view.limit);
+    const size = h("select", { "aria-label": "runs per page", onchange: () => setView({ limit: Number(size.value) }) });
+    for (const n of PAGE_SIZES) size.append(h("option", { value: n, selected: n === view.limit }, `${n} per page`));
+    pager.append(
+      h("span", {}, `${int(from)}–${int(to)} of ${int(total)}`),
+      h("button", { class: "btn btn-small", disabled: view.offset === 0, onclick: () => setView({ offset: 0 }) }, "« First"),
+      h("button", { class: "btn btn-small", disabled: view.offset === 0, onclick: () => setView({ offset: Math.max(0, view.offset - view.limit) }) }, "‹ Prev"),
+      h("button", { class: "btn btn-small", disabled: to >= total, onclick: () => setView({ offset: view.offset + view.limit }) }, "Next ›"),
+      size,
+    );
+  }
+
+  function goCompare(): void {
+    if (selection.size) location.hash = compareHash([...selection].sort((a, b) => a - b));
+  }
+
+  renderSelection();
+  void load();
+  return () => {
+    disposed = true;
+    controller?.abort();
+    reload.cancel();
+    stream.close();
+  };
+}

@@ -1,0 +1,205 @@
+// JSON shapes of the API (backend/api/schemas.py and the routers); only what the UI reads.
+
+export type Status = "queued" | "running" | "finished" | "failed" | "cancelled";
+export type Axis = "update" | "env_steps";
+export type Band = "std" | "ci95";
+
+export const TERMINAL: readonly Status[] = ["finished", "failed", "cancelled"];
+
+export interface RunSummary {
+  id: number;
+  name: string;
+  status: Status;
+  preset: string | null;
+  sweep_id: number | null;
+  seed: number;
+  fusion: string;
+  dataset: string;
+  sounds: string;
+  tags: string[];
+  notes: string;
+  created_at: string;
+  started_at: string | null;
+  finished_at: string | null;
+  heartbeat_at: string | null;
+  worker_id: string | null;
+  attempts: number;
+  progress: number;
+  update: number;
+  env_steps: number;
+  num_updates: number;
+  fps: number | null;
+  eta_seconds: number | null;
+  best_val_spl: number | null;
+  best_val_sr: number | null;
+  best_val_sna: number | null;
+  has_recording: boolean;
+}
+
+export interface RunDetail extends RunSummary {
+  config: Record<string, unknown>;
+  error: string | null;
+  cancel_requested: boolean;
+}
+
+export interface Page<T> {
+  total: number;
+  limit: number;
+  offset: number;
+  items: T[];
+}
+
+/** A `run` event of GET /api/events (queries.STATE_FIELDS plus the id). */
+export interface RunState {
+  id: number;
+  status: Status;
+  progress: number;
+  update: number;
+  env_steps: number;
+  fps: number | null;
+  best_val_spl: number | null;
+  best_val_sr: number | null;
+  best_val_sna: number | null;
+}
+
+export interface Series {
+  key: string;
+  axis: Axis;
+  count: number;
+  downsampled: boolean;
+  x: number[];
+  y: number[];
+  y_min: number[];
+  y_max: number[];
+}
+
+export interface Metrics {
+  run_id: number;
+  axis: Axis;
+  series: Series[];
+}
+
+/** One item of a run stream's `points` event. */
+export interface LivePoint {
+  key: string;
+  update: number;
+  env_steps: number;
+  value: number;
+}
+
+export interface Episode {
+  id: number;
+  run_id: number;
+  kind: string;
+  update: number;
+  env_steps: number;
+  checkpoint_update: number | null;
+  split: string;
+  sounds: string;
+  blank: string | null;
+  episode_id: string;
+  scene_id: string;
+  sound: string;
+  success: number;
+  spl: number;
+  sna: number;
+  softspl: number;
+  num_steps: number;
+  num_action: number;
+  geodesic_distance: number;
+  distance_to_goal: number;
+  /** [x, y, heading in degrees] per step, metres in the plan (y up). */
+  trajectory: number[][];
+  /** [x, y] from start to goal. */
+  shortest_path: number[][];
+}
+
+export interface Preset {
+  name: string;
+  group: string;
+  label: string;
+  config: Record<string, unknown>;
+}
+
+export interface SchemaProperty {
+  type?: string;
+  title?: string;
+  description?: string;
+  default?: unknown;
+  enum?: unknown[];
+  minimum?: number;
+  maximum?: number;
+  exclusiveMinimum?: number;
+  exclusiveMaximum?: number;
+}
+
+export interface ConfigSchema {
+  properties: Record<string, SchemaProperty>;
+  required?: string[];
+}
+
+export interface Problem {
+  field: string;
+  message: string;
+}
+
+export interface SweepOut {
+  ids: number[];
+  count: number;
+  sweep_id: number | null;
+  planned: number;
+  dry_run: boolean;
+}
+
+export interface Worker {
+  id: string;
+  host: string;
+  max_parallel: number;
+  executor: string;
+  heartbeat_at: string;
+}
+
+export interface Health {
+  status: string;
+  database: string;
+  runs: Record<string, number>;
+  token_required: boolean;
+  workers: Worker[];
+}
+
+export interface CurveGroup {
+  label: string;
+  runs: number[];
+  x: number[];
+  mean: (number | null)[];
+  lower: (number | null)[];
+  upper: (number | null)[];
+  n: number[];
+}
+
+export interface Curves {
+  key: string;
+  axis: Axis;
+  band: Band;
+  band_meaning: string;
+  groups: CurveGroup[];
+}
+
+export interface TableCell {
+  n: number;
+  episodes: number;
+  spl: number;
+  spl_ci95: number;
+  success: number;
+  success_ci95: number;
+  sna: number;
+  sna_ci95: number;
+}
+
+export interface ResultsTable {
+  split: string;
+  blank: string | null;
+  columns: string[];
+  interval: string;
+  rows: { label: string; runs: number[]; cells: Partial<Record<"heard" | "unheard", TableCell>> }[];
+}

@@ -1,0 +1,74 @@
+import { describe, expect, it } from "vitest";
+import { eta, duration } from "../src/format";
+import { orderGroups } from "../src/pages/launch";
+import { compareHash, parseIds, parseRoute } from "../src/router";
+import { parseValues } from "../src/schema-form";
+import type { Preset } from "../src/types";
+
+describe("routes", () => {
+  it("parses every page", () => {
+    expect(parseRoute("")).toEqual({ page: "runs" });
+    expect(parseRoute("#/runs")).toEqual({ page: "runs" });
+    expect(parseRoute("#/launch")).toEqual({ page: "launch" });
+    expect(parseRoute("#/run/42")).toEqual({ page: "run", id: 42 });
+    const c = parseRoute("#/compare?runs=3,1,3,x");
+    expect(c.page === "compare" && c.runs).toEqual([3, 1]);
+    expect(parseRoute("#/nope").page).toBe("notfound");
+    expect(parseIds("")).toEqual([]);
+    expect(compareHash([1, 2])).toBe("#/compare?runs=1,2");
+  });
+});
+
+describe("orderGroups", () => {
+  it("puts the paper's groups first and keeps the server's order otherwise", () => {
+    const p = (name: string, group: string): Preset => ({ name, group, label: name, config: {} });
+    const groups = orderGroups([
+      p("quick", "Quick (2-core CPU)"),
+      p("b1", "beta_init 0.1/0.2/0.3 - Replica"),
+      p("t1", "Table 1 - Replica depth, telephone"),
+      p("nofc", "w/o fusion controller - Replica"),
+      p("smoke", "Tests"),
+      p("t2", "Table 1 - MP3D depth, telephone"),
+    ]).map(([g, items]) => [g, items.map((i) => i.name)]);
+    expect(groups).toEqual([
+      ["Table 1 - Replica depth, telephone", ["t1"]],
+      ["Table 1 - MP3D depth, telephone", ["t2"]],
+      ["w/o fusion controller - Replica", ["nofc"]],
+      ["beta_init 0.1/0.2/0.3 - Replica", ["b1"]],
+      ["Quick (2-core CPU)", ["quick"]],
+      ["Tests", ["smoke"]],
+    ]);
+  });
+});
+
+describe("parseValues", () => {
+  it("types grid values like their field", () => {
+    expect(parseValues("0.1, 0.2,,0.3", { type: "number" })).toEqual([0.1, 0.2, 0.3]);
+    expect(parseValues("1, x", { type: "integer" })).toEqual([1, "x"]);
+    expect(parseValues("true,false", { type: "boolean" })).toEqual([true, false]);
+    expect(parseValues("crfn, concat", { type: "string", enum: ["concat", "crfn"] })).toEqual(["crfn", "concat"]);
+  });
+});
+
+describe("eta", () => {
+  it("is updates left x frames per update / fps, for running runs only", () => {
+    const run = { status: "running", update: 10, num_updates: 110, env_steps: 1000, fps: 50 };
+    expect(eta(run)).toBe(200); // 100 updates x 100 frames / 50 fps
+    expect(eta({ ...run, status: "finished" })).toBeNull();
+    expect(eta({ ...run, fps: null })).toBeNull();
+    expect(duration(3725)).toBe("1h 2m");
+  });
+});
+
+describe("tick labels", () => {
+  it("use as many decimals as the spacing needs", async () => {
+    const { tickLabels } = await import("../src/ticks");
+    expect(tickLabels([0.19995, 0.2, 0.20005])).toEqual(["0.19995", "0.20000", "0.20005"]);
+    expect(tickLabels([0, 0.25, 0.5])).toEqual(["0.00", "0.25", "0.50"]);
+    expect(tickLabels([0, 20, 40])).toEqual(["0", "20", "40"]);
+    expect(tickLabels([0, 2e6, 4e6])).toEqual(["0", "2M", "4M"]);
+    expect(tickLabels([0, 250000, 500000])).toEqual(["0", "250k", "500k"]);
+    expect(tickLabels([-1e-7, -5e-8, 0, 5e-8])).toEqual(["-1.0e-7", "-0.5e-7", "0", "0.5e-7"]);
+    expect(tickLabels([1.3845, 1.385, 1.3855])).toEqual(["1.3845", "1.3850", "1.3855"]);
+  });
+});
