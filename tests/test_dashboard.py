@@ -113,12 +113,22 @@ def test_launch_watch_open_compare_export(server, page):
         seen.add(status.inner_text().strip())
         time.sleep(0.2)
     assert "finished" in seen and ("running" in seen or "queued" in seen), seen
-    # The run page: the beta chart gains points live (a second run, followed from the start).
+    # The run page of a queued CRFN run: its beta chart gains points without a reload.
     r = httpx.post(
         f"{server}/api/runs",
-        json={"preset": "smoke", "config": {"fusion": "concat", "eval_interval": 3,
-                                             "eval_episodes": 2, "num_updates": 6}},
+        json={"preset": "smoke", "config": {"num_updates": 30, "eval_interval": 10,
+                                             "eval_episodes": 2, "checkpoint_interval": 10}},
     )  # fmt: skip
+    (second,) = r.json()["ids"]
+    page.goto(f"{server}/#/run/{second}")
+    betas = page.locator("#chart-betas")
+    counts = []
+    deadline = time.time() + 400
+    while time.time() < deadline and (not counts or counts[-1] < 30):
+        counts.append(int(betas.get_attribute("data-points") or 0))
+        time.sleep(0.5)
+    assert counts[-1] == 30 and len(set(counts)) >= 3, counts  # grew in steps, live
+    shot(page, "run-live")
     page.goto(f"{server}/#/run/1")
     page.wait_for_selector("#chart-betas canvas")
     page.wait_for_selector("table#episodes tr[data-episode-id]")
@@ -127,7 +137,6 @@ def test_launch_watch_open_compare_export(server, page):
     assert page.locator("svg#trajectory path.shortest-path").count() >= 1
     shot(page, "run")
     # Compare two runs and export a figure.
-    (second,) = r.json()["ids"]
     deadline = time.time() + 400
     while time.time() < deadline:
         if httpx.get(f"{server}/api/runs/{second}").json()["status"] == "finished":

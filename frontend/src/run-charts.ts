@@ -74,6 +74,7 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
         chart.setData([s.x, s.y, s.yMin, s.yMax]);
         chart.setNote(s.x.length ? null : "no points yet");
         chart.el.classList.toggle("downsampled", s.downsampled);
+        chart.el.dataset.points = String(s.x.length); // what is drawn, for tests and a11y tools
       }
     }
     if (betaChart && (dirty.has(BETA_KEYS[0]) || dirty.has(BETA_KEYS[1]))) {
@@ -82,6 +83,7 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
       const [x, yv, ya] = align([v, a]);
       // The initial value as a dashed line across the whole run.
       betaChart.setData([x, yv, ya, x.map(() => betaInit)]);
+      betasEl.dataset.points = String(x.length);
       betaChart.setNote(x.length ? null : "no points yet");
     }
     dirty.clear();
