@@ -292,10 +292,13 @@ def points_after(
         return [tuple(r) for r in rows]
 
 
-def last_point_id(store: Store, run_id: int) -> int:
+def last_point_id(store: Store) -> int:
+    """The newest point id of all runs: a stream cursor after everything committed so far.
+
+    (The max over one run's points would scan all of them: ids are not in its index.)
+    """
     with store.read() as s:
-        last = s.scalar(select(func.max(MetricPoint.id)).where(MetricPoint.run_id == run_id))
-        return int(last or 0)
+        return int(s.scalar(select(func.max(MetricPoint.id))) or 0)
 
 
 def episodes_after(

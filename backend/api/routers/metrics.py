@@ -38,7 +38,7 @@ def metrics(
         raise HTTPException(422, "keys: give at least one metric key")
     if len(names) > MAX_KEYS:
         raise HTTPException(422, f"keys: at most {MAX_KEYS} per request")
-    cursor = queries.last_point_id(store, run_id)  # read first: the stream may repeat, not skip
+    cursor = queries.last_point_id(store)  # read first: the stream may repeat, never skip
     series = [
         Series(**queries.series(store, run_id, k, axis, start, end, max_points)) for k in names
     ]
