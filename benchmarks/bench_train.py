@@ -128,7 +128,11 @@ def main() -> None:
                 "gflop_per_frame": flops["per_frame"] / 1e9,
                 "roofline_fps": roofline,
                 "network_fps_fp32": network_fps(policy, envs, steps, epochs, minibatches, False),
-                "network_fps_bf16": network_fps(policy, envs, steps, epochs, minibatches, True),
+                # bf16 is several times slower on CPUs without AMX: a quarter of the rollout
+                # gives the same rate in a quarter of the time.
+                "network_fps_bf16": network_fps(
+                    policy, envs, max(16, steps // 4), epochs, minibatches, True
+                ),
             }
             if not args.skip_e2e:
                 preset = (

@@ -80,6 +80,7 @@ def browser():
 @pytest.fixture
 def page(browser):
     context = browser.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+    context.set_default_timeout(90_000)  # a loaded 2-core CI machine is slow, not broken
     page = context.new_page()
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
@@ -166,3 +167,46 @@ def test_a_bad_field_shows_its_error_next_to_it(server, page):
         == "true"
     )
     shot(page, "launch-error")
+
+
+def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
+    from backend.store import Store
+    from trainer.presets import preset_config
+
+    url = f"sqlite:///{tmp_path / 'many.db'}"
+    Store(url).create_runs([preset_config("smoke", seed=i) for i in range(1000)])
+    port = free_port()
+    env = {**os.environ, "AVNAV_DATABASE_URL": url, "AVNAV_VIEWER_PORT": "off"}
+    env.pop("AVNAV_TOKEN", None)
+    api = subprocess.Popen(
+        [sys.executable, "-m", "backend", "serve", "--port", str(port)],
+        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        base = f"http://127.0.0.1:{port}"
+        deadline = time.time() + 120
+        while True:
+            try:
+                if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert time.time() < deadline, "avnav serve did not start"
+            time.sleep(0.2)
+        context = browser.new_context(viewport={"width": 1280, "height": 800})
+        page = context.new_page()
+        t = time.time()
+        page.goto(f"{base}/#/runs")
+        page.wait_for_selector('table#runs tr[data-run-id="1000"]', timeout=90_000)
+        first_page_s = time.time() - t
+        assert page.locator("table#runs tbody tr[data-run-id]").count() == 50  # one page
+        assert "1000" in "".join(c for c in page.locator("#runs-total").inner_text() if c.isdigit())
+        page.fill("input[type=search]", "smoke")
+        page.get_by_role("button", name="Next ›").click()
+        page.wait_for_selector('table#runs tr[data-run-id="950"]', timeout=90_000)
+        shot(page, "runs-1000")
+        context.close()
+        assert first_page_s < 20, first_page_s  # loose: usable, not a timing benchmark
+    finally:
+        api.terminate()
+        api.wait(timeout=30)
