@@ -174,7 +174,9 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
     from trainer.presets import preset_config
 
     url = f"sqlite:///{tmp_path / 'many.db'}"
-    Store(url).create_runs([preset_config("smoke", seed=i) for i in range(1000)])
+    store = Store(url)
+    store.create_runs([preset_config("smoke", seed=i) for i in range(990)], preset="smoke")
+    store.create_runs([preset_config("smoke", seed=i) for i in range(10)], name="needle")
     port = free_port()
     env = {**os.environ, "AVNAV_DATABASE_URL": url, "AVNAV_VIEWER_PORT": "off"}
     env.pop("AVNAV_TOKEN", None)
@@ -201,10 +203,17 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
         first_page_s = time.time() - t
         assert page.locator("table#runs tbody tr[data-run-id]").count() == 50  # one page
         assert "1000" in "".join(c for c in page.locator("#runs-total").inner_text() if c.isdigit())
-        page.fill("input[type=search]", "smoke")
         page.get_by_role("button", name="Next ›").click()
         page.wait_for_selector('table#runs tr[data-run-id="950"]', timeout=90_000)
         shot(page, "runs-1000")
+        page.fill("input[type=search]", "needle")
+        page.wait_for_function(
+            "document.querySelectorAll('table#runs tbody tr[data-run-id]').length === 10"
+        )
+        ids = page.locator("table#runs tbody tr[data-run-id]").evaluate_all(
+            "rows => rows.map(r => Number(r.dataset.runId))"
+        )
+        assert sorted(ids) == list(range(991, 1001))
         context.close()
         assert first_page_s < 20, first_page_s  # loose: usable, not a timing benchmark
     finally:
