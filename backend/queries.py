@@ -301,6 +301,11 @@ def last_point_id(store: Store) -> int:
         return int(s.scalar(select(func.max(MetricPoint.id))) or 0)
 
 
+def last_episode_id(store: Store) -> int:
+    with store.read() as s:
+        return int(s.scalar(select(func.max(Episode.id))) or 0)
+
+
 def episodes_after(
     store: Store, run_id: int, after: int, kind: str | None = None, limit: int = 200
 ) -> list[Episode]:

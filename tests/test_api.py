@@ -268,6 +268,7 @@ def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
     metrics = client.get(f"/api/runs/{run}/metrics?keys=loss/value").json()
     store.add_points(run, [(3, 48, "fusion/beta_v", 0.3), (3, 48, "loss/value", 0.3)])
     after = f"{metrics['last_point_id']}.0.finished"
+    assert metrics["cursor"] == f"{metrics['last_point_id']}.2."  # two episodes were stored
     rest = read_sse(
         client,
         f"/api/runs/{run}/events",

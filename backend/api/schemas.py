@@ -155,8 +155,9 @@ class Metrics(BaseModel):
     run_id: int
     axis: Axis
     series: list[Series]
-    last_point_id: int = Field(
-        0, description="stream cursor: GET .../events?after=<last_point_id>.0. sends newer points"
+    last_point_id: int = Field(0, description="the newest point id when these were read")
+    cursor: str = Field(
+        "0.0.", description="GET .../events?after=<cursor> sends only what is newer than this"
     )
 
 

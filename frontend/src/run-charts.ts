@@ -19,8 +19,10 @@ export const TRAIN_KEYS = [
 export const BETA_KEYS = ["fusion/beta_v", "fusion/beta_a"] as const;
 
 export interface RunCharts {
-  /** Fetches the series (once, before the stream is opened). */
-  load(): Promise<void>;
+  /** Fetches the series (once, before the stream is opened); resolves to the stream cursor. */
+  load(): Promise<string>;
+  /** The metric keys drawn (the stream is asked for these only). */
+  keys: string[];
   addPoints(points: LivePoint[]): void;
   destroy(): void;
 }
@@ -90,12 +92,14 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
   });
 
   return {
+    keys,
     async load() {
       try {
         const metrics = await api.metrics(runId, keys, "update", 2000);
         for (const s of metrics.series) series.set(s.key, fromResponse(s));
         for (const k of keys) dirty.add(k);
         draw();
+        return metrics.cursor;
       } catch (err) {
         const text = `cannot load the series: ${(err as Error).message}`;
         for (const chart of charts.values()) chart.setNote(text);

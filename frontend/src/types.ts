@@ -77,6 +77,9 @@ export interface Metrics {
   run_id: number;
   axis: Axis;
   series: Series[];
+  last_point_id: number;
+  /** Stream cursor: `/events?after=<cursor>` sends only what is newer than these series. */
+  cursor: string;
 }
 
 /** One item of a run stream's `points` event. */

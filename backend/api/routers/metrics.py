@@ -38,8 +38,16 @@ def metrics(
         raise HTTPException(422, "keys: give at least one metric key")
     if len(names) > MAX_KEYS:
         raise HTTPException(422, f"keys: at most {MAX_KEYS} per request")
-    cursor = queries.last_point_id(store)  # read first: the stream may repeat, never skip
+    # Read first: a stream started from here may repeat a point, never skip one.
+    cursor = queries.last_point_id(store)
+    episodes = queries.last_episode_id(store)
     series = [
         Series(**queries.series(store, run_id, k, axis, start, end, max_points)) for k in names
     ]
-    return Metrics(run_id=run_id, axis=axis, series=series, last_point_id=cursor)
+    return Metrics(
+        run_id=run_id,
+        axis=axis,
+        series=series,
+        last_point_id=cursor,
+        cursor=f"{cursor}.{episodes}.",
+    )

@@ -73,17 +73,20 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     viewer = viewerPanel(viewerBox);
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
 
-    // The series first, then the stream (its replay merges idempotently into them). A stopped
-    // run logs nothing more: no stream for it.
+    // The series first, then the stream from their cursor: only newer points of the charted
+    // keys and new evaluation episodes come (a long run's history is not sent twice). A
+    // stopped run logs nothing more: no stream for it.
     void charts.load().then(
-      () => !disposed && !TERMINAL.includes(r.status) && openStream(r),
-      () => !disposed && !TERMINAL.includes(r.status) && openStream(r),
+      (cursor) => !disposed && !TERMINAL.includes(r.status) && openStream(r, cursor),
+      () => !disposed && !TERMINAL.includes(r.status) && openStream(r, null),
     );
   }
 
-  function openStream(r: RunDetail): void {
+  function openStream(r: RunDetail, cursor: string | null): void {
+    const query = new URLSearchParams({ episodes: "eval", keys: (charts?.keys ?? []).join(",") });
+    if (cursor) query.set("after", cursor);
     stream = new SseClient({
-      url: `/api/runs/${r.id}/events`,
+      url: `/api/runs/${r.id}/events?${query}`,
       events: {
         status: (data: RunSummary) => {
           if (!run) return;

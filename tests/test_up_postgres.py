@@ -1,0 +1,76 @@
+"""`avnav up` and two more workers on a real PostgreSQL server run a 4-run sweep to the end."""
+
+import os
+import subprocess
+import sys
+import time
+
+import httpx
+from test_dashboard import free_port
+from test_worker import ROOT
+
+from backend.store import Store
+
+
+def test_up_and_two_workers_finish_a_sweep_on_postgres(postgres_server, tmp_path):
+    url = postgres_server.create_database("up_sweep")
+    port = free_port()
+    env = {
+        **os.environ,
+        "AVNAV_DATABASE_URL": url,
+        "AVNAV_RUNS": str(tmp_path / "runs"),
+        "AVNAV_VIEWER_PORT": "off",
+        "AVNAV_HEARTBEAT_INTERVAL": "1",
+        "AVNAV_TORCH_THREADS": "1",
+    }
+    env.pop("AVNAV_TOKEN", None)
+    logs = [open(tmp_path / f"{name}.log", "w") for name in ("up", "w1", "w2")]
+    up = subprocess.Popen(
+        [sys.executable, "-m", "backend", "up", "--port", str(port)],
+        cwd=ROOT, env=env, stdout=logs[0], stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    workers = [
+        subprocess.Popen(
+            [sys.executable, "-m", "backend", "worker"],
+            cwd=ROOT,
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        for log in logs[1:]
+    ]
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 120
+        while True:
+            try:
+                if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert time.time() < deadline, (tmp_path / "up.log").read_text()
+            time.sleep(0.3)
+        body = {"preset": "smoke", "grid": {"fusion": ["concat", "crfn"]}, "seeds": 2}
+        r = httpx.post(f"{base}/api/sweeps", json=body)
+        assert r.status_code == 200 and r.json()["count"] == 4
+        ids = r.json()["ids"]
+        deadline = time.time() + 900
+        while time.time() < deadline:
+            runs = httpx.get(f"{base}/api/runs", params={"sweep_id": r.json()["sweep_id"]}).json()
+            if all(run["status"] == "finished" for run in runs["items"]):
+                break
+            assert not any(run["status"] == "failed" for run in runs["items"]), runs
+            time.sleep(1)
+        store = Store(url)
+        finished = [store.get_run(i) for i in ids]
+        assert [run.status for run in finished] == ["finished"] * 4
+        assert [run.attempts for run in finished] == [1] * 4
+        for run in finished:  # every update's points are in the shared database
+            assert [u for u, _, _ in store.series(run.id, "train/return")] == [1, 2, 3]
+        health = httpx.get(f"{base}/api/health").json()
+        assert len(health["workers"]) == 3  # the one of `avnav up` and the two others
+    finally:
+        for p in (*workers, up):
+            p.terminate()
+        for p in (*workers, up):
+            p.wait(timeout=200)
