@@ -243,6 +243,12 @@ def episodes(
         return int(total or 0), list(page)
 
 
+def episode(store: Store, run_id: int, row_id: int) -> Episode | None:
+    with store.read() as s:
+        row = s.get(Episode, row_id)
+        return row if row is not None and row.run_id == run_id else None
+
+
 def same_episode(
     store: Store, run_ids: list[int], episode_id: str, split: str, sounds: str
 ) -> dict[int, Episode | None]:

@@ -279,3 +279,35 @@ def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
     assert rest[1][2] == [{"key": "fusion/beta_v", "update": 3, "env_steps": 48, "value": 0.3}]
     assert rest[2][2]["kind"] == "eval"
     assert client.get(f"/api/runs/{run}/events?after=x.y").status_code == 422
+
+
+def test_an_episode_step_s_depth_frame_and_spectrogram(client, store: Store):
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from trainer.sim.datasets import resolve_dataset
+
+    ds = resolve_dataset("tiny")
+    ep = ds.episodes("val", "heard")[0]
+    graph = ds.scene(ep.scene_id).graph
+    start = graph.positions[ep.start]
+    far = graph.positions[int(np.argmax(graph.hops[ep.goal]))]
+    trajectory = [[*start, 90 * ep.heading], [*far, 90 * ep.heading]]
+    (run,) = store.create_runs([preset_config("smoke")])
+    row = episode_row(ep.episode_id, 0.0, scene_id=ep.scene_id, trajectory=trajectory)
+    store.add_episodes(run, [row, {**row, "episode_id": "train-7", "kind": "train"}])
+    val_id, train_id = (e["id"] for e in client.get(f"/api/runs/{run}/episodes").json()["items"])
+    images = []
+    for t in (0, 1):
+        r = client.get(f"/api/runs/{run}/episodes/{val_id}/frame.png", params={"t": t})
+        assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+        images.append(np.asarray(Image.open(io.BytesIO(r.content)).convert("L"), dtype=float))
+    assert images[0].shape[0] == 256 and images[0].shape[1] > 256 + 8  # depth | both ears
+    assert images[0][:, :256].std() > 1  # a rendered room, not a blank
+    assert np.abs(images[0] - images[1]).mean() > 1  # another place looks and sounds different
+    r = client.get(f"/api/runs/{run}/episodes/{val_id}/frame.png", params={"t": 5})
+    assert r.status_code == 422
+    assert client.get(f"/api/runs/{run}/episodes/{train_id}/frame.png").status_code == 404
+    assert client.get(f"/api/runs/{run}/episodes/999/frame.png").status_code == 404

@@ -136,6 +136,13 @@ def test_launch_watch_open_compare_export(server, page):
     page.locator("table#episodes tr[data-episode-id]").first.click()
     page.wait_for_selector("svg#trajectory path.agent-path")
     assert page.locator("svg#trajectory path.shortest-path").count() >= 1
+    # The depth frame and spectrogram of the chosen step, re-created on request.
+    page.wait_for_function("document.querySelector('#frame')?.naturalWidth > 256")
+    first_src = page.locator("#frame").get_attribute("src")
+    page.locator("#time-slider").fill("1")
+    page.wait_for_function(
+        f"document.querySelector('#frame').getAttribute('src') !== {first_src!r}"
+    )
     shot(page, "run")
     # Compare two runs and export a figure.
     deadline = time.time() + 400

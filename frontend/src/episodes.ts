@@ -179,6 +179,18 @@ export function episodesPanel(
   const compareBox = h("div", { id: "compare-episode", class: "compare-episode" });
   const slider = h("input", { id: "time-slider", type: "range", min: 0, max: 0, value: 0, step: 1, "aria-label": "time step" });
   const stepLabel = h("div", { id: "step-label", class: "step-label" });
+  // What the agent saw and heard at the chosen step, re-created by the simulator on request.
+  const frame = h("img", { id: "frame", class: "step-frame", alt: "depth frame and spectrogram at this step" }) as HTMLImageElement;
+  const frameNote = h("div", { class: "field-hint" });
+  let frameTimer: ReturnType<typeof setTimeout> | null = null;
+  frame.addEventListener("error", () => {
+    frame.hidden = true;
+    frameNote.textContent = "No frame for this step (sampled training episodes are not re-created).";
+  });
+  frame.addEventListener("load", () => {
+    frame.hidden = false;
+    frameNote.textContent = "Depth (left; brighter = farther) · spectrogram, left ear and right ear (low frequencies at the bottom).";
+  });
   slider.addEventListener("input", () => setStep(Number(slider.value)));
 
   // Other runs to compare with, the same task first (concat baselines on top of each block).
@@ -208,6 +220,11 @@ export function episodesPanel(
     if (!main) return;
     const pose = main.setStep(t);
     for (const v of views.slice(1)) v.setStep(t);
+    if (opened && pose) {
+      const ep = opened;
+      if (frameTimer) clearTimeout(frameTimer);
+      frameTimer = setTimeout(() => (frame.src = `/api/runs/${ep.run_id}/episodes/${ep.id}/frame.png?t=${pose.step}`), 120);
+    }
     if (pose) {
       const heading = pose.heading === null ? "" : `, heading ${pose.heading.toFixed(0)}°`;
       stepLabel.textContent = `step ${pose.step} / ${main.steps - 1} — x ${pose.x.toFixed(2)} m, y ${pose.y.toFixed(2)} m${heading}`;
@@ -259,7 +276,8 @@ export function episodesPanel(
       ),
       h("div", { class: "slider-row" }, h("label", { for: "time-slider" }, "Time"), slider),
       stepLabel,
-      h("p", { class: "field-hint" }, "The depth frame and spectrogram of each step are not served by the API: they are in the Rerun recording (Download .rrd / Open in Rerun)."),
+      frame,
+      frameNote,
       h("div", { class: "baseline-row" }, h("label", { for: "baseline" }, "Compare with baseline"), baselineSel),
       compareBox,
     );

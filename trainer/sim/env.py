@@ -260,6 +260,21 @@ class AudioGoalCore:
     def observation(self, i: int) -> dict[str, np.ndarray]:
         return {k: v[i].copy() for k, v in self.buffers.items()}
 
+    def observation_at(self, episode_id: str, x: float, y: float, heading_deg: float) -> dict:
+        """What agent 0 of a fixed episode observes at a recorded pose (replaying a trajectory).
+
+        The pose is snapped to the nearest graph node and heading; the same caches serve it.
+        """
+        ep = self._episode_index.get(episode_id)
+        if ep is None:
+            raise KeyError(f"episode {episode_id!r} is not a fixed {self.split} episode")
+        self.start(0, ep)
+        agent = self.agents[0]
+        agent.node = int(np.argmin(np.hypot(*(agent.positions - (x, y)).T)))
+        agent.heading = int(round(heading_deg / 90.0)) % 4
+        self.observe(0)
+        return self.observation(0)
+
 
 _ENV_DOC = """
     ## Description

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from typing import Literal
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, HTTPException, Path, Query
+from fastapi.responses import Response
 
 from ... import queries
+from ...frames import frame_png
 from ...store import Store
 from ..deps import RunId, get_store
 from ..schemas import EpisodeOut, EpisodePage
@@ -48,3 +50,30 @@ def compare(
     ids = [r.id for r in runs_by_ids(store, runs, most=16)]
     found = queries.same_episode(store, ids, episode_id, split, sounds)
     return {str(k): v for k, v in found.items()}
+
+
+@router.get(
+    "/api/runs/{run_id}/episodes/{row_id}/frame.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+def episode_frame(
+    run_id: RunId,
+    row_id: int = Path(ge=0, le=2**62, description="the episode row's id"),
+    t: int = Query(0, ge=0, le=100_000, description="step of the trajectory"),
+    store: Store = Depends(get_store),
+):
+    """The depth frame (left) and binaural spectrogram (left ear, right ear) at step ``t``."""
+    run = get_run(store, run_id)
+    episode = queries.episode(store, run_id, row_id)
+    if episode is None:
+        raise HTTPException(404, f"run {run_id} has no episode row {row_id}")
+    if not 0 <= t < len(episode.trajectory):
+        raise HTTPException(422, f"t: the episode has steps 0..{len(episode.trajectory) - 1}")
+    try:
+        png = frame_png(
+            run.dataset, episode.split, episode.sounds, episode.episode_id, episode.trajectory[t]
+        )
+    except KeyError as exc:  # sampled training episodes are not in a fixed set
+        raise HTTPException(404, f"{exc.args[0]}: its frames cannot be re-created") from None
+    return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=3600"})

@@ -1,0 +1,55 @@
+"""What the agent saw and heard at one step of a recorded episode, as a PNG.
+
+The simulator re-creates the observation at the recorded pose (views and spectrograms are
+deterministic and cached), so nothing per step has to be stored in the database.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import threading
+
+import numpy as np
+from matplotlib import colormaps
+from PIL import Image
+
+SCALE = 2  # pixels per observation pixel
+
+
+@functools.lru_cache(maxsize=8)
+def _core(dataset: str, split: str, sounds: str):
+    from trainer.sim.env import AudioGoalCore
+
+    return AudioGoalCore(dataset, split, sounds, visual="depth", audio=True), threading.Lock()
+
+
+def _depth_image(depth: np.ndarray) -> Image.Image:
+    d = np.clip(depth[..., 0], 0.0, 1.0)
+    grey = (d / max(float(d.max()), 1e-6) * 255).astype(np.uint8)  # brighter = farther
+    return Image.fromarray(grey).resize((grey.shape[1] * SCALE, grey.shape[0] * SCALE))
+
+
+def _spectrogram_image(spec: np.ndarray, height: int) -> Image.Image:
+    """Left and right ear side by side, low frequencies at the bottom, shared colour scale."""
+    top = max(float(spec.max()), 1e-6)
+    ears = [colormaps["viridis"](spec[::-1, :, ear] / top)[..., :3] for ear in (0, 1)]
+    gap = np.ones((spec.shape[0], 2, 3))
+    rgb = (np.concatenate([ears[0], gap, ears[1]], axis=1) * 255).astype(np.uint8)
+    width = int(rgb.shape[1] * height / rgb.shape[0])
+    return Image.fromarray(rgb).resize((width, height), Image.NEAREST)
+
+
+def frame_png(dataset: str, split: str, sounds: str, episode_id: str, pose) -> bytes:
+    """Depth frame and binaural spectrogram of ``episode_id`` at ``pose`` = (x, y, heading)."""
+    core, lock = _core(dataset, split, sounds)
+    with lock:
+        obs = core.observation_at(episode_id, float(pose[0]), float(pose[1]), float(pose[2]))
+    depth = _depth_image(obs["depth"])
+    spec = _spectrogram_image(obs["spectrogram"], depth.height)
+    out = Image.new("RGB", (depth.width + 8 + spec.width, depth.height), "white")
+    out.paste(depth.convert("RGB"), (0, 0))
+    out.paste(spec, (depth.width + 8, 0))
+    buf = io.BytesIO()
+    out.save(buf, format="PNG")
+    return buf.getvalue()
