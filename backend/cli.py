@@ -136,6 +136,7 @@ def cmd_up(args) -> int:
 
     from .api.app import FRONTEND_DIST, create_app
     from .settings import load_settings
+    from .worker import stop_with_parent
 
     settings = load_settings()
     check_bind(args.host, settings.token)
@@ -143,8 +144,16 @@ def cmd_up(args) -> int:
     worker = None
     if args.max_parallel > 0:
         worker = subprocess.Popen(
-            [sys.executable, "-m", "backend", "worker", "--max-parallel", str(args.max_parallel)]
+            [sys.executable, "-m", "backend", "worker", "--max-parallel", str(args.max_parallel)],
+            preexec_fn=stop_with_parent,  # even if this process is killed outright
         )
+
+    def terminated(*_):
+        raise SystemExit(143)
+
+    # uvicorn handles SIGTERM itself, then re-raises it once it has stopped; with the default
+    # action that would end this process before the worker below is told to stop.
+    signal.signal(signal.SIGTERM, terminated)
     url = f"http://{args.host}:{args.port}/"
     if not (FRONTEND_DIST / "index.html").is_file():
         print("the dashboard is not built: `make run` builds it (the API works without it)")
@@ -161,7 +170,7 @@ def cmd_up(args) -> int:
                 worker.wait(timeout=180)
             except subprocess.TimeoutExpired:
                 worker.kill()
-    print("AVNav Lab stopped", flush=True)
+        print("AVNav Lab stopped", flush=True)
     return 0
 
 

@@ -25,11 +25,16 @@ from .store import Store
 PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:  # runs in the child between fork and exec
+def _die_with_parent(sig: int = signal.SIGKILL) -> None:  # in the child, between fork and exec
     try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, sig)
     except OSError:
         pass
+
+
+def stop_with_parent() -> None:
+    """A process that should wind down (SIGTERM) when the one that started it dies."""
+    _die_with_parent(signal.SIGTERM)
 
 
 @dataclass

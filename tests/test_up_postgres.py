@@ -69,8 +69,22 @@ def test_up_and_two_workers_finish_a_sweep_on_postgres(postgres_server, tmp_path
             assert [u for u, _, _ in store.series(run.id, "train/return")] == [1, 2, 3]
         health = httpx.get(f"{base}/api/health").json()
         assert len(health["workers"]) == 3  # the one of `avnav up` and the two others
+        (up_worker,) = {w.pid for w in store.active_workers(60)} - {p.pid for p in workers}
     finally:
         for p in (*workers, up):
             p.terminate()
         for p in (*workers, up):
             p.wait(timeout=200)
+    # SIGTERM to `avnav up` stops its own worker too (none is left behind).
+    deadline = time.time() + 30
+    while time.time() < deadline and alive(up_worker):
+        time.sleep(0.2)
+    assert not alive(up_worker)
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return not open(f"/proc/{pid}/stat").read().split(") ")[1].startswith("Z")
