@@ -15,7 +15,7 @@ matplotlib.use("Agg")  # no display; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .aggregate import curves, groups, method_label  # noqa: E402
+from .aggregate import curves, groups  # noqa: E402
 from .models import Run  # noqa: E402
 from .store import Store  # noqa: E402
 
@@ -231,6 +231,3 @@ def table_csv(table: dict) -> bytes:
             out.append(cell["n"] if cell else 0)
         rows.append(out)
     return to_csv(header, rows)
-
-
-__all__ = ["beta_figure", "curves_figure", "method_label", "table_csv", "table_latex"]

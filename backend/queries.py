@@ -32,6 +32,11 @@ class RunFilter:
     q: str | None = None  # text search over name, preset, dataset and notes
 
 
+def _equal(*pairs) -> list:
+    """``column == value`` for every (column, value) whose value was given."""
+    return [column == value for column, value in pairs if value is not None]
+
+
 def _like(text: str) -> str:
     escaped = text.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
     return f"%{escaped}%"
@@ -45,15 +50,12 @@ def list_runs(
     field = sort.removeprefix("-")
     if field not in SORTABLE:
         raise ValueError(f"sort: {field!r} is not one of {', '.join(SORTABLE)}")
-    conditions = []
-    for column, value in (
+    conditions = _equal(
         (Run.status, where.status),
         (Run.preset, where.preset),
         (Run.fusion, where.fusion),
         (Run.sweep_id, where.sweep_id),
-    ):
-        if value is not None:
-            conditions.append(column == value)
+    )
     if where.tag:
         # Tags are a JSON list; its text holds each tag quoted, on SQLite and Postgres alike.
         conditions.append(cast(Run.tags, String).like(_like(f'"{where.tag}"'), escape="\\"))
@@ -214,16 +216,13 @@ class EpisodeFilter:
 
 
 def _episode_conditions(where: EpisodeFilter) -> list:
-    conditions = []
-    for column, value in (
+    conditions = _equal(
         (Episode.kind, where.kind),
         (Episode.split, where.split),
         (Episode.sounds, where.sounds),
         (Episode.checkpoint_update, where.checkpoint),
         (Episode.episode_id, where.episode_id),
-    ):
-        if value is not None:
-            conditions.append(column == value)
+    )
     if where.blank == "none":
         conditions.append(Episode.blank.is_(None))
     elif where.blank is not None:

@@ -1,8 +1,9 @@
 """Summaries of every metric series per 64 and per 1,024 updates, kept next to the points.
 
 A 1,000,000-point series is 977 rows of 1,024 updates: downsampling it to a chart's 2,000
-points reads those instead of the points (tens of ms, where a GROUP BY over the points takes
-seconds); the 64-update level serves shorter series and zoomed-in ranges. Rollups are rebuilt
+points reads those instead of the points (~11 ms, where a GROUP BY over the points grows
+with them: 230 ms for 100k, docs/BENCHMARKS.md); the 64-update level serves shorter series
+and zoomed-in ranges. Rollups are rebuilt
 from the points for exactly the buckets a write touches, inside the same transaction, so they
 can never disagree with the points.
 """

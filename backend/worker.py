@@ -57,6 +57,7 @@ class Worker:
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
         self.children: dict[int, _Child] = {}
         self.stopping = False
+        self._last_beat = -float("inf")
 
     def _start(self, run_id: int) -> None:
         run_dir = (self.settings.runs_dir / f"run-{run_id}").resolve()
@@ -104,7 +105,11 @@ class Worker:
 
     def step(self) -> None:
         """One pass of the loop (also used by tests)."""
-        self.store.worker_alive(self.worker_id, self.max_parallel)
+        now = time.monotonic()
+        if now - self._last_beat >= self.settings.heartbeat_interval:
+            # One write per heartbeat interval, not per poll: many workers share one database.
+            self._last_beat = now
+            self.store.worker_alive(self.worker_id, self.max_parallel)
         self._heartbeat()
         for run_id in self.store.requeue_stale(self.settings.heartbeat_timeout):
             print(

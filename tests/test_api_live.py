@@ -2,7 +2,6 @@
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -12,17 +11,12 @@ from collections import Counter
 import httpx
 import pytest
 import uvicorn
+from test_dashboard import free_port
 from test_worker import ROOT
 
 from backend import queries
 from backend.api.app import create_app
 from backend.settings import load_settings
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

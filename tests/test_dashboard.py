@@ -30,6 +30,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def wait_healthy(base: str, timeout: float = 120, log: Path | None = None) -> None:
+    """Until ``base``/api/health answers 200 (an `avnav up` or `serve` has started)."""
+    deadline = time.time() + timeout
+    while True:
+        try:
+            if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        assert time.time() < deadline, log.read_text() if log else f"{base} did not start"
+        time.sleep(0.3)
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     folder = tmp_path_factory.mktemp("dashboard")
@@ -49,16 +62,11 @@ def server(tmp_path_factory):
         cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
     )  # fmt: skip
     base = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        try:
-            if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.3)
-    else:
+    try:
+        wait_healthy(base, log=folder / "up.log")
+    except AssertionError:
         process.kill()
-        raise RuntimeError((folder / "up.log").read_text())
+        raise
     yield base
     process.terminate()
     process.wait(timeout=200)
@@ -193,15 +201,7 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
     )  # fmt: skip
     try:
         base = f"http://127.0.0.1:{port}"
-        deadline = time.time() + 120
-        while True:
-            try:
-                if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.time() < deadline, "avnav serve did not start"
-            time.sleep(0.2)
+        wait_healthy(base)
         context = browser.new_context(viewport={"width": 1280, "height": 800})
         page = context.new_page()
         t = time.time()

@@ -6,7 +6,7 @@ import sys
 import time
 
 import httpx
-from test_dashboard import free_port
+from test_dashboard import free_port, wait_healthy
 from test_worker import ROOT
 
 from backend.store import Store
@@ -41,15 +41,7 @@ def test_up_and_two_workers_finish_a_sweep_on_postgres(postgres_server, tmp_path
     ]
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.time() + 120
-        while True:
-            try:
-                if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.time() < deadline, (tmp_path / "up.log").read_text()
-            time.sleep(0.3)
+        wait_healthy(base, log=tmp_path / "up.log")
         body = {"preset": "smoke", "grid": {"fusion": ["concat", "crfn"]}, "seeds": 2}
         r = httpx.post(f"{base}/api/sweeps", json=body)
         assert r.status_code == 200 and r.json()["count"] == 4
