@@ -10,6 +10,7 @@ after a stale heartbeat never gets points from two attempts.
 
 from __future__ import annotations
 
+import math
 import time
 
 from trainer.tracking import EpisodeRecord
@@ -31,7 +32,11 @@ class DBSink:
         self._flushed = time.monotonic()
 
     def log_scalars(self, update: int, env_steps: int, values: dict[str, float]) -> None:
-        self._points += [(update, env_steps, k, float(v)) for k, v in values.items()]
+        # An undefined value (explained variance of equal returns) has no point on a curve,
+        # and SQLite would store NaN as NULL: leave it out.
+        self._points += [
+            (update, env_steps, k, float(v)) for k, v in values.items() if math.isfinite(v)
+        ]
         self._maybe_flush()
 
     def log_episodes(

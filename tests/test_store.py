@@ -108,9 +108,11 @@ def test_db_sink_buffers_checkpoints_and_resumes(db_url):
     sink.resume_from(4)
     assert [u for u, _, _ in store.series(run, "train/return")] == [1, 2, 3, 4]
     assert store.latest_checkpoint(run).update == 4 and store.get_run(run).best_val_spl == 0.5
-    sink.log_scalars(5, 80, {"train/return": 5.5})
+    # An undefined value (NaN explained variance) is left out, not a failed write.
+    sink.log_scalars(5, 80, {"train/return": 5.5, "ppo/explained_variance": float("nan")})
     sink.close()
     assert store.series(run, "train/return")[-1] == (5, 80, 5.5)
+    assert store.series(run, "ppo/explained_variance") == []
     assert [e.episode_id for e in store.episodes(run)] == ["0", "1"]
 
 
