@@ -1,4 +1,4 @@
-# AVNav Lab: API + dashboard, or a worker (same image, different command).
+# AVNav Lab: API + dashboard, a worker, or a Ray node (same image, different command).
 #   docker build -t avnav .                                  # CPU
 #   docker build -t avnav:cuda --build-arg TORCH_INDEX=https://download.pytorch.org/whl/cu124 .
 # Installed as the README's `make setup` does: torch first, then the project.
@@ -23,7 +23,7 @@ RUN pip install --no-cache-dir torch==2.13.0 --index-url ${TORCH_INDEX}
 COPY pyproject.toml README.md ./
 COPY trainer/ trainer/
 COPY backend/ backend/
-RUN pip install --no-cache-dir -e .
+RUN pip install --no-cache-dir -e '.[ray]'
 COPY --from=dashboard /src/frontend/dist frontend/dist
 EXPOSE 8000 8080
 CMD ["avnav", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -1,5 +1,8 @@
 # A team server: the API and dashboard, N workers, Postgres, one shared volume for runs.
 #   AVNAV_TOKEN=... docker compose up -d --scale worker=4
+# A Ray cluster in place of the workers (profile "ray": a head, Ray nodes, one avnav driver):
+#   AVNAV_TOKEN=... RAY_AUTH_TOKEN=... docker compose --profile ray up -d \
+#     --scale worker=0 --scale ray-node=3
 x-avnav: &avnav
   build: .
   image: avnav-lab
@@ -43,6 +46,45 @@ services:
     <<: *avnav
     command: ["avnav", "worker", "--max-parallel", "1"]
     stop_grace_period: 3m  # SIGTERM: running jobs checkpoint and go back in the queue
+
+  # ---- profile "ray": each claimed run is a Ray task that reserves its RunConfig cpus/gpus.
+  # Every Ray node is this image (the run's process is `python -m backend.child`) and mounts
+  # the same runs volume at the same path; the database is the Postgres above.
+  ray-head:
+    <<: *avnav
+    profiles: ["ray"]
+    command: ["ray", "start", "--head", "--block", "--port", "6379",
+              "--include-dashboard=false", "--disable-usage-stats"]
+    environment: &ray-env
+      <<: *env
+      RAY_AUTH_TOKEN: "${RAY_AUTH_TOKEN:?set RAY_AUTH_TOKEN, the token of the Ray cluster}"
+    shm_size: 2gb  # Ray's object store lives in /dev/shm
+    healthcheck:
+      test: ["CMD", "python", "-c",
+             "import socket; socket.create_connection(('localhost', 6379), 2)"]
+      interval: 5s
+      timeout: 5s
+      retries: 20
+
+  ray-node:
+    <<: *avnav
+    profiles: ["ray"]
+    command: ["ray", "start", "--address", "ray-head:6379", "--block", "--disable-usage-stats"]
+    environment: *ray-env
+    shm_size: 2gb
+    depends_on: &ray-up
+      postgres:
+        condition: service_healthy
+      ray-head:
+        condition: service_healthy
+
+  ray-driver:
+    <<: *avnav
+    profiles: ["ray"]
+    command: ["avnav", "worker", "--executor", "ray", "--ray-address", "ray-head:6379"]
+    environment: *ray-env
+    depends_on: *ray-up
+    stop_grace_period: 3m  # SIGTERM: the Ray tasks checkpoint and their runs are re-queued
 
 volumes:
   pgdata:

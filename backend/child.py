@@ -85,7 +85,8 @@ def main(run_id: int) -> int:
     progress = {"update": result.update, "env_steps": result.env_steps}
     if result.status == "finished":
         store.finish(run_id, "finished", progress=1.0, **progress)
-    elif why["reason"] == "cancel":
+    elif why["reason"] == "cancel" or store.cancel_requested(run_id):
+        # A cancel wins over a re-queue: the worker may pass it on as a stop (SIGTERM).
         store.finish(run_id, "cancelled", **progress)
     elif why["reason"] == "requeue":
         store.finish(run_id, "queued", **progress)

@@ -92,8 +92,19 @@ def cmd_worker(args) -> int:
     from .settings import load_settings
     from .worker import Worker
 
+    if args.ray_address and args.executor != "ray":
+        raise ValueError("--ray-address is only for --executor ray")
     settings = load_settings()
-    worker = Worker(_store(), settings, max_parallel=args.max_parallel)
+    store = _store()  # the database first: its errors are the likelier ones
+    executor = None
+    if args.executor == "ray":
+        from .ray_executor import RayExecutor
+
+        executor = RayExecutor(args.ray_address)
+    max_parallel = args.max_parallel
+    if max_parallel is None and executor is None:
+        max_parallel = 1
+    worker = Worker(store, settings, max_parallel=max_parallel, executor=executor)
     worker.run(exit_when_idle=args.exit_when_idle)
     return 0
 
@@ -211,8 +222,22 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_cancel)
 
     p = sub.add_parser("worker", help="claim queued runs and train them")
-    p.add_argument("--max-parallel", type=int, default=1, help="runs trained at once")
-    p.add_argument("--executor", choices=("local",), default="local")
+    p.add_argument(
+        "--max-parallel",
+        type=int,
+        help="runs trained at once (default: 1 here; with Ray one per CPU of the cluster)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: child processes on this machine; ray: one Ray task per run",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="the Ray cluster (host:port of the head); default RAY_ADDRESS, else a local one",
+    )
     p.add_argument(
         "--exit-when-idle",
         action="store_true",
@@ -223,5 +248,6 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from .db import StoreError
+    from .executors import ExecutorError
 
-    return run(build_parser(add_backend_commands), argv, errors=(StoreError,))
+    return run(build_parser(add_backend_commands), argv, errors=(StoreError, ExecutorError))

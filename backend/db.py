@@ -43,6 +43,15 @@ def sqlite_path(url: str) -> Path | None:
     return Path(database)
 
 
+def absolute_url(url: str) -> str:
+    """The URL with a relative SQLite file made absolute, for processes started elsewhere."""
+    u = make_url(url)
+    path = sqlite_path(url)
+    if path is None or path.is_absolute() or u.database.startswith("file:"):
+        return url
+    return u.set(database=str(path.resolve())).render_as_string(hide_password=False)
+
+
 def make_engine(url: str) -> Engine:
     """An engine for ``url`` with the SQLite pragmas and write-transaction handling."""
     try:

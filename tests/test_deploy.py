@@ -35,7 +35,30 @@ def test_services_volumes_and_health_check():
     assert api["environment"]["AVNAV_DATABASE_URL"].startswith("postgresql+psycopg://")
 
 
+def test_the_ray_profile_is_a_head_nodes_and_a_driver_on_the_same_storage():
+    services = compose()["services"]
+    ray = {name: s for name, s in services.items() if "ray" in s.get("profiles", [])}
+    assert set(ray) == {"ray-head", "ray-node", "ray-driver"}
+    assert not any("profiles" in services[n] for n in ("api", "worker", "postgres"))
+    assert "--head" in ray["ray-head"]["command"]
+    assert "ray-head:6379" in ray["ray-node"]["command"]
+    driver = ray["ray-driver"]["command"]
+    assert driver[:4] == ["avnav", "worker", "--executor", "ray"] and "ray-head:6379" in driver
+    probe = ray["ray-head"]["healthcheck"]["test"]
+    compile(probe[-1], "healthcheck", "exec")  # the python -c probe is valid Python
+    for name in ("ray-node", "ray-driver"):
+        ups = ray[name]["depends_on"]
+        assert ups["ray-head"]["condition"] == ups["postgres"]["condition"] == "service_healthy"
+    for s in ray.values():
+        # The run's process may land on any node: same database, same runs folder, same token.
+        assert s["volumes"] == services["api"]["volumes"]
+        assert s["environment"]["AVNAV_DATABASE_URL"].startswith("postgresql+psycopg://")
+        assert s["environment"]["RAY_AUTH_TOKEN"].startswith("${RAY_AUTH_TOKEN:?")
+
+
 def test_every_command_exists_and_every_variable_is_read():
+    from ray.scripts.scripts import cli as ray_cli
+
     parser = build_parser(add_backend_commands)
     known = project_env_vars()
     for name, service in compose()["services"].items():
@@ -46,6 +69,12 @@ def test_every_command_exists_and_every_variable_is_read():
         if command and command[0] == "avnav":
             args = parser.parse_args(command[1:])  # exits (SystemExit) on an unknown command
             assert callable(args.func), (name, command)
+        elif command and command[0] == "ray":
+            # Ray's own CLI parses the options (an unknown one raises) without starting Ray.
+            ray_cli.commands[command[1]].make_context(command[1], command[2:])
+        elif command:
+            raise AssertionError(f"{name}: {command[0]} is not a command this image has")
+    assert "ray>=" in (ROOT / "pyproject.toml").read_text()  # the extra the Dockerfile installs
 
 
 def test_the_dockerfile_installs_like_the_readme():
@@ -53,7 +82,7 @@ def test_the_dockerfile_installs_like_the_readme():
     make = (ROOT / "Makefile").read_text()
     assert "torch==2.13.0" in docker and "torch==2.13.0" in make
     torch_at = docker.index("torch==2.13.0")
-    project_at = docker.index("pip install --no-cache-dir -e .")
+    project_at = docker.index("pip install --no-cache-dir -e '.[ray]'")
     assert torch_at < project_at  # torch first, then the project, as `make setup`
     assert "npm run build" in docker  # the dashboard is built into the image
     cmd = re.search(r"^CMD \[(.*)\]$", docker, re.M).group(1)

@@ -1,0 +1,140 @@
+"""``avnav worker --executor ray``: each claimed run is one Ray task on a cluster.
+
+The task reserves the run's ``cpus`` and ``gpus`` (RunConfig), so Ray places a sweep's runs
+where there is room, and starts the same child process a local worker would. The database
+stays the source of truth: the child heartbeats, sees a cancel and records its outcome; this
+worker only vouches for runs still waiting for resources, and turns a task that ended without
+an outcome (an exception, a lost node) into a failed run with Ray's error.
+
+Every node needs the project installed (the same image) and must reach the database and the
+runs folder at the same URL and path as this worker: Postgres and shared storage on a cluster.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from trainer.config import RunConfig
+
+from .executors import Ended, ExecutorError, log_tail, spawn_child
+
+try:
+    import ray
+except ImportError:  # an optional dependency: only this executor needs it
+    ray = None
+
+STOP_SECONDS = 120  # a stopping run's last update and checkpoint
+
+
+def train_run(run_id: int, env: dict[str, str], log: str) -> Ended:
+    """The Ray task: the run's child process, on whichever node Ray chose."""
+    process = spawn_child(run_id, env, Path(log))
+    try:
+        # Poll, not wait(): ray.cancel()'s KeyboardInterrupt cannot break into a blocking
+        # waitpid, only into Python code between sleeps.
+        while (code := process.poll()) is None:
+            time.sleep(0.5)
+    except KeyboardInterrupt:  # ray.cancel(): checkpoint and let the child record why it stops
+        process.send_signal(signal.SIGTERM)
+        try:
+            code = process.wait(timeout=STOP_SECONDS)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            code = process.wait()
+    return Ended(code, log_tail(Path(log)))
+
+
+def _check_reachable(address: str | None, timeout: float = 5.0) -> None:
+    """Fail in seconds on a wrong HOST:PORT: ray.init() retries one for minutes."""
+    host, sep, port = (address or "").rpartition(":")
+    if not sep or not port.isdigit() or "/" in host:
+        return  # None, "auto", "local" or "ray://...": Ray resolves those itself
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ExecutorError(
+            f"no Ray head answers at {address} ({exc.strerror or exc}); start one with "
+            f"`ray start --head` or pass its address with --ray-address"
+        ) from None
+
+
+@dataclass
+class RayJob:
+    run_id: int
+    ref: object  # ray.ObjectRef
+    stopping: bool = field(default=False)
+
+    def poll(self) -> Ended | None:
+        ready, _ = ray.wait([self.ref], timeout=0)
+        if not ready:
+            return None
+        try:
+            return ray.get(self.ref)
+        except ray.exceptions.TaskCancelledError:
+            return Ended(None, "cancelled before it started")
+        except ray.exceptions.RayError as exc:  # the task raised, or its worker or node died
+            return Ended(None, f"Ray: {exc}"[-4000:])
+
+    def stop(self) -> None:
+        if not self.stopping:  # one KeyboardInterrupt: a second would cut the checkpoint short
+            self.stopping = True
+            ray.cancel(self.ref)
+
+    def kill(self) -> None:
+        ray.cancel(self.ref, force=True)
+
+
+class RayExecutor:
+    name = "ray"
+
+    def __init__(self, address: str | None = None):
+        if ray is None:
+            raise ExecutorError(
+                "--executor ray needs Ray: pip install 'avnav-lab[ray]' (or pip install ray)"
+            )
+        _check_reachable(address)
+        try:
+            # address None: RAY_ADDRESS if set, else a Ray instance on this machine for us alone.
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise ExecutorError(f"cannot reach the Ray cluster at {address!r}: {exc}") from None
+        self._task = ray.remote(train_run)
+
+    def capacity(self) -> int:
+        """One run per CPU of the cluster as it is now (it may grow or shrink)."""
+        return max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def check_fits(self, config: RunConfig) -> None:
+        """A run no node could ever take would wait forever: fail it with the reason instead."""
+        total = ray.cluster_resources()
+        for name, want in (("CPU", config.cpus), ("GPU", config.gpus)):
+            if want > total.get(name, 0.0):
+                raise ValueError(
+                    f"the run asks for {want:g} {name} (RunConfig {name.lower()}s) but the "
+                    f"Ray cluster has {total.get(name, 0.0):g}"
+                )
+
+    def start(self, run_id: int, config: RunConfig, env: dict[str, str], log: Path) -> RayJob:
+        self.check_fits(config)
+        threads = os.environ.get("AVNAV_TORCH_THREADS") or str(max(1, math.ceil(config.cpus)))
+        ref = self._task.options(
+            num_cpus=config.cpus,
+            num_gpus=config.gpus,
+            name=f"avnav-run-{run_id}",
+            # A lost node: Ray starts the task again elsewhere and the run resumes from its
+            # last checkpoint. An error in the task itself is not retried: it becomes the
+            # run's failure.
+            max_retries=2,
+            retry_exceptions=False,
+        ).remote(run_id, {**env, "AVNAV_TORCH_THREADS": threads}, str(log))
+        return RayJob(run_id, ref)
+
+    def close(self) -> None:
+        ray.shutdown()
