@@ -81,7 +81,7 @@ def test_ray_executor_trains_in_parallel_cancels_and_requeues(ray_env, tmp_path)
         return all(store.get_run(i).status == "running" and store.series(i, "perf/fps")
                    for i in (1, 2))  # fmt: skip
 
-    assert wait_for(both_training, timeout=180), log.read_text()[-3000:]
+    assert wait_for(both_training, timeout=180, every=0.2), log.read_text()[-3000:]
     assert wait_for(lambda: {r.status for r in store.list_runs()} == {"finished"}, timeout=180)
     for run_id in (1, 2):
         assert store.get_run(run_id).error is None
