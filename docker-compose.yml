@@ -1,8 +1,8 @@
 # A team server: the API and dashboard, N workers, Postgres, one shared volume for runs.
 #   AVNAV_TOKEN=... docker compose up -d --scale worker=4
 # A Ray cluster in place of the workers (profile "ray": a head, Ray nodes, one avnav driver):
-#   AVNAV_TOKEN=... RAY_AUTH_TOKEN=... docker compose --profile ray up -d \
-#     --scale worker=0 --scale ray-node=3
+#   AVNAV_TOKEN=... RAY_AUTH_TOKEN=... docker compose --profile ray up -d --scale worker=0
+# (on one host every Ray node offers all of its cores: a real cluster has a node per machine)
 x-avnav: &avnav
   build: .
   image: avnav-lab
@@ -41,10 +41,12 @@ services:
     ports:
       - "8000:8000"
       - "8080:8080"
+    restart: unless-stopped
 
   worker:
     <<: *avnav
     command: ["avnav", "worker", "--max-parallel", "1"]
+    restart: unless-stopped
     stop_grace_period: 3m  # SIGTERM: running jobs checkpoint and go back in the queue
 
   # ---- profile "ray": each claimed run is a Ray task that reserves its RunConfig cpus/gpus.
@@ -72,18 +74,30 @@ services:
     command: ["ray", "start", "--address", "ray-head:6379", "--block", "--disable-usage-stats"]
     environment: *ray-env
     shm_size: 2gb
-    depends_on: &ray-up
+    depends_on:
       postgres:
         condition: service_healthy
       ray-head:
         condition: service_healthy
 
+  # A Ray driver must run on a node of the cluster: it joins as one with no CPUs of its own.
+  # It depends on the nodes so that `docker compose stop` stops it first: its runs checkpoint
+  # and go back in the queue before the nodes under them go away.
   ray-driver:
     <<: *avnav
     profiles: ["ray"]
-    command: ["avnav", "worker", "--executor", "ray", "--ray-address", "ray-head:6379"]
+    command: ["sh", "-c", "ray start --address ray-head:6379 --num-cpus 0 --disable-usage-stats
+              && exec avnav worker --executor ray --ray-address ray-head:6379"]
     environment: *ray-env
-    depends_on: *ray-up
+    shm_size: 2gb
+    depends_on:
+      postgres:
+        condition: service_healthy
+      ray-head:
+        condition: service_healthy
+      ray-node:
+        condition: service_started
+    restart: unless-stopped
     stop_grace_period: 3m  # SIGTERM: the Ray tasks checkpoint and their runs are re-queued
 
 volumes:

@@ -58,10 +58,12 @@ class ExecutorError(RuntimeError):
 
 @dataclass(frozen=True)
 class Ended:
-    """How a job's process ended: its exit code (None if it never ran) and what it said."""
+    """How a job's process ended: its exit code (None if it never ran) and what it said;
+    ``lost``: the machine under it went away (the run can resume elsewhere)."""
 
     code: int | None
     detail: str
+    lost: bool = False
 
 
 class Job(Protocol):

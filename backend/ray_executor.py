@@ -3,11 +3,13 @@
 The task reserves the run's ``cpus`` and ``gpus`` (RunConfig), so Ray places a sweep's runs
 where there is room, and starts the same child process a local worker would. The database
 stays the source of truth: the child heartbeats, sees a cancel and records its outcome; this
-worker only vouches for runs still waiting for resources, and turns a task that ended without
-an outcome (an exception, a lost node) into a failed run with Ray's error.
+worker only vouches for runs still waiting for resources, re-queues a run whose node or Ray
+worker died (it resumes from its checkpoint under a new claim), and turns a task that raised
+into a failed run with Ray's error.
 
-Every node needs the project installed (the same image) and must reach the database and the
-runs folder at the same URL and path as this worker: Postgres and shared storage on a cluster.
+This process is a Ray driver, so it runs on a node of the cluster (the head, or a node with
+``--num-cpus 0``). Every node needs the project installed (the same image) and must reach the
+database and the runs folder at the same URL and path: Postgres and shared storage.
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ def _check_reachable(address: str | None, timeout: float = 5.0) -> None:
 class RayJob:
     run_id: int
     ref: object  # ray.ObjectRef
+    log: Path
     stopping: bool = field(default=False)
 
     def poll(self) -> Ended | None:
@@ -77,10 +80,12 @@ class RayJob:
             return None
         try:
             return ray.get(self.ref)
-        except ray.exceptions.TaskCancelledError:
-            return Ended(None, "cancelled before it started")
-        except ray.exceptions.RayError as exc:  # the task raised, or its worker or node died
+        except ray.exceptions.TaskCancelledError:  # also when cancelled while it ran
+            return Ended(None, log_tail(self.log) or "Ray cancelled the task before it started")
+        except ray.exceptions.RayTaskError as exc:  # the task itself raised
             return Ended(None, f"Ray: {exc}"[-4000:])
+        except ray.exceptions.RayError as exc:  # its Ray worker or node died
+            return Ended(None, f"Ray: {exc}"[-4000:], lost=True)
 
     def stop(self) -> None:
         if not self.stopping:  # one KeyboardInterrupt: a second would cut the checkpoint short
@@ -101,7 +106,8 @@ class RayExecutor:
             )
         _check_reachable(address)
         try:
-            # address None: RAY_ADDRESS if set, else a Ray instance on this machine for us alone.
+            # address None: RAY_ADDRESS, else the Ray last started here by `ray start`, else a
+            # new Ray instance of our own.
             ray.init(address=address, log_to_driver=False, configure_logging=False)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise ExecutorError(f"cannot reach the Ray cluster at {address!r}: {exc}") from None
@@ -112,13 +118,14 @@ class RayExecutor:
         return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     def check_fits(self, config: RunConfig) -> None:
-        """A run no node could ever take would wait forever: fail it with the reason instead."""
-        total = ray.cluster_resources()
+        """A run no node can take would wait forever: fail it with the reason instead."""
+        nodes = [n["Resources"] for n in ray.nodes() if n.get("Alive")]
         for name, want in (("CPU", config.cpus), ("GPU", config.gpus)):
-            if want > total.get(name, 0.0):
+            largest = max((n.get(name, 0.0) for n in nodes), default=0.0)
+            if want > largest:
                 raise ValueError(
-                    f"the run asks for {want:g} {name} (RunConfig {name.lower()}s) but the "
-                    f"Ray cluster has {total.get(name, 0.0):g}"
+                    f"the run asks for {want:g} {name} (RunConfig {name.lower()}s) but no node "
+                    f"of the Ray cluster has that many (the largest has {largest:g})"
                 )
 
     def start(self, run_id: int, config: RunConfig, env: dict[str, str], log: Path) -> RayJob:
@@ -128,13 +135,12 @@ class RayExecutor:
             num_cpus=config.cpus,
             num_gpus=config.gpus,
             name=f"avnav-run-{run_id}",
-            # A lost node: Ray starts the task again elsewhere and the run resumes from its
-            # last checkpoint. An error in the task itself is not retried: it becomes the
-            # run's failure.
-            max_retries=2,
-            retry_exceptions=False,
+            # No retries by Ray: a retry would write as the same claim as an attempt that may
+            # still be alive behind a partition. The worker re-queues a lost run instead, and
+            # its next claim gets a new owner id.
+            max_retries=0,
         ).remote(run_id, {**env, "AVNAV_TORCH_THREADS": threads}, str(log))
-        return RayJob(run_id, ref)
+        return RayJob(run_id, ref, log)
 
     def close(self) -> None:
         ray.shutdown()

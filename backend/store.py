@@ -203,6 +203,12 @@ class Store:
         """Put back in the queue the running runs whose heartbeat is older than ``timeout_s``."""
         cutoff = utcnow() - timedelta(seconds=timeout_s)
         with self.write() as s:
+            # A cancelled run whose worker died stays cancelled: it must not train again.
+            s.execute(
+                update(Run)
+                .where(Run.status == "running", Run.heartbeat_at < cutoff, Run.cancel_requested)
+                .values(status="cancelled", worker_id=None, finished_at=utcnow())
+            )
             ids = list(
                 s.scalars(
                     update(Run)

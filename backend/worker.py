@@ -14,15 +14,27 @@ import signal
 import socket
 import time
 import uuid
+from dataclasses import dataclass
 
 from trainer.config import make_config
 
 from .db import absolute_url
-from .executors import Executor, Job, LocalExecutor, stop_with_parent
+from .executors import Ended, Executor, Job, LocalExecutor, stop_with_parent
 from .settings import Settings
 from .store import Store
 
 __all__ = ["Worker", "stop_with_parent"]
+
+MAX_ATTEMPTS = 3  # a run whose machine keeps dying under it (e.g. out of memory) then fails
+
+
+@dataclass
+class _Claim:
+    """A claimed run: its job, and the owner id this claim writes as (one per claim, so a
+    lingering earlier attempt of the same run cannot pass for this one)."""
+
+    job: Job
+    owner: str
 
 
 class Worker:
@@ -42,69 +54,77 @@ class Worker:
         self.max_parallel = max_parallel  # None: as many as the executor has room for
         self.poll_seconds = poll_seconds
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
-        self.children: dict[int, Job] = {}
+        self.children: dict[int, _Claim] = {}
         self.stopping = False
         self._last_beat = -float("inf")
+        self._claims = 0
 
     def capacity(self) -> int:
         return self.max_parallel or self.executor.capacity()
 
-    def _child_env(self) -> dict[str, str]:
+    def _child_env(self, owner: str) -> dict[str, str]:
         """What a run's process needs to find its run, wherever it is started."""
         return {
             **{k: v for k, v in os.environ.items() if k.startswith("AVNAV_")},
-            "AVNAV_WORKER_ID": self.worker_id,
+            "AVNAV_WORKER_ID": owner,
             "AVNAV_DATABASE_URL": absolute_url(self.settings.database_url),
             "AVNAV_RUNS": str(self.settings.runs_dir.resolve()),
             "AVNAV_HEARTBEAT_INTERVAL": str(self.settings.heartbeat_interval),
             "AVNAV_HEARTBEAT_TIMEOUT": str(self.settings.heartbeat_timeout),
         }
 
-    def _start(self, run) -> None:
+    def _start(self, run, owner: str) -> None:
         run_dir = (self.settings.runs_dir / f"run-{run.id}").resolve()
         run_dir.mkdir(parents=True, exist_ok=True)
         self.store.set_paths(run.id, str(run_dir), str(run_dir / "recording.rrd"))
         log = run_dir / "worker.log"
+        env = self._child_env(owner)
         try:
-            job = self.executor.start(run.id, make_config(run.config), self._child_env(), log)
+            job = self.executor.start(run.id, make_config(run.config), env, log)
         except ValueError as exc:  # the executor can never run it (e.g. more GPUs than exist)
             self.store.finish(run.id, "failed", error=str(exc))
             print(f"worker {self.worker_id}: run {run.id} failed: {exc}", flush=True)
             return
-        self.children[run.id] = job
+        self.children[run.id] = _Claim(job, owner)
         print(f"worker {self.worker_id}: run {run.id} started (log {log})", flush=True)
 
     def _reap(self) -> None:
-        for run_id, job in list(self.children.items()):
-            ended = job.poll()
+        for run_id, claim in list(self.children.items()):
+            ended = claim.job.poll()
             if ended is None:
                 continue
             del self.children[run_id]
             run = self.store.get_run(run_id)
-            if run is not None and run.status == "running" and run.worker_id == self.worker_id:
-                # It ended without recording an outcome (a crash, or it never started).
-                if run.cancel_requested:
-                    self.store.finish(run_id, "cancelled")
-                elif self.stopping:
-                    self.store.finish(run_id, "queued")  # resumes from its last checkpoint
-                else:
-                    code = "no exit code" if ended.code is None else f"exit code {ended.code}"
-                    self.store.finish(run_id, "failed", error=f"{code}\n{ended.detail}")
+            if run is not None and run.status == "running" and run.worker_id == claim.owner:
+                self._record_outcome(run, ended)  # it ended without recording one
                 run = self.store.get_run(run_id)
             status = run.status if run is not None else "gone"
             print(f"worker {self.worker_id}: run {run_id} ended ({status})", flush=True)
 
+    def _record_outcome(self, run, ended: Ended) -> None:
+        """For a job that crashed, never started, or lost its machine."""
+        if run.cancel_requested:
+            self.store.finish(run.id, "cancelled")
+        elif self.stopping or (ended.lost and run.attempts < MAX_ATTEMPTS):
+            self.store.finish(run.id, "queued")  # resumes from its last checkpoint
+        else:
+            code = "no exit code" if ended.code is None else f"exit code {ended.code}"
+            self.store.finish(run.id, "failed", error=f"{code}\n{ended.detail}")
+
     def _heartbeat(self) -> None:
         """Vouch for the live children's runs (a child, or a Ray task waiting for a node, can
         take a while to start) and pass on cancel requests."""
-        for run_id, job in list(self.children.items()):
-            if job.poll() is not None:
+        for run_id, claim in list(self.children.items()):
+            if claim.job.poll() is not None:
                 continue
-            if not self.store.heartbeat(run_id, self.worker_id):
-                # Taken from us (we looked dead to another worker): this attempt must end now.
-                job.kill()
+            if not self.store.heartbeat(run_id, claim.owner):
+                run = self.store.get_run(run_id)
+                if run is not None and run.status == "running":
+                    # Taken from us (we looked dead to another worker): this attempt ends now.
+                    claim.job.kill()
+                # Otherwise the child has just recorded its outcome: it is exiting by itself.
             elif self.store.cancel_requested(run_id):
-                job.stop()  # the child sees the request and records the run cancelled
+                claim.job.stop()  # the child sees the request and records the run cancelled
 
     def step(self) -> None:
         """One pass of the loop (also used by tests)."""
@@ -121,10 +141,12 @@ class Worker:
             )
         self._reap()
         while not self.stopping and len(self.children) < self.capacity():
-            run = self.store.claim(self.worker_id)
+            self._claims += 1
+            owner = f"{self.worker_id}/{self._claims}"
+            run = self.store.claim(owner)
             if run is None:
                 break
-            self._start(run)
+            self._start(run, owner)
 
     def run(self, exit_when_idle: bool = False) -> None:
         def ask_stop(*_):
@@ -134,12 +156,14 @@ class Worker:
         signal.signal(signal.SIGINT, ask_stop)
         where = f" on {self.executor.name}" if self.executor.name != "local" else ""
         print(f"worker {self.worker_id}: watching {self.settings.database_url}{where}", flush=True)
-        while not self.stopping:
-            self.step()
-            if exit_when_idle and not self.children and self._nothing_left():
-                break
-            time.sleep(self.poll_seconds)
-        self.shutdown()
+        try:
+            while not self.stopping:
+                self.step()
+                if exit_when_idle and not self.children and self._nothing_left():
+                    break
+                time.sleep(self.poll_seconds)
+        finally:  # also on an error of the loop: our runs go back in the queue, not stale
+            self.shutdown()
 
     def _nothing_left(self) -> bool:
         """No queued run and no running one: a running run of a dead worker will come back."""
@@ -148,14 +172,14 @@ class Worker:
     def shutdown(self, timeout: float = 120.0) -> None:
         """Ask every child to checkpoint and re-queue its run, then wait for them."""
         self.stopping = True
-        for job in self.children.values():
-            job.stop()
+        for claim in self.children.values():
+            claim.job.stop()
         deadline = time.monotonic() + timeout
         while self.children and time.monotonic() < deadline:
             self._reap()
             time.sleep(0.2)
-        for job in self.children.values():  # did not stop in time
-            job.kill()
+        for claim in self.children.values():  # did not stop in time
+            claim.job.kill()
         self._reap()
         self.store.worker_gone(self.worker_id)
         self.executor.close()

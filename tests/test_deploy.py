@@ -1,6 +1,7 @@
 """docker-compose.yml and the Dockerfile, checked without a Docker engine."""
 
 import re
+import shlex
 from pathlib import Path
 
 import yaml
@@ -16,6 +17,14 @@ def project_env_vars() -> set[str]:
     for path in [*ROOT.glob("backend/**/*.py"), *ROOT.glob("trainer/**/*.py")]:
         found |= set(re.findall(r"AVNAV_[A-Z_]+", path.read_text()))
     return found
+
+
+def commands(command: list[str]) -> list[list[str]]:
+    """The programs a service's command runs: itself, or each step of ``sh -c "a && exec b"``."""
+    if command[:2] != ["sh", "-c"]:
+        return [command] if command else []
+    steps = [shlex.split(step) for step in command[2].split("&&")]
+    return [step[1:] if step[0] == "exec" else step for step in steps]
 
 
 def compose() -> dict:
@@ -42,8 +51,12 @@ def test_the_ray_profile_is_a_head_nodes_and_a_driver_on_the_same_storage():
     assert not any("profiles" in services[n] for n in ("api", "worker", "postgres"))
     assert "--head" in ray["ray-head"]["command"]
     assert "ray-head:6379" in ray["ray-node"]["command"]
-    driver = ray["ray-driver"]["command"]
-    assert driver[:4] == ["avnav", "worker", "--executor", "ray"] and "ray-head:6379" in driver
+    # The driver joins the cluster as a node without CPUs (a Ray driver must run on a node),
+    # then becomes the worker; it stops before the nodes (it depends on them).
+    joins, drives = commands(ray["ray-driver"]["command"])
+    assert joins[:2] == ["ray", "start"] and joins[joins.index("--num-cpus") + 1] == "0"
+    assert drives[:4] == ["avnav", "worker", "--executor", "ray"] and "ray-head:6379" in drives
+    assert ray["ray-driver"]["depends_on"]["ray-node"]["condition"] == "service_started"
     probe = ray["ray-head"]["healthcheck"]["test"]
     compile(probe[-1], "healthcheck", "exec")  # the python -c probe is valid Python
     for name in ("ray-node", "ray-driver"):
@@ -65,15 +78,15 @@ def test_every_command_exists_and_every_variable_is_read():
         for var in service.get("environment", {}):
             if var.startswith("AVNAV_"):
                 assert var in known, (name, var)
-        command = service.get("command")
-        if command and command[0] == "avnav":
-            args = parser.parse_args(command[1:])  # exits (SystemExit) on an unknown command
-            assert callable(args.func), (name, command)
-        elif command and command[0] == "ray":
-            # Ray's own CLI parses the options (an unknown one raises) without starting Ray.
-            ray_cli.commands[command[1]].make_context(command[1], command[2:])
-        elif command:
-            raise AssertionError(f"{name}: {command[0]} is not a command this image has")
+        for argv in commands(service.get("command") or []):
+            if argv[0] == "avnav":
+                args = parser.parse_args(argv[1:])  # exits (SystemExit) on an unknown command
+                assert callable(args.func), (name, argv)
+            elif argv[0] == "ray":
+                # Ray's own CLI parses the options (an unknown one raises) without starting Ray.
+                ray_cli.commands[argv[1]].make_context(argv[1], argv[2:])
+            else:
+                raise AssertionError(f"{name}: {argv[0]} is not a command this image has")
     assert "ray>=" in (ROOT / "pyproject.toml").read_text()  # the extra the Dockerfile installs
 
 

@@ -72,9 +72,35 @@ def test_ray_executor_trains_in_parallel_cancels_and_requeues(ray_env, tmp_path)
     env, address = ray_env
     store = Store(env["AVNAV_DATABASE_URL"])
     long_run = ["--preset", "smoke", "--set", "num_updates=400", "--set", "rollout_steps=2"]
-    assert avnav(env, "submit", "--preset", "smoke", "--seeds", "2").stdout.split() == ["1", "2"]
+    # Smoke runs, a little longer than 3 updates so that their overlap is easy to see.
+    two = ["--preset", "smoke", "--set", "num_updates=6", "--seeds", "2"]
+    assert avnav(env, "submit", *two).stdout.split() == ["1", "2"]
     log = tmp_path / "worker.log"
     w = worker(env, log, "--executor", "ray", "--ray-address", address, "--max-parallel", "3")
+    try:
+        check_ray_worker(env, store, log, w, long_run)
+    finally:
+        if w.poll() is None:
+            w.kill()
+
+
+def child_pid(run_id: int) -> int | None:
+    """The process training the run (``python -m backend.child RUN_ID``)."""
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"backend.child" in argv and argv[-2:] == [str(run_id).encode(), b""]:
+            return int(proc.name)
+    return None
+
+
+def parent_pid(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def check_ray_worker(env, store, log, w, long_run):
 
     # Two smoke runs train at the same time on the 2 CPUs and finish with their metrics.
     def both_training():
@@ -85,7 +111,7 @@ def test_ray_executor_trains_in_parallel_cancels_and_requeues(ray_env, tmp_path)
     assert wait_for(lambda: {r.status for r in store.list_runs()} == {"finished"}, timeout=180)
     for run_id in (1, 2):
         assert store.get_run(run_id).error is None
-        assert_series_complete(store, run_id, 3)
+        assert_series_complete(store, run_id, 6)
         assert [e.kind for e in store.episodes(run_id)].count("eval") > 0
     assert " on ray" in log.read_text()
 
@@ -110,11 +136,19 @@ def test_ray_executor_trains_in_parallel_cancels_and_requeues(ray_env, tmp_path)
     # A run no node of the cluster could take fails at once, saying why.
     assert avnav(env, "submit", "--preset", "smoke", "--set", "gpus=1").stdout.split() == ["5"]
     assert wait_for(lambda: store.get_run(5).status == "failed", timeout=30)
-    assert "asks for 1 GPU (RunConfig gpus) but the Ray cluster has 0" in store.get_run(5).error
+    assert "asks for 1 GPU (RunConfig gpus) but no node" in store.get_run(5).error
 
-    # SIGTERM: the worker's Ray tasks checkpoint and put their runs back in the queue.
+    # The Ray worker process under a run dies: the run is re-queued, claimed again and resumes.
     assert avnav(env, "submit", *long_run).stdout.split() == ["6"]
     assert wait_for(lambda: (c := store.latest_checkpoint(6)) is not None and c.update >= 2)
+    os.kill(parent_pid(child_pid(6)), signal.SIGKILL)
+    assert wait_for(lambda: store.get_run(6).attempts == 2, timeout=60), log.read_text()[-2000:]
+    resumed_from = store.latest_checkpoint(6).update
+    assert wait_for(lambda: store.latest_checkpoint(6).update > resumed_from, timeout=120)
+    updates = [u for u, _, _ in store.series(6, "perf/fps")]
+    assert updates == list(range(1, len(updates) + 1))  # no gap, no duplicate across attempts
+
+    # SIGTERM: the worker's Ray tasks checkpoint and put their runs back in the queue.
     w.send_signal(signal.SIGTERM)
     assert w.wait(timeout=180) == 0, log.read_text()[-3000:]
     run = store.get_run(6)

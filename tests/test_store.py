@@ -68,6 +68,11 @@ def test_heartbeat_stale_requeue_and_cancel(db_url):
     store.finish(a, "cancelled")
     assert store.get_run(a).finished_at is not None
     assert [r.id for r in store.list_runs("queued")] == [c]
+    # A run asked to stop whose worker then died is cancelled, not trained again.
+    assert store.claim("w3").id == c and store.request_cancel(c) == "running"
+    assert store.requeue_stale(0) == []
+    run = store.get_run(c)
+    assert run.status == "cancelled" and run.worker_id is None and run.finished_at is not None
 
 
 def record(i, update):
