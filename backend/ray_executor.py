@@ -20,12 +20,12 @@ import signal
 import socket
 import subprocess
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from trainer.config import RunConfig
 
-from .executors import Ended, ExecutorError, log_tail, spawn_child
+from .executors import LOG_TAIL, Ended, ExecutorError, log_tail, spawn_child
 
 try:
     import ray
@@ -72,7 +72,7 @@ class RayJob:
     run_id: int
     ref: object  # ray.ObjectRef
     log: Path
-    stopping: bool = field(default=False)
+    stopping: bool = False
 
     def poll(self) -> Ended | None:
         ready, _ = ray.wait([self.ref], timeout=0)
@@ -83,9 +83,9 @@ class RayJob:
         except ray.exceptions.TaskCancelledError:  # also when cancelled while it ran
             return Ended(None, log_tail(self.log) or "Ray cancelled the task before it started")
         except ray.exceptions.RayTaskError as exc:  # the task itself raised
-            return Ended(None, f"Ray: {exc}"[-4000:])
+            return Ended(None, f"Ray: {exc}"[-LOG_TAIL:])
         except ray.exceptions.RayError as exc:  # its Ray worker or node died
-            return Ended(None, f"Ray: {exc}"[-4000:], lost=True)
+            return Ended(None, f"Ray: {exc}"[-LOG_TAIL:], lost=True)
 
     def stop(self) -> None:
         if not self.stopping:  # one KeyboardInterrupt: a second would cut the checkpoint short

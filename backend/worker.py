@@ -140,7 +140,8 @@ class Worker:
                 flush=True,
             )
         self._reap()
-        while not self.stopping and len(self.children) < self.capacity():
+        room = self.capacity()  # once per pass: with Ray it asks the cluster
+        while not self.stopping and len(self.children) < room:
             self._claims += 1
             owner = f"{self.worker_id}/{self._claims}"
             run = self.store.claim(owner)
