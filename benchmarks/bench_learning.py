@@ -25,7 +25,9 @@ def summary(infos) -> dict[str, float]:
     return {k: float(np.mean([i[k] for i in infos])) for k in ("spl", "success", "sna")}
 
 
-def train_and_eval(preset: str, out: Path, updates: int | None, seed: int) -> dict:
+def train_and_eval(
+    preset: str, out: Path, updates: int | None, seed: int, resume: bool = False
+) -> dict:
     from trainer.checkpoint import load_policy
     from trainer.evaluate import evaluate
     from trainer.presets import preset_config
@@ -38,13 +40,18 @@ def train_and_eval(preset: str, out: Path, updates: int | None, seed: int) -> di
     t = time.perf_counter()
     tracker = FanOut(JsonlSink(out), RerunSink(out, dataset=config.dataset, run_name=preset))
     last = {}
-    result = train(config, out, tracker, on_update=lambda u, v: last.update(v, update=u))
+    # Resuming continues a benchmark cut short (the minutes are then this leg's only).
+    resume = resume and (out / "checkpoints.jsonl").exists()
+    result = train(
+        config, out, tracker, resume=resume, on_update=lambda u, v: last.update(v, update=u)
+    )
     tracker.close()
     minutes = (time.perf_counter() - t) / 60
     config, policy, ckpt = load_policy(out / "checkpoints" / "best.pt")
     s, _ = evaluate(policy, config, "val", seed=seed)
     return {
         "preset": preset,
+        "resumed": bool(resume),
         "minutes": minutes,
         "frames": result.env_steps,
         "best_update": ckpt["update"],
@@ -65,12 +72,17 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="runs/bench-learning")
     parser.add_argument("--json", help="also write the table to this file")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue runs already in --out from their last checkpoint",
+    )
     args = parser.parse_args()
     rows = []
     for fusion in args.fusions.split(","):
         preset = f"{args.family}-depth-{fusion}-quick"
         out = Path(args.out) / f"{preset}-seed{args.seed}"
-        rows.append(train_and_eval(preset, out, args.updates, args.seed))
+        rows.append(train_and_eval(preset, out, args.updates, args.seed, args.resume))
         print(json.dumps(rows[-1]), flush=True)
     if args.family == "replica":
         from trainer.heuristics import run_direction_follower

@@ -7,14 +7,15 @@ env steps/s of the single env and of the vector env at 16 and 64 agents with war
 first pass fills them, the measured pass replays the same actions), the cold rate of that first
 pass, first-visit costs (depth/RGB render, RIR, audio + spectrogram) at 44.1 and 16 kHz, scene
 generation time, and cache memory per scene. Run it on an idle machine; it pins numerical
-libraries to one thread so "per core" means one core.
+libraries and the simulator to one thread so "per core" means one core, then repeats the cold
+pass with first visits computed on all cores ($AVNAV_SIM_THREADS).
 """
 
 from __future__ import annotations
 
 import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "AVNAV_SIM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
@@ -69,6 +70,22 @@ def vector_rates(agents: int, steps: int) -> dict:
     for a in actions:
         env.step(a)
     out["cold_steps_per_s"] = agents * steps / (time.perf_counter() - t)
+    cores = len(os.sched_getaffinity(0))
+    if cores > 1:
+        # The same cold pass with first visits computed on every core (scenes already loaded).
+        from trainer.sim import observations
+
+        os.environ["AVNAV_SIM_THREADS"] = str(min(4, cores))
+        observations._SHARED.clear()
+        env = AudioGoalVectorEnv(num_envs=agents, copy=False, **kwargs)
+        env.reset(seed=0)
+        t = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        out[f"cold_{min(4, cores)}_threads_steps_per_s"] = (
+            agents * steps / (time.perf_counter() - t)
+        )
+        os.environ["AVNAV_SIM_THREADS"] = "1"
     for n in (agents, 16):
         # Envs of one process share their caches, so this one starts warm.
         env_n = env if n == agents else AudioGoalVectorEnv(num_envs=n, copy=False, **kwargs)

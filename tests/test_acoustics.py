@@ -123,6 +123,40 @@ def test_identical_inputs_give_identical_rirs():
     assert not np.array_equal(a[0], a[1])
 
 
+def test_one_heading_at_a_time_equals_all_headings_at_once():
+    # The model keeps arrivals and tail of recent positions: the order of requests and what
+    # was asked before must not change a RIR.
+    plan = custom_plan([(0, 0, 8, 8), (8, 0, 16, 8)], doors=[(0, 1)])
+    src, rcv = np.array([1.0, 1.0]), np.array([6.0, 3.0])
+    whole = AcousticModel(plan, 16000, seed=7).rir(src, rcv)
+    model = AcousticModel(plan, 16000, seed=7)
+    for h in (2, 0, 3, 1):
+        model.rir(np.array([12.0, 2.0]), rcv, [h])  # another source in between
+        assert np.array_equal(model.rir(src, rcv, [h])[0], whole[h])
+
+
+def test_image_sources_of_order_one_and_two_in_a_box():
+    # Source and listener in one 4 x 6 x 2.7 m room: 6 first-order images (4 walls, floor,
+    # ceiling) and 18 second-order ones (two reflections on distinct surfaces or twice on the
+    # walls of one axis); each image's path is the distance from the mirrored source.
+    plan = custom_plan([(0, 0, 8, 12)], grid=0.5, height=2.7)
+    model = AcousticModel(plan, 16000, seed=1)
+    src, rcv = np.array([1.0, 2.0]), np.array([2.6, 4.5])
+    paths, _ = model.paths(src, rcv)
+    kinds = paths.kind
+    assert kinds[0] == "direct" and kinds.count("image1") == 6 and kinds.count("image2") == 18
+    half = plan.wall_thickness / 2
+    x0 = half
+    mirrored = np.array([2 * x0 - src[0], src[1], 1.5])  # the image in the x = x0 wall
+    expected = np.linalg.norm(mirrored - np.array([rcv[0], rcv[1], 1.5]))
+    lengths = paths.length[[k == "image1" for k in kinds]]
+    assert np.isclose(lengths, expected).sum() == 1
+    floor_image = np.linalg.norm([src[0] - rcv[0], src[1] - rcv[1], 3.0])  # z: 1.5 -> -1.5
+    assert np.isclose(lengths, floor_image).sum() == 1
+    assert (paths.length[1:] > paths.length[0]).all()
+    assert np.allclose(np.linalg.norm(paths.direction, axis=1), 1.0)
+
+
 def test_occluded_sound_goes_around_through_the_door():
     plan = custom_plan([(0, 0, 8, 8), (8, 0, 16, 8)], doors=[(0, 1)])
     model = AcousticModel(plan, 16000, seed=1)

@@ -178,6 +178,41 @@ def test_vector_env_matches_single_env_and_autoresets():
     assert made.num_envs == 2 and made.single_action_space == gym.spaces.Discrete(4)
 
 
+@pytest.mark.parametrize("visual", ["depth", "rgb"])
+def test_views_computed_in_threads_equal_one_thread(monkeypatch, visual):
+    # Missing views and spectrograms of a step are computed in parallel: the same actions must
+    # give the same observations, rewards and episode ends with 1 or 3 threads.
+    import trainer.sim.observations as observations
+
+    def rollout(threads: str):
+        monkeypatch.setenv("AVNAV_SIM_THREADS", threads)
+        monkeypatch.setattr(observations, "_SHARED", {})  # cold caches for each rollout
+        env = AudioGoalVectorEnv(num_envs=6, dataset="tiny", split="train", visual=visual)
+        obs, _ = env.reset(seed=3)
+        frames, ends = [{k: v.copy() for k, v in obs.items()}], []
+        rng = np.random.default_rng(0)
+        for _ in range(25):
+            obs, rewards, term, trunc, infos = env.step(rng.integers(4, size=6))
+            frames.append({k: v.copy() for k, v in obs.items()} | {"reward": rewards})
+            if "final_obs" in infos:
+                ends += [(i, infos["final_obs"][i]) for i in np.flatnonzero(infos["_final_obs"])]
+        return frames, ends
+
+    one, ends_one = rollout("1")
+    three, ends_three = rollout("3")
+    for a, b in zip(one, three, strict=True):
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert len(ends_one) == len(ends_three) > 0
+    for (i, a), (j, b) in zip(ends_one, ends_three, strict=True):
+        assert i == j and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_bad_sim_threads_is_refused(monkeypatch):
+    monkeypatch.setenv("AVNAV_SIM_THREADS", "two")
+    with pytest.raises(ValueError, match="AVNAV_SIM_THREADS='two' must be a positive integer"):
+        AudioGoalVectorEnv(num_envs=2, dataset="tiny", split="val")
+
+
 def test_render_is_a_top_down_map():
     env = AudioGoalEnv(
         dataset="tiny", split="val", visual="none", audio=False, render_mode="rgb_array"

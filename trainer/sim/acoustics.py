@@ -22,7 +22,9 @@ offset by a hash of the two positions.
 
 from __future__ import annotations
 
+import threading
 import zlib
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -49,6 +51,7 @@ CORNER_INSET = 0.01  # m; diffraction corners sit just inside the door opening
 KERNEL = 512  # taps of each arrival's filter (see AcousticModel._render_paths)
 _KERNEL_WINDOW = np.hanning(KERNEL + 1)[:KERNEL]
 _EPS = 1e-9
+RECENT_POSITIONS = 32  # (source, listener) pairs kept per scene: 16 agents turning, ~350 KB each
 
 
 # --------------------------------------------------------------------------------------------
@@ -204,6 +207,10 @@ class AcousticModel:
         self._corner_paths()
         self._noise = self._noise_bank(seed)
         self._envelopes = [self._tail_envelope(r) for r in self.rooms]
+        # The arrivals and the diffuse tail do not depend on the heading, and an agent asks for
+        # one heading at a time as it turns on a node: keep them for the last few positions.
+        self._recent: OrderedDict[bytes, tuple] = OrderedDict()
+        self._recent_lock = threading.Lock()
 
     # ---- precomputation --------------------------------------------------------------------
 
@@ -401,21 +408,22 @@ class AcousticModel:
                 both = refl_lo * refl_hi
                 options += [(p + 2 * span, 2, both), (p - 2 * span, 2, both)]
             per_axis.append(options)
-        for ox in per_axis[0]:
-            for oy in per_axis[1]:
-                for oz in per_axis[2]:
-                    order = ox[1] + oy[1] + oz[1]
-                    if not 1 <= order <= 2:
-                        continue
-                    img = np.array([ox[0], oy[0], oz[0]])
-                    v = img - r3
-                    dist = float(np.linalg.norm(v))
-                    length = pre_length + dist
-                    refl = ox[2] * oy[2] * oz[2] * pre_gain
-                    lengths.append(length)
-                    gains.append(refl * air_gain(length) / max(length, MIN_DISTANCE))
-                    dirs.append(v / max(dist, 1e-9))
-                    kinds.append(f"image{order}")
+        # Every combination of one option per axis, x slowest, with total order 1 or 2; all at
+        # once in numpy (a loop over the up to 75 combinations cost most of a cold RIR).
+        combos = [(ox, oy, oz) for ox in per_axis[0] for oy in per_axis[1] for oz in per_axis[2]]
+        combos = [c for c in combos if 1 <= sum(o[1] for o in c) <= 2]
+        if not combos:
+            return
+        img = np.array([[o[0] for o in c] for c in combos])
+        v = img - r3
+        dist = np.linalg.norm(v, axis=1)
+        length = pre_length + dist
+        refl = np.array([c[0][2] * c[1][2] * c[2][2] for c in combos]) * pre_gain
+        gain = refl * air_gain(length) / np.maximum(length, MIN_DISTANCE)[:, None]
+        lengths.extend(length.tolist())
+        gains.extend(gain)
+        dirs.extend(v / np.maximum(dist, 1e-9)[:, None])
+        kinds.extend(f"image{sum(o[1] for o in c)}" for c in combos)
 
     # ---- synthesis -------------------------------------------------------------------------
 
@@ -432,26 +440,40 @@ class AcousticModel:
         """Binaural RIRs, (len(headings), 2 ears [left, right], length) float32."""
         src = np.asarray(src, dtype=np.float64)[:2]
         rcv = np.asarray(rcv, dtype=np.float64)[:2]
-        paths, (s_room, r_room) = self.paths(src, rcv)
+        key = src.tobytes() + rcv.tobytes()
+        with self._recent_lock:  # the vector env computes missing observations in threads
+            recent = self._recent.get(key)
+            if recent is not None:
+                self._recent.move_to_end(key)
+        if recent is None:
+            paths, (s_room, r_room) = self.paths(src, rcv)
+            recent = paths, self._tail(src, rcv, s_room, r_room, paths.first_arrival)
+            with self._recent_lock:
+                self._recent[key] = recent
+                if len(self._recent) > RECENT_POSITIONS:
+                    self._recent.popitem(last=False)
+        paths, tail = recent
         out = self._render_paths(paths, headings)
-        self._add_tail(out, src, rcv, s_room, r_room, paths.first_arrival)
+        if tail is not None:
+            i0, samples = tail
+            out[:, :, i0:] += samples[None]
         return out
 
-    def _add_tail(self, out, src, rcv, s_room, r_room, onset) -> None:
+    def _tail(self, src, rcv, s_room, r_room, onset) -> tuple[int, np.ndarray] | None:
+        """The diffuse tail (onset sample, (2 ears, length - onset)), or None if there is none."""
         if r_room < 0 or s_room < 0:
-            return
+            return None
         env, env_energy = self._envelopes[r_room]
         amp = np.sqrt(self.tail_level(s_room, r_room) / env_energy).astype(np.float32)
         i0 = int(round(onset * self.fs))
         n = self.length - i0
         if n <= 0:
-            return
+            return None
         key = f"{src[0]:.3f},{src[1]:.3f}:{rcv[0]:.3f},{rcv[1]:.3f}".encode()
         offset = zlib.crc32(key) % self.length
         noise = self._noise[:, :, offset + i0 : offset + self.length]
         weights = amp[:, None] * env[:, :n]  # (7, n)
-        tail = np.einsum("bt,bet->et", weights, noise)
-        out[:, :, i0:] += tail[None]
+        return i0, np.einsum("bt,bet->et", weights, noise)
 
     def _render_paths(self, paths: Paths, headings) -> np.ndarray:
         """Sum of all discrete arrivals through the head model, (H, 2, length).

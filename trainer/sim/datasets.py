@@ -7,6 +7,7 @@ talks to this interface, so both kinds behave the same way.
 
 from __future__ import annotations
 
+import threading
 import zlib
 from functools import lru_cache
 from pathlib import Path
@@ -73,6 +74,9 @@ class ProceduralDataset:
         self._scenes: dict[str, Scene] = {}
         self._acoustics: dict[str, AcousticModel] = {}
         self._renderers: dict[str, Renderer] = {}
+        # Missing observations are computed in threads (observations.compute_missing): build
+        # each scene's models once, not once per thread that needs it first.
+        self._lock = threading.RLock()
 
     @property
     def spectrogram_shape(self) -> tuple[int, int, int]:
@@ -89,13 +93,18 @@ class ProceduralDataset:
 
     def scene(self, scene_id: str) -> Scene:
         if scene_id not in self._scenes:
-            self._scenes[scene_id] = load_scene(self.family, self._index(scene_id))
+            with self._lock:
+                if scene_id not in self._scenes:
+                    self._scenes[scene_id] = load_scene(self.family, self._index(scene_id))
         return self._scenes[scene_id]
 
     def acoustics(self, scene_id: str) -> AcousticModel:
         if scene_id not in self._acoustics:
-            seed = zlib.crc32(f"{scene_id}:acoustics".encode())
-            self._acoustics[scene_id] = AcousticModel(self.scene(scene_id).plan, self.fs, seed)
+            with self._lock:
+                if scene_id not in self._acoustics:
+                    seed = zlib.crc32(f"{scene_id}:acoustics".encode())
+                    plan = self.scene(scene_id).plan
+                    self._acoustics[scene_id] = AcousticModel(plan, self.fs, seed)
         return self._acoustics[scene_id]
 
     def rirs_at(
@@ -121,7 +130,10 @@ class ProceduralDataset:
         """Rendered views from node k facing heading k: depth (K, 128, 128, 1) float32 and/or
         rgb (K, 128, 128, 3) uint8."""
         if scene_id not in self._renderers:
-            self._renderers[scene_id] = Renderer(self.scene(scene_id).mesh, self._index(scene_id))
+            with self._lock:
+                if scene_id not in self._renderers:
+                    mesh = self.scene(scene_id).mesh
+                    self._renderers[scene_id] = Renderer(mesh, self._index(scene_id))
         renderer = self._renderers[scene_id]
         positions = self.scene(scene_id).graph.positions
         nodes, headings = np.asarray(nodes, dtype=np.int64), np.asarray(headings, dtype=np.int64)

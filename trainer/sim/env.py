@@ -19,7 +19,15 @@ from .episodes import Episode, sample_episode
 from .families import check_split
 from .metrics import sna, soft_spl, spl
 from .navgraph import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
-from .observations import NodeTable, audio_fft_size, binaural_audio, shared_cache, view_shapes
+from .observations import (
+    NodeTable,
+    audio_fft_size,
+    binaural_audio,
+    compute_missing,
+    shared_cache,
+    sim_threads,
+    view_shapes,
+)
 from .render import IMAGE_SIZE
 from .spectrogram import binaural_spectrogram
 from .topdown import top_down_map
@@ -93,6 +101,7 @@ class AudioGoalCore:
         self._spectra = shared_cache("audio")
         self._sound_source = str(sound_folder or "procedural")
         self._fft_size = audio_fft_size(self.dataset.fs)
+        sim_threads()  # a bad $AVNAV_SIM_THREADS fails here, not at the first step
         self.single_observation_space = self._observation_space()
         self.buffers = {
             k: np.zeros((num_agents, *s.shape), dtype=s.dtype)
@@ -257,6 +266,20 @@ class AudioGoalCore:
                 self._spectra.trim()
             self.buffers["spectrogram"][i] = agent.spectra.arrays["spectrogram"][node, heading]
 
+    def observe_many(self, rows) -> None:
+        """``observe`` for several agents, computing the views none has seen yet in parallel."""
+        jobs = []
+        for i in rows:
+            agent = self.agents[i]
+            for table in (agent.views, agent.spectra):
+                if table is not None:
+                    jobs.append((table, agent.node, agent.heading))
+        if compute_missing(jobs):
+            self._views.trim()
+            self._spectra.trim()
+        for i in rows:
+            self.observe(i)
+
     def observation(self, i: int) -> dict[str, np.ndarray]:
         return {k: v[i].copy() for k, v in self.buffers.items()}
 
@@ -399,7 +422,7 @@ class AudioGoalVectorEnv(VectorEnv):
         rng = self.np_random
         for i in range(self.num_envs):
             self.core.start(i, self.core.next_episode(rng))
-            self.core.observe(i)
+        self.core.observe_many(range(self.num_envs))
         return self._obs(), {}
 
     def step(self, actions):
@@ -409,12 +432,14 @@ class AudioGoalVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             reward, term, trunc = core.step_agent(i, int(actions[i]))
             self._rewards[i], self._terminations[i], self._truncations[i] = reward, term, trunc
-            core.observe(i)
-            if term or trunc:
-                final = {"final_obs": core.observation(i), "final_info": core.info(i)}
-                infos = self._add_info(infos, final, i)
-                core.start(i, core.next_episode(rng))
-                core.observe(i)
+        # All agents move first, so their new views can be computed together.
+        core.observe_many(range(self.num_envs))
+        ended = np.flatnonzero(self._terminations | self._truncations).tolist()
+        for i in ended:
+            final = {"final_obs": core.observation(i), "final_info": core.info(i)}
+            infos = self._add_info(infos, final, i)
+            core.start(i, core.next_episode(rng))
+        core.observe_many(ended)
         return (
             self._obs(),
             self._rewards.copy(),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.fft as sfft
@@ -39,27 +40,38 @@ class NodeTable:
             k: np.empty((num_nodes, 4, *shape), dtype=dt) for k, (shape, dt) in shapes.items()
         }
         self.ready = np.zeros((num_nodes, 4), dtype=bool)
+        self.filled = 0  # == ready.sum(), kept by hand: budgets are checked after every fill
         self._compute = compute
         self._view_bytes = sum(a[0, 0].nbytes for a in self.arrays.values())
 
     @property
     def nbytes(self) -> int:
-        return int(self.ready.sum()) * self._view_bytes
+        return self.filled * self._view_bytes
 
     def ensure(self, node: int, heading: int) -> bool:
         """Compute one view if it is not filled yet; True if it was computed."""
         if self.ready[node, heading]:
             return False
-        values = self._compute(np.array([node]), np.array([heading]))
+        self.store(node, heading, self.compute(node, heading))
+        return True
+
+    def compute(self, node: int, heading: int) -> dict[str, np.ndarray]:
+        """One view's arrays, not stored (safe to call from several threads)."""
+        return self._compute(np.array([node]), np.array([heading]))
+
+    def store(self, node: int, heading: int, values: dict[str, np.ndarray]) -> None:
+        if self.ready[node, heading]:
+            return
         for k, a in self.arrays.items():
             a[node, heading] = values[k][0]
         self.ready[node, heading] = True
-        return True
+        self.filled += 1
 
     def fill_all(self, values: dict[str, np.ndarray]) -> None:
         for k, a in self.arrays.items():
             a[:] = values[k]
         self.ready[:] = True
+        self.filled = self.ready.size
 
 
 class LRUTables:
@@ -117,14 +129,59 @@ def shared_cache(kind: str) -> LRUTables:
     return _SHARED[kind]
 
 
+SIM_THREADS_ENV = "AVNAV_SIM_THREADS"
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
+
+
+def sim_threads() -> int:
+    """Threads computing missing observations: $AVNAV_SIM_THREADS; else a worker's share of the
+    cores for each run ($AVNAV_TORCH_THREADS, set by ``avnav worker``); else the usable cores;
+    at most 4 unless set explicitly.
+
+    The simulator's heavy parts (Embree, FFTs, numpy) release the GIL, and the network is idle
+    while the envs step, so a second core shortens a step with many first visits.
+    """
+    value = os.environ.get(SIM_THREADS_ENV, "")
+    if value:
+        if not value.isdigit() or int(value) < 1:
+            raise ValueError(f"${SIM_THREADS_ENV}={value!r} must be a positive integer")
+        return int(value)
+    share = os.environ.get("AVNAV_TORCH_THREADS", "")
+    cores = int(share) if share.isdigit() and int(share) > 0 else len(os.sched_getaffinity(0))
+    return max(1, min(4, cores))
+
+
+def compute_missing(jobs: list[tuple[NodeTable, int, int]]) -> bool:
+    """Compute and store the (table, node, heading) views not filled yet; True if any was.
+
+    With several jobs and threads they run in parallel; tables are written by this thread.
+    """
+    global _POOL
+    jobs = [j for j in dict.fromkeys(jobs) if not j[0].ready[j[1], j[2]]]
+    if not jobs:
+        return False
+    threads = sim_threads()
+    if len(jobs) == 1 or threads == 1:
+        results = [table.compute(node, heading) for table, node, heading in jobs]
+    else:
+        if _POOL is None or _POOL[0] != threads:
+            _POOL = threads, ThreadPoolExecutor(threads, thread_name_prefix="avnav-sim")
+        results = list(_POOL[1].map(lambda j: j[0].compute(j[1], j[2]), jobs))
+    for (table, node, heading), values in zip(jobs, results, strict=True):
+        table.store(node, heading, values)
+    return True
+
+
 def binaural_audio(clip_spectrum: np.ndarray, rirs: np.ndarray, fs: int) -> np.ndarray:
     """``fftconvolve(clip, rir)[:fs]`` for every RIR (..., 2, L) as SoundSpaces: (..., 2, fs).
 
     ``clip_spectrum`` is ``rfft(clip, n)`` with ``n = audio_fft_size(fs)``, cached per sound.
     """
     n = audio_fft_size(fs)
-    spectrum = sfft.rfft(rirs[..., :fs], n, axis=-1)
-    return sfft.irfft(spectrum * clip_spectrum, n, axis=-1)[..., :fs]
+    # Single precision: 20 % faster, 2e-7 of the peak from double precision.
+    spectrum = sfft.rfft(np.asarray(rirs[..., :fs], dtype=np.float32), n, axis=-1)
+    clip = clip_spectrum.astype(np.complex64, copy=False)
+    return sfft.irfft(spectrum * clip, n, axis=-1)[..., :fs]
 
 
 def audio_fft_size(fs: int) -> int:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import pickle
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -106,6 +107,7 @@ class SoundSpacesDataset:
         self._point_index: dict[str, np.ndarray] = {}
         self._episodes: dict[tuple[str, str], list[Episode]] = {}
         self._observations: dict[str, dict] = {}
+        self._lock = threading.Lock()  # views are computed in threads: load each pickle once
 
     @classmethod
     def from_spec(cls, spec: str, sound_folder=None, allow_pickle=False) -> SoundSpacesDataset:
@@ -260,11 +262,12 @@ class SoundSpacesDataset:
         self, scene_id: str, nodes: np.ndarray, headings: np.ndarray, depth: bool, rgb: bool
     ) -> dict:
         self.require_views()
-        if scene_id not in self._observations:
-            path = self.root / "scene_observations" / self.ds / f"{scene_id}.pkl"
-            if not path.is_file():
-                raise FileNotFoundError(f"observation file {path} does not exist")
-            self._observations[scene_id] = _load_pickle(path)
+        with self._lock:
+            if scene_id not in self._observations:
+                path = self.root / "scene_observations" / self.ds / f"{scene_id}.pkl"
+                if not path.is_file():
+                    raise FileNotFoundError(f"observation file {path} does not exist")
+                self._observations[scene_id] = _load_pickle(path)
         obs = self._observations[scene_id]
         idx = self._point_index[scene_id]
         out = {}
