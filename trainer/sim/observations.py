@@ -178,10 +178,15 @@ def binaural_audio(clip_spectrum: np.ndarray, rirs: np.ndarray, fs: int) -> np.n
     ``clip_spectrum`` is ``rfft(clip, n)`` with ``n = audio_fft_size(fs)``, cached per sound.
     """
     n = audio_fft_size(fs)
-    # Single precision: 20 % faster, 2e-7 of the peak from double precision.
-    spectrum = sfft.rfft(np.asarray(rirs[..., :fs], dtype=np.float32), n, axis=-1)
-    clip = clip_spectrum.astype(np.complex64, copy=False)
-    return sfft.irfft(spectrum * clip, n, axis=-1)[..., :fs]
+    # The clip is real, so the two ears convolve as one complex signal left + i right: one
+    # complex FFT each way instead of a real one per ear (pocketfft's real transforms are the
+    # slower), in single precision (2e-7 of the peak from double precision).
+    half = clip_spectrum.astype(np.complex64, copy=False)
+    clip = np.concatenate([half, np.conj(half[1 : n - len(half) + 1][::-1])])  # all n bins
+    ears = rirs[..., 0, :fs].astype(np.complex64)
+    ears.imag = rirs[..., 1, :fs]
+    both = sfft.ifft(sfft.fft(ears, n, axis=-1) * clip, axis=-1)[..., :fs]
+    return np.stack([both.real, both.imag], axis=-2)
 
 
 def audio_fft_size(fs: int) -> int:
