@@ -25,9 +25,19 @@ def summary(infos) -> dict[str, float]:
     return {k: float(np.mean([i[k] for i in infos])) for k in ("spl", "success", "sna")}
 
 
+def paired(records, infos) -> dict[str, dict[str, float]]:
+    """Per-episode differences agent - heuristic on the same episodes: mean and 95 % interval."""
+    other = {str(i["episode_id"]): i for i in infos}
+    out = {}
+    for key in ("spl", "success", "sna"):
+        d = np.array([getattr(r, key) - other[r.episode_id][key] for r in records])
+        out[key] = {"diff": float(d.mean()), "ci95": float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))}
+    return out
+
+
 def train_and_eval(
     preset: str, out: Path, updates: int | None, seed: int, resume: bool = False
-) -> dict:
+) -> tuple[dict, list]:
     from trainer.checkpoint import load_policy
     from trainer.evaluate import evaluate
     from trainer.presets import preset_config
@@ -48,7 +58,7 @@ def train_and_eval(
     tracker.close()
     minutes = (time.perf_counter() - t) / 60
     config, policy, ckpt = load_policy(out / "checkpoints" / "best.pt")
-    s, _ = evaluate(policy, config, "val", seed=seed)
+    s, records = evaluate(policy, config, "val", seed=seed)
     return {
         "preset": preset,
         "resumed": bool(resume),
@@ -58,8 +68,8 @@ def train_and_eval(
         "spl": s["spl"],
         "success": s["sr"],
         "sna": s["sna"],
-        "sr_ci95": s["sr_ci95"],
-    }
+        **{f"{k}_ci95": s[f"{k}_ci95"] for k in ("sr", "spl", "sna")},
+    }, records
 
 
 def main() -> None:
@@ -78,11 +88,13 @@ def main() -> None:
         help="continue runs already in --out from their last checkpoint",
     )
     args = parser.parse_args()
-    rows = []
+    rows, records = [], []
     for fusion in args.fusions.split(","):
         preset = f"{args.family}-depth-{fusion}-quick"
         out = Path(args.out) / f"{preset}-seed{args.seed}"
-        rows.append(train_and_eval(preset, out, args.updates, args.seed, args.resume))
+        row, recs = train_and_eval(preset, out, args.updates, args.seed, args.resume)
+        rows.append(row)
+        records.append(recs)
         print(json.dumps(rows[-1]), flush=True)
     if args.family == "replica":
         from trainer.heuristics import run_direction_follower
@@ -90,13 +102,14 @@ def main() -> None:
 
         t = time.perf_counter()
         rows.append({"preset": "Random", **summary(run_agent("random", "replica-like", "val"))})
-        rows.append(
-            {
-                "preset": "Direction Follower",
-                **summary(run_direction_follower("replica-like", "val")),
-            }
-        )
-        rows[-1]["minutes"] = (time.perf_counter() - t) / 60
+        follower = run_direction_follower("replica-like", "val")
+        minutes = (time.perf_counter() - t) / 60
+        rows.append({"preset": "Direction Follower", **summary(follower), "minutes": minutes})
+        for row, recs in zip(rows, records, strict=False):  # trained rows first, then Random
+            row["minus_direction_follower"] = paired(recs, follower)
+            print(
+                row["preset"], "- Direction Follower:", json.dumps(row["minus_direction_follower"])
+            )
     print(f"\n{'method':>30}  SPL    SR     SNA   minutes  frames")
     for r in rows:
         print(

@@ -126,13 +126,20 @@ def first_visit_costs(family: str) -> dict:
     ds.views(scene_id, nodes[:1], True, False)  # builds the BVH
     ds.acoustics(scene_id)
     rirs = ds.rirs(scene_id, goal, nodes)
+    model = ds.acoustics(scene_id)
+
+    def first_rirs():
+        model.forget_recent()  # a first visit: no arrivals or tail kept from a call before
+        return ds.rirs(scene_id, goal, nodes)
+
     clip = ds.sounds.spectrum("telephone", audio_fft_size(ds.fs))
     silence = np.zeros((2, ds.fs), dtype=np.float32)
     per_view, per_node = 1e3 / (4 * len(nodes)), 1e3 / len(nodes)
     out = {
         "depth_ms_per_view": per_view * timed(lambda: ds.views(scene_id, nodes, True, False)),
         "depth_rgb_ms_per_view": per_view * timed(lambda: ds.views(scene_id, nodes, True, True)),
-        "rir_ms_per_node_4_headings": per_node * timed(lambda: ds.rirs(scene_id, goal, nodes)),
+        "rir_ms_per_node_4_headings": per_node * timed(first_rirs),
+        "rir_ms_per_extra_heading": per_node / 4 * timed(lambda: ds.rirs(scene_id, goal, nodes)),
         "audio_spectrogram_ms_per_node_4_headings": per_node
         * timed(lambda: binaural_spectrogram(binaural_audio(clip, rirs, ds.fs))),
         "spectrogram_ms": 1e3 * timed(lambda: binaural_spectrogram(silence), repeat=20),

@@ -37,6 +37,43 @@ def matmul_gflops(n: int = 2048, repeat: int = 8) -> float:
     return 2 * n**3 * repeat / (time.perf_counter() - t) / 1e9
 
 
+def conv_layer_rates(batch: int = 512) -> dict[str, dict[str, float]]:
+    """GFLOP/s of each conv layer of the two encoders, forward and backward, channels-last."""
+    from trainer.models.policy import AudioNavPolicy
+
+    policy = AudioNavPolicy(SHAPES, "concat").to(memory_format=torch.channels_last)
+    x = {k: torch.rand(batch, *s).permute(0, 3, 1, 2) for k, s in SHAPES.items()}
+    rates = {}
+    for name, key, cnn in (
+        ("visual", "depth", policy.visual_encoder.cnn),
+        ("audio", "spectrogram", policy.audio_encoder.cnn),
+    ):
+        h = x[key].contiguous(memory_format=torch.channels_last)
+        for i, conv in enumerate(m for m in cnn if isinstance(m, torch.nn.Conv2d)):
+            inp = h.detach().requires_grad_(i > 0)  # the first layer needs no input gradient
+            out = conv(inp)
+            grad = torch.randn_like(out)
+            macs = out.numel() * conv.in_channels * conv.kernel_size[0] * conv.kernel_size[1]
+            wanted = [conv.weight] + ([inp] if i > 0 else [])
+            fwd = min(_timed(lambda c=conv, v=inp: c(v)) for _ in range(3))
+            both = min(
+                _timed(lambda c=conv, v=inp, w=wanted, g=grad: torch.autograd.grad(c(v), w, g))
+                for _ in range(3)
+            )
+            rates[f"{name}{i + 1}"] = {
+                "fwd_gflops": 2 * macs / fwd / 1e9,
+                "bwd_gflops": 2 * macs * len(wanted) / (both - fwd) / 1e9,
+            }
+            h = torch.relu(out.detach())
+    return rates
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
 def fake_obs(n: int) -> dict[str, torch.Tensor]:
     return {k: torch.rand(n, *s) for k, s in SHAPES.items()}
 
@@ -113,6 +150,9 @@ def main() -> None:
 
     results: dict = {"threads": torch.get_num_threads(), "matmul_gflops": matmul_gflops()}
     print(f"torch threads {results['threads']}, fp32 matmul {results['matmul_gflops']:.1f} GFLOP/s")
+    results["conv_layers"] = conv_layer_rates()
+    for name, r in results["conv_layers"].items():
+        print(f"  {name}: forward {r['fwd_gflops']:.1f}, backward {r['bwd_gflops']:.1f} GFLOP/s")
     for fusion in ("concat", "crfn"):
         policy = AudioNavPolicy(SHAPES, fusion).to(memory_format=torch.channels_last)
         quick = tuple(

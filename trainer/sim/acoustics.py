@@ -436,6 +436,11 @@ class AcousticModel:
             energy = energy * area / (self.rooms[entered].absorption_area + area)
         return energy
 
+    def forget_recent(self) -> None:
+        """Drop the kept arrivals and tails (benchmarks time first visits with this)."""
+        with self._recent_lock:
+            self._recent.clear()
+
     def rir(self, src, rcv, headings=(0, 1, 2, 3)) -> np.ndarray:
         """Binaural RIRs, (len(headings), 2 ears [left, right], length) float32."""
         src = np.asarray(src, dtype=np.float64)[:2]
