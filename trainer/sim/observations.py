@@ -138,8 +138,9 @@ def sim_threads() -> int:
     cores for each run ($AVNAV_TORCH_THREADS, set by ``avnav worker``); else the usable cores;
     at most 4 unless set explicitly.
 
-    The simulator's heavy parts (Embree, FFTs, numpy) release the GIL, and the network is idle
-    while the envs step, so a second core shortens a step with many first visits.
+    Much of a first visit (FFTs, large numpy operations) runs outside the GIL and the network
+    is idle while the envs step: on 2 cores, 2 threads make training's env steps ~1.3x faster
+    (docs/BENCHMARKS.md).
     """
     value = os.environ.get(SIM_THREADS_ENV, "")
     if value:
