@@ -409,7 +409,7 @@ class AcousticModel:
                 options += [(p + 2 * span, 2, both), (p - 2 * span, 2, both)]
             per_axis.append(options)
         # Every combination of one option per axis, x slowest, with total order 1 or 2; all at
-        # once in numpy (a loop over the up to 75 combinations cost most of a cold RIR).
+        # once in numpy (a loop over the up to 75 combinations cost most of ``paths``).
         combos = [(ox, oy, oz) for ox in per_axis[0] for oy in per_axis[1] for oz in per_axis[2]]
         combos = [c for c in combos if 1 <= sum(o[1] for o in c) <= 2]
         if not combos:

@@ -91,21 +91,27 @@ class ProceduralDataset:
             raise ValueError(f"scene {scene_id!r} is not a scene of {self.family.name}")
         return int(scene_id[len(prefix) :])
 
-    def scene(self, scene_id: str) -> Scene:
-        if scene_id not in self._scenes:
+    def _once(self, built: dict, scene_id: str, build):
+        """``built[scene_id]``, made by ``build()`` the first time, by one thread only."""
+        if scene_id not in built:
             with self._lock:
-                if scene_id not in self._scenes:
-                    self._scenes[scene_id] = load_scene(self.family, self._index(scene_id))
-        return self._scenes[scene_id]
+                if scene_id not in built:
+                    built[scene_id] = build()
+        return built[scene_id]
+
+    def scene(self, scene_id: str) -> Scene:
+        return self._once(
+            self._scenes, scene_id, lambda: load_scene(self.family, self._index(scene_id))
+        )
 
     def acoustics(self, scene_id: str) -> AcousticModel:
-        if scene_id not in self._acoustics:
-            with self._lock:
-                if scene_id not in self._acoustics:
-                    seed = zlib.crc32(f"{scene_id}:acoustics".encode())
-                    plan = self.scene(scene_id).plan
-                    self._acoustics[scene_id] = AcousticModel(plan, self.fs, seed)
-        return self._acoustics[scene_id]
+        return self._once(
+            self._acoustics,
+            scene_id,
+            lambda: AcousticModel(
+                self.scene(scene_id).plan, self.fs, zlib.crc32(f"{scene_id}:acoustics".encode())
+            ),
+        )
 
     def rirs_at(
         self, scene_id: str, source: int, receivers: np.ndarray, headings: np.ndarray
@@ -129,12 +135,11 @@ class ProceduralDataset:
     ) -> dict:
         """Rendered views from node k facing heading k: depth (K, 128, 128, 1) float32 and/or
         rgb (K, 128, 128, 3) uint8."""
-        if scene_id not in self._renderers:
-            with self._lock:
-                if scene_id not in self._renderers:
-                    mesh = self.scene(scene_id).mesh
-                    self._renderers[scene_id] = Renderer(mesh, self._index(scene_id))
-        renderer = self._renderers[scene_id]
+        renderer = self._once(
+            self._renderers,
+            scene_id,
+            lambda: Renderer(self.scene(scene_id).mesh, self._index(scene_id)),
+        )
         positions = self.scene(scene_id).graph.positions
         nodes, headings = np.asarray(nodes, dtype=np.int64), np.asarray(headings, dtype=np.int64)
         parts: dict[str, list[np.ndarray]] = {"depth": [], "rgb": []}

@@ -254,20 +254,11 @@ class AudioGoalCore:
 
     def observe(self, i: int) -> None:
         """Write agent ``i``'s observation into row ``i`` of the buffers."""
-        agent = self.agents[i]
-        node, heading = agent.node, agent.heading
-        if agent.views is not None:
-            if agent.views.ensure(node, heading):
-                self._views.trim()
-            for k, a in agent.views.arrays.items():
-                self.buffers[k][i] = a[node, heading]
-        if agent.spectra is not None:
-            if agent.spectra.ensure(node, heading):
-                self._spectra.trim()
-            self.buffers["spectrogram"][i] = agent.spectra.arrays["spectrogram"][node, heading]
+        self.observe_many([i])
 
     def observe_many(self, rows) -> None:
-        """``observe`` for several agents, computing the views none has seen yet in parallel."""
+        """Write the observations of several agents into their rows of the buffers, computing
+        the views none of them has seen yet together (in parallel, observations.py)."""
         jobs = []
         for i in rows:
             agent = self.agents[i]
@@ -278,7 +269,11 @@ class AudioGoalCore:
             self._views.trim()
             self._spectra.trim()
         for i in rows:
-            self.observe(i)
+            agent = self.agents[i]
+            for table in (agent.views, agent.spectra):
+                if table is not None:
+                    for k, a in table.arrays.items():
+                        self.buffers[k][i] = a[agent.node, agent.heading]
 
     def observation(self, i: int) -> dict[str, np.ndarray]:
         return {k: v[i].copy() for k, v in self.buffers.items()}

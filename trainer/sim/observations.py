@@ -50,10 +50,7 @@ class NodeTable:
 
     def ensure(self, node: int, heading: int) -> bool:
         """Compute one view if it is not filled yet; True if it was computed."""
-        if self.ready[node, heading]:
-            return False
-        self.store(node, heading, self.compute(node, heading))
-        return True
+        return compute_missing([(self, node, heading)])
 
     def compute(self, node: int, heading: int) -> dict[str, np.ndarray]:
         """One view's arrays, not stored (safe to call from several threads)."""
