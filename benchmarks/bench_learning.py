@@ -8,6 +8,10 @@ length), then evaluates the best-val checkpoint on all 500 fixed val episodes (s
 as SoundSpaces). ``replica`` also plays the Random agent and a trained Direction Follower on the
 same episodes. Prints a table and, with ``--json``, writes it. Wall-clock minutes and frames are
 reported per run (this is a 2-core benchmark; results go to docs/BENCHMARKS.md).
+
+Every row's per-episode records go to ``<out>/records/<row>.jsonl``, so another checkpoint
+(``avnav eval --records``) can be paired against the same Direction Follower run with
+``python benchmarks/bench_learning.py paired A.jsonl B.jsonl``.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -33,6 +38,34 @@ def paired(records, infos) -> dict[str, dict[str, float]]:
         d = np.array([getattr(r, key) - other[r.episode_id][key] for r in records])
         out[key] = {"diff": float(d.mean()), "ci95": float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))}
     return out
+
+
+def write_records(path: Path, rows) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    dicts = [r if isinstance(r, dict) else r.to_dict() for r in rows]
+    # The heuristics' infos hold numpy scalars: ``.item()`` turns them into Python numbers.
+    lines = [
+        json.dumps({k: v for k, v in d.items() if k != "trajectory"}, default=lambda x: x.item())
+        for d in dicts
+    ]
+    path.write_text("".join(line + "\n" for line in lines))
+
+
+def paired_files(a: str, b: str) -> None:
+    """Print the paired differences A - B of two per-episode record files."""
+    from types import SimpleNamespace
+
+    left, right = ([json.loads(line) for line in Path(f).read_text().splitlines()] for f in (a, b))
+    by_id = {str(r["episode_id"]): r for r in right}
+    for r in left:  # pairing only means something on the same episodes
+        other = by_id.get(str(r["episode_id"]))
+        if other is None or other["scene_id"] != r["scene_id"]:
+            sys.exit(
+                f"{b} has no episode {r['episode_id']} in {r['scene_id']} (is it from {a}'s split?)"
+            )
+    recs = [SimpleNamespace(**{**r, "episode_id": str(r["episode_id"])}) for r in left]
+    out = {"a": summary(left), "b": summary(right), "a_minus_b": paired(recs, right)}
+    print(json.dumps(out, indent=1))
 
 
 def train_and_eval(
@@ -87,6 +120,10 @@ def main() -> None:
         action="store_true",
         help="continue runs already in --out from their last checkpoint",
     )
+    if sys.argv[1:2] == ["paired"]:
+        if len(sys.argv) != 4:
+            parser.error("usage: bench_learning.py paired A.jsonl B.jsonl")
+        return paired_files(sys.argv[2], sys.argv[3])
     args = parser.parse_args()
     rows, records = [], []
     for fusion in args.fusions.split(","):
@@ -101,15 +138,19 @@ def main() -> None:
         from trainer.sim.agents import run_agent
 
         t = time.perf_counter()
-        rows.append({"preset": "Random", **summary(run_agent("random", "replica-like", "val"))})
+        random_infos = run_agent("random", "replica-like", "val")
+        rows.append({"preset": "Random", **summary(random_infos)})
         follower = run_direction_follower("replica-like", "val")
         minutes = (time.perf_counter() - t) / 60
         rows.append({"preset": "Direction Follower", **summary(follower), "minutes": minutes})
-        for row, recs in zip(rows, records, strict=False):  # trained rows first, then Random
+        records += [random_infos, follower]
+        for row, recs in zip(rows, records[:-2], strict=False):  # the trained rows
             row["minus_direction_follower"] = paired(recs, follower)
             print(
                 row["preset"], "- Direction Follower:", json.dumps(row["minus_direction_follower"])
             )
+    for row, recs in zip(rows, records, strict=True):
+        write_records(Path(args.out) / "records" / f"{row['preset'].replace(' ', '-')}.jsonl", recs)
     print(f"\n{'method':>30}  SPL    SR     SNA   minutes  frames")
     for r in rows:
         print(
