@@ -69,7 +69,12 @@ def paired_files(a: str, b: str) -> None:
 
 
 def train_and_eval(
-    preset: str, out: Path, updates: int | None, seed: int, resume: bool = False
+    preset: str,
+    out: Path,
+    updates: int | None,
+    seed: int,
+    resume: bool = False,
+    settings: dict | None = None,
 ) -> tuple[dict, list]:
     from trainer.checkpoint import load_policy
     from trainer.evaluate import evaluate
@@ -78,7 +83,7 @@ def train_and_eval(
     from trainer.tracking import FanOut, JsonlSink
     from trainer.train import train
 
-    overrides = {"seed": seed} | ({"num_updates": updates} if updates else {})
+    overrides = {"seed": seed} | ({"num_updates": updates} if updates else {}) | (settings or {})
     config = preset_config(preset, **overrides)
     t = time.perf_counter()
     tracker = FanOut(JsonlSink(out), RerunSink(out, dataset=config.dataset, run_name=preset))
@@ -124,12 +129,29 @@ def main() -> None:
         if len(sys.argv) != 4:
             parser.error("usage: bench_learning.py paired A.jsonl B.jsonl")
         return paired_files(sys.argv[2], sys.argv[3])
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a preset field, as `avnav train --set` (repeatable)",
+    )
     args = parser.parse_args()
+    from trainer.config import ConfigError, parse_set
+    from trainer.presets import preset_config
+
+    presets = [f"{args.family}-depth-{fusion}-quick" for fusion in args.fusions.split(",")]
+    try:  # a bad --set or fusion fails here, not after the first run's hour of training
+        settings = parse_set(args.set)
+        for preset in presets:
+            preset_config(preset, **settings)
+    except (ConfigError, ValueError) as exc:
+        parser.error(str(exc))
     rows, records = [], []
-    for fusion in args.fusions.split(","):
-        preset = f"{args.family}-depth-{fusion}-quick"
+    for preset in presets:
         out = Path(args.out) / f"{preset}-seed{args.seed}"
-        row, recs = train_and_eval(preset, out, args.updates, args.seed, args.resume)
+        row, recs = train_and_eval(preset, out, args.updates, args.seed, args.resume, settings)
+        row["settings"] = settings
         rows.append(row)
         records.append(recs)
         print(json.dumps(rows[-1]), flush=True)
