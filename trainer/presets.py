@@ -25,7 +25,10 @@ FUSIONS = {
 #   CNN), so the policy first sees a near-constant input;
 # - a STOP logit starting at -2.5: with STOP at 1/4, random episodes end after ~4 steps and
 #   never reach a goal >= 8 moves away;
-# - constant lr and clip (no linear decay over a short run), 16 envs x 64 steps, 4 epochs.
+# - 16 envs x 64 steps, 4 epochs; constant lr and clip on tiny (it learns in 100 updates), but
+#   SoundSpaces' linear decay on replica-like: at a constant 5e-4 the policy kept moving between
+#   val checks (SR 79-98 %) and its SNA stayed below the Direction Follower's; decayed, the
+#   400-update run ends at its best (docs/BENCHMARKS.md).
 QUICK = {
     "num_envs": 16,
     "rollout_steps": 64,
@@ -72,7 +75,11 @@ for _ds, _base, _title in (("replica", REPLICA, "Replica"), ("mp3d", MP3D, "MP3D
             {**_base, "fusion": "crfn", "beta_init": _beta},
         )
 
-for _ds, _dataset, _updates in (("replica", "replica-like", 400), ("tiny", "tiny", 150)):
+DECAY = {"linear_lr_decay": True, "linear_clip_decay": True}
+for _ds, _dataset, _updates, _schedule in (
+    ("replica", "replica-like", 400, DECAY),
+    ("tiny", "tiny", 150, {}),
+):
     for _fusion in ("concat", "crfn"):
         _add(
             f"{_ds}-depth-{_fusion}-quick",
@@ -82,6 +89,7 @@ for _ds, _dataset, _updates in (("replica", "replica-like", 400), ("tiny", "tiny
                 "dataset": _dataset,
                 **FUSIONS[_fusion][0],
                 **QUICK,
+                **_schedule,
                 "num_updates": _updates,
             },
         )
