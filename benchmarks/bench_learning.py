@@ -21,6 +21,7 @@ import json
 import os
 import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -30,42 +31,59 @@ def summary(infos) -> dict[str, float]:
     return {k: float(np.mean([i[k] for i in infos])) for k in ("spl", "success", "sna")}
 
 
-def paired(records, infos) -> dict[str, dict[str, float]]:
-    """Per-episode differences agent - heuristic on the same episodes: mean and 95 % interval."""
-    other = {str(i["episode_id"]): i for i in infos}
+def as_dicts(records) -> list[dict]:
+    """Evaluation records (``EpisodeRecord``) and heuristic infos (dicts) as dicts."""
+    return [r if isinstance(r, dict) else r.to_dict() for r in records]
+
+
+def paired(a: list[dict], b: list[dict]) -> dict[str, dict[str, float]]:
+    """Per-episode differences a - b on the same episodes: mean and 95 % interval."""
+    from trainer.evaluate import mean_interval
+
+    other = {str(r["episode_id"]): r for r in b}
+    for r in a:  # pairing only means something on the same episodes
+        twin = other.get(str(r["episode_id"]))
+        if twin is None or twin["scene_id"] != r["scene_id"]:
+            raise ValueError(f"no episode {r['episode_id']} in {r['scene_id']} on the other side")
     out = {}
     for key in ("spl", "success", "sna"):
-        d = np.array([getattr(r, key) - other[r.episode_id][key] for r in records])
-        out[key] = {"diff": float(d.mean()), "ci95": float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))}
+        diff, ci95 = mean_interval([r[key] - other[str(r["episode_id"])][key] for r in a])
+        out[key] = {"diff": diff, "ci95": ci95}
     return out
 
 
-def write_records(path: Path, rows) -> None:
+def turns_per_forward(records: list[dict]) -> dict[str, float]:
+    """Over successful episodes: turns per forward move of the agent's trajectory and, where
+    the records hold it, of the fewest-action path (its n* actions less the moves and STOP)."""
+    won = [r for r in records if r["success"] > 0 and "trajectory" in r]
+    out = {}
+    if won:
+        steps = [(a, b) for r in won for a, b in pairwise(r["trajectory"])]
+        out["agent"] = sum(a[2] != b[2] for a, b in steps) / sum(a[:2] != b[:2] for a, b in steps)
+    if won and all("shortest_path" in r for r in won):
+        moves = sum(len(r["shortest_path"]) - 1 for r in won)
+        out["fewest_actions"] = (sum(r["num_action"] for r in won) - moves - len(won)) / moves
+    return out
+
+
+def write_records(path: Path, records: list[dict]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    dicts = [r if isinstance(r, dict) else r.to_dict() for r in rows]
     # The heuristics' infos hold numpy scalars: ``.item()`` turns them into Python numbers.
-    lines = [
-        json.dumps({k: v for k, v in d.items() if k != "trajectory"}, default=lambda x: x.item())
-        for d in dicts
-    ]
-    path.write_text("".join(line + "\n" for line in lines))
+    path.write_text("".join(json.dumps(r, default=lambda x: x.item()) + "\n" for r in records))
 
 
 def paired_files(a: str, b: str) -> None:
-    """Print the paired differences A - B of two per-episode record files."""
-    from types import SimpleNamespace
-
+    """Print both files' summaries and turn rates, and the paired differences A - B."""
     left, right = ([json.loads(line) for line in Path(f).read_text().splitlines()] for f in (a, b))
-    by_id = {str(r["episode_id"]): r for r in right}
-    for r in left:  # pairing only means something on the same episodes
-        other = by_id.get(str(r["episode_id"]))
-        if other is None or other["scene_id"] != r["scene_id"]:
-            sys.exit(
-                f"{b} has no episode {r['episode_id']} in {r['scene_id']} (is it from {a}'s split?)"
-            )
-    recs = [SimpleNamespace(**{**r, "episode_id": str(r["episode_id"])}) for r in left]
-    out = {"a": summary(left), "b": summary(right), "a_minus_b": paired(recs, right)}
-    print(json.dumps(out, indent=1))
+    try:
+        diffs = paired(left, right)
+    except ValueError as exc:
+        sys.exit(f"{a} vs {b}: {exc}")
+    sides = {
+        f: {**summary(r), "turns_per_forward": turns_per_forward(r)}
+        for f, r in ((a, left), (b, right))
+    }
+    print(json.dumps({**sides, "a_minus_b": diffs}, indent=1))
 
 
 def train_and_eval(
@@ -87,11 +105,11 @@ def train_and_eval(
     config = preset_config(preset, **overrides)
     t = time.perf_counter()
     tracker = FanOut(JsonlSink(out), RerunSink(out, dataset=config.dataset, run_name=preset))
-    last = {}
-    # Resuming continues a benchmark cut short (the minutes are then this leg's only).
+    fps: list[float] = []
+    # Resuming continues a benchmark cut short (the minutes and fps are then this leg's only).
     resume = resume and (out / "checkpoints.jsonl").exists()
     result = train(
-        config, out, tracker, resume=resume, on_update=lambda u, v: last.update(v, update=u)
+        config, out, tracker, resume=resume, on_update=lambda u, v: fps.append(v["perf/fps"])
     )
     tracker.close()
     minutes = (time.perf_counter() - t) / 60
@@ -99,15 +117,17 @@ def train_and_eval(
     s, records = evaluate(policy, config, "val", seed=seed)
     return {
         "preset": preset,
+        "settings": settings or {},
         "resumed": bool(resume),
         "minutes": minutes,
+        "train_fps_mean": float(np.mean(fps)) if fps else None,
         "frames": result.env_steps,
         "best_update": ckpt["update"],
         "spl": s["spl"],
         "success": s["sr"],
         "sna": s["sna"],
         **{f"{k}_ci95": s[f"{k}_ci95"] for k in ("sr", "spl", "sna")},
-    }, records
+    }, as_dicts(records)
 
 
 def main() -> None:
@@ -147,32 +167,31 @@ def main() -> None:
             preset_config(preset, **settings)
     except (ConfigError, ValueError) as exc:
         parser.error(str(exc))
-    rows, records = [], []
+    rows, records = [], {}  # records: each row's per-episode dicts, by row name
     for preset in presets:
         out = Path(args.out) / f"{preset}-seed{args.seed}"
-        row, recs = train_and_eval(preset, out, args.updates, args.seed, args.resume, settings)
-        row["settings"] = settings
+        row, records[preset] = train_and_eval(
+            preset, out, args.updates, args.seed, args.resume, settings
+        )
         rows.append(row)
-        records.append(recs)
-        print(json.dumps(rows[-1]), flush=True)
+        print(json.dumps(row), flush=True)
     if args.family == "replica":
         from trainer.heuristics import run_direction_follower
         from trainer.sim.agents import run_agent
 
         t = time.perf_counter()
-        random_infos = run_agent("random", "replica-like", "val")
-        rows.append({"preset": "Random", **summary(random_infos)})
-        follower = run_direction_follower("replica-like", "val")
+        records["Random"] = run_agent("random", "replica-like", "val")
+        follower = records["Direction Follower"] = run_direction_follower("replica-like", "val")
         minutes = (time.perf_counter() - t) / 60
-        rows.append({"preset": "Direction Follower", **summary(follower), "minutes": minutes})
-        records += [random_infos, follower]
-        for row, recs in zip(rows, records[:-2], strict=False):  # the trained rows
-            row["minus_direction_follower"] = paired(recs, follower)
+        for row in rows:  # the trained rows
+            row["minus_direction_follower"] = paired(records[row["preset"]], follower)
             print(
                 row["preset"], "- Direction Follower:", json.dumps(row["minus_direction_follower"])
             )
-    for row, recs in zip(rows, records, strict=True):
-        write_records(Path(args.out) / "records" / f"{row['preset'].replace(' ', '-')}.jsonl", recs)
+        rows.append({"preset": "Random", **summary(records["Random"])})
+        rows.append({"preset": "Direction Follower", **summary(follower), "minutes": minutes})
+    for name, recs in records.items():
+        write_records(Path(args.out) / "records" / f"{name.replace(' ', '-')}.jsonl", recs)
     print(f"\n{'method':>30}  SPL    SR     SNA   minutes  frames")
     for r in rows:
         print(
