@@ -1,4 +1,4 @@
-"""Checkpoints: model, optimiser, RNG states and step counters, saved atomically.
+"""Checkpoints: model, optimiser, the state between updates and step counters, saved atomically.
 
 Loaded with ``torch.load(weights_only=True)``: a checkpoint holds tensors and plain data only,
 so opening one cannot run code. Only a checkpoint of the same network loads.
@@ -10,7 +10,6 @@ import os
 import re
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from .config import ConfigError, RunConfig, make_config
@@ -59,20 +58,6 @@ def list_checkpoints(out_dir: str | Path) -> list[tuple[int, Path]]:
     folder = Path(out_dir) / "checkpoints"
     found = [(int(m.group(1)), p) for p in folder.glob("ckpt_*.pt") if (m := _NAME.search(p.name))]
     return sorted(found)
-
-
-def rng_state(env_rng: np.random.Generator | None = None) -> dict:
-    """The trainer's randomness: torch (action sampling, minibatches) and the env's episodes."""
-    return {
-        "torch": torch.get_rng_state(),
-        "env": None if env_rng is None else env_rng.bit_generator.state,
-    }
-
-
-def restore_rng(state: dict, env_rng: np.random.Generator | None = None) -> None:
-    torch.set_rng_state(state["torch"])
-    if env_rng is not None and state.get("env") is not None:
-        env_rng.bit_generator.state = state["env"]
 
 
 def save_checkpoint(path: Path, **content) -> None:

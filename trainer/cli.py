@@ -157,8 +157,8 @@ def cmd_sim_demo(args) -> int:
 
 
 def cmd_sim_baselines(args) -> int:
-    from .evaluate import mean_interval
     from .sim.agents import run_agent
+    from .stats import t_interval
 
     rows = {}
     for agent in args.agents:
@@ -177,7 +177,11 @@ def cmd_sim_baselines(args) -> int:
                 infos = run_direction_follower(**kwargs)
             else:
                 infos = run_agent(agent, **kwargs)
-        rows[agent] = {k: mean_interval([i[k] for i in infos]) for k in ("spl", "success", "sna")}
+        rows[agent] = {
+            k: (interval.mean, interval.half)
+            for k in ("spl", "success", "sna")
+            for interval in [t_interval([i[k] for i in infos], over="episodes")]
+        }
         rows[agent]["episodes"] = len(infos)
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -428,7 +432,16 @@ def cmd_eval(args) -> int:
     from .evaluate import evaluate
 
     config, policy, ckpt = load_policy(args.checkpoint)
-    with tqdm(total=args.episodes, desc="episodes", leave=False, disable=args.json) as bar:
+    if args.episodes is not None and args.episodes < 1:
+        raise ValueError(f"--episodes {args.episodes}: must be at least 1")
+    if args.draws < 1:
+        raise ValueError(f"--draws {args.draws}: must be at least 1")
+    from .sim.datasets import resolve_dataset
+
+    fixed = resolve_dataset(config.dataset).episodes(args.split, args.sounds or config.sounds)
+    available = len(fixed)
+    total = min(args.episodes or available, available) * args.draws
+    with tqdm(total=total, desc="episodes", leave=False, disable=args.json) as bar:
         summary, records = evaluate(
             policy,
             config,
@@ -437,7 +450,9 @@ def cmd_eval(args) -> int:
             num_episodes=args.episodes,
             deterministic=args.greedy,
             blank=args.blank,
+            blank_mode=args.blank_mode,
             seed=args.seed,
+            draws=args.draws,
             progress=bar.update,
             checkpoint_update=ckpt.get("update"),
         )
@@ -447,19 +462,30 @@ def cmd_eval(args) -> int:
         split=args.split,
         sounds=args.sounds or config.sounds,
         blank=args.blank,
+        blank_mode=args.blank_mode if args.blank else None,
+        seeds=[args.seed + k for k in range(args.draws)],
+        interval="95 % Student-t over episodes (each episode's mean over draws)",
     )
     if args.records:
         Path(args.records).write_text("".join(json.dumps(r.to_dict()) + "\n" for r in records))
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    blank = f", {args.blank} blanked" if args.blank else ""
+    blank = f", {args.blank} blanked ({args.blank_mode})" if args.blank else ""
+    draws = f" x {args.draws} draws (seeds {args.seed}..{args.seed + args.draws - 1})"
     print(
         f"{args.checkpoint} (update {ckpt.get('update')}) on {config.dataset} {args.split}/"
-        f"{summary['sounds']}{blank}, {summary['episodes']} episodes:"
+        f"{summary['sounds']}{blank}, {summary['episodes']} episodes"
+        f"{draws if args.draws > 1 else ''}:"
     )
     for k in ("spl", "sr", "sna", "softspl"):
-        print(f"  {k.upper():>7} {100 * summary[k]:5.1f} % +- {100 * summary[k + '_ci95']:.1f}")
+        per_draw = ""
+        if args.draws > 1:
+            per_draw = "  draws " + " ".join(f"{100 * d[k]:.1f}" for d in summary["per_draw"])
+        print(
+            f"  {k.upper():>7} {100 * summary[k]:5.1f} % +- {100 * summary[k + '_ci95']:.1f}"
+            + per_draw
+        )
     return 0
 
 
@@ -512,9 +538,19 @@ def add_trainer_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", choices=("val", "test"), default="val")
     p.add_argument("--sounds", choices=("heard", "unheard"), help="default: the run's")
     p.add_argument("--episodes", type=int, help="first N episodes (default: all)")
-    p.add_argument("--blank", choices=("audio", "visual"), help="modality probe: zero one input")
+    p.add_argument("--blank", choices=("audio", "visual"), help="modality probe: blank one input")
+    p.add_argument(
+        "--blank-mode",
+        choices=("shuffle", "mean", "zero"),
+        default="shuffle",
+        help="what replaces the blanked input: another episode's observation (default), the "
+        "split's mean observation, or zeros",
+    )
     p.add_argument("--greedy", action="store_true", help="argmax actions (SoundSpaces samples)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed of the first draw")
+    p.add_argument(
+        "--draws", type=int, default=1, help="play every episode this many times (seeds S..S+k-1)"
+    )
     p.add_argument("--records", help="also write per-episode records (JSONL) to this file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_eval)

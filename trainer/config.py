@@ -81,6 +81,21 @@ class RunConfig(BaseModel):
     )
     eval_episodes: int = Field(500, ge=1, le=1000, description="val episodes per evaluation")
     eval_deterministic: bool = Field(False, description="greedy actions (SoundSpaces samples)")
+    test_episodes: int = Field(
+        1000,
+        ge=0,
+        le=1000,
+        description="the run's result: its best val checkpoint on this many test episodes at "
+        "the end (SoundSpaces: all 1,000); 0 = no test evaluation",
+    )
+    test_draws: int = Field(
+        1, ge=1, le=20, description="test evaluation draws (draw k samples with seed k), averaged"
+    )
+    probe: Literal["none", "shuffle", "mean", "zero"] = Field(
+        "none",
+        description="modality probe at the end: the test episodes again with audio and with "
+        "vision replaced by another episode's observation (shuffle), the split's mean, or zeros",
+    )
     train_episode_log_interval: int = Field(10, ge=1, description="updates between train maps")
     stats_window: int = Field(50, ge=1, description="episodes in the train/* running means")
 
@@ -107,6 +122,10 @@ class RunConfig(BaseModel):
             raise ValueError("visual='none' and audio=false leave the agent no input")
         if self.fusion != "concat" and (self.visual == "none" or not self.audio):
             raise ValueError(f"fusion={self.fusion!r} needs both modalities; use 'concat'")
+        if self.probe != "none" and not self.test_episodes:
+            raise ValueError("probe runs on the test episodes: set test_episodes > 0")
+        if self.probe != "none" and (self.visual == "none" or not self.audio):
+            raise ValueError("probe blanks one of two modalities: it needs both audio and vision")
         if self.num_envs % self.num_mini_batch:
             raise ValueError(
                 f"num_mini_batch={self.num_mini_batch} must divide num_envs={self.num_envs}"

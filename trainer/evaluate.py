@@ -1,14 +1,24 @@
 """Evaluation on the fixed val/test episodes, and the modality probe.
 
-As SoundSpaces: actions are sampled from the policy (``deterministic=True`` for greedy), every
-fixed episode is played once, and the summary reports the mean of SPL, SR, SNA and SoftSPL
-with a 95 % interval over episodes. ``blank="audio"`` or ``"visual"`` zeroes that input: the
-same checkpoint evaluated with one sense removed tells how much it relies on it, which the
-learned beta_v / beta_a only hint at.
+As SoundSpaces: actions are sampled from the policy (``deterministic=True`` for greedy) and
+every fixed episode is played once per *draw*. Evaluation is deterministic and owns its
+randomness: episode ``e`` of draw ``k`` samples its actions from a ``torch.Generator`` seeded
+from (``seed + k``, ``e``), so the same checkpoint, split, sounds and seed give the same
+per-episode records in any process, with any number of threads, after any other evaluation, and
+a training run's random state is never read or advanced.
+
+The modality probe (``blank="audio"`` or ``"visual"``) replaces one input and plays the same
+episodes again: how much the agent's score falls tells how much it relies on that sense, which
+the learned beta_v / beta_a only hint at. ``blank_mode`` says what replaces it:
+``"shuffle"`` (default) the same modality observed at the start of another episode of the split,
+drawn anew each step (a real observation that says nothing about this episode); ``"mean"`` the
+mean of those start observations; ``"zero"`` zeros (for depth, "a wall at 0 m everywhere": an
+input the network never saw, kept for comparison with earlier results).
 """
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Callable
 
 import numpy as np
@@ -16,28 +26,54 @@ import torch
 
 from .config import RunConfig
 from .models.policy import HIDDEN_SIZE, AudioNavPolicy
-from .sim.agents import play_episodes
+from .sim.agents import Stopped, play_episodes
 from .sim.datasets import resolve_dataset
 from .sim.env import AudioGoalVectorEnv
+from .stats import t_interval
 from .tracking import EpisodeRecord
 
 BLANKS = ("audio", "visual")
+BLANK_MODES = ("shuffle", "mean", "zero")
+MODALITY_KEYS = {"audio": ("spectrogram",), "visual": ("depth", "rgb")}
 SUMMARY_KEYS = {"spl": "spl", "sr": "success", "sna": "sna", "softspl": "softspl"}
 
-
-def mean_interval(values) -> tuple[float, float]:
-    """Mean and the half-width of its 95 % normal interval."""
-    v = np.asarray(values, dtype=np.float64)
-    half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
-    return float(v.mean()), float(half)
+__all__ = ["Stopped", "evaluate", "summarize", "episode_record"]
 
 
-def summarize(records: list[EpisodeRecord]) -> dict[str, float]:
-    """{"episodes": n, "spl": mean, "spl_ci95": half-width, "sr", "sna", "softspl" alike}."""
-    out: dict[str, float] = {"episodes": len(records)}
+def episode_seed(seed: int, episode_id: str, stream: int = 0) -> int:
+    """A 63-bit seed for one episode of one draw; ``stream`` 1 is the probe's own stream."""
+    words = [seed, zlib.crc32(str(episode_id).encode()), stream]
+    return int(np.random.SeedSequence(words).generate_state(2, np.uint64)[0] >> np.uint64(1))
+
+
+def episode_generator(seed: int, episode_id: str, stream: int = 0) -> torch.Generator:
+    return torch.Generator().manual_seed(episode_seed(seed, episode_id, stream))
+
+
+def summarize(records: list[EpisodeRecord]) -> dict:
+    """{"episodes": n, "draws": k, "spl": mean, "spl_ci95": half-width, "sr", "sna", "softspl"
+    alike, "per_draw": [{"spl", "sr", "sna", "softspl"} per draw]}.
+
+    Means are over every record (equal to the mean of the per-draw means: each draw plays the
+    same episodes); the interval is the Student-t interval over episodes of each episode's mean
+    over draws, i.e. the uncertainty of this one checkpoint's score, not of a method.
+    """
+    draws = sorted({r.draw for r in records})
+    out: dict = {"episodes": len({r.episode_id for r in records}), "draws": len(draws)}
     for name, attr in SUMMARY_KEYS.items():
-        mean, half = mean_interval([getattr(r, attr) for r in records])
-        out[name], out[f"{name}_ci95"] = mean, half
+        by_episode: dict[str, list[float]] = {}
+        for r in records:
+            by_episode.setdefault(r.episode_id, []).append(getattr(r, attr))
+        interval = t_interval([np.mean(v) for v in by_episode.values()], over="episodes")
+        out[name] = float(np.mean([getattr(r, attr) for r in records]))
+        out[f"{name}_ci95"] = interval.half
+    out["per_draw"] = [
+        {
+            name: float(np.mean([getattr(r, attr) for r in records if r.draw == d]))
+            for name, attr in SUMMARY_KEYS.items()
+        }
+        for d in draws
+    ]
     return out
 
 
@@ -71,24 +107,93 @@ def episode_record(
     )
 
 
+def _env(config: RunConfig, split: str, sounds: str, num_envs: int) -> AudioGoalVectorEnv:
+    return AudioGoalVectorEnv(
+        num_envs=num_envs,
+        dataset=config.dataset,
+        split=split,
+        sounds=sounds,
+        visual=config.visual,
+        audio=config.audio,
+        max_episode_steps=config.eval_max_episode_steps,
+        copy=False,
+    )
+
+
+def observation_bank(
+    config: RunConfig, split: str, sounds: str, keys: tuple[str, ...], num_episodes: int
+) -> dict[str, np.ndarray]:
+    """The start observation of each of the first ``num_episodes`` fixed episodes, by key.
+
+    One env row per episode: a reset hands the fixed episodes out in order and computes their
+    first views together (1,000 test episodes: about 100 MB while it runs).
+    """
+    env = _env(config, split, sounds, num_episodes)
+    obs, _ = env.reset(seed=0)
+    return {k: obs[k].copy() for k in keys if k in obs}
+
+
+class Blanker:
+    """Replaces one modality's observations in a batch (the modality probe)."""
+
+    def __init__(
+        self, blank: str, mode: str, bank: dict[str, np.ndarray], bank_ids: list[str], device
+    ):
+        self.keys = MODALITY_KEYS[blank]
+        self.mode = mode
+        self.bank = {k: torch.as_tensor(v, device=device) for k, v in bank.items()}
+        self.mean = {k: v.float().mean(dim=0).to(v.dtype) for k, v in self.bank.items()}
+        self.index = {e: i for i, e in enumerate(bank_ids)}
+
+    def __call__(self, tensors: dict, episode_ids: list[str], gens: list) -> None:
+        for k in self.keys:
+            if k not in tensors:
+                continue
+            if self.mode == "zero":
+                tensors[k] = torch.zeros_like(tensors[k])
+            elif self.mode == "mean":
+                tensors[k] = self.mean[k].expand_as(tensors[k]).contiguous()
+            else:  # another episode's start observation, drawn anew each step
+                n = self.bank[k].shape[0]
+                rows = []
+                for e, g in zip(episode_ids, gens, strict=True):
+                    j = int(torch.randint(n - 1, (), generator=g))
+                    own = self.index.get(e, n)
+                    rows.append(j + 1 if j >= own else j)
+                tensors[k] = self.bank[k][rows]
+
+
 def policy_actor(
-    policy: AudioNavPolicy, num_envs: int, deterministic: bool, blank: str | None, device
+    policy: AudioNavPolicy,
+    env: AudioGoalVectorEnv,
+    deterministic: bool,
+    seed: int,
+    blanker: Blanker | None,
+    device,
 ):
-    """A ``play_episodes`` policy around a recurrent network (state reset where episodes start)."""
-    hidden = torch.zeros(num_envs, HIDDEN_SIZE, device=device)
+    """A ``play_episodes`` policy around a recurrent network: its state is reset where an
+    episode starts, and each episode gets its own action (and probe) generator."""
+    n = env.num_envs
+    hidden = torch.zeros(n, HIDDEN_SIZE, device=device)
+    ids: list[str] = [""] * n
+    actions: list[torch.Generator | None] = [None] * n
+    probes: list[torch.Generator | None] = [None] * n
 
     def act(obs: dict[str, np.ndarray], starts: np.ndarray) -> np.ndarray:
         nonlocal hidden
+        for i in np.flatnonzero(starts):
+            ids[i] = str(env.core.agents[i].episode.episode_id)
+            actions[i] = episode_generator(seed, ids[i])
+            probes[i] = episode_generator(seed, ids[i], stream=1)
         tensors = {k: torch.as_tensor(v, device=device) for k, v in obs.items()}
-        if blank == "audio" and "spectrogram" in tensors:
-            tensors["spectrogram"] = torch.zeros_like(tensors["spectrogram"])
-        if blank == "visual":
-            for k in ("depth", "rgb"):
-                if k in tensors:
-                    tensors[k] = torch.zeros_like(tensors[k])
+        if blanker is not None:
+            blanker(tensors, ids, probes)
         masks = torch.as_tensor(~starts, dtype=torch.float32, device=device).view(-1, 1)
-        with torch.no_grad():
-            _, action, _, hidden = policy.act(tensors, hidden, masks, deterministic)
+        uniforms = None
+        if not deterministic:
+            uniforms = torch.stack([torch.rand((), generator=g) for g in actions]).to(device)
+        with torch.inference_mode():
+            _, action, _, hidden = policy.act(tensors, hidden, masks, deterministic, uniforms)
         return action.cpu().numpy()
 
     return act
@@ -102,38 +207,63 @@ def evaluate(
     num_episodes: int | None = None,
     deterministic: bool | None = None,
     blank: str | None = None,
+    blank_mode: str = "shuffle",
     record_frames: int = 0,
     seed: int = 0,
+    draws: int = 1,
     num_envs: int = 8,
     device: str | torch.device = "cpu",
     progress: Callable[[int], object] | None = None,
+    should_stop: Callable[[], bool] | None = None,
     checkpoint_update: int | None = None,
-) -> tuple[dict[str, float], list[EpisodeRecord]]:
-    """Play the first ``num_episodes`` fixed episodes of ``split``; (summary, records)."""
+) -> tuple[dict, list[EpisodeRecord]]:
+    """Play the first ``num_episodes`` fixed episodes of ``split`` ``draws`` times (draw k
+    with seed ``seed + k``); returns (summary, records). Raises ``Stopped`` if ``should_stop``
+    says so between steps."""
     if split not in ("val", "test"):
         raise ValueError(f"split={split!r}: evaluation uses the fixed 'val' or 'test' episodes")
     if blank is not None and blank not in BLANKS:
         raise ValueError(f"blank={blank!r} is not one of {BLANKS}")
+    if blank_mode not in BLANK_MODES:
+        raise ValueError(f"blank_mode={blank_mode!r} is not one of {BLANK_MODES}")
+    if not (isinstance(draws, int) and draws >= 1):
+        raise ValueError(f"draws={draws!r} must be a positive integer")
     sounds = sounds or config.sounds
-    available = len(resolve_dataset(config.dataset).episodes(split, sounds))
-    n = min(num_episodes or available, available)
+    fixed = resolve_dataset(config.dataset).episodes(split, sounds)
+    n = min(num_episodes or len(fixed), len(fixed))
     envs = max(1, min(num_envs, n))
-    env = AudioGoalVectorEnv(
-        num_envs=envs,
-        dataset=config.dataset,
-        split=split,
-        sounds=sounds,
-        visual=config.visual,
-        audio=config.audio,
-        max_episode_steps=config.eval_max_episode_steps,
-        copy=False,
-    )
     greedy = config.eval_deterministic if deterministic is None else deterministic
+    blanker = None
+    if blank is not None:
+        bank = {}
+        if blank_mode != "zero":
+            bank = observation_bank(config, split, sounds, MODALITY_KEYS[blank], n)
+        blanker = Blanker(blank, blank_mode, bank, [e.episode_id for e in fixed[:n]], device)
     policy.eval()
-    actor = policy_actor(policy, envs, greedy, blank, device)
-    infos = play_episodes(env, actor, n, seed=seed, progress=progress, record_frames=record_frames)
-    records = [
-        episode_record(i, env, split, sounds, checkpoint_update=checkpoint_update, blank=blank)
-        for i in infos
-    ]
+    records = []
+    for k in range(draws):
+        env = _env(config, split, sounds, envs)
+        actor = policy_actor(policy, env, greedy, seed + k, blanker, device)
+        infos = play_episodes(
+            env,
+            actor,
+            n,
+            seed=seed + k,
+            progress=progress,
+            record_frames=record_frames if k == 0 else 0,
+            should_stop=should_stop,
+        )
+        records += [
+            episode_record(
+                info,
+                env,
+                split,
+                sounds,
+                checkpoint_update=checkpoint_update,
+                blank=blank,
+                blank_mode=blank_mode if blank else None,
+                draw=k,
+            )
+            for info in infos
+        ]
     return summarize(records), records

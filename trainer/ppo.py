@@ -67,9 +67,9 @@ class RolloutStorage:
             gae = delta + gamma * lam * not_done * gae
             self.returns[t] = gae + self.values[t]
 
-    def minibatches(self, advantages: torch.Tensor, num_mini_batch: int):
+    def minibatches(self, advantages: torch.Tensor, num_mini_batch: int, generator=None):
         """Recurrent minibatches: whole rollouts of a subset of envs, flattened T x n."""
-        perm = torch.randperm(self.envs)
+        perm = torch.randperm(self.envs, generator=generator)
         for idx in perm.chunk(num_mini_batch):
             t = self.steps
             yield {
@@ -102,8 +102,12 @@ def ppo_update(
     max_grad_norm: float,
     bf16: bool = False,
     clip_value_loss: bool = True,
+    generator: torch.Generator | None = None,
 ) -> dict[str, float]:
-    """One PPO update over the rollout; returns the mean losses and diagnostics."""
+    """One PPO update over the rollout; returns the mean losses and diagnostics.
+
+    ``generator`` shuffles the mini-batches (the run's own, so a resumed run replays them).
+    """
     advantages = storage.returns[:-1] - storage.values[:-1]
     advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-5)
     stats: dict[str, list[float]] = {
@@ -111,7 +115,7 @@ def ppo_update(
     }
     autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext()
     for _ in range(epochs):
-        for batch in storage.minibatches(advantages, num_mini_batch):
+        for batch in storage.minibatches(advantages, num_mini_batch, generator):
             with autocast:
                 values, log_probs, entropy = policy.evaluate_actions(
                     batch["obs"], batch["hidden"], batch["masks"], batch["actions"]

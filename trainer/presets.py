@@ -110,6 +110,7 @@ _add(
         "checkpoint_interval": 2,
         "eval_interval": 0,
         "eval_episodes": 3,
+        "test_episodes": 3,
         "train_episode_log_interval": 1,
     },
 )

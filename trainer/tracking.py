@@ -37,6 +37,19 @@ METRIC_KEYS = (
     "ppo/explained_variance",
     "ppo/lr",
     "ppo/clip",
+    "test/spl",
+    "test/sr",
+    "test/sna",
+    "test/softspl",
+    "test/checkpoint",
+    "probe/audio/spl",
+    "probe/audio/sr",
+    "probe/audio/sna",
+    "probe/audio/softspl",
+    "probe/visual/spl",
+    "probe/visual/sr",
+    "probe/visual/sna",
+    "probe/visual/softspl",
 )
 
 # Run states, in the words the backend's schema uses.
@@ -64,6 +77,8 @@ class EpisodeRecord:
     shortest_path: list  # [(x, y), ...]
     checkpoint_update: int | None = None
     blank: str | None = None  # modality blanked in a probe ("audio" / "visual")
+    blank_mode: str | None = None  # what replaced it: "shuffle" / "mean" / "zero"
+    draw: int = 0  # evaluation draw k (actions sampled with seed + k)
     frames: list | None = field(default=None, repr=False)  # observations per step, if recorded
 
     def to_dict(self, frames: bool = False) -> dict:

@@ -23,12 +23,11 @@ from .checkpoint import (
     checkpoint_path,
     list_checkpoints,
     load_checkpoint,
-    restore_rng,
-    rng_state,
+    load_policy,
     save_checkpoint,
 )
 from .config import ConfigError, RunConfig, make_config
-from .evaluate import episode_record, evaluate
+from .evaluate import Stopped, episode_record, evaluate
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, ppo_update
 from .sim.env import AudioGoalVectorEnv
@@ -54,6 +53,17 @@ def pick_device(config: RunConfig) -> torch.device:
     return torch.device(config.device)
 
 
+def _plain(value):
+    """Numpy scalars and arrays as Python numbers and lists (checkpoints load weights_only)."""
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
 class _EpisodeStats:
     """Running means over the last ``window`` finished training episodes."""
 
@@ -77,15 +87,23 @@ class _EpisodeStats:
             self.finished += 1
 
     def state(self) -> dict:
-        # Plain floats: checkpoints load with weights_only=True, which refuses numpy scalars.
+        """Everything, including the returns of episodes still running: a resume continues
+        the running means and the episode maps exactly."""
         window = {k: [float(x) for x in v] for k, v in self.window.items()}
-        return {"window": window, "finished": int(self.finished)}
+        return {
+            "window": window,
+            "finished": int(self.finished),
+            "returns": self.returns.tolist(),
+            "recent": [_plain(r) for r in self.recent],
+        }
 
     def restore(self, state: dict) -> None:
-        """Continue the running means of a checkpoint, so a resumed run logs them at once."""
         for k, values in state["window"].items():
             self.window[k].extend(values)
         self.finished = state["finished"]
+        if "returns" in state:  # checkpoints before exact resume hold only the window
+            self.returns[:] = state["returns"]
+            self.recent.extend(state["recent"])
 
     def scalars(self) -> dict[str, float]:
         out = {f"train/{k}": float(np.mean(v)) for k, v in self.window.items() if v}
@@ -121,6 +139,19 @@ def check_resumable(out_dir: str | Path, config: RunConfig, path: str | Path | N
     return ckpt
 
 
+def _snapshot(env, storage: RolloutStorage, generator: torch.Generator, stats, env_steps):
+    """The state between two updates that, with the weights and the optimiser, continues a run
+    exactly: the envs' episodes and generators, the recurrent state, the running stats."""
+    return {
+        "env_state": env.state(),
+        "hidden": storage.hidden[0].clone(),
+        "masks": storage.masks[0].clone(),
+        "rng": {"torch": generator.get_state(), "env": env.np_random.bit_generator.state},
+        "episode_stats": stats.state(),
+        "env_steps": env_steps,
+    }
+
+
 def train(
     config: RunConfig,
     out_dir: str | Path,
@@ -133,14 +164,17 @@ def train(
 
     ``resume``: True for the run folder's last checkpoint, or the path of the one to use.
     Whatever the tracker holds beyond the starting point is dropped first (a fresh start drops
-    everything), so a restarted run never duplicates points.
+    everything), so a restarted run never duplicates points. A resumed run replays the
+    uninterrupted one: the checkpoint holds the envs' episodes, the recurrent state and the
+    run's own generator (action sampling, mini-batches), and evaluation never touches them.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(config)
     if config.torch_threads:
         torch.set_num_threads(config.torch_threads)
-    torch.manual_seed(config.seed)
+    torch.manual_seed(config.seed)  # the initial weights
+    generator = torch.Generator().manual_seed(config.seed)  # everything training samples
 
     env = AudioGoalVectorEnv(
         num_envs=config.num_envs,
@@ -154,21 +188,6 @@ def train(
     )
     policy = build_policy(config).to(device)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, eps=config.adam_eps)
-    start, env_steps, best_spl = 1, 0, None
-    obs, _ = env.reset(seed=config.seed)
-    if resume:
-        ckpt = check_resumable(out_dir, config, None if resume is True else resume)
-        policy.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        start, env_steps, best_spl = ckpt["update"] + 1, ckpt["env_steps"], ckpt.get("best_val_spl")
-        # Fresh episodes from the saved episode generator: the env itself is not checkpointed.
-        obs, _ = env.reset(seed=config.seed + ckpt["update"])
-        restore_rng(ckpt["rng"], env.np_random)
-    tracker.resume_from(start - 1)
-    tracker.set_status(
-        "running", update=start - 1, env_steps=env_steps, progress=(start - 1) / config.num_updates
-    )
-
     shapes = {k: s.shape for k, s in env.single_observation_space.spaces.items()}
     dtypes = {
         k: torch.uint8 if s.dtype == np.uint8 else torch.float32
@@ -177,15 +196,38 @@ def train(
     storage = RolloutStorage(
         config.rollout_steps, config.num_envs, shapes, dtypes, HIDDEN_SIZE, device
     )
+    stats = _EpisodeStats(config.num_envs, config.stats_window)
+    start, env_steps, best_spl, pending_eval = 1, 0, None, False
+    storage.masks[0].zero_()
+    if not resume:
+        obs, _ = env.reset(seed=config.seed)
+    else:
+        ckpt = check_resumable(out_dir, config, None if resume is True else resume)
+        policy.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        start, env_steps, best_spl = ckpt["update"] + 1, ckpt["env_steps"], ckpt.get("best_val_spl")
+        pending_eval = bool(ckpt.get("pending_eval"))
+        if "env_state" in ckpt:
+            obs, _ = env.load_state(ckpt["env_state"])
+            storage.hidden[0].copy_(ckpt["hidden"])
+            storage.masks[0].copy_(ckpt["masks"])
+            generator.set_state(ckpt["rng"]["torch"])
+        else:  # a checkpoint from before exact resume: fresh episodes from its generators
+            obs, _ = env.reset(seed=config.seed + ckpt["update"])
+            env.np_random.bit_generator.state = ckpt["rng"]["env"]
+            generator.set_state(ckpt["rng"]["torch"])
+        if "episode_stats" in ckpt:
+            stats.restore(ckpt["episode_stats"])
     for k, v in obs.items():
         storage.obs[k][0].copy_(torch.from_numpy(v))
-    storage.masks[0].zero_()
-    stats = _EpisodeStats(config.num_envs, config.stats_window)
-    if resume and "episode_stats" in ckpt:
-        stats.restore(ckpt["episode_stats"])
+    tracker.resume_from(start - 1)
+    tracker.set_status(
+        "running", update=start - 1, env_steps=env_steps, progress=(start - 1) / config.num_updates
+    )
     last_checkpoint: Path | None = None
+    between = _snapshot(env, storage, generator, stats, env_steps)  # as of the last update
 
-    def checkpoint(update: int) -> Path:
+    def checkpoint(update: int, pending: bool = False) -> Path:
         nonlocal last_checkpoint
         path = checkpoint_path(out_dir, update)
         save_checkpoint(
@@ -194,48 +236,66 @@ def train(
             model=policy.state_dict(),
             optimizer=optimizer.state_dict(),
             update=update,
-            env_steps=env_steps,
             best_val_spl=best_spl,
-            rng=rng_state(env.np_random),
-            episode_stats=stats.state(),
+            pending_eval=pending,
+            **between,
         )
         for _, old in list_checkpoints(out_dir)[: -config.keep_checkpoints]:
             old.unlink(missing_ok=True)
         last_checkpoint = path
         return path
 
-    def evaluate_now(update: int) -> dict[str, float]:
+    def evaluate_now(update: int) -> dict[str, float] | None:
+        """Val (and, after the last update, test) evaluation of update ``update``, then its
+        checkpoint; None if asked to stop first (the checkpoint then says the evaluation is
+        still to do, and a resume does it before training on)."""
         nonlocal best_spl
-        path = checkpoint(update)
-        summary, records = evaluate(
-            policy,
-            config,
-            "val",
-            num_episodes=config.eval_episodes,
-            seed=config.seed,
-            device=device,
-            record_frames=2,
-            checkpoint_update=update,
-        )
+        try:
+            summary, records = evaluate(
+                policy,
+                config,
+                "val",
+                num_episodes=config.eval_episodes,
+                device=device,
+                record_frames=2,
+                should_stop=should_stop,
+                checkpoint_update=update,
+            )
+            values = {f"val/{k}": summary[k] for k in ("spl", "sr", "sna", "softspl")}
+            if best_spl is None or summary["spl"] > best_spl:
+                # The best checkpoint is for evaluation: the network without the optimiser.
+                save_checkpoint(
+                    out_dir / "checkpoints" / "best.pt",
+                    config=config.model_dump(),
+                    model=policy.state_dict(),
+                    update=update,
+                    env_steps=env_steps,
+                    val=values,
+                    val_episodes=summary["episodes"],
+                )
+            final = []
+            if update == config.num_updates and config.test_episodes:
+                final = final_evaluation(config, out_dir, device, should_stop)
+        except Stopped:
+            policy.train()
+            path = checkpoint(update, pending=True)
+            tracker.log_checkpoint(update, env_steps, str(path), {})
+            return None
         policy.train()
-        values = {f"val/{k}": summary[k] for k in ("spl", "sr", "sna", "softspl")}
+        best_spl = max(summary["spl"], best_spl if best_spl is not None else summary["spl"])
         tracker.log_scalars(update, env_steps, values)
         tracker.log_episodes(update, env_steps, "eval", records)
-        if best_spl is None or summary["spl"] > best_spl:
-            best_spl = summary["spl"]
-            # The best checkpoint is for evaluation: the network without the optimiser (1/3).
-            save_checkpoint(
-                out_dir / "checkpoints" / "best.pt",
-                config=config.model_dump(),
-                model=policy.state_dict(),
-                update=update,
-                env_steps=env_steps,
-                val=values,
-            )
+        for scalars, test_records in final:
+            values.update(scalars)
+            tracker.log_scalars(update, env_steps, scalars)
+            tracker.log_episodes(update, env_steps, "eval", test_records)
+        path = checkpoint(update)
         tracker.log_checkpoint(update, env_steps, str(path), values)
         return values
 
     update = start - 1
+    if pending_eval and evaluate_now(update) is None:
+        return RunResult("stopped", update, env_steps, best_spl, last_checkpoint)
     for update in range(start, config.num_updates + 1):
         t0 = time.perf_counter()
         lr, clip = _decayed(config, update)
@@ -244,10 +304,11 @@ def train(
         policy.eval()
         stopped = False
         for t in range(config.rollout_steps):
-            with torch.no_grad():
+            with torch.inference_mode():
                 step_obs = {k: v[t] for k, v in storage.obs.items()}
+                uniforms = torch.rand(config.num_envs, generator=generator).to(device)
                 value, action, log_prob, hidden = policy.act(
-                    step_obs, storage.hidden[t], storage.masks[t]
+                    step_obs, storage.hidden[t], storage.masks[t], uniforms=uniforms
                 )
             obs, rewards, terminated, truncated, infos = env.step(action.cpu().numpy())
             done = terminated | truncated
@@ -267,7 +328,7 @@ def train(
         if stopped:
             update -= 1
             break
-        with torch.no_grad():
+        with torch.inference_mode():
             next_value = policy.value(
                 {k: v[-1] for k, v in storage.obs.items()}, storage.hidden[-1], storage.masks[-1]
             )
@@ -285,6 +346,7 @@ def train(
             config.max_grad_norm,
             config.bf16,
             config.clip_value_loss,
+            generator,
         )
         storage.after_update()
         env_steps += config.rollout_steps * config.num_envs
@@ -301,9 +363,13 @@ def train(
             records = [episode_record(i, env, "train", config.sounds) for i in stats.recent]
             tracker.log_episodes(update, env_steps, "train", records)
             stats.recent.clear()
+        between = _snapshot(env, storage, generator, stats, env_steps)
         last = update == config.num_updates
         if (config.eval_interval and update % config.eval_interval == 0) or last:
-            values.update(evaluate_now(update))
+            evaluated = evaluate_now(update)
+            if evaluated is None:
+                return RunResult("stopped", update, env_steps, best_spl, last_checkpoint)
+            values.update(evaluated)
         elif update % config.checkpoint_interval == 0:
             path = checkpoint(update)
             tracker.log_checkpoint(update, env_steps, str(path), {})
@@ -321,13 +387,44 @@ def train(
     else:
         tracker.set_status("finished", update=update, env_steps=env_steps, progress=1.0)
         return RunResult("finished", update, env_steps, best_spl, last_checkpoint)
-    # Stopped: keep the last completed update so a resume continues from exactly there.
+    # Stopped: keep the last completed update so a resume continues from exactly there (the
+    # weights and optimiser have not changed since; ``between`` is the state after it).
     if update >= start and (
         last_checkpoint is None or not last_checkpoint.name.endswith(f"{update:06d}.pt")
     ):
         path = checkpoint(update)
         tracker.log_checkpoint(update, env_steps, str(path), {})
     return RunResult("stopped", update, env_steps, best_spl, last_checkpoint)
+
+
+def final_evaluation(
+    config: RunConfig, out_dir: Path, device, should_stop: Callable[[], bool]
+) -> list[tuple[dict[str, float], list]]:
+    """The run's result, as SoundSpaces reports it: the best val checkpoint on the test
+    episodes (sampled actions, the task's step limit), ``test_draws`` draws averaged; with
+    ``probe``, the same again with audio and with vision blanked. [(scalars, records)]."""
+    _, policy, ckpt = load_policy(out_dir / "checkpoints" / "best.pt", config)
+    policy.to(device)
+    out = []
+    for blank in (None, *(("audio", "visual") if config.probe != "none" else ())):
+        summary, records = evaluate(
+            policy,
+            config,
+            "test",
+            num_episodes=config.test_episodes,
+            blank=blank,
+            blank_mode=config.probe if blank else "shuffle",
+            draws=config.test_draws,
+            device=device,
+            should_stop=should_stop,
+            checkpoint_update=ckpt["update"],
+        )
+        prefix = "test" if blank is None else f"probe/{blank}"
+        scalars = {f"{prefix}/{k}": summary[k] for k in ("spl", "sr", "sna", "softspl")}
+        if blank is None:
+            scalars["test/checkpoint"] = float(ckpt["update"])
+        out.append((scalars, records))
+    return out
 
 
 def eta_seconds(config: RunConfig, update: int, fps: float) -> float:

@@ -18,6 +18,13 @@ HIDDEN_SIZE = 512
 NUM_ACTIONS = 4
 
 
+def sample_inverse_cdf(probs: torch.Tensor, uniforms: torch.Tensor) -> torch.Tensor:
+    """The action whose CDF interval holds u, per row: (N, A) probabilities, (N,) u -> (N,)."""
+    cdf = probs.cumsum(dim=-1)
+    below = (cdf < uniforms.to(cdf.dtype).unsqueeze(-1)).sum(dim=-1)
+    return below.clamp(max=probs.shape[-1] - 1)  # u above a CDF that rounds below 1
+
+
 class RecurrentEncoder(nn.Module):
     """A GRU that zeroes its state where ``masks`` is 0 (the first step of an episode)."""
 
@@ -103,11 +110,22 @@ class AudioNavPolicy(nn.Module):
             return self.fusion(v, a)
         return v if v is not None else a
 
-    def act(self, obs, hidden, masks, deterministic: bool = False):
-        """One step: (value (N, 1), action (N,), log_prob (N,), hidden (N, H))."""
+    def act(self, obs, hidden, masks, deterministic: bool = False, uniforms=None):
+        """One step: (value (N, 1), action (N,), log_prob (N,), hidden (N, H)).
+
+        Actions are sampled by inverting each row's CDF at ``uniforms`` (N,) in [0, 1): the
+        caller owns the randomness (a training run's generator, or one generator per evaluation
+        episode), so no global random state is read. Without ``uniforms``, torch's global
+        generator draws them.
+        """
         out, hidden = self.rnn.step(self.features(obs), hidden, masks)
         dist = Categorical(logits=self.actor(out))
-        action = dist.probs.argmax(dim=-1) if deterministic else dist.sample()
+        if deterministic:
+            action = dist.probs.argmax(dim=-1)
+        else:
+            if uniforms is None:
+                uniforms = torch.rand(out.shape[0], device=out.device)
+            action = sample_inverse_cdf(dist.probs, uniforms)
         return self.critic(out), action, dist.log_prob(action), hidden
 
     def value(self, obs, hidden, masks) -> torch.Tensor:

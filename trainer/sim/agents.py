@@ -34,6 +34,10 @@ def random_action(core: AudioGoalCore, i: int, rng: np.random.Generator) -> int:
 Policy = Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
 
 
+class Stopped(Exception):
+    """``play_episodes`` was asked to stop before its episodes were all played."""
+
+
 def play_episodes(
     env: AudioGoalVectorEnv,
     policy: Policy,
@@ -41,6 +45,7 @@ def play_episodes(
     seed: int = 0,
     progress: Callable[[int], object] | None = None,
     record_frames: int = 0,
+    should_stop: Callable[[], bool] | None = None,
 ) -> list[dict]:
     """Final infos of the first ``num_episodes`` episodes the env hands out, in order.
 
@@ -49,7 +54,8 @@ def play_episodes(
     ``record_frames=K`` the first K episodes also carry their observations under ``"frames"``.
     The vector env hands episodes out in row order, so for a fixed episode list the k-th result
     is the k-th episode; rows keep playing past the quota (an env never idles) but those
-    episodes are not counted.
+    episodes are not counted. ``should_stop`` is asked before every step; when it says yes,
+    ``Stopped`` is raised.
     """
     n = env.num_envs
     obs, _ = env.reset(seed=seed)
@@ -59,6 +65,8 @@ def play_episodes(
     starts = np.ones(n, dtype=bool)
     results: dict[int, dict] = {}
     while len(results) < num_episodes:
+        if should_stop is not None and should_stop():
+            raise Stopped(f"stopped after {len(results)} of {num_episodes} episodes")
         for i in range(n):
             if rows[i] in frames:
                 frames[rows[i]].append({k: v[i].copy() for k, v in obs.items()})

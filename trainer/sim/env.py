@@ -6,7 +6,7 @@ and fills observation buffers from the caches; the single env is a batch of one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -36,6 +36,10 @@ VISUAL_MODES = ("depth", "rgb", "both", "none")
 SOUND_SPLITS = ("heard", "unheard")
 SLACK_REWARD = -0.01
 SUCCESS_REWARD = 10.0
+
+
+def _plain(value):
+    return value.item() if isinstance(value, np.generic) else value
 
 
 @dataclass(slots=True)
@@ -142,6 +146,41 @@ class AudioGoalCore:
     def restart(self) -> None:
         self._cursor = 0
         self._sampled = 0
+
+    # Fields of an agent that stepping changes; with its episode they are the whole agent.
+    _MOVING = ("node", "heading", "distance", "steps", "path_length", "collisions", "success")
+
+    def state(self) -> dict:
+        """Every agent's episode and progress, in plain data (a checkpoint of the batch)."""
+        agents = []
+        for agent in self.agents:
+            if agent is None:
+                agents.append(None)
+                continue
+            # Plain Python numbers: checkpoints load with weights_only=True (no numpy scalars).
+            moving = {k: _plain(getattr(agent, k)) for k in self._MOVING}
+            episode = {k: _plain(v) for k, v in asdict(agent.episode).items()}
+            trajectory = [[float(x), float(y), int(h)] for x, y, h in agent.trajectory]
+            agents.append({"episode": episode, **moving, "trajectory": trajectory})
+        return {"cursor": self._cursor, "sampled": self._sampled, "agents": agents}
+
+    def load_state(self, state: dict) -> None:
+        """Put every agent back where ``state`` saw it and fill the observation buffers."""
+        if len(state["agents"]) != self.num_agents:
+            raise ValueError(
+                f"the saved state holds {len(state['agents'])} agents, this env {self.num_agents}"
+            )
+        self._cursor, self._sampled = int(state["cursor"]), int(state["sampled"])
+        for i, saved in enumerate(state["agents"]):
+            if saved is None:
+                self.agents[i] = None
+                continue
+            self.start(i, Episode(**saved["episode"]))
+            agent = self.agents[i]
+            for k in self._MOVING:
+                setattr(agent, k, saved[k])
+            agent.trajectory = [(float(x), float(y), int(h)) for x, y, h in saved["trajectory"]]
+        self.observe_many([i for i, a in enumerate(self.agents) if a is not None])
 
     def start(self, i: int, ep: Episode) -> None:
         scene = self.dataset.scene(ep.scene_id)
@@ -405,6 +444,16 @@ class AudioGoalVectorEnv(VectorEnv):
         self._rewards = np.zeros(num_envs, dtype=np.float64)
         self._terminations = np.zeros(num_envs, dtype=bool)
         self._truncations = np.zeros(num_envs, dtype=bool)
+
+    def state(self) -> dict:
+        """The batch's episodes, progress and episode generator, for an exact resume."""
+        return {"core": self.core.state(), "np_random": self.np_random.bit_generator.state}
+
+    def load_state(self, state: dict):
+        """Continue from ``state()``; returns the observations, as ``reset`` does."""
+        self.np_random.bit_generator.state = state["np_random"]
+        self.core.load_state(state["core"])
+        return self._obs(), {}
 
     def _obs(self):
         b = self.core.buffers

@@ -1,0 +1,240 @@
+"""Deterministic evaluation, exact resume, the test-split result and the modality probe."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from trainer.checkpoint import load_policy
+from trainer.evaluate import Blanker, evaluate
+from trainer.presets import preset_config
+from trainer.tracking import JsonlSink, read_jsonl
+from trainer.train import train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def smoke_checkpoint(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke-eval")
+    sink = JsonlSink(out)
+    train(preset_config("smoke"), out, sink)
+    sink.close()
+    return out
+
+
+def eval_in_fresh_process(ckpt: Path, records: Path, threads: int, *args) -> dict:
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    r = subprocess.run(
+        [sys.executable, "-m", "trainer", "eval", "--checkpoint", str(ckpt), "--json"]
+        + ["--records", str(records), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout)
+
+
+def test_one_checkpoint_gives_identical_records_in_any_process(smoke_checkpoint, tmp_path):
+    ckpt = smoke_checkpoint / "checkpoints" / "best.pt"
+    args = ("--split", "val", "--episodes", "6", "--seed", "4")
+    one = eval_in_fresh_process(ckpt, tmp_path / "one.jsonl", 1, *args)
+    two = eval_in_fresh_process(ckpt, tmp_path / "two.jsonl", 2, *args)
+    first, second = read_jsonl(tmp_path / "one.jsonl"), read_jsonl(tmp_path / "two.jsonl")
+    assert len(first) == 6 and first == second and one["spl"] == two["spl"]
+    # Sampled actions, not a constant policy: the six episodes are not all the same walk.
+    assert len({json.dumps(r["trajectory"]) for r in first}) > 1
+    # In this process, after another evaluation (another split, other seeds): the same again,
+    # and the global torch generator that training samples from is neither read nor moved.
+    config, policy, _ = load_policy(ckpt)
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    evaluate(policy, config, "test", num_episodes=3, seed=9)
+    _, records = evaluate(policy, config, "val", num_episodes=6, seed=4, checkpoint_update=3)
+    assert torch.equal(torch.get_rng_state(), before)
+    assert [r.to_dict() for r in records] == first
+    # Another seed samples other actions.
+    _, other = evaluate(policy, config, "val", num_episodes=6, seed=5)
+    assert [r.trajectory for r in other] != [r["trajectory"] for r in first]
+
+
+def test_draws_report_their_mean_and_each_draw(smoke_checkpoint, tmp_path):
+    ckpt = smoke_checkpoint / "checkpoints" / "best.pt"
+    summary = eval_in_fresh_process(
+        ckpt, tmp_path / "r.jsonl", 2, "--split", "test", "--draws", "3", "--episodes", "4"
+    )
+    records = read_jsonl(tmp_path / "r.jsonl")
+    assert [r["draw"] for r in records] == [0] * 4 + [1] * 4 + [2] * 4
+    assert {r["split"] for r in records} == {"test"} and summary["seeds"] == [0, 1, 2]
+    assert summary["episodes"] == 4 and summary["draws"] == 3 and len(summary["per_draw"]) == 3
+    for key, attr in (("softspl", "softspl"), ("sr", "success")):
+        draws = [np.mean([r[attr] for r in records if r["draw"] == d]) for d in range(3)]
+        assert [d[key] for d in summary["per_draw"]] == pytest.approx(draws)
+        assert summary[key] == pytest.approx(np.mean(draws))
+    # The interval is Student-t over the episodes' means over draws.
+    from scipy import stats
+
+    per_episode = [np.mean([r["softspl"] for r in records if r["episode_id"] == e]) for e in
+                   dict.fromkeys(r["episode_id"] for r in records)]  # fmt: skip
+    sem = stats.sem(per_episode)
+    half = stats.t.ppf(0.975, 3) * sem if sem > 0 else 0.0
+    assert summary["softspl_ci95"] == pytest.approx(half)
+    # Draw 0 of seed 1 is draw 1 of seed 0.
+    eval_in_fresh_process(ckpt, tmp_path / "s1.jsonl", 2, "--split", "test", "--episodes", "4",
+                          "--seed", "1")  # fmt: skip
+    shifted = read_jsonl(tmp_path / "s1.jsonl")
+    assert [r["trajectory"] for r in shifted] == [r["trajectory"] for r in records[4:8]]
+
+
+def without_timing(lines: list[dict]) -> list[dict]:
+    return [{k: v for k, v in line.items() if k != "perf/fps"} for line in lines]
+
+
+class StopAfter:
+    """``should_stop`` that says yes from its n-th question on (counts every call); with
+    ``armed=False`` it counts only once ``arm()`` was called."""
+
+    def __init__(self, n: int, armed: bool = True):
+        self.n, self.calls, self.armed = n, 0, armed
+
+    def arm(self) -> None:
+        self.armed = True
+
+    def __call__(self) -> bool:
+        self.calls += self.armed
+        return self.calls >= self.n
+
+
+@pytest.mark.parametrize(
+    "where", ["mid-rollout", "during-val-eval", "during-test-eval"], ids=lambda w: w
+)
+def test_resumed_run_equals_the_uninterrupted_one(tmp_path, monkeypatch, where):
+    """Bit-identical, not just close: the same operations on the same numbers in the same
+    order (the resumed process restores weights, optimiser, episodes, recurrent state and
+    generators exactly); only the wall-clock perf/fps differs."""
+    import trainer.train as training
+
+    config = preset_config("smoke", num_updates=4, checkpoint_interval=1, eval_interval=2)
+    whole = tmp_path / "whole"
+    sink = JsonlSink(whole)
+    train(config, whole, sink)
+    sink.close()
+
+    # smoke: 2 envs x 8 steps; should_stop is asked every step and after every update.
+    stop = {
+        "mid-rollout": StopAfter(12),  # the 3rd step of update 2
+        "during-val-eval": StopAfter(25),  # the val evaluation after update 2
+        "during-test-eval": StopAfter(5, armed=False),
+    }[where]
+    final_evaluation = training.final_evaluation
+
+    def armed_final_evaluation(*args, **kwargs):
+        stop.arm()
+        return final_evaluation(*args, **kwargs)
+
+    monkeypatch.setattr(training, "final_evaluation", armed_final_evaluation)
+    cut = tmp_path / "cut"
+    sink = JsonlSink(cut)
+    result = train(config, cut, sink, should_stop=stop)
+    sink.close()
+    assert result.status == "stopped"
+    saved = torch.load(result.checkpoint, weights_only=True)
+    expected_stop = {"mid-rollout": (1, False), "during-val-eval": (2, True),
+                     "during-test-eval": (4, True)}[where]  # fmt: skip
+    assert (saved["update"], saved["pending_eval"]) == expected_stop
+    sink = JsonlSink(cut)
+    assert train(config, cut, sink, resume=True).status == "finished"
+    sink.close()
+    expected = without_timing(read_jsonl(whole / "metrics.jsonl"))
+    assert without_timing(read_jsonl(cut / "metrics.jsonl")) == expected
+    assert read_jsonl(cut / "episodes.jsonl") == read_jsonl(whole / "episodes.jsonl")
+    assert any("test/spl" in line for line in expected)
+
+
+def test_evaluation_interval_does_not_change_training(tmp_path):
+    """In-training evaluations use their own generators: training is the same with or
+    without them (up to the first difference, the val points themselves)."""
+    lines = {}
+    for interval in (0, 1):
+        out = tmp_path / f"every-{interval}"
+        sink = JsonlSink(out)
+        config = preset_config("smoke", num_updates=3, eval_interval=interval, test_episodes=0)
+        train(config, out, sink)
+        sink.close()
+        metrics = without_timing(read_jsonl(out / "metrics.jsonl"))
+        lines[interval] = [line for line in metrics if "loss/value" in line]
+    assert lines[0] == lines[1] and len(lines[0]) == 3
+
+
+def test_final_result_is_the_best_val_checkpoint_on_test(tmp_path):
+    config = preset_config("smoke", test_episodes=5, test_draws=2, probe="mean")
+    sink = JsonlSink(tmp_path)
+    train(config, tmp_path, sink)
+    sink.close()
+    best = torch.load(tmp_path / "checkpoints" / "best.pt", weights_only=True)
+    test = [e for e in read_jsonl(tmp_path / "episodes.jsonl") if e["split"] == "test"]
+    plain = [e for e in test if e["blank"] is None]
+    assert len(plain) == 10 and sorted({e["draw"] for e in plain}) == [0, 1]
+    assert {e["checkpoint_update"] for e in test} == {best["update"]}
+    for blank in ("audio", "visual"):
+        probe = [e for e in test if e["blank"] == blank]
+        assert len(probe) == 10 and {e["blank_mode"] for e in probe} == {"mean"}
+    final = [line for line in read_jsonl(tmp_path / "metrics.jsonl") if "test/spl" in line]
+    assert len(final) == 1 and final[0]["test/checkpoint"] == best["update"]
+    assert final[0]["test/softspl"] == pytest.approx(np.mean([e["softspl"] for e in plain]))
+    probed = [line for line in read_jsonl(tmp_path / "metrics.jsonl") if "probe/audio/spl" in line]
+    assert len(probed) == 1
+
+
+def test_blank_modes_replace_only_the_blanked_modality():
+    bank = {"spectrogram": torch.arange(4.0).view(4, 1, 1, 1).expand(4, 2, 3, 2).contiguous()}
+    ids = ["a", "b", "c", "d"]
+    depth = torch.rand(2, 4, 4, 1)
+    spectrogram = torch.full((2, 2, 3, 2), 9.0)
+    gens = [torch.Generator().manual_seed(i) for i in range(2)]
+
+    def blanked(mode: str, episodes: list[str]) -> dict:
+        tensors = {"depth": depth.clone(), "spectrogram": spectrogram.clone()}
+        Blanker("audio", mode, bank, ids, "cpu")(tensors, episodes, gens)
+        assert torch.equal(tensors["depth"], depth)  # vision untouched
+        return tensors
+
+    assert torch.equal(blanked("zero", ["a", "b"])["spectrogram"], torch.zeros(2, 2, 3, 2))
+    assert torch.equal(blanked("mean", ["a", "b"])["spectrogram"], torch.full((2, 2, 3, 2), 1.5))
+    # Shuffle: another episode's observation, never the episode's own, all others in turn.
+    seen = set()
+    for _ in range(200):
+        out = blanked("shuffle", ["b", "d"])["spectrogram"]
+        first, second = int(out[0, 0, 0, 0]), int(out[1, 0, 0, 0])
+        assert first != 1 and second != 3
+        seen.add(first)
+    assert seen == {0, 2, 3}
+
+
+def test_probe_modes_are_stored_apart_and_differ(smoke_checkpoint):
+    config, policy, _ = load_policy(smoke_checkpoint / "checkpoints" / "best.pt")
+    runs = {}
+    for mode in ("shuffle", "mean", "zero"):
+        _, records = evaluate(policy, config, "val", num_episodes=4, blank="audio", blank_mode=mode)
+        assert {(r.blank, r.blank_mode) for r in records} == {("audio", mode)}
+        runs[mode] = [r.trajectory for r in records]
+    assert runs["shuffle"] != runs["zero"] or runs["mean"] != runs["zero"]
+    with pytest.raises(ValueError, match="blank_mode='none' is not one of"):
+        evaluate(policy, config, "val", num_episodes=1, blank="audio", blank_mode="none")
+
+
+def test_eval_cli_rejects_bad_draws(smoke_checkpoint):
+    r = subprocess.run(
+        [sys.executable, "-m", "trainer", "eval", "--checkpoint",
+         str(smoke_checkpoint / "checkpoints" / "best.pt"), "--draws", "0"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 2 and "--draws 0: must be at least 1" in r.stderr

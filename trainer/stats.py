@@ -1,0 +1,300 @@
+"""The statistics every number of the platform goes through: one module, scipy underneath.
+
+The unit of replication is the training seed. A method's score on a split is one number per
+run (its mean over the episodes, averaged over evaluation draws); intervals and tests are over
+those run scores. Episodes enter only through pairing: two methods are compared on the episodes
+both were evaluated on. With a single run there is nothing to say about seeds, and the interval
+over episodes is returned marked as such (``Interval.over``), never silently.
+
+- ``t_interval``: Student-t 95 % interval of a mean (scipy.stats.t).
+- ``iqm``, ``stratified_bootstrap``, ``probability_of_improvement``: the aggregates of Agarwal et
+  al. (2021, "Deep RL at the edge of the statistical precipice", the rliable library) computed
+  with scipy: the interquartile mean, percentile bootstrap intervals that resample runs within
+  each task, and P(X > Y) + P(X = Y) / 2 over runs. (rliable itself installs here but does not
+  import: its pin arch<8 breaks on pandas 3.)
+- ``welch``, ``tost``, ``holm``, ``compare``: a difference between two methods with Welch's
+  t-test over seed means, the two one-sided tests for equivalence within a margin, and Holm's
+  step-down correction when several claims are tested together.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy import stats
+
+CONFIDENCE = 0.95
+ALPHA = 0.05
+BOOTSTRAP_REPS = 2000
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A mean with its interval; ``over`` says what the ``n`` values are ("seeds", "episodes")."""
+
+    mean: float
+    low: float
+    high: float
+    n: int
+    over: str
+
+    @property
+    def half(self) -> float:
+        return (self.high - self.low) / 2
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "half": self.half}
+
+
+def t_interval(values: Sequence[float], over: str = "seeds", confidence=CONFIDENCE) -> Interval:
+    """The Student-t interval of the mean; with one value the interval is that value (n=1)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        raise ValueError("t_interval: no values")
+    mean = float(v.mean())
+    if v.size == 1:
+        return Interval(mean, mean, mean, 1, over)
+    sem = float(v.std(ddof=1) / math.sqrt(v.size))
+    if sem == 0.0:
+        return Interval(mean, mean, mean, int(v.size), over)
+    low, high = stats.t.interval(confidence, v.size - 1, loc=mean, scale=sem)
+    return Interval(mean, float(low), float(high), int(v.size), over)
+
+
+def column_halfwidths(values: np.ndarray, band: str, confidence=CONFIDENCE) -> np.ndarray:
+    """Per column of ``values`` (runs x steps, NaN where a run has no point): the half-width of
+    the band over the runs present, "std" (1 sd) or "ci95" (Student-t); 0 where one run is."""
+    n = np.sum(~np.isnan(values), axis=0)
+    sd = np.zeros(values.shape[1])
+    many = n > 1
+    if many.any():
+        sd[many] = np.nanstd(values[:, many], axis=0, ddof=1)
+    if band == "std":
+        return sd
+    t = stats.t.ppf(0.5 + confidence / 2, np.maximum(n - 1, 1))
+    return np.where(many, t * sd / np.sqrt(np.maximum(n, 1)), 0.0)
+
+
+def iqm(values, axis=None):
+    """Interquartile mean: the mean of the middle 50 % (scipy's 25 % trimmed mean)."""
+    return stats.trim_mean(np.asarray(values, dtype=np.float64), 0.25, axis=axis)
+
+
+def stratified_bootstrap(
+    tasks: Sequence[Sequence[float]],
+    statistic: Callable = iqm,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = 0,
+    confidence=CONFIDENCE,
+) -> Interval:
+    """``statistic`` of all runs pooled, with a percentile bootstrap interval that resamples
+    runs within each task (rliable's stratified bootstrap): one list of run scores per task.
+    ``statistic(x, axis)`` reduces along ``axis`` (numpy style)."""
+    samples = [np.asarray(t, dtype=np.float64) for t in tasks]
+    point = float(statistic(np.concatenate(samples), axis=None))
+    n = int(sum(s.size for s in samples))
+    if all(s.size < 2 for s in samples):
+        return Interval(point, point, point, n, "runs")
+    result = stats.bootstrap(
+        samples,
+        lambda *xs, axis=-1: statistic(np.concatenate(xs, axis=axis), axis=axis),
+        n_resamples=reps,
+        confidence_level=confidence,
+        method="percentile",
+        vectorized=True,
+        random_state=np.random.default_rng(seed),
+    )
+    ci = result.confidence_interval
+    return Interval(point, float(ci.low), float(ci.high), n, "runs")
+
+
+def probability_of_improvement(
+    x: Sequence[float], y: Sequence[float], reps: int = BOOTSTRAP_REPS, seed: int = 0
+) -> Interval:
+    """P(X > Y) + P(X = Y) / 2 for a random run of each method (the Mann-Whitney U / nm),
+    with a stratified bootstrap interval (runs of each method resampled separately)."""
+    a, b = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+
+    def prob(a: np.ndarray, b: np.ndarray, axis=-1) -> np.ndarray:
+        greater = (a[..., :, None] > b[..., None, :]).mean(axis=(-2, -1))
+        ties = (a[..., :, None] == b[..., None, :]).mean(axis=(-2, -1))
+        return greater + 0.5 * ties
+
+    point = float(prob(a, b))
+    if a.size < 2 and b.size < 2:
+        return Interval(point, point, point, int(a.size + b.size), "runs")
+    result = stats.bootstrap(
+        (a, b),
+        prob,
+        n_resamples=reps,
+        method="percentile",
+        vectorized=True,
+        random_state=np.random.default_rng(seed),
+    )
+    ci = result.confidence_interval
+    return Interval(point, float(ci.low), float(ci.high), int(a.size + b.size), "runs")
+
+
+@dataclass(frozen=True)
+class Test:
+    """A difference of means with its interval, a p-value and the degrees of freedom."""
+
+    difference: Interval
+    p: float
+    df: float
+
+
+def welch(a: Sequence[float], b: Sequence[float], confidence=CONFIDENCE) -> Test:
+    """mean(a) - mean(b) with Welch's t interval and two-sided p-value (scipy.stats.ttest_ind)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.size < 2 or b.size < 2:
+        raise ValueError(f"welch: needs 2 runs per side, got {a.size} and {b.size}")
+    diff = float(a.mean() - b.mean())
+    if a.var(ddof=1) + b.var(ddof=1) == 0:  # identical runs within each side: no spread
+        p = 1.0 if diff == 0 else 0.0
+        return Test(Interval(diff, diff, diff, int(a.size + b.size), "seeds"), p, math.inf)
+    result = stats.ttest_ind(a, b, equal_var=False)
+    ci = result.confidence_interval(confidence)
+    interval = Interval(diff, float(ci.low), float(ci.high), int(a.size + b.size), "seeds")
+    return Test(interval, float(result.pvalue), float(result.df))
+
+
+def paired_t(d: Sequence[float], over: str = "episodes", confidence=CONFIDENCE) -> Test:
+    """The mean of paired differences ``d`` with its t interval and two-sided p-value."""
+    d = np.asarray(d, dtype=np.float64)
+    interval = t_interval(d, over, confidence)
+    if d.size < 2:
+        return Test(interval, math.nan, 0.0)
+    if np.all(d == d[0]):
+        return Test(interval, 1.0 if d[0] == 0 else 0.0, float(d.size - 1))
+    return Test(interval, float(stats.ttest_1samp(d, 0.0).pvalue), float(d.size - 1))
+
+
+def tost(a: Sequence[float], b: Sequence[float] | None, margin: float) -> float:
+    """The p-value of the two one-sided tests that |mean(a) - mean(b)| < ``margin``.
+
+    With ``b`` a sequence: Welch's tests over two groups; with ``b=None``: ``a`` holds paired
+    differences and the tests are one-sample. Equivalence is concluded when p < alpha, which is
+    the same as the 1 - 2 alpha interval lying inside +-margin.
+    """
+    if margin <= 0:
+        raise ValueError(f"tost: margin must be positive, got {margin}")
+    a = np.asarray(a, dtype=np.float64)
+    if b is None:
+        if a.size < 2 or np.all(a == a[0]):
+            return 0.0 if a.size >= 2 and abs(a[0]) < margin else 1.0
+        lower = stats.ttest_1samp(a, -margin, alternative="greater").pvalue
+        upper = stats.ttest_1samp(a, margin, alternative="less").pvalue
+        return float(max(lower, upper))
+    b = np.asarray(b, dtype=np.float64)
+    if a.var(ddof=1) + b.var(ddof=1) == 0:
+        return 0.0 if abs(a.mean() - b.mean()) < margin else 1.0
+    lower = stats.ttest_ind(a + margin, b, equal_var=False, alternative="greater").pvalue
+    upper = stats.ttest_ind(a - margin, b, equal_var=False, alternative="less").pvalue
+    return float(max(lower, upper))
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (family-wise error controlled at alpha)."""
+    p = np.asarray(pvalues, dtype=np.float64)
+    order = np.argsort(p)
+    m = p.size
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        adjusted[i] = running
+    return adjusted.tolist()
+
+
+@dataclass
+class Comparison:
+    """Method A minus method B on the episodes both were evaluated on (points, i.e. x100)."""
+
+    metric: str
+    margin: float
+    n_a: int
+    n_b: int
+    episodes: int  # episodes in common, per run
+    difference: Interval  # over seeds (Welch) or, with one run on a side, over episodes
+    p: float
+    p_equivalence: float
+    significant: bool
+    equivalent: bool
+    a_runs: list[float] = field(default_factory=list)  # per-run scores of A, B (points)
+    b_runs: list[float] = field(default_factory=list)
+    pairs: list[dict] = field(default_factory=list)  # same-seed pairs: seed, difference
+
+    @property
+    def verdict(self) -> str:
+        """Significance and equivalence in words, as a reviewer would read them."""
+        first = "significant" if self.significant else "not significant"
+        second = "equivalent" if self.equivalent else "not equivalent"
+        return f"{first} (p = {self.p:.3g}); {second} within ±{self.margin:g}"
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["difference"] = self.difference.to_dict()
+        out["verdict"] = self.verdict
+        return out
+
+
+def compare(
+    a: Sequence[tuple[int, Mapping[str, float]]],
+    b: Sequence[tuple[int, Mapping[str, float]]],
+    metric: str = "spl",
+    margin: float = 2.0,
+    alpha: float = ALPHA,
+    scale: float = 100.0,
+) -> Comparison:
+    """Compare two groups of runs: each run is (training seed, {episode id: score}).
+
+    Scores are paired on episodes: every run is scored on the episodes all runs of both groups
+    share. With at least 2 runs per side the difference and its interval come from Welch's test
+    over the run means, equivalence from Welch's TOST; with one run on a side, from per-episode
+    differences of the group means (``difference.over == "episodes"``). Same-seed pairs are
+    reported too, each with its paired interval over episodes (a forest plot's rows).
+    """
+    if not a or not b:
+        raise ValueError("compare: both groups need at least one evaluated run")
+    common = set.intersection(*(set(scores) for _, scores in (*a, *b)))
+    if not common:
+        raise ValueError("compare: the runs share no evaluated episode")
+    episodes = sorted(common)
+
+    def matrix(group) -> np.ndarray:  # runs x episodes, in points
+        return scale * np.array([[s[e] for e in episodes] for _, s in group], dtype=np.float64)
+
+    ma, mb = matrix(a), matrix(b)
+    a_runs, b_runs = ma.mean(axis=1), mb.mean(axis=1)
+    if len(a) >= 2 and len(b) >= 2:
+        test = welch(a_runs, b_runs)
+        p_eq = tost(a_runs, b_runs, margin)
+    else:
+        test = paired_t(ma.mean(axis=0) - mb.mean(axis=0), over="episodes")
+        p_eq = tost(ma.mean(axis=0) - mb.mean(axis=0), None, margin)
+    seeds_b = {seed: i for i, (seed, _) in enumerate(b)}
+    pairs = []
+    for i, (seed, _) in enumerate(a):
+        if seed in seeds_b:
+            pair = paired_t(ma[i] - mb[seeds_b[seed]], over="episodes")
+            pairs.append({"seed": seed, "difference": pair.difference.to_dict(), "p": pair.p})
+    significant = bool(test.p < alpha) if math.isfinite(test.p) else False
+    return Comparison(
+        metric=metric,
+        margin=margin,
+        n_a=len(a),
+        n_b=len(b),
+        episodes=len(episodes),
+        difference=test.difference,
+        p=test.p,
+        p_equivalence=p_eq,
+        significant=significant,
+        equivalent=bool(p_eq < alpha),
+        a_runs=a_runs.tolist(),
+        b_runs=b_runs.tolist(),
+        pairs=pairs,
+    )
