@@ -9,20 +9,21 @@ present and ``n`` says how many there are at each step.
 from __future__ import annotations
 
 import json
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
-from trainer.evaluate import mean_interval
+from trainer import stats
 
 from .models import Run
 from .store import Store
 
 # Fields that do not change what is learned (or that aggregation is over).
+# Evaluation never touches training's random state, so how often val is checked, how many test
+# draws are played and whether the probe runs do not change what is learned either.
 NOT_IN_GROUP = ("seed", "torch_threads", "device", "cpus", "gpus", "checkpoint_interval",
-                "keep_checkpoints", "train_episode_log_interval", "eval_interval")  # fmt: skip
+                "keep_checkpoints", "train_episode_log_interval", "eval_interval", "test_draws",
+                "probe")  # fmt: skip
 BANDS = {
     "std": "mean ± 1 standard deviation over seeds",
     "ci95": "mean ± 95 % confidence interval over seeds (Student t)",
@@ -69,26 +70,18 @@ def groups(runs: list[Run], ignore: tuple[str, ...] = ()) -> list[Group]:
         by_key[key].runs.append(run)
     out = list(by_key.values())
     # Two groups with the same method label differ in something else: name it.
-    labels = [g.label for g in out]
-    for g in out:
-        if labels.count(g.label) > 1:
+    labels = [g.label for g in out]  # as given, before any is extended below
+    for g, label in zip(out, labels, strict=True):
+        if labels.count(label) > 1:
             mine = json.loads(g.key)
-            others = [json.loads(o.key) for o in out if o is not g and o.label == g.label]
+            others = [
+                json.loads(o.key)
+                for o, other in zip(out, labels, strict=True)
+                if o is not g and other == label
+            ]
             diff = sorted(k for k in mine if any(o.get(k) != mine[k] for o in others))
             g.label += " (" + ", ".join(f"{k}={mine[k]}" for k in diff[:3]) + ")"
     return out
-
-
-def band_halfwidth(values: np.ndarray, n: np.ndarray, band: str) -> np.ndarray:
-    """Half-width per step of the band over the runs (columns of NaN are runs not there)."""
-    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # steps where one run is left: no sd
-        sd = np.nanstd(values, axis=0, ddof=1) if values.shape[0] > 1 else np.zeros(values.shape[1])
-        sd = np.where(n > 1, sd, 0.0)
-        if band == "std":
-            return sd
-        t = stats.t.ppf(0.975, np.maximum(n - 1, 1))
-        return np.where(n > 1, t * sd / np.sqrt(np.maximum(n, 1)), 0.0)
 
 
 def curves(
@@ -118,7 +111,7 @@ def curves(
         n = np.sum(~np.isnan(values), axis=0)
         with np.errstate(invalid="ignore"):
             mean = np.nanmean(values, axis=0)
-        half = band_halfwidth(values, n, band)
+        half = stats.column_halfwidths(values, band)
         out.append(
             {
                 "label": g.label,
@@ -133,28 +126,105 @@ def curves(
     return {"key": key, "axis": axis, "band": band, "band_meaning": BANDS[band], "groups": out}
 
 
-def run_result(store: Store, run: Run, split: str, blank: str | None = None) -> dict | None:
-    """A run's mean SPL / SR / SNA on ``split`` at its latest evaluated checkpoint."""
+METRIC_LABELS = {"spl": "SPL", "success": "SR", "sna": "SNA"}
+COMPARE_METRICS = {"spl": "spl", "sr": "success", "sna": "sna", "softspl": "softspl"}
+
+
+def run_result(
+    store: Store,
+    run: Run,
+    split: str,
+    blank: str | None = None,
+    blank_mode: str | None = None,
+) -> dict | None:
+    """A run's score on ``split``: its latest checkpoint evaluated there (for test, the best
+    val checkpoint), each episode's value averaged over the evaluation draws.
+
+    ``blank`` / ``blank_mode`` select a modality probe (None: the normal evaluation; a probe
+    without a mode takes whichever mode was stored, the newest checkpoint first).
+    """
     episodes = [
-        e for e in store.episodes(run.id, kind="eval") if e.split == split and e.blank == blank
+        e
+        for e in store.episodes(run.id, kind="eval")
+        if e.split == split
+        and e.blank == blank
+        and (blank is None or blank_mode is None or e.blank_mode == blank_mode)
     ]
     if not episodes:
         return None
     last = max(e.checkpoint_update or 0 for e in episodes)
     chosen = [e for e in episodes if (e.checkpoint_update or 0) == last]
+    per_episode: dict[str, dict[str, list[float]]] = {m: {} for m in COMPARE_METRICS.values()}
+    for e in chosen:
+        for m in per_episode:
+            per_episode[m].setdefault(e.episode_id, []).append(getattr(e, m))
+    means = {m: {k: float(np.mean(v)) for k, v in d.items()} for m, d in per_episode.items()}
     return {
+        "run": run.id,
+        "seed": run.config.get("seed", 0),
         "checkpoint": last,
-        "episodes": len(chosen),
-        **{m: float(np.mean([getattr(e, m) for e in chosen])) for m in METRICS},
-        "_per_episode": {m: [getattr(e, m) for e in chosen] for m in METRICS},
+        "episodes": len(means["spl"]),
+        "draws": len({e.draw for e in chosen}),
+        "blank_mode": chosen[0].blank_mode,
+        **{m: float(np.mean(list(means[m].values()))) for m in METRICS},
+        "_per_episode": means,
     }
 
 
-def results_table(store: Store, runs: list[Run], split: str = "val", blank: str | None = None):
+def run_summary(store: Store, run: Run) -> dict | None:
+    """A run's result for its page: the test evaluation of its best val checkpoint (SPL / SR /
+    SNA in %, each with its 95 % interval over episodes), or None before it has one."""
+    result = run_result(store, run, "test")
+    if result is None:
+        return None
+    out = {k: result[k] for k in ("checkpoint", "episodes", "draws")}
+    out["split"] = "test"
+    for m in METRICS:
+        interval = stats.t_interval(list(result["_per_episode"][m].values()), "episodes")
+        out[m], out[f"{m}_ci95"] = 100 * interval.mean, 100 * interval.half
+    return out
+
+
+def cell(results: list[dict]) -> dict:
+    """One table cell (in %): the mean over seeds with its Student-t 95 % interval, or with a
+    single run the interval over its episodes, said so in ``over`` and ``note``; with several
+    runs also the interquartile mean and its bootstrap interval over runs."""
+    out: dict = {
+        "n": len(results),
+        "episodes": sorted({r["episodes"] for r in results}),
+        "checkpoints": [r["checkpoint"] for r in results],
+        "draws": sorted({r["draws"] for r in results}),
+        "runs": [r["run"] for r in results],
+        "over": "seeds" if len(results) > 1 else "episodes",
+        "note": None if len(results) > 1 else "1 seed: interval over episodes",
+    }
+    for m in METRICS:
+        if len(results) > 1:
+            interval = stats.t_interval([r[m] for r in results], over="seeds")
+            robust = stats.stratified_bootstrap([[100 * r[m] for r in results]])
+            out[f"{m}_iqm"], out[f"{m}_iqm_low"], out[f"{m}_iqm_high"] = (
+                robust.mean,
+                robust.low,
+                robust.high,
+            )
+        else:
+            interval = stats.t_interval(list(results[0]["_per_episode"][m].values()), "episodes")
+        out[m], out[f"{m}_ci95"] = 100 * interval.mean, 100 * interval.half
+    return out
+
+
+def results_table(
+    store: Store,
+    runs: list[Run],
+    split: str = "test",
+    blank: str | None = None,
+    blank_mode: str | None = None,
+):
     """The paper's Table 1: one row per method, Heard / Unheard x SPL / SR / SNA (in %).
 
-    Each cell is the mean over the group's runs (seeds) with its 95 % interval; with one run
-    the interval is over that run's episodes. ``n`` is the number of runs in the cell.
+    Each cell is the mean over the group's runs (seeds) with its Student-t 95 % interval; with
+    one run the interval is over that run's episodes and the cell says so. Cells also say how
+    many runs, episodes and draws they hold and which checkpoint of each run was scored.
     """
     rows = []
     for g in groups(runs, ignore=("sounds",)):
@@ -163,26 +233,100 @@ def results_table(store: Store, runs: list[Run], split: str = "val", blank: str 
             results = [
                 r
                 for r in (
-                    run_result(store, run, split, blank) for run in g.runs if run.sounds == sounds
+                    run_result(store, run, split, blank, blank_mode)
+                    for run in g.runs
+                    if run.sounds == sounds
                 )
                 if r is not None
             ]
-            if not results:
-                continue
-            cell = {"n": len(results), "episodes": sum(r["episodes"] for r in results)}
-            for m in METRICS:
-                if len(results) > 1:
-                    mean, half = mean_interval([r[m] for r in results])
-                else:
-                    mean, half = mean_interval(results[0]["_per_episode"][m])
-                cell[m], cell[f"{m}_ci95"] = 100 * mean, 100 * half
-            row["cells"][sounds] = cell
+            if results:
+                row["cells"][sounds] = cell(results)
         if row["cells"]:
             rows.append(row)
+    checkpoint = "best val checkpoint" if split == "test" else "latest evaluated checkpoint"
     return {
         "split": split,
         "blank": blank,
+        "blank_mode": blank_mode,
         "columns": [f"{s} {m}" for s in ("heard", "unheard") for m in ("SPL", "SR", "SNA")],
-        "interval": "95 % interval over seeds (over episodes for a single run)",
+        "interval": "95 % Student-t over seeds (over episodes for a single seed)",
+        "protocol": f"{split} episodes of each run's {checkpoint}, averaged over its draws",
         "rows": rows,
     }
+
+
+def compare(
+    store: Store,
+    a: list[Run],
+    b: list[Run],
+    metric: str = "spl",
+    split: str = "test",
+    margin: float = 2.0,
+    blank: str | None = None,
+    blank_mode: str | None = None,
+) -> dict:
+    """Group ``a`` minus group ``b`` on ``metric`` (points), paired on shared episodes, with
+    Welch's test over seeds, TOST within ``margin`` and the probability of improvement."""
+    if metric not in COMPARE_METRICS:
+        raise ValueError(f"metric: {metric!r} is not one of {', '.join(COMPARE_METRICS)}")
+    key = COMPARE_METRICS[metric]
+    sides = []
+    for name, group in (("a", a), ("b", b)):
+        results = [run_result(store, run, split, blank, blank_mode) for run in group]
+        missing = [run.id for run, r in zip(group, results, strict=True) if r is None]
+        if missing:
+            raise ValueError(
+                f"{name}: run(s) {', '.join(map(str, missing))} have no {split} evaluation"
+                + (f" with {blank} blanked" if blank else "")
+            )
+        sides.append(results)
+    result = stats.compare(
+        [(r["seed"], r["_per_episode"][key]) for r in sides[0]],
+        [(r["seed"], r["_per_episode"][key]) for r in sides[1]],
+        metric=metric,
+        margin=margin,
+    )
+    improvement = stats.probability_of_improvement(result.a_runs, result.b_runs)
+    # Labelled together, so two groups of one method are told apart by what differs.
+    together = groups([*a, *b])
+    labels = []
+    for side in (a, b):
+        ids = {run.id for run in side}
+        owner = [g.label for g in together if ids <= {run.id for run in g.runs}]
+        labels.append(owner[0] if owner else "mixed runs")
+    out = result.to_dict()
+    out.update(
+        split=split,
+        blank=blank,
+        a={"label": labels[0], "runs": [r["run"] for r in sides[0]]},
+        b={"label": labels[1], "runs": [r["run"] for r in sides[1]]},
+        draws=sorted({r["draws"] for side in sides for r in side}),
+        checkpoints={str(r["run"]): r["checkpoint"] for side in sides for r in side},
+        probability_of_improvement=improvement.to_dict(),
+        sentence=sentence(labels[0], labels[1], split, result),
+    )
+    return out
+
+
+def _minus(text: str) -> str:
+    return text.replace("-", "\u2212")  # a typographic minus, as in a paper
+
+
+def sentence(label_a: str, label_b: str, split: str, result: stats.Comparison) -> str:
+    """The comparison in one sentence, e.g. "CRFN − AV-Nav, test SPL: +2.1 [−0.8, 5.0] points
+    over 5 seeds; not significant (p = 0.14); not equivalent within ±2"."""
+    d = result.difference
+    metric = {"spl": "SPL", "sr": "SR", "sna": "SNA", "softspl": "SoftSPL"}[result.metric]
+    if d.over != "seeds":
+        over = f"over {result.episodes} episodes (1 seed: no interval over seeds)"
+    elif result.n_a == result.n_b:
+        over = f"over {result.n_a} seeds"
+    else:
+        over = f"over {result.n_a} vs {result.n_b} seeds"
+    numbers = _minus(f"{d.mean:+.1f} [{d.low:.1f}, {d.high:.1f}]")
+    significance = "significant" if result.significant else "not significant"
+    equivalence = "equivalent" if result.equivalent else "not equivalent"
+    return (
+        f"{label_a} \u2212 {label_b}, {split} {metric}: {numbers} points {over}; {significance} "
+        f"(p = {result.p:.2g}); {equivalence} within ±{result.margin:g}"
+    )

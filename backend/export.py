@@ -182,7 +182,24 @@ def trajectory_grid(
 def _cell(cell: dict | None, metric: str) -> str:
     if cell is None:
         return "--"
-    return f"{cell[metric]:.1f} $\\pm$ {cell[metric + '_ci95']:.1f}"
+    one_seed = "$^\\dagger$" if cell["n"] == 1 else ""  # the interval is over episodes
+    return f"{cell[metric]:.1f} $\\pm$ {cell[metric + '_ci95']:.1f}{one_seed}"
+
+
+def _caption(table: dict) -> str:
+    """Which split, checkpoint, draws, runs and interval the numbers are (LaTeX-escaped)."""
+    cells = [c for row in table["rows"] for c in row["cells"].values()]
+    runs = sorted({c["n"] for c in cells})
+    episodes = sorted({e for c in cells for e in c["episodes"]})
+    draws = sorted({d for c in cells for d in c["draws"]})
+    text = (
+        f"Results in percent: {table['protocol']} ({'/'.join(map(str, episodes))} episodes, "
+        f"{'/'.join(map(str, draws))} draws); mean over "
+        f"{'/'.join(map(str, runs))} seeds with its {table['interval']}"
+    )
+    if 1 in runs:
+        text += "; $^\\dagger$ one seed: the interval is over episodes"
+    return text.replace("%", "\\%")
 
 
 def table_latex(table: dict, caption: str = "") -> str:
@@ -209,7 +226,7 @@ def table_latex(table: dict, caption: str = "") -> str:
     lines += [
         "\\bottomrule",
         "\\end{tabular}",
-        f"\\caption{{{caption or 'Results on ' + table['split'] + ' (%); ' + table['interval']}.}}",
+        f"\\caption{{{caption + '. ' if caption else ''}{_caption(table)}.}}",
         "\\end{table}",
     ]
     return "\n".join(lines) + "\n"
@@ -220,7 +237,7 @@ def table_csv(table: dict) -> bytes:
     for s in ("heard", "unheard"):
         for m in ("spl", "success", "sna"):
             header += [f"{s}_{m}", f"{s}_{m}_ci95"]
-        header.append(f"{s}_n_runs")
+        header += [f"{s}_n_runs", f"{s}_interval_over", f"{s}_episodes", f"{s}_draws"]
     rows = []
     for row in table["rows"]:
         out = [row["label"], " ".join(map(str, row["runs"]))]
@@ -228,6 +245,11 @@ def table_csv(table: dict) -> bytes:
             cell = row["cells"].get(s)
             for m in ("spl", "success", "sna"):
                 out += [cell[m], cell[f"{m}_ci95"]] if cell else ["", ""]
-            out.append(cell["n"] if cell else 0)
+            if cell:
+                join = " ".join
+                out += [cell["n"], cell["over"], join(map(str, cell["episodes"])),
+                        join(map(str, cell["draws"]))]  # fmt: skip
+            else:
+                out += [0, "", "", ""]
         rows.append(out)
     return to_csv(header, rows)

@@ -134,6 +134,8 @@ class Episode(Base):
     split: Mapped[str] = mapped_column(String(8))
     sounds: Mapped[str] = mapped_column(String(16))
     blank: Mapped[str | None] = mapped_column(String(16))  # modality probe (migration 0002)
+    blank_mode: Mapped[str | None] = mapped_column(String(16))  # shuffle/mean/zero (0005)
+    draw: Mapped[int] = mapped_column(Integer, default=0, server_default="0")  # (0005)
     episode_id: Mapped[str] = mapped_column(String(64))
     scene_id: Mapped[str] = mapped_column(String(200))
     sound: Mapped[str] = mapped_column(String(200))

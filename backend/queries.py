@@ -251,7 +251,8 @@ def episode(store: Store, run_id: int, row_id: int) -> Episode | None:
 def same_episode(
     store: Store, run_ids: list[int], episode_id: str, split: str, sounds: str
 ) -> dict[int, Episode | None]:
-    """The episode ``episode_id`` as each run last evaluated it (unprobed, latest checkpoint)."""
+    """The episode ``episode_id`` as each run last evaluated it (unprobed, latest checkpoint,
+    its first draw: every run's draw 0 samples with the same seed)."""
     out: dict[int, Episode | None] = {}
     with store.read() as s:
         for run_id in run_ids:
@@ -265,7 +266,7 @@ def same_episode(
                     Episode.sounds == sounds,
                     Episode.episode_id == episode_id,
                 )
-                .order_by(Episode.checkpoint_update.desc(), Episode.id.desc())
+                .order_by(Episode.checkpoint_update.desc(), Episode.draw, Episode.id.desc())
                 .limit(1)
             ).first()
     return out

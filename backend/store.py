@@ -29,7 +29,7 @@ from .models import Checkpoint, Episode, MetricPoint, Run, Sweep, Worker, utcnow
 EPISODE_FIELDS = (
     "episode_id", "scene_id", "split", "sounds", "sound", "success", "spl", "sna", "softspl",
     "num_steps", "num_action", "geodesic_distance", "distance_to_goal", "trajectory",
-    "shortest_path", "checkpoint_update", "blank",
+    "shortest_path", "checkpoint_update", "blank", "blank_mode", "draw",
 )  # fmt: skip
 
 

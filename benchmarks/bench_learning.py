@@ -4,9 +4,10 @@
     python benchmarks/bench_learning.py replica   # replica-like heard: quick presets vs Random, DF
 
 Each run trains a ``*-quick`` preset in ``runs/bench-learning/`` (``--updates`` overrides its
-length), then evaluates the best-val checkpoint on all 500 fixed val episodes (sampled actions,
-as SoundSpaces). ``replica`` also plays the Random agent and a trained Direction Follower on the
-same episodes. Prints a table and, with ``--json``, writes it. Wall-clock minutes and frames are
+length), then evaluates the best-val checkpoint on all 1,000 fixed test episodes (``--split``),
+3 draws averaged (``--draws``), sampled actions, as SoundSpaces reports. ``replica`` also plays
+the Random agent and a trained Direction Follower on the same episodes. Prints a table and,
+with ``--json``, writes it. Wall-clock minutes and frames are
 reported per run (this is a 2-core benchmark; results go to docs/BENCHMARKS.md).
 
 Every row's per-episode records go to ``<out>/records/<row>.jsonl``, so another checkpoint
@@ -36,9 +37,18 @@ def as_dicts(records) -> list[dict]:
     return [r if isinstance(r, dict) else r.to_dict() for r in records]
 
 
+def by_episode(records: list[dict], key: str) -> dict[str, float]:
+    """Each episode's ``key`` averaged over the evaluation draws the records hold."""
+    values: dict[str, list[float]] = {}
+    for r in records:
+        values.setdefault(str(r["episode_id"]), []).append(r[key])
+    return {e: float(np.mean(v)) for e, v in values.items()}
+
+
 def paired(a: list[dict], b: list[dict]) -> dict[str, dict[str, float]]:
-    """Per-episode differences a - b on the same episodes: mean and 95 % interval."""
-    from trainer.evaluate import mean_interval
+    """Per-episode differences a - b on the same episodes (each averaged over its draws):
+    mean and 95 % Student-t interval over episodes."""
+    from trainer.stats import paired_t
 
     other = {str(r["episode_id"]): r for r in b}
     for r in a:  # pairing only means something on the same episodes
@@ -47,8 +57,9 @@ def paired(a: list[dict], b: list[dict]) -> dict[str, dict[str, float]]:
             raise ValueError(f"no episode {r['episode_id']} in {r['scene_id']} on the other side")
     out = {}
     for key in ("spl", "success", "sna"):
-        diff, ci95 = mean_interval([r[key] - other[str(r["episode_id"])][key] for r in a])
-        out[key] = {"diff": diff, "ci95": ci95}
+        mine, theirs = by_episode(a, key), by_episode(b, key)
+        test = paired_t([mine[e] - theirs[e] for e in mine])
+        out[key] = {"diff": test.difference.mean, "ci95": test.difference.half, "p": test.p}
     return out
 
 
@@ -93,6 +104,8 @@ def train_and_eval(
     seed: int,
     resume: bool = False,
     settings: dict | None = None,
+    split: str = "test",
+    draws: int = 3,
 ) -> tuple[dict, list]:
     from trainer.checkpoint import load_policy
     from trainer.evaluate import evaluate
@@ -114,7 +127,7 @@ def train_and_eval(
     tracker.close()
     minutes = (time.perf_counter() - t) / 60
     config, policy, ckpt = load_policy(out / "checkpoints" / "best.pt")
-    s, records = evaluate(policy, config, "val", seed=seed)
+    s, records = evaluate(policy, config, split, draws=draws)
     return {
         "preset": preset,
         "settings": settings or {},
@@ -123,6 +136,10 @@ def train_and_eval(
         "train_fps_mean": float(np.mean(fps)) if fps else None,
         "frames": result.env_steps,
         "best_update": ckpt["update"],
+        "split": split,
+        "episodes": s["episodes"],
+        "draws": s["draws"],
+        "per_draw": s["per_draw"],
         "spl": s["spl"],
         "success": s["sr"],
         "sna": s["sna"],
@@ -140,6 +157,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="runs/bench-learning")
     parser.add_argument("--json", help="also write the table to this file")
+    parser.add_argument(
+        "--split",
+        choices=("val", "test"),
+        default="test",
+        help="where the best val checkpoint is scored (SoundSpaces reports test)",
+    )
+    parser.add_argument("--draws", type=int, default=3, help="evaluation draws, averaged")
     parser.add_argument(
         "--resume",
         action="store_true",
@@ -171,7 +195,7 @@ def main() -> None:
     for preset in presets:
         out = Path(args.out) / f"{preset}-seed{args.seed}"
         row, records[preset] = train_and_eval(
-            preset, out, args.updates, args.seed, args.resume, settings
+            preset, out, args.updates, args.seed, args.resume, settings, args.split, args.draws
         )
         rows.append(row)
         print(json.dumps(row), flush=True)
@@ -180,8 +204,10 @@ def main() -> None:
         from trainer.sim.agents import run_agent
 
         t = time.perf_counter()
-        records["Random"] = run_agent("random", "replica-like", "val")
-        follower = records["Direction Follower"] = run_direction_follower("replica-like", "val")
+        records["Random"] = run_agent("random", "replica-like", args.split)
+        follower = records["Direction Follower"] = run_direction_follower(
+            "replica-like", args.split
+        )
         minutes = (time.perf_counter() - t) / 60
         for row in rows:  # the trained rows
             row["minus_direction_follower"] = paired(records[row["preset"]], follower)

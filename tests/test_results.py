@@ -39,7 +39,8 @@ def runs(store: Store):
         store.add_episodes(
             run,
             [
-                episode_row(str(k), spl, sounds=configs[i].sounds, scene_id="tiny-000")
+                episode_row(str(k), spl, sounds=configs[i].sounds, scene_id="tiny-000", split=split)
+                for split in ("val", "test")
                 for k, spl in enumerate(spls)
             ],  # fmt: skip
         )
@@ -79,9 +80,15 @@ def test_results_table_in_the_papers_layout(client, runs):
     assert crfn["runs"] == [runs[0], runs[1], runs[4]]  # heard and unheard in one row
     heard = crfn["cells"]["heard"]
     assert heard["n"] == 2 and heard["spl"] == pytest.approx(65.0)  # seeds 60 and 70
-    assert heard["spl_ci95"] == pytest.approx(1.96 * np.std([60, 70], ddof=1) / np.sqrt(2))
-    assert crfn["cells"]["unheard"]["spl"] == pytest.approx(90.0)
-    assert crfn["cells"]["unheard"]["n"] == 1
+    # Student t with 1 degree of freedom (12.7), not the normal 1.96.
+    assert heard["spl_ci95"] == pytest.approx(12.7062 * np.std([60, 70], ddof=1) / np.sqrt(2))
+    assert heard["over"] == "seeds" and heard["note"] is None
+    assert (heard["episodes"], heard["draws"], heard["checkpoints"]) == ([2], [1], [2, 2])
+    assert heard["spl_iqm"] == pytest.approx(65.0) and heard["spl_iqm_low"] <= 65.0
+    unheard = crfn["cells"]["unheard"]
+    assert unheard["spl"] == pytest.approx(90.0) and unheard["n"] == 1
+    assert unheard["over"] == "episodes" and unheard["note"] == "1 seed: interval over episodes"
+    assert table["split"] == "test" and "best val checkpoint" in table["protocol"]
     assert (
         concat["cells"]["heard"]["spl"] == pytest.approx(25.0) and "unheard" not in concat["cells"]
     )
@@ -92,7 +99,12 @@ def test_results_table_in_the_papers_layout(client, runs):
     for rule in ("\\toprule", "\\midrule", "\\bottomrule"):
         assert tex.count(rule) == 1
     line = next(x for x in tex.splitlines() if x.startswith("CRFN"))
-    assert line.startswith("CRFN ($\\beta$=0.2) & 65.0 $\\pm$") and "& 90.0 $\\pm$ 0.0" in line
+    assert line.startswith("CRFN ($\\beta$=0.2) & 65.0 $\\pm$")
+    assert "& 90.0 $\\pm$ 0.0$^\\dagger$" in line  # one seed: marked
+    caption = next(x for x in tex.splitlines() if x.startswith("\\caption"))
+    assert "test episodes of each run's best val checkpoint" in caption
+    assert "one seed: the interval is over episodes" in caption
+    assert "%" not in caption.replace("\\%", "")  # escaped: pdflatex would stop
     assert line.count("&") == 6 and line.endswith("\\\\")
     body = client.get("/api/export/tables/results.csv", params={"runs": ",".join(map(str, runs))})
     rows_csv = list(csv.DictReader(io.StringIO(body.text)))
@@ -147,3 +159,52 @@ def test_export_errors_say_what_is_wrong(client, runs):
     assert client.get("/api/export/figures/betas.gif?runs=1").status_code == 422
     assert client.get("/api/export/figures/betas.pdf?runs=999").status_code == 404
     assert re.search("run 999", client.get("/api/export/tables/results.tex?runs=999").text)
+
+
+def test_compare_two_groups_paired_on_episodes(client, store: Store):
+    """CRFN vs concat on 3 seeds each over the same 4 test episodes, plus a 2-draw run."""
+    from scipy import stats as sps
+
+    rng = np.random.default_rng(0)
+    spl = {"crfn": rng.uniform(0.5, 0.9, (3, 4)), "concat": rng.uniform(0.3, 0.7, (3, 4))}
+    ids = {}
+    for fusion in spl:
+        configs = [preset_config("smoke", fusion=fusion, seed=s) for s in range(3)]
+        ids[fusion] = store.create_runs(configs)
+        for run, values in zip(ids[fusion], spl[fusion], strict=True):
+            rows = [episode_row(str(k), v, split="test") for k, v in enumerate(values)]
+            rows += [episode_row("extra", 1.0, split="test")] if fusion == "crfn" else []
+            store.add_episodes(run, rows)
+    a, b = (",".join(map(str, ids[f])) for f in ("crfn", "concat"))
+    r = client.get("/api/compare", params={"a": a, "b": b, "metric": "spl", "margin": 2})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    means_a, means_b = 100 * spl["crfn"].mean(axis=1), 100 * spl["concat"].mean(axis=1)
+    welch = sps.ttest_ind(means_a, means_b, equal_var=False)
+    assert body["episodes"] == 4  # "extra" is not shared: left out
+    assert body["difference"]["mean"] == pytest.approx(means_a.mean() - means_b.mean())
+    assert body["difference"]["low"] == pytest.approx(welch.confidence_interval().low)
+    assert body["p"] == pytest.approx(welch.pvalue) and body["difference"]["over"] == "seeds"
+    assert (body["n_a"], body["n_b"], body["split"]) == (3, 3, "test")
+    assert body["a"]["label"] == "CRFN (β=0.2)" and body["b"]["label"] == "AV-Nav (concat)"
+    assert [p["seed"] for p in body["pairs"]] == [0, 1, 2]
+    assert body["sentence"].startswith("CRFN (β=0.2) \u2212 AV-Nav (concat), test SPL: ")
+    assert "over 3 seeds" in body["sentence"] and "within ±2" in body["sentence"]
+    assert 0 <= body["probability_of_improvement"]["mean"] <= 1
+    # Errors name what is wrong.
+    bad = client.get("/api/compare", params={"a": a, "b": a})
+    assert bad.status_code == 422 and "in both a and b" in bad.json()["detail"]
+    val = client.get("/api/compare", params={"a": a, "b": b, "split": "val"})
+    assert val.status_code == 422 and "have no val evaluation" in val.json()["detail"]
+    assert client.get("/api/compare", params={"a": a, "b": b, "metric": "x"}).status_code == 422
+    assert client.get("/api/compare", params={"a": a, "b": b, "margin": 0}).status_code == 422
+
+
+def test_groups_of_one_method_are_told_apart_by_what_differs(store: Store):
+    from backend.aggregate import groups
+
+    ids = store.create_runs(
+        [preset_config("smoke", num_updates=n, seed=s) for n in (6, 30, 60) for s in (0, 1)]
+    )
+    labels = [g.label for g in groups([store.get_run(i) for i in ids])]
+    assert labels == [f"CRFN (β=0.2) (num_updates={n})" for n in (6, 30, 60)]

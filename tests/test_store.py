@@ -22,7 +22,7 @@ def smoke(n=1, **kw):
 
 def test_schema_is_created_and_migrated_once(db_url):
     store = Store(db_url)
-    assert current_revision(store.engine) == head_revision() == "0004"
+    assert current_revision(store.engine) == head_revision() == "0005"
     Store(db_url)  # a second opener finds the schema at head and changes nothing
     assert store.create_runs(smoke(2)) == [1, 2]
 
@@ -152,10 +152,11 @@ def test_upgrade_from_the_first_migration_keeps_data(db_url):
             )
         )
     store = Store(db_url)  # migrates to head
-    assert current_revision(store.engine) == "0004"
+    assert current_revision(store.engine) == "0005"
     assert store.get_run(1).notes == "kept"
     (episode,) = store.episodes(1)
     assert episode.episode_id == "7" and episode.spl == 0.9 and episode.blank is None
+    assert episode.draw == 0 and episode.blank_mode is None  # 0005: one draw, no probe
 
 
 def test_point_ids_are_never_reused_after_a_truncation(db_url):

@@ -84,19 +84,36 @@ SUMMARY_COLUMNS = (
 )  # fmt: skip
 
 
+class RunResult(BaseModel):
+    """The run's result: its best val checkpoint on the test episodes, in %."""
+
+    split: str
+    checkpoint: int
+    episodes: int
+    draws: int
+    spl: float
+    spl_ci95: float = Field(description="95 % Student-t half-width over episodes")
+    success: float
+    success_ci95: float
+    sna: float
+    sna_ci95: float
+
+
 class RunDetail(RunOut):
     config: dict[str, Any]
     error: str | None
     cancel_requested: bool
+    result: RunResult | None = None
 
     @classmethod
-    def of(cls, run) -> RunDetail:
+    def of(cls, run, result: dict | None = None) -> RunDetail:
         base = RunOut.of(run).model_dump()
         return cls(
             **base,
             config=run.config,
             error=run.error,
             cancel_requested=run.cancel_requested,
+            result=result,
         )
 
 
@@ -173,6 +190,8 @@ class EpisodeOut(BaseModel):
     split: str
     sounds: str
     blank: str | None
+    blank_mode: str | None = Field(None, description="probe: shuffle, mean or zero")
+    draw: int = Field(0, description="evaluation draw (actions sampled with seed + draw)")
     episode_id: str
     scene_id: str
     sound: str

@@ -16,7 +16,11 @@ from .runs import runs_by_ids
 router = APIRouter(tags=["results"])
 Band = Literal["std", "ci95"]
 Width = Literal["one", "two"]
+Split = Literal["val", "test"]
+BlankMode = Literal["shuffle", "mean", "zero"]
 RUNS = Query(..., max_length=2000, description="comma-separated run ids")
+SPLIT = Query("test", description="test: each run's best val checkpoint (the protocol)")
+BLANK_MODE = Query(None, description="probe: what replaced the input (default: as stored)")
 
 
 @router.get("/api/aggregate/curves")
@@ -35,13 +39,38 @@ def aggregate_curves(
 @router.get("/api/aggregate/table")
 def aggregate_table(
     runs: str = RUNS,
-    split: Literal["val", "test"] = "val",
+    split: Split = SPLIT,
     blank: Literal["audio", "visual"] | None = Query(None, description="modality probe"),
+    blank_mode: BlankMode | None = BLANK_MODE,
     store: Store = Depends(get_store),
 ):
-    """The paper's Table 1 for these runs (percentages with 95 % intervals)."""
-    table = aggregate.results_table(store, runs_by_ids(store, runs), split, blank)
+    """The paper's Table 1 for these runs (percentages with 95 % intervals over seeds)."""
+    table = aggregate.results_table(store, runs_by_ids(store, runs), split, blank, blank_mode)
     return _public(table)
+
+
+@router.get("/api/compare")
+def compare(
+    a: str = Query(..., max_length=2000, description="comma-separated run ids of method A"),
+    b: str = Query(..., max_length=2000, description="comma-separated run ids of method B"),
+    metric: Literal["spl", "sr", "sna", "softspl"] = "spl",
+    split: Split = SPLIT,
+    margin: float = Query(2.0, gt=0, le=100, description="equivalence margin, in points"),
+    blank: Literal["audio", "visual"] | None = Query(None, description="modality probe"),
+    blank_mode: BlankMode | None = BLANK_MODE,
+    store: Store = Depends(get_store),
+):
+    """A minus B, paired on shared episodes: the difference with its 95 % interval over seeds
+    (Welch), p-value, equivalence within ``margin`` (TOST), probability of improvement, n, and
+    the verdict as a sentence."""
+    runs_a, runs_b = runs_by_ids(store, a), runs_by_ids(store, b)
+    overlap = sorted({r.id for r in runs_a} & {r.id for r in runs_b})
+    if overlap:
+        raise HTTPException(422, f"runs {', '.join(map(str, overlap))} are in both a and b")
+    try:
+        return aggregate.compare(store, runs_a, runs_b, metric, split, margin, blank, blank_mode)
+    except ValueError as exc:
+        raise HTTPException(422, str(exc)) from None
 
 
 def _public(table: dict) -> dict:
@@ -71,7 +100,7 @@ def export_figure(
     band: Band = "std",
     width: Width = "two",
     episodes: str = Query("", max_length=500, description="trajectories: episode ids"),
-    split: Literal["val", "test"] = "val",
+    split: Split = SPLIT,
     sounds: Literal["heard", "unheard"] = "heard",
     store: Store = Depends(get_store),
 ):
@@ -104,15 +133,18 @@ def export_table(
     name: Literal["results", "probe-audio", "probe-visual"],
     fmt: Literal["tex", "csv", "json"],
     runs: str = RUNS,
-    split: Literal["val", "test"] = "val",
+    split: Split = SPLIT,
+    blank_mode: BlankMode | None = BLANK_MODE,
     store: Store = Depends(get_store),
 ):
     """The results table (or a modality probe's) as LaTeX booktabs, CSV or JSON."""
     blank = None if name == "results" else name.removeprefix("probe-")
-    table = _public(aggregate.results_table(store, runs_by_ids(store, runs), split, blank))
+    chosen = runs_by_ids(store, runs)
+    table = _public(aggregate.results_table(store, chosen, split, blank, blank_mode))
     if fmt == "json":
         return JSONResponse(table)
     if fmt == "tex":
-        caption = "" if blank is None else f"Modality probe: {blank} input blanked"
+        mode = f" ({blank_mode})" if blank_mode else ""
+        caption = "" if blank is None else f"Modality probe: {blank} input blanked{mode}"
         return _download(export.table_latex(table, caption).encode(), fmt, name)
     return _download(export.table_csv(table), fmt, name)

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 
-from ... import queries
+from ... import aggregate, queries
 from ...models import Run
 from ...settings import Settings
 from ...store import Store
@@ -88,7 +88,9 @@ def create_runs(
 
 @router.get("/{run_id}", response_model=RunDetail)
 def run_detail(run_id: RunId, store: Store = Depends(get_store)):
-    return RunDetail.of(get_run(store, run_id))
+    """The run, with its result (test episodes of its best val checkpoint) once it has one."""
+    run = get_run(store, run_id)
+    return RunDetail.of(run, aggregate.run_summary(store, run))
 
 
 @router.patch("/{run_id}", response_model=RunDetail, dependencies=[Depends(require_token)])

@@ -1,0 +1,151 @@
+"""trainer.stats against independent computations (numpy by hand, scipy, statsmodels)."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+from statsmodels.stats.multitest import multipletests
+from statsmodels.stats.weightstats import ttost_ind, ttost_paired
+
+from trainer import stats
+
+A = [0.62, 0.55, 0.71, 0.66, 0.58]
+B = [0.50, 0.57, 0.49]
+
+
+def by_hand_t(values):
+    v = np.array(values, dtype=float)
+    sem = v.std(ddof=1) / math.sqrt(len(v))
+    half = sps.t.ppf(0.975, len(v) - 1) * sem
+    return v.mean(), half
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_t_interval_is_student_t(n):
+    mean, half = by_hand_t(A[:n])
+    got = stats.t_interval(A[:n])
+    assert got.mean == pytest.approx(mean) and got.half == pytest.approx(half)
+    assert got.n == n and got.over == "seeds"
+    # With 3 seeds the t interval is 2.2x the normal one the old code used.
+    if n == 3:
+        normal = 1.96 * np.std(A[:3], ddof=1) / math.sqrt(3)
+        assert got.half / normal == pytest.approx(sps.t.ppf(0.975, 2) / 1.96)
+        assert got.half / normal > 2.19  # 4.30 / 1.96
+
+
+def test_t_interval_of_one_value_has_no_width():
+    got = stats.t_interval([0.4], over="episodes")
+    assert (got.mean, got.low, got.high, got.n, got.over) == (0.4, 0.4, 0.4, 1, "episodes")
+    with pytest.raises(ValueError, match="no values"):
+        stats.t_interval([])
+
+
+def test_welch_matches_the_welch_satterthwaite_formulas():
+    a, b = np.array(A), np.array(B)
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    t = (a.mean() - b.mean()) / math.sqrt(va + vb)
+    p = 2 * sps.t.sf(abs(t), df)
+    half = sps.t.ppf(0.975, df) * math.sqrt(va + vb)
+    got = stats.welch(A, B)
+    assert got.df == pytest.approx(df) and got.p == pytest.approx(p)
+    assert got.difference.mean == pytest.approx(a.mean() - b.mean())
+    assert got.difference.half == pytest.approx(half)
+    with pytest.raises(ValueError, match="needs 2 runs per side"):
+        stats.welch([0.5], B)
+
+
+@pytest.mark.parametrize("margin", [0.05, 0.2])
+def test_tost_matches_statsmodels(margin):
+    expected = ttost_ind(np.array(A), np.array(B), -margin, margin, usevar="unequal")[0]
+    assert stats.tost(A, B, margin) == pytest.approx(expected)
+    d = np.array(A) - np.array(A[::-1]) * 0.9
+    expected = ttost_paired(d, np.zeros_like(d), -margin, margin)[0]
+    assert stats.tost(d, None, margin) == pytest.approx(expected)
+
+
+def test_holm_matches_statsmodels():
+    p = [0.01, 0.04, 0.03, 0.20, 0.001]
+    assert stats.holm(p) == pytest.approx(multipletests(p, method="holm")[1].tolist())
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    values = [9.0, 1.0, 5.0, 3.0, 7.0, 2.0, 8.0, 4.0]
+    middle = sorted(values)[2:6]
+    assert stats.iqm(values) == pytest.approx(np.mean(middle))
+
+
+def test_stratified_bootstrap_resamples_within_tasks():
+    tasks = [[0.1, 0.4, 0.35, 0.2, 0.3], [0.8, 0.7, 0.9, 0.75]]
+    got = stats.stratified_bootstrap(tasks, reps=4000, seed=1)
+    assert got.mean == pytest.approx(stats.iqm(tasks[0] + tasks[1]))
+    rng = np.random.default_rng(7)
+    boot = []
+    for _ in range(4000):
+        pooled = np.concatenate([rng.choice(t, size=len(t)) for t in tasks])
+        boot.append(sps.trim_mean(pooled, 0.25))
+    low, high = np.percentile(boot, [2.5, 97.5])
+    assert got.low == pytest.approx(low, abs=0.03) and got.high == pytest.approx(high, abs=0.03)
+    # Within tasks: every resample keeps 5 runs of the low task and 4 of the high one, so the
+    # pooled IQM can never reach the high task's values alone.
+    assert got.high < 0.7
+
+
+def test_probability_of_improvement_is_mann_whitney_u_over_nm():
+    u = sps.mannwhitneyu(A, B).statistic
+    got = stats.probability_of_improvement(A, B, reps=500)
+    assert got.mean == pytest.approx(u / (len(A) * len(B)))
+    assert 0 <= got.low <= got.mean <= got.high <= 1
+    assert stats.probability_of_improvement([1.0, 2.0], [1.0, 2.0]).mean == pytest.approx(0.5)
+
+
+def runs(scores: list[list[float]], seeds=None, episodes="abcdefgh"):
+    seeds = seeds or list(range(len(scores)))
+    pairs = zip(seeds, scores, strict=True)
+    return [(s, dict(zip(episodes, run, strict=False))) for s, run in pairs]
+
+
+RNG = np.random.default_rng(3)
+GROUP_A = [list(RNG.uniform(0.4, 1.0, 8)) for _ in range(3)]
+GROUP_B = [list(RNG.uniform(0.2, 0.9, 8)) for _ in range(3)]
+
+
+@pytest.mark.parametrize("na,nb", [(2, 2), (3, 3), (3, 2)])
+def test_compare_is_welch_over_run_means_paired_on_episodes(na, nb):
+    got = stats.compare(runs(GROUP_A[:na]), runs(GROUP_B[:nb]), margin=5)
+    a = [100 * np.mean(r) for r in GROUP_A[:na]]
+    b = [100 * np.mean(r) for r in GROUP_B[:nb]]
+    result = sps.ttest_ind(a, b, equal_var=False)
+    assert got.p == pytest.approx(result.pvalue)
+    assert got.difference.mean == pytest.approx(np.mean(a) - np.mean(b))
+    assert got.difference.low == pytest.approx(result.confidence_interval().low)
+    assert got.difference.over == "seeds" and (got.n_a, got.n_b) == (na, nb)
+    expected_eq = ttost_ind(np.array(a), np.array(b), -5, 5, usevar="unequal")[0]
+    assert got.p_equivalence == pytest.approx(expected_eq)
+    assert got.equivalent == (expected_eq < 0.05) and got.significant == (result.pvalue < 0.05)
+    assert [p["seed"] for p in got.pairs] == list(range(min(na, nb)))
+    d = 100 * (np.array(GROUP_A[0]) - np.array(GROUP_B[0]))
+    assert got.pairs[0]["difference"]["mean"] == pytest.approx(d.mean())
+    assert got.pairs[0]["difference"]["half"] == pytest.approx(by_hand_t(d)[1])
+
+
+def test_compare_with_one_run_a_side_is_over_episodes_and_says_so():
+    got = stats.compare(runs(GROUP_A[:1]), runs(GROUP_B[:1]), margin=2)
+    d = 100 * (np.array(GROUP_A[0]) - np.array(GROUP_B[0]))
+    assert got.difference.over == "episodes" and got.difference.n == 8
+    assert got.difference.mean == pytest.approx(d.mean())
+    assert got.difference.half == pytest.approx(by_hand_t(d)[1])
+    assert got.p == pytest.approx(sps.ttest_1samp(d, 0).pvalue)
+    assert "within ±2" in got.verdict
+
+
+def test_compare_pairs_only_shared_episodes():
+    a = runs([[1.0, 1.0, 1.0]], episodes="abc")
+    b = runs([[0.0, 0.0]], episodes="bc")
+    got = stats.compare(a, b)
+    assert got.episodes == 2 and got.difference.mean == pytest.approx(100.0)
+    with pytest.raises(ValueError, match="share no evaluated episode"):
+        stats.compare(runs([[1.0]], episodes="a"), runs([[1.0]], episodes="b"))
+    with pytest.raises(ValueError, match="at least one evaluated run"):
+        stats.compare([], b)
