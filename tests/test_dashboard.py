@@ -161,6 +161,9 @@ def test_launch_watch_open_compare_export(server, page):
     page.goto(f"{server}/#/compare?runs=1,{second}")
     page.wait_for_selector("#compare-chart canvas")
     page.wait_for_selector("table#results")
+    # One run a side: the verdict says its interval is over episodes, not seeds.
+    page.wait_for_selector("#paired-verdict")
+    assert "1 seed" in page.locator("#paired-verdict").inner_text()
     shot(page, "compare")
     with page.expect_download() as info:
         page.click('a.export[data-format="pdf"]')
@@ -223,6 +226,64 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
         assert sorted(ids) == list(range(991, 1001))
         context.close()
         assert first_page_s < 20, first_page_s  # loose: usable, not a timing benchmark
+    finally:
+        api.terminate()
+        api.wait(timeout=30)
+
+
+def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
+    """Three seeds of CRFN and of concat on the same test episodes (stored directly): the page
+    states the API's verdict in words and draws a forest plot with a row per seed pair."""
+    import numpy as np
+    from conftest import episode_row
+
+    from backend.store import Store
+    from trainer.presets import preset_config
+
+    url = f"sqlite:///{tmp_path / 'paired.db'}"
+    store = Store(url)
+    rng = np.random.default_rng(1)
+    for fusion, low in (("crfn", 0.55), ("concat", 0.35)):
+        ids = store.create_runs([preset_config("smoke", fusion=fusion, seed=s) for s in range(3)])
+        for run in ids:
+            spl = rng.uniform(low, low + 0.3, 20)
+            store.add_episodes(run, [episode_row(str(k), v, split="test") for k, v in
+                                     enumerate(spl)])  # fmt: skip
+    port = free_port()
+    env = {**os.environ, "AVNAV_DATABASE_URL": url, "AVNAV_VIEWER_PORT": "off"}
+    env.pop("AVNAV_TOKEN", None)
+    api = subprocess.Popen(
+        [sys.executable, "-m", "backend", "serve", "--port", str(port)],
+        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        base = f"http://127.0.0.1:{port}"
+        wait_healthy(base)
+        expected = httpx.get(f"{base}/api/compare", params={"a": "1,2,3", "b": "4,5,6"}).json()
+        context = browser.new_context(viewport={"width": 1280, "height": 900})
+        page = context.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"{base}/#/compare?runs=1,2,3,4,5,6")
+        page.wait_for_selector("#paired-verdict", timeout=90_000)
+        verdict = page.locator("#paired-verdict").inner_text()
+        assert verdict.startswith("CRFN (β=0.2) − AV-Nav (concat), test SPL:")
+        assert "over 3 seeds" in verdict and expected["sentence"] in verdict
+        assert ("not significant" in verdict) != expected["significant"]
+        rows = page.locator("#forest-plot g.forest-row")
+        assert rows.count() == 4  # three seed pairs and the overall difference
+        overall = page.locator("#forest-plot g.overall")
+        assert float(overall.get_attribute("data-low")) == pytest.approx(
+            expected["difference"]["low"]
+        )
+        # Another metric and margin recompute the verdict.
+        page.select_option("#paired-metric", "sna")
+        page.wait_for_function(
+            "document.querySelector('#paired-verdict')?.textContent.includes('test SNA')"
+        )
+        shot(page, "compare-paired")
+        context.close()
+        assert not errors, errors
     finally:
         api.terminate()
         api.wait(timeout=30)

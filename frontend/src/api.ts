@@ -2,6 +2,7 @@
 import type {
   Axis,
   Band,
+  Comparison,
   ConfigSchema,
   Curves,
   Episode,
@@ -140,6 +141,8 @@ export const api = {
     get<Curves>("/api/aggregate/curves", { runs: runs.join(","), key, axis, band, points: 300 }),
   table: (runs: number[], split: string, blank?: "audio" | "visual") =>
     get<ResultsTable>("/api/aggregate/table", { runs: runs.join(","), split, blank }),
+  compare: (a: number[], b: number[], metric: string, split: string, margin: number) =>
+    get<Comparison>("/api/compare", { a: a.join(","), b: b.join(","), metric, split, margin }),
 
   viewer: () => get<{ port: number; runs: number[]; episode_id: string | null }>("/api/viewer"),
   viewerShow: (body: { runs: number[]; episode_id: string; split: string; sounds: string }) =>

@@ -98,10 +98,10 @@ export function episodesPanel(
     const tbody = h("tbody", {});
     let group: string | null = null;
     for (const ep of items) {
-      const key = `${ep.checkpoint_update ?? "—"}|${ep.split}|${ep.sounds}|${ep.blank ?? ""}`;
+      const key = groupKey(ep);
       if (key !== group) {
         group = key;
-        const same = items.filter((e) => `${e.checkpoint_update ?? "—"}|${e.split}|${e.sounds}|${e.blank ?? ""}` === key);
+        const same = items.filter((e) => groupKey(e) === key);
         const mean = (f: "spl" | "success") => same.reduce((a, e) => a + e[f], 0) / same.length;
         tbody.append(
           h(
@@ -114,7 +114,7 @@ export function episodesPanel(
               h(
                 "span",
                 { class: "muted" },
-                ` · ${ep.split} · ${ep.sounds}${ep.blank ? ` · ${ep.blank} blanked` : ""} · ${same.length} shown · SPL ${pct(mean("spl"))} · SR ${pct(mean("success"))}`,
+                ` · ${ep.split} · ${ep.sounds}${ep.blank ? ` · ${ep.blank} blanked (${ep.blank_mode ?? "zero"})` : ""} · draw ${ep.draw ?? 0} · ${same.length} shown · SPL ${pct(mean("spl"))} · SR ${pct(mean("success"))}`,
               ),
             ),
           ),
@@ -346,4 +346,9 @@ export function episodesPanel(
 
 function stat(label: string, value: string): HTMLElement {
   return h("div", { class: "stat" }, h("div", { class: "stat-label" }, label), h("div", { class: "stat-value" }, value));
+}
+
+/** Episodes of one evaluation: checkpoint, split, sounds, probe and draw. */
+function groupKey(e: Episode): string {
+  return `${e.checkpoint_update ?? "—"}|${e.split}|${e.sounds}|${e.blank ?? ""}|${e.blank_mode ?? ""}|${e.draw ?? 0}`;
 }

@@ -40,6 +40,21 @@ export interface RunDetail extends RunSummary {
   config: Record<string, unknown>;
   error: string | null;
   cancel_requested: boolean;
+  /** Test episodes of the best val checkpoint, in %, with intervals over episodes. */
+  result: RunResult | null;
+}
+
+export interface RunResult {
+  split: string;
+  checkpoint: number;
+  episodes: number;
+  draws: number;
+  spl: number;
+  spl_ci95: number;
+  success: number;
+  success_ci95: number;
+  sna: number;
+  sna_ci95: number;
 }
 
 export interface Page<T> {
@@ -100,6 +115,10 @@ export interface Episode {
   split: string;
   sounds: string;
   blank: string | null;
+  /** What a modality probe put in place of the blanked input. */
+  blank_mode: string | null;
+  /** Evaluation draw k: actions sampled with seed + k. */
+  draw: number;
   episode_id: string;
   scene_id: string;
   sound: string;
@@ -189,8 +208,17 @@ export interface Curves {
 }
 
 export interface TableCell {
+  /** Runs (training seeds) in the cell. */
   n: number;
-  episodes: number;
+  runs: number[];
+  /** Episodes per run and evaluation draws per run (distinct values over the cell's runs). */
+  episodes: number[];
+  draws: number[];
+  /** The checkpoint (update) each run was scored at. */
+  checkpoints: number[];
+  /** What the interval is over: "seeds", or "episodes" for a single run (note says so). */
+  over: "seeds" | "episodes";
+  note: string | null;
   spl: number;
   spl_ci95: number;
   success: number;
@@ -202,7 +230,44 @@ export interface TableCell {
 export interface ResultsTable {
   split: string;
   blank: string | null;
+  blank_mode: string | null;
   columns: string[];
   interval: string;
+  /** Which episodes of which checkpoint, averaged how. */
+  protocol: string;
   rows: { label: string; runs: number[]; cells: Partial<Record<"heard" | "unheard", TableCell>> }[];
+}
+
+export interface Interval {
+  mean: number;
+  low: number;
+  high: number;
+  half: number;
+  n: number;
+  over: string;
+}
+
+/** GET /api/compare: method A minus method B, paired on shared episodes (points). */
+export interface Comparison {
+  metric: string;
+  split: string;
+  margin: number;
+  n_a: number;
+  n_b: number;
+  episodes: number;
+  difference: Interval;
+  p: number;
+  p_equivalence: number;
+  significant: boolean;
+  equivalent: boolean;
+  verdict: string;
+  sentence: string;
+  a: { label: string; runs: number[] };
+  b: { label: string; runs: number[] };
+  a_runs: number[];
+  b_runs: number[];
+  pairs: { seed: number; difference: Interval; p: number }[];
+  draws: number[];
+  checkpoints: Record<string, number>;
+  probability_of_improvement: Interval;
 }

@@ -3,6 +3,7 @@
 import { api, ApiError, mapLimit, urls } from "../api";
 import { Chart, colorAt, withAlpha, type ChartData, type LineDef } from "../charts";
 import { clear, empty, errorBox, h, loading } from "../dom";
+import { forestPlot } from "../forest";
 import { runLabels } from "../grouping";
 import { compareHash } from "../router";
 import { align, ema } from "../series";
@@ -34,7 +35,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
     band: params.get("band") === "ci95" ? "ci95" : "std",
     axis: params.get("axis") === "env_steps" ? "env_steps" : "update",
     smooth: clampSmooth(Number(params.get("smooth") ?? 0)),
-    split: params.get("split") === "test" ? "test" : "val",
+    split: params.get("split") === "val" ? "val" : "test",
   };
 
   if (!ids.length) {
@@ -58,6 +59,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
   const figureExports = h("div", { class: "exports" });
   const resultsBox = h("div", {});
   const tableExports = h("div", { class: "exports" });
+  const pairedBox = h("div", { id: "paired" });
   const probeAudio = h("div", {});
   const probeVisual = h("div", {});
   const splitSel = h("select", { id: "compare-split", "aria-label": "split" }, h("option", { value: "val" }, "val"), h("option", { value: "test" }, "test"));
@@ -73,6 +75,13 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
     runsBox,
     h("section", { class: "card" }, h("h2", {}, "Curves"), controls, chartBox, caption, figureExports),
     h("section", { class: "card" }, h("div", { class: "section-head" }, h("h2", {}, "Results (Table 1)"), h("label", {}, "split ", splitSel)), resultsBox, tableExports),
+    h(
+      "section",
+      { class: "card" },
+      h("h2", {}, "Paired comparison"),
+      h("p", { class: "field-hint" }, "Method A minus method B on the episodes both were evaluated on: Welch's test over training seeds, equivalence (TOST) within the margin."),
+      pairedBox,
+    ),
     h(
       "section",
       { class: "card" },
@@ -180,7 +189,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
     if (v.band !== "std") p.set("band", v.band);
     if (v.axis !== "update") p.set("axis", v.axis);
     if (v.smooth) p.set("smooth", v.smooth.toFixed(2));
-    if (v.split !== "val") p.set("split", v.split);
+    if (v.split !== "test") p.set("split", v.split);
     history.replaceState(null, "", `#/compare?${p.toString().replace(/%2C/g, ",").replace(/%2F/g, "/")}`);
     renderExports();
   }
@@ -288,6 +297,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
           // The results table is always drawn (its id is a stable hook); empty probes say so.
           if (!blank || table.rows.length) box.append(resultsTable(table, blank ? `probe-${blank}` : "results", none));
           else box.append(empty(none));
+          if (!blank) renderPaired(table);
         } catch (err) {
           if (disposed) return;
           clear(box);
@@ -295,6 +305,99 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
         }
       }),
     );
+  }
+
+  // Paired comparison: the groups are the results table's cells (a method on heard or unheard).
+  const paired = { a: "", b: "", metric: "spl", margin: 2 };
+  let pairedSeq = 0;
+
+  function renderPaired(table: ResultsTable): void {
+    clear(pairedBox);
+    const options: { key: string; label: string; runs: number[] }[] = [];
+    for (const row of table.rows) {
+      for (const sounds of ["heard", "unheard"] as const) {
+        const cell = row.cells[sounds];
+        if (cell) options.push({ key: `${row.label}|${sounds}`, label: `${row.label}, ${sounds} (${cell.n} run${cell.n === 1 ? "" : "s"})`, runs: cell.runs });
+      }
+    }
+    if (options.length < 2) {
+      pairedBox.append(empty(`A comparison needs two groups of runs evaluated on ${table.split}; these runs make ${options.length}.`));
+      return;
+    }
+    const keys = options.map((o) => o.key);
+    if (!keys.includes(paired.a)) paired.a = (options.find((o) => o.key.startsWith("CRFN")) ?? options[0]).key;
+    if (!keys.includes(paired.b) || paired.b === paired.a) {
+      const sounds = paired.a.split("|")[1];
+      const rest = options.filter((o) => o.key !== paired.a);
+      paired.b = (rest.find((o) => o.key.startsWith("AV-Nav") && o.key.endsWith(sounds)) ?? rest.find((o) => o.key.endsWith(sounds)) ?? rest[0]).key;
+    }
+    const select = (id: string, value: string, set: (v: string) => void) => {
+      const el = h("select", { id, "aria-label": id });
+      for (const o of options) el.append(h("option", { value: o.key, selected: o.key === value }, o.label));
+      el.addEventListener("change", () => {
+        set(el.value);
+        void loadPaired();
+      });
+      return el;
+    };
+    const metric = h("select", { id: "paired-metric", "aria-label": "metric" }, ...["spl", "sr", "sna"].map((m) => h("option", { value: m, selected: m === paired.metric }, m.toUpperCase())));
+    metric.addEventListener("change", () => {
+      paired.metric = metric.value;
+      void loadPaired();
+    });
+    const margin = h("input", { id: "paired-margin", type: "number", min: 0.1, step: 0.5, value: String(paired.margin), "aria-label": "equivalence margin" });
+    margin.addEventListener("change", () => {
+      const m = Number(margin.value);
+      if (Number.isFinite(m) && m > 0) paired.margin = m;
+      void loadPaired();
+    });
+    const result = h("div", { id: "paired-result" });
+    pairedBox.append(
+      h(
+        "div",
+        { class: "toolbar" },
+        h("label", {}, "A ", select("paired-a", paired.a, (x) => (paired.a = x))),
+        h("label", {}, "minus B ", select("paired-b", paired.b, (x) => (paired.b = x))),
+        h("label", {}, "metric ", metric),
+        h("label", {}, "margin ± ", margin, " points"),
+      ),
+      result,
+    );
+
+    async function loadPaired(): Promise<void> {
+      const seq = ++pairedSeq;
+      const a = options.find((o) => o.key === paired.a)!;
+      const b = options.find((o) => o.key === paired.b)!;
+      clear(result);
+      if (a.key === b.key) {
+        result.append(empty("Pick two different groups."));
+        return;
+      }
+      result.append(loading("Comparing…"));
+      try {
+        const c = await api.compare(a.runs, b.runs, paired.metric, table.split, paired.margin);
+        if (disposed || seq !== pairedSeq) return;
+        clear(result);
+        const verdict = c.significant ? "verdict-significant" : c.equivalent ? "verdict-equivalent" : "verdict-open";
+        const poi = c.probability_of_improvement;
+        result.append(
+          h("p", { id: "paired-verdict", class: `paired-verdict ${verdict}` }, c.sentence + "."),
+          forestPlot(c),
+          h(
+            "div",
+            { class: "field-hint" },
+            `n = ${c.n_a} vs ${c.n_b} runs, ${c.episodes} shared ${c.split} episodes per run, ${c.draws.join("/")} draw(s); ` +
+              `equivalence p = ${c.p_equivalence.toPrecision(2)}; P(A > B) = ${poi.mean.toFixed(2)} [${poi.low.toFixed(2)}, ${poi.high.toFixed(2)}] over runs. ` +
+              `Checkpoints: ${Object.entries(c.checkpoints).map(([r, u]) => `#${r} @ ${u}`).join(", ")}.`,
+          ),
+        );
+      } catch (err) {
+        if (disposed || seq !== pairedSeq) return;
+        clear(result);
+        result.append(errorBox(err, () => void loadPaired()));
+      }
+    }
+    void loadPaired();
   }
 
   function renderExports(): void {
@@ -375,10 +478,14 @@ function cellText(cell: TableCell | undefined, metric: "spl" | "success" | "sna"
   if (!cell) return h("td", { class: "num muted" }, "—");
   const mean = cell[metric];
   const ci = cell[`${metric}_ci95` as const];
+  const title =
+    `${cell.n} run${cell.n === 1 ? "" : "s"}, ${cell.episodes.join("/")} episodes, ${cell.draws.join("/")} draw(s), ` +
+    `checkpoints ${cell.checkpoints.join(", ")}; interval over ${cell.over}`;
   return h(
     "td",
-    { class: "num", title: `${cell.n} run${cell.n === 1 ? "" : "s"}, ${cell.episodes} episodes` },
+    { class: cell.n === 1 ? "num one-seed" : "num", title },
     `${mean.toFixed(1)} ± ${Number.isFinite(ci) ? ci.toFixed(1) : "—"}`,
+    cell.n === 1 ? h("sup", { class: "one-seed-mark", title: cell.note ?? "" }, "†") : null,
   );
 }
 
@@ -415,6 +522,11 @@ function resultsTable(table: ResultsTable, id: string, none: string): HTMLElemen
     "div",
     { class: "table-wrap" },
     h("table", { id, class: "data results" }, h("thead", {}, head1, head2), tbody),
-    h("div", { class: "field-hint" }, `Percent, mean ± ${table.interval}. Split: ${table.split}.`),
+    h(
+      "div",
+      { class: "field-hint", id: `${id}-protocol` },
+      `Percent, mean ± ${table.interval}: ${table.protocol}.` +
+        (table.rows.some((r) => Object.values(r.cells).some((c) => c?.n === 1)) ? " † one seed: the interval is over that run's episodes, not over seeds." : ""),
+    ),
   );
 }

@@ -225,6 +225,13 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         meta("fps", num(r.fps, 0)),
         meta("ETA", r.status === "running" ? duration(left) : "—"),
         meta("best val SPL / SR / SNA", `${pct(r.best_val_spl)} / ${pct(r.best_val_sr)} / ${pct(r.best_val_sna)}`),
+        meta(
+          "test SPL / SR / SNA",
+          r.result
+            ? `${resultCell(r.result.spl, r.result.spl_ci95)} / ${resultCell(r.result.success, r.result.success_ci95)} / ${resultCell(r.result.sna, r.result.sna_ci95)} ` +
+                `(update ${r.result.checkpoint}, ${r.result.episodes} episodes × ${r.result.draws} draw${r.result.draws === 1 ? "" : "s"})`
+            : "— (at the end: the best val checkpoint on the test episodes)",
+        ),
         meta("created", date(r.created_at)),
         meta("finished", date(r.finished_at)),
         meta("worker", r.worker_id ?? "—"),
@@ -261,4 +268,8 @@ export function mountRun(root: HTMLElement, id: number): () => void {
 function meta(label: string, value: string): HTMLElement {
   // A div around each dt/dd pair keeps label and value together in the grid.
   return h("div", { class: "meta-item" }, h("dt", {}, label), h("dd", {}, value));
+}
+
+function resultCell(mean: number, half: number): string {
+  return `${mean.toFixed(1)} ± ${half.toFixed(1)} %`;
 }

@@ -1,0 +1,33 @@
+import { describe, expect, it } from "vitest";
+import { forestRange, forestRows } from "../src/forest";
+import type { Comparison, Interval } from "../src/types";
+
+const interval = (mean: number, half: number, over = "episodes"): Interval => ({ mean, low: mean - half, high: mean + half, half, n: 3, over });
+
+function comparison(over: string, pairs: number): Comparison {
+  return {
+    metric: "spl", split: "test", margin: 2, n_a: 3, n_b: 3, episodes: 1000,
+    difference: interval(2.1, 2.9, over), p: 0.14, p_equivalence: 0.5, significant: false, equivalent: false,
+    verdict: "", sentence: "", a: { label: "CRFN", runs: [1, 2, 3] }, b: { label: "AV-Nav", runs: [4, 5, 6] },
+    a_runs: [], b_runs: [], pairs: Array.from({ length: pairs }, (_, i) => ({ seed: i, difference: interval(i - 5, 1), p: 0.5 })),
+    draws: [3], checkpoints: {}, probability_of_improvement: interval(0.6, 0.2),
+  };
+}
+
+describe("forest plot", () => {
+  it("has a row per seed pair and the overall difference last", () => {
+    const rows = forestRows(comparison("seeds", 3));
+    expect(rows.map((r) => r.label)).toEqual(["seed 0 (episodes)", "seed 1 (episodes)", "seed 2 (episodes)", "A − B over 3 seeds"]);
+    expect(rows[3].overall).toBe(true);
+    expect(forestRows(comparison("episodes", 1)).at(-1)!.label).toBe("A − B (episodes, 1 seed)");
+  });
+
+  it("spans every interval, zero and both margins", () => {
+    const [lo, hi] = forestRange(comparison("seeds", 3));
+    expect(lo).toBeLessThan(-6); // seed 0: -5 - 1
+    expect(hi).toBeGreaterThan(5); // overall: 2.1 + 2.9
+    const [lo2, hi2] = forestRange({ ...comparison("seeds", 0), difference: interval(0.1, 0.2, "seeds") });
+    expect(lo2).toBeLessThan(-2);
+    expect(hi2).toBeGreaterThan(2);
+  });
+});
