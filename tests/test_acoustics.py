@@ -179,3 +179,28 @@ def test_geometry_helpers():
     assert loss[0] == pytest.approx(np.full(7, 5.0), abs=0.01)
     assert (np.diff(loss[1]) > 0).all()  # more loss at higher frequency
     assert loss[2].max() == pytest.approx(25.0)
+
+
+def test_diffraction_goes_through_two_doors_in_a_row():
+    """Three rooms in a row, source and listener low in the outer ones, doors in the middle:
+    the shortest route bends at the near corner of each doorway (corners that see each other
+    are joined; before the fix those were the only pairs left out, and no path was found)."""
+    plan = custom_plan([(0, 0, 8, 8), (8, 0, 16, 8), (16, 0, 24, 8)], doors=[(0, 1), (1, 2)])
+    model = AcousticModel(plan, 16000, seed=1)
+    src, rcv = np.array([0.75, 0.25]), np.array([11.25, 0.25])
+    paths, _ = model.paths(src, rcv)
+    assert "diffracted" in paths.kind
+    route = model._diffraction_route(src, rcv)
+    corners = model.corners[route]
+    doors = sorted(plan.doors, key=lambda d: d.line)
+    assert len(route) == 2
+    for corner, door in zip(corners, doors, strict=True):  # one bend in each doorway
+        assert door.vertical and corner[0] == pytest.approx(door.line)
+        assert door.lo <= corner[1] <= door.hi
+    assert model.line_of_sight(corners[:1], corners[1:])[0] == 0  # the two corners see each other
+    expected = (np.linalg.norm(corners[0] - src) + np.linalg.norm(corners[1] - corners[0])
+                + np.linalg.norm(rcv - corners[1]))  # fmt: skip
+    length = paths.length[paths.kind.index("diffracted")]
+    assert length == pytest.approx(expected)
+    low = doors[0].lo + 0.01  # the near (lower) corner of each door: the shortest way round
+    assert corners[:, 1] == pytest.approx([low, low])

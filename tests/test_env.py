@@ -268,3 +268,66 @@ def test_user_sound_folder_replaces_the_procedural_sounds(tmp_path):
     procedural, _ = base.reset(seed=0)
     assert info["sound"] == "telephone"
     assert not np.allclose(own["spectrogram"], procedural["spectrogram"])
+
+
+def test_stepping_an_ended_episode_is_an_error_not_a_second_reward():
+    env = AudioGoalEnv(dataset="tiny", split="val", visual="none", audio=False)
+    env.reset(options={"episode_id": "0"})
+    terminated = False
+    while not terminated:
+        _, reward, terminated, truncated, info = env.step(oracle_action(env.core, 0))
+    assert info["success"] == 1.0 and reward > 9
+    with pytest.raises(RuntimeError, match="episode has ended.*reset"):
+        env.step(STOP)  # SoundSpaces paid +9.99 again here
+    env.reset()
+    env.step(TURN_LEFT)  # a new episode steps again
+
+
+@pytest.mark.parametrize("bad", [1.7, 0.2, "1", True, np.float32(1.0), 4, -1, [1, 2]])
+def test_invalid_actions_change_nothing(bad):
+    env = AudioGoalEnv(dataset="tiny", split="val", visual="none", audio=False)
+    env.reset(seed=0)
+    before = env.core.state()
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad)
+    assert env.core.state() == before  # no step counted, nothing moved
+    _, _, _, _, info = env.step(np.int64(MOVE_FORWARD))  # numpy integers are actions
+    assert info["num_steps"] == 1
+
+
+def test_a_bad_row_leaves_the_whole_batch_unmoved():
+    vec = AudioGoalVectorEnv(num_envs=3, dataset="tiny", split="val", visual="none", audio=False)
+    with pytest.raises(RuntimeError, match="reset"):
+        vec.step([1, 1, 1])  # before reset: a clear error, not an AttributeError
+    vec.reset(seed=0)
+    before = vec.core.state()
+    for actions, match in (([1, 1, 7], r"action 7 \(row 2\)"), ([1.0, 1.0, 1.0], "integers"),
+                           ([1, 1], "expected 3")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            vec.step(actions)
+        assert vec.core.state() == before
+
+
+def test_vector_reset_options_and_render_mode():
+    vec = gym.make_vec(
+        "avnav/AudioGoal-v0", num_envs=2, vectorization_mode="vector_entry_point",
+        dataset="tiny", split="val", visual="none", render_mode="rgb_array",
+    )  # fmt: skip
+    vec.reset(options={"episode_ids": ["7", "3"]})
+    assert [a.episode.episode_id for a in vec.unwrapped.core.agents] == ["7", "3"]
+    frames = vec.render()
+    assert len(frames) == 2 and frames[0].ndim == 3 and frames[0].dtype == np.uint8
+    with pytest.raises(ValueError, match=r"reset options \['episode'\] are unknown"):
+        vec.reset(options={"episode": "1"})
+    with pytest.raises(ValueError, match="2 envs"):
+        vec.reset(options={"episode_ids": ["1"]})
+    single = AudioGoalEnv(dataset="tiny", split="val", visual="none", audio=False)
+    with pytest.raises(ValueError, match=r"reset options \['episode_ids'\] are unknown"):
+        single.reset(options={"episode_ids": ["1"]})
+
+
+def test_sync_vector_copies_start_on_different_val_episodes():
+    vec = gym.make_vec("avnav/AudioGoal-v0", num_envs=3, vectorization_mode="sync",
+                       dataset="tiny", split="val", visual="none")  # fmt: skip
+    _, infos = vec.reset(seed=0)
+    assert list(infos["episode_id"]) == ["0", "1", "2"]

@@ -77,7 +77,7 @@ def test_views_need_the_pickle_opt_in(exported):
     ref = AudioGoalEnv(dataset="tiny", split="val", visual="depth")
     a, _ = env.reset(options={"episode_id": "1"})
     b, _ = ref.reset(options={"episode_id": "1"})
-    assert np.array_equal(a["depth"], b["depth"])
+    assert np.allclose(a["depth"], b["depth"], atol=1e-6)  # written in metres, read / 10
 
 
 def copy_small_parts(src, dst):
@@ -112,3 +112,45 @@ def test_missing_and_malformed_files_are_named(exported, tmp_path):
         SoundSpacesDataset.from_spec(f"soundspaces:{root}").scene(scene)
     with pytest.raises(ValueError, match="metadata"):
         SoundSpacesDataset.from_spec(f"soundspaces:{tmp_path / 'nothing'}")
+
+
+def test_raw_habitat_observations_are_converted_as_soundspaces_sensors_do(exported, tmp_path):
+    """A pickle in habitat-sim's raw format, built by hand: RGBA uint8 and depth in metres,
+    some beyond the sensor's 10 m. SoundSpaces serves rgb[..., :3] and clip(d, 0, 10) / 10."""
+    root = copy_small_parts(exported, tmp_path / "data")
+    shutil.copytree(exported / "binaural_rirs", root / "binaural_rirs", dirs_exist_ok=True)
+    scene = sorted(p.name for p in (root / "metadata/tiny").iterdir())
+    poses = {}
+    for name in scene:
+        count = len((root / "metadata/tiny" / name / "points.txt").read_text().splitlines())
+        for node in range(count):
+            for rotation in (0, 90, 180, 270):
+                depth = np.full((128, 128), 3.0, dtype=np.float32)
+                depth[:, 64:] = 15.0  # beyond the sensor's range
+                rgba = np.zeros((128, 128, 4), dtype=np.uint8)
+                rgba[..., 0], rgba[..., 3] = node % 256, 255
+                poses[(node, rotation)] = {"rgb": rgba, "depth": depth}
+        out = root / "scene_observations/tiny" / f"{name}.pkl"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_bytes(pickle.dumps(poses))
+        poses = {}
+    # The folder that holds data/ is accepted too, as a SoundSpaces checkout is laid out.
+    env = AudioGoalEnv(
+        dataset=f"soundspaces:{tmp_path}", split="val", visual="both", allow_pickle=True
+    )
+    obs, _ = env.reset(options={"episode_id": "0"})
+    assert obs["rgb"].shape == (128, 128, 3) and obs["rgb"].dtype == np.uint8
+    assert env.observation_space.contains(obs)
+    assert np.allclose(obs["depth"][:, :64], 0.3) and np.all(obs["depth"][:, 64:] == 1.0)
+
+    # A frame of the wrong shape names the file and the pose.
+    bad = root / "scene_observations/tiny" / f"{scene[0]}.pkl"
+    frames = pickle.loads(bad.read_bytes())
+    for pose in frames:
+        frames[pose]["rgb"] = frames[pose]["rgb"][:, :, :2]
+    bad.write_bytes(pickle.dumps(frames))
+    env = AudioGoalEnv(dataset=f"soundspaces:{root}", split="val", visual="rgb", allow_pickle=True)
+    with pytest.raises(ValueError, match=rf"{scene[0]}\.pkl at \(\d+, \d+\): rgb has shape"):
+        for e in env.core.fixed_episodes:
+            if e.scene_id == scene[0]:
+                env.reset(options={"episode_id": e.episode_id})

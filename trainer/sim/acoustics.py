@@ -229,7 +229,7 @@ class AcousticModel:
             self._cc_pred = np.zeros((0, 0), dtype=np.int64)
             return
         i, j = np.triu_indices(n, 1)
-        blocked = self.line_of_sight(c[i], c[j]) == 0
+        blocked = self.line_of_sight(c[i], c[j]) > 0  # a wall between: no edge
         direct = np.linalg.norm(c[:, None] - c[None], axis=2)
         graph = direct.copy()
         graph[i[blocked], j[blocked]] = 0.0  # zero = no edge for csgraph

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-SIM_VERSION = 1
+SIM_VERSION = 2  # 2: diffraction corners joined where they see each other; raw SoundSpaces views
 
 
 def cache_root() -> Path:

@@ -42,6 +42,29 @@ def _plain(value):
     return value.item() if isinstance(value, np.generic) else value
 
 
+NUM_ACTIONS = 4
+
+
+def check_actions(actions, count: int) -> np.ndarray:
+    """``count`` integer actions in 0..3 as an int64 array, or a ValueError naming the first bad
+    one: before any agent moves, so a bad batch changes nothing. Floats (0.2 would truncate to
+    STOP), strings and booleans are refused, as SoundSpaces' discrete space would."""
+    a = np.asarray(actions)
+    if a.dtype.kind not in "iu":  # bool is kind "b", floats "f", strings "U"/"O"
+        raise ValueError(
+            f"actions must be integers 0 (STOP), 1, 2, 3; got {actions!r} (dtype {a.dtype})"
+        )
+    if a.size != count:
+        raise ValueError(f"expected {count} action(s), got {a.size} (shape {a.shape})")
+    a = a.reshape(count).astype(np.int64)
+    bad = np.flatnonzero((a < 0) | (a >= NUM_ACTIONS))
+    if bad.size:
+        i = int(bad[0])
+        where = f" (row {i})" if count > 1 else ""
+        raise ValueError(f"action {int(a[i])}{where} is not one of 0 (STOP), 1, 2, 3")
+    return a
+
+
 @dataclass(slots=True)
 class _Agent:
     episode: Episode
@@ -143,8 +166,10 @@ class AudioGoalCore:
             raise ValueError(f"episode_id={episode_id!r} is not among the {self.split} episodes")
         return self._episode_index[episode_id]
 
-    def restart(self) -> None:
-        self._cursor = 0
+    def restart(self, start: int = 0) -> None:
+        """Hand the fixed episodes out again from episode ``start`` (mod their number)."""
+        count = len(self.fixed_episodes or ()) or 1
+        self._cursor = int(start) % count
         self._sampled = 0
 
     # Fields of an agent that stepping changes; with its episode they are the whole agent.
@@ -342,7 +367,9 @@ _ENV_DOC = """
     ## Action Space
     ``Discrete(4)``: 0 STOP, 1 MOVE_FORWARD (one grid step, 0.5 m replica-like / 1 m mp3d-like;
     blocked moves leave the agent in place and count a collision), 2 TURN_LEFT (+90 deg),
-    3 TURN_RIGHT (-90 deg).
+    3 TURN_RIGHT (-90 deg). Only integers are actions (Python or numpy ints, not floats, strings
+    or booleans); a bad action, or a bad row of a batch, raises ``ValueError`` before any agent
+    moves.
 
     ## Observation Space
     ``Dict`` with, depending on ``visual`` and ``audio``: ``depth`` ``Box(0, 1, (128, 128, 1),
@@ -357,16 +384,24 @@ _ENV_DOC = """
     ## Starting State
     A start node and heading and a goal node from the episode: sampled from the seed for the
     train split (geodesic > 4 m or 40 % of the scene's diameter, geodesic / euclidean > 1.1 for
-    90 % of episodes), read in order from the fixed 500 val / 1000 test episodes otherwise.
-    ``reset(options={"episode_id": "17"})`` starts a given val/test episode.
+    90 % of episodes), read in order from the fixed 500 val / 1000 test episodes otherwise; a
+    seeded ``reset(seed=s)`` of the single env starts at fixed episode ``s`` (mod their number),
+    so the copies of gymnasium's "sync"/"async" vector modes (seeded s, s+1, ...) start on
+    different episodes (the vector entry point hands every episode out once, in order).
+    ``reset(options={"episode_id": "17"})`` starts a given val/test episode, the vector env's
+    ``options={"episode_ids": [...]}`` one per row; unknown option keys are an error.
 
     ## Episode End
     Terminated when the agent calls STOP (success if it stands on the goal node); truncated
-    after ``max_episode_steps`` actions. ``info`` carries ``success, spl, sna, softspl,
-    distance_to_goal, geodesic_distance, num_action (n*), num_steps, path_length, collisions,
-    scene_id, episode_id, sound, trajectory`` ((x, y, rotation in degrees) per step),
-    ``goal_position`` (x, y) and, on
-    every step, the metrics as they would be if the episode ended there.
+    after ``max_episode_steps`` actions. Stepping the single env after its episode ended raises
+    ``RuntimeError`` (call ``reset``); the vector env starts the row's next episode in the same
+    step (gymnasium's same-step autoreset). Note: ``gym.make(..., max_episode_steps=N)`` is
+    gymnasium's ``TimeLimit`` wrapper, not the env's own limit (which stays 500): a STOP on
+    step N is then both terminated (by the env) and truncated (by the wrapper). ``info``
+    carries ``success, spl, sna, softspl, distance_to_goal, geodesic_distance, num_action (n*),
+    num_steps, path_length, collisions, scene_id, episode_id, sound, trajectory`` ((x, y,
+    rotation in degrees) per step), ``goal_position`` (x, y) and, on every step, the metrics as
+    they would be if the episode ended there.
 
     ## Arguments
     ``dataset`` ("replica-like", "mp3d-like", "tiny" or "soundspaces:<root>[#replica|#mp3d]"),
@@ -376,6 +411,15 @@ _ENV_DOC = """
     procedural sounds), ``allow_pickle`` (SoundSpaces data only: read its Python pickles, which
     can run code, so only for files you trust), ``render_mode`` ("rgb_array": a top-down map).
 """
+
+
+def _top_down(core: AudioGoalCore, i: int) -> np.ndarray:
+    """Agent ``i``'s top-down map: walls, its path so far, the shortest path (green)."""
+    agent = core.agents[i]
+    ep = agent.episode
+    scene = core.dataset.scene(ep.scene_id)
+    best = scene.graph.positions[scene.graph.shortest_path(ep.start, ep.heading, ep.goal)]
+    return top_down_map(scene, agent.trajectory, best)
 
 
 class AudioGoalEnv(gym.Env):
@@ -388,13 +432,22 @@ class AudioGoalEnv(gym.Env):
         self.render_mode = render_mode
         self.core = AudioGoalCore(num_agents=1, **kwargs)
         self.observation_space = self.core.single_observation_space
-        self.action_space = spaces.Discrete(4)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self._ended = False
+
+    RESET_OPTIONS = ("episode", "episode_id")
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if seed is not None:
-            self.core.restart()
         options = options or {}
+        unknown = sorted(set(options) - set(self.RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"reset options {unknown} are unknown; known: {self.RESET_OPTIONS}")
+        if seed is not None:
+            # A seeded reset on val/test starts at fixed episode ``seed`` (mod their number):
+            # gymnasium's sync/async vector envs seed copy i with seed + i, so each copy starts
+            # on a different episode. Seed 0 starts at the first, as before.
+            self.core.restart(start=seed)
         if "episode" in options:
             ep = options["episode"]
         elif "episode_id" in options:
@@ -403,23 +456,26 @@ class AudioGoalEnv(gym.Env):
             ep = self.core.next_episode(self.np_random)
         self.core.start(0, ep)
         self.core.observe(0)
+        self._ended = False
         return self.core.observation(0), self.core.info(0)
 
     def step(self, action):
         if self.core.agents[0] is None:
             raise RuntimeError("call reset() before step()")
-        reward, terminated, truncated = self.core.step_agent(0, int(action))
+        if self._ended:
+            raise RuntimeError(
+                "the episode has ended (STOP or the step limit): call reset() before step()"
+            )
+        (a,) = check_actions(action, 1)
+        reward, terminated, truncated = self.core.step_agent(0, int(a))
+        self._ended = terminated or truncated
         self.core.observe(0)
         return self.core.observation(0), float(reward), terminated, truncated, self.core.info(0)
 
     def render(self):
         if self.render_mode != "rgb_array" or self.core.agents[0] is None:
             return None
-        agent = self.core.agents[0]
-        ep = agent.episode
-        scene = self.core.dataset.scene(ep.scene_id)
-        best = scene.graph.positions[scene.graph.shortest_path(ep.start, ep.heading, ep.goal)]
-        return top_down_map(scene, agent.trajectory, best)
+        return _top_down(self.core, 0)
 
 
 class AudioGoalVectorEnv(VectorEnv):
@@ -429,9 +485,15 @@ class AudioGoalVectorEnv(VectorEnv):
         "``infos['final_obs']`` its last observation, and the row starts the next episode.\n"
         "    ``copy=False`` returns the internal buffers (valid until the next step).\n" + _ENV_DOC
     )
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
+    RESET_OPTIONS = ("episode_ids",)
 
-    def __init__(self, num_envs: int = 16, copy: bool = True, **kwargs):
+    def __init__(
+        self, num_envs: int = 16, copy: bool = True, render_mode: str | None = None, **kwargs
+    ):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r} is not None or 'rgb_array'")
+        self.render_mode = render_mode
         self.core = AudioGoalCore(num_agents=num_envs, **kwargs)
         self.num_envs = num_envs
         self.copy = copy
@@ -460,17 +522,35 @@ class AudioGoalVectorEnv(VectorEnv):
         return {k: v.copy() for k, v in b.items()} if self.copy else b
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """New episodes on every row; ``options={"episode_ids": [...]}`` (one val/test episode id
+        per row) starts given episodes instead of the next ones in order."""
+        options = options or {}
+        unknown = sorted(set(options) - set(self.RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"reset options {unknown} are unknown; known: {self.RESET_OPTIONS}")
+        ids = options.get("episode_ids")
+        if ids is not None and len(ids) != self.num_envs:
+            raise ValueError(f"episode_ids: {len(ids)} given for {self.num_envs} envs")
         if seed is not None:
             self._np_random, self._np_random_seed = gym.utils.seeding.np_random(seed)
             self.core.restart()
         rng = self.np_random
         for i in range(self.num_envs):
-            self.core.start(i, self.core.next_episode(rng))
+            ep = self.core.episode(str(ids[i])) if ids is not None else self.core.next_episode(rng)
+            self.core.start(i, ep)
         self.core.observe_many(range(self.num_envs))
         return self._obs(), {}
 
+    def render(self):
+        """With ``render_mode="rgb_array"``: a top-down map of every row's episode so far."""
+        if self.render_mode != "rgb_array" or any(a is None for a in self.core.agents):
+            return None
+        return tuple(_top_down(self.core, i) for i in range(self.num_envs))
+
     def step(self, actions):
-        actions = np.asarray(actions).reshape(self.num_envs)
+        if any(a is None for a in self.core.agents):
+            raise RuntimeError("call reset() before step()")
+        actions = check_actions(actions, self.num_envs)
         infos: dict[str, Any] = {}
         core, rng = self.core, self.np_random
         for i in range(self.num_envs):

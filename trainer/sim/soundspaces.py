@@ -30,6 +30,7 @@ from .datasets import ProceduralDataset, all_headings
 from .episodes import Episode, episodes_from_json, generate_episodes, read_json_gz
 from .families import check_split, get_family, spectrogram_shape
 from .navgraph import HEADING_STEPS, NavGraph
+from .render import IMAGE_SIZE
 from .scene import Scene
 from .sounds import SoundBank
 
@@ -115,10 +116,14 @@ class SoundSpacesDataset:
         body = spec[len("soundspaces:") :]
         root, _, ds = body.partition("#")
         root_path = Path(root).expanduser()
+        if not (root_path / "metadata").is_dir() and (root_path / "data" / "metadata").is_dir():
+            root_path = root_path / "data"  # the SoundSpaces checkout (holding data/) was given
         meta = root_path / "metadata"
         if not root or not meta.is_dir():
             raise ValueError(
-                f"dataset={spec!r}: {meta} does not exist (expected the SoundSpaces layout)"
+                f"dataset={spec!r}: {meta} does not exist (expected the SoundSpaces layout: "
+                "<root>/metadata, <root>/binaural_rirs, <root>/datasets/audionav, ...; <root> "
+                "is SoundSpaces' data/ folder or the folder that holds it)"
             )
         found = sorted(p.name for p in meta.iterdir() if p.is_dir())
         if not ds:
@@ -270,22 +275,21 @@ class SoundSpacesDataset:
                 self._observations[scene_id] = _load_pickle(path)
         obs = self._observations[scene_id]
         idx = self._point_index[scene_id]
+        name = f"scene_observations/{self.ds}/{scene_id}.pkl"
         out = {}
         for key, on in (("depth", depth), ("rgb", rgb)):
             if not on:
                 continue
-            try:
-                frames = [
-                    np.asarray(obs[(int(idx[n]), 90 * int(h) % 360)][key])
-                    for n, h in zip(nodes, headings, strict=True)
-                ]
-            except KeyError as exc:
-                raise ValueError(
-                    f"scene_observations/{self.ds}/{scene_id}.pkl lacks {exc}"
-                ) from None
+            frames = []
+            for n, h in zip(nodes, headings, strict=True):
+                pose = (int(idx[n]), 90 * int(h) % 360)
+                try:
+                    raw = obs[pose][key]
+                except (KeyError, TypeError, IndexError) as exc:
+                    msg = f"{name} lacks {key!r} of (node, rotation) {pose}: {exc!r}"
+                    raise ValueError(msg) from None
+                frames.append(habitat_sensor(key, raw, f"{name} at {pose}"))
             out[key] = np.stack(frames)
-        if "depth" in out:
-            out["depth"] = out["depth"].reshape(*out["depth"].shape[:3], 1).astype(np.float32)
         return out
 
     def views(self, scene_id: str, nodes: np.ndarray, depth: bool, rgb: bool) -> dict:
@@ -293,6 +297,40 @@ class SoundSpacesDataset:
 
     def stored_views(self, scene_id: str, depth: bool, rgb: bool) -> dict | None:
         return None
+
+
+DEPTH_MAX_M = 10.0  # SoundSpaces' depth sensor: max_depth 10 m, normalized to [0, 1]
+
+
+def habitat_sensor(key: str, raw, where: str) -> np.ndarray:
+    """One raw habitat-sim frame as SoundSpaces' sensors hand it to the agent.
+
+    The observation pickles hold habitat-sim's raw output: RGBA uint8 (H, W, 4) and depth in
+    metres (H, W) or (H, W, 1). SoundSpaces keeps the first 3 colour channels and serves depth
+    as clip(d, 0, 10) / 10. ``where`` names the file and pose in every error.
+    """
+    a = np.asarray(raw)
+    if key == "rgb":
+        if a.ndim != 3 or a.shape[2] not in (3, 4) or a.shape[:2] != (IMAGE_SIZE, IMAGE_SIZE):
+            raise ValueError(
+                f"{where}: rgb has shape {a.shape}, expected ({IMAGE_SIZE}, {IMAGE_SIZE}, 3 or 4)"
+            )
+        if a.dtype != np.uint8:
+            if a.dtype.kind not in "iuf" or a.min() < 0 or a.max() > 255:
+                raise ValueError(f"{where}: rgb values must be 0..255 (dtype {a.dtype})")
+            a = a.astype(np.uint8)
+        return a[:, :, :3]
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
+    if a.shape != (IMAGE_SIZE, IMAGE_SIZE):
+        raise ValueError(
+            f"{where}: depth has shape {np.asarray(raw).shape}, expected "
+            f"({IMAGE_SIZE}, {IMAGE_SIZE}) or ({IMAGE_SIZE}, {IMAGE_SIZE}, 1) in metres"
+        )
+    a = a.astype(np.float32)
+    if not np.isfinite(a).all() or a.min() < 0:
+        raise ValueError(f"{where}: depth must be finite metres >= 0")
+    return (np.clip(a, 0.0, DEPTH_MAX_M) / DEPTH_MAX_M)[:, :, None]
 
 
 def _load_pickle(path: Path):
@@ -393,9 +431,15 @@ def export_soundspaces(
             if tick:
                 tick(1)
         if views:
+            # habitat-sim's raw sensor output, as SoundSpaces' own pickles hold it: RGBA uint8
+            # and depth in metres (the reader converts, as SoundSpaces' sensors do).
             table = dataset.views(scene_id, receivers, depth=True, rgb=True)
+            alpha = np.full((*table["rgb"].shape[2:4], 1), 255, dtype=np.uint8)
             obs = {
-                (int(n), 90 * k): {"depth": table["depth"][n, k], "rgb": table["rgb"][n, k]}
+                (int(n), 90 * k): {
+                    "depth": table["depth"][n, k, :, :, 0] * DEPTH_MAX_M,
+                    "rgb": np.concatenate([table["rgb"][n, k], alpha], axis=2),
+                }
                 for n in receivers
                 for k in range(4)
             }
