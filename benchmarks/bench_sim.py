@@ -183,7 +183,16 @@ def main() -> None:
     parser.add_argument(
         "--keep-cache", action="store_true", help="use $AVNAV_CACHE instead of a fresh one"
     )
+    parser.add_argument(
+        "--parts",
+        default="generation,first-visit,vector",
+        help="comma list of generation, first-visit, vector (default: all)",
+    )
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
+    unknown = parts - {"generation", "first-visit", "vector"}
+    if unknown:
+        parser.error(f"--parts: unknown {sorted(unknown)}")
     if not args.keep_cache:
         os.environ["AVNAV_CACHE"] = tempfile.mkdtemp(prefix="avnav-bench-")
     results = {"machine": machine()}
@@ -191,11 +200,13 @@ def main() -> None:
     for label, fn in (
         ("generation", generation_costs),
         (
-            "first visit",
+            "first-visit",
             lambda: {**first_visit_costs("replica-like"), **first_visit_costs("mp3d-like")},
         ),
-        ("vector env", lambda: vector_rates(args.agents, args.steps)),
+        ("vector", lambda: vector_rates(args.agents, args.steps)),
     ):
+        if label not in parts:
+            continue
         t = time.perf_counter()
         part = fn()
         results.update(part)

@@ -204,3 +204,78 @@ def test_diffraction_goes_through_two_doors_in_a_row():
     assert length == pytest.approx(expected)
     low = doors[0].lo + 0.01  # the near (lower) corner of each door: the shortest way round
     assert corners[:, 1] == pytest.approx([low, low])
+
+
+def spectrogram_ild(spectrogram: np.ndarray) -> float:
+    """Level difference left minus right (dB) of a whole (65, T, 2) log1p spectrogram."""
+    power = np.expm1(spectrogram.astype(np.float64)) ** 2
+    return float(10 * np.log10(power[..., 0].sum() / power[..., 1].sum()))
+
+
+@pytest.mark.parametrize("family", ["tiny", "replica-like", "mp3d-like"])
+def test_ild_of_the_whole_spectrogram_mirrors_on_a_half_turn(family):
+    """Facing the other way swaps the ears: the ILD flips sign, reverberant tail included
+    (before the directional tail it was added identically to both headings)."""
+    from trainer.sim.env import AudioGoalEnv
+
+    env = AudioGoalEnv(dataset=family, split="val", visual="none")
+    rng = np.random.default_rng(0)
+    flips, occluded_flips = [], []
+    for ep in env.core.fixed_episodes[:8]:
+        scene = env.core.dataset.scene(ep.scene_id)
+        model = env.core.dataset.acoustics(ep.scene_id)
+        goal = scene.graph.positions[ep.goal]
+        for node in rng.choice(scene.graph.num_nodes, 6, replace=False):
+            x, y = scene.graph.positions[node]
+            for heading in (0, 90):
+                a = spectrogram_ild(
+                    env.core.observation_at(ep.episode_id, x, y, heading)["spectrogram"]
+                )
+                b = spectrogram_ild(
+                    env.core.observation_at(ep.episode_id, x, y, heading + 180)["spectrogram"]
+                )
+                if abs(a) > 1.0:
+                    flips.append(np.sign(a) == -np.sign(b))
+                    if model.line_of_sight(goal, np.array([x, y]))[0] > 0:
+                        occluded_flips.append(np.sign(a) == -np.sign(b))
+    assert len(flips) >= 20 and len(occluded_flips) >= 5, (len(flips), len(occluded_flips))
+    assert np.mean(flips) >= 0.8 and np.mean(occluded_flips) >= 0.8, (
+        np.mean(flips),
+        np.mean(occluded_flips),
+    )
+
+
+def tail_only(model: AcousticModel, monkeypatch) -> AcousticModel:
+    """The model with its discrete arrivals silenced: what is left of a RIR is the tail."""
+    silent = np.zeros((4, 2, model.length), dtype=np.float32)
+    monkeypatch.setattr(model, "_render_paths", lambda paths, headings: silent[: len(headings)])
+    model.forget_recent()
+    return model
+
+
+def band_coherence(left, right, centre):
+    masks = band_masks(len(left), FS)
+    k = int(np.argmin(np.abs(BANDS - centre)))
+    a, b = (np.fft.irfft(np.fft.rfft(x) * masks[k], len(x)) for x in (left, right))
+    return float(np.dot(a, b) / np.sqrt(np.dot(a, a) * np.dot(b, b)))
+
+
+def test_tail_is_decorrelated_between_the_ears_as_a_diffuse_field(hall, monkeypatch):
+    model = tail_only(hall, monkeypatch)
+    rir = model.rir(np.array([14.0, 12.0]), LISTENER, (0,))[0].astype(np.float64)
+    late = rir[:, int(0.2 * FS) : int(0.8 * FS)]
+    low, high = band_coherence(*late, 125), band_coherence(*late, 4000)
+    assert low > 0.8 and abs(high) < 0.3, (low, high)  # sinc(k d): ~0.97 at 125 Hz, ~0 at 4 kHz
+
+
+def test_early_tail_comes_from_the_door_that_leads_to_the_source(monkeypatch):
+    """Listener in the east room facing north, source out of sight in the west room: the early
+    tail is louder in the ear toward the door (left), and facing south swaps it."""
+    plan = custom_plan([(0, 0, 8, 8), (8, 0, 16, 8)], doors=[(0, 1)])
+    model = tail_only(AcousticModel(plan, FS, seed=1), monkeypatch)
+    src, rcv = np.array([1.0, 0.75]), np.array([6.0, 3.25])  # door at x = 4, y = 1.5..2.5
+    rir = model.rir(src, rcv, (0, 2)).astype(np.float64)
+    onset = int(model.paths(src, rcv)[0].first_arrival * FS)
+    early = rir[:, :, onset : onset + int(0.06 * FS)]
+    ild = [ild_2_6k(e) for e in early]
+    assert ild[0] > 1.0 and ild[1] == pytest.approx(-ild[0], abs=1e-6), ild

@@ -13,11 +13,17 @@ that carry navigation cues and are cheap to compute:
 * a late tail per octave band: exponential decay with the Eyring reverberation time of the
   listener's room, at the diffuse-field level 16 pi / R, reduced by the energy that passes each
   door on the way from the source's room (coupled-room theory: S_door / (A_room + S_door)),
-  built up over the mixing time, with the interaural coherence sinc(k d) of a diffuse field;
+  built up over the mixing time. It arrives from four horizontal directions fixed in the plan
+  (the diagonals), each heard through the head shadow of that direction, so turning the head
+  turns the tail with it (a 180 deg turn swaps the ears exactly); the two ears' noise of one
+  direction has the interaural coherence sinc(k d) of a diffuse field. Early on the tail is
+  directional: a share ``TAIL_DIRECTIONAL`` of its energy arrives from the main path's
+  direction (the source, or the door its sound comes through), decaying with
+  ``TAIL_DIRECTIONAL_TIME``; the rest, and all of it later, is isotropic;
 * the head: per path, a Woodworth ITD and a spherical head-shadow filter (binaural.py).
 
-Everything is deterministic: the tail noise is drawn from a bank seeded by the scene and
-offset by a hash of the two positions.
+Everything is deterministic: the tail noise is drawn from one bank per sampling rate, offset by
+a hash of the scene's seed and the two positions.
 """
 
 from __future__ import annotations
@@ -51,7 +57,15 @@ CORNER_INSET = 0.01  # m; diffraction corners sit just inside the door opening
 KERNEL = 512  # taps of each arrival's filter (see AcousticModel._render_paths)
 _KERNEL_WINDOW = np.hanning(KERNEL + 1)[:KERNEL]
 _EPS = 1e-9
-RECENT_POSITIONS = 32  # (source, listener) pairs kept per scene: 16 agents turning, ~350 KB each
+RECENT_POSITIONS = 32  # (source, listener) pairs kept per scene: 16 agents turning, ~700 KB each
+# The tail's directions: the plan's diagonals, so every heading has two on each side and
+# a 90 deg turn maps the set onto itself.
+TAIL_DIRECTIONS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]]) / np.sqrt(2)
+# Early directionality: the share of tail energy from the main path's direction at the onset
+# (same room: reflections cluster around the source; through a door: the sound floods in
+# through it), decaying over the early part (the 80 ms of the C80 clarity index: e^-2 by then).
+TAIL_DIRECTIONAL = {"same room": 0.5, "other room": 0.8}
+TAIL_DIRECTIONAL_TIME = 0.04  # s
 
 
 # --------------------------------------------------------------------------------------------
@@ -205,7 +219,8 @@ class AcousticModel:
         self._room_paths = self._room_door_paths()
         self.corners = self._door_corners()
         self._corner_paths()
-        self._noise = self._noise_bank(seed)
+        self.seed = seed
+        self._noise = diffuse_noise(fs, self.length)
         self._envelopes = [self._tail_envelope(r) for r in self.rooms]
         # The arrivals and the diffuse tail do not depend on the heading, and an agent asks for
         # one heading at a time as it turns on a node: keep them for the last few positions.
@@ -259,23 +274,6 @@ class AcousticModel:
                             nxt.append(m)
                 frontier = nxt
         return routes
-
-    def _noise_bank(self, seed: int) -> np.ndarray:
-        """Band-split white noise (7, 2 ears, 2 * length) with the diffuse-field coherence.
-
-        Each band keeps the share of the power of unit white noise that falls in it, so a flat
-        diffuse energy spectrum gives a flat tail, like the direct sound of an impulse.
-        """
-        rng = np.random.default_rng(seed)
-        n = 2 * self.length
-        white = rng.standard_normal((2, n))
-        masks = _band_masks(n, self.fs)
-        spec = sfft.rfft(white, axis=1)
-        bands = sfft.irfft(spec[:, None, :] * masks[None], n, axis=2)  # (2, 7, n)
-        gamma = interaural_coherence(BANDS)[:, None]
-        left = bands[0]
-        right = gamma * bands[0] + np.sqrt(1 - gamma**2) * bands[1]
-        return np.stack([left, right], axis=1).astype(np.float32)
 
     def _tail_envelope(self, room: RoomAcoustics) -> tuple[np.ndarray, np.ndarray]:
         """Amplitude envelope per band from the onset, and its summed square (to normalise)."""
@@ -452,7 +450,7 @@ class AcousticModel:
                 self._recent.move_to_end(key)
         if recent is None:
             paths, (s_room, r_room) = self.paths(src, rcv)
-            recent = paths, self._tail(src, rcv, s_room, r_room, paths.first_arrival)
+            recent = paths, self._tail(src, rcv, s_room, r_room, paths)
             with self._recent_lock:
                 self._recent[key] = recent
                 if len(self._recent) > RECENT_POSITIONS:
@@ -460,25 +458,59 @@ class AcousticModel:
         paths, tail = recent
         out = self._render_paths(paths, headings)
         if tail is not None:
-            i0, samples = tail
-            out[:, :, i0:] += samples[None]
+            i0, near, far = tail
+            for row, h in enumerate(headings):
+                left_near = TAIL_DIRECTIONS @ head_frame(np.deg2rad(90.0 * h))[1][:2] > 0
+                out[row, 0, i0:] += near[left_near].sum(axis=0) + far[~left_near].sum(axis=0)
+                out[row, 1, i0:] += near[~left_near].sum(axis=0) + far[left_near].sum(axis=0)
         return out
 
-    def _tail(self, src, rcv, s_room, r_room, onset) -> tuple[int, np.ndarray] | None:
-        """The diffuse tail (onset sample, (2 ears, length - onset)), or None if there is none."""
+    def _tail(self, src, rcv, s_room, r_room, paths: Paths):
+        """The diffuse tail from onset sample i0, per tail direction as the ear on its side
+        (near) and the other ear (far) hear it: (i0, near (4, n), far (4, n)), or None.
+
+        Heading-independent: ``rir`` gives each ear the near signal of the directions on its
+        side and the far signal of the others. Head-shadow gains are diffuse-field equalised
+        (their mean square over the two sides is 1 per band), so an isotropic tail keeps the
+        level 16 pi / R at each ear.
+        """
         if r_room < 0 or s_room < 0:
             return None
-        env, env_energy = self._envelopes[r_room]
-        amp = np.sqrt(self.tail_level(s_room, r_room) / env_energy).astype(np.float32)
-        i0 = int(round(onset * self.fs))
+        i0 = int(round(paths.first_arrival * self.fs))
         n = self.length - i0
         if n <= 0:
             return None
-        key = f"{src[0]:.3f},{src[1]:.3f}:{rcv[0]:.3f},{rcv[1]:.3f}".encode()
+        env, env_energy = self._envelopes[r_room]
+        amp = np.sqrt(self.tail_level(s_room, r_room) / env_energy)
+        key = f"{self.seed}:{src[0]:.3f},{src[1]:.3f}:{rcv[0]:.3f},{rcv[1]:.3f}".encode()
         offset = zlib.crc32(key) % self.length
-        noise = self._noise[:, :, offset + i0 : offset + self.length]
-        weights = amp[:, None] * env[:, :n]  # (7, n)
-        return i0, np.einsum("bt,bet->et", weights, noise)
+        noise = self._noise[:, :, :, offset + i0 : offset + self.length]  # (4, 2, 7, n)
+        near_gain, far_gain = tail_head_gains()
+        bands = amp[:, None] * env[:, :n]  # (7, n)
+        near = np.einsum("bt,kbt->kt", (near_gain[:, None] * bands).astype(np.float32),
+                         noise[:, 0])  # fmt: skip
+        far = np.einsum("bt,kbt->kt", (far_gain[:, None] * bands).astype(np.float32),
+                        noise[:, 1])  # fmt: skip
+        weights = self._direction_weights(paths, s_room != r_room, n)
+        return i0, near * weights, far * weights
+
+    def _direction_weights(self, paths: Paths, through_door: bool, n: int) -> np.ndarray:
+        """Amplitude weight of each tail direction over time, (4, n): energy shares summing to
+        1, a decaying share of it in a cos^2 lobe toward the strongest non-reflected path."""
+        main = [i for i, k in enumerate(paths.kind) if not k.startswith("image")]
+        if not main:
+            return np.full((len(TAIL_DIRECTIONS), n), 0.5, dtype=np.float32)
+        strongest = main[int(np.argmax(paths.gain[main].mean(axis=1)))]
+        toward = paths.direction[strongest][:2]
+        norm = np.linalg.norm(toward)
+        lobe = np.maximum(TAIL_DIRECTIONS @ (toward / norm), 0.0) ** 2 if norm > _EPS else None
+        if lobe is None or lobe.sum() < _EPS:
+            return np.full((len(TAIL_DIRECTIONS), n), 0.5, dtype=np.float32)
+        lobe = lobe / lobe.sum()
+        share = TAIL_DIRECTIONAL["other room" if through_door else "same room"]
+        early = share * np.exp(-np.arange(n) / (TAIL_DIRECTIONAL_TIME * self.fs))
+        energy = (1.0 - early)[None] / len(TAIL_DIRECTIONS) + early[None] * lobe[:, None]
+        return np.sqrt(energy).astype(np.float32)
 
     def _render_paths(self, paths: Paths, headings) -> np.ndarray:
         """Sum of all discrete arrivals through the head model, (H, 2, length).
@@ -518,6 +550,38 @@ class AcousticModel:
                     else:
                         out[hi, ear, o : o + KERNEL] += k
         return out[:, :, : self.length]
+
+
+@lru_cache(maxsize=4)
+def diffuse_noise(fs: int, length: int) -> np.ndarray:
+    """Band-split white noise for the tail, (4 directions, 2 ears [near, far], 7 bands,
+    2 * length) float32, shared by every scene at this rate (offsets make each pair differ).
+
+    Directions are independent; the two ears of one direction have the diffuse-field
+    coherence sinc(k d) per band. Each band keeps the share of the power of unit white noise
+    that falls in it, so a flat diffuse energy spectrum gives a flat tail.
+    """
+    rng = np.random.default_rng(20261215)
+    n = 2 * length
+    white = rng.standard_normal((len(TAIL_DIRECTIONS), 2, n))
+    masks = _band_masks(n, fs)
+    spec = sfft.rfft(white, axis=-1)
+    bands = sfft.irfft(spec[:, :, None, :] * masks[None, None], n, axis=-1)  # (4, 2, 7, n)
+    gamma = interaural_coherence(BANDS)[None, :, None]
+    near = bands[:, 0]
+    far = gamma * bands[:, 0] + np.sqrt(1 - gamma**2) * bands[:, 1]
+    return np.stack([near, far], axis=1).astype(np.float32)
+
+
+@lru_cache(maxsize=1)
+def tail_head_gains() -> tuple[np.ndarray, np.ndarray]:
+    """Head-shadow magnitude per band of a tail direction on the ear's side (near) and on the
+    other side (far): every tail direction is 45 deg off the ear axis line, either way."""
+    lateral = np.sqrt(0.5)
+    near = np.abs(head_shadow(BANDS, np.arccos(lateral)))
+    far = np.abs(head_shadow(BANDS, np.arccos(-lateral)))
+    scale = np.sqrt((near**2 + far**2) / 2)  # diffuse-field equalisation
+    return near / scale, far / scale
 
 
 def _wall_ends(w) -> tuple[tuple[float, float], tuple[float, float]]:
