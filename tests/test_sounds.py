@@ -76,11 +76,49 @@ def test_unheard_splits_are_73_11_18_disjoint_covering_and_ordered():
         assert list(names) == sorted(names, key=order.__getitem__)
 
 
-def test_unheard_splits_follow_the_documented_fixed_seed_permutation():
+def test_the_original_split_follows_the_documented_fixed_seed_permutation():
     perm = np.random.default_rng(1020).permutation(102)
     cuts = {"train": perm[:73], "val": perm[73:84], "test": perm[84:]}
     for split, idx in cuts.items():
-        assert UNHEARD_SPLITS[split] == tuple(SOUND_NAMES[i] for i in sorted(idx))
+        assert sounds.ORIGINAL_SPLITS[split] == tuple(SOUND_NAMES[i] for i in sorted(idx))
+        assert sound_names(split, "unheard-original") == sounds.ORIGINAL_SPLITS[split]
+
+
+def test_unheard_split_is_drawn_within_families():
+    """Every family gives each split its 73/11/18 share, rounded: within one of n * share."""
+    from collections import Counter
+
+    families = Counter(sounds.SOUND_FAMILIES)
+    assert len(families) == 16 and families["impacts"] == 18
+    for split, size in {"train": 73, "val": 11, "test": 18}.items():
+        got = Counter(sounds.sound_family(n) for n in UNHEARD_SPLITS[split])
+        for family, n in families.items():
+            assert abs(got[family] - n * size / 102) < 1, (split, family, got[family], n)
+
+
+def test_unheard_split_matches_in_spectrum_and_stationarity():
+    """Two-sample KS tests of each statistic between every pair of splits: none can tell the
+    splits apart (p > 0.5), while the original split's test sounds were lower (p < 0.05)."""
+    from itertools import combinations
+
+    from scipy.stats import ks_2samp
+
+    from trainer.sim.sound_split import FEATURES, all_features, search
+
+    features = all_features()
+
+    def pvalues(split):
+        return [
+            ks_2samp([features[n][f] for n in split[a]], [features[n][f] for n in split[b]]).pvalue
+            for f in FEATURES
+            for a, b in combinations(("train", "val", "test"), 2)
+        ]
+
+    assert min(pvalues(UNHEARD_SPLITS)) > 0.5
+    original = dict(zip(FEATURES, np.reshape(pvalues(sounds.ORIGINAL_SPLITS), (4, 3)), strict=True))
+    assert original["energy_above_2k"][1] < 0.05 and original["centroid_hz"][1] < 0.05
+    # The seed in use is the most balanced of the first 200.
+    assert search(200)[0] == sounds.UNHEARD_SEED
 
 
 # Run here and in a fresh interpreter, which loads sounds.py by path (no package imports).

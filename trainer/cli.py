@@ -28,6 +28,9 @@ def _csv(kind: str, allowed: Sequence[str]):
     return parse
 
 
+SOUND_CHOICES = ("heard", "unheard", "unheard-original")
+
+
 def _family_names() -> list[str]:
     from .sim.families import FAMILIES
 
@@ -197,6 +200,23 @@ def cmd_sim_baselines(args) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# sim sound-split
+
+
+def cmd_sim_sound_split(args) -> int:
+    from .sim import sound_split, sounds
+
+    print(sound_split.table())
+    if args.search is not None:
+        if args.search < 1:
+            raise ValueError(f"--search {args.search}: give a number of seeds >= 1")
+        seed, worst = sound_split.search(args.search)
+        print(f"best of seeds 0..{args.search - 1}: {seed} (smallest KS p {worst:.2f}); "
+              f"in use: UNHEARD_SEED = {sounds.UNHEARD_SEED}")  # fmt: skip
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # sim prewarm
 
 
@@ -276,7 +296,7 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--dataset", choices=families, default="replica-like")
     p.add_argument("--split", choices=("val", "test"), default="val")
-    p.add_argument("--sounds", choices=("heard", "unheard"), default="heard")
+    p.add_argument("--sounds", choices=SOUND_CHOICES, default="heard")
     p.add_argument("--episode", type=int, default=0, help="index into the fixed episodes")
     p.add_argument("--seed", type=int, default=0, help="seed of the random agent")
     p.add_argument("--out", default="demo", help="folder for the PNG maps (default: ./demo)")
@@ -287,7 +307,12 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--dataset", choices=families, default="replica-like")
     p.add_argument("--split", choices=("val", "test"), default="val")
-    p.add_argument("--sounds", choices=("heard", "unheard"), default="heard")
+    p.add_argument(
+        "--sounds",
+        choices=SOUND_CHOICES,
+        default="heard",
+        help="unheard-original: the first unheard split, for comparison",
+    )
     p.add_argument("--episodes", type=int, default=None, help="first N episodes (default: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random agent")
     p.add_argument(
@@ -333,6 +358,14 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--views", action="store_true", help="also write the observation pickles")
     p.set_defaults(func=cmd_sim_export)
+
+    p = cmds.add_parser(
+        "sound-split", help="statistics of the unheard sound split (and the seed search)"
+    )
+    p.add_argument(
+        "--search", type=int, metavar="N", help="also search seeds 0..N-1 for the best balance"
+    )
+    p.set_defaults(func=cmd_sim_sound_split)
 
 
 # --------------------------------------------------------------------------------------------

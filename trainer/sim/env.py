@@ -33,7 +33,7 @@ from .spectrogram import binaural_spectrogram
 from .topdown import top_down_map
 
 VISUAL_MODES = ("depth", "rgb", "both", "none")
-SOUND_SPLITS = ("heard", "unheard")
+SOUND_SPLITS = ("heard", "unheard", "unheard-original")
 SLACK_REWARD = -0.01
 SUCCESS_REWARD = 10.0
 
@@ -405,11 +405,13 @@ _ENV_DOC = """
 
     ## Arguments
     ``dataset`` ("replica-like", "mp3d-like", "tiny" or "soundspaces:<root>[#replica|#mp3d]"),
-    ``split`` ("train", "val", "test"), ``sounds`` ("heard": the telephone; "unheard": 73 / 11 / 18
-    sound classes for train / val / test), ``visual`` ("depth", "rgb", "both", "none"), ``audio``
-    (bool), ``max_episode_steps`` (500), ``sound_folder`` (a folder of 1 s wav files replacing the
-    procedural sounds), ``allow_pickle`` (SoundSpaces data only: read its Python pickles, which
-    can run code, so only for files you trust), ``render_mode`` ("rgb_array": a top-down map).
+    ``split`` ("train", "val", "test"), ``sounds`` ("heard": the telephone; "unheard": 73 / 11 /
+    18 sound classes for train / val / test, drawn within families and balanced in spectrum and
+    stationarity; "unheard-original": the first split, for comparison), ``visual`` ("depth",
+    "rgb", "both", "none"), ``audio`` (bool), ``max_episode_steps`` (500), ``sound_folder`` (a
+    folder of 1 s wav files replacing the procedural sounds), ``allow_pickle`` (SoundSpaces data
+    only: read its Python pickles, which can run code, so only for files you trust),
+    ``render_mode`` ("rgb_array": a top-down map).
 """
 
 

@@ -38,7 +38,13 @@ SPLIT_SEED = 1020
 # not 102, so it is taken to be a typo and the SoundSpaces sizes are used.
 SPLIT_SIZES = {"train": 73, "val": 11, "test": 18}
 SPLITS = tuple(SPLIT_SIZES)
-SOUND_SETS = ("heard", "unheard")
+# "unheard": the 102 classes split 73/11/18 by a draw stratified by family whose splits match in
+# spectral centroid, bandwidth, energy above 2 kHz and stationarity (sound_split.py chose the
+# seed; docs/SIMULATOR.md has the table). "unheard-original": the first split (a plain seeded
+# permutation, SPLIT_SEED), whose test sounds happened to be mostly low-frequency; kept for
+# comparison with results measured on it.
+UNHEARD_SEED = 199  # `avnav sim sound-split --search`: smallest KS p 0.73 over 1,000 seeds
+SOUND_SETS = ("heard", "unheard", "unheard-original")
 
 Partials = tuple[tuple[float, float], ...]
 Am = tuple[float, float, str]
@@ -1041,7 +1047,52 @@ def _split(names: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
     return out
 
 
-UNHEARD_SPLITS: dict[str, tuple[str, ...]] = _split(SOUND_NAMES)
+def sound_family(name: str) -> str:
+    """The family of a procedural class: the generator that makes it ("impacts", "mix", ...)."""
+    return _GENERATORS[name][0].__name__.removeprefix("_g_")
+
+
+def stratified_split(
+    names: tuple[str, ...], families: tuple[str, ...], seed: int
+) -> dict[str, tuple[str, ...]]:
+    """73/11/18 (scaled to ``len(names)``) drawn within each family: every family gives each
+    split its share, rounded by largest remainders (ties in a seeded random order) so the
+    totals are exact; each part keeps ``names`` order."""
+    rng = np.random.default_rng(seed)
+    sizes = _split_sizes(len(names))
+    groups: dict[str, list[int]] = {}
+    for i, f in enumerate(families):
+        groups.setdefault(f, []).append(i)
+    order = sorted(groups)
+    counts = {f: {s: 0 for s in sizes} for f in order}
+    left = dict(sizes)
+    remainders = []
+    for f in order:
+        n = len(groups[f])
+        for split, total in sizes.items():
+            exact = n * total / len(names)
+            counts[f][split] = int(exact)
+            left[split] -= int(exact)
+            remainders.append((exact - int(exact), rng.random(), f, split))
+    for _, _, f, split in sorted(remainders, reverse=True):
+        if left[split] > 0 and sum(counts[f].values()) < len(groups[f]):
+            counts[f][split] += 1
+            left[split] -= 1
+    chosen: dict[str, set[int]] = {s: set() for s in sizes}
+    for f in order:
+        members = [groups[f][k] for k in rng.permutation(len(groups[f]))]
+        start = 0
+        for split in sizes:
+            chosen[split].update(members[start : start + counts[f][split]])
+            start += counts[f][split]
+    return {s: tuple(n for i, n in enumerate(names) if i in chosen[s]) for s in sizes}
+
+
+SOUND_FAMILIES: tuple[str, ...] = tuple(sound_family(n) for n in SOUND_NAMES)
+UNHEARD_SPLITS: dict[str, tuple[str, ...]] = stratified_split(
+    SOUND_NAMES, SOUND_FAMILIES, UNHEARD_SEED
+)
+ORIGINAL_SPLITS: dict[str, tuple[str, ...]] = _split(SOUND_NAMES)
 
 
 def _check_split(split: str) -> None:
@@ -1056,10 +1107,13 @@ def _check_sounds(sounds: str) -> None:
 
 def sound_names(split: str, sounds: str) -> tuple[str, ...]:
     """Source sounds of an episode split: the telephone ("heard") or that split's share of the
-    102 procedural classes ("unheard": train, val and test never share a sound)."""
+    102 procedural classes ("unheard", or the first split "unheard-original": train, val and
+    test never share a sound)."""
     _check_split(split)
     _check_sounds(sounds)
-    return (TELEPHONE,) if sounds == "heard" else UNHEARD_SPLITS[split]
+    if sounds == "heard":
+        return (TELEPHONE,)
+    return (UNHEARD_SPLITS if sounds == "unheard" else ORIGINAL_SPLITS)[split]
 
 
 # --------------------------------------------------------------------------------------------

@@ -53,7 +53,9 @@ def split_folder(split: str, sounds: str) -> str:
         return f"{split}_telephone"
     if sounds == "unheard":
         return UNHEARD_FOLDERS[split]
-    raise ValueError(f"sounds={sounds!r} is not 'heard' or 'unheard'")
+    raise ValueError(
+        f"sounds={sounds!r}: SoundSpaces data has 'heard' and 'unheard' (its own split) only"
+    )
 
 
 def rir_path(root: Path, ds: str, scene: str, heading: int, receiver: int, source: int) -> Path:
