@@ -2,6 +2,7 @@
 ``avnav up`` on a temporary database. Screenshots of every page go to test-artifacts/.
 """
 
+import contextlib
 import os
 import shutil
 import socket
@@ -41,6 +42,25 @@ def wait_healthy(base: str, timeout: float = 120, log: Path | None = None) -> No
             pass
         assert time.time() < deadline, log.read_text() if log else f"{base} did not start"
         time.sleep(0.3)
+
+
+@contextlib.contextmanager
+def serving(database_url: str):
+    """``avnav serve`` (API and dashboard, no worker, no viewer) on a database; yields its URL."""
+    port = free_port()
+    env = {**os.environ, "AVNAV_DATABASE_URL": database_url, "AVNAV_VIEWER_PORT": "off"}
+    env.pop("AVNAV_TOKEN", None)
+    api = subprocess.Popen(
+        [sys.executable, "-m", "backend", "serve", "--port", str(port)],
+        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        base = f"http://127.0.0.1:{port}"
+        wait_healthy(base)
+        yield base
+    finally:
+        api.terminate()
+        api.wait(timeout=30)
 
 
 @pytest.fixture(scope="module")
@@ -195,16 +215,7 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
     store = Store(url)
     store.create_runs([preset_config("smoke", seed=i) for i in range(990)], preset="smoke")
     store.create_runs([preset_config("smoke", seed=i) for i in range(10)], name="needle")
-    port = free_port()
-    env = {**os.environ, "AVNAV_DATABASE_URL": url, "AVNAV_VIEWER_PORT": "off"}
-    env.pop("AVNAV_TOKEN", None)
-    api = subprocess.Popen(
-        [sys.executable, "-m", "backend", "serve", "--port", str(port)],
-        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    try:
-        base = f"http://127.0.0.1:{port}"
-        wait_healthy(base)
+    with serving(url) as base:
         context = browser.new_context(viewport={"width": 1280, "height": 800})
         page = context.new_page()
         t = time.time()
@@ -226,9 +237,6 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
         assert sorted(ids) == list(range(991, 1001))
         context.close()
         assert first_page_s < 20, first_page_s  # loose: usable, not a timing benchmark
-    finally:
-        api.terminate()
-        api.wait(timeout=30)
 
 
 def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
@@ -249,16 +257,7 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
             spl = rng.uniform(low, low + 0.3, 20)
             store.add_episodes(run, [episode_row(str(k), v, split="test") for k, v in
                                      enumerate(spl)])  # fmt: skip
-    port = free_port()
-    env = {**os.environ, "AVNAV_DATABASE_URL": url, "AVNAV_VIEWER_PORT": "off"}
-    env.pop("AVNAV_TOKEN", None)
-    api = subprocess.Popen(
-        [sys.executable, "-m", "backend", "serve", "--port", str(port)],
-        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    try:
-        base = f"http://127.0.0.1:{port}"
-        wait_healthy(base)
+    with serving(url) as base:
         expected = httpx.get(f"{base}/api/compare", params={"a": "1,2,3", "b": "4,5,6"}).json()
         context = browser.new_context(viewport={"width": 1280, "height": 900})
         page = context.new_page()
@@ -284,6 +283,3 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
         shot(page, "compare-paired")
         context.close()
         assert not errors, errors
-    finally:
-        api.terminate()
-        api.wait(timeout=30)

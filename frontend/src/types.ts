@@ -44,17 +44,21 @@ export interface RunDetail extends RunSummary {
   result: RunResult | null;
 }
 
-export interface RunResult {
-  split: string;
-  checkpoint: number;
-  episodes: number;
-  draws: number;
+/** SPL / SR / SNA in %, each with the half-width of its 95 % interval. */
+export interface Scores {
   spl: number;
   spl_ci95: number;
   success: number;
   success_ci95: number;
   sna: number;
   sna_ci95: number;
+}
+
+export interface RunResult extends Scores {
+  split: string;
+  checkpoint: number;
+  episodes: number;
+  draws: number;
 }
 
 export interface Page<T> {
@@ -207,7 +211,7 @@ export interface Curves {
   groups: CurveGroup[];
 }
 
-export interface TableCell {
+export interface TableCell extends Scores {
   /** Runs (training seeds) in the cell. */
   n: number;
   runs: number[];
@@ -219,12 +223,6 @@ export interface TableCell {
   /** What the interval is over: "seeds", or "episodes" for a single run (note says so). */
   over: "seeds" | "episodes";
   note: string | null;
-  spl: number;
-  spl_ci95: number;
-  success: number;
-  success_ci95: number;
-  sna: number;
-  sna_ci95: number;
 }
 
 export interface ResultsTable {
