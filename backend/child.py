@@ -72,11 +72,14 @@ def main(run_id: int) -> int:
             resume=resume_point(store, run_id) or False,
             should_stop=lambda: stop.is_set() or db.lost,
         )
-    except BaseException as exc:  # the run failed: record why, whatever it was
-        tracker.close()
+    except BaseException as exc:  # the run failed: record why first, whatever it was
+        text = "".join(traceback.format_exception(exc))[-4000:]
+        try:  # closing can fail too (an unwritable run folder): it must not hide the cause
+            tracker.close()
+        except Exception as closing:
+            text += f"\n(closing the run's sinks also failed: {type(closing).__name__}: {closing})"
         if why["reason"] != "lost":
-            text = "".join(traceback.format_exception(exc))[-4000:]
-            store.finish(run_id, "failed", error=text)
+            store.finish(run_id, "failed", error=text[-4000:])
         return 1
     tracker.close()
     stop.set()

@@ -5,6 +5,7 @@ Writers live in store.py; everything here is one short read transaction.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,8 +58,9 @@ def list_runs(
         (Run.sweep_id, where.sweep_id),
     )
     if where.tag:
-        # Tags are a JSON list; its text holds each tag quoted, on SQLite and Postgres alike.
-        conditions.append(cast(Run.tags, String).like(_like(f'"{where.tag}"'), escape="\\"))
+        # Tags are a JSON list; its text holds each tag as json.dumps writes it (quoted, non-ASCII
+        # escaped: "r\u00e9seau"), on SQLite and Postgres alike.
+        conditions.append(cast(Run.tags, String).like(_like(json.dumps(where.tag)), escape="\\"))
     if where.q:
         pattern = _like(where.q.lower())
         conditions.append(

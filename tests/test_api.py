@@ -311,3 +311,31 @@ def test_an_episode_step_s_depth_frame_and_spectrogram(client, store: Store):
     assert r.status_code == 422
     assert client.get(f"/api/runs/{run}/episodes/{train_id}/frame.png").status_code == 404
     assert client.get(f"/api/runs/{run}/episodes/999/frame.png").status_code == 404
+
+
+def test_tags_are_bounded_and_found_in_any_script(client):
+    r = client.post("/api/runs", json={"preset": "smoke", "tags": ["réseau", "ablation"]})
+    assert r.status_code == 201
+    (run,) = r.json()["ids"]
+    assert client.get("/api/runs", params={"tag": "réseau"}).json()["total"] == 1
+    assert client.get("/api/runs", params={"tag": "résea"}).json()["total"] == 0
+    for tags, what in ((["x" * 65], "at most 64"), ([f"t{i}" for i in range(21)], "at most 20"),
+                       ([""], "at least 1")):  # fmt: skip
+        bad = client.post("/api/runs", json={"preset": "smoke", "tags": tags})
+        assert bad.status_code == 422 and what in bad.text, bad.text
+        assert client.patch(f"/api/runs/{run}", json={"tags": tags}).status_code == 422
+    assert client.get("/api/runs").json()["total"] == 1  # nothing queued by the refusals
+
+
+def test_non_finite_and_huge_config_values_are_refused(client):
+    # Raw JSON text: 1e309 and Infinity parse to inf, which a client could send.
+    for field, value in (("entropy_coef", "1e309"), ("cpus", "Infinity"), ("lr", "NaN"),
+                         ("seed", str(2**70)), ("num_updates", str(10**12))):  # fmt: skip
+        body = '{"preset": "smoke", "config": {"' + field + '": ' + value + "}}"
+        r = client.post("/api/runs", content=body, headers={"content-type": "application/json"})
+        assert r.status_code == 422, (field, r.status_code, r.text)
+        assert field in r.text
+    r = client.post("/api/sweeps", json={"preset": "smoke", "grid": {"seed": [2**70]},
+                                         "dry_run": True})  # fmt: skip
+    assert r.status_code == 422 and "seed" in r.text
+    assert client.get("/api/runs").json()["total"] == 0

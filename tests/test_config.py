@@ -35,6 +35,14 @@ def test_defaults_are_soundspaces_ppo():
         ({"num_envs": 6, "num_mini_batch": 4}, "num_mini_batch"),
         ({"visual": "none", "fusion": "crfn"}, "needs both modalities"),
         ({"visual": "none", "audio": False}, "no input"),
+        # Non-finite and absurd values are refused before a run is queued.
+        ({"entropy_coef": float("inf")}, "entropy_coef"),
+        ({"entropy_coef": 1e309}, "entropy_coef"),
+        ({"lr": float("nan")}, "lr"),
+        ({"cpus": float("inf")}, "cpus"),
+        ({"num_updates": 10**12}, "num_updates"),
+        ({"seed": 2**70}, "seed"),
+        ({"seed": 2**31}, "seed"),
     ],
 )
 def test_bad_configs_name_the_field(overrides, field):

@@ -174,3 +174,34 @@ def test_submit_rejects_bad_input_and_queues_nothing(env):
         ("crfn", 1),
     ]
     assert len({r.sweep_id for r in runs}) == 1
+
+
+def test_a_failed_run_keeps_its_reason_when_closing_its_sinks_fails_too(env, monkeypatch):
+    """The training error is recorded even if the sinks cannot close (an unwritable folder)."""
+    import backend.child as child
+    from trainer.presets import preset_config
+    from trainer.tracking import FanOut
+
+    for key in ("AVNAV_DATABASE_URL", "AVNAV_RUNS", "AVNAV_HEARTBEAT_INTERVAL"):
+        monkeypatch.setenv(key, env[key])
+    monkeypatch.setenv("AVNAV_WORKER_ID", "w-test")
+    store = Store(env["AVNAV_DATABASE_URL"])
+    (run_id,) = store.create_runs([preset_config("smoke")])
+    assert store.claim("w-test").id == run_id  # as a worker would, before starting the child
+    folder = Path(env["AVNAV_RUNS"]) / f"run-{run_id}"
+    folder.mkdir(parents=True)
+    store.set_paths(run_id, str(folder), str(folder / "recording.rrd"))
+
+    def train(*args, **kwargs):
+        raise RuntimeError("the real cause: NaN logits at update 7")
+
+    def close(self):
+        raise PermissionError("run folder is read-only")
+
+    monkeypatch.setattr(child, "train", train)
+    monkeypatch.setattr(FanOut, "close", close, raising=False)
+    assert child.main(run_id) == 1
+    run = store.get_run(run_id)
+    assert run.status == "failed"
+    assert "the real cause: NaN logits at update 7" in run.error
+    assert "closing the run's sinks also failed: PermissionError" in run.error

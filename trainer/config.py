@@ -17,7 +17,9 @@ Fusion = Literal["concat", "crfn", "crfn-nofc", "attention"]
 
 
 class RunConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # No inf / NaN anywhere: a run with entropy_coef=inf would fail on NaN logits after it was
+    # queued, and JSON cannot store either.
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
     # The task (trainer/sim)
     dataset: str = Field("replica-like", description="replica-like, mp3d-like, tiny")
@@ -56,28 +58,32 @@ class RunConfig(BaseModel):
     # PPO (SoundSpaces: audiogoal_depth.yaml)
     num_envs: int = Field(5, ge=1, le=256, description="parallel environments")
     rollout_steps: int = Field(150, ge=1, le=10_000)
-    num_updates: int = Field(40_000, ge=1)
+    num_updates: int = Field(40_000, ge=1, le=10_000_000)
     ppo_epochs: int = Field(4, ge=1, le=64)
-    num_mini_batch: int = Field(1, ge=1, description="must divide num_envs")
+    num_mini_batch: int = Field(1, ge=1, le=256, description="must divide num_envs")
     clip: float = Field(0.1, gt=0.0, le=1.0)
-    value_loss_coef: float = Field(0.5, ge=0.0)
+    value_loss_coef: float = Field(0.5, ge=0.0, le=100.0)
     clip_value_loss: bool = Field(
         True, description="clip the value update to +-clip around the rollout's values"
     )
-    entropy_coef: float = Field(0.20, ge=0.0)
+    entropy_coef: float = Field(0.20, ge=0.0, le=10.0)
     lr: float = Field(2.5e-4, gt=0.0, le=1.0)
-    adam_eps: float = Field(1e-5, gt=0.0)
-    max_grad_norm: float = Field(0.5, gt=0.0)
+    adam_eps: float = Field(1e-5, gt=0.0, le=1.0)
+    max_grad_norm: float = Field(0.5, gt=0.0, le=1000.0)
     gamma: float = Field(0.99, gt=0.0, le=1.0)
     gae_lambda: float = Field(0.95, ge=0.0, le=1.0)
     linear_lr_decay: bool = True
     linear_clip_decay: bool = True
 
     # Schedule
-    checkpoint_interval: int = Field(50, ge=1, description="updates between checkpoints")
-    keep_checkpoints: int = Field(2, ge=1, description="most recent checkpoints kept (+ best)")
+    checkpoint_interval: int = Field(
+        50, ge=1, le=10_000_000, description="updates between checkpoints"
+    )
+    keep_checkpoints: int = Field(
+        2, ge=1, le=1000, description="most recent checkpoints kept (+ best)"
+    )
     eval_interval: int = Field(
-        0, ge=0, description="updates between val evaluations; 0 = at the end"
+        0, ge=0, le=10_000_000, description="updates between val evaluations; 0 = at the end"
     )
     eval_episodes: int = Field(500, ge=1, le=1000, description="val episodes per evaluation")
     eval_deterministic: bool = Field(False, description="greedy actions (SoundSpaces samples)")
@@ -96,16 +102,20 @@ class RunConfig(BaseModel):
         description="modality probe at the end: the test episodes again with audio and with "
         "vision replaced by another episode's observation (shuffle), the split's mean, or zeros",
     )
-    train_episode_log_interval: int = Field(10, ge=1, description="updates between train maps")
-    stats_window: int = Field(50, ge=1, description="episodes in the train/* running means")
+    train_episode_log_interval: int = Field(
+        10, ge=1, le=10_000_000, description="updates between train maps"
+    )
+    stats_window: int = Field(
+        50, ge=1, le=100_000, description="episodes in the train/* running means"
+    )
 
     # System
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="stored as a 32-bit integer")
     device: Literal["auto", "cpu", "cuda"] = "auto"
     bf16: bool = Field(False, description="bfloat16 autocast for the networks")
-    torch_threads: int = Field(0, ge=0, description="0 = one per core")
-    cpus: float = Field(1.0, gt=0.0, description="CPUs a cluster scheduler reserves")
-    gpus: float = Field(0.0, ge=0.0, description="GPUs a cluster scheduler reserves")
+    torch_threads: int = Field(0, ge=0, le=1024, description="0 = one per core")
+    cpus: float = Field(1.0, gt=0.0, le=1024.0, description="CPUs a cluster scheduler reserves")
+    gpus: float = Field(0.0, ge=0.0, le=64.0, description="GPUs a cluster scheduler reserves")
 
     @field_validator("dataset")
     @classmethod

@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
 from ..sweeps import MAX_RUNS
 
 Status = Literal["queued", "running", "finished", "failed", "cancelled"]
 Axis = Literal["update", "env_steps"]
+
+
+# Tags are shown in every run list: a few short words, not documents (50 tags of 1 MB made each
+# list response 54 MB).
+MAX_TAGS = 20
+Tag = Annotated[str, StringConstraints(min_length=1, max_length=64, strip_whitespace=True)]
 
 
 class Strict(BaseModel):
@@ -131,7 +137,7 @@ class CreateRuns(Strict):
     config: dict[str, Any] = Field(default_factory=dict, description="RunConfig fields")
     seeds: int = Field(1, ge=1, le=MAX_RUNS)
     name: str | None = Field(None, max_length=200)
-    tags: list[str] = Field(default_factory=list, max_length=50)
+    tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS)
 
 
 class CreatedRuns(BaseModel):
@@ -153,7 +159,7 @@ class SweepOut(CreatedRuns):
 
 
 class RunPatch(Strict):
-    tags: list[str] | None = Field(None, max_length=50)
+    tags: list[Tag] | None = Field(None, max_length=MAX_TAGS)
     notes: str | None = Field(None, max_length=20_000)
 
 
