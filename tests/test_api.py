@@ -278,6 +278,9 @@ def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
     assert rest[0][2]["update"] == 2
     assert rest[1][2] == [{"key": "fusion/beta_v", "update": 3, "env_steps": 48, "value": 0.3}]
     assert rest[2][2]["kind"] == "eval"
+    # A cursor beyond the database's 64-bit ids is refused up front, not an OverflowError.
+    huge = client.get(f"/api/runs/{run}/events", params={"after": f"{10**23}.0.x"})
+    assert huge.status_code == 422 and "ids 0..2^62" in huge.json()["detail"]
     assert client.get(f"/api/runs/{run}/events?after=x.y").status_code == 422
 
 

@@ -13,7 +13,18 @@ SKIP = ("/events", "/rerun")
 
 
 def test_no_server_errors(settings):
-    app = create_app(settings)
+    import dataclasses
+
+    from fastapi.testclient import TestClient
+
+    # The viewer on (port 0: any free one), so its routes are fuzzed for real too.
+    app = create_app(dataclasses.replace(settings, viewer_port=0))
+    with TestClient(app):  # runs the lifespan: starts (and at the end stops) the viewer
+        assert app.state.viewer is not None
+        fuzz_every_operation(app)
+
+
+def fuzz_every_operation(app) -> None:
     store = app.state.store
     run, _ = store.create_runs([preset_config("smoke"), preset_config("smoke", fusion="concat")])
     store.add_points(run, [(u, 16 * u, "fusion/beta_v", 0.2) for u in range(1, 50)])

@@ -63,6 +63,9 @@ def test_the_app_starts_and_stops_its_viewer(settings, monkeypatch):
         assert (
             client.post("/api/viewer/show", json={"runs": [], "episode_id": "9"}).status_code == 422
         )
+        # An id beyond what the database stores is a 422, not a 500 from the driver.
+        huge = client.post("/api/viewer/show", json={"runs": [2**70], "episode_id": "9"})
+        assert huge.status_code == 422
     assert not port_open(port)
 
 

@@ -29,15 +29,22 @@ router = APIRouter(tags=["events"])
 POLL_SECONDS = 0.25
 
 
+MAX_ID = 2**62
+
+
 def parse_cursor(value: str | None) -> tuple[int, int, str]:
     if not value:
         return 0, 0, ""
     try:
         points, episodes, status = value.split(".", 2)
-        return int(points), int(episodes), status
+        points, episodes = int(points), int(episodes)
+        if not (0 <= points <= MAX_ID and 0 <= episodes <= MAX_ID):
+            raise ValueError("out of range")  # the database stores 64-bit ids
+        return points, episodes, status
     except ValueError:
         raise HTTPException(
-            422, f"Last-Event-ID {value!r}: expected <point id>.<episode id>.<status>"
+            422,
+            f"Last-Event-ID {value!r}: expected <point id>.<episode id>.<status>, ids 0..2^62",
         ) from None
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
@@ -14,7 +14,7 @@ router = APIRouter(prefix="/api/viewer", tags=["viewer"])
 class Show(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    runs: list[int] = Field(min_length=1, max_length=8)
+    runs: list[Annotated[int, Field(ge=0, le=2**62)]] = Field(min_length=1, max_length=8)
     episode_id: str = Field(max_length=64)
     split: Literal["val", "test"] = "val"
     sounds: Literal["heard", "unheard"] = "heard"
