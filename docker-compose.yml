@@ -38,6 +38,9 @@ services:
     environment:
       <<: *env
       AVNAV_VIEWER_PORT: "8080"
+      # The viser viewer has no login (it shows runs, read-only; drawing needs the token):
+      # exposed here on purpose, so the dashboard can embed it. Remove to keep it in-container.
+      AVNAV_VIEWER_HOST: "0.0.0.0"
     ports:
       - "8000:8000"
       - "8080:8080"

@@ -9,6 +9,7 @@
 | AVNAV_HEARTBEAT_INTERVAL | 5 | seconds between a run's heartbeats |
 | AVNAV_DATA | ./data | the only folder API clients may name SoundSpaces data in |
 | AVNAV_VIEWER_PORT | 8080 | the viser 3D viewer's port (0: any free port, off: none) |
+| AVNAV_VIEWER_HOST | 127.0.0.1 | where the viewer listens (it has no login: 0.0.0.0 exposes it) |
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ class Settings:
     heartbeat_interval: float
     viewer_port: int | None = 8080
     data_dir: Path = Path("data")
+    viewer_host: str = "127.0.0.1"
 
 
 def _float(name: str, default: float) -> float:
@@ -53,6 +55,7 @@ def load_settings() -> Settings:
         heartbeat_interval=_float("AVNAV_HEARTBEAT_INTERVAL", 5.0),
         viewer_port=_port("AVNAV_VIEWER_PORT", 8080),
         data_dir=Path(os.environ.get("AVNAV_DATA") or "data"),
+        viewer_host=os.environ.get("AVNAV_VIEWER_HOST") or "127.0.0.1",
     )
 
 

@@ -2,6 +2,7 @@
 
 import socket
 import time
+from pathlib import Path
 
 import httpx
 import pytest
@@ -96,3 +97,35 @@ def test_open_in_rerun_serves_the_recording_on_loopback(client, store, settings)
     web_port = int(url.split(":")[2].split("/")[0])
     client.app.state.rerun.close_all()
     assert not port_open(web_port)
+
+
+def test_the_viewer_stays_on_loopback_and_drawing_needs_the_token(settings):
+    """The viewer has no login: it listens on loopback even when the API listens on every
+    address (unless AVNAV_VIEWER_HOST says otherwise), and /show needs the token."""
+    import dataclasses
+
+    app = create_app(
+        dataclasses.replace(settings, viewer_port=0, token="s3cret"), bind_host="0.0.0.0"
+    )
+    with TestClient(app) as client:
+        port = client.get("/api/viewer").json()["port"]
+        assert port_open(port)
+        assert listening_addresses(port) == {"127.0.0.1"}
+        body = {"runs": [1], "episode_id": "9"}
+        assert client.post("/api/viewer/show", json=body).status_code == 401
+        headers = {"Authorization": "Bearer s3cret"}
+        client.post("/api/runs", json={"preset": "smoke"}, headers=headers)
+        assert client.post("/api/viewer/show", json=body, headers=headers).status_code == 200
+
+
+def listening_addresses(port: int) -> set[str]:
+    """The local IPv4 addresses with a socket listening on ``port`` (Linux /proc/net/tcp)."""
+    import ipaddress
+
+    found = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, hex_port = local.split(":")
+        if state == "0A" and int(hex_port, 16) == port:  # 0A: LISTEN
+            found.add(str(ipaddress.IPv4Address(bytes.fromhex(address)[::-1])))
+    return found

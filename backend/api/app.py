@@ -41,7 +41,9 @@ def _field(loc: tuple) -> str:
 def create_app(
     settings: Settings | None = None, store: Store | None = None, bind_host: str = "127.0.0.1"
 ) -> FastAPI:
-    """``bind_host``: where the API listens; the 3D viewer listens on the same address."""
+    """``bind_host``: where the API listens (the dashboard's links to the viewer use it). The 3D
+    viewer has no login, so it listens on ``AVNAV_VIEWER_HOST`` (loopback by default) whatever
+    the API's address."""
     settings = settings or load_settings()
 
     @contextlib.asynccontextmanager
@@ -51,7 +53,9 @@ def create_app(
         if settings.viewer_port is not None:
             from ..viewer import Viewer
 
-            app.state.viewer = Viewer(app.state.store, host=bind_host, port=settings.viewer_port)
+            app.state.viewer = Viewer(
+                app.state.store, host=settings.viewer_host, port=settings.viewer_port
+            )
         try:
             yield
         finally:

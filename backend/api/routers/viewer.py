@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
+
+from ..deps import require_token
 
 router = APIRouter(prefix="/api/viewer", tags=["viewer"])
 
@@ -35,9 +37,10 @@ def viewer_info(request: Request):
     return {"port": viewer.port, "runs": sel.runs, "episode_id": sel.episode_id}
 
 
-@router.post("/show")
+@router.post("/show", dependencies=[Depends(require_token)])
 async def viewer_show(body: Show, request: Request):
-    """Draw one episode as each run last walked it (viewing only: no token needed)."""
+    """Draw one episode as each run last walked it (it changes what every viewer sees, so it
+    needs the token when one is set)."""
     viewer = _viewer(request)
     for run_id in body.runs:
         if request.app.state.store.get_run(run_id) is None:
