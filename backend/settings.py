@@ -10,6 +10,7 @@
 | AVNAV_DATA | ./data | the only folder API clients may name SoundSpaces data in |
 | AVNAV_VIEWER_PORT | 8080 | the viser 3D viewer's port (0: any free port, off: none) |
 | AVNAV_VIEWER_HOST | 127.0.0.1 | where the viewer listens (it has no login: 0.0.0.0 exposes it) |
+| AVNAV_ALLOWED_HOSTS | (unset) | comma list of extra host names the API answers (api/guard.py) |
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class Settings:
     viewer_port: int | None = 8080
     data_dir: Path = Path("data")
     viewer_host: str = "127.0.0.1"
+    allowed_hosts: tuple[str, ...] = ()
 
 
 def _float(name: str, default: float) -> float:
@@ -56,6 +58,9 @@ def load_settings() -> Settings:
         viewer_port=_port("AVNAV_VIEWER_PORT", 8080),
         data_dir=Path(os.environ.get("AVNAV_DATA") or "data"),
         viewer_host=os.environ.get("AVNAV_VIEWER_HOST") or "127.0.0.1",
+        allowed_hosts=tuple(
+            h.strip() for h in os.environ.get("AVNAV_ALLOWED_HOSTS", "").split(",") if h.strip()
+        ),
     )
 
 

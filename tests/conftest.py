@@ -51,6 +51,7 @@ def settings(tmp_path, monkeypatch):
     monkeypatch.setenv("AVNAV_RUNS", str(tmp_path / "runs"))
     monkeypatch.delenv("AVNAV_TOKEN", raising=False)
     monkeypatch.setenv("AVNAV_VIEWER_PORT", "off")
+    monkeypatch.setenv("AVNAV_ALLOWED_HOSTS", "testserver")  # TestClient's Host header
     return load_settings()
 
 

@@ -70,7 +70,7 @@ def test_bad_input_is_a_clear_4xx(client):
     assert r.status_code == 422 and r.json()["problems"][0]["field"] == "surprise"
     assert client.get("/api/runs/999").status_code == 404
     assert client.get("/api/runs/999").json()["detail"] == "run 999 does not exist"
-    assert client.post("/api/runs/999/cancel").status_code == 404
+    assert client.post("/api/runs/999/cancel", json={}).status_code == 404
     assert client.get("/api/runs/999/metrics?keys=a").status_code == 404
     assert client.get("/api/runs/999/episodes").status_code == 404
     assert client.get("/api/runs/99999999999999999999").status_code == 422
@@ -105,7 +105,7 @@ def test_tags_notes_and_cancel(client):
     assert r.status_code == 200 and r.json()["tags"] == ["crfn", "paper"]
     assert r.json()["notes"] == "seed 0"
     assert client.patch("/api/runs/1", json={"config": {}}).status_code == 422
-    r = client.post("/api/runs/1/cancel")
+    r = client.post("/api/runs/1/cancel", json={})
     assert r.status_code == 200 and r.json()["status"] == "cancelled"
 
 
@@ -182,10 +182,47 @@ def test_a_token_guards_every_mutating_call(settings):
         assert c.post("/api/runs", json={"preset": "smoke"}, headers=bad).status_code == 401
         ok = {"Authorization": "Bearer s3cret"}
         assert c.post("/api/runs", json={"preset": "smoke"}, headers=ok).status_code == 201
-        assert c.post("/api/runs/1/cancel").status_code == 401
+        assert c.post("/api/runs/1/cancel", json={}).status_code == 401
         assert c.patch("/api/runs/1", json={"notes": "x"}).status_code == 401
-        assert c.post("/api/runs/1/cancel", headers=ok).status_code == 200
+        assert c.post("/api/runs/1/cancel", json={}, headers=ok).status_code == 200
         assert c.get("/api/runs").status_code == 200  # reading needs no token
+
+
+def test_cross_site_forms_and_foreign_hosts_are_refused_and_change_nothing(settings):
+    """What a web page on another site can send: a plain HTML form (no custom header, a form
+    content type, the browser's Origin and Sec-Fetch-Site) and, after DNS rebinding, any
+    request under its own host name. None of it reaches a route."""
+    loopback = dataclasses.replace(settings, allowed_hosts=())
+    with TestClient(create_app(loopback), base_url="http://127.0.0.1:8000") as c:
+        (run,) = c.post("/api/runs", json={"preset": "smoke"}).json()["ids"]
+        form = {"content-type": "application/x-www-form-urlencoded"}
+        attempts = [
+            ({**form, "origin": "https://evil.example", "sec-fetch-site": "cross-site"}, 403),
+            ({**form, "origin": "https://evil.example"}, 403),  # an older browser: Origin only
+            ({"content-type": "text/plain"}, 415),  # no Origin at all: still not JSON
+            ({}, 415),  # body-less, no content type
+        ]
+        for headers, status in attempts:
+            r = c.post(f"/api/runs/{run}/cancel", content=b"x=1", headers=headers)
+            assert r.status_code == status, (headers, r.text)
+            assert c.post(f"/api/runs/{run}/rerun", headers=headers).status_code == status
+        foreign = {"host": "attacker.example"}
+        rebound = c.post("/api/runs", json={"preset": "smoke"}, headers=foreign)
+        assert rebound.status_code == 400 and "attacker.example" in rebound.json()["detail"]
+        assert c.get("/api/runs", headers=foreign).status_code == 400
+        # Nothing changed: one run, still queued, no cancel requested.
+        runs = c.get("/api/runs").json()
+        assert runs["total"] == 1 and runs["items"][0]["status"] == "queued"
+        assert not c.get(f"/api/runs/{run}").json()["cancel_requested"]
+        # The dashboard's own calls (same origin, JSON) and other clients' (custom header) pass.
+        same = {"origin": "http://127.0.0.1:8000", "sec-fetch-site": "same-origin"}
+        assert c.post(f"/api/runs/{run}/cancel", json={}, headers=same).status_code == 200
+        r = c.patch(f"/api/runs/{run}", content=b"", headers={"x-avnav-client": "cli"})
+        assert r.status_code == 422  # reached the route (an empty body is not a patch)
+    # Extra names a server answers come from AVNAV_ALLOWED_HOSTS.
+    named = dataclasses.replace(settings, allowed_hosts=("lab.example",))
+    with TestClient(create_app(named), base_url="http://lab.example") as c:
+        assert c.get("/api/health").status_code == 200
 
 
 def test_serving_beyond_loopback_needs_a_token(tmp_path):

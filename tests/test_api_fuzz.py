@@ -42,7 +42,9 @@ def fuzz_every_operation(app) -> None:
             max_examples=20, deadline=None, suppress_health_check=list(HealthCheck)
         )
         def fuzz(case):
-            response = case.call()
+            # The header a non-browser client sends (api/guard.py): without it a body-less
+            # change is refused before its route, which would then go unfuzzed.
+            response = case.call(headers={"x-avnav-client": "fuzz"})
             if response.status_code >= 500:
                 failures.append((case.method, case.formatted_path, case.query, case.body,
                                  response.status_code, response.text[:300]))  # fmt: skip

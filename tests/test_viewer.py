@@ -85,15 +85,19 @@ def test_open_in_rerun_serves_the_recording_on_loopback(client, store, settings)
     rec.log("fusion/beta_v", rr.Scalars(0.2))
     rec.flush()
     rec.disconnect()
-    assert client.post(f"/api/runs/{run}/rerun").status_code == 404  # path not recorded yet
+    assert (
+        client.post(f"/api/runs/{run}/rerun", json={}).status_code == 404
+    )  # path not recorded yet
     store.set_paths(run, str(path.parent), str(path))
-    r = client.post(f"/api/runs/{run}/rerun")
+    r = client.post(f"/api/runs/{run}/rerun", json={})
     assert r.status_code == 200
     url = r.json()["url"]
     assert url.startswith("http://127.0.0.1:") and "rerun%2Bhttp%3A%2F%2F127.0.0.1" in url
     page = httpx.get(url.split("?")[0])
     assert page.status_code == 200 and "<html" in page.text.lower()
-    assert client.post(f"/api/runs/{run}/rerun").json()["url"] == url  # one process per file
+    assert (
+        client.post(f"/api/runs/{run}/rerun", json={}).json()["url"] == url
+    )  # one process per file
     web_port = int(url.split(":")[2].split("/")[0])
     client.app.state.rerun.close_all()
     assert not port_open(web_port)

@@ -20,6 +20,7 @@ from ..db import StoreError
 from ..rerun_web import RerunViewers
 from ..settings import Settings, load_settings
 from ..store import Store
+from .guard import RequestGuard, allowed_hosts
 from .routers import episodes, events, meta, metrics, results, runs, sweeps, viewer
 
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
@@ -72,6 +73,7 @@ def create_app(
     )
     app.state.settings = settings
     app.state.store = store or Store(settings.database_url)
+    app.add_middleware(RequestGuard, hosts=allowed_hosts(bind_host, settings.allowed_hosts))
 
     @app.exception_handler(ConfigError)
     async def config_error(_: Request, exc: ConfigError):

@@ -1,0 +1,101 @@
+"""Cross-site request protection: which hosts the API answers, and who may change things.
+
+Without a token (the laptop default) any web page the user opens could otherwise reach the API
+on 127.0.0.1: a plain HTML form can POST to ``/api/runs/N/cancel`` (forms need no script and no
+permission), and a DNS-rebinding page can read everything and post JSON under its own host
+name. So, as ASGI middleware in front of every route:
+
+- the ``Host`` header must name a host the server was bound to (for a loopback address:
+  localhost, 127.0.0.1, ::1) or one in ``AVNAV_ALLOWED_HOSTS``; a server bound to every
+  address (0.0.0.0) answers any host unless ``AVNAV_ALLOWED_HOSTS`` lists them (it needs a
+  token anyway);
+- a mutating request (anything but GET, HEAD, OPTIONS) is refused when the browser says it is
+  cross-site (``Sec-Fetch-Site``) or its ``Origin`` is not this server, and it must send
+  ``Content-Type: application/json`` or an ``X-AVNav-Client`` header: neither can be sent by a
+  form, nor cross-site by a script without the server's CORS consent (which it never gives).
+"""
+
+from __future__ import annotations
+
+import json
+from urllib.parse import urlsplit
+
+SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+WILDCARDS = ("0.0.0.0", "::", "")
+CLIENT_HEADER = "x-avnav-client"
+
+
+def allowed_hosts(bind_host: str, extra: tuple[str, ...] = ()) -> frozenset[str] | None:
+    """Host names to answer (lower case, no port), or None for any."""
+    bind = bind_host.strip("[]").lower()
+    if bind in WILDCARDS and not extra:
+        return None
+    names = set(extra)
+    if bind not in WILDCARDS:
+        names.add(bind)
+    if bind in LOOPBACK_NAMES or bind.startswith("127."):
+        names.update(LOOPBACK_NAMES)
+    return frozenset(n.strip("[]").lower() for n in names)
+
+
+def _host_name(host: str) -> str:
+    """'example.org:8000' -> 'example.org'; '[::1]:8000' -> '::1'."""
+    host = host.strip().lower()
+    if host.startswith("["):
+        return host[1:].split("]", 1)[0]
+    return host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+
+
+class RequestGuard:
+    def __init__(self, app, hosts: frozenset[str] | None):
+        self.app = app
+        self.hosts = hosts
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        headers = {
+            k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])
+        }
+        host = headers.get("host", "")
+        problem = None
+        if self.hosts is not None and _host_name(host) not in self.hosts:
+            problem = (
+                400,
+                f"Host {host!r} is not one this server answers ({', '.join(sorted(self.hosts))});"
+                " add it to AVNAV_ALLOWED_HOSTS if it is yours",
+            )
+        elif scope["method"] not in SAFE_METHODS:
+            problem = self._mutation_problem(headers, host)
+        if problem is None:
+            return await self.app(scope, receive, send)
+        status, detail = problem
+        body = json.dumps({"detail": detail}).encode()
+        await send(
+            {
+                "type": "http.response.start",
+                "status": status,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                ],  # fmt: skip
+            }
+        )
+        await send({"type": "http.response.body", "body": body})
+
+    @staticmethod
+    def _mutation_problem(headers: dict[str, str], host: str) -> tuple[int, str] | None:
+        site = headers.get("sec-fetch-site", "")
+        if site in ("cross-site", "same-site"):
+            return 403, f"cross-site request refused (Sec-Fetch-Site: {site})"
+        origin = headers.get("origin")
+        if origin is not None and urlsplit(origin).netloc.lower() != host.strip().lower():
+            return 403, f"cross-origin request refused (Origin {origin!r}, Host {host!r})"
+        media = headers.get("content-type", "").split(";", 1)[0].strip().lower()
+        if media != "application/json" and CLIENT_HEADER not in headers:
+            return 415, (
+                "changes need 'Content-Type: application/json' (or an 'X-AVNav-Client' "
+                "header), so that no HTML form on another site can send them"
+            )
+        return None
