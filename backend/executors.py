@@ -66,6 +66,16 @@ class Ended:
     lost: bool = False
 
 
+def ended(code: int, log: Path) -> Ended:
+    """A child process's end: killed by a signal (SIGKILL, the out-of-memory killer) counts as
+    lost, like a machine going away: its run resumes from its checkpoint, not fails."""
+    detail = log_tail(log)
+    if code < 0:
+        name = signal.Signals(-code).name if -code in signal.valid_signals() else f"signal {-code}"
+        detail = f"the training process was killed by {name}\n{detail}"
+    return Ended(code, detail, lost=code < 0)
+
+
 class Job(Protocol):
     run_id: int
 
@@ -97,7 +107,7 @@ class LocalJob:
 
     def poll(self) -> Ended | None:
         code = self.process.poll()
-        return None if code is None else Ended(code, log_tail(self.log))
+        return None if code is None else ended(code, self.log)
 
     def stop(self) -> None:
         if self.process.poll() is None:

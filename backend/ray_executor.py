@@ -25,7 +25,7 @@ from pathlib import Path
 
 from trainer.config import RunConfig
 
-from .executors import LOG_TAIL, Ended, ExecutorError, log_tail, spawn_child
+from .executors import LOG_TAIL, Ended, ExecutorError, ended, log_tail, spawn_child
 
 try:
     import ray
@@ -50,7 +50,7 @@ def train_run(run_id: int, env: dict[str, str], log: str) -> Ended:
         except subprocess.TimeoutExpired:
             process.kill()
             code = process.wait()
-    return Ended(code, log_tail(Path(log)))
+    return ended(code, Path(log))
 
 
 def _check_reachable(address: str | None, timeout: float = 5.0) -> None:

@@ -109,7 +109,8 @@ class Worker:
             self.store.finish(run.id, "queued")  # resumes from its last checkpoint
         else:
             code = "no exit code" if ended.code is None else f"exit code {ended.code}"
-            self.store.finish(run.id, "failed", error=f"{code}\n{ended.detail}")
+            tries = f" (attempt {run.attempts} of {MAX_ATTEMPTS})" if ended.lost else ""
+            self.store.finish(run.id, "failed", error=f"{code}{tries}\n{ended.detail}")
 
     def _heartbeat(self) -> None:
         """Vouch for the live children's runs (a child, or a Ray task waiting for a node, can

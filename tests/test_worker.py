@@ -205,3 +205,43 @@ def test_a_failed_run_keeps_its_reason_when_closing_its_sinks_fails_too(env, mon
     assert run.status == "failed"
     assert "the real cause: NaN logits at update 7" in run.error
     assert "closing the run's sinks also failed: PermissionError" in run.error
+
+
+def test_a_killed_training_process_resumes_from_its_checkpoint(env, tmp_path):
+    """SIGKILL of backend.child (as the out-of-memory killer sends) is a lost attempt: the
+    same worker re-queues the run, which resumes from its checkpoint and finishes whole."""
+    avnav(env, "submit", "--preset", "smoke", "--set", "num_updates=12",
+          "--set", "checkpoint_interval=2", "--set", "rollout_steps=4")  # fmt: skip
+    store = Store(env["AVNAV_DATABASE_URL"])
+    w = worker(env, tmp_path / "worker.log", "--exit-when-idle")
+    assert wait_for(lambda: (c := store.latest_checkpoint(1)) is not None and c.update >= 4)
+    child = subprocess.run(["pgrep", "-f", "backend.child 1"], capture_output=True, text=True)
+    pids = [int(p) for p in child.stdout.split()]
+    assert pids, "no training process found"
+    for pid in pids:
+        os.kill(pid, signal.SIGKILL)
+    assert w.wait(timeout=600) == 0
+    run = store.get_run(1)
+    assert run.status == "finished" and run.attempts == 2, (run.status, run.error)
+    assert_series_complete(store, 1, 12)
+
+
+def test_a_run_killed_on_every_attempt_fails_saying_so(env, tmp_path):
+    from backend.executors import Ended
+    from backend.settings import load_settings
+    from backend.worker import MAX_ATTEMPTS, Worker
+    from trainer.presets import preset_config
+
+    store = Store(env["AVNAV_DATABASE_URL"])
+    (run_id,) = store.create_runs([preset_config("smoke")])
+    w = Worker(store, load_settings())
+    for attempt in range(1, MAX_ATTEMPTS + 1):
+        run = store.claim(w.worker_id)
+        assert run.id == run_id and run.attempts == attempt
+        w._record_outcome(run, Ended(-9, "the training process was killed by SIGKILL", lost=True))
+        expected = "queued" if attempt < MAX_ATTEMPTS else "failed"
+        assert store.get_run(run_id).status == expected
+    error = store.get_run(run_id).error
+    assert (
+        f"exit code -9 (attempt {MAX_ATTEMPTS} of {MAX_ATTEMPTS})" in error and "SIGKILL" in error
+    )
