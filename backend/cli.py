@@ -140,24 +140,21 @@ def cmd_serve(args) -> int:
 def cmd_up(args) -> int:
     """API + dashboard + viser in this process, one worker beside it; Ctrl-C stops both."""
     import signal
-    import subprocess
-    import sys
 
     import uvicorn
 
     from .api.app import FRONTEND_DIST, create_app
     from .settings import load_settings
-    from .worker import stop_with_parent
+    from .supervisor import WorkerSupervisor
 
     settings = load_settings()
     check_bind(args.host, settings.token)
     app = create_app(settings, bind_host=args.host)  # creates and migrates the database first
     worker = None
     if args.max_parallel > 0:
-        worker = subprocess.Popen(
-            [sys.executable, "-m", "backend", "worker", "--max-parallel", str(args.max_parallel)],
-            preexec_fn=stop_with_parent,  # even if this process is killed outright
-        )
+        worker = WorkerSupervisor(app.state.store, args.max_parallel)
+        app.state.local_worker = worker  # /api/health shows its state
+        worker.start()
 
     def terminated(*_):
         raise SystemExit(143)
@@ -174,13 +171,8 @@ def cmd_up(args) -> int:
             app, host=args.host, port=args.port, log_level="warning", timeout_graceful_shutdown=3
         )
     finally:
-        if worker is not None and worker.poll() is None:
-            # The worker checkpoints its runs and puts them back in the queue.
-            worker.send_signal(signal.SIGTERM)
-            try:
-                worker.wait(timeout=180)
-            except subprocess.TimeoutExpired:
-                worker.kill()
+        if worker is not None:
+            worker.stop()  # the worker checkpoints its runs and puts them back in the queue
         print("AVNav Lab stopped", flush=True)
     return 0
 

@@ -202,22 +202,29 @@ class Store:
     def requeue_stale(self, timeout_s: float) -> list[int]:
         """Put back in the queue the running runs whose heartbeat is older than ``timeout_s``."""
         cutoff = utcnow() - timedelta(seconds=timeout_s)
+        return self._requeue(Run.heartbeat_at < cutoff)
+
+    def requeue_worker(self, worker_prefix: str) -> list[int]:
+        """Put back in the queue, now, the running runs of a worker known to be dead (its
+        process exited): every claim it made has an owner id starting with ``worker_prefix``."""
+        return self._requeue(Run.worker_id.startswith(worker_prefix, autoescape=True))
+
+    def _requeue(self, which) -> list[int]:
         with self.write() as s:
             # A cancelled run whose worker died stays cancelled: it must not train again.
             s.execute(
                 update(Run)
-                .where(Run.status == "running", Run.heartbeat_at < cutoff, Run.cancel_requested)
+                .where(Run.status == "running", which, Run.cancel_requested)
                 .values(status="cancelled", worker_id=None, finished_at=utcnow())
             )
-            ids = list(
+            return list(
                 s.scalars(
                     update(Run)
-                    .where(Run.status == "running", Run.heartbeat_at < cutoff)
+                    .where(Run.status == "running", which)
                     .values(status="queued", worker_id=None)
                     .returning(Run.id)
                 )
             )
-        return ids
 
     def request_cancel(self, run_id: int) -> str:
         """Cancel a queued run now, or ask its worker to stop a running one; the new status."""

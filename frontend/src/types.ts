@@ -191,6 +191,13 @@ export interface Health {
   runs: Record<string, number>;
   token_required: boolean;
   workers: Worker[];
+  /** Under `avnav up`: the worker it runs and restarts when it dies. */
+  local_worker: {
+    state: "starting" | "running" | "restarting" | "stopped";
+    pid: number | null;
+    restarts: number;
+    last_exit: { code: number; how: string; at: string; requeued: number[] } | null;
+  } | null;
 }
 
 export interface CurveGroup {

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Request
 from sqlalchemy import func, select
 
 from trainer.config import RunConfig
@@ -17,8 +17,13 @@ router = APIRouter(prefix="/api", tags=["meta"])
 
 
 @router.get("/health")
-def health(store: Store = Depends(get_store), settings: Settings = Depends(get_settings)):
-    """Database reachable; run counts by status; the workers with a recent heartbeat."""
+def health(
+    request: Request,
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
+    """Database reachable; run counts by status; the workers with a recent heartbeat; under
+    ``avnav up``, the state of the worker it runs and restarts (``local_worker``)."""
     with store.read() as s:
         counts = dict(s.execute(select(Run.status, func.count()).group_by(Run.status)).all())
     workers = store.active_workers(settings.heartbeat_timeout)
@@ -37,7 +42,13 @@ def health(store: Store = Depends(get_store), settings: Settings = Depends(get_s
             }  # fmt: skip
             for w in workers
         ],
+        "local_worker": _local_worker(request),
     }
+
+
+def _local_worker(request: Request) -> dict | None:
+    supervisor = getattr(request.app.state, "local_worker", None)
+    return None if supervisor is None else supervisor.state()
 
 
 @router.get("/config/schema")

@@ -1,0 +1,60 @@
+"""`avnav up` watches its worker: a killed worker is restarted and its run resumes."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+from test_dashboard import free_port, wait_healthy
+from test_worker import assert_series_complete, wait_for
+
+from backend.store import Store
+from trainer.presets import preset_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_killed_worker_is_restarted_and_its_run_resumes_without_gaps(tmp_path):
+    url = f"sqlite:///{tmp_path / 'experiments.db'}"
+    store = Store(url)
+    config = preset_config("smoke", num_updates=12, checkpoint_interval=2, rollout_steps=4)
+    (run_id,) = store.create_runs([config])
+    port = free_port()
+    env = {**os.environ, "AVNAV_DATABASE_URL": url, "AVNAV_RUNS": str(tmp_path / "runs"),
+           "AVNAV_VIEWER_PORT": "off", "AVNAV_HEARTBEAT_INTERVAL": "1",
+           "AVNAV_HEARTBEAT_TIMEOUT": "120", "AVNAV_TORCH_THREADS": "1"}  # fmt: skip
+    env.pop("AVNAV_TOKEN", None)
+    log = tmp_path / "up.log"
+    up = subprocess.Popen(
+        [sys.executable, "-m", "backend", "up", "--port", str(port)],
+        cwd=ROOT, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    base = f"http://127.0.0.1:{port}"
+    try:
+        wait_healthy(base, log=log)
+        assert wait_for(
+            lambda: (c := store.latest_checkpoint(run_id)) is not None and c.update >= 4
+        )
+        first = httpx.get(f"{base}/api/health").json()["local_worker"]
+        assert first["state"] == "running" and first["restarts"] == 0
+        os.kill(first["pid"], signal.SIGKILL)
+        killed = time.monotonic()
+        # Re-queued at once (not after the 120 s heartbeat timeout) and resumed by a new worker.
+        assert wait_for(lambda: store.get_run(run_id).status == "finished", timeout=300), (
+            log.read_text()
+        )
+        assert time.monotonic() - killed < 120
+        health = httpx.get(f"{base}/api/health").json()["local_worker"]
+        assert health["restarts"] == 1 and health["pid"] != first["pid"]
+        assert health["last_exit"]["how"] == "killed by SIGKILL"
+        assert health["last_exit"]["requeued"] == [run_id]
+        run = store.get_run(run_id)
+        assert run.attempts == 2, run.error
+        assert_series_complete(store, run_id, 12)
+    finally:
+        up.send_signal(signal.SIGTERM)
+        up.wait(timeout=200)
+    assert "worker restarted" in log.read_text()
