@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
+from pathlib import Path
 
 from trainer.cli import build_parser, run
 
@@ -85,6 +86,49 @@ def cmd_cancel(args) -> int:
         print(f"run {args.id}: asked to stop; its worker checkpoints and marks it cancelled")
     else:
         print(f"run {args.id}: {status}")
+    return 0
+
+
+def cmd_resume(args) -> int:
+    try:
+        _store().resume(args.id)
+    except KeyError:
+        raise ValueError(f"run {args.id} does not exist") from None
+    print(f"run {args.id}: queued again; a worker resumes it from its latest checkpoint")
+    return 0
+
+
+def cmd_archive(args) -> int:
+    try:
+        _store().set_archived(args.id, not args.undo)
+    except KeyError:
+        raise ValueError(f"run {args.id} does not exist") from None
+    print(f"run {args.id}: {'shown in lists again' if args.undo else 'archived'}")
+    return 0
+
+
+def cmd_delete(args) -> int:
+    import shutil
+
+    from .settings import load_settings
+
+    if not args.yes:
+        raise ValueError(
+            f"deleting run {args.id} removes its points, episodes, checkpoints and run folder "
+            "for good: add --yes (or `avnav archive` to only hide it)"
+        )
+    try:
+        folder = _store().delete(args.id)
+    except KeyError:
+        raise ValueError(f"run {args.id} does not exist") from None
+    root = load_settings().runs_dir.resolve()
+    if folder and (path := Path(folder).resolve()).is_relative_to(root) and path != root:
+        shutil.rmtree(path, ignore_errors=True)
+        print(f"run {args.id}: deleted, with its folder {path}")
+    else:
+        print(
+            f"run {args.id}: deleted (its folder {folder or '-'} is not in the runs folder: kept)"
+        )
     return 0
 
 
@@ -212,6 +256,20 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("cancel", help="cancel a queued or running run")
     p.add_argument("id", type=int)
     p.set_defaults(func=cmd_cancel)
+
+    p = sub.add_parser("resume", help="queue a failed or cancelled run again (from its checkpoint)")
+    p.add_argument("id", type=int)
+    p.set_defaults(func=cmd_resume)
+
+    p = sub.add_parser("archive", help="hide a run from lists (everything it logged is kept)")
+    p.add_argument("id", type=int)
+    p.add_argument("--undo", action="store_true", help="show it in lists again")
+    p.set_defaults(func=cmd_archive)
+
+    p = sub.add_parser("delete", help="delete a finished, failed or cancelled run for good")
+    p.add_argument("id", type=int)
+    p.add_argument("--yes", action="store_true", help="really delete it (points, episodes, folder)")
+    p.set_defaults(func=cmd_delete)
 
     p = sub.add_parser("worker", help="claim queued runs and train them")
     p.add_argument(

@@ -66,6 +66,8 @@ class Run(Base):
     # Copies of the config's length, for progress and ETA in run lists (migration 0004).
     num_updates: Mapped[int] = mapped_column(Integer, default=0)
     frames_per_update: Mapped[int] = mapped_column(Integer, default=0)
+    # Hidden from run lists, kept with all it logged (migration 0006).
+    archived_at: Mapped[datetime | None] = mapped_column(index=True)
 
 
 class Worker(Base):

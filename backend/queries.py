@@ -31,6 +31,7 @@ class RunFilter:
     tag: str | None = None
     sweep_id: int | None = None
     q: str | None = None  # text search over name, preset, dataset and notes
+    archived: bool = False  # True: only the archived runs; False: only the others
 
 
 def _equal(*pairs) -> list:
@@ -57,6 +58,7 @@ def list_runs(
         (Run.fusion, where.fusion),
         (Run.sweep_id, where.sweep_id),
     )
+    conditions.append(Run.archived_at.is_not(None) if where.archived else Run.archived_at.is_(None))
     if where.tag:
         # Tags are a JSON list; its text holds each tag as json.dumps writes it (quoted, non-ASCII
         # escaped: "r\u00e9seau"), on SQLite and Postgres alike.

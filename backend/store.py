@@ -24,13 +24,18 @@ from trainer.config import RunConfig
 
 from . import rollups
 from .db import StoreError, describe_error, open_engine, writer
-from .models import Checkpoint, Episode, MetricPoint, Run, Sweep, Worker, utcnow
+from .models import Checkpoint, Episode, MetricPoint, MetricRollup, Run, Sweep, Worker, utcnow
 
 EPISODE_FIELDS = (
     "episode_id", "scene_id", "split", "sounds", "sound", "success", "spl", "sna", "softspl",
     "num_steps", "num_action", "geodesic_distance", "distance_to_goal", "trajectory",
     "shortest_path", "checkpoint_update", "blank", "blank_mode", "draw",
 )  # fmt: skip
+
+
+class RunStateError(ValueError):
+    """The run is in a state that does not allow this (resume a running run, delete a queued
+    one)."""
 
 
 class RunLost(RuntimeError):
@@ -179,6 +184,45 @@ class Store:
             if notes is not None:
                 run.notes = notes
             return True
+
+    def resume(self, run_id: int) -> Run:
+        """Put a failed or cancelled run back in the queue; its next worker resumes it from its
+        latest checkpoint. KeyError if there is no such run, RunStateError for other states."""
+        with self.write() as s:
+            run = s.get(Run, run_id)
+            if run is None:
+                raise KeyError(run_id)
+            if run.status not in ("failed", "cancelled"):
+                raise RunStateError(
+                    f"run {run_id} is {run.status}: only failed or cancelled runs resume"
+                )
+            run.status, run.error, run.finished_at = "queued", None, None
+            run.cancel_requested, run.worker_id, run.attempts = False, None, 0
+            return run
+
+    def set_archived(self, run_id: int, archived: bool) -> Run:
+        """Hide a run from lists (or show it again); nothing it logged is touched."""
+        with self.write() as s:
+            run = s.get(Run, run_id)
+            if run is None:
+                raise KeyError(run_id)
+            run.archived_at = utcnow() if archived else None
+            return run
+
+    def delete(self, run_id: int) -> str | None:
+        """Delete a run that is not training, with its points, rollups, episodes and
+        checkpoint rows; returns its run folder (the caller removes it)."""
+        with self.write() as s:
+            run = s.get(Run, run_id)
+            if run is None:
+                raise KeyError(run_id)
+            if run.status in ("queued", "running"):
+                raise RunStateError(f"run {run_id} is {run.status}: cancel it before deleting it")
+            folder = run.run_dir
+            for table in (MetricPoint, MetricRollup, Episode, Checkpoint):
+                s.execute(delete(table).where(table.run_id == run_id))
+            s.delete(run)
+            return folder
 
     def set_paths(self, run_id: int, run_dir: str, recording: str) -> None:
         with self.write() as s:

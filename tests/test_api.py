@@ -379,3 +379,43 @@ def test_non_finite_and_huge_config_values_are_refused(client):
                                          "dry_run": True})  # fmt: skip
     assert r.status_code == 422 and "seed" in r.text
     assert client.get("/api/runs").json()["total"] == 0
+
+
+def test_resume_archive_and_delete(client, store: Store, settings):
+    a, b, c = store.create_runs([preset_config("smoke", seed=s) for s in range(3)])
+    store.finish(a, "failed", error="boom")
+    store.finish(b, "cancelled")
+    store.add_points(b, [(1, 16, "train/return", 0.5)])
+    store.add_episodes(b, [episode_row("1", 0.5)])
+    # Resume: failed and cancelled runs go back in the queue; others are a 409.
+    r = client.post(f"/api/runs/{a}/resume", json={})
+    assert r.status_code == 200 and r.json()["status"] == "queued" and r.json()["error"] is None
+    assert client.post(f"/api/runs/{c}/resume", json={}).status_code == 409  # still queued
+    assert client.post("/api/runs/99/resume", json={}).status_code == 404
+    # Archive: hidden from the list, listed under archived=true, shown again with undo.
+    assert client.post(f"/api/runs/{b}/archive", json={}).json()["archived_at"] is not None
+    assert [r["id"] for r in client.get("/api/runs").json()["items"]] == [c, a]
+    assert [r["id"] for r in client.get("/api/runs?archived=true").json()["items"]] == [b]
+    client.post(f"/api/runs/{b}/archive?undo=true", json={})
+    assert client.get("/api/runs").json()["total"] == 3
+    # Delete: the id repeated, not while queued or running, then rows and folder are gone.
+    folder = settings.runs_dir / f"run-{b}"
+    folder.mkdir(parents=True)
+    (folder / "metrics.jsonl").write_text("{}\n")
+    store.set_paths(b, str(folder), str(folder / "recording.rrd"))
+    hdr = {"x-avnav-client": "test"}  # a DELETE has no body to be JSON
+    assert client.delete(f"/api/runs/{b}?confirm={a}", headers=hdr).status_code == 422
+    assert client.delete(f"/api/runs/{c}?confirm={c}", headers=hdr).status_code == 409
+    r = client.delete(f"/api/runs/{b}?confirm={b}", headers=hdr)
+    assert r.status_code == 200 and r.json()["run_folder_removed"] == str(folder.resolve())
+    assert not folder.exists() and client.get(f"/api/runs/{b}").status_code == 404
+    assert store.series(b, "train/return") == [] and store.episodes(b) == []
+    assert client.get("/api/runs").json()["total"] == 2
+    # A run folder planted outside the runs folder is never removed.
+    outside = settings.runs_dir.parent / "precious"
+    outside.mkdir()
+    store.finish(a, "failed")
+    store.set_paths(a, str(outside), str(outside / "x.rrd"))
+    r = client.delete(f"/api/runs/{a}?confirm={a}", headers=hdr)
+    assert r.json()["run_folder_removed"] is None
+    assert outside.is_dir()

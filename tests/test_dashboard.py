@@ -283,3 +283,36 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
         shot(page, "compare-paired")
         context.close()
         assert not errors, errors
+
+
+def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path):
+    from backend.store import Store
+    from trainer.presets import preset_config
+
+    url = f"sqlite:///{tmp_path / 'lifecycle.db'}"
+    store = Store(url)
+    a, b = store.create_runs([preset_config("smoke", seed=s) for s in range(2)])
+    store.finish(a, "failed", error="boom")
+    store.finish(b, "cancelled")
+    with serving(url) as base:
+        context = browser.new_context(viewport={"width": 1280, "height": 800})
+        page = context.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"{base}/#/run/{a}")
+        page.click("#resume-run")
+        page.wait_for_selector('#run-status[data-status="queued"]')
+        assert store.get_run(a).status == "queued"
+        page.goto(f"{base}/#/run/{b}")
+        page.click("#archive-run")
+        page.wait_for_function(
+            "document.querySelector('#archive-run')?.textContent === 'Unarchive'"
+        )
+        assert store.get_run(b).archived_at is not None
+        shot(page, "run-lifecycle")
+        page.once("dialog", lambda dialog: dialog.accept())
+        page.click("#delete-run")
+        page.wait_for_function("location.hash === '#/runs'")
+        assert store.get_run(b) is None
+        context.close()
+        assert not errors, errors

@@ -53,6 +53,7 @@ class RunOut(BaseModel):
     best_val_sr: float | None
     best_val_sna: float | None
     has_recording: bool = False
+    archived_at: datetime | None = None
 
     @classmethod
     def of(cls, run) -> RunOut:
@@ -70,7 +71,7 @@ def run_summary(run) -> dict[str, Any]:
         out = {name: mapping[name] for name in SUMMARY_COLUMNS}
     else:
         out = {name: getattr(run, name) for name in SUMMARY_COLUMNS}
-    for name in ("created_at", "started_at", "finished_at", "heartbeat_at"):
+    for name in ("created_at", "started_at", "finished_at", "heartbeat_at", "archived_at"):
         out[name] = _iso(out[name])
     eta = None
     if out["status"] == "running" and out["fps"]:
@@ -86,7 +87,7 @@ SUMMARY_COLUMNS = (
     "id", "name", "status", "preset", "sweep_id", "seed", "fusion", "dataset", "sounds", "tags",
     "notes", "created_at", "started_at", "finished_at", "heartbeat_at", "worker_id", "attempts",
     "progress", "update", "env_steps", "fps", "best_val_spl", "best_val_sr", "best_val_sna",
-    "num_updates",
+    "num_updates", "archived_at",
 )  # fmt: skip
 
 

@@ -63,6 +63,8 @@ export function withQuery(path: string, query: Query = {}): string {
 async function request<T>(method: string, path: string, body?: unknown, signal?: AbortSignal): Promise<T> {
   const headers: Record<string, string> = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
+  // Changes carry this header too (a DELETE has no JSON body): no HTML form can send it.
+  if (method !== "GET") headers["X-AVNav-Client"] = "dashboard";
   const token = getToken();
   if (token && method !== "GET") headers.Authorization = `Bearer ${token}`;
   let response: Response;
@@ -123,6 +125,9 @@ export const api = {
   createRuns: (body: unknown) => post<{ ids: number[]; count: number; sweep_id: number | null }>("/api/runs", body),
   sweep: (body: unknown) => post<SweepOut>("/api/sweeps", body),
   cancel: (id: number) => post<RunDetail>(`/api/runs/${id}/cancel`, {}),
+  resume: (id: number) => post<RunDetail>(`/api/runs/${id}/resume`, {}),
+  archive: (id: number, undo = false) => post<RunDetail>(`/api/runs/${id}/archive${undo ? "?undo=true" : ""}`, {}),
+  deleteRun: (id: number) => request<{ deleted: number; run_folder_removed: string | null }>("DELETE", withQuery(`/api/runs/${id}`, { confirm: id })),
 
   metricKeys: (id: number) => get<string[]>(`/api/runs/${id}/metrics/keys`),
   metrics: (id: number, keys: string[], axis: Axis = "update", maxPoints = 2000) =>

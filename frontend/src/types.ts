@@ -34,6 +34,8 @@ export interface RunSummary {
   best_val_sr: number | null;
   best_val_sna: number | null;
   has_recording: boolean;
+  /** Hidden from run lists (GET /api/runs?archived=true lists these). */
+  archived_at: string | null;
 }
 
 export interface RunDetail extends RunSummary {

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import shutil
 from pathlib import Path
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
@@ -11,7 +13,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from ... import aggregate, queries
 from ...models import Run
 from ...settings import Settings
-from ...store import Store
+from ...store import RunStateError, Store
 from ...sweeps import base_config, expand
 from ..deps import RunId, check_client_configs, get_settings, get_store, not_found, require_token
 from ..schemas import (
@@ -60,8 +62,9 @@ def list_runs(
     sort: str = Query("-id", description=f"one of {', '.join(queries.SORTABLE)}; '-' = desc"),
     limit: int = Query(50, ge=1, le=1000),
     offset: int = Query(0, ge=0, le=2**62),
+    archived: bool = Query(False, description="true: only archived runs (hidden otherwise)"),
 ):
-    where = queries.RunFilter(status, preset, fusion, tag, sweep_id, q)
+    where = queries.RunFilter(status, preset, fusion, tag, sweep_id, q, archived)
     try:
         total, page = queries.list_runs(store, where, sort, limit, offset)
     except ValueError as exc:
@@ -99,6 +102,59 @@ def patch_run(run_id: RunId, body: RunPatch, store: Store = Depends(get_store)):
     if not store.set_meta(run_id, tags=body.tags, notes=body.notes):
         raise not_found("run", run_id)
     return RunDetail.of(get_run(store, run_id))
+
+
+@router.post("/{run_id}/resume", response_model=RunDetail, dependencies=[Depends(require_token)])
+def resume_run(run_id: RunId, store: Store = Depends(get_store)):
+    """Queue a failed or cancelled run again; a worker resumes it from its latest checkpoint
+    (409 for a run in another state)."""
+    with _run_errors(run_id):
+        store.resume(run_id)
+    return RunDetail.of(get_run(store, run_id))
+
+
+@router.post("/{run_id}/archive", response_model=RunDetail, dependencies=[Depends(require_token)])
+def archive_run(
+    run_id: RunId,
+    store: Store = Depends(get_store),
+    undo: bool = Query(False, description="true: show the run in lists again"),
+):
+    """Hide a run from lists (``?archived=true`` lists them); nothing it logged is touched."""
+    with _run_errors(run_id):
+        store.set_archived(run_id, not undo)
+    return RunDetail.of(get_run(store, run_id))
+
+
+@router.delete("/{run_id}", dependencies=[Depends(require_token)])
+def delete_run(
+    run_id: RunId,
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+    confirm: int = Query(..., ge=0, le=2**62, description="the run id again: deleting is final"),
+):
+    """Delete a run that is not queued or running: its points, episodes, checkpoints and its
+    run folder (when it lies in the runs folder). ``confirm`` must repeat the id."""
+    if confirm != run_id:
+        raise HTTPException(422, f"confirm={confirm}: repeat the run id ({run_id}) to delete it")
+    with _run_errors(run_id):
+        folder = store.delete(run_id)
+    removed = None
+    root = settings.runs_dir.resolve()
+    # Only a folder strictly inside the runs folder, never a path planted in the database.
+    if folder and (path := Path(folder).resolve()).is_relative_to(root) and path != root:
+        shutil.rmtree(path, ignore_errors=True)
+        removed = str(path)
+    return {"deleted": run_id, "run_folder_removed": removed}
+
+
+@contextlib.contextmanager
+def _run_errors(run_id: int):
+    try:
+        yield
+    except KeyError:
+        raise not_found("run", run_id) from None
+    except RunStateError as exc:
+        raise HTTPException(409, str(exc)) from None
 
 
 @router.post("/{run_id}/cancel", response_model=RunDetail, dependencies=[Depends(require_token)])

@@ -170,6 +170,51 @@ export function mountRun(root: HTMLElement, id: number): () => void {
             r.cancel_requested ? "Cancelling…" : "Cancel",
           )
         : null;
+    // What a run that has ended can do: train on (failed / cancelled), hide, or go for good.
+    const act = (id: string, label: string, action: () => Promise<unknown>, danger = false) =>
+      h(
+        "button",
+        {
+          class: danger ? "btn btn-danger" : "btn",
+          id,
+          onclick: async (e: Event) => {
+            const btn = e.currentTarget as HTMLButtonElement;
+            btn.disabled = true;
+            try {
+              await action();
+            } catch (err) {
+              el.append(h("div", { class: "state state-error" }, errorText(err)));
+            }
+            btn.disabled = false;
+          },
+        },
+        label,
+      );
+    const refresh = async (fresh: RunDetail) => {
+      if (!disposed) {
+        run = fresh;
+        renderHeader(el, fresh);
+      }
+    };
+    const ended = TERMINAL.includes(r.status);
+    const lifecycle = [
+      r.status === "failed" || r.status === "cancelled"
+        ? act("resume-run", "Resume", async () => refresh(await api.resume(r.id)))
+        : null,
+      ended ? act("archive-run", r.archived_at ? "Unarchive" : "Archive", async () => refresh(await api.archive(r.id, !!r.archived_at))) : null,
+      ended
+        ? act(
+            "delete-run",
+            "Delete…",
+            async () => {
+              if (!window.confirm(`Delete run #${r.id} for good: its curves, episodes, checkpoints and run folder? (Archive only hides it.)`)) return;
+              await api.deleteRun(r.id);
+              location.hash = "#/runs";
+            },
+            true,
+          )
+        : null,
+    ];
     const download = h(
       "a",
       {
@@ -200,8 +245,10 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         h("h1", {}, `#${r.id} ${r.name || ""}`),
         h("span", { id: "run-status", class: `badge status-${r.status}`, "data-status": r.status }, r.status),
         r.cancel_requested && !TERMINAL.includes(r.status) ? h("span", { class: "muted" }, "cancel requested") : null,
+        r.archived_at ? h("span", { id: "run-archived", class: "badge", title: "hidden from the run list" }, "archived") : null,
         h("div", { class: "spacer" }),
         cancelBtn,
+        ...lifecycle,
         download,
         rerun,
         h("a", { class: "btn", href: `#/compare?runs=${r.id}` }, "Compare…"),
