@@ -1,15 +1,22 @@
-"""Schemathesis against /openapi.json: whatever a client sends, the API never answers 5xx."""
+"""Schemathesis against /openapi.json: whatever a client sends, the API never answers 5xx,
+and every answer is one the schema documents (status code, content type, body)."""
 
 import schemathesis
 from conftest import episode_row
 from hypothesis import HealthCheck, given
 from hypothesis import settings as hypothesis_settings
+from schemathesis.specs.openapi.checks import (
+    content_type_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
 
 from backend.api.app import create_app
 from trainer.presets import preset_config
 
 # Live streams never end by design, and opening Rerun starts processes: not fuzzed here.
 SKIP = ("/events", "/rerun")
+CONFORMANCE = [response_schema_conformance, status_code_conformance, content_type_conformance]
 
 
 def test_no_server_errors(settings):
@@ -48,6 +55,11 @@ def fuzz_every_operation(app) -> None:
             if response.status_code >= 500:
                 failures.append((case.method, case.formatted_path, case.query, case.body,
                                  response.status_code, response.text[:300]))  # fmt: skip
+            try:  # the answer is one the schema documents: status, content type and body
+                case.validate_response(response, checks=CONFORMANCE)
+            except Exception as exc:  # schemathesis raises a group of failures
+                failures.append((case.method, case.formatted_path, response.status_code,
+                                 str(exc)[:300]))  # fmt: skip
 
         fuzz()
     assert len(tried) >= 18, tried

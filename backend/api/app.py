@@ -22,6 +22,7 @@ from ..settings import Settings, load_settings
 from ..store import Store
 from .guard import RequestGuard, allowed_hosts
 from .routers import episodes, events, meta, metrics, results, runs, sweeps, viewer
+from .schemas import ErrorOut
 
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
 
@@ -64,8 +65,21 @@ def create_app(
             if app.state.viewer is not None:
                 app.state.viewer.stop()
 
+    errors = {
+        400: "a Host this server does not answer",
+        401: "the token is missing or wrong (AVNAV_TOKEN)",
+        403: "a cross-site change, or a file outside the runs folder",
+        404: "no such run (or file, or viewer)",
+        409: "the run's state does not allow it",
+        415: "a change without a JSON body or the X-AVNav-Client header",
+        422: "bad input: 'problems' names each field",
+        503: "the database cannot be reached",
+    }
     app = FastAPI(
         lifespan=lifespan,
+        # Every error body is {detail, problems?} (ErrorOut), including 422s, whose FastAPI
+        # default would be documented as a list.
+        responses={code: {"model": ErrorOut, "description": text} for code, text in errors.items()},
         title="AVNav Lab",
         description="Launch, follow and compare audio-visual navigation runs (CRFN vs "
         "the SoundSpaces baseline); export figures and tables.",

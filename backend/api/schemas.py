@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
 
 from ..sweeps import MAX_RUNS
 
 Status = Literal["queued", "running", "finished", "failed", "cancelled"]
 Axis = Literal["update", "env_steps"]
 
+
+def _aware(value: datetime) -> datetime:
+    return value if value.tzinfo else value.replace(tzinfo=UTC)
+
+
+# A timestamp as the API sends it: UTC with its offset (RFC 3339 'date-time').
+Timestamp = Annotated[datetime, AfterValidator(_aware)]
 
 # Tags are shown in every run list: a few short words, not documents (50 tags of 1 MB made each
 # list response 54 MB).
@@ -37,10 +44,10 @@ class RunOut(BaseModel):
     sounds: str
     tags: list[str]
     notes: str
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
-    heartbeat_at: datetime | None
+    created_at: Timestamp
+    started_at: Timestamp | None
+    finished_at: Timestamp | None
+    heartbeat_at: Timestamp | None
     worker_id: str | None
     attempts: int
     progress: float
@@ -53,15 +60,18 @@ class RunOut(BaseModel):
     best_val_sr: float | None
     best_val_sna: float | None
     has_recording: bool = False
-    archived_at: datetime | None = None
+    archived_at: Timestamp | None = None
 
     @classmethod
     def of(cls, run) -> RunOut:
         return cls(**run_summary(run))
 
 
-def _iso(value: datetime | None) -> str | None:
-    return None if value is None else value.isoformat()
+def iso_utc(value: datetime | None) -> str | None:
+    """ISO 8601 with its offset: the database keeps UTC without one."""
+    if value is None:
+        return None
+    return (value if value.tzinfo else value.replace(tzinfo=UTC)).isoformat()
 
 
 def run_summary(run) -> dict[str, Any]:
@@ -72,7 +82,7 @@ def run_summary(run) -> dict[str, Any]:
     else:
         out = {name: getattr(run, name) for name in SUMMARY_COLUMNS}
     for name in ("created_at", "started_at", "finished_at", "heartbeat_at", "archived_at"):
-        out[name] = _iso(out[name])
+        out[name] = iso_utc(out[name])
     eta = None
     if out["status"] == "running" and out["fps"]:
         left = max(0, out["num_updates"] - out["update"])
@@ -227,9 +237,16 @@ class CheckpointOut(BaseModel):
     update: int
     env_steps: int
     metrics: dict[str, float]
-    created_at: datetime
+    created_at: Timestamp
 
 
 class Problem(BaseModel):
     field: str
     message: str
+
+
+class ErrorOut(BaseModel):
+    """Every 4xx/5xx body: what is wrong, and for a 422 the problem with each field."""
+
+    detail: str
+    problems: list[Problem] | None = None

@@ -12,6 +12,7 @@ from ...models import Run
 from ...settings import Settings
 from ...store import Store
 from ..deps import get_settings, get_store
+from ..schemas import iso_utc
 
 router = APIRouter(prefix="/api", tags=["meta"])
 
@@ -38,7 +39,7 @@ def health(
                 "host": w.host,
                 "max_parallel": w.max_parallel,
                 "executor": w.executor,
-                "heartbeat_at": w.heartbeat_at.isoformat(),
+                "heartbeat_at": iso_utc(w.heartbeat_at),
             }  # fmt: skip
             for w in workers
         ],
