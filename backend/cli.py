@@ -165,8 +165,24 @@ def check_bind(host: str, token: str | None) -> None:
         )
 
 
-def cmd_serve(args) -> int:
+def serve_app(app, host: str, port: int) -> None:
+    """uvicorn, telling the app's live streams to end as soon as a stop is asked (Ctrl-C,
+    SIGTERM): otherwise an open dashboard tab holds the shutdown for the graceful timeout and
+    then fails with 'Exception in ASGI application'."""
     import uvicorn
+
+    class Server(uvicorn.Server):
+        def handle_exit(self, sig, frame) -> None:
+            app.state.closing.set()
+            super().handle_exit(sig, frame)
+
+    config = uvicorn.Config(
+        app, host=host, port=port, log_level="warning", timeout_graceful_shutdown=3
+    )
+    Server(config).run()
+
+
+def cmd_serve(args) -> int:
 
     from .api.app import create_app
     from .settings import load_settings
@@ -175,17 +191,13 @@ def cmd_serve(args) -> int:
     check_bind(args.host, settings.token)
     app = create_app(settings, bind_host=args.host)
     print(f"AVNav Lab API on http://{args.host}:{args.port} (docs at /docs)", flush=True)
-    uvicorn.run(
-        app, host=args.host, port=args.port, log_level="warning", timeout_graceful_shutdown=3
-    )
+    serve_app(app, args.host, args.port)
     return 0
 
 
 def cmd_up(args) -> int:
     """API + dashboard + viser in this process, one worker beside it; Ctrl-C stops both."""
     import signal
-
-    import uvicorn
 
     from .api.app import FRONTEND_DIST, create_app
     from .settings import load_settings
@@ -211,9 +223,7 @@ def cmd_up(args) -> int:
         print("the dashboard is not built: `make run` builds it (the API works without it)")
     print(f"AVNav Lab: {url}  (database {settings.database_url}; Ctrl-C stops)", flush=True)
     try:
-        uvicorn.run(
-            app, host=args.host, port=args.port, log_level="warning", timeout_graceful_shutdown=3
-        )
+        serve_app(app, args.host, args.port)
     finally:
         if worker is not None:
             worker.stop()  # the worker checkpoints its runs and puts them back in the queue

@@ -58,3 +58,40 @@ def test_a_killed_worker_is_restarted_and_its_run_resumes_without_gaps(tmp_path)
         up.send_signal(signal.SIGTERM)
         up.wait(timeout=200)
     assert "worker restarted" in log.read_text()
+
+
+def test_stopping_with_open_streams_ends_them_cleanly(tmp_path):
+    """A dashboard tab keeps two streams open; SIGTERM ends them and the server stops without
+    'Exception in ASGI application' (it used to wait for the graceful timeout, then fail)."""
+    import threading
+
+    port = free_port()
+    env = {**os.environ, "AVNAV_DATABASE_URL": f"sqlite:///{tmp_path / 'e.db'}",
+           "AVNAV_RUNS": str(tmp_path / "runs"), "AVNAV_VIEWER_PORT": "off"}  # fmt: skip
+    env.pop("AVNAV_TOKEN", None)
+    log = tmp_path / "up.log"
+    up = subprocess.Popen(
+        [sys.executable, "-m", "backend", "up", "--port", str(port)],
+        cwd=ROOT, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    base = f"http://127.0.0.1:{port}"
+    ended = []
+
+    def listen() -> None:
+        with httpx.stream("GET", f"{base}/api/events", timeout=60) as r:
+            for _ in r.iter_lines():
+                pass
+        ended.append(True)
+
+    wait_healthy(base, log=log)
+    streams = [threading.Thread(target=listen, daemon=True) for _ in range(2)]
+    for t in streams:
+        t.start()
+    time.sleep(1.5)
+    up.send_signal(signal.SIGTERM)
+    assert up.wait(timeout=30) in (0, 143, -signal.SIGTERM)
+    for t in streams:
+        t.join(timeout=10)
+    assert ended == [True, True]  # both streams were ended by the server, not cut
+    text = log.read_text()
+    assert "Exception in ASGI application" not in text and "AVNav Lab stopped" in text, text

@@ -7,6 +7,7 @@ temporary database, ``avnav serve`` and ``avnav up`` run it with uvicorn.
 from __future__ import annotations
 
 import contextlib
+import threading
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -87,6 +88,7 @@ def create_app(
     )
     app.state.settings = settings
     app.state.store = store or Store(settings.database_url)
+    app.state.closing = threading.Event()  # set when the server stops: live streams end
     app.add_middleware(RequestGuard, hosts=allowed_hosts(bind_host, settings.allowed_hosts))
 
     @app.exception_handler(ConfigError)

@@ -32,6 +32,12 @@ POLL_SECONDS = 0.25
 MAX_ID = 2**62
 
 
+async def _over(request: Request) -> bool:
+    """The client left, or the server is stopping (its streams end so that it can stop at
+    once; a client reconnects with its cursor and misses nothing)."""
+    return request.app.state.closing.is_set() or await request.is_disconnected()
+
+
 def parse_cursor(value: str | None) -> tuple[int, int, str]:
     if not value:
         return 0, 0, ""
@@ -82,7 +88,7 @@ async def run_events(
     def cursor() -> str:
         return f"{points_seen}.{episodes_seen}.{status_seen}"
 
-    while not await request.is_disconnected():
+    while not await _over(request):
         run = await run_in_threadpool(store.get_run, run_id)
         if run is None:  # deleted while we watched
             yield ServerSentEvent(event="end", data={"status": "gone"}, id=cursor())
@@ -128,7 +134,7 @@ async def run_list_events(
     (status, progress, update, fps, best val metrics) and ``removed`` for deleted ones."""
     seen: dict[int, tuple] = {}
     first = True
-    while not await request.is_disconnected():
+    while not await _over(request):
         states = await run_in_threadpool(queries.run_states, store)
         changed = [queries.state_row(i, s) for i, s in states.items() if seen.get(i) != s]
         if first:
