@@ -270,6 +270,14 @@ def compare(
     if metric not in COMPARE_METRICS:
         raise ValueError(f"metric: {metric!r} is not one of {', '.join(COMPARE_METRICS)}")
     key = COMPARE_METRICS[metric]
+    # Pairing on episode ids only means something on the same episodes and simulator.
+    for name, default in (("dataset", None), ("sounds", "heard"), ("sim_version", 1)):
+        values = sorted({str(run.config.get(name, default)) for run in [*a, *b]})
+        if len(values) > 1:
+            raise ValueError(
+                f"a and b mix {name} values {values}: compare runs on the same "
+                "dataset, sounds and simulator version"
+            )
     sides = []
     for name, group in (("a", a), ("b", b)):
         results = [run_result(store, run, split, blank, blank_mode) for run in group]
@@ -318,7 +326,10 @@ def sentence(label_a: str, label_b: str, split: str, result: stats.Comparison) -
     d = result.difference
     metric = {"spl": "SPL", "sr": "SR", "sna": "SNA", "softspl": "SoftSPL"}[result.metric]
     if d.over != "seeds":
-        over = f"over {result.episodes} episodes (1 seed: no interval over seeds)"
+        over = (
+            f"over {result.episodes} episodes ({result.n_a} vs {result.n_b} runs: no interval "
+            "over seeds)"
+        )
     elif result.n_a == result.n_b:
         over = f"over {result.n_a} seeds"
     else:
@@ -326,7 +337,8 @@ def sentence(label_a: str, label_b: str, split: str, result: stats.Comparison) -
     numbers = _minus(f"{d.mean:+.1f} [{d.low:.1f}, {d.high:.1f}]")
     significance = "significant" if result.significant else "not significant"
     equivalence = "equivalent" if result.equivalent else "not equivalent"
+    about = "" if result.scope == "methods" else " (for these checkpoints only)"
     return (
         f"{label_a} \u2212 {label_b}, {split} {metric}: {numbers} points {over}; {significance} "
-        f"(p = {result.p:.2g}); {equivalence} within ±{result.margin:g}"
+        f"(p = {result.p:.2g}); {equivalence} within ±{result.margin:g}{about}"
     )

@@ -365,6 +365,11 @@ class Store:
     ) -> None:
         with self.write() as s:
             self._check_owner(s, run_id, owner)
+            # One row per update: a checkpoint saved again (a stop during its evaluation, then
+            # the evaluation redone on resume) replaces the earlier row.
+            s.execute(
+                delete(Checkpoint).where(Checkpoint.run_id == run_id, Checkpoint.update == update_)
+            )
             s.add(
                 Checkpoint(
                     run_id=run_id, update=update_, env_steps=env_steps, path=path, metrics=metrics

@@ -27,6 +27,15 @@ HEALTHY_AFTER_S = 60.0  # a worker that lived this long resets the back-off
 STOP_TIMEOUT_S = 180.0
 
 
+def describe_exit(code: int) -> str:
+    if code >= 0:
+        return f"exit code {code}"
+    try:
+        return f"killed by {signal.Signals(-code).name}"
+    except ValueError:
+        return f"killed by signal {-code}"
+
+
 class WorkerSupervisor:
     def __init__(self, store: Store, max_parallel: int, poll_s: float = 0.5):
         self.store = store
@@ -75,8 +84,13 @@ class WorkerSupervisor:
         if lived >= HEALTHY_AFTER_S:
             self._backoff = FIRST_BACKOFF_S
         prefix = f"{socket.gethostname()}:{self.process.pid}:"
-        requeued = self.store.requeue_worker(prefix)
-        how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
+        try:
+            requeued = self.store.requeue_worker(prefix)
+        except Exception as exc:  # the database may be why it died: restart anyway
+            requeued = []
+            print(f"avnav up: could not re-queue the dead worker's runs ({exc}); the next "
+                  "worker re-queues them after the heartbeat timeout", flush=True)  # fmt: skip
+        how = describe_exit(code)
         self.last_exit = {
             "code": code,
             "how": how,

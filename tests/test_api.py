@@ -219,8 +219,8 @@ def test_cross_site_forms_and_foreign_hosts_are_refused_and_change_nothing(setti
         assert c.post(f"/api/runs/{run}/cancel", json={}, headers=same).status_code == 200
         r = c.patch(f"/api/runs/{run}", content=b"", headers={"x-avnav-client": "cli"})
         assert r.status_code == 422  # reached the route (an empty body is not a patch)
-    # Extra names a server answers come from AVNAV_ALLOWED_HOSTS.
-    named = dataclasses.replace(settings, allowed_hosts=("lab.example",))
+    # Extra names a server answers come from AVNAV_ALLOWED_HOSTS (a port there is ignored).
+    named = dataclasses.replace(settings, allowed_hosts=("lab.example:8000",))
     with TestClient(create_app(named), base_url="http://lab.example") as c:
         assert c.get("/api/health").status_code == 200
 

@@ -238,3 +238,87 @@ def test_eval_cli_rejects_bad_draws(smoke_checkpoint):
         cwd=ROOT, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert r.returncode == 2 and "--draws 0: must be at least 1" in r.stderr
+
+
+def test_shuffle_draws_one_other_episode_for_depth_and_rgb_alike():
+    bank = {
+        "depth": torch.arange(3.0).view(3, 1, 1, 1).expand(3, 2, 2, 1).contiguous(),
+        "rgb": (10 * torch.arange(3))
+        .to(torch.uint8)
+        .view(3, 1, 1, 1)
+        .expand(3, 2, 2, 3)
+        .contiguous(),
+    }
+    blanker = Blanker("visual", "shuffle", bank, ["a", "b", "c"], "cpu")
+    gens = [torch.Generator().manual_seed(i) for i in range(4)]
+    for _ in range(50):
+        tensors = {
+            "depth": torch.zeros(4, 2, 2, 1),
+            "rgb": torch.zeros(4, 2, 2, 3, dtype=torch.uint8),
+        }
+        blanker(tensors, ["a", "b", "c", "a"], gens)
+        rows = tensors["depth"][:, 0, 0, 0].long()
+        assert torch.equal(tensors["rgb"][:, 0, 0, 0].long(), 10 * rows)  # the same episode
+        assert rows[0] != 0 and rows[1] != 1 and rows[2] != 2 and rows[3] != 0
+
+
+def test_shuffle_needs_two_episodes(smoke_checkpoint):
+    config, policy, _ = load_policy(smoke_checkpoint / "checkpoints" / "best.pt")
+    with pytest.raises(ValueError, match="at least 2"):
+        evaluate(policy, config, "val", num_episodes=1, blank="audio", blank_mode="shuffle")
+    from trainer.config import ConfigError
+
+    with pytest.raises(ConfigError, match="test_episodes >= 2"):
+        preset_config("smoke", probe="shuffle", test_episodes=1)
+
+
+def test_runs_never_resume_across_simulator_versions(smoke_checkpoint, tmp_path):
+    import shutil
+
+    from trainer.checkpoint import list_checkpoints, save_checkpoint
+    from trainer.config import ConfigError
+
+    run = tmp_path / "old"
+    shutil.copytree(smoke_checkpoint, run)
+    _, last = list_checkpoints(run)[-1]
+    ckpt = torch.load(last, weights_only=True)
+    del ckpt["config"]["sim_version"]  # made before versions were recorded: version 1
+    save_checkpoint(last, **{k: v for k, v in ckpt.items() if k != "format"})
+    with pytest.raises(ConfigError, match="simulator version 1, this code runs version 2"):
+        train(preset_config("smoke"), run, JsonlSink(run), resume=True)
+    with pytest.raises(ConfigError, match="made for simulator version 1"):
+        train(preset_config("smoke", sim_version=1), tmp_path / "new", JsonlSink(tmp_path / "n"))
+
+
+def test_a_stop_asked_after_the_last_update_still_finishes(tmp_path):
+    """Asked to stop once the last update and its evaluations are done: the run is finished
+    (it used to report itself stopped, with its test result already logged)."""
+    config = preset_config("smoke")
+    last = {"done": False}
+
+    def on_update(update: int, values: dict) -> None:
+        last["done"] = update == config.num_updates
+
+    result = train(
+        config, tmp_path, JsonlSink(tmp_path), should_stop=lambda: last["done"], on_update=on_update
+    )
+    assert last["done"] and result.status == "finished"
+
+
+def test_best_pt_is_repaired_to_agree_with_the_resume_checkpoint(smoke_checkpoint, tmp_path):
+    import shutil
+
+    from trainer.checkpoint import checkpoint_path, save_checkpoint
+    from trainer.train import repair_best
+
+    run = tmp_path / "run"
+    shutil.copytree(smoke_checkpoint, run)
+    ckpt = torch.load(checkpoint_path(run, 2), weights_only=True)
+    best = run / "checkpoints" / "best.pt"
+    assert torch.load(best, weights_only=True)["update"] == 3  # written after update 3
+    repair_best(run, ckpt, preset_config("smoke"))  # resuming from 2: best.pt is from later
+    assert not best.exists()
+    save_checkpoint(checkpoint_path(run, 2), **{**{k: v for k, v in ckpt.items() if k != "format"},
+                                                "best_update": 2})  # fmt: skip
+    repair_best(run, torch.load(checkpoint_path(run, 2), weights_only=True), preset_config("smoke"))
+    assert torch.load(best, weights_only=True)["update"] == 2  # rewritten from the checkpoint

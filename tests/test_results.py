@@ -208,3 +208,23 @@ def test_groups_of_one_method_are_told_apart_by_what_differs(store: Store):
     )
     labels = [g.label for g in groups([store.get_run(i) for i in ids])]
     assert labels == [f"CRFN (β=0.2) (num_updates={n})" for n in (6, 30, 60)]
+
+
+def test_compare_refuses_runs_of_different_datasets_or_simulators(client, store: Store):
+    tiny = store.create_runs([preset_config("smoke", seed=s) for s in range(2)])
+    other = store.create_runs([preset_config("smoke", dataset="replica-like", fusion="concat")])
+    for run in (*tiny, *other):
+        store.add_episodes(run, [episode_row("0", 0.5, split="test")])
+    r = client.get("/api/compare", params={"a": f"{tiny[0]},{tiny[1]}", "b": str(other[0])})
+    assert r.status_code == 422 and "dataset" in r.json()["detail"]
+
+
+def test_a_checkpoint_saved_twice_is_one_row(store: Store):
+    (run,) = store.create_runs([preset_config("smoke")])
+    store.add_checkpoint(run, 4, 64, "/x/ckpt_000004.pt", {})  # the stop during its evaluation
+    store.add_checkpoint(run, 4, 64, "/x/ckpt_000004.pt", {"val/spl": 0.5})  # after the resume
+    with store.read() as s:
+        from backend.models import Checkpoint
+
+        rows = s.query(Checkpoint).filter_by(run_id=run).all()
+    assert [(c.update, c.metrics) for c in rows] == [(4, {"val/spl": 0.5})]

@@ -149,3 +149,11 @@ def test_compare_pairs_only_shared_episodes():
         stats.compare(runs([[1.0]], episodes="a"), runs([[1.0]], episodes="b"))
     with pytest.raises(ValueError, match="at least one evaluated run"):
         stats.compare([], b)
+
+
+def test_one_run_against_several_is_over_episodes_and_says_it_is_about_checkpoints():
+    got = stats.compare(runs(GROUP_A[:1]), runs(GROUP_B[:3]), margin=2)
+    assert got.difference.over == "episodes" and got.scope == "these checkpoints"
+    assert "(for these checkpoints only)" in got.verdict
+    poi = stats.probability_of_improvement(got.a_runs, got.b_runs)  # 1 vs 3: no bootstrap
+    assert poi.low == poi.mean == poi.high

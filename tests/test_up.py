@@ -95,3 +95,20 @@ def test_stopping_with_open_streams_ends_them_cleanly(tmp_path):
     assert ended == [True, True]  # both streams were ended by the server, not cut
     text = log.read_text()
     assert "Exception in ASGI application" not in text and "AVNav Lab stopped" in text, text
+
+
+def test_the_supervisor_restarts_even_when_the_database_fails(capsys):
+    from backend.supervisor import WorkerSupervisor, describe_exit
+
+    class Down:
+        def requeue_worker(self, prefix):
+            raise OSError("database is locked")
+
+    supervisor = WorkerSupervisor(Down(), max_parallel=1)
+    supervisor.process = subprocess.Popen(["true"])
+    supervisor.process.wait()
+    supervisor._died(-9)
+    state = supervisor.state()
+    assert state["state"] == "restarting" and state["last_exit"]["how"] == "killed by SIGKILL"
+    assert state["last_exit"]["requeued"] == [] and "could not re-queue" in capsys.readouterr().out
+    assert describe_exit(-99) == "killed by signal 99" and describe_exit(3) == "exit code 3"

@@ -13,6 +13,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from .sim.cache import SIM_VERSION
+
 Fusion = Literal["concat", "crfn", "crfn-nofc", "attention"]
 
 
@@ -109,6 +111,13 @@ class RunConfig(BaseModel):
         50, ge=1, le=100_000, description="episodes in the train/* running means"
     )
 
+    # Which simulator the run is for: results and checkpoints of another version (another
+    # unheard split, other RIRs) are not comparable, so runs group by it and never resume
+    # across it. Set from the code; an old run's config without it is version 1.
+    sim_version: int = Field(
+        SIM_VERSION, ge=1, description="simulator version (trainer/sim/cache.py), set for you"
+    )
+
     # System
     seed: int = Field(0, ge=0, le=2**31 - 1, description="stored as a 32-bit integer")
     device: Literal["auto", "cpu", "cuda"] = "auto"
@@ -134,6 +143,10 @@ class RunConfig(BaseModel):
             raise ValueError(f"fusion={self.fusion!r} needs both modalities; use 'concat'")
         if self.probe != "none" and not self.test_episodes:
             raise ValueError("probe runs on the test episodes: set test_episodes > 0")
+        if self.probe == "shuffle" and self.test_episodes < 2:
+            raise ValueError(
+                "probe='shuffle' takes another episode's observation: test_episodes >= 2"
+            )
         if self.probe != "none" and (self.visual == "none" or not self.audio):
             raise ValueError("probe blanks one of two modalities: it needs both audio and vision")
         if self.num_envs % self.num_mini_batch:

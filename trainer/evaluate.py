@@ -146,6 +146,7 @@ class Blanker:
         self.index = {e: i for i, e in enumerate(bank_ids)}
 
     def __call__(self, tensors: dict, episode_ids: list[str], gens: list) -> None:
+        rows = self._other_rows(episode_ids, gens) if self.mode == "shuffle" else None
         for k in self.keys:
             if k not in tensors:
                 continue
@@ -153,14 +154,18 @@ class Blanker:
                 tensors[k] = torch.zeros_like(tensors[k])
             elif self.mode == "mean":
                 tensors[k] = self.mean[k].expand_as(tensors[k]).contiguous()
-            else:  # another episode's start observation, drawn anew each step
-                n = self.bank[k].shape[0]
-                rows = []
-                for e, g in zip(episode_ids, gens, strict=True):
-                    j = int(torch.randint(n - 1, (), generator=g))
-                    own = self.index.get(e, n)
-                    rows.append(j + 1 if j >= own else j)
+            else:  # one other episode per row, for depth and RGB alike: a real observation
                 tensors[k] = self.bank[k][rows]
+
+    def _other_rows(self, episode_ids: list[str], gens: list) -> list[int]:
+        """Per row, a bank row drawn anew each step from every episode but the row's own."""
+        n = len(self.index)
+        rows = []
+        for e, g in zip(episode_ids, gens, strict=True):
+            j = int(torch.randint(n - 1, (), generator=g))
+            own = self.index.get(e, n)
+            rows.append(j + 1 if j >= own else j)
+        return rows
 
 
 def policy_actor(
@@ -234,6 +239,11 @@ def evaluate(
     envs = max(1, min(num_envs, n))
     greedy = config.eval_deterministic if deterministic is None else deterministic
     blanker = None
+    if blank is not None and blank_mode == "shuffle" and n < 2:
+        raise ValueError(
+            f"blank_mode='shuffle' takes the observation of another episode: {n} episode(s) "
+            "give none (evaluate at least 2, or use 'mean' or 'zero')"
+        )
     if blank is not None:
         bank = {}
         if blank_mode != "zero":

@@ -124,7 +124,7 @@ def probability_of_improvement(
         return greater + 0.5 * ties
 
     point = float(prob(a, b))
-    if a.size < 2 and b.size < 2:
+    if a.size < 2 or b.size < 2:  # the bootstrap needs two runs to resample on each side
         return Interval(point, point, point, int(a.size + b.size), "runs")
     result = stats.bootstrap(
         (a, b),
@@ -229,16 +229,24 @@ class Comparison:
     pairs: list[dict] = field(default_factory=list)  # same-seed pairs: seed, difference
 
     @property
+    def scope(self) -> str:
+        """What the verdict is about: the methods (over seeds), or only these checkpoints (one
+        run on a side: the test is over episodes and says nothing about other seeds)."""
+        return "methods" if self.difference.over == "seeds" else "these checkpoints"
+
+    @property
     def verdict(self) -> str:
         """Significance and equivalence in words, as a reviewer would read them."""
         first = "significant" if self.significant else "not significant"
         second = "equivalent" if self.equivalent else "not equivalent"
-        return f"{first} (p = {self.p:.3g}); {second} within ±{self.margin:g}"
+        about = "" if self.scope == "methods" else " (for these checkpoints only)"
+        return f"{first} (p = {self.p:.3g}); {second} within ±{self.margin:g}{about}"
 
     def to_dict(self) -> dict:
         out = asdict(self)
         out["difference"] = self.difference.to_dict()
         out["verdict"] = self.verdict
+        out["scope"] = self.scope
         return out
 
 

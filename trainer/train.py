@@ -30,6 +30,7 @@ from .config import ConfigError, RunConfig, make_config
 from .evaluate import Stopped, episode_record, evaluate
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, ppo_update
+from .sim.cache import SIM_VERSION
 from .sim.env import AudioGoalVectorEnv
 from .tracking import Tracker
 
@@ -129,6 +130,13 @@ def check_resumable(out_dir: str | Path, config: RunConfig, path: str | Path | N
             raise FileNotFoundError(f"--resume {out_dir}: no checkpoints in {folder}")
         path = found[-1][1]
     ckpt = load_checkpoint(path)
+    trained_on = ckpt["config"].get("sim_version", 1)
+    if trained_on != SIM_VERSION:
+        raise ConfigError(
+            f"--resume {out_dir}: its checkpoints were trained on simulator version "
+            f"{trained_on}, this code runs version {SIM_VERSION} (the unheard split, RIRs or "
+            "caches changed): results would mix both; start a new run"
+        )
     saved = make_config(ckpt["config"]).model_signature()
     wanted = config.model_signature()
     if saved != wanted:
@@ -168,6 +176,11 @@ def train(
     uninterrupted one: the checkpoint holds the envs' episodes, the recurrent state and the
     run's own generator (action sampling, mini-batches), and evaluation never touches them.
     """
+    if config.sim_version != SIM_VERSION:
+        raise ConfigError(
+            f"sim_version: this run was made for simulator version {config.sim_version}, this "
+            f"code runs version {SIM_VERSION}; submit it again to train on this one"
+        )
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(config)
@@ -197,7 +210,7 @@ def train(
         config.rollout_steps, config.num_envs, shapes, dtypes, HIDDEN_SIZE, device
     )
     stats = _EpisodeStats(config.num_envs, config.stats_window)
-    start, env_steps, best_spl, pending_eval = 1, 0, None, False
+    start, env_steps, best_spl, best_update, pending_eval = 1, 0, None, None, False
     storage.masks[0].zero_()
     if not resume:
         obs, _ = env.reset(seed=config.seed)
@@ -207,6 +220,8 @@ def train(
         optimizer.load_state_dict(ckpt["optimizer"])
         start, env_steps, best_spl = ckpt["update"] + 1, ckpt["env_steps"], ckpt.get("best_val_spl")
         pending_eval = bool(ckpt.get("pending_eval"))
+        best_update = ckpt.get("best_update")
+        repair_best(out_dir, ckpt, config)
         if "env_state" in ckpt:
             obs, _ = env.load_state(ckpt["env_state"])
             storage.hidden[0].copy_(ckpt["hidden"])
@@ -237,6 +252,7 @@ def train(
             optimizer=optimizer.state_dict(),
             update=update,
             best_val_spl=best_spl,
+            best_update=best_update,
             pending_eval=pending,
             **between,
         )
@@ -249,7 +265,7 @@ def train(
         """Val (and, after the last update, test) evaluation of update ``update``, then its
         checkpoint; None if asked to stop first (the checkpoint then says the evaluation is
         still to do, and a resume does it before training on)."""
-        nonlocal best_spl
+        nonlocal best_spl, best_update
         try:
             summary, records = evaluate(
                 policy,
@@ -282,7 +298,8 @@ def train(
             tracker.log_checkpoint(update, env_steps, str(path), {})
             return None
         policy.train()
-        best_spl = max(summary["spl"], best_spl if best_spl is not None else summary["spl"])
+        if best_spl is None or summary["spl"] > best_spl:
+            best_spl, best_update = summary["spl"], update
         tracker.log_scalars(update, env_steps, values)
         tracker.log_episodes(update, env_steps, "eval", records)
         for scalars, test_records in final:
@@ -382,7 +399,7 @@ def train(
         )
         if on_update is not None:
             on_update(update, values)
-        if should_stop():
+        if should_stop() and update < config.num_updates:  # the last update: it is finished
             break
     else:
         tracker.set_status("finished", update=update, env_steps=env_steps, progress=1.0)
@@ -395,6 +412,27 @@ def train(
         path = checkpoint(update)
         tracker.log_checkpoint(update, env_steps, str(path), {})
     return RunResult("stopped", update, env_steps, best_spl, last_checkpoint)
+
+
+def repair_best(out_dir: Path, ckpt: dict, config: RunConfig) -> None:
+    """Make best.pt agree with the checkpoint a run resumes from. best.pt is written during an
+    evaluation, before that update's checkpoint: a kill in between leaves a best.pt of an
+    update the resume replays (dropped: the replay writes it again), or a checkpoint that says
+    it is the best while best.pt is older (rewritten from the checkpoint's weights)."""
+    path = out_dir / "checkpoints" / "best.pt"
+    saved = load_checkpoint(path)["update"] if path.is_file() else None
+    if saved is not None and saved > ckpt["update"]:
+        path.unlink()
+        saved = None
+    if ckpt.get("best_update") == ckpt["update"] and saved != ckpt["update"]:
+        save_checkpoint(
+            path,
+            config=config.model_dump(),
+            model=ckpt["model"],
+            update=ckpt["update"],
+            env_steps=ckpt["env_steps"],
+            val={"val/spl": ckpt.get("best_val_spl")},
+        )
 
 
 def final_evaluation(

@@ -28,7 +28,7 @@ CLIENT_HEADER = "x-avnav-client"
 
 def allowed_hosts(bind_host: str, extra: tuple[str, ...] = ()) -> frozenset[str] | None:
     """Host names to answer (lower case, no port), or None for any."""
-    bind = bind_host.strip("[]").lower()
+    bind = _host_name(bind_host) if bind_host not in WILDCARDS else bind_host
     if bind in WILDCARDS and not extra:
         return None
     names = set(extra)
@@ -36,7 +36,7 @@ def allowed_hosts(bind_host: str, extra: tuple[str, ...] = ()) -> frozenset[str]
         names.add(bind)
     if bind in LOOPBACK_NAMES or bind.startswith("127."):
         names.update(LOOPBACK_NAMES)
-    return frozenset(n.strip("[]").lower() for n in names)
+    return frozenset(_host_name(n) for n in names)
 
 
 def _host_name(host: str) -> str:

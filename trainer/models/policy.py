@@ -19,10 +19,15 @@ NUM_ACTIONS = 4
 
 
 def sample_inverse_cdf(probs: torch.Tensor, uniforms: torch.Tensor) -> torch.Tensor:
-    """The action whose CDF interval holds u, per row: (N, A) probabilities, (N,) u -> (N,)."""
+    """The action whose CDF interval holds u, per row: (N, A) probabilities, (N,) u -> (N,).
+
+    The first index whose CDF exceeds u * total (``right=True``): an action of probability 0
+    has an empty interval and is never drawn, even at u = 0 or where the CDF rounds below 1.
+    """
     cdf = probs.cumsum(dim=-1)
-    below = (cdf < uniforms.to(cdf.dtype).unsqueeze(-1)).sum(dim=-1)
-    return below.clamp(max=probs.shape[-1] - 1)  # u above a CDF that rounds below 1
+    target = (uniforms.to(cdf.dtype) * cdf[..., -1]).unsqueeze(-1)
+    index = torch.searchsorted(cdf, target, right=True).squeeze(-1)
+    return index.clamp(max=probs.shape[-1] - 1)
 
 
 class RecurrentEncoder(nn.Module):
