@@ -183,7 +183,8 @@ def test_launch_watch_open_compare_export(server, page):
     page.wait_for_selector("table#results")
     # One run a side: the verdict says its interval is over episodes, not seeds.
     page.wait_for_selector("#paired-verdict")
-    assert "1 seed" in page.locator("#paired-verdict").inner_text()
+    verdict = page.locator("#paired-verdict").inner_text()
+    assert "no interval over seeds" in verdict and "for these checkpoints only" in verdict
     shot(page, "compare")
     with page.expect_download() as info:
         page.click('a.export[data-format="pdf"]')
