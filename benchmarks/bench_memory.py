@@ -1,0 +1,69 @@
+"""Does a process's memory stay near the simulator's cache budgets? (results: docs/BENCHMARKS.md)
+
+    python benchmarks/bench_memory.py [--steps 3000] [--budget-mb 256] [--json FILE]
+
+The training workload's observation demand without the learner: a 16-agent vector env on
+replica-like train (random train episodes, so new goals and nodes all the time), random
+actions, with both cache budgets set small (``--budget-mb`` each for views and spectrograms)
+so that tables are evicted early. Prints the process's resident memory every 500 steps next to
+the bytes the caches count; with memory that follows the budget, the last RSS stays near the
+two budgets plus the scenes, and does not keep growing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--budget-mb", type=int, default=256)
+    parser.add_argument("--json", help="also write the samples to this file")
+    args = parser.parse_args()
+    for var in ("AVNAV_VIEW_CACHE_MB", "AVNAV_AUDIO_CACHE_MB"):
+        os.environ[var] = str(args.budget_mb)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import numpy as np
+
+    from trainer.sim.env import AudioGoalVectorEnv
+    from trainer.sim.observations import shared_cache
+
+    env = AudioGoalVectorEnv(num_envs=16, dataset="replica-like", split="train", copy=False)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    samples = []
+    t = time.perf_counter()
+    for step in range(1, args.steps + 1):
+        env.step(rng.integers(1, 4, size=16))
+        if step % 500 == 0:
+            cached = (shared_cache("views").nbytes + shared_cache("audio").nbytes) / 2**20
+            samples.append({"step": step, "rss_mb": rss_mb(), "cached_mb": cached})
+            print(json.dumps(samples[-1]), flush=True)
+    out = {
+        "machine": platform.processor() or platform.machine(),
+        "budget_mb_each": args.budget_mb,
+        "seconds": time.perf_counter() - t,
+        "samples": samples,
+    }
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
