@@ -1,6 +1,7 @@
 """Does a process's memory stay near the simulator's cache budgets? (results: docs/BENCHMARKS.md)
 
-    python benchmarks/bench_memory.py [--steps 3000] [--budget-mb 256] [--json FILE]
+    python benchmarks/bench_memory.py [--workload train|oracle-test-unheard] [--steps 3000]
+                                      [--budget-mb 256] [--json FILE]
 
 The training workload's observation demand without the learner: a 16-agent vector env on
 replica-like train (random train episodes, so new goals and nodes all the time), random
@@ -35,22 +36,38 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--budget-mb", type=int, default=256)
     parser.add_argument("--json", help="also write the samples to this file")
+    parser.add_argument(
+        "--workload",
+        choices=("train", "oracle-test-unheard"),
+        default="train",
+        help="train: random actions on train episodes (dense tables); oracle-test-unheard: "
+        "the shortest-path agent on the test episodes of unheard sounds, a new (goal, sound) "
+        "table per episode of which it visits only its path (sparse tables, as evaluation)",
+    )
     args = parser.parse_args()
     for var in ("AVNAV_VIEW_CACHE_MB", "AVNAV_AUDIO_CACHE_MB"):
         os.environ[var] = str(args.budget_mb)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import numpy as np
 
+    from trainer.sim.agents import oracle_action
     from trainer.sim.env import AudioGoalVectorEnv
     from trainer.sim.observations import shared_cache
 
-    env = AudioGoalVectorEnv(num_envs=16, dataset="replica-like", split="train", copy=False)
+    oracle = args.workload == "oracle-test-unheard"
+    split, sounds = ("test", "unheard") if oracle else ("train", "heard")
+    env = AudioGoalVectorEnv(
+        num_envs=16, dataset="replica-like", split=split, sounds=sounds, visual="none", copy=False
+    )
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     samples = []
     t = time.perf_counter()
     for step in range(1, args.steps + 1):
-        env.step(rng.integers(1, 4, size=16))
+        if oracle:
+            env.step(np.array([oracle_action(env.core, i) for i in range(16)]))
+        else:
+            env.step(rng.integers(1, 4, size=16))
         if step % 500 == 0:
             cached = (shared_cache("views").nbytes + shared_cache("audio").nbytes) / 2**20
             samples.append({"step": step, "rss_mb": rss_mb(), "cached_mb": cached})

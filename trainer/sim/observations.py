@@ -9,6 +9,7 @@ evicted least-recently-used when a budget is exceeded.
 
 from __future__ import annotations
 
+import mmap
 import os
 from collections import OrderedDict
 from collections.abc import Callable
@@ -24,6 +25,18 @@ def _budget(env_var: str, default_mb: int) -> int:
     return int(float(os.environ.get(env_var, default_mb)) * 2**20)
 
 
+def anonymous_array(shape: tuple[int, ...], dtype) -> np.ndarray:
+    """An array on its own anonymous memory map: pages become resident only when written and
+    go back to the system when the array is dropped. Tables are sparse (an evaluation episode
+    fills only the views along its path of a new (goal, sound) table), and np.empty takes
+    blocks of up to 32 MB from the heap once glibc's mmap threshold has risen, where they are
+    resident in full: caches counting 0.7 GB held 14.8 GB (benchmarks/bench_memory.py)."""
+    dtype = np.dtype(dtype)
+    count = int(np.prod(shape))
+    buffer = mmap.mmap(-1, max(1, count * dtype.itemsize))
+    return np.frombuffer(buffer, dtype=dtype, count=count).reshape(shape)
+
+
 class NodeTable:
     """Per-view arrays of shape (num_nodes, 4 headings, ...), filled on first use.
 
@@ -37,7 +50,7 @@ class NodeTable:
         compute: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]],
     ):
         self.arrays = {
-            k: np.empty((num_nodes, 4, *shape), dtype=dt) for k, (shape, dt) in shapes.items()
+            k: anonymous_array((num_nodes, 4, *shape), dt) for k, (shape, dt) in shapes.items()
         }
         self.ready = np.zeros((num_nodes, 4), dtype=bool)
         self.filled = 0  # == ready.sum(), kept by hand: budgets are checked after every fill
