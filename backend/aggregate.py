@@ -126,7 +126,6 @@ def curves(
     return {"key": key, "axis": axis, "band": band, "band_meaning": BANDS[band], "groups": out}
 
 
-METRIC_LABELS = {"spl": "SPL", "success": "SR", "sna": "SNA"}
 COMPARE_METRICS = {"spl": "spl", "sr": "success", "sna": "sna", "softspl": "softspl"}
 
 
@@ -177,12 +176,12 @@ def run_summary(store: Store, run: Run) -> dict | None:
     result = run_result(store, run, "test")
     if result is None:
         return None
-    out = {k: result[k] for k in ("checkpoint", "episodes", "draws")}
-    out["split"] = "test"
-    for m in METRICS:
-        interval = stats.t_interval(list(result["_per_episode"][m].values()), "episodes")
-        out[m], out[f"{m}_ci95"] = 100 * interval.mean, 100 * interval.half
-    return out
+    one = cell([result])  # a cell of one run: its interval over episodes
+    return {
+        "split": "test",
+        **{k: result[k] for k in ("checkpoint", "episodes", "draws")},
+        **{k: one[k] for m in METRICS for k in (m, f"{m}_ci95")},
+    }
 
 
 def cell(results: list[dict]) -> dict:

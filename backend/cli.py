@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
-from pathlib import Path
 
 from trainer.cli import build_parser, run
 
@@ -108,9 +107,8 @@ def cmd_archive(args) -> int:
 
 
 def cmd_delete(args) -> int:
-    import shutil
-
     from .settings import load_settings
+    from .store import remove_run_folder
 
     if not args.yes:
         raise ValueError(
@@ -121,9 +119,7 @@ def cmd_delete(args) -> int:
         folder = _store().delete(args.id)
     except KeyError:
         raise ValueError(f"run {args.id} does not exist") from None
-    root = load_settings().runs_dir.resolve()
-    if folder and (path := Path(folder).resolve()).is_relative_to(root) and path != root:
-        shutil.rmtree(path, ignore_errors=True)
+    if (path := remove_run_folder(folder, load_settings().runs_dir)) is not None:
         print(f"run {args.id}: deleted, with its folder {path}")
     else:
         print(

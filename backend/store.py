@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import socket
 import time
 from collections.abc import Iterator, Sequence
 from datetime import timedelta
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Engine, delete, func, insert, select, update
@@ -31,6 +33,16 @@ EPISODE_FIELDS = (
     "num_steps", "num_action", "geodesic_distance", "distance_to_goal", "trajectory",
     "shortest_path", "checkpoint_update", "blank", "blank_mode", "draw",
 )  # fmt: skip
+
+
+def remove_run_folder(folder: str | None, runs_dir: Path) -> Path | None:
+    """Remove a deleted run's folder, only if it lies strictly inside the runs folder (never a
+    path planted in the database); the path removed, or None."""
+    root = runs_dir.resolve()
+    if not folder or not (path := Path(folder).resolve()).is_relative_to(root) or path == root:
+        return None
+    shutil.rmtree(path, ignore_errors=True)
+    return path
 
 
 class RunStateError(ValueError):

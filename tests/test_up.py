@@ -17,22 +17,27 @@ from trainer.presets import preset_config
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_a_killed_worker_is_restarted_and_its_run_resumes_without_gaps(tmp_path):
-    url = f"sqlite:///{tmp_path / 'experiments.db'}"
-    store = Store(url)
-    config = preset_config("smoke", num_updates=12, checkpoint_interval=2, rollout_steps=4)
-    (run_id,) = store.create_runs([config])
+def start_up(tmp_path: Path, url: str, **env_extra: str):
+    """``avnav up`` (no viewer, no token) on ``url``; (process, base URL, log path)."""
     port = free_port()
     env = {**os.environ, "AVNAV_DATABASE_URL": url, "AVNAV_RUNS": str(tmp_path / "runs"),
-           "AVNAV_VIEWER_PORT": "off", "AVNAV_HEARTBEAT_INTERVAL": "1",
-           "AVNAV_HEARTBEAT_TIMEOUT": "120", "AVNAV_TORCH_THREADS": "1"}  # fmt: skip
+           "AVNAV_VIEWER_PORT": "off", **env_extra}  # fmt: skip
     env.pop("AVNAV_TOKEN", None)
     log = tmp_path / "up.log"
     up = subprocess.Popen(
         [sys.executable, "-m", "backend", "up", "--port", str(port)],
         cwd=ROOT, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT,
     )  # fmt: skip
-    base = f"http://127.0.0.1:{port}"
+    return up, f"http://127.0.0.1:{port}", log
+
+
+def test_a_killed_worker_is_restarted_and_its_run_resumes_without_gaps(tmp_path):
+    url = f"sqlite:///{tmp_path / 'experiments.db'}"
+    store = Store(url)
+    config = preset_config("smoke", num_updates=12, checkpoint_interval=2, rollout_steps=4)
+    (run_id,) = store.create_runs([config])
+    up, base, log = start_up(tmp_path, url, AVNAV_HEARTBEAT_INTERVAL="1",
+                             AVNAV_HEARTBEAT_TIMEOUT="120", AVNAV_TORCH_THREADS="1")  # fmt: skip
     try:
         wait_healthy(base, log=log)
         assert wait_for(
@@ -65,16 +70,7 @@ def test_stopping_with_open_streams_ends_them_cleanly(tmp_path):
     'Exception in ASGI application' (it used to wait for the graceful timeout, then fail)."""
     import threading
 
-    port = free_port()
-    env = {**os.environ, "AVNAV_DATABASE_URL": f"sqlite:///{tmp_path / 'e.db'}",
-           "AVNAV_RUNS": str(tmp_path / "runs"), "AVNAV_VIEWER_PORT": "off"}  # fmt: skip
-    env.pop("AVNAV_TOKEN", None)
-    log = tmp_path / "up.log"
-    up = subprocess.Popen(
-        [sys.executable, "-m", "backend", "up", "--port", str(port)],
-        cwd=ROOT, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    base = f"http://127.0.0.1:{port}"
+    up, base, log = start_up(tmp_path, f"sqlite:///{tmp_path / 'e.db'}")
     ended = []
 
     def listen() -> None:

@@ -26,7 +26,7 @@ import torch
 
 from .config import RunConfig
 from .models.policy import HIDDEN_SIZE, AudioNavPolicy
-from .sim.agents import Stopped, play_episodes
+from .sim.agents import play_episodes
 from .sim.datasets import resolve_dataset
 from .sim.env import AudioGoalVectorEnv
 from .stats import t_interval
@@ -36,8 +36,6 @@ BLANKS = ("audio", "visual")
 BLANK_MODES = ("shuffle", "mean", "zero")
 MODALITY_KEYS = {"audio": ("spectrogram",), "visual": ("depth", "rgb")}
 SUMMARY_KEYS = {"spl": "spl", "sr": "success", "sna": "sna", "softspl": "softspl"}
-
-__all__ = ["Stopped", "evaluate", "summarize", "episode_record"]
 
 
 def episode_seed(seed: int, episode_id: str, stream: int = 0) -> int:
@@ -251,8 +249,8 @@ def evaluate(
         blanker = Blanker(blank, blank_mode, bank, [e.episode_id for e in fixed[:n]], device)
     policy.eval()
     records = []
+    env = _env(config, split, sounds, envs)  # each draw's reset(seed) starts it at episode 0
     for k in range(draws):
-        env = _env(config, split, sounds, envs)
         actor = policy_actor(policy, env, greedy, seed + k, blanker, device)
         infos = play_episodes(
             env,

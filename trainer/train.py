@@ -27,9 +27,10 @@ from .checkpoint import (
     save_checkpoint,
 )
 from .config import ConfigError, RunConfig, make_config
-from .evaluate import Stopped, episode_record, evaluate
+from .evaluate import episode_record, evaluate
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, ppo_update
+from .sim.agents import Stopped
 from .sim.cache import SIM_VERSION
 from .sim.env import AudioGoalVectorEnv
 from .tracking import Tracker

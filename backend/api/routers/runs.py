@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import shutil
 from pathlib import Path
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
@@ -13,7 +12,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from ... import aggregate, queries
 from ...models import Run
 from ...settings import Settings
-from ...store import RunStateError, Store
+from ...store import RunStateError, Store, remove_run_folder
 from ...sweeps import base_config, expand
 from ..deps import RunId, check_client_configs, get_settings, get_store, not_found, require_token
 from ..schemas import (
@@ -138,13 +137,8 @@ def delete_run(
         raise HTTPException(422, f"confirm={confirm}: repeat the run id ({run_id}) to delete it")
     with _run_errors(run_id):
         folder = store.delete(run_id)
-    removed = None
-    root = settings.runs_dir.resolve()
-    # Only a folder strictly inside the runs folder, never a path planted in the database.
-    if folder and (path := Path(folder).resolve()).is_relative_to(root) and path != root:
-        shutil.rmtree(path, ignore_errors=True)
-        removed = str(path)
-    return {"deleted": run_id, "run_folder_removed": removed}
+    removed = remove_run_folder(folder, settings.runs_dir)
+    return {"deleted": run_id, "run_folder_removed": None if removed is None else str(removed)}
 
 
 @contextlib.contextmanager
