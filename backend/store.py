@@ -54,6 +54,26 @@ class RunLost(RuntimeError):
     """The run is no longer this worker's (it was re-queued or taken over): stop writing."""
 
 
+_POINT_COLUMNS = '(run_id, key, "update", env_steps, value, wall_time)'
+
+
+def _insert_points(s: Session, run_id: int, rows, now: float) -> None:
+    """The points, straight through the driver: an ORM or Core insert spends ~10 us a row in
+    Python building parameters (more than the database takes), and a run writes 20 a step.
+    Postgres gets COPY, its bulk path; SQLite one prepared statement run for every row."""
+    dbapi = s.connection().connection.driver_connection
+    if s.get_bind().dialect.name == "postgresql":
+        copy = f"COPY metric_points {_POINT_COLUMNS} FROM STDIN"
+        with dbapi.cursor() as cur, cur.copy(copy) as c:
+            for u, e, k, v in rows:
+                c.write_row((run_id, k, u, e, v, now))
+        return
+    dbapi.executemany(
+        f"INSERT INTO metric_points {_POINT_COLUMNS} VALUES (?, ?, ?, ?, ?, ?)",
+        [(run_id, k, u, e, v, now) for u, e, k, v in rows],
+    )
+
+
 class Store:
     def __init__(self, url: str, engine: Engine | None = None):
         self.url = url
@@ -343,20 +363,7 @@ class Store:
         now = time.time()
         with self.write() as s:
             self._check_owner(s, run_id, owner)
-            s.execute(
-                insert(MetricPoint),
-                [
-                    {
-                        "run_id": run_id,
-                        "update": u,
-                        "env_steps": e,
-                        "key": k,
-                        "value": v,
-                        "wall_time": now,
-                    }
-                    for u, e, k, v in rows
-                ],
-            )
+            _insert_points(s, run_id, rows, now)
             rollups.after_insert(s, run_id, rows)
 
     def add_episodes(self, run_id: int, rows: Sequence[dict], owner: str | None = None) -> None:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import socket
 import tempfile
 import threading
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from machine import describe
 
 
 def free_port() -> int:
@@ -84,8 +84,7 @@ def main() -> None:
     while not server.started:
         time.sleep(0.05)
     base = f"http://127.0.0.1:{port}"
-    result: dict = {"machine": f"{platform.processor() or platform.machine()}, "
-                    f"{os.cpu_count()} cores", "runs": args.runs, "points": args.points,
+    result: dict = {"machine": describe(), "runs": args.runs, "points": args.points,
                     "setup_s": setup_s}  # fmt: skip
     with httpx.Client(base_url=base, timeout=60) as client:
         timed(client, "/api/runs", {"limit": 1000}, 3)  # warm up

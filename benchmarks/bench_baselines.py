@@ -14,23 +14,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
+from machine import describe
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 METRICS = {"sr": "success", "spl": "spl", "sna": "sna"}
-
-
-def cpu() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
-    except (OSError, StopIteration):
-        return platform.processor() or "unknown"
 
 
 def row(agent: str, split: str, sounds: str, infos: list[dict], minutes: float) -> dict:
@@ -88,7 +80,7 @@ def main() -> None:
                     f"  SNA {r['sna']:5.1f} ± {r['sna_ci95']:3.1f}  ({r['minutes']:.1f} min)",
                     flush=True,
                 )
-    machine = {"cpu": cpu(), "cores": os.cpu_count(), "python": platform.python_version()}
+    machine = describe()
     print("machine:", json.dumps(machine))
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": machine, "rows": rows}, indent=2))

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
+from machine import describe
 
 
 def summary(infos) -> dict[str, float]:
@@ -225,9 +225,7 @@ def main() -> None:
             f"  {100 * r['sna']:5.1f}  {r.get('minutes', 0):6.1f}  {r.get('frames', '')}"
         )
     if args.json:
-        Path(args.json).write_text(
-            json.dumps({"cpu_count": os.cpu_count(), "rows": rows}, indent=2)
-        )
+        Path(args.json).write_text(json.dumps({"machine": describe(), "rows": rows}, indent=2))
 
 
 if __name__ == "__main__":

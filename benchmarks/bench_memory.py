@@ -16,10 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
+
+from machine import describe
 
 
 def rss_mb() -> float:
@@ -73,7 +74,7 @@ def main() -> None:
             samples.append({"step": step, "rss_mb": rss_mb(), "cached_mb": cached})
             print(json.dumps(samples[-1]), flush=True)
     out = {
-        "machine": platform.processor() or platform.machine(),
+        "machine": describe(),
         "budget_mb_each": args.budget_mb,
         "seconds": time.perf_counter() - t,
         "samples": samples,

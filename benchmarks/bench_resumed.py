@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import describe
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(
@@ -76,7 +78,8 @@ def main() -> None:
     # The last update also plays the final evaluation episode: leave it and the first out.
     n = len(marks) - 2
     per_update = {k: (marks[-2][k] - marks[0][k]) / n for k in spent}
-    result = {"fps": sum(fps[1:]) / (len(fps) - 1), "seconds_per_update": per_update, "all": fps}
+    result = {"machine": describe(), "fps": sum(fps[1:]) / (len(fps) - 1),
+              "seconds_per_update": per_update, "all": fps}  # fmt: skip
     print(json.dumps(result))
     shutil.rmtree(out, ignore_errors=True)
 

@@ -22,6 +22,7 @@ import tempfile
 import time
 
 import torch
+from machine import describe
 from torch.utils.flop_counter import FlopCounterMode
 
 SHAPES = {"depth": (128, 128, 1), "spectrogram": (65, 69, 2)}
@@ -148,7 +149,8 @@ def main() -> None:
     from trainer.models.policy import AudioNavPolicy
     from trainer.presets import QUICK
 
-    results: dict = {"threads": torch.get_num_threads(), "matmul_gflops": matmul_gflops()}
+    results: dict = {"machine": describe(), "threads": torch.get_num_threads(),
+                     "matmul_gflops": matmul_gflops()}  # fmt: skip
     print(f"torch threads {results['threads']}, fp32 matmul {results['matmul_gflops']:.1f} GFLOP/s")
     results["conv_layers"] = conv_layer_rates()
     for name, r in results["conv_layers"].items():

@@ -129,6 +129,44 @@ def test_points_are_written_in_bulk(db_url):
     assert len(series) == 5000 and series[10] == (10, 100, 5.0)
 
 
+def test_rollups_written_in_small_batches_equal_a_rebuild_from_the_points(db_url):
+    """Incremental rollups (many flushes into one bucket, a batch out of update order, a
+    truncation that cuts buckets, writes after it) agree exactly with the points."""
+    import random
+
+    from backend.models import MetricRollup
+    from backend.rollups import LEVELS
+
+    store = Store(db_url)
+    (run,) = store.create_runs(smoke())
+    rng = random.Random(0)
+    rows = [(u, 16 * u, k, rng.uniform(-5, 5)) for u in range(1, 3001) for k in ("a", "b")]
+    for lo in range(0, 2000, 37):  # 37 rows a flush: every bucket gets many partial writes
+        batch = rows[lo : lo + 37]
+        store.add_points(run, batch[::-1] if lo % 2 else batch)
+    store.truncate_after(run, 700)  # cuts a 64- and the first 1,024-update bucket
+    store.add_points(run, [r for r in rows if r[0] > 700 and r[0] <= 1500])
+    store.add_points(run, rows[3000:])  # updates 1501..3000
+
+    kept = [r for r in rows if r[0] <= 1500] + rows[3000:]
+    want = {}
+    for u, e, k, v in kept:
+        for level in LEVELS:
+            want.setdefault((k, level, u // level), []).append((u, e, v))
+    with store.read() as s:
+        got = {
+            (r.key, r.level, r.bucket): r
+            for r in s.scalars(select(MetricRollup).where(MetricRollup.run_id == run))
+        }
+    assert got.keys() == want.keys()
+    for bucket, points in want.items():
+        r = got[bucket]
+        us, es, vs = zip(*points, strict=True)
+        assert (r.upd_lo, r.upd_hi, r.env_lo, r.env_hi) == (min(us), max(us), min(es), max(es))
+        assert (r.vmin, r.vmax, r.n) == (min(vs), max(vs), len(vs))
+        assert r.vsum == pytest.approx(sum(vs), abs=1e-9)
+
+
 def test_upgrade_from_the_first_migration_keeps_data(db_url):
     engine = make_engine(db_url)
     migrate(engine, db_url, "0001")
