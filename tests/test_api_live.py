@@ -120,3 +120,54 @@ def test_a_run_streams_live_and_a_reconnect_gets_the_rest_once(live, tmp_path):
     bad = httpx.get(url, headers={"Last-Event-ID": "garbage"})
     assert bad.status_code == 422
     assert httpx.get(f"{base}/api/runs/999/events").status_code == 404
+
+
+def test_many_streams_share_one_poller_and_each_gets_every_point_once(live, monkeypatch):
+    """30 streams of one run: live ones from the shared window, late ones catching up from the
+    database; the window is made small so that it slides past them. One poller reads for all."""
+    from backend.api import feeds
+    from trainer.presets import preset_config
+
+    base, store, _ = live
+    monkeypatch.setattr(feeds, "KEEP_POINTS", 40)
+    monkeypatch.setattr(feeds, "POINT_BATCH", 15)
+    reads = Counter()
+    points_after = queries.points_after
+
+    def counted(*args, **kw):
+        reads["points"] += 1
+        return points_after(*args, **kw)
+
+    monkeypatch.setattr(queries, "points_after", counted)
+    (run,) = store.create_runs([preset_config("smoke")])
+    url = f"{base}/api/runs/{run}/events"
+    got: dict[int, list] = {}
+
+    def follow(i: int, after: str | None):
+        params = {"after": after} if after else None
+        with httpx.Client(timeout=60) as c, c.stream("GET", url, params=params) as r:
+            got[i] = read_events(r, lambda events: events[-1][0] == "end")
+
+    def start(i, after=None):
+        t = threading.Thread(target=follow, args=(i, after), daemon=True)
+        t.start()
+        return t
+
+    threads = [start(i) for i in range(24)]
+    time.sleep(1.5)  # they connect
+    for u in range(1, 61):
+        store.add_points(run, [(u, 16 * u, "a", float(u)), (u, 16 * u, "b", -float(u))])
+        if u == 30:
+            threads += [start(100 + i, "0.0.") for i in range(6)]  # late: from the beginning
+        time.sleep(0.02)
+    store.finish(run, "finished", update=60, env_steps=960, progress=1.0)
+    for t in threads:
+        t.join(timeout=60)
+    want = sorted((k, u) for u in range(1, 61) for k in "ab")
+    assert len(got) == 30
+    for i, events in got.items():
+        assert events[-1][2] == {"status": "finished"}, i
+        points = [(p["key"], p["update"]) for e, _, d in events if e == "points" for p in d]
+        assert sorted(points) == want and len(points) == len(want), i  # all of them, once
+    # Per-stream polling read the points ~4 times a second per stream (> 24 x 12 reads here).
+    assert reads["points"] < 120, reads

@@ -21,6 +21,7 @@ from ..db import StoreError
 from ..rerun_web import RerunViewers
 from ..settings import Settings, load_settings
 from ..store import Store
+from .feeds import Feeds
 from .guard import RequestGuard, allowed_hosts
 from .routers import episodes, events, meta, metrics, results, runs, sweeps, viewer
 from .schemas import ErrorOut
@@ -63,6 +64,7 @@ def create_app(
             yield
         finally:
             app.state.rerun.close_all()
+            app.state.feeds.stop_all()
             if app.state.viewer is not None:
                 app.state.viewer.stop()
 
@@ -89,6 +91,7 @@ def create_app(
     app.state.settings = settings
     app.state.store = store or Store(settings.database_url)
     app.state.closing = threading.Event()  # set when the server stops: live streams end
+    app.state.feeds = Feeds(app.state.store)  # one database poller per live source
     app.add_middleware(RequestGuard, hosts=allowed_hosts(bind_host, settings.allowed_hosts))
 
     @app.exception_handler(ConfigError)

@@ -7,29 +7,34 @@ everything it logged has been sent. Every event's id is the cursor ``<point id>.
 id>.<status>``: a client that reconnects with ``Last-Event-ID`` gets exactly what came after it,
 nothing twice. Points whose update a resumed run logs again arrive again, with newer ids: the
 client keeps the latest value per (key, update).
+
+Every stream of one run (and every run-list stream) is fed by one shared database poller
+(feeds.py): a hundred open tabs cost the database what one does.
 """
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import AsyncIterable
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from ... import queries
 from ...store import Store
 from ..deps import RunId, get_store
-from ..schemas import EpisodeOut, RunOut
+from ..feeds import Feeds
+from ..schemas import RunOut
 from .runs import get_run
 
 router = APIRouter(tags=["events"])
-POLL_SECONDS = 0.25
 
 
 MAX_ID = 2**62
+
+
+def _feeds(request: Request) -> Feeds:
+    return request.app.state.feeds
 
 
 async def _over(request: Request) -> bool:
@@ -81,49 +86,49 @@ async def run_events(
     """``after`` (or ``Last-Event-ID``) skips what a client already has, e.g. the cursor
     ``<last_point_id>.<last episode id>.`` of a /metrics and /episodes fetch."""
     points_seen, episodes_seen, status_seen = start
-    key_list = [k.strip() for k in keys.split(",") if k.strip()] if keys else None
+    key_set = {k.strip() for k in keys.split(",") if k.strip()} if keys else None
     kind = None if episodes in ("all", "none") else episodes
     update_seen = -1
 
     def cursor() -> str:
         return f"{points_seen}.{episodes_seen}.{status_seen}"
 
-    while not await _over(request):
-        run = await run_in_threadpool(store.get_run, run_id)
-        if run is None:  # deleted while we watched
-            yield ServerSentEvent(event="end", data={"status": "gone"}, id=cursor())
-            return
-        # Read the status before the rows: a run seen as stopped has logged everything below.
-        stopped = run.status in queries.TERMINAL
-        if run.status != status_seen:
-            status_seen = run.status
-            update_seen = run.update
-            yield ServerSentEvent(
-                event="status", data=RunOut.of(run).model_dump(mode="json"), id=cursor()
-            )
-        elif run.update != update_seen:
-            update_seen = run.update
-            progress = {k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps")}
-            yield ServerSentEvent(event="progress", data=progress, id=cursor())
-        points = await run_in_threadpool(queries.points_after, store, run_id, points_seen, key_list)
-        if points:
-            points_seen = points[-1][0]
-            data = [{"key": k, "update": u, "env_steps": e, "value": v} for _, k, u, e, v in points]
-            yield ServerSentEvent(event="points", data=data, id=cursor())
-        new_episodes = []
-        if episodes != "none":
-            new_episodes = await run_in_threadpool(
-                queries.episodes_after, store, run_id, episodes_seen, kind
-            )
-        for episode in new_episodes:
-            episodes_seen = episode.id
-            data = EpisodeOut.model_validate(episode).model_dump(mode="json")
-            yield ServerSentEvent(event="episode", data=data, id=cursor())
-        if stopped and not points and not new_episodes:
-            yield ServerSentEvent(event="end", data={"status": run.status}, id=cursor())
-            return
-        if not points and not new_episodes:
-            await asyncio.sleep(POLL_SECONDS)
+    async with _feeds(request).run(run_id) as feed:
+        while not await _over(request):
+            version = feed.version
+            if feed.gone:  # deleted while we watched
+                yield ServerSentEvent(event="end", data={"status": "gone"}, id=cursor())
+                return
+            run, final = feed.run, feed.final  # final: everything logged is in the feed
+            if run is None:  # the database could not be read yet: the poller retries
+                await feed.wait(version, timeout=1.0)
+                continue
+            if run.status != status_seen:
+                status_seen = run.status
+                update_seen = run.update
+                yield ServerSentEvent(
+                    event="status", data=RunOut.of(run).model_dump(mode="json"), id=cursor()
+                )
+            elif run.update != update_seen:
+                update_seen = run.update
+                progress = {k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps")}
+                yield ServerSentEvent(event="progress", data=progress, id=cursor())
+            points, points_seen = await feed.points_after(points_seen, key_set)
+            if points:
+                data = [{"key": k, "update": u, "env_steps": e, "value": v}
+                        for _, k, u, e, v in points]  # fmt: skip
+                yield ServerSentEvent(event="points", data=data, id=cursor())
+            new_episodes = []
+            if episodes != "none":
+                new_episodes, episodes_seen = await feed.episodes_after(episodes_seen, kind)
+            for episode in new_episodes:
+                yield ServerSentEvent(event="episode", data=episode, id=cursor())
+            if final and feed.caught_up(points_seen, episodes_seen):
+                if not points and not new_episodes:
+                    yield ServerSentEvent(event="end", data={"status": run.status}, id=cursor())
+                    return
+            elif feed.caught_up(points_seen, episodes_seen):
+                await feed.wait(version, timeout=1.0)
 
 
 @router.get("/api/events", response_class=EventSourceResponse)
@@ -134,16 +139,17 @@ async def run_list_events(
     (status, progress, update, fps, best val metrics) and ``removed`` for deleted ones."""
     seen: dict[int, tuple] = {}
     first = True
-    while not await _over(request):
-        states = await run_in_threadpool(queries.run_states, store)
-        changed = [queries.state_row(i, s) for i, s in states.items() if seen.get(i) != s]
-        if first:
-            yield ServerSentEvent(event="runs", data=changed)
-            first = False
-        else:
-            for row in changed:
-                yield ServerSentEvent(event="run", data=row)
-            for gone in seen.keys() - states.keys():
-                yield ServerSentEvent(event="removed", data={"id": gone})
-        seen = states
-        await asyncio.sleep(1.0)
+    async with _feeds(request).run_list() as feed:
+        while not await _over(request):
+            version, states = feed.version, feed.states
+            changed = [queries.state_row(i, s) for i, s in states.items() if seen.get(i) != s]
+            if first:
+                yield ServerSentEvent(event="runs", data=changed)
+                first = False
+            else:
+                for row in changed:
+                    yield ServerSentEvent(event="run", data=row)
+                for gone in seen.keys() - states.keys():
+                    yield ServerSentEvent(event="removed", data={"id": gone})
+            seen = states
+            await feed.wait(version, timeout=1.0)

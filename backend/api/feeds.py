@@ -1,0 +1,278 @@
+"""One database poller per live source, shared by every stream that follows it.
+
+A run's page follows its run's stream, the runs page the run list's. Each stream polling the
+database on its own made 50 open tabs cut a training run from 54 to 19 frames/s (issue 16). A
+``RunFeed`` polls once for all of them, every ``POLL_SECONDS``: the run row, then the points
+and episodes logged since its last poll, kept in memory (the newest ``KEEP_POINTS`` /
+``KEEP_EPISODES``). A stream whose cursor lies inside that window is served from memory; one
+further back (a client that reconnects after a while, or one starting from the beginning)
+reads the database itself until it reaches the window. ``ListFeed`` does the same for the run
+list, once a second.
+
+Pollers run in the server's event loop, one per (loop, source), started by the first
+subscriber and stopped ``IDLE_SECONDS`` after the last one leaves.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+import weakref
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi.concurrency import run_in_threadpool
+
+from .. import queries
+from ..models import Run
+from ..store import Store
+from .schemas import EpisodeOut
+
+POLL_SECONDS = 0.25
+LIST_POLL_SECONDS = 1.0
+KEEP_POINTS = 20_000
+KEEP_EPISODES = 2_000
+IDLE_SECONDS = 5.0
+POINT_BATCH = 5000  # rows per read, for the poller and for a stream catching up
+EPISODE_BATCH = 200
+
+log = logging.getLogger(__name__)
+
+
+class Feed:
+    """A poller task and the subscribers it wakes after each poll that found something."""
+
+    interval = POLL_SECONDS
+
+    def __init__(self, store: Store, on_idle):
+        self.store = store
+        self.subscribers = 0
+        self.version = 0  # polls that changed something
+        self.backlog = False  # the last poll read a full batch: poll again at once
+        self._polls_started = self._polls_done = 0
+        self._done = asyncio.Event()
+        self._changed = asyncio.Event()
+        self._on_idle = on_idle
+        self._task = asyncio.get_running_loop().create_task(self._run())
+
+    async def wait(self, seen: int, timeout: float) -> None:
+        """Until a poll changed something after version ``seen`` (or ``timeout``)."""
+        if self.version != seen:
+            return
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self._changed.wait(), timeout)
+
+    async def fresh(self) -> None:
+        """Until a poll that started after now is in: a stream joining a running feed may hold
+        a cursor newer than the feed's last poll (e.g. from a /metrics read just before)."""
+        target = self._polls_started + 1
+        while self._polls_done < target:
+            await self._done.wait()
+
+    def _wake(self) -> None:
+        self.version += 1
+        changed, self._changed = self._changed, asyncio.Event()
+        changed.set()
+
+    async def poll(self) -> bool:
+        """Read what is new; True if something changed (subscribers are woken)."""
+        raise NotImplementedError
+
+    async def _run(self) -> None:
+        idle_since, failures = None, 0
+        while True:
+            self._polls_started += 1
+            try:
+                changed = await self.poll()
+                failures = 0
+            except Exception:  # the database is away: streams wait, the poller retries
+                failures += 1
+                log.warning("live feed poll failed (%d in a row)", failures, exc_info=failures == 1)
+                changed, self.backlog = False, False
+            self._polls_done += 1
+            done, self._done = self._done, asyncio.Event()
+            done.set()
+            if changed:
+                self._wake()
+            if self.subscribers == 0:
+                idle_since = idle_since or time.monotonic()
+                if time.monotonic() - idle_since > IDLE_SECONDS:
+                    self._on_idle(self)
+                    return
+            else:
+                idle_since = None
+            if not self.backlog:
+                await asyncio.sleep(self.interval * min(1 + failures, 8))
+
+    def stop(self) -> None:
+        self._task.cancel()
+
+
+class RunFeed(Feed):
+    """One run: its row, and its newest points and episodes in id order."""
+
+    def __init__(self, store: Store, run_id: int, on_idle):
+        self.run_id = run_id
+        self.run: Run | None = None
+        self.gone = False  # the run was deleted
+        self.final = False  # it stopped and everything it logged is below the heads
+        # Points (id, key, update, env_steps, value) and episodes (id, kind, json) with ids
+        # above the floors; everything of this run at or below a floor is in the database.
+        self.points: list[tuple] = []
+        self.episodes: list[tuple[int, str, dict]] = []
+        self.point_floor = self.point_head = 0
+        self.episode_floor = self.episode_head = 0
+        self._window_open = False
+        super().__init__(store, on_idle)
+
+    async def poll(self) -> bool:
+        store, run_id = self.store, self.run_id
+        # The status before the rows: a run seen as stopped has logged everything below.
+        run = await run_in_threadpool(store.get_run, run_id)
+        if run is None:
+            self.gone = self.final = True
+            return True
+        if not self._window_open or (self.run is not None and run.status != self.run.status):
+            # At the start, and whenever the status changes (a resume truncates what came
+            # after its checkpoint), the window restarts empty at the newest ids.
+            points, episodes = await run_in_threadpool(_last_ids, store)
+            self.points, self.episodes = [], []
+            self.point_floor = self.point_head = max(self.point_head, points)
+            self.episode_floor = self.episode_head = max(self.episode_head, episodes)
+            self._window_open = True
+        changed = self.run is None or (run.status, run.update) != (
+            self.run.status,
+            self.run.update,
+        )
+        self.run = run
+        points = await run_in_threadpool(
+            queries.points_after, store, run_id, self.point_head, None, POINT_BATCH
+        )
+        episodes = await run_in_threadpool(
+            queries.episodes_after, store, run_id, self.episode_head, None, EPISODE_BATCH
+        )
+        if points:
+            self.points += points
+            self.point_head = points[-1][0]
+        if episodes:
+            self.episodes += [(e.id, e.kind, _episode_json(e)) for e in episodes]
+            self.episode_head = episodes[-1].id
+        self._trim()
+        self.backlog = len(points) == POINT_BATCH or len(episodes) == EPISODE_BATCH
+        self.final = run.status in queries.TERMINAL and not self.backlog
+        return changed or bool(points) or bool(episodes) or self.final
+
+    def _trim(self) -> None:
+        if len(self.points) > KEEP_POINTS:
+            cut = len(self.points) - KEEP_POINTS // 2
+            self.point_floor = self.points[cut - 1][0]
+            del self.points[:cut]
+        if len(self.episodes) > KEEP_EPISODES:
+            cut = len(self.episodes) - KEEP_EPISODES // 2
+            self.episode_floor = self.episodes[cut - 1][0]
+            del self.episodes[:cut]
+
+    async def points_after(self, after: int, keys: set[str] | None) -> tuple[list[tuple], int]:
+        """Points of this run newer than id ``after`` (only ``keys``), and the new cursor."""
+        if after >= self.point_floor:
+            window = self.points
+            new = [p for p in window if p[0] > after and (keys is None or p[1] in keys)]
+            return new, max(after, self.point_head)
+        floor = self.point_floor  # read before the database: below it, the database has all
+        rows = await run_in_threadpool(
+            queries.points_after,
+            self.store,
+            self.run_id,
+            after,
+            sorted(keys) if keys is not None else None,
+            POINT_BATCH,
+        )
+        cursor = rows[-1][0] if rows else after
+        if len(rows) < POINT_BATCH:  # caught up with the database: the window goes on from here
+            cursor = max(cursor, floor)
+        return rows, cursor
+
+    async def episodes_after(self, after: int, kind: str | None) -> tuple[list[dict], int]:
+        """Episodes (as EpisodeOut JSON) newer than id ``after`` (only ``kind``), the new cursor."""
+        if after >= self.episode_floor:
+            new = [j for i, k, j in self.episodes if i > after and (kind is None or k == kind)]
+            return new, max(after, self.episode_head)
+        floor = self.episode_floor
+        rows = await run_in_threadpool(
+            queries.episodes_after, self.store, self.run_id, after, kind, EPISODE_BATCH
+        )
+        cursor = rows[-1].id if rows else after
+        if len(rows) < EPISODE_BATCH:
+            cursor = max(cursor, floor)
+        return [_episode_json(e) for e in rows], cursor
+
+    def caught_up(self, points: int, episodes: int) -> bool:
+        return points >= self.point_head and episodes >= self.episode_head
+
+
+class ListFeed(Feed):
+    """Every run's live state (queries.STATE_FIELDS)."""
+
+    interval = LIST_POLL_SECONDS
+
+    def __init__(self, store: Store, on_idle):
+        self.states: dict[int, tuple] = {}
+        super().__init__(store, on_idle)
+
+    async def poll(self) -> bool:
+        states = await run_in_threadpool(queries.run_states, self.store)
+        changed = states != self.states
+        self.states = states
+        return changed
+
+
+def _last_ids(store: Store) -> tuple[int, int]:
+    return queries.last_point_id(store), queries.last_episode_id(store)
+
+
+def _episode_json(episode) -> dict[str, Any]:
+    return EpisodeOut.model_validate(episode).model_dump(mode="json")
+
+
+class Feeds:
+    """The live feeds of one store, per event loop (a test client may run several loops)."""
+
+    def __init__(self, store: Store):
+        self.store = store
+        self._loops: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+    def _mine(self) -> dict:
+        return self._loops.setdefault(asyncio.get_running_loop(), {})
+
+    @contextlib.asynccontextmanager
+    async def _subscribe(self, source, make) -> AsyncIterator[Any]:
+        feeds = self._mine()
+        feed = feeds.get(source)
+        if feed is None:
+
+            def forget(f, feeds=feeds):
+                if feeds.get(source) is f:
+                    del feeds[source]
+
+            feed = feeds[source] = make(forget)
+        feed.subscribers += 1
+        try:
+            await feed.fresh()
+            yield feed
+        finally:
+            feed.subscribers -= 1
+
+    def run(self, run_id: int):
+        """``async with feeds.run(id) as feed``: follow one run."""
+        return self._subscribe(("run", run_id), lambda idle: RunFeed(self.store, run_id, idle))
+
+    def run_list(self):
+        return self._subscribe("list", lambda idle: ListFeed(self.store, idle))
+
+    def stop_all(self) -> None:
+        for feeds in list(self._loops.values()):
+            for feed in list(feeds.values()):
+                feed.stop()
+            feeds.clear()
