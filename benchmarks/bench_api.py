@@ -1,12 +1,17 @@
 """API latency and live-stream delay on a file SQLite database.
 
-    python benchmarks/bench_api.py [--points 1000000] [--runs 1000] [--json FILE]
+    python benchmarks/bench_api.py [--points 1000000] [--runs 1000] [--fanout 100] [--json FILE]
 
 Measures, through uvicorn and httpx on loopback:
 - p50/p95 of listing 1,000 runs (``GET /api/runs?limit=1000``),
 - p50/p95 of a 2,000-point downsampled series of a 1,000,000-point metric,
-- the delay from a point's commit to its arrival at an SSE client (``/api/runs/{id}/events``).
-Goals (issue 5): p95 < 100 ms for both queries, events-to-client < 1 s.
+- the delay from a point's commit to its arrival at an SSE client (``/api/runs/{id}/events``);
+- fan-out (``--fanout N``): a real training run (a worker process, tiny, 4 envs x 16 steps)
+  while N clients each hold its run page and the runs page open (2N streams, from another
+  process, opened as the dashboard does), in alternating phases with 0 and N clients: the
+  run's frames/s (from its env steps over each phase) and ``GET /api/runs`` p95 in each.
+Goals (issues 5 and 16): p95 < 100 ms for both queries, events-to-client < 1 s; N = 100 clients
+cost < 5 % of training frames/s and keep ``GET /api/runs`` p95 < 100 ms.
 """
 
 from __future__ import annotations
@@ -47,11 +52,119 @@ def timed(client: httpx.Client, url: str, params: dict, repeats: int) -> list[fl
     return out
 
 
+# Browser tabs on raw sockets: they read and drop the bytes (a browser parses elsewhere; an
+# HTTP client library parsing 400 events/s on this 2-core machine would cost training more
+# than the server does).
+CLIENTS = """
+import asyncio, json, sys, urllib.parse
+base, run, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+host, port = base.removeprefix("http://").split(":")
+KEYS = "train/return,train/success,train/spl,train/sna,loss/policy,loss/value,loss/entropy"
+def request(path, params):
+    q = urllib.parse.urlencode(params)
+    head = f"GET {path}?{q} HTTP/1.1\\r\\nHost: {host}:{port}\\r\\n"
+    return (head + "Connection: close\\r\\n\\r\\n").encode()
+async def fetch(path, params):
+    reader, writer = await asyncio.open_connection(host, int(port))
+    writer.write(request(path, params))
+    data = await reader.read(-1)
+    writer.close()
+    return data.split(b"\\r\\n\\r\\n", 1)[1]
+async def follow(path, params):
+    reader, writer = await asyncio.open_connection(host, int(port))
+    writer.write(request(path, params))
+    while await reader.read(65536):
+        pass
+    writer.close()
+async def run_tab():  # the run page: its series, then the stream from their cursor
+    while True:
+        m = json.loads(await fetch(f"/api/runs/{run}/metrics", {"keys": KEYS}))
+        await follow(f"/api/runs/{run}/events", {"episodes": "eval", "keys": KEYS,
+                                                 "after": m["cursor"]})
+async def runs_tab():  # the runs page: the list, then its stream
+    while True:
+        await fetch("/api/runs", {"limit": 100})
+        await follow("/api/events", {})
+async def main():
+    await asyncio.gather(*(tab() for _ in range(n) for tab in (run_tab, runs_tab)))
+asyncio.run(main())
+"""
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def fanout(base: str, store, env: dict, clients: int, seconds: float) -> dict:
+    """Training frames/s and run-list latency with 0 and ``clients`` clients, alternating."""
+    import subprocess
+    import sys
+
+    from trainer.presets import preset_config
+
+    config = preset_config("tiny-depth-concat-quick", num_envs=4, rollout_steps=16,
+                           num_updates=100_000, eval_interval=0,
+                           checkpoint_interval=1000)  # fmt: skip
+    for queued in store.list_runs(status="queued"):  # the worker is to train this one only
+        store.request_cancel(queued.id)
+    (run,) = store.create_runs([config])
+    root = Path(__file__).resolve().parents[1]
+    worker = subprocess.Popen([sys.executable, "-m", "backend", "worker"], cwd=root,
+                              env={**os.environ, **env}, stdout=subprocess.DEVNULL)  # fmt: skip
+    phases: list[dict] = []
+    try:
+        while (store.get_run(run).env_steps or 0) < 2000:  # started, caches warming
+            time.sleep(1.0)
+        time.sleep(seconds / 2)
+        for n in (0, clients, 0, clients, 0):  # idle phases around each loaded one: drift
+            followers = None
+            if n:
+                # The clients stand for browsers on other machines: niced, so that on this
+                # machine they take what training leaves (the server's own cost is measured).
+                followers = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", CLIENTS,
+                                              base, str(run), str(n)])  # fmt: skip
+                time.sleep(5.0)  # they connect
+            lists: list[float] = []
+            r0, t0, cpu0 = store.get_run(run), time.perf_counter(), time.process_time()
+            clients0 = cpu_seconds(followers.pid) if followers else 0.0
+            with httpx.Client(base_url=base, timeout=60) as client:
+                while time.perf_counter() - t0 < seconds:
+                    lists += timed(client, "/api/runs", {"limit": 1000}, 1)
+                    time.sleep(0.5)
+            r1, t1, cpu1 = store.get_run(run), time.perf_counter(), time.process_time()
+            fps = (r1.env_steps - r0.env_steps) / (t1 - t0)
+            # The server (this process: uvicorn, the feeds, and the timed list requests).
+            server_cpu = 100 * (cpu1 - cpu0) / (t1 - t0)
+            clients_cpu = 100 * ((cpu_seconds(followers.pid) if followers else 0.0) - clients0)
+            phases.append({"clients": n, "fps": fps, "server_cpu_percent": server_cpu,
+                           "clients_cpu_percent": clients_cpu / (t1 - t0),
+                           "list_1000_runs": percentiles(lists)})  # fmt: skip
+            print(json.dumps(phases[-1]), flush=True)
+            if followers is not None:
+                followers.terminate()
+                followers.wait()
+    finally:
+        store.request_cancel(run)
+        worker.terminate()
+        worker.wait(timeout=60)
+    # Training speed drifts over a run: each loaded phase against its two idle neighbours.
+    fps = [p["fps"] for p in phases]
+    idle = [(fps[i - 1] + fps[i + 1]) / 2 for i in range(1, len(fps), 2)]
+    loaded = fps[1::2]
+    return {"clients": clients, "streams": 2 * clients, "phase_s": seconds, "phases": phases,
+            "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
+            "fps_cost_percent": float(100 * (1 - np.mean(loaded) / np.mean(idle)))}  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--points", type=int, default=1_000_000)
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--fanout", type=int, default=0, help="clients for the fan-out case")
+    parser.add_argument("--phase-seconds", type=float, default=30.0)
     parser.add_argument("--json")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="avnav-bench-api-"))
@@ -121,6 +234,9 @@ def main() -> None:
     listener.join(timeout=30)
     delays = [received[u] - sent[u] for u in sent if u in received]
     result["events_to_client"] = percentiles(delays) | {"lost": 40 - len(delays)}
+    if args.fanout:
+        env = {k: os.environ[k] for k in ("AVNAV_DATABASE_URL", "AVNAV_RUNS")}
+        result["fanout"] = fanout(base, store, env, args.fanout, args.phase_seconds)
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:

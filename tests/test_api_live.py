@@ -171,3 +171,30 @@ def test_many_streams_share_one_poller_and_each_gets_every_point_once(live, monk
         assert sorted(points) == want and len(points) == len(want), i  # all of them, once
     # Per-stream polling read the points ~4 times a second per stream (> 24 x 12 reads here).
     assert reads["points"] < 120, reads
+
+
+def test_the_run_list_stream_sends_changes_and_removals(live):
+    from trainer.presets import preset_config
+
+    base, store, _ = live
+    a, b = store.create_runs([preset_config("smoke", seed=i) for i in range(2)])
+
+    def follow():
+        with httpx.Client(timeout=30) as c, c.stream("GET", f"{base}/api/events") as r:
+            got.extend(read_events(r, lambda events: any(e == "removed" for e, _, _ in events)))
+
+    got: list = []
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    time.sleep(1.5)
+    store.finish(a, "finished", update=3, env_steps=48, progress=1.0)
+    time.sleep(1.5)
+    store.request_cancel(b)
+    time.sleep(1.5)
+    store.delete(b)
+    thread.join(timeout=30)
+    assert got[0][0] == "runs" and {r["id"] for r in got[0][2]} == {a, b}
+    changes = [d for e, _, d in got if e == "run"]
+    assert [(d["id"], d["status"]) for d in changes] == [(a, "finished"), (b, "cancelled")]
+    assert changes[0]["update"] == 3
+    assert got[-1][0] == "removed" and got[-1][2] == {"id": b}

@@ -16,11 +16,15 @@ subscriber and stopped ``IDLE_SECONDS`` after the last one leaves.
 from __future__ import annotations
 
 import asyncio
+import bisect
 import contextlib
+import json
 import logging
+import math
 import time
 import weakref
 from collections.abc import AsyncIterator
+from operator import itemgetter
 from typing import Any
 
 from fastapi.concurrency import run_in_threadpool
@@ -35,6 +39,7 @@ LIST_POLL_SECONDS = 1.0
 KEEP_POINTS = 20_000
 KEEP_EPISODES = 2_000
 IDLE_SECONDS = 5.0
+TICK_SECONDS = 1.0
 POINT_BATCH = 5000  # rows per read, for the poller and for a stream catching up
 EPISODE_BATCH = 200
 
@@ -54,15 +59,16 @@ class Feed:
         self._polls_started = self._polls_done = 0
         self._done = asyncio.Event()
         self._changed = asyncio.Event()
+        self._woken = time.monotonic()
         self._on_idle = on_idle
         self._task = asyncio.get_running_loop().create_task(self._run())
 
-    async def wait(self, seen: int, timeout: float) -> None:
-        """Until a poll changed something after version ``seen`` (or ``timeout``)."""
-        if self.version != seen:
-            return
-        with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(self._changed.wait(), timeout)
+    async def wait(self, seen: int) -> None:
+        """Until a poll changed something after version ``seen``, or the next tick (at least
+        every TICK_SECONDS, so that streams can ping and notice a stopping server). A plain
+        wait on an event: a timeout per wait (wait_for) cost a task and a timer each time."""
+        if self.version == seen:
+            await self._changed.wait()
 
     async def fresh(self) -> None:
         """Until a poll that started after now is in: a stream joining a running feed may hold
@@ -71,10 +77,12 @@ class Feed:
         while self._polls_done < target:
             await self._done.wait()
 
-    def _wake(self) -> None:
-        self.version += 1
-        changed, self._changed = self._changed, asyncio.Event()
-        changed.set()
+    def _wake(self, changed: bool = True) -> None:
+        if changed:
+            self.version += 1
+        self._woken = time.monotonic()
+        event, self._changed = self._changed, asyncio.Event()
+        event.set()
 
     async def poll(self) -> bool:
         """Read what is new; True if something changed (subscribers are woken)."""
@@ -94,8 +102,8 @@ class Feed:
             self._polls_done += 1
             done, self._done = self._done, asyncio.Event()
             done.set()
-            if changed:
-                self._wake()
+            if changed or time.monotonic() - self._woken >= TICK_SECONDS:
+                self._wake(changed)
             if self.subscribers == 0:
                 idle_since = idle_since or time.monotonic()
                 if time.monotonic() - idle_since > IDLE_SECONDS:
@@ -108,6 +116,7 @@ class Feed:
 
     def stop(self) -> None:
         self._task.cancel()
+        self._wake(False)  # nobody is left waiting for a poll that will not come
 
 
 class RunFeed(Feed):
@@ -121,7 +130,7 @@ class RunFeed(Feed):
         # Points (id, key, update, env_steps, value) and episodes (id, kind, json) with ids
         # above the floors; everything of this run at or below a floor is in the database.
         self.points: list[tuple] = []
-        self.episodes: list[tuple[int, str, dict]] = []
+        self.episodes: list[tuple[int, str, str]] = []  # JSON, encoded once for all streams
         self.point_floor = self.point_head = 0
         self.episode_floor = self.episode_head = 0
         self._window_open = False
@@ -176,9 +185,9 @@ class RunFeed(Feed):
 
     async def points_after(self, after: int, keys: set[str] | None) -> tuple[list[tuple], int]:
         """Points of this run newer than id ``after`` (only ``keys``), and the new cursor."""
-        if after >= self.point_floor:
-            window = self.points
-            new = [p for p in window if p[0] > after and (keys is None or p[1] in keys)]
+        if after >= self.point_floor:  # the window is in id order: start at the first newer
+            window = self.points[bisect.bisect_right(self.points, after, key=_id) :]
+            new = window if keys is None else [p for p in window if p[1] in keys]
             return new, max(after, self.point_head)
         floor = self.point_floor  # read before the database: below it, the database has all
         rows = await run_in_threadpool(
@@ -194,10 +203,11 @@ class RunFeed(Feed):
             cursor = max(cursor, floor)
         return rows, cursor
 
-    async def episodes_after(self, after: int, kind: str | None) -> tuple[list[dict], int]:
+    async def episodes_after(self, after: int, kind: str | None) -> tuple[list[str], int]:
         """Episodes (as EpisodeOut JSON) newer than id ``after`` (only ``kind``), the new cursor."""
         if after >= self.episode_floor:
-            new = [j for i, k, j in self.episodes if i > after and (kind is None or k == kind)]
+            window = self.episodes[bisect.bisect_right(self.episodes, after, key=_id) :]
+            new = [j for _, k, j in window if kind is None or k == kind]
             return new, max(after, self.episode_head)
         floor = self.episode_floor
         rows = await run_in_threadpool(
@@ -219,21 +229,54 @@ class ListFeed(Feed):
 
     def __init__(self, store: Store, on_idle):
         self.states: dict[int, tuple] = {}
+        self.rows: dict[int, str] = {}  # each run's state_row as JSON, encoded once for all
+        self.changed: list[int] = []  # the runs whose state the last changing poll changed
+        self.removed: list[int] = []
         super().__init__(store, on_idle)
 
     async def poll(self) -> bool:
         states = await run_in_threadpool(queries.run_states, self.store)
-        changed = states != self.states
-        self.states = states
-        return changed
+        old = self.states
+        changed = [i for i, state in states.items() if old.get(i) != state]
+        removed = [i for i in old if i not in states]
+        if not changed and not removed:
+            return False
+        for i in changed:
+            self.rows[i] = to_json(queries.state_row(i, states[i]))
+        for i in removed:
+            self.rows.pop(i, None)
+        self.states, self.changed, self.removed = states, changed, removed
+        return True
+
+
+_id = itemgetter(0)
+
+
+def to_json(data) -> str:
+    """JSON for an event, encoded once here rather than per stream by FastAPI; a non-finite
+    float (no JSON for it) becomes null, as FastAPI's own encoder makes it."""
+    try:
+        return json.dumps(data, allow_nan=False)
+    except ValueError:
+        return json.dumps(_finite(data), allow_nan=False)
+
+
+def _finite(data):
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: _finite(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [_finite(v) for v in data]
+    return data
 
 
 def _last_ids(store: Store) -> tuple[int, int]:
     return queries.last_point_id(store), queries.last_episode_id(store)
 
 
-def _episode_json(episode) -> dict[str, Any]:
-    return EpisodeOut.model_validate(episode).model_dump(mode="json")
+def _episode_json(episode) -> str:
+    return EpisodeOut.model_validate(episode).model_dump_json()
 
 
 class Feeds:

@@ -9,25 +9,30 @@ nothing twice. Points whose update a resumed run logs again arrive again, with n
 client keeps the latest value per (key, update).
 
 Every stream of one run (and every run-list stream) is fed by one shared database poller
-(feeds.py): a hundred open tabs cost the database what one does.
+(feeds.py): a hundred open tabs cost the database what one does. The events of one wake-up go
+out framed here in one write (FastAPI's per-event SSE machinery, two queues and a timer per
+event, cost more than everything else a stream does); an idle stream gets a ``: ping`` comment
+every ``PING_SECONDS`` so proxies keep it open and a vanished client is noticed.
 """
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterable
+import time
+from collections.abc import AsyncIterator
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request
-from fastapi.sse import EventSourceResponse, ServerSentEvent
+from fastapi.responses import StreamingResponse
 
-from ... import queries
 from ...store import Store
 from ..deps import RunId, get_store
-from ..feeds import Feeds
+from ..feeds import Feeds, to_json
 from ..schemas import RunOut
 from .runs import get_run
 
 router = APIRouter(tags=["events"])
+PING_SECONDS = 15.0
+SSE_DOC = {200: {"content": {"text/event-stream": {}}, "description": "server-sent events"}}
 
 
 MAX_ID = 2**62
@@ -37,10 +42,11 @@ def _feeds(request: Request) -> Feeds:
     return request.app.state.feeds
 
 
-async def _over(request: Request) -> bool:
-    """The client left, or the server is stopping (its streams end so that it can stop at
-    once; a client reconnects with its cursor and misses nothing)."""
-    return request.app.state.closing.is_set() or await request.is_disconnected()
+def _closing(request: Request) -> bool:
+    """The server is stopping: its streams end so that it can stop at once (a client
+    reconnects with its cursor and misses nothing). A client that leaves is noticed by the
+    response itself, which then cancels the stream."""
+    return request.app.state.closing.is_set()
 
 
 def parse_cursor(value: str | None) -> tuple[int, int, str]:
@@ -72,7 +78,34 @@ def stream_start(
     return parse_cursor(last_event_id or after)
 
 
-@router.get("/api/runs/{run_id}/events", response_class=EventSourceResponse)
+def sse(event: str, data: str, id: str | None = None) -> str:
+    """One event in the text/event-stream format (``data`` is one line of JSON)."""
+    return f"event: {event}\ndata: {data}\n" + (f"id: {id}\n" if id is not None else "") + "\n"
+
+
+def event_stream(events: AsyncIterator[str]) -> StreamingResponse:
+    headers = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}  # no proxy buffering
+    return StreamingResponse(events, media_type="text/event-stream", headers=headers)
+
+
+async def _with_pings(request: Request, feed, chunks) -> AsyncIterator[str]:
+    """``chunks()`` yields what one wake-up has to send ('' for nothing) until it returns;
+    in between, the stream sleeps on the feed, and pings when idle."""
+    last = time.monotonic()
+    async for chunk, version in chunks:
+        if chunk:
+            yield chunk
+            last = time.monotonic()
+        elif time.monotonic() - last > PING_SECONDS:
+            yield ": ping\n\n"
+            last = time.monotonic()
+        if _closing(request):
+            return
+        if version is not None:
+            await feed.wait(version)
+
+
+@router.get("/api/runs/{run_id}/events", response_class=StreamingResponse, responses=SSE_DOC)
 async def run_events(
     run_id: RunId,
     request: Request,
@@ -82,74 +115,88 @@ async def run_events(
     episodes: Literal["all", "eval", "train", "none"] = Query(
         "all", description="which episodes to send"
     ),
-) -> AsyncIterable[ServerSentEvent]:
+) -> StreamingResponse:
     """``after`` (or ``Last-Event-ID``) skips what a client already has, e.g. the cursor
     ``<last_point_id>.<last episode id>.`` of a /metrics and /episodes fetch."""
-    points_seen, episodes_seen, status_seen = start
     key_set = {k.strip() for k in keys.split(",") if k.strip()} if keys else None
     kind = None if episodes in ("all", "none") else episodes
-    update_seen = -1
+    feeds = _feeds(request)
 
-    def cursor() -> str:
-        return f"{points_seen}.{episodes_seen}.{status_seen}"
+    async def chunks(feed) -> AsyncIterator[tuple[str, int | None]]:
+        """(events to send, the feed version to wait after: None to go on at once)."""
+        points_seen, episodes_seen, status_seen = start
+        update_seen = -1
 
-    async with _feeds(request).run(run_id) as feed:
-        while not await _over(request):
+        def cursor() -> str:
+            return f"{points_seen}.{episodes_seen}.{status_seen}"
+
+        while True:
             version = feed.version
             if feed.gone:  # deleted while we watched
-                yield ServerSentEvent(event="end", data={"status": "gone"}, id=cursor())
+                yield sse("end", to_json({"status": "gone"}), cursor()), None
                 return
             run, final = feed.run, feed.final  # final: everything logged is in the feed
             if run is None:  # the database could not be read yet: the poller retries
-                await feed.wait(version, timeout=1.0)
+                yield "", version
                 continue
+            out = []
             if run.status != status_seen:
-                status_seen = run.status
-                update_seen = run.update
-                yield ServerSentEvent(
-                    event="status", data=RunOut.of(run).model_dump(mode="json"), id=cursor()
-                )
+                status_seen, update_seen = run.status, run.update
+                out.append(sse("status", RunOut.of(run).model_dump_json(), cursor()))
             elif run.update != update_seen:
                 update_seen = run.update
                 progress = {k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps")}
-                yield ServerSentEvent(event="progress", data=progress, id=cursor())
+                out.append(sse("progress", to_json(progress), cursor()))
             points, points_seen = await feed.points_after(points_seen, key_set)
             if points:
                 data = [{"key": k, "update": u, "env_steps": e, "value": v}
                         for _, k, u, e, v in points]  # fmt: skip
-                yield ServerSentEvent(event="points", data=data, id=cursor())
+                out.append(sse("points", to_json(data), cursor()))
             new_episodes = []
             if episodes != "none":
                 new_episodes, episodes_seen = await feed.episodes_after(episodes_seen, kind)
-            for episode in new_episodes:
-                yield ServerSentEvent(event="episode", data=episode, id=cursor())
-            if final and feed.caught_up(points_seen, episodes_seen):
-                if not points and not new_episodes:
-                    yield ServerSentEvent(event="end", data={"status": run.status}, id=cursor())
-                    return
-            elif feed.caught_up(points_seen, episodes_seen):
-                await feed.wait(version, timeout=1.0)
+            out += [sse("episode", e, cursor()) for e in new_episodes]
+            caught_up = feed.caught_up(points_seen, episodes_seen)
+            if final and caught_up and not points and not new_episodes:
+                out.append(sse("end", to_json({"status": run.status}), cursor()))
+                yield "".join(out), None
+                return
+            # Catching up (from the database) or draining the last rows: on at once.
+            yield "".join(out), (version if caught_up and not final else None)
+
+    async def stream() -> AsyncIterator[str]:
+        async with feeds.run(run_id) as feed:
+            async for chunk in _with_pings(request, feed, chunks(feed)):
+                yield chunk
+
+    return event_stream(stream())
 
 
-@router.get("/api/events", response_class=EventSourceResponse)
-async def run_list_events(
-    request: Request, store: Store = Depends(get_store)
-) -> AsyncIterable[ServerSentEvent]:
+@router.get("/api/events", response_class=StreamingResponse, responses=SSE_DOC)
+async def run_list_events(request: Request) -> StreamingResponse:
     """``runs``: every run's live state once, then ``run`` for each run whose state changes
     (status, progress, update, fps, best val metrics) and ``removed`` for deleted ones."""
-    seen: dict[int, tuple] = {}
-    first = True
-    async with _feeds(request).run_list() as feed:
-        while not await _over(request):
-            version, states = feed.version, feed.states
-            changed = [queries.state_row(i, s) for i, s in states.items() if seen.get(i) != s]
-            if first:
-                yield ServerSentEvent(event="runs", data=changed)
-                first = False
-            else:
-                for row in changed:
-                    yield ServerSentEvent(event="run", data=row)
-                for gone in seen.keys() - states.keys():
-                    yield ServerSentEvent(event="removed", data={"id": gone})
-            seen = states
-            await feed.wait(version, timeout=1.0)
+    feeds = _feeds(request)
+
+    async def chunks(feed) -> AsyncIterator[tuple[str, int]]:
+        seen, known = feed.version, set(feed.rows)
+        yield sse("runs", f"[{','.join(feed.rows.values())}]"), seen
+        while True:
+            if feed.version == seen:
+                yield "", seen
+                continue
+            if feed.version == seen + 1:  # the usual case: what the last poll changed
+                changed, removed = feed.changed, feed.removed
+            else:  # it missed a poll (a slow client): everything again
+                changed, removed = list(feed.rows), list(known - feed.rows.keys())
+            seen, known = feed.version, set(feed.rows)
+            out = [sse("run", feed.rows[i]) for i in changed]
+            out += [sse("removed", to_json({"id": i})) for i in removed]
+            yield "".join(out), seen
+
+    async def stream() -> AsyncIterator[str]:
+        async with feeds.run_list() as feed:
+            async for chunk in _with_pings(request, feed, chunks(feed)):
+                yield chunk
+
+    return event_stream(stream())
