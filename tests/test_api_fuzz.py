@@ -14,8 +14,9 @@ from schemathesis.specs.openapi.checks import (
 from backend.api.app import create_app
 from trainer.presets import preset_config
 
-# Live streams never end by design, and opening Rerun starts processes: not fuzzed here.
-SKIP = ("/events", "/rerun")
+# Live streams never end by design: they are fuzzed as the server stops (app.state.closing),
+# when each ends after its first events.
+STREAMS = ("/events",)
 CONFORMANCE = [response_schema_conformance, status_code_conformance, content_type_conformance]
 
 
@@ -40,8 +41,10 @@ def fuzz_every_operation(app) -> None:
     failures, tried = [], []
     for result in schema.get_all_operations():
         operation = result.ok()
-        if operation.path.endswith(SKIP):
-            continue
+        if operation.path.endswith(STREAMS):
+            app.state.closing.set()
+        else:
+            app.state.closing.clear()
         tried.append(f"{operation.method.upper()} {operation.path}")
 
         @given(case=operation.as_strategy())
@@ -62,5 +65,8 @@ def fuzz_every_operation(app) -> None:
                                  str(exc)[:300]))  # fmt: skip
 
         fuzz()
-    assert len(tried) >= 18, tried
+    app.state.closing.clear()
+    paths = {t.split(" ", 1)[1] for t in tried}
+    assert {"/api/events", "/api/runs/{run_id}/events", "/api/runs/{run_id}/rerun"} <= paths
+    assert len(tried) >= 21, tried
     assert not failures, failures[:5]
