@@ -310,6 +310,16 @@ def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path
             "document.querySelector('#archive-run')?.textContent === 'Unarchive'"
         )
         assert store.get_run(b).archived_at is not None
+        # The run list hides it; its "archived" toggle lists the archived runs instead.
+        page.goto(f"{base}/#/runs")
+        page.wait_for_selector(f'tr[data-run-id="{a}"]')
+        assert page.locator(f'tr[data-run-id="{b}"]').count() == 0
+        page.check("#filter-archived")
+        page.wait_for_selector(f'tr[data-run-id="{b}"]')
+        assert page.locator(f'tr[data-run-id="{a}"]').count() == 0
+        shot(page, "runs-archived")
+        page.goto(f"{base}/#/run/{b}")
+        page.wait_for_selector("#delete-run")
         shot(page, "run-lifecycle")
         page.once("dialog", lambda dialog: dialog.accept())
         page.click("#delete-run")

@@ -13,7 +13,7 @@ const FALLBACK_FUSIONS = ["concat", "crfn", "crfn-nofc", "attention"];
 const PAGE_SIZES = [50, 100];
 
 // Kept across visits, so going to a run and back returns to the same view.
-const view = { status: "", fusion: "", tag: "", q: "", sort: "-id", limit: 50, offset: 0 };
+const view = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0 };
 export const selection = new Set<number>();
 
 interface Column {
@@ -77,6 +77,14 @@ export function mountRuns(root: HTMLElement): () => void {
     "aria-label": "tag",
     oninput: debounce(() => setView({ tag: tag.value.trim() }), 300),
   });
+  // Archived runs are hidden from the list; this shows them (and only them) instead.
+  const archived = h("input", {
+    type: "checkbox",
+    id: "filter-archived",
+    checked: view.archived,
+    onchange: () => setView({ archived: archived.checked }),
+  });
+  const archivedToggle = h("label", { title: "list the archived runs instead" }, archived, " archived");
 
   root.append(
     h(
@@ -87,7 +95,7 @@ export function mountRuns(root: HTMLElement): () => void {
       h("div", { class: "spacer" }),
       h("a", { class: "btn", href: "#/launch" }, "+ Launch"),
     ),
-    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, h("div", { class: "spacer" }), clearSel, compareBtn),
+    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, h("div", { class: "spacer" }), clearSel, compareBtn),
     body,
     pager,
   );
@@ -115,7 +123,7 @@ export function mountRuns(root: HTMLElement): () => void {
     void load();
   }
 
-  const filtered = () => Boolean(view.status || view.fusion || view.tag || view.q);
+  const filtered = () => Boolean(view.status || view.fusion || view.tag || view.q || view.archived);
 
   async function load(showSpinner = true): Promise<void> {
     controller?.abort();
@@ -127,7 +135,16 @@ export function mountRuns(root: HTMLElement): () => void {
     }
     try {
       const page = await api.listRuns(
-        { status: view.status, fusion: view.fusion, tag: view.tag, q: view.q, sort: view.sort, limit: view.limit, offset: view.offset },
+        {
+          status: view.status,
+          fusion: view.fusion,
+          tag: view.tag,
+          q: view.q,
+          archived: view.archived || undefined,
+          sort: view.sort,
+          limit: view.limit,
+          offset: view.offset,
+        },
         mine.signal,
       );
       if (disposed || mine !== controller) return;
@@ -237,7 +254,8 @@ export function mountRuns(root: HTMLElement): () => void {
                   class: "btn btn-small",
                   onclick: () => {
                     q.value = tag.value = statusSel.value = fusionSel.value = "";
-                    setView({ status: "", fusion: "", tag: "", q: "" });
+                    archived.checked = false;
+                    setView({ status: "", fusion: "", tag: "", q: "", archived: false });
                   },
                 },
                 "Clear filters",
