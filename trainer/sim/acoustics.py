@@ -222,6 +222,10 @@ class AcousticModel:
         self.seed = seed
         self._noise = diffuse_noise(fs, self.length)
         self._envelopes = [self._tail_envelope(r) for r in self.rooms]
+        # The directional share's decay from the onset, computed once (an exp per first visit
+        # was a tenth of the RIR's cost at 44.1 kHz).
+        t = np.arange(self.length) / (TAIL_DIRECTIONAL_TIME * fs)
+        self._early_decay = np.exp(-t).astype(np.float32)
         # The arrivals and the diffuse tail do not depend on the heading, and an agent asks for
         # one heading at a time as it turns on a node: keep them for the last few positions.
         self._recent: OrderedDict[bytes, tuple] = OrderedDict()
@@ -486,11 +490,13 @@ class AcousticModel:
         offset = zlib.crc32(key) % self.length
         noise = self._noise[:, :, :, offset + i0 : offset + self.length]  # (4, 2, 7, n)
         near_gain, far_gain = tail_head_gains()
-        bands = amp[:, None] * env[:, :n]  # (7, n)
-        near = np.einsum("bt,kbt->kt", (near_gain[:, None] * bands).astype(np.float32),
-                         noise[:, 0])  # fmt: skip
-        far = np.einsum("bt,kbt->kt", (far_gain[:, None] * bands).astype(np.float32),
-                        noise[:, 1])  # fmt: skip
+        # Band gains scaled before they meet the (7, n) envelope, all in float32: one pass
+        # over the envelope per ear instead of float64 products and their copies.
+        bands = env[:, :n]
+        near_amp = (near_gain * amp).astype(np.float32)[:, None]
+        far_amp = (far_gain * amp).astype(np.float32)[:, None]
+        near = np.einsum("bt,kbt->kt", near_amp * bands, noise[:, 0])
+        far = np.einsum("bt,kbt->kt", far_amp * bands, noise[:, 1])
         weights = self._direction_weights(paths, s_room != r_room, n)
         return i0, near * weights, far * weights
 
@@ -506,11 +512,11 @@ class AcousticModel:
         lobe = np.maximum(TAIL_DIRECTIONS @ (toward / norm), 0.0) ** 2 if norm > _EPS else None
         if lobe is None or lobe.sum() < _EPS:
             return np.full((len(TAIL_DIRECTIONS), n), 0.5, dtype=np.float32)
-        lobe = lobe / lobe.sum()
+        lobe = (lobe / lobe.sum()).astype(np.float32)
         share = TAIL_DIRECTIONAL["other room" if through_door else "same room"]
-        early = share * np.exp(-np.arange(n) / (TAIL_DIRECTIONAL_TIME * self.fs))
+        early = np.float32(share) * self._early_decay[:n]
         energy = (1.0 - early)[None] / len(TAIL_DIRECTIONS) + early[None] * lobe[:, None]
-        return np.sqrt(energy).astype(np.float32)
+        return np.sqrt(energy)
 
     def _render_paths(self, paths: Paths, headings) -> np.ndarray:
         """Sum of all discrete arrivals through the head model, (H, 2, length).
