@@ -66,13 +66,23 @@ class Ended:
     lost: bool = False
 
 
+def describe_exit(code: int) -> str:
+    """'exit code 1', 'killed by SIGKILL', or 'killed by signal 40' (a real-time signal has
+    no name: valid_signals() lists it, signal.Signals does not)."""
+    if code >= 0:
+        return f"exit code {code}"
+    try:
+        return f"killed by {signal.Signals(-code).name}"
+    except ValueError:
+        return f"killed by signal {-code}"
+
+
 def ended(code: int, log: Path) -> Ended:
     """A child process's end: killed by a signal (SIGKILL, the out-of-memory killer) counts as
     lost, like a machine going away: its run resumes from its checkpoint, not fails."""
     detail = log_tail(log)
     if code < 0:
-        name = signal.Signals(-code).name if -code in signal.valid_signals() else f"signal {-code}"
-        detail = f"the training process was killed by {name}\n{detail}"
+        detail = f"the training process was {describe_exit(code)}\n{detail}"
     return Ended(code, detail, lost=code < 0)
 
 

@@ -11,29 +11,20 @@ doubles from 1 s to 60 s and resets once a worker has lived a minute. ``state()`
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
 from datetime import UTC, datetime
 
+from .executors import describe_exit
 from .store import Store
-from .worker import stop_with_parent
+from .worker import stop_with_parent, worker_id_prefix
 
 FIRST_BACKOFF_S = 1.0
 MAX_BACKOFF_S = 60.0
 HEALTHY_AFTER_S = 60.0  # a worker that lived this long resets the back-off
 STOP_TIMEOUT_S = 180.0
-
-
-def describe_exit(code: int) -> str:
-    if code >= 0:
-        return f"exit code {code}"
-    try:
-        return f"killed by {signal.Signals(-code).name}"
-    except ValueError:
-        return f"killed by signal {-code}"
 
 
 class WorkerSupervisor:
@@ -74,36 +65,36 @@ class WorkerSupervisor:
                         self._spawn()
                         print(f"avnav up: worker restarted (pid {self.process.pid})", flush=True)
                     continue
-                code = self.process.poll()
-                if code is None:
-                    continue
-                self._died(code)
+                code, pid = self.process.poll(), self.process.pid
+            if code is not None:
+                self._died(code, pid)  # outside the lock: /api/health must not wait on it
 
-    def _died(self, code: int) -> None:
-        lived = time.monotonic() - self._started_at
-        if lived >= HEALTHY_AFTER_S:
-            self._backoff = FIRST_BACKOFF_S
-        prefix = f"{socket.gethostname()}:{self.process.pid}:"
+    def _died(self, code: int, pid: int) -> None:
+        """Re-queue the dead worker's runs (a database write, which may be slow or fail:
+        the database may be why it died), then schedule the restart."""
         try:
-            requeued = self.store.requeue_worker(prefix)
+            requeued = self.store.requeue_worker(worker_id_prefix(pid))
         except Exception as exc:  # the database may be why it died: restart anyway
             requeued = []
             print(f"avnav up: could not re-queue the dead worker's runs ({exc}); the next "
                   "worker re-queues them after the heartbeat timeout", flush=True)  # fmt: skip
         how = describe_exit(code)
-        self.last_exit = {
-            "code": code,
-            "how": how,
-            "at": datetime.now(UTC).isoformat(),
-            "requeued": requeued,
-        }
-        print(
-            f"avnav up: the worker died ({how}); runs {requeued or 'none'} back in the queue; "
-            f"restarting in {self._backoff:.0f} s",
-            flush=True,
-        )
-        self._restart_at = time.monotonic() + self._backoff
-        self._backoff = min(MAX_BACKOFF_S, 2 * self._backoff)
+        with self._lock:
+            if time.monotonic() - self._started_at >= HEALTHY_AFTER_S:
+                self._backoff = FIRST_BACKOFF_S
+            self.last_exit = {
+                "code": code,
+                "how": how,
+                "at": datetime.now(UTC).isoformat(),
+                "requeued": requeued,
+            }
+            print(
+                f"avnav up: the worker died ({how}); runs {requeued or 'none'} back in the "
+                f"queue; restarting in {self._backoff:.0f} s",
+                flush=True,
+            )
+            self._restart_at = time.monotonic() + self._backoff
+            self._backoff = min(MAX_BACKOFF_S, 2 * self._backoff)
 
     def state(self) -> dict:
         """For /api/health: running / restarting / stopped, restarts so far, the last death."""

@@ -37,6 +37,12 @@ class _Claim:
     owner: str
 
 
+def worker_id_prefix(pid: int) -> str:
+    """What every owner id of the worker process ``pid`` on this machine starts with (the
+    supervisor re-queues a dead worker's runs by it)."""
+    return f"{socket.gethostname()}:{pid}:"
+
+
 class Worker:
     def __init__(
         self,
@@ -53,7 +59,7 @@ class Worker:
         self.executor = executor or LocalExecutor(max_parallel or 1)
         self.max_parallel = max_parallel  # None: as many as the executor has room for
         self.poll_seconds = poll_seconds
-        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
+        self.worker_id = worker_id_prefix(os.getpid()) + uuid.uuid4().hex[:6]
         self.children: dict[int, _Claim] = {}
         self.stopping = False
         self._last_beat = -float("inf")

@@ -94,7 +94,8 @@ def test_stopping_with_open_streams_ends_them_cleanly(tmp_path):
 
 
 def test_the_supervisor_restarts_even_when_the_database_fails(capsys):
-    from backend.supervisor import WorkerSupervisor, describe_exit
+    from backend.executors import describe_exit
+    from backend.supervisor import WorkerSupervisor
 
     class Down:
         def requeue_worker(self, prefix):
@@ -103,7 +104,7 @@ def test_the_supervisor_restarts_even_when_the_database_fails(capsys):
     supervisor = WorkerSupervisor(Down(), max_parallel=1)
     supervisor.process = subprocess.Popen(["true"])
     supervisor.process.wait()
-    supervisor._died(-9)
+    supervisor._died(-9, supervisor.process.pid)
     state = supervisor.state()
     assert state["state"] == "restarting" and state["last_exit"]["how"] == "killed by SIGKILL"
     assert state["last_exit"]["requeued"] == [] and "could not re-queue" in capsys.readouterr().out

@@ -227,7 +227,7 @@ def test_a_killed_training_process_resumes_from_its_checkpoint(env, tmp_path):
 
 
 def test_a_run_killed_on_every_attempt_fails_saying_so(env, tmp_path):
-    from backend.executors import Ended
+    from backend.executors import ended
     from backend.settings import load_settings
     from backend.worker import MAX_ATTEMPTS, Worker
     from trainer.presets import preset_config
@@ -235,10 +235,14 @@ def test_a_run_killed_on_every_attempt_fails_saying_so(env, tmp_path):
     store = Store(env["AVNAV_DATABASE_URL"])
     (run_id,) = store.create_runs([preset_config("smoke")])
     w = Worker(store, load_settings())
+    log = tmp_path / "child.log"
+    log.write_text("training...\n")
+    # A real-time signal has no name in signal.Signals: named by its number, no crash.
+    assert "killed by signal 40" in ended(-40, log).detail and ended(-40, log).lost
     for attempt in range(1, MAX_ATTEMPTS + 1):
         run = store.claim(w.worker_id)
         assert run.id == run_id and run.attempts == attempt
-        w._record_outcome(run, Ended(-9, "the training process was killed by SIGKILL", lost=True))
+        w._record_outcome(run, ended(-9, log))
         expected = "queued" if attempt < MAX_ATTEMPTS else "failed"
         assert store.get_run(run_id).status == expected
     error = store.get_run(run_id).error
