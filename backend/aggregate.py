@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from trainer import stats
+from trainer.config import sim_version_of
 
 from .models import Run
 from .store import Store
@@ -270,8 +271,12 @@ def compare(
         raise ValueError(f"metric: {metric!r} is not one of {', '.join(COMPARE_METRICS)}")
     key = COMPARE_METRICS[metric]
     # Pairing on episode ids only means something on the same episodes and simulator.
-    for name, default in (("dataset", None), ("sounds", "heard"), ("sim_version", 1)):
-        values = sorted({str(run.config.get(name, default)) for run in [*a, *b]})
+    for name, value in (
+        ("dataset", lambda run: run.dataset),
+        ("sounds", lambda run: run.sounds),
+        ("sim_version", lambda run: sim_version_of(run.config)),
+    ):
+        values = sorted({str(value(run)) for run in [*a, *b]})
         if len(values) > 1:
             raise ValueError(
                 f"a and b mix {name} values {values}: compare runs on the same "
@@ -334,10 +339,6 @@ def sentence(label_a: str, label_b: str, split: str, result: stats.Comparison) -
     else:
         over = f"over {result.n_a} vs {result.n_b} seeds"
     numbers = _minus(f"{d.mean:+.1f} [{d.low:.1f}, {d.high:.1f}]")
-    significance = "significant" if result.significant else "not significant"
-    equivalence = "equivalent" if result.equivalent else "not equivalent"
-    about = "" if result.scope == "methods" else " (for these checkpoints only)"
-    return (
-        f"{label_a} \u2212 {label_b}, {split} {metric}: {numbers} points {over}; {significance} "
-        f"(p = {result.p:.2g}); {equivalence} within ±{result.margin:g}{about}"
+    return f"{label_a} \u2212 {label_b}, {split} {metric}: {numbers} points {over}; " + (
+        result.describe(".2g")
     )

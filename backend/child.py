@@ -24,6 +24,7 @@ from trainer.tracking import FanOut, JsonlSink
 from trainer.train import train
 
 from .db_sink import DBSink
+from .executors import LOG_TAIL
 from .settings import load_settings
 from .store import Store
 
@@ -73,13 +74,13 @@ def main(run_id: int) -> int:
             should_stop=lambda: stop.is_set() or db.lost,
         )
     except BaseException as exc:  # the run failed: record why first, whatever it was
-        text = "".join(traceback.format_exception(exc))[-4000:]
+        text = "".join(traceback.format_exception(exc))
         try:  # closing can fail too (an unwritable run folder): it must not hide the cause
             tracker.close()
         except Exception as closing:
             text += f"\n(closing the run's sinks also failed: {type(closing).__name__}: {closing})"
         if why["reason"] != "lost":
-            store.finish(run_id, "failed", error=text[-4000:])
+            store.finish(run_id, "failed", error=text[-LOG_TAIL:])
         return 1
     tracker.close()
     stop.set()

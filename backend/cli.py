@@ -149,12 +149,11 @@ def cmd_worker(args) -> int:
     return 0
 
 
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
-
-
 def check_bind(host: str, token: str | None) -> None:
     """Anything but loopback is reachable by others: only with a token guarding changes."""
-    if host not in LOOPBACK and not token:
+    from .api.guard import is_loopback
+
+    if not is_loopback(host) and not token:
         raise ValueError(
             f"--host {host}: binding a non-loopback address needs AVNAV_TOKEN set "
             "(every mutating call must then carry it)"

@@ -134,8 +134,8 @@ def after_insert(s: Session, run_id: int, rows) -> None:
 
     Points are only ever appended (a resume first truncates, after_truncate), so a bucket's
     min / max / sum / count merge exactly with the new rows' own: the write costs what it
-    adds, where rebuilding the touched 1,024-update buckets from the points cost up to 20k
-    point reads per flush (24-54 ms a transaction, docs/BENCHMARKS.md).
+    adds, where rebuilding the touched 1,024-update buckets from the points read up to 20k
+    points per flush (16 writer runs starved on SQLite: docs/BENCHMARKS.md "Ingestion").
     """
     if rows:
         s.execute(_upsert(s), [{"run_id": run_id, **m} for m in _merge(rows)])

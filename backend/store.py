@@ -58,8 +58,9 @@ _POINT_COLUMNS = '(run_id, key, "update", env_steps, value, wall_time)'
 
 
 def _insert_points(s: Session, run_id: int, rows, now: float) -> None:
-    """The points, straight through the driver: an ORM or Core insert spends ~10 us a row in
-    Python building parameters (more than the database takes), and a run writes 20 a step.
+    """The points, straight through the driver: an ORM or Core insert builds each row's
+    parameters in Python, which cost more than the database's own work (with the incremental
+    rollups: 78k -> 267k points/s on SQLite, 45k -> 125k on Postgres, docs/BENCHMARKS.md).
     Postgres gets COPY, its bulk path; SQLite one prepared statement run for every row."""
     dbapi = s.connection().connection.driver_connection
     if s.get_bind().dialect.name == "postgresql":

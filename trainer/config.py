@@ -113,7 +113,7 @@ class RunConfig(BaseModel):
 
     # Which simulator the run is for: results and checkpoints of another version (another
     # unheard split, other RIRs) are not comparable, so runs group by it and never resume
-    # across it. Set from the code; an old run's config without it is version 1.
+    # across it. Set from the code; a stored config without it: sim_version_of.
     sim_version: int = Field(
         SIM_VERSION, ge=1, description="simulator version (trainer/sim/cache.py), set for you"
     )
@@ -227,3 +227,11 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"--config {path}: expected a JSON object of RunConfig fields")
     return data
+
+
+LEGACY_SIM_VERSION = 1  # the simulator of a stored config (run or checkpoint) older than the field
+
+
+def sim_version_of(config: dict) -> int:
+    """The simulator version a stored config (a run's, a checkpoint's) was made for."""
+    return int(config.get("sim_version", LEGACY_SIM_VERSION))

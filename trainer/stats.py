@@ -64,6 +64,13 @@ def t_interval(values: Sequence[float], over: str = "seeds", confidence=CONFIDEN
     return Interval(mean, float(low), float(high), int(v.size), over)
 
 
+def episode_intervals(
+    infos: Sequence[dict], keys: Sequence[str] = ("spl", "success", "sna")
+) -> dict[str, Interval]:
+    """Per metric, its mean over episodes (one dict of values per episode) with its interval."""
+    return {k: t_interval([float(i[k]) for i in infos], over="episodes") for k in keys}
+
+
 def column_halfwidths(values: np.ndarray, band: str, confidence=CONFIDENCE) -> np.ndarray:
     """Per column of ``values`` (runs x steps, NaN where a run has no point): the half-width of
     the band over the runs present, "std" (1 sd) or "ci95" (Student-t); 0 where one run is."""
@@ -237,10 +244,14 @@ class Comparison:
     @property
     def verdict(self) -> str:
         """Significance and equivalence in words, as a reviewer would read them."""
+        return self.describe(".3g")
+
+    def describe(self, p_format: str) -> str:
+        """The verdict with p written as ``p_format``."""
         first = "significant" if self.significant else "not significant"
         second = "equivalent" if self.equivalent else "not equivalent"
         about = "" if self.scope == "methods" else " (for these checkpoints only)"
-        return f"{first} (p = {self.p:.3g}); {second} within ±{self.margin:g}{about}"
+        return f"{first} (p = {self.p:{p_format}}); {second} within ±{self.margin:g}{about}"
 
     def to_dict(self) -> dict:
         out = asdict(self)

@@ -26,7 +26,7 @@ from .checkpoint import (
     load_policy,
     save_checkpoint,
 )
-from .config import ConfigError, RunConfig, make_config
+from .config import ConfigError, RunConfig, make_config, sim_version_of
 from .evaluate import episode_record, evaluate
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, ppo_update
@@ -131,7 +131,7 @@ def check_resumable(out_dir: str | Path, config: RunConfig, path: str | Path | N
             raise FileNotFoundError(f"--resume {out_dir}: no checkpoints in {folder}")
         path = found[-1][1]
     ckpt = load_checkpoint(path)
-    trained_on = ckpt["config"].get("sim_version", 1)
+    trained_on = sim_version_of(ckpt["config"])
     if trained_on != SIM_VERSION:
         raise ConfigError(
             f"--resume {out_dir}: its checkpoints were trained on simulator version "
@@ -279,7 +279,8 @@ def train(
                 checkpoint_update=update,
             )
             values = {f"val/{k}": summary[k] for k in ("spl", "sr", "sna", "softspl")}
-            if best_spl is None or summary["spl"] > best_spl:
+            improved = best_spl is None or summary["spl"] > best_spl
+            if improved:
                 # The best checkpoint is for evaluation: the network without the optimiser.
                 save_checkpoint(
                     out_dir / "checkpoints" / "best.pt",
@@ -299,7 +300,7 @@ def train(
             tracker.log_checkpoint(update, env_steps, str(path), {})
             return None
         policy.train()
-        if best_spl is None or summary["spl"] > best_spl:
+        if improved:  # recorded only once the update's evaluations all ran
             best_spl, best_update = summary["spl"], update
         tracker.log_scalars(update, env_steps, values)
         tracker.log_episodes(update, env_steps, "eval", records)

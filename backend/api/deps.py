@@ -40,8 +40,10 @@ def not_found(what: str, key) -> HTTPException:
     return HTTPException(404, f"{what} {key} does not exist")
 
 
-# Path ids: bounded so that an absurd id is a 404 or 422, never a database overflow.
-RunId = Annotated[int, Path(ge=0, le=2**62, description="run id")]
+# The largest id (or offset) a request may name: the database stores 64-bit integers, so an
+# absurd id is a 404 or 422, never an overflow deep in a driver.
+MAX_ID = 2**62
+RunId = Annotated[int, Path(ge=0, le=MAX_ID, description="run id")]
 
 
 def check_client_configs(configs, settings: Settings) -> None:

@@ -133,7 +133,6 @@ class RunFeed(Feed):
         self.episodes: list[tuple[int, str, str]] = []  # JSON, encoded once for all streams
         self.point_floor = self.point_head = 0
         self.episode_floor = self.episode_head = 0
-        self._window_open = False
         super().__init__(store, on_idle)
 
     async def poll(self) -> bool:
@@ -143,18 +142,15 @@ class RunFeed(Feed):
         if run is None:
             self.gone = self.final = True
             return True
-        if not self._window_open or (self.run is not None and run.status != self.run.status):
+        restart = self.run is None or run.status != self.run.status
+        if restart:
             # At the start, and whenever the status changes (a resume truncates what came
             # after its checkpoint), the window restarts empty at the newest ids.
             points, episodes = await run_in_threadpool(_last_ids, store)
             self.points, self.episodes = [], []
             self.point_floor = self.point_head = max(self.point_head, points)
             self.episode_floor = self.episode_head = max(self.episode_head, episodes)
-            self._window_open = True
-        changed = self.run is None or (run.status, run.update) != (
-            self.run.status,
-            self.run.update,
-        )
+        changed = restart or run.update != self.run.update
         self.run = run
         points = await run_in_threadpool(
             queries.points_after, store, run_id, self.point_head, None, POINT_BATCH

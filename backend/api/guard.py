@@ -17,8 +17,10 @@ name. So, as ASGI middleware in front of every route:
 
 from __future__ import annotations
 
-import json
 from urllib.parse import urlsplit
+
+from starlette.datastructures import Headers
+from starlette.responses import JSONResponse
 
 SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
 LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
@@ -26,17 +28,23 @@ WILDCARDS = ("0.0.0.0", "::", "")
 CLIENT_HEADER = "x-avnav-client"
 
 
+def is_loopback(host: str) -> bool:
+    """localhost, ::1 or any 127.x address: reachable from this machine only."""
+    host = _host_name(host)
+    return host in LOOPBACK_NAMES or host.startswith("127.")
+
+
 def allowed_hosts(bind_host: str, extra: tuple[str, ...] = ()) -> frozenset[str] | None:
     """Host names to answer (lower case, no port), or None for any."""
-    bind = _host_name(bind_host) if bind_host not in WILDCARDS else bind_host
+    bind = _host_name(bind_host)  # a wildcard ('0.0.0.0', '::', '') stays what it is
     if bind in WILDCARDS and not extra:
         return None
-    names = set(extra)
+    names = {_host_name(n) for n in extra}
     if bind not in WILDCARDS:
         names.add(bind)
-    if bind in LOOPBACK_NAMES or bind.startswith("127."):
+    if is_loopback(bind):
         names.update(LOOPBACK_NAMES)
-    return frozenset(_host_name(n) for n in names)
+    return frozenset(names)
 
 
 def _host_name(host: str) -> str:
@@ -55,9 +63,7 @@ class RequestGuard:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
-        headers = {
-            k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])
-        }
+        headers = Headers(scope=scope)
         host = headers.get("host", "")
         problem = None
         if self.hosts is not None and _host_name(host) not in self.hosts:
@@ -71,21 +77,10 @@ class RequestGuard:
         if problem is None:
             return await self.app(scope, receive, send)
         status, detail = problem
-        body = json.dumps({"detail": detail}).encode()
-        await send(
-            {
-                "type": "http.response.start",
-                "status": status,
-                "headers": [
-                    (b"content-type", b"application/json"),
-                    (b"content-length", str(len(body)).encode()),
-                ],  # fmt: skip
-            }
-        )
-        await send({"type": "http.response.body", "body": body})
+        await JSONResponse({"detail": detail}, status_code=status)(scope, receive, send)
 
     @staticmethod
-    def _mutation_problem(headers: dict[str, str], host: str) -> tuple[int, str] | None:
+    def _mutation_problem(headers: Headers, host: str) -> tuple[int, str] | None:
         site = headers.get("sec-fetch-site", "")
         if site in ("cross-site", "same-site"):
             return 403, f"cross-site request refused (Sec-Fetch-Site: {site})"

@@ -69,9 +69,7 @@ class RunOut(BaseModel):
 
 def iso_utc(value: datetime | None) -> str | None:
     """ISO 8601 with its offset: the database keeps UTC without one."""
-    if value is None:
-        return None
-    return (value if value.tzinfo else value.replace(tzinfo=UTC)).isoformat()
+    return None if value is None else _aware(value).isoformat()
 
 
 def run_summary(run) -> dict[str, Any]:

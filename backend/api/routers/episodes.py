@@ -10,7 +10,7 @@ from fastapi.responses import Response
 from ... import queries
 from ...frames import frame_png
 from ...store import Store
-from ..deps import RunId, get_store
+from ..deps import MAX_ID, RunId, get_store
 from ..schemas import EpisodeOut, EpisodePage
 from .runs import get_run, runs_by_ids
 
@@ -24,13 +24,13 @@ def run_episodes(
     kind: Literal["eval", "train"] | None = None,
     split: Literal["train", "val", "test"] | None = None,
     sounds: Literal["heard", "unheard"] | None = None,
-    checkpoint: int | None = Query(None, ge=0, le=2**62, description="checkpoint update"),
+    checkpoint: int | None = Query(None, ge=0, le=MAX_ID, description="checkpoint update"),
     blank: Literal["none", "audio", "visual"] | None = Query(
         None, description="modality probe: 'none' = normal episodes only"
     ),
     episode_id: str | None = Query(None, max_length=64),
     limit: int = Query(100, ge=1, le=1000),
-    offset: int = Query(0, ge=0, le=2**62),
+    offset: int = Query(0, ge=0, le=MAX_ID),
 ):
     get_run(store, run_id)
     where = queries.EpisodeFilter(kind, split, sounds, checkpoint, blank, episode_id)
@@ -59,7 +59,7 @@ def compare(
 )
 def episode_frame(
     run_id: RunId,
-    row_id: int = Path(ge=0, le=2**62, description="the episode row's id"),
+    row_id: int = Path(ge=0, le=MAX_ID, description="the episode row's id"),
     t: int = Query(0, ge=0, le=100_000, description="step of the trajectory"),
     store: Store = Depends(get_store),
 ):

@@ -10,9 +10,9 @@ client keeps the latest value per (key, update).
 
 Every stream of one run (and every run-list stream) is fed by one shared database poller
 (feeds.py): a hundred open tabs cost the database what one does. The events of one wake-up go
-out framed here in one write (FastAPI's per-event SSE machinery, two queues and a timer per
-event, cost more than everything else a stream does); an idle stream gets a ``: ping`` comment
-every ``PING_SECONDS`` so proxies keep it open and a vanished client is noticed.
+out together in one write, not through FastAPI's per-event SSE path (two queues and a timer
+for every event); an idle stream gets a ``: ping`` comment every ``PING_SECONDS`` so proxies
+keep it open and a vanished client is noticed.
 """
 
 from __future__ import annotations
@@ -23,9 +23,10 @@ from typing import Literal
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
+from fastapi.sse import KEEPALIVE_COMMENT, format_sse_event
 
 from ...store import Store
-from ..deps import RunId, get_store
+from ..deps import MAX_ID, RunId, get_store
 from ..feeds import Feeds, to_json
 from ..schemas import RunOut
 from .runs import get_run
@@ -33,9 +34,6 @@ from .runs import get_run
 router = APIRouter(tags=["events"])
 PING_SECONDS = 15.0
 SSE_DOC = {200: {"content": {"text/event-stream": {}}, "description": "server-sent events"}}
-
-
-MAX_ID = 2**62
 
 
 def _feeds(request: Request) -> Feeds:
@@ -78,31 +76,33 @@ def stream_start(
     return parse_cursor(last_event_id or after)
 
 
-def sse(event: str, data: str, id: str | None = None) -> str:
-    """One event in the text/event-stream format (``data`` is one line of JSON)."""
-    return f"event: {event}\ndata: {data}\n" + (f"id: {id}\n" if id is not None else "") + "\n"
+def sse(event: str, data: str, id: str | None = None) -> bytes:
+    """One event (``data``: JSON) in the text/event-stream format."""
+    return format_sse_event(data_str=data, event=event, id=id)
 
 
-def event_stream(events: AsyncIterator[str]) -> StreamingResponse:
+def event_stream(request: Request, subscription, chunks) -> StreamingResponse:
+    """A live stream's response: within ``subscription`` (a feed), ``chunks(feed)`` yields
+    (the events one wake-up sends, b'' for none; the feed version to sleep on, None to go
+    on at once) until it returns; an idle stream pings, a stopping server ends it."""
+
+    async def events() -> AsyncIterator[bytes]:
+        async with subscription as feed:
+            last = time.monotonic()
+            async for chunk, version in chunks(feed):
+                if chunk:
+                    yield chunk
+                    last = time.monotonic()
+                elif time.monotonic() - last > PING_SECONDS:
+                    yield KEEPALIVE_COMMENT
+                    last = time.monotonic()
+                if _closing(request):
+                    return
+                if version is not None:
+                    await feed.wait(version)
+
     headers = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}  # no proxy buffering
-    return StreamingResponse(events, media_type="text/event-stream", headers=headers)
-
-
-async def _with_pings(request: Request, feed, chunks) -> AsyncIterator[str]:
-    """``chunks()`` yields what one wake-up has to send ('' for nothing) until it returns;
-    in between, the stream sleeps on the feed, and pings when idle."""
-    last = time.monotonic()
-    async for chunk, version in chunks:
-        if chunk:
-            yield chunk
-            last = time.monotonic()
-        elif time.monotonic() - last > PING_SECONDS:
-            yield ": ping\n\n"
-            last = time.monotonic()
-        if _closing(request):
-            return
-        if version is not None:
-            await feed.wait(version)
+    return StreamingResponse(events(), media_type="text/event-stream", headers=headers)
 
 
 @router.get("/api/runs/{run_id}/events", response_class=StreamingResponse, responses=SSE_DOC)
@@ -120,9 +120,8 @@ async def run_events(
     ``<last_point_id>.<last episode id>.`` of a /metrics and /episodes fetch."""
     key_set = {k.strip() for k in keys.split(",") if k.strip()} if keys else None
     kind = None if episodes in ("all", "none") else episodes
-    feeds = _feeds(request)
 
-    async def chunks(feed) -> AsyncIterator[tuple[str, int | None]]:
+    async def chunks(feed) -> AsyncIterator[tuple[bytes, int | None]]:
         """(events to send, the feed version to wait after: None to go on at once)."""
         points_seen, episodes_seen, status_seen = start
         update_seen = -1
@@ -137,7 +136,7 @@ async def run_events(
                 return
             run, final = feed.run, feed.final  # final: everything logged is in the feed
             if run is None:  # the database could not be read yet: the poller retries
-                yield "", version
+                yield b"", version
                 continue
             out = []
             if run.status != status_seen:
@@ -159,31 +158,25 @@ async def run_events(
             caught_up = feed.caught_up(points_seen, episodes_seen)
             if final and caught_up and not points and not new_episodes:
                 out.append(sse("end", to_json({"status": run.status}), cursor()))
-                yield "".join(out), None
+                yield b"".join(out), None
                 return
             # Catching up (from the database) or draining the last rows: on at once.
-            yield "".join(out), (version if caught_up and not final else None)
+            yield b"".join(out), (version if caught_up and not final else None)
 
-    async def stream() -> AsyncIterator[str]:
-        async with feeds.run(run_id) as feed:
-            async for chunk in _with_pings(request, feed, chunks(feed)):
-                yield chunk
-
-    return event_stream(stream())
+    return event_stream(request, _feeds(request).run(run_id), chunks)
 
 
 @router.get("/api/events", response_class=StreamingResponse, responses=SSE_DOC)
 async def run_list_events(request: Request) -> StreamingResponse:
     """``runs``: every run's live state once, then ``run`` for each run whose state changes
     (status, progress, update, fps, best val metrics) and ``removed`` for deleted ones."""
-    feeds = _feeds(request)
 
-    async def chunks(feed) -> AsyncIterator[tuple[str, int]]:
+    async def chunks(feed) -> AsyncIterator[tuple[bytes, int]]:
         seen, known = feed.version, set(feed.rows)
         yield sse("runs", f"[{','.join(feed.rows.values())}]"), seen
         while True:
             if feed.version == seen:
-                yield "", seen
+                yield b"", seen
                 continue
             if feed.version == seen + 1:  # the usual case: what the last poll changed
                 changed, removed = feed.changed, feed.removed
@@ -192,11 +185,6 @@ async def run_list_events(request: Request) -> StreamingResponse:
             seen, known = feed.version, set(feed.rows)
             out = [sse("run", feed.rows[i]) for i in changed]
             out += [sse("removed", to_json({"id": i})) for i in removed]
-            yield "".join(out), seen
+            yield b"".join(out), seen
 
-    async def stream() -> AsyncIterator[str]:
-        async with feeds.run_list() as feed:
-            async for chunk in _with_pings(request, feed, chunks(feed)):
-                yield chunk
-
-    return event_stream(stream())
+    return event_stream(request, _feeds(request).run_list(), chunks)

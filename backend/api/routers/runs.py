@@ -14,7 +14,15 @@ from ...models import Run
 from ...settings import Settings
 from ...store import RunStateError, Store, remove_run_folder
 from ...sweeps import base_config, expand
-from ..deps import RunId, check_client_configs, get_settings, get_store, not_found, require_token
+from ..deps import (
+    MAX_ID,
+    RunId,
+    check_client_configs,
+    get_settings,
+    get_store,
+    not_found,
+    require_token,
+)
 from ..schemas import (
     CheckpointOut,
     CreatedRuns,
@@ -44,7 +52,7 @@ def runs_by_ids(store: Store, text: str, most: int = 200) -> list[Run]:
         raise HTTPException(422, "runs: expected comma-separated run ids, e.g. 3,7") from None
     if not ids or len(ids) > most:
         raise HTTPException(422, f"runs: give 1 to {most} run ids")
-    if any(not 0 <= i <= 2**62 for i in ids):
+    if any(not 0 <= i <= MAX_ID for i in ids):
         raise HTTPException(422, "runs: ids are positive integers")
     return [get_run(store, i) for i in ids]
 
@@ -56,11 +64,11 @@ def list_runs(
     preset: str | None = Query(None, max_length=100),
     fusion: str | None = Query(None, max_length=32),
     tag: str | None = Query(None, max_length=100),
-    sweep_id: int | None = Query(None, ge=0, le=2**62),
+    sweep_id: int | None = Query(None, ge=0, le=MAX_ID),
     q: str | None = Query(None, max_length=200, description="search name, preset, dataset, notes"),
     sort: str = Query("-id", description=f"one of {', '.join(queries.SORTABLE)}; '-' = desc"),
     limit: int = Query(50, ge=1, le=1000),
-    offset: int = Query(0, ge=0, le=2**62),
+    offset: int = Query(0, ge=0, le=MAX_ID),
     archived: bool = Query(False, description="true: only archived runs (hidden otherwise)"),
 ):
     where = queries.RunFilter(status, preset, fusion, tag, sweep_id, q, archived)
@@ -108,8 +116,7 @@ def resume_run(run_id: RunId, store: Store = Depends(get_store)):
     """Queue a failed or cancelled run again; a worker resumes it from its latest checkpoint
     (409 for a run in another state)."""
     with _run_errors(run_id):
-        store.resume(run_id)
-    return RunDetail.of(get_run(store, run_id))
+        return RunDetail.of(store.resume(run_id))
 
 
 @router.post("/{run_id}/archive", response_model=RunDetail, dependencies=[Depends(require_token)])
@@ -120,8 +127,7 @@ def archive_run(
 ):
     """Hide a run from lists (``?archived=true`` lists them); nothing it logged is touched."""
     with _run_errors(run_id):
-        store.set_archived(run_id, not undo)
-    return RunDetail.of(get_run(store, run_id))
+        return RunDetail.of(store.set_archived(run_id, not undo))
 
 
 @router.delete("/{run_id}", dependencies=[Depends(require_token)])
@@ -129,7 +135,7 @@ def delete_run(
     run_id: RunId,
     store: Store = Depends(get_store),
     settings: Settings = Depends(get_settings),
-    confirm: int = Query(..., ge=0, le=2**62, description="the run id again: deleting is final"),
+    confirm: int = Query(..., ge=0, le=MAX_ID, description="the run id again: deleting is final"),
 ):
     """Delete a run that is not queued or running: its points, episodes, checkpoints and its
     run folder (when it lies in the runs folder). ``confirm`` must repeat the id."""
@@ -154,10 +160,8 @@ def _run_errors(run_id: int):
 @router.post("/{run_id}/cancel", response_model=RunDetail, dependencies=[Depends(require_token)])
 def cancel_run(run_id: RunId, store: Store = Depends(get_store)):
     """Cancel a queued run now; a running one stops at its next update (its worker saves it)."""
-    try:
+    with _run_errors(run_id):
         store.request_cancel(run_id)
-    except KeyError:
-        raise not_found("run", run_id) from None
     return RunDetail.of(get_run(store, run_id))
 
 

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..deps import require_token
+from ..deps import MAX_ID, require_token
 
 router = APIRouter(prefix="/api/viewer", tags=["viewer"])
 
@@ -16,7 +16,7 @@ router = APIRouter(prefix="/api/viewer", tags=["viewer"])
 class Show(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    runs: list[Annotated[int, Field(ge=0, le=2**62)]] = Field(min_length=1, max_length=8)
+    runs: list[Annotated[int, Field(ge=0, le=MAX_ID)]] = Field(min_length=1, max_length=8)
     episode_id: str = Field(max_length=64)
     split: Literal["val", "test"] = "val"
     sounds: Literal["heard", "unheard"] = "heard"
