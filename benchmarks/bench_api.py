@@ -27,6 +27,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from latency import percentiles
 from machine import describe
 
 
@@ -34,12 +35,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def percentiles(samples: list[float]) -> dict[str, float]:
-    ms = np.array(samples) * 1000
-    return {"p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95)),
-            "n": len(samples)}  # fmt: skip
 
 
 def timed(client: httpx.Client, url: str, params: dict, repeats: int) -> list[float]:
@@ -52,9 +47,8 @@ def timed(client: httpx.Client, url: str, params: dict, repeats: int) -> list[fl
     return out
 
 
-# Browser tabs on raw sockets: they read and drop the bytes (a browser parses elsewhere; an
-# HTTP client library parsing 400 events/s on this 2-core machine would cost training more
-# than the server does).
+# Browser tabs on raw sockets: they read and drop the bytes, as little CPU as a client can
+# take on the server's machine (a browser parses events on its own machine).
 CLIENTS = """
 import asyncio, json, sys, urllib.parse
 base, run, n = sys.argv[1], sys.argv[2], int(sys.argv[3])

@@ -26,12 +26,12 @@ METRICS = {"sr": "success", "spl": "spl", "sna": "sna"}
 
 
 def row(agent: str, split: str, sounds: str, infos: list[dict], minutes: float) -> dict:
-    from trainer.stats import t_interval
+    from trainer.stats import episode_intervals
 
     out = {"agent": agent, "split": split, "sounds": sounds, "episodes": len(infos)}
+    intervals = episode_intervals(infos, list(METRICS.values()))
     for name, key in METRICS.items():
-        interval = t_interval([float(i[key]) for i in infos], over="episodes")
-        out[name], out[f"{name}_ci95"] = 100 * interval.mean, 100 * interval.half
+        out[name], out[f"{name}_ci95"] = 100 * intervals[key].mean, 100 * intervals[key].half
     out["minutes"] = minutes
     return out
 
@@ -47,10 +47,10 @@ def main() -> None:
 
     from trainer.heuristics import run_direction_follower, train_direction_predictor
     from trainer.sim.agents import run_agent
-    from trainer.sim.families import get_family
+    from trainer.sim.datasets import resolve_dataset
 
     try:
-        get_family(args.dataset)  # a bad name fails before any work
+        dataset = resolve_dataset(args.dataset)  # a bad name fails before any work
     except ValueError as exc:
         parser.error(str(exc))
     rows = []
@@ -62,7 +62,7 @@ def main() -> None:
         for split in ("val", "test"):
             for agent in ("Random", "Direction Follower"):
                 t = time.perf_counter()
-                n = 500 if split == "val" else 1000
+                n = len(dataset.episodes(split, sounds))  # the fixed episodes of the split
                 with tqdm(total=n, desc=f"{agent} {split}/{sounds}", leave=False) as bar:
                     if agent == "Random":
                         infos = run_agent(

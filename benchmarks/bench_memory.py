@@ -22,6 +22,8 @@ from pathlib import Path
 
 from machine import describe
 
+AGENTS = 16  # envs of the vector env: one agent each
+
 
 def rss_mb() -> float:
     for line in Path("/proc/self/status").read_text().splitlines():
@@ -58,7 +60,12 @@ def main() -> None:
     oracle = args.workload == "oracle-test-unheard"
     split, sounds = ("test", "unheard") if oracle else ("train", "heard")
     env = AudioGoalVectorEnv(
-        num_envs=16, dataset="replica-like", split=split, sounds=sounds, visual="none", copy=False
+        num_envs=AGENTS,
+        dataset="replica-like",
+        split=split,
+        sounds=sounds,
+        visual="none",
+        copy=False,
     )
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -66,9 +73,9 @@ def main() -> None:
     t = time.perf_counter()
     for step in range(1, args.steps + 1):
         if oracle:
-            env.step(np.array([oracle_action(env.core, i) for i in range(16)]))
+            env.step(np.array([oracle_action(env.core, i) for i in range(AGENTS)]))
         else:
-            env.step(rng.integers(1, 4, size=16))
+            env.step(rng.integers(1, 4, size=AGENTS))
         if step % 500 == 0:
             cached = (shared_cache("views").nbytes + shared_cache("audio").nbytes) / 2**20
             samples.append({"step": step, "rss_mb": rss_mb(), "cached_mb": cached})

@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from latency import percentiles  # noqa: E402
 from machine import describe  # noqa: E402
 
 KEYS = 20
@@ -60,13 +61,6 @@ def bench(url: str, points: int) -> dict[str, float]:
     read_down = time.perf_counter() - t
     assert len(full) == points and len(down["x"]) <= 1000 and down["count"] == points
     return {"ingest_points_per_s": ingest, "read_full_s": read_full, "read_2000_s": read_down}
-
-
-def percentiles(seconds: list[float]) -> dict[str, float]:
-    import numpy as np
-
-    ms = 1000 * np.asarray(seconds)
-    return {"p50_ms": float(np.percentile(ms, 50)), "p95_ms": float(np.percentile(ms, 95))}
 
 
 def writer(url: str, run: int, seconds: float, every: float, start, out) -> None:

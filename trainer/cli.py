@@ -161,7 +161,7 @@ def cmd_sim_demo(args) -> int:
 
 def cmd_sim_baselines(args) -> int:
     from .sim.agents import run_agent
-    from .stats import t_interval
+    from .stats import episode_intervals
 
     rows = {}
     for agent in args.agents:
@@ -180,11 +180,7 @@ def cmd_sim_baselines(args) -> int:
                 infos = run_direction_follower(**kwargs)
             else:
                 infos = run_agent(agent, **kwargs)
-        rows[agent] = {
-            k: (interval.mean, interval.half)
-            for k in ("spl", "success", "sna")
-            for interval in [t_interval([i[k] for i in infos], over="episodes")]
-        }
+        rows[agent] = {k: (iv.mean, iv.half) for k, iv in episode_intervals(infos).items()}
         rows[agent]["episodes"] = len(infos)
     if args.json:
         print(json.dumps(rows, indent=2))

@@ -126,7 +126,7 @@ export const api = {
   sweep: (body: unknown) => post<SweepOut>("/api/sweeps", body),
   cancel: (id: number) => post<RunDetail>(`/api/runs/${id}/cancel`, {}),
   resume: (id: number) => post<RunDetail>(`/api/runs/${id}/resume`, {}),
-  archive: (id: number, undo = false) => post<RunDetail>(`/api/runs/${id}/archive${undo ? "?undo=true" : ""}`, {}),
+  archive: (id: number, undo = false) => post<RunDetail>(withQuery(`/api/runs/${id}/archive`, { undo: undo || undefined }), {}),
   deleteRun: (id: number) => request<{ deleted: number; run_folder_removed: string | null }>("DELETE", withQuery(`/api/runs/${id}`, { confirm: id })),
 
   metricKeys: (id: number) => get<string[]>(`/api/runs/${id}/metrics/keys`),

@@ -222,8 +222,9 @@ class AcousticModel:
         self.seed = seed
         self._noise = diffuse_noise(fs, self.length)
         self._envelopes = [self._tail_envelope(r) for r in self.rooms]
-        # The directional share's decay from the onset, computed once (an exp per first visit
-        # was a tenth of the RIR's cost at 44.1 kHz).
+        # The directional share's decay from the onset, computed once, not by an exp of the
+        # whole tail on every first visit (with the float32 gains below: 8.6 -> 6.3 ms per
+        # node at 44.1 kHz, docs/BENCHMARKS.md).
         t = np.arange(self.length) / (TAIL_DIRECTIONAL_TIME * fs)
         self._early_decay = np.exp(-t).astype(np.float32)
         # The arrivals and the diffuse tail do not depend on the heading, and an agent asks for

@@ -1,10 +1,10 @@
 """Observation caches: views per (node, heading), spectrograms per (goal, sound, node, heading).
 
 Observations depend only on those keys (simulator.md §7), so each is computed once, on first
-use, and then read back by a copy (~0.2 us look-up plus ~10 us to copy 100 KB). Arrays are
-allocated with ``np.empty`` at full size: the operating system only commits the pages a view
-actually fills, and the caches count only those bytes against their budget. Whole tables are
-evicted least-recently-used when a budget is exceeded.
+use, and then read back by a copy (~0.2 us look-up plus ~10 us to copy 100 KB). Tables are
+anonymous memory maps at full size (``anonymous_array``): the operating system only commits
+the pages a view actually fills, and the caches count only those bytes against their budget.
+Whole tables are evicted least-recently-used when a budget is exceeded.
 """
 
 from __future__ import annotations

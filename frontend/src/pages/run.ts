@@ -142,6 +142,13 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     clear(el);
     const progress = Math.max(0, Math.min(1, r.progress || 0));
     const left = eta(r) ?? r.eta_seconds;
+    // A button's answer (the run as it is now) redraws the header, if the page is still open.
+    const refresh = (fresh: RunDetail) => {
+      if (!disposed) {
+        run = fresh;
+        renderHeader(el, fresh);
+      }
+    };
     const cancelBtn =
       r.status === "queued" || r.status === "running"
         ? h(
@@ -155,11 +162,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
                 btn.disabled = true;
                 btn.textContent = "Cancelling…";
                 try {
-                  const fresh = await api.cancel(r.id);
-                  if (!disposed) {
-                    run = fresh;
-                    renderHeader(el, fresh);
-                  }
+                  refresh(await api.cancel(r.id));
                 } catch (err) {
                   btn.disabled = false;
                   btn.textContent = "Cancel";
@@ -190,12 +193,6 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         },
         label,
       );
-    const refresh = async (fresh: RunDetail) => {
-      if (!disposed) {
-        run = fresh;
-        renderHeader(el, fresh);
-      }
-    };
     const ended = TERMINAL.includes(r.status);
     const lifecycle = [
       r.status === "failed" || r.status === "cancelled"
@@ -244,7 +241,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         { class: "run-title" },
         h("h1", {}, `#${r.id} ${r.name || ""}`),
         h("span", { id: "run-status", class: `badge status-${r.status}`, "data-status": r.status }, r.status),
-        r.cancel_requested && !TERMINAL.includes(r.status) ? h("span", { class: "muted" }, "cancel requested") : null,
+        r.cancel_requested && !ended ? h("span", { class: "muted" }, "cancel requested") : null,
         r.archived_at ? h("span", { id: "run-archived", class: "badge", title: "hidden from the run list" }, "archived") : null,
         h("div", { class: "spacer" }),
         cancelBtn,
