@@ -1,6 +1,6 @@
 """Database engines and migrations: SQLite done right, Postgres with the same code.
 
-SQLite (tracking.md): WAL so readers never block the writer, a busy timeout so writers queue
+SQLite: WAL so readers never block the writer, a busy timeout so writers queue
 instead of failing, and ``BEGIN IMMEDIATE`` for write transactions so two writers never both
 hold a read lock and deadlock upgrading it ("database is locked"). pysqlite's own transaction
 handling is switched off so these BEGINs are ours. The schema is migrated once, under a file

@@ -1,4 +1,4 @@
-"""Physics targets of the hearing model (simulator.md §4) on hand-made rooms."""
+"""Physics targets of the hearing model (docs/SIMULATOR.md, Physics targets) on hand-made rooms."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The import rules of architecture.md: trainer/sim stands alone; trainer never imports backend."""
+"""The import rules: trainer/sim stands alone; trainer never imports backend."""
 
 import ast
 from pathlib import Path

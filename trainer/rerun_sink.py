@@ -11,7 +11,7 @@ Entities (timelines ``update`` and ``env_steps`` throughout, plus ``episode_step
   ``update`` timeline shows the agent improving.
 - ``/checkpoints``, ``/status``: ``TextLog``.
 
-Written with Rerun SDK 0.41 (see docs/tracking.md). Read it back with ``rr.chunk.RrdReader``.
+Written with Rerun SDK 0.41. Read it back with ``rr.chunk.RrdReader``.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Protocol
 
-# Every scalar key a run may log (architecture.md lists the first block; the rest are PPO
+# Every scalar key a run may log (the first block is what every run logs; the rest are PPO
 # diagnostics). One place, so sinks, the API and the dashboard agree on names.
 METRIC_KEYS = (
     "train/return",

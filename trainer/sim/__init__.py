@@ -8,7 +8,7 @@
     env = gym.make("avnav/AudioGoal-v0", dataset="replica-like", split="val")
     vec = gym.make_vec("avnav/AudioGoal-v0", num_envs=16, vectorization_mode="vector_entry_point")
 
-This package imports nothing else of the project (architecture.md: import direction).
+This package imports nothing else of the project (tests/test_architecture.py checks it).
 """
 
 import gymnasium as gym

@@ -1,4 +1,4 @@
-"""Binaural room impulse responses from a geometric model of a floor plan (simulator.md §4).
+"""Binaural room impulse responses from a geometric model of a floor plan (docs/SIMULATOR.md).
 
 Full ray tracing costs about a second per RIR on this hardware, so the model keeps the parts
 that carry navigation cues and are cheap to compute:

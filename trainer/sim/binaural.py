@@ -16,7 +16,7 @@ EAR_DISTANCE = 0.18  # m, for the interaural coherence of the diffuse field
 ALPHA_MIN = 0.1
 # Brown & Duda place the deepest shadow at 150 deg, which adds a "bright spot" behind the head
 # and makes the high-frequency ILD peak near 60 deg of azimuth and then fall. We put it at 180
-# deg so the ILD grows monotonically with lateral angle (simulator.md §4 validation target).
+# deg so the ILD grows monotonically with lateral angle (docs/SIMULATOR.md, Physics targets).
 THETA_MIN = np.pi
 
 

@@ -1,4 +1,4 @@
-"""The procedural scene families and their fixed parameters (simulator.md §1).
+"""The procedural scene families and their fixed parameters (docs/SIMULATOR.md).
 
 A family is plain data: how many scenes, how they split, the navigation grid, the sampling rate
 of the impulse responses and the ranges the floor-plan generator draws from. Everything else
@@ -51,7 +51,7 @@ def spectrogram_shape(fs: int) -> tuple[int, int, int]:
     """(frequency, time, ears) of the SoundSpaces spectrogram of a 1 s clip at ``fs``.
 
     257 STFT bins and 1 + fs // 160 centred frames, each 4x4 mean-pooled with zero padding:
-    16 kHz gives 65x26, 44.1 kHz gives 65x69 (simulator.md §6).
+    16 kHz gives 65x26, 44.1 kHz gives 65x69 (docs/SIMULATOR.md).
     """
     frames = 1 + fs // 160
     return (-(-257 // 4), -(-frames // 4), 2)

@@ -1,7 +1,7 @@
 """Surface materials: colour for the RGB camera, absorption and transmission loss for hearing.
 
 Absorption coefficients are typical published octave-band values (125 Hz - 8 kHz) for the
-surface kind; the transmission loss is the one of a light interior partition (simulator.md §4).
+surface kind; the transmission loss is the one of a light interior partition (docs/SIMULATOR.md).
 """
 
 from __future__ import annotations

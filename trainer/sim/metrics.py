@@ -1,4 +1,4 @@
-"""Episode metrics with the SoundSpaces definitions (soundspaces.md, Metrics).
+"""Episode metrics with the SoundSpaces definitions.
 
 SPL = S * d0 / max(d0, L), SoftSPL = max(0, 1 - d_T / d0) * d0 / max(d0, L) and
 SNA = S * n* / max(n*, n), with d0 the geodesic start-goal distance, L the length walked, d_T

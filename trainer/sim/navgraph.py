@@ -1,4 +1,4 @@
-"""Navigation graph: a 4-neighbour lattice, geodesic distances and n* (simulator.md §2).
+"""Navigation graph: a 4-neighbour lattice, geodesic distances and n* (docs/SIMULATOR.md).
 
 Headings follow habitat: heading ``k`` is the rotation ``90 * k`` degrees about the up axis, and
 the agent then looks along ``(-sin, cos)`` of that angle in plan coordinates (x east, y north).

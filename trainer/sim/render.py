@@ -1,4 +1,4 @@
-"""Depth and RGB cameras by ray casting the scene mesh with Embree (simulator.md §3).
+"""Depth and RGB cameras by ray casting the scene mesh with Embree (docs/SIMULATOR.md).
 
 128x128 pixels, 90 degree field of view, camera 1.25 m above the floor looking along the
 heading. Depth is the distance along the optical axis (habitat's depth sensor), clipped to

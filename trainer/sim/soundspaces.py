@@ -1,6 +1,6 @@
 """Real SoundSpaces 1.0 data: a reader (``dataset="soundspaces:<root>"``) and an exporter.
 
-The layout under ``<root>`` (simulator.md §8)::
+The layout under ``<root>`` (docs/SIMULATOR.md, SoundSpaces data)::
 
     metadata/<ds>/<scene>/points.txt          idx, x, y, z (tab-separated, mesh frame, z up)
     metadata/<ds>/<scene>/graph.pkl           networkx graph (a pickle: read only if allowed)

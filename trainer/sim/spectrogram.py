@@ -1,4 +1,4 @@
-"""The SoundSpaces binaural spectrogram (simulator.md §6).
+"""The SoundSpaces binaural spectrogram (docs/SIMULATOR.md).
 
 SoundSpaces computes, per ear, ``librosa.stft(x, n_fft=512, hop_length=160, win_length=400)``
 (centred frames, reflect padding as in the librosa releases it used), takes the magnitude,
