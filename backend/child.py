@@ -21,7 +21,7 @@ import torch
 from trainer.config import make_config
 from trainer.rerun_sink import RerunSink
 from trainer.tracking import FanOut, JsonlSink
-from trainer.train import train
+from trainer.train import effective_config, train
 
 from .db_sink import DBSink
 from .executors import LOG_TAIL
@@ -66,11 +66,14 @@ def main(run_id: int) -> int:
     db = DBSink(store, run_id, worker_id)
     tracker = FanOut(JsonlSink(out), db, RerunSink(out, dataset=config.dataset, run_name=run.name))
     try:
+        resume = resume_point(store, run_id)
+        config = effective_config(config, resume)
+        store.record_config(run_id, worker_id, config)
         result = train(
             config,
             out,
             tracker,
-            resume=resume_point(store, run_id) or False,
+            resume=resume or False,
             should_stop=lambda: stop.is_set() or db.lost,
         )
     except BaseException as exc:  # the run failed: record why first, whatever it was

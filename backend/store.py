@@ -196,6 +196,15 @@ class Store:
         values.update(
             {k: v for k, v in progress.items() if k in ("progress", "update", "env_steps", "fps")}
         )
+        return self._update_owned(run_id, worker_id, values)
+
+    def record_config(self, run_id: int, worker_id: str, config: RunConfig) -> bool:
+        """Store the config a run trains with ("auto" fields resolved, e.g. its precision);
+        False if the run is not this worker's anymore."""
+        return self._update_owned(run_id, worker_id, {"config": config.model_dump()})
+
+    def _update_owned(self, run_id: int, worker_id: str, values: dict[str, Any]) -> bool:
+        """Write ``values`` to a run that ``worker_id`` is running; False if it is not."""
         with self.write() as s:
             result = s.execute(
                 update(Run)

@@ -8,9 +8,11 @@ For concat and crfn at 128x128 depth + the replica-like spectrogram:
 * the machine's fp32 matmul GFLOP/s (torch, all cores) -> roofline frames/s = GFLOP/s / FLOPs;
 * network-only frames/s: the rollout's forward passes and the PPO update on recorded-size fake
   observations (no simulator), in fp32 and with bf16 autocast;
-* end-to-end frames/s of ``trainer.train`` on replica-like (simulator included, its caches
-  cold as in a fresh run), for the SoundSpaces configuration and the ``*-quick`` one, after a
-  warm-up update.
+* end-to-end frames/s of ``trainer.train`` on replica-like (simulator included), for the
+  SoundSpaces configuration and the ``*-quick`` one, after a warm-up update, in the precision
+  the run picks (``precision=auto``). Its caches are cold as in a fresh run on a new machine,
+  unless ``$AVNAV_CACHE`` names a cache (e.g. one filled by ``avnav sim prewarm
+  --spectrograms``: a fresh process on a prewarmed cache).
 """
 
 from __future__ import annotations
@@ -69,6 +71,53 @@ def conv_layer_rates(batch: int = 512) -> dict[str, dict[str, float]]:
     return rates
 
 
+def space_to_depth_conv(x_nhwc: torch.Tensor, conv: torch.nn.Conv2d) -> torch.Tensor:
+    """``conv`` (kernel k = a multiple of its stride s) as a k/s conv over s x s blocks moved to
+    channels: the same function (the layout issue 15 asked to try for the first visual conv)."""
+    n, h, w, c = x_nhwc.shape
+    k, s = conv.kernel_size[0], conv.stride[0]
+    hh, ww = (h - k) // s * s + k, (w - k) // s * s + k
+    x = x_nhwc[:, :hh, :ww].reshape(n, hh // s, s, ww // s, s, c)
+    x = x.permute(0, 1, 3, 5, 2, 4).reshape(n, hh // s, ww // s, c * s * s).permute(0, 3, 1, 2)
+    o, kb = conv.out_channels, k // s
+    weight = conv.weight.view(o, c, kb, s, kb, s).permute(0, 1, 3, 5, 2, 4)
+    return torch.nn.functional.conv2d(x, weight.reshape(o, c * s * s, kb, kb), conv.bias)
+
+
+def first_conv_layouts(batch: int = 512) -> dict[str, dict[str, float]]:
+    """Milliseconds of the visual CNN's first conv (forward, forward + weight gradient), as
+    it is, as space-to-depth, and the whole visual CNN in blocks of 128 samples (its
+    activations then stay in the caches), fp32 and bf16; with the largest difference from
+    the direct conv's output."""
+    from trainer.models.encoders import VisualCNN
+
+    cnn = VisualCNN(True, False).to(memory_format=torch.channels_last).cnn
+    conv = cnn[0]
+    x = torch.rand(batch, 128, 128, 1)
+    nchw = x.permute(0, 3, 1, 2)
+    direct = conv(nchw)
+    ways = {
+        "conv1 direct": lambda: conv(nchw),
+        "conv1 space-to-depth": lambda: space_to_depth_conv(x, conv),
+        "visual CNN whole": lambda: cnn(nchw),
+        "visual CNN in blocks of 128": lambda: torch.cat([cnn(p) for p in nchw.split(128)]),
+    }
+    out = {}
+    for bf16 in (False, True):
+        for name, fn in ways.items():
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                fwd = min(_timed(fn) for _ in range(3))
+                both = min(
+                    _timed(lambda f=fn: torch.autograd.grad(f().float().sum(), [conv.weight]))
+                    for _ in range(3)
+                )
+                with torch.no_grad():
+                    err = float((fn().float() - direct).abs().max()) if "conv1" in name else 0.0
+            out[f"{name} ({'bf16' if bf16 else 'fp32'})"] = {
+                "fwd_ms": fwd * 1e3, "fwd_bwd_ms": both * 1e3, "max_diff": err}  # fmt: skip
+    return out
+
+
 def _timed(fn) -> float:
     t = time.perf_counter()
     fn()
@@ -98,24 +147,88 @@ def flops_per_frame(policy, epochs: int) -> dict[str, float]:
     return {"act": act, "fwd_bwd": train, "per_frame": act + epochs * train}
 
 
-def network_fps(policy, envs: int, steps: int, epochs: int, minibatches: int, bf16: bool) -> float:
-    """Frames/s of rollout forwards + PPO update, on fake observations (no simulator)."""
-    from trainer.ppo import RolloutStorage, ppo_update
+def fake_rollout(policy, envs: int, steps: int, device):
+    """A rollout of random observations and returns on ``device``, and an optimiser for
+    ``policy``: what the PPO update needs, without a simulator."""
+    from trainer.ppo import RolloutStorage
 
-    storage = RolloutStorage(steps, envs, SHAPES, dict.fromkeys(SHAPES, torch.float32), 512, "cpu")
+    storage = RolloutStorage(steps, envs, SHAPES, dict.fromkeys(SHAPES, torch.float32), 512, device)
     for v in storage.obs.values():
         v.uniform_()
-    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-5)
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16)
-    t = time.perf_counter()
-    with torch.no_grad(), autocast:
-        for s in range(steps):
-            policy.act(
-                {k: v[s] for k, v in storage.obs.items()}, storage.hidden[s], storage.masks[s]
-            )
     storage.returns.normal_()
-    ppo_update(policy, optimizer, storage, 0.1, epochs, minibatches, 0.5, 0.2, 0.5, bf16)
-    return envs * steps / (time.perf_counter() - t)
+    return storage, torch.optim.Adam(policy.parameters(), lr=1e-5)
+
+
+def network_fps(
+    policy, envs: int, steps: int, epochs: int, minibatches: int, bf16: bool,
+    device: str | torch.device = "cpu", warmup: bool = False,
+) -> float:  # fmt: skip
+    """Frames/s of rollout forwards + PPO update, on fake observations on ``device`` (no
+    simulator); ``warmup``: time a second pass (kernels chosen, memory pools grown)."""
+    from trainer.ppo import bf16_autocast, ppo_update
+
+    device = torch.device(device)
+    storage, optimizer = fake_rollout(policy, envs, steps, device)
+
+    def once() -> float:
+        sync(device)
+        t = time.perf_counter()
+        with torch.inference_mode(), bf16_autocast(policy, bf16):
+            for s in range(steps):
+                obs = {k: v[s] for k, v in storage.obs.items()}
+                policy.act(obs, storage.hidden[s], storage.masks[s])
+        ppo_update(policy, optimizer, storage, 0.1, epochs, minibatches, 0.5, 0.2, 0.5, bf16)
+        sync(device)
+        return envs * steps / (time.perf_counter() - t)
+
+    if warmup:
+        once()
+    return once()
+
+
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def overlap(policy, envs: int, steps: int, epochs: int, minibatches: int, bf16: bool) -> dict:
+    """Would computing first visits during the PPO update pay? Seconds of one update alone,
+    of as many first-visit spectrograms as a quick rollout meets (~63 % of its frames, the
+    trained policy's rate) on the simulator's threads alone, and of both at once."""
+    import threading
+
+    from trainer.ppo import ppo_update
+    from trainer.sim.env import AudioGoalCore
+    from trainer.sim.observations import compute_missing
+
+    storage, optimizer = fake_rollout(policy, envs, steps, "cpu")
+    core = AudioGoalCore(dataset="replica-like", split="val", visual="none")
+    goals = iter(range(10**6))
+
+    def update() -> None:
+        ppo_update(policy, optimizer, storage, 0.1, epochs, minibatches, 0.5, 0.2, 0.5, bf16)
+
+    def first_visits() -> None:  # fresh (goal, node, heading)s, never stored to disk
+        scene = core.scene_ids[0]
+        nodes = core.dataset.scene(scene).graph.num_nodes
+        table = core.audio_table(scene, next(goals) % nodes, core.sound_names[0])
+        count = int(0.63 * envs * steps)
+        jobs = [(table, i // 4 % nodes, i % 4) for i in range(count)]
+        for i in range(0, count, envs):  # one vector-env step's misses at a time
+            compute_missing(jobs[i : i + envs])
+
+    update(), first_visits()  # warm-up
+    alone = {"update_s": _timed(update), "first_visits_s": _timed(first_visits)}
+
+    def both() -> None:
+        thread = threading.Thread(target=first_visits)
+        thread.start()
+        update()
+        thread.join()
+
+    alone["both_s"] = _timed(both)
+    alone["gain"] = (alone["update_s"] + alone["first_visits_s"]) / alone["both_s"]
+    return alone
 
 
 def end_to_end_fps(preset: str, fusion: str, updates: int) -> dict[str, float]:
@@ -134,7 +247,13 @@ def end_to_end_fps(preset: str, fusion: str, updates: int) -> dict[str, float]:
     fps: list[float] = []
     out = tempfile.mkdtemp(prefix="avnav-bench-train-")
     train(config, out, JsonlSink(out), on_update=lambda u, v: fps.append(v["perf/fps"]))
-    return {"first_update_fps": fps[0], "fps": sum(fps[1 : updates + 1]) / updates}
+    from trainer.hardware import resolve_precision
+
+    return {
+        "first_update_fps": fps[0],
+        "fps": sum(fps[1 : updates + 1]) / updates,
+        "precision": resolve_precision(config.precision, torch.device("cpu")),
+    }
 
 
 def main() -> None:
@@ -144,26 +263,54 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=3, help="measured end-to-end updates")
     parser.add_argument("--json", help="also write the results to this file")
     parser.add_argument("--skip-e2e", action="store_true")
+    parser.add_argument("--skip-layers", action="store_true", help="no per-layer rows")
+    parser.add_argument("--fusions", nargs="+", default=["concat", "crfn"])
+    parser.add_argument("--shapes", nargs="+", default=["soundspaces", "quick"],
+                        choices=["soundspaces", "quick"])  # fmt: skip
+    parser.add_argument(
+        "--overlap", action="store_true", help="only measure first visits during the update"
+    )
     args = parser.parse_args()
     os.environ.setdefault("AVNAV_CACHE", tempfile.mkdtemp(prefix="avnav-bench-cache-"))
+    if args.overlap:
+        os.environ["AVNAV_SPECTRA_GB"] = "0"  # first visits must be computed, not read
+        from trainer.hardware import resolve_precision
+        from trainer.models.policy import AudioNavPolicy
+        from trainer.presets import preset_config
+
+        c = preset_config("replica-depth-concat-quick")
+        bf16 = resolve_precision(c.precision, torch.device("cpu")) == "bf16"
+        policy = AudioNavPolicy(SHAPES, "concat").to(memory_format=torch.channels_last)
+        for epochs in sorted({c.ppo_epochs, 4}):
+            r = overlap(policy, c.num_envs, c.rollout_steps, epochs, c.num_mini_batch, bf16)
+            label = f"{epochs} PPO epochs ({'bf16' if bf16 else 'fp32'})"
+            print(f"{label}: update {r['update_s']:.2f} s, "
+                  f"first visits {r['first_visits_s']:.2f} s, both at once {r['both_s']:.2f} s: "
+                  f"overlap gains {r['gain']:.2f}x")  # fmt: skip
+        return
     from trainer.models.policy import AudioNavPolicy
-    from trainer.presets import QUICK
+    from trainer.presets import preset_config
 
     results: dict = {"machine": describe(), "threads": torch.get_num_threads(),
                      "matmul_gflops": matmul_gflops()}  # fmt: skip
     print(f"torch threads {results['threads']}, fp32 matmul {results['matmul_gflops']:.1f} GFLOP/s")
-    results["conv_layers"] = conv_layer_rates()
-    for name, r in results["conv_layers"].items():
-        print(f"  {name}: forward {r['fwd_gflops']:.1f}, backward {r['bwd_gflops']:.1f} GFLOP/s")
-    for fusion in ("concat", "crfn"):
+    if not args.skip_layers:
+        results["conv_layers"] = conv_layer_rates()
+        for name, r in results["conv_layers"].items():
+            print(
+                f"  {name}: forward {r['fwd_gflops']:.1f}, backward {r['bwd_gflops']:.1f} GFLOP/s"
+            )
+        results["first_conv_layouts"] = first_conv_layouts()
+        for name, r in results["first_conv_layouts"].items():
+            print(f"  {name}: forward {r['fwd_ms']:.1f} ms, forward + weight gradient "
+                  f"{r['fwd_bwd_ms']:.1f} ms (max diff {r['max_diff']:.1e})")  # fmt: skip
+    q = preset_config("replica-depth-concat-quick")
+    shapes = {"soundspaces": (5, 150, 4, 1),
+              "quick": (q.num_envs, q.rollout_steps, q.ppo_epochs, q.num_mini_batch)}  # fmt: skip
+    for fusion in args.fusions:
         policy = AudioNavPolicy(SHAPES, fusion).to(memory_format=torch.channels_last)
-        quick = tuple(
-            QUICK[k] for k in ("num_envs", "rollout_steps", "ppo_epochs", "num_mini_batch")
-        )
-        for name, (envs, steps, epochs, minibatches) in {
-            "soundspaces": (5, 150, 4, 1),
-            "quick": quick,
-        }.items():
+        for name in args.shapes:
+            envs, steps, epochs, minibatches = shapes[name]
             flops = flops_per_frame(policy, epochs)
             roofline = results["matmul_gflops"] * 1e9 / flops["per_frame"]
             row = {
@@ -184,7 +331,9 @@ def main() -> None:
                 )
                 row.update(end_to_end_fps(preset, fusion, args.updates))
             results[f"{fusion}/{name}"] = row
-            print(f"{fusion:>7} {name:>11}: " + ", ".join(f"{k} {v:,.2f}" for k, v in row.items()))
+            shown = ", ".join(f"{k} {v:,.2f}" if isinstance(v, float) else f"{k} {v}"
+                              for k, v in row.items())  # fmt: skip
+            print(f"{fusion:>7} {name:>11}: {shown}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

@@ -10,22 +10,13 @@ from __future__ import annotations
 import os
 import platform
 
+from trainer.hardware import cpu_info
+
 FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")  # those torch/numpy use
 
 
 def describe() -> dict:
-    model, flags = platform.processor() or platform.machine(), set()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                name, _, value = line.partition(":")
-                if name.strip() == "model name":
-                    model = value.strip()
-                elif name.strip() == "flags":
-                    flags = set(value.split())
-                    break  # every core lists the same
-    except OSError:
-        pass
+    model, flags = cpu_info()
     return {
         "cpu": model,
         "cores": os.cpu_count(),

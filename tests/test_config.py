@@ -1,6 +1,7 @@
 """RunConfig, presets and the checks that stop a bad run before it starts."""
 
 import pytest
+import torch
 
 from trainer.config import ConfigError, RunConfig, make_config, parse_set
 from trainer.presets import PRESETS, preset_config
@@ -93,3 +94,22 @@ def test_presets_are_valid_and_match_the_paper():
     assert preset_config("smoke", seed=4).seed == 4
     with pytest.raises(ValueError, match="preset 'replica-depth' is unknown"):
         preset_config("replica-depth")
+
+
+def test_precision_auto_follows_the_hardware_and_a_run_keeps_its_own(monkeypatch):
+    from trainer import hardware
+
+    cpu = torch.device("cpu")
+    for flags, expected in (({"avx2"}, "fp32"), ({"avx2", "amx_bf16"}, "bf16"),
+                            ({"avx512_bf16"}, "bf16")):  # fmt: skip
+        monkeypatch.setattr(hardware, "cpu_info", lambda f=flags: ("a CPU", frozenset(f)))
+        assert hardware.resolve_precision("auto", cpu) == expected
+        assert hardware.resolve_precision("fp32", cpu) == "fp32"
+        # A resumed run trains on in the precision its checkpoint was trained in.
+        assert hardware.resolve_precision("auto", cpu, saved="fp32") == "fp32"
+        assert hardware.resolve_precision("auto", cpu, saved="bf16") == "bf16"
+    # Configs stored before the field said bf16: true/false.
+    assert make_config({"bf16": True}).precision == "bf16"
+    assert make_config({"bf16": False}).precision == "fp32"
+    with pytest.raises(ConfigError, match="precision"):
+        make_config(precision="fp16")

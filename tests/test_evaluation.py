@@ -95,7 +95,8 @@ def test_draws_report_their_mean_and_each_draw(smoke_checkpoint, tmp_path):
 
 
 def without_timing(lines: list[dict]) -> list[dict]:
-    return [{k: v for k, v in line.items() if k != "perf/fps"} for line in lines]
+    """Everything but the wall-clock figures (perf/fps, perf/eval_seconds)."""
+    return [{k: v for k, v in line.items() if not k.startswith("perf/")} for line in lines]
 
 
 class StopAfter:

@@ -10,7 +10,10 @@ from pathlib import Path
 
 import pytest
 import rerun as rr
+import torch
 
+from trainer.checkpoint import load_checkpoint
+from trainer.hardware import native_bf16
 from trainer.tracking import read_jsonl
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,6 +69,18 @@ def test_smoke_run_writes_a_readable_recording(smoke_run):
     assert scalar_series(out / "recording.rrd", "/fusion/beta_v") == [1, 2, 3]
     assert json.loads((out / "status.json").read_text())["status"] == "finished"
     assert (out / "checkpoints" / "best.pt").is_file()
+    # The run records its precision where it is read back (fp32 by default).
+    assert json.loads((out / "config.json").read_text())["precision"] == "fp32"
+    assert load_checkpoint(out / "checkpoints" / "best.pt")["config"]["precision"] == "fp32"
+
+
+def test_auto_precision_is_resolved_from_the_cpu_and_recorded(tmp_path):
+    r = avnav("train", "--preset", "smoke", "--set", "num_updates=1", "--set", "precision=auto",
+              "--out", str(tmp_path))  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    expected = "bf16" if native_bf16(torch.device("cpu")) else "fp32"
+    assert json.loads((tmp_path / "config.json").read_text())["precision"] == expected
+    assert load_checkpoint(tmp_path / "checkpoints" / "best.pt")["config"]["precision"] == expected
 
 
 def test_eval_and_modality_probe_of_a_checkpoint(smoke_run):

@@ -9,8 +9,10 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+import torch
 
 from backend.store import Store
+from trainer.hardware import native_bf16
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -72,7 +74,9 @@ def assert_series_complete(store: Store, run_id: int, updates: int) -> None:
 
 
 def test_two_workers_finish_ten_runs_exactly_once(env, tmp_path):
-    ids = avnav(env, "submit", "--preset", "smoke", "--seeds", "10").stdout.split()
+    # precision=auto: the worker resolves it when a run starts and records it in the run's row.
+    submit = ("submit", "--preset", "smoke", "--seeds", "10", "--set", "precision=auto")
+    ids = avnav(env, *submit).stdout.split()
     assert ids == [str(i) for i in range(1, 11)]
     workers = [worker(env, tmp_path / f"worker{i}.log", "--exit-when-idle") for i in range(2)]
     for w in workers:
@@ -80,10 +84,12 @@ def test_two_workers_finish_ten_runs_exactly_once(env, tmp_path):
     store = Store(env["AVNAV_DATABASE_URL"])
     runs = store.list_runs()
     assert [r.status for r in runs] == ["finished"] * 10
+    resolved = "bf16" if native_bf16(torch.device("cpu")) else "fp32"
     assert [r.attempts for r in runs] == [1] * 10
     assert len({r.worker_id for r in runs}) == 1  # cleared when they finish
     for r in runs:
         assert_series_complete(store, r.id, 3)
+        assert r.config["precision"] == resolved  # recorded when it started
     logs = all_logs(tmp_path)
     assert "database is locked" not in logs.lower()
     started = Counter(

@@ -76,10 +76,18 @@ def cmd_sim_info(args) -> int:
                 "max": max(nodes),
             }
         rows.append(row)
+    from .sim import spectrum_store
+
+    used, files = spectrum_store.disk_bytes()
+    store = {"path": str(spectrum_store.root()), "tables": len(files), "bytes": used,
+             "budget_bytes": spectrum_store.budget_bytes()}  # fmt: skip
     if args.json:
-        print(json.dumps({"cache": str(cache.cache_root()), "families": rows}, indent=2))
+        print(json.dumps({"cache": str(cache.cache_root()), "spectrograms": store,
+                          "families": rows}, indent=2))  # fmt: skip
         return 0
     print(f"cache: {cache.cache_root()}")
+    print(f"spectrograms on disk: {len(files)} tables, {used / 2**30:.1f} of "
+          f"{store['budget_bytes'] / 2**30:.0f} GiB (${spectrum_store.BUDGET_ENV})")  # fmt: skip
     for r in rows:
         s = r["scenes"]
         print(
@@ -235,7 +243,27 @@ def cmd_sim_prewarm(args) -> int:
             for scene_id in tqdm(ids, desc=f"{split}: views ({'+'.join(args.views)})"):
                 if dataset.stored_views(scene_id, depth, rgb) is None:
                     dataset.store_views(scene_id, depth, rgb)
+        if args.spectrograms:
+            for sounds in args.sounds:
+                if not prewarm_spectrograms(args.dataset, split, sounds):
+                    return 1
     return 0
+
+
+def prewarm_spectrograms(dataset: str, split: str, sounds: str) -> bool:
+    from .sim import spectrum_store
+    from .sim.env import AudioGoalCore
+    from .sim.prewarm import prewarm_spectra
+
+    core = AudioGoalCore(dataset=dataset, split=split, sounds=sounds, visual="none")
+    desc = f"{split}/{sounds}: spectrogram tables"
+    written, complete, stopped = prewarm_spectra(core, lambda it: tqdm(list(it), desc=desc))
+    used, _ = spectrum_store.disk_bytes()
+    print(f"{split}/{sounds}: {written} tables written, {complete} already complete; the store "
+          f"takes {used / 2**30:.1f} GiB in {spectrum_store.root()}")  # fmt: skip
+    if stopped:
+        print(f"stopped early: {stopped}", file=sys.stderr)
+    return stopped is None
 
 
 # --------------------------------------------------------------------------------------------
@@ -338,6 +366,12 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
         default=("depth",),
         help="which views to render and store (default: depth; 'none' to skip)",
     )
+    p.add_argument(
+        "--spectrograms",
+        action="store_true",
+        help="also compute every spectrogram of the splits and store it on disk (train: all "
+        "goals, replica-like heard 31 GiB and ~70 min on 2 cores; capped by $AVNAV_SPECTRA_GB)",
+    )
     p.set_defaults(func=cmd_sim_prewarm)
 
     p = cmds.add_parser(
@@ -403,13 +437,15 @@ def cmd_train(args) -> int:
 
     from .rerun_sink import RerunSink
     from .tracking import FanOut, JsonlSink
-    from .train import check_resumable, train
+    from .train import check_resumable, effective_config, train
 
     config, name = _resolve_config(args)
     out = Path(args.resume or args.out or default_run_dir(name or "run"))
-    if args.resume:
-        check_resumable(out, config)  # before anything in the run folder is touched
+    # Checked before anything in the run folder is touched.
+    saved = check_resumable(out, config) if args.resume else None
     out.mkdir(parents=True, exist_ok=True)
+    # "auto" fields as the run trains with them (a resumed run keeps its checkpoint's).
+    config = effective_config(config, saved)
     (out / "config.json").write_text(json.dumps(config.model_dump(), indent=2))
     stop = {"asked": False}
 

@@ -1,6 +1,6 @@
 """``RunConfig``: the one description of a run, from the CLI, the API and presets alike.
 
-Defaults are SoundSpaces' AV-Nav PPO settings for Replica (soundspaces.md); presets.py holds the
+Defaults are SoundSpaces' AV-Nav PPO settings for Replica (docs/TRAINING.md); presets.py holds the
 paper's experiments as plain overrides of these fields. Unknown fields are an error, and every
 field is checked before a run starts, so a typo fails in seconds with the field's name.
 """
@@ -58,7 +58,7 @@ class RunConfig(BaseModel):
     )
 
     # PPO (SoundSpaces: audiogoal_depth.yaml)
-    num_envs: int = Field(5, ge=1, le=256, description="parallel environments")
+    num_envs: int = Field(5, ge=1, le=1024, description="parallel environments")
     rollout_steps: int = Field(150, ge=1, le=10_000)
     num_updates: int = Field(40_000, ge=1, le=10_000_000)
     ppo_epochs: int = Field(4, ge=1, le=64)
@@ -121,7 +121,13 @@ class RunConfig(BaseModel):
     # System
     seed: int = Field(0, ge=0, le=2**31 - 1, description="stored as a 32-bit integer")
     device: Literal["auto", "cpu", "cuda"] = "auto"
-    bf16: bool = Field(False, description="bfloat16 autocast for the networks")
+    # fp32 by default until bf16 is shown to learn the same (docs/BENCHMARKS.md, "Time to
+    # result": both 1-epoch candidates that dropped between val checks ran in bf16).
+    precision: Literal["auto", "fp32", "bf16"] = Field(
+        "fp32",
+        description="the networks' arithmetic: bf16 autocast or fp32; auto = bf16 where the "
+        "hardware has it (AMX / AVX-512 BF16, CUDA), fp32 elsewhere; a run records the one used",
+    )
     torch_threads: int = Field(0, ge=0, le=1024, description="0 = one per core")
     cpus: float = Field(1.0, gt=0.0, le=1024.0, description="CPUs a cluster scheduler reserves")
     gpus: float = Field(0.0, ge=0.0, le=64.0, description="GPUs a cluster scheduler reserves")
@@ -134,6 +140,16 @@ class RunConfig(BaseModel):
         if v in FAMILIES or v.startswith("soundspaces:"):
             return v
         raise ValueError(f"must be one of {sorted(FAMILIES)} or 'soundspaces:<root>'")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _legacy_bf16(cls, data: Any) -> Any:
+        # Configs stored before ``precision`` said ``bf16: true/false``.
+        if isinstance(data, dict) and "bf16" in data:
+            data = dict(data)
+            bf16 = data.pop("bf16")
+            data.setdefault("precision", "bf16" if bf16 else "fp32")
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> RunConfig:

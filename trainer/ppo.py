@@ -84,6 +84,14 @@ class RolloutStorage:
             }
 
 
+def bf16_autocast(policy: nn.Module, bf16: bool):
+    """bf16 autocast on the policy's device, or nothing: weights, optimiser state and the
+    losses stay fp32 either way."""
+    if not bf16:
+        return nullcontext()
+    return torch.autocast(next(policy.parameters()).device.type, dtype=torch.bfloat16)
+
+
 def explained_variance(values: torch.Tensor, returns: torch.Tensor) -> float:
     """1 - Var(returns - values) / Var(returns): 1 is a perfect critic, 0 a constant one."""
     var = returns.var()
@@ -113,7 +121,7 @@ def ppo_update(
     stats: dict[str, list[float]] = {
         k: [] for k in ("policy", "value", "entropy", "kl", "clipfrac")
     }
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext()
+    autocast = bf16_autocast(policy, bf16)
     for _ in range(epochs):
         for batch in storage.minibatches(advantages, num_mini_batch, generator):
             with autocast:

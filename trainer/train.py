@@ -8,7 +8,6 @@ asks the tracker to forget anything logged after u.
 
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -28,8 +27,9 @@ from .checkpoint import (
 )
 from .config import ConfigError, RunConfig, make_config, sim_version_of
 from .evaluate import episode_record, evaluate
+from .hardware import resolve_precision
 from .models.policy import HIDDEN_SIZE
-from .ppo import RolloutStorage, ppo_update
+from .ppo import RolloutStorage, bf16_autocast, ppo_update
 from .sim.agents import Stopped
 from .sim.cache import SIM_VERSION
 from .sim.env import AudioGoalVectorEnv
@@ -185,6 +185,9 @@ def train(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = pick_device(config)
+    ckpt = check_resumable(out_dir, config, None if resume is True else resume) if resume else None
+    config = effective_config(config, ckpt)
+    bf16 = config.precision == "bf16"
     if config.torch_threads:
         torch.set_num_threads(config.torch_threads)
     torch.manual_seed(config.seed)  # the initial weights
@@ -216,7 +219,6 @@ def train(
     if not resume:
         obs, _ = env.reset(seed=config.seed)
     else:
-        ckpt = check_resumable(out_dir, config, None if resume is True else resume)
         policy.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         start, env_steps, best_spl = ckpt["update"] + 1, ckpt["env_steps"], ckpt.get("best_val_spl")
@@ -267,6 +269,7 @@ def train(
         checkpoint; None if asked to stop first (the checkpoint then says the evaluation is
         still to do, and a resume does it before training on)."""
         nonlocal best_spl, best_update
+        began = time.perf_counter()
         try:
             summary, records = evaluate(
                 policy,
@@ -279,6 +282,7 @@ def train(
                 checkpoint_update=update,
             )
             values = {f"val/{k}": summary[k] for k in ("spl", "sr", "sna", "softspl")}
+            seconds = time.perf_counter() - began  # the val check alone, not the test
             improved = best_spl is None or summary["spl"] > best_spl
             if improved:
                 # The best checkpoint is for evaluation: the network without the optimiser.
@@ -302,7 +306,7 @@ def train(
         policy.train()
         if improved:  # recorded only once the update's evaluations all ran
             best_spl, best_update = summary["spl"], update
-        tracker.log_scalars(update, env_steps, values)
+        tracker.log_scalars(update, env_steps, {**values, "perf/eval_seconds": seconds})
         tracker.log_episodes(update, env_steps, "eval", records)
         for scalars, test_records in final:
             values.update(scalars)
@@ -323,7 +327,7 @@ def train(
         policy.eval()
         stopped = False
         for t in range(config.rollout_steps):
-            with torch.inference_mode():
+            with torch.inference_mode(), bf16_autocast(policy, bf16):
                 step_obs = {k: v[t] for k, v in storage.obs.items()}
                 uniforms = torch.rand(config.num_envs, generator=generator).to(device)
                 value, action, log_prob, hidden = policy.act(
@@ -347,7 +351,7 @@ def train(
         if stopped:
             update -= 1
             break
-        with torch.inference_mode():
+        with torch.inference_mode(), bf16_autocast(policy, bf16):
             next_value = policy.value(
                 {k: v[-1] for k, v in storage.obs.items()}, storage.hidden[-1], storage.masks[-1]
             )
@@ -363,7 +367,7 @@ def train(
             config.value_loss_coef,
             config.entropy_coef,
             config.max_grad_norm,
-            config.bf16,
+            bf16,
             config.clip_value_loss,
             generator,
         )
@@ -416,6 +420,19 @@ def train(
     return RunResult("stopped", update, env_steps, best_spl, last_checkpoint)
 
 
+def effective_config(config: RunConfig, resume_from: dict | str | Path | None = None) -> RunConfig:
+    """``config`` as it trains: "auto" precision resolved for its device, or to the precision
+    of the checkpoint it resumes from (``resume_from``: loaded, or its path, read only when
+    there is something to resolve), so checkpoints and the run's record name the arithmetic."""
+    if config.precision != "auto":
+        return config
+    if isinstance(resume_from, str | Path):
+        resume_from = load_checkpoint(resume_from)
+    saved = make_config(resume_from["config"]).precision if resume_from is not None else None
+    precision = resolve_precision(config.precision, pick_device(config), saved)
+    return config.model_copy(update={"precision": precision})
+
+
 def repair_best(out_dir: Path, ckpt: dict, config: RunConfig) -> None:
     """Make best.pt agree with the checkpoint a run resumes from. best.pt is written during an
     evaluation, before that update's checkpoint: a kill in between leaves a best.pt of an
@@ -465,9 +482,3 @@ def final_evaluation(
             scalars["test/checkpoint"] = float(ckpt["update"])
         out.append((scalars, records))
     return out
-
-
-def eta_seconds(config: RunConfig, update: int, fps: float) -> float:
-    if fps <= 0 or not math.isfinite(fps):
-        return float("inf")
-    return (config.num_updates - update) * config.rollout_steps * config.num_envs / fps

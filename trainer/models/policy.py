@@ -124,18 +124,18 @@ class AudioNavPolicy(nn.Module):
         generator draws them.
         """
         out, hidden = self.rnn.step(self.features(obs), hidden, masks)
-        dist = Categorical(logits=self.actor(out))
+        dist = Categorical(logits=self.actor(out).float())  # fp32 sampling under autocast too
         if deterministic:
             action = dist.probs.argmax(dim=-1)
         else:
             if uniforms is None:
                 uniforms = torch.rand(out.shape[0], device=out.device)
             action = sample_inverse_cdf(dist.probs, uniforms)
-        return self.critic(out), action, dist.log_prob(action), hidden
+        return self.critic(out).float(), action, dist.log_prob(action), hidden.float()
 
     def value(self, obs, hidden, masks) -> torch.Tensor:
         out, _ = self.rnn.step(self.features(obs), hidden, masks)
-        return self.critic(out)
+        return self.critic(out).float()
 
     def evaluate_actions(self, obs, hidden, masks, actions):
         """A rollout of T steps x N envs (obs flattened to T * N): values, log-probs, entropy."""
@@ -143,8 +143,8 @@ class AudioNavPolicy(nn.Module):
         x = self.features(obs).view(t_len, n, -1)
         out, _ = self.rnn.sequence(x, hidden, masks)
         out = out.reshape(t_len * n, -1)
-        dist = Categorical(logits=self.actor(out))
-        return self.critic(out), dist.log_prob(actions), dist.entropy()
+        dist = Categorical(logits=self.actor(out).float())
+        return self.critic(out).float(), dist.log_prob(actions), dist.entropy()
 
     def modality_weights(self) -> dict[str, float]:
         """beta_v and beta_a of a CRFN fusion controller (empty for the other fusions)."""

@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from . import spectrum_store
 from .datasets import Dataset, resolve_dataset
 from .episodes import Episode, sample_episode
 from .families import check_split
@@ -216,7 +217,9 @@ class AudioGoalCore:
             views = self._views.get(key, lambda: self._view_table(ep.scene_id))
         if self.audio:
             key = (self.dataset.name, self._sound_source, ep.scene_id, ep.goal, ep.sound)
-            spectra = self._spectra.get(key, lambda: self._audio_table(ep))
+            spectra = self._spectra.get(
+                key, lambda: self.audio_table(ep.scene_id, ep.goal, ep.sound)
+            )
         agent = _Agent(
             episode=ep,
             neighbors=graph.neighbors,
@@ -245,17 +248,29 @@ class AudioGoalCore:
             table.fill_all(stored)
         return table
 
-    def _audio_table(self, ep: Episode) -> NodeTable:
+    def audio_table(self, scene_id: str, goal: int, sound: str) -> NodeTable:
+        """The spectrograms of ``sound`` at ``goal`` heard from every (node, heading): read
+        from disk where stored (spectrum_store.py), computed on first use elsewhere."""
         ds = self.dataset
-        n = ds.scene(ep.scene_id).graph.num_nodes
+        n = ds.scene(scene_id).graph.num_nodes
 
         def compute(nodes: np.ndarray, headings: np.ndarray) -> dict:
-            rirs = ds.rirs_at(ep.scene_id, ep.goal, nodes, headings)
-            clip = ds.sounds.spectrum(ep.sound, self._fft_size)
+            rirs = ds.rirs_at(scene_id, goal, nodes, headings)
+            clip = ds.sounds.spectrum(sound, self._fft_size)
             return {"spectrogram": binaural_spectrogram(binaural_audio(clip, rirs, ds.fs))}
 
         shape = (ds.spectrogram_shape, np.dtype(np.float32))
-        return NodeTable(n, {"spectrogram": shape}, compute)
+        if not spectrum_store.budget_bytes():
+            return NodeTable(n, {"spectrogram": shape}, compute)
+        path = spectrum_store.table_path(ds.name, self._sound_source, scene_id, goal, sound)
+        stored = spectrum_store.load(path, n, ds.spectrogram_shape)
+
+        def save(table: NodeTable) -> None:
+            spectrum_store.save(path, table.ready, table.arrays["spectrogram"])
+
+        if stored is not None:
+            stored = (stored[0], {"spectrogram": stored[1]})
+        return NodeTable(n, {"spectrogram": shape}, compute, stored, save)
 
     # ---- stepping --------------------------------------------------------------------------
 

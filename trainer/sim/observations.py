@@ -1,16 +1,19 @@
 """Observation caches: views per (node, heading), spectrograms per (goal, sound, node, heading).
 
-Observations depend only on those keys (simulator.md §7), so each is computed once, on first
-use, and then read back by a copy (~0.2 us look-up plus ~10 us to copy 100 KB). Tables are
+Observations depend only on those keys (docs/SIMULATOR.md, "Caches"), so each is computed once,
+on first use, and then read back by a copy (~0.2 us look-up plus ~10 us to copy 100 KB). Tables are
 anonymous memory maps at full size (``anonymous_array``): the operating system only commits
 the pages a view actually fills, and the caches count only those bytes against their budget.
-Whole tables are evicted least-recently-used when a budget is exceeded.
+Whole tables are evicted least-recently-used when a budget is exceeded; spectrogram tables are
+then written to disk (spectrum_store.py) and read back by the next process that needs them.
 """
 
 from __future__ import annotations
 
+import atexit
 import mmap
 import os
+import warnings
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -48,18 +51,35 @@ class NodeTable:
         num_nodes: int,
         shapes: dict[str, tuple[tuple[int, ...], np.dtype]],
         compute: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]],
+        stored: tuple[np.ndarray, dict[str, np.ndarray]] | None = None,
+        save: Callable[[NodeTable], None] | None = None,
     ):
-        self.arrays = {
-            k: anonymous_array((num_nodes, 4, *shape), dt) for k, (shape, dt) in shapes.items()
-        }
-        self.ready = np.zeros((num_nodes, 4), dtype=bool)
-        self.filled = 0  # == ready.sum(), kept by hand: budgets are checked after every fill
+        """``stored``: (ready mask, arrays) read from disk (copy-on-write maps, written only
+        where this process fills more); ``save`` writes the table back (``persist``)."""
+        if stored is None:
+            self.arrays = {
+                k: anonymous_array((num_nodes, 4, *shape), dt) for k, (shape, dt) in shapes.items()
+            }
+            self.ready = np.zeros((num_nodes, 4), dtype=bool)
+        else:
+            self.ready, self.arrays = stored
+        self.filled = int(self.ready.sum())  # kept by hand: budgets are checked after fills
+        self.saved = self.filled  # entries already on disk (0 for a table made here)
         self._compute = compute
+        self._save = save
         self._view_bytes = sum(a[0, 0].nbytes for a in self.arrays.values())
 
     @property
     def nbytes(self) -> int:
-        return self.filled * self._view_bytes
+        """Bytes of this process's own memory: entries read from disk live in the page cache,
+        which the system reclaims, so they do not count against a budget."""
+        return (self.filled - self.saved) * self._view_bytes
+
+    def persist(self) -> None:
+        """Write the table to disk if it has entries the disk lacks (tables with a ``save``)."""
+        if self._save is not None and self.filled > self.saved:
+            self._save(self)
+            self.saved = self.filled
 
     def ensure(self, node: int, heading: int) -> bool:
         """Compute one view if it is not filled yet; True if it was computed."""
@@ -67,7 +87,11 @@ class NodeTable:
 
     def compute(self, node: int, heading: int) -> dict[str, np.ndarray]:
         """One view's arrays, not stored (safe to call from several threads)."""
-        return self._compute(np.array([node]), np.array([heading]))
+        return self.compute_many(np.array([node]), np.array([heading]))
+
+    def compute_many(self, nodes: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
+        """The arrays of views (nodes[k], headings[k]), not stored (thread-safe)."""
+        return self._compute(nodes, headings)
 
     def store(self, node: int, heading: int, values: dict[str, np.ndarray]) -> None:
         if self.ready[node, heading]:
@@ -99,15 +123,35 @@ class LRUTables:
         return table
 
     def trim(self) -> None:
-        """Drop old tables until within budget (the newest one always stays)."""
+        """Drop old tables until within budget (the newest one always stays), writing those
+        kept on disk back first."""
         total = sum(t.nbytes for t in self._tables.values())
         while total > self.budget and len(self._tables) > 1:
             _, old = self._tables.popitem(last=False)
             total -= old.nbytes
+            _persist(old)
+
+    def persist_all(self) -> None:
+        for table in list(self._tables.values()):
+            _persist(table)
 
     @property
     def nbytes(self) -> int:
         return sum(t.nbytes for t in self._tables.values())
+
+
+_unsaved_warned = False
+
+
+def _persist(table: NodeTable) -> None:
+    """Write a table back; a full or read-only disk costs the speed-up, never the run."""
+    global _unsaved_warned
+    try:
+        table.persist()
+    except OSError as exc:
+        if not _unsaved_warned:
+            warnings.warn(f"spectrogram tables are not saved to disk: {exc}", stacklevel=2)
+            _unsaved_warned = True
 
 
 def view_shapes(depth: bool, rgb: bool) -> dict:
@@ -136,6 +180,7 @@ def shared_cache(kind: str) -> LRUTables:
             kind
         ]
         _SHARED[kind] = LRUTables(_budget(env_var, default))
+        atexit.register(_SHARED[kind].persist_all)  # what a process filled outlives it
     return _SHARED[kind]
 
 
@@ -167,20 +212,34 @@ def compute_missing(jobs: list[tuple[NodeTable, int, int]]) -> bool:
 
     With several jobs and threads they run in parallel; tables are written by this thread.
     """
-    global _POOL
     jobs = [j for j in dict.fromkeys(jobs) if not j[0].ready[j[1], j[2]]]
     if not jobs:
         return False
-    threads = sim_threads()
-    if len(jobs) == 1 or threads == 1:
-        results = [table.compute(node, heading) for table, node, heading in jobs]
-    else:
-        if _POOL is None or _POOL[0] != threads:
-            _POOL = threads, ThreadPoolExecutor(threads, thread_name_prefix="avnav-sim")
-        results = list(_POOL[1].map(lambda j: j[0].compute(j[1], j[2]), jobs))
+    results = _parallel(lambda j: j[0].compute(j[1], j[2]), jobs)
     for (table, node, heading), values in zip(jobs, results, strict=True):
         table.store(node, heading, values)
     return True
+
+
+def fill_nodes(table: NodeTable, nodes: list[int]) -> None:
+    """Compute and store all four headings of each of ``nodes``, one job per node (the
+    headings share a RIR's paths and tail), in parallel: how prewarming fills whole tables."""
+    headings = np.arange(4)
+    results = _parallel(lambda n: table.compute_many(np.full(4, n), headings), nodes)
+    for node, values in zip(nodes, results, strict=True):
+        for h in headings:
+            table.store(node, int(h), {k: v[h : h + 1] for k, v in values.items()})
+
+
+def _parallel(fn: Callable, items: list) -> list:
+    """``[fn(x) for x in items]`` on the simulator's threads (sim_threads)."""
+    global _POOL
+    threads = sim_threads()
+    if len(items) == 1 or threads == 1:
+        return [fn(x) for x in items]
+    if _POOL is None or _POOL[0] != threads:
+        _POOL = threads, ThreadPoolExecutor(threads, thread_name_prefix="avnav-sim")
+    return list(_POOL[1].map(fn, items))
 
 
 def binaural_audio(clip_spectrum: np.ndarray, rirs: np.ndarray, fs: int) -> np.ndarray:

@@ -1,0 +1,110 @@
+"""The benchmark scripts keep working: bench_gpu.sh as a CPU dry run, time-to-result sums."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import bench_time_to_result as ttr  # noqa: E402
+
+
+def test_bench_gpu_dry_run_on_cpu(tmp_path):
+    out = tmp_path / "gpu.json"
+    r = subprocess.run(
+        [
+            "bash",
+            "benchmarks/bench_gpu.sh",
+            "--device",
+            "cpu",
+            "--dry-run",
+            "--envs",
+            "16",
+            "32",
+            "--e2e-envs",
+            "16",
+            "--json",
+            str(out),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "AVNAV_SIM_THREADS": "1"},
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "16 envs: network" in r.stdout and "32 envs: network" in r.stdout
+    rows = json.loads(out.read_text())["rows"]
+    assert [row["envs"] for row in rows] == [16, 32]
+    assert rows[0]["network_fps"] > 0 and rows[0]["end_to_end_fps"] > 0
+    assert "end_to_end_fps" not in rows[1]
+    # A CUDA run on a machine without CUDA says so in one line, not a traceback.
+    if not torch.cuda.is_available():
+        r = subprocess.run(
+            ["bash", "benchmarks/bench_gpu.sh", "--device", "cuda", "--dry-run"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert r.returncode == 1
+        assert "no CUDA device is available" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_time_to_result_counts_training_time_until_the_first_check_over_target():
+    per_update = 1000
+    lines = [
+        {"update": 1, "env_steps": 1000, "perf/fps": 100.0},  # 10 s
+        {"update": 2, "env_steps": 2000, "perf/fps": 50.0},  # 20 s
+        {"update": 2, "env_steps": 2000, "val/spl": 0.41, "perf/eval_seconds": 60.0},
+        {"update": 3, "env_steps": 3000, "perf/fps": 100.0},  # 10 s
+        {"update": 3, "env_steps": 3000, "val/spl": 0.62, "perf/eval_seconds": 60.0},
+        {"update": 4, "env_steps": 4000, "perf/fps": 100.0},
+        {"update": 4, "env_steps": 4000, "val/spl": 0.70, "perf/eval_seconds": 60.0},
+    ]
+    got = ttr.time_to_result(lines, 0.60, per_update)
+    assert got["reached"] and got["update"] == 3 and got["frames"] == 3000
+    assert got["train_minutes"] == pytest.approx(40 / 60)
+    assert got["eval_minutes"] == pytest.approx(2.0)
+    # Never reached: censored at the run's end, with all of its training time.
+    never = ttr.time_to_result(lines, 0.9, per_update)
+    assert not never["reached"] and never["update"] == 4
+    assert never["train_minutes"] == pytest.approx(50 / 60)
+
+
+def test_time_to_result_summary_medians_and_speedup():
+    def run(side, seed, minutes, final):
+        return {
+            "side": side,
+            "seed": seed,
+            "done": True,
+            "train_fps_mean": 100.0,
+            "final_val_spl": final,
+            "result": {
+                "reached": True,
+                "frames": 1000 * minutes,
+                "train_minutes": minutes,
+                "eval_minutes": 1.0,
+            },
+        }
+
+    results = {
+        f"{s}-{i}": run(s, i, m, f)
+        for s, ms, fs in (
+            ("baseline", (40, 20, 60), (0.60, 0.62, 0.64)),
+            ("candidate", (10, 5, 30), (0.63, 0.61, 0.65)),
+        )
+        for i, (m, f) in enumerate(zip(ms, fs, strict=True))
+    }
+    sides = {"baseline": {"preset": "a"}, "candidate": {"preset": "b"}}
+    summary = ttr.summarise(results, sides, 0.6, full=True)
+    assert summary["sides"]["baseline"]["median_train_minutes"] == 40
+    assert summary["sides"]["candidate"]["median_train_minutes"] == 10
+    assert summary["speedup_median"] == pytest.approx(4.0)
+    assert summary["final_val_spl_difference"]["mean"] == pytest.approx(0.01)
