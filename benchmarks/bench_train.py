@@ -118,6 +118,52 @@ def first_conv_layouts(batch: int = 512) -> dict[str, dict[str, float]]:
     return out
 
 
+def _nn_gru_rollout(gru, x, h, masks):
+    """``torch.nn.GRU`` over a rollout, split where an episode starts (the model's GRU until
+    2026-12-15): the reference ``trainer.models.gru.gru_sequence`` replaced."""
+    bounds = [0, *((masks[1:, :, 0] == 0).any(dim=1).nonzero().flatten().add(1).tolist()),
+              x.shape[0]]  # fmt: skip
+    outs, h = [], h.unsqueeze(0)
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        out, h = gru(x[a:b], h * masks[a].view(1, -1, 1))
+        outs.append(out)
+    return torch.cat(outs), h.squeeze(0)
+
+
+def recurrence_and_optimiser() -> dict[str, dict[str, float]]:
+    """Milliseconds (best of 3) of the GRU's forward + backward over a PPO mini-batch (64
+    steps, 1 episode start in 50 steps) as torch.nn.GRU and as gru_sequence, and of one Adam
+    step over the concat policy's parameters, for-loop and fused."""
+    from trainer.models.gru import gru_sequence
+    from trainer.models.policy import AudioNavPolicy
+    from trainer.ppo import make_optimizer
+
+    rows: dict[str, dict[str, float]] = {}
+    gru = torch.nn.GRU(1024, 512)
+    for envs in (2, 8):
+        x = torch.randn(64, envs, 1024, requires_grad=True)
+        h, masks = torch.zeros(envs, 512), (torch.rand(64, envs, 1) > 0.02).float()
+        row = {}
+        for name, fn in (("nn_gru_ms", _nn_gru_rollout), ("gru_sequence_ms", gru_sequence)):
+
+            def once(fn=fn, x=x, h=h, masks=masks):
+                out, last = fn(gru, x, h, masks)
+                (out.sum() + last.sum()).backward()
+
+            row[name] = 1e3 * min(_timed(once) for _ in range(3))
+        rows[f"GRU 64 steps x {envs} envs"] = row
+    policy = AudioNavPolicy(SHAPES, "concat")
+    for p in policy.parameters():
+        p.grad = torch.randn_like(p) * 1e-3
+    loop = torch.optim.Adam(policy.parameters(), lr=1e-5, eps=1e-5)
+    fused = make_optimizer(policy, 1e-5, 1e-5)
+    rows["Adam step, 4.3 M parameters"] = {
+        "for_loop_ms": 1e3 * min(_timed(loop.step) for _ in range(5)),
+        "fused_ms": 1e3 * min(_timed(fused.step) for _ in range(5)),
+    }
+    return rows
+
+
 def _timed(fn) -> float:
     t = time.perf_counter()
     fn()
@@ -150,13 +196,13 @@ def flops_per_frame(policy, epochs: int) -> dict[str, float]:
 def fake_rollout(policy, envs: int, steps: int, device):
     """A rollout of random observations and returns on ``device``, and an optimiser for
     ``policy``: what the PPO update needs, without a simulator."""
-    from trainer.ppo import RolloutStorage
+    from trainer.ppo import RolloutStorage, make_optimizer
 
     storage = RolloutStorage(steps, envs, SHAPES, dict.fromkeys(SHAPES, torch.float32), 512, device)
     for v in storage.obs.values():
         v.uniform_()
     storage.returns.normal_()
-    return storage, torch.optim.Adam(policy.parameters(), lr=1e-5)
+    return storage, make_optimizer(policy, 1e-5, 1e-5)
 
 
 def network_fps(
@@ -304,6 +350,9 @@ def main() -> None:
         for name, r in results["first_conv_layouts"].items():
             print(f"  {name}: forward {r['fwd_ms']:.1f} ms, forward + weight gradient "
                   f"{r['fwd_bwd_ms']:.1f} ms (max diff {r['max_diff']:.1e})")  # fmt: skip
+        results["recurrence_and_optimiser"] = recurrence_and_optimiser()
+        for name, r in results["recurrence_and_optimiser"].items():
+            print(f"  {name}: " + ", ".join(f"{k} {v:.1f}" for k, v in r.items()))
     q = preset_config("replica-depth-concat-quick")
     shapes = {"soundspaces": (5, 150, 4, 1),
               "quick": (q.num_envs, q.rollout_steps, q.ppo_epochs, q.num_mini_batch)}  # fmt: skip

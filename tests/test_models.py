@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from trainer.models.fusion import CRFNFusion, CRFNNoFCFusion, make_fusion
+from trainer.models.gru import gru_sequence, gru_step
 from trainer.models.policy import AudioNavPolicy
 
 REPLICA = {"depth": (128, 128, 1), "spectrogram": (65, 69, 2)}
@@ -112,3 +113,56 @@ def test_rollout_sequence_equals_stepping_with_resets():
         stepped.append(policy.critic(out))
     assert torch.allclose(values, torch.cat(stepped), atol=1e-5)
     assert log_probs.shape == (t_len * n,)
+
+
+def _nn_gru_with_resets(gru, x, h, masks):
+    """torch.nn.GRU one step at a time, the state zeroed where masks is 0: the reference."""
+    outs = []
+    for t in range(x.shape[0]):
+        out, hn = gru(x[t : t + 1], (h * masks[t]).unsqueeze(0))
+        h = hn.squeeze(0)
+        outs.append(out)
+    return torch.cat(outs), h
+
+
+def test_gru_sequence_equals_nn_gru_outputs_and_gradients():
+    torch.manual_seed(3)
+    gru = torch.nn.GRU(24, 16)
+    t_len, n = 9, 4
+    x = torch.randn(t_len, n, 24, requires_grad=True)
+    h0 = torch.randn(n, 16, requires_grad=True)
+    masks = torch.ones(t_len, n, 1)
+    masks[0, 2] = masks[4, 1] = masks[4, 3] = masks[7, 0] = 0
+    weights = torch.randn(t_len, n, 16)
+    results = []
+    for fn in (_nn_gru_with_resets, gru_sequence):
+        gru.zero_grad()
+        x.grad = h0.grad = None
+        out, h_last = fn(gru, x, h0, masks)
+        ((out * weights).sum() + h_last.square().sum()).backward()
+        grads = [x.grad.clone(), h0.grad.clone()] + [p.grad.clone() for p in gru.parameters()]
+        results.append((out.detach(), h_last.detach(), grads))
+    (out_a, h_a, grads_a), (out_b, h_b, grads_b) = results
+    assert torch.allclose(out_a, out_b, atol=1e-6)
+    assert torch.allclose(h_a, h_b, atol=1e-6)
+    assert h0.grad.abs().sum() > 0  # the first steps without a reset carry h0's gradient
+    for a, b in zip(grads_a, grads_b, strict=True):
+        assert torch.allclose(a, b, atol=1e-5), (a - b).abs().max()
+    # a reset cuts the gradient: env 2 is reset at t = 0, so h0[2] gets none
+    assert torch.all(grads_b[1][2] == 0)
+    step = gru_step(gru, x[0].detach(), h0.detach(), masks[0])
+    assert torch.allclose(step, out_a[0], atol=1e-6)
+
+
+def test_gru_sequence_under_bf16_autocast_equals_its_steps():
+    torch.manual_seed(4)
+    gru = torch.nn.GRU(32, 16)
+    x, h = torch.randn(5, 3, 32), torch.randn(3, 16)
+    masks = torch.ones(5, 3, 1)
+    masks[2, 0] = 0
+    with torch.autocast("cpu", dtype=torch.bfloat16), torch.no_grad():
+        out, _ = gru_sequence(gru, x, h, masks)
+        for t in range(5):
+            h = gru_step(gru, x[t], h, masks[t])
+            assert h.dtype == torch.float32
+            assert torch.allclose(h, out[t], atol=1e-6)

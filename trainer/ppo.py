@@ -84,6 +84,12 @@ class RolloutStorage:
             }
 
 
+def make_optimizer(policy: nn.Module, lr: float, eps: float) -> torch.optim.Adam:
+    """SoundSpaces' Adam, fused: one kernel for all parameters instead of a loop over them, the
+    same updates to 1e-8 (docs/BENCHMARKS.md, "Recurrence and optimiser")."""
+    return torch.optim.Adam(policy.parameters(), lr=lr, eps=eps, fused=True)
+
+
 def bf16_autocast(policy: nn.Module, bf16: bool):
     """bf16 autocast on the policy's device, or nothing: weights, optimiser state and the
     losses stay fp32 either way."""

@@ -29,7 +29,7 @@ from .config import ConfigError, RunConfig, make_config, sim_version_of
 from .evaluate import episode_record, evaluate
 from .hardware import resolve_precision
 from .models.policy import HIDDEN_SIZE
-from .ppo import RolloutStorage, bf16_autocast, ppo_update
+from .ppo import RolloutStorage, bf16_autocast, make_optimizer, ppo_update
 from .sim.agents import Stopped
 from .sim.cache import SIM_VERSION
 from .sim.env import AudioGoalVectorEnv
@@ -204,7 +204,7 @@ def train(
         copy=False,
     )
     policy = build_policy(config).to(device)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, eps=config.adam_eps)
+    optimizer = make_optimizer(policy, config.lr, config.adam_eps)
     shapes = {k: s.shape for k, s in env.single_observation_space.spaces.items()}
     dtypes = {
         k: torch.uint8 if s.dtype == np.uint8 else torch.float32

@@ -13,6 +13,7 @@ from torch.distributions import Categorical
 
 from .encoders import OUTPUT_SIZE, AudioCNN, VisualCNN
 from .fusion import make_fusion
+from .gru import gru_sequence, gru_step
 
 HIDDEN_SIZE = 512
 NUM_ACTIONS = 4
@@ -45,27 +46,15 @@ class RecurrentEncoder(nn.Module):
     def step(
         self, x: torch.Tensor, h: torch.Tensor, masks: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One step for a batch: x (N, in), h (N, H), masks (N, 1)."""
-        out, h = self.gru(x.unsqueeze(0), (h * masks).unsqueeze(0))
-        return out.squeeze(0), h.squeeze(0)
+        """One step for a batch: x (N, in), h (N, H), masks (N, 1); returns (out, h'), equal."""
+        h = gru_step(self.gru, x, h, masks)
+        return h, h
 
     def sequence(
         self, x: torch.Tensor, h: torch.Tensor, masks: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """A rollout: x (T, N, in), h (N, H) at t = 0, masks (T, N, 1); returns (T, N, H), h_T.
-
-        The GRU runs uninterrupted between the steps where some episode starts (habitat's trick:
-        few, long cuDNN/MKL calls instead of T single steps).
-        """
-        t_len = x.shape[0]
-        starts = (masks[1:, :, 0] == 0).any(dim=1).nonzero().flatten().add(1).tolist()
-        bounds = [0, *starts, t_len]
-        outputs = []
-        h = h.unsqueeze(0)
-        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-            out, h = self.gru(x[a:b], h * masks[a].view(1, -1, 1))
-            outputs.append(out)
-        return torch.cat(outputs, dim=0), h.squeeze(0)
+        """A rollout: x (T, N, in), h (N, H) at t = 0, masks (T, N, 1); returns (T, N, H), h_T."""
+        return gru_sequence(self.gru, x, h, masks)
 
 
 class AudioNavPolicy(nn.Module):
