@@ -2,7 +2,7 @@
 
     python benchmarks/bench_time_to_result.py --out DIR [--seeds 0 1 2] [--target 0.60] \\
         [--baseline PRESET] [--candidate PRESET] [--set-baseline K=V] [--set-candidate K=V] \\
-        [--check-frames 25600] [--full]
+        [--check-frames 25600] [--max-frames N] [--full]
 
 By default both sides are ``replica-depth-concat-quick`` in fp32: the baseline as it ran until
 2026-12-15, the candidate with one PPO epoch in 8 mini-batches (``CANDIDATE_SETS``); add
@@ -22,10 +22,12 @@ step limit). A run's time to result is the first check with val SPL >= ``--targe
 Without ``--full`` a run is stopped (checkpointed, Ctrl-C style) at its first check over the
 target; with it, runs go to their preset's end (runs stopped at the target by an earlier
 invocation resume from there) and the final val SPL of the two sides is compared (Welch over
-seeds). A run that never reaches the target counts as its whole length
-(censored, marked). The benchmark is resumable: rerun the same command and finished runs are
-kept, an interrupted one resumes from its checkpoint (``summary.json`` names the machine of
-every run). ``--set-baseline`` / ``--set-candidate KEY=VALUE`` override preset fields.
+seeds). A run that never reaches the target counts as its whole length (censored, marked);
+``--max-frames`` stops such a run at its first check past N frames instead of its preset's end
+(censored there: its time is a lower bound). The benchmark is resumable: rerun the same command
+and finished runs are kept, an interrupted one resumes from its checkpoint (``summary.json``
+names the machine of every run). ``--set-baseline`` / ``--set-candidate KEY=VALUE`` override
+preset fields.
 """
 
 from __future__ import annotations
@@ -109,9 +111,22 @@ def time_to_result(lines: list[dict], target: float, per_update: int) -> dict:
     }
 
 
-def train_once(folder: Path, args: list[str], target: float, full: bool, log) -> int:
+def should_stop(lines: list[dict], target: float, max_frames: int | None) -> bool:
+    """At a val check at or over ``target``, or past ``max_frames``."""
+    checks = [x for x in lines if "val/spl" in x]
+    if not checks:
+        return False
+    if max(x["val/spl"] for x in checks) >= target:
+        return True
+    return max_frames is not None and checks[-1]["env_steps"] >= max_frames
+
+
+def train_once(
+    folder: Path, args: list[str], target: float, full: bool, log, max_frames: int | None = None
+) -> int:
     """One fresh ``avnav train`` process (resuming the folder's checkpoint if it has one);
-    without ``full`` it is told to stop at its first val check over ``target``."""
+    without ``full`` it is told to stop at its first val check over ``target`` (or past
+    ``max_frames``)."""
     resume = (folder / "checkpoints").is_dir() and any((folder / "checkpoints").glob("ckpt_*.pt"))
     cmd = [sys.executable, "-m", "trainer", "train"]
     cmd += ["--resume", str(folder)] if resume else [*args, "--out", str(folder)]
@@ -122,8 +137,7 @@ def train_once(folder: Path, args: list[str], target: float, full: bool, log) ->
         while proc.poll() is None:
             time.sleep(5)
             if not full and not stopping:
-                checks = [x["val/spl"] for x in read_metrics(folder) if "val/spl" in x]
-                if checks and max(checks) >= target:
+                if should_stop(read_metrics(folder), target, max_frames):
                     proc.send_signal(signal.SIGINT)  # checkpoint and stop after this step
                     stopping = True
     except KeyboardInterrupt:  # Ctrl-C: the run checkpoints (it got the signal too)
@@ -237,6 +251,12 @@ def main() -> int:
         action="store_true",
         help="train to each preset's end and compare the final val SPL",
     )
+    parser.add_argument(
+        "--max-frames",
+        type=int,
+        help="stop a run that has not reached the target at its first check past this many "
+        "frames (censored; default: the preset's end)",
+    )
     parser.add_argument("--only", choices=("baseline", "candidate"), help="run one side only")
     args = parser.parse_args()
     if args.set_baseline is None:
@@ -245,6 +265,10 @@ def main() -> int:
         args.set_candidate = list(CANDIDATE_SETS)
     if not 0 < args.target <= 1:
         parser.error(f"--target {args.target}: a val SPL between 0 and 1 (e.g. 0.60)")
+    if args.max_frames is not None and args.full:
+        parser.error("--max-frames stops runs early; --full trains them to their end")
+    if args.max_frames is not None and args.max_frames < args.check_frames:
+        parser.error(f"--max-frames {args.max_frames} is below one --check-frames interval")
     from trainer.presets import PRESETS
 
     for name in (args.baseline, args.candidate):
@@ -284,7 +308,7 @@ def main() -> int:
                 f"{name}: {spec['preset']} seed {seed} -> {folder} (log {folder}.log)", flush=True
             )
             with open(f"{folder}.log", "a") as log:
-                code = train_once(folder, run_args, args.target, args.full, log)
+                code = train_once(folder, run_args, args.target, args.full, log, args.max_frames)
             lines = read_metrics(folder)
             if code not in (0, 130):
                 print(f"{name}: avnav train exited {code}; see {folder}.log", file=sys.stderr)

@@ -76,6 +76,12 @@ def test_time_to_result_counts_training_time_until_the_first_check_over_target()
     never = ttr.time_to_result(lines, 0.9, per_update)
     assert not never["reached"] and never["update"] == 4
     assert never["train_minutes"] == pytest.approx(50 / 60)
+    # A run stopped early by --max-frames: the stop rule fires at the first check past it.
+    assert not ttr.should_stop(lines[:3], 0.60, None)
+    assert ttr.should_stop(lines[:3], 0.60, 2000)
+    assert not ttr.should_stop(lines[:3], 0.60, 2001)
+    assert ttr.should_stop(lines[:5], 0.60, None)  # 0.62 >= 0.60
+    assert not ttr.should_stop(lines[:2], 0.60, 1000)  # no check yet
 
 
 def test_time_to_result_summary_medians_and_speedup():
