@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
+from pathlib import Path
 
 from trainer.cli import build_parser, run
 
@@ -125,6 +126,26 @@ def cmd_delete(args) -> int:
         print(
             f"run {args.id}: deleted (its folder {folder or '-'} is not in the runs folder: kept)"
         )
+    return 0
+
+
+def cmd_bundle_export(args) -> int:
+    from .bundles import export_runs
+
+    ids = export_runs(_store(), args.ids, args.out, all_episodes=args.all_episodes)
+    for run_id, bid in zip(args.ids, ids, strict=True):
+        print(f"run {run_id} -> {args.out}/{bid}")
+    return 0
+
+
+def cmd_bundle_import(args) -> int:
+    from .bundles import import_bundles
+
+    report = import_bundles(_store(), args.folder, tags=args.tag or [])
+    for bid, run_id in report.imported.items():
+        print(f"{bid}: imported as run {run_id}")
+    for bid, run_id in report.present.items():
+        print(f"{bid}: already here as run {run_id} (left as it is)")
     return 0
 
 
@@ -275,6 +296,22 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("id", type=int)
     p.add_argument("--yes", action="store_true", help="really delete it (points, episodes, folder)")
     p.set_defaults(func=cmd_delete)
+
+    p = sub.add_parser("bundle", help="result bundles: a run's result without its weights")
+    bundle = p.add_subparsers(dest="bundle_command", required=True, metavar="COMMAND")
+    q = bundle.add_parser("export", help="write finished runs as bundles (no checkpoints)")
+    q.add_argument("ids", type=int, nargs="+", metavar="ID")
+    q.add_argument("--out", type=Path, required=True, help="the bundle folder (added to)")
+    q.add_argument(
+        "--all-episodes",
+        action="store_true",
+        help="also the val checks' and training episodes, and every trajectory (larger)",
+    )
+    q.set_defaults(func=cmd_bundle_export)
+    q = bundle.add_parser("import", help="load a bundle folder into the database (idempotent)")
+    q.add_argument("folder", type=Path)
+    q.add_argument("--tag", action="append", help="a tag for the imported runs (repeatable)")
+    q.set_defaults(func=cmd_bundle_import)
 
     p = sub.add_parser("worker", help="claim queued runs and train them")
     p.add_argument(

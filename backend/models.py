@@ -68,6 +68,9 @@ class Run(Base):
     frames_per_update: Mapped[int] = mapped_column(Integer, default=0)
     # Hidden from run lists, kept with all it logged (migration 0006).
     archived_at: Mapped[datetime | None] = mapped_column(index=True)
+    # The run's result bundle (backend/bundles.py), once exported or imported; an imported run
+    # has no run folder and nothing to resume (migration 0007).
+    bundle_id: Mapped[str | None] = mapped_column(String(32), unique=True, index=True)
 
 
 class Worker(Base):

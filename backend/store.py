@@ -238,6 +238,11 @@ class Store:
                 raise RunStateError(
                     f"run {run_id} is {run.status}: only failed or cancelled runs resume"
                 )
+            if run.bundle_id is not None and run.run_dir is None:
+                raise RunStateError(
+                    f"run {run_id} was imported from a result bundle: it has no checkpoint to "
+                    "resume from (train it again with `avnav submit`)"
+                )
             run.status, run.error, run.finished_at = "queued", None, None
             run.cancel_requested, run.worker_id, run.attempts = False, None, 0
             return run

@@ -6,8 +6,8 @@ For concat and crfn at 128x128 depth + the replica-like spectrogram:
 * FLOPs per frame, counted by torch's FlopCounterMode: one rollout forward, plus one forward and
   backward per PPO epoch (SoundSpaces: 4 epochs);
 * the machine's fp32 matmul GFLOP/s (torch, all cores) -> roofline frames/s = GFLOP/s / FLOPs;
-* network-only frames/s: the rollout's forward passes and the PPO update on recorded-size fake
-  observations (no simulator), in fp32 and with bf16 autocast;
+* network-only frames/s (the second of two passes): the rollout's forward passes and the PPO
+  update on recorded-size fake observations (no simulator), in fp32 and with bf16 autocast;
 * end-to-end frames/s of ``trainer.train`` on replica-like (simulator included), for the
   SoundSpaces configuration and the ``*-quick`` one, after a warm-up update, in the precision
   the run picks (``precision=auto``). Its caches are cold as in a fresh run on a new machine,
@@ -365,11 +365,15 @@ def main() -> None:
             row = {
                 "gflop_per_frame": flops["per_frame"] / 1e9,
                 "roofline_fps": roofline,
-                "network_fps_fp32": network_fps(policy, envs, steps, epochs, minibatches, False),
+                # The second of two passes: the first picks oneDNN's kernels (bf16 on AMX
+                # most of all) and grows the allocator's pools.
+                "network_fps_fp32": network_fps(
+                    policy, envs, steps, epochs, minibatches, False, warmup=True
+                ),
                 # bf16 is several times slower on CPUs without AMX: a quarter of the rollout
                 # gives the same rate in a quarter of the time.
                 "network_fps_bf16": network_fps(
-                    policy, envs, max(16, steps // 4), epochs, minibatches, True
+                    policy, envs, max(16, steps // 4), epochs, minibatches, True, warmup=True
                 ),
             }
             if not args.skip_e2e:

@@ -1,0 +1,158 @@
+"""Result bundles: export finished runs, import them into another database, the same results."""
+
+import gzip
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import episode_row
+
+from backend.bundles import BundleError, export_runs, import_bundles
+from backend.store import RunStateError, Store
+from trainer.presets import preset_config
+
+
+def _finished_runs(store: Store) -> list[int]:
+    """Two CRFN and two concat seeds with curves, val and test records (3 draws, a probe)."""
+    configs = [preset_config("smoke", fusion=f, seed=s) for f in ("crfn", "concat") for s in (0, 1)]
+    ids = store.create_runs(configs, tags=["study"])
+    for i, run in enumerate(ids):
+        store.add_points(
+            run,
+            [(u, 16 * u, k, 0.1 * i + u / 7) for u in range(1, 9) for k in ("val/spl", "loss")],
+        )
+        rows = []
+        for draw in range(3):
+            for k in range(4):
+                spl = round((i + 1) * (k + 1) / 17 + draw / 100, 6)
+                rows.append(episode_row(str(k), spl, split="test", draw=draw))
+        rows.append(episode_row("0", 0.0, split="test", blank="audio", blank_mode="shuffle"))
+        rows.append(episode_row("0", 0.5, split="val"))
+        store.add_episodes(run, rows)
+        store.add_checkpoint(run, 2, 32, "/nowhere/ckpt_2.pt", {"val/spl": 0.1 * i, "val/sr": 0.5})
+        store.finish(run, "finished")
+    return ids
+
+
+def _table(client, ids) -> dict:
+    r = client.get("/api/aggregate/table", params={"runs": ",".join(map(str, ids))})
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def _without_ids(data):
+    """The table with every list of run ids taken out (the importing database numbers anew)."""
+    if isinstance(data, dict):
+        return {k: _without_ids(v) for k, v in data.items() if k != "runs"}
+    if isinstance(data, list):
+        return [_without_ids(v) for v in data]
+    return data
+
+
+def test_a_bundle_imported_elsewhere_gives_the_same_table_and_series(client, store, tmp_path):
+    ids = _finished_runs(store)
+    out = tmp_path / "bundle"
+    bundle_ids = export_runs(store, ids, out)
+    assert len(set(bundle_ids)) == 4
+    assert json.loads((out / "manifest.json").read_text())["runs"] == sorted(bundle_ids)
+    assert not any(p.suffix == ".pt" for p in out.rglob("*"))
+
+    other = Store(f"sqlite:///{tmp_path / 'fresh.db'}")
+    report = import_bundles(other, out, tags=["shipped"])
+    assert sorted(report.imported) == sorted(bundle_ids) and not report.present
+    new_ids = [report.imported[b] for b in bundle_ids]
+    for old, new in zip(ids, new_ids, strict=True):
+        a, b = store.get_run(old), other.get_run(new)
+        assert (b.status, b.seed, b.fusion, b.config) == (a.status, a.seed, a.fusion, a.config)
+        assert b.tags == ["study", "shipped"] and b.best_val_spl == a.best_val_spl
+        assert b.run_dir is None and b.bundle_id is not None
+        for key in ("val/spl", "loss"):
+            assert other.series(new, key) == store.series(old, key)  # exact floats
+    # The results table of the imported runs, through the API of a server on that database.
+    client.app.state.store = other
+    imported = _table(client, new_ids)
+    client.app.state.store = store
+    original = _table(client, ids)
+    assert _without_ids(imported) == _without_ids(original)
+    assert [sorted(r["runs"]) for r in imported["rows"]] == [
+        sorted(new_ids[ids.index(i)] for i in r["runs"]) for r in original["rows"]
+    ]
+    assert imported["rows"][0]["cells"]["heard"]["spl"] > 0  # a table with numbers in it
+
+
+def test_import_is_idempotent_and_keeps_trajectories_of_the_first_draw_only(store, tmp_path):
+    ids = _finished_runs(store)
+    out = tmp_path / "bundle"
+    (bid, *_) = export_runs(store, ids[:1], out)
+    with gzip.open(out / bid / "episodes.jsonl.gz", "rt") as f:
+        rows = [json.loads(line) for line in f]
+    assert {r["split"] for r in rows} == {"test"}  # the val check's record is not exported
+    assert len(rows) == 13
+    for r in rows:
+        kept = r["draw"] == 0 and r["blank"] is None
+        assert (r["trajectory"] != []) == kept and (r["shortest_path"] != []) == kept
+    # Into the database that holds the run: it is recognised, nothing is added.
+    other = Store(f"sqlite:///{tmp_path / 'fresh.db'}")
+    first = import_bundles(other, out)
+    again = import_bundles(other, out)
+    assert again.present == first.imported and not again.imported
+    assert len(other.list_runs()) == 1 and len(other.episodes(first.imported[bid])) == 13
+    # Exported again from the importing database: the same bundle id.
+    assert export_runs(other, list(first.imported.values()), tmp_path / "b2") == [bid]
+    other.finish(first.imported[bid], "failed")
+    with pytest.raises(RunStateError, match="imported from a result bundle"):
+        other.resume(first.imported[bid])
+
+
+def test_bad_bundles_and_unfinished_runs_are_refused_with_the_reason(store, tmp_path):
+    ids = _finished_runs(store)
+    (queued,) = store.create_runs([preset_config("smoke")])
+    with pytest.raises(BundleError, match=rf"runs {queued} \(queued\) have not ended"):
+        export_runs(store, [ids[0], queued], tmp_path / "x")
+    with pytest.raises(BundleError, match="no run with id 999"):
+        export_runs(store, [999], tmp_path / "x")
+    out = tmp_path / "bundle"
+    export_runs(store, ids, out)
+    other = Store(f"sqlite:///{tmp_path / 'fresh.db'}")
+    manifest = json.loads((out / "manifest.json").read_text())
+    (out / "manifest.json").write_text(json.dumps({**manifest, "version": 2}))
+    with pytest.raises(BundleError, match="format version 2; this AVNav Lab reads version 1"):
+        import_bundles(other, out)
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with gzip.open(out / manifest["runs"][1] / "points.csv.gz", "wt") as f:
+        f.write("update,env_steps,key,value,wall_time\n1,16,loss,not-a-number,0\n")
+    with pytest.raises(BundleError, match="points.csv.gz cannot be read"):
+        import_bundles(other, out)
+    # The runs before the broken one were imported whole, the broken one not at all.
+    assert len(other.list_runs()) == 1
+    with pytest.raises(BundleError, match="not a folder"):
+        import_bundles(other, tmp_path / "missing")
+
+
+def test_cli_exports_and_imports(settings, store, tmp_path):
+    ids = _finished_runs(store)
+    out = tmp_path / "cli-bundle"
+    avnav = [sys.executable, "-m", "backend"]
+    r = subprocess.run([*avnav, "bundle", "export", *map(str, ids[:2]), "--out", str(out)],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count(" -> ") == 2
+    r = subprocess.run([*avnav, "bundle", "export", "12345", "--out", str(out)],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode != 0 and "no run with id 12345" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([*avnav, "bundle", "import", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.count("already here as run") == 2, r.stdout + r.stderr
+
+
+def test_import_into_postgres(store, tmp_path, postgres_server):
+    ids = _finished_runs(store)
+    out = tmp_path / "bundle"
+    export_runs(store, ids[:2], out)  # from SQLite
+    other = Store(postgres_server.create_database("bundle_import"))
+    report = import_bundles(other, out)
+    for old in ids[:2]:
+        new = report.imported[store.get_run(old).bundle_id]
+        assert other.series(new, "val/spl") == store.series(old, "val/spl")
+        assert [e.spl for e in other.episodes(new)] == [e.spl for e in store.episodes(old)
+                                                       if e.split == "test"]  # fmt: skip
