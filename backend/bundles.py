@@ -78,9 +78,16 @@ def _episode_row(episode: Episode, keep_heavy: bool) -> dict:
     return row
 
 
-def export_runs(store: Store, run_ids: list[int], out: Path, all_episodes: bool = False) -> list:
-    """Write one bundle folder per run under ``out`` (and the manifest); returns the bundle
-    ids. Runs still queued or running are refused: a bundle is a result."""
+def export_runs(
+    store: Store,
+    run_ids: list[int],
+    out: Path,
+    all_episodes: bool = False,
+    title: str | None = None,
+) -> list:
+    """Write one bundle folder per run under ``out`` (and the manifest, with ``title`` if
+    given, else the one it had); returns the bundle ids. Runs still queued or running are
+    refused: a bundle is a result."""
     out = Path(out)
     with store.write() as s:  # writes only the runs' bundle ids
         runs = [s.get(Run, i) for i in run_ids]
@@ -131,9 +138,12 @@ def export_runs(store: Store, run_ids: list[int], out: Path, all_episodes: bool 
             )
             ids.append(bid)
     manifest = out / "manifest.json"
-    listed = json.loads(manifest.read_text())["runs"] if manifest.is_file() else []
-    _write_json(manifest, {"format": FORMAT, "version": VERSION,
-                           "runs": sorted(set(listed) | set(ids))})  # fmt: skip
+    before = read_manifest(out) if manifest.is_file() else {}
+    fields = {"format": FORMAT, "version": VERSION,
+              "runs": sorted(set(before.get("runs", [])) | set(ids))}  # fmt: skip
+    if title or before.get("title"):
+        fields["title"] = title or before["title"]
+    _write_json(manifest, fields)
     return ids
 
 
@@ -141,7 +151,7 @@ def import_bundles(store: Store, path: Path, tags: list[str] = ()) -> ImportRepo
     """Load every run of the bundle folder ``path`` (one transaction per run); runs already in
     the database (same bundle id) are left as they are. ``tags`` are added to imported runs."""
     path = Path(path)
-    folders = _read_manifest(path)
+    folders = [path / bid for bid in read_manifest(path).get("runs", [])]
     report = ImportReport()
     for folder in folders:
         run_json = _read_json(folder / "run.json")
@@ -191,7 +201,8 @@ def _read_json(path: Path):
         raise BundleError(f"{path} is not valid JSON ({exc})") from None
 
 
-def _read_manifest(path: Path) -> list[Path]:
+def read_manifest(path: Path) -> dict:
+    """The manifest of the bundle folder ``path``, checked (format, version)."""
     if not path.is_dir():
         raise BundleError(f"{path} is not a folder (give the folder `avnav bundle export` wrote)")
     manifest = _read_json(path / "manifest.json")
@@ -204,7 +215,7 @@ def _read_manifest(path: Path) -> list[Path]:
             f"{path} is bundle format version {version}; this AVNav Lab reads version {VERSION}"
             + (" (upgrade AVNav Lab to import it)" if newer else "")
         )
-    return [path / bid for bid in manifest.get("runs", [])]
+    return manifest
 
 
 def _write_points(path: Path, rows) -> None:

@@ -132,7 +132,9 @@ def cmd_delete(args) -> int:
 def cmd_bundle_export(args) -> int:
     from .bundles import export_runs
 
-    ids = export_runs(_store(), args.ids, args.out, all_episodes=args.all_episodes)
+    ids = export_runs(
+        _store(), args.ids, args.out, all_episodes=args.all_episodes, title=args.title
+    )
     for run_id, bid in zip(args.ids, ids, strict=True):
         print(f"run {run_id} -> {args.out}/{bid}")
     return 0
@@ -307,6 +309,7 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also the val checks' and training episodes, and every trajectory (larger)",
     )
+    q.add_argument("--title", help="the study's title, shown by the dashboard")
     q.set_defaults(func=cmd_bundle_export)
     q = bundle.add_parser("import", help="load a bundle folder into the database (idempotent)")
     q.add_argument("folder", type=Path)

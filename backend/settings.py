@@ -33,6 +33,8 @@ class Settings:
     data_dir: Path = Path("data")
     viewer_host: str = "127.0.0.1"
     allowed_hosts: tuple[str, ...] = ()
+    # Result bundles shipped with the repository (results/<study>/), offered by the dashboard.
+    results_dir: Path = Path(__file__).resolve().parents[1] / "results"
 
 
 def _float(name: str, default: float) -> float:
@@ -58,6 +60,9 @@ def load_settings() -> Settings:
         viewer_port=_port("AVNAV_VIEWER_PORT", 8080),
         data_dir=Path(os.environ.get("AVNAV_DATA") or "data"),
         viewer_host=os.environ.get("AVNAV_VIEWER_HOST") or "127.0.0.1",
+        results_dir=Path(os.environ["AVNAV_RESULTS"])
+        if os.environ.get("AVNAV_RESULTS")
+        else Settings.results_dir,
         allowed_hosts=tuple(
             h.strip() for h in os.environ.get("AVNAV_ALLOWED_HOSTS", "").split(",") if h.strip()
         ),

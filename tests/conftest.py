@@ -79,3 +79,28 @@ def episode_row(episode_id: str, spl: float, checkpoint: int = 2, **kw) -> dict:
         "shortest_path": [[0.25, 0.25], [0.75, 0.25]], "checkpoint_update": checkpoint,
         "blank": None, "kind": "eval", "update": checkpoint, "env_steps": 16 * checkpoint, **kw,
     }  # fmt: skip
+
+
+def finished_runs(store) -> list[int]:
+    """Two CRFN and two concat smoke seeds, finished, with curves, a checkpoint row, a val record
+    and test records (3 draws of 4 episodes, an audio probe): what a result bundle carries."""
+    from trainer.presets import preset_config
+
+    configs = [preset_config("smoke", fusion=f, seed=s) for f in ("crfn", "concat") for s in (0, 1)]
+    ids = store.create_runs(configs, tags=["study"])
+    for i, run in enumerate(ids):
+        store.add_points(
+            run,
+            [(u, 16 * u, k, 0.1 * i + u / 7) for u in range(1, 9) for k in ("val/spl", "loss")],
+        )
+        rows = []
+        for draw in range(3):
+            for k in range(4):
+                spl = round((i + 1) * (k + 1) / 17 + draw / 100, 6)
+                rows.append(episode_row(str(k), spl, split="test", draw=draw))
+        rows.append(episode_row("0", 0.0, split="test", blank="audio", blank_mode="shuffle"))
+        rows.append(episode_row("0", 0.5, split="val"))
+        store.add_episodes(run, rows)
+        store.add_checkpoint(run, 2, 32, "/nowhere/ckpt_2.pt", {"val/spl": 0.1 * i, "val/sr": 0.5})
+        store.finish(run, "finished")
+    return ids

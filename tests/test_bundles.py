@@ -6,33 +6,11 @@ import subprocess
 import sys
 
 import pytest
-from conftest import episode_row
+from conftest import finished_runs
 
 from backend.bundles import BundleError, export_runs, import_bundles
 from backend.store import RunStateError, Store
 from trainer.presets import preset_config
-
-
-def _finished_runs(store: Store) -> list[int]:
-    """Two CRFN and two concat seeds with curves, val and test records (3 draws, a probe)."""
-    configs = [preset_config("smoke", fusion=f, seed=s) for f in ("crfn", "concat") for s in (0, 1)]
-    ids = store.create_runs(configs, tags=["study"])
-    for i, run in enumerate(ids):
-        store.add_points(
-            run,
-            [(u, 16 * u, k, 0.1 * i + u / 7) for u in range(1, 9) for k in ("val/spl", "loss")],
-        )
-        rows = []
-        for draw in range(3):
-            for k in range(4):
-                spl = round((i + 1) * (k + 1) / 17 + draw / 100, 6)
-                rows.append(episode_row(str(k), spl, split="test", draw=draw))
-        rows.append(episode_row("0", 0.0, split="test", blank="audio", blank_mode="shuffle"))
-        rows.append(episode_row("0", 0.5, split="val"))
-        store.add_episodes(run, rows)
-        store.add_checkpoint(run, 2, 32, "/nowhere/ckpt_2.pt", {"val/spl": 0.1 * i, "val/sr": 0.5})
-        store.finish(run, "finished")
-    return ids
 
 
 def _table(client, ids) -> dict:
@@ -51,7 +29,7 @@ def _without_ids(data):
 
 
 def test_a_bundle_imported_elsewhere_gives_the_same_table_and_series(client, store, tmp_path):
-    ids = _finished_runs(store)
+    ids = finished_runs(store)
     out = tmp_path / "bundle"
     bundle_ids = export_runs(store, ids, out)
     assert len(set(bundle_ids)) == 4
@@ -82,7 +60,7 @@ def test_a_bundle_imported_elsewhere_gives_the_same_table_and_series(client, sto
 
 
 def test_import_is_idempotent_and_keeps_trajectories_of_the_first_draw_only(store, tmp_path):
-    ids = _finished_runs(store)
+    ids = finished_runs(store)
     out = tmp_path / "bundle"
     (bid, *_) = export_runs(store, ids[:1], out)
     with gzip.open(out / bid / "episodes.jsonl.gz", "rt") as f:
@@ -106,7 +84,7 @@ def test_import_is_idempotent_and_keeps_trajectories_of_the_first_draw_only(stor
 
 
 def test_bad_bundles_and_unfinished_runs_are_refused_with_the_reason(store, tmp_path):
-    ids = _finished_runs(store)
+    ids = finished_runs(store)
     (queued,) = store.create_runs([preset_config("smoke")])
     with pytest.raises(BundleError, match=rf"runs {queued} \(queued\) have not ended"):
         export_runs(store, [ids[0], queued], tmp_path / "x")
@@ -131,7 +109,7 @@ def test_bad_bundles_and_unfinished_runs_are_refused_with_the_reason(store, tmp_
 
 
 def test_cli_exports_and_imports(settings, store, tmp_path):
-    ids = _finished_runs(store)
+    ids = finished_runs(store)
     out = tmp_path / "cli-bundle"
     avnav = [sys.executable, "-m", "backend"]
     r = subprocess.run([*avnav, "bundle", "export", *map(str, ids[:2]), "--out", str(out)],
@@ -146,7 +124,7 @@ def test_cli_exports_and_imports(settings, store, tmp_path):
 
 
 def test_import_into_postgres(store, tmp_path, postgres_server):
-    ids = _finished_runs(store)
+    ids = finished_runs(store)
     out = tmp_path / "bundle"
     export_runs(store, ids[:2], out)  # from SQLite
     other = Store(postgres_server.create_database("bundle_import"))
@@ -156,3 +134,36 @@ def test_import_into_postgres(store, tmp_path, postgres_server):
         assert other.series(new, "val/spl") == store.series(old, "val/spl")
         assert [e.spl for e in other.episodes(new)] == [e.spl for e in store.episodes(old)
                                                        if e.split == "test"]  # fmt: skip
+
+
+def test_shipped_studies_are_listed_and_imported_once(client, store, tmp_path):
+    import dataclasses
+
+    source = Store(f"sqlite:///{tmp_path / 'source.db'}")
+    ids = finished_runs(source)
+    results = tmp_path / "results"
+    export_runs(source, ids, results / "crfn-quick-v1", title="CRFN reproduction study")
+    (results / "broken").mkdir()
+    (results / "broken" / "manifest.json").write_text("{}")  # not offered
+    settings = client.app.state.settings
+    client.app.state.settings = dataclasses.replace(settings, results_dir=results)
+    headers = {"Content-Type": "application/json"}
+    try:
+        (study,) = client.get("/api/shipped").json()
+        assert study == {"name": "crfn-quick-v1", "title": "CRFN reproduction study", "runs": 4,
+                         "imported": 0, "tag": "study:crfn-quick-v1"}  # fmt: skip
+        r = client.post("/api/shipped/crfn-quick-v1/import", headers=headers)
+        assert r.status_code == 200, r.text
+        assert r.json()["imported"] == 4 and r.json()["present"] == 0
+        runs = client.get("/api/runs", params={"tag": "study:crfn-quick-v1"}).json()["items"]
+        assert sorted(x["id"] for x in runs) == r.json()["run_ids"]
+        assert all("shipped" in x["tags"] for x in runs)
+        again = client.post("/api/shipped/crfn-quick-v1/import", headers=headers).json()
+        assert again["imported"] == 0 and again["present"] == 4
+        assert client.get("/api/shipped").json()[0]["imported"] == 4
+        for name in ("broken", "nope", "%2E%2E"):
+            r = client.post(f"/api/shipped/{name}/import", headers=headers)
+            assert r.status_code == 404, (name, r.status_code)
+        assert client.post("/api/shipped/crfn-quick-v1/import").status_code == 415  # no JSON
+    finally:
+        client.app.state.settings = settings

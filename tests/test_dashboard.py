@@ -45,10 +45,11 @@ def wait_healthy(base: str, timeout: float = 120, log: Path | None = None) -> No
 
 
 @contextlib.contextmanager
-def serving(database_url: str):
+def serving(database_url: str, **extra_env: str):
     """``avnav serve`` (API and dashboard, no worker, no viewer) on a database; yields its URL."""
     port = free_port()
     env = {**os.environ, "AVNAV_DATABASE_URL": database_url, "AVNAV_VIEWER_PORT": "off"}
+    env.update(extra_env)
     env.pop("AVNAV_TOKEN", None)
     api = subprocess.Popen(
         [sys.executable, "-m", "backend", "serve", "--port", str(port)],
@@ -238,6 +239,38 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
         assert sorted(ids) == list(range(991, 1001))
         context.close()
         assert first_page_s < 20, first_page_s  # loose: usable, not a timing benchmark
+
+
+def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_path):
+    from conftest import finished_runs
+
+    from backend.bundles import export_runs
+    from backend.store import Store
+
+    source = Store(f"sqlite:///{tmp_path / 'source.db'}")
+    results = tmp_path / "results"
+    export_runs(source, finished_runs(source), results / "crfn-quick-v1",
+                title="CRFN reproduction study")  # fmt: skip
+    with serving(f"sqlite:///{tmp_path / 'empty.db'}", AVNAV_RESULTS=str(results)) as base:
+        context = browser.new_context(viewport={"width": 1280, "height": 800})
+        page = context.new_page()
+        page.goto(f"{base}/#/runs")
+        offer = page.get_by_role("button", name="Open the CRFN reproduction study")
+        offer.wait_for(timeout=90_000)
+        assert "shipped" in page.locator(".shipped-offer").inner_text()
+        shot(page, "runs-empty-shipped-offer")
+        offer.click()
+        page.wait_for_function(
+            "document.querySelectorAll('table#runs tbody tr[data-run-id]').length === 4"
+        )
+        assert page.locator("#filter-tag").input_value() == "study:crfn-quick-v1"
+        tags = page.locator("table#runs td.tags").all_inner_texts()
+        assert len(tags) == 4 and all("shipped" in t for t in tags)
+        shot(page, "runs-shipped-imported")
+        context.close()
+        # Imported once: the offer is gone, and a second import would add nothing.
+        (study,) = httpx.get(f"{base}/api/shipped").json()
+        assert study["imported"] == study["runs"] == 4
 
 
 def test_compare_page_shows_a_paired_verdict(browser, tmp_path):

@@ -238,6 +238,22 @@ class CheckpointOut(BaseModel):
     created_at: Timestamp
 
 
+class ShippedStudy(BaseModel):
+    name: str
+    title: str
+    runs: int = Field(description="runs in its bundles")
+    imported: int = Field(description="of them, already in this database")
+    tag: str = Field(description="the tag its imported runs carry")
+
+
+class ShippedImport(BaseModel):
+    name: str
+    tag: str
+    imported: int
+    present: int = Field(description="runs that were already in the database (left as they are)")
+    run_ids: list[int]
+
+
 class Problem(BaseModel):
     field: str
     message: str

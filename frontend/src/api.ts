@@ -14,6 +14,8 @@ import type {
   ResultsTable,
   RunDetail,
   RunSummary,
+  ShippedImport,
+  ShippedStudy,
   SweepOut,
 } from "./types";
 
@@ -148,6 +150,9 @@ export const api = {
     get<ResultsTable>("/api/aggregate/table", { runs: runs.join(","), split, blank }),
   compare: (a: number[], b: number[], metric: string, split: string, margin: number) =>
     get<Comparison>("/api/compare", { a: a.join(","), b: b.join(","), metric, split, margin }),
+
+  shipped: () => get<ShippedStudy[]>("/api/shipped"),
+  importShipped: (name: string) => post<ShippedImport>(`/api/shipped/${encodeURIComponent(name)}/import`, {}),
 
   viewer: () => get<{ port: number; runs: number[]; episode_id: string | null }>("/api/viewer"),
   viewerShow: (body: { runs: number[]; episode_id: string; split: string; sounds: string }) =>

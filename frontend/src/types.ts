@@ -278,3 +278,20 @@ export interface Comparison {
   checkpoints: Record<string, number>;
   probability_of_improvement: Interval;
 }
+
+/** GET /api/shipped: a study shipped as result bundles (results/<name>/). */
+export interface ShippedStudy {
+  name: string;
+  title: string;
+  runs: number;
+  imported: number;
+  tag: string;
+}
+
+export interface ShippedImport {
+  name: string;
+  tag: string;
+  imported: number;
+  present: number;
+  run_ids: number[];
+}

@@ -261,7 +261,7 @@ export function mountRuns(root: HTMLElement): () => void {
                 "Clear filters",
               ),
             )
-          : empty("No runs yet — ", h("a", { href: "#/launch" }, "launch one")),
+          : empty("No runs yet — ", h("a", { href: "#/launch" }, "launch one"), shippedOffer()),
       );
       renderSelection();
       return;
@@ -283,6 +283,43 @@ export function mountRuns(root: HTMLElement): () => void {
     for (const run of rows.values()) tbody.append(rowFor(run));
     body.append(h("table", { id: "runs", class: "data" }, h("thead", {}, head), tbody));
     renderSelection();
+  }
+
+  /** On an empty list: the studies shipped with AVNav Lab as result bundles, one click each. */
+  function shippedOffer(): HTMLElement {
+    const box = h("div", { class: "shipped-offer" });
+    api
+      .shipped()
+      .then((studies) => {
+        for (const study of studies.filter((s) => s.imported < s.runs)) {
+          const label = `Open the ${study.title}`;
+          const btn = h("button", { class: "btn btn-primary", "data-study": study.name }, label) as HTMLButtonElement;
+          btn.onclick = async () => {
+            btn.disabled = true;
+            btn.textContent = `Importing ${int(study.runs)} runs…`;
+            try {
+              const done = await api.importShipped(study.name);
+              tag.value = done.tag;
+              setView({ tag: done.tag });
+            } catch (err) {
+              btn.disabled = false;
+              btn.textContent = label;
+              box.append(errorBox(err));
+            }
+          };
+          box.append(
+            h(
+              "p",
+              {},
+              btn,
+              ` ${int(study.runs)} runs trained by AVNav Lab and shipped with it as result bundles: `,
+              "imported, they are tagged “shipped” (results only, no checkpoints).",
+            ),
+          );
+        }
+      })
+      .catch(() => undefined); // no offer is no loss: the empty list still says how to start
+    return box;
   }
 
   function renderRow(id: number): void {
