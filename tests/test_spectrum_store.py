@@ -108,7 +108,7 @@ def test_prewarmed_tables_equal_first_visits_bit_for_bit(store):
     whether a cache was prewarmed."""
     from trainer.sim.env import AudioGoalCore
     from trainer.sim.observations import compute_missing
-    from trainer.sim.prewarm import prewarm_spectra, tables
+    from trainer.sim.prewarm import planned_bytes, prewarm_spectra, tables
 
     core = AudioGoalCore(dataset="tiny", split="val", sounds="heard", visual="none")
     first = tables(core)[:2]
@@ -119,6 +119,9 @@ def test_prewarmed_tables_equal_first_visits_bit_for_bit(store):
         one_by_one[key] = table
     written, complete, stopped = prewarm_spectra(core, lambda it: list(it)[:2])  # those two
     assert (written, complete, stopped) == (2, 0, None)
+    # The plan the CLI prints before starting: the complete tables' bytes, table by table.
+    sizes = [core.audio_table(*key).arrays["spectrogram"].nbytes for key in tables(core)]
+    assert planned_bytes(core) == sum(sizes) > 0
     for key, table in one_by_one.items():
         path = spectrum_store.table_path("tiny", "procedural", *key)
         ready, data = spectrum_store.load(path, len(table.ready), core.dataset.spectrogram_shape)

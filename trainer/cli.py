@@ -253,9 +253,19 @@ def cmd_sim_prewarm(args) -> int:
 def prewarm_spectrograms(dataset: str, split: str, sounds: str) -> bool:
     from .sim import spectrum_store
     from .sim.env import AudioGoalCore
-    from .sim.prewarm import prewarm_spectra
+    from .sim.prewarm import planned_bytes, prewarm_spectra, tables
 
     core = AudioGoalCore(dataset=dataset, split=split, sounds=sounds, visual="none")
+    # Said before hours of work: an unheard train split has a table per sound and goal.
+    planned, budget = planned_bytes(core), spectrum_store.budget_bytes()
+    used = spectrum_store.disk_bytes()[0]
+    gib = 2**30
+    print(f"{split}/{sounds}: {len(tables(core)):,} tables, {planned / gib:.1f} GiB when "
+          f"complete (the store: {used / gib:.1f} of its {budget / gib:.0f} GiB used)")  # fmt: skip
+    if budget and planned > budget - used:  # (tables already complete count twice here)
+        cap = spectrum_store.BUDGET_ENV
+        print(f"  more than the room left: the prewarm stops when the store is full; choose "
+              f"fewer (--splits, --sounds) or raise ${cap}", file=sys.stderr)  # fmt: skip
     desc = f"{split}/{sounds}: spectrogram tables"
     written, complete, stopped = prewarm_spectra(core, lambda it: tqdm(list(it), desc=desc))
     used, _ = spectrum_store.disk_bytes()

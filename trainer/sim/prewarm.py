@@ -34,6 +34,14 @@ def tables(core: AudioGoalCore) -> list[tuple[str, int, str]]:
     ]
 
 
+def planned_bytes(core: AudioGoalCore) -> int:
+    """What the store takes once every table of the split is complete (float32, every node x
+    4 headings of the table's scene)."""
+    per_view = 4 * int(np.prod(core.dataset.spectrogram_shape))
+    nodes = {s: core.dataset.scene(s).graph.num_nodes for s in core.scene_ids}
+    return sum(nodes[scene] * 4 * per_view for scene, _, _ in tables(core))
+
+
 def prewarm_spectra(
     core: AudioGoalCore, wrap: Callable[[Iterable], Iterable] = lambda x: x
 ) -> tuple[int, int, str | None]:
