@@ -4,9 +4,9 @@
         [--baseline PRESET] [--candidate PRESET] [--set-baseline K=V] [--set-candidate K=V] \\
         [--check-frames 25600] [--max-frames N] [--full]
 
-By default both sides are ``replica-depth-concat-quick`` in fp32: the baseline as it ran until
-2026-12-15, the candidate with one PPO epoch in 8 mini-batches (``CANDIDATE_SETS``); add
-``--set-candidate precision=auto`` for bf16 where the CPU has it.
+By default both sides are ``replica-depth-concat-quick``: the baseline as it is (4 PPO epochs x
+2 mini-batches, fp32), the candidate with one PPO epoch in 8 mini-batches and bf16 where the
+hardware has it (``CANDIDATE_SETS``); ``--set-candidate precision=fp32`` tells the two apart.
 
 Each (config, seed) trains in a fresh ``avnav train`` process, one at a time, the two sides
 interleaved (baseline seed 0, candidate seed 0, baseline seed 1, ...) so that whatever else the
@@ -48,11 +48,12 @@ ROOT = Path(__file__).resolve().parents[1]
 VAL_EPISODES = 500  # all of them
 # The defaults: the replica-like quick preset in fp32 (as every run trained until 2026-12-15),
 # against the candidate for its compute per frame: one PPO epoch in 8 mini-batches (8 gradient
-# steps of 2 envs x 64 steps each, as the preset's 4 epochs x 2 mini-batches take 8 of 8 envs).
-# One epoch at lr 1e-3 in 2 mini-batches collapsed
+# steps of 2 envs x 64 steps each, as the preset's 4 epochs x 2 mini-batches take 8 of 8 envs),
+# in bf16 where the hardware has it: 3.9x faster to val SPL 0.60 over three seeds, its final
+# val SPL still to compare (--full). One epoch at lr 1e-3 in 2 mini-batches collapsed
 # (seed 0: val SPL 0.54 at update 75, 0.00 at 100; docs/BENCHMARKS.md).
 BASELINE_SETS = ["precision=fp32"]
-CANDIDATE_SETS = ["ppo_epochs=1", "num_mini_batch=8"]
+CANDIDATE_SETS = ["ppo_epochs=1", "num_mini_batch=8", "precision=auto"]
 
 
 def side_config(preset: str, sets: list[str], check_frames: int) -> tuple[list[str], dict]:

@@ -164,6 +164,38 @@ def recurrence_and_optimiser() -> dict[str, dict[str, float]]:
     return rows
 
 
+def update_with_each_gru(bf16_too: bool) -> dict[str, dict[str, float]]:
+    """Seconds (best of 4, the two alternated) of one PPO update of the concat policy on fake
+    rollouts (16 envs x 64 steps, 1 episode start in 50 steps) with the model's GRU and with
+    torch.nn.GRU in its place, in the quick preset's shape and in the 1-epoch x 8 one."""
+    from trainer.models.policy import AudioNavPolicy, RecurrentEncoder
+    from trainer.ppo import ppo_update
+
+    policy = AudioNavPolicy(SHAPES, "concat").to(memory_format=torch.channels_last)
+    model_gru = RecurrentEncoder.sequence
+
+    def nn_gru(self, x, h, masks):
+        return _nn_gru_rollout(self.gru, x, h, masks)
+
+    rows = {}
+    for epochs, minibatches in ((4, 2), (1, 8)):
+        for bf16 in (False, True) if bf16_too else (False,):
+            storage, optimizer = fake_rollout(policy, 16, 64, "cpu")
+            storage.masks.copy_((torch.rand_like(storage.masks) > 0.02).float())
+            args = (policy, optimizer, storage, 0.1, epochs, minibatches, 0.5, 0.2, 0.5, bf16)
+            best = {"nn_gru_s": float("inf"), "gru_sequence_s": float("inf")}
+            try:
+                for _ in range(4):
+                    for name, sequence in (("nn_gru_s", nn_gru), ("gru_sequence_s", model_gru)):
+                        RecurrentEncoder.sequence = sequence
+                        best[name] = min(best[name], _timed(lambda a=args: ppo_update(*a)))
+            finally:
+                RecurrentEncoder.sequence = model_gru
+            label = f"PPO update, {epochs} epochs x {minibatches} mini-batches"
+            rows[f"{label} ({'bf16' if bf16 else 'fp32'})"] = best
+    return rows
+
+
 def _timed(fn) -> float:
     t = time.perf_counter()
     fn()
@@ -351,8 +383,12 @@ def main() -> None:
             print(f"  {name}: forward {r['fwd_ms']:.1f} ms, forward + weight gradient "
                   f"{r['fwd_bwd_ms']:.1f} ms (max diff {r['max_diff']:.1e})")  # fmt: skip
         results["recurrence_and_optimiser"] = recurrence_and_optimiser()
+        from trainer.hardware import native_bf16
+
+        bf16_too = native_bf16(torch.device("cpu"))
+        results["recurrence_and_optimiser"].update(update_with_each_gru(bf16_too))
         for name, r in results["recurrence_and_optimiser"].items():
-            print(f"  {name}: " + ", ".join(f"{k} {v:.1f}" for k, v in r.items()))
+            print(f"  {name}: " + ", ".join(f"{k} {v:.3g}" for k, v in r.items()))
     q = preset_config("replica-depth-concat-quick")
     shapes = {"soundspaces": (5, 150, 4, 1),
               "quick": (q.num_envs, q.rollout_steps, q.ppo_epochs, q.num_mini_batch)}  # fmt: skip
