@@ -21,7 +21,6 @@ from __future__ import annotations
 import csv
 import gzip
 import hashlib
-import io
 import json
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -44,6 +43,7 @@ RUN_FIELDS = (
 DATES = ("created_at", "started_at", "finished_at")
 EPISODE_SKIP = ("id", "run_id")
 HEAVY = ("trajectory", "shortest_path")
+POINT_HEADER = ("update", "env_steps", "key", "value", "wall_time")
 
 
 class BundleError(ValueError):
@@ -221,7 +221,7 @@ def read_manifest(path: Path) -> dict:
 def _write_points(path: Path, rows) -> None:
     with gzip.open(path, "wt", encoding="utf-8", newline="") as f:
         w = csv.writer(f)
-        w.writerow(("update", "env_steps", "key", "value", "wall_time"))
+        w.writerow(POINT_HEADER)
         for u, e, k, v, t in rows:
             w.writerow((u, e, k, repr(v), repr(t)))
 
@@ -229,17 +229,16 @@ def _write_points(path: Path, rows) -> None:
 def _read_points(path: Path) -> list[tuple[int, int, str, float, float]]:
     try:
         with gzip.open(path, "rt", encoding="utf-8", newline="") as f:
-            reader = csv.reader(io.StringIO(f.read()))
+            reader = csv.reader(f)
             header = next(reader, None)
-            if header != ["update", "env_steps", "key", "value", "wall_time"]:
-                raise BundleError(f"{path}: unexpected header {header}")
-            return [(int(u), int(e), k, float(v), float(t)) for u, e, k, v, t in reader]
+            rows = [(int(u), int(e), k, float(v), float(t)) for u, e, k, v, t in reader]
     except FileNotFoundError:
         raise BundleError(f"{path} is missing: not a complete bundle") from None
     except (OSError, ValueError) as exc:
-        if isinstance(exc, BundleError):
-            raise
         raise BundleError(f"{path} cannot be read ({exc})") from None
+    if header != list(POINT_HEADER):
+        raise BundleError(f"{path}: unexpected header {header}")
+    return rows
 
 
 def _read_episodes(path: Path) -> list[dict]:

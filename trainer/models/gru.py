@@ -57,10 +57,9 @@ class _Recurrence(torch.autograd.Function):
         t_len, n, size = h_prev.shape
         d_gi = d_out.new_empty(t_len, n, 3 * size)
         d_gh = d_out.new_empty(t_len, n, 3 * size)
-        dh = d_out.new_zeros(n, size) if d_last is None else d_last.clone()
+        dh = d_last  # autograd passes zeros for an unused output (materialised gradients)
         for t in range(t_len - 1, -1, -1):
-            if d_out is not None:
-                dh = dh + d_out[t]
+            dh = dh + d_out[t]
             r, z, new = r_all[t], z_all[t], n_all[t]
             d_n = dh * (1 - z) * (1 - new * new)
             d_z = dh * (h_prev[t] - new) * z * (1 - z)
