@@ -15,6 +15,7 @@ import numpy as np
 
 from trainer import stats
 from trainer.config import sim_version_of
+from trainer.fusions import FUSIONS
 
 from .models import Run
 from .store import Store
@@ -51,13 +52,15 @@ def method_label(config: dict) -> str:
     elif config.get("visual") == "none":
         name = "audio only"
     else:
-        name = {
-            "concat": "AV-Nav (concat)",
-            "crfn": f"CRFN (β={config.get('beta_init')})",
-            "crfn-nofc": "CRFN w/o fusion controller",
-            "attention": "Self-attention fusion",
-        }.get(fusion, fusion)
+        name = FUSIONS[fusion].method_label(config) if fusion in FUSIONS else fusion
     return name
+
+
+def learns_betas(config: dict) -> bool:
+    """Whether the run logs beta_v / beta_a: its fusion's row says so, and it has both senses."""
+    spec = FUSIONS.get(config.get("fusion", "concat"))
+    both = config.get("audio", True) and config.get("visual") != "none"
+    return bool(spec and spec.learns_betas and both)
 
 
 def groups(runs: list[Run], ignore: tuple[str, ...] = ()) -> list[Group]:

@@ -15,7 +15,7 @@ matplotlib.use("Agg")  # no display; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .aggregate import curves, groups  # noqa: E402
+from .aggregate import curves, groups, learns_betas  # noqa: E402
 from .models import Run  # noqa: E402
 from .store import Store  # noqa: E402
 
@@ -105,9 +105,11 @@ def curves_figure(
 
 def beta_figure(store: Store, runs: list[Run], axis: str, band: str, width: str) -> Figure:
     """beta_v and beta_a over training, one panel per dataset (the paper's modality figure)."""
-    crfn = [r for r in runs if r.fusion == "crfn"]
+    crfn = [r for r in runs if learns_betas(r.config)]
     if not crfn:
-        raise ValueError("runs: none of these runs is a CRFN run (only CRFN learns beta_v, beta_a)")
+        raise ValueError(
+            "runs: none of these runs learns beta_v, beta_a (only CRFN's fusion controller does)"
+        )
     datasets = sorted({r.dataset for r in crfn})
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(

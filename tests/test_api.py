@@ -21,6 +21,7 @@ def test_health_schema_and_presets(client):
         "concat",
         "crfn",
         "crfn-nofc",
+        "concat-ln",
         "attention",
     }
     presets = {p["name"]: p for p in client.get("/api/presets").json()}

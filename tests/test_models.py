@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from trainer.fusions import FUSIONS
 from trainer.models.fusion import CRFNFusion, CRFNNoFCFusion, make_fusion
 from trainer.models.gru import gru_sequence, gru_step
 from trainer.models.policy import AudioNavPolicy
@@ -80,8 +81,21 @@ def test_betas_start_at_beta_init_and_learn():
     assert policy.fusion.beta_a.grad is not None and policy.fusion.beta_a.grad != 0
 
 
+def test_concat_ln_normalises_each_modality_and_learns_no_beta():
+    torch.manual_seed(0)
+    v, a = 3.0 + 5.0 * torch.randn(4, 512), -2.0 + 0.1 * torch.randn(4, 512)
+    out = make_fusion("concat-ln")(v, a)
+    for half in (out[:, :512], out[:, 512:]):  # LayerNorm starts at weight 1, bias 0
+        assert half.mean(-1).abs().max() < 1e-5
+        assert half.std(-1, unbiased=False).sub(1).abs().max() < 1e-3
+    assert torch.allclose(out[:, :512], torch.nn.functional.layer_norm(v, (512,)), atol=1e-6)
+    policy = AudioNavPolicy({"depth": (128, 128, 1), "spectrogram": (65, 69, 2)}, "concat-ln")
+    assert policy.modality_weights() == {}
+    assert count(policy.fusion) == 4 * 512  # two LayerNorms: weight + bias each
+
+
 def test_fusion_kinds_and_single_modality_agents():
-    for kind in ("concat", "crfn", "crfn-nofc", "attention"):
+    for kind in FUSIONS:
         assert make_fusion(kind).output_size == 1024
         out = make_fusion(kind)(torch.randn(5, 512), torch.randn(5, 512))
         assert out.shape == (5, 1024)

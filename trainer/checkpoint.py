@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from .config import ConfigError, RunConfig, make_config
+from .fusions import fusion_spec
 from .models.policy import AudioNavPolicy
 from .sim.env import STOP
 
@@ -35,9 +36,8 @@ def observation_shapes(config: RunConfig) -> dict[str, tuple[int, ...]]:
 
 
 def build_policy(config: RunConfig) -> AudioNavPolicy:
-    policy = AudioNavPolicy(
-        observation_shapes(config), config.fusion, config.beta_init, config.interaction_layers
-    )
+    params = {p: getattr(config, p) for p in fusion_spec(config.fusion).params}
+    policy = AudioNavPolicy(observation_shapes(config), config.fusion, **params)
     if config.init == "he":
         for encoder in (policy.visual_encoder, policy.audio_encoder):
             for layer in encoder.modules() if encoder is not None else ():

@@ -13,9 +13,10 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from .fusions import FUSIONS
 from .sim.cache import SIM_VERSION
 
-Fusion = Literal["concat", "crfn", "crfn-nofc", "attention"]
+Fusion = Literal[tuple(FUSIONS)]  # the fusion table's names (the schema's enum)
 
 
 class RunConfig(BaseModel):

@@ -9,13 +9,15 @@ Then ``*-quick`` variants sized for a 2-core CPU, and ``smoke`` for tests.
 from __future__ import annotations
 
 from .config import RunConfig, make_config
+from .fusions import FUSIONS
 
 REPLICA = {"dataset": "replica-like", "num_envs": 5, "num_updates": 40_000, "lr": 2.5e-4}
 MP3D = {"dataset": "mp3d-like", "num_envs": 10, "num_updates": 60_000, "lr": 2.0e-4}
-FUSIONS = {
-    "concat": ({"fusion": "concat"}, "SoundSpaces AV-Nav baseline"),
-    "crfn": ({"fusion": "crfn", "beta_init": 0.2}, "CRFN, beta_init 0.2"),
-    "crfn-nofc": ({"fusion": "crfn-nofc"}, "CRFN w/o fusion controller"),
+# The paper's fusions (Table 1 and its "w/o fusion controller" row), from the one table.
+PAPER_FUSIONS = {
+    name: ({"fusion": name}, spec.preset_label or spec.label)
+    for name, spec in FUSIONS.items()
+    if spec.in_paper
 }
 # Sized for a 2-core CPU (docs/BENCHMARKS.md has what they reach). SoundSpaces' settings need
 # millions of frames; these learn tiny in about a hundred thousand:
@@ -59,7 +61,7 @@ for _ds, _base, _title in (("replica", REPLICA, "Replica"), ("mp3d", MP3D, "MP3D
     for _sounds in ("heard", "unheard"):
         _suffix = "" if _sounds == "heard" else "-unheard"
         _table = f"Table 1 - {_title} depth, {'telephone' if _sounds == 'heard' else 'unheard'}"
-        for _fusion, (_override, _label) in FUSIONS.items():
+        for _fusion, (_override, _label) in PAPER_FUSIONS.items():
             group = _table if _fusion != "crfn-nofc" else f"w/o fusion controller - {_title}"
             _add(
                 f"{_ds}-depth-{_fusion}{_suffix}",
@@ -84,10 +86,10 @@ for _ds, _dataset, _updates, _schedule in (
         _add(
             f"{_ds}-depth-{_fusion}-quick",
             "Quick (2-core CPU)",
-            f"{FUSIONS[_fusion][1]} on {_dataset}, CPU-sized",
+            f"{PAPER_FUSIONS[_fusion][1]} on {_dataset}, CPU-sized",
             {
                 "dataset": _dataset,
-                **FUSIONS[_fusion][0],
+                **PAPER_FUSIONS[_fusion][0],
                 **QUICK,
                 **_schedule,
                 "num_updates": _updates,

@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
 
+from ..aggregate import learns_betas, method_label
 from ..sweeps import MAX_RUNS
 
 Status = Literal["queued", "running", "finished", "failed", "cancelled"]
@@ -119,6 +120,8 @@ class RunDetail(RunOut):
     error: str | None
     cancel_requested: bool
     result: RunResult | None = None
+    method: str = Field(description="how results name the method (the fusion table's label)")
+    learns_betas: bool = Field(description="the fusion learns beta_v, beta_a (fusion/beta_*)")
 
     @classmethod
     def of(cls, run, result: dict | None = None) -> RunDetail:
@@ -129,6 +132,8 @@ class RunDetail(RunOut):
             error=run.error,
             cancel_requested=run.cancel_requested,
             result=result,
+            method=method_label(run.config),
+            learns_betas=learns_betas(run.config),
         )
 
 

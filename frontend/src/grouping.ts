@@ -1,5 +1,6 @@
 // Seed groups on the client, the same way backend/aggregate.py forms them, so the labels of
-// per-run curves on the compare page match the labels of the server's grouped curves.
+// per-run curves on the compare page match the labels of the server's grouped curves. The
+// method's name itself comes from the server (RunDetail.method).
 
 /** Fields that do not change what is learned (or that aggregation is over). */
 export const NOT_IN_GROUP = [
@@ -17,6 +18,8 @@ export const NOT_IN_GROUP = [
 export interface GroupableRun {
   id: number;
   config: Record<string, unknown>;
+  /** The server's name for the method (RunDetail.method, from the fusion table). */
+  method: string;
 }
 
 export interface RunGroup {
@@ -31,25 +34,6 @@ export function groupConfig(config: Record<string, unknown>, ignore: readonly st
   const out: Record<string, unknown> = {};
   for (const k of Object.keys(config).sort()) if (!skip.has(k)) out[k] = config[k];
   return out;
-}
-
-/** How the paper names a method (aggregate.method_label). */
-export function methodLabel(config: Record<string, unknown>): string {
-  const fusion = (config.fusion as string | undefined) ?? "concat";
-  if (config.audio === false) return `${(config.visual as string | undefined) ?? "depth"} only`;
-  if (config.visual === "none") return "audio only";
-  switch (fusion) {
-    case "concat":
-      return "AV-Nav (concat)";
-    case "crfn":
-      return `CRFN (β=${formatValue(config.beta_init)})`;
-    case "crfn-nofc":
-      return "CRFN w/o fusion controller";
-    case "attention":
-      return "Self-attention fusion";
-    default:
-      return fusion;
-  }
 }
 
 // Python prints 0.2 as "0.2" and 1.0 as "1.0"; keep the labels identical to the server's.
@@ -73,7 +57,7 @@ export function groupRuns(runs: GroupableRun[], ignore: readonly string[] = []):
     const cfg = groupConfig(run.config, ignore);
     const key = canonical(cfg);
     let group = byKey.get(key);
-    if (!group) byKey.set(key, (group = { key, label: methodLabel(cfg), runIds: [], config: cfg }));
+    if (!group) byKey.set(key, (group = { key, label: run.method, runIds: [], config: cfg }));
     group.runIds.push(run.id);
   }
   const groups = [...byKey.values()];

@@ -44,6 +44,10 @@ export interface RunDetail extends RunSummary {
   cancel_requested: boolean;
   /** Test episodes of the best val checkpoint, in %, with intervals over episodes. */
   result: RunResult | null;
+  /** How results name the method (the fusion table's label, filled from the config). */
+  method: string;
+  /** The fusion learns beta_v, beta_a (CRFN's fusion controller). */
+  learns_betas: boolean;
 }
 
 /** SPL / SR / SNA in %, each with the half-width of its 95 % interval. */

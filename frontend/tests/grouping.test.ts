@@ -1,24 +1,18 @@
 import { describe, expect, it } from "vitest";
-import { groupConfig, groupRuns, methodLabel, runLabels } from "../src/grouping";
+import { groupConfig, groupRuns, runLabels } from "../src/grouping";
 
 const base = { dataset: "tiny", sounds: "heard", visual: "depth", audio: true, fusion: "crfn", beta_init: 0.2, lr: 0.00025 };
-const run = (id: number, extra: Record<string, unknown> = {}) => ({ id, seed: (extra.seed as number) ?? 0, config: { ...base, seed: 0, ...extra } });
+// The method's name comes from the server (RunDetail.method); stand in for it here.
+const method = (cfg: Record<string, unknown>) => (cfg.fusion === "concat" ? "AV-Nav (concat)" : `CRFN (β=${cfg.beta_init})`);
+const run = (id: number, extra: Record<string, unknown> = {}) => {
+  const config = { ...base, seed: 0, ...extra };
+  return { id, seed: (extra.seed as number) ?? 0, config, method: method(config) };
+};
 
 describe("groupConfig", () => {
   it("drops the seed and the fields that change speed, not results", () => {
     const cfg = groupConfig({ ...base, seed: 3, torch_threads: 2, device: "cpu", eval_interval: 10, checkpoint_interval: 5 });
     expect(cfg).toEqual(Object.fromEntries(Object.entries(base).sort(([a], [b]) => a.localeCompare(b))));
-  });
-});
-
-describe("methodLabel", () => {
-  it("names methods as the paper does", () => {
-    expect(methodLabel({ fusion: "concat" })).toBe("AV-Nav (concat)");
-    expect(methodLabel({ fusion: "crfn", beta_init: 0.2 })).toBe("CRFN (β=0.2)");
-    expect(methodLabel({ fusion: "crfn", beta_init: 1 })).toBe("CRFN (β=1.0)");
-    expect(methodLabel({ fusion: "crfn-nofc" })).toBe("CRFN w/o fusion controller");
-    expect(methodLabel({ fusion: "concat", audio: false, visual: "rgb" })).toBe("rgb only");
-    expect(methodLabel({ fusion: "concat", visual: "none" })).toBe("audio only");
   });
 });
 

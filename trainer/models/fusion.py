@@ -8,16 +8,20 @@ beta_v, beta_a starting at ``beta_init``; output [v^, a^] (the paper does not sa
 reach the GRU; we concatenate them as SoundSpaces concatenates v and a).
 ``crfn-nofc``: the "w/o fusion controller" ablation read literally: no LayerNorm, no learnable
 beta, no tanh: v^ = v + h, a^ = a + h.
+``concat-ln``: a control the paper does not run: LayerNorm on each modality, then [v, a]; CRFN's
+normalisation without its interaction or beta, to ask whether a CRFN gain is just normalisation.
 ``attention``: self-attention over the two modality tokens in the style of FSAAVN (multi-head
 attention with a residual connection and LayerNorm), output the two attended tokens (1024).
 """
 
 from __future__ import annotations
 
+import importlib
+
 import torch
 from torch import nn
 
-FUSIONS = ("concat", "crfn", "crfn-nofc", "attention")
+from ..fusions import fusion_spec
 
 
 class ConcatFusion(nn.Module):
@@ -27,6 +31,17 @@ class ConcatFusion(nn.Module):
 
     def forward(self, v: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return torch.cat([v, a], dim=-1)
+
+
+class ConcatLNFusion(nn.Module):
+    def __init__(self, size: int = 512):
+        super().__init__()
+        self.norm_v = nn.LayerNorm(size)
+        self.norm_a = nn.LayerNorm(size)
+        self.output_size = 2 * size
+
+    def forward(self, v: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self.norm_v(v), self.norm_a(a)], dim=-1)
 
 
 class Interaction(nn.Module):
@@ -87,13 +102,9 @@ class AttentionFusion(nn.Module):
         return self.norm(tokens + attended).flatten(1)
 
 
-def make_fusion(kind: str, size: int = 512, beta_init: float = 0.2, interaction_layers: int = 1):
-    if kind == "concat":
-        return ConcatFusion(size)
-    if kind == "crfn":
-        return CRFNFusion(size, beta_init, interaction_layers)
-    if kind == "crfn-nofc":
-        return CRFNNoFCFusion(size, interaction_layers)
-    if kind == "attention":
-        return AttentionFusion(size)
-    raise ValueError(f"fusion={kind!r} is not one of {FUSIONS}")
+def make_fusion(kind: str, size: int = 512, **config) -> nn.Module:
+    """The fusion ``kind`` of trainer/fusions.py, given the config fields it takes by name."""
+    spec = fusion_spec(kind)
+    module, _, cls = spec.module.partition(":")
+    params = {p: config[p] for p in spec.params if p in config}  # else the module's defaults
+    return getattr(importlib.import_module(module), cls)(size, **params)

@@ -11,6 +11,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
+from ..fusions import fusion_spec
 from .encoders import OUTPUT_SIZE, AudioCNN, VisualCNN
 from .fusion import make_fusion
 from .gru import gru_sequence, gru_step
@@ -58,14 +59,14 @@ class RecurrentEncoder(nn.Module):
 
 
 class AudioNavPolicy(nn.Module):
-    """``observation_shapes``: the env's single observation space shapes by key."""
+    """``observation_shapes``: the env's single observation space shapes by key;
+    ``fusion_params``: the config fields the fusion takes (its row of trainer/fusions.py)."""
 
     def __init__(
         self,
         observation_shapes: dict[str, tuple[int, ...]],
         fusion: str = "concat",
-        beta_init: float = 0.2,
-        interaction_layers: int = 1,
+        **fusion_params,
     ):
         super().__init__()
         depth, rgb = "depth" in observation_shapes, "rgb" in observation_shapes
@@ -79,8 +80,9 @@ class AudioNavPolicy(nn.Module):
         )
         self.audio_encoder = AudioCNN(*observation_shapes["spectrogram"][:2]) if audio else None
         both = self.visual_encoder is not None and self.audio_encoder is not None
+        self.fusion_kind = fusion
         if both:
-            self.fusion = make_fusion(fusion, OUTPUT_SIZE, beta_init, interaction_layers)
+            self.fusion = make_fusion(fusion, OUTPUT_SIZE, **fusion_params)
             fused = self.fusion.output_size
         else:
             if fusion != "concat":
@@ -137,6 +139,6 @@ class AudioNavPolicy(nn.Module):
 
     def modality_weights(self) -> dict[str, float]:
         """beta_v and beta_a of a CRFN fusion controller (empty for the other fusions)."""
-        if self.fusion is not None and hasattr(self.fusion, "beta_v"):
+        if self.fusion is not None and fusion_spec(self.fusion_kind).learns_betas:
             return {"beta_v": self.fusion.beta_v.item(), "beta_a": self.fusion.beta_a.item()}
         return {}

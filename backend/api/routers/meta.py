@@ -6,6 +6,7 @@ from fastapi import APIRouter, Depends, Request
 from sqlalchemy import func, select
 
 from trainer.config import RunConfig
+from trainer.fusions import FUSIONS
 from trainer.presets import PRESETS
 
 from ...models import Run
@@ -64,4 +65,20 @@ def presets():
     return [
         {"name": name, "group": p["group"], "label": p["label"], "config": p["config"]}
         for name, p in PRESETS.items()
+    ]
+
+
+@router.get("/fusions")
+def fusions():
+    """The fusion table (trainer/fusions.py): name, how results label it, whether it learns
+    beta_v / beta_a, the config fields it takes, whether it has the paper's presets."""
+    return [
+        {
+            "name": name,
+            "label": spec.label,
+            "learns_betas": spec.learns_betas,
+            "params": list(spec.params),
+            "in_paper": spec.in_paper,
+        }
+        for name, spec in FUSIONS.items()
     ]

@@ -112,7 +112,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
     );
     if (disposed) return;
     runs = found.filter((r): r is RunDetail => r !== null);
-    labels = runLabels(runs.map((r) => ({ id: r.id, seed: r.seed, config: r.config })));
+    labels = runLabels(runs.map((r) => ({ id: r.id, seed: r.seed, config: r.config, method: r.method })));
     clear(runsBox);
     for (const r of runs) {
       runsBox.append(h("a", { class: "chip", href: `#/run/${r.id}`, title: labels.get(r.id) }, `#${r.id} ${r.name || ""}`));

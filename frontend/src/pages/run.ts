@@ -48,11 +48,10 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     const episodesBox = h("div", {});
     const viewerBox = h("div", {});
     const fusion = String(r.config.fusion ?? r.fusion);
-    const betaInit = fusion === "crfn" && typeof r.config.beta_init === "number" ? (r.config.beta_init as number) : null;
+    const betaInit = r.learns_betas && typeof r.config.beta_init === "number" ? (r.config.beta_init as number) : null;
 
-    if (betaInit === null) {
-      const why = fusion === "crfn-nofc" ? " (CRFN without the fusion controller: no learned β)" : "";
-      betas.append(empty(`Only CRFN learns modality weights; this run uses ${fusion}${why}.`));
+    if (!r.learns_betas) {
+      betas.append(empty(`Only CRFN's fusion controller learns modality weights; this run uses ${r.method} (${fusion}).`));
     }
     root.append(
       header,
@@ -260,7 +259,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         "dl",
         { class: "meta" },
         meta("fusion", r.fusion),
-        meta("beta_init", r.config.fusion === "crfn" ? String(r.config.beta_init) : "—"),
+        meta("beta_init", r.learns_betas ? String(r.config.beta_init) : "—"),
         meta("dataset", r.dataset),
         meta("sounds", r.sounds),
         meta("visual", String(r.config.visual ?? "—")),

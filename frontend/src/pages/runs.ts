@@ -9,7 +9,6 @@ import { SseClient } from "../sse";
 import { TERMINAL, type RunState, type RunSummary, type Status } from "../types";
 
 const STATUSES: Status[] = ["queued", "running", "finished", "failed", "cancelled"];
-const FALLBACK_FUSIONS = ["concat", "crfn", "crfn-nofc", "attention"];
 const PAGE_SIZES = [50, 100];
 
 // Kept across visits, so going to a run and back returns to the same view.
@@ -68,7 +67,7 @@ export function mountRuns(root: HTMLElement): () => void {
     oninput: debounce(() => setView({ q: q.value.trim() }), 300),
   });
   const statusSel = select("filter-status", "status", ["", ...STATUSES], view.status, (v) => setView({ status: v }));
-  const fusionSel = select("filter-fusion", "fusion", ["", ...FALLBACK_FUSIONS], view.fusion, (v) => setView({ fusion: v }));
+  const fusionSel = select("filter-fusion", "fusion", [""], view.fusion, (v) => setView({ fusion: v }));
   const tag = h("input", {
     type: "text",
     id: "filter-tag",
