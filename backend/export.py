@@ -15,6 +15,8 @@ matplotlib.use("Agg")  # no display; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from trainer.tracking import SERIES_COLOURS  # noqa: E402
+
 from .aggregate import curves, groups, learns_betas  # noqa: E402
 from .models import Run  # noqa: E402
 from .store import Store  # noqa: E402
@@ -36,6 +38,29 @@ STYLE = {
     "savefig.bbox": "tight",
 }
 AXIS_LABEL = {"update": "PPO update", "env_steps": "frames"}
+# How a figure names a logged key (titles and y labels); others read as "prefix name".
+_PREFIX = {"train": "training", "val": "val", "test": "test", "ppo": "PPO", "loss": "loss"}
+_NAME = {
+    "spl": "SPL", "sr": "SR", "success": "SR", "sna": "SNA", "softspl": "SoftSPL",
+    "return": "return", "episodes": "episodes", "fps": "frames/s", "approx_kl": "approx. KL",
+    "clip_fraction": "clip fraction", "explained_variance": "explained variance", "lr": "lr",
+    "beta_v": r"$\beta_v$", "beta_a": r"$\beta_a$",
+}  # fmt: skip
+BETA_COLOURS = [
+    tuple(c / 255 for c in SERIES_COLOURS[k]) for k in ("fusion/beta_v", "fusion/beta_a")
+]
+BETA_LABEL = {"fusion/beta_v": r"$\beta_v$ (vision)", "fusion/beta_a": r"$\beta_a$ (audio)"}
+
+
+def key_label(key: str) -> str:
+    """'val/spl' -> 'val SPL', 'train/return' -> 'training return', 'loss/value' -> 'value loss'."""
+    prefix, _, name = key.rpartition("/")
+    if prefix == "loss":
+        return f"{name} loss"
+    if prefix in ("perf", "fusion"):
+        return _NAME.get(name, name)
+    first = _PREFIX.get(prefix, prefix.replace("/", " "))
+    return f"{first} {_NAME.get(name, name.replace('_', ' '))}".strip()
 
 
 class Figure:
@@ -48,7 +73,9 @@ class Figure:
         if fmt == "csv":
             return to_csv(self.header, self.rows)
         buf = io.BytesIO()
-        self.fig.savefig(buf, format=fmt, dpi=300)
+        # Font embedding (pdf.fonttype, svg.fonttype) is read when saving, not when drawing.
+        with plt.rc_context(STYLE):
+            self.fig.savefig(buf, format=fmt, dpi=300)
         plt.close(self.fig)
         return buf.getvalue()
 
@@ -61,11 +88,27 @@ def to_csv(header: list[str], rows: list[list]) -> bytes:
     return buf.getvalue().encode()
 
 
-def _band_plot(ax, group: dict, label: str, colour=None):
-    x, mean = np.array(group["x"]), np.array(group["mean"])
-    (line,) = ax.plot(x, mean, lw=1.2, label=label, color=colour)
-    ax.fill_between(x, group["lower"], group["upper"], color=line.get_color(), alpha=0.2, lw=0)
-    return line
+LINE_STYLES = ("-", "--", "-.", (0, (1, 1)), (0, (5, 1, 1, 1, 1, 1)))
+
+
+def _band_plot(ax, group: dict, label: str | None, colour=None, style="-") -> bool:
+    """The group's mean, and its band where it has two runs or more; whether a band was drawn."""
+    x, mean, n = np.array(group["x"]), np.array(group["mean"]), np.array(group["n"])
+    marker = "o" if len(x) == 1 else None  # a series of one point is still seen
+    (line,) = ax.plot(x, mean, lw=1.2, label=label, color=colour, ls=style, marker=marker)
+    several = n >= 2
+    if several.any():
+        lower = np.where(several, group["lower"], mean)
+        upper = np.where(several, group["upper"], mean)
+        ax.fill_between(x, lower, upper, color=line.get_color(), alpha=0.2, lw=0)
+    return bool(several.any())
+
+
+def _legend(fig, handles: list, width: str) -> None:
+    """One legend below the panels, outside the data, in as many columns as the width takes."""
+    if handles:
+        ncols = min(len(handles), 2 if width == "one" else 3)
+        fig.legend(handles=handles, loc="outside lower center", ncols=ncols, frameon=False)
 
 
 def _rows(group: dict, series: str, extra: list) -> list[list]:
@@ -89,17 +132,19 @@ def curves_figure(
             1, len(keys), figsize=(WIDTHS[width], 2.0), squeeze=False, layout="constrained"
         )
         rows: list[list] = []
-        meaning = ""
+        meaning, banded = "", False
         for ax, key in zip(axes[0], keys, strict=True):
             data = curves(store, runs, key, axis, band)
             meaning = data["band_meaning"]
             for g in data["groups"]:
-                _band_plot(ax, g, g["label"])
+                banded |= _band_plot(ax, g, g["label"])
                 rows += _rows(g, key, [key])
-            ax.set_title(key)
+            ax.set_title(key_label(key))
             ax.set_xlabel(AXIS_LABEL[axis])
-        axes[0][0].legend(frameon=False)
-        fig.suptitle(f"shaded: {meaning}", fontsize=6)
+            ax.set_ylabel(key_label(key))
+        _legend(fig, axes[0][0].get_legend_handles_labels()[0], width)
+        if banded:  # a band is drawn only over two runs or more: say what it is only then
+            fig.suptitle(f"shaded: {meaning}", fontsize=6)
     return Figure(fig, CURVE_HEADER, rows)
 
 
@@ -118,22 +163,33 @@ def beta_figure(store: Store, runs: list[Run], axis: str, band: str, width: str)
         rows: list[list] = []
         for ax, dataset in zip(axes[0], datasets, strict=True):
             mine = [r for r in crfn if r.dataset == dataset]
-            for key, name, colour in (
-                ("fusion/beta_v", "β_v", "tab:blue"),
-                ("fusion/beta_a", "β_a", "tab:orange"),
-            ):
+            # Colour says which weight (as on the dashboard), line style which group.
+            for key, colour in zip(("fusion/beta_v", "fusion/beta_a"), BETA_COLOURS, strict=True):
                 data = curves(store, mine, key, axis, band)
-                many = len(data["groups"]) > 1
-                for g in data["groups"]:
-                    _band_plot(ax, g, f"{name} {g['label']}" if many else name, colour)
+                for i, g in enumerate(data["groups"]):
+                    style = LINE_STYLES[i % len(LINE_STYLES)]
+                    _band_plot(ax, g, None, colour, style)
                     rows += _rows(g, key, [dataset])
             inits = sorted({r.config.get("beta_init") for r in mine})
             for b in inits:
-                ax.axhline(b, color="grey", lw=0.6, ls="--")
-            ax.set_title(dataset)
+                ax.axhline(b, color="grey", lw=0.6, ls=":")
+            ax.set_title(f"Modality weights ({dataset})")
             ax.set_xlabel(AXIS_LABEL[axis])
             ax.set_ylabel("modality weight")
-            ax.legend(frameon=False)
+        labels = [g["label"] for g in curves(store, crfn, "fusion/beta_v", axis, band)["groups"]]
+        handles = [
+            plt.Line2D([], [], color=c, lw=1.2, label=BETA_LABEL[k])
+            for k, c in zip(("fusion/beta_v", "fusion/beta_a"), BETA_COLOURS, strict=True)
+        ]
+        if len(labels) > 1:
+            handles += [
+                plt.Line2D(
+                    [], [], color="0.3", lw=1.2, ls=LINE_STYLES[i % len(LINE_STYLES)], label=g
+                )
+                for i, g in enumerate(labels)
+            ]
+        handles.append(plt.Line2D([], [], color="grey", lw=0.6, ls=":", label=r"initial $\beta$"))
+        _legend(fig, handles, width)
     return Figure(fig, CURVE_HEADER, rows)
 
 
@@ -181,15 +237,45 @@ def trajectory_grid(
 # ---- tables --------------------------------------------------------------------------------
 
 
-def _cell(cell: dict | None, metric: str) -> str:
+# LaTeX's special characters, then the few non-ASCII ones our labels use (pdflatex's default
+# input encoding has no glyphs for them outside math).
+_LATEX = {
+    "\\": "\\textbackslash{}", "&": "\\&", "%": "\\%", "$": "\\$", "#": "\\#", "_": "\\_",
+    "{": "\\{", "}": "\\}", "~": "\\textasciitilde{}", "^": "\\textasciicircum{}",
+    "β": "$\\beta$", "±": "$\\pm$", "−": "$-$", "†": "$^\\dagger$", "·": "$\\cdot$",
+}  # fmt: skip
+METRICS = (("spl", "SPL"), ("success", "SR"), ("sna", "SNA"))
+SOUNDS = ("heard", "unheard")
+
+
+def latex_escape(text: str) -> str:
+    """Plain text as LaTeX that pdflatex sets as written."""
+    return "".join(_LATEX.get(ch, ch) for ch in text)
+
+
+def _best(table: dict) -> dict[tuple[str, str], float]:
+    """Per column, the best mean as printed (one decimal): those cells are set in bold."""
+    best: dict[tuple[str, str], float] = {}
+    for row in table["rows"]:
+        for sounds, cell in row["cells"].items():
+            for metric, _ in METRICS:
+                shown = round(cell[metric], 1)
+                best[(sounds, metric)] = max(best.get((sounds, metric), shown), shown)
+    return best
+
+
+def _cell(cell: dict | None, metric: str, best: float | None) -> str:
     if cell is None:
         return "--"
+    mean = f"{cell[metric]:.1f}"
+    if best is not None and round(cell[metric], 1) == best:
+        mean = f"\\textbf{{{mean}}}"
     one_seed = "$^\\dagger$" if cell["n"] == 1 else ""  # the interval is over episodes
-    return f"{cell[metric]:.1f} $\\pm$ {cell[metric + '_ci95']:.1f}{one_seed}"
+    return f"{mean} $\\pm$ {cell[metric + '_ci95']:.1f}{one_seed}"
 
 
 def _caption(table: dict) -> str:
-    """Which split, checkpoint, draws, runs and interval the numbers are (LaTeX-escaped)."""
+    """Which split, checkpoint, draws, runs and interval the numbers are (plain text)."""
     cells = [c for row in table["rows"] for c in row["cells"].values()]
     runs = sorted({c["n"] for c in cells})
     episodes = sorted({e for c in cells for e in c["episodes"]})
@@ -197,15 +283,18 @@ def _caption(table: dict) -> str:
     text = (
         f"Results in percent: {table['protocol']} ({'/'.join(map(str, episodes))} episodes, "
         f"{'/'.join(map(str, draws))} draws); mean over "
-        f"{'/'.join(map(str, runs))} seeds with its {table['interval']}"
+        f"{'/'.join(map(str, runs))} seeds (n) with its {table['interval']}; "
+        "best mean per column in bold"
     )
     if 1 in runs:
-        text += "; $^\\dagger$ one seed: the interval is over episodes"
-    return text.replace("%", "\\%")
+        text += "; † one seed: the interval is over episodes"
+    return text
 
 
-def table_latex(table: dict, caption: str = "") -> str:
-    """Table 1 layout: Heard and Unheard groups of SPL / SR / SNA (booktabs)."""
+def table_latex(table: dict, caption: str = "", label: str = "tab:results") -> str:
+    """Table 1 layout: Heard and Unheard groups of SPL / SR / SNA (booktabs), every text
+    escaped, the best mean of each column in bold, a ``\\label`` to cite it by."""
+    best = _best(table)
     lines = [
         "% requires \\usepackage{booktabs}",
         "\\begin{table}[t]",
@@ -219,16 +308,15 @@ def table_latex(table: dict, caption: str = "") -> str:
     ]
     for row in table["rows"]:
         cells = [
-            _cell(row["cells"].get(s), m)
-            for s in ("heard", "unheard")
-            for m in ("spl", "success", "sna")
+            _cell(row["cells"].get(s), m, best.get((s, m))) for s in SOUNDS for m, _ in METRICS
         ]
-        label = row["label"].replace("_", "\\_").replace("β", "$\\beta$")
-        lines.append(" & ".join([label, *cells]) + " \\\\")
+        lines.append(" & ".join([latex_escape(row["label"]), *cells]) + " \\\\")
+    text = f"{caption}. {_caption(table)}." if caption else f"{_caption(table)}."
     lines += [
         "\\bottomrule",
         "\\end{tabular}",
-        f"\\caption{{{caption + '. ' if caption else ''}{_caption(table)}.}}",
+        f"\\caption{{{latex_escape(text)}}}",
+        f"\\label{{{label}}}",
         "\\end{table}",
     ]
     return "\n".join(lines) + "\n"

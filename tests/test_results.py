@@ -3,6 +3,8 @@
 import csv
 import io
 import re
+import shutil
+import subprocess
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -10,6 +12,7 @@ import pytest
 from conftest import episode_row
 from PIL import Image
 
+from backend import export
 from backend.store import Store
 from trainer.presets import preset_config
 
@@ -99,8 +102,11 @@ def test_results_table_in_the_papers_layout(client, runs):
     for rule in ("\\toprule", "\\midrule", "\\bottomrule"):
         assert tex.count(rule) == 1
     line = next(x for x in tex.splitlines() if x.startswith("CRFN"))
-    assert line.startswith("CRFN ($\\beta$=0.2) & 65.0 $\\pm$")
-    assert "& 90.0 $\\pm$ 0.0$^\\dagger$" in line  # one seed: marked
+    assert line.startswith("CRFN ($\\beta$=0.2) & \\textbf{65.0} $\\pm$")  # best heard SPL
+    assert "& \\textbf{90.0} $\\pm$ 0.0$^\\dagger$" in line  # one seed: marked
+    concat_line = next(x for x in tex.splitlines() if x.startswith("AV-Nav"))
+    assert concat_line.startswith("AV-Nav (concat) & 25.0 $\\pm$")  # not the best: plain
+    assert "\\label{tab:results}" in tex
     caption = next(x for x in tex.splitlines() if x.startswith("\\caption"))
     assert "test episodes of each run's best val checkpoint" in caption
     assert "one seed: the interval is over episodes" in caption
@@ -228,3 +234,101 @@ def test_a_checkpoint_saved_twice_is_one_row(store: Store):
 
         rows = s.query(Checkpoint).filter_by(run_id=run).all()
     assert [(c.update, c.metrics) for c in rows] == [(4, {"val/spl": 0.5})]
+
+
+def _pdflatex(tmp_path, table_tex: str) -> subprocess.CompletedProcess:
+    doc = (
+        "\\documentclass{article}\n\\usepackage{booktabs}\n\\begin{document}\n"
+        f"{table_tex}\nTable~\\ref{{tab:results}}.\n\\end{{document}}\n"
+    )
+    (tmp_path / "t.tex").write_text(doc)
+    return subprocess.run(
+        [_tool("pdflatex"), "-interaction=nonstopmode", "-halt-on-error", "t.tex"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+
+
+def _tool(name: str) -> str:
+    found = shutil.which(name)
+    if not found:
+        pytest.fail(f"{name} is not installed: run scripts/ensure-test-services.sh as root")
+    return found
+
+
+def test_latex_tables_compile_with_pdflatex(client, runs, tmp_path):
+    tex = client.get("/api/export/tables/results.tex", params={"runs": ",".join(map(str, runs))})
+    done = _pdflatex(tmp_path, tex.text)
+    assert done.returncode == 0, done.stdout[-2000:]
+    assert (tmp_path / "t.pdf").stat().st_size > 1000
+    # Every special character in a label or caption, escaped (not one of them stops pdflatex)
+    cell = {"spl": 50.0, "spl_ci95": 1.0, "success": 60.0, "success_ci95": 1.0, "sna": 40.0,
+            "sna_ci95": 1.0, "n": 1, "episodes": [10], "draws": [1]}  # fmt: skip
+    table = {
+        "protocol": "test_split & 100% {odd} #1 ~x^2 \\path $5",
+        "interval": "95 % Student-t over seeds",
+        "rows": [
+            {"label": "CRFN (β=0.2) 50% & lr_x #1 {a} ~ ^ \\ $ − ± · é", "cells": {"heard": cell}}
+        ],
+    }
+    text = export.table_latex(table, caption="A_b & 5% #1")
+    done = _pdflatex(tmp_path, text)
+    assert done.returncode == 0, done.stdout[-2000:]
+    words = subprocess.run(
+        [_tool("pdftotext"), str(tmp_path / "t.pdf"), "-"], capture_output=True, text=True
+    ).stdout  # the label reads as written (OT1's underscore is a rule pdftotext skips)
+    assert "50% & lr" in words and "#1 {a}" in words and "100% {odd}" in words
+
+
+def test_pdf_figures_embed_no_type3_fonts(client, runs, tmp_path):
+    ids = ",".join(map(str, runs))
+    for name in ("betas", "curves"):
+        pdf = client.get(f"/api/export/figures/{name}.pdf", params={"runs": ids})
+        (tmp_path / f"{name}.pdf").write_bytes(pdf.content)
+        fonts = subprocess.run(
+            [_tool("pdffonts"), str(tmp_path / f"{name}.pdf")],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.splitlines()[2:]
+        assert fonts, f"{name}.pdf has no fonts: its text was drawn as paths"
+        assert not [f for f in fonts if "Type 3" in f], fonts
+
+
+def test_beta_colours_agree_between_dashboard_recording_and_exports():
+    from pathlib import Path
+
+    from trainer.tracking import SERIES_COLOURS
+
+    charts = (Path(__file__).parents[1] / "frontend/src/charts.ts").read_text()
+    for key, name in (("fusion/beta_v", "BETA_V_COLOR"), ("fusion/beta_a", "BETA_A_COLOR")):
+        found = re.search(rf'{name} = "rgb\((\d+),\s*(\d+),\s*(\d+)\)"', charts)
+        assert found and tuple(map(int, found.groups())) == SERIES_COLOURS[key], name
+        assert export.BETA_COLOURS[key == "fusion/beta_a"] == tuple(
+            c / 255 for c in SERIES_COLOURS[key]
+        )
+
+
+def test_figures_keep_the_legend_off_the_data_and_bands_to_several_seeds(client, runs, store):
+    from backend.api.routers.runs import get_run
+
+    chosen = [get_run(store, i) for i in runs]
+    for figure in (
+        export.beta_figure(store, chosen, "update", "std", "one"),
+        export.curves_figure(store, chosen, ["val/spl"], "update", "std", "two"),
+    ):
+        fig = figure.fig
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        (legend,) = fig.legends
+        box = legend.get_window_extent(renderer)
+        for ax in fig.axes:
+            assert not box.overlaps(ax.get_window_extent(renderer))
+        figure.render("png")  # closes it
+    # One run: no band, so no caption saying what a band means
+    one = export.curves_figure(store, chosen[:1], ["val/spl"], "update", "std", "one")
+    assert one.fig.get_suptitle() == "" and not one.fig.axes[0].collections
+    one.render("png")
+    two = export.curves_figure(store, chosen[:2], ["val/spl"], "update", "std", "one")
+    assert "standard deviation" in two.fig.get_suptitle() and two.fig.axes[0].collections
+    assert two.fig.axes[0].get_title() == "val SPL" == two.fig.axes[0].get_ylabel()
+    two.render("png")

@@ -28,13 +28,9 @@ import rerun.blueprint as rrb
 
 from .sim.datasets import resolve_dataset
 from .sim.topdown import GOAL, SHORTEST_PATH, START, MapFrame, path_colours, scene_image
-from .tracking import EpisodeRecord, read_jsonl
+from .tracking import SERIES_COLOURS, EpisodeRecord, read_jsonl
 
-# Fixed, distinct colours for the two fusion weights, so every run's plot reads the same way.
-SERIES_STYLE = {
-    "fusion/beta_v": ("beta_v", (230, 120, 20)),  # visual: orange
-    "fusion/beta_a": ("beta_a", (40, 110, 220)),  # audio: blue
-}
+SERIES_STYLE = {key: (key.rsplit("/", 1)[-1], rgb) for key, rgb in SERIES_COLOURS.items()}
 MAP_METERS_PER_PIXEL = 0.05
 MAP_MAX_PIXELS = 512  # longer side; big scenes get a coarser map rather than a huge image
 FLUSH_SECONDS = 2.0  # the most a killed process loses

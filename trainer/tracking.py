@@ -15,6 +15,14 @@ from typing import Protocol
 
 # Every scalar key a run may log (the first block is what every run logs; the rest are PPO
 # diagnostics). One place, so sinks, the API and the dashboard agree on names.
+# Fixed, distinct colours (RGB) for the two fusion weights, so every plot of them reads the same
+# way: the Rerun recording, the exported figures and the dashboard (frontend/src/charts.ts,
+# checked against these by tests/test_results.py).
+SERIES_COLOURS = {
+    "fusion/beta_v": (230, 120, 20),  # vision: orange
+    "fusion/beta_a": (40, 110, 220),  # audio: blue
+}
+
 METRIC_KEYS = (
     "train/return",
     "train/success",

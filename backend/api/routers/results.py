@@ -146,5 +146,6 @@ def export_table(
     if fmt == "tex":
         mode = f" ({blank_mode})" if blank_mode else ""
         caption = "" if blank is None else f"Modality probe: {blank} input blanked{mode}"
-        return _download(export.table_latex(table, caption).encode(), fmt, name)
+        tex = export.table_latex(table, caption, label=f"tab:{name}")
+        return _download(tex.encode(), fmt, name)
     return _download(export.table_csv(table), fmt, name)
