@@ -191,6 +191,17 @@ def test_launch_watch_open_compare_export(server, page):
         page.click('a.export[data-format="pdf"]')
     path = info.value.path()
     assert Path(path).read_bytes().startswith(b"%PDF")
+    # The same val episode walked by both runs, side by side, exported as a figure.
+    page.goto(f"{server}/#/run/1")
+    page.wait_for_selector("table#episodes tr[data-episode-id]")
+    page.locator("table#episodes tr[data-episode-id]").first.click()
+    page.wait_for_selector(f'select#baseline option[value="{second}"]', state="attached")
+    page.select_option("select#baseline", str(second))
+    page.wait_for_selector('#compare-episode a.export[data-name="trajectories"]')
+    shot(page, "episode-compare")
+    with page.expect_download() as info:
+        page.click('#compare-episode a.export[data-format="png"]')
+    assert Path(info.value.path()).read_bytes().startswith(b"\x89PNG")
 
 
 def test_a_bad_field_shows_its_error_next_to_it(server, page):

@@ -1,6 +1,6 @@
 // The run page's evaluation episodes: a paged table grouped by checkpoint, and the opened
 // episode's top-down view with a time slider and the same episode from a baseline run.
-import { api } from "./api";
+import { api, urls } from "./api";
 import { clear, debounce, empty, errorBox, h, loading } from "./dom";
 import { int, num, pct } from "./format";
 import { trajectoryView, type TrajectoryView } from "./trajectory";
@@ -316,6 +316,16 @@ export function episodesPanel(
           v.el,
         );
       };
+      // The same two paths as a paper figure (and the steps it draws as CSV).
+      const query = { runs: `${run.id},${baseline}`, episodes: ep.episode_id, split: ep.split, sounds: ep.sounds };
+      const exports = h(
+        "div",
+        { class: "exports" },
+        h("span", { class: "exports-label" }, "Export figure:"),
+        ...["pdf", "svg", "png", "csv"].map((fmt) =>
+          h("a", { class: "export btn btn-small", "data-name": "trajectories", "data-format": fmt, download: `trajectories.${fmt}`, href: urls.figure("trajectories", fmt, query) }, fmt.toUpperCase()),
+        ),
+      );
       compareBox.append(
         h(
           "div",
@@ -324,6 +334,7 @@ export function episodesPanel(
           side(`Run #${baseline}`, other, `Run #${baseline} has not evaluated episode ${ep.episode_id} on ${ep.split}/${ep.sounds}.`),
         ),
       );
+      if (other) compareBox.append(exports);
       setStep(Number(slider.value));
     } catch (err) {
       if (disposed || seq !== compareSeq) return;

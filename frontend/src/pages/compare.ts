@@ -421,15 +421,16 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
     figureExports.append(
       h("span", { class: "exports-label" }, "Export figure:"),
       h("span", { class: "muted" }, `curves (${v.key || "—"})`),
-      ...["pdf", "svg", "png"].map((f) => fig("curves", f)),
+      ...["pdf", "svg", "png", "csv"].map((f) => fig("curves", f)),
       h("span", { class: "muted" }, "β weights"),
-      ...["pdf", "svg", "png"].map((f) => fig("betas", f)),
+      ...["pdf", "svg", "png", "csv"].map((f) => fig("betas", f)),
     );
     clear(tableExports);
     tableExports.append(
       h("span", { class: "exports-label" }, "Export table:"),
       tab("results", "tex", "LaTeX"),
       tab("results", "csv", "CSV"),
+      tab("results", "json", "JSON"),
       h("span", { class: "muted" }, "probes"),
       tab("probe-audio", "tex", "audio LaTeX"),
       tab("probe-audio", "csv", "audio CSV"),
