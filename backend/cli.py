@@ -151,6 +151,20 @@ def cmd_bundle_import(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from .study import Claim, family, markdown, study_runs
+
+    claims = [Claim.parse(c) for c in args.claim]
+    store = _store()
+    runs = study_runs(store, args.tag, args.sounds)
+    results = family(store, runs, claims, args.metric, args.split, args.margin)
+    if args.json:
+        print(json.dumps(results, indent=2, default=str))
+    else:
+        print(markdown(results), end="")
+    return 0
+
+
 def cmd_worker(args) -> int:
     from .settings import load_settings
     from .worker import Worker
@@ -315,6 +329,25 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("folder", type=Path)
     q.add_argument("--tag", action="append", help="a tag for the imported runs (repeatable)")
     q.set_defaults(func=cmd_bundle_import)
+
+    p = sub.add_parser(
+        "study",
+        help="verdicts of claims A:B between fusions of tagged runs, Holm over the claims",
+        description="Each claim A:B is A minus B on the test episodes all runs share (Welch over "
+        "seeds, TOST within --margin), as GET /api/compare; the claims of one call are one "
+        "family: Holm adjusts their p values. Verdict: better / worse (Holm p < 0.05), "
+        "equivalent (Holm TOST p < 0.05), else inconclusive.",
+    )
+    p.add_argument("--tag", required=True, help="the study's runs carry this tag")
+    p.add_argument("--sounds", choices=("heard", "unheard"), default="unheard")
+    p.add_argument(
+        "--claim", action="append", required=True, metavar="A:B", help="e.g. crfn:concat"
+    )
+    p.add_argument("--metric", choices=("spl", "sr", "sna", "softspl"), default="spl")
+    p.add_argument("--split", choices=("test", "val"), default="test")
+    p.add_argument("--margin", type=float, default=2.0, help="equivalence margin in points")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_study)
 
     p = sub.add_parser("worker", help="claim queued runs and train them")
     p.add_argument(

@@ -1,0 +1,104 @@
+"""A study's verdicts: claims "A − B" between fusions, tested together as one Holm family.
+
+Each claim is tested as ``GET /api/compare`` tests it (paired on the test episodes all runs
+share, Welch over seeds, TOST within the margin); Holm's step-down then adjusts the family's p
+values, and separately its TOST p values, so that the family's error stays at alpha. The verdict
+words are the pre-registered rule of docs/STUDY.md:
+
+* *better* / *worse*: the Holm-adjusted p < alpha, by the sign of the difference;
+* *equivalent*: otherwise, the Holm-adjusted TOST p < alpha (the difference lies within ±margin);
+* *inconclusive*: neither (the interval is reported either way).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from trainer import stats
+
+from . import aggregate
+from .models import Run
+from .store import Store
+
+
+@dataclass(frozen=True)
+class Claim:
+    a: str  # fusion of the A group (e.g. crfn)
+    b: str  # fusion of the B group (e.g. concat)
+
+    @classmethod
+    def parse(cls, text: str) -> Claim:
+        a, sep, b = text.partition(":")
+        if not sep or not a or not b:
+            raise ValueError(f"claim {text!r}: write it as A:B with two fusions, e.g. crfn:concat")
+        return cls(a, b)
+
+    def __str__(self) -> str:
+        return f"{self.a} − {self.b}"
+
+
+def verdict(difference: float, p: float, p_equivalence: float, alpha: float) -> str:
+    if p < alpha:
+        return "better" if difference > 0 else "worse"
+    if p_equivalence < alpha:
+        return "equivalent"
+    return "inconclusive"
+
+
+def study_runs(store: Store, tag: str, sounds: str) -> dict[str, list[Run]]:
+    """The finished, not archived runs with ``tag`` on ``sounds``, by fusion (run id order)."""
+    by_fusion: dict[str, list[Run]] = {}
+    for run in store.list_runs("finished"):
+        if tag in (run.tags or []) and run.sounds == sounds and run.archived_at is None:
+            by_fusion.setdefault(run.fusion, []).append(run)
+    return by_fusion
+
+
+def family(
+    store: Store,
+    runs: dict[str, list[Run]],
+    claims: list[Claim],
+    metric: str = "spl",
+    split: str = "test",
+    margin: float = 2.0,
+    alpha: float = stats.ALPHA,
+) -> list[dict]:
+    """Every claim's comparison (``aggregate.compare``'s answer) with its Holm-adjusted p values
+    and the verdict; the claims form one family."""
+    if not claims:
+        raise ValueError("claims: give at least one, e.g. crfn:concat")
+    results = []
+    for claim in claims:
+        for fusion in (claim.a, claim.b):
+            if not runs.get(fusion):
+                have = ", ".join(f"{f} ({len(r)})" for f, r in runs.items()) or "none"
+                raise ValueError(f"claim {claim}: no finished {fusion} runs (runs: {have})")
+        results.append(
+            aggregate.compare(store, runs[claim.a], runs[claim.b], metric, split, margin)
+        )
+    p_holm = stats.holm([r["p"] for r in results])
+    p_eq_holm = stats.holm([r["p_equivalence"] for r in results])
+    out = []
+    for claim, r, p, p_eq in zip(claims, results, p_holm, p_eq_holm, strict=True):
+        r = dict(r, claim=str(claim), p_holm=p, p_equivalence_holm=p_eq, alpha=alpha)
+        r["verdict_word"] = verdict(r["difference"]["mean"], p, p_eq, alpha)
+        out.append(r)
+    return out
+
+
+def markdown(results: list[dict]) -> str:
+    """The family as a Markdown table (the form docs/STUDY.md reports it in)."""
+    lines = [
+        "| claim | difference [95 % CI] (points) | seeds | episodes | p | p, Holm | TOST p | "
+        "TOST p, Holm | verdict |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in results:
+        d = r["difference"]
+        lines.append(
+            f"| {r['a']['label']} − {r['b']['label']} ({r['split']} {r['metric'].upper()}) "
+            f"| {d['mean']:+.1f} [{d['low']:.1f}, {d['high']:.1f}] | {r['n_a']} vs {r['n_b']} "
+            f"| {r['episodes']} | {r['p']:.3g} | {r['p_holm']:.3g} | {r['p_equivalence']:.3g} "
+            f"| {r['p_equivalence_holm']:.3g} | **{r['verdict_word']}** |"
+        )
+    return "\n".join(lines) + "\n"
