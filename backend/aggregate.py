@@ -174,6 +174,33 @@ def run_result(
     }
 
 
+def evaluations(store: Store, run: Run, split: str = "val") -> list[dict]:
+    """Every checkpoint's evaluation on ``split`` (the paper's numbers, in %): per metric the
+    mean over episodes (each averaged over its draws) with its 95 % Student-t interval over
+    episodes; modality probes left out. In checkpoint order."""
+    by_checkpoint: dict[int, dict[str, dict[str, list[float]]]] = {}
+    draws: dict[int, set[int]] = {}
+    for e in store.episodes(run.id, kind="eval"):
+        if e.split != split or e.blank is not None:
+            continue
+        update = e.checkpoint_update or 0
+        per = by_checkpoint.setdefault(update, {m: {} for m in METRICS})
+        for m in METRICS:
+            per[m].setdefault(e.episode_id, []).append(getattr(e, m))
+        draws.setdefault(update, set()).add(e.draw)
+    out = []
+    for update in sorted(by_checkpoint):
+        row: dict = {"update": update, "draws": len(draws[update])}
+        for m, values in by_checkpoint[update].items():
+            interval = stats.t_interval(
+                [100 * float(np.mean(v)) for v in values.values()], "episodes"
+            )
+            row.update({m: interval.mean, f"{m}_low": interval.low, f"{m}_high": interval.high})
+            row["episodes"] = interval.n
+        out.append(row)
+    return out
+
+
 def run_summary(store: Store, run: Run) -> dict | None:
     """A run's result for its page: the test evaluation of its best val checkpoint (SPL / SR /
     SNA in %, each with its 95 % interval over episodes), or None before it has one."""

@@ -162,6 +162,16 @@ def test_launch_watch_open_compare_export(server, page):
     page.goto(f"{server}/#/run/1")
     page.wait_for_selector("#chart-betas canvas")
     page.wait_for_selector("table#episodes tr[data-episode-id]")
+    # The val checks, as the API computes them (means and intervals over episodes).
+    checks = httpx.get(f"{server}/api/runs/1/evaluations").json()
+    assert checks, "run 1 has val checks"
+    page.wait_for_selector("#val-table tr[data-update]")
+    page.wait_for_selector("#chart-val canvas")
+    for check in checks:
+        row = page.locator(f'#val-table tr[data-update="{check["update"]}"]')
+        for key in ("spl", "success", "sna"):
+            want = f"{check[key]:.1f} [{check[key + '_low']:.1f}, {check[key + '_high']:.1f}]"
+            assert row.locator(f'td[data-metric="{key}"]').inner_text() == want
     page.locator("table#episodes tr[data-episode-id]").first.click()
     page.wait_for_selector("svg#trajectory path.agent-path")
     assert page.locator("svg#trajectory path.shortest-path").count() >= 1

@@ -332,3 +332,33 @@ def test_figures_keep_the_legend_off_the_data_and_bands_to_several_seeds(client,
     assert "standard deviation" in two.fig.get_suptitle() and two.fig.axes[0].collections
     assert two.fig.axes[0].get_title() == "val SPL" == two.fig.axes[0].get_ylabel()
     two.render("png")
+
+
+def test_a_runs_evaluations_per_checkpoint_with_intervals_over_episodes(client, store: Store):
+    from scipy import stats as sps
+
+    (run,) = store.create_runs([preset_config("smoke")])
+    spl = {2: [[0.2, 0.4, 0.9], [0.4, 0.4, 0.7]], 4: [[0.5, 0.7, 0.8], [0.5, 0.9, 0.6]]}
+    rows = [
+        episode_row(str(k), v, checkpoint=update, draw=d)
+        for update, by_draw in spl.items()
+        for d, values in enumerate(by_draw)
+        for k, v in enumerate(values)
+    ]
+    rows.append(episode_row("0", 0.0, checkpoint=4, blank="audio"))  # a probe: left out
+    rows.append(episode_row("0", 1.0, checkpoint=4, split="test"))  # another split
+    store.add_episodes(run, rows)
+    r = client.get(f"/api/runs/{run}/evaluations")
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert [e["update"] for e in body] == [2, 4]
+    for e in body:
+        per_episode = 100 * np.mean(spl[e["update"]], axis=0)  # draws averaged
+        low, high = sps.t.interval(0.95, 2, loc=per_episode.mean(), scale=sps.sem(per_episode))
+        assert (e["episodes"], e["draws"]) == (3, 2)
+        assert e["spl"] == pytest.approx(per_episode.mean())
+        assert (e["spl_low"], e["spl_high"]) == (pytest.approx(low), pytest.approx(high))
+        assert e["success"] == pytest.approx(100.0)  # every spl > 0 succeeded
+    assert client.get(f"/api/runs/{run}/evaluations?split=test").json()[0]["spl"] == 100.0
+    assert client.get("/api/runs/999/evaluations").status_code == 404
+    assert client.get(f"/api/runs/{run}/evaluations?split=train").status_code == 422

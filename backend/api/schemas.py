@@ -243,6 +243,23 @@ class CheckpointOut(BaseModel):
     created_at: Timestamp
 
 
+class Evaluation(BaseModel):
+    """One checkpoint on one split, in %: means over episodes with 95 % intervals over them."""
+
+    update: int = Field(description="the checkpoint's PPO update")
+    episodes: int
+    draws: int
+    spl: float
+    spl_low: float
+    spl_high: float
+    success: float
+    success_low: float
+    success_high: float
+    sna: float
+    sna_low: float
+    sna_high: float
+
+
 class ShippedStudy(BaseModel):
     name: str
     title: str

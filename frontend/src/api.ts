@@ -6,6 +6,7 @@ import type {
   ConfigSchema,
   Curves,
   Episode,
+  Evaluation,
   Health,
   Metrics,
   Page,
@@ -124,6 +125,7 @@ export const api = {
 
   listRuns: (query: Query, signal?: AbortSignal) => get<Page<RunSummary>>("/api/runs", query, signal),
   run: (id: number) => get<RunDetail>(`/api/runs/${id}`),
+  evaluations: (id: number, split: "val" | "test") => get<Evaluation[]>(`/api/runs/${id}/evaluations`, { split }),
   createRuns: (body: unknown) => post<{ ids: number[]; count: number; sweep_id: number | null }>("/api/runs", body),
   sweep: (body: unknown) => post<SweepOut>("/api/sweeps", body),
   cancel: (id: number) => post<RunDetail>(`/api/runs/${id}/cancel`, {}),

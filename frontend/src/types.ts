@@ -299,3 +299,19 @@ export interface ShippedImport {
   present: number;
   run_ids: number[];
 }
+
+/** One checkpoint's evaluation on a split (GET /api/runs/{id}/evaluations), in %. */
+export interface Evaluation {
+  update: number;
+  episodes: number;
+  draws: number;
+  spl: number;
+  spl_low: number;
+  spl_high: number;
+  success: number;
+  success_low: number;
+  success_high: number;
+  sna: number;
+  sna_low: number;
+  sna_high: number;
+}

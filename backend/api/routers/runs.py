@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -27,6 +28,7 @@ from ..schemas import (
     CheckpointOut,
     CreatedRuns,
     CreateRuns,
+    Evaluation,
     RunDetail,
     RunPage,
     RunPatch,
@@ -169,6 +171,17 @@ def cancel_run(run_id: RunId, store: Store = Depends(get_store)):
 def run_checkpoints(run_id: RunId, store: Store = Depends(get_store)):
     get_run(store, run_id)
     return queries.checkpoints(store, run_id)
+
+
+@router.get("/{run_id}/evaluations", response_model=list[Evaluation])
+def run_evaluations(
+    run_id: RunId,
+    split: Literal["val", "test"] = "val",
+    store: Store = Depends(get_store),
+):
+    """Every checkpoint the run evaluated on ``split``: SPL / SR / SNA in % with their 95 %
+    intervals over episodes (the val checks of training, or the test evaluation)."""
+    return aggregate.evaluations(store, get_run(store, run_id), split)
 
 
 def inside_runs(settings: Settings, path: str | None, what: str) -> Path:

@@ -8,6 +8,7 @@ import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
 import { SseClient } from "../sse";
 import { TERMINAL, type Episode, type LivePoint, type RunDetail, type RunSummary } from "../types";
+import { valPanel, type ValPanel } from "../val-panel";
 import { viewerPanel, type ViewerPanel } from "../viewer";
 
 export function mountRun(root: HTMLElement, id: number): () => void {
@@ -16,6 +17,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   let charts: RunCharts | null = null;
   let episodes: EpisodesPanel | null = null;
   let viewer: ViewerPanel | null = null;
+  let val: ValPanel | null = null;
   let run: RunDetail | null = null;
   root.append(loading(`Loading run ${id}…`));
 
@@ -46,6 +48,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     const chartGrid = h("div", { class: "chart-grid" });
     const betas = h("div", { id: "chart-betas", class: "chart-card chart-betas" });
     const episodesBox = h("div", {});
+    const valBox = h("div", { id: "val-panel" });
     const viewerBox = h("div", {});
     const fusion = String(r.config.fusion ?? r.fusion);
     const betaInit = r.learns_betas && typeof r.config.beta_init === "number" ? (r.config.beta_init as number) : null;
@@ -63,6 +66,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         betas,
         betaInit !== null ? h("div", { class: "field-hint" }, `Dashed: the initial value (beta_init = ${betaInit}).`) : null,
       ),
+      h("section", { class: "card" }, h("h2", {}, "Validation: SPL, SR, SNA per check"), valBox),
       h("section", { class: "card" }, h("h2", {}, "Evaluation episodes"), episodesBox),
       h("section", { class: "card" }, h("h2", {}, "3D viewer"), viewerBox),
     );
@@ -70,6 +74,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
 
     charts = runCharts(r.id, chartGrid, betas, betaInit);
     viewer = viewerPanel(viewerBox);
+    val = valPanel(r.id, valBox);
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
 
     // The series first, then the stream from their cursor: only newer points of the charted
@@ -97,7 +102,10 @@ export function mountRun(root: HTMLElement, id: number): () => void {
           charts?.addPoints(data);
           advance(data);
         },
-        episode: (data: Episode) => episodes?.onLiveEpisode(data),
+        episode: (data: Episode) => {
+          episodes?.onLiveEpisode(data);
+          if (data.split === "val") val?.refresh();
+        },
         end: () => {
           // Everything is sent; without closing, EventSource would reconnect forever.
           stream?.close();
@@ -305,6 +313,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     charts?.destroy();
     episodes?.destroy();
     viewer?.destroy();
+    val?.dispose();
   };
 }
 
