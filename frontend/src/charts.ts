@@ -1,7 +1,7 @@
 // uPlot line charts: one class for every curve on the run and compare pages.
 import uPlot from "uplot";
 import { h } from "./dom";
-import { tickLabels } from "./ticks";
+import { axisSize, tickLabels } from "./ticks";
 
 export const PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
 // The same colours as the Rerun recording (trainer/rerun_sink.py), so both read alike.
@@ -46,9 +46,23 @@ export interface ChartOptions {
   lines: LineDef[];
   /** Filled bands between two lines (indices into `lines`). */
   bands?: { upper: number; lower: number; color: string }[];
+  /** false: the x axis may tick between whole numbers (default: whole steps, as updates are). */
+  integerX?: boolean;
 }
 
 export type ChartData = [number[], ...(number | null)[][]];
+
+// Whole-number steps for axes of whole numbers (PPO updates, frames): no "1.25" updates.
+const INTEGER_INCRS = [1, 2, 5, 10, 20, 25, 50, 100, 200, 250, 500, 1e3, 2e3, 2.5e3, 5e3, 1e4, 2e4, 2.5e4, 5e4, 1e5, 2e5, 2.5e5, 5e5, 1e6, 2e6, 2.5e6, 5e6, 1e7, 2e7, 5e7, 1e8];
+
+
+/** Points are drawn where a series has fewer than two values in view: a line needs two. */
+function fewPoints(u: uPlot, seriesIdx: number, idx0: number, idx1: number): boolean {
+  const ys = u.data[seriesIdx];
+  let seen = 0;
+  for (let i = idx0; i <= idx1 && seen < 2; i++) if (ys[i] != null) seen++;
+  return seen < 2;
+}
 
 export class Chart {
   private plot: uPlot | null = null;
@@ -109,8 +123,16 @@ export class Chart {
       cursor: { drag: { x: true, y: false } },
       legend: { live: true },
       axes: [
-        { label: xLabel, stroke: "#555", grid: { stroke: "#eee" }, ticks: { stroke: "#ddd" }, size: 40, values: (_u, splits) => tickLabels(splits) },
-        { stroke: "#555", grid: { stroke: "#eee" }, ticks: { stroke: "#ddd" }, size: 60, values: (_u, splits) => tickLabels(splits) },
+        {
+          label: xLabel,
+          stroke: "#555",
+          grid: { stroke: "#eee" },
+          ticks: { stroke: "#ddd" },
+          size: 40,
+          values: (_u, splits) => tickLabels(splits),
+          incrs: this.options.integerX === false ? undefined : INTEGER_INCRS,
+        },
+        { stroke: "#555", grid: { stroke: "#eee" }, ticks: { stroke: "#ddd" }, size: (_u, values) => axisSize(values), values: (_u, splits) => tickLabels(splits) },
       ],
       series: [
         { label: xLabel },
@@ -120,7 +142,7 @@ export class Chart {
           width: l.width ?? 1.5,
           dash: l.dash,
           spanGaps: true,
-          points: { show: false },
+          points: { show: fewPoints, size: 6 },
         })),
       ],
       bands: bands.map((b) => ({ series: [b.upper + 1, b.lower + 1] as [number, number], fill: b.color })),

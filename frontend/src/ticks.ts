@@ -32,3 +32,9 @@ export function decimalsFor(step: number): number {
   while (d < 12 && Math.abs(step * 10 ** d - Math.round(step * 10 ** d)) > 1e-6 * step * 10 ** d) d++;
   return d;
 }
+
+/** Pixels for a y axis: room for its longest tick label (a minus sign included), none clipped. */
+export function axisSize(values: string[] | null, min = 40): number {
+  const longest = Math.max(0, ...(values ?? []).map((v) => v.length));
+  return Math.max(min, 24 + 8 * longest); // tick, gap and ~8 px per glyph of the 12 px font
+}

@@ -71,4 +71,11 @@ describe("tick labels", () => {
     expect(tickLabels([-1e-7, -5e-8, 0, 5e-8])).toEqual(["-1.0e-7", "-0.5e-7", "0", "0.5e-7"]);
     expect(tickLabels([1.3845, 1.385, 1.3855])).toEqual(["1.3845", "1.3850", "1.3855"]);
   });
+
+  it("get an axis wide enough for the longest label, minus sign included", async () => {
+    const { axisSize } = await import("../src/ticks");
+    expect(axisSize(["0", "1"])).toBe(40);
+    expect(axisSize(["-0.00270", "0.00270"])).toBe(24 + 8 * 8); // was a fixed 60: ")0.00270"
+    expect(axisSize(null)).toBe(40);
+  });
 });
