@@ -66,6 +66,11 @@ def test_smoke_run_writes_a_readable_recording(smoke_run):
         lines[0]
     )
     assert any("val/spl" in line for line in lines)
+    # An update's time splits into its rollout and its PPO update: together, its frames / fps.
+    for line in (x for x in lines if "perf/fps" in x):
+        rollout, learn = line["perf/rollout_seconds"], line["perf/update_seconds"]
+        assert rollout > 0 and learn > 0
+        assert rollout + learn == pytest.approx(2 * 8 / line["perf/fps"], rel=1e-6)
     assert scalar_series(out / "recording.rrd", "/fusion/beta_v") == [1, 2, 3]
     assert json.loads((out / "status.json").read_text())["status"] == "finished"
     assert (out / "checkpoints" / "best.pt").is_file()

@@ -34,6 +34,8 @@ METRIC_KEYS = (
     "fusion/beta_v",
     "fusion/beta_a",
     "perf/fps",
+    "perf/rollout_seconds",
+    "perf/update_seconds",
     "val/spl",
     "val/sr",
     "val/sna",

@@ -351,6 +351,7 @@ def train(
         if stopped:
             update -= 1
             break
+        t_rollout = time.perf_counter()
         with torch.inference_mode(), bf16_autocast(policy, bf16):
             next_value = policy.value(
                 {k: v[-1] for k, v in storage.obs.items()}, storage.hidden[-1], storage.masks[-1]
@@ -373,11 +374,15 @@ def train(
         )
         storage.after_update()
         env_steps += config.rollout_steps * config.num_envs
+        t_end = time.perf_counter()
         values = {
             **stats.scalars(),
             **losses,
             **{f"fusion/{k}": v for k, v in policy.modality_weights().items()},
-            "perf/fps": config.rollout_steps * config.num_envs / (time.perf_counter() - t0),
+            "perf/fps": config.rollout_steps * config.num_envs / (t_end - t0),
+            # Where an update's time goes: simulator steps + acting, then GAE + the PPO epochs.
+            "perf/rollout_seconds": t_rollout - t0,
+            "perf/update_seconds": t_end - t_rollout,
             "ppo/lr": lr,
             "ppo/clip": clip,
         }
