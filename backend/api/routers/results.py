@@ -127,7 +127,7 @@ def export_figure(
 @router.get(
     "/api/export/tables/{name}.{fmt}",
     response_class=Response,
-    responses={200: {"content": {"application/x-tex": {}, "text/csv": {}}}},
+    responses={200: {"content": {"application/x-tex": {}, "text/csv": {}, "application/json": {}}}},
 )
 def export_table(
     name: Literal["results", "probe-audio", "probe-visual"],
