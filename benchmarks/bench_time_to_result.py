@@ -4,9 +4,10 @@
         [--baseline PRESET] [--candidate PRESET] [--set-baseline K=V] [--set-candidate K=V] \\
         [--check-frames 25600] [--max-frames N] [--full]
 
-By default both sides are ``replica-depth-concat-quick``: the baseline as it is (4 PPO epochs x
-2 mini-batches, fp32), the candidate with one PPO epoch in 8 mini-batches and bf16 where the
-hardware has it (``CANDIDATE_SETS``); ``--set-candidate precision=fp32`` tells the two apart.
+By default both sides are ``replica-depth-concat-quick``: the baseline with the settings it had
+until 2026-12-15 (16 envs x 64 steps, 4 PPO epochs x 2 mini-batches, fp32: ``BASELINE_SETS``),
+the candidate as it is now (32 envs x 32 steps, 1 epoch x 8 mini-batches, bf16 where the
+hardware has it); ``--set-candidate precision=fp32`` tells precision apart.
 
 Each (config, seed) trains in a fresh ``avnav train`` process, one at a time, the two sides
 interleaved (baseline seed 0, candidate seed 0, baseline seed 1, ...) so that whatever else the
@@ -46,14 +47,15 @@ from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 VAL_EPISODES = 500  # all of them
-# The defaults: the replica-like quick preset in fp32 (as every run trained until 2026-12-15),
-# against the candidate for its compute per frame: one PPO epoch in 8 mini-batches (8 gradient
-# steps of 2 envs x 64 steps each, as the preset's 4 epochs x 2 mini-batches take 8 of 8 envs),
-# in bf16 where the hardware has it: 3.9x faster to val SPL 0.60 over three seeds, its final
-# val SPL still to compare (--full). One epoch at lr 1e-3 in 2 mini-batches collapsed
-# (seed 0: val SPL 0.54 at update 75, 0.00 at 100; docs/BENCHMARKS.md).
-BASELINE_SETS = ["precision=fp32"]
-CANDIDATE_SETS = ["ppo_epochs=1", "num_mini_batch=8", "precision=auto"]
+# The defaults: the replica-like quick preset as every run trained it until 2026-12-15 (16 envs
+# x 64 steps, 4 PPO epochs x 2 mini-batches, fp32) against the preset as it is now (32 envs x
+# 32 steps, one epoch in 8 mini-batches, bf16 where the hardware has it): 7.4x faster to val
+# SPL 0.60 over three seeds in one invocation (docs/BENCHMARKS.md). One epoch at lr 1e-3 in 2
+# mini-batches collapsed (seed 0: val SPL 0.54 at update 75, 0.00 at 100).
+BASELINE_SETS = [
+    "num_envs=16", "rollout_steps=64", "ppo_epochs=4", "num_mini_batch=2", "precision=fp32",
+]  # fmt: skip
+CANDIDATE_SETS: list[str] = []
 
 
 def side_config(preset: str, sets: list[str], check_frames: int) -> tuple[list[str], dict]:
@@ -237,7 +239,7 @@ def main() -> int:
         "--set-candidate",
         action="append",
         metavar="KEY=VALUE",
-        help=f"default: {' '.join(CANDIDATE_SETS)}",
+        help="default: none (the preset as it is)",
     )
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--target", type=float, default=0.60, help="val SPL (0-1)")

@@ -78,8 +78,20 @@ for _ds, _base, _title in (("replica", REPLICA, "Replica"), ("mp3d", MP3D, "MP3D
         )
 
 DECAY = {"linear_lr_decay": True, "linear_clip_decay": True}
+# Replica-like's compute per frame, chosen by time to val SPL 0.60 over three seeds a side
+# (benchmarks/bench_time_to_result.py, docs/BENCHMARKS.md "Time to result"): 32 envs x 32 steps
+# and one PPO epoch in 8 mini-batches of 4 envs x 32 steps, in bf16 where the CPU has it,
+# reached it 7.4x sooner than 16 x 64 steps with 4 epochs x 2 mini-batches in fp32, after
+# fewer frames, and ended no lower. Tiny keeps QUICK: it learns in 100 updates as it is.
+REPLICA_QUICK = {
+    "num_envs": 32,
+    "rollout_steps": 32,
+    "ppo_epochs": 1,
+    "num_mini_batch": 8,
+    "precision": "auto",
+}
 for _ds, _dataset, _updates, _schedule in (
-    ("replica", "replica-like", 400, DECAY),
+    ("replica", "replica-like", 400, {**DECAY, **REPLICA_QUICK}),
     ("tiny", "tiny", 150, {}),
 ):
     for _fusion in ("concat", "crfn"):
