@@ -57,7 +57,8 @@ def method_label(config: dict) -> str:
 
 
 def learns_betas(config: dict) -> bool:
-    """Whether the run logs beta_v / beta_a: its fusion's row says so, and it has both senses."""
+    """Whether the run logs beta_v / beta_a: its fusion's row says so, and it has both senses
+    (a one-sense agent has no fusion; method_label names it by its sense)."""
     spec = FUSIONS.get(config.get("fusion", "concat"))
     both = config.get("audio", True) and config.get("visual") != "none"
     return bool(spec and spec.learns_betas and both)
@@ -133,6 +134,15 @@ def curves(
 COMPARE_METRICS = {"spl": "spl", "sr": "success", "sna": "sna", "softspl": "softspl"}
 
 
+def _episode_means(episodes, metrics) -> dict[str, dict[str, float]]:
+    """Per metric, each episode's value averaged over its evaluation draws."""
+    values: dict[str, dict[str, list[float]]] = {m: {} for m in metrics}
+    for e in episodes:
+        for m in metrics:
+            values[m].setdefault(e.episode_id, []).append(getattr(e, m))
+    return {m: {k: float(np.mean(v)) for k, v in d.items()} for m, d in values.items()}
+
+
 def run_result(
     store: Store,
     run: Run,
@@ -157,11 +167,7 @@ def run_result(
         return None
     last = max(e.checkpoint_update or 0 for e in episodes)
     chosen = [e for e in episodes if (e.checkpoint_update or 0) == last]
-    per_episode: dict[str, dict[str, list[float]]] = {m: {} for m in COMPARE_METRICS.values()}
-    for e in chosen:
-        for m in per_episode:
-            per_episode[m].setdefault(e.episode_id, []).append(getattr(e, m))
-    means = {m: {k: float(np.mean(v)) for k, v in d.items()} for m, d in per_episode.items()}
+    means = _episode_means(chosen, COMPARE_METRICS.values())
     return {
         "run": run.id,
         "seed": run.config.get("seed", 0),
@@ -178,25 +184,18 @@ def evaluations(store: Store, run: Run, split: str = "val") -> list[dict]:
     """Every checkpoint's evaluation on ``split`` (the paper's numbers, in %): per metric the
     mean over episodes (each averaged over its draws) with its 95 % Student-t interval over
     episodes; modality probes left out. In checkpoint order."""
-    by_checkpoint: dict[int, dict[str, dict[str, list[float]]]] = {}
-    draws: dict[int, set[int]] = {}
+    by_checkpoint: dict[int, list] = {}
     for e in store.episodes(run.id, kind="eval"):
-        if e.split != split or e.blank is not None:
-            continue
-        update = e.checkpoint_update or 0
-        per = by_checkpoint.setdefault(update, {m: {} for m in METRICS})
-        for m in METRICS:
-            per[m].setdefault(e.episode_id, []).append(getattr(e, m))
-        draws.setdefault(update, set()).add(e.draw)
+        if e.split == split and e.blank is None:
+            by_checkpoint.setdefault(e.checkpoint_update or 0, []).append(e)
     out = []
-    for update in sorted(by_checkpoint):
-        row: dict = {"update": update, "draws": len(draws[update])}
-        for m, values in by_checkpoint[update].items():
-            interval = stats.t_interval(
-                [100 * float(np.mean(v)) for v in values.values()], "episodes"
-            )
+    for update, episodes in sorted(by_checkpoint.items()):
+        means = _episode_means(episodes, METRICS)
+        row: dict = {"update": update, "episodes": len(means["spl"])}
+        row["draws"] = len({e.draw for e in episodes})
+        for m in METRICS:
+            interval = stats.t_interval([100 * v for v in means[m].values()], "episodes")
             row.update({m: interval.mean, f"{m}_low": interval.low, f"{m}_high": interval.high})
-            row["episodes"] = interval.n
         out.append(row)
     return out
 

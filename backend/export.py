@@ -89,6 +89,13 @@ def to_csv(header: list[str], rows: list[list]) -> bytes:
 
 
 LINE_STYLES = ("-", "--", "-.", (0, (1, 1)), (0, (5, 1, 1, 1, 1, 1)))
+COLOURS = [f"C{i}" for i in range(10)]  # matplotlib's default cycle
+
+
+def _by_label(chosen: dict[str, object], label: str, choices) -> object:
+    """The same colour or line style for a group in every panel: its label's, given in order
+    of first appearance (each panel's own cycle would restart and skip absent groups)."""
+    return chosen.setdefault(label, choices[len(chosen) % len(choices)])
 
 
 def _band_plot(ax, group: dict, label: str | None, colour=None, style="-") -> bool:
@@ -132,17 +139,19 @@ def curves_figure(
             1, len(keys), figsize=(WIDTHS[width], 2.0), squeeze=False, layout="constrained"
         )
         rows: list[list] = []
-        meaning, banded = "", False
+        meaning, banded, colours = "", False, {}
         for ax, key in zip(axes[0], keys, strict=True):
             data = curves(store, runs, key, axis, band)
             meaning = data["band_meaning"]
             for g in data["groups"]:
-                banded |= _band_plot(ax, g, g["label"])
+                colour = _by_label(colours, g["label"], COLOURS)
+                banded |= _band_plot(ax, g, g["label"], colour)
                 rows += _rows(g, key, [key])
             ax.set_title(key_label(key))
             ax.set_xlabel(AXIS_LABEL[axis])
             ax.set_ylabel(key_label(key))
-        _legend(fig, axes[0][0].get_legend_handles_labels()[0], width)
+        handles = [plt.Line2D([], [], color=c, lw=1.2, label=g) for g, c in colours.items()]
+        _legend(fig, handles, width)
         if banded:  # a band is drawn only over two runs or more: say what it is only then
             fig.suptitle(f"shaded: {meaning}", fontsize=6)
     return Figure(fig, CURVE_HEADER, rows)
@@ -161,14 +170,14 @@ def beta_figure(store: Store, runs: list[Run], axis: str, band: str, width: str)
             1, len(datasets), figsize=(WIDTHS[width], 2.0), squeeze=False, layout="constrained"
         )
         rows: list[list] = []
+        styles: dict[str, object] = {}
         for ax, dataset in zip(axes[0], datasets, strict=True):
             mine = [r for r in crfn if r.dataset == dataset]
             # Colour says which weight (as on the dashboard), line style which group.
             for key, colour in zip(("fusion/beta_v", "fusion/beta_a"), BETA_COLOURS, strict=True):
                 data = curves(store, mine, key, axis, band)
-                for i, g in enumerate(data["groups"]):
-                    style = LINE_STYLES[i % len(LINE_STYLES)]
-                    _band_plot(ax, g, None, colour, style)
+                for g in data["groups"]:
+                    _band_plot(ax, g, None, colour, _by_label(styles, g["label"], LINE_STYLES))
                     rows += _rows(g, key, [dataset])
             inits = sorted({r.config.get("beta_init") for r in mine})
             for b in inits:
@@ -176,17 +185,13 @@ def beta_figure(store: Store, runs: list[Run], axis: str, band: str, width: str)
             ax.set_title(f"Modality weights ({dataset})")
             ax.set_xlabel(AXIS_LABEL[axis])
             ax.set_ylabel("modality weight")
-        labels = [g["label"] for g in curves(store, crfn, "fusion/beta_v", axis, band)["groups"]]
         handles = [
             plt.Line2D([], [], color=c, lw=1.2, label=BETA_LABEL[k])
             for k, c in zip(("fusion/beta_v", "fusion/beta_a"), BETA_COLOURS, strict=True)
         ]
-        if len(labels) > 1:
+        if len(styles) > 1:
             handles += [
-                plt.Line2D(
-                    [], [], color="0.3", lw=1.2, ls=LINE_STYLES[i % len(LINE_STYLES)], label=g
-                )
-                for i, g in enumerate(labels)
+                plt.Line2D([], [], color="0.3", lw=1.2, ls=ls, label=g) for g, ls in styles.items()
             ]
         handles.append(plt.Line2D([], [], color="grey", lw=0.6, ls=":", label=r"initial $\beta$"))
         _legend(fig, handles, width)

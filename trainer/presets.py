@@ -15,9 +15,7 @@ REPLICA = {"dataset": "replica-like", "num_envs": 5, "num_updates": 40_000, "lr"
 MP3D = {"dataset": "mp3d-like", "num_envs": 10, "num_updates": 60_000, "lr": 2.0e-4}
 # The paper's fusions (Table 1 and its "w/o fusion controller" row), from the one table.
 PAPER_FUSIONS = {
-    name: ({"fusion": name}, spec.preset_label or spec.label)
-    for name, spec in FUSIONS.items()
-    if spec.in_paper
+    name: spec.preset_label or spec.label for name, spec in FUSIONS.items() if spec.in_paper
 }
 # Sized for a 2-core CPU (docs/BENCHMARKS.md has what they reach). SoundSpaces' settings need
 # millions of frames; these learn tiny in about a hundred thousand:
@@ -61,13 +59,13 @@ for _ds, _base, _title in (("replica", REPLICA, "Replica"), ("mp3d", MP3D, "MP3D
     for _sounds in ("heard", "unheard"):
         _suffix = "" if _sounds == "heard" else "-unheard"
         _table = f"Table 1 - {_title} depth, {'telephone' if _sounds == 'heard' else 'unheard'}"
-        for _fusion, (_override, _label) in PAPER_FUSIONS.items():
+        for _fusion, _label in PAPER_FUSIONS.items():
             group = _table if _fusion != "crfn-nofc" else f"w/o fusion controller - {_title}"
             _add(
                 f"{_ds}-depth-{_fusion}{_suffix}",
                 group,
                 f"{_label} ({_title}, {_sounds})",
-                {**_base, **_override, "sounds": _sounds},
+                {**_base, "fusion": _fusion, "sounds": _sounds},
             )
     for _beta in (0.1, 0.2, 0.3):
         _add(
@@ -98,10 +96,10 @@ for _ds, _dataset, _updates, _schedule in (
         _add(
             f"{_ds}-depth-{_fusion}-quick",
             "Quick (2-core CPU)",
-            f"{PAPER_FUSIONS[_fusion][1]} on {_dataset}, CPU-sized",
+            f"{PAPER_FUSIONS[_fusion]} on {_dataset}, CPU-sized",
             {
                 "dataset": _dataset,
-                **PAPER_FUSIONS[_fusion][0],
+                "fusion": _fusion,
                 **QUICK,
                 **_schedule,
                 "num_updates": _updates,

@@ -90,3 +90,8 @@ export function debounce<A extends unknown[]>(fn: (...args: A) => void, ms: numb
   };
   return wrapped;
 }
+
+/** A download button for one export of the API (`name.fmt` from `href`). */
+export function exportLink(name: string, fmt: string, href: string, text = fmt.toUpperCase()): HTMLAnchorElement {
+  return h("a", { class: "export btn btn-small", "data-name": name, "data-format": fmt, download: `${name}.${fmt}`, href }, text);
+}

@@ -1,7 +1,7 @@
 // The run page's evaluation episodes: a paged table grouped by checkpoint, and the opened
 // episode's top-down view with a time slider and the same episode from a baseline run.
 import { api, urls } from "./api";
-import { clear, debounce, empty, errorBox, h, loading } from "./dom";
+import { clear, debounce, empty, errorBox, exportLink, h, loading } from "./dom";
 import { int, num, pct } from "./format";
 import { trajectoryView, type TrajectoryView } from "./trajectory";
 import type { Episode, RunDetail, RunSummary } from "./types";
@@ -323,7 +323,7 @@ export function episodesPanel(
         { class: "exports" },
         h("span", { class: "exports-label" }, "Export figure:"),
         ...["pdf", "svg", "png", "csv"].map((fmt) =>
-          h("a", { class: "export btn btn-small", "data-name": "trajectories", "data-format": fmt, download: `trajectories.${fmt}`, href: urls.figure("trajectories", fmt, query) }, fmt.toUpperCase()),
+          exportLink("trajectories", fmt, urls.figure("trajectories", fmt, query)),
         ),
       );
       compareBox.append(

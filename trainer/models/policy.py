@@ -80,7 +80,8 @@ class AudioNavPolicy(nn.Module):
         )
         self.audio_encoder = AudioCNN(*observation_shapes["spectrogram"][:2]) if audio else None
         both = self.visual_encoder is not None and self.audio_encoder is not None
-        self.fusion_kind = fusion
+        # Only CRFN's fusion controller learns beta_v, beta_a (trainer/fusions.py says which).
+        self.learns_betas = both and fusion_spec(fusion).learns_betas
         if both:
             self.fusion = make_fusion(fusion, OUTPUT_SIZE, **fusion_params)
             fused = self.fusion.output_size
@@ -139,6 +140,6 @@ class AudioNavPolicy(nn.Module):
 
     def modality_weights(self) -> dict[str, float]:
         """beta_v and beta_a of a CRFN fusion controller (empty for the other fusions)."""
-        if self.fusion is not None and fusion_spec(self.fusion_kind).learns_betas:
+        if self.learns_betas:
             return {"beta_v": self.fusion.beta_v.item(), "beta_a": self.fusion.beta_a.item()}
         return {}

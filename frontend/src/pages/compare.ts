@@ -2,7 +2,7 @@
 // the paper's results table, the modality probes, and figure/table exports.
 import { api, ApiError, mapLimit, urls } from "../api";
 import { Chart, colorAt, withAlpha, type ChartData, type LineDef } from "../charts";
-import { clear, empty, errorBox, h, loading } from "../dom";
+import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
 import { forestPlot } from "../forest";
 import { runLabels } from "../grouping";
 import { compareHash } from "../router";
@@ -404,19 +404,9 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
     if (!runs.length) return;
     const ids = runIds().join(",");
     const fig = (name: "curves" | "betas", fmt: string) =>
-      h(
-        "a",
-        {
-          class: "export btn btn-small",
-          "data-format": fmt,
-          "data-name": name,
-          download: `${name}.${fmt}`,
-          href: urls.figure(name, fmt, name === "curves" ? { runs: ids, keys: v.key, axis: v.axis, band: v.band } : { runs: ids, axis: v.axis, band: v.band }),
-        },
-        fmt.toUpperCase(),
-      );
+      exportLink(name, fmt, urls.figure(name, fmt, name === "curves" ? { runs: ids, keys: v.key, axis: v.axis, band: v.band } : { runs: ids, axis: v.axis, band: v.band }));
     const tab = (name: "results" | "probe-audio" | "probe-visual", fmt: string, text: string) =>
-      h("a", { class: "export btn btn-small", "data-format": fmt, "data-name": name, download: `${name}.${fmt}`, href: urls.table(name, fmt, { runs: ids, split: v.split }) }, text);
+      exportLink(name, fmt, urls.table(name, fmt, { runs: ids, split: v.split }), text);
     clear(figureExports);
     figureExports.append(
       h("span", { class: "exports-label" }, "Export figure:"),
