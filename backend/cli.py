@@ -206,6 +206,7 @@ def serve_app(app, host: str, port: int) -> None:
     class Server(uvicorn.Server):
         def handle_exit(self, sig, frame) -> None:
             app.state.closing.set()
+            app.state.feeds.wake_all()  # streams end now, not at their next tick
             super().handle_exit(sig, frame)
 
     config = uvicorn.Config(

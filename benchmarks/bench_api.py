@@ -91,8 +91,9 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def fanout(base: str, store, env: dict, clients: int, seconds: float) -> dict:
-    """Training frames/s and run-list latency with 0 and ``clients`` clients, alternating."""
+def fanout(base: str, store, env: dict, clients: int, seconds: float, rounds: int) -> dict:
+    """Training frames/s and run-list latency with 0 and ``clients`` clients, alternating:
+    ``rounds`` loaded phases, each between two idle ones."""
     import subprocess
     import sys
 
@@ -112,7 +113,7 @@ def fanout(base: str, store, env: dict, clients: int, seconds: float) -> dict:
         while (store.get_run(run).env_steps or 0) < 2000:  # started, caches warming
             time.sleep(1.0)
         time.sleep(seconds / 2)
-        for n in (0, clients, 0, clients, 0):  # idle phases around each loaded one: drift
+        for n in [0, clients] * rounds + [0]:  # idle phases around each loaded one: drift
             followers = None
             if n:
                 # The clients stand for browsers on other machines: niced, so that on this
@@ -147,9 +148,14 @@ def fanout(base: str, store, env: dict, clients: int, seconds: float) -> dict:
     fps = [p["fps"] for p in phases]
     idle = [(fps[i - 1] + fps[i + 1]) / 2 for i in range(1, len(fps), 2)]
     loaded = fps[1::2]
+    costs = [100 * (1 - lo / i) for lo, i in zip(loaded, idle, strict=True)]
+    server = [p["server_cpu_percent"] for p in phases]
     return {"clients": clients, "streams": 2 * clients, "phase_s": seconds, "phases": phases,
             "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
-            "fps_cost_percent": float(100 * (1 - np.mean(loaded) / np.mean(idle)))}  # fmt: skip
+            "fps_cost_percent": float(100 * (1 - np.mean(loaded) / np.mean(idle))),
+            "fps_cost_percent_per_round": costs,
+            "server_cpu_percent_idle": float(np.mean(server[0::2])),
+            "server_cpu_percent_with_clients": float(np.mean(server[1::2]))}  # fmt: skip
 
 
 def main() -> None:
@@ -159,6 +165,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=50)
     parser.add_argument("--fanout", type=int, default=0, help="clients for the fan-out case")
     parser.add_argument("--phase-seconds", type=float, default=30.0)
+    parser.add_argument("--rounds", type=int, default=2, help="loaded fan-out phases")
     parser.add_argument("--json")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="avnav-bench-api-"))
@@ -230,7 +237,7 @@ def main() -> None:
     result["events_to_client"] = percentiles(delays) | {"lost": 40 - len(delays)}
     if args.fanout:
         env = {k: os.environ[k] for k in ("AVNAV_DATABASE_URL", "AVNAV_RUNS")}
-        result["fanout"] = fanout(base, store, env, args.fanout, args.phase_seconds)
+        result["fanout"] = fanout(base, store, env, args.fanout, args.phase_seconds, args.rounds)
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:

@@ -131,6 +131,9 @@ def test_many_streams_share_one_poller_and_each_gets_every_point_once(live, monk
     base, store, _ = live
     monkeypatch.setattr(feeds, "KEEP_POINTS", 40)
     monkeypatch.setattr(feeds, "POINT_BATCH", 15)
+    # Woken after every poll: a 40-point window at 100 points/s would otherwise slide past
+    # the live streams too between two coalesced wake-ups (the next test coalesces).
+    monkeypatch.setattr(feeds.RunFeed, "wake_interval", 0.0)
     reads = Counter()
     points_after = queries.points_after
 
@@ -171,6 +174,51 @@ def test_many_streams_share_one_poller_and_each_gets_every_point_once(live, monk
         assert sorted(points) == want and len(points) == len(want), i  # all of them, once
     # Per-stream polling read the points ~4 times a second per stream (> 24 x 12 reads here).
     assert reads["points"] < 120, reads
+
+
+def test_streams_of_one_run_share_coalesced_wake_ups_and_one_encoding(live, monkeypatch):
+    """20 streams of a run logging 10 updates a second for 6 s: each gets every point once,
+    while the points events are woken about twice a second (not after every 0.25 s poll) and
+    encoded once per wake-up for all streams in the same place (not 20 times)."""
+    from backend.api.routers import events as events_route
+    from trainer.presets import preset_config
+
+    base, store, _ = live
+    encoded = Counter()
+    sse = events_route.sse
+
+    def counted(event, data, id=None):
+        encoded[event] += 1
+        return sse(event, data, id)
+
+    monkeypatch.setattr(events_route, "sse", counted)
+    (run,) = store.create_runs([preset_config("smoke")])
+    url = f"{base}/api/runs/{run}/events"
+    got: dict[int, list] = {}
+
+    def follow(i: int):
+        with httpx.Client(timeout=60) as c, c.stream("GET", url) as r:
+            got[i] = read_events(r, lambda events: events[-1][0] == "end")
+
+    threads = [threading.Thread(target=follow, args=(i,), daemon=True) for i in range(20)]
+    for t in threads:
+        t.start()
+    time.sleep(1.5)  # they connect
+    for u in range(1, 61):
+        store.add_points(run, [(u, 16 * u, "a", float(u))])
+        time.sleep(0.1)
+    # A status change restarts the feed's window (a resume truncates): streams still behind
+    # it would each read the rest from the database. Here they have everything first.
+    time.sleep(1.0)
+    store.finish(run, "finished", update=60, env_steps=960, progress=1.0)
+    for t in threads:
+        t.join(timeout=60)
+    assert len(got) == 20
+    for i, stream in got.items():
+        points = [p["update"] for e, _, d in stream if e == "points" for p in d]
+        assert points == list(range(1, 61)), i  # all of them, once, in order
+    # Per stream and poll this would be 20 x ~24; once per poll ~24; coalesced ~12.
+    assert encoded["points"] <= 16, encoded
 
 
 def test_the_run_list_stream_sends_changes_and_removals(live):

@@ -9,6 +9,11 @@ further back (a client that reconnects after a while, or one starting from the b
 reads the database itself until it reaches the window. ``ListFeed`` does the same for the run
 list, once a second.
 
+A run's streams are woken at most every ``WAKE_SECONDS`` (what arrives in between goes out
+together; a status change at once), and an idle feed wakes them every ``TICK_SECONDS`` so they
+can ping: each wake-up of a hundred streams costs the training run next to the server its CPU.
+Streams in the same place of the same feed share one encoding of what they send (``memo``).
+
 Pollers run in the server's event loop, one per (loop, source), started by the first
 subscriber and stopped ``IDLE_SECONDS`` after the last one leaves.
 """
@@ -39,7 +44,8 @@ LIST_POLL_SECONDS = 1.0
 KEEP_POINTS = 20_000
 KEEP_EPISODES = 2_000
 IDLE_SECONDS = 5.0
-TICK_SECONDS = 1.0
+WAKE_SECONDS = 0.5
+TICK_SECONDS = 5.0
 POINT_BATCH = 5000  # rows per read, for the poller and for a stream catching up
 EPISODE_BATCH = 200
 
@@ -50,13 +56,18 @@ class Feed:
     """A poller task and the subscribers it wakes after each poll that found something."""
 
     interval = POLL_SECONDS
+    wake_interval = WAKE_SECONDS
 
     def __init__(self, store: Store, on_idle):
         self.store = store
         self.subscribers = 0
-        self.version = 0  # polls that changed something
+        self.version = 0  # wake-ups that followed a change
         self.backlog = False  # the last poll read a full batch: poll again at once
+        self.urgent = False  # the last poll found what streams must see at once
+        self._pending = False  # a change streams have not been woken for yet
         self._polls_started = self._polls_done = 0
+        self._memo_at: tuple[int, int] | None = None
+        self._memo: dict = {}
         self._done = asyncio.Event()
         self._changed = asyncio.Event()
         self._woken = time.monotonic()
@@ -64,11 +75,22 @@ class Feed:
         self._task = asyncio.get_running_loop().create_task(self._run())
 
     async def wait(self, seen: int) -> None:
-        """Until a poll changed something after version ``seen``, or the next tick (at least
-        every TICK_SECONDS, so that streams can ping and notice a stopping server). A plain
+        """Until a wake-up after version ``seen``: a change, the next tick (at least every
+        TICK_SECONDS, so that streams can ping) or ``wake`` (a stopping server). A plain
         wait on an event: a timeout per wait (wait_for) cost a task and a timer each time."""
         if self.version == seen:
             await self._changed.wait()
+
+    def memo(self) -> dict | None:
+        """A dict for results that depend only on the feed's state (encoded events for a
+        cursor), shared by its streams until the next poll or wake-up; None during a poll,
+        when the feed is half updated."""
+        if self._polls_started != self._polls_done:
+            return None
+        at = (self._polls_done, self.version)
+        if self._memo_at != at:
+            self._memo_at, self._memo = at, {}
+        return self._memo
 
     async def fresh(self) -> None:
         """Until a poll that started after now is in: a stream joining a running feed may hold
@@ -80,6 +102,7 @@ class Feed:
     def _wake(self, changed: bool = True) -> None:
         if changed:
             self.version += 1
+            self._pending = False
         self._woken = time.monotonic()
         event, self._changed = self._changed, asyncio.Event()
         event.set()
@@ -102,8 +125,12 @@ class Feed:
             self._polls_done += 1
             done, self._done = self._done, asyncio.Event()
             done.set()
-            if changed or time.monotonic() - self._woken >= TICK_SECONDS:
-                self._wake(changed)
+            self._pending |= changed
+            since = time.monotonic() - self._woken
+            if self._pending and (self.urgent or since >= self.wake_interval):
+                self._wake(True)
+            elif since >= TICK_SECONDS:
+                self._wake(False)
             if self.subscribers == 0:
                 idle_since = idle_since or time.monotonic()
                 if time.monotonic() - idle_since > IDLE_SECONDS:
@@ -113,6 +140,10 @@ class Feed:
                 idle_since = None
             if not self.backlog:
                 await asyncio.sleep(self.interval * min(1 + failures, 8))
+
+    def wake(self) -> None:
+        """Wake every stream now (the server is stopping: they notice and end)."""
+        self._wake(False)
 
     def stop(self) -> None:
         self._task.cancel()
@@ -140,7 +171,7 @@ class RunFeed(Feed):
         # The status before the rows: a run seen as stopped has logged everything below.
         run = await run_in_threadpool(store.get_run, run_id)
         if run is None:
-            self.gone = self.final = True
+            self.gone = self.final = self.urgent = True
             return True
         restart = self.run is None or run.status != self.run.status
         if restart:
@@ -167,6 +198,7 @@ class RunFeed(Feed):
         self._trim()
         self.backlog = len(points) == POINT_BATCH or len(episodes) == EPISODE_BATCH
         self.final = run.status in queries.TERMINAL and not self.backlog
+        self.urgent = restart or self.final  # a status change, or the last rows: at once
         return changed or bool(points) or bool(episodes) or self.final
 
     def _trim(self) -> None:
@@ -214,6 +246,10 @@ class RunFeed(Feed):
             cursor = max(cursor, floor)
         return [_episode_json(e) for e in rows], cursor
 
+    def in_window(self, points: int, episodes: int) -> bool:
+        """Cursors the feed serves from memory (no database read, so no wait)."""
+        return points >= self.point_floor and episodes >= self.episode_floor
+
     def caught_up(self, points: int, episodes: int) -> bool:
         return points >= self.point_head and episodes >= self.episode_head
 
@@ -222,6 +258,7 @@ class ListFeed(Feed):
     """Every run's live state (queries.STATE_FIELDS)."""
 
     interval = LIST_POLL_SECONDS
+    wake_interval = 0.0  # it polls once a second anyway
 
     def __init__(self, store: Store, on_idle):
         self.states: dict[int, tuple] = {}
@@ -309,6 +346,12 @@ class Feeds:
 
     def run_list(self):
         return self._subscribe("list", lambda idle: ListFeed(self.store, idle))
+
+    def wake_all(self) -> None:
+        """Wake every stream of every loop; safe from any thread (a signal handler)."""
+        for loop, feeds in list(self._loops.items()):
+            for feed in list(feeds.values()):
+                loop.call_soon_threadsafe(feed.wake)
 
     def stop_all(self) -> None:
         for feeds in list(self._loops.values()):

@@ -121,47 +121,64 @@ async def run_events(
     key_set = {k.strip() for k in keys.split(",") if k.strip()} if keys else None
     kind = None if episodes in ("all", "none") else episodes
 
-    async def chunks(feed) -> AsyncIterator[tuple[bytes, int | None]]:
-        """(events to send, the feed version to wait after: None to go on at once)."""
-        points_seen, episodes_seen, status_seen = start
-        update_seen = -1
+    group = (frozenset(key_set) if key_set is not None else None, episodes)
+
+    async def step(feed, state: tuple[int, int, str, int]):
+        """From cursor ``state`` (points, episodes, status, update seen): the events to send,
+        the new state, the feed version to wait after (None: on at once), whether it ended."""
+        points_seen, episodes_seen, status_seen, update_seen = state
 
         def cursor() -> str:
             return f"{points_seen}.{episodes_seen}.{status_seen}"
 
+        version = feed.version
+        if feed.gone:  # deleted while we watched
+            return sse("end", to_json({"status": "gone"}), cursor()), state, None, True
+        run, final = feed.run, feed.final  # final: everything logged is in the feed
+        if run is None:  # the database could not be read yet: the poller retries
+            return b"", state, version, False
+        out = []
+        if run.status != status_seen:
+            status_seen, update_seen = run.status, run.update
+            out.append(sse("status", RunOut.of(run).model_dump_json(), cursor()))
+        elif run.update != update_seen:
+            update_seen = run.update
+            progress = {k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps")}
+            out.append(sse("progress", to_json(progress), cursor()))
+        points, points_seen = await feed.points_after(points_seen, key_set)
+        if points:
+            data = [{"key": k, "update": u, "env_steps": e, "value": v}
+                    for _, k, u, e, v in points]  # fmt: skip
+            out.append(sse("points", to_json(data), cursor()))
+        new_episodes = []
+        if episodes != "none":
+            new_episodes, episodes_seen = await feed.episodes_after(episodes_seen, kind)
+        out += [sse("episode", e, cursor()) for e in new_episodes]
+        state = (points_seen, episodes_seen, status_seen, update_seen)
+        caught_up = feed.caught_up(points_seen, episodes_seen)
+        if final and caught_up and not points and not new_episodes:
+            out.append(sse("end", to_json({"status": run.status}), cursor()))
+            return b"".join(out), state, None, True
+        # Catching up (from the database) or draining the last rows: on at once.
+        return b"".join(out), state, (version if caught_up and not final else None), False
+
+    async def chunks(feed) -> AsyncIterator[tuple[bytes, int | None]]:
+        """(events to send, the feed version to wait after: None to go on at once)."""
+        state = (*start, -1)
         while True:
-            version = feed.version
-            if feed.gone:  # deleted while we watched
-                yield sse("end", to_json({"status": "gone"}), cursor()), None
+            # Streams in the same place (most: every caught-up one) share one result; one
+            # that reads the database (behind the feed's window) computes its own.
+            seen_episodes = state[1] if episodes != "none" else feed.episode_floor
+            memo = feed.memo() if feed.in_window(state[0], seen_episodes) else None
+            result = memo.get((group, state)) if memo is not None else None
+            if result is None:
+                result = await step(feed, state)
+                if memo is not None:
+                    memo[group, state] = result
+            chunk, state, version, ended = result
+            yield chunk, version
+            if ended:
                 return
-            run, final = feed.run, feed.final  # final: everything logged is in the feed
-            if run is None:  # the database could not be read yet: the poller retries
-                yield b"", version
-                continue
-            out = []
-            if run.status != status_seen:
-                status_seen, update_seen = run.status, run.update
-                out.append(sse("status", RunOut.of(run).model_dump_json(), cursor()))
-            elif run.update != update_seen:
-                update_seen = run.update
-                progress = {k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps")}
-                out.append(sse("progress", to_json(progress), cursor()))
-            points, points_seen = await feed.points_after(points_seen, key_set)
-            if points:
-                data = [{"key": k, "update": u, "env_steps": e, "value": v}
-                        for _, k, u, e, v in points]  # fmt: skip
-                out.append(sse("points", to_json(data), cursor()))
-            new_episodes = []
-            if episodes != "none":
-                new_episodes, episodes_seen = await feed.episodes_after(episodes_seen, kind)
-            out += [sse("episode", e, cursor()) for e in new_episodes]
-            caught_up = feed.caught_up(points_seen, episodes_seen)
-            if final and caught_up and not points and not new_episodes:
-                out.append(sse("end", to_json({"status": run.status}), cursor()))
-                yield b"".join(out), None
-                return
-            # Catching up (from the database) or draining the last rows: on at once.
-            yield b"".join(out), (version if caught_up and not final else None)
 
     return event_stream(request, _feeds(request).run(run_id), chunks)
 
