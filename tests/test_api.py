@@ -322,6 +322,27 @@ def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
     assert client.get(f"/api/runs/{run}/events?after=x.y").status_code == 422
 
 
+def test_a_scene_s_floor_plan_for_the_maps(client, store: Store):
+    from trainer.sim.datasets import resolve_dataset
+    from trainer.sim.topdown import OBSTACLE, floor_plan
+
+    (run,) = store.create_runs([preset_config("smoke")])
+    data = resolve_dataset(store.get_run(run).dataset)
+    scene_id = data.scene_ids("val")[0]
+    r = client.get(f"/api/runs/{run}/scenes/{scene_id}/plan")
+    assert r.status_code == 200, r.text
+    plan = r.json()
+    want = floor_plan(data.scene(scene_id))
+    assert plan["scene_id"] == scene_id and plan["bounds"] == list(data.scene(scene_id).bounds)
+    for layer in ("free", "walls", "furniture", "doors"):
+        assert plan[layer] == [list(rect) for rect in want[layer]], layer
+    assert plan["walls"] and plan["colours"]["walls"] == "#{:02x}{:02x}{:02x}".format(*OBSTACLE)
+    missing = client.get(f"/api/runs/{run}/scenes/{scene_id}9999/plan")
+    assert missing.status_code == 404 and "no floor plan" in missing.json()["detail"]
+    assert client.get(f"/api/runs/{run}/scenes/a%20b/plan").status_code == 422
+    assert client.get(f"/api/runs/999/scenes/{scene_id}/plan").status_code == 404
+
+
 def test_an_episode_step_s_depth_frame_and_spectrogram(client, store: Store):
     import io
 

@@ -118,6 +118,26 @@ def page(browser):
     assert not errors, errors
 
 
+def wall_pixels(locator, tries: int = 20) -> int:
+    """Pixels of the walls' colour (topdown.OBSTACLE) in a screenshot of one element, the
+    most of a few tries (a screenshot taken as the plan arrives may predate its paint)."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from trainer.sim.topdown import OBSTACLE
+
+    best = 0
+    for _ in range(tries):
+        rgb = np.asarray(Image.open(io.BytesIO(locator.screenshot())).convert("RGB"), dtype=int)
+        best = max(best, int((np.abs(rgb - np.array(OBSTACLE)).max(axis=2) <= 8).sum()))
+        if best > 200:
+            break
+        time.sleep(0.25)
+    return best
+
+
 def shot(page, name: str) -> None:
     SHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
@@ -175,6 +195,9 @@ def test_launch_watch_open_compare_export(server, page):
     page.locator("table#episodes tr[data-episode-id]").first.click()
     page.wait_for_selector("svg#trajectory path.agent-path")
     assert page.locator("svg#trajectory path.shortest-path").count() >= 1
+    # The map is drawn on the scene's floor plan: wall-coloured pixels inside it.
+    page.wait_for_selector("svg#trajectory g.floor-plan g.walls rect", state="attached")
+    assert wall_pixels(page.locator("svg#trajectory")) > 200
     # The depth frame and spectrogram of the chosen step, re-created on request.
     page.wait_for_function("document.querySelector('#frame')?.naturalWidth > 256")
     first_src = page.locator("#frame").get_attribute("src")
@@ -208,6 +231,14 @@ def test_launch_watch_open_compare_export(server, page):
     page.wait_for_selector(f'select#baseline option[value="{second}"]', state="attached")
     page.select_option("select#baseline", str(second))
     page.wait_for_selector('#compare-episode a.export[data-name="trajectories"]')
+    # Both sides on their floor plans, at one scale and extent.
+    sides = page.locator("#compare-episode .compare-side svg.trajectory")
+    assert sides.count() == 2
+    page.wait_for_function(
+        "document.querySelectorAll('#compare-episode svg.trajectory.with-plan').length === 2"
+    )
+    assert sides.nth(0).get_attribute("viewBox") == sides.nth(1).get_attribute("viewBox")
+    assert all(wall_pixels(sides.nth(i)) > 100 for i in range(2))
     shot(page, "episode-compare")
     with page.expect_download() as info:
         page.click('#compare-episode a.export[data-format="png"]')

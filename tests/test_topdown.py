@@ -48,3 +48,28 @@ def test_map_colours_and_path():
 def test_path_colours_ramp():
     c = path_colours(5)
     assert c.shape == (5, 3) and (np.diff(c.astype(int).sum(axis=1)) > 0).all()
+
+
+def test_floor_plan_layers_rooms_walls_and_the_door_in_a_gap():
+    from trainer.sim.topdown import floor_plan
+
+    scene = l_shaped_scene()  # rooms of 12 x 6 and 6 x 6 cells of 0.5 m, a door between
+    shapes = floor_plan(scene)
+    assert sorted(shapes["free"]) == [(0.0, 0.0, 6.0, 3.0), (0.0, 3.0, 3.0, 6.0)]
+    assert shapes["furniture"] == [] and len(shapes["walls"]) >= 6
+    (door,) = shapes["doors"]
+    x0, y0, x1, y1 = door
+    assert abs((y0 + y1) / 2 - 3.0) < 1e-9 and 0 < x0 < x1 < 3  # in the wall between the rooms
+    cx = (x0 + x1) / 2
+
+    def walls_at(x, y):
+        return [w for w in shapes["walls"] if w[0] <= x <= w[2] and w[1] <= y <= w[3]]
+
+    assert walls_at(cx, 3.0) == []  # an opening, not a wall
+    assert walls_at(x0 - 0.2, 3.0) and walls_at(4.5, 3.0)  # wall beside it; the L's inner corner
+    # The PNG map draws the same layers: the opening is free, the walls beside it dark.
+    mpp = 0.02
+    img = top_down_map(scene, meters_per_pixel=mpp)
+    assert colour_at(img, mpp, cx, 3.0, 6.0) == FREE
+    assert colour_at(img, mpp, x0 - 0.2, 3.0, 6.0) == OBSTACLE
+    assert colour_at(img, mpp, 4.5, 3.0, 6.0) == OBSTACLE

@@ -227,6 +227,21 @@ class EpisodeOut(BaseModel):
     shortest_path: list[list[float]]
 
 
+Rect = tuple[float, float, float, float]
+
+
+class FloorPlanOut(BaseModel):
+    """A scene seen from above: rectangles (x0, y0, x1, y1) in metres, drawn in this order."""
+
+    scene_id: str
+    bounds: Rect
+    free: list[Rect] = Field(description="rooms and corridors (SoundSpaces: navigable cells)")
+    walls: list[Rect]
+    furniture: list[Rect]
+    doors: list[Rect] = Field(description="the openings in the walls")
+    colours: dict[str, str] = Field(description="CSS colour of each layer (and 'outside')")
+
+
 class EpisodePage(BaseModel):
     total: int
     limit: int

@@ -7,6 +7,7 @@ import type {
   Curves,
   Episode,
   Evaluation,
+  FloorPlan,
   Health,
   Metrics,
   Page,
@@ -102,9 +103,10 @@ async function request<T>(method: string, path: string, body?: unknown, signal?:
 const get = <T>(path: string, query?: Query, signal?: AbortSignal) => request<T>("GET", withQuery(path, query), undefined, signal);
 const post = <T>(path: string, body: unknown) => request<T>("POST", path, body);
 
-// The schema and presets never change while the server runs: fetch them once.
+// The schema and presets never change while the server runs: fetch them once (scenes too).
 let schemaPromise: Promise<ConfigSchema> | null = null;
 let presetsPromise: Promise<Preset[]> | null = null;
+const plans = new Map<string, Promise<FloorPlan>>();
 
 export const api = {
   health: () => get<Health>("/api/health"),
@@ -138,6 +140,18 @@ export const api = {
     get<Metrics>(`/api/runs/${id}/metrics`, { keys: keys.join(","), axis, max_points: maxPoints }),
 
   episodes: (id: number, query: Query) => get<Page<Episode>>(`/api/runs/${id}/episodes`, query),
+  floorPlan: (id: number, scene: string) => {
+    const path = `/api/runs/${id}/scenes/${encodeURIComponent(scene)}/plan`;
+    let plan = plans.get(path);
+    if (!plan) {
+      plan = get<FloorPlan>(path).catch((e) => {
+        plans.delete(path);
+        throw e;
+      });
+      plans.set(path, plan);
+    }
+    return plan;
+  },
   compareEpisode: (runs: number[], episodeId: string, split: string, sounds: string) =>
     get<Record<string, Episode | null>>("/api/episodes/compare", {
       runs: runs.join(","),

@@ -3,7 +3,7 @@
 import { api, urls } from "./api";
 import { clear, debounce, empty, errorBox, exportLink, h, loading } from "./dom";
 import { int, num, pct } from "./format";
-import { trajectoryView, type TrajectoryView } from "./trajectory";
+import { mapExtent, trajectoryView, type TrajectoryView } from "./trajectory";
 import type { Episode, RunDetail, RunSummary } from "./types";
 
 const PAGE = 200;
@@ -239,6 +239,7 @@ export function episodesPanel(
     tableBox.querySelector(`tr[data-id="${ep.id}"]`)?.classList.add("active");
     const view = trajectoryView(ep, "trajectory", 380);
     views = [view];
+    drawPlan(view, ep);
     slider.max = String(Math.max(0, view.steps - 1));
     slider.value = "0";
     slider.disabled = view.steps < 2;
@@ -304,10 +305,12 @@ export function episodesPanel(
       if (disposed || seq !== compareSeq) return;
       clear(compareBox);
       const other = found[String(baseline)];
+      const extent = mapExtent(other ? [ep, other] : [ep]); // one scale for both sides
       const side = (title: string, e: Episode | null | undefined, note: string) => {
         if (!e) return h("div", { class: "compare-side" }, h("h4", {}, title), empty(note));
-        const v = trajectoryView(e, undefined, 260);
+        const v = trajectoryView(e, undefined, 260, extent);
         views.push(v);
+        drawPlan(v, e);
         return h(
           "div",
           { class: "compare-side" },
@@ -353,6 +356,15 @@ export function episodesPanel(
       reloadSoon.cancel();
     },
   };
+}
+
+/** The scene's floor plan under a map, once fetched; without it (SoundSpaces data that is not
+ * on the server) the map keeps its grid. */
+function drawPlan(view: TrajectoryView, ep: Episode): void {
+  api.floorPlan(ep.run_id, ep.scene_id).then(
+    (plan) => view.setPlan(plan),
+    () => view.el.classList.add("no-plan"),
+  );
 }
 
 function stat(label: string, value: string): HTMLElement {

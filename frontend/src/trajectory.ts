@@ -1,8 +1,9 @@
 // Top-down view of one episode: the agent's path, the shortest path, start, goal and the agent
 // at a chosen step. Same colours as the paper's maps (trainer/sim/topdown.py): the path goes
 // from dark blue to light blue over time, the shortest path is green, start blue, goal red.
+// Under the paths, the scene's floor plan (rooms, walls, doors, furniture) once it is fetched.
 import { svg } from "./dom";
-import type { Episode } from "./types";
+import type { Episode, FloorPlan, Rect } from "./types";
 
 const PATH_DARK = [8, 36, 110]; // #08246e
 const PATH_LIGHT = [120, 200, 255]; // #78c8ff
@@ -20,25 +21,33 @@ export interface TrajectoryView {
   steps: number;
   /** Moves the agent marker to step `t` (clamped); returns the pose shown. */
   setStep(t: number): { step: number; x: number; y: number; heading: number | null } | null;
+  /** Draws the scene's floor plan under the paths. */
+  setPlan(plan: FloorPlan): void;
 }
 
-export function trajectoryView(episode: Pick<Episode, "trajectory" | "shortest_path">, id?: string, size = 420): TrajectoryView {
-  const traj = episode.trajectory.filter((p) => p.length >= 2);
-  const best = episode.shortest_path.filter((p) => p.length >= 2);
-  const all = [...traj, ...best];
+type Paths = Pick<Episode, "trajectory" | "shortest_path">;
+
+/** The square (x0, y0, x1, y1) a map shows: every path of `episodes` with a margin, at least
+ * 2 m wide so that short episodes are not blown up. Maps side by side get the same one, so
+ * that their paths compare by eye. */
+export function mapExtent(episodes: Paths[]): Rect {
+  const all = episodes.flatMap((e) => [...e.trajectory, ...e.shortest_path]).filter((p) => p.length >= 2);
   const xs = all.map((p) => p[0]);
   const ys = all.map((p) => p[1]);
-  let [x0, x1, y0, y1] = all.length ? [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)] : [0, 1, 0, 1];
-  // Square extent with a margin, so short episodes are not blown up to the whole box.
+  const [x0, x1, y0, y1] = all.length ? [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)] : [0, 1, 0, 1];
   const span = Math.max(x1 - x0, y1 - y0, 2);
-  const pad = span * 0.08;
+  const half = span / 2 + span * 0.08;
   const cx = (x0 + x1) / 2;
   const cy = (y0 + y1) / 2;
-  x0 = cx - span / 2 - pad;
-  x1 = cx + span / 2 + pad;
-  y0 = cy - span / 2 - pad;
-  y1 = cy + span / 2 + pad;
+  return [cx - half, cy - half, cx + half, cy + half];
+}
+
+export function trajectoryView(episode: Paths, id?: string, size = 420, extent?: Rect): TrajectoryView {
+  const traj = episode.trajectory.filter((p) => p.length >= 2);
+  const best = episode.shortest_path.filter((p) => p.length >= 2);
+  const [x0, y0, x1, y1] = extent ?? mapExtent([episode]);
   const w = x1 - x0;
+  const pad = (w * 0.08) / 1.16; // the margin mapExtent leaves, for the scale bar
   // The plan has y up, SVG has y down: draw (x, -y).
   const root = svg("svg", {
     id,
@@ -51,6 +60,8 @@ export function trajectoryView(episode: Pick<Episode, "trajectory" | "shortest_p
   });
   const r = w * 0.018;
 
+  const planLayer = svg("g", { class: "floor-plan" });
+  root.appendChild(planLayer);
   const grid = svg("g", { class: "grid" });
   for (let gx = Math.ceil(x0); gx <= x1; gx++) grid.appendChild(svg("line", { x1: gx, x2: gx, y1: -y1, y2: -y0 }));
   for (let gy = Math.ceil(y0); gy <= y1; gy++) grid.appendChild(svg("line", { x1: x0, x2: x1, y1: -gy, y2: -gy }));
@@ -108,6 +119,15 @@ export function trajectoryView(episode: Pick<Episode, "trajectory" | "shortest_p
     marker.setAttribute("transform", `translate(${p[0]} ${-p[1]}) rotate(${-(heading ?? 0)})`);
     return { step, x: p[0], y: p[1], heading };
   };
+  const setPlan = (plan: FloorPlan) => {
+    planLayer.replaceChildren();
+    for (const layer of ["free", "doors", "walls", "furniture"] as const) {
+      const g = svg("g", { class: layer, fill: plan.colours[layer] });
+      for (const [a, b, c, d] of plan[layer]) g.appendChild(svg("rect", { x: a, y: -d, width: c - a, height: d - b }));
+      planLayer.appendChild(g);
+    }
+    root.classList.add("with-plan");
+  };
   setStep(0);
-  return { el: root, steps: traj.length, setStep };
+  return { el: root, steps: traj.length, setStep, setPlan };
 }

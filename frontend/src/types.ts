@@ -146,6 +146,20 @@ export interface Episode {
   shortest_path: number[][];
 }
 
+/** A rectangle (x0, y0, x1, y1) in metres, y up. */
+export type Rect = [number, number, number, number];
+
+/** GET /api/runs/{id}/scenes/{scene}/plan: a scene from above, layers drawn in this order. */
+export interface FloorPlan {
+  scene_id: string;
+  bounds: Rect;
+  free: Rect[];
+  walls: Rect[];
+  furniture: Rect[];
+  doors: Rect[];
+  colours: Record<string, string>;
+}
+
 export interface Preset {
   name: string;
   group: string;

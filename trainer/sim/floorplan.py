@@ -67,6 +67,10 @@ class Door:
     hi: float
     rooms: tuple[int, int]
 
+    def rect(self, thickness: float) -> tuple[float, float, float, float]:
+        """The opening's footprint in a wall ``thickness`` thick."""
+        return _segment_rect(self.vertical, self.line, self.lo, self.hi, thickness)
+
 
 @dataclass(frozen=True)
 class Wall:
@@ -79,10 +83,14 @@ class Wall:
     rooms: tuple[int, int]
 
     def rect(self, thickness: float) -> tuple[float, float, float, float]:
-        h = thickness / 2
-        if self.vertical:
-            return (self.line - h, self.lo, self.line + h, self.hi)
-        return (self.lo, self.line - h, self.hi, self.line + h)
+        return _segment_rect(self.vertical, self.line, self.lo, self.hi, thickness)
+
+
+def _segment_rect(vertical, line, lo, hi, thickness) -> tuple[float, float, float, float]:
+    h = thickness / 2
+    if vertical:
+        return (line - h, lo, line + h, hi)
+    return (lo, line - h, hi, line + h)
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from .scene import Scene
 OUTSIDE = (255, 255, 255)
 FREE = (150, 150, 150)
 OBSTACLE = (50, 50, 50)
+DOOR = (205, 185, 150)  # the dashboard marks openings; the paper figures leave them free
 START = (0, 0, 200)
 GOAL = (200, 0, 0)
 SHORTEST_PATH = (0, 200, 0)
@@ -52,21 +53,34 @@ def _fill_rect(draw: ImageDraw.ImageDraw, frame: MapFrame, rect, colour) -> None
     draw.rectangle([px0, py0, max(px0, px1 - 1), max(py0, py1 - 1)], fill=colour)
 
 
+def floor_plan(scene: Scene) -> dict[str, list[tuple[float, float, float, float]]]:
+    """What a map draws under a path, as rectangles (x0, y0, x1, y1) in metres, bottom to top:
+    ``free`` (rooms and corridors), ``walls``, ``furniture``, ``doors`` (the openings in the
+    walls). A scene read from SoundSpaces data has no plan (its mesh is not part of the
+    download): each navigable node's grid cell is free, and there is nothing else."""
+    plan = scene.plan
+    if plan is None:
+        g = scene.graph.grid / 2
+        free = [(x - g, y - g, x + g, y + g) for x, y in scene.graph.positions.tolist()]
+        return {"free": free, "walls": [], "furniture": [], "doors": []}
+    t = plan.wall_thickness
+    return {
+        "free": [(r.x0, r.y0, r.x1, r.y1) for r in plan.rooms],
+        "walls": [w.rect(t) for w in plan.walls],
+        "furniture": [(b.x0, b.y0, b.x1, b.y1) for b in plan.boxes],
+        "doors": [d.rect(t) for d in plan.doors],
+    }
+
+
 def scene_image(scene: Scene, meters_per_pixel: float = 0.05) -> tuple[Image.Image, MapFrame]:
     """The map without any path: rooms grey, walls and furniture dark, outside white."""
     frame = MapFrame(scene, meters_per_pixel)
     img = Image.new("RGB", (frame.width, frame.height), OUTSIDE)
     draw = ImageDraw.Draw(img)
-    if scene.plan is not None:
-        for r in scene.plan.rooms:
-            _fill_rect(draw, frame, (r.x0, r.y0, r.x1, r.y1), FREE)
-        for rect in scene.plan.obstacle_rects():
-            _fill_rect(draw, frame, rect, OBSTACLE)
-    else:
-        # SoundSpaces data has no mesh here: draw each navigable node's cell and the edges.
-        g = scene.graph.grid
-        for x, y in scene.graph.positions:
-            _fill_rect(draw, frame, (x - g / 2, y - g / 2, x + g / 2, y + g / 2), FREE)
+    shapes = floor_plan(scene)
+    for layer, colour in (("free", FREE), ("walls", OBSTACLE), ("furniture", OBSTACLE)):
+        for rect in shapes[layer]:
+            _fill_rect(draw, frame, rect, colour)
     return img, frame
 
 

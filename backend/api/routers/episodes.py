@@ -9,9 +9,10 @@ from fastapi.responses import Response
 
 from ... import queries
 from ...frames import frame_png
+from ...maps import scene_plan
 from ...store import Store
 from ..deps import MAX_ID, RunId, get_store
-from ..schemas import EpisodeOut, EpisodePage
+from ..schemas import EpisodeOut, EpisodePage, FloorPlanOut
 from .runs import get_run, runs_by_ids
 
 router = APIRouter(tags=["episodes"])
@@ -77,3 +78,22 @@ def episode_frame(
     except KeyError as exc:  # sampled training episodes are not in a fixed set
         raise HTTPException(404, f"{exc.args[0]}: its frames cannot be re-created") from None
     return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=3600"})
+
+
+@router.get("/api/runs/{run_id}/scenes/{scene_id}/plan", response_model=FloorPlanOut)
+def floor_plan(
+    run_id: RunId,
+    scene_id: str = Path(max_length=128, pattern=r"^[\w.-]+$"),
+    store: Store = Depends(get_store),
+):
+    """The floor plan of one of the run's scenes, for top-down maps (walls, doors, furniture)."""
+    run = get_run(store, run_id)
+    try:
+        plan = scene_plan(run.dataset, scene_id)
+    except KeyError as exc:
+        raise HTTPException(404, f"{exc.args[0]}: no floor plan") from None
+    return Response(
+        FloorPlanOut(**plan).model_dump_json(),
+        media_type="application/json",
+        headers={"Cache-Control": "max-age=3600"},  # a scene never changes within a version
+    )
