@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup frontend test run lint format bench clean
+.PHONY: setup frontend types test run lint format bench clean
 FRONT_STAMP := frontend/node_modules/.installed
 FRONT_SOURCES := $(shell find frontend/src -type f) frontend/index.html frontend/vite.config.ts frontend/tsconfig.json
 
@@ -28,6 +28,12 @@ frontend/dist/index.html: $(FRONT_STAMP) $(FRONT_SOURCES)
 	cd frontend && npm run build
 
 frontend: frontend/dist/index.html
+
+# The dashboard's API types, generated from the API's OpenAPI document (committed; a test
+# fails when they are stale): run after changing a response model in backend/api/schemas.py.
+types: setup $(FRONT_STAMP)
+	$(BIN)/python scripts/openapi.py > frontend/openapi.json
+	cd frontend && npm run types && rm openapi.json
 
 # PostgreSQL and Chromium for the tests come from Debian (installed once if missing, as root).
 test: setup frontend

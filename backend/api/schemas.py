@@ -31,7 +31,14 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class RunOut(BaseModel):
+class Out(BaseModel):
+    """A response body: every field is always sent, so the OpenAPI schema (and the dashboard's
+    TypeScript types generated from it) marks fields with defaults as required too."""
+
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+
+class RunOut(Out):
     model_config = ConfigDict(from_attributes=True)
 
     id: int
@@ -100,7 +107,7 @@ SUMMARY_COLUMNS = (
 )  # fmt: skip
 
 
-class RunResult(BaseModel):
+class RunResult(Out):
     """The run's result: its best val checkpoint on the test episodes, in %."""
 
     split: str
@@ -137,7 +144,7 @@ class RunDetail(RunOut):
         )
 
 
-class RunPage(BaseModel):
+class RunPage(Out):
     total: int
     limit: int
     offset: int
@@ -154,7 +161,7 @@ class CreateRuns(Strict):
     tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS)
 
 
-class CreatedRuns(BaseModel):
+class CreatedRuns(Out):
     ids: list[int]
     count: int
     sweep_id: int | None = None
@@ -177,7 +184,7 @@ class RunPatch(Strict):
     notes: str | None = Field(None, max_length=20_000)
 
 
-class Series(BaseModel):
+class Series(Out):
     key: str
     axis: Axis
     count: int = Field(description="points in range before downsampling")
@@ -188,7 +195,7 @@ class Series(BaseModel):
     y_max: list[float]
 
 
-class Metrics(BaseModel):
+class Metrics(Out):
     run_id: int
     axis: Axis
     series: list[Series]
@@ -198,7 +205,7 @@ class Metrics(BaseModel):
     )
 
 
-class EpisodeOut(BaseModel):
+class EpisodeOut(Out):
     model_config = ConfigDict(from_attributes=True)
 
     id: int
@@ -230,7 +237,7 @@ class EpisodeOut(BaseModel):
 Rect = tuple[float, float, float, float]
 
 
-class FloorPlanOut(BaseModel):
+class FloorPlanOut(Out):
     """A scene seen from above: rectangles (x0, y0, x1, y1) in metres, drawn in this order."""
 
     scene_id: str
@@ -242,14 +249,14 @@ class FloorPlanOut(BaseModel):
     colours: dict[str, str] = Field(description="CSS colour of each layer (and 'outside')")
 
 
-class EpisodePage(BaseModel):
+class EpisodePage(Out):
     total: int
     limit: int
     offset: int
     items: list[EpisodeOut]
 
 
-class CheckpointOut(BaseModel):
+class CheckpointOut(Out):
     model_config = ConfigDict(from_attributes=True)
 
     update: int
@@ -258,7 +265,7 @@ class CheckpointOut(BaseModel):
     created_at: Timestamp
 
 
-class Evaluation(BaseModel):
+class Evaluation(Out):
     """One checkpoint on one split, in %: means over episodes with 95 % intervals over them."""
 
     update: int = Field(description="the checkpoint's PPO update")
@@ -275,7 +282,7 @@ class Evaluation(BaseModel):
     sna_high: float
 
 
-class ShippedStudy(BaseModel):
+class ShippedStudy(Out):
     name: str
     title: str
     runs: int = Field(description="runs in its bundles")
@@ -283,7 +290,7 @@ class ShippedStudy(BaseModel):
     tag: str = Field(description="the tag its imported runs carry")
 
 
-class ShippedImport(BaseModel):
+class ShippedImport(Out):
     name: str
     tag: str
     imported: int
@@ -291,7 +298,7 @@ class ShippedImport(BaseModel):
     run_ids: list[int]
 
 
-class Problem(BaseModel):
+class Problem(Out):
     field: str
     message: str
 

@@ -6,16 +6,16 @@ import type {
   ConfigSchema,
   Curves,
   Episode,
+  EpisodePage,
   Evaluation,
   FloorPlan,
   Health,
   Metrics,
-  Page,
   Preset,
   Problem,
   ResultsTable,
   RunDetail,
-  RunSummary,
+  RunPage,
   ShippedImport,
   ShippedStudy,
   SweepOut,
@@ -125,7 +125,7 @@ export const api = {
     return presetsPromise;
   },
 
-  listRuns: (query: Query, signal?: AbortSignal) => get<Page<RunSummary>>("/api/runs", query, signal),
+  listRuns: (query: Query, signal?: AbortSignal) => get<RunPage>("/api/runs", query, signal),
   run: (id: number) => get<RunDetail>(`/api/runs/${id}`),
   evaluations: (id: number, split: "val" | "test") => get<Evaluation[]>(`/api/runs/${id}/evaluations`, { split }),
   createRuns: (body: unknown) => post<{ ids: number[]; count: number; sweep_id: number | null }>("/api/runs", body),
@@ -139,7 +139,7 @@ export const api = {
   metrics: (id: number, keys: string[], axis: Axis = "update", maxPoints = 2000) =>
     get<Metrics>(`/api/runs/${id}/metrics`, { keys: keys.join(","), axis, max_points: maxPoints }),
 
-  episodes: (id: number, query: Query) => get<Page<Episode>>(`/api/runs/${id}/episodes`, query),
+  episodes: (id: number, query: Query) => get<EpisodePage>(`/api/runs/${id}/episodes`, query),
   floorPlan: (id: number, scene: string) => {
     const path = `/api/runs/${id}/scenes/${encodeURIComponent(scene)}/plan`;
     let plan = plans.get(path);
