@@ -45,9 +45,9 @@ def wait_healthy(base: str, timeout: float = 120, log: Path | None = None) -> No
 
 
 @contextlib.contextmanager
-def serving(database_url: str, **extra_env: str):
+def serving(database_url: str, port: int | None = None, **extra_env: str):
     """``avnav serve`` (API and dashboard, no worker, no viewer) on a database; yields its URL."""
-    port = free_port()
+    port = port or free_port()
     env = {**os.environ, "AVNAV_DATABASE_URL": database_url, "AVNAV_VIEWER_PORT": "off"}
     env.update(extra_env)
     env.pop("AVNAV_TOKEN", None)
@@ -412,3 +412,27 @@ def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path
         assert store.get_run(b) is None
         context.close()
         assert not errors, errors
+
+
+def test_a_page_that_lost_the_server_recovers_when_it_returns(browser, tmp_path):
+    """A tab left open while the server restarts: the page it moves to cannot load, says how
+    to start AVNav Lab, and shows the run by itself once the server is back (no click)."""
+    database, port = f"sqlite:///{tmp_path / 'e.db'}", free_port()
+    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    context.set_default_timeout(90_000)
+    page = context.new_page()
+    try:
+        with serving(database, port=port) as base:
+            r = httpx.post(f"{base}/api/runs", json={"preset": "smoke", "name": "survivor"})
+            assert r.status_code == 201, r.text
+            page.goto(f"{base}/#/runs")
+            page.wait_for_selector('table#runs tr[data-run-id="1"]')
+        page.evaluate("location.hash = '#/run/1'")  # the server is down now
+        error = page.wait_for_selector(".state-error")
+        assert "avnav up" in error.inner_text() and "Retrying in" in error.inner_text()
+        shot(page, "server-away")
+        with serving(database, port=port):
+            page.wait_for_function("document.body.innerText.includes('survivor')", timeout=60_000)
+            assert page.locator(".state-error").count() == 0
+    finally:
+        context.close()

@@ -21,6 +21,13 @@ import type {
   SweepOut,
 } from "./types";
 
+let failures = 0;
+
+/** Requests in a row that found no server (0 once one answers): error boxes back off by it. */
+export function connectionFailures(): number {
+  return failures;
+}
+
 /** A 4xx/5xx answer, with the per-field problems of a 422 when the API gave them. */
 export class ApiError extends Error {
   constructor(
@@ -81,8 +88,10 @@ async function request<T>(method: string, path: string, body?: unknown, signal?:
     });
   } catch (err) {
     if ((err as Error).name === "AbortError") throw err;
-    throw new ApiError(0, "the API cannot be reached (is `avnav serve` running?)");
+    failures += 1;
+    throw new ApiError(0, "the API cannot be reached. Is AVNav Lab running? Start it with avnav up (or make run in its checkout).");
   }
+  failures = 0;
   const text = await response.text();
   let data: unknown = null;
   if (text) {

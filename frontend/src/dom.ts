@@ -1,4 +1,5 @@
 // A tiny element builder: the pages are plain DOM, this keeps them readable.
+import { ApiError, connectionFailures } from "./api";
 
 type Child = Node | string | number | null | undefined | false;
 type Attrs = Record<string, string | number | boolean | null | undefined | EventListener>;
@@ -60,14 +61,50 @@ export function empty(...children: (Child | Child[])[]): HTMLElement {
   return h("div", { class: "state state-empty" }, ...children);
 }
 
+/** Seconds before retrying a load that found no server, after `failures` such requests in a
+ * row: 2, 4, 8, 16, then every 30 s. */
+export function retryDelay(failures: number): number {
+  return Math.min(30, 2 ** Math.max(1, failures));
+}
+
+/** The server is away or restarting (no answer, or a proxy's 502-504): worth retrying alone. */
+function transient(err: unknown): boolean {
+  return err instanceof ApiError && [0, 502, 503, 504].includes(err.status);
+}
+
+/** What went wrong, with a Retry button; when the server was away, it also retries by itself
+ * with back-off until it answers, so a tab left open recovers when the server returns. */
 export function errorBox(err: unknown, retry?: () => void): HTMLElement {
-  return h(
+  const note = h("span", { class: "retry-note" });
+  let timer: ReturnType<typeof setInterval> | null = null;
+  const stop = () => {
+    if (timer) clearInterval(timer);
+    timer = null;
+  };
+  const again = () => {
+    stop();
+    retry?.();
+  };
+  const box = h(
     "div",
     { class: "state state-error", role: "alert" },
     h("strong", {}, "Error: "),
     errorText(err),
-    retry ? h("button", { class: "btn btn-small", onclick: () => retry() }, "Retry") : null,
+    " ",
+    note,
+    retry ? h("button", { class: "btn btn-small", onclick: again }, "Retry") : null,
   );
+  if (retry && transient(err)) {
+    let left = retryDelay(connectionFailures());
+    note.textContent = `Retrying in ${left} s…`;
+    timer = setInterval(() => {
+      if (!box.isConnected) return stop(); // the page moved on
+      left -= 1;
+      if (left > 0) note.textContent = `Retrying in ${left} s…`;
+      else again();
+    }, 1000);
+  }
+  return box;
 }
 
 export function errorText(err: unknown): string {
