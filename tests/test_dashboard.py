@@ -436,3 +436,53 @@ def test_a_page_that_lost_the_server_recovers_when_it_returns(browser, tmp_path)
             assert page.locator(".state-error").count() == 0
     finally:
         context.close()
+
+
+# Elements that stick out of the viewport, outside any scrolling (or clipping) box.
+OVERFLOWING = """() => {
+  const width = document.documentElement.clientWidth, out = [];
+  for (const el of document.querySelectorAll("body *")) {
+    const r = el.getBoundingClientRect();
+    if (r.width === 0 || (r.right <= width + 1 && r.left >= -1)) continue;
+    let p = el.parentElement, clipped = false;
+    for (; p && !clipped; p = p.parentElement)
+      clipped = getComputedStyle(p).overflowX !== "visible";
+    const where = `${Math.round(r.left)}..${Math.round(r.right)}`;
+    if (!clipped) out.push(`${el.tagName}.${el.className} ${where}`);
+  }
+  return out;
+}"""
+
+
+def test_every_page_fits_a_phone(server, browser):
+    """390 x 844: nothing wider than the screen on the runs, launch, run (a finished run with
+    episodes and a trajectory open) and compare pages; tables scroll inside their boxes."""
+    r = httpx.post(f"{server}/api/runs", json={"preset": "smoke", "name": "phone",
+                                               "config": {"num_updates": 4, "eval_interval": 2,
+                                                          "eval_episodes": 2}})  # fmt: skip
+    (run,) = r.json()["ids"]
+    deadline = time.time() + 400
+    while httpx.get(f"{server}/api/runs/{run}").json()["status"] != "finished":
+        assert time.time() < deadline, "the smoke run did not finish"
+        time.sleep(1)
+    context = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True)
+    context.set_default_timeout(90_000)
+    page = context.new_page()
+    try:
+        for name, route, ready in [
+            ("runs", "#/runs", f'table#runs tr[data-run-id="{run}"]'),
+            ("launch", "#/launch", "select#preset option[value=smoke]"),
+            ("run", f"#/run/{run}", "table#episodes tr[data-episode-id]"),
+            ("compare", f"#/compare?runs={run}", "table#results"),
+        ]:
+            page.goto(f"{server}/{route}")
+            page.wait_for_selector(ready, state="attached")
+            if name == "run":
+                page.locator("table#episodes tr[data-episode-id]").first.click()
+                page.wait_for_selector("svg#trajectory g.floor-plan rect", state="attached")
+            time.sleep(0.5)  # charts size themselves to their boxes
+            shot(page, f"phone-{name}")
+            assert page.evaluate(OVERFLOWING) == [], name
+            assert page.evaluate("document.documentElement.scrollWidth") <= 390, name
+    finally:
+        context.close()
