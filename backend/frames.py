@@ -1,4 +1,4 @@
-"""What the agent saw and heard at one step of a recorded episode, as a PNG.
+"""What the agent saw and heard at one step of a recorded episode: a PNG, and a WAV.
 
 The simulator re-creates the observation at the recorded pose (views and spectrograms are
 deterministic and cached), so nothing per step has to be stored in the database.
@@ -9,12 +9,16 @@ from __future__ import annotations
 import functools
 import io
 import threading
+import wave
 
 import numpy as np
 from matplotlib import colormaps
 from PIL import Image
 
 SCALE = 2  # pixels per observation pixel
+# One gain for every step (not a per-clip normalisation), so that a step nearer the goal
+# sounds louder, as the agent hears it; the rare peak above full scale is clipped.
+AUDIO_GAIN = 0.5
 
 
 @functools.lru_cache(maxsize=8)
@@ -52,4 +56,20 @@ def frame_png(dataset: str, split: str, sounds: str, episode_id: str, pose) -> b
     out.paste(spec, (depth.width + 8, 0))
     buf = io.BytesIO()
     out.save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def episode_wav(dataset: str, split: str, sounds: str, episode_id: str, pose) -> bytes:
+    """The 1 s of binaural audio (stereo, left first, 16-bit PCM at the dataset's rate) that
+    ``episode_id``'s agent hears at ``pose`` = (x, y, heading): what its spectrogram shows."""
+    core, lock = _core(dataset, split, sounds)
+    with lock:
+        audio = core.audio_at(episode_id, float(pose[0]), float(pose[1]), float(pose[2]))
+    pcm = np.round(np.clip(audio * AUDIO_GAIN, -1.0, 1.0) * 32767).astype("<i2")
+    buf = io.BytesIO()
+    with wave.open(buf, "wb") as out:
+        out.setnchannels(2)
+        out.setsampwidth(2)
+        out.setframerate(core.dataset.fs)
+        out.writeframes(pcm.T.tobytes())  # frames interleave the ears
     return buf.getvalue()

@@ -375,6 +375,45 @@ def test_an_episode_step_s_depth_frame_and_spectrogram(client, store: Store):
     assert client.get(f"/api/runs/{run}/episodes/999/frame.png").status_code == 404
 
 
+def test_an_episode_step_s_binaural_audio_as_the_geometry_says(client, store: Store):
+    """The WAV of a step is 1 s of stereo at the dataset's rate; with the sounding goal 1-2 m
+    to one side, that ear is the louder, and turning round swaps the ears."""
+    import io
+    import wave
+
+    import numpy as np
+
+    from trainer.sim.datasets import resolve_dataset
+
+    ds = resolve_dataset("tiny")
+    ep = ds.episodes("val", "heard")[0]
+    pos = ds.scene(ep.scene_id).graph.positions
+    goal = pos[ep.goal]
+    west = (np.abs(pos[:, 1] - goal[1]) < 1e-6) & (goal[0] - pos[:, 0] >= 1.0)
+    nearest = int(np.flatnonzero(west)[np.argmin(goal[0] - pos[west, 0])])  # 1-1.5 m here
+    x, y = pos[nearest]
+    # Heading 180 faces -y, so the goal (east, +x) is on the left; heading 0 faces +y: right.
+    trajectory = [[x, y, 180.0], [x, y, 0.0]]
+    (run,) = store.create_runs([preset_config("smoke")])
+    row = episode_row(ep.episode_id, 0.0, scene_id=ep.scene_id, trajectory=trajectory)
+    store.add_episodes(run, [row, {**row, "episode_id": "train-7", "kind": "train"}])
+    val_id, train_id = (e["id"] for e in client.get(f"/api/runs/{run}/episodes").json()["items"])
+    ears = []
+    for t in (0, 1):
+        r = client.get(f"/api/runs/{run}/episodes/{val_id}/audio.wav", params={"t": t})
+        assert r.status_code == 200 and r.headers["content-type"] == "audio/wav"
+        with wave.open(io.BytesIO(r.content)) as w:
+            assert (w.getnchannels(), w.getsampwidth(), w.getframerate()) == (2, 2, ds.fs)
+            assert w.getnframes() == ds.fs  # 1 s, as the spectrogram's audio
+            pcm = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").reshape(-1, 2)
+        ears.append(np.sqrt((pcm.astype(float) ** 2).mean(axis=0)))  # RMS (left, right)
+    (left0, right0), (left1, right1) = ears
+    assert left0 > 1.3 * right0 and right1 > 1.3 * left1, ears
+    assert abs(left0 - right1) < 0.02 * left0  # the same place turned round: ears swapped
+    assert client.get(f"/api/runs/{run}/episodes/{val_id}/audio.wav?t=2").status_code == 422
+    assert client.get(f"/api/runs/{run}/episodes/{train_id}/audio.wav").status_code == 404
+
+
 def test_tags_are_bounded_and_found_in_any_script(client):
     r = client.post("/api/runs", json={"preset": "smoke", "tags": ["réseau", "ablation"]})
     assert r.status_code == 201

@@ -3,12 +3,14 @@
 """
 
 import contextlib
+import io
 import os
 import shutil
 import socket
 import subprocess
 import sys
 import time
+import wave
 from pathlib import Path
 
 import httpx
@@ -205,6 +207,19 @@ def test_launch_watch_open_compare_export(server, page):
     page.wait_for_function(
         f"document.querySelector('#frame').getAttribute('src') !== {first_src!r}"
     )
+    # What the agent heard at that step: the player's source is a 1 s stereo WAV.
+    src = page.locator("#step-audio").get_attribute("src")
+    assert src and src.endswith("audio.wav?t=1"), src
+    with wave.open(io.BytesIO(httpx.get(server + src).content)) as w:
+        assert w.getnchannels() == 2 and w.getnframes() == w.getframerate()
+    page.evaluate("document.querySelector('#step-audio').load()")
+    page.wait_for_function("Math.abs(document.querySelector('#step-audio').duration - 1) < 0.01")
+    # Play the episode: a step (and its sound) per second, the slider moving along.
+    page.locator("#time-slider").fill("0")
+    page.click("#play-episode")
+    page.wait_for_function("document.querySelector('#time-slider').value === '1'", timeout=5000)
+    page.click("#play-episode")  # stop
+    assert page.locator("#play-episode").inner_text().startswith("▶")
     shot(page, "run")
     # Compare two runs and export a figure.
     deadline = time.time() + 400

@@ -136,6 +136,14 @@ export interface paths {
     /** Run Episodes */
     get: operations["run_episodes_api_runs__run_id__episodes_get"];
   };
+  "/api/runs/{run_id}/episodes/{row_id}/audio.wav": {
+    /**
+     * Episode Audio
+     * @description What the agent heard at step ``t``: 1 s of binaural audio, stereo (left ear first)
+     * 16-bit WAV at the dataset's sample rate, the clip convolved with that pose's RIR.
+     */
+    get: operations["episode_audio_api_runs__run_id__episodes__row_id__audio_wav_get"];
+  };
   "/api/runs/{run_id}/episodes/{row_id}/frame.png": {
     /**
      * Episode Frame
@@ -2190,6 +2198,81 @@ export interface operations {
       200: {
         content: {
           "application/json": components["schemas"]["EpisodePage"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or file, or viewer) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the run's state does not allow it */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description bad input: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Episode Audio
+   * @description What the agent heard at step ``t``: 1 s of binaural audio, stereo (left ear first)
+   * 16-bit WAV at the dataset's sample rate, the clip convolved with that pose's RIR.
+   */
+  episode_audio_api_runs__run_id__episodes__row_id__audio_wav_get: {
+    parameters: {
+      query?: {
+        /** @description step of the trajectory */
+        t?: number;
+      };
+      path: {
+        /** @description run id */
+        run_id: number;
+        /** @description the episode row's id */
+        row_id: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "audio/wav": unknown;
         };
       };
       /** @description a Host this server does not answer */

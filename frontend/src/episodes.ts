@@ -192,6 +192,40 @@ export function episodesPanel(
     frameNote.textContent = "Depth (left; brighter = farther) · spectrogram, left ear and right ear (low frequencies at the bottom).";
   });
   slider.addEventListener("input", () => setStep(Number(slider.value)));
+  // ... and what it heard: 1 s of binaural audio (stereo, left ear first), one step or the
+  // whole episode step by step.
+  const audio = h("audio", { id: "step-audio", controls: true, preload: "none" }) as HTMLAudioElement;
+  const playButton = h("button", { id: "play-episode", class: "btn btn-small", type: "button" }, "▶ Play episode");
+  const audioRow = h("div", { class: "audio-row" }, audio, playButton);
+  let playing: ReturnType<typeof setInterval> | null = null;
+  audio.addEventListener("error", () => {
+    if (!audio.getAttribute("src")) return;
+    stopPlaying();
+    audioRow.hidden = true;
+  });
+  audio.addEventListener("loadedmetadata", () => (audioRow.hidden = false));
+  const audioUrl = (ep: Episode, step: number) => `/api/runs/${ep.run_id}/episodes/${ep.id}/audio.wav?t=${step}`;
+  function stopPlaying(): void {
+    if (playing) clearInterval(playing);
+    playing = null;
+    playButton.textContent = "▶ Play episode";
+  }
+  playButton.addEventListener("click", () => {
+    if (playing) return stopPlaying();
+    const last = Number(slider.max);
+    let next = Number(slider.value) >= last ? 0 : Number(slider.value);
+    const tick = () => {
+      if (disposed || next > last || !opened) return stopPlaying();
+      slider.value = String(next);
+      setStep(next);
+      audio.src = audioUrl(opened, next);
+      void audio.play().catch(() => undefined); // a browser that refuses still shows the steps
+      next += 1;
+    };
+    playButton.textContent = "■ Stop";
+    tick();
+    playing = setInterval(tick, 1000); // a step per second: each clip is 1 s
+  });
 
   // Other runs to compare with, the same task first (concat baselines on top of each block).
   void api
@@ -224,6 +258,7 @@ export function episodesPanel(
       const ep = opened;
       if (frameTimer) clearTimeout(frameTimer);
       frameTimer = setTimeout(() => (frame.src = `/api/runs/${ep.run_id}/episodes/${ep.id}/frame.png?t=${pose.step}`), 120);
+      if (!playing) audio.src = audioUrl(ep, pose.step);
     }
     if (pose) {
       const heading = pose.heading === null ? "" : `, heading ${pose.heading.toFixed(0)}°`;
@@ -234,6 +269,7 @@ export function episodesPanel(
   }
 
   function open(ep: Episode): void {
+    stopPlaying();
     opened = ep;
     for (const tr of tableBox.querySelectorAll("tr.active")) tr.classList.remove("active");
     tableBox.querySelector(`tr[data-id="${ep.id}"]`)?.classList.add("active");
@@ -279,6 +315,7 @@ export function episodesPanel(
       stepLabel,
       frame,
       frameNote,
+      audioRow,
       h("div", { class: "baseline-row" }, h("label", { for: "baseline" }, "Compare with baseline"), baselineSel),
       compareBox,
     );
@@ -353,6 +390,7 @@ export function episodesPanel(
     },
     destroy() {
       disposed = true;
+      stopPlaying();
       reloadSoon.cancel();
     },
   };

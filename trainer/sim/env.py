@@ -362,6 +362,22 @@ class AudioGoalCore:
 
         The pose is snapped to the nearest graph node and heading; the same caches serve it.
         """
+        self._place(episode_id, x, y, heading_deg)
+        self.observe(0)
+        return self.observation(0)
+
+    def audio_at(self, episode_id: str, x: float, y: float, heading_deg: float) -> np.ndarray:
+        """The binaural audio (2 ears (left first), fs samples) agent 0 of a fixed episode hears
+        at a recorded pose: the episode's 1 s clip convolved with that pose's binaural RIR, as
+        the spectrogram it observes is computed from (``dataset.fs`` samples per second)."""
+        agent = self._place(episode_id, x, y, heading_deg)
+        ep, ds = agent.episode, self.dataset
+        rirs = ds.rirs_at(ep.scene_id, ep.goal, np.array([agent.node]), np.array([agent.heading]))
+        clip = ds.sounds.spectrum(ep.sound, self._fft_size)
+        return binaural_audio(clip, rirs, ds.fs)[0]
+
+    def _place(self, episode_id: str, x: float, y: float, heading_deg: float) -> _Agent:
+        """Agent 0 in a fixed episode at the graph node and heading nearest to a pose."""
         ep = self._episode_index.get(episode_id)
         if ep is None:
             raise KeyError(f"episode {episode_id!r} is not a fixed {self.split} episode")
@@ -369,8 +385,7 @@ class AudioGoalCore:
         agent = self.agents[0]
         agent.node = int(np.argmin(np.hypot(*(agent.positions - (x, y)).T)))
         agent.heading = int(round(heading_deg / 90.0)) % 4
-        self.observe(0)
-        return self.observation(0)
+        return agent
 
 
 _ENV_DOC = """

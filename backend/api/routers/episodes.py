@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query
 from fastapi.responses import Response
 
 from ... import queries
-from ...frames import frame_png
+from ...frames import episode_wav, frame_png
 from ...maps import scene_plan
 from ...store import Store
 from ..deps import MAX_ID, RunId, get_store
@@ -53,31 +53,51 @@ def compare(
     return {str(k): v for k, v in found.items()}
 
 
-@router.get(
-    "/api/runs/{run_id}/episodes/{row_id}/frame.png",
-    response_class=Response,
-    responses={200: {"content": {"image/png": {}}}},
-)
-def episode_frame(
-    run_id: RunId,
-    row_id: int = Path(ge=0, le=MAX_ID, description="the episode row's id"),
-    t: int = Query(0, ge=0, le=100_000, description="step of the trajectory"),
-    store: Store = Depends(get_store),
-):
-    """The depth frame (left) and binaural spectrogram (left ear, right ear) at step ``t``."""
+def _step(store: Store, run_id: int, row_id: int, t: int):
+    """The run, the episode row and its pose at step ``t`` (404 / 422 otherwise)."""
     run = get_run(store, run_id)
     episode = queries.episode(store, run_id, row_id)
     if episode is None:
         raise HTTPException(404, f"run {run_id} has no episode row {row_id}")
     if not 0 <= t < len(episode.trajectory):
         raise HTTPException(422, f"t: the episode has steps 0..{len(episode.trajectory) - 1}")
+    return run, episode, episode.trajectory[t]
+
+
+def _recreated(make, kind: str, run, episode, pose) -> bytes:
     try:
-        png = frame_png(
-            run.dataset, episode.split, episode.sounds, episode.episode_id, episode.trajectory[t]
-        )
+        return make(run.dataset, episode.split, episode.sounds, episode.episode_id, pose)
     except KeyError as exc:  # sampled training episodes are not in a fixed set
-        raise HTTPException(404, f"{exc.args[0]}: its frames cannot be re-created") from None
+        raise HTTPException(404, f"{exc.args[0]}: its {kind} cannot be re-created") from None
+
+
+STEP = Path(ge=0, le=MAX_ID, description="the episode row's id")
+T = Query(0, ge=0, le=100_000, description="step of the trajectory")
+
+
+@router.get(
+    "/api/runs/{run_id}/episodes/{row_id}/frame.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+def episode_frame(run_id: RunId, row_id: int = STEP, t: int = T, store: Store = Depends(get_store)):
+    """The depth frame (left) and binaural spectrogram (left ear, right ear) at step ``t``."""
+    run, episode, pose = _step(store, run_id, row_id, t)
+    png = _recreated(frame_png, "frames", run, episode, pose)
     return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=3600"})
+
+
+@router.get(
+    "/api/runs/{run_id}/episodes/{row_id}/audio.wav",
+    response_class=Response,
+    responses={200: {"content": {"audio/wav": {}}}},
+)
+def episode_audio(run_id: RunId, row_id: int = STEP, t: int = T, store: Store = Depends(get_store)):
+    """What the agent heard at step ``t``: 1 s of binaural audio, stereo (left ear first)
+    16-bit WAV at the dataset's sample rate, the clip convolved with that pose's RIR."""
+    run, episode, pose = _step(store, run_id, row_id, t)
+    wav = _recreated(episode_wav, "audio", run, episode, pose)
+    return Response(wav, media_type="audio/wav", headers={"Cache-Control": "max-age=3600"})
 
 
 @router.get("/api/runs/{run_id}/scenes/{scene_id}/plan", response_model=FloorPlanOut)
