@@ -184,6 +184,19 @@ def test_launch_watch_open_compare_export(server, page):
     page.goto(f"{server}/#/run/1")
     page.wait_for_selector("#chart-betas canvas")
     page.wait_for_selector("table#episodes tr[data-episode-id]")
+    # A panel for another logged key, grouped by its prefix, kept after a reload; removable.
+    page.wait_for_selector('#add-panel option[value="ppo/approx_kl"]', state="attached")
+    page.select_option("#add-panel", "ppo/approx_kl")
+    panel = '.panel-group[data-prefix="ppo"] #chart-ppo-approx_kl'
+    page.wait_for_function(f"document.querySelector('{panel}')?.dataset.points === '6'")
+    page.reload()
+    page.wait_for_function(f"document.querySelector('{panel}')?.dataset.points === '6'")
+    assert page.locator('#add-panel option[value="ppo/approx_kl"]').count() == 0
+    page.click("#chart-ppo-approx_kl .panel-remove")
+    assert page.locator(".panel-group[data-prefix=ppo]").count() == 0
+    page.reload()
+    page.wait_for_selector("#chart-train-return canvas")
+    assert page.locator("#chart-ppo-approx_kl").count() == 0
     # The val checks, as the API computes them (means and intervals over episodes).
     checks = httpx.get(f"{server}/api/runs/1/evaluations").json()
     assert checks, "run 1 has val checks"

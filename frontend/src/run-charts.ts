@@ -18,26 +18,73 @@ export const TRAIN_KEYS = [
 ] as const;
 export const BETA_KEYS = ["fusion/beta_v", "fusion/beta_a"] as const;
 
+/** The run page's panels (metric keys), kept per browser: the same layout on every run. */
+const LAYOUT_KEY = "avnav.run-panels";
+
+export function savedPanels(): string[] {
+  try {
+    const keys: unknown = JSON.parse(localStorage.getItem(LAYOUT_KEY) ?? "null");
+    if (Array.isArray(keys) && keys.every((k) => typeof k === "string")) return keys;
+  } catch {
+    // no storage (private mode) or not ours: the default layout
+  }
+  return [...TRAIN_KEYS];
+}
+
+function savePanels(keys: string[]): void {
+  try {
+    localStorage.setItem(LAYOUT_KEY, JSON.stringify(keys));
+  } catch {
+    // the layout then lasts for this page only
+  }
+}
+
+/** "loss/value" -> "loss": panels are grouped by the part of the key before its first slash. */
+export function prefixOf(key: string): string {
+  const i = key.indexOf("/");
+  return i < 0 ? "other" : key.slice(0, i);
+}
+
 export interface RunCharts {
   /** Fetches the series (once, before the stream is opened); resolves to the stream cursor. */
   load(): Promise<string>;
-  /** The metric keys drawn (the stream is asked for these only). */
-  keys: string[];
   addPoints(points: LivePoint[]): void;
   destroy(): void;
 }
 
+/** The panels of `panels` (grouped by prefix, each removable, more added from the run's logged
+ * keys by `#add-panel`) and the beta chart; the layout is saved for every run page. */
 export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement, betaInit: number | null): RunCharts {
   const wantBetas = betaInit !== null;
-  const keys: string[] = [...TRAIN_KEYS, ...(wantBetas ? BETA_KEYS : [])];
-  const series = new Map<string, SeriesData>(keys.map((k) => [k, emptySeries()]));
+  const series = new Map<string, SeriesData>();
   const charts = new Map<string, Chart>();
   const dirty = new Set<string>();
+  let panels = savedPanels().filter((k) => !(BETA_KEYS as readonly string[]).includes(k));
+  let logged: string[] = [];
+  let loaded = false;
+  if (wantBetas) for (const k of BETA_KEYS) series.set(k, emptySeries());
 
-  TRAIN_KEYS.forEach((key, i) => {
-    const el = h("div", { class: "chart-card", id: `chart-${key.replace("/", "-")}`, "data-key": key });
-    grid.append(el);
-    const color = colorAt(i % 10);
+  const adder = h("select", { id: "add-panel", "aria-label": "add a panel" }) as HTMLSelectElement;
+  const reset = h("button", { class: "btn btn-small", type: "button" }, "Default panels");
+  const groups = h("div", { class: "panel-groups" });
+  grid.append(h("div", { class: "panel-controls" }, adder, reset), groups);
+
+  function groupGrid(prefix: string): HTMLElement {
+    let group = groups.querySelector<HTMLElement>(`details[data-prefix="${CSS.escape(prefix)}"]`);
+    if (!group) {
+      group = h("details", { class: "panel-group", "data-prefix": prefix, open: true }, h("summary", {}, prefix), h("div", { class: "chart-grid" }));
+      groups.append(group);
+    }
+    return group.querySelector<HTMLElement>(".chart-grid")!;
+  }
+
+  function addChart(key: string): void {
+    const color = colorAt(Math.max(0, panels.indexOf(key)) % 10);
+    const remove = h("button", { class: "panel-remove", type: "button", title: `remove the ${key} panel`, "aria-label": `remove ${key}` }, "×");
+    const el = h("div", { class: "chart-card", id: `chart-${key.replaceAll("/", "-")}`, "data-key": key }, remove);
+    remove.addEventListener("click", () => removePanel(key));
+    groupGrid(prefixOf(key)).append(el);
+    series.set(key, series.get(key) ?? emptySeries());
     charts.set(
       key,
       new Chart(el, {
@@ -52,7 +99,75 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
         bands: [{ upper: 2, lower: 1, color: withAlpha(color, 0.18) }],
       }),
     );
+    dirty.add(key);
+  }
+
+  function removePanel(key: string): void {
+    charts.get(key)?.destroy();
+    charts.delete(key);
+    series.delete(key);
+    const card = groups.querySelector(`[data-key="${CSS.escape(key)}"]`);
+    const group = card?.closest("details");
+    card?.remove();
+    if (group && !group.querySelector(".chart-card")) group.remove();
+    panels = panels.filter((k) => k !== key);
+    savePanels(panels);
+    fillAdder();
+  }
+
+  async function addPanel(key: string): Promise<void> {
+    if (charts.has(key)) return;
+    panels = [...panels, key];
+    savePanels(panels);
+    addChart(key);
+    fillAdder();
+    if (!loaded) return; // load() fetches every panel's series
+    try {
+      const metrics = await api.metrics(runId, [key], "update", 2000);
+      const fetched = metrics.series.find((x) => x.key === key);
+      const live = series.get(key);
+      if (fetched && live) {
+        const s = fromResponse(fetched);
+        // Points the stream brought while the series was on its way.
+        mergePoints(s, live.x.map((x, i) => ({ x, y: live.y[i] })));
+        series.set(key, s);
+      }
+      dirty.add(key);
+      draw();
+    } catch (err) {
+      charts.get(key)?.setNote(`cannot load the series: ${(err as Error).message}`);
+    }
+  }
+
+  /** The keys the run has logged and no panel shows, by prefix. */
+  function fillAdder(): void {
+    adder.replaceChildren(h("option", { value: "" }, "+ add a panel…"));
+    const free = logged.filter((k) => !charts.has(k) && !(BETA_KEYS as readonly string[]).includes(k));
+    for (const prefix of [...new Set(free.map(prefixOf))].sort()) {
+      const og = h("optgroup", { label: prefix });
+      for (const k of free.filter((x) => prefixOf(x) === prefix)) og.append(h("option", { value: k }, k));
+      adder.append(og);
+    }
+    adder.disabled = free.length === 0;
+  }
+  adder.addEventListener("change", () => {
+    const key = adder.value;
+    adder.value = "";
+    if (key) void addPanel(key);
   });
+  reset.addEventListener("click", () => {
+    for (const key of [...charts.keys()]) removePanel(key);
+    for (const key of TRAIN_KEYS) void addPanel(key);
+  });
+  for (const key of panels) addChart(key);
+  fillAdder();
+  void api.metricKeys(runId).then(
+    (keys) => {
+      logged = keys;
+      fillAdder();
+    },
+    () => undefined, // the panels shown still work; nothing to add from
+  );
 
   let betaChart: Chart | null = null;
   if (wantBetas) {
@@ -92,12 +207,13 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
   });
 
   return {
-    keys,
     async load() {
+      const keys = [...panels, ...(wantBetas ? BETA_KEYS : [])];
       try {
         const metrics = await api.metrics(runId, keys, "update", 2000);
-        for (const s of metrics.series) series.set(s.key, fromResponse(s));
+        for (const s of metrics.series) if (series.has(s.key)) series.set(s.key, fromResponse(s));
         for (const k of keys) dirty.add(k);
+        loaded = true;
         draw();
         return metrics.cursor;
       } catch (err) {

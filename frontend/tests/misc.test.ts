@@ -79,3 +79,10 @@ describe("tick labels", () => {
     expect(axisSize(null)).toBe(40);
   });
 });
+
+describe("run page panels", () => {
+  it("group keys by the part before their first slash", async () => {
+    const { prefixOf } = await import("../src/run-charts");
+    expect(["train/return", "ppo/approx_kl", "eval/val/spl", "loss"].map(prefixOf)).toEqual(["train", "ppo", "eval", "other"]);
+  });
+});

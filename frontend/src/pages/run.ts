@@ -45,7 +45,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   function build(r: RunDetail): void {
     clear(root);
     const header = h("div", { class: "run-header card" });
-    const chartGrid = h("div", { class: "chart-grid" });
+    const chartGrid = h("div", { class: "run-panels" });
     const betas = h("div", { id: "chart-betas", class: "chart-card chart-betas" });
     const episodesBox = h("div", {});
     const valBox = h("div", { id: "val-panel" });
@@ -77,9 +77,9 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     val = valPanel(r.id, valBox);
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
 
-    // The series first, then the stream from their cursor: only newer points of the charted
-    // keys and new evaluation episodes come (a long run's history is not sent twice). A
-    // stopped run logs nothing more: no stream for it.
+    // The series first, then the stream from their cursor: only newer points (of every key,
+    // so that a panel added later is live too) and new evaluation episodes come (a long run's
+    // history is not sent twice). A stopped run logs nothing more: no stream for it.
     void charts.load().then(
       (cursor) => !disposed && !TERMINAL.includes(r.status) && openStream(r, cursor),
       () => !disposed && !TERMINAL.includes(r.status) && openStream(r, null),
@@ -87,7 +87,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   }
 
   function openStream(r: RunDetail, cursor: string | null): void {
-    const query = new URLSearchParams({ episodes: "eval", keys: (charts?.keys ?? []).join(",") });
+    const query = new URLSearchParams({ episodes: "eval" });
     if (cursor) query.set("after", cursor);
     stream = new SseClient({
       url: `/api/runs/${r.id}/events?${query}`,
