@@ -340,11 +340,20 @@ def run_states(store: Store) -> dict[int, tuple]:
         return {r[0]: tuple(r[1:]) for r in rows}
 
 
+def eta_seconds(
+    status: str, fps: float | None, num_updates: int, update: int, frames_per_update: int
+) -> float | None:
+    """Seconds a running run has left at its current frames/s (None if it is not running or
+    has no speed yet): the one place every ETA the API sends comes from."""
+    if status != "running" or not fps:
+        return None
+    return max(0, num_updates - update) * frames_per_update / fps
+
+
 def state_row(run_id: int, state: tuple) -> dict[str, Any]:
     """A run list stream row, with the ETA of a running run."""
     row = {"id": run_id, **dict(zip(STATE_FIELDS, state, strict=True))}
-    eta = None
-    if row["status"] == "running" and row["fps"]:
-        left = max(0, row["num_updates"] - row["update"]) * row["frames_per_update"]
-        eta = left / row["fps"]
+    eta = eta_seconds(
+        row["status"], row["fps"], row["num_updates"], row["update"], row["frames_per_update"]
+    )
     return row | {"eta_seconds": eta}

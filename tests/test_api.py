@@ -294,6 +294,22 @@ def read_sse(client, url, **kw) -> list[tuple[str, str, object]]:
     return events
 
 
+def test_a_running_run_s_progress_events_carry_the_server_s_eta(client, store: Store):
+    (run,) = store.create_runs([preset_config("smoke")])
+    assert store.claim("w1").id == run
+    store.heartbeat(run, "w1", update=2, env_steps=32, progress=0.1, fps=8.0)
+    frames = store.get_run(run).frames_per_update
+    left = (store.get_run(run).num_updates - 2) * frames / 8.0  # updates left x frames / fps
+    assert client.get(f"/api/runs/{run}").json()["eta_seconds"] == pytest.approx(left)
+    client.app.state.closing.set()  # a live stream then ends after its first events
+    try:
+        (progress,) = read_sse(client, f"/api/runs/{run}/events", params={"after": "0.0.running"})
+    finally:
+        client.app.state.closing.clear()
+    assert progress[0] == "progress" and progress[2]["update"] == 2
+    assert progress[2]["eta_seconds"] == pytest.approx(left)
+
+
 def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
     (run,) = store.create_runs([preset_config("smoke")])
     store.add_points(

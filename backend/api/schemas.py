@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
 
 from ..aggregate import learns_betas, method_label
+from ..queries import eta_seconds
 from ..sweeps import MAX_RUNS
 
 Status = Literal["queued", "running", "finished", "failed", "cancelled"]
@@ -89,11 +90,8 @@ def run_summary(run) -> dict[str, Any]:
         out = {name: getattr(run, name) for name in SUMMARY_COLUMNS}
     for name in ("created_at", "started_at", "finished_at", "heartbeat_at", "archived_at"):
         out[name] = iso_utc(out[name])
-    eta = None
-    if out["status"] == "running" and out["fps"]:
-        left = max(0, out["num_updates"] - out["update"])
-        frames = mapping["frames_per_update"] if mapping is not None else run.frames_per_update
-        eta = left * frames / out["fps"]
+    frames = mapping["frames_per_update"] if mapping is not None else run.frames_per_update
+    eta = eta_seconds(out["status"], out["fps"], out["num_updates"], out["update"], frames)
     recording = mapping["recording_path"] if mapping is not None else run.recording_path
     out.update(eta_seconds=eta, has_recording=bool(recording))
     return out

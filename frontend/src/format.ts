@@ -27,16 +27,6 @@ export function duration(seconds: number | null | undefined): string {
   return `${Math.floor(hrs / 24)}d ${hrs % 24}h`;
 }
 
-/**
- * Seconds left of a running run. The run-list stream has no ETA, so it is recomputed from what
- * it does send: updates left x frames per update (env_steps / update) / frames per second.
- */
-export function eta(run: { status: string; update: number; num_updates: number; env_steps: number; fps: number | null }): number | null {
-  if (run.status !== "running" || !run.fps || run.update <= 0 || !run.num_updates) return null;
-  const framesPerUpdate = run.env_steps / run.update;
-  return (Math.max(0, run.num_updates - run.update) * framesPerUpdate) / run.fps;
-}
-
 export function date(iso: string | null | undefined): string {
   if (!iso) return "—";
   // The API's timestamps are naive UTC.

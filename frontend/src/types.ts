@@ -42,7 +42,7 @@ export interface Scores {
   sna_ci95: number;
 }
 
-/** A `run` event of GET /api/events (queries.STATE_FIELDS plus the id). */
+/** A `run` event of GET /api/events (queries.STATE_FIELDS plus the id and the ETA). */
 export interface RunState {
   id: number;
   status: Status;
@@ -53,7 +53,12 @@ export interface RunState {
   best_val_spl: number | null;
   best_val_sr: number | null;
   best_val_sna: number | null;
+  /** Seconds left at the current frames/s (running runs only), computed by the server. */
+  eta_seconds: number | null;
 }
+
+/** A run stream's `progress` event, after each update. */
+export type RunProgress = Pick<RunSummary, "update" | "env_steps" | "progress" | "fps" | "eta_seconds">;
 
 /** One item of a run stream's `points` event. */
 export interface LivePoint {

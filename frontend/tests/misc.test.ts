@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { eta, duration } from "../src/format";
+import { duration } from "../src/format";
 import { orderGroups } from "../src/pages/launch";
 import { compareHash, parseIds, parseRoute } from "../src/router";
 import { parseValues } from "../src/schema-form";
@@ -50,16 +50,6 @@ describe("parseValues", () => {
   });
 });
 
-describe("eta", () => {
-  it("is updates left x frames per update / fps, for running runs only", () => {
-    const run = { status: "running", update: 10, num_updates: 110, env_steps: 1000, fps: 50 };
-    expect(eta(run)).toBe(200); // 100 updates x 100 frames / 50 fps
-    expect(eta({ ...run, status: "finished" })).toBeNull();
-    expect(eta({ ...run, fps: null })).toBeNull();
-    expect(duration(3725)).toBe("1h 2m");
-  });
-});
-
 describe("tick labels", () => {
   it("use as many decimals as the spacing needs", async () => {
     const { tickLabels } = await import("../src/ticks");
@@ -84,5 +74,11 @@ describe("run page panels", () => {
   it("group keys by the part before their first slash", async () => {
     const { prefixOf } = await import("../src/run-charts");
     expect(["train/return", "ppo/approx_kl", "eval/val/spl", "loss"].map(prefixOf)).toEqual(["train", "ppo", "eval", "other"]);
+  });
+});
+
+describe("durations", () => {
+  it("read as hours and minutes", () => {
+    expect(duration(3725)).toBe("1h 2m");
   });
 });

@@ -1,9 +1,9 @@
 """Live streams (server-sent events) of one run and of the run list.
 
 A run's stream sends ``points`` (new metric points, in batches), ``episode`` (each new
-episode), ``status`` (status changes, the whole run), ``progress`` (update, frames, fps after
-each update) and ``end`` once the run has stopped and
-everything it logged has been sent. Every event's id is the cursor ``<point id>.<episode
+episode), ``status`` (status changes, the whole run), ``progress`` (update, frames, progress,
+fps and ``eta_seconds`` after each update) and ``end`` once the run has stopped and everything
+it logged has been sent. Every event's id is the cursor ``<point id>.<episode
 id>.<status>``: a client that reconnects with ``Last-Event-ID`` gets exactly what came after it,
 nothing twice. Points whose update a resumed run logs again arrive again, with newer ids: the
 client keeps the latest value per (key, update).
@@ -25,6 +25,7 @@ from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 from fastapi.sse import KEEPALIVE_COMMENT, format_sse_event
 
+from ... import queries
 from ...store import Store
 from ..deps import MAX_ID, RunId, get_store
 from ..feeds import Feeds, to_json
@@ -144,6 +145,9 @@ async def run_events(
         elif run.update != update_seen:
             update_seen = run.update
             progress = {k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps")}
+            progress["eta_seconds"] = queries.eta_seconds(
+                run.status, run.fps, run.num_updates, run.update, run.frames_per_update
+            )
             out.append(sse("progress", to_json(progress), cursor()))
         points, points_seen = await feed.points_after(points_seen, key_set)
         if points:

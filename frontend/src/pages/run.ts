@@ -3,11 +3,11 @@
 import { api, ApiError, urls } from "../api";
 import { reportConnection } from "../banners";
 import { append, clear, empty, errorBox, errorText, h, loading } from "../dom";
-import { date, duration, eta, int, num, pct } from "../format";
+import { date, duration, int, num, pct } from "../format";
 import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
 import { SseClient } from "../sse";
-import { TERMINAL, type Episode, type LivePoint, type RunDetail, type RunSummary } from "../types";
+import { TERMINAL, type Episode, type LivePoint, type RunDetail, type RunProgress, type RunSummary } from "../types";
 import { valPanel, type ValPanel } from "../val-panel";
 import { viewerPanel, type ViewerPanel } from "../viewer";
 
@@ -98,10 +98,8 @@ export function mountRun(root: HTMLElement, id: number): () => void {
           const header = root.querySelector<HTMLElement>(".run-header");
           if (header) renderHeader(header, run);
         },
-        points: (data: LivePoint[]) => {
-          charts?.addPoints(data);
-          advance(data);
-        },
+        progress: (data: RunProgress) => advance(data),
+        points: (data: LivePoint[]) => charts?.addPoints(data),
         episode: (data: Episode) => {
           episodes?.onLiveEpisode(data);
           if (data.split === "val") val?.refresh();
@@ -124,20 +122,12 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     });
   }
 
-  // The stream sends `status` only when the status changes: progress and fps between those
-  // come from the points themselves (their update, env_steps and perf/fps).
+  // The stream sends `status` when the status changes and `progress` (update, frames, fps and
+  // the server's ETA) after each update: the header is redrawn at most once a second.
   let headerTimer: ReturnType<typeof setTimeout> | null = null;
-  function advance(points: LivePoint[]): void {
-    if (!run || !points.length) return;
-    let { update, env_steps: envSteps, fps } = run;
-    for (const p of points) {
-      if (p.update > update) update = p.update;
-      if (p.env_steps > envSteps) envSteps = p.env_steps;
-      if (p.key === "perf/fps") fps = p.value;
-    }
-    if (update === run.update && fps === run.fps) return;
-    const progress = run.num_updates ? Math.min(1, update / run.num_updates) : run.progress;
-    run = { ...run, update, env_steps: envSteps, fps, progress };
+  function advance(progress: RunProgress): void {
+    if (!run) return;
+    run = { ...run, ...progress };
     headerTimer ??= setTimeout(() => {
       headerTimer = null;
       const header = root.querySelector<HTMLElement>(".run-header");
@@ -148,7 +138,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   function renderHeader(el: HTMLElement, r: RunDetail): void {
     clear(el);
     const progress = Math.max(0, Math.min(1, r.progress || 0));
-    const left = eta(r) ?? r.eta_seconds;
+    const left = r.eta_seconds;
     // A button's answer (the run as it is now) redraws the header, if the page is still open.
     const refresh = (fresh: RunDetail) => {
       if (!disposed) {

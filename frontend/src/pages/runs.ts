@@ -3,7 +3,7 @@
 import { api, ApiError } from "../api";
 import { reportConnection } from "../banners";
 import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom";
-import { duration, eta, int, num, pct } from "../format";
+import { duration, int, num, pct } from "../format";
 import { compareHash } from "../router";
 import { SseClient } from "../sse";
 import { TERMINAL, type RunState, type RunSummary, type Status } from "../types";
@@ -370,7 +370,7 @@ export function mountRuns(root: HTMLElement): () => void {
         ),
       ),
       h("td", { class: "num" }, run.status === "running" || run.fps ? num(run.fps, 0) : "—"),
-      h("td", { class: "num" }, duration(run.status === "running" ? eta(run) ?? run.eta_seconds : null)),
+      h("td", { class: "num" }, duration(run.status === "running" ? run.eta_seconds : null)),
       h("td", { class: "name" }, h("a", { href: `#/run/${run.id}`, title: run.preset ?? "" }, run.name || `run ${run.id}`)),
       h("td", {}, run.fusion),
       h("td", {}, run.dataset),
