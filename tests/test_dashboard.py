@@ -514,3 +514,39 @@ def test_every_page_fits_a_phone(server, browser):
             assert page.evaluate("document.documentElement.scrollWidth") <= 390, name
     finally:
         context.close()
+
+
+def test_tags_and_notes_are_edited_on_the_run_page_and_persist(browser, tmp_path):
+    with serving(f"sqlite:///{tmp_path / 'e.db'}") as base:
+        r = httpx.post(f"{base}/api/runs", json={"preset": "smoke", "name": "notes"})
+        (run,) = r.json()["ids"]
+        context = browser.new_context(viewport={"width": 1280, "height": 800})
+        context.set_default_timeout(90_000)
+        page = context.new_page()
+        try:
+            page.goto(f"{base}/#/run/{run}")
+            page.click("details.notes-card > summary")
+            page.fill("#run-tags", "ablation, réseau ,, ablation")
+            page.fill("#run-notes", "first try at beta_init 0.2")
+            page.click("#save-notes")
+            page.wait_for_function(
+                "document.querySelector('#notes-status').textContent === 'Saved.'"
+            )
+            page.reload()
+            page.wait_for_selector("#run-tags", state="attached")
+            assert page.input_value("#run-tags") == "ablation, réseau"
+            assert page.input_value("#run-notes") == "first try at beta_init 0.2"
+            assert httpx.get(f"{base}/api/runs/{run}").json()["tags"] == ["ablation", "réseau"]
+            # A tag over the limit: the page says what is wrong and nothing stored changes.
+            page.fill("#run-tags", "x" * 65)
+            page.click("#save-notes")
+            page.wait_for_function(
+                "document.querySelector('#notes-status').textContent.startsWith('Not saved')"
+            )
+            assert "64" in page.inner_text("#notes-status")
+            assert httpx.get(f"{base}/api/runs/{run}").json()["tags"] == ["ablation", "réseau"]
+            page.goto(f"{base}/#/runs")
+            page.wait_for_selector(f'table#runs tr[data-run-id="{run}"] td.tags button.tag')
+            assert "réseau" in page.inner_text(f'table#runs tr[data-run-id="{run}"] td.tags')
+        finally:
+            context.close()

@@ -142,6 +142,7 @@ export const api = {
   cancel: (id: number) => post<RunDetail>(`/api/runs/${id}/cancel`, {}),
   resume: (id: number) => post<RunDetail>(`/api/runs/${id}/resume`, {}),
   archive: (id: number, undo = false) => post<RunDetail>(withQuery(`/api/runs/${id}/archive`, { undo: undo || undefined }), {}),
+  patchRun: (id: number, body: { tags?: string[]; notes?: string }) => request<RunDetail>("PATCH", `/api/runs/${id}`, body),
   deleteRun: (id: number) => request<{ deleted: number; run_folder_removed: string | null }>("DELETE", withQuery(`/api/runs/${id}`, { confirm: id })),
 
   metricKeys: (id: number) => get<string[]>(`/api/runs/${id}/metrics/keys`),

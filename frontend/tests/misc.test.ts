@@ -82,3 +82,11 @@ describe("durations", () => {
     expect(duration(3725)).toBe("1h 2m");
   });
 });
+
+describe("tags", () => {
+  it("are split on commas, trimmed, de-duplicated, empties dropped", async () => {
+    const { parseTags } = await import("../src/run-notes");
+    expect(parseTags(" ablation, réseau ,, ablation ")).toEqual(["ablation", "réseau"]);
+    expect(parseTags("")).toEqual([]);
+  });
+});

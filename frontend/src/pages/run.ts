@@ -8,6 +8,7 @@ import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
 import { SseClient } from "../sse";
 import { TERMINAL, type Episode, type LivePoint, type RunDetail, type RunProgress, type RunSummary } from "../types";
+import { notesPanel } from "../run-notes";
 import { valPanel, type ValPanel } from "../val-panel";
 import { viewerPanel, type ViewerPanel } from "../viewer";
 
@@ -56,8 +57,14 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     if (!r.learns_betas) {
       betas.append(empty(`Only CRFN's fusion controller learns modality weights; this run uses ${r.method} (${fusion}).`));
     }
+    const notes = notesPanel(r, (fresh) => {
+      if (disposed || !run) return;
+      run = { ...run, tags: fresh.tags, notes: fresh.notes };
+      renderHeader(header, run);
+    });
     root.append(
       header,
+      h("section", { class: "card" }, h("details", { class: "notes-card", open: r.tags.length > 0 || r.notes !== "" }, h("summary", {}, "Tags and notes"), notes)),
       h("section", { class: "card" }, h("h2", {}, "Training"), chartGrid),
       h(
         "section",
