@@ -71,6 +71,8 @@ class Run(Base):
     # The run's result bundle (backend/bundles.py), once exported or imported; an imported run
     # has no run folder and nothing to resume (migration 0007).
     bundle_id: Mapped[str | None] = mapped_column(String(32), unique=True, index=True)
+    # What a running run is doing now, as its trainer says (migration 0008); None otherwise.
+    phase: Mapped[str | None] = mapped_column(String(120))
 
 
 class Worker(Base):

@@ -75,6 +75,10 @@ def _insert_points(s: Session, run_id: int, rows, now: float) -> None:
     )
 
 
+# What a running run's heartbeat may set (train()'s set_status info).
+PROGRESS_FIELDS = ("progress", "update", "env_steps", "fps", "phase")
+
+
 class Store:
     def __init__(self, url: str, engine: Engine | None = None):
         self.url = url
@@ -185,17 +189,19 @@ class Store:
                     started_at=func.coalesce(Run.started_at, now),
                     attempts=Run.attempts + 1,
                     error=None,
+                    phase="starting",
                 )
                 .returning(Run.id)
             ).scalar_one_or_none()
             return None if claimed is None else s.get(Run, claimed)
 
     def heartbeat(self, run_id: int, worker_id: str, **progress: Any) -> bool:
-        """Record that the run is alive (and how far it is); False if it is not ours anymore."""
-        values = {"heartbeat_at": utcnow()}
-        values.update(
-            {k: v for k, v in progress.items() if k in ("progress", "update", "env_steps", "fps")}
-        )
+        """Record that the run is alive (and how far it is, what it is doing: ``phase``); False
+        if it is not ours anymore."""
+        values: dict[str, Any] = {"heartbeat_at": utcnow()}
+        values.update({k: v for k, v in progress.items() if k in PROGRESS_FIELDS})
+        if "phase" in values:
+            values["phase"] = str(values["phase"])[:120]
         return self._update_owned(run_id, worker_id, values)
 
     def record_config(self, run_id: int, worker_id: str, config: RunConfig) -> bool:
@@ -282,6 +288,7 @@ class Store:
     def finish(self, run_id: int, status: str, error: str | None = None, **progress: Any) -> None:
         """End a run's attempt: finished / failed / cancelled, or queued to be picked up again."""
         values: dict[str, Any] = {"status": status, "error": error, "worker_id": None}
+        values["phase"] = None
         if status in ("finished", "failed", "cancelled"):
             values["finished_at"] = utcnow()
         values.update(
@@ -306,13 +313,13 @@ class Store:
             s.execute(
                 update(Run)
                 .where(Run.status == "running", which, Run.cancel_requested)
-                .values(status="cancelled", worker_id=None, finished_at=utcnow())
+                .values(status="cancelled", worker_id=None, finished_at=utcnow(), phase=None)
             )
             return list(
                 s.scalars(
                     update(Run)
                     .where(Run.status == "running", which)
-                    .values(status="queued", worker_id=None)
+                    .values(status="queued", worker_id=None, phase=None)
                     .returning(Run.id)
                 )
             )

@@ -308,6 +308,18 @@ def test_a_running_run_s_progress_events_carry_the_server_s_eta(client, store: S
         client.app.state.closing.clear()
     assert progress[0] == "progress" and progress[2]["update"] == 2
     assert progress[2]["eta_seconds"] == pytest.approx(left)
+    # What it is doing: set by the heartbeat, sent with progress, cleared when it stops.
+    assert client.get(f"/api/runs/{run}").json()["phase"] == "starting"  # claimed
+    store.heartbeat(run, "w1", phase="val check of update 2")
+    assert client.get(f"/api/runs/{run}").json()["phase"] == "val check of update 2"
+    client.app.state.closing.set()
+    try:
+        (event,) = read_sse(client, f"/api/runs/{run}/events", params={"after": "0.0.running"})
+    finally:
+        client.app.state.closing.clear()
+    assert event[2]["phase"] == "val check of update 2"
+    store.finish(run, "finished", update=2)
+    assert client.get(f"/api/runs/{run}").json()["phase"] is None
 
 
 def test_streams_resume_after_a_cursor_and_filter(client, store: Store):

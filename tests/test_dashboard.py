@@ -173,6 +173,11 @@ def test_launch_watch_open_compare_export(server, page):
     )  # fmt: skip
     (second,) = r.json()["ids"]
     page.goto(f"{server}/#/run/{second}")
+    # While it runs, the header says what it is doing (training, a val check, ...).
+    page.wait_for_function(
+        "/^Now: (training|val check of update \\d+)$/.test("
+        "document.querySelector('#run-phase')?.textContent ?? '')"
+    )
     betas = page.locator("#chart-betas")
     counts = []
     deadline = time.time() + 400

@@ -179,3 +179,38 @@ def test_bad_input_fails_before_training(tmp_path, smoke_run):
     r = avnav("train", "--resume", str(other))
     assert r.returncode == 2 and "fusion" in r.stderr and "different network" in r.stderr
     assert not (other / "metrics.jsonl").exists() or not read_jsonl(other / "metrics.jsonl")
+
+
+def test_a_run_says_what_it_is_doing(tmp_path):
+    """The phases a run reports (shown by the dashboard while it sits at an update): building,
+    training, each val check, the test and each probe, in that order."""
+    from trainer.presets import preset_config
+    from trainer.tracking import JsonlSink
+    from trainer.train import train
+
+    class Phases(JsonlSink):
+        def __init__(self, out):
+            super().__init__(out)
+            self.phases: list[str] = []
+
+        def set_status(self, status, **info):
+            if "phase" in info and (not self.phases or self.phases[-1] != info["phase"]):
+                self.phases.append(info["phase"])
+            super().set_status(status, **info)
+
+    config = preset_config("smoke", num_updates=4, eval_interval=2, eval_episodes=2,
+                           test_episodes=2, probe="shuffle")  # fmt: skip
+    tracker = Phases(tmp_path)
+    assert train(config, tmp_path, tracker).status == "finished"
+    best = load_checkpoint(tmp_path / "checkpoints" / "best.pt")["update"]
+    assert tracker.phases == [
+        "building scenes, episodes and the networks",
+        "training",
+        "val check of update 2",
+        "training",
+        "val check of update 4",
+        f"test: best val checkpoint (update {best})",
+        f"modality probe (audio blanked): best val checkpoint (update {best})",
+        f"modality probe (visual blanked): best val checkpoint (update {best})",
+        "finishing",  # the last update's own report, once its evaluations are in
+    ]

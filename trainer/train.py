@@ -184,6 +184,9 @@ def train(
         )
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    # What the run is doing, for the dashboard: a run sits at its update for minutes while
+    # scenes are built or a val check or the test runs.
+    tracker.set_status("running", phase="building scenes, episodes and the networks")
     device = pick_device(config)
     ckpt = check_resumable(out_dir, config, None if resume is True else resume) if resume else None
     config = effective_config(config, ckpt)
@@ -240,7 +243,11 @@ def train(
         storage.obs[k][0].copy_(torch.from_numpy(v))
     tracker.resume_from(start - 1)
     tracker.set_status(
-        "running", update=start - 1, env_steps=env_steps, progress=(start - 1) / config.num_updates
+        "running",
+        update=start - 1,
+        env_steps=env_steps,
+        progress=(start - 1) / config.num_updates,
+        phase="training",
     )
     last_checkpoint: Path | None = None
     between = _snapshot(env, storage, generator, stats, env_steps)  # as of the last update
@@ -270,6 +277,7 @@ def train(
         still to do, and a resume does it before training on)."""
         nonlocal best_spl, best_update
         began = time.perf_counter()
+        tracker.set_status("running", phase=f"val check of update {update}")
         try:
             summary, records = evaluate(
                 policy,
@@ -297,7 +305,13 @@ def train(
                 )
             final = []
             if update == config.num_updates and config.test_episodes:
-                final = final_evaluation(config, out_dir, device, should_stop)
+                final = final_evaluation(
+                    config,
+                    out_dir,
+                    device,
+                    should_stop,
+                    lambda p: tracker.set_status("running", phase=p),
+                )
         except Stopped:
             policy.train()
             path = checkpoint(update, pending=True)
@@ -407,6 +421,7 @@ def train(
             env_steps=env_steps,
             progress=update / config.num_updates,
             fps=values["perf/fps"],
+            phase="finishing" if last else "training",
         )
         if on_update is not None:
             on_update(update, values)
@@ -460,7 +475,11 @@ def repair_best(out_dir: Path, ckpt: dict, config: RunConfig) -> None:
 
 
 def final_evaluation(
-    config: RunConfig, out_dir: Path, device, should_stop: Callable[[], bool]
+    config: RunConfig,
+    out_dir: Path,
+    device,
+    should_stop: Callable[[], bool],
+    on_phase: Callable[[str], None] = lambda phase: None,
 ) -> list[tuple[dict[str, float], list]]:
     """The run's result, as SoundSpaces reports it: the best val checkpoint on the test
     episodes (sampled actions, the task's step limit), ``test_draws`` draws averaged; with
@@ -469,6 +488,8 @@ def final_evaluation(
     policy.to(device)
     out = []
     for blank in (None, *(("audio", "visual") if config.probe != "none" else ())):
+        what = "test" if blank is None else f"modality probe ({blank} blanked)"
+        on_phase(f"{what}: best val checkpoint (update {ckpt['update']})")
         summary, records = evaluate(
             policy,
             config,

@@ -181,7 +181,7 @@ class RunFeed(Feed):
             self.points, self.episodes = [], []
             self.point_floor = self.point_head = max(self.point_head, points)
             self.episode_floor = self.episode_head = max(self.episode_head, episodes)
-        changed = restart or run.update != self.run.update
+        changed = restart or (run.update, run.phase) != (self.run.update, self.run.phase)
         self.run = run
         points = await run_in_threadpool(
             queries.points_after, store, run_id, self.point_head, None, POINT_BATCH

@@ -70,6 +70,9 @@ class RunOut(Out):
     best_val_sna: float | None
     has_recording: bool = False
     archived_at: Timestamp | None = None
+    phase: str | None = Field(
+        None, description="what a running run is doing now: training, a val check, the test, ..."
+    )
 
     @classmethod
     def of(cls, run) -> RunOut:
@@ -101,7 +104,7 @@ SUMMARY_COLUMNS = (
     "id", "name", "status", "preset", "sweep_id", "seed", "fusion", "dataset", "sounds", "tags",
     "notes", "created_at", "started_at", "finished_at", "heartbeat_at", "worker_id", "attempts",
     "progress", "update", "env_steps", "fps", "best_val_spl", "best_val_sr", "best_val_sna",
-    "num_updates", "archived_at",
+    "num_updates", "archived_at", "phase",
 )  # fmt: skip
 
 

@@ -543,6 +543,11 @@ export interface components {
        * @default 0
        */
       num_updates: number;
+      /**
+       * Phase
+       * @description what a running run is doing now: training, a val check, the test, ...
+       */
+      phase: string | null;
       /** Preset */
       preset: string | null;
       /** Progress */
@@ -615,6 +620,11 @@ export interface components {
        * @default 0
        */
       num_updates: number;
+      /**
+       * Phase
+       * @description what a running run is doing now: training, a val check, the test, ...
+       */
+      phase: string | null;
       /** Preset */
       preset: string | null;
       /** Progress */

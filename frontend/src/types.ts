@@ -55,10 +55,12 @@ export interface RunState {
   best_val_sna: number | null;
   /** Seconds left at the current frames/s (running runs only), computed by the server. */
   eta_seconds: number | null;
+  /** What a running run is doing now (training, a val check, the test...). */
+  phase: string | null;
 }
 
 /** A run stream's `progress` event, after each update. */
-export type RunProgress = Pick<RunSummary, "update" | "env_steps" | "progress" | "fps" | "eta_seconds">;
+export type RunProgress = Pick<RunSummary, "update" | "env_steps" | "progress" | "fps" | "eta_seconds" | "phase">;
 
 /** One item of a run stream's `points` event. */
 export interface LivePoint {

@@ -2,11 +2,11 @@
 
 A run's stream sends ``points`` (new metric points, in batches), ``episode`` (each new
 episode), ``status`` (status changes, the whole run), ``progress`` (update, frames, progress,
-fps and ``eta_seconds`` after each update) and ``end`` once the run has stopped and everything
-it logged has been sent. Every event's id is the cursor ``<point id>.<episode
-id>.<status>``: a client that reconnects with ``Last-Event-ID`` gets exactly what came after it,
-nothing twice. Points whose update a resumed run logs again arrive again, with newer ids: the
-client keeps the latest value per (key, update).
+fps, ``eta_seconds`` and ``phase`` after each update or change of phase) and ``end`` once
+the run has stopped and everything it logged has been sent. Every event's id is the cursor
+``<point id>.<episode id>.<status>``: a client that reconnects with ``Last-Event-ID`` gets
+exactly what came after it, nothing twice. Points whose update a resumed run logs again
+arrive again, with newer ids: the client keeps the latest value per (key, update).
 
 Every stream of one run (and every run-list stream) is fed by one shared database poller
 (feeds.py): a hundred open tabs cost the database what one does. The events of one wake-up go
@@ -124,8 +124,8 @@ async def run_events(
 
     group = (frozenset(key_set) if key_set is not None else None, episodes)
 
-    async def step(feed, state: tuple[int, int, str, int]):
-        """From cursor ``state`` (points, episodes, status, update seen): the events to send,
+    async def step(feed, state: tuple[int, int, str, tuple]):
+        """From cursor ``state`` (points, episodes, status, (update, phase) seen): the events,
         the new state, the feed version to wait after (None: on at once), whether it ended."""
         points_seen, episodes_seen, status_seen, update_seen = state
 
@@ -140,11 +140,13 @@ async def run_events(
             return b"", state, version, False
         out = []
         if run.status != status_seen:
-            status_seen, update_seen = run.status, run.update
+            status_seen, update_seen = run.status, (run.update, run.phase)
             out.append(sse("status", RunOut.of(run).model_dump_json(), cursor()))
-        elif run.update != update_seen:
-            update_seen = run.update
-            progress = {k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps")}
+        elif (run.update, run.phase) != update_seen:
+            update_seen = (run.update, run.phase)
+            progress = {
+                k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps", "phase")
+            }
             progress["eta_seconds"] = queries.eta_seconds(
                 run.status, run.fps, run.num_updates, run.update, run.frames_per_update
             )
@@ -168,7 +170,7 @@ async def run_events(
 
     async def chunks(feed) -> AsyncIterator[tuple[bytes, int | None]]:
         """(events to send, the feed version to wait after: None to go on at once)."""
-        state = (*start, -1)
+        state = (*start, (-1, None))
         while True:
             # Streams in the same place (most: every caught-up one) share one result; one
             # that reads the database (behind the feed's window) computes its own.

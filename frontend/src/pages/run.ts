@@ -260,6 +260,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         h("div", { class: "progress-fill", style: `width:${(progress * 100).toFixed(1)}%` }),
         h("span", { class: "progress-text" }, `${(progress * 100).toFixed(1)}% · update ${int(r.update)} / ${int(r.num_updates)} · ${int(r.env_steps)} frames`),
       ),
+      r.status === "running" && r.phase ? h("div", { id: "run-phase", class: "run-phase" }, `Now: ${r.phase}`) : null,
       h(
         "dl",
         { class: "meta" },
