@@ -309,3 +309,53 @@ class ErrorOut(BaseModel):
 
     detail: str
     problems: list[Problem] | None = None
+
+
+class WorkerOut(Out):
+    id: str
+    host: str
+    max_parallel: int
+    executor: str
+    heartbeat_at: Timestamp | None
+
+
+class WorkerExit(Out):
+    code: int | None
+    how: str = Field(description="how it ended: exit code or signal, in words")
+    at: str
+    requeued: list[int] = Field(description="its runs, queued again")
+
+
+class LocalWorker(Out):
+    """Under ``avnav up``: the worker it runs and restarts when it dies."""
+
+    state: Literal["starting", "running", "restarting", "stopped"]
+    pid: int | None
+    restarts: int
+    last_exit: WorkerExit | None
+
+
+class HealthOut(Out):
+    status: str
+    database: str = Field(description="the database URL, password hidden")
+    runs: dict[str, int] = Field(description="runs per status")
+    token_required: bool
+    workers: list[WorkerOut] = Field(description="workers with a recent heartbeat")
+    local_worker: LocalWorker | None
+
+
+class PresetOut(Out):
+    name: str
+    group: str = Field(description="the paper's experiments first")
+    label: str
+    config: dict[str, Any]
+
+
+class FusionOut(Out):
+    """A row of the fusion table (trainer/fusions.py)."""
+
+    name: str
+    label: str = Field(description="how results name the method")
+    learns_betas: bool
+    params: list[str] = Field(description="the config fields it takes")
+    in_paper: bool = Field(description="it has the paper's presets")

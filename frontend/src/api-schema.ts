@@ -447,6 +447,72 @@ export interface components {
       /** Walls */
       walls: [number, number, number, number][];
     };
+    /**
+     * FusionOut
+     * @description A row of the fusion table (trainer/fusions.py).
+     */
+    FusionOut: {
+      /**
+       * In Paper
+       * @description it has the paper's presets
+       */
+      in_paper: boolean;
+      /**
+       * Label
+       * @description how results name the method
+       */
+      label: string;
+      /** Learns Betas */
+      learns_betas: boolean;
+      /** Name */
+      name: string;
+      /**
+       * Params
+       * @description the config fields it takes
+       */
+      params: string[];
+    };
+    /** HealthOut */
+    HealthOut: {
+      /**
+       * Database
+       * @description the database URL, password hidden
+       */
+      database: string;
+      local_worker: components["schemas"]["LocalWorker"] | null;
+      /**
+       * Runs
+       * @description runs per status
+       */
+      runs: {
+        [key: string]: number;
+      };
+      /** Status */
+      status: string;
+      /** Token Required */
+      token_required: boolean;
+      /**
+       * Workers
+       * @description workers with a recent heartbeat
+       */
+      workers: components["schemas"]["WorkerOut"][];
+    };
+    /**
+     * LocalWorker
+     * @description Under ``avnav up``: the worker it runs and restarts when it dies.
+     */
+    LocalWorker: {
+      last_exit: components["schemas"]["WorkerExit"] | null;
+      /** Pid */
+      pid: number | null;
+      /** Restarts */
+      restarts: number;
+      /**
+       * State
+       * @enum {string}
+       */
+      state: "starting" | "running" | "restarting" | "stopped";
+    };
     /** Metrics */
     Metrics: {
       /**
@@ -470,6 +536,22 @@ export interface components {
       run_id: number;
       /** Series */
       series: components["schemas"]["Series"][];
+    };
+    /** PresetOut */
+    PresetOut: {
+      /** Config */
+      config: {
+        [key: string]: unknown;
+      };
+      /**
+       * Group
+       * @description the paper's experiments first
+       */
+      group: string;
+      /** Label */
+      label: string;
+      /** Name */
+      name: string;
     };
     /** Problem */
     Problem: {
@@ -830,6 +912,36 @@ export interface components {
       planned: number;
       /** Sweep Id */
       sweep_id: number | null;
+    };
+    /** WorkerExit */
+    WorkerExit: {
+      /** At */
+      at: string;
+      /** Code */
+      code: number | null;
+      /**
+       * How
+       * @description how it ended: exit code or signal, in words
+       */
+      how: string;
+      /**
+       * Requeued
+       * @description its runs, queued again
+       */
+      requeued: number[];
+    };
+    /** WorkerOut */
+    WorkerOut: {
+      /** Executor */
+      executor: string;
+      /** Heartbeat At */
+      heartbeat_at: string | null;
+      /** Host */
+      host: string;
+      /** Id */
+      id: string;
+      /** Max Parallel */
+      max_parallel: number;
     };
   };
   responses: never;
@@ -1443,7 +1555,7 @@ export interface operations {
       /** @description Successful Response */
       200: {
         content: {
-          "application/json": unknown;
+          "application/json": components["schemas"]["FusionOut"][];
         };
       };
       /** @description a Host this server does not answer */
@@ -1506,7 +1618,7 @@ export interface operations {
       /** @description Successful Response */
       200: {
         content: {
-          "application/json": unknown;
+          "application/json": components["schemas"]["HealthOut"];
         };
       };
       /** @description a Host this server does not answer */
@@ -1568,7 +1680,7 @@ export interface operations {
       /** @description Successful Response */
       200: {
         content: {
-          "application/json": unknown;
+          "application/json": components["schemas"]["PresetOut"][];
         };
       };
       /** @description a Host this server does not answer */

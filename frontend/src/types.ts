@@ -25,6 +25,10 @@ export type ShippedStudy = Schemas["ShippedStudy"];
 export type ShippedImport = Schemas["ShippedImport"];
 /** One checkpoint's evaluation on a split, in %. */
 export type Evaluation = Schemas["Evaluation"];
+export type Health = Schemas["HealthOut"];
+export type Worker = Schemas["WorkerOut"];
+export type Preset = Schemas["PresetOut"];
+export type Fusion = Schemas["FusionOut"];
 
 export type Status = RunSummary["status"];
 export type Axis = Series["axis"];
@@ -71,13 +75,6 @@ export interface LivePoint {
 }
 
 
-export interface Preset {
-  name: string;
-  group: string;
-  label: string;
-  config: Record<string, unknown>;
-}
-
 export interface SchemaProperty {
   type?: string;
   title?: string;
@@ -93,29 +90,6 @@ export interface SchemaProperty {
 export interface ConfigSchema {
   properties: Record<string, SchemaProperty>;
   required?: string[];
-}
-
-export interface Worker {
-  id: string;
-  host: string;
-  max_parallel: number;
-  executor: string;
-  heartbeat_at: string;
-}
-
-export interface Health {
-  status: string;
-  database: string;
-  runs: Record<string, number>;
-  token_required: boolean;
-  workers: Worker[];
-  /** Under `avnav up`: the worker it runs and restarts when it dies. */
-  local_worker: {
-    state: "starting" | "running" | "restarting" | "stopped";
-    pid: number | null;
-    restarts: number;
-    last_exit: { code: number; how: string; at: string; requeued: number[] } | null;
-  } | null;
 }
 
 export interface CurveGroup {

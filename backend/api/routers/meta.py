@@ -13,12 +13,12 @@ from ...models import Run
 from ...settings import Settings
 from ...store import Store
 from ..deps import get_settings, get_store
-from ..schemas import iso_utc
+from ..schemas import FusionOut, HealthOut, PresetOut, iso_utc
 
 router = APIRouter(prefix="/api", tags=["meta"])
 
 
-@router.get("/health")
+@router.get("/health", response_model=HealthOut)
 def health(
     request: Request,
     store: Store = Depends(get_store),
@@ -59,7 +59,7 @@ def config_schema():
     return RunConfig.model_json_schema()
 
 
-@router.get("/presets")
+@router.get("/presets", response_model=list[PresetOut])
 def presets():
     """Every preset: name, group (the paper's experiments first), label and its config."""
     return [
@@ -68,7 +68,7 @@ def presets():
     ]
 
 
-@router.get("/fusions")
+@router.get("/fusions", response_model=list[FusionOut])
 def fusions():
     """The fusion table (trainer/fusions.py): name, how results label it, whether it learns
     beta_v / beta_a, the config fields it takes, whether it has the paper's presets."""
