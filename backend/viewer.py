@@ -39,6 +39,18 @@ def segments(points: np.ndarray) -> np.ndarray:
     return np.stack([p3[:-1], p3[1:]], axis=1)
 
 
+def camera_framing(episodes) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(camera position, look-at point) that shows every path of ``episodes``: looking at the
+    middle of their bounding box, from 0.7 spans south of it and 1.8 spans up (z is up): steep
+    enough that the walls hide little of the paths."""
+    points = np.array(
+        [p[:2] for e in episodes for p in (*e.trajectory, *e.shortest_path) if len(p) >= 2]
+    ).reshape(-1, 2)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    (cx, cy), span = (lo + hi) / 2, max(float((hi - lo).max()), 2.0)
+    return (float(cx), float(cy) - 0.7 * span, 1.8 * span), (float(cx), float(cy), 0.0)
+
+
 class Viewer:
     def __init__(self, store: Store, host: str = "127.0.0.1", port: int = 0, poll: float = 3.0):
         import viser
@@ -128,6 +140,17 @@ class Viewer:
         start, goal = episode.trajectory[0], episode.shortest_path[-1]
         scene.add_icosphere("/episode/start", 0.12, START, position=(*start[:2], 0.12))
         scene.add_icosphere("/episode/goal", 0.12, GOAL, position=(*goal[:2], 0.12))
+        self._frame([e for e in found.values() if e is not None])
+
+    def _frame(self, episodes) -> None:
+        """Point every camera at the episode from above and to the south, far enough back
+        that all runs' paths and the shortest path are in view (not at a wall of the house)."""
+        position, look_at = camera_framing(episodes)
+        self.server.initial_camera.position = position  # new tabs and "Reset View"
+        self.server.initial_camera.look_at = look_at
+        for client in self.server.get_clients().values():
+            client.camera.position = position
+            client.camera.look_at = look_at
 
     def node_names(self) -> list[str]:
         return sorted(self.server.scene._handle_from_node_name)  # viser keeps no public list

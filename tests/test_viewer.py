@@ -38,6 +38,12 @@ def test_scene_paths_and_live_updates(store, viewer):
                  f"/runs/run{a}"):  # fmt: skip
         assert name in nodes
     assert f"/runs/run{b}" not in nodes
+    # The camera frames the episode (its paths span 0.25..0.75 m on y = 0.25; at least 2 m
+    # shown): looking at their middle from the south and above, not at whatever wall.
+    import numpy as np
+
+    assert np.allclose(viewer.server.initial_camera.look_at, (0.5, 0.25, 0.0))
+    assert np.allclose(viewer.server.initial_camera.position, (0.5, 0.25 - 1.4, 3.6))
     # A running job evaluates the episode: the live viewer draws it without being asked.
     store.add_episodes(b, [episode_row("3", 0.4, scene_id="tiny-000")])
     deadline = time.time() + 10
