@@ -130,10 +130,48 @@ def _rows(group: dict, series: str, extra: list) -> list[list]:
 CURVE_HEADER = ["panel", "group", "series", "step", "mean", "lower", "upper", "n_runs"]
 
 
+def ema(values, weight: float) -> list[float | None]:
+    """Debiased exponential moving average, as the dashboard draws it (series.ts ``ema``):
+    ``weight`` in [0, 1), 0 leaves the values as they are; gaps (None / NaN) stay gaps and do
+    not reset the average."""
+    w = min(max(weight, 0.0), 0.999)
+    if w == 0:
+        return list(values)
+    out: list[float | None] = []
+    last, seen = 0.0, 0
+    for v in values:
+        if v is None or not np.isfinite(v):
+            out.append(None)
+            continue
+        last = last * w + (1 - w) * v
+        seen += 1
+        out.append(last / (1 - w**seen))
+    return out
+
+
+def smoothed(group: dict, weight: float) -> dict:
+    """A curve group with the dashboard's smoothing applied to its mean and both band edges
+    (what a Compare page shows is what its export draws)."""
+    if not weight:
+        return group
+    return {**group, **{k: ema(group[k], weight) for k in ("mean", "lower", "upper")}}
+
+
+def _smoothing_note(weight: float) -> str:
+    return f"EMA smoothing {weight:.2f} (debiased)" if weight else ""
+
+
 def curves_figure(
-    store: Store, runs: list[Run], keys: list[str], axis: str, band: str, width: str
+    store: Store,
+    runs: list[Run],
+    keys: list[str],
+    axis: str,
+    band: str,
+    width: str,
+    smooth: float = 0.0,
 ) -> Figure:
-    """Training curves, one panel per key, each group's mean with its seed band."""
+    """Training curves, one panel per key, each group's mean with its seed band (smoothed as
+    on the Compare page with ``smooth``)."""
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(
             1, len(keys), figsize=(WIDTHS[width], 2.0), squeeze=False, layout="constrained"
@@ -143,7 +181,7 @@ def curves_figure(
         for ax, key in zip(axes[0], keys, strict=True):
             data = curves(store, runs, key, axis, band)
             meaning = data["band_meaning"]
-            for g in data["groups"]:
+            for g in (smoothed(g, smooth) for g in data["groups"]):
                 colour = _by_label(colours, g["label"], COLOURS)
                 banded |= _band_plot(ax, g, g["label"], colour)
                 rows += _rows(g, key, [key])
@@ -152,12 +190,16 @@ def curves_figure(
             ax.set_ylabel(key_label(key))
         handles = [plt.Line2D([], [], color=c, lw=1.2, label=g) for g, c in colours.items()]
         _legend(fig, handles, width)
-        if banded:  # a band is drawn only over two runs or more: say what it is only then
-            fig.suptitle(f"shaded: {meaning}", fontsize=6)
+        notes = [f"shaded: {meaning}"] if banded else []  # a band only over two runs or more
+        notes += [_smoothing_note(smooth)] if smooth else []
+        if notes:
+            fig.suptitle("; ".join(notes), fontsize=6)
     return Figure(fig, CURVE_HEADER, rows)
 
 
-def beta_figure(store: Store, runs: list[Run], axis: str, band: str, width: str) -> Figure:
+def beta_figure(
+    store: Store, runs: list[Run], axis: str, band: str, width: str, smooth: float = 0.0
+) -> Figure:
     """beta_v and beta_a over training, one panel per dataset (the paper's modality figure)."""
     crfn = [r for r in runs if learns_betas(r.config)]
     if not crfn:
@@ -176,7 +218,7 @@ def beta_figure(store: Store, runs: list[Run], axis: str, band: str, width: str)
             # Colour says which weight (as on the dashboard), line style which group.
             for key, colour in zip(("fusion/beta_v", "fusion/beta_a"), BETA_COLOURS, strict=True):
                 data = curves(store, mine, key, axis, band)
-                for g in data["groups"]:
+                for g in (smoothed(g, smooth) for g in data["groups"]):
                     _band_plot(ax, g, None, colour, _by_label(styles, g["label"], LINE_STYLES))
                     rows += _rows(g, key, [dataset])
             inits = sorted({r.config.get("beta_init") for r in mine})
@@ -195,6 +237,8 @@ def beta_figure(store: Store, runs: list[Run], axis: str, band: str, width: str)
             ]
         handles.append(plt.Line2D([], [], color="grey", lw=0.6, ls=":", label=r"initial $\beta$"))
         _legend(fig, handles, width)
+        if smooth:
+            fig.suptitle(_smoothing_note(smooth), fontsize=6)
     return Figure(fig, CURVE_HEADER, rows)
 
 

@@ -118,6 +118,34 @@ def test_results_table_in_the_papers_layout(client, runs):
     assert body.headers["content-type"].startswith("text/csv")
 
 
+def test_the_export_smooths_as_the_dashboard_does(client, runs):
+    """The same debiased EMA as series.ts (the literal cases of frontend/tests/series.test.ts),
+    applied to the exported curves' mean and band edges when the Compare page asks."""
+    from backend.export import ema
+
+    assert ema([1, 2, 3], 0) == [1, 2, 3]
+    assert ema([0, 1], 0.5) == pytest.approx([0, 2 / 3])
+    out = ema([2, None, 2, float("nan"), 4], 0.5)
+    assert out[1] is None and out[3] is None and out[4] == pytest.approx(2.75 / 0.875)
+    ids = ",".join(map(str, runs))
+    params = {"runs": ids, "keys": "fusion/beta_v"}
+
+    def rows(**extra):
+        r = client.get("/api/export/figures/curves.csv", params={**params, **extra})
+        return list(csv.DictReader(io.StringIO(r.text)))
+
+    raw, smooth = rows(), rows(smooth=0.6)
+    for group in {r["group"] for r in raw}:
+        mine = [float(r["mean"]) for r in raw if r["group"] == group]
+        want = ema(mine, 0.6)
+        got = [float(r["mean"]) for r in smooth if r["group"] == group]
+        assert len(mine) >= 3 and got == pytest.approx(want) and got != pytest.approx(mine)
+    assert (
+        client.get("/api/export/figures/curves.csv", params={**params, "smooth": 1}).status_code
+        == 422
+    )
+
+
 def test_figures_are_valid_files_showing_the_series(client, runs):
     ids = ",".join(map(str, runs))
     pdf = client.get("/api/export/figures/betas.pdf", params={"runs": ids})

@@ -1401,6 +1401,8 @@ export interface operations {
         /** @description test: each run's best val checkpoint (the protocol) */
         split?: "val" | "test";
         sounds?: "heard" | "unheard";
+        /** @description curves, betas: EMA as on Compare */
+        smooth?: number;
       };
       path: {
         name: "curves" | "betas" | "trajectories";

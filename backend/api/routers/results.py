@@ -102,6 +102,7 @@ def export_figure(
     episodes: str = Query("", max_length=500, description="trajectories: episode ids"),
     split: Split = SPLIT,
     sounds: Literal["heard", "unheard"] = "heard",
+    smooth: float = Query(0.0, ge=0, le=0.99, description="curves, betas: EMA as on Compare"),
     store: Store = Depends(get_store),
 ):
     """A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws."""
@@ -111,9 +112,9 @@ def export_figure(
             names = [k.strip() for k in keys.split(",") if k.strip()][:6]
             if not names:
                 raise ValueError("keys: give at least one metric key")
-            figure = export.curves_figure(store, chosen, names, axis, band, width)
+            figure = export.curves_figure(store, chosen, names, axis, band, width, smooth)
         elif name == "betas":
-            figure = export.beta_figure(store, chosen, axis, band, width)
+            figure = export.beta_figure(store, chosen, axis, band, width, smooth)
         else:
             ids = [e.strip() for e in episodes.split(",") if e.strip()][:8]
             if not ids:

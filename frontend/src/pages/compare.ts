@@ -404,7 +404,12 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
     if (!runs.length) return;
     const ids = runIds().join(",");
     const fig = (name: "curves" | "betas", fmt: string) =>
-      exportLink(name, fmt, urls.figure(name, fmt, name === "curves" ? { runs: ids, keys: v.key, axis: v.axis, band: v.band } : { runs: ids, axis: v.axis, band: v.band }));
+      // What the chart shows is what the export draws: the same key, axis, band and smoothing.
+      exportLink(
+        name,
+        fmt,
+        urls.figure(name, fmt, { runs: ids, ...(name === "curves" ? { keys: v.key } : {}), axis: v.axis, band: v.band, smooth: v.smooth || undefined }),
+      );
     const tab = (name: "results" | "probe-audio" | "probe-visual", fmt: string, text: string) =>
       exportLink(name, fmt, urls.table(name, fmt, { runs: ids, split: v.split }), text);
     clear(figureExports);
