@@ -246,8 +246,7 @@ def trajectory_grid(
     store: Store, runs: list[Run], episode_ids: list[str], split: str, sounds: str, width: str
 ) -> Figure:
     """The same episodes (rows) walked by each run (columns); SPL in each title."""
-    from trainer.sim.datasets import resolve_dataset
-    from trainer.sim.topdown import top_down_map
+    from trainer.sim import resolve_dataset, top_down_map
 
     from .queries import same_episode
 

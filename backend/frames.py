@@ -23,7 +23,7 @@ AUDIO_GAIN = 0.5
 
 @functools.lru_cache(maxsize=8)
 def _core(dataset: str, split: str, sounds: str):
-    from trainer.sim.env import AudioGoalCore
+    from trainer.sim import AudioGoalCore
 
     return AudioGoalCore(dataset, split, sounds, visual="depth", audio=True), threading.Lock()
 

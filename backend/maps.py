@@ -20,8 +20,7 @@ def _css(rgb: tuple[int, int, int]) -> str:
 def scene_plan(dataset: str, scene_id: str) -> dict:
     """``bounds`` (x0, y0, x1, y1), the layers of ``topdown.floor_plan`` and their ``colours``.
     KeyError when the dataset has no such scene (or its data is not on this machine)."""
-    from trainer.sim import topdown
-    from trainer.sim.datasets import resolve_dataset
+    from trainer.sim import resolve_dataset, topdown
 
     try:
         data = resolve_dataset(dataset)

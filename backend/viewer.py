@@ -125,7 +125,7 @@ class Viewer:
         return {"drawn": sorted(latest)}
 
     def _draw_scene(self, episode, found) -> None:
-        from trainer.sim.datasets import resolve_dataset
+        from trainer.sim import resolve_dataset
 
         run = self.store.get_run(next(r for r, e in found.items() if e is not None))
         scene_data = resolve_dataset(run.dataset).scene(episode.scene_id)

@@ -28,3 +28,42 @@ def test_trainer_never_imports_backend():
     for path in (ROOT / "trainer").rglob("*.py"):
         for name in imported_modules(path):
             assert not name.startswith("backend"), f"{path} imports {name}"
+
+
+def absolute(path: Path, name: str) -> str:
+    """A relative import of ``path`` (e.g. ``.sim.env`` in trainer/train.py) made absolute."""
+    level = len(name) - len(name.lstrip("."))
+    if not level:
+        return name
+    package = path.relative_to(ROOT).parent.parts[: len(path.relative_to(ROOT).parts) - level]
+    return ".".join([*package, name.lstrip(".")]).rstrip(".")
+
+
+def test_outside_the_simulator_only_its_public_interface_is_imported():
+    """trainer/ and backend/ import ``trainer.sim`` (its __init__'s names), never a module
+    inside it: the simulator's modules can then be split or renamed without touching them."""
+    import trainer.sim
+
+    offenders = []
+    for folder in ("trainer", "backend"):
+        for path in (ROOT / folder).rglob("*.py"):
+            if (ROOT / "trainer" / "sim") in path.parents:
+                continue
+            tree = ast.parse(path.read_text())
+            for node in ast.walk(tree):
+                if isinstance(node, ast.ImportFrom):
+                    module = absolute(path, "." * node.level + (node.module or ""))
+                    if module.startswith("trainer.sim."):
+                        offenders.append(f"{path.relative_to(ROOT)}: from {module}")
+                    elif module == "trainer.sim":
+                        missing = {a.name for a in node.names} - set(trainer.sim.__all__)
+                        offenders += [
+                            f"{path.relative_to(ROOT)}: {n} is not public" for n in missing
+                        ]
+                elif isinstance(node, ast.Import):
+                    offenders += [
+                        f"{path.relative_to(ROOT)}: import {a.name}"
+                        for a in node.names
+                        if a.name.startswith("trainer.sim.")
+                    ]
+    assert offenders == [], offenders

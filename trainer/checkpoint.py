@@ -15,7 +15,7 @@ import torch
 from .config import ConfigError, RunConfig, make_config
 from .fusions import fusion_spec
 from .models.policy import AudioNavPolicy
-from .sim.env import STOP
+from .sim import STOP
 
 FORMAT = 1
 _NAME = re.compile(r"ckpt_(\d+)\.pt$")
@@ -23,7 +23,7 @@ _NAME = re.compile(r"ckpt_(\d+)\.pt$")
 
 def observation_shapes(config: RunConfig) -> dict[str, tuple[int, ...]]:
     """Observation shapes of the env a config describes, without building the env."""
-    from .sim.datasets import resolve_dataset
+    from .sim import resolve_dataset
 
     shapes: dict[str, tuple[int, ...]] = {}
     if config.visual in ("depth", "both"):

@@ -32,7 +32,7 @@ SOUND_CHOICES = ("heard", "unheard", "unheard-original")
 
 
 def _family_names() -> list[str]:
-    from .sim.families import FAMILIES
+    from .sim import FAMILIES
 
     return sorted(FAMILIES)
 
@@ -42,8 +42,7 @@ def _family_names() -> list[str]:
 
 
 def cmd_sim_info(args) -> int:
-    from .sim import cache
-    from .sim.families import FAMILIES, get_family
+    from .sim import FAMILIES, cache, get_family
 
     families = [get_family(args.dataset)] if args.dataset else list(FAMILIES.values())
     rows = []
@@ -64,7 +63,7 @@ def cmd_sim_info(args) -> int:
             "cached_scenes": len(cached),
         }
         if args.scenes:
-            from .sim.scene import load_scene
+            from .sim import load_scene
 
             nodes = [
                 load_scene(f, i).graph.num_nodes
@@ -116,9 +115,7 @@ def _play(env, episode_id: str, policy) -> dict:
 
 
 def cmd_sim_demo(args) -> int:
-    from .sim.agents import oracle_action, random_action
-    from .sim.env import AudioGoalEnv
-    from .sim.topdown import save_png, top_down_map
+    from .sim import AudioGoalEnv, oracle_action, random_action, save_png, top_down_map
 
     env = AudioGoalEnv(dataset=args.dataset, split=args.split, sounds=args.sounds, visual="depth")
     core = env.core
@@ -168,7 +165,7 @@ def cmd_sim_demo(args) -> int:
 
 
 def cmd_sim_baselines(args) -> int:
-    from .sim.agents import run_agent
+    from .sim import run_agent
     from .stats import episode_intervals
 
     rows = {}
@@ -225,8 +222,7 @@ def cmd_sim_sound_split(args) -> int:
 
 
 def cmd_sim_prewarm(args) -> int:
-    from .sim.datasets import ProceduralDataset
-    from .sim.families import get_family
+    from .sim import ProceduralDataset, get_family
 
     dataset = ProceduralDataset(get_family(args.dataset))
     depth, rgb = "depth" in args.views, "rgb" in args.views
@@ -251,9 +247,7 @@ def cmd_sim_prewarm(args) -> int:
 
 
 def prewarm_spectrograms(dataset: str, split: str, sounds: str) -> bool:
-    from .sim import spectrum_store
-    from .sim.env import AudioGoalCore
-    from .sim.prewarm import planned_bytes, prewarm_spectra, tables
+    from .sim import AudioGoalCore, planned_bytes, prewarm_spectra, spectrum_store, tables
 
     core = AudioGoalCore(dataset=dataset, split=split, sounds=sounds, visual="none")
     # Said before hours of work: an unheard train split has a table per sound and goal.
@@ -281,7 +275,7 @@ def prewarm_spectrograms(dataset: str, split: str, sounds: str) -> bool:
 
 
 def cmd_sim_export(args) -> int:
-    from .sim.soundspaces import export_soundspaces
+    from .sim import export_soundspaces
 
     bars: list[tqdm] = []
 
@@ -511,7 +505,7 @@ def cmd_eval(args) -> int:
         raise ValueError(f"--episodes {args.episodes}: must be at least 1")
     if args.draws < 1:
         raise ValueError(f"--draws {args.draws}: must be at least 1")
-    from .sim.datasets import resolve_dataset
+    from .sim import resolve_dataset
 
     fixed = resolve_dataset(config.dataset).episodes(args.split, args.sounds or config.sounds)
     available = len(fixed)

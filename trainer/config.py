@@ -14,7 +14,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .fusions import FUSIONS
-from .sim.cache import SIM_VERSION
+from .sim import SIM_VERSION
 
 Fusion = Literal[tuple(FUSIONS)]  # the fusion table's names (the schema's enum)
 
@@ -136,7 +136,7 @@ class RunConfig(BaseModel):
     @field_validator("dataset")
     @classmethod
     def _known_dataset(cls, v: str) -> str:
-        from .sim.families import FAMILIES
+        from .sim import FAMILIES
 
         if v in FAMILIES or v.startswith("soundspaces:"):
             return v

@@ -26,9 +26,7 @@ import torch
 
 from .config import RunConfig
 from .models.policy import HIDDEN_SIZE, AudioNavPolicy
-from .sim.agents import play_episodes
-from .sim.datasets import resolve_dataset
-from .sim.env import AudioGoalVectorEnv
+from .sim import AudioGoalVectorEnv, play_episodes, resolve_dataset
 from .stats import t_interval
 from .tracking import EpisodeRecord
 

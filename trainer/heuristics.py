@@ -36,14 +36,21 @@ import torch
 from torch import nn
 
 from .models.encoders import AudioCNN
-from .sim.acoustics import AcousticModel
-from .sim.agents import Policy, play_episodes
-from .sim.binaural import head_frame
-from .sim.datasets import ProceduralDataset, resolve_dataset
-from .sim.env import AudioGoalVectorEnv
-from .sim.navgraph import STOP, TURN_LEFT, TURN_RIGHT
-from .sim.observations import audio_fft_size, binaural_audio
-from .sim.spectrogram import binaural_spectrogram
+from .sim import (
+    STOP,
+    TURN_LEFT,
+    TURN_RIGHT,
+    AcousticModel,
+    AudioGoalVectorEnv,
+    Policy,
+    ProceduralDataset,
+    audio_fft_size,
+    binaural_audio,
+    binaural_spectrogram,
+    head_frame,
+    play_episodes,
+    resolve_dataset,
+)
 
 NUM_DIRECTION_BINS = 36  # 10 degrees each; a multiple of 4, so a 90-degree turn is a bin shift
 # P(at goal) above which the agent calls STOP. It is asked on every step (~80 per episode), so

@@ -26,8 +26,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .sim.datasets import resolve_dataset
-from .sim.topdown import GOAL, SHORTEST_PATH, START, MapFrame, path_colours, scene_image
+from .sim import GOAL, SHORTEST_PATH, START, MapFrame, path_colours, resolve_dataset, scene_image
 from .tracking import SERIES_COLOURS, EpisodeRecord, read_jsonl
 
 SERIES_STYLE = {key: (key.rsplit("/", 1)[-1], rgb) for key, rgb in SERIES_COLOURS.items()}

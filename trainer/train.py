@@ -30,9 +30,7 @@ from .evaluate import episode_record, evaluate
 from .hardware import resolve_precision
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, bf16_autocast, make_optimizer, ppo_update
-from .sim.agents import Stopped
-from .sim.cache import SIM_VERSION
-from .sim.env import AudioGoalVectorEnv
+from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped
 from .tracking import Tracker
 
 TRAIN_MAPS_PER_LOG = 4  # finished training episodes recorded each train_episode_log_interval
