@@ -293,6 +293,14 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   async function openRerun(el: HTMLElement, runId: number): Promise<void> {
     // Opened now, in the click, so that popup blockers allow it; pointed at the URL later.
     const win = window.open("", "_blank");
+    // Until the viewer answers (and while Rerun then loads its viewer and the recording), the
+    // tab says what is happening instead of a blank page or Rerun's "No data".
+    if (win) {
+      win.document.title = `Rerun: run ${runId}`;
+      win.document.body.innerHTML =
+        `<p style="font: 16px system-ui, sans-serif; margin: 40px">Starting the Rerun viewer for run ${runId}… ` +
+        "Rerun then loads its viewer and the recording, which takes a few seconds.</p>";
+    }
     try {
       const { url } = await api.openRerun(runId);
       if (win) win.location.href = url;
