@@ -86,9 +86,14 @@ def list_runs(
 
 
 def metric_keys(store: Store, run_id: int) -> list[str]:
+    return metric_keys_of(store, [run_id])
+
+
+def metric_keys_of(store: Store, run_ids: list[int]) -> list[str]:
+    """The metric keys any of ``run_ids`` has logged, sorted."""
     with store.read() as s:
-        rows = s.scalars(select(MetricPoint.key).where(MetricPoint.run_id == run_id).distinct())
-        return sorted(rows)
+        query = select(MetricPoint.key).where(MetricPoint.run_id.in_(run_ids)).distinct()
+        return sorted(s.scalars(query))
 
 
 RAW_POINTS = 65_536  # up to this many points in range, downsample from the points themselves

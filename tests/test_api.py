@@ -350,6 +350,20 @@ def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
     assert client.get(f"/api/runs/{run}/events?after=x.y").status_code == 422
 
 
+def test_several_runs_in_one_request(client, store: Store):
+    a, b = store.create_runs([preset_config("smoke"), preset_config("smoke", seed=1)])
+    store.add_points(a, [(1, 16, "train/return", 0.1), (1, 16, "loss/value", 0.2)])
+    store.add_points(b, [(1, 16, "fusion/beta_v", 0.2)])
+    r = client.get("/api/runs/batch", params={"ids": f"{b},{a},999,{b}"})
+    assert r.status_code == 200
+    body = r.json()
+    assert [x["id"] for x in body["runs"]] == [b, a] and body["missing"] == [999]
+    assert body["runs"][0] == client.get(f"/api/runs/{b}").json()  # each as GET /api/runs/{id}
+    assert body["keys"] == ["fusion/beta_v", "loss/value", "train/return"]
+    for bad in ("x", "", ",".join(map(str, range(201))), "-1"):
+        assert client.get("/api/runs/batch", params={"ids": bad}).status_code == 422, bad
+
+
 def test_a_scene_s_floor_plan_for_the_maps(client, store: Store):
     from trainer.sim.datasets import resolve_dataset
     from trainer.sim.topdown import OBSTACLE, floor_plan

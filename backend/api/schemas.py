@@ -145,6 +145,14 @@ class RunDetail(RunOut):
         )
 
 
+class RunBatch(Out):
+    """Several runs at once (the Compare page's one request instead of two per run)."""
+
+    runs: list[RunDetail] = Field(description="in the order asked, without the missing ones")
+    missing: list[int] = Field(description="ids with no run")
+    keys: list[str] = Field(description="metric keys any of them has logged")
+
+
 class RunPage(Out):
     total: int
     limit: int

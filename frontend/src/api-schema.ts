@@ -96,6 +96,14 @@ export interface paths {
      */
     post: operations["create_runs_api_runs_post"];
   };
+  "/api/runs/batch": {
+    /**
+     * Run Batch
+     * @description Several runs with their results, which of the ids have no run, and the metric keys they
+     * logged: what the Compare page needs, in one request.
+     */
+    get: operations["run_batch_api_runs_batch_get"];
+  };
   "/api/runs/{run_id}": {
     /**
      * Run Detail
@@ -559,6 +567,27 @@ export interface components {
       field: string;
       /** Message */
       message: string;
+    };
+    /**
+     * RunBatch
+     * @description Several runs at once (the Compare page's one request instead of two per run).
+     */
+    RunBatch: {
+      /**
+       * Keys
+       * @description metric keys any of them has logged
+       */
+      keys: string[];
+      /**
+       * Missing
+       * @description ids with no run
+       */
+      missing: number[];
+      /**
+       * Runs
+       * @description in the order asked, without the missing ones
+       */
+      runs: components["schemas"]["RunDetail"][];
     };
     /** RunDetail */
     RunDetail: {
@@ -1826,6 +1855,75 @@ export interface operations {
       201: {
         content: {
           "application/json": components["schemas"]["CreatedRuns"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or file, or viewer) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the run's state does not allow it */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description bad input: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Run Batch
+   * @description Several runs with their results, which of the ids have no run, and the metric keys they
+   * logged: what the Compare page needs, in one request.
+   */
+  run_batch_api_runs_batch_get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids (at most 200) */
+        ids: string;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["RunBatch"];
         };
       };
       /** @description a Host this server does not answer */

@@ -14,6 +14,7 @@ import type {
   Preset,
   Problem,
   ResultsTable,
+  RunBatch,
   RunDetail,
   RunPage,
   ShippedImport,
@@ -136,6 +137,7 @@ export const api = {
 
   listRuns: (query: Query, signal?: AbortSignal) => get<RunPage>("/api/runs", query, signal),
   run: (id: number) => get<RunDetail>(`/api/runs/${id}`),
+  runBatch: (ids: number[]) => get<RunBatch>("/api/runs/batch", { ids: ids.join(",") }),
   evaluations: (id: number, split: "val" | "test") => get<Evaluation[]>(`/api/runs/${id}/evaluations`, { split }),
   createRuns: (body: unknown) => post<{ ids: number[]; count: number; sweep_id: number | null }>("/api/runs", body),
   sweep: (body: unknown) => post<SweepOut>("/api/sweeps", body),

@@ -7,6 +7,7 @@ type Schemas = components["schemas"];
 
 export type RunSummary = Schemas["RunOut"];
 export type RunDetail = Schemas["RunDetail"];
+export type RunBatch = Schemas["RunBatch"];
 /** Test episodes of the best val checkpoint, in %, with intervals over episodes. */
 export type RunResult = Schemas["RunResult"];
 export type RunPage = Schemas["RunPage"];

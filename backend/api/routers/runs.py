@@ -29,6 +29,7 @@ from ..schemas import (
     CreatedRuns,
     CreateRuns,
     Evaluation,
+    RunBatch,
     RunDetail,
     RunPage,
     RunPatch,
@@ -96,6 +97,28 @@ def create_runs(
         sweep = {"base_config": configs[0].model_dump(), "grid": {}, "seeds": body.seeds}
     ids = store.create_runs(configs, body.preset, body.name, body.tags, sweep)
     return CreatedRuns(ids=ids, count=len(ids), sweep_id=store.get_run(ids[0]).sweep_id)
+
+
+@router.get("/batch", response_model=RunBatch)
+def run_batch(
+    ids: str = Query(..., max_length=2000, description="comma-separated run ids (at most 200)"),
+    store: Store = Depends(get_store),
+):
+    """Several runs with their results, which of the ids have no run, and the metric keys they
+    logged: what the Compare page needs, in one request."""
+    try:
+        wanted = list(dict.fromkeys(int(r) for r in ids.split(",") if r.strip()))
+    except ValueError:
+        raise HTTPException(422, "ids: expected comma-separated run ids, e.g. 3,7") from None
+    if not wanted or len(wanted) > 200 or any(not 0 <= i <= MAX_ID for i in wanted):
+        raise HTTPException(422, "ids: give 1 to 200 run ids (positive integers)")
+    found = {i: store.get_run(i) for i in wanted}
+    runs = [RunDetail.of(r, aggregate.run_summary(store, r)) for r in found.values() if r]
+    return RunBatch(
+        runs=runs,
+        missing=[i for i, r in found.items() if r is None],
+        keys=queries.metric_keys_of(store, [r.id for r in runs]) if runs else [],
+    )
 
 
 @router.get("/{run_id}", response_model=RunDetail)

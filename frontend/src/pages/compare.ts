@@ -1,6 +1,6 @@
 // The compare page: curves of several runs (per run, or grouped over seeds by the server),
 // the paper's results table, the modality probes, and figure/table exports.
-import { api, ApiError, mapLimit, urls } from "../api";
+import { api, mapLimit, urls } from "../api";
 import { Chart, colorAt, withAlpha, type ChartData, type LineDef } from "../charts";
 import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
 import { forestPlot } from "../forest";
@@ -11,7 +11,6 @@ import type { Axis, Band, Curves, ResultsTable, RunDetail, Series, TableCell } f
 import { selection } from "./runs";
 
 const MAX_OVERLAY = 40; // per-run curves past this are unreadable: grouped mode is for many runs
-const KEY_PROBE_RUNS = 50; // keys are looked up on this many runs (all runs log the same keys)
 const DEFAULT_KEYS = ["train/spl", "val/spl", "train/success", "train/return"];
 
 type Mode = "runs" | "groups";
@@ -100,18 +99,11 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
 
   async function start(): Promise<void> {
     // The runs' configs give the labels; a missing id is reported, the rest still compared.
-    const missing: number[] = [];
-    const found = await mapLimit(ids, 6, (id) =>
-      api.run(id).catch((err) => {
-        if (err instanceof ApiError && err.status === 404) {
-          missing.push(id);
-          return null;
-        }
-        throw err;
-      }),
-    );
+    // One request for all of them (their details and the metric keys they logged).
+    const batch = await api.runBatch(ids);
     if (disposed) return;
-    runs = found.filter((r): r is RunDetail => r !== null);
+    runs = batch.runs;
+    const missing = batch.missing;
     labels = runLabels(runs.map((r) => ({ id: r.id, seed: r.seed, config: r.config, method: r.method })));
     clear(runsBox);
     for (const r of runs) {
@@ -124,9 +116,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
       return;
     }
 
-    const keyLists = await mapLimit(runs.slice(0, KEY_PROBE_RUNS), 6, (r) => api.metricKeys(r.id).catch(() => [] as string[]));
-    if (disposed) return;
-    const keys = [...new Set(keyLists.flat())].sort();
+    const keys = batch.keys;
     if (!v.key || !keys.includes(v.key)) v.key = DEFAULT_KEYS.find((k) => keys.includes(k)) ?? keys[0] ?? "";
     renderControls(keys);
     void loadCurves();
