@@ -553,5 +553,15 @@ def test_tags_and_notes_are_edited_on_the_run_page_and_persist(browser, tmp_path
             page.goto(f"{base}/#/runs")
             page.wait_for_selector(f'table#runs tr[data-run-id="{run}"] td.tags button.tag')
             assert "réseau" in page.inner_text(f'table#runs tr[data-run-id="{run}"] td.tags')
+            # The list's filters live in the URL: a link opens the filtered list as it was.
+            (other,) = httpx.post(f"{base}/api/runs", json={"preset": "smoke"}).json()["ids"]
+            page.goto(f"{base}/#/runs?tag=r%C3%A9seau")
+            page.reload()
+            page.wait_for_selector(f'table#runs tr[data-run-id="{run}"]')
+            assert page.locator(f'table#runs tr[data-run-id="{other}"]').count() == 0
+            assert page.input_value("#filter-tag") == "réseau"
+            page.select_option("#filter-status", "queued")
+            page.wait_for_function("location.hash.includes('status=queued')")
+            assert "tag=r%C3%A9seau" in page.evaluate("location.hash")
         finally:
             context.close()

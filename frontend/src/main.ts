@@ -28,7 +28,7 @@ function render(): void {
   switch (route.page) {
     case "runs":
       document.title = "Runs · AVNav Lab";
-      unmount = mountRuns(page);
+      unmount = mountRuns(page, route.params);
       break;
     case "launch":
       document.title = "Launch · AVNav Lab";

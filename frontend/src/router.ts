@@ -1,7 +1,7 @@
-// Hash routes: #/runs, #/launch, #/run/<id>, #/compare?runs=1,2,3.
+// Hash routes: #/runs?status=running&tag=x, #/launch, #/run/<id>, #/compare?runs=1,2,3.
 
 export type Route =
-  | { page: "runs" }
+  | { page: "runs"; params: URLSearchParams }
   | { page: "launch" }
   | { page: "run"; id: number }
   | { page: "compare"; runs: number[]; params: URLSearchParams }
@@ -12,7 +12,7 @@ export function parseRoute(hash: string): Route {
   const [path, query = ""] = raw.split("?", 2);
   const params = new URLSearchParams(query);
   const parts = path.split("/").filter(Boolean);
-  if (parts.length === 0 || (parts[0] === "runs" && parts.length === 1)) return { page: "runs" };
+  if (parts.length === 0 || (parts[0] === "runs" && parts.length === 1)) return { page: "runs", params };
   if (parts[0] === "launch" && parts.length === 1) return { page: "launch" };
   if (parts[0] === "run" && parts.length === 2 && /^\d+$/.test(parts[1])) return { page: "run", id: Number(parts[1]) };
   if (parts[0] === "compare" && parts.length === 1) return { page: "compare", runs: parseIds(params.get("runs") ?? ""), params };

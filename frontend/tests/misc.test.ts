@@ -7,8 +7,9 @@ import type { Preset } from "../src/types";
 
 describe("routes", () => {
   it("parses every page", () => {
-    expect(parseRoute("")).toEqual({ page: "runs" });
-    expect(parseRoute("#/runs")).toEqual({ page: "runs" });
+    expect(parseRoute("").page).toBe("runs");
+    const runs = parseRoute("#/runs?status=running&tag=r%C3%A9seau");
+    expect(runs.page === "runs" && runs.params.get("tag")).toBe("réseau");
     expect(parseRoute("#/launch")).toEqual({ page: "launch" });
     expect(parseRoute("#/run/42")).toEqual({ page: "run", id: 42 });
     const c = parseRoute("#/compare?runs=3,1,3,x");
@@ -88,5 +89,17 @@ describe("tags", () => {
     const { parseTags } = await import("../src/run-notes");
     expect(parseTags(" ablation, réseau ,, ablation ")).toEqual(["ablation", "réseau"]);
     expect(parseTags("")).toEqual([]);
+  });
+});
+
+describe("the runs page's view in the URL", () => {
+  it("round-trips filters, search, sort and page, leaving defaults out", async () => {
+    const { runsHash, viewFromParams } = await import("../src/pages/runs");
+    const view = viewFromParams(new URLSearchParams("status=running&tag=réseau&q=beta 0.2&sort=-best_val_spl&archived=1&offset=50"));
+    expect(view).toMatchObject({ status: "running", tag: "réseau", q: "beta 0.2", sort: "-best_val_spl", archived: true, offset: 50, fusion: "" });
+    const hash = runsHash(view);
+    expect(viewFromParams(new URLSearchParams(hash.split("?")[1]))).toEqual(view);
+    expect(runsHash(viewFromParams(new URLSearchParams("")))).toBe("#/runs");
+    expect(viewFromParams(new URLSearchParams("offset=-3")).offset).toBe(0);
   });
 });

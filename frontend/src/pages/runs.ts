@@ -12,7 +12,36 @@ const STATUSES: Status[] = ["queued", "running", "finished", "failed", "cancelle
 const PAGE_SIZES = [50, 100];
 
 // Kept across visits, so going to a run and back returns to the same view.
-const view = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0 };
+const DEFAULT_VIEW = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0 };
+type View = typeof DEFAULT_VIEW;
+// Kept for the session (back from a run page, the list is as it was) and in the URL (a
+// filtered list can be bookmarked and shared).
+const view: View = { ...DEFAULT_VIEW };
+
+/** The filters, search, sort and page of `params` (#/runs?status=running&tag=x&sort=-best_val_spl). */
+export function viewFromParams(params: URLSearchParams): View {
+  const offset = Number(params.get("offset") ?? 0);
+  return {
+    ...DEFAULT_VIEW,
+    status: params.get("status") ?? "",
+    fusion: params.get("fusion") ?? "",
+    tag: params.get("tag") ?? "",
+    q: params.get("q") ?? "",
+    archived: params.get("archived") === "1",
+    sort: params.get("sort") || DEFAULT_VIEW.sort,
+    offset: Number.isInteger(offset) && offset > 0 ? offset : 0,
+  };
+}
+
+/** `#/runs?...` with what differs from the defaults. */
+export function runsHash(v: View): string {
+  const p = new URLSearchParams();
+  for (const key of ["status", "fusion", "tag", "q", "sort"] as const) if (v[key] !== DEFAULT_VIEW[key]) p.set(key, v[key]);
+  if (v.archived) p.set("archived", "1");
+  if (v.offset) p.set("offset", String(v.offset));
+  const query = p.toString();
+  return query ? `#/runs?${query}` : "#/runs";
+}
 export const selection = new Set<number>();
 
 interface Column {
@@ -43,8 +72,10 @@ const COLUMNS: Column[] = [
   { title: "", cls: "col-actions" },
 ];
 
-export function mountRuns(root: HTMLElement): () => void {
+export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSearchParams()): () => void {
   let disposed = false;
+  if ([...params.keys()].length) Object.assign(view, viewFromParams(params)); // a link wins
+  history.replaceState(null, "", runsHash(view));
   let rows = new Map<number, RunSummary>();
   let total = 0;
   let fetchStarted = 0;
@@ -116,9 +147,10 @@ export function mountRuns(root: HTMLElement): () => void {
     return el;
   }
 
-  function setView(patch: Partial<typeof view>): void {
+  function setView(patch: Partial<View>): void {
     Object.assign(view, patch);
     if (!("offset" in patch)) view.offset = 0;
+    history.replaceState(null, "", runsHash(view));
     void load();
   }
 
