@@ -75,6 +75,16 @@ def _insert_points(s: Session, run_id: int, rows, now: float) -> None:
     )
 
 
+def member_name(base: str, config: RunConfig, sweep: dict) -> str:
+    """A sweep member's name: the sweep's, then the values its grid (and seeds) gave it, e.g.
+    'primary fusion=crfn seed=2', so that the members of a sweep tell apart in every list."""
+    fields = [k for k in sweep["grid"] if k != "seed"]
+    if "seed" in sweep["grid"] or sweep.get("seeds", 1) > 1:
+        fields.append("seed")
+    values = " ".join(f"{k}={getattr(config, k)}" for k in fields)
+    return f"{base} {values}".strip()[:200]
+
+
 # What a running run's heartbeat may set (train()'s set_status info).
 PROGRESS_FIELDS = ("progress", "update", "env_steps", "fps", "phase")
 
@@ -129,7 +139,9 @@ class Store:
                 sweep_id = row.id
             runs = [
                 Run(
-                    name=name or preset or "run",
+                    name=member_name(name or preset or "sweep", c, sweep)
+                    if sweep is not None
+                    else name or preset or "run",
                     status="queued",
                     preset=preset,
                     sweep_id=sweep_id,

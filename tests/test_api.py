@@ -90,6 +90,9 @@ def test_sweeps_count_before_and_after(client):
     configs = [client.get(f"/api/runs/{i}").json()["config"] for i in done["ids"]]
     combos = {(c["fusion"], c["beta_init"], c["seed"]) for c in configs}
     assert len(combos) == 8 and {c["seed"] for c in configs} == {0, 1}
+    # Each member is named by the values the grid and seeds gave it: they tell apart.
+    names = {client.get(f"/api/runs/{i}").json()["name"] for i in done["ids"]}
+    assert "smoke fusion=crfn beta_init=0.3 seed=1" in names and len(names) == 8
     r = client.post("/api/sweeps", json={"preset": "smoke", "grid": {"nope": [1, 2]}})
     assert r.status_code == 422 and r.json()["problems"][0]["field"] == "grid.nope"
     big = {"preset": "smoke", "grid": {"seed": list(range(1001))}}
