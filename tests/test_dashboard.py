@@ -441,7 +441,8 @@ def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path
         shot(page, "run-lifecycle")
         page.once("dialog", lambda dialog: dialog.accept())
         page.click("#delete-run")
-        page.wait_for_function("location.hash === '#/runs'")
+        # Back on the runs list, as it was left (archived shown: the filters stay in the URL).
+        page.wait_for_function("location.hash === '#/runs?archived=1'")
         assert store.get_run(b) is None
         context.close()
         assert not errors, errors
