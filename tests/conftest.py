@@ -104,3 +104,22 @@ def finished_runs(store) -> list[int]:
         store.add_checkpoint(run, 2, 32, "/nowhere/ckpt_2.pt", {"val/spl": 0.1 * i, "val/sr": 0.5})
         store.finish(run, "finished")
     return ids
+
+
+def training_processes(run_id: int, database_url: str) -> list[int]:
+    """The ``backend.child`` processes training run ``run_id`` of the database at
+    ``database_url`` only: a test that kills one must not hit a real worker's run that happens
+    to have the same id on this machine (one did: it killed a study run of another database)."""
+    from pathlib import Path
+
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+            environ = (proc / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"backend.child" in argv and argv[-2:] == [str(run_id).encode(), b""]:
+            if f"AVNAV_DATABASE_URL={database_url}".encode() in environ:
+                found.append(int(proc.name))
+    return found

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import training_processes
 from test_dashboard import free_port
 from test_worker import assert_series_complete, avnav, wait_for, worker
 
@@ -84,16 +85,10 @@ def test_ray_executor_trains_in_parallel_cancels_and_requeues(ray_env, tmp_path)
             w.kill()
 
 
-def child_pid(run_id: int) -> int | None:
-    """The process training the run (``python -m backend.child RUN_ID``)."""
-    for proc in Path("/proc").iterdir():
-        try:
-            argv = (proc / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if b"backend.child" in argv and argv[-2:] == [str(run_id).encode(), b""]:
-            return int(proc.name)
-    return None
+def child_pid(run_id: int, database_url: str) -> int | None:
+    """The process training the run (``python -m backend.child RUN_ID``) of this database."""
+    found = training_processes(run_id, database_url)
+    return found[0] if found else None
 
 
 def parent_pid(pid: int) -> int:
@@ -141,7 +136,7 @@ def check_ray_worker(env, store, log, w, long_run):
     # The Ray worker process under a run dies: the run is re-queued, claimed again and resumes.
     assert avnav(env, "submit", *long_run).stdout.split() == ["6"]
     assert wait_for(lambda: (c := store.latest_checkpoint(6)) is not None and c.update >= 2)
-    os.kill(parent_pid(child_pid(6)), signal.SIGKILL)
+    os.kill(parent_pid(child_pid(6, env["AVNAV_DATABASE_URL"])), signal.SIGKILL)
     assert wait_for(lambda: store.get_run(6).attempts == 2, timeout=60), log.read_text()[-2000:]
     resumed_from = store.latest_checkpoint(6).update
     assert wait_for(lambda: store.latest_checkpoint(6).update > resumed_from, timeout=120)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import training_processes
 
 from backend.store import Store
 from trainer.hardware import native_bf16
@@ -221,8 +222,7 @@ def test_a_killed_training_process_resumes_from_its_checkpoint(env, tmp_path):
     store = Store(env["AVNAV_DATABASE_URL"])
     w = worker(env, tmp_path / "worker.log", "--exit-when-idle")
     assert wait_for(lambda: (c := store.latest_checkpoint(1)) is not None and c.update >= 4)
-    child = subprocess.run(["pgrep", "-f", "backend.child 1"], capture_output=True, text=True)
-    pids = [int(p) for p in child.stdout.split()]
+    pids = training_processes(1, env["AVNAV_DATABASE_URL"])
     assert pids, "no training process found"
     for pid in pids:
         os.kill(pid, signal.SIGKILL)
