@@ -203,7 +203,11 @@ def test_a_run_says_what_it_is_doing(tmp_path):
     tracker = Phases(tmp_path)
     assert train(config, tmp_path, tracker).status == "finished"
     best = load_checkpoint(tmp_path / "checkpoints" / "best.pt")["update"]
-    assert tracker.phases == [
+    # Evaluations also count their episodes as they go; each ends at its total.
+    counted = [p for p in tracker.phases if p.endswith(" episodes")]
+    assert "val check of update 2: 2 / 2 episodes" in counted
+    assert f"test: best val checkpoint (update {best}): 2 / 2 episodes" in counted
+    assert [p for p in tracker.phases if p not in counted] == [
         "building scenes, episodes and the networks",
         "training",
         "val check of update 2",

@@ -30,7 +30,7 @@ from .evaluate import episode_record, evaluate
 from .hardware import resolve_precision
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, bf16_autocast, make_optimizer, ppo_update
-from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped
+from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped, resolve_dataset
 from .tracking import Tracker
 
 TRAIN_MAPS_PER_LOG = 4  # finished training episodes recorded each train_episode_log_interval
@@ -250,6 +250,9 @@ def train(
     last_checkpoint: Path | None = None
     between = _snapshot(env, storage, generator, stats, env_steps)  # as of the last update
 
+    def set_phase(phase: str) -> None:
+        tracker.set_status("running", phase=phase)
+
     def checkpoint(update: int, pending: bool = False) -> Path:
         nonlocal last_checkpoint
         path = checkpoint_path(out_dir, update)
@@ -275,7 +278,8 @@ def train(
         still to do, and a resume does it before training on)."""
         nonlocal best_spl, best_update
         began = time.perf_counter()
-        tracker.set_status("running", phase=f"val check of update {update}")
+        what = f"val check of update {update}"
+        set_phase(what)
         try:
             summary, records = evaluate(
                 policy,
@@ -284,6 +288,7 @@ def train(
                 num_episodes=config.eval_episodes,
                 device=device,
                 record_frames=2,
+                progress=EpisodeCount(what, _fixed(config, "val", config.eval_episodes), set_phase),
                 should_stop=should_stop,
                 checkpoint_update=update,
             )
@@ -303,13 +308,7 @@ def train(
                 )
             final = []
             if update == config.num_updates and config.test_episodes:
-                final = final_evaluation(
-                    config,
-                    out_dir,
-                    device,
-                    should_stop,
-                    lambda p: tracker.set_status("running", phase=p),
-                )
+                final = final_evaluation(config, out_dir, device, should_stop, set_phase)
         except Stopped:
             policy.train()
             path = checkpoint(update, pending=True)
@@ -472,6 +471,29 @@ def repair_best(out_dir: Path, ckpt: dict, config: RunConfig) -> None:
         )
 
 
+def _fixed(config: RunConfig, split: str, asked: int | None) -> int:
+    """How many of a split's fixed episodes an evaluation asking for ``asked`` plays."""
+    n = len(resolve_dataset(config.dataset).episodes(split, config.sounds))
+    return min(asked or n, n)
+
+
+class EpisodeCount:
+    """An evaluation's progress for its phase ("val check of update 200: 240 / 500
+    episodes"), said about every ``SECONDS`` and at the end (each report is a database write)."""
+
+    SECONDS = 2.0
+
+    def __init__(self, what: str, total: int, say: Callable[[str], None]):
+        self.what, self.total, self.say = what, total, say
+        self.done, self.said = 0, time.monotonic()
+
+    def __call__(self, episodes: int) -> None:
+        self.done += episodes
+        if time.monotonic() - self.said >= self.SECONDS or self.done >= self.total:
+            self.said = time.monotonic()
+            self.say(f"{self.what}: {self.done:,} / {self.total:,} episodes")
+
+
 def final_evaluation(
     config: RunConfig,
     out_dir: Path,
@@ -487,7 +509,9 @@ def final_evaluation(
     out = []
     for blank in (None, *(("audio", "visual") if config.probe != "none" else ())):
         what = "test" if blank is None else f"modality probe ({blank} blanked)"
-        on_phase(f"{what}: best val checkpoint (update {ckpt['update']})")
+        what = f"{what}: best val checkpoint (update {ckpt['update']})"
+        on_phase(what)
+        total = _fixed(config, "test", config.test_episodes) * config.test_draws
         summary, records = evaluate(
             policy,
             config,
@@ -497,6 +521,7 @@ def final_evaluation(
             blank_mode=config.probe if blank else "shuffle",
             draws=config.test_draws,
             device=device,
+            progress=EpisodeCount(what, total, on_phase),
             should_stop=should_stop,
             checkpoint_update=ckpt["update"],
         )
