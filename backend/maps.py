@@ -29,13 +29,7 @@ def scene_plan(dataset: str, scene_id: str) -> dict:
         scene = data.scene(scene_id)
     except (ValueError, OSError) as exc:
         raise KeyError(str(exc)) from None
-    colours = {
-        "outside": topdown.OUTSIDE,
-        "free": topdown.FREE,
-        "walls": topdown.OBSTACLE,
-        "furniture": topdown.OBSTACLE,
-        "doors": topdown.DOOR,
-    }
+    colours = {"outside": topdown.OUTSIDE, **topdown.LAYER_COLOURS}
     return {
         "scene_id": scene_id,
         "bounds": tuple(float(v) for v in scene.bounds),

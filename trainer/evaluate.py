@@ -200,6 +200,12 @@ def policy_actor(
     return act
 
 
+def episodes_played(available: int, asked: int | None) -> int:
+    """How many of a split's ``available`` fixed episodes an evaluation asking for ``asked``
+    (None or 0: all) plays, per draw."""
+    return min(asked or available, available)
+
+
 def evaluate(
     policy: AudioNavPolicy,
     config: RunConfig,
@@ -231,7 +237,7 @@ def evaluate(
         raise ValueError(f"draws={draws!r} must be a positive integer")
     sounds = sounds or config.sounds
     fixed = resolve_dataset(config.dataset).episodes(split, sounds)
-    n = min(num_episodes or len(fixed), len(fixed))
+    n = episodes_played(len(fixed), num_episodes)
     envs = max(1, min(num_envs, n))
     greedy = config.eval_deterministic if deterministic is None else deterministic
     blanker = None

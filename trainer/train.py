@@ -26,7 +26,7 @@ from .checkpoint import (
     save_checkpoint,
 )
 from .config import ConfigError, RunConfig, make_config, sim_version_of
-from .evaluate import episode_record, evaluate
+from .evaluate import episode_record, episodes_played, evaluate
 from .hardware import resolve_precision
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, bf16_autocast, make_optimizer, ppo_update
@@ -473,8 +473,8 @@ def repair_best(out_dir: Path, ckpt: dict, config: RunConfig) -> None:
 
 def _fixed(config: RunConfig, split: str, asked: int | None) -> int:
     """How many of a split's fixed episodes an evaluation asking for ``asked`` plays."""
-    n = len(resolve_dataset(config.dataset).episodes(split, config.sounds))
-    return min(asked or n, n)
+    fixed = resolve_dataset(config.dataset).episodes(split, config.sounds)
+    return episodes_played(len(fixed), asked)
 
 
 class EpisodeCount:

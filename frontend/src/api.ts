@@ -113,27 +113,25 @@ async function request<T>(method: string, path: string, body?: unknown, signal?:
 const get = <T>(path: string, query?: Query, signal?: AbortSignal) => request<T>("GET", withQuery(path, query), undefined, signal);
 const post = <T>(path: string, body: unknown) => request<T>("POST", path, body);
 
-// The schema and presets never change while the server runs: fetch them once (scenes too).
-let schemaPromise: Promise<ConfigSchema> | null = null;
-let presetsPromise: Promise<Preset[]> | null = null;
-const plans = new Map<string, Promise<FloorPlan>>();
+/** ``load()`` once per ``key`` while it succeeds (a failure is forgotten, so it is tried again). */
+export function memoized<T>(cache: Map<string, Promise<unknown>>, key: string, load: () => Promise<T>): Promise<T> {
+  let p = cache.get(key) as Promise<T> | undefined;
+  if (!p) {
+    p = load();
+    cache.set(key, p);
+    p.catch(() => cache.delete(key));
+  }
+  return p;
+}
+
+// The schema, the presets and a scene's floor plan never change while the server runs.
+const unchanging = new Map<string, Promise<unknown>>();
+const once = <T>(path: string) => memoized(unchanging, path, () => get<T>(path));
 
 export const api = {
   health: () => get<Health>("/api/health"),
-  configSchema: () => {
-    schemaPromise ??= get<ConfigSchema>("/api/config/schema").catch((e) => {
-      schemaPromise = null;
-      throw e;
-    });
-    return schemaPromise;
-  },
-  presets: () => {
-    presetsPromise ??= get<Preset[]>("/api/presets").catch((e) => {
-      presetsPromise = null;
-      throw e;
-    });
-    return presetsPromise;
-  },
+  configSchema: () => once<ConfigSchema>("/api/config/schema"),
+  presets: () => once<Preset[]>("/api/presets"),
 
   listRuns: (query: Query, signal?: AbortSignal) => get<RunPage>("/api/runs", query, signal),
   run: (id: number) => get<RunDetail>(`/api/runs/${id}`),
@@ -152,18 +150,7 @@ export const api = {
     get<Metrics>(`/api/runs/${id}/metrics`, { keys: keys.join(","), axis, max_points: maxPoints }),
 
   episodes: (id: number, query: Query) => get<EpisodePage>(`/api/runs/${id}/episodes`, query),
-  floorPlan: (id: number, scene: string) => {
-    const path = `/api/runs/${id}/scenes/${encodeURIComponent(scene)}/plan`;
-    let plan = plans.get(path);
-    if (!plan) {
-      plan = get<FloorPlan>(path).catch((e) => {
-        plans.delete(path);
-        throw e;
-      });
-      plans.set(path, plan);
-    }
-    return plan;
-  },
+  floorPlan: (id: number, scene: string) => once<FloorPlan>(`/api/runs/${id}/scenes/${encodeURIComponent(scene)}/plan`),
   compareEpisode: (runs: number[], episodeId: string, split: string, sounds: string) =>
     get<Record<string, Episode | null>>("/api/episodes/compare", {
       runs: runs.join(","),

@@ -30,13 +30,15 @@ type Paths = Pick<Episode, "trajectory" | "shortest_path">;
 /** The square (x0, y0, x1, y1) a map shows: every path of `episodes` with a margin, at least
  * 2 m wide so that short episodes are not blown up. Maps side by side get the same one, so
  * that their paths compare by eye. */
+const MARGIN = 0.08; // of the paths' span, on each side
+
 export function mapExtent(episodes: Paths[]): Rect {
   const all = episodes.flatMap((e) => [...e.trajectory, ...e.shortest_path]).filter((p) => p.length >= 2);
   const xs = all.map((p) => p[0]);
   const ys = all.map((p) => p[1]);
   const [x0, x1, y0, y1] = all.length ? [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)] : [0, 1, 0, 1];
   const span = Math.max(x1 - x0, y1 - y0, 2);
-  const half = span / 2 + span * 0.08;
+  const half = span / 2 + span * MARGIN;
   const cx = (x0 + x1) / 2;
   const cy = (y0 + y1) / 2;
   return [cx - half, cy - half, cx + half, cy + half];
@@ -47,7 +49,7 @@ export function trajectoryView(episode: Paths, id?: string, size = 420, extent?:
   const best = episode.shortest_path.filter((p) => p.length >= 2);
   const [x0, y0, x1, y1] = extent ?? mapExtent([episode]);
   const w = x1 - x0;
-  const pad = (w * 0.08) / 1.16; // the margin mapExtent leaves, for the scale bar
+  const pad = (w * MARGIN) / (1 + 2 * MARGIN); // the margin mapExtent leaves, for the scale bar
   // The plan has y up, SVG has y down: draw (x, -y).
   const root = svg("svg", {
     id,

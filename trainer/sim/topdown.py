@@ -19,6 +19,8 @@ OUTSIDE = (255, 255, 255)
 FREE = (150, 150, 150)
 OBSTACLE = (50, 50, 50)
 DOOR = (205, 185, 150)  # the dashboard marks openings; the paper figures leave them free
+# The colour of each layer of ``floor_plan`` (the PNG maps draw all but the doors).
+LAYER_COLOURS = {"free": FREE, "walls": OBSTACLE, "furniture": OBSTACLE, "doors": DOOR}
 START = (0, 0, 200)
 GOAL = (200, 0, 0)
 SHORTEST_PATH = (0, 200, 0)
@@ -78,9 +80,9 @@ def scene_image(scene: Scene, meters_per_pixel: float = 0.05) -> tuple[Image.Ima
     img = Image.new("RGB", (frame.width, frame.height), OUTSIDE)
     draw = ImageDraw.Draw(img)
     shapes = floor_plan(scene)
-    for layer, colour in (("free", FREE), ("walls", OBSTACLE), ("furniture", OBSTACLE)):
+    for layer in ("free", "walls", "furniture"):
         for rect in shapes[layer]:
-            _fill_rect(draw, frame, rect, colour)
+            _fill_rect(draw, frame, rect, LAYER_COLOURS[layer])
     return img, frame
 
 

@@ -47,17 +47,22 @@ def get_run(store: Store, run_id: int) -> Run:
     return run
 
 
-def runs_by_ids(store: Store, text: str, most: int = 200) -> list[Run]:
-    """``"3,7,9"`` -> those runs (422 if not ids, 404 naming the first missing one)."""
+def parse_run_ids(text: str, most: int = 200, name: str = "runs") -> list[int]:
+    """``"3,7,9,3"`` -> [3, 7, 9] (422 naming the parameter if they are not 1 to ``most`` ids)."""
     try:
         ids = list(dict.fromkeys(int(r) for r in text.split(",") if r.strip()))
     except ValueError:
-        raise HTTPException(422, "runs: expected comma-separated run ids, e.g. 3,7") from None
+        raise HTTPException(422, f"{name}: expected comma-separated run ids, e.g. 3,7") from None
     if not ids or len(ids) > most:
-        raise HTTPException(422, f"runs: give 1 to {most} run ids")
+        raise HTTPException(422, f"{name}: give 1 to {most} run ids")
     if any(not 0 <= i <= MAX_ID for i in ids):
-        raise HTTPException(422, "runs: ids are positive integers")
-    return [get_run(store, i) for i in ids]
+        raise HTTPException(422, f"{name}: ids are positive integers")
+    return ids
+
+
+def runs_by_ids(store: Store, text: str, most: int = 200) -> list[Run]:
+    """``"3,7,9"`` -> those runs (422 if not ids, 404 naming the first missing one)."""
+    return [get_run(store, i) for i in parse_run_ids(text, most)]
 
 
 @router.get("", response_model=RunPage)
@@ -106,13 +111,7 @@ def run_batch(
 ):
     """Several runs with their results, which of the ids have no run, and the metric keys they
     logged: what the Compare page needs, in one request."""
-    try:
-        wanted = list(dict.fromkeys(int(r) for r in ids.split(",") if r.strip()))
-    except ValueError:
-        raise HTTPException(422, "ids: expected comma-separated run ids, e.g. 3,7") from None
-    if not wanted or len(wanted) > 200 or any(not 0 <= i <= MAX_ID for i in wanted):
-        raise HTTPException(422, "ids: give 1 to 200 run ids (positive integers)")
-    found = {i: store.get_run(i) for i in wanted}
+    found = {i: store.get_run(i) for i in parse_run_ids(ids, name="ids")}
     runs = [RunDetail.of(r, aggregate.run_summary(store, r)) for r in found.values() if r]
     return RunBatch(
         runs=runs,

@@ -1,6 +1,6 @@
 // The compare page: curves of several runs (per run, or grouped over seeds by the server),
 // the paper's results table, the modality probes, and figure/table exports.
-import { api, mapLimit, urls } from "../api";
+import { api, mapLimit, memoized, urls } from "../api";
 import { Chart, colorAt, withAlpha, type ChartData, type LineDef } from "../charts";
 import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
 import { forestPlot } from "../forest";
@@ -184,15 +184,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
     renderExports();
   }
 
-  function cached<T>(key: string, load: () => Promise<T>): Promise<T> {
-    let p = cache.get(key) as Promise<T> | undefined;
-    if (!p) {
-      p = load();
-      cache.set(key, p);
-      p.catch(() => cache.delete(key));
-    }
-    return p;
-  }
+  const cached = <T>(key: string, load: () => Promise<T>) => memoized(cache, key, load);
 
   let curveSeq = 0;
 
