@@ -9,6 +9,8 @@ present and ``n`` says how many there are at each step.
 from __future__ import annotations
 
 import json
+import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,6 +91,16 @@ def groups(runs: list[Run], ignore: tuple[str, ...] = ()) -> list[Group]:
     return out
 
 
+def run_labels(runs: list[Run]) -> dict[int, str]:
+    """A label per run, as the compare page names per-run curves: its group's label (as the
+    grouped curves and tables name it), then its seed and id when there is more than one run."""
+    out = {}
+    for g in groups(runs):
+        for run in g.runs:
+            out[run.id] = g.label if len(runs) == 1 else f"{g.label} · seed {run.seed} · #{run.id}"
+    return out
+
+
 def curves(
     store: Store, runs: list[Run], key: str, axis: str = "update", band: str = "std",
     points: int = 200,
@@ -114,7 +126,8 @@ def curves(
             inside = (grid >= x[0]) & (grid <= x[-1])  # no extrapolation past a run's end
             values[i, inside] = np.interp(grid[inside], x, y)
         n = np.sum(~np.isnan(values), axis=0)
-        with np.errstate(invalid="ignore"):
+        with warnings.catch_warnings():  # a step no run reached: NaN, sent as null
+            warnings.simplefilter("ignore", RuntimeWarning)
             mean = np.nanmean(values, axis=0)
         half = stats.column_halfwidths(values, band)
         out.append(
@@ -122,13 +135,18 @@ def curves(
                 "label": g.label,
                 "runs": [s[0] for s in series],
                 "x": grid.tolist(),
-                "mean": mean.tolist(),
-                "lower": (mean - half).tolist(),
-                "upper": (mean + half).tolist(),
+                "mean": _nulls(mean),
+                "lower": _nulls(mean - half),
+                "upper": _nulls(mean + half),
                 "n": n.tolist(),
             }
         )
     return {"key": key, "axis": axis, "band": band, "band_meaning": BANDS[band], "groups": out}
+
+
+def _nulls(values: np.ndarray) -> list[float | None]:
+    """Floats for JSON: a step no run reached (a gap between runs' ranges) is null, not NaN."""
+    return [float(v) if math.isfinite(v) else None for v in values]
 
 
 COMPARE_METRICS = {"spl": "spl", "sr": "success", "sna": "sna", "softspl": "softspl"}

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
-from sqlalchemy import insert, select
+from sqlalchemy import DateTime, insert, select
 
 from . import rollups
 from .models import Checkpoint, Episode, MetricPoint, Run
@@ -34,13 +34,15 @@ from .store import Store, _insert_points
 
 FORMAT = "avnav-bundle"
 VERSION = 1
-RUN_FIELDS = (
-    "name", "status", "preset", "config", "seed", "fusion", "dataset", "sounds", "tags",
-    "notes", "created_at", "started_at", "finished_at", "attempts", "progress", "update",
-    "env_steps", "fps", "error", "best_val_spl", "best_val_sr", "best_val_sna", "num_updates",
-    "frames_per_update",
+# Columns of a run that say where and how it ran on this machine, not what it found: a bundle
+# leaves them out (an imported run gets its own bundle id and no folder). Every other column of
+# the runs table travels, so a new one is exported without touching this file.
+LOCAL = (
+    "id", "sweep_id", "heartbeat_at", "worker_id", "cancel_requested", "run_dir",
+    "recording_path", "archived_at", "bundle_id", "phase",
 )  # fmt: skip
-DATES = ("created_at", "started_at", "finished_at")
+RUN_FIELDS = tuple(c.name for c in Run.__table__.columns if c.name not in LOCAL)
+DATES = tuple(n for n in RUN_FIELDS if isinstance(Run.__table__.c[n].type, DateTime))
 EPISODE_SKIP = ("id", "run_id")
 HEAVY = ("trajectory", "shortest_path")
 POINT_HEADER = ("update", "env_steps", "key", "value", "wall_time")
@@ -167,10 +169,11 @@ def import_bundles(store: Store, path: Path, tags: list[str] = ()) -> ImportRepo
         episodes = _read_episodes(folder / "episodes.jsonl.gz")
         checkpoints = _read_json(folder / "checkpoints.json")
         with store.write() as s:
-            row = {k: run_json.get(k) for k in RUN_FIELDS}
+            # A field a bundle lacks (written before the column existed) takes its default.
+            row = {k: run_json[k] for k in RUN_FIELDS if k in run_json}
             for k in DATES:
-                row[k] = datetime.fromisoformat(row[k]) if row[k] else None
-            row["tags"] = list(dict.fromkeys([*(row["tags"] or []), *tags]))
+                row[k] = datetime.fromisoformat(row[k]) if row.get(k) else None
+            row["tags"] = list(dict.fromkeys([*(row.get("tags") or []), *tags]))
             run = Run(**row, bundle_id=bid, cancel_requested=False)
             s.add(run)
             s.flush()

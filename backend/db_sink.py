@@ -13,9 +13,9 @@ from __future__ import annotations
 import math
 import time
 
-from trainer.tracking import EpisodeRecord
+from trainer.tracking import EPISODE_FIELDS, EpisodeRecord
 
-from .store import EPISODE_FIELDS, RunLost, Store
+from .store import RunLost, Store
 
 
 class DBSink:

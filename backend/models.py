@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from datetime import UTC, datetime
+from typing import Any, get_args, get_origin
 
 from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, String, Text
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.orm import DeclarativeBase, Mapped, MappedColumn, mapped_column
 
-STATUSES = ("queued", "running", "finished", "failed", "cancelled")
+from trainer.tracking import stored_fields
 
 
 def utcnow() -> datetime:
@@ -64,8 +66,8 @@ class Run(Base):
     best_val_sr: Mapped[float | None] = mapped_column(Float)
     best_val_sna: Mapped[float | None] = mapped_column(Float)
     # Copies of the config's length, for progress and ETA in run lists (migration 0004).
-    num_updates: Mapped[int] = mapped_column(Integer, default=0)
-    frames_per_update: Mapped[int] = mapped_column(Integer, default=0)
+    num_updates: Mapped[int] = mapped_column(Integer, default=0, server_default="0")  # (0004)
+    frames_per_update: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     # Hidden from run lists, kept with all it logged (migration 0006).
     archived_at: Mapped[datetime | None] = mapped_column(index=True)
     # The run's result bundle (backend/bundles.py), once exported or imported; an imported run
@@ -124,7 +126,35 @@ class MetricRollup(Base):
     n: Mapped[int] = mapped_column(Integer)
 
 
-class Episode(Base):
+def _record_column(hint: Any, spec: dataclasses.Field) -> MappedColumn:
+    """The column of one EpisodeRecord field: its type from the annotation (an optional one
+    is nullable), a text field's length from its declaration, a default for old rows."""
+    args = [a for a in get_args(hint) if a is not type(None)]
+    nullable = type(None) in get_args(hint)
+    base = get_origin(args[0] if nullable else hint) or (args[0] if nullable else hint)
+    if base is str:
+        sql: Any = String(spec.metadata["max_length"])
+    else:
+        sql = {int: Integer, float: Float, list: JSON}[base]
+    if spec.default is dataclasses.MISSING or spec.default is None:
+        return mapped_column(sql, nullable=nullable)
+    return mapped_column(
+        sql, nullable=nullable, default=spec.default, server_default=str(spec.default)
+    )
+
+
+# The record's columns as a declarative mixin (SQLAlchemy copies a mixin's columns into the
+# table), so the table cannot drift from trainer.tracking.EpisodeRecord.
+EpisodeRecordColumns = type(
+    "EpisodeRecordColumns",
+    (),
+    {name: _record_column(hint, spec) for name, hint, spec in stored_fields()},
+)
+
+
+class Episode(EpisodeRecordColumns, Base):
+    """A stored EpisodeRecord, with the run and the update that logged it."""
+
     __tablename__ = "episodes"
     __table_args__ = (
         Index("ix_episodes_run_checkpoint", "run_id", "checkpoint_update"),
@@ -137,25 +167,6 @@ class Episode(Base):
     kind: Mapped[str] = mapped_column(String(8))  # "eval" or "train"
     update: Mapped[int] = mapped_column(Integer)  # when it was logged
     env_steps: Mapped[int] = mapped_column(Integer)
-    checkpoint_update: Mapped[int | None] = mapped_column(Integer)
-    split: Mapped[str] = mapped_column(String(8))
-    sounds: Mapped[str] = mapped_column(String(16))
-    blank: Mapped[str | None] = mapped_column(String(16))  # modality probe (migration 0002)
-    blank_mode: Mapped[str | None] = mapped_column(String(16))  # shuffle/mean/zero (0005)
-    draw: Mapped[int] = mapped_column(Integer, default=0, server_default="0")  # (0005)
-    episode_id: Mapped[str] = mapped_column(String(64))
-    scene_id: Mapped[str] = mapped_column(String(200))
-    sound: Mapped[str] = mapped_column(String(200))
-    success: Mapped[float] = mapped_column(Float)
-    spl: Mapped[float] = mapped_column(Float)
-    sna: Mapped[float] = mapped_column(Float)
-    softspl: Mapped[float] = mapped_column(Float)
-    num_steps: Mapped[int] = mapped_column(Integer)
-    num_action: Mapped[int] = mapped_column(Integer)
-    geodesic_distance: Mapped[float] = mapped_column(Float)
-    distance_to_goal: Mapped[float] = mapped_column(Float)
-    trajectory: Mapped[list] = mapped_column(JSON)
-    shortest_path: Mapped[list] = mapped_column(JSON)
 
 
 class Checkpoint(Base):

@@ -28,12 +28,6 @@ from . import rollups
 from .db import StoreError, describe_error, open_engine, writer
 from .models import Checkpoint, Episode, MetricPoint, MetricRollup, Run, Sweep, Worker, utcnow
 
-EPISODE_FIELDS = (
-    "episode_id", "scene_id", "split", "sounds", "sound", "success", "spl", "sna", "softspl",
-    "num_steps", "num_action", "geodesic_distance", "distance_to_goal", "trajectory",
-    "shortest_path", "checkpoint_update", "blank", "blank_mode", "draw",
-)  # fmt: skip
-
 
 def remove_run_folder(folder: str | None, runs_dir: Path) -> Path | None:
     """Remove a deleted run's folder, only if it lies strictly inside the runs folder (never a

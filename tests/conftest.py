@@ -70,15 +70,28 @@ def store(client):
     return client.app.state.store
 
 
-def episode_row(episode_id: str, spl: float, checkpoint: int = 2, **kw) -> dict:
-    return {
-        "episode_id": episode_id, "scene_id": "tiny-004", "split": "val", "sounds": "heard",
+def make_record(**fields):
+    """An EpisodeRecord of a made-up 2-step val episode; ``fields`` replace any of its values."""
+    from trainer.tracking import EpisodeRecord
+
+    spl = fields.get("spl", 0.5)
+    values = {
+        "episode_id": "0", "scene_id": "tiny-004", "split": "val", "sounds": "heard",
         "sound": "telephone", "success": float(spl > 0), "spl": spl, "sna": spl / 2,
         "softspl": spl, "num_steps": 12, "num_action": 10, "geodesic_distance": 2.5,
         "distance_to_goal": 0.0, "trajectory": [[0.25, 0.25, 0], [0.75, 0.25, 0]],
-        "shortest_path": [[0.25, 0.25], [0.75, 0.25]], "checkpoint_update": checkpoint,
-        "blank": None, "kind": "eval", "update": checkpoint, "env_steps": 16 * checkpoint, **kw,
+        "shortest_path": [[0.25, 0.25], [0.75, 0.25]], "collisions": 0,
     }  # fmt: skip
+    return EpisodeRecord(**{**values, **fields})
+
+
+def episode_row(episode_id: str, spl: float, checkpoint: int = 2, **kw) -> dict:
+    """A stored episode (the record and the keys of its row), logged at its checkpoint."""
+    logged = {"kind": "eval", "update": checkpoint, "env_steps": 16 * checkpoint}
+    for key in list(logged):
+        logged[key] = kw.pop(key, logged[key])
+    record = make_record(episode_id=episode_id, spl=spl, checkpoint_update=checkpoint, **kw)
+    return {**record.to_dict(), **logged}
 
 
 def finished_runs(store) -> list[int]:

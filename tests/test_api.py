@@ -17,6 +17,10 @@ def test_health_schema_and_presets(client):
     assert health["workers"] == []  # the dashboard says "no worker is running"
     schema = client.get("/api/config/schema").json()
     assert schema["additionalProperties"] is False
+    # Every field names its section of the launch form, one of the sections listed in order.
+    assert schema["sections"][:3] == ["environment", "model", "PPO"]
+    assert {p["section"] for p in schema["properties"].values()} == set(schema["sections"])
+    assert schema["properties"]["num_envs"]["section"] == "PPO"
     assert set(schema["properties"]["fusion"]["enum"]) == {
         "concat",
         "crfn",
@@ -525,3 +529,40 @@ def test_resume_archive_and_delete(client, store: Store, settings):
     r = client.delete(f"/api/runs/{a}?confirm={a}", headers=hdr)
     assert r.json()["run_folder_removed"] is None
     assert outside.is_dir()
+
+
+def test_run_and_episode_bodies_follow_their_one_declaration(client, store: Store):
+    """The run list's columns, a bundle's run fields and the episode body are derived, not
+    listed: a column or record field added once shows in each of them."""
+    from backend.api.schemas import COMPUTED, SUMMARY_COLUMNS, EpisodeOut, RunOut
+    from backend.bundles import LOCAL, RUN_FIELDS
+    from backend.models import Episode, Run
+    from trainer.tracking import EPISODE_FIELDS
+
+    columns = {c.name for c in Run.__table__.columns}
+    assert set(SUMMARY_COLUMNS) <= columns and set(RunOut.model_fields) == {
+        *SUMMARY_COLUMNS,
+        *COMPUTED,
+    }
+    assert set(RUN_FIELDS) == columns - set(LOCAL) and "best_val_spl" in RUN_FIELDS
+    assert {c.name for c in Episode.__table__.columns} == {
+        "id", "run_id", "kind", "update", "env_steps", *EPISODE_FIELDS
+    }  # fmt: skip
+    assert set(EpisodeOut.model_fields) == {c.name for c in Episode.__table__.columns}
+    (run,) = store.create_runs([preset_config("smoke")], name="r")
+    store.add_episodes(run, [episode_row("0", 0.5, collisions=3)])
+    (item,) = client.get(f"/api/runs/{run}/episodes").json()["items"]
+    assert set(item) == set(EpisodeOut.model_fields) and item["collisions"] == 3
+    listed = client.get("/api/runs").json()["items"][0]
+    assert set(listed) == set(RunOut.model_fields) and listed["created_at"].endswith("+00:00")
+
+
+def test_the_metric_catalog_describes_every_key_and_the_first_layouts(client):
+    from trainer.tracking import METRICS
+
+    catalog = client.get("/api/metrics").json()
+    described = {m["key"]: m["description"] for m in catalog["metrics"]}
+    assert described == METRICS and all(described.values())
+    assert "fusion/beta_v" in described and "probe/audio/spl" in described
+    assert set(catalog["run_panels"]) <= set(described) and "train/return" in catalog["run_panels"]
+    assert set(catalog["compare_keys"]) <= set(described)

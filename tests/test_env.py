@@ -1,5 +1,7 @@
 """avnav/AudioGoal-v0 and its vector env: API, spaces, rewards, info, seeding, errors."""
 
+from itertools import pairwise
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -91,6 +93,10 @@ def test_rewards_and_final_info_follow_soundspaces():
     assert traj[-1][:2] == tuple(
         core.dataset.scene(info["scene_id"]).graph.positions[core.agents[0].episode.goal]
     )
+    # The oracle walked the shortest path: the info's shortest path is the positions it visited.
+    moved = [p[:2] for i, p in enumerate(traj) if i == 0 or p[:2] != traj[i - 1][:2]]
+    assert info["shortest_path"] == moved
+    assert sum(np.hypot(*np.subtract(b, a)) for a, b in pairwise(moved)) == pytest.approx(d0)
 
 
 def test_collision_stop_elsewhere_and_moving_away():

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+from conftest import make_record
 
 from trainer.rerun_sink import RerunSink
 from trainer.sim.datasets import resolve_dataset
@@ -49,12 +50,9 @@ def make_episode(episode_id: str, hops: int = 6, frames: bool = False) -> Episod
             }
             for k in range(steps)
         ]
-    return EpisodeRecord(
+    return make_record(
         episode_id=episode_id,
         scene_id=SCENE,
-        split="val",
-        sounds="heard",
-        sound="telephone",
         success=1.0,
         spl=0.83,
         sna=0.61,
@@ -62,7 +60,6 @@ def make_episode(episode_id: str, hops: int = 6, frames: bool = False) -> Episod
         num_steps=steps - 1,
         num_action=steps - 1,
         geodesic_distance=graph.geodesic(0, goal),
-        distance_to_goal=0.0,
         trajectory=trajectory,
         shortest_path=best,
         frames=obs,
@@ -192,7 +189,7 @@ def test_map_and_frame_quotas(tmp_path):
 
 CHILD = """
 import os, signal, sys
-sys.path.insert(0, {repo!r})
+sys.path[:0] = [{repo!r}, os.path.join({repo!r}, "tests")]  # conftest.make_record
 import rerun as rr
 rr.set_strict_mode(True)
 from tests.test_rerun_sink import make_episode

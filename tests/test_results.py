@@ -234,6 +234,30 @@ def test_compare_two_groups_paired_on_episodes(client, store: Store):
     assert client.get("/api/compare", params={"a": a, "b": b, "margin": 0}).status_code == 422
 
 
+def test_degenerate_comparisons_and_curves_answer_with_nulls_not_a_server_error(client, store):
+    """One shared episode per run leaves the same-seed pairs with no test, and runs whose step
+    ranges do not meet leave grid steps with no value: JSON has no NaN, so these are null (they
+    were a 500 before)."""
+    crfn = store.create_runs([preset_config("smoke", seed=s) for s in range(2)])
+    concat = store.create_runs([preset_config("smoke", fusion="concat", seed=s) for s in range(2)])
+    for i, run in enumerate((*crfn, *concat)):
+        store.add_episodes(run, [episode_row("0", 0.25 * (i + 1), split="val")])
+    a, b = ",".join(map(str, crfn)), ",".join(map(str, concat))
+    r = client.get("/api/compare", params={"a": a, "b": b, "split": "val"})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert [p["p"] for p in body["pairs"]] == [None, None] and body["p"] is not None
+    one = client.get("/api/compare", params={"a": crfn[0], "b": concat[0], "split": "val"}).json()
+    assert one["p"] is None and "no test: one episode" in one["sentence"]
+    store.add_points(crfn[0], [(u, 16 * u, "train/spl", 0.1 * u) for u in range(1, 5)])
+    store.add_points(crfn[1], [(u, 16 * u, "train/spl", 0.1) for u in range(20, 25)])
+    curves = client.get("/api/aggregate/curves", params={"runs": a, "key": "train/spl"})
+    assert curves.status_code == 200, curves.text
+    (group,) = curves.json()["groups"]
+    gap = [m for m, n in zip(group["mean"], group["n"], strict=True) if n == 0]
+    assert gap and all(m is None for m in gap)
+
+
 def test_groups_of_one_method_are_told_apart_by_what_differs(store: Store):
     from backend.aggregate import groups
 
@@ -242,6 +266,26 @@ def test_groups_of_one_method_are_told_apart_by_what_differs(store: Store):
     )
     labels = [g.label for g in groups([store.get_run(i) for i in ids])]
     assert labels == [f"CRFN (β=0.2) (num_updates={n})" for n in (6, 30, 60)]
+
+
+def test_the_compare_page_s_run_labels_are_the_server_s_groups(client, store: Store):
+    """Seeds of one config share a label (speed-only and evaluation-only fields do not split
+    them), other configs are told apart by what differs, a lone run is just its method."""
+    crfn = store.create_runs([preset_config("smoke", seed=0), preset_config("smoke", seed=1,
+                              torch_threads=4, test_draws=3, probe="mean")])  # fmt: skip
+    concat = store.create_runs([preset_config("smoke", fusion="concat", seed=0)])
+    other_lr = store.create_runs([preset_config("smoke", lr=1e-3, seed=0)])
+    ids = ",".join(map(str, [*crfn, *concat, *other_lr]))
+    labels = client.get("/api/runs/batch", params={"ids": ids}).json()["labels"]
+    a, b = crfn
+    assert labels == {
+        str(a): f"CRFN (β=0.2) (lr=0.00025) · seed 0 · #{a}",
+        str(b): f"CRFN (β=0.2) (lr=0.00025) · seed 1 · #{b}",
+        str(concat[0]): f"AV-Nav (concat) · seed 0 · #{concat[0]}",
+        str(other_lr[0]): f"CRFN (β=0.2) (lr=0.001) · seed 0 · #{other_lr[0]}",
+    }
+    lone = client.get("/api/runs/batch", params={"ids": concat[0]}).json()["labels"]
+    assert lone == {str(concat[0]): "AV-Nav (concat)"}
 
 
 def test_compare_refuses_runs_of_different_datasets_or_simulators(client, store: Store):

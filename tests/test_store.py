@@ -6,6 +6,7 @@ import stat
 import threading
 
 import pytest
+from conftest import make_record
 from sqlalchemy import select, text
 
 from backend.db import StoreError, current_revision, head_revision, make_engine, migrate
@@ -13,7 +14,6 @@ from backend.db_sink import DBSink
 from backend.models import MetricPoint
 from backend.store import Store
 from trainer.presets import preset_config
-from trainer.tracking import EpisodeRecord
 
 
 def smoke(n=1, **kw):
@@ -22,9 +22,28 @@ def smoke(n=1, **kw):
 
 def test_schema_is_created_and_migrated_once(db_url):
     store = Store(db_url)
-    assert current_revision(store.engine) == head_revision() == "0008"
+    assert current_revision(store.engine) == head_revision() == "0009"
     Store(db_url)  # a second opener finds the schema at head and changes nothing
     assert store.create_runs(smoke(2)) == [1, 2]
+
+
+def test_the_migrations_build_the_schema_the_models_declare(db_url):
+    """A field added to a record (trainer.tracking.EpisodeRecord) or a model without its
+    migration shows here, not as a missing column in someone's database."""
+    from alembic.autogenerate import compare_metadata
+    from alembic.runtime.migration import MigrationContext
+
+    from backend.models import Base
+
+    store = Store(db_url)
+    with store.engine.connect() as conn:
+        opts = {"compare_type": True, "compare_server_default": True}
+        assert compare_metadata(MigrationContext.configure(conn, opts=opts), Base.metadata) == []
+    with store.engine.begin() as conn:  # ... and the check sees a missing column
+        conn.execute(text("ALTER TABLE episodes DROP COLUMN collisions"))
+    with store.engine.connect() as conn:
+        diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+    assert [d[0] for d in diff] == ["add_column"] and diff[0][3].name == "collisions"
 
 
 def test_claims_are_atomic_across_threads(db_url):
@@ -76,24 +95,7 @@ def test_heartbeat_stale_requeue_and_cancel(db_url):
 
 
 def record(i, update):
-    return EpisodeRecord(
-        episode_id=str(i),
-        scene_id="tiny-004",
-        split="val",
-        sounds="heard",
-        sound="telephone",
-        success=1.0,
-        spl=0.5,
-        sna=0.4,
-        softspl=0.6,
-        num_steps=10,
-        num_action=8,
-        geodesic_distance=2.0,
-        distance_to_goal=0.0,
-        trajectory=[[0.25, 0.25, 0]],
-        shortest_path=[[0.25, 0.25]],
-        checkpoint_update=update,
-    )
+    return make_record(episode_id=str(i), spl=0.5, sna=0.4, softspl=0.6, checkpoint_update=update)
 
 
 def test_db_sink_buffers_checkpoints_and_resumes(db_url):
@@ -190,7 +192,7 @@ def test_upgrade_from_the_first_migration_keeps_data(db_url):
             )
         )
     store = Store(db_url)  # migrates to head
-    assert current_revision(store.engine) == "0008"
+    assert current_revision(store.engine) == "0009"
     assert store.get_run(1).phase is None  # 0008: an old run is doing nothing
     assert store.get_run(1).notes == "kept"
     (episode,) = store.episodes(1)

@@ -14,7 +14,7 @@ import torch
 
 from trainer.checkpoint import load_checkpoint
 from trainer.hardware import native_bf16
-from trainer.tracking import read_jsonl
+from trainer.tracking import METRICS, read_jsonl
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,6 +66,8 @@ def test_smoke_run_writes_a_readable_recording(smoke_run):
         lines[0]
     )
     assert any("val/spl" in line for line in lines)
+    # Every key it logged is in the metric catalog the API and the dashboard read.
+    assert {k for line in lines for k in line if "/" in k} <= set(METRICS)
     # An update's time splits into its rollout and its PPO update: together, its frames / fps.
     for line in (x for x in lines if "perf/fps" in x):
         rollout, learn = line["perf/rollout_seconds"], line["perf/update_seconds"]

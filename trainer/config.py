@@ -18,37 +18,68 @@ from .sim import SIM_VERSION
 
 Fusion = Literal[tuple(FUSIONS)]  # the fusion table's names (the schema's enum)
 
+# The launch form's sections, in order: every field says which one it belongs to (its JSON
+# schema's "section"), so the form groups 40 fields into cards a reader can scan.
+SECTIONS = ("environment", "model", "PPO", "evaluation", "checkpoints and logs", "resources")
+_ENVIRONMENT, _MODEL, _PPO, _EVALUATION, _LOGS, _RESOURCES = ({"section": s} for s in SECTIONS)
+
 
 class RunConfig(BaseModel):
     # No inf / NaN anywhere: a run with entropy_coef=inf would fail on NaN logits after it was
     # queued, and JSON cannot store either.
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+    model_config = ConfigDict(
+        extra="forbid",
+        validate_assignment=True,
+        allow_inf_nan=False,
+        json_schema_extra={"sections": list(SECTIONS)},
+    )
 
     # The task (trainer/sim)
-    dataset: str = Field("replica-like", description="replica-like, mp3d-like, tiny")
-    sounds: Literal["heard", "unheard"] = Field(
-        "heard", description="telephone, or 73/11/18 sounds"
+    dataset: str = Field(
+        "replica-like", description="replica-like, mp3d-like, tiny", json_schema_extra=_ENVIRONMENT
     )
-    visual: Literal["depth", "rgb", "both", "none"] = "depth"
-    audio: bool = True
+    sounds: Literal["heard", "unheard"] = Field(
+        "heard",
+        description="telephone, or 73/11/18 sounds",
+        json_schema_extra=_ENVIRONMENT,
+    )
+    visual: Literal["depth", "rgb", "both", "none"] = Field("depth", json_schema_extra=_ENVIRONMENT)
+    audio: bool = Field(True, json_schema_extra=_ENVIRONMENT)
     max_episode_steps: int = Field(
-        500, ge=1, le=10_000, description="training episodes are cut after this many actions"
+        500,
+        ge=1,
+        le=10_000,
+        description="training episodes are cut after this many actions",
+        json_schema_extra=_ENVIRONMENT,
     )
     eval_max_episode_steps: int = Field(
-        500, ge=1, le=10_000, description="evaluation episodes: the task's limit (SoundSpaces: 500)"
+        500,
+        ge=1,
+        le=10_000,
+        description="evaluation episodes: the task's limit (SoundSpaces: 500)",
+        json_schema_extra=_ENVIRONMENT,
     )
 
     # The network
-    fusion: Fusion = Field("concat", description="concat = SoundSpaces AV-Nav baseline")
-    beta_init: float = Field(0.2, gt=0.0, le=1.0, description="CRFN: initial beta_v, beta_a")
+    fusion: Fusion = Field(
+        "concat", description="concat = SoundSpaces AV-Nav baseline", json_schema_extra=_MODEL
+    )
+    beta_init: float = Field(
+        0.2, gt=0.0, le=1.0, description="CRFN: initial beta_v, beta_a", json_schema_extra=_MODEL
+    )
     interaction_layers: int = Field(
-        1, ge=1, le=4, description="CRFN: Linear+ReLU layers in U_v, U_a"
+        1,
+        ge=1,
+        le=4,
+        description="CRFN: Linear+ReLU layers in U_v, U_a",
+        json_schema_extra=_MODEL,
     )
 
     init: Literal["soundspaces", "he"] = Field(
         "soundspaces",
         description="encoder init: habitat's kaiming_normal_(a=gain('relu')), which starts "
         "features ~0.6x smaller per layer, or proper He init (quick presets)",
+        json_schema_extra=_MODEL,
     )
     stop_logit_init: float = Field(
         0.0,
@@ -56,82 +87,143 @@ class RunConfig(BaseModel):
         le=10.0,
         description="initial bias of the STOP logit; negative keeps early episodes from "
         "ending after a few random steps",
+        json_schema_extra=_MODEL,
     )
 
     # PPO (SoundSpaces: audiogoal_depth.yaml)
-    num_envs: int = Field(5, ge=1, le=1024, description="parallel environments")
-    rollout_steps: int = Field(150, ge=1, le=10_000)
-    num_updates: int = Field(40_000, ge=1, le=10_000_000)
-    ppo_epochs: int = Field(4, ge=1, le=64)
-    num_mini_batch: int = Field(1, ge=1, le=256, description="must divide num_envs")
-    clip: float = Field(0.1, gt=0.0, le=1.0)
-    value_loss_coef: float = Field(0.5, ge=0.0, le=100.0)
-    clip_value_loss: bool = Field(
-        True, description="clip the value update to +-clip around the rollout's values"
+    num_envs: int = Field(
+        5, ge=1, le=1024, description="parallel environments", json_schema_extra=_PPO
     )
-    entropy_coef: float = Field(0.20, ge=0.0, le=10.0)
-    lr: float = Field(2.5e-4, gt=0.0, le=1.0)
-    adam_eps: float = Field(1e-5, gt=0.0, le=1.0)
-    max_grad_norm: float = Field(0.5, gt=0.0, le=1000.0)
-    gamma: float = Field(0.99, gt=0.0, le=1.0)
-    gae_lambda: float = Field(0.95, ge=0.0, le=1.0)
-    linear_lr_decay: bool = True
-    linear_clip_decay: bool = True
+    rollout_steps: int = Field(150, ge=1, le=10_000, json_schema_extra=_PPO)
+    num_updates: int = Field(40_000, ge=1, le=10_000_000, json_schema_extra=_PPO)
+    ppo_epochs: int = Field(4, ge=1, le=64, json_schema_extra=_PPO)
+    num_mini_batch: int = Field(
+        1, ge=1, le=256, description="must divide num_envs", json_schema_extra=_PPO
+    )
+    clip: float = Field(0.1, gt=0.0, le=1.0, json_schema_extra=_PPO)
+    value_loss_coef: float = Field(0.5, ge=0.0, le=100.0, json_schema_extra=_PPO)
+    clip_value_loss: bool = Field(
+        True,
+        description="clip the value update to +-clip around the rollout's values",
+        json_schema_extra=_PPO,
+    )
+    entropy_coef: float = Field(0.20, ge=0.0, le=10.0, json_schema_extra=_PPO)
+    lr: float = Field(2.5e-4, gt=0.0, le=1.0, json_schema_extra=_PPO)
+    adam_eps: float = Field(1e-5, gt=0.0, le=1.0, json_schema_extra=_PPO)
+    max_grad_norm: float = Field(0.5, gt=0.0, le=1000.0, json_schema_extra=_PPO)
+    gamma: float = Field(0.99, gt=0.0, le=1.0, json_schema_extra=_PPO)
+    gae_lambda: float = Field(0.95, ge=0.0, le=1.0, json_schema_extra=_PPO)
+    linear_lr_decay: bool = Field(True, json_schema_extra=_PPO)
+    linear_clip_decay: bool = Field(True, json_schema_extra=_PPO)
 
     # Schedule
     checkpoint_interval: int = Field(
-        50, ge=1, le=10_000_000, description="updates between checkpoints"
+        50,
+        ge=1,
+        le=10_000_000,
+        description="updates between checkpoints",
+        json_schema_extra=_LOGS,
     )
     keep_checkpoints: int = Field(
-        2, ge=1, le=1000, description="most recent checkpoints kept (+ best)"
+        2,
+        ge=1,
+        le=1000,
+        description="most recent checkpoints kept (+ best)",
+        json_schema_extra=_LOGS,
     )
     eval_interval: int = Field(
-        0, ge=0, le=10_000_000, description="updates between val evaluations; 0 = at the end"
+        0,
+        ge=0,
+        le=10_000_000,
+        description="updates between val evaluations; 0 = at the end",
+        json_schema_extra=_EVALUATION,
     )
-    eval_episodes: int = Field(500, ge=1, le=1000, description="val episodes per evaluation")
-    eval_deterministic: bool = Field(False, description="greedy actions (SoundSpaces samples)")
+    eval_episodes: int = Field(
+        500, ge=1, le=1000, description="val episodes per evaluation", json_schema_extra=_EVALUATION
+    )
+    eval_deterministic: bool = Field(
+        False, description="greedy actions (SoundSpaces samples)", json_schema_extra=_EVALUATION
+    )
     test_episodes: int = Field(
         1000,
         ge=0,
         le=1000,
         description="the run's result: its best val checkpoint on this many test episodes at "
         "the end (SoundSpaces: all 1,000); 0 = no test evaluation",
+        json_schema_extra=_EVALUATION,
     )
     test_draws: int = Field(
-        1, ge=1, le=20, description="test evaluation draws (draw k samples with seed k), averaged"
+        1,
+        ge=1,
+        le=20,
+        description="test evaluation draws (draw k samples with seed k), averaged",
+        json_schema_extra=_EVALUATION,
     )
     probe: Literal["none", "shuffle", "mean", "zero"] = Field(
         "none",
         description="modality probe at the end: the test episodes again with audio and with "
         "vision replaced by another episode's observation (shuffle), the split's mean, or zeros",
+        json_schema_extra=_EVALUATION,
     )
     train_episode_log_interval: int = Field(
-        10, ge=1, le=10_000_000, description="updates between train maps"
+        10,
+        ge=1,
+        le=10_000_000,
+        description="updates between train maps",
+        json_schema_extra=_LOGS,
     )
     stats_window: int = Field(
-        50, ge=1, le=100_000, description="episodes in the train/* running means"
+        50,
+        ge=1,
+        le=100_000,
+        description="episodes in the train/* running means",
+        json_schema_extra=_LOGS,
     )
 
     # Which simulator the run is for: results and checkpoints of another version (another
     # unheard split, other RIRs) are not comparable, so runs group by it and never resume
     # across it. Set from the code; a stored config without it: sim_version_of.
     sim_version: int = Field(
-        SIM_VERSION, ge=1, description="simulator version (trainer/sim/cache.py), set for you"
+        SIM_VERSION,
+        ge=1,
+        description="simulator version (trainer/sim/cache.py), set for you",
+        json_schema_extra=_ENVIRONMENT,
     )
 
     # System
-    seed: int = Field(0, ge=0, le=2**31 - 1, description="stored as a 32-bit integer")
-    device: Literal["auto", "cpu", "cuda"] = "auto"
+    seed: int = Field(
+        0,
+        ge=0,
+        le=2**31 - 1,
+        description="stored as a 32-bit integer",
+        json_schema_extra=_RESOURCES,
+    )
+    device: Literal["auto", "cpu", "cuda"] = Field("auto", json_schema_extra=_RESOURCES)
     # fp32 by default until bf16 is shown to learn the same (docs/BENCHMARKS.md, "Time to
     # result": both 1-epoch candidates that dropped between val checks ran in bf16).
     precision: Literal["auto", "fp32", "bf16"] = Field(
         "fp32",
         description="the networks' arithmetic: bf16 autocast or fp32; auto = bf16 where the "
         "hardware has it (AMX / AVX-512 BF16, CUDA), fp32 elsewhere; a run records the one used",
+        json_schema_extra=_RESOURCES,
     )
-    torch_threads: int = Field(0, ge=0, le=1024, description="0 = one per core")
-    cpus: float = Field(1.0, gt=0.0, le=1024.0, description="CPUs a cluster scheduler reserves")
-    gpus: float = Field(0.0, ge=0.0, le=64.0, description="GPUs a cluster scheduler reserves")
+    torch_threads: int = Field(
+        0, ge=0, le=1024, description="0 = one per core", json_schema_extra=_RESOURCES
+    )
+    cpus: float = Field(
+        1.0,
+        gt=0.0,
+        le=1024.0,
+        description="CPUs a cluster scheduler reserves",
+        json_schema_extra=_RESOURCES,
+    )
+    gpus: float = Field(
+        0.0,
+        ge=0.0,
+        le=64.0,
+        description="GPUs a cluster scheduler reserves",
+        json_schema_extra=_RESOURCES,
+    )
 
     @field_validator("dataset")
     @classmethod

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import zlib
 from collections.abc import Callable
+from typing import get_args
 
 import numpy as np
 import torch
@@ -28,7 +29,7 @@ from .config import RunConfig
 from .models.policy import HIDDEN_SIZE, AudioNavPolicy
 from .sim import AudioGoalVectorEnv, play_episodes, resolve_dataset
 from .stats import t_interval
-from .tracking import EpisodeRecord
+from .tracking import EpisodeRecord, stored_fields
 
 BLANKS = ("audio", "visual")
 BLANK_MODES = ("shuffle", "mean", "zero")
@@ -73,34 +74,23 @@ def summarize(records: list[EpisodeRecord]) -> dict:
     return out
 
 
-def episode_record(
-    info: dict, env: AudioGoalVectorEnv, split: str, sounds: str, **extra
-) -> EpisodeRecord:
-    """An EpisodeRecord of a finished episode's final info (the shortest path recomputed)."""
-    graph = env.core.dataset.scene(info["scene_id"]).graph
-    start = graph.nearest_node(np.array(info["trajectory"][0][:2]))
-    goal = graph.nearest_node(np.array(info["goal_position"]))
-    heading = int(info["trajectory"][0][2]) // 90
-    best = graph.positions[graph.shortest_path(start, heading, goal)]
-    return EpisodeRecord(
-        episode_id=str(info["episode_id"]),
-        scene_id=str(info["scene_id"]),
-        split=split,
-        sounds=sounds,
-        sound=str(info["sound"]),
-        success=float(info["success"]),
-        spl=float(info["spl"]),
-        sna=float(info["sna"]),
-        softspl=float(info["softspl"]),
-        num_steps=int(info["num_steps"]),
-        num_action=int(info["num_action"]),
-        geodesic_distance=float(info["geodesic_distance"]),
-        distance_to_goal=float(info["distance_to_goal"]),
-        trajectory=[[float(x), float(y), int(h)] for x, y, h in info["trajectory"]],
-        shortest_path=best.round(4).tolist(),
-        frames=info.get("frames"),
-        **extra,
-    )
+def _plain(hint, value):
+    """An info value as the record's field type declares it (numpy scalars become Python's)."""
+    if value is None:
+        return None
+    for kind in (str, int, float):
+        if hint is kind or kind in get_args(hint):
+            return kind(value)
+    return value
+
+
+def episode_record(info: dict, split: str, sounds: str, **extra) -> EpisodeRecord:
+    """The EpisodeRecord of a finished episode's final info: every field the info carries
+    (by the record's declaration), the rest from the arguments."""
+    values = {name: _plain(hint, info[name]) for name, hint, _ in stored_fields() if name in info}
+    values["trajectory"] = [[float(x), float(y), int(h)] for x, y, h in info["trajectory"]]
+    values["shortest_path"] = [[round(x, 4), round(y, 4)] for x, y in info["shortest_path"]]
+    return EpisodeRecord(**values, split=split, sounds=sounds, frames=info.get("frames"), **extra)
 
 
 def _env(config: RunConfig, split: str, sounds: str, num_envs: int) -> AudioGoalVectorEnv:
@@ -268,7 +258,6 @@ def evaluate(
         records += [
             episode_record(
                 info,
-                env,
                 split,
                 sounds,
                 checkpoint_update=checkpoint_update,

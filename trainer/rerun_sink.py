@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import time
 import uuid
-from dataclasses import fields
 from functools import lru_cache
 from pathlib import Path
 
@@ -27,7 +26,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from .sim import GOAL, SHORTEST_PATH, START, MapFrame, path_colours, resolve_dataset, scene_image
-from .tracking import SERIES_COLOURS, EpisodeRecord, read_jsonl
+from .tracking import EPISODE_FIELDS, SERIES_COLOURS, EpisodeRecord, read_jsonl
 
 SERIES_STYLE = {key: (key.rsplit("/", 1)[-1], rgb) for key, rgb in SERIES_COLOURS.items()}
 MAP_METERS_PER_PIXEL = 0.05
@@ -234,11 +233,10 @@ class RerunSink:
         self._rebuilding = True
         metrics = [m for m in read_jsonl(self.dir / "metrics.jsonl") if m["update"] <= update]
         self._send_scalar_columns(metrics)
-        known = {f.name for f in fields(EpisodeRecord)} - {"frames"}
         groups: dict[tuple[int, int, str], list[EpisodeRecord]] = {}
         for line in read_jsonl(self.dir / "episodes.jsonl"):
             if line["update"] <= update:
-                ep = EpisodeRecord(**{k: v for k, v in line.items() if k in known})
+                ep = EpisodeRecord(**{k: v for k, v in line.items() if k in EPISODE_FIELDS})
                 groups.setdefault((line["update"], line["env_steps"], line["kind"]), []).append(ep)
         for (u, steps, kind), eps in groups.items():
             self.log_episodes(u, steps, kind, eps)

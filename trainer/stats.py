@@ -251,11 +251,13 @@ class Comparison:
         first = "significant" if self.significant else "not significant"
         second = "equivalent" if self.equivalent else "not equivalent"
         about = "" if self.scope == "methods" else " (for these checkpoints only)"
-        return f"{first} (p = {self.p:{p_format}}); {second} within ±{self.margin:g}{about}"
+        p = f"p = {self.p:{p_format}}" if math.isfinite(self.p) else "no test: one episode"
+        return f"{first} ({p}); {second} within ±{self.margin:g}{about}"
 
     def to_dict(self) -> dict:
         out = asdict(self)
         out["difference"] = self.difference.to_dict()
+        out["p"] = self.p if math.isfinite(self.p) else None  # JSON has no NaN: "no test"
         out["verdict"] = self.verdict
         out["scope"] = self.scope
         return out
@@ -300,7 +302,8 @@ def compare(
     for i, (seed, _) in enumerate(a):
         if seed in seeds_b:
             pair = paired_t(ma[i] - mb[seeds_b[seed]], over="episodes")
-            pairs.append({"seed": seed, "difference": pair.difference.to_dict(), "p": pair.p})
+            p = pair.p if math.isfinite(pair.p) else None  # one shared episode: no test
+            pairs.append({"seed": seed, "difference": pair.difference.to_dict(), "p": p})
     significant = bool(test.p < alpha) if math.isfinite(test.p) else False
     return Comparison(
         metric=metric,

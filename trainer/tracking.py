@@ -9,12 +9,10 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import Field, asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol, get_type_hints
 
-# Every scalar key a run may log (the first block is what every run logs; the rest are PPO
-# diagnostics). One place, so sinks, the API and the dashboard agree on names.
 # Fixed, distinct colours (RGB) for the two fusion weights, so every plot of them reads the same
 # way: the Rerun recording, the exported figures and the dashboard (frontend/src/charts.ts,
 # checked against these by tests/test_results.py).
@@ -23,79 +21,119 @@ SERIES_COLOURS = {
     "fusion/beta_a": (40, 110, 220),  # audio: blue
 }
 
-METRIC_KEYS = (
-    "train/return",
-    "train/success",
-    "train/spl",
-    "train/sna",
-    "loss/policy",
-    "loss/value",
-    "loss/entropy",
-    "fusion/beta_v",
-    "fusion/beta_a",
-    "perf/fps",
-    "perf/rollout_seconds",
-    "perf/update_seconds",
-    "val/spl",
-    "val/sr",
-    "val/sna",
-    "val/softspl",
-    "train/softspl",
-    "train/episodes",
-    "ppo/approx_kl",
-    "ppo/clip_fraction",
-    "ppo/explained_variance",
-    "ppo/lr",
-    "ppo/clip",
-    "test/spl",
-    "test/sr",
-    "test/sna",
-    "test/softspl",
-    "test/checkpoint",
-    "probe/audio/spl",
-    "probe/audio/sr",
-    "probe/audio/sna",
-    "probe/audio/softspl",
-    "probe/visual/spl",
-    "probe/visual/sr",
-    "probe/visual/sna",
-    "probe/visual/softspl",
-)
+
+def _split_metrics(split: str, what: str) -> dict[str, str]:
+    return {
+        f"{split}/spl": f"SPL of {what}",
+        f"{split}/sr": f"success rate of {what}",
+        f"{split}/sna": f"SNA of {what}",
+        f"{split}/softspl": f"SoftSPL of {what}",
+    }
+
+
+# Every scalar key a run logs, with what it means: the one catalog the API serves
+# (GET /api/metrics), so the dashboard's panels and tooltips, the sinks and the docs agree.
+# tests/test_training.py checks that a run logs nothing outside it.
+METRICS: dict[str, str] = {
+    "train/return": "mean return of the training episodes that ended in the last updates",
+    "train/success": "success rate of those episodes",
+    "train/spl": "SPL of those episodes",
+    "train/sna": "SNA of those episodes",
+    "train/softspl": "SoftSPL of those episodes",
+    "train/episodes": "training episodes finished so far",
+    "loss/policy": "PPO's clipped surrogate loss",
+    "loss/value": "value-function loss",
+    "loss/entropy": "policy entropy (higher: more exploration)",
+    "fusion/beta_v": "CRFN's learned weight of the visual stream",
+    "fusion/beta_a": "CRFN's learned weight of the audio stream",
+    "perf/fps": "training frames per second of the update",
+    "perf/rollout_seconds": "seconds the update's rollout took",
+    "perf/update_seconds": "seconds the update's PPO epochs took",
+    "perf/eval_seconds": "seconds a val check took",
+    "ppo/approx_kl": "approximate KL divergence of the policy update",
+    "ppo/clip_fraction": "fraction of samples whose ratio was clipped",
+    "ppo/explained_variance": "how much of the returns' variance the value function explains",
+    "ppo/lr": "learning rate",
+    "ppo/clip": "PPO clip range",
+    **_split_metrics("val", "the val check (fixed val episodes)"),
+    **_split_metrics("test", "the best val checkpoint on the test episodes"),
+    "test/checkpoint": "update of the checkpoint the test evaluated",
+    **_split_metrics("probe/audio", "the test episodes with audio blanked"),
+    **_split_metrics("probe/visual", "the test episodes with vision blanked"),
+}
+METRIC_KEYS = tuple(METRICS)
+# The dashboard's first layouts: the run page's panels and the compare page's first curve.
+RUN_PANELS = ("train/return", "train/success", "train/spl", "train/sna", "loss/policy",
+              "loss/value", "loss/entropy", "perf/fps")  # fmt: skip
+COMPARE_KEYS = ("train/spl", "val/spl", "train/success", "train/return")
 
 # Run states, in the words the backend's schema uses.
 STATUSES = ("queued", "running", "finished", "failed", "cancelled")
 
 
+def _text(max_length: int, description: str = "", **default) -> Any:
+    """A text field of a record and the longest value its database column holds."""
+    return field(metadata={"max_length": max_length, "description": description}, **default)
+
+
+def _about(description: str, **default) -> Any:
+    return field(metadata={"description": description}, **default)
+
+
 @dataclass
 class EpisodeRecord:
-    """One evaluated (or sampled training) episode, with what a map or a table needs."""
+    """One evaluated (or sampled training) episode, with what a map or a table needs.
 
-    episode_id: str
-    scene_id: str
-    split: str
-    sounds: str
-    sound: str
-    success: float
-    spl: float
-    sna: float
-    softspl: float
-    num_steps: int
-    num_action: int
-    geodesic_distance: float
-    distance_to_goal: float
-    trajectory: list  # [(x, y, rotation_degrees), ...]
-    shortest_path: list  # [(x, y), ...]
-    checkpoint_update: int | None = None
-    blank: str | None = None  # modality blanked in a probe ("audio" / "visual")
-    blank_mode: str | None = None  # what replaced it: "shuffle" / "mean" / "zero"
-    draw: int = 0  # evaluation draw k (actions sampled with seed + k)
-    frames: list | None = field(default=None, repr=False)  # observations per step, if recorded
+    The one declaration of an episode's fields: the database columns (backend/models.py), the
+    store's field list, the API's ``EpisodeOut`` (and so the dashboard's generated types) and
+    the record built from the env's final ``info`` (evaluate.episode_record) are derived from
+    it. A new field needs this line, a migration (tests/test_migrations.py fails without one)
+    and, to be seen, its display.
+    """
+
+    episode_id: str = _text(64)
+    scene_id: str = _text(200)
+    split: str = _text(8, "train, val or test")
+    sounds: str = _text(16, "heard or unheard")
+    sound: str = _text(200, "the goal's sound")
+    success: float = _about("1 when the agent stopped within the goal radius")
+    spl: float = _about("success weighted by shortest path length over the path walked")
+    sna: float = _about("success weighted by the minimum number of actions over those taken")
+    softspl: float = _about("SPL without the success factor (distance progress)")
+    num_steps: int = _about("actions taken")
+    num_action: int = _about("the fewest actions that reach the goal")
+    geodesic_distance: float = _about("shortest path length from the start, metres")
+    distance_to_goal: float = _about("geodesic distance left at the end, metres")
+    trajectory: list[list[float]] = _about("poses [x, y, rotation in degrees] per step")
+    shortest_path: list[list[float]] = _about("positions [x, y] of a shortest path")
+    checkpoint_update: int | None = _about("update of the evaluated checkpoint", default=None)
+    blank: str | None = _text(16, "modality blanked in a probe: audio or visual", default=None)
+    blank_mode: str | None = _text(16, "probe: shuffle, mean or zero", default=None)
+    draw: int = _about("evaluation draw (actions sampled with seed + draw)", default=0)
+    collisions: int | None = _about(
+        "moves into a wall or furniture (null: stored before collisions were recorded)",
+        default=None,
+    )
+    # Observations per step, when asked for (the Rerun sink's frames); never stored in SQL.
+    frames: list | None = field(default=None, repr=False, metadata={"stored": False})
 
     def to_dict(self, frames: bool = False) -> dict:
         d = asdict(self)
         if not frames:
             d.pop("frames")
         return d
+
+
+def stored_fields() -> list[tuple[str, Any, Field]]:
+    """(name, resolved type, dataclass field) of every field of an EpisodeRecord that the
+    database and the API keep, in declaration order."""
+    hints = get_type_hints(EpisodeRecord)
+    return [
+        (f.name, hints[f.name], f) for f in fields(EpisodeRecord) if f.metadata.get("stored", True)
+    ]
+
+
+EPISODE_FIELDS = tuple(name for name, _, _ in stored_fields())
 
 
 class Tracker(Protocol):

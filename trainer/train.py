@@ -399,7 +399,7 @@ def train(
         }
         tracker.log_scalars(update, env_steps, values)
         if update % config.train_episode_log_interval == 0 and stats.recent:
-            records = [episode_record(i, env, "train", config.sounds) for i in stats.recent]
+            records = [episode_record(i, "train", config.sounds) for i in stats.recent]
             tracker.log_episodes(update, env_steps, "train", records)
             stats.recent.clear()
         between = _snapshot(env, storage, generator, stats, env_steps)

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 from datetime import UTC, datetime
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, create_model
 
+from trainer.tracking import STATUSES, stored_fields
+
+from ..aggregate import METRICS as TABLE_METRICS
 from ..aggregate import learns_betas, method_label
 from ..queries import eta_seconds
 from ..sweeps import MAX_RUNS
 
-Status = Literal["queued", "running", "finished", "failed", "cancelled"]
+Status = Literal[STATUSES]
 Axis = Literal["update", "env_steps"]
 
 
@@ -91,7 +95,7 @@ def run_summary(run) -> dict[str, Any]:
         out = {name: mapping[name] for name in SUMMARY_COLUMNS}
     else:
         out = {name: getattr(run, name) for name in SUMMARY_COLUMNS}
-    for name in ("created_at", "started_at", "finished_at", "heartbeat_at", "archived_at"):
+    for name in TIMESTAMPS:
         out[name] = iso_utc(out[name])
     frames = mapping["frames_per_update"] if mapping is not None else run.frames_per_update
     eta = eta_seconds(out["status"], out["fps"], out["num_updates"], out["update"], frames)
@@ -100,12 +104,17 @@ def run_summary(run) -> dict[str, Any]:
     return out
 
 
-SUMMARY_COLUMNS = (
-    "id", "name", "status", "preset", "sweep_id", "seed", "fusion", "dataset", "sounds", "tags",
-    "notes", "created_at", "started_at", "finished_at", "heartbeat_at", "worker_id", "attempts",
-    "progress", "update", "env_steps", "fps", "best_val_spl", "best_val_sr", "best_val_sna",
-    "num_updates", "archived_at", "phase",
-)  # fmt: skip
+# What run_summary adds to the run's own columns; every other RunOut field is a column of the
+# runs table with the same name (tests/test_api.py checks both).
+COMPUTED = ("eta_seconds", "has_recording")
+SUMMARY_COLUMNS = tuple(name for name in RunOut.model_fields if name not in COMPUTED)
+
+
+def _is_timestamp(annotation: Any) -> bool:  # Timestamp, Timestamp | None
+    return any(datetime in (a, *get_args(a)) for a in (annotation, *get_args(annotation)))
+
+
+TIMESTAMPS = tuple(n for n in SUMMARY_COLUMNS if _is_timestamp(RunOut.model_fields[n].annotation))
 
 
 class RunResult(Out):
@@ -151,6 +160,10 @@ class RunBatch(Out):
     runs: list[RunDetail] = Field(description="in the order asked, without the missing ones")
     missing: list[int] = Field(description="ids with no run")
     keys: list[str] = Field(description="metric keys any of them has logged")
+    labels: dict[int, str] = Field(
+        description="a label per run: its seed group's (as grouped curves and tables name it), "
+        "with seed and id when there are several runs"
+    )
 
 
 class RunPage(Out):
@@ -214,33 +227,29 @@ class Metrics(Out):
     )
 
 
-class EpisodeOut(Out):
+def _record_field(hint: Any, spec: dataclasses.Field) -> tuple[Any, Any]:
+    default = ... if spec.default is dataclasses.MISSING else spec.default
+    return hint, Field(default, description=spec.metadata.get("description") or None)
+
+
+class _StoredEpisode(Out):
     model_config = ConfigDict(from_attributes=True)
 
     id: int
     run_id: int
-    kind: str
-    update: int
+    kind: str = Field(description="eval (a checkpoint's val/test episodes) or train (a sample)")
+    update: int = Field(description="the update that logged it")
     env_steps: int
-    checkpoint_update: int | None
-    split: str
-    sounds: str
-    blank: str | None
-    blank_mode: str | None = Field(None, description="probe: shuffle, mean or zero")
-    draw: int = Field(0, description="evaluation draw (actions sampled with seed + draw)")
-    episode_id: str
-    scene_id: str
-    sound: str
-    success: float
-    spl: float
-    sna: float
-    softspl: float
-    num_steps: int
-    num_action: int
-    geodesic_distance: float
-    distance_to_goal: float
-    trajectory: list[list[float]]
-    shortest_path: list[list[float]]
+
+
+# A stored episode: its row's keys, then every field of trainer.tracking.EpisodeRecord (built
+# from the record, so the API and the dashboard's generated types follow it).
+EpisodeOut = create_model(
+    "EpisodeOut",
+    __base__=_StoredEpisode,
+    __module__=__name__,
+    **{name: _record_field(hint, spec) for name, hint, spec in stored_fields()},
+)
 
 
 Rect = tuple[float, float, float, float]
@@ -359,6 +368,19 @@ class PresetOut(Out):
     config: dict[str, Any]
 
 
+class MetricOut(Out):
+    key: str
+    description: str
+
+
+class MetricCatalog(Out):
+    """The metric keys runs log (trainer/tracking.py METRICS)."""
+
+    metrics: list[MetricOut]
+    run_panels: list[str] = Field(description="the run page's panels until a user changes them")
+    compare_keys: list[str] = Field(description="the compare page's curve: the first one logged")
+
+
 class FusionOut(Out):
     """A row of the fusion table (trainer/fusions.py)."""
 
@@ -367,3 +389,114 @@ class FusionOut(Out):
     learns_betas: bool
     params: list[str] = Field(description="the config fields it takes")
     in_paper: bool = Field(description="it has the paper's presets")
+
+
+# ---- results: grouped curves, the results table, a paired comparison -------------------------
+
+
+class CurveGroupOut(Out):
+    label: str
+    runs: list[int]
+    x: list[float]
+    mean: list[float | None] = Field(description="null where no run has a value")
+    lower: list[float | None]
+    upper: list[float | None]
+    n: list[int] = Field(description="runs with a value at each step")
+
+
+class CurvesOut(Out):
+    key: str
+    axis: Axis
+    band: Literal["std", "ci95"]
+    band_meaning: str
+    groups: list[CurveGroupOut]
+
+
+def _metric_fields(metrics: tuple[str, ...]) -> dict[str, Any]:
+    """Each metric's mean and interval half-width, and its IQM with a bootstrap interval."""
+    fields: dict[str, Any] = {}
+    for m in metrics:
+        fields[m] = (float, Field(description="mean over the cell's runs, in %"))
+        fields[f"{m}_ci95"] = (float, Field(description="95 % Student-t half-width"))
+        for suffix in ("iqm", "iqm_low", "iqm_high"):
+            fields[f"{m}_{suffix}"] = (float | None, Field(None, description="several runs only"))
+    return fields
+
+
+class _CellBase(Out):
+    n: int = Field(description="runs (training seeds) in the cell")
+    runs: list[int]
+    episodes: list[int] = Field(description="episodes per run (distinct values)")
+    draws: list[int] = Field(description="evaluation draws per run (distinct values)")
+    checkpoints: list[int] = Field(description="the update each run was scored at")
+    over: Literal["seeds", "episodes"] = Field(description="episodes: one run, say so")
+    note: str | None
+
+
+TableCellOut = create_model(
+    "TableCellOut", __base__=_CellBase, __module__=__name__, **_metric_fields(TABLE_METRICS)
+)
+
+
+class TableRowOut(Out):
+    label: str
+    runs: list[int]
+    cells: dict[Literal["heard", "unheard"], TableCellOut]
+
+
+class ResultsTableOut(Out):
+    split: str
+    blank: str | None
+    blank_mode: str | None
+    columns: list[str]
+    interval: str
+    protocol: str = Field(description="which episodes of which checkpoint, averaged how")
+    rows: list[TableRowOut]
+
+
+class IntervalOut(Out):
+    mean: float
+    low: float
+    high: float
+    half: float
+    n: int
+    over: str
+
+
+class GroupOut(Out):
+    label: str
+    runs: list[int]
+
+
+class PairOut(Out):
+    seed: int
+    difference: IntervalOut
+    p: float | None = Field(description="null: one shared episode, no test")
+
+
+class ComparisonOut(Out):
+    """Method A minus method B, paired on the episodes all their runs share (points)."""
+
+    metric: str
+    split: str
+    blank: str | None
+    margin: float
+    n_a: int
+    n_b: int
+    episodes: int = Field(description="shared episodes per run")
+    difference: IntervalOut
+    p: float | None = Field(description="null: one shared episode, no test")
+    p_equivalence: float = Field(description="TOST within the margin")
+    significant: bool
+    equivalent: bool
+    verdict: str
+    scope: str = Field(description="methods (over seeds) or these checkpoints (one run a side)")
+    sentence: str
+    a: GroupOut
+    b: GroupOut
+    a_runs: list[float] = Field(description="each run's score of A, in points")
+    b_runs: list[float]
+    pairs: list[PairOut] = Field(description="same-seed pairs, over episodes")
+    draws: list[int]
+    checkpoints: dict[str, int] = Field(description="run id -> the update it was scored at")
+    probability_of_improvement: IntervalOut

@@ -80,6 +80,13 @@ export interface paths {
      */
     get: operations["health_api_health_get"];
   };
+  "/api/metrics": {
+    /**
+     * Metric Catalog
+     * @description Every metric key a run logs and what it means, and the dashboard's first layouts.
+     */
+    get: operations["metric_catalog_api_metrics_get"];
+  };
   "/api/presets": {
     /**
      * Presets
@@ -277,6 +284,77 @@ export interface components {
       update: number;
     };
     /**
+     * ComparisonOut
+     * @description Method A minus method B, paired on the episodes all their runs share (points).
+     */
+    ComparisonOut: {
+      a: components["schemas"]["GroupOut"];
+      /**
+       * A Runs
+       * @description each run's score of A, in points
+       */
+      a_runs: number[];
+      b: components["schemas"]["GroupOut"];
+      /** B Runs */
+      b_runs: number[];
+      /** Blank */
+      blank: string | null;
+      /**
+       * Checkpoints
+       * @description run id -> the update it was scored at
+       */
+      checkpoints: {
+        [key: string]: number;
+      };
+      difference: components["schemas"]["IntervalOut"];
+      /** Draws */
+      draws: number[];
+      /**
+       * Episodes
+       * @description shared episodes per run
+       */
+      episodes: number;
+      /** Equivalent */
+      equivalent: boolean;
+      /** Margin */
+      margin: number;
+      /** Metric */
+      metric: string;
+      /** N A */
+      n_a: number;
+      /** N B */
+      n_b: number;
+      /**
+       * P
+       * @description null: one shared episode, no test
+       */
+      p: number | null;
+      /**
+       * P Equivalence
+       * @description TOST within the margin
+       */
+      p_equivalence: number;
+      /**
+       * Pairs
+       * @description same-seed pairs, over episodes
+       */
+      pairs: components["schemas"]["PairOut"][];
+      probability_of_improvement: components["schemas"]["IntervalOut"];
+      /**
+       * Scope
+       * @description methods (over seeds) or these checkpoints (one run a side)
+       */
+      scope: string;
+      /** Sentence */
+      sentence: string;
+      /** Significant */
+      significant: boolean;
+      /** Split */
+      split: string;
+      /** Verdict */
+      verdict: string;
+    };
+    /**
      * CreateRuns
      * @description A preset (optional) with config fields on top, and how many seeds (seed, seed+1, ...).
      */
@@ -312,18 +390,74 @@ export interface components {
       /** Sweep Id */
       sweep_id: number | null;
     };
+    /** CurveGroupOut */
+    CurveGroupOut: {
+      /** Label */
+      label: string;
+      /** Lower */
+      lower: (number | null)[];
+      /**
+       * Mean
+       * @description null where no run has a value
+       */
+      mean: (number | null)[];
+      /**
+       * N
+       * @description runs with a value at each step
+       */
+      n: number[];
+      /** Runs */
+      runs: number[];
+      /** Upper */
+      upper: (number | null)[];
+      /** X */
+      x: number[];
+    };
+    /** CurvesOut */
+    CurvesOut: {
+      /**
+       * Axis
+       * @enum {string}
+       */
+      axis: "update" | "env_steps";
+      /**
+       * Band
+       * @enum {string}
+       */
+      band: "std" | "ci95";
+      /** Band Meaning */
+      band_meaning: string;
+      /** Groups */
+      groups: components["schemas"]["CurveGroupOut"][];
+      /** Key */
+      key: string;
+    };
     /** EpisodeOut */
     EpisodeOut: {
-      /** Blank */
+      /**
+       * Blank
+       * @description modality blanked in a probe: audio or visual
+       */
       blank: string | null;
       /**
        * Blank Mode
        * @description probe: shuffle, mean or zero
        */
       blank_mode: string | null;
-      /** Checkpoint Update */
+      /**
+       * Checkpoint Update
+       * @description update of the evaluated checkpoint
+       */
       checkpoint_update: number | null;
-      /** Distance To Goal */
+      /**
+       * Collisions
+       * @description moves into a wall or furniture (null: stored before collisions were recorded)
+       */
+      collisions: number | null;
+      /**
+       * Distance To Goal
+       * @description geodesic distance left at the end, metres
+       */
       distance_to_goal: number;
       /**
        * Draw
@@ -335,39 +469,81 @@ export interface components {
       env_steps: number;
       /** Episode Id */
       episode_id: string;
-      /** Geodesic Distance */
+      /**
+       * Geodesic Distance
+       * @description shortest path length from the start, metres
+       */
       geodesic_distance: number;
       /** Id */
       id: number;
-      /** Kind */
+      /**
+       * Kind
+       * @description eval (a checkpoint's val/test episodes) or train (a sample)
+       */
       kind: string;
-      /** Num Action */
+      /**
+       * Num Action
+       * @description the fewest actions that reach the goal
+       */
       num_action: number;
-      /** Num Steps */
+      /**
+       * Num Steps
+       * @description actions taken
+       */
       num_steps: number;
       /** Run Id */
       run_id: number;
       /** Scene Id */
       scene_id: string;
-      /** Shortest Path */
+      /**
+       * Shortest Path
+       * @description positions [x, y] of a shortest path
+       */
       shortest_path: number[][];
-      /** Sna */
+      /**
+       * Sna
+       * @description success weighted by the minimum number of actions over those taken
+       */
       sna: number;
-      /** Softspl */
+      /**
+       * Softspl
+       * @description SPL without the success factor (distance progress)
+       */
       softspl: number;
-      /** Sound */
+      /**
+       * Sound
+       * @description the goal's sound
+       */
       sound: string;
-      /** Sounds */
+      /**
+       * Sounds
+       * @description heard or unheard
+       */
       sounds: string;
-      /** Spl */
+      /**
+       * Spl
+       * @description success weighted by shortest path length over the path walked
+       */
       spl: number;
-      /** Split */
+      /**
+       * Split
+       * @description train, val or test
+       */
       split: string;
-      /** Success */
+      /**
+       * Success
+       * @description 1 when the agent stopped within the goal radius
+       */
       success: number;
-      /** Trajectory */
+      /**
+       * Trajectory
+       * @description poses [x, y, rotation in degrees] per step
+       */
       trajectory: number[][];
-      /** Update */
+      /**
+       * Update
+       * @description the update that logged it
+       */
       update: number;
     };
     /** EpisodePage */
@@ -480,6 +656,13 @@ export interface components {
        */
       params: string[];
     };
+    /** GroupOut */
+    GroupOut: {
+      /** Label */
+      label: string;
+      /** Runs */
+      runs: number[];
+    };
     /** HealthOut */
     HealthOut: {
       /**
@@ -505,6 +688,21 @@ export interface components {
        */
       workers: components["schemas"]["WorkerOut"][];
     };
+    /** IntervalOut */
+    IntervalOut: {
+      /** Half */
+      half: number;
+      /** High */
+      high: number;
+      /** Low */
+      low: number;
+      /** Mean */
+      mean: number;
+      /** N */
+      n: number;
+      /** Over */
+      over: string;
+    };
     /**
      * LocalWorker
      * @description Under ``avnav up``: the worker it runs and restarts when it dies.
@@ -520,6 +718,31 @@ export interface components {
        * @enum {string}
        */
       state: "starting" | "running" | "restarting" | "stopped";
+    };
+    /**
+     * MetricCatalog
+     * @description The metric keys runs log (trainer/tracking.py METRICS).
+     */
+    MetricCatalog: {
+      /**
+       * Compare Keys
+       * @description the compare page's curve: the first one logged
+       */
+      compare_keys: string[];
+      /** Metrics */
+      metrics: components["schemas"]["MetricOut"][];
+      /**
+       * Run Panels
+       * @description the run page's panels until a user changes them
+       */
+      run_panels: string[];
+    };
+    /** MetricOut */
+    MetricOut: {
+      /** Description */
+      description: string;
+      /** Key */
+      key: string;
     };
     /** Metrics */
     Metrics: {
@@ -545,6 +768,17 @@ export interface components {
       /** Series */
       series: components["schemas"]["Series"][];
     };
+    /** PairOut */
+    PairOut: {
+      difference: components["schemas"]["IntervalOut"];
+      /**
+       * P
+       * @description null: one shared episode, no test
+       */
+      p: number | null;
+      /** Seed */
+      seed: number;
+    };
     /** PresetOut */
     PresetOut: {
       /** Config */
@@ -568,6 +802,26 @@ export interface components {
       /** Message */
       message: string;
     };
+    /** ResultsTableOut */
+    ResultsTableOut: {
+      /** Blank */
+      blank: string | null;
+      /** Blank Mode */
+      blank_mode: string | null;
+      /** Columns */
+      columns: string[];
+      /** Interval */
+      interval: string;
+      /**
+       * Protocol
+       * @description which episodes of which checkpoint, averaged how
+       */
+      protocol: string;
+      /** Rows */
+      rows: components["schemas"]["TableRowOut"][];
+      /** Split */
+      split: string;
+    };
     /**
      * RunBatch
      * @description Several runs at once (the Compare page's one request instead of two per run).
@@ -578,6 +832,13 @@ export interface components {
        * @description metric keys any of them has logged
        */
       keys: string[];
+      /**
+       * Labels
+       * @description a label per run: its seed group's (as grouped curves and tables name it), with seed and id when there are several runs
+       */
+      labels: {
+        [key: string]: string;
+      };
       /**
        * Missing
        * @description ids with no run
@@ -942,6 +1203,125 @@ export interface components {
       /** Sweep Id */
       sweep_id: number | null;
     };
+    /** TableCellOut */
+    TableCellOut: {
+      /**
+       * Checkpoints
+       * @description the update each run was scored at
+       */
+      checkpoints: number[];
+      /**
+       * Draws
+       * @description evaluation draws per run (distinct values)
+       */
+      draws: number[];
+      /**
+       * Episodes
+       * @description episodes per run (distinct values)
+       */
+      episodes: number[];
+      /**
+       * N
+       * @description runs (training seeds) in the cell
+       */
+      n: number;
+      /** Note */
+      note: string | null;
+      /**
+       * Over
+       * @description episodes: one run, say so
+       * @enum {string}
+       */
+      over: "seeds" | "episodes";
+      /** Runs */
+      runs: number[];
+      /**
+       * Sna
+       * @description mean over the cell's runs, in %
+       */
+      sna: number;
+      /**
+       * Sna Ci95
+       * @description 95 % Student-t half-width
+       */
+      sna_ci95: number;
+      /**
+       * Sna Iqm
+       * @description several runs only
+       */
+      sna_iqm: number | null;
+      /**
+       * Sna Iqm High
+       * @description several runs only
+       */
+      sna_iqm_high: number | null;
+      /**
+       * Sna Iqm Low
+       * @description several runs only
+       */
+      sna_iqm_low: number | null;
+      /**
+       * Spl
+       * @description mean over the cell's runs, in %
+       */
+      spl: number;
+      /**
+       * Spl Ci95
+       * @description 95 % Student-t half-width
+       */
+      spl_ci95: number;
+      /**
+       * Spl Iqm
+       * @description several runs only
+       */
+      spl_iqm: number | null;
+      /**
+       * Spl Iqm High
+       * @description several runs only
+       */
+      spl_iqm_high: number | null;
+      /**
+       * Spl Iqm Low
+       * @description several runs only
+       */
+      spl_iqm_low: number | null;
+      /**
+       * Success
+       * @description mean over the cell's runs, in %
+       */
+      success: number;
+      /**
+       * Success Ci95
+       * @description 95 % Student-t half-width
+       */
+      success_ci95: number;
+      /**
+       * Success Iqm
+       * @description several runs only
+       */
+      success_iqm: number | null;
+      /**
+       * Success Iqm High
+       * @description several runs only
+       */
+      success_iqm_high: number | null;
+      /**
+       * Success Iqm Low
+       * @description several runs only
+       */
+      success_iqm_low: number | null;
+    };
+    /** TableRowOut */
+    TableRowOut: {
+      /** Cells */
+      cells: {
+        [key: string]: components["schemas"]["TableCellOut"];
+      };
+      /** Label */
+      label: string;
+      /** Runs */
+      runs: number[];
+    };
     /** WorkerExit */
     WorkerExit: {
       /** At */
@@ -1005,7 +1385,7 @@ export interface operations {
       /** @description Successful Response */
       200: {
         content: {
-          "application/json": unknown;
+          "application/json": components["schemas"]["CurvesOut"];
         };
       };
       /** @description a Host this server does not answer */
@@ -1079,7 +1459,7 @@ export interface operations {
       /** @description Successful Response */
       200: {
         content: {
-          "application/json": unknown;
+          "application/json": components["schemas"]["ResultsTableOut"];
         };
       };
       /** @description a Host this server does not answer */
@@ -1160,7 +1540,7 @@ export interface operations {
       /** @description Successful Response */
       200: {
         content: {
-          "application/json": unknown;
+          "application/json": components["schemas"]["ComparisonOut"];
         };
       };
       /** @description a Host this server does not answer */
@@ -1650,6 +2030,68 @@ export interface operations {
       200: {
         content: {
           "application/json": components["schemas"]["HealthOut"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or file, or viewer) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the run's state does not allow it */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description bad input: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Metric Catalog
+   * @description Every metric key a run logs and what it means, and the dashboard's first layouts.
+   */
+  metric_catalog_api_metrics_get: {
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["MetricCatalog"];
         };
       };
       /** @description a Host this server does not answer */

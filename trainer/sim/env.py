@@ -82,6 +82,7 @@ class _Agent:
     collisions: int = 0
     success: bool = False  # called STOP on the goal
     trajectory: list = field(default_factory=list)
+    best: list | None = None  # the episode's shortest path (x, y), found when first asked
 
 
 class AudioGoalCore:
@@ -308,6 +309,18 @@ class AudioGoalCore:
         truncated = not terminated and agent.steps >= self.max_episode_steps
         return reward, terminated, truncated
 
+    def shortest_path(self, i: int) -> list[tuple[float, float]]:
+        """Positions (x, y) of a shortest path of agent ``i``'s episode, start to goal (the
+        oracle's; found once per episode)."""
+        agent = self.agents[i]
+        if agent.best is None:
+            ep = agent.episode
+            nodes = self.dataset.scene(ep.scene_id).graph.shortest_path(
+                ep.start, ep.heading, ep.goal
+            )
+            agent.best = [(float(x), float(y)) for x, y in agent.positions[nodes]]
+        return agent.best
+
     def info(self, i: int) -> dict[str, Any]:
         """The episode's metrics so far (final once the episode has ended)."""
         agent = self.agents[i]
@@ -328,6 +341,7 @@ class AudioGoalCore:
             "episode_id": ep.episode_id,
             "sound": ep.sound,
             "trajectory": list(agent.trajectory),
+            "shortest_path": self.shortest_path(i),
             "goal_position": tuple(float(v) for v in agent.positions[ep.goal]),
         }
 
@@ -430,7 +444,8 @@ _ENV_DOC = """
     step N is then both terminated (by the env) and truncated (by the wrapper). ``info``
     carries ``success, spl, sna, softspl, distance_to_goal, geodesic_distance, num_action (n*),
     num_steps, path_length, collisions, scene_id, episode_id, sound, trajectory`` ((x, y,
-    rotation in degrees) per step), ``goal_position`` (x, y) and, on every step, the metrics as
+    rotation in degrees) per step), ``shortest_path`` ((x, y) from start to goal),
+    ``goal_position`` (x, y) and, on every step, the metrics as
     they would be if the episode ended there.
 
     ## Arguments
@@ -448,10 +463,8 @@ _ENV_DOC = """
 def _top_down(core: AudioGoalCore, i: int) -> np.ndarray:
     """Agent ``i``'s top-down map: walls, its path so far, the shortest path (green)."""
     agent = core.agents[i]
-    ep = agent.episode
-    scene = core.dataset.scene(ep.scene_id)
-    best = scene.graph.positions[scene.graph.shortest_path(ep.start, ep.heading, ep.goal)]
-    return top_down_map(scene, agent.trajectory, best)
+    scene = core.dataset.scene(agent.episode.scene_id)
+    return top_down_map(scene, agent.trajectory, np.array(core.shortest_path(i)))
 
 
 class AudioGoalEnv(gym.Env):

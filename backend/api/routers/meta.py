@@ -1,4 +1,5 @@
-"""Health, the RunConfig JSON schema and the presets (they drive the launch form)."""
+"""Health, the RunConfig JSON schema, the presets and fusions (they drive the launch form) and
+the metric catalog (the dashboard's panels)."""
 
 from __future__ import annotations
 
@@ -8,12 +9,13 @@ from sqlalchemy import func, select
 from trainer.config import RunConfig
 from trainer.fusions import FUSIONS
 from trainer.presets import PRESETS
+from trainer.tracking import COMPARE_KEYS, METRICS, RUN_PANELS
 
 from ...models import Run
 from ...settings import Settings
 from ...store import Store
 from ..deps import get_settings, get_store
-from ..schemas import FusionOut, HealthOut, PresetOut, iso_utc
+from ..schemas import FusionOut, HealthOut, MetricCatalog, PresetOut, iso_utc
 
 router = APIRouter(prefix="/api", tags=["meta"])
 
@@ -82,3 +84,13 @@ def fusions():
         }
         for name, spec in FUSIONS.items()
     ]
+
+
+@router.get("/metrics", response_model=MetricCatalog)
+def metric_catalog():
+    """Every metric key a run logs and what it means, and the dashboard's first layouts."""
+    return {
+        "metrics": [{"key": k, "description": d} for k, d in METRICS.items()],
+        "run_panels": list(RUN_PANELS),
+        "compare_keys": list(COMPARE_KEYS),
+    }

@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse, Response
 from ... import aggregate, export
 from ...store import Store
 from ..deps import get_store
-from ..schemas import Axis
+from ..schemas import Axis, ComparisonOut, CurvesOut, ResultsTableOut
 from .runs import runs_by_ids
 
 router = APIRouter(tags=["results"])
@@ -23,7 +23,7 @@ SPLIT = Query("test", description="test: each run's best val checkpoint (the pro
 BLANK_MODE = Query(None, description="probe: what replaced the input (default: as stored)")
 
 
-@router.get("/api/aggregate/curves")
+@router.get("/api/aggregate/curves", response_model=CurvesOut)
 def aggregate_curves(
     runs: str = RUNS,
     key: str = Query(..., max_length=100),
@@ -36,7 +36,7 @@ def aggregate_curves(
     return aggregate.curves(store, runs_by_ids(store, runs), key, axis, band, points)
 
 
-@router.get("/api/aggregate/table")
+@router.get("/api/aggregate/table", response_model=ResultsTableOut)
 def aggregate_table(
     runs: str = RUNS,
     split: Split = SPLIT,
@@ -49,7 +49,7 @@ def aggregate_table(
     return _public(table)
 
 
-@router.get("/api/compare")
+@router.get("/api/compare", response_model=ComparisonOut)
 def compare(
     a: str = Query(..., max_length=2000, description="comma-separated run ids of method A"),
     b: str = Query(..., max_length=2000, description="comma-separated run ids of method B"),

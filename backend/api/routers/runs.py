@@ -112,11 +112,12 @@ def run_batch(
     """Several runs with their results, which of the ids have no run, and the metric keys they
     logged: what the Compare page needs, in one request."""
     found = {i: store.get_run(i) for i in parse_run_ids(ids, name="ids")}
-    runs = [RunDetail.of(r, aggregate.run_summary(store, r)) for r in found.values() if r]
+    present = [r for r in found.values() if r]
     return RunBatch(
-        runs=runs,
+        runs=[RunDetail.of(r, aggregate.run_summary(store, r)) for r in present],
         missing=[i for i, r in found.items() if r is None],
-        keys=queries.metric_keys_of(store, [r.id for r in runs]) if runs else [],
+        keys=queries.metric_keys_of(store, [r.id for r in present]) if present else [],
+        labels=aggregate.run_labels(present),
     )
 
 
