@@ -8,6 +8,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from trainer.cli import build_parser, run
+from trainer.cli_options import config_sources, json_output
+from trainer.tracking import STATUSES
 
 
 def _store():
@@ -264,36 +266,45 @@ def cmd_up(args) -> int:
     return 0
 
 
+def _bind_options() -> argparse.ArgumentParser:
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument(
+        "--host", default="127.0.0.1", help="bind address (non-loopback needs a token)"
+    )
+    parent.add_argument("--port", type=int, default=8000)
+    return parent
+
+
 def add_backend_commands(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("up", help="dashboard, API, 3D viewer and a worker on 127.0.0.1:8000")
-    p.add_argument("--host", default="127.0.0.1", help="bind address (non-loopback needs a token)")
-    p.add_argument("--port", type=int, default=8000)
+    bind = _bind_options()
+    p = sub.add_parser(
+        "up", help="dashboard, API, 3D viewer and a worker on 127.0.0.1:8000", parents=[bind]
+    )
     p.add_argument(
         "--max-parallel", type=int, default=1, help="runs the worker trains at once (0: no worker)"
     )
     p.set_defaults(func=cmd_up)
 
-    p = sub.add_parser("serve", help="the HTTP API and dashboard (no worker; see `avnav up`)")
-    p.add_argument("--host", default="127.0.0.1", help="bind address (non-loopback needs a token)")
-    p.add_argument("--port", type=int, default=8000)
+    p = sub.add_parser(
+        "serve", help="the HTTP API and dashboard (no worker; see `avnav up`)", parents=[bind]
+    )
     p.set_defaults(func=cmd_serve)
 
-    p = sub.add_parser("submit", help="queue runs (a preset, seeds, a sweep grid) in the database")
-    p.add_argument("--preset")
-    p.add_argument("--config", help="a JSON file of RunConfig fields")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE")
+    p = sub.add_parser(
+        "submit",
+        help="queue runs (a preset, seeds, a sweep grid) in the database",
+        parents=[config_sources(), json_output("print the ids as JSON")],
+    )
     p.add_argument("--seeds", type=int, default=1, help="runs per grid point, seeds S, S+1, ...")
     p.add_argument(
         "--sweep", action="append", metavar="KEY=V1,V2", help="grid over a field (repeatable)"
     )
     p.add_argument("--name", help="a name for the runs (default: the preset)")
     p.add_argument("--tag", action="append", help="a tag (repeatable)")
-    p.add_argument("--json", action="store_true", help="print the ids as JSON")
     p.set_defaults(func=cmd_submit)
 
-    p = sub.add_parser("runs", help="list the runs in the database")
-    p.add_argument("--status", choices=("queued", "running", "finished", "failed", "cancelled"))
-    p.add_argument("--json", action="store_true")
+    p = sub.add_parser("runs", help="list the runs in the database", parents=[json_output()])
+    p.add_argument("--status", choices=STATUSES)
     p.set_defaults(func=cmd_runs)
 
     p = sub.add_parser("cancel", help="cancel a queued or running run")
@@ -338,6 +349,7 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         "seeds, TOST within --margin), as GET /api/compare; the claims of one call are one "
         "family: Holm adjusts their p values. Verdict: better / worse (Holm p < 0.05), "
         "equivalent (Holm TOST p < 0.05), else inconclusive.",
+        parents=[json_output()],
     )
     p.add_argument("--tag", required=True, help="the study's runs carry this tag")
     p.add_argument("--sounds", choices=("heard", "unheard"), default="unheard")
@@ -347,7 +359,6 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--metric", choices=("spl", "sr", "sna", "softspl"), default="spl")
     p.add_argument("--split", choices=("test", "val"), default="test")
     p.add_argument("--margin", type=float, default=2.0, help="equivalence margin in points")
-    p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_study)
 
     p = sub.add_parser("worker", help="claim queued runs and train them")

@@ -45,7 +45,7 @@ def main() -> None:
     args = parser.parse_args()
     from tqdm import tqdm
 
-    from trainer.heuristics import run_direction_follower, train_direction_predictor
+    from trainer.direction_follower import run_direction_follower, train_direction_predictor
     from trainer.sim.agents import run_agent
     from trainer.sim.datasets import resolve_dataset
 

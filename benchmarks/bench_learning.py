@@ -200,7 +200,7 @@ def main() -> None:
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.family == "replica":
-        from trainer.heuristics import run_direction_follower
+        from trainer.direction_follower import run_direction_follower
         from trainer.sim.agents import run_agent
 
         t = time.perf_counter()

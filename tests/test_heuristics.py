@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from trainer.heuristics import (
+from trainer.direction_follower import (
     DirectionPredictor,
     direction_of_arrival,
     doa_labels,
