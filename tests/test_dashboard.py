@@ -16,6 +16,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from trainer.config import SECTIONS
+
 ROOT = Path(__file__).resolve().parents[1]
 DIST = ROOT / "frontend" / "dist" / "index.html"
 SHOTS = ROOT / "test-artifacts" / "screenshots"
@@ -149,6 +151,12 @@ def test_launch_watch_open_compare_export(server, page):
     page.goto(f"{server}/#/launch")
     page.wait_for_selector("select#preset option[value=smoke]", state="attached")
     page.select_option("select#preset", "smoke")
+    # The config's fields in one card per section, in RunConfig's order.
+    cards = page.locator("section.config-section")
+    sections = cards.evaluate_all("s => s.map(e => e.dataset.section)")
+    assert sections == list(SECTIONS)
+    assert page.locator('section[data-section="PPO"] div.field[data-field="num_envs"]').count() == 1
+    assert page.locator('section[data-section="model"] div.field[data-field="fusion"]').count() == 1
     page.fill('div.field[data-field="num_updates"] input', "6")
     page.fill('div.field[data-field="eval_interval"] input', "3")
     page.fill('div.field[data-field="eval_episodes"] input', "2")
@@ -189,6 +197,15 @@ def test_launch_watch_open_compare_export(server, page):
     page.goto(f"{server}/#/run/1")
     page.wait_for_selector("#chart-betas canvas")
     page.wait_for_selector("table#episodes tr[data-episode-id]")
+    # Each episode's collisions, as the env counted them, in the table's own column.
+    col = page.locator("table#episodes th").all_inner_texts().index("collisions")
+    shown = {
+        int(tr.get_attribute("data-id")): tr.locator("td").nth(col).inner_text()
+        for tr in page.locator("table#episodes tr[data-episode-id]").all()
+    }
+    stored = httpx.get(f"{server}/api/runs/1/episodes", params={"limit": 500}).json()["items"]
+    assert shown == {e["id"]: str(e["collisions"]) for e in stored if e["id"] in shown}
+    assert any(e["collisions"] > 0 for e in stored)  # a smoke agent bumps into walls
     # A panel for another logged key, grouped by its prefix, kept after a reload; removable.
     page.wait_for_selector('#add-panel option[value="ppo/approx_kl"]', state="attached")
     page.select_option("#add-panel", "ppo/approx_kl")

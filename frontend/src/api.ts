@@ -11,6 +11,7 @@ import type {
   FloorPlan,
   Health,
   Metrics,
+  MetricCatalog,
   Preset,
   Problem,
   ResultsTable,
@@ -132,6 +133,7 @@ export const api = {
   health: () => get<Health>("/api/health"),
   configSchema: () => once<ConfigSchema>("/api/config/schema"),
   presets: () => once<Preset[]>("/api/presets"),
+  metricCatalog: () => once<MetricCatalog>("/api/metrics"),
 
   listRuns: (query: Query, signal?: AbortSignal) => get<RunPage>("/api/runs", query, signal),
   run: (id: number) => get<RunDetail>(`/api/runs/${id}`),

@@ -1,17 +1,31 @@
-// The run page's evaluation episodes: a paged table grouped by checkpoint, and the opened
-// episode's top-down view with a time slider and the same episode from a baseline run.
-import { api, urls } from "./api";
-import { clear, debounce, empty, errorBox, exportLink, h, loading } from "./dom";
+// The run page's evaluation episodes: a paged table grouped by checkpoint, filtered by split,
+// sounds and probe; a click opens the episode (episode-detail.ts).
+import { api } from "./api";
+import { clear, debounce, empty, errorBox, h, loading } from "./dom";
+import { episodeDetail } from "./episode-detail";
 import { int, num, pct } from "./format";
-import { mapExtent, trajectoryView, type TrajectoryView } from "./trajectory";
-import type { Episode, RunDetail, RunSummary } from "./types";
+import type { Panel } from "./panel";
+import type { Episode, RunDetail } from "./types";
 
 const PAGE = 200;
 
-export interface EpisodesPanel {
+/** The table's columns: title, cell text and class; a new episode field is one row here. */
+const COLUMNS: [string, (ep: Episode) => string, string?][] = [
+  ["episode", (ep) => ep.episode_id],
+  ["scene", (ep) => ep.scene_id],
+  ["sound", (ep) => ep.sound],
+  ["success", (ep) => (ep.success >= 0.5 ? "✓" : "✗"), "num"],
+  ["SPL %", (ep) => pct(ep.spl), "num"],
+  ["SNA %", (ep) => pct(ep.sna), "num"],
+  ["steps", (ep) => String(ep.num_steps), "num"],
+  ["collisions", (ep) => (ep.collisions == null ? "—" : String(ep.collisions)), "num"],
+  ["geodesic m", (ep) => num(ep.geodesic_distance, 1), "num"],
+  ["left m", (ep) => num(ep.distance_to_goal, 2), "num"],
+];
+
+export interface EpisodesPanel extends Panel {
   /** A new episode came in on the run stream. */
   onLiveEpisode(ep: Episode): void;
-  destroy(): void;
 }
 
 export function episodesPanel(
@@ -23,15 +37,19 @@ export function episodesPanel(
   let offset = 0;
   let total = 0;
   let items: Episode[] = [];
-  let opened: Episode | null = null;
-  let baseline: number | null = null;
-  let views: TrajectoryView[] = [];
-  let compareSeq = 0;
+  let openedId: number | null = null;
 
   const filters = { split: "", sounds: "", blank: "" };
   const tableBox = h("div", { class: "episodes-table" });
   const pager = h("div", { class: "pager" });
-  const detail = h("div", { class: "episode-detail" }, empty("Click an episode to see its trajectory."));
+  const detail = h("div", { class: "episode-detail" });
+  const shown = episodeDetail(run, detail, onShow);
+  const open = (ep: Episode) => {
+    openedId = ep.id;
+    for (const tr of tableBox.querySelectorAll("tr.active")) tr.classList.remove("active");
+    tableBox.querySelector(`tr[data-id="${ep.id}"]`)?.classList.add("active");
+    shown.open(ep);
+  };
 
   const filter = (key: keyof typeof filters, label: string, options: [string, string][]) => {
     const el = h("select", {
@@ -109,7 +127,7 @@ export function episodesPanel(
             { class: "group-row" },
             h(
               "th",
-              { colspan: 9, scope: "rowgroup" },
+              { colspan: COLUMNS.length, scope: "rowgroup" },
               `Checkpoint at update ${ep.checkpoint_update === null ? "—" : int(ep.checkpoint_update)}`,
               h(
                 "span",
@@ -125,7 +143,7 @@ export function episodesPanel(
         {
           "data-episode-id": ep.episode_id,
           "data-id": ep.id,
-          class: "clickable" + (opened?.id === ep.id ? " active" : ""),
+          class: "clickable" + (openedId === ep.id ? " active" : ""),
           tabindex: 0,
           title: "open the trajectory",
           onclick: () => open(ep),
@@ -133,22 +151,14 @@ export function episodesPanel(
             if ((e as KeyboardEvent).key === "Enter") open(ep);
           },
         },
-        h("td", {}, ep.episode_id),
-        h("td", {}, ep.scene_id),
-        h("td", {}, ep.sound),
-        h("td", { class: "num" }, ep.success >= 0.5 ? "✓" : "✗"),
-        h("td", { class: "num" }, pct(ep.spl)),
-        h("td", { class: "num" }, pct(ep.sna)),
-        h("td", { class: "num" }, String(ep.num_steps)),
-        h("td", { class: "num" }, num(ep.geodesic_distance, 1)),
-        h("td", { class: "num" }, num(ep.distance_to_goal, 2)),
+        ...COLUMNS.map(([, cell, cls]) => h("td", cls ? { class: cls } : {}, cell(ep))),
       );
       tbody.append(tr);
     }
     const head = h(
       "tr",
       {},
-      ...["episode", "scene", "sound", "success", "SPL %", "SNA %", "steps", "geodesic m", "left m"].map((t) => h("th", { scope: "col" }, t)),
+      ...COLUMNS.map(([title]) => h("th", { scope: "col" }, title)),
     );
     tableBox.append(h("table", { id: "episodes", class: "data compact" }, h("thead", {}, head), tbody));
     tableBox.scrollTop = scroll;
@@ -163,226 +173,6 @@ export function episodesPanel(
     }
   }
 
-  // --- the opened episode
-  const baselineSel = h("select", {
-    id: "baseline",
-    "aria-label": "compare with run",
-    onchange: () => {
-      baseline = baselineSel.value ? Number(baselineSel.value) : null;
-      if (opened) {
-        void showCompare(opened);
-        onShow(opened, baseline);
-      }
-    },
-  });
-  baselineSel.append(h("option", { value: "" }, "— choose a run —"));
-  const compareBox = h("div", { id: "compare-episode", class: "compare-episode" });
-  const slider = h("input", { id: "time-slider", type: "range", min: 0, max: 0, value: 0, step: 1, "aria-label": "time step" });
-  const stepLabel = h("div", { id: "step-label", class: "step-label" });
-  // What the agent saw and heard at the chosen step, re-created by the simulator on request.
-  const frame = h("img", { id: "frame", class: "step-frame", alt: "depth frame and spectrogram at this step" }) as HTMLImageElement;
-  const frameNote = h("div", { class: "field-hint" });
-  let frameTimer: ReturnType<typeof setTimeout> | null = null;
-  frame.addEventListener("error", () => {
-    frame.hidden = true;
-    frameNote.textContent = "No frame for this step (sampled training episodes are not re-created).";
-  });
-  frame.addEventListener("load", () => {
-    frame.hidden = false;
-    frameNote.textContent = "Depth (left; brighter = farther) · spectrogram, left ear and right ear (low frequencies at the bottom).";
-  });
-  slider.addEventListener("input", () => setStep(Number(slider.value)));
-  // ... and what it heard: 1 s of binaural audio (stereo, left ear first), one step or the
-  // whole episode step by step.
-  const audio = h("audio", { id: "step-audio", controls: true, preload: "none" }) as HTMLAudioElement;
-  const playButton = h("button", { id: "play-episode", class: "btn btn-small", type: "button" }, "▶ Play episode");
-  const audioRow = h("div", { class: "audio-row" }, audio, playButton);
-  let playing: ReturnType<typeof setInterval> | null = null;
-  audio.addEventListener("error", () => {
-    if (!audio.getAttribute("src")) return;
-    stopPlaying();
-    audioRow.hidden = true;
-  });
-  audio.addEventListener("loadedmetadata", () => (audioRow.hidden = false));
-  const audioUrl = (ep: Episode, step: number) => `/api/runs/${ep.run_id}/episodes/${ep.id}/audio.wav?t=${step}`;
-  function stopPlaying(): void {
-    if (playing) clearInterval(playing);
-    playing = null;
-    playButton.textContent = "▶ Play episode";
-  }
-  playButton.addEventListener("click", () => {
-    if (playing) return stopPlaying();
-    const last = Number(slider.max);
-    let next = Number(slider.value) >= last ? 0 : Number(slider.value);
-    const tick = () => {
-      if (disposed || next > last || !opened) return stopPlaying();
-      slider.value = String(next);
-      setStep(next);
-      audio.src = audioUrl(opened, next);
-      void audio.play().catch(() => undefined); // a browser that refuses still shows the steps
-      next += 1;
-    };
-    playButton.textContent = "■ Stop";
-    tick();
-    playing = setInterval(tick, 1000); // a step per second: each clip is 1 s
-  });
-
-  // Other runs to compare with, the same task first (concat baselines on top of each block).
-  void api
-    .listRuns({ limit: 200, sort: "-id" })
-    .then((page) => {
-      if (disposed) return;
-      const others = page.items.filter((r) => r.id !== run.id);
-      const sameTask = (r: RunSummary) => r.dataset === run.dataset && r.sounds === run.sounds;
-      const byBaseline = (a: RunSummary, b: RunSummary) => Number(b.fusion === "concat") - Number(a.fusion === "concat") || b.id - a.id;
-      const blocks: [string, RunSummary[]][] = [
-        [`same task (${run.dataset}, ${run.sounds})`, others.filter(sameTask).sort(byBaseline)],
-        ["other runs", others.filter((r) => !sameTask(r)).sort(byBaseline)],
-      ];
-      for (const [label, runs] of blocks) {
-        if (!runs.length) continue;
-        const og = h("optgroup", { label });
-        for (const r of runs) og.append(h("option", { value: r.id }, `#${r.id} ${r.name || ""} (${r.fusion}, ${r.status})`));
-        baselineSel.append(og);
-      }
-      if (!others.length) baselineSel.append(h("option", { value: "", disabled: true }, "no other runs"));
-    })
-    .catch(() => baselineSel.append(h("option", { value: "", disabled: true }, "could not list runs")));
-
-  function setStep(t: number): void {
-    const main = views[0];
-    if (!main) return;
-    const pose = main.setStep(t);
-    for (const v of views.slice(1)) v.setStep(t);
-    if (opened && pose) {
-      const ep = opened;
-      if (frameTimer) clearTimeout(frameTimer);
-      frameTimer = setTimeout(() => (frame.src = `/api/runs/${ep.run_id}/episodes/${ep.id}/frame.png?t=${pose.step}`), 120);
-      if (!playing) audio.src = audioUrl(ep, pose.step);
-    }
-    if (pose) {
-      const heading = pose.heading === null ? "" : `, heading ${pose.heading.toFixed(0)}°`;
-      stepLabel.textContent = `step ${pose.step} / ${main.steps - 1} — x ${pose.x.toFixed(2)} m, y ${pose.y.toFixed(2)} m${heading}`;
-    } else {
-      stepLabel.textContent = "no trajectory recorded";
-    }
-  }
-
-  function open(ep: Episode): void {
-    stopPlaying();
-    opened = ep;
-    for (const tr of tableBox.querySelectorAll("tr.active")) tr.classList.remove("active");
-    tableBox.querySelector(`tr[data-id="${ep.id}"]`)?.classList.add("active");
-    const view = trajectoryView(ep, "trajectory", 380);
-    views = [view];
-    drawPlan(view, ep);
-    slider.max = String(Math.max(0, view.steps - 1));
-    slider.value = "0";
-    slider.disabled = view.steps < 2;
-    clear(detail);
-    detail.append(
-      h(
-        "div",
-        { class: "episode-head" },
-        h("h3", {}, `Episode ${ep.episode_id}`),
-        h("span", { class: "muted" }, `${ep.scene_id} · ${ep.sound} · ${ep.split}/${ep.sounds} · checkpoint ${ep.checkpoint_update ?? "—"}`),
-      ),
-      h(
-        "div",
-        { class: "episode-stats" },
-        stat("success", ep.success >= 0.5 ? "yes" : "no"),
-        stat("SPL", pct(ep.spl)),
-        stat("SNA", pct(ep.sna)),
-        stat("steps", String(ep.num_steps)),
-        stat("geodesic", `${num(ep.geodesic_distance, 1)} m`),
-        stat("left to goal", `${num(ep.distance_to_goal, 2)} m`),
-      ),
-      h(
-        "div",
-        { class: "trajectory-box" },
-        view.el,
-        h(
-          "div",
-          { class: "legend-list" },
-          h("div", {}, h("span", { class: "swatch swatch-path" }), "agent path (dark → light over time)"),
-          h("div", {}, h("span", { class: "swatch", style: "background:rgb(0,200,0)" }), "shortest path"),
-          h("div", {}, h("span", { class: "dot", style: "background:rgb(0,0,200)" }), "start"),
-          h("div", {}, h("span", { class: "dot", style: "background:rgb(200,0,0)" }), "goal"),
-          h("div", {}, h("span", { class: "dot", style: "background:#ffb000" }), "agent at the chosen step"),
-        ),
-      ),
-      h("div", { class: "slider-row" }, h("label", { for: "time-slider" }, "Time"), slider),
-      stepLabel,
-      frame,
-      frameNote,
-      audioRow,
-      h("div", { class: "baseline-row" }, h("label", { for: "baseline" }, "Compare with baseline"), baselineSel),
-      compareBox,
-    );
-    setStep(0);
-    void showCompare(ep);
-    onShow(ep, baseline);
-  }
-
-  async function showCompare(ep: Episode): Promise<void> {
-    const seq = ++compareSeq;
-    clear(compareBox);
-    views = views.slice(0, 1);
-    if (baseline === null) {
-      compareBox.append(h("div", { class: "muted" }, "Choose a run to see how it walked the same episode."));
-      return;
-    }
-    if (ep.split !== "val" && ep.split !== "test") {
-      compareBox.append(h("div", { class: "muted" }, `Only val and test episodes can be compared (this one is ${ep.split}).`));
-      return;
-    }
-    compareBox.append(loading("Loading the baseline's episode…"));
-    try {
-      const found = await api.compareEpisode([run.id, baseline], ep.episode_id, ep.split, ep.sounds);
-      if (disposed || seq !== compareSeq) return;
-      clear(compareBox);
-      const other = found[String(baseline)];
-      const extent = mapExtent(other ? [ep, other] : [ep]); // one scale for both sides
-      const side = (title: string, e: Episode | null | undefined, note: string) => {
-        if (!e) return h("div", { class: "compare-side" }, h("h4", {}, title), empty(note));
-        const v = trajectoryView(e, undefined, 260, extent);
-        views.push(v);
-        drawPlan(v, e);
-        return h(
-          "div",
-          { class: "compare-side" },
-          h("h4", {}, title, h("span", { class: "spl" }, ` SPL ${pct(e.spl)} · ${e.success >= 0.5 ? "success" : "failure"}`)),
-          h("div", { class: "muted" }, `checkpoint ${e.checkpoint_update ?? "—"} · ${e.num_steps} steps`),
-          v.el,
-        );
-      };
-      // The same two paths as a paper figure (and the steps it draws as CSV).
-      const query = { runs: `${run.id},${baseline}`, episodes: ep.episode_id, split: ep.split, sounds: ep.sounds };
-      const exports = h(
-        "div",
-        { class: "exports" },
-        h("span", { class: "exports-label" }, "Export figure:"),
-        ...["pdf", "svg", "png", "csv"].map((fmt) =>
-          exportLink("trajectories", fmt, urls.figure("trajectories", fmt, query)),
-        ),
-      );
-      compareBox.append(
-        h(
-          "div",
-          { class: "compare-grid" },
-          side(`This run #${run.id}`, ep, ""),
-          side(`Run #${baseline}`, other, `Run #${baseline} has not evaluated episode ${ep.episode_id} on ${ep.split}/${ep.sounds}.`),
-        ),
-      );
-      if (other) compareBox.append(exports);
-      setStep(Number(slider.value));
-    } catch (err) {
-      if (disposed || seq !== compareSeq) return;
-      clear(compareBox);
-      compareBox.append(errorBox(err, () => void showCompare(ep)));
-    }
-  }
-
   void load();
   return {
     onLiveEpisode(ep) {
@@ -390,23 +180,10 @@ export function episodesPanel(
     },
     destroy() {
       disposed = true;
-      stopPlaying();
       reloadSoon.cancel();
+      shown.destroy();
     },
   };
-}
-
-/** The scene's floor plan under a map, once fetched; without it (SoundSpaces data that is not
- * on the server) the map keeps its grid. */
-function drawPlan(view: TrajectoryView, ep: Episode): void {
-  api.floorPlan(ep.run_id, ep.scene_id).then(
-    (plan) => view.setPlan(plan),
-    () => view.el.classList.add("no-plan"),
-  );
-}
-
-function stat(label: string, value: string): HTMLElement {
-  return h("div", { class: "stat" }, h("div", { class: "stat-label" }, label), h("div", { class: "stat-value" }, value));
 }
 
 /** Episodes of one evaluation: checkpoint, split, sounds, probe and draw. */

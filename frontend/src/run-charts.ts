@@ -4,31 +4,23 @@ import { api } from "./api";
 import { BETA_A_COLOR, BETA_V_COLOR, Chart, colorAt, frameThrottle, withAlpha } from "./charts";
 import { h } from "./dom";
 import { align, emptySeries, fromResponse, mergePoints, pointsByKey, type SeriesData } from "./series";
-import type { LivePoint } from "./types";
+import type { LivePoint, MetricCatalog } from "./types";
+import type { Panel } from "./panel";
 
-export const TRAIN_KEYS = [
-  "train/return",
-  "train/success",
-  "train/spl",
-  "train/sna",
-  "loss/policy",
-  "loss/value",
-  "loss/entropy",
-  "perf/fps",
-] as const;
 export const BETA_KEYS = ["fusion/beta_v", "fusion/beta_a"] as const;
 
 /** The run page's panels (metric keys), kept per browser: the same layout on every run. */
 const LAYOUT_KEY = "avnav.run-panels";
 
-export function savedPanels(): string[] {
+/** The saved layout, else `defaults` (the server's first layout). */
+export function savedPanels(defaults: readonly string[]): string[] {
   try {
     const keys: unknown = JSON.parse(localStorage.getItem(LAYOUT_KEY) ?? "null");
     if (Array.isArray(keys) && keys.every((k) => typeof k === "string")) return keys;
   } catch {
     // no storage (private mode) or not ours: the default layout
   }
-  return [...TRAIN_KEYS];
+  return [...defaults];
 }
 
 function savePanels(keys: string[]): void {
@@ -45,21 +37,21 @@ export function prefixOf(key: string): string {
   return i < 0 ? "other" : key.slice(0, i);
 }
 
-export interface RunCharts {
+export interface RunCharts extends Panel {
   /** Fetches the series (once, before the stream is opened); resolves to the stream cursor. */
   load(): Promise<string>;
   addPoints(points: LivePoint[]): void;
-  destroy(): void;
 }
 
 /** The panels of `panels` (grouped by prefix, each removable, more added from the run's logged
  * keys by `#add-panel`) and the beta chart; the layout is saved for every run page. */
-export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement, betaInit: number | null): RunCharts {
+export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement, betaInit: number | null, catalog: MetricCatalog): RunCharts {
+  const about = new Map(catalog.metrics.map((m) => [m.key, m.description]));
   const wantBetas = betaInit !== null;
   const series = new Map<string, SeriesData>();
   const charts = new Map<string, Chart>();
   const dirty = new Set<string>();
-  let panels = savedPanels().filter((k) => !(BETA_KEYS as readonly string[]).includes(k));
+  let panels = savedPanels(catalog.run_panels).filter((k) => !(BETA_KEYS as readonly string[]).includes(k));
   let logged: string[] = [];
   let loaded = false;
   if (wantBetas) for (const k of BETA_KEYS) series.set(k, emptySeries());
@@ -81,7 +73,7 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
   function addChart(key: string): void {
     const color = colorAt(Math.max(0, panels.indexOf(key)) % 10);
     const remove = h("button", { class: "panel-remove", type: "button", title: `remove the ${key} panel`, "aria-label": `remove ${key}` }, "×");
-    const el = h("div", { class: "chart-card", id: `chart-${key.replaceAll("/", "-")}`, "data-key": key }, remove);
+    const el = h("div", { class: "chart-card", id: `chart-${key.replaceAll("/", "-")}`, "data-key": key, title: about.get(key) ?? "" }, remove);
     remove.addEventListener("click", () => removePanel(key));
     groupGrid(prefixOf(key)).append(el);
     series.set(key, series.get(key) ?? emptySeries());
@@ -145,7 +137,7 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
     const free = logged.filter((k) => !charts.has(k) && !(BETA_KEYS as readonly string[]).includes(k));
     for (const prefix of [...new Set(free.map(prefixOf))].sort()) {
       const og = h("optgroup", { label: prefix });
-      for (const k of free.filter((x) => prefixOf(x) === prefix)) og.append(h("option", { value: k }, k));
+      for (const k of free.filter((x) => prefixOf(x) === prefix)) og.append(h("option", { value: k, title: about.get(k) ?? "" }, k));
       adder.append(og);
     }
     adder.disabled = free.length === 0;
@@ -157,7 +149,7 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
   });
   reset.addEventListener("click", () => {
     for (const key of [...charts.keys()]) removePanel(key);
-    for (const key of TRAIN_KEYS) void addPanel(key);
+    for (const key of catalog.run_panels) void addPanel(key);
   });
   for (const key of panels) addChart(key);
   fillAdder();

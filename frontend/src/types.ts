@@ -30,22 +30,18 @@ export type Health = Schemas["HealthOut"];
 export type Worker = Schemas["WorkerOut"];
 export type Preset = Schemas["PresetOut"];
 export type Fusion = Schemas["FusionOut"];
+export type MetricCatalog = Schemas["MetricCatalog"];
 
 export type Status = RunSummary["status"];
 export type Axis = Series["axis"];
 export type Band = "std" | "ci95";
 
+/** Every run state, in the server's order (trainer/tracking.py STATUSES). */
+export const STATUSES = ["queued", "running", "finished", "failed", "cancelled"] as const satisfies readonly Status[];
+// The build fails when the server's states (the generated Status) gain one this list lacks.
+const _everyStatus: Exclude<Status, (typeof STATUSES)[number]> extends never ? true : never = true;
+void _everyStatus;
 export const TERMINAL: readonly Status[] = ["finished", "failed", "cancelled"];
-
-/** SPL / SR / SNA in %, each with the half-width of its 95 % interval. */
-export interface Scores {
-  spl: number;
-  spl_ci95: number;
-  success: number;
-  success_ci95: number;
-  sna: number;
-  sna_ci95: number;
-}
 
 /** A `run` event of GET /api/events (queries.STATE_FIELDS plus the id and the ETA). */
 export interface RunState {
@@ -86,87 +82,22 @@ export interface SchemaProperty {
   maximum?: number;
   exclusiveMinimum?: number;
   exclusiveMaximum?: number;
+  /** The launch form's card for the field (RunConfig's SECTIONS). */
+  section?: string;
 }
 
 export interface ConfigSchema {
   properties: Record<string, SchemaProperty>;
   required?: string[];
+  /** The sections' order (each property names its own). */
+  sections?: string[];
 }
 
-export interface CurveGroup {
-  label: string;
-  runs: number[];
-  x: number[];
-  mean: (number | null)[];
-  lower: (number | null)[];
-  upper: (number | null)[];
-  n: number[];
-}
-
-export interface Curves {
-  key: string;
-  axis: Axis;
-  band: Band;
-  band_meaning: string;
-  groups: CurveGroup[];
-}
-
-export interface TableCell extends Scores {
-  /** Runs (training seeds) in the cell. */
-  n: number;
-  runs: number[];
-  /** Episodes per run and evaluation draws per run (distinct values over the cell's runs). */
-  episodes: number[];
-  draws: number[];
-  /** The checkpoint (update) each run was scored at. */
-  checkpoints: number[];
-  /** What the interval is over: "seeds", or "episodes" for a single run (note says so). */
-  over: "seeds" | "episodes";
-  note: string | null;
-}
-
-export interface ResultsTable {
-  split: string;
-  blank: string | null;
-  blank_mode: string | null;
-  columns: string[];
-  interval: string;
-  /** Which episodes of which checkpoint, averaged how. */
-  protocol: string;
-  rows: { label: string; runs: number[]; cells: Partial<Record<"heard" | "unheard", TableCell>> }[];
-}
-
-export interface Interval {
-  mean: number;
-  low: number;
-  high: number;
-  half: number;
-  n: number;
-  over: string;
-}
-
+export type CurveGroup = Schemas["CurveGroupOut"];
+export type Curves = Schemas["CurvesOut"];
+export type TableCell = Schemas["TableCellOut"];
+export type ResultsTable = Schemas["ResultsTableOut"];
+export type Interval = Schemas["IntervalOut"];
 /** GET /api/compare: method A minus method B, paired on shared episodes (points). */
-export interface Comparison {
-  metric: string;
-  split: string;
-  margin: number;
-  n_a: number;
-  n_b: number;
-  episodes: number;
-  difference: Interval;
-  p: number;
-  p_equivalence: number;
-  significant: boolean;
-  equivalent: boolean;
-  verdict: string;
-  sentence: string;
-  a: { label: string; runs: number[] };
-  b: { label: string; runs: number[] };
-  a_runs: number[];
-  b_runs: number[];
-  pairs: { seed: number; difference: Interval; p: number }[];
-  draws: number[];
-  checkpoints: Record<string, number>;
-  probability_of_improvement: Interval;
-}
+export type Comparison = Schemas["ComparisonOut"];
 

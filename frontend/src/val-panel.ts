@@ -5,6 +5,7 @@ import { api } from "./api";
 import { Chart, PALETTE, withAlpha, type ChartData, type LineDef } from "./charts";
 import { clear, empty, errorBox, h } from "./dom";
 import type { Evaluation } from "./types";
+import type { Panel } from "./panel";
 
 const METRICS = [
   ["spl", "SPL"],
@@ -12,10 +13,9 @@ const METRICS = [
   ["sna", "SNA"],
 ] as const;
 
-export interface ValPanel {
+export interface ValPanel extends Panel {
   /** Fetch again (debounced): a val check may have finished. */
   refresh(): void;
-  dispose(): void;
 }
 
 export function valPanel(runId: number, root: HTMLElement): ValPanel {
@@ -94,7 +94,7 @@ export function valPanel(runId: number, root: HTMLElement): ValPanel {
       if (timer) clearTimeout(timer);
       timer = setTimeout(() => void load(), 2000);
     },
-    dispose() {
+    destroy() {
       disposed = true;
       if (timer) clearTimeout(timer);
       chart?.destroy();

@@ -2,10 +2,10 @@
 import { api, ApiError } from "./api";
 import { clear, empty, errorBox, errorText, h, loading } from "./dom";
 import type { Episode } from "./types";
+import type { Panel } from "./panel";
 
-export interface ViewerPanel {
+export interface ViewerPanel extends Panel {
   show(runId: number, ep: Episode, baseline: number | null): void;
-  destroy(): void;
 }
 
 export function viewerPanel(root: HTMLElement): ViewerPanel {

@@ -160,7 +160,7 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
       "div",
       { class: "launch-main" },
       h("section", { class: "card" }, h("h2", {}, "Preset"), presetRow),
-      h("section", { class: "card" }, h("h2", {}, "Config"), h("div", { class: "fields" }, ...[...controls.values()].map((c) => c.row))),
+      ...configSections([...controls.values()], schema.sections ?? []),
     ),
     h(
       "aside",
@@ -404,4 +404,21 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
   }
 
   applyPreset();
+}
+
+/** One card per RunConfig section (environment, model, PPO, ...), in the schema's order. */
+function configSections(controls: FieldControl[], order: string[]): HTMLElement[] {
+  const sections = new Map<string, FieldControl[]>(order.map((name) => [name, []]));
+  for (const c of controls) {
+    const name = c.prop.section ?? "other";
+    sections.set(name, [...(sections.get(name) ?? []), c]);
+  }
+  return [...sections].filter(([, members]) => members.length).map(([name, members]) =>
+    h(
+      "section",
+      { class: "card config-section", "data-section": name },
+      h("h2", {}, name === "PPO" ? name : name[0].toUpperCase() + name.slice(1)),
+      h("div", { class: "fields" }, ...members.map((c) => c.row)),
+    ),
+  );
 }

@@ -7,7 +7,7 @@ import { date, duration, int, num, pct } from "../format";
 import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
 import { SseClient } from "../sse";
-import { TERMINAL, type Episode, type LivePoint, type RunDetail, type RunProgress, type RunSummary } from "../types";
+import { TERMINAL, type Episode, type LivePoint, type MetricCatalog, type RunDetail, type RunProgress, type RunSummary } from "../types";
 import { notesPanel } from "../run-notes";
 import { valPanel, type ValPanel } from "../val-panel";
 import { viewerPanel, type ViewerPanel } from "../viewer";
@@ -20,11 +20,12 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   let viewer: ViewerPanel | null = null;
   let val: ValPanel | null = null;
   let run: RunDetail | null = null;
+  let catalog: MetricCatalog | null = null;
   root.append(loading(`Loading run ${id}…`));
 
   const start = async () => {
     try {
-      run = await api.run(id);
+      [run, catalog] = await Promise.all([api.run(id), api.metricCatalog()]);
     } catch (err) {
       if (disposed) return;
       clear(root);
@@ -40,10 +41,10 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       return;
     }
     if (disposed) return;
-    build(run);
+    build(run, catalog);
   };
 
-  function build(r: RunDetail): void {
+  function build(r: RunDetail, metrics: MetricCatalog): void {
     clear(root);
     const header = h("div", { class: "run-header card" });
     const chartGrid = h("div", { class: "run-panels" });
@@ -79,7 +80,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     );
     renderHeader(header, r);
 
-    charts = runCharts(r.id, chartGrid, betas, betaInit);
+    charts = runCharts(r.id, chartGrid, betas, betaInit, metrics);
     viewer = viewerPanel(viewerBox);
     val = valPanel(r.id, valBox);
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
@@ -319,7 +320,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     charts?.destroy();
     episodes?.destroy();
     viewer?.destroy();
-    val?.dispose();
+    val?.destroy();
   };
 }
 

@@ -6,9 +6,8 @@ import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom"
 import { duration, int, num, pct } from "../format";
 import { compareHash } from "../router";
 import { SseClient } from "../sse";
-import { TERMINAL, type RunState, type RunSummary, type Status } from "../types";
+import { STATUSES, TERMINAL, type RunState, type RunSummary } from "../types";
 
-const STATUSES: Status[] = ["queued", "running", "finished", "failed", "cancelled"];
 const PAGE_SIZES = [50, 100];
 
 // Kept across visits, so going to a run and back returns to the same view.

@@ -1,0 +1,109 @@
+// The paired comparison of two groups of runs (cells of the results table): A minus B on the
+// episodes both were evaluated on, Welch over seeds, equivalence within a margin, a forest plot.
+import { api } from "../api";
+import { clear, empty, errorBox, h, loading } from "../dom";
+import { forestPlot } from "../forest";
+import type { Panel } from "../panel";
+import type { ResultsTable } from "../types";
+
+/** The groups, metric and margin compared: the page keeps them while it lives (a new split
+ * keeps the choice). */
+export interface PairedChoice {
+  a: string;
+  b: string;
+  metric: string;
+  margin: number;
+}
+
+export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired: PairedChoice, isDisposed: () => boolean): Panel {
+  let pairedSeq = 0;
+  let stopped = false;
+  const disposed = () => stopped || isDisposed();
+  clear(pairedBox);
+  const options: { key: string; label: string; runs: number[] }[] = [];
+  for (const row of table.rows) {
+    for (const sounds of ["heard", "unheard"] as const) {
+      const cell = row.cells[sounds];
+      if (cell) options.push({ key: `${row.label}|${sounds}`, label: `${row.label}, ${sounds} (${cell.n} run${cell.n === 1 ? "" : "s"})`, runs: cell.runs });
+    }
+  }
+  if (options.length < 2) {
+    pairedBox.append(empty(`A comparison needs two groups of runs evaluated on ${table.split}; these runs make ${options.length}.`));
+    return { destroy: () => (stopped = true) };
+  }
+  const keys = options.map((o) => o.key);
+  if (!keys.includes(paired.a)) paired.a = (options.find((o) => o.key.startsWith("CRFN")) ?? options[0]).key;
+  if (!keys.includes(paired.b) || paired.b === paired.a) {
+    const sounds = paired.a.split("|")[1];
+    const rest = options.filter((o) => o.key !== paired.a);
+    paired.b = (rest.find((o) => o.key.startsWith("AV-Nav") && o.key.endsWith(sounds)) ?? rest.find((o) => o.key.endsWith(sounds)) ?? rest[0]).key;
+  }
+  const select = (id: string, value: string, set: (v: string) => void) => {
+    const el = h("select", { id, "aria-label": id });
+    for (const o of options) el.append(h("option", { value: o.key, selected: o.key === value }, o.label));
+    el.addEventListener("change", () => {
+      set(el.value);
+      void loadPaired();
+    });
+    return el;
+  };
+  const metric = h("select", { id: "paired-metric", "aria-label": "metric" }, ...["spl", "sr", "sna"].map((m) => h("option", { value: m, selected: m === paired.metric }, m.toUpperCase())));
+  metric.addEventListener("change", () => {
+    paired.metric = metric.value;
+    void loadPaired();
+  });
+  const margin = h("input", { id: "paired-margin", type: "number", min: 0.1, step: 0.5, value: String(paired.margin), "aria-label": "equivalence margin" });
+  margin.addEventListener("change", () => {
+    const m = Number(margin.value);
+    if (Number.isFinite(m) && m > 0) paired.margin = m;
+    void loadPaired();
+  });
+  const result = h("div", { id: "paired-result" });
+  pairedBox.append(
+    h(
+      "div",
+      { class: "toolbar" },
+      h("label", {}, "A ", select("paired-a", paired.a, (x) => (paired.a = x))),
+      h("label", {}, "minus B ", select("paired-b", paired.b, (x) => (paired.b = x))),
+      h("label", {}, "metric ", metric),
+      h("label", {}, "margin ± ", margin, " points"),
+    ),
+    result,
+  );
+
+  async function loadPaired(): Promise<void> {
+    const seq = ++pairedSeq;
+    const a = options.find((o) => o.key === paired.a)!;
+    const b = options.find((o) => o.key === paired.b)!;
+    clear(result);
+    if (a.key === b.key) {
+      result.append(empty("Pick two different groups."));
+      return;
+    }
+    result.append(loading("Comparing…"));
+    try {
+      const c = await api.compare(a.runs, b.runs, paired.metric, table.split, paired.margin);
+      if (disposed() || seq !== pairedSeq) return;
+      clear(result);
+      const verdict = c.significant ? "verdict-significant" : c.equivalent ? "verdict-equivalent" : "verdict-open";
+      const poi = c.probability_of_improvement;
+      result.append(
+        h("p", { id: "paired-verdict", class: `paired-verdict ${verdict}` }, c.sentence + "."),
+        forestPlot(c),
+        h(
+          "div",
+          { class: "field-hint" },
+          `n = ${c.n_a} vs ${c.n_b} runs, ${c.episodes} shared ${c.split} episodes per run, ${c.draws.join("/")} draw(s); ` +
+            `equivalence p = ${c.p_equivalence.toPrecision(2)}; P(A > B) = ${poi.mean.toFixed(2)} [${poi.low.toFixed(2)}, ${poi.high.toFixed(2)}] over runs. ` +
+            `Checkpoints: ${Object.entries(c.checkpoints).map(([r, u]) => `#${r} @ ${u}`).join(", ")}.`,
+        ),
+      );
+    } catch (err) {
+      if (disposed() || seq !== pairedSeq) return;
+      clear(result);
+      result.append(errorBox(err, () => void loadPaired()));
+    }
+  }
+  void loadPaired();
+  return { destroy: () => (stopped = true) };
+}

@@ -1,0 +1,264 @@
+// The opened evaluation episode: its top-down view with a time slider, the depth frame,
+// spectrogram and binaural audio of the chosen step, and the same episode walked by another run.
+import { api, urls } from "./api";
+import { clear, empty, errorBox, exportLink, h, loading } from "./dom";
+import { num, pct } from "./format";
+import type { Panel } from "./panel";
+import { mapExtent, trajectoryView, type TrajectoryView } from "./trajectory";
+import type { Episode, RunDetail, RunSummary } from "./types";
+
+export interface EpisodeDetail extends Panel {
+  open(ep: Episode): void;
+}
+
+export function episodeDetail(
+  run: RunDetail,
+  detail: HTMLElement,
+  onShow: (ep: Episode, baseline: number | null) => void,
+): EpisodeDetail {
+  let disposed = false;
+  let opened: Episode | null = null;
+  let baseline: number | null = null;
+  let views: TrajectoryView[] = [];
+  let compareSeq = 0;
+  detail.append(empty("Click an episode to see its trajectory."));
+
+  const baselineSel = h("select", {
+    id: "baseline",
+    "aria-label": "compare with run",
+    onchange: () => {
+      baseline = baselineSel.value ? Number(baselineSel.value) : null;
+      if (opened) {
+        void showCompare(opened);
+        onShow(opened, baseline);
+      }
+    },
+  });
+  baselineSel.append(h("option", { value: "" }, "— choose a run —"));
+  const compareBox = h("div", { id: "compare-episode", class: "compare-episode" });
+  const slider = h("input", { id: "time-slider", type: "range", min: 0, max: 0, value: 0, step: 1, "aria-label": "time step" });
+  const stepLabel = h("div", { id: "step-label", class: "step-label" });
+  // What the agent saw and heard at the chosen step, re-created by the simulator on request.
+  const frame = h("img", { id: "frame", class: "step-frame", alt: "depth frame and spectrogram at this step" }) as HTMLImageElement;
+  const frameNote = h("div", { class: "field-hint" });
+  let frameTimer: ReturnType<typeof setTimeout> | null = null;
+  frame.addEventListener("error", () => {
+    frame.hidden = true;
+    frameNote.textContent = "No frame for this step (sampled training episodes are not re-created).";
+  });
+  frame.addEventListener("load", () => {
+    frame.hidden = false;
+    frameNote.textContent = "Depth (left; brighter = farther) · spectrogram, left ear and right ear (low frequencies at the bottom).";
+  });
+  slider.addEventListener("input", () => setStep(Number(slider.value)));
+  // ... and what it heard: 1 s of binaural audio (stereo, left ear first), one step or the
+  // whole episode step by step.
+  const audio = h("audio", { id: "step-audio", controls: true, preload: "none" }) as HTMLAudioElement;
+  const playButton = h("button", { id: "play-episode", class: "btn btn-small", type: "button" }, "▶ Play episode");
+  const audioRow = h("div", { class: "audio-row" }, audio, playButton);
+  let playing: ReturnType<typeof setInterval> | null = null;
+  audio.addEventListener("error", () => {
+    if (!audio.getAttribute("src")) return;
+    stopPlaying();
+    audioRow.hidden = true;
+  });
+  audio.addEventListener("loadedmetadata", () => (audioRow.hidden = false));
+  const audioUrl = (ep: Episode, step: number) => `/api/runs/${ep.run_id}/episodes/${ep.id}/audio.wav?t=${step}`;
+  function stopPlaying(): void {
+    if (playing) clearInterval(playing);
+    playing = null;
+    playButton.textContent = "▶ Play episode";
+  }
+  playButton.addEventListener("click", () => {
+    if (playing) return stopPlaying();
+    const last = Number(slider.max);
+    let next = Number(slider.value) >= last ? 0 : Number(slider.value);
+    const tick = () => {
+      if (disposed || next > last || !opened) return stopPlaying();
+      slider.value = String(next);
+      setStep(next);
+      audio.src = audioUrl(opened, next);
+      void audio.play().catch(() => undefined); // a browser that refuses still shows the steps
+      next += 1;
+    };
+    playButton.textContent = "■ Stop";
+    tick();
+    playing = setInterval(tick, 1000); // a step per second: each clip is 1 s
+  });
+
+  // Other runs to compare with, the same task first (concat baselines on top of each block).
+  void api
+    .listRuns({ limit: 200, sort: "-id" })
+    .then((page) => {
+      if (disposed) return;
+      const others = page.items.filter((r) => r.id !== run.id);
+      const sameTask = (r: RunSummary) => r.dataset === run.dataset && r.sounds === run.sounds;
+      const byBaseline = (a: RunSummary, b: RunSummary) => Number(b.fusion === "concat") - Number(a.fusion === "concat") || b.id - a.id;
+      const blocks: [string, RunSummary[]][] = [
+        [`same task (${run.dataset}, ${run.sounds})`, others.filter(sameTask).sort(byBaseline)],
+        ["other runs", others.filter((r) => !sameTask(r)).sort(byBaseline)],
+      ];
+      for (const [label, runs] of blocks) {
+        if (!runs.length) continue;
+        const og = h("optgroup", { label });
+        for (const r of runs) og.append(h("option", { value: r.id }, `#${r.id} ${r.name || ""} (${r.fusion}, ${r.status})`));
+        baselineSel.append(og);
+      }
+      if (!others.length) baselineSel.append(h("option", { value: "", disabled: true }, "no other runs"));
+    })
+    .catch(() => baselineSel.append(h("option", { value: "", disabled: true }, "could not list runs")));
+
+  function setStep(t: number): void {
+    const main = views[0];
+    if (!main) return;
+    const pose = main.setStep(t);
+    for (const v of views.slice(1)) v.setStep(t);
+    if (opened && pose) {
+      const ep = opened;
+      if (frameTimer) clearTimeout(frameTimer);
+      frameTimer = setTimeout(() => (frame.src = `/api/runs/${ep.run_id}/episodes/${ep.id}/frame.png?t=${pose.step}`), 120);
+      if (!playing) audio.src = audioUrl(ep, pose.step);
+    }
+    if (pose) {
+      const heading = pose.heading === null ? "" : `, heading ${pose.heading.toFixed(0)}°`;
+      stepLabel.textContent = `step ${pose.step} / ${main.steps - 1} — x ${pose.x.toFixed(2)} m, y ${pose.y.toFixed(2)} m${heading}`;
+    } else {
+      stepLabel.textContent = "no trajectory recorded";
+    }
+  }
+
+  function open(ep: Episode): void {
+    stopPlaying();
+    opened = ep;
+    const view = trajectoryView(ep, "trajectory", 380);
+    views = [view];
+    drawPlan(view, ep);
+    slider.max = String(Math.max(0, view.steps - 1));
+    slider.value = "0";
+    slider.disabled = view.steps < 2;
+    clear(detail);
+    detail.append(
+      h(
+        "div",
+        { class: "episode-head" },
+        h("h3", {}, `Episode ${ep.episode_id}`),
+        h("span", { class: "muted" }, `${ep.scene_id} · ${ep.sound} · ${ep.split}/${ep.sounds} · checkpoint ${ep.checkpoint_update ?? "—"}`),
+      ),
+      h(
+        "div",
+        { class: "episode-stats" },
+        stat("success", ep.success >= 0.5 ? "yes" : "no"),
+        stat("SPL", pct(ep.spl)),
+        stat("SNA", pct(ep.sna)),
+        stat("steps", String(ep.num_steps)),
+        stat("collisions", ep.collisions == null ? "—" : String(ep.collisions)),
+        stat("geodesic", `${num(ep.geodesic_distance, 1)} m`),
+        stat("left to goal", `${num(ep.distance_to_goal, 2)} m`),
+      ),
+      h(
+        "div",
+        { class: "trajectory-box" },
+        view.el,
+        h(
+          "div",
+          { class: "legend-list" },
+          h("div", {}, h("span", { class: "swatch swatch-path" }), "agent path (dark → light over time)"),
+          h("div", {}, h("span", { class: "swatch", style: "background:rgb(0,200,0)" }), "shortest path"),
+          h("div", {}, h("span", { class: "dot", style: "background:rgb(0,0,200)" }), "start"),
+          h("div", {}, h("span", { class: "dot", style: "background:rgb(200,0,0)" }), "goal"),
+          h("div", {}, h("span", { class: "dot", style: "background:#ffb000" }), "agent at the chosen step"),
+        ),
+      ),
+      h("div", { class: "slider-row" }, h("label", { for: "time-slider" }, "Time"), slider),
+      stepLabel,
+      frame,
+      frameNote,
+      audioRow,
+      h("div", { class: "baseline-row" }, h("label", { for: "baseline" }, "Compare with baseline"), baselineSel),
+      compareBox,
+    );
+    setStep(0);
+    void showCompare(ep);
+    onShow(ep, baseline);
+  }
+
+  async function showCompare(ep: Episode): Promise<void> {
+    const seq = ++compareSeq;
+    clear(compareBox);
+    views = views.slice(0, 1);
+    if (baseline === null) {
+      compareBox.append(h("div", { class: "muted" }, "Choose a run to see how it walked the same episode."));
+      return;
+    }
+    if (ep.split !== "val" && ep.split !== "test") {
+      compareBox.append(h("div", { class: "muted" }, `Only val and test episodes can be compared (this one is ${ep.split}).`));
+      return;
+    }
+    compareBox.append(loading("Loading the baseline's episode…"));
+    try {
+      const found = await api.compareEpisode([run.id, baseline], ep.episode_id, ep.split, ep.sounds);
+      if (disposed || seq !== compareSeq) return;
+      clear(compareBox);
+      const other = found[String(baseline)];
+      const extent = mapExtent(other ? [ep, other] : [ep]); // one scale for both sides
+      const side = (title: string, e: Episode | null | undefined, note: string) => {
+        if (!e) return h("div", { class: "compare-side" }, h("h4", {}, title), empty(note));
+        const v = trajectoryView(e, undefined, 260, extent);
+        views.push(v);
+        drawPlan(v, e);
+        return h(
+          "div",
+          { class: "compare-side" },
+          h("h4", {}, title, h("span", { class: "spl" }, ` SPL ${pct(e.spl)} · ${e.success >= 0.5 ? "success" : "failure"}`)),
+          h("div", { class: "muted" }, `checkpoint ${e.checkpoint_update ?? "—"} · ${e.num_steps} steps`),
+          v.el,
+        );
+      };
+      // The same two paths as a paper figure (and the steps it draws as CSV).
+      const query = { runs: `${run.id},${baseline}`, episodes: ep.episode_id, split: ep.split, sounds: ep.sounds };
+      const exports = h(
+        "div",
+        { class: "exports" },
+        h("span", { class: "exports-label" }, "Export figure:"),
+        ...["pdf", "svg", "png", "csv"].map((fmt) =>
+          exportLink("trajectories", fmt, urls.figure("trajectories", fmt, query)),
+        ),
+      );
+      compareBox.append(
+        h(
+          "div",
+          { class: "compare-grid" },
+          side(`This run #${run.id}`, ep, ""),
+          side(`Run #${baseline}`, other, `Run #${baseline} has not evaluated episode ${ep.episode_id} on ${ep.split}/${ep.sounds}.`),
+        ),
+      );
+      if (other) compareBox.append(exports);
+      setStep(Number(slider.value));
+    } catch (err) {
+      if (disposed || seq !== compareSeq) return;
+      clear(compareBox);
+      compareBox.append(errorBox(err, () => void showCompare(ep)));
+    }
+  }
+
+  return {
+    open,
+    destroy() {
+      disposed = true;
+      stopPlaying();
+    },
+  };
+}
+
+/** The scene's floor plan under a map, once fetched; without it (SoundSpaces data that is not
+ * on the server) the map keeps its grid. */
+function drawPlan(view: TrajectoryView, ep: Episode): void {
+  api.floorPlan(ep.run_id, ep.scene_id).then(
+    (plan) => view.setPlan(plan),
+    () => view.el.classList.add("no-plan"),
+  );
+}
+
+function stat(label: string, value: string): HTMLElement {
+  return h("div", { class: "stat" }, h("div", { class: "stat-label" }, label), h("div", { class: "stat-value" }, value));
+}
