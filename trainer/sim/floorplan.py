@@ -58,8 +58,9 @@ class Room:
 
 
 @dataclass(frozen=True)
-class Door:
-    """An opening in the wall on the line x = ``line`` (vertical) or y = ``line``."""
+class _Segment:
+    """A piece of the wall grid on the line x = ``line`` (vertical) or y = ``line``, from ``lo``
+    to ``hi``; ``rooms`` = (room on the low side, room on the high side), -1 outside."""
 
     vertical: bool
     line: float
@@ -68,22 +69,18 @@ class Door:
     rooms: tuple[int, int]
 
     def rect(self, thickness: float) -> tuple[float, float, float, float]:
-        """The opening's footprint in a wall ``thickness`` thick."""
+        """Its footprint in a wall ``thickness`` thick."""
         return _segment_rect(self.vertical, self.line, self.lo, self.hi, thickness)
 
 
 @dataclass(frozen=True)
-class Wall:
-    """A solid wall piece; ``rooms`` = (room on the low side, room on the high side), -1 outside."""
+class Door(_Segment):
+    """An opening in a wall."""
 
-    vertical: bool
-    line: float
-    lo: float
-    hi: float
-    rooms: tuple[int, int]
 
-    def rect(self, thickness: float) -> tuple[float, float, float, float]:
-        return _segment_rect(self.vertical, self.line, self.lo, self.hi, thickness)
+@dataclass(frozen=True)
+class Wall(_Segment):
+    """A solid wall piece."""
 
 
 def _segment_rect(vertical, line, lo, hi, thickness) -> tuple[float, float, float, float]:
