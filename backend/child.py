@@ -19,6 +19,7 @@ from pathlib import Path
 import torch
 
 from trainer.config import make_config
+from trainer.console_sink import ConsoleSink
 from trainer.rerun_sink import RerunSink
 from trainer.tracking import FanOut, JsonlSink
 from trainer.train import effective_config, train
@@ -64,7 +65,9 @@ def main(run_id: int) -> int:
 
     threading.Thread(target=heartbeat, daemon=True).start()
     db = DBSink(store, run_id, worker_id)
-    tracker = FanOut(JsonlSink(out), db, RerunSink(out, dataset=config.dataset, run_name=run.name))
+    rerun = RerunSink(out, dataset=config.dataset, run_name=run.name)
+    # The console sink writes the run's log for people (stdout: the run folder's worker.log).
+    tracker = FanOut(JsonlSink(out), db, rerun, ConsoleSink())
     try:
         resume = resume_point(store, run_id)
         config = effective_config(config, resume)
@@ -78,6 +81,7 @@ def main(run_id: int) -> int:
         )
     except BaseException as exc:  # the run failed: record why first, whatever it was
         text = "".join(traceback.format_exception(exc))
+        print(text, file=sys.stderr, flush=True)  # the run's log shows it in full
         try:  # closing can fail too (an unwritable run folder): it must not hide the cause
             tracker.close()
         except Exception as closing:

@@ -566,3 +566,32 @@ def test_the_metric_catalog_describes_every_key_and_the_first_layouts(client):
     assert "fusion/beta_v" in described and "probe/audio/spl" in described
     assert set(catalog["run_panels"]) <= set(described) and "train/return" in catalog["run_panels"]
     assert set(catalog["compare_keys"]) <= set(described)
+
+
+def test_a_run_s_log_its_tail_and_what_came_after(client, store: Store, settings):
+    (run,) = store.create_runs([preset_config("smoke")], name="r")
+    assert client.get(f"/api/runs/{run}/log").json() == {
+        "text": "", "start": 0, "end": 0, "exists": False
+    }  # fmt: skip
+    folder = settings.runs_dir / f"run-{run}"
+    folder.mkdir(parents=True)
+    store.set_paths(run, str(folder), str(folder / "recording.rrd"))
+    log = folder / "worker.log"
+    log.write_text("12:00:00 training\n" + "x" * 70_000 + "\n12:01:00 val at update 5: SPL 9 %\n")
+    tail = client.get(f"/api/runs/{run}/log").json()
+    size = log.stat().st_size
+    assert tail["exists"] and tail["end"] == size and tail["start"] == size - 64 * 1024
+    assert tail["text"].endswith("val at update 5: SPL 9 %\n") and "training" not in tail["text"]
+    with open(log, "a") as f:
+        f.write("12:02:00 checkpoint at update 5\n")
+    more = client.get(f"/api/runs/{run}/log", params={"offset": tail["end"]}).json()
+    assert more["text"] == "12:02:00 checkpoint at update 5\n" and more["start"] == size
+    assert (
+        client.get(f"/api/runs/{run}/log", params={"offset": 0})
+        .json()["text"]
+        .startswith("12:00:00 training")
+    )
+    assert client.get(f"/api/runs/{run}/log", params={"offset": -2}).status_code == 422
+    store.set_paths(run, "/etc", "/etc/x.rrd")  # a folder planted in the database
+    assert client.get(f"/api/runs/{run}/log").status_code == 403
+    assert client.get("/api/runs/999/log").status_code == 404

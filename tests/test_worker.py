@@ -99,6 +99,10 @@ def test_two_workers_finish_ten_runs_exactly_once(env, tmp_path):
     assert sorted(started) == sorted(ids) and set(started.values()) == {1}
     # Both workers took some of the runs.
     assert all("started" in (tmp_path / f"worker{i}.log").read_text() for i in range(2))
+    # Each run's log says, for people, what it did: its phases, results, checkpoints, the end.
+    log = (Path(env["AVNAV_RUNS"]) / "run-1" / "worker.log").read_text()
+    for line in ("building scenes", "val at update", "SPL", "checkpoint at update 3", "finished"):
+        assert line in log, (line, log)
 
 
 def test_a_killed_worker_s_run_resumes_elsewhere_without_gaps(env, tmp_path):
@@ -183,7 +187,7 @@ def test_submit_rejects_bad_input_and_queues_nothing(env):
     assert len({r.sweep_id for r in runs}) == 1
 
 
-def test_a_failed_run_keeps_its_reason_when_closing_its_sinks_fails_too(env, monkeypatch):
+def test_a_failed_run_keeps_its_reason_when_closing_its_sinks_fails_too(env, monkeypatch, capfd):
     """The training error is recorded even if the sinks cannot close (an unwritable folder)."""
     import backend.child as child
     from trainer.presets import preset_config
@@ -212,6 +216,9 @@ def test_a_failed_run_keeps_its_reason_when_closing_its_sinks_fails_too(env, mon
     assert run.status == "failed"
     assert "the real cause: NaN logits at update 7" in run.error
     assert "closing the run's sinks also failed: PermissionError" in run.error
+    # ... and its log (the process's output) has the whole traceback.
+    err = capfd.readouterr().err
+    assert "Traceback" in err and "the real cause: NaN logits at update 7" in err
 
 
 def test_a_killed_training_process_resumes_from_its_checkpoint(env, tmp_path):

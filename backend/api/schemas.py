@@ -154,6 +154,15 @@ class RunDetail(RunOut):
         )
 
 
+class RunLog(Out):
+    """A piece of a run's log (its training processes' output), bytes ``start`` to ``end``."""
+
+    text: str
+    start: int
+    end: int = Field(description="ask again with offset=end for what came after")
+    exists: bool = Field(description="false: no worker has written a log for this run here")
+
+
 class RunBatch(Out):
     """Several runs at once (the Compare page's one request instead of two per run)."""
 

@@ -182,6 +182,14 @@ export interface paths {
      */
     get: operations["run_events_api_runs__run_id__events_get"];
   };
+  "/api/runs/{run_id}/log": {
+    /**
+     * Run Log
+     * @description What the run's training processes wrote (its log: phases, a summary every 30 s, each
+     * evaluation, checkpoints, warnings and tracebacks), from ``offset`` or its last 64 KiB.
+     */
+    get: operations["run_log_api_runs__run_id__log_get"];
+  };
   "/api/runs/{run_id}/metrics": {
     /**
      * Metrics
@@ -944,6 +952,26 @@ export interface components {
       update: number;
       /** Worker Id */
       worker_id: string | null;
+    };
+    /**
+     * RunLog
+     * @description A piece of a run's log (its training processes' output), bytes ``start`` to ``end``.
+     */
+    RunLog: {
+      /**
+       * End
+       * @description ask again with offset=end for what came after
+       */
+      end: number;
+      /**
+       * Exists
+       * @description false: no worker has written a log for this run here
+       */
+      exists: boolean;
+      /** Start */
+      start: number;
+      /** Text */
+      text: string;
     };
     /** RunOut */
     RunOut: {
@@ -3163,6 +3191,79 @@ export interface operations {
       200: {
         content: {
           "text/event-stream": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or file, or viewer) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the run's state does not allow it */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description bad input: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Run Log
+   * @description What the run's training processes wrote (its log: phases, a summary every 30 s, each
+   * evaluation, checkpoints, warnings and tracebacks), from ``offset`` or its last 64 KiB.
+   */
+  run_log_api_runs__run_id__log_get: {
+    parameters: {
+      query?: {
+        /** @description byte to read from (a previous answer's end); -1: the tail */
+        offset?: number;
+      };
+      path: {
+        /** @description run id */
+        run_id: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["RunLog"];
         };
       };
       /** @description a Host this server does not answer */

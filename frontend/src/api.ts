@@ -17,6 +17,7 @@ import type {
   ResultsTable,
   RunBatch,
   RunDetail,
+  RunLog,
   RunPage,
   ShippedImport,
   ShippedStudy,
@@ -147,6 +148,7 @@ export const api = {
   patchRun: (id: number, body: { tags?: string[]; notes?: string }) => request<RunDetail>("PATCH", `/api/runs/${id}`, body),
   deleteRun: (id: number) => request<{ deleted: number; run_folder_removed: string | null }>("DELETE", withQuery(`/api/runs/${id}`, { confirm: id })),
 
+  runLog: (id: number, offset: number) => get<RunLog>(`/api/runs/${id}/log`, { offset }),
   metricKeys: (id: number) => get<string[]>(`/api/runs/${id}/metrics/keys`),
   metrics: (id: number, keys: string[], axis: Axis = "update", maxPoints = 2000) =>
     get<Metrics>(`/api/runs/${id}/metrics`, { keys: keys.join(","), axis, max_points: maxPoints }),

@@ -31,6 +31,7 @@ export type Worker = Schemas["WorkerOut"];
 export type Preset = Schemas["PresetOut"];
 export type Fusion = Schemas["FusionOut"];
 export type MetricCatalog = Schemas["MetricCatalog"];
+export type RunLog = Schemas["RunLog"];
 
 export type Status = RunSummary["status"];
 export type Axis = Series["axis"];

@@ -31,6 +31,7 @@ from ..schemas import (
     Evaluation,
     RunBatch,
     RunDetail,
+    RunLog,
     RunPage,
     RunPatch,
     Status,
@@ -218,6 +219,41 @@ def inside_runs(settings: Settings, path: str | None, what: str) -> Path:
     if not resolved.is_file():
         raise HTTPException(404, f"the {what} file is missing")
     return resolved
+
+
+LOG_FILE = "worker.log"  # what the run's training processes wrote (backend/worker.py)
+LOG_TAIL_BYTES = 64 * 1024
+
+
+@router.get("/{run_id}/log", response_model=RunLog)
+def run_log(
+    run_id: RunId,
+    offset: int = Query(
+        -1, ge=-1, le=2**62, description="byte to read from (a previous answer's end); -1: the tail"
+    ),
+    store: Store = Depends(get_store),
+    settings: Settings = Depends(get_settings),
+):
+    """What the run's training processes wrote (its log: phases, a summary every 30 s, each
+    evaluation, checkpoints, warnings and tracebacks), from ``offset`` or its last 64 KiB."""
+    run = get_run(store, run_id)
+    if not run.run_dir:  # an imported run, or one no worker has started
+        return RunLog(text="", start=0, end=0, exists=False)
+    root = settings.runs_dir.resolve()
+    path = (Path(run.run_dir) / LOG_FILE).resolve()
+    if not path.is_relative_to(root):
+        raise HTTPException(403, "the run's log is outside the runs folder; it is not served")
+    if not path.is_file():
+        return RunLog(text="", start=0, end=0, exists=False)
+    with open(path, "rb") as f:
+        size = f.seek(0, 2)
+        start = max(0, size - LOG_TAIL_BYTES) if offset < 0 else min(offset, size)
+        f.seek(start)
+        data = f.read(LOG_TAIL_BYTES)
+    # A read may begin or end inside a UTF-8 character: replaced, never an error.
+    return RunLog(
+        text=data.decode("utf-8", "replace"), start=start, end=start + len(data), exists=True
+    )
 
 
 @router.get(

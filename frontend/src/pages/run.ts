@@ -8,6 +8,8 @@ import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
 import { SseClient } from "../sse";
 import { TERMINAL, type Episode, type LivePoint, type MetricCatalog, type RunDetail, type RunProgress, type RunSummary } from "../types";
+import { logPanel } from "../log-panel";
+import type { Panel } from "../panel";
 import { notesPanel } from "../run-notes";
 import { valPanel, type ValPanel } from "../val-panel";
 import { viewerPanel, type ViewerPanel } from "../viewer";
@@ -19,6 +21,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   let episodes: EpisodesPanel | null = null;
   let viewer: ViewerPanel | null = null;
   let val: ValPanel | null = null;
+  let log: Panel | null = null;
   let run: RunDetail | null = null;
   let catalog: MetricCatalog | null = null;
   root.append(loading(`Loading run ${id}…`));
@@ -52,6 +55,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     const episodesBox = h("div", {});
     const valBox = h("div", { id: "val-panel" });
     const viewerBox = h("div", {});
+    const logBox = h("div", {});
     const fusion = String(r.config.fusion ?? r.fusion);
     const betaInit = r.learns_betas && typeof r.config.beta_init === "number" ? (r.config.beta_init as number) : null;
 
@@ -77,11 +81,13 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       h("section", { class: "card" }, h("h2", {}, "Validation: SPL, SR, SNA per check"), valBox),
       h("section", { class: "card" }, h("h2", {}, "Evaluation episodes"), episodesBox),
       h("section", { class: "card" }, h("h2", {}, "3D viewer"), viewerBox),
+      h("section", { class: "card" }, h("h2", {}, "Log"), logBox),
     );
     renderHeader(header, r);
 
     charts = runCharts(r.id, chartGrid, betas, betaInit, metrics);
     viewer = viewerPanel(viewerBox);
+    log = logPanel(r.id, logBox, () => !disposed && run !== null && !TERMINAL.includes(run.status));
     val = valPanel(r.id, valBox);
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
 
@@ -321,6 +327,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     episodes?.destroy();
     viewer?.destroy();
     val?.destroy();
+    log?.destroy();
   };
 }
 
