@@ -11,6 +11,7 @@ def test_lines_say_what_the_run_did_without_repeating_counters():
     out = io.StringIO()
     sink = ConsoleSink(out, summary_seconds=3600)
     sink.set_status("running", phase="building scenes, episodes and the networks")
+    sink.resume_from(0)  # a fresh run
     sink.set_status("running", phase="training", progress=0.1)
     train = {"train/spl": 0.4155, "train/success": 0.62, "train/return": 3.5, "perf/fps": 151.2}
     sink.log_scalars(1, 160, train)
@@ -19,6 +20,7 @@ def test_lines_say_what_the_run_did_without_repeating_counters():
         sink.set_status("running", phase=f"val check of update 2: {done} / 500 episodes")
     sink.log_scalars(2, 320, {"val/spl": 0.344, "val/sr": 0.526, "val/sna": 0.2})
     sink.log_checkpoint(2, 320, "ckpt_2.pt", {})
+    sink.resume_from(2)
     sink.set_status("failed", error="Traceback ...\nRuntimeError: NaN logits\n")
     lines = out.getvalue().splitlines()
     assert all(re.match(r"\d\d:\d\d:\d\d ", line) for line in lines)
@@ -29,5 +31,6 @@ def test_lines_say_what_the_run_did_without_repeating_counters():
         "val check of update 2",
         "val at update 2: SPL 34.4 · SR 52.6 · SNA 20.0 %",
         "checkpoint at update 2",
+        "resuming from the checkpoint at update 2",
         "failed: RuntimeError: NaN logits",
     ]

@@ -70,7 +70,8 @@ class ConsoleSink:
             self._line(self._phase)
 
     def resume_from(self, update: int) -> None:
-        self._line(f"resuming from the checkpoint at update {update}")
+        if update > 0:  # a fresh run "resumes" from update 0: nothing to say
+            self._line(f"resuming from the checkpoint at update {update}")
 
     def close(self) -> None:
         self.stream.flush()
