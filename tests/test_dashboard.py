@@ -206,6 +206,9 @@ def test_launch_watch_open_compare_export(server, page):
     stored = httpx.get(f"{server}/api/runs/1/episodes", params={"limit": 500}).json()["items"]
     assert shown == {e["id"]: str(e["collisions"]) for e in stored if e["id"] in shown}
     assert any(e["collisions"] > 0 for e in stored)  # a smoke agent bumps into walls
+    # The run's log, as its training process wrote it: its val checks and how it ended.
+    page.wait_for_function("document.querySelector('#run-log')?.textContent.includes('finished')")
+    assert "val at update 3: SPL" in page.locator("#run-log").inner_text()
     # A panel for another logged key, grouped by its prefix, kept after a reload; removable.
     page.wait_for_selector('#add-panel option[value="ppo/approx_kl"]', state="attached")
     page.select_option("#add-panel", "ppo/approx_kl")
@@ -219,6 +222,21 @@ def test_launch_watch_open_compare_export(server, page):
     page.reload()
     page.wait_for_selector("#chart-train-return canvas")
     assert page.locator("#chart-ppo-approx_kl").count() == 0
+    # Any panel: a fixed y range, a log scale and full screen (Esc leaves it).
+    card = page.locator("#chart-train-return")
+    card.locator(".chart-ymin").fill("-5")
+    card.locator(".chart-ymax").fill("5")
+    card.locator(".chart-ymax").dispatch_event("change")
+    page.wait_for_function("document.querySelector('#chart-train-return').dataset.yMax === '5'")
+    assert card.get_attribute("data-y-min") == "-5"
+    card.locator(".chart-log").check()
+    page.wait_for_function("document.querySelector('#chart-train-return').dataset.yLog === 'true'")
+    card.locator(".chart-full").click()
+    width = page.viewport_size["width"]
+    assert card.bounding_box()["width"] > 0.9 * width
+    shot(page, "chart-fullscreen")
+    page.keyboard.press("Escape")
+    assert card.bounding_box()["width"] < 0.9 * width
     # The val checks, as the API computes them (means and intervals over episodes).
     checks = httpx.get(f"{server}/api/runs/1/evaluations").json()
     assert checks, "run 1 has val checks"

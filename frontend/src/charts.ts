@@ -48,6 +48,15 @@ export interface ChartOptions {
   bands?: { upper: number; lower: number; color: string }[];
   /** false: the x axis may tick between whole numbers (default: whole steps, as updates are). */
   integerX?: boolean;
+  /** false: no row of view tools (log scale, y range, full screen) under the plot. */
+  tools?: boolean;
+}
+
+/** How the y axis is shown: the chart's tools change it. */
+interface YView {
+  log: boolean;
+  min: number | null;
+  max: number | null;
 }
 
 export type ChartData = [number[], ...(number | null)[][]];
@@ -70,6 +79,7 @@ export class Chart {
   private readonly noteEl: HTMLElement;
   private readonly observer: ResizeObserver | null;
   private data: ChartData;
+  private readonly y: YView = { log: false, min: null, max: null };
 
   constructor(
     readonly el: HTMLElement,
@@ -79,6 +89,7 @@ export class Chart {
     this.holder = h("div", { class: "chart-plot" });
     this.noteEl = h("div", { class: "chart-note", hidden: true });
     el.append(this.holder, this.noteEl);
+    if (options.tools !== false) el.append(this.tools());
     this.data = [[], ...options.lines.map(() => [])];
     // Resizing on the next frame, not inside the observer, avoids "ResizeObserver loop" errors.
     this.observer = typeof ResizeObserver === "undefined" ? null : new ResizeObserver(() => requestAnimationFrame(() => this.resize()));
@@ -94,7 +105,67 @@ export class Chart {
 
   setData(data: ChartData): void {
     this.data = data;
-    this.plot?.setData(data as uPlot.AlignedData);
+    this.plot?.setData(this.shown());
+  }
+
+  /** The data as drawn: on a log scale, values <= 0 have no place (left as gaps). */
+  private shown(): uPlot.AlignedData {
+    if (!this.y.log) return this.data as uPlot.AlignedData;
+    const [x, ...ys] = this.data;
+    return [x, ...ys.map((col) => col.map((v) => (v !== null && v > 0 ? v : null)))] as uPlot.AlignedData;
+  }
+
+  /** The y scale in use (data-y-log, data-y-min, data-y-max), for tests and readers. */
+  private mark(u: uPlot): void {
+    const scale = u.scales.y;
+    this.el.dataset.yLog = String(this.y.log);
+    if (scale.min != null) this.el.dataset.yMin = String(scale.min);
+    if (scale.max != null) this.el.dataset.yMax = String(scale.max);
+  }
+
+  /** Log scale, a fixed y range, full screen: the plot is rebuilt with the new y view. */
+  private tools(): HTMLElement {
+    const log = h("input", { type: "checkbox", class: "chart-log", "aria-label": "log scale" }) as HTMLInputElement;
+    const bound = (cls: string, label: string) =>
+      h("input", { type: "number", class: cls, step: "any", placeholder: "auto", "aria-label": label }) as HTMLInputElement;
+    const lo = bound("chart-ymin", "y minimum");
+    const hi = bound("chart-ymax", "y maximum");
+    const full = h("button", { type: "button", class: "btn btn-small chart-full", title: "full screen (Esc leaves)" }, "⤢");
+    const apply = () => {
+      const num = (i: HTMLInputElement) => (i.value.trim() === "" || !Number.isFinite(Number(i.value)) ? null : Number(i.value));
+      Object.assign(this.y, { log: log.checked, min: num(lo), max: num(hi) });
+      this.rebuild();
+    };
+    log.addEventListener("change", apply);
+    lo.addEventListener("change", apply);
+    hi.addEventListener("change", apply);
+    full.addEventListener("click", () => this.fullScreen(!this.el.classList.contains("chart-fullscreen")));
+    this.el.addEventListener("keydown", (e) => {
+      if (e.key === "Escape") this.fullScreen(false);
+    });
+    return h(
+      "div",
+      { class: "chart-tools" },
+      h("label", {}, log, " log"),
+      h("label", {}, "y ", lo, "–", hi),
+      full,
+    );
+  }
+
+  private fullScreen(on: boolean): void {
+    this.el.classList.toggle("chart-fullscreen", on);
+    if (on) this.el.querySelector<HTMLElement>(".chart-full")?.focus();
+    this.rebuild();
+  }
+
+  private height(): number {
+    const base = this.options.height ?? 220;
+    return this.el.classList.contains("chart-fullscreen") ? Math.max(base, window.innerHeight - 120) : base;
+  }
+
+  private rebuild(): void {
+    this.plot?.destroy();
+    this.build();
   }
 
   destroy(): void {
@@ -110,7 +181,18 @@ export class Chart {
   private resize(): void {
     if (!this.plot) return;
     const width = this.width();
-    if (Math.abs(width - this.plot.width) > 1) this.plot.setSize({ width, height: this.options.height ?? 220 });
+    if (Math.abs(width - this.plot.width) > 1 || this.height() !== this.plot.height) this.plot.setSize({ width, height: this.height() });
+  }
+
+  private yScale(): uPlot.Scale {
+    const { log, min, max } = this.y;
+    const range = (u: uPlot, lo: number, hi: number): uPlot.Range.MinMax => {
+      const auto = log ? uPlot.rangeLog(lo > 0 ? lo : 1e-3, hi > 0 ? hi : 1, 10, true) : yRange(u, lo, hi);
+      // A log axis has no place for 0 or below: such a bound is left to the data.
+      const fixed = (v: number | null) => (v !== null && (!log || v > 0) ? v : null);
+      return [fixed(min) ?? auto[0], fixed(max) ?? auto[1]] as uPlot.Range.MinMax;
+    };
+    return log ? { distr: 3, log: 10, range } : { range };
   }
 
   private build(): void {
@@ -118,9 +200,10 @@ export class Chart {
     const opts: uPlot.Options = {
       title,
       width: this.width(),
-      height: this.options.height ?? 220,
-      scales: { x: { time: false }, y: { range: yRange } },
+      height: this.height(),
+      scales: { x: { time: false }, y: this.yScale() },
       cursor: { drag: { x: true, y: false } },
+      hooks: { setScale: [(u, key) => key === "y" && this.mark(u)] },
       legend: { live: true },
       axes: [
         {
@@ -147,7 +230,7 @@ export class Chart {
       ],
       bands: bands.map((b) => ({ series: [b.upper + 1, b.lower + 1] as [number, number], fill: b.color })),
     };
-    this.plot = new uPlot(opts, this.data as uPlot.AlignedData, this.holder);
+    this.plot = new uPlot(opts, this.shown(), this.holder);
     // uPlot has no per-series legend switch: hide the rows of band edges.
     const rows = this.plot.root.querySelectorAll<HTMLElement>(".u-legend .u-series");
     lines.forEach((l, i) => {
