@@ -206,6 +206,13 @@ def test_launch_watch_open_compare_export(server, page):
     stored = httpx.get(f"{server}/api/runs/1/episodes", params={"limit": 500}).json()["items"]
     assert shown == {e["id"]: str(e["collisions"]) for e in stored if e["id"] in shown}
     assert any(e["collisions"] > 0 for e in stored)  # a smoke agent bumps into walls
+    # Sampled training episodes have their paths too, grouped by the update that logged them.
+    page.select_option("select.episode-filter-kind", "train")
+    page.wait_for_selector("th:has-text('Training episodes sampled at update')")
+    page.locator("table#episodes tr[data-episode-id]").first.click()
+    page.wait_for_selector("svg#trajectory path.agent-path", state="attached")  # maybe a line
+    page.select_option("select.episode-filter-kind", "eval")
+    page.wait_for_selector("th:has-text('Checkpoint at update')")
     # The run's log, as its training process wrote it: its val checks and how it ended.
     page.wait_for_function("document.querySelector('#run-log')?.textContent.includes('finished')")
     assert "val at update 3: SPL" in page.locator("#run-log").inner_text()

@@ -39,7 +39,7 @@ export function episodesPanel(
   let items: Episode[] = [];
   let openedId: number | null = null;
 
-  const filters = { split: "", sounds: "", blank: "" };
+  const filters = { kind: "eval", split: "", sounds: "", blank: "" };
   const tableBox = h("div", { class: "episodes-table" });
   const pager = h("div", { class: "pager" });
   const detail = h("div", { class: "episode-detail" });
@@ -69,6 +69,7 @@ export function episodesPanel(
     h(
       "div",
       { class: "toolbar" },
+      filter("kind", "episodes", [["eval", "evaluation episodes"], ["train", "training samples"]]),
       filter("split", "split", [["", "any split"], ["val", "val"], ["test", "test"]]),
       filter("sounds", "sounds", [["", "heard + unheard"], ["heard", "heard"], ["unheard", "unheard"]]),
       filter("blank", "modality probe", [["", "all inputs"], ["none", "normal (no probe)"], ["audio", "audio blanked"], ["visual", "visual blanked"]]),
@@ -82,7 +83,7 @@ export function episodesPanel(
       tableBox.append(loading("Loading episodes…"));
     }
     try {
-      const page = await api.episodes(run.id, { kind: "eval", ...filters, limit: PAGE, offset });
+      const page = await api.episodes(run.id, { ...filters, limit: PAGE, offset });
       if (disposed) return;
       total = page.total;
       items = page.items;
@@ -102,14 +103,10 @@ export function episodesPanel(
     clear(pager);
     if (!items.length) {
       const filtered = filters.split || filters.sounds || filters.blank;
+      const what = filters.kind === "train" ? "sampled training episodes" : "evaluation episodes";
+      const when = filters.kind === "train" ? "the run logs a sample every few updates" : "they appear after the run evaluates a checkpoint";
       tableBox.append(
-        empty(
-          filtered
-            ? "No evaluation episodes match these filters."
-            : run.status === "finished"
-              ? "This run has no evaluation episodes."
-              : "No evaluation episodes yet — they appear after the run evaluates a checkpoint.",
-        ),
+        empty(filtered ? `No ${what} match these filters.` : run.status === "finished" ? `This run has no ${what}.` : `No ${what} yet: ${when}.`),
       );
       return;
     }
@@ -128,11 +125,13 @@ export function episodesPanel(
             h(
               "th",
               { colspan: COLUMNS.length, scope: "rowgroup" },
-              `Checkpoint at update ${ep.checkpoint_update === null ? "—" : int(ep.checkpoint_update)}`,
+              ep.kind === "train" ? `Training episodes sampled at update ${int(ep.update)}` : `Checkpoint at update ${ep.checkpoint_update === null ? "—" : int(ep.checkpoint_update)}`,
               h(
                 "span",
                 { class: "muted" },
-                ` · ${ep.split} · ${ep.sounds}${ep.blank ? ` · ${ep.blank} blanked (${ep.blank_mode ?? "zero"})` : ""} · draw ${ep.draw ?? 0} · ${same.length} shown · SPL ${pct(mean("spl"))} · SR ${pct(mean("success"))}`,
+                ep.kind === "train"
+                  ? ` · ${ep.sounds} · ${same.length} shown · SPL ${pct(mean("spl"))} · SR ${pct(mean("success"))}`
+                  : ` · ${ep.split} · ${ep.sounds}${ep.blank ? ` · ${ep.blank} blanked (${ep.blank_mode ?? "zero"})` : ""} · draw ${ep.draw ?? 0} · ${same.length} shown · SPL ${pct(mean("spl"))} · SR ${pct(mean("success"))}`,
               ),
             ),
           ),
@@ -176,7 +175,7 @@ export function episodesPanel(
   void load();
   return {
     onLiveEpisode(ep) {
-      if (ep.kind === "eval") reloadSoon();
+      if (ep.kind === filters.kind) reloadSoon(); // training samples too, live as the run trains
     },
     destroy() {
       disposed = true;
@@ -186,7 +185,9 @@ export function episodesPanel(
   };
 }
 
-/** Episodes of one evaluation: checkpoint, split, sounds, probe and draw. */
+/** Episodes of one evaluation (checkpoint, split, sounds, probe and draw), or one sample of
+ * training episodes (the update that logged them). */
 function groupKey(e: Episode): string {
+  if (e.kind === "train") return `train|${e.update}`;
   return `${e.checkpoint_update ?? "—"}|${e.split}|${e.sounds}|${e.blank ?? ""}|${e.blank_mode ?? ""}|${e.draw ?? 0}`;
 }

@@ -92,8 +92,9 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
 
     // The series first, then the stream from their cursor: only newer points (of every key,
-    // so that a panel added later is live too) and new evaluation episodes come (a long run's
-    // history is not sent twice). A stopped run logs nothing more: no stream for it.
+    // so that a panel added later is live too) and new episodes (evaluations and training
+    // samples) come (a long run's history is not sent twice). A stopped run logs nothing more:
+    // no stream for it.
     void charts.load().then(
       (cursor) => !disposed && !TERMINAL.includes(r.status) && openStream(r, cursor),
       () => !disposed && !TERMINAL.includes(r.status) && openStream(r, null),
@@ -101,7 +102,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   }
 
   function openStream(r: RunDetail, cursor: string | null): void {
-    const query = new URLSearchParams({ episodes: "eval" });
+    const query = new URLSearchParams({ episodes: "all" }); // training samples are live too
     if (cursor) query.set("after", cursor);
     stream = new SseClient({
       url: `/api/runs/${r.id}/events?${query}`,
