@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
+from dataclasses import dataclass
 
 import matplotlib
 
@@ -17,7 +18,7 @@ import numpy as np  # noqa: E402
 
 from trainer.tracking import SERIES_COLOURS  # noqa: E402
 
-from .aggregate import curves, groups, learns_betas  # noqa: E402
+from .aggregate import curves, groups, learns_betas, run_labels  # noqa: E402
 from .models import Run  # noqa: E402
 from .store import Store  # noqa: E402
 
@@ -100,13 +101,14 @@ def _by_label(chosen: dict[str, object], label: str, choices) -> object:
 
 def _band_plot(ax, group: dict, label: str | None, colour=None, style="-") -> bool:
     """The group's mean, and its band where it has two runs or more; whether a band was drawn."""
-    x, mean, n = np.array(group["x"]), np.array(group["mean"]), np.array(group["n"])
+    # A step no run reached is None in the API's curves: NaN here, a gap in the line.
+    x, mean, n = np.array(group["x"]), np.array(group["mean"], dtype=float), np.array(group["n"])
     marker = "o" if len(x) == 1 else None  # a series of one point is still seen
     (line,) = ax.plot(x, mean, lw=1.2, label=label, color=colour, ls=style, marker=marker)
     several = n >= 2
     if several.any():
-        lower = np.where(several, group["lower"], mean)
-        upper = np.where(several, group["upper"], mean)
+        lower = np.where(several, np.array(group["lower"], dtype=float), mean)
+        upper = np.where(several, np.array(group["upper"], dtype=float), mean)
         ax.fill_between(x, lower, upper, color=line.get_color(), alpha=0.2, lw=0)
     return bool(several.any())
 
@@ -161,6 +163,39 @@ def _smoothing_note(weight: float) -> str:
     return f"EMA smoothing {weight:.2f} (debiased)" if weight else ""
 
 
+@dataclass(frozen=True)
+class PlotView:
+    """What a Compare chart shows besides its data, so that its export draws the same: one
+    curve per run or seed groups, the x range it is zoomed to, its y range and y scale."""
+
+    per_run: bool = False
+    x_range: tuple[float | None, float | None] = (None, None)
+    y_range: tuple[float | None, float | None] = (None, None)
+    y_log: bool = False
+
+    def apply(self, ax) -> None:
+        if self.y_log:
+            ax.set_yscale("log")
+        if any(v is not None for v in self.x_range):
+            ax.set_xlim(*self.x_range)
+        if any(v is not None for v in self.y_range):
+            ax.set_ylim(*self.y_range)
+
+
+def _curve_groups(store: Store, runs: list[Run], key: str, axis: str, band: str, per_run: bool):
+    """The groups of ``key`` as the Compare page draws them: seed groups (mean and band), or
+    one curve per run labelled as the page labels it."""
+    if not per_run:
+        data = curves(store, runs, key, axis, band)
+        return data["groups"], data["band_meaning"]
+    labels = run_labels(runs)
+    out = []
+    for run in runs:
+        for g in curves(store, [run], key, axis, band)["groups"]:
+            out.append({**g, "label": labels[run.id]})
+    return out, ""
+
+
 def curves_figure(
     store: Store,
     runs: list[Run],
@@ -169,9 +204,10 @@ def curves_figure(
     band: str,
     width: str,
     smooth: float = 0.0,
+    view: PlotView = PlotView(),
 ) -> Figure:
-    """Training curves, one panel per key, each group's mean with its seed band (smoothed as
-    on the Compare page with ``smooth``)."""
+    """Training curves, one panel per key: each group's mean with its seed band, or one curve
+    per run (``view``), smoothed as on the Compare page with ``smooth``, in the page's ranges."""
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(
             1, len(keys), figsize=(WIDTHS[width], 2.0), squeeze=False, layout="constrained"
@@ -179,15 +215,15 @@ def curves_figure(
         rows: list[list] = []
         meaning, banded, colours = "", False, {}
         for ax, key in zip(axes[0], keys, strict=True):
-            data = curves(store, runs, key, axis, band)
-            meaning = data["band_meaning"]
-            for g in (smoothed(g, smooth) for g in data["groups"]):
+            found, meaning = _curve_groups(store, runs, key, axis, band, view.per_run)
+            for g in (smoothed(g, smooth) for g in found):
                 colour = _by_label(colours, g["label"], COLOURS)
                 banded |= _band_plot(ax, g, g["label"], colour)
                 rows += _rows(g, key, [key])
             ax.set_title(key_label(key))
             ax.set_xlabel(AXIS_LABEL[axis])
             ax.set_ylabel(key_label(key))
+            view.apply(ax)
         handles = [plt.Line2D([], [], color=c, lw=1.2, label=g) for g, c in colours.items()]
         _legend(fig, handles, width)
         notes = [f"shaded: {meaning}"] if banded else []  # a band only over two runs or more

@@ -299,6 +299,12 @@ def test_launch_watch_open_compare_export(server, page):
         page.click('a.export[data-format="pdf"]')
     path = info.value.path()
     assert Path(path).read_bytes().startswith(b"%PDF")
+    # WYSIWYG: the curves export carries the chart's view (one curve per run, its log scale).
+    curves_pdf = '#compare-chart ~ .exports a.export[data-name="curves"][data-format="pdf"]'
+    assert "mode=runs" in page.locator(curves_pdf).get_attribute("href")
+    page.locator("#compare-chart .chart-log").check()
+    page.wait_for_function(f"document.querySelector('{curves_pdf}').href.includes('y_log=true')")
+    assert httpx.get(server + page.locator(curves_pdf).get_attribute("href")).status_code == 200
     # The same val episode walked by both runs, side by side, exported as a figure.
     page.goto(f"{server}/#/run/1")
     page.wait_for_selector("table#episodes tr[data-episode-id]")

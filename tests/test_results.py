@@ -406,6 +406,35 @@ def test_figures_keep_the_legend_off_the_data_and_bands_to_several_seeds(client,
     two.render("png")
 
 
+def test_a_curves_export_draws_the_compare_view_it_came_from(client, runs, store):
+    """WYSIWYG: one curve per run (labelled as on the page) or seed groups, and the x range,
+    y range and log scale of the chart."""
+    from backend.api.routers.runs import get_run
+
+    ids = ",".join(map(str, runs[:4]))
+    base = {"runs": ids, "keys": "val/spl"}
+    per_run = client.get("/api/export/figures/curves.csv", params={**base, "mode": "runs"})
+    grouped = client.get("/api/export/figures/curves.csv", params=base)
+    assert per_run.status_code == grouped.status_code == 200
+
+    def labels(r):
+        return {row["group"] for row in csv.DictReader(io.StringIO(r.text))}
+
+    assert len(labels(grouped)) == 2 and len(labels(per_run)) == 4
+    assert f"seed 1 · #{runs[1]}" in " ".join(labels(per_run))
+    chosen = [get_run(store, i) for i in runs[:4]]
+    view = export.PlotView(per_run=True, x_range=(2, 8), y_range=(0.01, 1.0), y_log=True)
+    figure = export.curves_figure(store, chosen, ["val/spl"], "update", "std", "one", 0, view)
+    ax = figure.fig.axes[0]
+    assert ax.get_xlim() == (2, 8) and ax.get_ylim() == (0.01, 1.0) and ax.get_yscale() == "log"
+    assert len(ax.lines) == 4 and not ax.collections  # runs: no seed band
+    figure.render("png")
+    r = client.get("/api/export/figures/curves.pdf", params={**base, "y_log": True, "x_min": 3})
+    assert r.status_code == 200 and r.content.startswith(b"%PDF")
+    bad = client.get("/api/export/figures/curves.png", params={**base, "mode": "seeds"})
+    assert bad.status_code == 422
+
+
 def test_a_runs_evaluations_per_checkpoint_with_intervals_over_episodes(client, store: Store):
     from scipy import stats as sps
 

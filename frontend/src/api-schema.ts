@@ -53,7 +53,8 @@ export interface paths {
   "/api/export/figures/{name}.{fmt}": {
     /**
      * Export Figure
-     * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws.
+     * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
+     * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
      */
     get: operations["export_figure_api_export_figures__name___fmt__get"];
   };
@@ -1821,7 +1822,8 @@ export interface operations {
   };
   /**
    * Export Figure
-   * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws.
+   * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
+   * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
    */
   export_figure_api_export_figures__name___fmt__get: {
     parameters: {
@@ -1840,6 +1842,16 @@ export interface operations {
         sounds?: "heard" | "unheard";
         /** @description curves, betas: EMA as on Compare */
         smooth?: number;
+        /** @description curves: seed groups (mean and band) or one curve per run */
+        mode?: "groups" | "runs";
+        /** @description curves: x range shown */
+        x_min?: number | null;
+        x_max?: number | null;
+        /** @description curves: y range shown */
+        y_min?: number | null;
+        y_max?: number | null;
+        /** @description curves: a log y axis */
+        y_log?: boolean;
       };
       path: {
         name: "curves" | "betas" | "trajectories";

@@ -50,6 +50,17 @@ export interface ChartOptions {
   integerX?: boolean;
   /** false: no row of view tools (log scale, y range, full screen) under the plot. */
   tools?: boolean;
+  /** The view changed: zoomed in x, or the tools' scale or range (see Chart.view). */
+  onView?: () => void;
+}
+
+/** What a chart shows besides its data: an export of it draws the same. */
+export interface ChartView {
+  /** The x range it is zoomed to; null: all of the data. */
+  x: [number, number] | null;
+  yLog: boolean;
+  yMin: number | null;
+  yMax: number | null;
 }
 
 /** How the y axis is shown: the chart's tools change it. */
@@ -108,6 +119,13 @@ export class Chart {
     this.plot?.setData(this.shown());
   }
 
+  view(): ChartView {
+    const xs = this.data[0];
+    const scale = this.plot?.scales.x;
+    const zoomed = scale?.min != null && scale.max != null && xs.length > 0 && (scale.min > xs[0] || scale.max < xs[xs.length - 1]);
+    return { x: zoomed ? [scale!.min!, scale!.max!] : null, yLog: this.y.log, yMin: this.y.min, yMax: this.y.max };
+  }
+
   /** The data as drawn: on a log scale, values <= 0 have no place (left as gaps). */
   private shown(): uPlot.AlignedData {
     if (!this.y.log) return this.data as uPlot.AlignedData;
@@ -135,6 +153,7 @@ export class Chart {
       const num = (i: HTMLInputElement) => (i.value.trim() === "" || !Number.isFinite(Number(i.value)) ? null : Number(i.value));
       Object.assign(this.y, { log: log.checked, min: num(lo), max: num(hi) });
       this.rebuild();
+      this.options.onView?.();
     };
     log.addEventListener("change", apply);
     lo.addEventListener("change", apply);
@@ -203,7 +222,9 @@ export class Chart {
       height: this.height(),
       scales: { x: { time: false }, y: this.yScale() },
       cursor: { drag: { x: true, y: false } },
-      hooks: { setScale: [(u, key) => key === "y" && this.mark(u)] },
+      hooks: {
+        setScale: [(u, key) => (key === "y" ? this.mark(u) : this.options.onView?.())],
+      },
       legend: { live: true },
       axes: [
         {

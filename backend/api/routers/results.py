@@ -103,16 +103,26 @@ def export_figure(
     split: Split = SPLIT,
     sounds: Literal["heard", "unheard"] = "heard",
     smooth: float = Query(0.0, ge=0, le=0.99, description="curves, betas: EMA as on Compare"),
+    mode: Literal["groups", "runs"] = Query(
+        "groups", description="curves: seed groups (mean and band) or one curve per run"
+    ),
+    x_min: float | None = Query(None, ge=-1e18, le=1e18, description="curves: x range shown"),
+    x_max: float | None = Query(None, ge=-1e18, le=1e18),
+    y_min: float | None = Query(None, ge=-1e18, le=1e18, description="curves: y range shown"),
+    y_max: float | None = Query(None, ge=-1e18, le=1e18),
+    y_log: bool = Query(False, description="curves: a log y axis"),
     store: Store = Depends(get_store),
 ):
-    """A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws."""
+    """A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
+    export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows."""
     chosen = runs_by_ids(store, runs, most=16 if name == "trajectories" else 200)
     try:
         if name == "curves":
             names = [k.strip() for k in keys.split(",") if k.strip()][:6]
             if not names:
                 raise ValueError("keys: give at least one metric key")
-            figure = export.curves_figure(store, chosen, names, axis, band, width, smooth)
+            view = export.PlotView(mode == "runs", (x_min, x_max), (y_min, y_max), y_log)
+            figure = export.curves_figure(store, chosen, names, axis, band, width, smooth, view)
         elif name == "betas":
             figure = export.beta_figure(store, chosen, axis, band, width, smooth)
         else:

@@ -131,7 +131,7 @@ export function curvesPanel(box: HTMLElement, ctx: CurvesContext): Panel {
       if (!chart || signature !== chartSignature) {
         setChart(null);
         clear(chartBox);
-        chart = new Chart(chartBox, { title: v.key, xLabel: v.axis === "update" ? "update" : "frames", height: 360, lines, bands });
+        chart = new Chart(chartBox, { title: v.key, xLabel: v.axis === "update" ? "update" : "frames", height: 360, lines, bands, onView: () => renderExports() });
         chartSignature = signature;
       }
       chart.setData(data);
@@ -159,12 +159,23 @@ export function curvesPanel(box: HTMLElement, ctx: CurvesContext): Panel {
 
   function renderExports(): void {
     const ids = runIds().join(",");
+    // What the chart shows is what the curves export draws: the same key, axis, band and
+    // smoothing, one curve per run or seed groups, the x range zoomed to, the y range and scale.
+    const shown = chart?.view();
+    const curvesView = {
+      keys: v.key,
+      mode: v.mode,
+      x_min: shown?.x?.[0],
+      x_max: shown?.x?.[1],
+      y_min: shown?.yMin ?? undefined,
+      y_max: shown?.yMax ?? undefined,
+      y_log: shown?.yLog || undefined,
+    };
     const fig = (name: "curves" | "betas", fmt: string) =>
-      // What the chart shows is what the export draws: the same key, axis, band and smoothing.
       exportLink(
         name,
         fmt,
-        urls.figure(name, fmt, { runs: ids, ...(name === "curves" ? { keys: v.key } : {}), axis: v.axis, band: v.band, smooth: v.smooth || undefined }),
+        urls.figure(name, fmt, { runs: ids, ...(name === "curves" ? curvesView : {}), axis: v.axis, band: v.band, smooth: v.smooth || undefined }),
       );
     clear(figureExports);
     figureExports.append(
