@@ -45,9 +45,15 @@ def _like(text: str) -> str:
 
 
 def list_runs(
-    store: Store, where: RunFilter, sort: str = "-id", limit: int = 50, offset: int = 0
+    store: Store,
+    where: RunFilter,
+    sort: str = "-id",
+    limit: int = 50,
+    offset: int = 0,
+    with_config: bool = False,
 ) -> tuple[int, list]:
-    """(total matching, one page of runs as rows with the columns of ``Run``)."""
+    """(total matching, one page of runs as rows with the columns of ``Run``; the config only
+    when asked, as it is most of a row)."""
     desc = sort.startswith("-")
     field = sort.removeprefix("-")
     if field not in SORTABLE:
@@ -76,7 +82,8 @@ def list_runs(
     order = getattr(Run, field)
     order = order.desc() if desc else order.asc()
     # Columns, not ORM objects: hydrating 1,000 runs would cost more than the query.
-    columns = [c for c in Run.__table__.c if c.name not in ("error", "config")]
+    skip = ("error",) if with_config else ("error", "config")
+    columns = [c for c in Run.__table__.c if c.name not in skip]
     with store.read() as s:
         total = s.scalar(select(func.count()).select_from(Run).where(*conditions))
         page = s.execute(

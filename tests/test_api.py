@@ -595,3 +595,15 @@ def test_a_run_s_log_its_tail_and_what_came_after(client, store: Store, settings
     store.set_paths(run, "/etc", "/etc/x.rrd")  # a folder planted in the database
     assert client.get(f"/api/runs/{run}/log").status_code == 403
     assert client.get("/api/runs/999/log").status_code == 404
+
+
+def test_the_run_list_sends_the_config_fields_asked_for(client, store: Store):
+    store.create_runs([preset_config("smoke", lr=1e-3), preset_config("smoke", fusion="concat")])
+    items = client.get("/api/runs", params={"fields": "lr,fusion,beta_init"}).json()["items"]
+    assert [i["fields"] for i in items] == [
+        {"lr": 0.00025, "fusion": "concat", "beta_init": 0.2},
+        {"lr": 0.001, "fusion": "crfn", "beta_init": 0.2},
+    ]
+    assert "fields" not in client.get("/api/runs").json()["items"][0]  # only when asked
+    bad = client.get("/api/runs", params={"fields": "lr,learning_rate"})
+    assert bad.status_code == 422 and "learning_rate" in bad.json()["detail"]

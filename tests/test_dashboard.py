@@ -452,6 +452,49 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
         assert not errors, errors
 
 
+def test_the_runs_table_shows_config_columns_and_groups_by_sweep(browser, tmp_path):
+    """A sweep over lr and one over fusion, and a lone run: the swept fields as columns (values
+    as the API sends them), the runs of each sweep together, both kept in the URL."""
+    with serving(f"sqlite:///{tmp_path / 'sweeps.db'}") as base:
+        for grid in ({"lr": [0.001, 0.0005]}, {"fusion": ["concat", "crfn"]}):
+            body = {"preset": "smoke", "config": {}, "grid": grid, "seeds": 1}
+            assert httpx.post(f"{base}/api/sweeps", json=body).status_code == 200
+        assert httpx.post(f"{base}/api/runs", json={"preset": "smoke"}).status_code == 201
+        context = browser.new_context(viewport={"width": 1280, "height": 800})
+        page = context.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"{base}/#/runs")
+        page.wait_for_selector('#add-column option[value="lr"]', state="attached")
+        page.select_option("#add-column", "lr")
+        page.wait_for_selector('table#runs th[data-field="lr"]')
+        cells = page.locator('table#runs td[data-field="lr"]').all_inner_texts()
+        listed = httpx.get(f"{base}/api/runs", params={"fields": "lr"}).json()["items"]
+        assert cells == [str(i["fields"]["lr"]) for i in listed] and "0.001" in cells
+        page.check("#group-sweep")
+        page.wait_for_selector("table#runs tr.sweep-row")
+        groups = page.locator("table#runs tr.sweep-row").evaluate_all(
+            "rows => rows.map(r => r.dataset.sweep)"
+        )
+        assert sorted(groups) == ["1", "2", "none"]
+        order = page.locator("table#runs tbody tr").evaluate_all(
+            "rows => rows.map(r => r.dataset.sweep ? 'sweep ' + r.dataset.sweep : r.dataset.runId)"
+        )
+        for sweep in ("1", "2"):  # its runs follow its header
+            i = order.index(f"sweep {sweep}")
+            members = [r["id"] for r in listed if r["sweep_id"] == int(sweep)]
+            assert sorted(map(int, order[i + 1 : i + 1 + len(members)])) == sorted(members)
+        assert "cols=lr" in page.url and "group=sweep" in page.url
+        page.reload()
+        page.wait_for_selector("table#runs tr.sweep-row")
+        assert page.locator('table#runs th[data-field="lr"]').count() == 1
+        shot(page, "runs-sweeps")
+        page.click('table#runs th[data-field="lr"] .col-remove')
+        page.wait_for_function("!document.querySelector('table#runs th[data-field=\"lr\"]')")
+        context.close()
+        assert not errors, errors
+
+
 def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path):
     from backend.store import Store
     from trainer.presets import preset_config

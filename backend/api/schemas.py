@@ -175,11 +175,17 @@ class RunBatch(Out):
     )
 
 
+class RunListItem(RunOut):
+    fields: dict[str, Any] | None = Field(
+        None, description="the RunConfig fields asked for with ?fields=, by name"
+    )
+
+
 class RunPage(Out):
     total: int
     limit: int
     offset: int
-    items: list[RunOut]
+    items: list[RunListItem]
 
 
 class CreateRuns(Strict):

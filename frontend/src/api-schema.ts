@@ -954,28 +954,8 @@ export interface components {
       /** Worker Id */
       worker_id: string | null;
     };
-    /**
-     * RunLog
-     * @description A piece of a run's log (its training processes' output), bytes ``start`` to ``end``.
-     */
-    RunLog: {
-      /**
-       * End
-       * @description ask again with offset=end for what came after
-       */
-      end: number;
-      /**
-       * Exists
-       * @description false: no worker has written a log for this run here
-       */
-      exists: boolean;
-      /** Start */
-      start: number;
-      /** Text */
-      text: string;
-    };
-    /** RunOut */
-    RunOut: {
+    /** RunListItem */
+    RunListItem: {
       /** Archived At */
       archived_at: string | null;
       /** Attempts */
@@ -997,6 +977,13 @@ export interface components {
       env_steps: number;
       /** Eta Seconds */
       eta_seconds: number | null;
+      /**
+       * Fields
+       * @description the RunConfig fields asked for with ?fields=, by name
+       */
+      fields: {
+        [key: string]: unknown;
+      } | null;
       /** Finished At */
       finished_at: string | null;
       /** Fps */
@@ -1050,10 +1037,30 @@ export interface components {
       /** Worker Id */
       worker_id: string | null;
     };
+    /**
+     * RunLog
+     * @description A piece of a run's log (its training processes' output), bytes ``start`` to ``end``.
+     */
+    RunLog: {
+      /**
+       * End
+       * @description ask again with offset=end for what came after
+       */
+      end: number;
+      /**
+       * Exists
+       * @description false: no worker has written a log for this run here
+       */
+      exists: boolean;
+      /** Start */
+      start: number;
+      /** Text */
+      text: string;
+    };
     /** RunPage */
     RunPage: {
       /** Items */
-      items: components["schemas"]["RunOut"][];
+      items: components["schemas"]["RunListItem"][];
       /** Limit */
       limit: number;
       /** Offset */
@@ -2263,6 +2270,8 @@ export interface operations {
         offset?: number;
         /** @description true: only archived runs (hidden otherwise) */
         archived?: boolean;
+        /** @description comma-separated RunConfig fields to send per run */
+        fields?: string;
       };
     };
     responses: {

@@ -5,7 +5,9 @@ import type { components } from "./api-schema";
 
 type Schemas = components["schemas"];
 
-export type RunSummary = Schemas["RunOut"];
+/** A run as every list and stream sends it (RunOut; the list items may add config fields). */
+export type RunSummary = Omit<Schemas["RunListItem"], "fields">;
+export type RunListItem = Schemas["RunListItem"];
 export type RunDetail = Schemas["RunDetail"];
 export type RunBatch = Schemas["RunBatch"];
 /** Test episodes of the best val checkpoint, in %, with intervals over episodes. */

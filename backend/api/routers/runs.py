@@ -10,6 +10,8 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 
+from trainer.config import RunConfig
+
 from ... import aggregate, queries
 from ...models import Run
 from ...settings import Settings
@@ -79,13 +81,24 @@ def list_runs(
     limit: int = Query(50, ge=1, le=1000),
     offset: int = Query(0, ge=0, le=MAX_ID),
     archived: bool = Query(False, description="true: only archived runs (hidden otherwise)"),
+    fields: str = Query(
+        "", max_length=500, description="comma-separated RunConfig fields to send per run"
+    ),
 ):
     where = queries.RunFilter(status, preset, fusion, tag, sweep_id, q, archived)
+    chosen = [f.strip() for f in fields.split(",") if f.strip()]
+    unknown = [f for f in chosen if f not in RunConfig.model_fields]
+    if unknown:
+        raise HTTPException(422, f"fields: {', '.join(unknown)} are not RunConfig fields")
     try:
-        total, page = queries.list_runs(store, where, sort, limit, offset)
+        total, page = queries.list_runs(store, where, sort, limit, offset, bool(chosen))
     except ValueError as exc:
         raise HTTPException(422, str(exc)) from None
     items = [run_summary(r) for r in page]
+    if chosen:  # a config stored before a field existed has its default
+        defaults = {f: RunConfig.model_fields[f].default for f in chosen}
+        for item, row in zip(items, page, strict=True):
+            item["fields"] = {f: row.config.get(f, defaults[f]) for f in chosen}
     return JSONResponse({"total": total, "limit": limit, "offset": offset, "items": items})
 
 

@@ -6,12 +6,12 @@ import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom"
 import { duration, int, num, pct } from "../format";
 import { compareHash } from "../router";
 import { SseClient } from "../sse";
-import { STATUSES, TERMINAL, type RunState, type RunSummary } from "../types";
+import { STATUSES, TERMINAL, type RunListItem, type RunState } from "../types";
 
 const PAGE_SIZES = [50, 100];
 
 // Kept across visits, so going to a run and back returns to the same view.
-const DEFAULT_VIEW = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0 };
+const DEFAULT_VIEW = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0, cols: [] as string[], bySweep: false };
 type View = typeof DEFAULT_VIEW;
 // Kept for the session (back from a run page, the list is as it was) and in the URL (a
 // filtered list can be bookmarked and shared).
@@ -29,6 +29,8 @@ export function viewFromParams(params: URLSearchParams): View {
     archived: params.get("archived") === "1",
     sort: params.get("sort") || DEFAULT_VIEW.sort,
     offset: Number.isInteger(offset) && offset > 0 ? offset : 0,
+    cols: (params.get("cols") ?? "").split(",").filter(Boolean),
+    bySweep: params.get("group") === "sweep",
   };
 }
 
@@ -38,6 +40,8 @@ export function runsHash(v: View): string {
   for (const key of ["status", "fusion", "tag", "q", "sort"] as const) if (v[key] !== DEFAULT_VIEW[key]) p.set(key, v[key]);
   if (v.archived) p.set("archived", "1");
   if (v.offset) p.set("offset", String(v.offset));
+  if (v.cols.length) p.set("cols", v.cols.join(","));
+  if (v.bySweep) p.set("group", "sweep");
   const query = p.toString();
   return query ? `#/runs?${query}` : "#/runs";
 }
@@ -64,6 +68,7 @@ const COLUMNS: Column[] = [
   { title: "Dataset", sort: "dataset" },
   { title: "Sounds" },
   { title: "Seed", sort: "seed", cls: "num" },
+  // (the config columns a user added go here: CONFIG_AT)
   { title: "SPL", sort: "best_val_spl", desc: true, cls: "num", tip: "best val SPL (%)" },
   { title: "SR", sort: "best_val_sr", desc: true, cls: "num", tip: "best val success rate (%)" },
   { title: "SNA", sort: "best_val_sna", desc: true, cls: "num", tip: "best val SNA (%)" },
@@ -71,11 +76,14 @@ const COLUMNS: Column[] = [
   { title: "", cls: "col-actions" },
 ];
 
+/** Where the chosen config columns stand: after Seed. */
+const CONFIG_AT = COLUMNS.findIndex((c) => c.title === "Seed") + 1;
+
 export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSearchParams()): () => void {
   let disposed = false;
   if ([...params.keys()].length) Object.assign(view, viewFromParams(params)); // a link wins
   history.replaceState(null, "", runsHash(view));
-  let rows = new Map<number, RunSummary>();
+  let rows = new Map<number, RunListItem>();
   let total = 0;
   let fetchStarted = 0;
   let controller: AbortController | null = null;
@@ -114,6 +122,14 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     onchange: () => setView({ archived: archived.checked }),
   });
   const archivedToggle = h("label", { title: "list the archived runs instead" }, archived, " archived");
+  // Config fields as columns (a sweep's swept fields, say), and the list grouped by sweep.
+  const addColumn = h("select", { id: "add-column", "aria-label": "add a config column", onchange: () => {
+    const field = addColumn.value;
+    addColumn.value = "";
+    if (field && !view.cols.includes(field)) setView({ cols: [...view.cols, field], offset: view.offset });
+  } }, h("option", { value: "" }, "+ config column…")) as HTMLSelectElement;
+  const bySweep = h("input", { type: "checkbox", id: "group-sweep", checked: view.bySweep, onchange: () => setView({ bySweep: bySweep.checked, offset: view.offset }) });
+  const bySweepToggle = h("label", { title: "runs of one sweep together, under its number" }, bySweep, " group by sweep");
 
   root.append(
     h(
@@ -124,7 +140,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       h("div", { class: "spacer" }),
       h("a", { class: "btn", href: "#/launch" }, "+ Launch"),
     ),
-    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, h("div", { class: "spacer" }), clearSel, compareBtn),
+    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, addColumn, bySweepToggle, h("div", { class: "spacer" }), clearSel, compareBtn),
     body,
     pager,
   );
@@ -133,8 +149,10 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   api
     .configSchema()
     .then((schema) => {
+      if (disposed) return;
+      for (const field of Object.keys(schema.properties).sort()) addColumn.append(h("option", { value: field, title: schema.properties[field].description ?? "" }, field));
       const values = schema.properties.fusion?.enum as string[] | undefined;
-      if (!values || disposed) return;
+      if (!values) return;
       clear(fusionSel);
       for (const v of ["", ...values]) fusionSel.append(h("option", { value: v, selected: v === view.fusion }, v || "any fusion"));
     })
@@ -174,6 +192,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
           sort: view.sort,
           limit: view.limit,
           offset: view.offset,
+          fields: view.cols.join(",") || undefined,
         },
         mine.signal,
       );
@@ -195,7 +214,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   }
 
   // A stream update that arrived while the page was being fetched is newer than the page.
-  function overlay(run: RunSummary): RunSummary {
+  function overlay(run: RunListItem): RunListItem {
     const seen = latest.get(run.id);
     return seen && seen.at >= fetchStarted ? { ...run, ...seen.state } : run;
   }
@@ -307,10 +326,18 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
         renderTable();
       },
     });
-    const head = h("tr", {}, ...COLUMNS.map(sortHeader));
+    const headers = COLUMNS.map(sortHeader);
+    headers.splice(CONFIG_AT, 0, ...view.cols.map(configHeader));
+    const head = h("tr", {}, ...headers);
     head.firstElementChild!.append(all);
     const tbody = h("tbody", {});
-    for (const run of rows.values()) tbody.append(rowFor(run));
+    for (const [sweep, runs] of view.bySweep ? bySweepGroups([...rows.values()]) : [[undefined, [...rows.values()]] as const]) {
+      if (sweep !== undefined) {
+        const title = sweep === null ? "Not in a sweep" : `Sweep #${sweep}`;
+        tbody.append(h("tr", { class: "group-row sweep-row", "data-sweep": sweep ?? "none" }, h("th", { colspan: headers.length, scope: "rowgroup" }, title, h("span", { class: "muted" }, ` · ${runs.length} on this page`))));
+      }
+      for (const run of runs) tbody.append(rowFor(run));
+    }
     body.append(h("table", { id: "runs", class: "data" }, h("thead", {}, head), tbody));
     renderSelection();
   }
@@ -358,13 +385,17 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     if (old && run) old.replaceWith(rowFor(run));
   }
 
-  function rowFor(run: RunSummary): HTMLTableRowElement {
+  /** A config column's header: its field name, and × to remove it. */
+  function configHeader(field: string): HTMLElement {
+    const remove = h("button", { class: "col-remove", type: "button", title: `remove the ${field} column`, onclick: () => setView({ cols: view.cols.filter((c) => c !== field), offset: view.offset }) }, "×");
+    return h("th", { scope: "col", class: "col-config", "data-field": field }, field, remove);
+  }
+
+  function rowFor(run: RunListItem): HTMLTableRowElement {
     const progress = Math.max(0, Math.min(1, run.progress || 0));
     const canCancel = run.status === "queued" || run.status === "running";
     const isCancelling = cancelling.has(run.id);
-    return h(
-      "tr",
-      { "data-run-id": run.id, class: selection.has(run.id) ? "selected" : "" },
+    const cells = [
       h(
         "td",
         { class: "col-select" },
@@ -428,7 +459,9 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
             )
           : null,
       ),
-    );
+    ];
+    cells.splice(CONFIG_AT, 0, ...view.cols.map((f) => h("td", { class: "col-config", "data-field": f }, configText(run.fields?.[f]))));
+    return h("tr", { "data-run-id": run.id, class: selection.has(run.id) ? "selected" : "" }, ...cells);
   }
 
   async function cancel(id: number): Promise<void> {
@@ -489,4 +522,16 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     reload.cancel();
     stream.close();
   };
+}
+
+/** The runs of a page by sweep, in order of first appearance (null: runs of no sweep). */
+function bySweepGroups(runs: RunListItem[]): [number | null, RunListItem[]][] {
+  const groups = new Map<number | null, RunListItem[]>();
+  for (const run of runs) groups.set(run.sweep_id, [...(groups.get(run.sweep_id) ?? []), run]);
+  return [...groups];
+}
+
+function configText(value: unknown): string {
+  if (value === undefined || value === null) return "—";
+  return typeof value === "object" ? JSON.stringify(value) : String(value);
 }
