@@ -554,7 +554,8 @@ def test_run_and_episode_bodies_follow_their_one_declaration(client, store: Stor
     (item,) = client.get(f"/api/runs/{run}/episodes").json()["items"]
     assert set(item) == set(EpisodeOut.model_fields) and item["collisions"] == 3
     listed = client.get("/api/runs").json()["items"][0]
-    assert set(listed) == set(RunOut.model_fields) and listed["created_at"].endswith("+00:00")
+    assert set(listed) == {*RunOut.model_fields, "fields"}  # fields: as asked for, null here
+    assert listed["created_at"].endswith("+00:00")
 
 
 def test_the_metric_catalog_describes_every_key_and_the_first_layouts(client):
@@ -604,6 +605,6 @@ def test_the_run_list_sends_the_config_fields_asked_for(client, store: Store):
         {"lr": 0.00025, "fusion": "concat", "beta_init": 0.2},
         {"lr": 0.001, "fusion": "crfn", "beta_init": 0.2},
     ]
-    assert "fields" not in client.get("/api/runs").json()["items"][0]  # only when asked
+    assert client.get("/api/runs").json()["items"][0]["fields"] is None  # only when asked
     bad = client.get("/api/runs", params={"fields": "lr,learning_rate"})
     assert bad.status_code == 422 and "learning_rate" in bad.json()["detail"]

@@ -22,5 +22,5 @@ def test_the_dashboard_s_api_types_match_the_openapi_document(tmp_path):
     )
     # The episode and run records the dashboard reads come from it, not a copy in types.ts.
     types = (FRONTEND / "src" / "types.ts").read_text()
-    for name in ("RunOut", "RunDetail", "EpisodeOut", "Metrics", "FloorPlanOut", "HealthOut"):
+    for name in ("RunListItem", "RunDetail", "EpisodeOut", "Metrics", "FloorPlanOut", "HealthOut"):
         assert f'Schemas["{name}"]' in types, name

@@ -95,10 +95,10 @@ def list_runs(
     except ValueError as exc:
         raise HTTPException(422, str(exc)) from None
     items = [run_summary(r) for r in page]
-    if chosen:  # a config stored before a field existed has its default
-        defaults = {f: RunConfig.model_fields[f].default for f in chosen}
-        for item, row in zip(items, page, strict=True):
-            item["fields"] = {f: row.config.get(f, defaults[f]) for f in chosen}
+    defaults = {f: RunConfig.model_fields[f].default for f in chosen}
+    for item, row in zip(items, page, strict=True):
+        # null when none are asked for; a config stored before a field existed has its default
+        item["fields"] = {f: row.config.get(f, defaults[f]) for f in chosen} if chosen else None
     return JSONResponse({"total": total, "limit": limit, "offset": offset, "items": items})
 
 
