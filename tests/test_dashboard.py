@@ -260,6 +260,15 @@ def test_launch_watch_open_compare_export(server, page):
     # The map is drawn on the scene's floor plan: wall-coloured pixels inside it.
     page.wait_for_selector("svg#trajectory g.floor-plan g.walls rect", state="attached")
     assert wall_pixels(page.locator("svg#trajectory")) > 200
+    # The heat map of visits: a cell per place the agent stood on, shown on request.
+    assert page.locator("svg#trajectory g.visits").get_attribute("visibility") == "hidden"
+    page.check("#heat-toggle")
+    assert page.locator("svg#trajectory g.visits").get_attribute("visibility") == "visible"
+    steps = page.locator("svg#trajectory g.visits rect").evaluate_all(
+        "cells => cells.map(c => Number(c.dataset.steps))"
+    )
+    assert steps and sum(steps) == int(page.locator("#time-slider").get_attribute("max")) + 1
+    page.uncheck("#heat-toggle")
     # The depth frame and spectrogram of the chosen step, re-created on request.
     page.wait_for_function("document.querySelector('#frame')?.naturalWidth > 256")
     first_src = page.locator("#frame").get_attribute("src")

@@ -21,6 +21,7 @@ export function episodeDetail(
   let baseline: number | null = null;
   let views: TrajectoryView[] = [];
   let compareSeq = 0;
+  let showHeat = false; // the heat map of visits, on every map, kept from episode to episode
   detail.append(empty("Click an episode to see its trajectory."));
 
   const baselineSel = h("select", {
@@ -132,7 +133,17 @@ export function episodeDetail(
     opened = ep;
     const view = trajectoryView(ep, "trajectory", 380);
     views = [view];
+    view.setHeat(showHeat);
     drawPlan(view, ep);
+    const heatToggle = h("input", {
+      type: "checkbox",
+      id: "heat-toggle",
+      checked: showHeat,
+      onchange: () => {
+        showHeat = heatToggle.checked;
+        for (const v of views) v.setHeat(showHeat);
+      },
+    }) as HTMLInputElement;
     slider.max = String(Math.max(0, view.steps - 1));
     slider.value = "0";
     slider.disabled = view.steps < 2;
@@ -167,6 +178,7 @@ export function episodeDetail(
           h("div", {}, h("span", { class: "dot", style: "background:rgb(0,0,200)" }), "start"),
           h("div", {}, h("span", { class: "dot", style: "background:rgb(200,0,0)" }), "goal"),
           h("div", {}, h("span", { class: "dot", style: "background:#ffb000" }), "agent at the chosen step"),
+          h("label", { class: "heat-toggle", title: "where the agent spent its steps (turns and bumps count)" }, heatToggle, " visits (heat map)"),
         ),
       ),
       h("div", { class: "slider-row" }, h("label", { for: "time-slider" }, "Time"), slider),
@@ -204,6 +216,7 @@ export function episodeDetail(
       const side = (title: string, e: Episode | null | undefined, note: string) => {
         if (!e) return h("div", { class: "compare-side" }, h("h4", {}, title), empty(note));
         const v = trajectoryView(e, undefined, 260, extent);
+        v.setHeat(showHeat);
         views.push(v);
         drawPlan(v, e);
         return h(

@@ -23,6 +23,38 @@ export interface TrajectoryView {
   setStep(t: number): { step: number; x: number; y: number; heading: number | null } | null;
   /** Draws the scene's floor plan under the paths. */
   setPlan(plan: FloorPlan): void;
+  /** Shows or hides the heat map of visits (where the agent spent its steps). */
+  setHeat(on: boolean): void;
+}
+
+export interface Visit {
+  x: number;
+  y: number;
+  /** Steps spent there: arrivals, turns and bumps into walls all count. */
+  steps: number;
+}
+
+/** Where the agent spent its steps, one entry per position it stood on (the nav graph's nodes),
+ * in order of first visit. */
+export function visits(trajectory: number[][]): Visit[] {
+  const byPlace = new Map<string, Visit>();
+  for (const p of trajectory.filter((q) => q.length >= 2)) {
+    const key = `${p[0].toFixed(4)},${p[1].toFixed(4)}`;
+    const seen = byPlace.get(key);
+    if (seen) seen.steps += 1;
+    else byPlace.set(key, { x: p[0], y: p[1], steps: 1 });
+  }
+  return [...byPlace.values()];
+}
+
+/** The spacing of the places a path stands on (its shortest move), for heat-map cells. */
+function cellSize(places: Visit[], fallback: number): number {
+  let best = Infinity;
+  for (let i = 1; i < places.length; i++) {
+    const d = Math.hypot(places[i].x - places[i - 1].x, places[i].y - places[i - 1].y);
+    if (d > 1e-6) best = Math.min(best, d);
+  }
+  return Number.isFinite(best) ? best : fallback;
 }
 
 type Paths = Pick<Episode, "trajectory" | "shortest_path">;
@@ -64,6 +96,25 @@ export function trajectoryView(episode: Paths, id?: string, size = 420, extent?:
 
   const planLayer = svg("g", { class: "floor-plan" });
   root.appendChild(planLayer);
+  // The heat map: a cell per place, more opaque the more steps were spent there (hidden first).
+  const places = visits(traj);
+  const most = Math.max(1, ...places.map((v) => v.steps));
+  const cell = cellSize(places, w * 0.03);
+  const heat = svg("g", { class: "visits", visibility: "hidden" });
+  for (const v of places) {
+    heat.appendChild(
+      svg("rect", {
+        x: v.x - cell / 2,
+        y: -v.y - cell / 2,
+        width: cell,
+        height: cell,
+        fill: "rgb(255,120,0)",
+        "fill-opacity": (0.15 + 0.75 * (v.steps / most)).toFixed(3),
+        "data-steps": v.steps,
+      }),
+    );
+  }
+  root.appendChild(heat);
   const grid = svg("g", { class: "grid" });
   for (let gx = Math.ceil(x0); gx <= x1; gx++) grid.appendChild(svg("line", { x1: gx, x2: gx, y1: -y1, y2: -y0 }));
   for (let gy = Math.ceil(y0); gy <= y1; gy++) grid.appendChild(svg("line", { x1: x0, x2: x1, y1: -gy, y2: -gy }));
@@ -130,6 +181,7 @@ export function trajectoryView(episode: Paths, id?: string, size = 420, extent?:
     }
     root.classList.add("with-plan");
   };
+  const setHeat = (on: boolean) => heat.setAttribute("visibility", on ? "visible" : "hidden");
   setStep(0);
-  return { el: root, steps: traj.length, setStep, setPlan };
+  return { el: root, steps: traj.length, setStep, setPlan, setHeat };
 }

@@ -1,6 +1,6 @@
 // @vitest-environment happy-dom
 import { describe, expect, it } from "vitest";
-import { mapExtent, trajectoryView } from "../src/trajectory";
+import { mapExtent, trajectoryView, visits } from "../src/trajectory";
 import type { FloorPlan } from "../src/types";
 
 const a = { trajectory: [[0, 0, 0], [1, 0, 90]], shortest_path: [[0, 0], [1, 0]] };
@@ -39,5 +39,27 @@ describe("top-down maps", () => {
     expect(view.el.firstElementChild?.getAttribute("class")).toBe("floor-plan"); // under all
     view.setPlan(plan);
     expect(view.el.querySelectorAll("g.floor-plan g.walls rect").length).toBe(2); // replaced
+  });
+});
+
+describe("visits", () => {
+  it("counts the steps spent at each place (turns and bumps too), in order of first visit", () => {
+    const traj = [[0, 0, 0], [0, 0, 90], [0.5, 0, 90], [0.5, 0, 90], [0.5, 0, 180], [0, 0, 180]];
+    expect(visits(traj)).toEqual([
+      { x: 0, y: 0, steps: 3 },
+      { x: 0.5, y: 0, steps: 3 },
+    ]);
+  });
+
+  it("draws a cell per place, hidden until asked, more opaque where more steps were spent", () => {
+    const view = trajectoryView({ trajectory: [[0, 0, 0], [0, 0, 90], [0.5, 0, 90]], shortest_path: [[0, 0], [0.5, 0]] });
+    const layer = view.el.querySelector("g.visits")!;
+    expect(layer.getAttribute("visibility")).toBe("hidden");
+    const cells = [...layer.querySelectorAll("rect")];
+    expect(cells.map((c) => c.getAttribute("data-steps"))).toEqual(["2", "1"]);
+    expect(Number(cells[0].getAttribute("fill-opacity"))).toBeGreaterThan(Number(cells[1].getAttribute("fill-opacity")));
+    expect(Number(cells[0].getAttribute("width"))).toBeCloseTo(0.5); // the path's grid spacing
+    view.setHeat(true);
+    expect(layer.getAttribute("visibility")).toBe("visible");
   });
 });
