@@ -129,9 +129,9 @@ class MetricRollup(Base):
 def _record_column(hint: Any, spec: dataclasses.Field) -> MappedColumn:
     """The column of one EpisodeRecord field: its type from the annotation (an optional one
     is nullable), a text field's length from its declaration, a default for old rows."""
-    args = [a for a in get_args(hint) if a is not type(None)]
     nullable = type(None) in get_args(hint)
-    base = get_origin(args[0] if nullable else hint) or (args[0] if nullable else hint)
+    inner = next(a for a in get_args(hint) if a is not type(None)) if nullable else hint
+    base = get_origin(inner) or inner  # list[list[float]] -> list
     if base is str:
         sql: Any = String(spec.metadata["max_length"])
     else:
