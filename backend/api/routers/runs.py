@@ -89,7 +89,7 @@ def list_runs(
     chosen = [f.strip() for f in fields.split(",") if f.strip()]
     unknown = [f for f in chosen if f not in RunConfig.model_fields]
     if unknown:
-        raise HTTPException(422, f"fields: {', '.join(unknown)} are not RunConfig fields")
+        raise HTTPException(422, f"fields: not RunConfig fields: {', '.join(unknown)}")
     try:
         total, page = queries.list_runs(store, where, sort, limit, offset, bool(chosen))
     except ValueError as exc:
