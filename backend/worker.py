@@ -26,6 +26,8 @@ from .store import Store
 __all__ = ["Worker", "stop_with_parent"]
 
 MAX_ATTEMPTS = 3  # a run whose machine keeps dying under it (e.g. out of memory) then fails
+# What a run's training processes write, in its run folder (served as GET /api/runs/{id}/log).
+LOG_FILE = "worker.log"
 
 
 @dataclass
@@ -83,7 +85,7 @@ class Worker:
         run_dir = (self.settings.runs_dir / f"run-{run.id}").resolve()
         run_dir.mkdir(parents=True, exist_ok=True)
         self.store.set_paths(run.id, str(run_dir), str(run_dir / "recording.rrd"))
-        log = run_dir / "worker.log"
+        log = run_dir / LOG_FILE
         env = self._child_env(owner)
         try:
             job = self.executor.start(run.id, make_config(run.config), env, log)

@@ -17,6 +17,7 @@ from ...models import Run
 from ...settings import Settings
 from ...store import RunStateError, Store, remove_run_folder
 from ...sweeps import base_config, expand
+from ...worker import LOG_FILE
 from ..deps import (
     MAX_ID,
     RunId,
@@ -221,20 +222,25 @@ def run_evaluations(
     return aggregate.evaluations(store, get_run(store, run_id), split)
 
 
+def within_runs(settings: Settings, path: str, what: str) -> Path:
+    """A stored path, resolved, only if it lies inside the runs folder (403 otherwise: nothing
+    else is served, whatever the database says)."""
+    resolved = Path(path).resolve()
+    if not resolved.is_relative_to(settings.runs_dir.resolve()):
+        raise HTTPException(403, f"the {what} is outside the runs folder; it is not served")
+    return resolved
+
+
 def inside_runs(settings: Settings, path: str | None, what: str) -> Path:
-    """A stored path, only if it lies inside the runs folder (nothing else is served)."""
+    """A stored file inside the runs folder (404 if the run has none or it is missing)."""
     if not path:
         raise HTTPException(404, f"this run has no {what} yet")
-    root = settings.runs_dir.resolve()
-    resolved = Path(path).resolve()
-    if not resolved.is_relative_to(root):
-        raise HTTPException(403, f"the {what} is outside the runs folder; it is not served")
+    resolved = within_runs(settings, path, what)
     if not resolved.is_file():
         raise HTTPException(404, f"the {what} file is missing")
     return resolved
 
 
-LOG_FILE = "worker.log"  # what the run's training processes wrote (backend/worker.py)
 LOG_TAIL_BYTES = 64 * 1024
 
 
@@ -252,10 +258,7 @@ def run_log(
     run = get_run(store, run_id)
     if not run.run_dir:  # an imported run, or one no worker has started
         return RunLog(text="", start=0, end=0, exists=False)
-    root = settings.runs_dir.resolve()
-    path = (Path(run.run_dir) / LOG_FILE).resolve()
-    if not path.is_relative_to(root):
-        raise HTTPException(403, "the run's log is outside the runs folder; it is not served")
+    path = within_runs(settings, str(Path(run.run_dir) / LOG_FILE), "run's log")
     if not path.is_file():
         return RunLog(text="", start=0, end=0, exists=False)
     with open(path, "rb") as f:
