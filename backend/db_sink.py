@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 
-from trainer.tracking import EPISODE_FIELDS, EpisodeRecord
+from trainer.tracking import EPISODE_FIELDS, EpisodeRecord, phase_text
 
 from .store import RunLost, Store
 
@@ -54,6 +54,9 @@ class DBSink:
     def set_status(self, status: str, **info) -> None:
         # Progress of a running run doubles as a heartbeat; the final status is the worker's.
         if status == "running" and self.worker_id is not None and not self.lost:
+            if "phase" in info:  # the dashboard shows the phase and its count as one line
+                count = {k: info.pop(k, None) for k in ("episodes_done", "episodes_total")}
+                info["phase"] = phase_text(info["phase"], **count)
             if not self.store.heartbeat(self.run_id, self.worker_id, **info):
                 self.lost = True
 

@@ -17,7 +17,9 @@ def test_lines_say_what_the_run_did_without_repeating_counters():
     sink.log_scalars(1, 160, train)
     sink.log_scalars(2, 320, train)  # within summary_seconds: no second summary
     for done in (120, 240, 500):
-        sink.set_status("running", phase=f"val check of update 2: {done} / 500 episodes")
+        sink.set_status(
+            "running", phase="val check of update 2", episodes_done=done, episodes_total=500
+        )
     sink.log_scalars(2, 320, {"val/spl": 0.344, "val/sr": 0.526, "val/sna": 0.2})
     sink.log_checkpoint(2, 320, "ckpt_2.pt", {})
     sink.resume_from(2)

@@ -123,6 +123,19 @@ def test_db_sink_buffers_checkpoints_and_resumes(db_url):
     assert [e.episode_id for e in store.episodes(run)] == ["0", "1"]
 
 
+def test_db_sink_writes_a_phase_and_its_count_as_one_line(db_url):
+    store = Store(db_url)
+    (run,) = store.create_runs(smoke())
+    assert store.claim("w1").id == run
+    sink = DBSink(store, run, worker_id="w1")
+    sink.set_status(
+        "running", phase="val check of update 2", episodes_done=1240, episodes_total=3000
+    )
+    assert store.get_run(run).phase == "val check of update 2: 1,240 / 3,000 episodes"
+    sink.set_status("running", phase="training", progress=0.5)
+    assert store.get_run(run).phase == "training" and store.get_run(run).progress == 0.5
+
+
 def test_points_are_written_in_bulk(db_url):
     store = Store(db_url)
     (run,) = store.create_runs(smoke())

@@ -187,7 +187,7 @@ def test_a_run_says_what_it_is_doing(tmp_path):
     """The phases a run reports (shown by the dashboard while it sits at an update): building,
     training, each val check, the test and each probe, in that order."""
     from trainer.presets import preset_config
-    from trainer.tracking import JsonlSink
+    from trainer.tracking import JsonlSink, phase_text
     from trainer.train import train
 
     class Phases(JsonlSink):
@@ -196,8 +196,11 @@ def test_a_run_says_what_it_is_doing(tmp_path):
             self.phases: list[str] = []
 
         def set_status(self, status, **info):
-            if "phase" in info and (not self.phases or self.phases[-1] != info["phase"]):
-                self.phases.append(info["phase"])
+            if "phase" in info:  # as the dashboard's phase line reads it
+                count = {k: info[k] for k in ("episodes_done", "episodes_total") if k in info}
+                phase = phase_text(info["phase"], **count)
+                if not self.phases or self.phases[-1] != phase:
+                    self.phases.append(phase)
             super().set_status(status, **info)
 
     config = preset_config("smoke", num_updates=4, eval_interval=2, eval_episodes=2,

@@ -8,7 +8,6 @@ the process prints: warnings, a traceback), which the dashboard's Log panel show
 
 from __future__ import annotations
 
-import re
 import sys
 import time
 from typing import TextIO
@@ -17,9 +16,6 @@ from typing import TextIO
 SUMMARY = (("train/spl", "SPL", 100, ".1f", " %"), ("train/success", "SR", 100, ".1f", " %"),
            ("train/return", "return", 1, ".2f", ""), ("loss/entropy", "entropy", 1, ".2f", ""),
            ("perf/fps", "", 1, ".0f", " frames/s"))  # fmt: skip
-# An evaluation's counter ("... : 240 / 500 episodes") moves every few seconds: one line per
-# phase, not per count.
-_COUNT = re.compile(r": [\d,]+ / [\d,]+ episodes$")
 
 
 class ConsoleSink:
@@ -65,9 +61,11 @@ class ConsoleSink:
             detail = f": {info['error'].strip().splitlines()[-1]}" if info.get("error") else ""
             self._line(f"{status}{detail}")
             self._phase = None
-        elif phase and _COUNT.sub("", phase) != self._phase:
-            self._phase = _COUNT.sub("", phase)
-            self._line(self._phase)
+        elif phase and phase != self._phase:
+            # An evaluation's count (episodes_done) moves every few seconds: one line per
+            # phase, not per count.
+            self._phase = phase
+            self._line(phase)
 
     def resume_from(self, update: int) -> None:
         if update > 0:  # a fresh run "resumes" from update 0: nothing to say

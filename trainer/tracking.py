@@ -149,12 +149,22 @@ class Tracker(Protocol):
     def log_checkpoint(self, update: int, env_steps: int, path: str, metrics: dict) -> None: ...
 
     def set_status(self, status: str, **info) -> None:
-        """``status`` in STATUSES; ``info``: progress (0-1), fps, error, ..."""
+        """``status`` in STATUSES; ``info``: progress (0-1), fps, error, phase (what the run
+        is doing) with, in an evaluation, episodes_done and episodes_total, ..."""
 
     def resume_from(self, update: int) -> None:
         """Forget everything logged after ``update`` (the checkpoint a resumed run starts from)."""
 
     def close(self) -> None: ...
+
+
+def phase_text(
+    phase: str, episodes_done: int | None = None, episodes_total: int | None = None
+) -> str:
+    """A phase as one line for people: "val check of update 200: 240 / 500 episodes"."""
+    if episodes_done is None or episodes_total is None:
+        return phase
+    return f"{phase}: {episodes_done:,} / {episodes_total:,} episodes"
 
 
 class FanOut:

@@ -250,8 +250,8 @@ def train(
     last_checkpoint: Path | None = None
     between = _snapshot(env, storage, generator, stats, env_steps)  # as of the last update
 
-    def set_phase(phase: str) -> None:
-        tracker.set_status("running", phase=phase)
+    def set_phase(phase: str, **count: int) -> None:
+        tracker.set_status("running", phase=phase, **count)
 
     def checkpoint(update: int, pending: bool = False) -> Path:
         nonlocal last_checkpoint
@@ -478,12 +478,14 @@ def _fixed(config: RunConfig, split: str, asked: int | None) -> int:
 
 
 class EpisodeCount:
-    """An evaluation's progress for its phase ("val check of update 200: 240 / 500
-    episodes"), said about every ``SECONDS`` and at the end (each report is a database write)."""
+    """An evaluation's progress in its phase (``say(what, episodes_done=240,
+    episodes_total=500)``), said about every ``SECONDS`` and at the end (each report is a
+    database write). The count goes apart from the phase's name so that sinks need not parse it
+    (tracking.phase_text writes both as one line)."""
 
     SECONDS = 2.0
 
-    def __init__(self, what: str, total: int, say: Callable[[str], None]):
+    def __init__(self, what: str, total: int, say: Callable[..., None]):
         self.what, self.total, self.say = what, total, say
         self.done, self.said = 0, time.monotonic()
 
@@ -491,7 +493,7 @@ class EpisodeCount:
         self.done += episodes
         if time.monotonic() - self.said >= self.SECONDS or self.done >= self.total:
             self.said = time.monotonic()
-            self.say(f"{self.what}: {self.done:,} / {self.total:,} episodes")
+            self.say(self.what, episodes_done=self.done, episodes_total=self.total)
 
 
 def final_evaluation(
@@ -499,7 +501,7 @@ def final_evaluation(
     out_dir: Path,
     device,
     should_stop: Callable[[], bool],
-    on_phase: Callable[[str], None] = lambda phase: None,
+    on_phase: Callable[..., None] = lambda phase, **count: None,
 ) -> list[tuple[dict[str, float], list]]:
     """The run's result, as SoundSpaces reports it: the best val checkpoint on the test
     episodes (sampled actions, the task's step limit), ``test_draws`` draws averaged; with
