@@ -229,8 +229,19 @@ def test_launch_watch_open_compare_export(server, page):
     page.reload()
     page.wait_for_selector("#chart-train-return canvas")
     assert page.locator("#chart-ppo-approx_kl").count() == 0
-    # Any panel: a fixed y range, a log scale and full screen (Esc leaves it).
+    # One legend per chart: the latest values while not hovering, the hovered update's on hover.
     card = page.locator("#chart-train-return")
+    (ret,) = httpx.get(f"{server}/api/runs/1/metrics", params={"keys": "train/return"}).json()["series"]
+    legend = card.locator(".u-legend .u-series .u-value")
+    assert legend.all_inner_texts()[:2] == ["latest", f"{ret['y'][-1]:.4g}"]
+    box = card.locator(".u-over").bounding_box()
+    page.mouse.move(box["x"] + 2, box["y"] + box["height"] / 2)  # over the first update
+    page.wait_for_function(
+        "document.querySelector('#chart-train-return .u-legend .u-value').textContent === '1'"
+    )
+    assert legend.nth(1).inner_text() == f"{ret['y'][0]:.4g}"
+    page.mouse.move(0, 0)
+    # Any panel: a fixed y range, a log scale and full screen (Esc leaves it).
     card.locator(".chart-ymin").fill("-5")
     card.locator(".chart-ymax").fill("5")
     card.locator(".chart-ymax").dispatch_event("change")

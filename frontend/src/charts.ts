@@ -1,7 +1,7 @@
 // uPlot line charts: one class for every curve on the run and compare pages.
 import uPlot from "uplot";
 import { h } from "./dom";
-import { axisSize, tickLabels } from "./ticks";
+import { axisSize, legendValue, tickLabels } from "./ticks";
 
 export const PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
 // The same colours as the Rerun recording (trainer/rerun_sink.py), so both read alike.
@@ -116,7 +116,10 @@ export class Chart {
 
   setData(data: ChartData): void {
     this.data = data;
-    this.plot?.setData(this.shown());
+    if (!this.plot) return;
+    this.plot.setData(this.shown());
+    // uPlot redraws the legend only when the cursor moves: not hovering, it shows the latest.
+    if (this.plot.cursor.idx == null) this.plot.setLegend({ idxs: this.data.map(() => null) }, false);
   }
 
   view(): ChartView {
@@ -214,8 +217,29 @@ export class Chart {
     return log ? { distr: 3, log: 10, range } : { range };
   }
 
+  /** The last value a series has (null: none yet). */
+  private latest(seriesIdx: number): number | null {
+    const col = this.data[seriesIdx] ?? [];
+    for (let i = col.length - 1; i >= 0; i--) if (col[i] != null) return col[i] as number;
+    return null;
+  }
+
+  /**
+   * The legend's value of a series: the one under the cursor, else (not hovering) its latest,
+   * so that the one legend of a chart always says something ("update: latest", not "--").
+   */
+  private legendText(seriesIdx: number, value: number | null, idx: number | null): string {
+    if (idx == null) {
+      if (seriesIdx === 0) return this.data[0].length ? "latest" : "none yet";
+      const last = this.latest(seriesIdx);
+      return last === null ? "none yet" : legendValue(last);
+    }
+    return value == null ? "–" : legendValue(value);
+  }
+
   private build(): void {
     const { lines, bands = [], title, xLabel } = this.options;
+    const value = (_u: uPlot, v: number | null, si: number, idx: number | null) => this.legendText(si, v, idx);
     const opts: uPlot.Options = {
       title,
       width: this.width(),
@@ -239,9 +263,10 @@ export class Chart {
         { stroke: "#555", grid: { stroke: "#eee" }, ticks: { stroke: "#ddd" }, size: (_u, values) => axisSize(values), values: (_u, splits) => tickLabels(splits) },
       ],
       series: [
-        { label: xLabel },
+        { label: xLabel, value },
         ...lines.map((l) => ({
           label: l.label,
+          value,
           stroke: l.color,
           width: l.width ?? 1.5,
           dash: l.dash,

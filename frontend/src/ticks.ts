@@ -38,3 +38,16 @@ export function axisSize(values: string[] | null, min = 40): number {
   const longest = Math.max(0, ...(values ?? []).map((v) => v.length));
   return Math.max(min, 24 + 8 * longest); // tick, gap and ~8 px per glyph of the 12 px font
 }
+
+/**
+ * A value as a chart's legend writes it: four significant digits ("0.1999", "41.55"),
+ * thousands grouped for big ones ("409,600"), a power of ten for tiny ones ("2.70e-3").
+ */
+export function legendValue(v: number): string {
+  if (!Number.isFinite(v)) return String(v);
+  const a = Math.abs(v);
+  if (a === 0) return "0";
+  if (a < 1e-3) return v.toExponential(2);
+  if (a >= 1e4) return Math.round(v).toLocaleString("en-US");
+  return String(Number(v.toPrecision(4)));
+}

@@ -69,6 +69,11 @@ describe("tick labels", () => {
     expect(axisSize(["-0.00270", "0.00270"])).toBe(24 + 8 * 8); // was a fixed 60: ")0.00270"
     expect(axisSize(null)).toBe(40);
   });
+
+  it("write legend values with four significant digits, big ones grouped, tiny ones as powers", async () => {
+    const { legendValue } = await import("../src/ticks");
+    expect([0.19987654, 41.5517, -0.0027, 0, 409600, 2.7e-8].map(legendValue)).toEqual(["0.1999", "41.55", "-0.0027", "0", "409,600", "2.70e-8"]);
+  });
 });
 
 describe("run page panels", () => {
