@@ -231,7 +231,9 @@ def test_launch_watch_open_compare_export(server, page):
     assert page.locator("#chart-ppo-approx_kl").count() == 0
     # One legend per chart: the latest values while not hovering, the hovered update's on hover.
     card = page.locator("#chart-train-return")
-    (ret,) = httpx.get(f"{server}/api/runs/1/metrics", params={"keys": "train/return"}).json()["series"]
+    (ret,) = httpx.get(f"{server}/api/runs/1/metrics", params={"keys": "train/return"}).json()[
+        "series"
+    ]
     legend = card.locator(".u-legend .u-series .u-value")
     assert legend.all_inner_texts()[:2] == ["latest", f"{ret['y'][-1]:.4g}"]
     box = card.locator(".u-over").bounding_box()
@@ -325,6 +327,18 @@ def test_launch_watch_open_compare_export(server, page):
     page.locator("#compare-chart .chart-log").check()
     page.wait_for_function(f"document.querySelector('{curves_pdf}').href.includes('y_log=true')")
     assert httpx.get(server + page.locator(curves_pdf).get_attribute("href")).status_code == 200
+    # A button for every figure and table the API exports here, in each of its formats.
+    links = page.locator("a.export").evaluate_all(
+        "as => as.map(a => [a.dataset.name, a.dataset.format, a.getAttribute('href')])"
+    )
+    offered = {(name, fmt) for name, fmt, _ in links}
+    tables = {
+        (t, f) for t in ("results", "probe-audio", "probe-visual") for f in ("tex", "csv", "json")
+    }
+    figures = {(n, f) for n in ("curves", "betas") for f in ("pdf", "svg", "png", "csv")}
+    assert tables | figures <= offered, (tables | figures) - offered
+    for _, _, href in links:
+        assert httpx.get(server + href).status_code == 200, href
     # The same val episode walked by both runs, side by side, exported as a figure.
     page.goto(f"{server}/#/run/1")
     page.wait_for_selector("table#episodes tr[data-episode-id]")
@@ -473,13 +487,16 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
 
 
 def test_the_runs_table_shows_config_columns_and_groups_by_sweep(browser, tmp_path):
-    """A sweep over lr and one over fusion, and a lone run: the swept fields as columns (values
-    as the API sends them), the runs of each sweep together, both kept in the URL."""
+    """A sweep over lr and one over fusion, and two lone runs: the swept fields as columns
+    (values as the API sends them), the runs of each sweep (or preset) together, both kept in
+    the URL; tags and notes edited in the table."""
     with serving(f"sqlite:///{tmp_path / 'sweeps.db'}") as base:
         for grid in ({"lr": [0.001, 0.0005]}, {"fusion": ["concat", "crfn"]}):
             body = {"preset": "smoke", "config": {}, "grid": grid, "seeds": 1}
             assert httpx.post(f"{base}/api/sweeps", json=body).status_code == 200
         assert httpx.post(f"{base}/api/runs", json={"preset": "smoke"}).status_code == 201
+        lone = httpx.post(f"{base}/api/runs", json={"preset": "replica-depth-crfn-nofc"})
+        (other,) = lone.json()["ids"]
         context = browser.new_context(viewport={"width": 1280, "height": 800})
         page = context.new_page()
         errors = []
@@ -491,14 +508,14 @@ def test_the_runs_table_shows_config_columns_and_groups_by_sweep(browser, tmp_pa
         cells = page.locator('table#runs td[data-field="lr"]').all_inner_texts()
         listed = httpx.get(f"{base}/api/runs", params={"fields": "lr"}).json()["items"]
         assert cells == [str(i["fields"]["lr"]) for i in listed] and "0.001" in cells
-        page.check("#group-sweep")
-        page.wait_for_selector("table#runs tr.sweep-row")
-        groups = page.locator("table#runs tr.sweep-row").evaluate_all(
-            "rows => rows.map(r => r.dataset.sweep)"
+        page.select_option("#group-by", "sweep")
+        page.wait_for_selector("table#runs tr.group-row[data-group-by=sweep]")
+        groups = page.locator("table#runs tr.group-row").evaluate_all(
+            "rows => rows.map(r => r.dataset.group)"
         )
         assert sorted(groups) == ["1", "2", "none"]
         order = page.locator("table#runs tbody tr").evaluate_all(
-            "rows => rows.map(r => r.dataset.sweep ? 'sweep ' + r.dataset.sweep : r.dataset.runId)"
+            "rows => rows.map(r => r.dataset.group ? 'sweep ' + r.dataset.group : r.dataset.runId)"
         )
         for sweep in ("1", "2"):  # its runs follow its header
             i = order.index(f"sweep {sweep}")
@@ -506,9 +523,33 @@ def test_the_runs_table_shows_config_columns_and_groups_by_sweep(browser, tmp_pa
             assert sorted(map(int, order[i + 1 : i + 1 + len(members)])) == sorted(members)
         assert "cols=lr" in page.url and "group=sweep" in page.url
         page.reload()
-        page.wait_for_selector("table#runs tr.sweep-row")
+        page.wait_for_selector("table#runs tr.group-row[data-group-by=sweep]")
         assert page.locator('table#runs th[data-field="lr"]').count() == 1
         shot(page, "runs-sweeps")
+        # By preset: the smoke runs under one heading, the other preset's run under its own.
+        page.select_option("#group-by", "preset")
+        page.wait_for_selector("table#runs tr.group-row[data-group-by=preset]")
+        headings = page.locator("table#runs tr.group-row th").all_inner_texts()
+        assert [t.split(" · ")[0] for t in headings] == [
+            "Preset replica-depth-crfn-nofc",
+            "Preset smoke",
+        ]
+        assert headings[1].endswith("5 on this page")
+        assert "group=preset" in page.url
+        # Tags and notes edited in the table, in a row under the run's; the list stays live.
+        page.click(f'tr[data-run-id="{other}"] button.tag-edit')
+        editor = page.locator(f'tr.edit-row[data-edit-for="{other}"]')
+        editor.locator(".notes-tags").fill("baseline, nofc")
+        editor.locator(".notes-text").fill("the w/o FC control")
+        shot(page, "runs-grouped-edit")
+        editor.locator(".notes-save").click()
+        page.wait_for_selector(f'tr.edit-row[data-edit-for="{other}"]', state="detached")
+        tags = page.locator(f'tr[data-run-id="{other}"] td.tags button.tag').all_inner_texts()
+        assert tags == ["baseline", "nofc"]
+        stored = httpx.get(f"{base}/api/runs/{other}").json()
+        assert stored["tags"] == ["baseline", "nofc"] and stored["notes"] == "the w/o FC control"
+        pencil = page.locator(f'tr[data-run-id="{other}"] button.tag-edit')
+        assert pencil.get_attribute("title") == "notes: the w/o FC control"
         page.click('table#runs th[data-field="lr"] .col-remove')
         page.wait_for_function("!document.querySelector('table#runs th[data-field=\"lr\"]')")
         context.close()

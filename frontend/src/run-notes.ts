@@ -9,12 +9,21 @@ export function parseTags(text: string): string[] {
   return [...new Set(text.split(",").map((t) => t.trim()).filter(Boolean))];
 }
 
-export function notesPanel(run: RunDetail, onSaved: (fresh: RunDetail) => void): HTMLElement {
-  const tags = h("input", { id: "run-tags", type: "text", value: run.tags.join(", "), placeholder: "ablation, seed-check", "aria-label": "tags, comma-separated" }) as HTMLInputElement;
-  const notes = h("textarea", { id: "run-notes", rows: 3, placeholder: "What this run is for, what you saw…", "aria-label": "notes" }) as HTMLTextAreaElement;
+/** What the editor needs of a run: a run page's detail or a runs-table row. */
+type Notes = Pick<RunDetail, "id" | "tags" | "notes">;
+
+/**
+ * The tags and notes editor of one run. ``ids``: the run page's one editor has element ids
+ * (#run-tags, #run-notes, #save-notes, #notes-status); the runs table's, one per row, has only
+ * their classes. ``onClose``: a Close button (the runs table's inline editor).
+ */
+export function notesPanel(run: Notes, onSaved: (fresh: RunDetail) => void, opts: { ids?: boolean; onClose?: () => void } = { ids: true }): HTMLElement {
+  const id = (name: string) => (opts.ids ? { id: name } : {});
+  const tags = h("input", { ...id("run-tags"), class: "notes-tags", type: "text", value: run.tags.join(", "), placeholder: "ablation, seed-check", "aria-label": `tags of run ${run.id}, comma-separated` }) as HTMLInputElement;
+  const notes = h("textarea", { ...id("run-notes"), class: "notes-text", rows: 3, placeholder: "What this run is for, what you saw…", "aria-label": `notes of run ${run.id}` }) as HTMLTextAreaElement;
   notes.value = run.notes;
-  const status = h("span", { class: "field-hint", id: "notes-status" });
-  const save = h("button", { class: "btn btn-small", type: "button", id: "save-notes" }, "Save");
+  const status = h("span", { ...id("notes-status"), class: "field-hint notes-status" });
+  const save = h("button", { ...id("save-notes"), class: "btn btn-small notes-save", type: "button" }, "Save");
   let saved = { tags: tags.value, notes: notes.value };
   const edited = () => tags.value !== saved.tags || notes.value !== saved.notes;
   const mark = () => {
@@ -39,13 +48,14 @@ export function notesPanel(run: RunDetail, onSaved: (fresh: RunDetail) => void):
     }
   });
   save.disabled = true;
+  const close = opts.onClose ? h("button", { class: "btn btn-small btn-link notes-close", type: "button", onclick: opts.onClose }, "Close") : null;
   return h(
     "div",
     { class: "notes-panel" },
-    h("label", { for: "run-tags" }, "Tags"),
+    h("label", opts.ids ? { for: "run-tags" } : {}, "Tags"),
     tags,
-    h("label", { for: "run-notes" }, "Notes"),
+    h("label", opts.ids ? { for: "run-notes" } : {}, "Notes"),
     notes,
-    h("div", { class: "notes-actions" }, save, status),
+    h("div", { class: "notes-actions" }, save, close, status),
   );
 }

@@ -3,7 +3,7 @@ import { duration } from "../src/format";
 import { orderGroups } from "../src/pages/launch";
 import { compareHash, parseIds, parseRoute } from "../src/router";
 import { parseValues } from "../src/schema-form";
-import type { Preset } from "../src/types";
+import type { Preset, RunListItem } from "../src/types";
 
 describe("routes", () => {
   it("parses every page", () => {
@@ -106,5 +106,17 @@ describe("the runs page's view in the URL", () => {
     expect(viewFromParams(new URLSearchParams(hash.split("?")[1]))).toEqual(view);
     expect(runsHash(viewFromParams(new URLSearchParams("")))).toBe("#/runs");
     expect(viewFromParams(new URLSearchParams("offset=-3")).offset).toBe(0);
+    expect(viewFromParams(new URLSearchParams("group=preset&cols=lr,seed"))).toMatchObject({ group: "preset", cols: ["lr", "seed"] });
+    expect(viewFromParams(new URLSearchParams("group=colour")).group).toBe(""); // unknown: no groups
+  });
+
+  it("groups a page's runs by sweep or preset, in order of first appearance", async () => {
+    const { grouped } = await import("../src/pages/runs");
+    const run = (id: number, sweep_id: number | null, preset: string | null) => ({ id, sweep_id, preset }) as unknown as RunListItem;
+    const runs = [run(5, 2, "smoke"), run(4, null, null), run(3, 2, "smoke"), run(2, 1, "tiny-crfn")];
+    const ids = (gs: ReturnType<typeof grouped>) => gs.map((g) => [g.title, g.runs.map((r) => r.id)]);
+    expect(ids(grouped(runs, ""))).toEqual([[null, [5, 4, 3, 2]]]);
+    expect(ids(grouped(runs, "sweep"))).toEqual([["Sweep #2", [5, 3]], ["Not in a sweep", [4]], ["Sweep #1", [2]]]);
+    expect(ids(grouped(runs, "preset"))).toEqual([["Preset smoke", [5, 3]], ["No preset (a config of its own)", [4]], ["Preset tiny-crfn", [2]]]);
   });
 });

@@ -66,16 +66,13 @@ export function resultsPanel(
     const tab = (name: "results" | "probe-audio" | "probe-visual", fmt: string, text: string) =>
       exportLink(name, fmt, urls.table(name, fmt, { runs: ids, split: v.split }), text);
     clear(tableExports);
+    // Every table the API exports, in every format it writes.
+    const formats = [["tex", "LaTeX"], ["csv", "CSV"], ["json", "JSON"]] as const;
     tableExports.append(
       h("span", { class: "exports-label" }, "Export table:"),
-      tab("results", "tex", "LaTeX"),
-      tab("results", "csv", "CSV"),
-      tab("results", "json", "JSON"),
+      ...formats.map(([fmt, text]) => tab("results", fmt, text)),
       h("span", { class: "muted" }, "probes"),
-      tab("probe-audio", "tex", "audio LaTeX"),
-      tab("probe-audio", "csv", "audio CSV"),
-      tab("probe-visual", "tex", "visual LaTeX"),
-      tab("probe-visual", "csv", "visual CSV"),
+      ...(["audio", "visual"] as const).flatMap((blank) => formats.map(([fmt, text]) => tab(`probe-${blank}`, fmt, `${blank} ${text}`))),
     );
   }
 

@@ -5,14 +5,20 @@ import { reportConnection } from "../banners";
 import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom";
 import { duration, int, num, pct } from "../format";
 import { compareHash } from "../router";
+import { notesPanel } from "../run-notes";
 import { SseClient } from "../sse";
 import { STATUSES, TERMINAL, type RunListItem, type RunState } from "../types";
 
 const PAGE_SIZES = [50, 100];
 
 // Kept across visits, so going to a run and back returns to the same view.
-const DEFAULT_VIEW = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0, cols: [] as string[], bySweep: false };
+const DEFAULT_VIEW = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0, cols: [] as string[], group: "" as Grouping };
 type View = typeof DEFAULT_VIEW;
+
+/** How the list can be grouped: the runs of a sweep, or of a preset, together. */
+const GROUPINGS = { "": "no groups", sweep: "group by sweep", preset: "group by preset" } as const;
+type Grouping = keyof typeof GROUPINGS;
+const isGrouping = (v: string | null): v is Grouping => v !== null && v in GROUPINGS;
 // Kept for the session (back from a run page, the list is as it was) and in the URL (a
 // filtered list can be bookmarked and shared).
 const view: View = { ...DEFAULT_VIEW };
@@ -30,7 +36,7 @@ export function viewFromParams(params: URLSearchParams): View {
     sort: params.get("sort") || DEFAULT_VIEW.sort,
     offset: Number.isInteger(offset) && offset > 0 ? offset : 0,
     cols: (params.get("cols") ?? "").split(",").filter(Boolean),
-    bySweep: params.get("group") === "sweep",
+    group: isGrouping(params.get("group")) ? (params.get("group") as Grouping) : "",
   };
 }
 
@@ -41,7 +47,7 @@ export function runsHash(v: View): string {
   if (v.archived) p.set("archived", "1");
   if (v.offset) p.set("offset", String(v.offset));
   if (v.cols.length) p.set("cols", v.cols.join(","));
-  if (v.bySweep) p.set("group", "sweep");
+  if (v.group) p.set("group", v.group);
   const query = p.toString();
   return query ? `#/runs?${query}` : "#/runs";
 }
@@ -90,6 +96,8 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   const known = new Set<number>(); // every run id the stream has told us about
   const latest = new Map<number, { state: RunState; at: number }>();
   const cancelling = new Set<number>();
+  // Open tag and note editors, one row under their run's: kept while the list redraws.
+  const editors = new Map<number, HTMLTableRowElement>();
 
   const compareBtn = h("button", { id: "compare-selected", class: "btn btn-primary", onclick: () => goCompare() });
   const clearSel = h("button", { class: "btn btn-link", onclick: () => (selection.clear(), renderSelection(), renderTable()) }, "clear");
@@ -128,8 +136,8 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     addColumn.value = "";
     if (field && !view.cols.includes(field)) setView({ cols: [...view.cols, field], offset: view.offset });
   } }, h("option", { value: "" }, "+ config column…")) as HTMLSelectElement;
-  const bySweep = h("input", { type: "checkbox", id: "group-sweep", checked: view.bySweep, onchange: () => setView({ bySweep: bySweep.checked, offset: view.offset }) });
-  const bySweepToggle = h("label", { title: "runs of one sweep together, under its number" }, bySweep, " group by sweep");
+  const groupSel = h("select", { id: "group-by", "aria-label": "group the runs", title: "the runs of one sweep (or preset) together, under its name", onchange: () => setView({ group: groupSel.value as Grouping, offset: view.offset }) }) as HTMLSelectElement;
+  for (const [value, text] of Object.entries(GROUPINGS)) groupSel.append(h("option", { value, selected: value === view.group }, text));
 
   root.append(
     h(
@@ -140,7 +148,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       h("div", { class: "spacer" }),
       h("a", { class: "btn", href: "#/launch" }, "+ Launch"),
     ),
-    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, addColumn, bySweepToggle, h("div", { class: "spacer" }), clearSel, compareBtn),
+    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, addColumn, groupSel, h("div", { class: "spacer" }), clearSel, compareBtn),
     body,
     pager,
   );
@@ -331,12 +339,15 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     const head = h("tr", {}, ...headers);
     head.firstElementChild!.append(all);
     const tbody = h("tbody", {});
-    for (const [sweep, runs] of view.bySweep ? bySweepGroups([...rows.values()]) : [[undefined, [...rows.values()]] as const]) {
-      if (sweep !== undefined) {
-        const title = sweep === null ? "Not in a sweep" : `Sweep #${sweep}`;
-        tbody.append(h("tr", { class: "group-row sweep-row", "data-sweep": sweep ?? "none" }, h("th", { colspan: headers.length, scope: "rowgroup" }, title, h("span", { class: "muted" }, ` · ${runs.length} on this page`))));
+    for (const { key, title, runs } of grouped([...rows.values()], view.group)) {
+      if (title !== null) {
+        tbody.append(h("tr", { class: "group-row", "data-group-by": view.group, "data-group": key }, h("th", { colspan: headers.length, scope: "rowgroup" }, title, h("span", { class: "muted" }, ` · ${runs.length} on this page`))));
       }
-      for (const run of runs) tbody.append(rowFor(run));
+      for (const run of runs) {
+        tbody.append(rowFor(run));
+        const editor = editors.get(run.id);
+        if (editor) tbody.append(editor);
+      }
     }
     body.append(h("table", { id: "runs", class: "data" }, h("thead", {}, head), tbody));
     renderSelection();
@@ -442,7 +453,13 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       h("td", { class: "num" }, pct(run.best_val_spl)),
       h("td", { class: "num" }, pct(run.best_val_sr)),
       h("td", { class: "num" }, pct(run.best_val_sna)),
-      h("td", { class: "tags" }, ...run.tags.map((t) => h("button", { class: "tag", title: `show runs tagged ${t}`, onclick: () => ((tag.value = t), setView({ tag: t })) }, t))),
+      h(
+        "td",
+        { class: "tags" },
+        ...run.tags.map((t) => h("button", { class: "tag", title: `show runs tagged ${t}`, onclick: () => ((tag.value = t), setView({ tag: t })) }, t)),
+        // Its notes, if any, are the pencil's tooltip (and make it stand out).
+        h("button", { class: "tag-edit" + (run.notes ? " has-notes" : ""), type: "button", "aria-label": `edit the tags and notes of run ${run.id}`, "aria-expanded": editors.has(run.id) ? "true" : "false", title: run.notes ? `notes: ${run.notes}` : "edit tags and notes", onclick: () => toggleEditor(run.id) }, "✎"),
+      ),
       h(
         "td",
         { class: "col-actions" },
@@ -462,6 +479,37 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     ];
     cells.splice(CONFIG_AT, 0, ...view.cols.map((f) => h("td", { class: "col-config", "data-field": f }, configText(run.fields?.[f]))));
     return h("tr", { "data-run-id": run.id, class: selection.has(run.id) ? "selected" : "" }, ...cells);
+  }
+
+  /** Opens (or closes) the inline tags and notes editor of run ``id``, under its row. */
+  function toggleEditor(id: number): void {
+    const open = editors.get(id);
+    const run = rows.get(id);
+    if (open || !run) {
+      open?.remove();
+      editors.delete(id);
+      renderRow(id);
+      return;
+    }
+    const close = () => {
+      editors.get(id)?.remove();
+      editors.delete(id);
+      renderRow(id);
+    };
+    const panel = notesPanel(
+      run,
+      (fresh) => {
+        const row = rows.get(id);
+        if (row) rows.set(id, { ...row, tags: fresh.tags, notes: fresh.notes });
+        close();
+      },
+      { onClose: close },
+    );
+    const editor = h("tr", { class: "edit-row", "data-edit-for": id }, h("td", { colspan: COLUMNS.length + view.cols.length }, panel)) as HTMLTableRowElement;
+    editors.set(id, editor);
+    body.querySelector(`tr[data-run-id="${id}"]`)?.after(editor);
+    renderRow(id);
+    editor.querySelector<HTMLInputElement>(".notes-tags")?.focus();
   }
 
   async function cancel(id: number): Promise<void> {
@@ -524,11 +572,18 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   };
 }
 
-/** The runs of a page by sweep, in order of first appearance (null: runs of no sweep). */
-function bySweepGroups(runs: RunListItem[]): [number | null, RunListItem[]][] {
-  const groups = new Map<number | null, RunListItem[]>();
-  for (const run of runs) groups.set(run.sweep_id, [...(groups.get(run.sweep_id) ?? []), run]);
-  return [...groups];
+/**
+ * The runs of a page in groups, in order of first appearance: by sweep ("Sweep #2", "Not in a
+ * sweep") or preset; no grouping is one group without a title.
+ */
+export function grouped(runs: RunListItem[], by: Grouping): { key: string; title: string | null; runs: RunListItem[] }[] {
+  if (!by) return [{ key: "", title: null, runs }];
+  const groups = new Map<string, RunListItem[]>();
+  const keyOf = (r: RunListItem) => String((by === "sweep" ? r.sweep_id : r.preset) ?? "none");
+  for (const run of runs) groups.set(keyOf(run), [...(groups.get(keyOf(run)) ?? []), run]);
+  const title = (key: string) =>
+    by === "sweep" ? (key === "none" ? "Not in a sweep" : `Sweep #${key}`) : key === "none" ? "No preset (a config of its own)" : `Preset ${key}`;
+  return [...groups].map(([key, members]) => ({ key, title: title(key), runs: members }));
 }
 
 function configText(value: unknown): string {
