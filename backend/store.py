@@ -91,18 +91,19 @@ class Store:
 
     # ---- sessions --------------------------------------------------------------------------
 
-    @contextlib.contextmanager
-    def write(self) -> Iterator[Session]:
-        try:
-            with Session(self._writer, expire_on_commit=False) as s, s.begin():
-                yield s
-        except DBAPIError as exc:
-            raise StoreError(describe_error(self.url, exc)) from None
+    def write(self) -> contextlib.AbstractContextManager[Session]:
+        """A write transaction (BEGIN IMMEDIATE on SQLite: one writer at a time, no upgrade
+        deadlock)."""
+        return self._session(self._writer)
+
+    def read(self) -> contextlib.AbstractContextManager[Session]:
+        return self._session(self.engine)
 
     @contextlib.contextmanager
-    def read(self) -> Iterator[Session]:
+    def _session(self, engine: Engine) -> Iterator[Session]:
+        """One transaction; a database error becomes a StoreError that says what is wrong."""
         try:
-            with Session(self.engine, expire_on_commit=False) as s, s.begin():
+            with Session(engine, expire_on_commit=False) as s, s.begin():
                 yield s
         except DBAPIError as exc:
             raise StoreError(describe_error(self.url, exc)) from None
