@@ -600,6 +600,59 @@ def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path
         assert not errors, errors
 
 
+def test_selected_runs_are_archived_and_deleted_from_the_runs_table(browser, tmp_path):
+    """Archive several runs at once (and back), delete after a confirmation; a queued run
+    is refused with its reason and stays, nothing else is touched."""
+    from backend.store import Store
+    from trainer.presets import preset_config
+
+    url = f"sqlite:///{tmp_path / 'bulk.db'}"
+    store = Store(url)
+    a, b, queued, kept = store.create_runs([preset_config("smoke", seed=s) for s in range(4)])
+    for run in (a, b):
+        store.finish(run, "cancelled")
+    with serving(url) as base:
+        context = browser.new_context(viewport={"width": 1280, "height": 800})
+        page = context.new_page()
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"{base}/#/runs")
+        page.wait_for_selector(f'tr[data-run-id="{a}"]')
+        assert page.locator("#archive-selected").is_hidden()  # nothing selected
+        for run in (a, b):
+            page.check(f'tr[data-run-id="{run}"] input.select-run')
+        assert page.inner_text("#archive-selected") == "Archive 2 runs"
+        page.click("#archive-selected")
+        page.wait_for_selector(f'tr[data-run-id="{a}"]', state="detached")
+        assert page.locator(f'tr[data-run-id="{b}"]').count() == 0
+        assert all(store.get_run(r).archived_at is not None for r in (a, b))
+        # In the archived list: one back, the other deleted for good.
+        page.check("#filter-archived")
+        page.wait_for_selector(f'tr[data-run-id="{a}"]')
+        page.check(f'tr[data-run-id="{a}"] input.select-run')
+        assert page.inner_text("#archive-selected") == "Unarchive 1 run"
+        page.click("#archive-selected")
+        page.wait_for_selector(f'tr[data-run-id="{a}"]', state="detached")
+        assert store.get_run(a).archived_at is None
+        page.check(f'tr[data-run-id="{b}"] input.select-run')
+        page.once("dialog", lambda dialog: dialog.accept())
+        page.click("#delete-selected")
+        page.wait_for_selector(f'tr[data-run-id="{b}"]', state="detached")
+        assert store.get_run(b) is None
+        # A queued run cannot be deleted: the page says so, the run stays selected and stored.
+        page.uncheck("#filter-archived")
+        page.wait_for_selector(f'tr[data-run-id="{queued}"]')
+        page.check(f'tr[data-run-id="{queued}"] input.select-run')
+        page.once("dialog", lambda dialog: dialog.accept())
+        page.click("#delete-selected")
+        page.wait_for_selector(".toast")
+        assert f"#{queued}" in page.inner_text(".toast") and "queued" in page.inner_text(".toast")
+        assert store.get_run(queued).status == "queued" and store.get_run(kept) is not None
+        assert page.is_checked(f'tr[data-run-id="{queued}"] input.select-run')
+        context.close()
+        assert not errors, errors
+
+
 def test_a_page_that_lost_the_server_recovers_when_it_returns(browser, tmp_path):
     """A tab left open while the server restarts: the page it moves to cannot load, says how
     to start AVNav Lab, and shows the run by itself once the server is back (no click)."""

@@ -101,6 +101,9 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
 
   const compareBtn = h("button", { id: "compare-selected", class: "btn btn-primary", onclick: () => goCompare() });
   const clearSel = h("button", { class: "btn btn-link", onclick: () => (selection.clear(), renderSelection(), renderTable()) }, "clear");
+  // What the selection can be given: archived (or back), deleted for good after a confirmation.
+  const archiveBtn = h("button", { id: "archive-selected", class: "btn", onclick: () => void archiveSelected() });
+  const deleteBtn = h("button", { id: "delete-selected", class: "btn btn-danger", onclick: () => void deleteSelected() });
   const body = h("div", { class: "table-wrap" });
   const pager = h("div", { class: "pager" });
 
@@ -148,7 +151,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       h("div", { class: "spacer" }),
       h("a", { class: "btn", href: "#/launch" }, "+ Launch"),
     ),
-    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, addColumn, groupSel, h("div", { class: "spacer" }), clearSel, compareBtn),
+    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, addColumn, groupSel, h("div", { class: "spacer" }), clearSel, archiveBtn, deleteBtn, compareBtn),
     body,
     pager,
   );
@@ -537,9 +540,41 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
 
   function renderSelection(): void {
     const n = selection.size;
-    compareBtn.textContent = n ? `Compare ${n} run${n === 1 ? "" : "s"}` : "Compare";
+    const runs = `${n} run${n === 1 ? "" : "s"}`;
+    compareBtn.textContent = n ? `Compare ${runs}` : "Compare";
     compareBtn.disabled = n === 0;
-    clearSel.hidden = n === 0;
+    clearSel.hidden = archiveBtn.hidden = deleteBtn.hidden = n === 0;
+    archiveBtn.textContent = `${view.archived ? "Unarchive" : "Archive"} ${runs}`;
+    archiveBtn.title = view.archived ? "show them in the list again" : "hide them from the list; nothing they logged is touched";
+    deleteBtn.textContent = `Delete ${runs}…`;
+  }
+
+  /** ``act`` on each selected run in turn; those it fails for stay selected, with why. */
+  async function eachSelected(act: (id: number) => Promise<unknown>): Promise<void> {
+    const failed: string[] = [];
+    for (const id of [...selection].sort((a, b) => a - b)) {
+      try {
+        await act(id);
+        selection.delete(id);
+      } catch (err) {
+        failed.push(`#${id}: ${err instanceof ApiError && err.status === 401 ? "this server needs its token (top right)" : errorText(err)}`);
+      }
+    }
+    if (disposed) return;
+    if (failed.length) alertError(`Not done for ${failed.join("; ")}`);
+    renderSelection();
+    void load(false);
+  }
+
+  async function archiveSelected(): Promise<void> {
+    await eachSelected((id) => api.archive(id, view.archived));
+  }
+
+  async function deleteSelected(): Promise<void> {
+    const ids = [...selection].sort((a, b) => a - b);
+    const what = ids.length === 1 ? `run #${ids[0]}` : `${ids.length} runs (${ids.map((i) => `#${i}`).join(", ")})`;
+    if (!window.confirm(`Delete ${what} for good: curves, episodes, checkpoints and run folders? (Archive only hides a run; queued and running runs are not deleted.)`)) return;
+    await eachSelected((id) => api.deleteRun(id));
   }
 
   function renderPager(): void {
