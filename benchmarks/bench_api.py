@@ -9,7 +9,11 @@ Measures, through uvicorn and httpx on loopback:
 - fan-out (``--fanout N``): a real training run (a worker process, tiny, 4 envs x 16 steps)
   while N clients each hold its run page and the runs page open (2N streams, from another
   process, opened as the dashboard does), in alternating phases with 0 and N clients: the
-  run's frames/s (from its env steps over each phase) and ``GET /api/runs`` p95 in each.
+  run's frames/s (from its env steps over each phase) and ``GET /api/runs`` p95 in each, for
+  the dashboard's page (50 runs) and the API's largest (1,000). The simulator's caches are
+  filled first (``avnav sim prewarm``), so frames/s does not drift as first visits fill them;
+  each loaded phase is compared with its two idle neighbours, and the cost's 95 % interval
+  is over those rounds.
 Goals (issues 5 and 16): p95 < 100 ms for both queries, events-to-client < 1 s; N = 100 clients
 cost < 5 % of training frames/s and keep ``GET /api/runs`` p95 < 100 ms.
 """
@@ -91,13 +95,23 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def fanout(base: str, store, env: dict, clients: int, seconds: float, rounds: int) -> dict:
+def fanout(
+    base: str, store, env: dict, clients: int, seconds: float, rounds: int, warmup: int
+) -> dict:
     """Training frames/s and run-list latency with 0 and ``clients`` clients, alternating:
-    ``rounds`` loaded phases, each between two idle ones."""
+    ``rounds`` loaded phases, each between two idle ones, after ``warmup`` frames (a fresh
+    process's in-memory caches fill over its first few minutes)."""
     import subprocess
     import sys
 
+    from scipy import stats
+
     from trainer.presets import preset_config
+
+    # Warm caches: tiny's spectrograms and views on disk before the run starts.
+    prewarm = [sys.executable, "-m", "backend", "sim", "prewarm", "--dataset", "tiny",
+               "--splits", "train", "--sounds", "heard", "--spectrograms"]  # fmt: skip
+    subprocess.run(prewarm, check=True, env={**os.environ, **env}, stdout=subprocess.DEVNULL)
 
     config = preset_config("tiny-depth-concat-quick", num_envs=4, rollout_steps=16,
                            num_updates=100_000, eval_interval=0,
@@ -110,7 +124,7 @@ def fanout(base: str, store, env: dict, clients: int, seconds: float, rounds: in
                               env={**os.environ, **env}, stdout=subprocess.DEVNULL)  # fmt: skip
     phases: list[dict] = []
     try:
-        while (store.get_run(run).env_steps or 0) < 2000:  # started, caches warming
+        while (store.get_run(run).env_steps or 0) < warmup:  # started, caches warming
             time.sleep(1.0)
         time.sleep(seconds / 2)
         for n in [0, clients] * rounds + [0]:  # idle phases around each loaded one: drift
@@ -122,11 +136,13 @@ def fanout(base: str, store, env: dict, clients: int, seconds: float, rounds: in
                                               base, str(run), str(n)])  # fmt: skip
                 time.sleep(5.0)  # they connect
             lists: list[float] = []
+            pages: list[float] = []
             r0, t0, cpu0 = store.get_run(run), time.perf_counter(), time.process_time()
             clients0 = cpu_seconds(followers.pid) if followers else 0.0
             with httpx.Client(base_url=base, timeout=60) as client:
                 while time.perf_counter() - t0 < seconds:
                     lists += timed(client, "/api/runs", {"limit": 1000}, 1)
+                    pages += timed(client, "/api/runs", {"limit": 50}, 1)
                     time.sleep(0.5)
             r1, t1, cpu1 = store.get_run(run), time.perf_counter(), time.process_time()
             fps = (r1.env_steps - r0.env_steps) / (t1 - t0)
@@ -135,7 +151,8 @@ def fanout(base: str, store, env: dict, clients: int, seconds: float, rounds: in
             clients_cpu = 100 * ((cpu_seconds(followers.pid) if followers else 0.0) - clients0)
             phases.append({"clients": n, "fps": fps, "server_cpu_percent": server_cpu,
                            "clients_cpu_percent": clients_cpu / (t1 - t0),
-                           "list_1000_runs": percentiles(lists)})  # fmt: skip
+                           "list_1000_runs": percentiles(lists),
+                           "list_50_runs": percentiles(pages)})  # fmt: skip
             print(json.dumps(phases[-1]), flush=True)
             if followers is not None:
                 followers.terminate()
@@ -150,10 +167,12 @@ def fanout(base: str, store, env: dict, clients: int, seconds: float, rounds: in
     loaded = fps[1::2]
     costs = [100 * (1 - lo / i) for lo, i in zip(loaded, idle, strict=True)]
     server = [p["server_cpu_percent"] for p in phases]
+    low, high = stats.t.interval(0.95, len(costs) - 1, loc=np.mean(costs), scale=stats.sem(costs))
     return {"clients": clients, "streams": 2 * clients, "phase_s": seconds, "phases": phases,
             "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
             "fps_cost_percent": float(100 * (1 - np.mean(loaded) / np.mean(idle))),
             "fps_cost_percent_per_round": costs,
+            "fps_cost_percent_mean_ci95": [float(np.mean(costs)), float(low), float(high)],
             "server_cpu_percent_idle": float(np.mean(server[0::2])),
             "server_cpu_percent_with_clients": float(np.mean(server[1::2]))}  # fmt: skip
 
@@ -166,6 +185,8 @@ def main() -> None:
     parser.add_argument("--fanout", type=int, default=0, help="clients for the fan-out case")
     parser.add_argument("--phase-seconds", type=float, default=30.0)
     parser.add_argument("--rounds", type=int, default=2, help="loaded fan-out phases")
+    parser.add_argument("--warmup-frames", type=int, default=20_000,
+                        help="frames the fan-out's run trains before the first phase")  # fmt: skip
     parser.add_argument("--json")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="avnav-bench-api-"))
@@ -237,7 +258,8 @@ def main() -> None:
     result["events_to_client"] = percentiles(delays) | {"lost": 40 - len(delays)}
     if args.fanout:
         env = {k: os.environ[k] for k in ("AVNAV_DATABASE_URL", "AVNAV_RUNS")}
-        result["fanout"] = fanout(base, store, env, args.fanout, args.phase_seconds, args.rounds)
+        result["fanout"] = fanout(base, store, env, args.fanout, args.phase_seconds, args.rounds,
+                                  args.warmup_frames)  # fmt: skip
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:
