@@ -68,6 +68,16 @@ def serving(database_url: str, port: int | None = None, **extra_env: str):
         api.wait(timeout=30)
 
 
+def desktop(browser, height: int = 800):
+    """A desktop-sized page (1280 px wide), its context, and the list its script errors go to."""
+    context = browser.new_context(viewport={"width": 1280, "height": height})
+    context.set_default_timeout(90_000)  # a loaded 2-core CI machine is slow, not broken
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    return context, page, errors
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     folder = tmp_path_factory.mktemp("dashboard")
@@ -385,8 +395,7 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
     store.create_runs([preset_config("smoke", seed=i) for i in range(990)], preset="smoke")
     store.create_runs([preset_config("smoke", seed=i) for i in range(10)], name="needle")
     with serving(url) as base:
-        context = browser.new_context(viewport={"width": 1280, "height": 800})
-        page = context.new_page()
+        context, page, _ = desktop(browser)
         t = time.time()
         page.goto(f"{base}/#/runs")
         page.wait_for_selector('table#runs tr[data-run-id="1000"]', timeout=90_000)
@@ -419,8 +428,7 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
     export_runs(source, finished_runs(source), results / "crfn-quick-v1",
                 title="CRFN reproduction study")  # fmt: skip
     with serving(f"sqlite:///{tmp_path / 'empty.db'}", AVNAV_RESULTS=str(results)) as base:
-        context = browser.new_context(viewport={"width": 1280, "height": 800})
-        page = context.new_page()
+        context, page, _ = desktop(browser)
         page.goto(f"{base}/#/runs")
         offer = page.get_by_role("button", name="Open the CRFN reproduction study")
         offer.wait_for(timeout=90_000)
@@ -460,10 +468,7 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
                                      enumerate(spl)])  # fmt: skip
     with serving(url) as base:
         expected = httpx.get(f"{base}/api/compare", params={"a": "1,2,3", "b": "4,5,6"}).json()
-        context = browser.new_context(viewport={"width": 1280, "height": 900})
-        page = context.new_page()
-        errors = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
+        context, page, errors = desktop(browser, height=900)
         page.goto(f"{base}/#/compare?runs=1,2,3,4,5,6")
         page.wait_for_selector("#paired-verdict", timeout=90_000)
         verdict = page.locator("#paired-verdict").inner_text()
@@ -497,10 +502,7 @@ def test_the_runs_table_shows_config_columns_and_groups_by_sweep(browser, tmp_pa
         assert httpx.post(f"{base}/api/runs", json={"preset": "smoke"}).status_code == 201
         lone = httpx.post(f"{base}/api/runs", json={"preset": "replica-depth-crfn-nofc"})
         (other,) = lone.json()["ids"]
-        context = browser.new_context(viewport={"width": 1280, "height": 800})
-        page = context.new_page()
-        errors = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
+        context, page, errors = desktop(browser)
         page.goto(f"{base}/#/runs")
         page.wait_for_selector('#add-column option[value="lr"]', state="attached")
         page.select_option("#add-column", "lr")
@@ -566,10 +568,7 @@ def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path
     store.finish(a, "failed", error="boom")
     store.finish(b, "cancelled")
     with serving(url) as base:
-        context = browser.new_context(viewport={"width": 1280, "height": 800})
-        page = context.new_page()
-        errors = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
+        context, page, errors = desktop(browser)
         page.goto(f"{base}/#/run/{a}")
         page.click("#resume-run")
         page.wait_for_selector('#run-status[data-status="queued"]')
@@ -612,10 +611,7 @@ def test_selected_runs_are_archived_and_deleted_from_the_runs_table(browser, tmp
     for run in (a, b):
         store.finish(run, "cancelled")
     with serving(url) as base:
-        context = browser.new_context(viewport={"width": 1280, "height": 800})
-        page = context.new_page()
-        errors = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
+        context, page, errors = desktop(browser)
         page.goto(f"{base}/#/runs")
         page.wait_for_selector(f'tr[data-run-id="{a}"]')
         assert page.locator("#archive-selected").is_hidden()  # nothing selected
@@ -657,9 +653,7 @@ def test_a_page_that_lost_the_server_recovers_when_it_returns(browser, tmp_path)
     """A tab left open while the server restarts: the page it moves to cannot load, says how
     to start AVNav Lab, and shows the run by itself once the server is back (no click)."""
     database, port = f"sqlite:///{tmp_path / 'e.db'}", free_port()
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
-    context.set_default_timeout(90_000)
-    page = context.new_page()
+    context, page, _ = desktop(browser)
     try:
         with serving(database, port=port) as base:
             r = httpx.post(f"{base}/api/runs", json={"preset": "smoke", "name": "survivor"})
@@ -731,9 +725,7 @@ def test_tags_and_notes_are_edited_on_the_run_page_and_persist(browser, tmp_path
     with serving(f"sqlite:///{tmp_path / 'e.db'}") as base:
         r = httpx.post(f"{base}/api/runs", json={"preset": "smoke", "name": "notes"})
         (run,) = r.json()["ids"]
-        context = browser.new_context(viewport={"width": 1280, "height": 800})
-        context.set_default_timeout(90_000)
-        page = context.new_page()
+        context, page, _ = desktop(browser)
         try:
             page.goto(f"{base}/#/run/{run}")
             page.click("details.notes-card > summary")
