@@ -96,7 +96,14 @@ def cpu_seconds(pid: int) -> float:
 
 
 def fanout(
-    base: str, store, env: dict, clients: int, seconds: float, rounds: int, warmup: int
+    base: str,
+    store,
+    env: dict,
+    clients: int,
+    seconds: float,
+    rounds: int,
+    warmup: int,
+    train_nice: int = 0,
 ) -> dict:
     """Training frames/s and run-list latency with 0 and ``clients`` clients, alternating:
     ``rounds`` loaded phases, each between two idle ones, after ``warmup`` frames (a fresh
@@ -120,7 +127,9 @@ def fanout(
         store.request_cancel(queued.id)
     (run,) = store.create_runs([config])
     root = Path(__file__).resolve().parents[1]
-    worker = subprocess.Popen([sys.executable, "-m", "backend", "worker"], cwd=root,
+    # train_nice > 0: training yields the CPU to the server (its children inherit the nice).
+    worker = subprocess.Popen(["nice", "-n", str(train_nice), sys.executable, "-m", "backend",
+                               "worker"], cwd=root,
                               env={**os.environ, **env}, stdout=subprocess.DEVNULL)  # fmt: skip
     phases: list[dict] = []
     try:
@@ -168,7 +177,8 @@ def fanout(
     costs = [100 * (1 - lo / i) for lo, i in zip(loaded, idle, strict=True)]
     server = [p["server_cpu_percent"] for p in phases]
     low, high = stats.t.interval(0.95, len(costs) - 1, loc=np.mean(costs), scale=stats.sem(costs))
-    return {"clients": clients, "streams": 2 * clients, "phase_s": seconds, "phases": phases,
+    return {"clients": clients, "streams": 2 * clients, "phase_s": seconds,
+            "train_nice": train_nice, "phases": phases,
             "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
             "fps_cost_percent": float(100 * (1 - np.mean(loaded) / np.mean(idle))),
             "fps_cost_percent_per_round": costs,
@@ -185,6 +195,8 @@ def main() -> None:
     parser.add_argument("--fanout", type=int, default=0, help="clients for the fan-out case")
     parser.add_argument("--phase-seconds", type=float, default=30.0)
     parser.add_argument("--rounds", type=int, default=2, help="loaded fan-out phases")
+    parser.add_argument("--train-nice", type=int, default=0,
+                        help="the fan-out's worker (and so its training) at this nice")  # fmt: skip
     parser.add_argument("--warmup-frames", type=int, default=20_000,
                         help="frames the fan-out's run trains before the first phase")  # fmt: skip
     parser.add_argument("--json")
@@ -259,7 +271,7 @@ def main() -> None:
     if args.fanout:
         env = {k: os.environ[k] for k in ("AVNAV_DATABASE_URL", "AVNAV_RUNS")}
         result["fanout"] = fanout(base, store, env, args.fanout, args.phase_seconds, args.rounds,
-                                  args.warmup_frames)  # fmt: skip
+                                  args.warmup_frames, args.train_nice)  # fmt: skip
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:
