@@ -367,7 +367,8 @@ def _caption(table: dict) -> str:
     text = (
         f"Results in percent: {table['protocol']} ({'/'.join(map(str, episodes))} episodes, "
         f"{'/'.join(map(str, draws))} draws); mean over "
-        f"{'/'.join(map(str, runs))} seeds (n) with its {table['interval']}; "
+        f"{'/'.join(map(str, runs))} seed{'' if runs == [1] else 's'} (n) with its "
+        f"{table['interval']}; "
         "best mean per column in bold"
     )
     if 1 in runs:
