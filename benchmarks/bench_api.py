@@ -176,13 +176,16 @@ def fanout(
     loaded = fps[1::2]
     costs = [100 * (1 - lo / i) for lo, i in zip(loaded, idle, strict=True)]
     server = [p["server_cpu_percent"] for p in phases]
-    low, high = stats.t.interval(0.95, len(costs) - 1, loc=np.mean(costs), scale=stats.sem(costs))
+    low = high = None  # an interval needs two rounds or more
+    if len(costs) > 1:
+        low, high = map(float, stats.t.interval(0.95, len(costs) - 1, loc=np.mean(costs),
+                                                scale=stats.sem(costs)))  # fmt: skip
     return {"clients": clients, "streams": 2 * clients, "phase_s": seconds,
             "train_nice": train_nice, "phases": phases,
             "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
             "fps_cost_percent": float(100 * (1 - np.mean(loaded) / np.mean(idle))),
             "fps_cost_percent_per_round": costs,
-            "fps_cost_percent_mean_ci95": [float(np.mean(costs)), float(low), float(high)],
+            "fps_cost_percent_mean_ci95": [float(np.mean(costs)), low, high],
             "server_cpu_percent_idle": float(np.mean(server[0::2])),
             "server_cpu_percent_with_clients": float(np.mean(server[1::2]))}  # fmt: skip
 
