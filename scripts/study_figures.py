@@ -96,7 +96,9 @@ def write_figures(store, runs: list, out: Path, formats: list[str]) -> list[Path
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--tag", required=True, help="the study's tag, e.g. study:crfn-quick-v1")
     parser.add_argument("--out", required=True, help="folder for the figures and tables")
     parser.add_argument("--formats", default="pdf,png", help="figure formats (pdf, svg, png)")
