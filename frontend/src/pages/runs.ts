@@ -486,19 +486,13 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
 
   /** Opens (or closes) the inline tags and notes editor of run ``id``, under its row. */
   function toggleEditor(id: number): void {
-    const open = editors.get(id);
-    const run = rows.get(id);
-    if (open || !run) {
-      open?.remove();
-      editors.delete(id);
-      renderRow(id);
-      return;
-    }
     const close = () => {
       editors.get(id)?.remove();
       editors.delete(id);
       renderRow(id);
     };
+    const run = rows.get(id);
+    if (editors.has(id) || !run) return close();
     const panel = notesPanel(
       run,
       (fresh) => {
