@@ -232,6 +232,30 @@ def test_probe_modes_are_stored_apart_and_differ(smoke_checkpoint):
         evaluate(policy, config, "val", num_episodes=1, blank="audio", blank_mode="none")
 
 
+@pytest.mark.parametrize("mode", ["shuffle", "mean", "zero"])
+def test_audio_probe_skips_the_spectrograms_and_plays_the_same(smoke_checkpoint, monkeypatch, mode):
+    """The audio probe's env computes no spectrogram (the blanker replaces them all); its
+    episodes are those of an env that computes them, record for record."""
+    import trainer.evaluate as evaluation
+
+    config, policy, _ = load_policy(smoke_checkpoint / "checkpoints" / "best.pt")
+    made, make = [], evaluation._env
+
+    def spy(config, split, sounds, num_envs, audio=None):
+        env = make(config, split, sounds, num_envs, audio)
+        made.append(env.core.audio)
+        return env
+
+    monkeypatch.setattr(evaluation, "_env", spy)
+    args = dict(num_episodes=6, num_envs=3, blank="audio", blank_mode=mode, draws=2)
+    _, skipped = evaluate(policy, config, "val", **args)
+    assert made[-1] is False  # the playing env (the bank's, for shuffle/mean, hears)
+    monkeypatch.setattr(evaluation, "_env", lambda c, sp, so, n, audio=None: make(c, sp, so, n))
+    _, heard = evaluate(policy, config, "val", **args)
+    assert [r.to_dict() for r in skipped] == [r.to_dict() for r in heard]
+    assert len({r.spl for r in heard}) > 1 or len({len(r.trajectory) for r in heard}) > 1
+
+
 def test_eval_cli_rejects_bad_draws(smoke_checkpoint):
     r = subprocess.run(
         [sys.executable, "-m", "trainer", "eval", "--checkpoint",

@@ -93,14 +93,16 @@ def episode_record(info: dict, split: str, sounds: str, **extra) -> EpisodeRecor
     return EpisodeRecord(**values, split=split, sounds=sounds, frames=info.get("frames"), **extra)
 
 
-def _env(config: RunConfig, split: str, sounds: str, num_envs: int) -> AudioGoalVectorEnv:
+def _env(
+    config: RunConfig, split: str, sounds: str, num_envs: int, audio: bool | None = None
+) -> AudioGoalVectorEnv:
     return AudioGoalVectorEnv(
         num_envs=num_envs,
         dataset=config.dataset,
         split=split,
         sounds=sounds,
         visual=config.visual,
-        audio=config.audio,
+        audio=config.audio if audio is None else audio,
         max_episode_steps=config.eval_max_episode_steps,
         copy=False,
     )
@@ -123,10 +125,20 @@ class Blanker:
     """Replaces one modality's observations in a batch (the modality probe)."""
 
     def __init__(
-        self, blank: str, mode: str, bank: dict[str, np.ndarray], bank_ids: list[str], device
+        self,
+        blank: str,
+        mode: str,
+        bank: dict[str, np.ndarray],
+        bank_ids: list[str],
+        device,
+        unobserved: dict[str, tuple[int, ...]] | None = None,
     ):
+        """``unobserved``: float32 inputs (key: shape of one row) the policy takes but the
+        env does not compute, because the blanker replaces them anyway; it adds them."""
         self.keys = MODALITY_KEYS[blank]
         self.mode = mode
+        self.device = device
+        self.unobserved = unobserved or {}
         self.bank = {k: torch.as_tensor(v, device=device) for k, v in bank.items()}
         self.mean = {k: v.float().mean(dim=0).to(v.dtype) for k, v in self.bank.items()}
         self.index = {e: i for i, e in enumerate(bank_ids)}
@@ -134,6 +146,10 @@ class Blanker:
     def __call__(self, tensors: dict, episode_ids: list[str], gens: list) -> None:
         rows = self._other_rows(episode_ids, gens) if self.mode == "shuffle" else None
         for k in self.keys:
+            if k in self.unobserved and k not in tensors:
+                tensors[k] = torch.zeros(
+                    (len(episode_ids), *self.unobserved[k]), device=self.device
+                )
             if k not in tensors:
                 continue
             if self.mode == "zero":
@@ -226,7 +242,8 @@ def evaluate(
     if not (isinstance(draws, int) and draws >= 1):
         raise ValueError(f"draws={draws!r} must be a positive integer")
     sounds = sounds or config.sounds
-    fixed = resolve_dataset(config.dataset).episodes(split, sounds)
+    dataset = resolve_dataset(config.dataset)
+    fixed = dataset.episodes(split, sounds)
     n = episodes_played(len(fixed), num_episodes)
     envs = max(1, min(num_envs, n))
     greedy = config.eval_deterministic if deterministic is None else deterministic
@@ -236,14 +253,22 @@ def evaluate(
             f"blank_mode='shuffle' takes the observation of another episode: {n} episode(s) "
             "give none (evaluate at least 2, or use 'mean' or 'zero')"
         )
+    # With audio blanked, every spectrogram the env computed would be thrown away, and first
+    # visits of spectrograms are most of an evaluation's time: the env plays the same episodes
+    # the same way without them, and the blanker supplies the input instead.
+    audio = config.audio and blank != "audio"
     if blank is not None:
         bank = {}
         if blank_mode != "zero":
             bank = observation_bank(config, split, sounds, MODALITY_KEYS[blank], n)
-        blanker = Blanker(blank, blank_mode, bank, [e.episode_id for e in fixed[:n]], device)
+        unobserved = {}
+        if config.audio and not audio:
+            unobserved["spectrogram"] = tuple(dataset.spectrogram_shape)
+        ids = [e.episode_id for e in fixed[:n]]
+        blanker = Blanker(blank, blank_mode, bank, ids, device, unobserved)
     policy.eval()
     records = []
-    env = _env(config, split, sounds, envs)  # each draw's reset(seed) starts it at episode 0
+    env = _env(config, split, sounds, envs, audio)  # each draw's reset(seed) starts at episode 0
     for k in range(draws):
         actor = policy_actor(policy, env, greedy, seed + k, blanker, device)
         infos = play_episodes(
