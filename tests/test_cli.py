@@ -69,3 +69,18 @@ def test_baselines_json():
     rows = json.loads(r.stdout)
     assert rows["oracle"]["episodes"] == 40 and rows["oracle"]["spl"] == [1.0, 0.0]
     assert 0.0 < rows["random"]["success"][0] < 1.0
+
+
+def test_a_reader_that_leaves_early_ends_it_quietly():
+    """`avnav presets | head -1`: the reader closes the pipe; no traceback, SIGPIPE's status."""
+    p = subprocess.Popen(
+        [sys.executable, "-m", "backend", "presets"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    p.stdout.close()  # before it writes a line (its imports take a second)
+    err = p.stderr.read()
+    assert p.wait(timeout=120) == 141, err
+    assert err == ""
