@@ -68,11 +68,17 @@ async def fetch(path, params):
     data = await reader.read(-1)
     writer.close()
     return data.split(b"\\r\\n\\r\\n", 1)[1]
+open_streams = 0
 async def follow(path, params):
+    global open_streams
     reader, writer = await asyncio.open_connection(host, int(port))
     writer.write(request(path, params))
+    first = True
     while await reader.read(65536):
-        pass
+        if first:  # every tab has loaded its page and its stream answers: say so once
+            first, open_streams = False, open_streams + 1
+            if open_streams == 2 * n:
+                print("ready", flush=True)
     writer.close()
 async def run_tab():  # the run page: its series, then the stream from their cursor
     while True:
@@ -142,8 +148,15 @@ def fanout(
                 # The clients stand for browsers on other machines: niced, so that on this
                 # machine they take what training leaves (the server's own cost is measured).
                 followers = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", CLIENTS,
-                                              base, str(run), str(n)])  # fmt: skip
-                time.sleep(5.0)  # they connect
+                                              base, str(run), str(n)],
+                                             stdout=subprocess.PIPE, text=True)  # fmt: skip
+                # The phase measures open dashboards, not their loading: it starts once every
+                # tab has fetched its page and its stream has answered, and a second later.
+                began = time.perf_counter()
+                if followers.stdout.readline().strip() != "ready":
+                    raise RuntimeError("the fan-out clients stopped before all connected")
+                connect_s = time.perf_counter() - began
+                time.sleep(1.0)
             lists: list[float] = []
             pages: list[float] = []
             r0, t0, cpu0 = store.get_run(run), time.perf_counter(), time.process_time()
@@ -159,6 +172,7 @@ def fanout(
             server_cpu = 100 * (cpu1 - cpu0) / (t1 - t0)
             clients_cpu = 100 * ((cpu_seconds(followers.pid) if followers else 0.0) - clients0)
             phases.append({"clients": n, "fps": fps, "server_cpu_percent": server_cpu,
+                           "connect_s": connect_s if n else None,
                            "clients_cpu_percent": clients_cpu / (t1 - t0),
                            "list_1000_runs": percentiles(lists),
                            "list_50_runs": percentiles(pages)})  # fmt: skip
@@ -200,6 +214,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=2, help="loaded fan-out phases")
     parser.add_argument("--train-nice", type=int, default=0,
                         help="the fan-out's worker (and so its training) at this nice")  # fmt: skip
+    parser.add_argument("--server-nice", type=int, default=0,
+                        help="the server (event loop, request threads) at this nice")  # fmt: skip
     parser.add_argument("--warmup-frames", type=int, default=20_000,
                         help="frames the fan-out's run trains before the first phase")  # fmt: skip
     parser.add_argument("--json")
@@ -230,7 +246,13 @@ def main() -> None:
     setup_s = time.perf_counter() - t
     port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    threading.Thread(target=server.run, daemon=True).start()
+
+    def serve():
+        # Linux keeps a nice value per thread; the request threads this one starts inherit it.
+        os.setpriority(os.PRIO_PROCESS, 0, args.server_nice)
+        server.run()
+
+    threading.Thread(target=serve, daemon=True).start()
     while not server.started:
         time.sleep(0.05)
     base = f"http://127.0.0.1:{port}"
@@ -273,6 +295,7 @@ def main() -> None:
     result["events_to_client"] = percentiles(delays) | {"lost": 40 - len(delays)}
     if args.fanout:
         env = {k: os.environ[k] for k in ("AVNAV_DATABASE_URL", "AVNAV_RUNS")}
+        result["server_nice"] = args.server_nice
         result["fanout"] = fanout(base, store, env, args.fanout, args.phase_seconds, args.rounds,
                                   args.warmup_frames, args.train_nice)  # fmt: skip
     server.should_exit = True
