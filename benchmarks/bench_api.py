@@ -6,14 +6,14 @@ Measures, through uvicorn and httpx on loopback:
 - p50/p95 of listing 1,000 runs (``GET /api/runs?limit=1000``),
 - p50/p95 of a 2,000-point downsampled series of a 1,000,000-point metric,
 - the delay from a point's commit to its arrival at an SSE client (``/api/runs/{id}/events``);
-- fan-out (``--fanout N``): a real training run (a worker process, tiny, 4 envs x 16 steps)
-  while N clients each hold its run page and the runs page open (2N streams, from another
-  process, opened as the dashboard does), in alternating phases with 0 and N clients: the
-  run's frames/s (from its env steps over each phase) and ``GET /api/runs`` p95 in each, for
-  the dashboard's page (50 runs) and the API's largest (1,000). The simulator's caches are
-  filled first (``avnav sim prewarm``), so frames/s does not drift as first visits fill them;
-  each loaded phase is compared with its two idle neighbours, and the cost's 95 % interval
-  is over those rounds.
+- fan-out (``--fanout N``): real training runs (a worker process, tiny, 4 envs x 16 steps),
+  each trial the same run from scratch (same seed: the same work), alternately alone and with
+  N clients that each hold its run page and the runs page open (2N streams, from another
+  process, opened as the dashboard does, before training starts): the run's frames/s over
+  its updates after the first ``--warm-updates`` (by its own clock) and ``GET /api/runs`` p95
+  during each trial, for the dashboard's page (50 runs) and the API's largest (1,000). The
+  simulator's caches are filled first (``avnav sim prewarm``); each loaded trial is compared
+  with its two idle neighbours, and the cost's 95 % interval is over those rounds.
 Goals (issues 5 and 16): p95 < 100 ms for both queries, events-to-client < 1 s; N = 100 clients
 cost < 5 % of training frames/s and keep ``GET /api/runs`` p95 < 100 ms.
 """
@@ -85,10 +85,12 @@ async def run_tab():  # the run page: its series, then the stream from their cur
         m = json.loads(await fetch(f"/api/runs/{run}/metrics", {"keys": KEYS}))
         await follow(f"/api/runs/{run}/events", {"episodes": "eval", "keys": KEYS,
                                                  "after": m["cursor"]})
+        await asyncio.sleep(1.0)  # a stream that ended (the run did): reconnect, as a tab does
 async def runs_tab():  # the runs page: the list, then its stream
     while True:
         await fetch("/api/runs", {"limit": 100})
         await follow("/api/events", {})
+        await asyncio.sleep(1.0)
 async def main():
     await asyncio.gather(*(tab() for _ in range(n) for tab in (run_tab, runs_tab)))
 asyncio.run(main())
@@ -106,14 +108,17 @@ def fanout(
     store,
     env: dict,
     clients: int,
-    seconds: float,
     rounds: int,
-    warmup: int,
+    updates: int,
+    warm: int,
     train_nice: int = 0,
 ) -> dict:
     """Training frames/s and run-list latency with 0 and ``clients`` clients, alternating:
-    ``rounds`` loaded phases, each between two idle ones, after ``warmup`` frames (a fresh
-    process's in-memory caches fill over its first few minutes)."""
+    ``rounds`` loaded trials, each between two idle ones. Every trial trains the same run
+    afresh (same config and seed: the same episodes and the same arithmetic) in a new worker,
+    so trials differ only in what runs beside them; frames/s is over updates ``warm`` + 1 to
+    ``updates`` by the run's own clock (`perf/rollout_seconds` + `perf/update_seconds`). In
+    a loaded trial the clients open the run's page and the runs page before training starts."""
     import subprocess
     import sys
 
@@ -121,83 +126,75 @@ def fanout(
 
     from trainer.presets import preset_config
 
-    # Warm caches: tiny's spectrograms and views on disk before the run starts.
+    # Warm caches: tiny's spectrograms and views on disk before the first trial.
     prewarm = [sys.executable, "-m", "backend", "sim", "prewarm", "--dataset", "tiny",
                "--splits", "train", "--sounds", "heard", "--spectrograms"]  # fmt: skip
     subprocess.run(prewarm, check=True, env={**os.environ, **env}, stdout=subprocess.DEVNULL)
 
-    config = preset_config("tiny-depth-concat-quick", num_envs=4, rollout_steps=16,
-                           num_updates=100_000, eval_interval=0,
-                           checkpoint_interval=1000)  # fmt: skip
-    for queued in store.list_runs(status="queued"):  # the worker is to train this one only
+    config = preset_config("tiny-depth-concat-quick", num_envs=4, rollout_steps=16, seed=0,
+                           num_updates=updates, eval_interval=0, eval_episodes=1,
+                           test_episodes=0, checkpoint_interval=updates)  # fmt: skip
+    for queued in store.list_runs(status="queued"):  # the workers are to train these only
         store.request_cancel(queued.id)
-    (run,) = store.create_runs([config])
     root = Path(__file__).resolve().parents[1]
-    # train_nice > 0: training yields the CPU to the server (its children inherit the nice).
-    worker = subprocess.Popen(["nice", "-n", str(train_nice), sys.executable, "-m", "backend",
-                               "worker"], cwd=root,
-                              env={**os.environ, **env}, stdout=subprocess.DEVNULL)  # fmt: skip
-    phases: list[dict] = []
-    try:
-        while (store.get_run(run).env_steps or 0) < warmup:  # started, caches warming
-            time.sleep(1.0)
-        time.sleep(seconds / 2)
-        for n in [0, clients] * rounds + [0]:  # idle phases around each loaded one: drift
-            followers = None
-            if n:
-                # The clients stand for browsers on other machines: niced, so that on this
-                # machine they take what training leaves (the server's own cost is measured).
-                followers = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", CLIENTS,
-                                              base, str(run), str(n)],
-                                             stdout=subprocess.PIPE, text=True)  # fmt: skip
-                # The phase measures open dashboards, not their loading: it starts once every
-                # tab has fetched its page and its stream has answered, and a second later.
-                began = time.perf_counter()
-                if followers.stdout.readline().strip() != "ready":
-                    raise RuntimeError("the fan-out clients stopped before all connected")
-                connect_s = time.perf_counter() - began
-                time.sleep(1.0)
-            lists: list[float] = []
-            pages: list[float] = []
-            r0, t0, cpu0 = store.get_run(run), time.perf_counter(), time.process_time()
-            clients0 = cpu_seconds(followers.pid) if followers else 0.0
-            with httpx.Client(base_url=base, timeout=60) as client:
-                while time.perf_counter() - t0 < seconds:
-                    lists += timed(client, "/api/runs", {"limit": 1000}, 1)
-                    pages += timed(client, "/api/runs", {"limit": 50}, 1)
-                    time.sleep(0.5)
-            r1, t1, cpu1 = store.get_run(run), time.perf_counter(), time.process_time()
-            fps = (r1.env_steps - r0.env_steps) / (t1 - t0)
-            # The server (this process: uvicorn, the feeds, and the timed list requests).
-            server_cpu = 100 * (cpu1 - cpu0) / (t1 - t0)
-            clients_cpu = 100 * ((cpu_seconds(followers.pid) if followers else 0.0) - clients0)
-            phases.append({"clients": n, "fps": fps, "server_cpu_percent": server_cpu,
-                           "connect_s": connect_s if n else None,
-                           "clients_cpu_percent": clients_cpu / (t1 - t0),
-                           "list_1000_runs": percentiles(lists),
-                           "list_50_runs": percentiles(pages)})  # fmt: skip
-            print(json.dumps(phases[-1]), flush=True)
-            if followers is not None:
-                followers.terminate()
-                followers.wait()
-    finally:
-        store.request_cancel(run)
-        worker.terminate()
-        worker.wait(timeout=60)
-    # Training speed drifts over a run: each loaded phase against its two idle neighbours.
-    fps = [p["fps"] for p in phases]
+    trials: list[dict] = []
+    for n in [0, clients] * rounds + [0]:  # idle trials around each loaded one
+        (run,) = store.create_runs([config])
+        followers, connect_s = None, None
+        if n:
+            # The clients stand for browsers on other machines: niced, so that on this
+            # machine they take what training leaves (the server's own cost is measured).
+            followers = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", CLIENTS,
+                                          base, str(run), str(n)],
+                                         stdout=subprocess.PIPE, text=True)  # fmt: skip
+            began = time.perf_counter()
+            if followers.stdout.readline().strip() != "ready":
+                raise RuntimeError("the fan-out clients stopped before all connected")
+            connect_s = time.perf_counter() - began
+        # train_nice > 0: training yields the CPU to the server (its child inherits it).
+        worker = subprocess.Popen(["nice", "-n", str(train_nice), sys.executable, "-m",
+                                   "backend", "worker", "--exit-when-idle"], cwd=root,
+                                  env={**os.environ, **env}, stdout=subprocess.DEVNULL)  # fmt: skip
+        lists: list[float] = []
+        pages: list[float] = []
+        t0, cpu0 = time.perf_counter(), time.process_time()
+        clients0 = cpu_seconds(followers.pid) if followers else 0.0
+        with httpx.Client(base_url=base, timeout=60) as client:
+            while worker.poll() is None:
+                lists += timed(client, "/api/runs", {"limit": 1000}, 1)
+                pages += timed(client, "/api/runs", {"limit": 50}, 1)
+                time.sleep(0.5)
+        t1, cpu1 = time.perf_counter(), time.process_time()
+        clients_cpu = (cpu_seconds(followers.pid) if followers else 0.0) - clients0
+        if followers is not None:
+            followers.terminate()
+            followers.wait()
+        if store.get_run(run).status != "finished":
+            raise RuntimeError(f"trial run {run} ended {store.get_run(run).status}")
+        seconds = sum(v for key in ("perf/rollout_seconds", "perf/update_seconds")
+                      for u, _, v in store.series(run, key) if u > warm)  # fmt: skip
+        frames = (updates - warm) * config.num_envs * config.rollout_steps
+        # The server: this process (uvicorn, the feeds, and the timed list requests).
+        trials.append({"clients": n, "run": run, "fps": frames / seconds,
+                       "server_cpu_percent": 100 * (cpu1 - cpu0) / (t1 - t0),
+                       "clients_cpu_percent": 100 * clients_cpu / (t1 - t0),
+                       "connect_s": connect_s, "trial_s": t1 - t0,
+                       "list_1000_runs": percentiles(lists),
+                       "list_50_runs": percentiles(pages)})  # fmt: skip
+        print(json.dumps(trials[-1]), flush=True)
+    # Each loaded trial against its two idle neighbours (the machine's speed drifts).
+    fps = [p["fps"] for p in trials]
     idle = [(fps[i - 1] + fps[i + 1]) / 2 for i in range(1, len(fps), 2)]
     loaded = fps[1::2]
     costs = [100 * (1 - lo / i) for lo, i in zip(loaded, idle, strict=True)]
-    server = [p["server_cpu_percent"] for p in phases]
+    server = [p["server_cpu_percent"] for p in trials]
     low = high = None  # an interval needs two rounds or more
     if len(costs) > 1:
         low, high = map(float, stats.t.interval(0.95, len(costs) - 1, loc=np.mean(costs),
                                                 scale=stats.sem(costs)))  # fmt: skip
-    return {"clients": clients, "streams": 2 * clients, "phase_s": seconds,
-            "train_nice": train_nice, "phases": phases,
+    return {"clients": clients, "streams": 2 * clients, "updates": updates, "warm": warm,
+            "train_nice": train_nice, "trials": trials,
             "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
-            "fps_cost_percent": float(100 * (1 - np.mean(loaded) / np.mean(idle))),
             "fps_cost_percent_per_round": costs,
             "fps_cost_percent_mean_ci95": [float(np.mean(costs)), low, high],
             "server_cpu_percent_idle": float(np.mean(server[0::2])),
@@ -210,14 +207,15 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=50)
     parser.add_argument("--fanout", type=int, default=0, help="clients for the fan-out case")
-    parser.add_argument("--phase-seconds", type=float, default=30.0)
-    parser.add_argument("--rounds", type=int, default=2, help="loaded fan-out phases")
+    parser.add_argument("--rounds", type=int, default=4, help="loaded fan-out trials")
+    parser.add_argument("--trial-updates", type=int, default=120,
+                        help="updates per fan-out trial (tiny: 64 frames each)")  # fmt: skip
+    parser.add_argument("--warm-updates", type=int, default=40,
+                        help="a trial's first updates, not timed (start-up)")  # fmt: skip
     parser.add_argument("--train-nice", type=int, default=0,
                         help="the fan-out's worker (and so its training) at this nice")  # fmt: skip
     parser.add_argument("--server-nice", type=int, default=0,
                         help="the server (event loop, request threads) at this nice")  # fmt: skip
-    parser.add_argument("--warmup-frames", type=int, default=20_000,
-                        help="frames the fan-out's run trains before the first phase")  # fmt: skip
     parser.add_argument("--json")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="avnav-bench-api-"))
@@ -296,8 +294,8 @@ def main() -> None:
     if args.fanout:
         env = {k: os.environ[k] for k in ("AVNAV_DATABASE_URL", "AVNAV_RUNS")}
         result["server_nice"] = args.server_nice
-        result["fanout"] = fanout(base, store, env, args.fanout, args.phase_seconds, args.rounds,
-                                  args.warmup_frames, args.train_nice)  # fmt: skip
+        result["fanout"] = fanout(base, store, env, args.fanout, args.rounds, args.trial_updates,
+                                  args.warm_updates, args.train_nice)  # fmt: skip
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:
