@@ -6,14 +6,13 @@ Measures, through uvicorn and httpx on loopback:
 - p50/p95 of listing 1,000 runs (``GET /api/runs?limit=1000``),
 - p50/p95 of a 2,000-point downsampled series of a 1,000,000-point metric,
 - the delay from a point's commit to its arrival at an SSE client (``/api/runs/{id}/events``);
-- fan-out (``--fanout N``): real training runs (a worker process, tiny, 4 envs x 16 steps),
-  each trial the same run from scratch (same seed: the same work), alternately alone and with
-  N clients that each hold its run page and the runs page open (2N streams, from another
-  process, opened as the dashboard does, before training starts): the run's frames/s over
-  its updates after the first ``--warm-updates`` (by its own clock) and ``GET /api/runs`` p95
-  during each trial, for the dashboard's page (50 runs) and the API's largest (1,000). The
-  simulator's caches are filled first (``avnav sim prewarm``); each loaded trial is compared
-  with its two idle neighbours, and the cost's 95 % interval is over those rounds.
+- fan-out (``--fanout N``): a real training run (a worker process, tiny, 4 envs x 16 steps)
+  while N clients, which loaded its run page and the runs page once (from another process,
+  as the dashboard does), keep their 2N streams open in every other window of
+  ``--window-seconds``: the run's frames/s in each window (by its own clock) and
+  ``GET /api/runs`` p95, for the dashboard's page (50 runs) and the API's largest (1,000).
+  The simulator's caches are filled first (``avnav sim prewarm``); each window with streams
+  is compared with its two neighbours without, and the cost's 95 % interval is over them.
 Goals (issues 5 and 16): p95 < 100 ms for both queries, events-to-client < 1 s; N = 100 clients
 cost < 5 % of training frames/s and keep ``GET /api/runs`` p95 < 100 ms.
 """
@@ -52,15 +51,19 @@ def timed(client: httpx.Client, url: str, params: dict, repeats: int) -> list[fl
 
 
 # Browser tabs on raw sockets: they read and drop the bytes, as little CPU as a client can
-# take on the server's machine (a browser parses events on its own machine).
+# take on the server's machine (a browser parses events on its own machine). Each tab loads
+# its page once, then opens or closes its stream on the commands "open" / "close" (stdin),
+# reconnecting from the last event id it saw (Last-Event-ID), as a browser's EventSource does.
 CLIENTS = """
 import asyncio, json, sys, urllib.parse
 base, run, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
 host, port = base.removeprefix("http://").split(":")
 KEYS = "train/return,train/success,train/spl,train/sna,loss/policy,loss/value,loss/entropy"
-def request(path, params):
+def request(path, params, last=None):
     q = urllib.parse.urlencode(params)
     head = f"GET {path}?{q} HTTP/1.1\\r\\nHost: {host}:{port}\\r\\n"
+    if last:
+        head += f"Last-Event-ID: {last}\\r\\n"
     return (head + "Connection: close\\r\\n\\r\\n").encode()
 async def fetch(path, params):
     reader, writer = await asyncio.open_connection(host, int(port))
@@ -68,31 +71,53 @@ async def fetch(path, params):
     data = await reader.read(-1)
     writer.close()
     return data.split(b"\\r\\n\\r\\n", 1)[1]
-open_streams = 0
-async def follow(path, params):
-    global open_streams
-    reader, writer = await asyncio.open_connection(host, int(port))
-    writer.write(request(path, params))
-    first = True
-    while await reader.read(65536):
-        if first:  # every tab has loaded its page and its stream answers: say so once
-            first, open_streams = False, open_streams + 1
-            if open_streams == 2 * n:
-                print("ready", flush=True)
-    writer.close()
-async def run_tab():  # the run page: its series, then the stream from their cursor
-    while True:
-        m = json.loads(await fetch(f"/api/runs/{run}/metrics", {"keys": KEYS}))
-        await follow(f"/api/runs/{run}/events", {"episodes": "eval", "keys": KEYS,
-                                                 "after": m["cursor"]})
-        await asyncio.sleep(1.0)  # a stream that ended (the run did): reconnect, as a tab does
-async def runs_tab():  # the runs page: the list, then its stream
-    while True:
-        await fetch("/api/runs", {"limit": 100})
-        await follow("/api/events", {})
-        await asyncio.sleep(1.0)
+class Tab:
+    def __init__(self, path, params):
+        self.path, self.params, self.last = path, params, None
+    async def follow(self, answered):
+        reader, writer = await asyncio.open_connection(host, int(port))
+        writer.write(request(self.path, self.params, self.last))
+        tail, first = b"", True
+        try:
+            while data := await reader.read(65536):
+                if first:
+                    first = False
+                    answered()
+                tail = (tail + data)[-8192:]
+                i = tail.rfind(b"\\nid: ")
+                j = tail.find(b"\\n", i + 5) if i >= 0 else -1
+                if j > 0:
+                    self.last = tail[i + 5 : j].decode()
+        finally:
+            writer.close()
 async def main():
-    await asyncio.gather(*(tab() for _ in range(n) for tab in (run_tab, runs_tab)))
+    tabs = []
+    for _ in range(n):  # the run page: its series, then its stream from their cursor
+        m = json.loads(await fetch(f"/api/runs/{run}/metrics", {"keys": KEYS}))
+        tabs.append(Tab(f"/api/runs/{run}/events",
+                        {"episodes": "eval", "keys": KEYS, "after": m["cursor"]}))
+    for _ in range(n):  # the runs page: the list, then its stream
+        await fetch("/api/runs", {"limit": 100})
+        tabs.append(Tab("/api/events", {}))
+    loop = asyncio.get_running_loop()
+    commands = asyncio.StreamReader()
+    await loop.connect_read_pipe(lambda: asyncio.StreamReaderProtocol(commands), sys.stdin)
+    print("loaded", flush=True)
+    tasks = []
+    while command := (await commands.readline()).decode().strip():
+        if command == "open":
+            done, count = asyncio.Event(), [0]
+            def answered():
+                count[0] += 1
+                if count[0] == len(tabs):
+                    done.set()
+            tasks = [asyncio.create_task(t.follow(answered)) for t in tabs]
+            await done.wait()
+        else:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+        print(command, flush=True)
 asyncio.run(main())
 """
 
@@ -109,91 +134,136 @@ def fanout(
     env: dict,
     clients: int,
     rounds: int,
-    updates: int,
-    warm: int,
+    window: float,
+    warmup: int,
     train_nice: int = 0,
 ) -> dict:
-    """Training frames/s and run-list latency with 0 and ``clients`` clients, alternating:
-    ``rounds`` loaded trials, each between two idle ones. Every trial trains the same run
-    afresh (same config and seed: the same episodes and the same arithmetic) in a new worker,
-    so trials differ only in what runs beside them; frames/s is over updates ``warm`` + 1 to
-    ``updates`` by the run's own clock (`perf/rollout_seconds` + `perf/update_seconds`). In
-    a loaded trial the clients open the run's page and the runs page before training starts."""
+    """Training frames/s and run-list latency in windows of ``window`` s, alternately with
+    no stream open and with ``clients`` dashboards' 200 streams open, ``rounds`` open windows
+    each between two closed ones, on one training run after ``warmup`` frames.
+
+    The machine's own speed drifts by up to 30 % over minutes (the same run trained from
+    scratch ran at 61-118 frames/s): windows seconds apart cancel that drift where minutes
+    apart did not. The clients load their pages once and then only open and close their
+    streams; a window starts once every stream has answered (opening) or the feeds have
+    stopped (``feeds.IDLE_SECONDS`` after the last stream closed). frames/s of a window is
+    by the run's own clock: the updates that started and ended in it, their frames over their
+    ``perf/rollout_seconds`` + ``perf/update_seconds``."""
     import subprocess
     import sys
 
     from scipy import stats
 
+    from backend.api.feeds import IDLE_SECONDS
     from trainer.presets import preset_config
 
-    # Warm caches: tiny's spectrograms and views on disk before the first trial.
+    # Warm caches: tiny's spectrograms and views on disk before the run starts.
     prewarm = [sys.executable, "-m", "backend", "sim", "prewarm", "--dataset", "tiny",
                "--splits", "train", "--sounds", "heard", "--spectrograms"]  # fmt: skip
     subprocess.run(prewarm, check=True, env={**os.environ, **env}, stdout=subprocess.DEVNULL)
 
-    config = preset_config("tiny-depth-concat-quick", num_envs=4, rollout_steps=16, seed=0,
-                           num_updates=updates, eval_interval=0, eval_episodes=1,
-                           test_episodes=0, checkpoint_interval=updates)  # fmt: skip
-    for queued in store.list_runs(status="queued"):  # the workers are to train these only
+    config = preset_config("tiny-depth-concat-quick", num_envs=4, rollout_steps=16,
+                           num_updates=100_000, eval_interval=0,
+                           checkpoint_interval=1000)  # fmt: skip
+    for queued in store.list_runs(status="queued"):  # the worker is to train this one only
         store.request_cancel(queued.id)
+    (run,) = store.create_runs([config])
     root = Path(__file__).resolve().parents[1]
-    trials: list[dict] = []
-    for n in [0, clients] * rounds + [0]:  # idle trials around each loaded one
-        (run,) = store.create_runs([config])
-        followers, connect_s = None, None
-        if n:
-            # The clients stand for browsers on other machines: niced, so that on this
-            # machine they take what training leaves (the server's own cost is measured).
-            followers = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", CLIENTS,
-                                          base, str(run), str(n)],
-                                         stdout=subprocess.PIPE, text=True)  # fmt: skip
-            began = time.perf_counter()
-            if followers.stdout.readline().strip() != "ready":
-                raise RuntimeError("the fan-out clients stopped before all connected")
-            connect_s = time.perf_counter() - began
-        # train_nice > 0: training yields the CPU to the server (its child inherits it).
-        worker = subprocess.Popen(["nice", "-n", str(train_nice), sys.executable, "-m",
-                                   "backend", "worker", "--exit-when-idle"], cwd=root,
-                                  env={**os.environ, **env}, stdout=subprocess.DEVNULL)  # fmt: skip
-        lists: list[float] = []
-        pages: list[float] = []
-        t0, cpu0 = time.perf_counter(), time.process_time()
-        clients0 = cpu_seconds(followers.pid) if followers else 0.0
-        with httpx.Client(base_url=base, timeout=60) as client:
-            while worker.poll() is None:
-                lists += timed(client, "/api/runs", {"limit": 1000}, 1)
-                pages += timed(client, "/api/runs", {"limit": 50}, 1)
-                time.sleep(0.5)
-        t1, cpu1 = time.perf_counter(), time.process_time()
-        clients_cpu = (cpu_seconds(followers.pid) if followers else 0.0) - clients0
-        if followers is not None:
-            followers.terminate()
-            followers.wait()
-        if store.get_run(run).status != "finished":
-            raise RuntimeError(f"trial run {run} ended {store.get_run(run).status}")
-        seconds = sum(v for key in ("perf/rollout_seconds", "perf/update_seconds")
-                      for u, _, v in store.series(run, key) if u > warm)  # fmt: skip
-        frames = (updates - warm) * config.num_envs * config.rollout_steps
-        # The server: this process (uvicorn, the feeds, and the timed list requests).
-        trials.append({"clients": n, "run": run, "fps": frames / seconds,
-                       "server_cpu_percent": 100 * (cpu1 - cpu0) / (t1 - t0),
-                       "clients_cpu_percent": 100 * clients_cpu / (t1 - t0),
-                       "connect_s": connect_s, "trial_s": t1 - t0,
-                       "list_1000_runs": percentiles(lists),
-                       "list_50_runs": percentiles(pages)})  # fmt: skip
-        print(json.dumps(trials[-1]), flush=True)
-    # Each loaded trial against its two idle neighbours (the machine's speed drifts).
-    fps = [p["fps"] for p in trials]
+    # train_nice > 0: training yields the CPU to the server (its children inherit the nice).
+    worker = subprocess.Popen(["nice", "-n", str(train_nice), sys.executable, "-m", "backend",
+                               "worker"], cwd=root,
+                              env={**os.environ, **env}, stdout=subprocess.DEVNULL)  # fmt: skip
+    # The clients stand for browsers on other machines: niced, so that on this machine they
+    # take what training leaves (the server's own cost is measured).
+    followers = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", CLIENTS, base,
+                                  str(run), str(clients)], stdin=subprocess.PIPE,
+                                 stdout=subprocess.PIPE, text=True)  # fmt: skip
+
+    def tell(command: str) -> float:
+        began = time.perf_counter()
+        followers.stdin.write(command + "\n")
+        followers.stdin.flush()
+        if followers.stdout.readline().strip() != command:
+            raise RuntimeError(f"the fan-out clients stopped ({command})")
+        return time.perf_counter() - began
+
+    # When each update ended (the run's row after it), polled: a window's updates.
+    ends: dict[int, float] = {}
+    watching = threading.Event()
+
+    def watch() -> None:
+        while not watching.is_set():
+            r = store.get_run(run)
+            if r is not None and r.update and r.update not in ends:
+                ends[r.update] = time.perf_counter()
+            time.sleep(0.02)
+
+    windows: list[dict] = []
+    try:
+        if followers.stdout.readline().strip() != "loaded":
+            raise RuntimeError("the fan-out clients stopped before their pages loaded")
+        while (store.get_run(run).env_steps or 0) < warmup:  # started, caches warming
+            time.sleep(1.0)
+        threading.Thread(target=watch, daemon=True).start()
+        time.sleep(IDLE_SECONDS + 1)  # the feeds the page loads started have stopped
+        for opened in [False, True] * rounds + [False]:
+            if opened:
+                switch_s = tell("open")
+            else:
+                switch_s = tell("close") if windows else 0.0
+                time.sleep(IDLE_SECONDS + 1 if windows else 0.0)  # the feeds stop
+            lists: list[float] = []
+            pages: list[float] = []
+            t0, cpu0 = time.perf_counter(), time.process_time()
+            with httpx.Client(base_url=base, timeout=60) as client:
+                while time.perf_counter() - t0 < window:
+                    lists += timed(client, "/api/runs", {"limit": 1000}, 1)
+                    pages += timed(client, "/api/runs", {"limit": 50}, 1)
+                    time.sleep(0.5)
+            t1, cpu1 = time.perf_counter(), time.process_time()
+            windows.append({"streams": 2 * clients if opened else 0, "t0": t0, "t1": t1,
+                            "switch_s": switch_s,
+                            "server_cpu_percent": 100 * (cpu1 - cpu0) / (t1 - t0),
+                            "list_1000_runs": percentiles(lists),
+                            "list_50_runs": percentiles(pages)})  # fmt: skip
+        time.sleep(2.0)  # the last window's last update is logged
+    finally:
+        watching.set()
+        followers.terminate()
+        followers.wait()
+        store.request_cancel(run)
+        worker.terminate()
+        worker.wait(timeout=60)
+    seconds = {
+        u: r + p
+        for (u, _, r), (_, _, p) in zip(
+            store.series(run, "perf/rollout_seconds"),
+            store.series(run, "perf/update_seconds"),
+            strict=True,
+        )
+    }
+    frames_per_update = config.num_envs * config.rollout_steps
+    for w in windows:  # an update ran inside a window if it and the one before ended in it
+        inside = [u for u, t in ends.items() if u - 1 in ends and w["t0"] <= ends[u - 1]
+                  and t <= w["t1"] and u in seconds]  # fmt: skip
+        if not inside:
+            seen = sum(w["t0"] <= t <= w["t1"] for t in ends.values())
+            raise RuntimeError(f"no whole update fell in a {window} s window ({seen} ended in "
+                               "it): make --window-seconds longer")  # fmt: skip
+        w["updates"] = len(inside)
+        w["fps"] = frames_per_update * len(inside) / sum(seconds[u] for u in inside)
+        print(json.dumps(w), flush=True)
+    fps = [w["fps"] for w in windows]
     idle = [(fps[i - 1] + fps[i + 1]) / 2 for i in range(1, len(fps), 2)]
     loaded = fps[1::2]
     costs = [100 * (1 - lo / i) for lo, i in zip(loaded, idle, strict=True)]
-    server = [p["server_cpu_percent"] for p in trials]
+    server = [w["server_cpu_percent"] for w in windows]
     low = high = None  # an interval needs two rounds or more
     if len(costs) > 1:
         low, high = map(float, stats.t.interval(0.95, len(costs) - 1, loc=np.mean(costs),
                                                 scale=stats.sem(costs)))  # fmt: skip
-    return {"clients": clients, "streams": 2 * clients, "updates": updates, "warm": warm,
-            "train_nice": train_nice, "trials": trials,
+    return {"clients": clients, "streams": 2 * clients, "window_s": window,
+            "train_nice": train_nice, "windows": windows,
             "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
             "fps_cost_percent_per_round": costs,
             "fps_cost_percent_mean_ci95": [float(np.mean(costs)), low, high],
@@ -207,11 +277,10 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=50)
     parser.add_argument("--fanout", type=int, default=0, help="clients for the fan-out case")
-    parser.add_argument("--rounds", type=int, default=4, help="loaded fan-out trials")
-    parser.add_argument("--trial-updates", type=int, default=120,
-                        help="updates per fan-out trial (tiny: 64 frames each)")  # fmt: skip
-    parser.add_argument("--warm-updates", type=int, default=40,
-                        help="a trial's first updates, not timed (start-up)")  # fmt: skip
+    parser.add_argument("--rounds", type=int, default=20, help="fan-out windows with streams")
+    parser.add_argument("--window-seconds", type=float, default=10.0)
+    parser.add_argument("--warmup-frames", type=int, default=5_000,
+                        help="frames the fan-out's run trains before the first window")  # fmt: skip
     parser.add_argument("--train-nice", type=int, default=0,
                         help="the fan-out's worker (and so its training) at this nice")  # fmt: skip
     parser.add_argument("--server-nice", type=int, default=0,
@@ -294,8 +363,8 @@ def main() -> None:
     if args.fanout:
         env = {k: os.environ[k] for k in ("AVNAV_DATABASE_URL", "AVNAV_RUNS")}
         result["server_nice"] = args.server_nice
-        result["fanout"] = fanout(base, store, env, args.fanout, args.rounds, args.trial_updates,
-                                  args.warm_updates, args.train_nice)  # fmt: skip
+        result["fanout"] = fanout(base, store, env, args.fanout, args.rounds, args.window_seconds,
+                                  args.warmup_frames, args.train_nice)  # fmt: skip
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:
