@@ -207,23 +207,27 @@ def fanout(
         threading.Thread(target=watch, daemon=True).start()
         time.sleep(IDLE_SECONDS + 1)  # the feeds the page loads started have stopped
         for opened in [False, True] * rounds + [False]:
+            switch_s = 0.0  # the first window: closed already
             if opened:
                 switch_s = tell("open")
-            else:
-                switch_s = tell("close") if windows else 0.0
-                time.sleep(IDLE_SECONDS + 1 if windows else 0.0)  # the feeds stop
+            elif windows:
+                switch_s = tell("close")
+                time.sleep(IDLE_SECONDS + 1)  # the feeds stop
             lists: list[float] = []
             pages: list[float] = []
             t0, cpu0 = time.perf_counter(), time.process_time()
+            clients0 = cpu_seconds(followers.pid)
             with httpx.Client(base_url=base, timeout=60) as client:
                 while time.perf_counter() - t0 < window:
                     lists += timed(client, "/api/runs", {"limit": 1000}, 1)
                     pages += timed(client, "/api/runs", {"limit": 50}, 1)
                     time.sleep(0.5)
             t1, cpu1 = time.perf_counter(), time.process_time()
+            clients_cpu = cpu_seconds(followers.pid) - clients0
             windows.append({"streams": 2 * clients if opened else 0, "t0": t0, "t1": t1,
                             "switch_s": switch_s,
                             "server_cpu_percent": 100 * (cpu1 - cpu0) / (t1 - t0),
+                            "clients_cpu_percent": 100 * clients_cpu / (t1 - t0),
                             "list_1000_runs": percentiles(lists),
                             "list_50_runs": percentiles(pages)})  # fmt: skip
         time.sleep(2.0)  # the last window's last update is logged
@@ -315,8 +319,8 @@ def main() -> None:
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
 
     def serve():
-        # Linux keeps a nice value per thread; the request threads this one starts inherit it.
-        os.setpriority(os.PRIO_PROCESS, 0, args.server_nice)
+        if args.server_nice:  # Linux keeps a nice value per thread; the request threads
+            os.setpriority(os.PRIO_PROCESS, 0, args.server_nice)  # this one starts inherit it
         server.run()
 
     threading.Thread(target=serve, daemon=True).start()

@@ -145,17 +145,18 @@ class Blanker:
 
     def __call__(self, tensors: dict, episode_ids: list[str], gens: list) -> None:
         rows = self._other_rows(episode_ids, gens) if self.mode == "shuffle" else None
+        n = len(episode_ids)
         for k in self.keys:
-            if k in self.unobserved and k not in tensors:
-                tensors[k] = torch.zeros(
-                    (len(episode_ids), *self.unobserved[k]), device=self.device
-                )
-            if k not in tensors:
+            if k in tensors:
+                shape, dtype = tensors[k].shape[1:], tensors[k].dtype
+            elif k in self.unobserved:
+                shape, dtype = self.unobserved[k], torch.float32
+            else:
                 continue
             if self.mode == "zero":
-                tensors[k] = torch.zeros_like(tensors[k])
+                tensors[k] = torch.zeros((n, *shape), dtype=dtype, device=self.device)
             elif self.mode == "mean":
-                tensors[k] = self.mean[k].expand_as(tensors[k]).contiguous()
+                tensors[k] = self.mean[k].expand(n, *shape).contiguous()
             else:  # one other episode per row, for depth and RGB alike: a real observation
                 tensors[k] = self.bank[k][rows]
 
@@ -256,19 +257,18 @@ def evaluate(
     # With audio blanked, every spectrogram the env computed would be thrown away, and first
     # visits of spectrograms are most of an evaluation's time: the env plays the same episodes
     # the same way without them, and the blanker supplies the input instead.
-    audio = config.audio and blank != "audio"
+    skip_audio = config.audio and blank == "audio"
     if blank is not None:
         bank = {}
         if blank_mode != "zero":
             bank = observation_bank(config, split, sounds, MODALITY_KEYS[blank], n)
-        unobserved = {}
-        if config.audio and not audio:
-            unobserved["spectrogram"] = tuple(dataset.spectrogram_shape)
+        unobserved = {"spectrogram": tuple(dataset.spectrogram_shape)} if skip_audio else {}
         ids = [e.episode_id for e in fixed[:n]]
         blanker = Blanker(blank, blank_mode, bank, ids, device, unobserved)
     policy.eval()
     records = []
-    env = _env(config, split, sounds, envs, audio)  # each draw's reset(seed) starts at episode 0
+    # Each draw's reset(seed) starts the env at episode 0.
+    env = _env(config, split, sounds, envs, audio=config.audio and not skip_audio)
     for k in range(draws):
         actor = policy_actor(policy, env, greedy, seed + k, blanker, device)
         infos = play_episodes(
