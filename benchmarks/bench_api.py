@@ -122,6 +122,9 @@ asyncio.run(main())
 """
 
 
+LIST_EVERY = 4  # fan-out: the 1,000-run list is timed every 4th second of a window
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU seconds of a process so far (Linux /proc)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -137,6 +140,7 @@ def fanout(
     window: float,
     warmup: int,
     train_nice: int = 0,
+    settle: float = 5.0,
 ) -> dict:
     """Training frames/s and run-list latency in windows of ``window`` s, alternately with
     no stream open and with ``clients`` dashboards' 200 streams open, ``rounds`` open windows
@@ -145,9 +149,10 @@ def fanout(
     The machine's own speed drifts by up to 30 % over minutes (the same run trained from
     scratch ran at 61-118 frames/s): windows seconds apart cancel that drift where minutes
     apart did not. The clients load their pages once and then only open and close their
-    streams; a window starts once every stream has answered (opening) or the feeds have
-    stopped (``feeds.IDLE_SECONDS`` after the last stream closed). frames/s of a window is
-    by the run's own clock: the updates that started and ended in it, their frames over their
+    streams; a window starts ``settle`` s after every stream has answered (opening: the
+    burst of catching up is measured apart) or once the feeds have stopped
+    (``feeds.IDLE_SECONDS`` after the last stream closed). frames/s of a window is by the
+    run's own clock: the updates that started and ended in it, their frames over their
     ``perf/rollout_seconds`` + ``perf/update_seconds``."""
     import subprocess
     import sys
@@ -196,7 +201,7 @@ def fanout(
             r = store.get_run(run)
             if r is not None and r.update and r.update not in ends:
                 ends[r.update] = time.perf_counter()
-            time.sleep(0.02)
+            time.sleep(0.1)  # updates take ~1 s: this places them; their length is the run's own
 
     windows: list[dict] = []
     try:
@@ -208,8 +213,16 @@ def fanout(
         time.sleep(IDLE_SECONDS + 1)  # the feeds the page loads started have stopped
         for opened in [False, True] * rounds + [False]:
             switch_s = 0.0  # the first window: closed already
+            settle_cpu = None
             if opened:
                 switch_s = tell("open")
+                # Opening is a burst, not the steady state: every runs page gets all 1,000
+                # runs' rows, every run page the points since its last event; the writes go
+                # on after each stream's first bytes, as fast as the niced clients drain
+                # them. Measured apart, so that the window holds open dashboards only.
+                s0, c0 = time.perf_counter(), time.process_time()
+                time.sleep(settle)
+                settle_cpu = 100 * (time.process_time() - c0) / (time.perf_counter() - s0)
             elif windows:
                 switch_s = tell("close")
                 time.sleep(IDLE_SECONDS + 1)  # the feeds stop
@@ -218,14 +231,20 @@ def fanout(
             t0, cpu0 = time.perf_counter(), time.process_time()
             clients0 = cpu_seconds(followers.pid)
             with httpx.Client(base_url=base, timeout=60) as client:
+                # Sampled, not hammered: a 1,000-run list is ~0.1 s of CPU, and at two a
+                # second the timing alone took a fifth of a core from training in every
+                # window, more than the streams it is there to judge.
+                tick = 0
                 while time.perf_counter() - t0 < window:
-                    lists += timed(client, "/api/runs", {"limit": 1000}, 1)
                     pages += timed(client, "/api/runs", {"limit": 50}, 1)
-                    time.sleep(0.5)
+                    if tick % LIST_EVERY == 0:
+                        lists += timed(client, "/api/runs", {"limit": 1000}, 1)
+                    tick += 1
+                    time.sleep(1.0)
             t1, cpu1 = time.perf_counter(), time.process_time()
             clients_cpu = cpu_seconds(followers.pid) - clients0
             windows.append({"streams": 2 * clients if opened else 0, "t0": t0, "t1": t1,
-                            "switch_s": switch_s,
+                            "switch_s": switch_s, "settle_server_cpu_percent": settle_cpu,
                             "server_cpu_percent": 100 * (cpu1 - cpu0) / (t1 - t0),
                             "clients_cpu_percent": 100 * clients_cpu / (t1 - t0),
                             "list_1000_runs": percentiles(lists),
@@ -283,6 +302,8 @@ def main() -> None:
     parser.add_argument("--fanout", type=int, default=0, help="clients for the fan-out case")
     parser.add_argument("--rounds", type=int, default=20, help="fan-out windows with streams")
     parser.add_argument("--window-seconds", type=float, default=10.0)
+    parser.add_argument("--settle-seconds", type=float, default=5.0,
+                        help="after the streams opened, before their window starts")  # fmt: skip
     parser.add_argument("--warmup-frames", type=int, default=5_000,
                         help="frames the fan-out's run trains before the first window")  # fmt: skip
     parser.add_argument("--train-nice", type=int, default=0,
@@ -368,7 +389,8 @@ def main() -> None:
         env = {k: os.environ[k] for k in ("AVNAV_DATABASE_URL", "AVNAV_RUNS")}
         result["server_nice"] = args.server_nice
         result["fanout"] = fanout(base, store, env, args.fanout, args.rounds, args.window_seconds,
-                                  args.warmup_frames, args.train_nice)  # fmt: skip
+                                  args.warmup_frames, args.train_nice,
+                                  args.settle_seconds)  # fmt: skip
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:

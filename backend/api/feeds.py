@@ -39,7 +39,7 @@ from ..models import Run
 from ..store import Store
 from .schemas import EpisodeOut
 
-POLL_SECONDS = 0.25
+POLL_SECONDS = 0.5  # as often as streams are woken (WAKE_SECONDS)
 LIST_POLL_SECONDS = 1.0
 KEEP_POINTS = 20_000
 KEEP_EPISODES = 2_000
@@ -167,39 +167,51 @@ class RunFeed(Feed):
         super().__init__(store, on_idle)
 
     async def poll(self) -> bool:
-        store, run_id = self.store, self.run_id
-        # The status before the rows: a run seen as stopped has logged everything below.
-        run = await run_in_threadpool(store.get_run, run_id)
+        # One trip to a request thread for all of it: each trip wakes the event loop, and
+        # on 2 cores every wake-up that preempts training costs it (issue 16).
+        run, restart_ids, points, episodes = await run_in_threadpool(self._read)
         if run is None:
             self.gone = self.final = self.urgent = True
             return True
-        restart = self.run is None or run.status != self.run.status
+        restart = restart_ids is not None
         if restart:
             # At the start, and whenever the status changes (a resume truncates what came
             # after its checkpoint), the window restarts empty at the newest ids.
-            points, episodes = await run_in_threadpool(_last_ids, store)
             self.points, self.episodes = [], []
-            self.point_floor = self.point_head = max(self.point_head, points)
-            self.episode_floor = self.episode_head = max(self.episode_head, episodes)
+            self.point_floor = self.point_head = max(self.point_head, restart_ids[0])
+            self.episode_floor = self.episode_head = max(self.episode_head, restart_ids[1])
         changed = restart or (run.update, run.phase) != (self.run.update, self.run.phase)
         self.run = run
-        points = await run_in_threadpool(
-            queries.points_after, store, run_id, self.point_head, None, POINT_BATCH
-        )
-        episodes = await run_in_threadpool(
-            queries.episodes_after, store, run_id, self.episode_head, None, EPISODE_BATCH
-        )
         if points:
             self.points += points
             self.point_head = points[-1][0]
         if episodes:
-            self.episodes += [(e.id, e.kind, _episode_json(e)) for e in episodes]
-            self.episode_head = episodes[-1].id
+            self.episodes += episodes
+            self.episode_head = episodes[-1][0]
         self._trim()
         self.backlog = len(points) == POINT_BATCH or len(episodes) == EPISODE_BATCH
         self.final = run.status in queries.TERMINAL and not self.backlog
         self.urgent = restart or self.final  # a status change, or the last rows: at once
         return changed or bool(points) or bool(episodes) or self.final
+
+    def _read(self):
+        """In a request thread: the run row, the newest ids if the window restarts (else
+        None), the points and episodes (encoded) after the heads. Reads the feed, changes
+        nothing: the event loop applies it, so that streams never see it half done."""
+        store, run_id = self.store, self.run_id
+        # The status before the rows: a run seen as stopped has logged everything below.
+        run = store.get_run(run_id)
+        if run is None:
+            return None, None, [], []
+        restart_ids = None
+        point_head, episode_head = self.point_head, self.episode_head
+        if self.run is None or run.status != self.run.status:
+            restart_ids = _last_ids(store)
+            point_head = max(point_head, restart_ids[0])
+            episode_head = max(episode_head, restart_ids[1])
+        points = queries.points_after(store, run_id, point_head, None, POINT_BATCH)
+        episodes = queries.episodes_after(store, run_id, episode_head, None, EPISODE_BATCH)
+        return run, restart_ids, points, [(e.id, e.kind, _episode_json(e)) for e in episodes]
 
     def _trim(self) -> None:
         if len(self.points) > KEEP_POINTS:

@@ -196,7 +196,15 @@ async def run_list_events(request: Request) -> StreamingResponse:
 
     async def chunks(feed) -> AsyncIterator[tuple[bytes, int]]:
         seen, known = feed.version, set(feed.rows)
-        yield sse("runs", f"[{','.join(feed.rows.values())}]"), seen
+        # Every runs page opening at the same feed state gets the same first event (all the
+        # runs: ~200 kB for 1,000), encoded once for them.
+        memo = feed.memo()
+        first = memo.get("runs") if memo is not None else None
+        if first is None:
+            first = sse("runs", f"[{','.join(feed.rows.values())}]")
+            if memo is not None:
+                memo["runs"] = first
+        yield first, seen
         while True:
             if feed.version == seen:
                 yield b"", seen
