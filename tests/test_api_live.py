@@ -246,3 +246,44 @@ def test_the_run_list_stream_sends_changes_and_removals(live):
     assert [(d["id"], d["status"]) for d in changes] == [(a, "finished"), (b, "cancelled")]
     assert changes[0]["update"] == 3
     assert got[-1][0] == "removed" and got[-1][2] == {"id": b}
+
+
+def test_runs_pages_opening_together_share_their_first_event(live, monkeypatch):
+    """A dozen runs pages opening at once (a server's tabs reconnecting) each get every run,
+    from one encoding of the list, not one each (~200 kB apiece for 1,000 runs)."""
+    from backend.api.routers import events as events_route
+    from trainer.presets import preset_config
+
+    base, store, _ = live
+    ids = store.create_runs([preset_config("smoke", seed=i) for i in range(5)])
+    encoded = Counter()
+    sse = events_route.sse
+
+    def counted(event, data, id=None):
+        encoded[event] += 1
+        return sse(event, data, id)
+
+    monkeypatch.setattr(events_route, "sse", counted)
+    firsts: list = []
+
+    def follow(until_first: bool):
+        with httpx.Client(timeout=30) as c, c.stream("GET", f"{base}/api/events") as r:
+            events = read_events(r, lambda events: until_first or len(events) > 1)
+            if until_first:
+                firsts.append(events[0])
+
+    keeper = threading.Thread(target=follow, args=(False,), daemon=True)
+    keeper.start()  # the feed is running before the others open
+    time.sleep(1.5)
+    threads = [threading.Thread(target=follow, args=(True,), daemon=True) for _ in range(12)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    store.request_cancel(ids[0])  # a change: the keeper's second event, and it leaves
+    keeper.join(timeout=30)
+    assert len(firsts) == 12
+    for event, _, data in firsts:
+        assert event == "runs" and sorted(r["id"] for r in data) == sorted(ids)
+    # One for the keeper, one for the twelve (two if a poll fell between their openings).
+    assert encoded["runs"] <= 3, encoded
