@@ -151,12 +151,16 @@ def export_runs(
 
 def import_bundles(store: Store, path: Path, tags: list[str] = ()) -> ImportReport:
     """Load every run of the bundle folder ``path`` (one transaction per run); runs already in
-    the database (same bundle id) are left as they are. ``tags`` are added to imported runs."""
+    the database (same bundle id) are left as they are. ``tags`` are added to imported runs.
+
+    Runs are loaded in the order they were created, not the manifest's (bundle ids): a study
+    imported into an empty database gets back its run numbers, so its notes stay readable."""
     path = Path(path)
-    folders = [path / bid for bid in read_manifest(path).get("runs", [])]
+    runs = [(path / bid, _read_json(path / bid / "run.json"))
+            for bid in read_manifest(path).get("runs", [])]  # fmt: skip
+    runs.sort(key=lambda r: (r[1].get("created_at") or "", r[0].name))
     report = ImportReport()
-    for folder in folders:
-        run_json = _read_json(folder / "run.json")
+    for folder, run_json in runs:
         bid = run_json.get("bundle_id")
         if bid != folder.name:
             raise BundleError(f"{folder / 'run.json'}: bundle_id {bid!r} is not its folder name")

@@ -36,10 +36,15 @@ def test_a_bundle_imported_elsewhere_gives_the_same_table_and_series(client, sto
     assert json.loads((out / "manifest.json").read_text())["runs"] == sorted(bundle_ids)
     assert not any(p.suffix == ".pt" for p in out.rglob("*"))
 
+    # Into an empty database the runs come back in the order they were created, with the
+    # same numbers, whatever order the manifest lists them in.
+    manifest = json.loads((out / "manifest.json").read_text())
+    (out / "manifest.json").write_text(json.dumps({**manifest, "runs": bundle_ids[::-1]}))
     other = Store(f"sqlite:///{tmp_path / 'fresh.db'}")
     report = import_bundles(other, out, tags=["shipped"])
     assert sorted(report.imported) == sorted(bundle_ids) and not report.present
     new_ids = [report.imported[b] for b in bundle_ids]
+    assert new_ids == ids == sorted(ids)
     for old, new in zip(ids, new_ids, strict=True):
         a, b = store.get_run(old), other.get_run(new)
         assert (b.status, b.seed, b.fusion, b.config) == (a.status, a.seed, a.fusion, a.config)
@@ -98,12 +103,16 @@ def test_bad_bundles_and_unfinished_runs_are_refused_with_the_reason(store, tmp_
     with pytest.raises(BundleError, match="format version 2; this AVNav Lab reads version 1"):
         import_bundles(other, out)
     (out / "manifest.json").write_text(json.dumps(manifest))
-    with gzip.open(out / manifest["runs"][1] / "points.csv.gz", "wt") as f:
+    # Runs are imported in the order they were created: break the last one.
+    created = {b: json.loads((out / b / "run.json").read_text())["created_at"]
+               for b in manifest["runs"]}  # fmt: skip
+    broken = max(created, key=created.get)
+    with gzip.open(out / broken / "points.csv.gz", "wt") as f:
         f.write("update,env_steps,key,value,wall_time\n1,16,loss,not-a-number,0\n")
     with pytest.raises(BundleError, match="points.csv.gz cannot be read"):
         import_bundles(other, out)
     # The runs before the broken one were imported whole, the broken one not at all.
-    assert len(other.list_runs()) == 1
+    assert sorted(r.bundle_id for r in other.list_runs()) == sorted(set(created) - {broken})
     with pytest.raises(BundleError, match="not a folder"):
         import_bundles(other, tmp_path / "missing")
 
