@@ -15,10 +15,31 @@ from trainer.hardware import cpu_info
 FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")  # those torch/numpy use
 
 
+def cpu_generation() -> str | None:
+    """The CPU as "family F model M" (/proc/cpuinfo). VMs often name only the vendor's line
+    ("AMD EPYC"), and family 23 model 1 (Zen 1, AVX2) and family 25 model 17 (Zen 4, AVX-512)
+    run the same code at very different speeds."""
+    fields = {}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                name, _, value = line.partition(":")
+                if name.strip() in ("cpu family", "model"):
+                    fields.setdefault(name.strip(), value.strip())
+                if not line.strip():
+                    break  # the first core is enough
+    except OSError:
+        return None
+    if len(fields) < 2:
+        return None
+    return f"family {fields['cpu family']} model {fields['model']}"
+
+
 def describe() -> dict:
     model, flags = cpu_info()
     return {
         "cpu": model,
+        "cpu_generation": cpu_generation(),
         "cores": os.cpu_count(),
         "cpu_flags": [f for f in FLAGS if f in flags],
         "python": platform.python_version(),
