@@ -61,6 +61,21 @@ def read_events(response, stop):
     return events
 
 
+def count_encodings(monkeypatch) -> Counter:
+    """How many times each event is encoded (``sse``) from now on, by event name."""
+    from backend.api.routers import events as events_route
+
+    encoded = Counter()
+    sse = events_route.sse
+
+    def counted(event, data, id=None):
+        encoded[event] += 1
+        return sse(event, data, id)
+
+    monkeypatch.setattr(events_route, "sse", counted)
+    return encoded
+
+
 def test_a_run_streams_live_and_a_reconnect_gets_the_rest_once(live, tmp_path):
     base, store, env = live
     body = {
@@ -180,18 +195,10 @@ def test_streams_of_one_run_share_coalesced_wake_ups_and_one_encoding(live, monk
     """20 streams of a run logging 10 updates a second for 6 s: each gets every point once,
     while the points events are woken about twice a second (not after every 0.25 s poll) and
     encoded once per wake-up for all streams in the same place (not 20 times)."""
-    from backend.api.routers import events as events_route
     from trainer.presets import preset_config
 
     base, store, _ = live
-    encoded = Counter()
-    sse = events_route.sse
-
-    def counted(event, data, id=None):
-        encoded[event] += 1
-        return sse(event, data, id)
-
-    monkeypatch.setattr(events_route, "sse", counted)
+    encoded = count_encodings(monkeypatch)
     (run,) = store.create_runs([preset_config("smoke")])
     url = f"{base}/api/runs/{run}/events"
     got: dict[int, list] = {}
@@ -251,19 +258,11 @@ def test_the_run_list_stream_sends_changes_and_removals(live):
 def test_runs_pages_opening_together_share_their_first_event(live, monkeypatch):
     """A dozen runs pages opening at once (a server's tabs reconnecting) each get every run,
     from one encoding of the list, not one each (~200 kB apiece for 1,000 runs)."""
-    from backend.api.routers import events as events_route
     from trainer.presets import preset_config
 
     base, store, _ = live
     ids = store.create_runs([preset_config("smoke", seed=i) for i in range(5)])
-    encoded = Counter()
-    sse = events_route.sse
-
-    def counted(event, data, id=None):
-        encoded[event] += 1
-        return sse(event, data, id)
-
-    monkeypatch.setattr(events_route, "sse", counted)
+    encoded = count_encodings(monkeypatch)
     firsts: list = []
 
     def follow(until_first: bool):
