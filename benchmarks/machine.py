@@ -10,27 +10,17 @@ from __future__ import annotations
 import os
 import platform
 
-from trainer.hardware import cpu_info
+from trainer.hardware import cpu_info, first_core
 
 FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")  # those torch/numpy use
 
 
 def cpu_generation() -> str | None:
-    """The CPU as "family F model M" (/proc/cpuinfo). VMs often name only the vendor's line
-    ("AMD EPYC"), and family 23 model 1 (Zen 1, AVX2) and family 25 model 17 (Zen 4, AVX-512)
-    run the same code at very different speeds."""
-    fields = {}
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                name, _, value = line.partition(":")
-                if name.strip() in ("cpu family", "model"):
-                    fields.setdefault(name.strip(), value.strip())
-                if not line.strip():
-                    break  # the first core is enough
-    except OSError:
-        return None
-    if len(fields) < 2:
+    """The CPU as "family F model M". VMs often name only the vendor's line ("AMD EPYC"), and
+    family 23 model 1 (Zen 1, AVX2) and family 25 model 17 (Zen 4, AVX-512) run the same code
+    at very different speeds."""
+    fields = first_core()
+    if "cpu family" not in fields or "model" not in fields:
         return None
     return f"family {fields['cpu family']} model {fields['model']}"
 

@@ -16,21 +16,27 @@ BF16_FLAGS = ("avx512_bf16", "amx_bf16")  # either makes bf16 matmuls native
 
 
 @functools.cache
-def cpu_info() -> tuple[str, frozenset[str]]:
-    """The CPU's model name and its feature flags (Linux's /proc/cpuinfo; empty elsewhere)."""
-    model, flags = platform.processor() or platform.machine(), frozenset()
+def first_core() -> dict[str, str]:
+    """The first core's fields of Linux's /proc/cpuinfo (every core lists the same); empty
+    where there is none."""
+    fields: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
+                if not line.strip():
+                    break
                 name, _, value = line.partition(":")
-                if name.strip() == "model name":
-                    model = value.strip()
-                elif name.strip() == "flags":
-                    flags = frozenset(value.split())
-                    break  # every core lists the same
+                fields.setdefault(name.strip(), value.strip())
     except OSError:
         pass
-    return model, flags
+    return fields
+
+
+def cpu_info() -> tuple[str, frozenset[str]]:
+    """The CPU's model name and its feature flags."""
+    fields = first_core()
+    model = fields.get("model name") or platform.processor() or platform.machine()
+    return model, frozenset(fields.get("flags", "").split())
 
 
 def native_bf16(device: torch.device) -> bool:

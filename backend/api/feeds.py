@@ -169,17 +169,17 @@ class RunFeed(Feed):
     async def poll(self) -> bool:
         # One trip to a request thread for all of it: each trip wakes the event loop, and
         # on 2 cores every wake-up that preempts training costs it (issue 16).
-        run, restart_ids, points, episodes = await run_in_threadpool(self._read)
+        run, restart_heads, points, episodes = await run_in_threadpool(self._read)
         if run is None:
             self.gone = self.final = self.urgent = True
             return True
-        restart = restart_ids is not None
+        restart = restart_heads is not None
         if restart:
             # At the start, and whenever the status changes (a resume truncates what came
             # after its checkpoint), the window restarts empty at the newest ids.
             self.points, self.episodes = [], []
-            self.point_floor = self.point_head = max(self.point_head, restart_ids[0])
-            self.episode_floor = self.episode_head = max(self.episode_head, restart_ids[1])
+            self.point_floor = self.point_head = restart_heads[0]
+            self.episode_floor = self.episode_head = restart_heads[1]
         changed = restart or (run.update, run.phase) != (self.run.update, self.run.phase)
         self.run = run
         if points:
@@ -195,23 +195,24 @@ class RunFeed(Feed):
         return changed or bool(points) or bool(episodes) or self.final
 
     def _read(self):
-        """In a request thread: the run row, the newest ids if the window restarts (else
+        """In a request thread: the run row, the window's new heads if it restarts (else
         None), the points and episodes (encoded) after the heads. Reads the feed, changes
-        nothing: the event loop applies it, so that streams never see it half done."""
+        nothing: the event loop applies it, so that streams never see it half done (only
+        ``poll`` changes the heads, so those read here are still the feed's then)."""
         store, run_id = self.store, self.run_id
         # The status before the rows: a run seen as stopped has logged everything below.
         run = store.get_run(run_id)
         if run is None:
             return None, None, [], []
-        restart_ids = None
+        restart_heads = None
         point_head, episode_head = self.point_head, self.episode_head
         if self.run is None or run.status != self.run.status:
-            restart_ids = _last_ids(store)
-            point_head = max(point_head, restart_ids[0])
-            episode_head = max(episode_head, restart_ids[1])
+            points, episodes = _last_ids(store)
+            point_head, episode_head = max(point_head, points), max(episode_head, episodes)
+            restart_heads = (point_head, episode_head)
         points = queries.points_after(store, run_id, point_head, None, POINT_BATCH)
         episodes = queries.episodes_after(store, run_id, episode_head, None, EPISODE_BATCH)
-        return run, restart_ids, points, [(e.id, e.kind, _episode_json(e)) for e in episodes]
+        return run, restart_heads, points, [(e.id, e.kind, _episode_json(e)) for e in episodes]
 
     def _trim(self) -> None:
         if len(self.points) > KEEP_POINTS:
