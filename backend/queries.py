@@ -345,11 +345,29 @@ STATE_FIELDS = (
 )  # fmt: skip
 
 
-def run_states(store: Store) -> dict[int, tuple]:
-    """What the run list shows live, per run (STATE_FIELDS)."""
+def run_states(store: Store, stopped: tuple | None = None) -> tuple[tuple, dict[int, tuple], bool]:
+    """What the run list shows live, per run (STATE_FIELDS): (the stopped runs' fingerprint,
+    states, whether they are all runs' or only those of runs not stopped).
+
+    A stopped run's state no longer changes, so a poller that knows them passes the
+    fingerprint it last got (``stopped``): while it is the same, only the runs that can
+    change are read, a few rows instead of every run a lab ever trained. Every write that
+    stops a run, changes a stopped one (a second ``finish``) or adds or removes one (import,
+    delete, resume) changes the fingerprint: the number of stopped runs, the sum of their
+    ids (a delete and an import in one poll) and their newest ``finished_at``."""
+    fields = [Run.id, *(getattr(Run, f) for f in STATE_FIELDS)]
+    stopped_runs = Run.status.in_(TERMINAL)
     with store.read() as s:
-        rows = s.execute(select(Run.id, *(getattr(Run, f) for f in STATE_FIELDS)))
-        return {r[0]: tuple(r[1:]) for r in rows}
+        fingerprint = tuple(
+            s.execute(
+                select(
+                    func.count(), func.coalesce(func.sum(Run.id), 0), func.max(Run.finished_at)
+                ).where(stopped_runs)
+            ).one()
+        )
+        whole = fingerprint != stopped
+        rows = s.execute(select(*fields) if whole else select(*fields).where(~stopped_runs))
+        return fingerprint, {r[0]: tuple(r[1:]) for r in rows}, whole
 
 
 def eta_seconds(

@@ -255,6 +255,45 @@ def test_the_run_list_stream_sends_changes_and_removals(live):
     assert got[-1][0] == "removed" and got[-1][2] == {"id": b}
 
 
+def test_the_run_list_holds_back_progress_but_not_new_runs_or_status_changes(live, monkeypatch):
+    """Every wake-up of the run list writes to every open runs page: progress waits for the
+    next LIST_WAKE_SECONDS (here 30 s), a new run or a status change goes out at the next poll
+    with the newest state of every run (nothing held back is lost)."""
+    from backend.api import feeds
+    from trainer.presets import preset_config
+
+    monkeypatch.setattr(feeds.ListFeed, "wake_interval", 30.0)
+    base, store, _ = live
+    (run,) = store.create_runs([preset_config("smoke")])
+    assert store.claim("w").id == run
+    got: list = []
+
+    def follow():
+        with httpx.Client(timeout=60) as c, c.stream("GET", f"{base}/api/events") as r:
+            got.extend(read_events(r, lambda e: e[-1][0] == "run" and e[-1][2]["id"] == run
+                                   and e[-1][2]["status"] == "finished"))  # fmt: skip
+            got.append(("end", None, time.monotonic()))
+
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    time.sleep(1.5)  # the first event: the run, running
+    began = time.monotonic()
+    for u in range(1, 21):  # 4 s of progress: held back
+        store.heartbeat(run, "w", update=u)
+        time.sleep(0.2)
+    (new,) = store.create_runs([preset_config("smoke", seed=1)])
+    time.sleep(2.0)  # the new run goes out at once, with run's progress (update 20)
+    stopped = time.monotonic()
+    store.finish(run, "finished", update=21, progress=1.0)
+    thread.join(timeout=30)
+    assert got[0][0] == "runs" and [r["id"] for r in got[0][2]] == [run]
+    changes = [d for e, _, d in got if e == "run"]
+    assert [(d["id"], d["status"], d["update"]) for d in changes] == [
+        (run, "running", 20), (new, "queued", 0), (run, "finished", 21),
+    ]  # fmt: skip
+    assert got[-1][2] - stopped < 5.0 and stopped - began > 4.0
+
+
 def test_runs_pages_opening_together_share_their_first_event(live, monkeypatch):
     """A dozen runs pages opening at once (a server's tabs reconnecting) each get every run,
     from one encoding of the list, not one each (~200 kB apiece for 1,000 runs)."""

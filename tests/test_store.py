@@ -144,6 +144,51 @@ def test_points_are_written_in_bulk(db_url):
     assert len(series) == 5000 and series[10] == (10, 100, 5.0)
 
 
+def test_run_states_read_again_the_stopped_runs_only_when_they_change(db_url):
+    """The run list's poll reads only the runs that can change while the stopped runs'
+    fingerprint holds, so every write that stops, changes, adds or removes a stopped run must
+    change it: a poll that missed one would show a stale list until the server restarts."""
+    from backend import queries
+
+    store = Store(db_url)
+    a, b, c = store.create_runs(smoke(3))
+    fingerprint, states, whole = queries.run_states(store)
+    assert whole and set(states) == {a, b, c}
+
+    def poll():
+        nonlocal fingerprint
+        fingerprint, states, whole = queries.run_states(store, fingerprint)
+        return states, whole
+
+    update = queries.STATE_FIELDS.index("update")
+    assert poll() == ({r: states[r] for r in (a, b, c)}, False)  # nothing stopped yet
+    store.request_cancel(a)  # queued -> cancelled
+    states, whole = poll()
+    assert whole and states[a][0] == "cancelled"
+    assert poll()[1] is False and set(poll()[0]) == {b, c}
+    assert store.claim("w").id == b
+    store.heartbeat(b, "w", update=5)
+    states, whole = poll()
+    assert not whole and states[b][update] == 5
+    store.finish(b, "finished", update=7)
+    states, whole = poll()
+    assert whole and states[b][:1] == ("finished",) and states[b][update] == 7
+    store.finish(b, "finished", update=9)  # a second finish changes a stopped run
+    states, whole = poll()
+    assert whole and states[b][update] == 9
+    store.delete(a)
+    states, whole = poll()
+    assert whole and a not in states
+    store.request_cancel(c)
+    poll()
+    store.resume(c)
+    states, whole = poll()
+    assert whole and states[c][0] == "queued"
+    (d,) = store.create_runs(smoke(1))  # a new queued run can change: read every poll
+    states, whole = poll()
+    assert not whole and set(states) == {c, d}
+
+
 def test_rollups_written_in_small_batches_equal_a_rebuild_from_the_points(db_url):
     """Incremental rollups (many flushes into one bucket, a batch out of update order, a
     truncation that cuts buckets, writes after it) agree exactly with the points."""

@@ -7,7 +7,7 @@ and episodes logged since its last poll, kept in memory (the newest ``KEEP_POINT
 ``KEEP_EPISODES``). A stream whose cursor lies inside that window is served from memory; one
 further back (a client that reconnects after a while, or one starting from the beginning)
 reads the database itself until it reaches the window. ``ListFeed`` does the same for the run
-list, once a second.
+list, once a second, reading only the runs that can change.
 
 A run's streams are woken at most every ``WAKE_SECONDS`` (what arrives in between goes out
 together; a status change at once), and an idle feed wakes them every ``TICK_SECONDS`` so they
@@ -41,6 +41,7 @@ from .schemas import EpisodeOut
 
 POLL_SECONDS = 0.5  # as often as streams are woken (WAKE_SECONDS)
 LIST_POLL_SECONDS = 1.0
+LIST_WAKE_SECONDS = 2.0  # the runs page's progress; new runs and status changes at once
 KEEP_POINTS = 20_000
 KEEP_EPISODES = 2_000
 IDLE_SECONDS = 5.0
@@ -268,31 +269,56 @@ class RunFeed(Feed):
 
 
 class ListFeed(Feed):
-    """Every run's live state (queries.STATE_FIELDS)."""
+    """Every run's live state (queries.STATE_FIELDS). Its streams are woken at once when a run
+    appears, goes or changes status, and for progress (update, frames/s, phase) at most every
+    LIST_WAKE_SECONDS: a runs page shows bars and ETAs, and each wake-up writes to every open
+    runs page (issue 16). The poll reads only the runs that can change while the stopped ones'
+    fingerprint stays the same (queries.run_states)."""
 
     interval = LIST_POLL_SECONDS
-    wake_interval = 0.0  # it polls once a second anyway
+    wake_interval = LIST_WAKE_SECONDS
 
     def __init__(self, store: Store, on_idle):
         self.states: dict[int, tuple] = {}
         self.rows: dict[int, str] = {}  # each run's state_row as JSON, encoded once for all
-        self.changed: list[int] = []  # the runs whose state the last changing poll changed
+        self.changed: list[int] = []  # the runs the last changing wake-up was for
         self.removed: list[int] = []
+        self._stopped: tuple | None = None  # the stopped runs' fingerprint, as last read
+        self._since_changed: set[int] = set()  # since that wake-up
+        self._since_removed: set[int] = set()
         super().__init__(store, on_idle)
 
     async def poll(self) -> bool:
-        states = await run_in_threadpool(queries.run_states, self.store)
+        stopped, states, whole = await run_in_threadpool(
+            queries.run_states, self.store, self._stopped
+        )
+        self._stopped, self.urgent = stopped, False
         old = self.states
+        if not whole:  # the stopped runs were not read: they are as the last poll saw them
+            states = {i: st for i, st in old.items() if st[0] in queries.TERMINAL} | states
         changed = [i for i, state in states.items() if old.get(i) != state]
         removed = [i for i in old if i not in states]
         if not changed and not removed:
             return False
+        # A new run, a status change or a removal goes out at once; progress can wait.
+        status_changed = any(i not in old or old[i][0] != states[i][0] for i in changed)
+        self.urgent = bool(removed) or status_changed
         for i in changed:
             self.rows[i] = to_json(queries.state_row(i, states[i]))
         for i in removed:
             self.rows.pop(i, None)
-        self.states, self.changed, self.removed = states, changed, removed
+        self.states = states
+        self._since_changed.difference_update(removed)
+        self._since_removed.difference_update(changed)  # an id in use again (SQLite reuses)
+        self._since_changed.update(changed)
+        self._since_removed.update(removed)
         return True
+
+    def _wake(self, changed: bool = True) -> None:
+        if changed:  # what streams at the last version get: what came since the wake-up before
+            self.changed, self.removed = sorted(self._since_changed), sorted(self._since_removed)
+            self._since_changed, self._since_removed = set(), set()
+        super()._wake(changed)
 
 
 _id = itemgetter(0)

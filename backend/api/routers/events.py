@@ -189,6 +189,13 @@ async def run_events(
     return event_stream(request, _feeds(request).run(run_id), chunks)
 
 
+def _list_changes(feed, changed: list[int], removed: list[int]) -> bytes:
+    # A run the feed has dropped since (a later poll) goes out as removed with the next one.
+    out = [sse("run", feed.rows[i]) for i in changed if i in feed.rows]
+    out += [sse("removed", to_json({"id": i})) for i in removed]
+    return b"".join(out)
+
+
 @router.get("/api/events", response_class=StreamingResponse, responses=SSE_DOC)
 async def run_list_events(request: Request) -> StreamingResponse:
     """``runs``: every run's live state once, then ``run`` for each run whose state changes
@@ -209,13 +216,17 @@ async def run_list_events(request: Request) -> StreamingResponse:
             if feed.version == seen:
                 yield b"", seen
                 continue
-            if feed.version == seen + 1:  # the usual case: what the last poll changed
-                changed, removed = feed.changed, feed.removed
-            else:  # it missed a poll (a slow client): everything again
-                changed, removed = list(feed.rows), list(known - feed.rows.keys())
+            if feed.version == seen + 1:  # the usual case: what came since the wake-up before
+                # ... the same for every stream that saw the last one: encoded once for all.
+                memo = feed.memo()
+                chunk = memo.get(("next", seen)) if memo is not None else None
+                if chunk is None:
+                    chunk = _list_changes(feed, feed.changed, feed.removed)
+                    if memo is not None:
+                        memo["next", seen] = chunk
+            else:  # it missed a wake-up (a slow client): everything again
+                chunk = _list_changes(feed, list(feed.rows), list(known - feed.rows.keys()))
             seen, known = feed.version, set(feed.rows)
-            out = [sse("run", feed.rows[i]) for i in changed]
-            out += [sse("removed", to_json({"id": i})) for i in removed]
-            yield b"".join(out), seen
+            yield chunk, seen
 
     return event_stream(request, _feeds(request).run_list(), chunks)
