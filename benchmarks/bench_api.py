@@ -131,6 +131,13 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def feed_versions(feeds) -> dict[str, int]:
+    """Wake-ups so far of the server's run feed ("run") and run list feed ("list")."""
+    if feeds is None:
+        return {}
+    return {"list" if source == "list" else "run": v for source, v in feeds.wake_ups().items()}
+
+
 def fanout(
     base: str,
     store,
@@ -141,6 +148,7 @@ def fanout(
     warmup: int,
     train_nice: int = 0,
     settle: float = 5.0,
+    feeds=None,
 ) -> dict:
     """Training frames/s and run-list latency in windows of ``window`` s, alternately with
     no stream open and with ``clients`` dashboards' 200 streams open, ``rounds`` open windows
@@ -153,7 +161,9 @@ def fanout(
     burst of catching up is measured apart) or once the feeds have stopped
     (``feeds.IDLE_SECONDS`` after the last stream closed). frames/s of a window is by the
     run's own clock: the updates that started and ended in it, their frames over their
-    ``perf/rollout_seconds`` + ``perf/update_seconds``."""
+    ``perf/rollout_seconds`` + ``perf/update_seconds``. With the server's ``feeds``, a window
+    also counts the wake-ups of its run's and its run list's streams (each writes to all of
+    them: the server's work grows with them)."""
     import subprocess
     import sys
 
@@ -230,6 +240,7 @@ def fanout(
             pages: list[float] = []
             t0, cpu0 = time.perf_counter(), time.process_time()
             clients0 = cpu_seconds(followers.pid)
+            wakes0 = feed_versions(feeds)
             with httpx.Client(base_url=base, timeout=60) as client:
                 # Sampled, not hammered: a 1,000-run list is ~0.1 s of CPU, and at two a
                 # second the timing alone took a fifth of a core from training in every
@@ -243,10 +254,12 @@ def fanout(
                     time.sleep(1.0)
             t1, cpu1 = time.perf_counter(), time.process_time()
             clients_cpu = cpu_seconds(followers.pid) - clients0
+            wakes = {k: (v - wakes0.get(k, 0)) / (t1 - t0) for k, v in feed_versions(feeds).items()}
             windows.append({"streams": 2 * clients if opened else 0, "t0": t0, "t1": t1,
                             "switch_s": switch_s, "settle_server_cpu_percent": settle_cpu,
                             "server_cpu_percent": 100 * (cpu1 - cpu0) / (t1 - t0),
                             "clients_cpu_percent": 100 * clients_cpu / (t1 - t0),
+                            "wakes_per_s": wakes,
                             "list_1000_runs": percentiles(lists),
                             "list_50_runs": percentiles(pages)})  # fmt: skip
         time.sleep(2.0)  # the last window's last update is logged
@@ -390,7 +403,7 @@ def main() -> None:
         result["server_nice"] = args.server_nice
         result["fanout"] = fanout(base, store, env, args.fanout, args.rounds, args.window_seconds,
                                   args.warmup_frames, args.train_nice,
-                                  args.settle_seconds)  # fmt: skip
+                                  args.settle_seconds, app.state.feeds)  # fmt: skip
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:

@@ -94,6 +94,47 @@ def test_draws_report_their_mean_and_each_draw(smoke_checkpoint, tmp_path):
     assert [r["trajectory"] for r in shifted] == [r["trajectory"] for r in records[4:8]]
 
 
+def test_an_interrupted_evaluation_goes_on_after_its_last_whole_draw(
+    smoke_checkpoint, tmp_path, monkeypatch
+):
+    """A final evaluation stopped in its third draw, then run again: the kept draws are not
+    played again, and the records equal those of an evaluation never stopped. A kept draw of
+    other weights or another evaluation is not used."""
+    from trainer import evaluate as evaluate_module
+    from trainer.kept_draws import KeptDraws, weights_digest
+    from trainer.sim import Stopped
+
+    config, policy, _ = load_policy(smoke_checkpoint / "checkpoints" / "best.pt")
+    args = dict(num_episodes=4, draws=3, blank="visual", blank_mode="shuffle")
+    _, whole = evaluate(policy, config, "test", **args)
+    key = {"weights": weights_digest(policy), "split": "test", "blank": "visual"}
+    played = []
+    play = evaluate_module.play_episodes
+
+    def counted(env, actor, n, seed=0, **kw):
+        played.append(seed)
+        return play(env, actor, n, seed=seed, **kw)
+
+    monkeypatch.setattr(evaluate_module, "play_episodes", counted)
+    done = [0]
+
+    def progress(n):
+        done[0] += n
+
+    with pytest.raises(Stopped):  # stopped after 2 of its 3 draws and one more episode
+        evaluate(policy, config, "test", **args, progress=progress,
+                 should_stop=lambda: done[0] > 8, kept=KeptDraws(tmp_path, key))  # fmt: skip
+    assert played == [0, 1, 2] and len(list(tmp_path.glob("*.json.gz"))) == 2
+    played.clear()
+    summary, again = evaluate(policy, config, "test", **args, kept=KeptDraws(tmp_path, key))
+    assert played == [2]  # draws 0 and 1 were kept
+    assert [r.to_dict() for r in again] == [r.to_dict() for r in whole]
+    assert summary == evaluate_module.summarize(whole)
+    played.clear()
+    evaluate(policy, config, "test", **args, kept=KeptDraws(tmp_path, {**key, "weights": "x"}))
+    assert played == [0, 1, 2]  # other weights: nothing kept is theirs
+
+
 def without_timing(lines: list[dict]) -> list[dict]:
     """Everything but the wall-clock figures (perf/fps, perf/eval_seconds)."""
     return [{k: v for k, v in line.items() if not k.startswith("perf/")} for line in lines]

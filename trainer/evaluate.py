@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from .config import RunConfig
+from .kept_draws import KeptDraws
 from .models.policy import HIDDEN_SIZE, AudioNavPolicy
 from .sim import AudioGoalVectorEnv, play_episodes, resolve_dataset
 from .stats import t_interval
@@ -230,10 +231,12 @@ def evaluate(
     progress: Callable[[int], object] | None = None,
     should_stop: Callable[[], bool] | None = None,
     checkpoint_update: int | None = None,
+    kept: KeptDraws | None = None,
 ) -> tuple[dict, list[EpisodeRecord]]:
     """Play the first ``num_episodes`` fixed episodes of ``split`` ``draws`` times (draw k
     with seed ``seed + k``); returns (summary, records). Raises ``Stopped`` if ``should_stop``
-    says so between steps."""
+    says so between steps. With ``kept``, a draw kept there is not played again and each draw
+    played is kept as soon as it is whole (an interrupted evaluation goes on from there)."""
     if split not in ("val", "test"):
         raise ValueError(f"split={split!r}: evaluation uses the fixed 'val' or 'test' episodes")
     if blank is not None and blank not in BLANKS:
@@ -258,7 +261,8 @@ def evaluate(
     # visits of spectrograms are most of an evaluation's time: the env plays the same episodes
     # the same way without them, and the blanker supplies the input instead.
     skip_audio = config.audio and blank == "audio"
-    if blank is not None:
+    done = {k: kept.get(k) for k in range(draws)} if kept is not None else {}
+    if blank is not None and any(done.get(k) is None for k in range(draws)):
         bank = {}
         if blank_mode != "zero":
             bank = observation_bank(config, split, sounds, MODALITY_KEYS[blank], n)
@@ -268,8 +272,15 @@ def evaluate(
     policy.eval()
     records = []
     # Each draw's reset(seed) starts the env at episode 0.
-    env = _env(config, split, sounds, envs, audio=config.audio and not skip_audio)
+    env = None
     for k in range(draws):
+        if done.get(k) is not None:
+            records += done[k]
+            if progress is not None:
+                progress(len(done[k]))
+            continue
+        if env is None:
+            env = _env(config, split, sounds, envs, audio=config.audio and not skip_audio)
         actor = policy_actor(policy, env, greedy, seed + k, blanker, device)
         infos = play_episodes(
             env,
@@ -280,7 +291,7 @@ def evaluate(
             record_frames=record_frames if k == 0 else 0,
             should_stop=should_stop,
         )
-        records += [
+        played = [
             episode_record(
                 info,
                 split,
@@ -292,4 +303,7 @@ def evaluate(
             )
             for info in infos
         ]
+        if kept is not None:
+            kept.put(k, played)
+        records += played
     return summarize(records), records

@@ -28,6 +28,7 @@ from .checkpoint import (
 from .config import ConfigError, RunConfig, make_config, sim_version_of
 from .evaluate import episode_record, episodes_played, evaluate
 from .hardware import resolve_precision
+from .kept_draws import KeptDraws, weights_digest
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, bf16_autocast, make_optimizer, ppo_update
 from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped, resolve_dataset
@@ -496,6 +497,23 @@ class EpisodeCount:
             self.say(self.what, episodes_done=self.done, episodes_total=self.total)
 
 
+def _final_key(config: RunConfig, weights: str, update: int, blank: str | None) -> dict:
+    """What a kept draw of the final evaluation must match (kept_draws.py)."""
+    return {
+        "weights": weights,
+        "checkpoint_update": update,
+        "split": "test",
+        "sounds": config.sounds,
+        "dataset": config.dataset,
+        "episodes": config.test_episodes,
+        "blank": blank,
+        "blank_mode": config.probe if blank else None,
+        "deterministic": config.eval_deterministic,
+        "max_steps": config.eval_max_episode_steps,
+        "sim_version": SIM_VERSION,
+    }
+
+
 def final_evaluation(
     config: RunConfig,
     out_dir: Path,
@@ -507,6 +525,7 @@ def final_evaluation(
     episodes (sampled actions, the task's step limit), ``test_draws`` draws averaged; with
     ``probe``, the same again with audio and with vision blanked. [(scalars, records)]."""
     _, policy, ckpt = load_policy(out_dir / "checkpoints" / "best.pt", config)
+    weights = weights_digest(policy)
     policy.to(device)
     out = []
     for blank in (None, *(("audio", "visual") if config.probe != "none" else ())):
@@ -526,6 +545,7 @@ def final_evaluation(
             progress=EpisodeCount(what, total, on_phase),
             should_stop=should_stop,
             checkpoint_update=ckpt["update"],
+            kept=KeptDraws(out_dir / "final", _final_key(config, weights, ckpt["update"], blank)),
         )
         prefix = "test" if blank is None else f"probe/{blank}"
         scalars = {f"{prefix}/{k}": summary[k] for k in ("spl", "sr", "sna", "softspl")}

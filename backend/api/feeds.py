@@ -386,6 +386,15 @@ class Feeds:
     def run_list(self):
         return self._subscribe("list", lambda idle: ListFeed(self.store, idle))
 
+    def wake_ups(self) -> dict:
+        """Changing wake-ups so far of each running feed, by source ("list", ("run", id)); for
+        benchmarks (a feed that stopped and started again counts from 0)."""
+        out: dict = {}
+        for feeds in list(self._loops.values()):
+            for source, feed in list(feeds.items()):
+                out[source] = out.get(source, 0) + feed.version
+        return out
+
     def wake_all(self) -> None:
         """Wake every stream of every loop; safe from any thread (a signal handler)."""
         for loop, feeds in list(self._loops.items()):
