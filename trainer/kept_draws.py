@@ -5,7 +5,8 @@ final evaluation that always starts over may never fit between two interruptions
 
 A draw played again gives the same records (evaluation owns its randomness: evaluate.py), so a
 kept draw stands for the one it replaces. It is used only for the same network weights and
-the same evaluation (split, sounds, episodes, blanking, seed, greedy or sampled, step limit);
+the same evaluation (what ``key`` holds: for a run's final evaluation, train._final_key's
+split, sounds, episodes, blanking, greedy or sampled, step limit; its seed is always 0);
 anything else finds no kept draw and plays it.
 """
 
