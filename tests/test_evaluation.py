@@ -297,6 +297,45 @@ def test_audio_probe_skips_the_spectrograms_and_plays_the_same(smoke_checkpoint,
     assert len({r.spl for r in heard}) > 1 or len({len(r.trajectory) for r in heard}) > 1
 
 
+class RowByRow:
+    """A policy whose rows cannot depend on the batch: each row is its own forward. (Whether
+    the network's kernels give the same rows at any batch is the CPU's property, checked where
+    the study runs by benchmarks/bench_eval_envs.py.)"""
+
+    def __init__(self, policy):
+        self.policy = policy
+
+    def eval(self):
+        self.policy.eval()
+
+    def act(self, obs, hidden, masks, deterministic, uniforms):
+        rows = [
+            self.policy.act(
+                {k: v[i : i + 1] for k, v in obs.items()},
+                hidden[i : i + 1],
+                masks[i : i + 1],
+                deterministic,
+                None if uniforms is None else uniforms[i : i + 1],
+            )
+            for i in range(hidden.shape[0])
+        ]
+        return tuple(torch.cat(parts) for parts in zip(*rows, strict=True))
+
+
+@pytest.mark.parametrize("blank", [None, "audio"])
+def test_records_do_not_depend_on_how_many_episodes_play_side_by_side(smoke_checkpoint, blank):
+    """Episode e of draw k is the same walk whether 2 or 5 envs play the evaluation: its
+    start, sound, action samples and probe draws are its own, whichever row plays it."""
+    config, policy, _ = load_policy(smoke_checkpoint / "checkpoints" / "best.pt")
+    args = dict(num_episodes=7, blank=blank, draws=2, deterministic=False, seed=3)
+    played = {}
+    for envs in (2, 5):
+        _, records = evaluate(RowByRow(policy), config, "val", num_envs=envs, **args)
+        played[envs] = [r.to_dict() for r in records]
+    assert len(played[2]) == 14 and played[2] == played[5]
+    assert len({json.dumps(r["trajectory"]) for r in played[2]}) > 1  # not one walk for all
+
+
 def test_eval_cli_rejects_bad_draws(smoke_checkpoint):
     r = subprocess.run(
         [sys.executable, "-m", "trainer", "eval", "--checkpoint",

@@ -36,6 +36,11 @@ BLANKS = ("audio", "visual")
 BLANK_MODES = ("shuffle", "mean", "zero")
 MODALITY_KEYS = {"audio": ("spectrogram",), "visual": ("depth", "rgb")}
 SUMMARY_KEYS = {"spl": "spl", "sr": "success", "sna": "sna", "softspl": "softspl"}
+# Episodes played side by side. Each episode's records do not depend on it (its own generators,
+# its own row of the network: tests/test_evaluation.py), and the network's forward, nearly all
+# of an evaluation's time, runs 1.6-1.9x more rows per second at 32 than at 8 on 2 cores
+# (benchmarks/bench_eval_envs.py).
+EVAL_ENVS = 32
 
 
 def episode_seed(seed: int, episode_id: str, stream: int = 0) -> int:
@@ -226,7 +231,7 @@ def evaluate(
     record_frames: int = 0,
     seed: int = 0,
     draws: int = 1,
-    num_envs: int = 8,
+    num_envs: int = EVAL_ENVS,
     device: str | torch.device = "cpu",
     progress: Callable[[int], object] | None = None,
     should_stop: Callable[[], bool] | None = None,
