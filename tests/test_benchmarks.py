@@ -114,3 +114,33 @@ def test_time_to_result_summary_medians_and_speedup():
     assert summary["sides"]["candidate"]["median_train_minutes"] == 10
     assert summary["speedup_median"] == pytest.approx(4.0)
     assert summary["final_val_spl_difference"]["mean"] == pytest.approx(0.01)
+
+
+def test_bench_eval_envs_plays_each_count_round_by_round(tmp_path):
+    out = tmp_path / "envs.json"
+    r = subprocess.run(
+        [sys.executable, "benchmarks/bench_eval_envs.py", "--preset", "smoke", "--split", "val"]
+        + ["--episodes", "4", "--envs", "2", "4", "--rounds", "2", "--json", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = json.loads(out.read_text())
+    assert [(row["round"], row["envs"]) for row in result["rows"]] == [
+        (0, 2),
+        (0, 4),
+        (1, 2),
+        (1, 4),
+    ]
+    assert all(row["episodes_per_min"] > 0 and row["agent_steps"] > 0 for row in result["rows"])
+    assert result["machine"]["cores"] >= 1 and result["episodes"] == 4
+    r = subprocess.run(
+        [sys.executable, "benchmarks/bench_eval_envs.py", "--preset", "smoke", "--envs", "0"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2 and "every --envs and --rounds at least 1" in r.stderr
