@@ -13,6 +13,8 @@ Measures, through uvicorn and httpx on loopback:
   ``GET /api/runs`` p95, for the dashboard's page (50 runs) and the API's largest (1,000).
   The simulator's caches are filled first (``avnav sim prewarm``); each window with streams
   is compared with its two neighbours without, and the cost's 95 % interval is over them.
+  The clients stand for browsers on other machines: ``--clients nice`` runs them at nice 19,
+  ``--clients idle`` under SCHED_IDLE (they then never preempt training).
 Goals (issues 5 and 16): p95 < 100 ms for both queries, events-to-client < 1 s; N = 100 clients
 cost < 5 % of training frames/s and keep ``GET /api/runs`` p95 < 100 ms.
 """
@@ -32,6 +34,14 @@ import httpx
 import numpy as np
 from latency import percentiles
 from machine import describe
+
+
+def _sched_idle() -> None:
+    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+
+
+# How the fan-out's clients are scheduled (``--clients``): set in the client process before it runs.
+CLIENT_POLICIES = {"nice": lambda: os.nice(19), "idle": _sched_idle}
 
 
 def free_port() -> int:
@@ -149,6 +159,7 @@ def fanout(
     train_nice: int = 0,
     settle: float = 5.0,
     feeds=None,
+    clients_policy: str = "nice",
 ) -> dict:
     """Training frames/s and run-list latency in windows of ``window`` s, alternately with
     no stream open and with ``clients`` dashboards' 200 streams open, ``rounds`` open windows
@@ -188,11 +199,14 @@ def fanout(
     worker = subprocess.Popen(["nice", "-n", str(train_nice), sys.executable, "-m", "backend",
                                "worker"], cwd=root,
                               env={**os.environ, **env}, stdout=subprocess.DEVNULL)  # fmt: skip
-    # The clients stand for browsers on other machines: niced, so that on this machine they
-    # take what training leaves (the server's own cost is measured).
-    followers = subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", CLIENTS, base,
-                                  str(run), str(clients)], stdin=subprocess.PIPE,
-                                 stdout=subprocess.PIPE, text=True)  # fmt: skip
+    # The clients stand for browsers on other machines: so that on this machine they take
+    # only what training leaves (the server's own cost is measured), they run at nice 19 or,
+    # closer still, under SCHED_IDLE, whose wake-ups never preempt a normal task (a nice-19
+    # task's may: each of training's two threads it preempts stalls the other).
+    followers = subprocess.Popen([sys.executable, "-c", CLIENTS, base, str(run), str(clients)],
+                                 preexec_fn=CLIENT_POLICIES[clients_policy],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                 text=True)  # fmt: skip
 
     def tell(command: str) -> float:
         began = time.perf_counter()
@@ -299,7 +313,7 @@ def fanout(
         low, high = map(float, stats.t.interval(0.95, len(costs) - 1, loc=np.mean(costs),
                                                 scale=stats.sem(costs)))  # fmt: skip
     return {"clients": clients, "streams": 2 * clients, "window_s": window,
-            "train_nice": train_nice, "windows": windows,
+            "train_nice": train_nice, "clients_policy": clients_policy, "windows": windows,
             "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
             "fps_cost_percent_per_round": costs,
             "fps_cost_percent_mean_ci95": [float(np.mean(costs)), low, high],
@@ -323,6 +337,8 @@ def main() -> None:
                         help="the fan-out's worker (and so its training) at this nice")  # fmt: skip
     parser.add_argument("--server-nice", type=int, default=0,
                         help="the server (event loop, request threads) at this nice")  # fmt: skip
+    parser.add_argument("--clients", choices=sorted(CLIENT_POLICIES), default="nice",
+                        help="the fan-out's clients at nice 19 or under SCHED_IDLE")  # fmt: skip
     parser.add_argument("--json")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="avnav-bench-api-"))
@@ -403,7 +419,8 @@ def main() -> None:
         result["server_nice"] = args.server_nice
         result["fanout"] = fanout(base, store, env, args.fanout, args.rounds, args.window_seconds,
                                   args.warmup_frames, args.train_nice,
-                                  args.settle_seconds, app.state.feeds)  # fmt: skip
+                                  args.settle_seconds, app.state.feeds,
+                                  args.clients)  # fmt: skip
     server.should_exit = True
     print(json.dumps(result, indent=2))
     if args.json:

@@ -144,3 +144,24 @@ def test_bench_eval_envs_plays_each_count_round_by_round(tmp_path):
         timeout=120,
     )
     assert r.returncode == 2 and "every --envs and --rounds at least 1" in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("policy", "expected"), [("idle", os.SCHED_IDLE), ("nice", os.SCHED_OTHER)]
+)
+def test_fanout_clients_run_under_the_policy_asked_for(policy, expected):
+    """bench_api.py's clients stand for browsers elsewhere: the process they run in is
+    scheduled as --clients says (nice 19, or SCHED_IDLE that never preempts training)."""
+    import bench_api
+
+    probe = "import os; print(os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0))"
+    r = subprocess.run(
+        [sys.executable, "-c", probe],
+        preexec_fn=bench_api.CLIENT_POLICIES[policy],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    scheduler, nice = map(int, r.stdout.split())
+    assert scheduler == expected
+    assert nice == (19 if policy == "nice" else os.getpriority(os.PRIO_PROCESS, 0))
