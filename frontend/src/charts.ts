@@ -91,6 +91,11 @@ export class Chart {
   private readonly observer: ResizeObserver | null;
   private data: ChartData;
   private readonly y: YView = { log: false, min: null, max: null };
+  // The y axis only widens while a plot lives. uPlot lays a chart out again at most twice when
+  // an axis changes size; tick labels whose length flips with the plot's height (PPO's policy
+  // loss at ~1e-8: "-1.5e-8" / "-1.49e-8") would otherwise leave the axis wider than the room
+  // laid out for it, sticking out of the chart's left edge.
+  private yAxisWidth = 0;
 
   constructor(
     readonly el: HTMLElement,
@@ -239,6 +244,7 @@ export class Chart {
 
   private build(): void {
     const { lines, bands = [], title, xLabel } = this.options;
+    this.yAxisWidth = 0;
     const value = (_u: uPlot, v: number | null, si: number, idx: number | null) => this.legendText(si, v, idx);
     const opts: uPlot.Options = {
       title,
@@ -260,7 +266,7 @@ export class Chart {
           values: (_u, splits) => tickLabels(splits),
           incrs: this.options.integerX === false ? undefined : INTEGER_INCRS,
         },
-        { stroke: "#555", grid: { stroke: "#eee" }, ticks: { stroke: "#ddd" }, size: (_u, values) => axisSize(values), values: (_u, splits) => tickLabels(splits) },
+        { stroke: "#555", grid: { stroke: "#eee" }, ticks: { stroke: "#ddd" }, size: (_u, values) => (this.yAxisWidth = Math.max(this.yAxisWidth, axisSize(values))), values: (_u, splits) => tickLabels(splits) },
       ],
       series: [
         { label: xLabel, value },
