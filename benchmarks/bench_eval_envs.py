@@ -20,7 +20,7 @@ import argparse
 import json
 import time
 
-from machine import describe
+from machine import describe, report
 
 
 def load(args):
@@ -85,10 +85,7 @@ def main() -> None:
         }
         result["rows"].append(row)
         print(json.dumps(row), flush=True)
-    print(json.dumps(result, indent=2))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
+    report(result, args.json)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import json
 import os
 import time
 
-from machine import describe
+from machine import describe, report
 
 
 def main() -> None:
@@ -49,10 +49,7 @@ def main() -> None:
         records[name] = [r.to_dict() for r in recs]
         print(name, json.dumps(result[name]), flush=True)
     result["same_records"] = records["computing spectrograms"] == records["without them"]
-    print(json.dumps(result, indent=2))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
+    report(result, args.json)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ CPU's model and the flags that matter are read from the machine, never assumed.
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 
@@ -35,3 +36,11 @@ def describe() -> dict:
         "python": platform.python_version(),
         "platform": platform.platform(),
     }
+
+
+def report(result: dict, path: str | None) -> None:
+    """Print a benchmark's result as JSON and, given a path, write it there too."""
+    print(json.dumps(result, indent=2))
+    if path:
+        with open(path, "w") as f:
+            json.dump(result, f, indent=2)
