@@ -33,7 +33,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 from latency import percentiles
-from machine import describe
+from machine import describe, report
 
 
 def _sched_idle() -> None:
@@ -422,9 +422,7 @@ def main() -> None:
                                   args.settle_seconds, app.state.feeds,
                                   args.clients)  # fmt: skip
     server.should_exit = True
-    print(json.dumps(result, indent=2))
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2))
+    report(result, args.json)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from machine import describe
+from machine import describe, save
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -82,8 +82,7 @@ def main() -> None:
                 )
     machine = describe()
     print("machine:", json.dumps(machine))
-    if args.json:
-        Path(args.json).write_text(json.dumps({"machine": machine, "rows": rows}, indent=2))
+    save({"machine": machine, "rows": rows}, args.json)
 
 
 if __name__ == "__main__":

@@ -22,13 +22,12 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import os
 import tempfile
 
 import torch
 from bench_train import SHAPES, network_fps
-from machine import describe
+from machine import describe, save
 
 
 def end_to_end_fps(device: str, envs: int, steps: int, updates: int) -> float:
@@ -123,9 +122,7 @@ def main() -> None:
             if k in row
         )
         print(f"{envs:>4} envs: network {row['network_fps']:,.0f} frames/s{extra}", flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+    save(results, args.json)
 
 
 if __name__ == "__main__":

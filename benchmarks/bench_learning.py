@@ -25,7 +25,7 @@ from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
-from machine import describe
+from machine import describe, save
 
 
 def summary(infos) -> dict[str, float]:
@@ -224,8 +224,7 @@ def main() -> None:
             f"{r['preset']:>30}  {100 * r['spl']:5.1f}  {100 * r['success']:5.1f}"
             f"  {100 * r['sna']:5.1f}  {r.get('minutes', 0):6.1f}  {r.get('frames', '')}"
         )
-    if args.json:
-        Path(args.json).write_text(json.dumps({"machine": describe(), "rows": rows}, indent=2))
+    save({"machine": describe(), "rows": rows}, args.json)
 
 
 if __name__ == "__main__":

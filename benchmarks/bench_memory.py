@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from machine import describe
+from machine import describe, save
 
 AGENTS = 16  # envs of the vector env: one agent each
 
@@ -86,8 +86,7 @@ def main() -> None:
         "seconds": time.perf_counter() - t,
         "samples": samples,
     }
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=2))
+    save(out, args.json)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
-from machine import describe  # noqa: E402
+from machine import describe, save  # noqa: E402
 
 
 def machine() -> dict:
@@ -199,9 +199,7 @@ def main() -> None:
         print(f"\n## {label} ({time.perf_counter() - t:.0f} s)")
         for k, v in part.items():
             print(f"{k:>55}: {v:,.2f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+    save(results, args.json)
 
 
 if __name__ == "__main__":

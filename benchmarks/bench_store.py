@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from latency import percentiles  # noqa: E402
-from machine import describe  # noqa: E402
+from machine import describe, save  # noqa: E402
 
 KEYS = 20
 
@@ -175,7 +175,7 @@ def main() -> None:
             )
     if args.json:
         results["machine"] = describe()
-        Path(args.json).write_text(json.dumps(results, indent=2))
+    save(results, args.json)
 
 
 if __name__ == "__main__":

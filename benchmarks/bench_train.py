@@ -18,13 +18,12 @@ For concat and crfn at 128x128 depth + the replica-like spectrogram:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import tempfile
 import time
 
 import torch
-from machine import describe
+from machine import describe, save
 from torch.utils.flop_counter import FlopCounterMode
 
 SHAPES = {"depth": (128, 128, 1), "spectrogram": (65, 69, 2)}
@@ -423,9 +422,7 @@ def main() -> None:
             shown = ", ".join(f"{k} {v:,.2f}" if isinstance(v, float) else f"{k} {v}"
                               for k, v in row.items())  # fmt: skip
             print(f"{fusion:>7} {name:>11}: {shown}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+    save(results, args.json)
 
 
 if __name__ == "__main__":

@@ -38,9 +38,14 @@ def describe() -> dict:
     }
 
 
-def report(result: dict, path: str | None) -> None:
-    """Print a benchmark's result as JSON and, given a path, write it there too."""
-    print(json.dumps(result, indent=2))
+def save(result: dict, path: str | None) -> None:
+    """Write a benchmark's result as JSON to ``path`` (its ``--json``); nothing when not given."""
     if path:
         with open(path, "w") as f:
             json.dump(result, f, indent=2)
+
+
+def report(result: dict, path: str | None) -> None:
+    """Print a benchmark's result as JSON and ``save`` it."""
+    print(json.dumps(result, indent=2))
+    save(result, path)
