@@ -188,7 +188,10 @@ def test_many_streams_share_one_poller_and_each_gets_every_point_once(live, monk
         points = [(p["key"], p["update"]) for e, _, d in events if e == "points" for p in d]
         assert sorted(points) == want and len(points) == len(want), i  # all of them, once
     # Per-stream polling read the points ~4 times a second per stream (> 24 x 12 reads here).
-    assert reads["points"] < 120, reads
+    # Shared, the count is the poller's reads plus the catch-up reads of streams the 40-point
+    # window slid past, which depend on scheduling (up to 126 seen on 2 cores, where a bound of
+    # 120 failed 4 runs in 14).
+    assert reads["points"] < 24 * 12, reads
 
 
 def test_streams_of_one_run_share_coalesced_wake_ups_and_one_encoding(live, monkeypatch):
