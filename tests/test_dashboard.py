@@ -466,6 +466,9 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
             spl = rng.uniform(low, low + 0.3, 20)
             store.add_episodes(run, [episode_row(str(k), v, split="test") for k, v in
                                      enumerate(spl)])  # fmt: skip
+            probes = [episode_row(str(k), v / 2, split="test", blank=blank, blank_mode="shuffle")
+                      for k, v in enumerate(spl) for blank in ("audio", "visual")]  # fmt: skip
+            store.add_episodes(run, probes)
     with serving(url) as base:
         expected = httpx.get(f"{base}/api/compare", params={"a": "1,2,3", "b": "4,5,6"}).json()
         context, page, errors = desktop(browser, height=900)
@@ -481,6 +484,20 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
         assert float(overall.get_attribute("data-low")) == pytest.approx(
             expected["difference"]["low"]
         )
+        # Laid out for a desktop: nothing sticks out of the page (the two probe tables stack
+        # when they do not fit side by side), and no two axis labels of the plot overlap.
+        page.wait_for_selector("#probe-visual tbody tr")
+        width = page.evaluate("[document.documentElement.scrollWidth, window.innerWidth]")
+        assert width[0] <= width[1], width
+        boxes = page.locator("#forest-plot text.forest-tick").evaluate_all(
+            "ts => ts.map(t => { const b = t.getBoundingClientRect(); return [b.left, b.right] })"
+        )
+        boxes.sort()
+        gaps = [b[0] - a[1] for a, b in zip(boxes[:-1], boxes[1:], strict=True)]
+        assert len(boxes) >= 3 and min(gaps) >= 0, boxes
+        # ... and they label the whole axis (round values across it), not just zero and ±2.
+        plot = page.locator("#forest-plot").bounding_box()
+        assert boxes[-1][1] - boxes[0][0] > 0.25 * plot["width"], (boxes, plot)
         # Another metric and margin recompute the verdict.
         page.select_option("#paired-metric", "sna")
         page.wait_for_function(

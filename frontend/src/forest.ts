@@ -2,12 +2,14 @@
 // episodes) and the overall difference (its interval over seeds), with the zero line and the
 // equivalence margin. Numbers come from GET /api/compare; nothing is computed here.
 import { svg } from "./dom";
+import { decimalsFor } from "./ticks";
 import type { Comparison, Interval } from "./types";
 
 const ROW = 22;
 const LEFT = 190; // row labels
 const RIGHT = 100; // interval text
 const WIDTH = 660;
+const TICK_GAP = 30; // px between two axis labels, so that "−2.0" and "0" never overlap
 
 interface Row {
   label: string;
@@ -69,15 +71,38 @@ export function forestPlot(c: Comparison): SVGSVGElement {
     g.appendChild(value);
     root.appendChild(g);
   });
-  // Axis: zero and the margins, labelled.
-  for (const v of [-c.margin, 0, c.margin]) {
-    const t = svg("text", { class: "forest-tick", x: x(v), y: bottom + 14, "text-anchor": "middle" });
-    t.textContent = v === 0 ? "0" : sign(v);
-    root.appendChild(t);
+  // Axis: round values across the range (zero among them), and the margins where there is room.
+  for (const t of forestTicks(lo, hi, c.margin, (WIDTH - LEFT - RIGHT) / (hi - lo))) {
+    const text = svg("text", { class: "forest-tick", x: x(t.value), y: bottom + 14, "text-anchor": "middle" });
+    text.textContent = t.label;
+    root.appendChild(text);
   }
   return root;
 }
 
-function sign(v: number): string {
-  return `${v > 0 ? "+" : v < 0 ? "−" : ""}${Math.abs(v).toFixed(1)}`;
+/**
+ * The x axis's labels: multiples of a 1-2-5 step, about five across [lo, hi] (so an interval
+ * 90 points wide reads −40 … +40, not just the margins), and ±margin too where it is at least
+ * TICK_GAP px from every other label (on a wide axis the shaded band shows it).
+ */
+export function forestTicks(lo: number, hi: number, margin: number, pxPerUnit: number): { value: number; label: string }[] {
+  if (!(hi > lo) || !Number.isFinite(lo) || !Number.isFinite(hi)) return [];
+  const magnitude = 10 ** Math.floor(Math.log10((hi - lo) / 5));
+  const steps = [1, 2, 5, 10].map((m) => m * magnitude);
+  const step = steps.reduce((best, s) => (Math.abs((hi - lo) / s - 5) < Math.abs((hi - lo) / best - 5) ? s : best));
+  const decimals = decimalsFor(step);
+  const ticks: { value: number; label: string }[] = [];
+  for (let k = Math.ceil(lo / step); k * step <= hi; k++) {
+    const value = Math.abs(k) < 1e-9 ? 0 : k * step;
+    ticks.push({ value, label: value === 0 ? "0" : sign(value, decimals) });
+  }
+  for (const value of [-margin, margin]) {
+    if (value < lo || value > hi || !(margin > 0)) continue;
+    if (ticks.every((t) => Math.abs(t.value - value) * pxPerUnit >= TICK_GAP)) ticks.push({ value, label: sign(value, decimalsFor(margin)) });
+  }
+  return ticks.sort((a, b) => a.value - b.value);
+}
+
+function sign(v: number, decimals = 1): string {
+  return `${v > 0 ? "+" : v < 0 ? "−" : ""}${Math.abs(v).toFixed(decimals)}`;
 }

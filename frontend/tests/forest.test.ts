@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { forestRange, forestRows } from "../src/forest";
+import { forestRange, forestRows, forestTicks } from "../src/forest";
 import type { Comparison, Interval } from "../src/types";
 
 const interval = (mean: number, half: number, over = "episodes"): Interval => ({ mean, low: mean - half, high: mean + half, half, n: 3, over });
@@ -29,5 +29,22 @@ describe("forest plot", () => {
     const [lo2, hi2] = forestRange({ ...comparison("seeds", 0), difference: interval(0.1, 0.2, "seeds") });
     expect(lo2).toBeLessThan(-2);
     expect(hi2).toBeGreaterThan(2);
+  });
+
+  it("labels round values across a wide axis and leaves out margins that would overlap them", () => {
+    // Two seeds: an interval of ±46 points around +1.1, margin ±2 (the study's case).
+    const ticks = forestTicks(-50, 52, 2, 370 / 102);
+    expect(ticks.map((t) => t.label)).toEqual(["−40", "−20", "0", "+20", "+40"]);
+    const px = ticks.map((t) => t.value * (370 / 102));
+    for (let i = 1; i < px.length; i++) expect(px[i] - px[i - 1]).toBeGreaterThanOrEqual(30);
+  });
+
+  it("labels the margins where there is room, and only there", () => {
+    expect(forestTicks(-6.5, 5.5, 2, 370 / 12).map((t) => t.label)).toEqual(["−6", "−4", "−2", "0", "+2", "+4"]);
+    expect(forestTicks(-8, 8, 2.5, 370 / 16).map((t) => t.label)).toEqual(["−5", "−2.5", "0", "+2.5", "+5"]);
+    // ±2.5 would sit 28 px from ±2 and ±3: left out (the shaded band still shows it).
+    expect(forestTicks(-3.2, 3.4, 2.5, 370 / 6.6).map((t) => t.label)).toEqual(["−3", "−2", "−1", "0", "+1", "+2", "+3"]);
+    // A margin on a tick is labelled once.
+    expect(forestTicks(-4.5, 4.5, 2, 370 / 9).map((t) => t.label)).toEqual(["−4", "−2", "0", "+2", "+4"]);
   });
 });
