@@ -442,6 +442,15 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         tags = page.locator("table#runs td.tags").all_inner_texts()
         assert len(tags) == 4 and all("shipped" in t for t in tags)
         shot(page, "runs-shipped-imported")
+        # A shipped run's val checks: its bundle keeps no val episodes, so the page draws them
+        # from the run's val/spl series (in %, no intervals) and says so.
+        run = page.locator("table#runs tbody tr[data-run-id]").first.get_attribute("data-run-id")
+        series = httpx.get(f"{base}/api/runs/{run}/metrics", params={"keys": "val/spl"}).json()
+        page.goto(f"{base}/#/run/{run}")
+        page.wait_for_selector("#val-table tbody tr")
+        spl = page.locator('#val-table tbody td[data-metric="spl"]').all_inner_texts()
+        assert spl == [f"{100 * v:.1f}" for v in series["series"][0]["y"]] and len(spl) == 8
+        assert "val/* metrics" in page.locator("#val-note").inner_text()
         context.close()
         # Imported once: the offer is gone, and a second import would add nothing.
         (study,) = httpx.get(f"{base}/api/shipped").json()

@@ -1,10 +1,12 @@
 // The paper's numbers for one run: SPL / SR / SNA of every val check, in %, each with its 95 %
 // interval over episodes (GET /api/runs/{id}/evaluations), as a chart with bands and a table.
-// Refreshed when the run's stream brings new val episodes.
+// Refreshed when the run's stream brings new val episodes. A run whose val records are not in
+// this database (an imported result bundle keeps the test split's) is drawn from its val/*
+// metrics instead: the same means, without intervals, and said so.
 import { api } from "./api";
 import { Chart, PALETTE, withAlpha, type ChartData, type LineDef } from "./charts";
 import { clear, empty, errorBox, h } from "./dom";
-import type { Evaluation } from "./types";
+import type { Evaluation, Metrics } from "./types";
 import type { Panel } from "./panel";
 
 const METRICS = [
@@ -12,6 +14,34 @@ const METRICS = [
   ["success", "SR"],
   ["sna", "SNA"],
 ] as const;
+
+// The val/* metric each column is logged as (fractions, where evaluations are in %).
+const SERIES = { spl: "val/spl", success: "val/sr", sna: "val/sna" } as const;
+
+/** A val check as the table draws it: from episodes (with intervals) or from the metrics (none). */
+type ValRow = Omit<Evaluation, "episodes" | "draws"> & { episodes: number | null; draws: number | null };
+
+/**
+ * Val checks from a run's val/* series, in %, when no val episodes are stored: one row per
+ * update of val/spl, no intervals, a metric not logged at that update NaN (drawn "—"), episodes
+ * and draws unknown.
+ */
+export function rowsFromSeries(m: Metrics): ValRow[] {
+  const byKey = new Map(m.series.map((s) => [s.key, new Map(s.x.map((x, i) => [x, s.y[i]]))]));
+  const spl = byKey.get(SERIES.spl);
+  if (!spl) return [];
+  const rows: ValRow[] = [];
+  for (const [update, value] of [...spl].sort((a, b) => a[0] - b[0])) {
+    const success = byKey.get(SERIES.success)?.get(update) ?? NaN;
+    const sna = byKey.get(SERIES.sna)?.get(update) ?? NaN;
+    const row = { update, episodes: null, draws: null } as ValRow;
+    for (const [key, v] of [["spl", value], ["success", success], ["sna", sna]] as const) {
+      Object.assign(row, { [key]: 100 * v, [`${key}_low`]: NaN, [`${key}_high`]: NaN });
+    }
+    rows.push(row);
+  }
+  return rows;
+}
 
 export interface ValPanel extends Panel {
   /** Fetch again (debounced): a val check may have finished. */
@@ -24,13 +54,19 @@ export function valPanel(runId: number, root: HTMLElement): ValPanel {
   let timer: ReturnType<typeof setTimeout> | null = null;
   const chartEl = h("div", { id: "chart-val", class: "chart-card" });
   const tableBox = h("div", { class: "table-wrap" });
-  const note = h("div", { class: "field-hint" }, "Each val check: the mean over its episodes (draws averaged), shaded and in brackets its 95 % Student-t interval over episodes.");
+  const EPISODES_NOTE = "Each val check: the mean over its episodes (draws averaged), shaded and in brackets its 95 % Student-t interval over episodes.";
+  const note = h("div", { class: "field-hint", id: "val-note" }, EPISODES_NOTE);
   root.append(chartEl, tableBox, note);
 
   async function load(): Promise<void> {
-    let rows: Evaluation[];
+    let rows: ValRow[];
+    let fromMetrics = false;
     try {
       rows = await api.evaluations(runId, "val");
+      if (!rows.length) {
+        rows = rowsFromSeries(await api.metrics(runId, Object.values(SERIES)));
+        fromMetrics = rows.length > 0;
+      }
     } catch (err) {
       if (disposed) return;
       clear(tableBox);
@@ -44,11 +80,14 @@ export function valPanel(runId: number, root: HTMLElement): ValPanel {
       tableBox.append(empty("No val check yet: the first comes at the run's first eval_interval."));
       return;
     }
+    note.textContent = fromMetrics
+      ? "From the run's val/* metrics: this database holds no val episodes of the run (a result bundle keeps the test split's; `avnav bundle export --all-episodes` keeps them all), so no intervals."
+      : EPISODES_NOTE;
     draw(rows);
-    table(rows);
+    table(rows, !fromMetrics);
   }
 
-  function draw(rows: Evaluation[]): void {
+  function draw(rows: ValRow[]): void {
     if (!chart) {
       const lines: LineDef[] = [];
       const bands = [];
@@ -63,25 +102,29 @@ export function valPanel(runId: number, root: HTMLElement): ValPanel {
     }
     const data: ChartData = [rows.map((r) => r.update)];
     for (const [key] of METRICS) {
-      data.push(rows.map((r) => r[key]), rows.map((r) => r[`${key}_high`]), rows.map((r) => r[`${key}_low`]));
+      const bound = (v: number) => (Number.isFinite(v) ? v : null);
+      data.push(rows.map((r) => bound(r[key])), rows.map((r) => bound(r[`${key}_high`])), rows.map((r) => bound(r[`${key}_low`])));
     }
     chart.setData(data);
   }
 
-  function table(rows: Evaluation[]): void {
-    const cell = (r: Evaluation, key: (typeof METRICS)[number][0]) =>
-      h("td", { class: "num", "data-metric": key }, `${r[key].toFixed(1)} [${r[`${key}_low`].toFixed(1)}, ${r[`${key}_high`].toFixed(1)}]`);
+  function table(rows: ValRow[], intervals: boolean): void {
+    const interval = (r: ValRow, key: (typeof METRICS)[number][0]) =>
+      Number.isFinite(r[`${key}_low`]) ? ` [${r[`${key}_low`].toFixed(1)}, ${r[`${key}_high`].toFixed(1)}]` : "";
+    const cell = (r: ValRow, key: (typeof METRICS)[number][0]) =>
+      h("td", { class: "num", "data-metric": key }, Number.isFinite(r[key]) ? `${r[key].toFixed(1)}${interval(r, key)}` : "—");
+    const count = (n: number | null) => h("td", { class: "num" }, n === null ? "—" : String(n));
     clear(tableBox);
     tableBox.append(
       h(
         "table",
         { id: "val-table", class: "data compact" },
-        h("thead", {}, h("tr", {}, ...["update", "episodes", "draws", ...METRICS.map(([, n]) => `${n} (%) [95 % CI]`)].map((t) => h("th", { class: "num" }, t)))),
+        h("thead", {}, h("tr", {}, ...["update", "episodes", "draws", ...METRICS.map(([, n]) => `${n} (%)${intervals ? " [95 % CI]" : ""}`)].map((t) => h("th", { class: "num" }, t)))),
         h(
           "tbody",
           {},
           rows.map((r) =>
-            h("tr", { "data-update": String(r.update) }, h("td", { class: "num" }, String(r.update)), h("td", { class: "num" }, String(r.episodes)), h("td", { class: "num" }, String(r.draws)), ...METRICS.map(([k]) => cell(r, k))),
+            h("tr", { "data-update": String(r.update) }, h("td", { class: "num" }, String(r.update)), count(r.episodes), count(r.draws), ...METRICS.map(([k]) => cell(r, k))),
           ),
         ),
       ),

@@ -3,6 +3,7 @@ import { duration } from "../src/format";
 import { orderGroups } from "../src/pages/launch";
 import { compareHash, parseIds, parseRoute } from "../src/router";
 import { parseValues } from "../src/schema-form";
+import { rowsFromSeries } from "../src/val-panel";
 import type { Preset, RunListItem } from "../src/types";
 
 describe("routes", () => {
@@ -118,5 +119,28 @@ describe("the runs page's view in the URL", () => {
     expect(ids(grouped(runs, ""))).toEqual([[null, [5, 4, 3, 2]]]);
     expect(ids(grouped(runs, "sweep"))).toEqual([["Sweep #2", [5, 3]], ["Not in a sweep", [4]], ["Sweep #1", [2]]]);
     expect(ids(grouped(runs, "preset"))).toEqual([["Preset smoke", [5, 3]], ["No preset (a config of its own)", [4]], ["Preset tiny-crfn", [2]]]);
+  });
+});
+
+describe("val checks from a run's metrics", () => {
+  const series = (key: string, x: number[], y: number[]) => ({ key, axis: "update" as const, count: x.length, downsampled: false, x, y, y_min: y, y_max: y });
+  const metrics = (s: ReturnType<typeof series>[]) => ({ run_id: 1, axis: "update" as const, cursor: "0", last_point_id: 0, series: s });
+
+  it("gives one row per val/spl update, in %, without intervals", () => {
+    const rows = rowsFromSeries(
+      metrics([series("val/spl", [100, 50], [0.25, 0.125]), series("val/sr", [50, 100], [0.5, 0.75]), series("val/sna", [100], [0.1])]),
+    );
+    expect(rows.map((r) => r.update)).toEqual([50, 100]);
+    expect(rows.map((r) => [r.spl, r.success])).toEqual([
+      [12.5, 50],
+      [25, 75],
+    ]);
+    expect(rows[1].sna).toBeCloseTo(10);
+    expect(Number.isNaN(rows[0].sna)).toBe(true); // not logged at update 50
+    expect(Number.isNaN(rows[1].spl_low) && rows[1].episodes === null).toBe(true);
+  });
+
+  it("gives nothing for a run without val/spl", () => {
+    expect(rowsFromSeries(metrics([series("val/spl", [], []), series("val/sr", [1], [0.5])]))).toEqual([]);
   });
 });
