@@ -425,8 +425,10 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
 
     source = Store(f"sqlite:///{tmp_path / 'source.db'}")
     results = tmp_path / "results"
-    export_runs(source, finished_runs(source), results / "crfn-quick-v1",
-                title="CRFN reproduction study")  # fmt: skip
+    runs = finished_runs(source)
+    for run in runs:  # a training curve beside the val checks
+        source.add_points(run, [(u, 16 * u, "train/spl", u / 10) for u in range(1, 9)])
+    export_runs(source, runs, results / "crfn-quick-v1", title="CRFN reproduction study")
     with serving(f"sqlite:///{tmp_path / 'empty.db'}", AVNAV_RESULTS=str(results)) as base:
         context, page, _ = desktop(browser)
         page.goto(f"{base}/#/runs")
@@ -451,6 +453,10 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         spl = page.locator('#val-table tbody td[data-metric="spl"]').all_inner_texts()
         assert spl == [f"{100 * v:.1f}" for v in series["series"][0]["y"]] and len(spl) == 8
         assert "val/* metrics" in page.locator("#val-note").inner_text()
+        # Compared, the study's runs open on their val SPL (the paper's learning curve).
+        page.goto(f"{base}/#/compare?runs=1,2,3,4")
+        page.wait_for_selector("#compare-key option", state="attached")
+        assert page.locator("#compare-key").input_value() == "val/spl"
         context.close()
         # Imported once: the offer is gone, and a second import would add nothing.
         (study,) = httpx.get(f"{base}/api/shipped").json()

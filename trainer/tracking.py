@@ -65,7 +65,9 @@ METRIC_KEYS = tuple(METRICS)
 # The dashboard's first layouts: the run page's panels and the compare page's first curve.
 RUN_PANELS = ("train/return", "train/success", "train/spl", "train/sna", "loss/policy",
               "loss/value", "loss/entropy", "perf/fps")  # fmt: skip
-COMPARE_KEYS = ("train/spl", "val/spl", "train/success", "train/return")
+# val/spl first: the deterministic evaluation on fixed episodes is a paper's learning curve;
+# train/spl (a running mean over whatever episodes training met) for runs without val checks.
+COMPARE_KEYS = ("val/spl", "train/spl", "train/success", "train/return")
 
 # Run states, in the words the backend's schema uses.
 STATUSES = ("queued", "running", "finished", "failed", "cancelled")
