@@ -280,7 +280,9 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         meta("seed", String(r.seed)),
         meta("preset", r.preset ?? "—"),
         meta("fps", num(r.fps, 0)),
-        meta("ETA", r.status === "running" ? duration(left) : "—"),
+        // The server's ETA covers the training updates left at the current frames/s; val
+        // checks and the final test (tens of minutes for a study's 1,000 x 3) come on top.
+        meta("training ETA", r.status !== "running" ? "—" : r.update >= r.num_updates ? "done (evaluating)" : duration(left)),
         meta("best val SPL / SR / SNA", `${pct(r.best_val_spl)} / ${pct(r.best_val_sr)} / ${pct(r.best_val_sna)}`),
         meta(
           "test SPL / SR / SNA",

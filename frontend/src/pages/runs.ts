@@ -68,7 +68,7 @@ const COLUMNS: Column[] = [
   { title: "Status", sort: "status" },
   { title: "Progress", sort: "progress", desc: true, cls: "col-progress" },
   { title: "FPS", sort: "fps", desc: true, cls: "num", tip: "frames per second" },
-  { title: "ETA", cls: "num" },
+  { title: "ETA", cls: "num", tip: "the training updates left at the current frames/s (val checks and the final test come on top)" },
   { title: "Name", sort: "name" },
   { title: "Fusion", sort: "fusion" },
   { title: "Dataset", sort: "dataset" },
