@@ -173,9 +173,7 @@ def main() -> None:
                 f" {c['read_list_and_series']['p50_ms']:.1f}/"
                 f"{c['read_list_and_series']['p95_ms']:.1f} ms"
             )
-    if args.json:
-        results["machine"] = describe()
-    save(results, args.json)
+    save({**results, "machine": describe()}, args.json)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,10 @@ const METRICS = [
 // The val/* metric each column is logged as (fractions, where evaluations are in %).
 const SERIES = { spl: "val/spl", success: "val/sr", sna: "val/sna" } as const;
 
+const EPISODES_NOTE = "Each val check: the mean over its episodes (draws averaged), shaded and in brackets its 95 % Student-t interval over episodes.";
+const METRICS_NOTE =
+  "From the run's val/* metrics: this database holds no val episodes of the run (a result bundle keeps the test split's; `avnav bundle export --all-episodes` keeps them all), so no intervals.";
+
 /** A val check as the table draws it: from episodes (with intervals) or from the metrics (none). */
 type ValRow = Omit<Evaluation, "episodes" | "draws"> & { episodes: number | null; draws: number | null };
 
@@ -54,7 +58,6 @@ export function valPanel(runId: number, root: HTMLElement): ValPanel {
   let timer: ReturnType<typeof setTimeout> | null = null;
   const chartEl = h("div", { id: "chart-val", class: "chart-card" });
   const tableBox = h("div", { class: "table-wrap" });
-  const EPISODES_NOTE = "Each val check: the mean over its episodes (draws averaged), shaded and in brackets its 95 % Student-t interval over episodes.";
   const note = h("div", { class: "field-hint", id: "val-note" }, EPISODES_NOTE);
   root.append(chartEl, tableBox, note);
 
@@ -80,9 +83,7 @@ export function valPanel(runId: number, root: HTMLElement): ValPanel {
       tableBox.append(empty("No val check yet: the first comes at the run's first eval_interval."));
       return;
     }
-    note.textContent = fromMetrics
-      ? "From the run's val/* metrics: this database holds no val episodes of the run (a result bundle keeps the test split's; `avnav bundle export --all-episodes` keeps them all), so no intervals."
-      : EPISODES_NOTE;
+    note.textContent = fromMetrics ? METRICS_NOTE : EPISODES_NOTE;
     draw(rows);
     table(rows, !fromMetrics);
   }
