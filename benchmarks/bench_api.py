@@ -6,13 +6,17 @@ Measures, through uvicorn and httpx on loopback:
 - p50/p95 of listing 1,000 runs (``GET /api/runs?limit=1000``),
 - p50/p95 of a 2,000-point downsampled series of a 1,000,000-point metric,
 - the delay from a point's commit to its arrival at an SSE client (``/api/runs/{id}/events``);
-- fan-out (``--fanout N``): a real training run (a worker process, tiny, 4 envs x 16 steps)
-  while N clients, which loaded its run page and the runs page once (from another process,
-  as the dashboard does), keep their 2N streams open in every other window of
-  ``--window-seconds``: the run's frames/s in each window (by its own clock) and
-  ``GET /api/runs`` p95, for the dashboard's page (50 runs) and the API's largest (1,000).
-  The simulator's caches are filled first (``avnav sim prewarm``); each window with streams
-  is compared with its two neighbours without, and the cost's 95 % interval is over them.
+- fan-out (``--fanout N``): a real training run (a worker process; ``--train-preset``, by
+  default tiny in a 4 envs x 16 steps shape whose updates come several times a second, the
+  harshest case for the streams; a study's preset on replica-like logs an update every few
+  seconds, as researchers' runs do) while N clients, which loaded its run page and the runs
+  page once (from another process, as the dashboard does), keep their 2N streams open in
+  every other window of ``--window-seconds``: the run's frames/s in each window (by its own
+  clock) and ``GET /api/runs`` p95, for the dashboard's page (50 runs) and the API's largest
+  (1,000). The simulator's caches are filled first (``avnav sim prewarm``: views, and for
+  tiny every train spectrogram; a larger dataset's spectrograms fill as the run trains);
+  each window with streams is compared with its two neighbours without, and the cost's 95 %
+  interval is over them.
   The clients stand for browsers on other machines: ``--clients nice`` runs them at nice 19,
   ``--clients idle`` under SCHED_IDLE (they then never preempt training).
 Goals (issues 5 and 16): p95 < 100 ms for both queries, events-to-client < 1 s; N = 100 clients
@@ -34,6 +38,8 @@ import httpx
 import numpy as np
 from latency import percentiles
 from machine import describe, report
+
+TINY_PRESET = "tiny-depth-concat-quick"
 
 
 def _sched_idle() -> None:
@@ -160,6 +166,7 @@ def fanout(
     settle: float = 5.0,
     feeds=None,
     clients_policy: str = "nice",
+    train_preset: str = TINY_PRESET,
 ) -> dict:
     """Training frames/s and run-list latency in windows of ``window`` s, alternately with
     no stream open and with ``clients`` dashboards' 200 streams open, ``rounds`` open windows
@@ -183,14 +190,17 @@ def fanout(
     from backend.api.feeds import IDLE_SECONDS
     from trainer.presets import preset_config
 
-    # Warm caches: tiny's spectrograms and views on disk before the run starts.
-    prewarm = [sys.executable, "-m", "backend", "sim", "prewarm", "--dataset", "tiny",
-               "--splits", "train", "--sounds", "heard", "--spectrograms"]  # fmt: skip
+    shape = {"num_envs": 4, "rollout_steps": 16} if train_preset == TINY_PRESET else {}
+    config = preset_config(train_preset, num_updates=100_000, eval_interval=0,
+                           checkpoint_interval=1000, **shape)  # fmt: skip
+    # Warm caches on disk before the run starts: the views, and tiny's spectrograms (all of
+    # replica-like's train spectrograms are ~31 GiB: those fill as the run trains, a drift
+    # that a window's two neighbours cancel).
+    prewarm = [sys.executable, "-m", "backend", "sim", "prewarm", "--dataset", config.dataset,
+               "--splits", "train", "--sounds", "heard"]  # fmt: skip
+    if config.dataset == "tiny":
+        prewarm.append("--spectrograms")
     subprocess.run(prewarm, check=True, env={**os.environ, **env}, stdout=subprocess.DEVNULL)
-
-    config = preset_config("tiny-depth-concat-quick", num_envs=4, rollout_steps=16,
-                           num_updates=100_000, eval_interval=0,
-                           checkpoint_interval=1000)  # fmt: skip
     for queued in store.list_runs(status="queued"):  # the worker is to train this one only
         store.request_cancel(queued.id)
     (run,) = store.create_runs([config])
@@ -225,7 +235,7 @@ def fanout(
             r = store.get_run(run)
             if r is not None and r.update and r.update not in ends:
                 ends[r.update] = time.perf_counter()
-            time.sleep(0.1)  # updates take ~1 s: this places them; their length is the run's own
+            time.sleep(0.1)  # updates take 0.3-5 s: this places them; their length is the run's own
 
     windows: list[dict] = []
     try:
@@ -313,7 +323,9 @@ def fanout(
         low, high = map(float, stats.t.interval(0.95, len(costs) - 1, loc=np.mean(costs),
                                                 scale=stats.sem(costs)))  # fmt: skip
     return {"clients": clients, "streams": 2 * clients, "window_s": window,
-            "train_nice": train_nice, "clients_policy": clients_policy, "windows": windows,
+            "train_nice": train_nice, "clients_policy": clients_policy,
+            "train_preset": train_preset, "num_envs": config.num_envs,
+            "rollout_steps": config.rollout_steps, "windows": windows,
             "fps_idle": float(np.mean(idle)), "fps_with_clients": float(np.mean(loaded)),
             "fps_cost_percent_per_round": costs,
             "fps_cost_percent_mean_ci95": [float(np.mean(costs)), low, high],
@@ -339,8 +351,14 @@ def main() -> None:
                         help="the server (event loop, request threads) at this nice")  # fmt: skip
     parser.add_argument("--clients", choices=sorted(CLIENT_POLICIES), default="nice",
                         help="the fan-out's clients at nice 19 or under SCHED_IDLE")  # fmt: skip
+    parser.add_argument("--train-preset", default=TINY_PRESET,
+                        help="the fan-out's training run (tiny: 4 envs x 16 steps)")  # fmt: skip
     parser.add_argument("--json")
     args = parser.parse_args()
+    from trainer.presets import PRESETS
+
+    if args.train_preset not in PRESETS:
+        parser.error(f"--train-preset {args.train_preset!r} is not one of {sorted(PRESETS)}")
     folder = Path(tempfile.mkdtemp(prefix="avnav-bench-api-"))
     os.environ.update(
         AVNAV_DATABASE_URL=f"sqlite:///{folder / 'experiments.db'}",
@@ -420,7 +438,7 @@ def main() -> None:
         result["fanout"] = fanout(base, store, env, args.fanout, args.rounds, args.window_seconds,
                                   args.warmup_frames, args.train_nice,
                                   args.settle_seconds, app.state.feeds,
-                                  args.clients)  # fmt: skip
+                                  args.clients, args.train_preset)  # fmt: skip
     server.should_exit = True
     report(result, args.json)
 
