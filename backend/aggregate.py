@@ -33,6 +33,10 @@ BANDS = {
     "ci95": "mean ± 95 % confidence interval over seeds (Student t)",
 }
 METRICS = ("spl", "success", "sna")
+# Metrics that are fractions by definition (an episode's SPL, success, SNA lie in [0, 1], and so
+# does their mean): a band over few seeds can reach past that range (2 seeds: t = 12.7), where
+# no run can be; it is cut at the range, as the interval's part that can hold the mean.
+FRACTIONS = {"spl", "sr", "success", "sna", "softspl", "clip_fraction"}
 
 
 @dataclass
@@ -105,7 +109,8 @@ def curves(
     store: Store, runs: list[Run], key: str, axis: str = "update", band: str = "std",
     points: int = 200,
 ) -> dict:  # fmt: skip
-    """Per group: the mean of ``key`` over its runs on a common step grid, with the band."""
+    """Per group: the mean of ``key`` over its runs on a common step grid, with the band (cut
+    at [0, 1] for a fraction such as SPL)."""
     if band not in BANDS:
         raise ValueError(f"band: {band!r} is not one of {', '.join(BANDS)}")
     out = []
@@ -130,18 +135,26 @@ def curves(
             warnings.simplefilter("ignore", RuntimeWarning)
             mean = np.nanmean(values, axis=0)
         half = stats.column_halfwidths(values, band)
+        lower, upper = mean - half, mean + half
+        if is_fraction(key):
+            lower, upper = np.clip(lower, 0.0, 1.0), np.clip(upper, 0.0, 1.0)
         out.append(
             {
                 "label": g.label,
                 "runs": [s[0] for s in series],
                 "x": grid.tolist(),
                 "mean": _nulls(mean),
-                "lower": _nulls(mean - half),
-                "upper": _nulls(mean + half),
+                "lower": _nulls(lower),
+                "upper": _nulls(upper),
                 "n": n.tolist(),
             }
         )
-    return {"key": key, "axis": axis, "band": band, "band_meaning": BANDS[band], "groups": out}
+    meaning = BANDS[band] + (", cut at [0, 1]" if is_fraction(key) else "")
+    return {"key": key, "axis": axis, "band": band, "band_meaning": meaning, "groups": out}
+
+
+def is_fraction(key: str) -> bool:
+    return key.rpartition("/")[2] in FRACTIONS
 
 
 def _nulls(values: np.ndarray) -> list[float | None]:

@@ -76,6 +76,21 @@ def test_curves_are_grouped_by_config_minus_seed(client, runs):
     assert client.get("/api/aggregate/curves?runs=1&key=a&band=iqr").status_code == 422
 
 
+def test_bands_of_a_fraction_stop_at_its_range(client, runs):
+    """Two seeds of val SPL 0.0 and 0.1: the Student-t band (t = 12.7) would reach -0.59, where
+    no run's SPL can be; it stops at 0, its upper side is kept. beta_v is no fraction: uncut."""
+    params = {"runs": ",".join(map(str, runs[:2])), "band": "ci95", "points": 6}
+    spl = client.get("/api/aggregate/curves", params={**params, "key": "val/spl"}).json()
+    (g,) = spl["groups"]
+    assert spl["band_meaning"].endswith("cut at [0, 1]")
+    half = 12.706 * np.std([0.0, 0.1], ddof=1) / np.sqrt(2)
+    assert g["mean"][0] == pytest.approx(0.05)
+    assert g["lower"][0] == 0.0 and g["upper"][0] == pytest.approx(0.05 + half, rel=1e-3)
+    beta = client.get("/api/aggregate/curves", params={**params, "key": "fusion/beta_v"}).json()
+    (b,) = beta["groups"]
+    assert b["lower"][0] == pytest.approx(b["mean"][0] - half, rel=1e-3) and b["lower"][0] < 0
+
+
 def test_results_table_in_the_papers_layout(client, runs):
     table = client.get("/api/aggregate/table", params={"runs": ",".join(map(str, runs))}).json()
     rows = {r["label"]: r for r in table["rows"]}
