@@ -187,13 +187,7 @@ def run_result(
     ``blank`` / ``blank_mode`` select a modality probe (None: the normal evaluation; a probe
     without a mode takes whichever mode was stored, the newest checkpoint first).
     """
-    episodes = [
-        e
-        for e in store.episodes(run.id, kind="eval")
-        if e.split == split
-        and e.blank == blank
-        and (blank is None or blank_mode is None or e.blank_mode == blank_mode)
-    ]
+    episodes = store.eval_scores(run.id, split, blank, blank_mode)
     if not episodes:
         return None
     last = max(e.checkpoint_update or 0 for e in episodes)
@@ -216,9 +210,8 @@ def evaluations(store: Store, run: Run, split: str = "val") -> list[dict]:
     mean over episodes (each averaged over its draws) with its 95 % Student-t interval over
     episodes; modality probes left out. In checkpoint order."""
     by_checkpoint: dict[int, list] = {}
-    for e in store.episodes(run.id, kind="eval"):
-        if e.split == split and e.blank is None:
-            by_checkpoint.setdefault(e.checkpoint_update or 0, []).append(e)
+    for e in store.eval_scores(run.id, split):
+        by_checkpoint.setdefault(e.checkpoint_update or 0, []).append(e)
     out = []
     for update, episodes in sorted(by_checkpoint.items()):
         means = _episode_means(episodes, METRICS)

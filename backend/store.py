@@ -28,6 +28,9 @@ from . import rollups
 from .db import StoreError, describe_error, open_engine, writer
 from .models import Checkpoint, Episode, MetricPoint, MetricRollup, Run, Sweep, Worker, utcnow
 
+SCORE_COLUMNS = ("episode_id", "draw", "checkpoint_update", "blank_mode", "spl", "success", "sna",
+                 "softspl")  # fmt: skip
+
 
 def remove_run_folder(folder: str | None, runs_dir: Path) -> Path | None:
     """Remove a deleted run's folder, only if it lies strictly inside the runs folder (never a
@@ -474,3 +477,22 @@ class Store:
             if kind:
                 q = q.where(Episode.kind == kind)
             return list(s.scalars(q))
+
+    def eval_scores(
+        self, run_id: int, split: str, blank: str | None = None, blank_mode: str | None = None
+    ) -> list:
+        """A run's evaluation scores on ``split`` (rows with episode_id, draw,
+        checkpoint_update, blank_mode, spl, success, sna, softspl), for one probe (``blank``;
+        None: the normal evaluation) and, if given, one ``blank_mode``. Only these columns:
+        loading whole episodes decoded every trajectory's JSON, most of a results table's
+        time (a study run holds 9,000 evaluated episodes)."""
+        q = (
+            select(*(getattr(Episode, c) for c in SCORE_COLUMNS))
+            .where(Episode.run_id == run_id, Episode.kind == "eval", Episode.split == split)
+            .where(Episode.blank.is_(None) if blank is None else Episode.blank == blank)
+            .order_by(Episode.id)
+        )
+        if blank is not None and blank_mode is not None:
+            q = q.where(Episode.blank_mode == blank_mode)
+        with self.read() as s:
+            return list(s.execute(q))

@@ -6,7 +6,7 @@ import stat
 import threading
 
 import pytest
-from conftest import make_record
+from conftest import episode_row, make_record
 from sqlalchemy import select, text
 
 from backend.db import StoreError, current_revision, head_revision, make_engine, migrate
@@ -142,6 +142,32 @@ def test_points_are_written_in_bulk(db_url):
     store.add_points(run, [(u, u * 10, "loss/value", u / 2) for u in range(5000)])
     series = store.series(run, "loss/value")
     assert len(series) == 5000 and series[10] == (10, 100, 5.0)
+
+
+def test_eval_scores_are_one_split_and_one_probe_of_the_evaluated_episodes(db_url):
+    """What a results table reads: the scores of a split's evaluated episodes, the normal
+    evaluation or one probe (and one blank mode if asked), never training episodes."""
+    store = Store(db_url)
+    (run,) = store.create_runs(smoke())
+    store.add_episodes(
+        run,
+        [
+            episode_row("0", 0.5, split="test", draw=0),
+            episode_row("0", 0.7, split="test", draw=1),
+            episode_row("1", 0.1, split="val"),
+            episode_row("0", 0.2, split="test", blank="audio", blank_mode="shuffle"),
+            episode_row("0", 0.3, split="test", blank="audio", blank_mode="zero"),
+            episode_row("0", 0.9, split="test", kind="train"),
+        ],
+    )
+    normal = store.eval_scores(run, "test")
+    assert [(e.episode_id, e.draw, e.spl) for e in normal] == [("0", 0, 0.5), ("0", 1, 0.7)]
+    assert normal[0].checkpoint_update == 2 and normal[0].blank_mode is None
+    assert {e.success for e in normal} <= {0.0, 1.0} and normal[0].sna >= 0
+    assert [e.spl for e in store.eval_scores(run, "test", "audio")] == [0.2, 0.3]
+    assert [e.spl for e in store.eval_scores(run, "test", "audio", "zero")] == [0.3]
+    assert [e.spl for e in store.eval_scores(run, "val")] == [0.1]
+    assert store.eval_scores(run, "test", "visual") == []
 
 
 def test_run_states_read_again_the_stopped_runs_only_when_they_change(db_url):
