@@ -35,7 +35,8 @@ BANDS = {
 METRICS = ("spl", "success", "sna")
 # Metrics that are fractions by definition (an episode's SPL, success, SNA lie in [0, 1], and so
 # does their mean): a band over few seeds can reach past that range (2 seeds: t = 12.7), where
-# no run can be; it is cut at the range, as the interval's part that can hold the mean.
+# no run can be; it is cut at the range, as the interval's part that can hold the mean. Not a
+# series with values outside it (one logged in percent, say): that is no fraction.
 FRACTIONS = {"spl", "sr", "success", "sna", "softspl", "clip_fraction"}
 
 
@@ -113,7 +114,7 @@ def curves(
     at [0, 1] for a fraction such as SPL)."""
     if band not in BANDS:
         raise ValueError(f"band: {band!r} is not one of {', '.join(BANDS)}")
-    out = []
+    out, cut = [], False
     for g in groups(runs):
         series = []
         for run in g.runs:
@@ -136,8 +137,8 @@ def curves(
             mean = np.nanmean(values, axis=0)
         half = stats.column_halfwidths(values, band)
         lower, upper = mean - half, mean + half
-        if is_fraction(key):
-            lower, upper = np.clip(lower, 0.0, 1.0), np.clip(upper, 0.0, 1.0)
+        if is_fraction(key) and np.nanmin(values) >= 0 and np.nanmax(values) <= 1:
+            lower, upper, cut = np.clip(lower, 0.0, 1.0), np.clip(upper, 0.0, 1.0), True
         out.append(
             {
                 "label": g.label,
@@ -149,7 +150,7 @@ def curves(
                 "n": n.tolist(),
             }
         )
-    meaning = BANDS[band] + (", cut at [0, 1]" if is_fraction(key) else "")
+    meaning = BANDS[band] + (", cut at [0, 1]" if cut else "")
     return {"key": key, "axis": axis, "band": band, "band_meaning": meaning, "groups": out}
 
 

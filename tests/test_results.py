@@ -89,6 +89,20 @@ def test_bands_of_a_fraction_stop_at_its_range(client, runs):
     beta = client.get("/api/aggregate/curves", params={**params, "key": "fusion/beta_v"}).json()
     (b,) = beta["groups"]
     assert b["lower"][0] == pytest.approx(b["mean"][0] - half, rel=1e-3) and b["lower"][0] < 0
+    assert not beta["band_meaning"].endswith("cut at [0, 1]")
+
+
+def test_a_fraction_logged_in_percent_keeps_its_band(client, store):
+    """A val SPL logged in percent (values past 1) is no fraction: its band is not cut."""
+    ids = store.create_runs([preset_config("smoke", seed=s) for s in (0, 1)])
+    for run, spl in zip(ids, (40.0, 60.0), strict=True):
+        store.add_points(run, [(u, 16 * u, "val/spl", spl) for u in (1, 2)])
+    params = {"runs": ",".join(map(str, ids)), "key": "val/spl", "band": "std"}
+    data = client.get("/api/aggregate/curves", params=params).json()
+    (g,) = data["groups"]
+    sd = np.std([40.0, 60.0], ddof=1)
+    assert g["lower"][0] == pytest.approx(50 - sd) and g["upper"][0] == pytest.approx(50 + sd)
+    assert not data["band_meaning"].endswith("cut at [0, 1]")
 
 
 def test_results_table_in_the_papers_layout(client, runs):
