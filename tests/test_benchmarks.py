@@ -116,6 +116,29 @@ def test_time_to_result_summary_medians_and_speedup():
     assert summary["final_val_spl_difference"]["mean"] == pytest.approx(0.01)
 
 
+def test_bench_results_times_the_compare_page_on_imported_bundles(tmp_path, store):
+    """Four finished runs as bundles: the script imports them into its own database and times
+    each endpoint (all answered 200, else it stops); a folder without bundles is refused."""
+    from conftest import finished_runs
+
+    from backend.bundles import export_runs
+
+    export_runs(store, finished_runs(store), tmp_path / "bundles")
+    out = tmp_path / "results.json"
+    args = ["--bundles", str(tmp_path / "bundles"), "--repeats", "2", "--json", str(out)]
+    r = subprocess.run([sys.executable, "benchmarks/bench_results.py", *args], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = json.loads(out.read_text())
+    # A bundle keeps the test records (3 draws of 4 episodes, 1 probed), not the val one.
+    assert result["runs"] == 4 and result["evaluated_episodes"] == 4 * 13
+    assert len(result["endpoints"]) == 6
+    assert all(t["n"] == 2 and t["p95_ms"] >= t["p50_ms"] > 0 for t in result["endpoints"].values())
+    r = subprocess.run([sys.executable, "benchmarks/bench_results.py", "--bundles", str(tmp_path)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert r.returncode == 2 and "no manifest.json there" in r.stderr
+
+
 def test_bench_eval_envs_plays_each_count_round_by_round(tmp_path):
     out = tmp_path / "envs.json"
     r = subprocess.run(
