@@ -172,7 +172,9 @@ def _episode_means(episodes, metrics) -> dict[str, dict[str, float]]:
     for e in episodes:
         for m in metrics:
             values[m].setdefault(e.episode_id, []).append(getattr(e, m))
-    return {m: {k: float(np.mean(v)) for k, v in d.items()} for m, d in values.items()}
+    # sum / len, not np.mean: the same float for a few draws (numpy sums fewer than 8 values in
+    # order too), at a tenth of the cost over a study's 9,000 records a run.
+    return {m: {k: sum(v) / len(v) for k, v in d.items()} for m, d in values.items()}
 
 
 def run_result(
