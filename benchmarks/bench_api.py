@@ -29,7 +29,6 @@ import argparse
 import json
 import os
 import socket
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -38,6 +37,7 @@ import httpx
 import numpy as np
 from latency import percentiles
 from machine import describe, report
+from scratch import scratch_api_env
 
 TINY_PRESET = "tiny-depth-concat-quick"
 
@@ -197,7 +197,7 @@ def fanout(
     # replica-like's train spectrograms are ~31 GiB: those fill as the run trains, a drift
     # that a window's two neighbours cancel).
     prewarm = [sys.executable, "-m", "backend", "sim", "prewarm", "--dataset", config.dataset,
-               "--splits", "train", "--sounds", "heard"]  # fmt: skip
+               "--splits", "train", "--sounds", config.sounds]  # fmt: skip
     if config.dataset == "tiny":
         prewarm.append("--spectrograms")
     subprocess.run(prewarm, check=True, env={**os.environ, **env}, stdout=subprocess.DEVNULL)
@@ -359,12 +359,7 @@ def main() -> None:
 
     if args.train_preset not in PRESETS:
         parser.error(f"--train-preset {args.train_preset!r} is not one of {sorted(PRESETS)}")
-    folder = Path(tempfile.mkdtemp(prefix="avnav-bench-api-"))
-    os.environ.update(
-        AVNAV_DATABASE_URL=f"sqlite:///{folder / 'experiments.db'}",
-        AVNAV_RUNS=str(folder / "runs"),
-        AVNAV_VIEWER_PORT="off",
-    )
+    scratch_api_env("avnav-bench-api-")
     import uvicorn
 
     from backend.api.app import create_app

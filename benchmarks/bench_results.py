@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import tempfile
 import time
 from pathlib import Path
 
 from latency import percentiles
 from machine import describe, report
+from scratch import scratch_api_env
 
 
 def evaluated(store) -> int:
@@ -42,13 +42,8 @@ def main() -> None:
     bundles = Path(args.bundles)
     if not (bundles / "manifest.json").is_file():
         parser.error(f"--bundles {bundles}: no manifest.json there (a folder of result bundles)")
-    folder = Path(tempfile.mkdtemp(prefix="avnav-bench-results-"))
-    os.environ.update(
-        AVNAV_DATABASE_URL=f"sqlite:///{folder / 'experiments.db'}",
-        AVNAV_RUNS=str(folder / "runs"),
-        AVNAV_VIEWER_PORT="off",
-        AVNAV_ALLOWED_HOSTS="testserver",  # TestClient's Host header
-    )
+    scratch_api_env("avnav-bench-results-")
+    os.environ["AVNAV_ALLOWED_HOSTS"] = "testserver"  # TestClient's Host header
     from fastapi.testclient import TestClient
 
     from backend.api.app import create_app
