@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
-from sqlalchemy import DateTime, insert, select
+from sqlalchemy import DateTime, select
 
 from . import rollups
 from .models import Checkpoint, Episode, MetricPoint, Run
-from .store import Store, _insert_points
+from .store import Store, _insert_episodes, _insert_points
 
 FORMAT = "avnav-bundle"
 VERSION = 1
@@ -187,8 +187,7 @@ def import_bundles(store: Store, path: Path, tags: list[str] = ()) -> ImportRepo
             for wall_time, rows in by_time.items():
                 _insert_points(s, run.id, rows, wall_time)
             rollups.after_insert(s, run.id, [p[:4] for p in points])
-            if episodes:
-                s.execute(insert(Episode), [{"run_id": run.id, **e} for e in episodes])
+            _insert_episodes(s, run.id, episodes)
             for c in checkpoints:
                 s.add(Checkpoint(run_id=run.id, path="", **c))
             report.imported[bid] = run.id

@@ -9,20 +9,23 @@ lets them take different ones.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import socket
 import time
 from collections.abc import Iterator, Sequence
+from dataclasses import MISSING
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, delete, func, insert, select, update
+from sqlalchemy import JSON, Engine, delete, func, select, update
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
 from trainer.config import RunConfig
+from trainer.tracking import stored_fields
 
 from . import rollups
 from .db import StoreError, describe_error, open_engine, writer
@@ -70,6 +73,39 @@ def _insert_points(s: Session, run_id: int, rows, now: float) -> None:
         f"INSERT INTO metric_points {_POINT_COLUMNS} VALUES (?, ?, ?, ?, ?, ?)",
         [(run_id, k, u, e, v, now) for u, e, k, v in rows],
     )
+
+
+# An episode row's columns (all but its key) and what a row may leave out: the record's
+# defaults, as the ORM would fill them for a row written before the field existed.
+_EPISODE_COLUMNS = tuple(c.name for c in Episode.__table__.columns if c.name != "id")
+_EPISODE_JSON = frozenset(c.name for c in Episode.__table__.columns if isinstance(c.type, JSON))
+_EPISODE_DEFAULTS = {name: f.default for name, _, f in stored_fields() if f.default is not MISSING}
+
+
+def _insert_episodes(s: Session, run_id: int, rows: Sequence[dict]) -> None:
+    """Episode rows straight through the driver, as the points: a run's final evaluation and a
+    bundle import write 9,000 rows per run, and the ORM's per-row parameter building took as
+    long as decoding them (docs/BENCHMARKS.md, "Importing the shipped study")."""
+    values = []
+    for r in rows:
+        row = {**_EPISODE_DEFAULTS, **r, "run_id": run_id}
+        missing = [c for c in _EPISODE_COLUMNS if c not in row]
+        if missing:
+            raise ValueError(f"an episode row lacks {missing} (episode {r.get('episode_id')!r})")
+        values.append(
+            tuple(json.dumps(row[c]) if c in _EPISODE_JSON else row[c] for c in _EPISODE_COLUMNS)
+        )
+    if not values:
+        return
+    dbapi = s.connection().connection.driver_connection
+    columns = "(" + ", ".join(f'"{c}"' for c in _EPISODE_COLUMNS) + ")"
+    if s.get_bind().dialect.name == "postgresql":
+        with dbapi.cursor() as cur, cur.copy(f"COPY episodes {columns} FROM STDIN") as c:
+            for v in values:
+                c.write_row(v)
+        return
+    marks = ", ".join("?" * len(_EPISODE_COLUMNS))
+    dbapi.executemany(f"INSERT INTO episodes {columns} VALUES ({marks})", values)
 
 
 def member_name(base: str, config: RunConfig, sweep: dict) -> str:
@@ -403,7 +439,7 @@ class Store:
             return
         with self.write() as s:
             self._check_owner(s, run_id, owner)
-            s.execute(insert(Episode), [{"run_id": run_id, **r} for r in rows])
+            _insert_episodes(s, run_id, rows)
 
     def add_checkpoint(
         self,

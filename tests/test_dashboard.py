@@ -420,7 +420,7 @@ def test_the_runs_page_stays_usable_with_a_thousand_runs(browser, tmp_path):
 def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_path):
     from conftest import finished_runs
 
-    from backend.bundles import export_runs
+    from backend.bundles import export_runs, import_bundles
     from backend.store import Store
 
     source = Store(f"sqlite:///{tmp_path / 'source.db'}")
@@ -436,10 +436,29 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         offer.wait_for(timeout=90_000)
         assert "shipped" in page.locator(".shipped-offer").inner_text()
         shot(page, "runs-empty-shipped-offer")
+        # While the import runs the button counts the runs already in: one is imported here
+        # before the request goes on, and the page's texts are recorded as they change.
+        one = tmp_path / "one"
+        export_runs(source, runs[:1], one / "crfn-quick-v1")
+
+        def import_one_first(route):
+            served = Store(f"sqlite:///{tmp_path / 'empty.db'}")
+            import_bundles(served, one / "crfn-quick-v1", ["shipped", "study:crfn-quick-v1"])
+            time.sleep(2.5)
+            route.continue_()
+
+        page.route("**/api/shipped/*/import", import_one_first)
+        page.evaluate(
+            """() => { window.__texts = [];
+            const b = document.querySelector('.shipped-offer button');
+            new MutationObserver(() => window.__texts.push(b.textContent))
+              .observe(b, {childList: true, characterData: true, subtree: true}); }"""
+        )
         offer.click()
         page.wait_for_function(
             "document.querySelectorAll('table#runs tbody tr[data-run-id]').length === 4"
         )
+        assert "Importing runs… 1 of 4" in page.evaluate("window.__texts")
         assert page.locator("#filter-tag").input_value() == "study:crfn-quick-v1"
         tags = page.locator("table#runs td.tags").all_inner_texts()
         assert len(tags) == 4 and all("shipped" in t for t in tags)

@@ -170,6 +170,37 @@ def test_eval_scores_are_one_split_and_one_probe_of_the_evaluated_episodes(db_ur
     assert store.eval_scores(run, "test", "visual") == []
 
 
+def test_episodes_written_through_the_driver_read_back_as_the_orm_wrote_them(db_url):
+    """add_episodes skips the ORM (driver executemany / COPY): every column, JSON lists,
+    nulls and the defaults of fields an old row lacks must come back as an ORM insert's."""
+    from sqlalchemy import insert
+
+    from backend.models import Episode
+
+    store = Store(db_url)
+    fast, orm = store.create_runs(smoke(2))
+    rows = [
+        episode_row("0", 0.5, split="test", draw=1, blank="audio", blank_mode="shuffle"),
+        episode_row("1", 0.25, split="val", kind="train", collisions=3),
+    ]
+    old = {k: v for k, v in episode_row("2", 0.0).items() if k not in ("draw", "blank")}
+    rows.append(old)
+    store.add_episodes(fast, rows)
+    with store.write() as s:
+        s.execute(insert(Episode), [{"run_id": orm, **r} for r in rows])
+    columns = [c.name for c in Episode.__table__.columns if c.name not in ("id", "run_id")]
+
+    def stored(run):
+        return [{c: getattr(e, c) for c in columns} for e in store.episodes(run)]
+
+    assert stored(fast) == stored(orm)
+    assert stored(fast)[2]["draw"] == 0 and stored(fast)[2]["blank"] is None
+    assert stored(fast)[0]["trajectory"] == rows[0]["trajectory"] != []
+    with pytest.raises(ValueError, match=r"lacks \['spl'\]"):
+        store.add_episodes(fast, [{k: v for k, v in rows[0].items() if k != "spl"}])
+    assert len(store.episodes(fast)) == 3  # nothing of the refused write was kept
+
+
 def test_run_states_read_again_the_stopped_runs_only_when_they_change(db_url):
     """The run list's poll reads only the runs that can change while the stopped runs'
     fingerprint holds, so every write that stops, changes, adds or removes a stopped run must

@@ -368,6 +368,17 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
           btn.onclick = async () => {
             btn.disabled = true;
             btn.textContent = `Importing ${int(study.runs)} runs…`;
+            // Each run is its own transaction, so the listing's count says how far it got
+            // (a whole study takes tens of seconds).
+            const progress = window.setInterval(() => {
+              api
+                .shipped()
+                .then((now) => {
+                  const mine = now.find((s) => s.name === study.name);
+                  if (mine && btn.disabled) btn.textContent = `Importing runs… ${int(mine.imported)} of ${int(mine.runs)}`;
+                })
+                .catch(() => undefined); // a missed count is retried a second later
+            }, 1000);
             try {
               const done = await api.importShipped(study.name);
               tag.value = done.tag;
@@ -376,6 +387,8 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
               btn.disabled = false;
               btn.textContent = label;
               box.append(errorBox(err));
+            } finally {
+              window.clearInterval(progress);
             }
           };
           box.append(
