@@ -450,15 +450,18 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         page.route("**/api/shipped/*/import", import_one_first)
         page.evaluate(
             """() => { window.__texts = [];
-            const b = document.querySelector('.shipped-offer button');
-            new MutationObserver(() => window.__texts.push(b.textContent))
-              .observe(b, {childList: true, characterData: true, subtree: true}); }"""
+            const note = document.querySelector('#import-progress');
+            new MutationObserver(() => window.__texts.push(note.hidden ? '' : note.textContent))
+              .observe(note, {attributes: true, childList: true, subtree: true}); }"""
         )
         offer.click()
         page.wait_for_function(
             "document.querySelectorAll('table#runs tbody tr[data-run-id]').length === 4"
         )
-        assert "Importing runs… 1 of 4" in page.evaluate("window.__texts")
+        page.wait_for_selector("#import-progress", state="hidden")  # gone when done
+        texts = page.evaluate("window.__texts")
+        assert "Importing the CRFN reproduction study: 1 of 4 runs imported…" in texts
+        assert texts[-1] == ""
         assert page.locator("#filter-tag").input_value() == "study:crfn-quick-v1"
         tags = page.locator("table#runs td.tags").all_inner_texts()
         assert len(tags) == 4 and all("shipped" in t for t in tags)

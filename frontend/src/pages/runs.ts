@@ -105,6 +105,8 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   const archiveBtn = h("button", { id: "archive-selected", class: "btn", onclick: () => void archiveSelected() });
   const deleteBtn = h("button", { id: "delete-selected", class: "btn btn-danger", onclick: () => void deleteSelected() });
   const body = h("div", { class: "table-wrap" });
+  // A shipped study's import, while it runs: above the table, which fills as runs land.
+  const importNote = h("div", { id: "import-progress", class: "import-progress", role: "status", hidden: true });
   const pager = h("div", { class: "pager" });
 
   const q = h("input", {
@@ -152,6 +154,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       h("a", { class: "btn", href: "#/launch" }, "+ Launch"),
     ),
     h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, addColumn, groupSel, h("div", { class: "spacer" }), clearSel, archiveBtn, deleteBtn, compareBtn),
+    importNote,
     body,
     pager,
   );
@@ -367,15 +370,21 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
           const btn = h("button", { class: "btn btn-primary", "data-study": study.name }, label) as HTMLButtonElement;
           btn.onclick = async () => {
             btn.disabled = true;
-            btn.textContent = `Importing ${int(study.runs)} runs…`;
-            // Each run is its own transaction, so the listing's count says how far it got
-            // (a whole study takes tens of seconds).
+            btn.textContent = "Importing…";
+            // Each run is its own transaction, so the listing's count says how far it got (a
+            // whole study takes tens of seconds); the note stays while the table fills.
+            const say = (imported: number) => {
+              clear(importNote);
+              importNote.append(h("span", { class: "spinner" }), `Importing the ${study.title}: ${int(imported)} of ${int(study.runs)} runs imported…`);
+            };
+            say(study.imported);
+            importNote.hidden = false;
             const progress = window.setInterval(() => {
               api
                 .shipped()
                 .then((now) => {
                   const mine = now.find((s) => s.name === study.name);
-                  if (mine && btn.disabled) btn.textContent = `Importing runs… ${int(mine.imported)} of ${int(mine.runs)}`;
+                  if (mine && !importNote.hidden) say(mine.imported);
                 })
                 .catch(() => undefined); // a missed count is retried a second later
             }, 1000);
@@ -389,6 +398,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
               box.append(errorBox(err));
             } finally {
               window.clearInterval(progress);
+              importNote.hidden = true;
             }
           };
           box.append(
