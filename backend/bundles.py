@@ -187,7 +187,10 @@ def import_bundles(store: Store, path: Path, tags: list[str] = ()) -> ImportRepo
             for wall_time, rows in by_time.items():
                 _insert_points(s, run.id, rows, wall_time)
             rollups.after_insert(s, run.id, [p[:4] for p in points])
-            _insert_episodes(s, run.id, episodes)
+            try:
+                _insert_episodes(s, run.id, episodes)
+            except ValueError as exc:  # a field the record requires is missing
+                raise BundleError(f"{folder / 'episodes.jsonl.gz'}: {exc}") from None
             for c in checkpoints:
                 s.add(Checkpoint(run_id=run.id, path="", **c))
             report.imported[bid] = run.id

@@ -2,6 +2,7 @@
 
 import gzip
 import json
+import shutil
 import subprocess
 import sys
 
@@ -113,6 +114,17 @@ def test_bad_bundles_and_unfinished_runs_are_refused_with_the_reason(store, tmp_
         import_bundles(other, out)
     # The runs before the broken one were imported whole, the broken one not at all.
     assert sorted(r.bundle_id for r in other.list_runs()) == sorted(set(created) - {broken})
+    # An episode line without a field the record requires: refused by name, nothing written.
+    export_runs(store, ids, tmp_path / "good")
+    shutil.copy(tmp_path / "good" / broken / "points.csv.gz", out / broken / "points.csv.gz")
+    lines = gzip.open(out / broken / "episodes.jsonl.gz", "rt").read().splitlines()
+    first = json.loads(lines[0])
+    del first["spl"]
+    with gzip.open(out / broken / "episodes.jsonl.gz", "wt") as f:
+        f.write("\n".join([json.dumps(first), *lines[1:]]) + "\n")
+    with pytest.raises(BundleError, match=r"episodes.jsonl.gz: an episode row lacks \['spl'\]"):
+        import_bundles(other, out)
+    assert broken not in {r.bundle_id for r in other.list_runs()}
     with pytest.raises(BundleError, match="not a folder"):
         import_bundles(other, tmp_path / "missing")
 
