@@ -14,7 +14,7 @@ import os
 import shutil
 import socket
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import MISSING
 from datetime import timedelta
 from pathlib import Path
@@ -54,24 +54,30 @@ class RunLost(RuntimeError):
     """The run is no longer this worker's (it was re-queued or taken over): stop writing."""
 
 
-_POINT_COLUMNS = '(run_id, key, "update", env_steps, value, wall_time)'
+def _copy_rows(s: Session, table: str, columns: Sequence[str], rows: Iterable[tuple]) -> None:
+    """Rows straight through the driver: an ORM or Core insert builds each row's parameters in
+    Python, which cost more than the database's own work (points with the incremental rollups:
+    78k -> 267k points/s on SQLite, 45k -> 125k on Postgres; the shipped study's import 10.2 ->
+    7.6 s; docs/BENCHMARKS.md). Postgres gets COPY, its bulk path; SQLite one prepared
+    statement run for every row."""
+    names = "(" + ", ".join(f'"{c}"' for c in columns) + ")"
+    dbapi = s.connection().connection.driver_connection
+    if s.get_bind().dialect.name == "postgresql":
+        with dbapi.cursor() as cur, cur.copy(f"COPY {table} {names} FROM STDIN") as c:
+            for row in rows:
+                c.write_row(row)
+        return
+    marks = ", ".join("?" * len(columns))
+    dbapi.executemany(f"INSERT INTO {table} {names} VALUES ({marks})", rows)
+
+
+_POINT_COLUMNS = ("run_id", "key", "update", "env_steps", "value", "wall_time")
 
 
 def _insert_points(s: Session, run_id: int, rows, now: float) -> None:
-    """The points, straight through the driver: an ORM or Core insert builds each row's
-    parameters in Python, which cost more than the database's own work (with the incremental
-    rollups: 78k -> 267k points/s on SQLite, 45k -> 125k on Postgres, docs/BENCHMARKS.md).
-    Postgres gets COPY, its bulk path; SQLite one prepared statement run for every row."""
-    dbapi = s.connection().connection.driver_connection
-    if s.get_bind().dialect.name == "postgresql":
-        copy = f"COPY metric_points {_POINT_COLUMNS} FROM STDIN"
-        with dbapi.cursor() as cur, cur.copy(copy) as c:
-            for u, e, k, v in rows:
-                c.write_row((run_id, k, u, e, v, now))
-        return
-    dbapi.executemany(
-        f"INSERT INTO metric_points {_POINT_COLUMNS} VALUES (?, ?, ?, ?, ?, ?)",
-        [(run_id, k, u, e, v, now) for u, e, k, v in rows],
+    """(update, env_steps, key, value) rows of a run, all written at ``now``."""
+    _copy_rows(
+        s, "metric_points", _POINT_COLUMNS, ((run_id, k, u, e, v, now) for u, e, k, v in rows)
     )
 
 
@@ -83,9 +89,8 @@ _EPISODE_DEFAULTS = {name: f.default for name, _, f in stored_fields() if f.defa
 
 
 def _insert_episodes(s: Session, run_id: int, rows: Sequence[dict]) -> None:
-    """Episode rows straight through the driver, as the points: a run's final evaluation and a
-    bundle import write 9,000 rows per run, and the ORM's per-row parameter building took as
-    long as decoding them (docs/BENCHMARKS.md, "Importing the shipped study")."""
+    """Episode rows of a run (a run's final evaluation and a bundle import write 9,000), all
+    checked before any is written; list fields go in as JSON text."""
     values = []
     for r in rows:
         row = {**_EPISODE_DEFAULTS, **r, "run_id": run_id}
@@ -95,17 +100,8 @@ def _insert_episodes(s: Session, run_id: int, rows: Sequence[dict]) -> None:
         values.append(
             tuple(json.dumps(row[c]) if c in _EPISODE_JSON else row[c] for c in _EPISODE_COLUMNS)
         )
-    if not values:
-        return
-    dbapi = s.connection().connection.driver_connection
-    columns = "(" + ", ".join(f'"{c}"' for c in _EPISODE_COLUMNS) + ")"
-    if s.get_bind().dialect.name == "postgresql":
-        with dbapi.cursor() as cur, cur.copy(f"COPY episodes {columns} FROM STDIN") as c:
-            for v in values:
-                c.write_row(v)
-        return
-    marks = ", ".join("?" * len(_EPISODE_COLUMNS))
-    dbapi.executemany(f"INSERT INTO episodes {columns} VALUES ({marks})", values)
+    if values:
+        _copy_rows(s, "episodes", _EPISODE_COLUMNS, values)
 
 
 def member_name(base: str, config: RunConfig, sweep: dict) -> str:

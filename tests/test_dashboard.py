@@ -436,8 +436,8 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         offer.wait_for(timeout=90_000)
         assert "shipped" in page.locator(".shipped-offer").inner_text()
         shot(page, "runs-empty-shipped-offer")
-        # While the import runs the button counts the runs already in: one is imported here
-        # before the request goes on, and the page's texts are recorded as they change.
+        # While the import runs a note above the table counts the runs already in: one is
+        # imported here before the request goes on, and the note's texts are recorded.
         one = tmp_path / "one"
         export_runs(source, runs[:1], one / "crfn-quick-v1")
 
