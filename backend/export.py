@@ -205,9 +205,11 @@ def curves_figure(
     width: str,
     smooth: float = 0.0,
     view: PlotView = PlotView(),
+    where: str = "",
 ) -> Figure:
     """Training curves, one panel per key: each group's mean with its seed band, or one curve
-    per run (``view``), smoothed as on the Compare page with ``smooth``, in the page's ranges."""
+    per run (``view``), smoothed as on the Compare page with ``smooth``, in the page's ranges.
+    ``where`` follows each panel's title (e.g. "unheard sounds" when the runs share them)."""
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(
             1, len(keys), figsize=(WIDTHS[width], 2.0), squeeze=False, layout="constrained"
@@ -220,7 +222,7 @@ def curves_figure(
                 colour = _by_label(colours, g["label"], COLOURS)
                 banded |= _band_plot(ax, g, g["label"], colour)
                 rows += _rows(g, key, [key])
-            ax.set_title(key_label(key))
+            ax.set_title(f"{key_label(key)}, {where}" if where else key_label(key))
             ax.set_xlabel(AXIS_LABEL[axis])
             ax.set_ylabel(key_label(key))
             view.apply(ax)

@@ -6,7 +6,8 @@
 From the study's finished runs (in the database of AVNAV_DATABASE_URL, or bundles imported
 into one), into ``--out``:
 - ``betas``: beta_v / beta_a over training of the CRFN runs (mean and 95 % band over seeds);
-- ``val-spl``: val SPL against frames per fusion and sounds (mean and 95 % band over seeds);
+- ``val-spl-unheard`` / ``val-spl-heard``: val SPL against frames per fusion (mean and 95 %
+  band over seeds), one figure per sound set (the two tasks' curves are not comparable);
 - ``trajectories``: CRFN against AV-Nav (concat) on the same test episodes, one seed's runs
   side by side, SPL in each title;
 - ``results.tex`` / ``probe-audio.tex`` / ``probe-visual.tex``: the Table 1-style table and the
@@ -77,7 +78,12 @@ def write_figures(store, runs: list, out: Path, formats: list[str]) -> list[Path
 
     if any(export.learns_betas(r.config) for r in runs):
         save("betas", export.beta_figure(store, runs, "env_steps", "ci95", "two"))
-    save("val-spl", export.curves_figure(store, runs, ["val/spl"], "env_steps", "ci95", "two"))
+    for sounds in sorted({r.config["sounds"] for r in runs}, reverse=True):  # unheard first
+        mine = [r for r in runs if r.config["sounds"] == sounds]
+        figure = export.curves_figure(
+            store, mine, ["val/spl"], "env_steps", "ci95", "two", where=f"{sounds} sounds"
+        )
+        save(f"val-spl-{sounds}", figure)
     pair = side_by_side(runs)
     episodes = shared_episodes(store, pair, EPISODES) if pair else []
     if episodes:

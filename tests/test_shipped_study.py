@@ -42,7 +42,11 @@ def test_the_study_s_figures_and_tables_come_from_its_bundles(tmp_path):
     runs = study_runs(store, "study:crfn-quick-v1")
     written = write_figures(store, runs, tmp_path / "figures", ["pdf"])
     names = {p.name for p in written}
-    assert {"betas.pdf", "val-spl.pdf", "trajectories.pdf", "results.tex"} <= names
+    assert {"betas.pdf", "val-spl-unheard.pdf", "trajectories.pdf", "results.tex"} <= names
+    sounds = {r.config["sounds"] for r in runs}
+    assert {n for n in names if n.startswith("val-spl-") and n.endswith(".pdf")} == {
+        f"val-spl-{s}.pdf" for s in sounds
+    }  # one learning-curve figure per sound set, never the two tasks' runs in one band
     assert all(p.read_bytes().startswith(b"%PDF") for p in written if p.suffix == ".pdf")
     tex = (tmp_path / "figures" / "results.tex").read_text()
     for row in json.loads((STUDY / "table.json").read_text())["test"]["rows"]:
