@@ -154,16 +154,23 @@ def cmd_bundle_import(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from .study import Claim, family, markdown, study_runs
+    from .study import Claim, family, markdown, sensitivity, sensitivity_markdown, study_runs
 
+    if args.plan_seeds is not None and args.plan_seeds < 2:
+        raise ValueError(f"--plan-seeds {args.plan_seeds}: a Welch test needs 2 seeds a side")
+    if args.plan_effect is not None and not args.plan_effect > 0:
+        raise ValueError(f"--plan-effect {args.plan_effect:g}: must be a positive difference")
     claims = [Claim.parse(c) for c in args.claim]
     store = _store()
     runs = study_runs(store, args.tag, args.sounds)
     results = family(store, runs, claims, args.metric, args.split, args.margin)
+    power = sensitivity(results, args.plan_seeds, args.plan_effect)
     if args.json:
+        for r, row in zip(results, power, strict=True):
+            r["sensitivity"] = row
         print(json.dumps(results, indent=2, default=str))
     else:
-        print(markdown(results), end="")
+        print(markdown(results) + "\n" + sensitivity_markdown(power), end="")
     return 0
 
 
@@ -359,6 +366,18 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--metric", choices=("spl", "sr", "sna", "softspl"), default="spl")
     p.add_argument("--split", choices=("test", "val"), default="test")
     p.add_argument("--margin", type=float, default=2.0, help="equivalence margin in points")
+    p.add_argument(
+        "--plan-seeds",
+        type=int,
+        metavar="N",
+        help="also the difference each claim would find with N seeds a side (80 %% power)",
+    )
+    p.add_argument(
+        "--plan-effect",
+        type=float,
+        metavar="D",
+        help="also the seeds a side each claim needs to find a true difference of D points",
+    )
     p.set_defaults(func=cmd_study)
 
     p = sub.add_parser("worker", help="claim queued runs and train them")

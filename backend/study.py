@@ -8,6 +8,11 @@ words are the pre-registered rule of docs/STUDY.md:
 * *better* / *worse*: the Holm-adjusted p < alpha, by the sign of the difference;
 * *equivalent*: otherwise, the Holm-adjusted TOST p < alpha (the difference lies within ±margin);
 * *inconclusive*: neither (the interval is reported either way).
+
+``sensitivity`` says what such a family can find at all: with the seeds' spread, the smallest
+difference each claim's Welch test finds with 80 % power, and, for planning, the same with more
+seeds or the seeds a given difference needs. An "inconclusive" verdict means little on its own
+when that difference is larger than any effect one expects.
 """
 
 from __future__ import annotations
@@ -84,6 +89,80 @@ def family(
         r["verdict_word"] = verdict(r["difference"]["mean"], p, p_eq, alpha)
         out.append(r)
     return out
+
+
+POWER = 0.8
+
+
+def sensitivity(
+    results: list[dict], plan_seeds: int | None = None, plan_effect: float | None = None
+) -> list[dict]:
+    """Per claim of a family: the seeds' SD pooled over its two groups (points), and the true
+    difference Welch's test finds with 80 % power at alpha / (claims) (Holm's first step, so
+    a lower bound on what the family needs) with the seeds it has and, if given, with
+    ``plan_seeds`` a side; the seeds a side ``plan_effect`` points would need (None: more than
+    10,000)."""
+    alpha = results[0]["alpha"] / len(results) if results else stats.ALPHA
+    out = []
+    for r in results:
+        n_a, n_b = len(r["a_runs"]), len(r["b_runs"])
+        row = dict(
+            claim=r["claim"],
+            label=f"{r['a']['label']} − {r['b']['label']}",
+            metric=r["metric"],
+            alpha=alpha,
+            power=POWER,
+            n_a=n_a,
+            n_b=n_b,
+            sd=None,
+            detectable=None,
+            plan_seeds=plan_seeds,
+            detectable_planned=None,
+            plan_effect=plan_effect,
+            seeds_needed=None,
+        )
+        if n_a >= 2 and n_b >= 2:
+            sd = stats.pooled_sd([r["a_runs"], r["b_runs"]])
+            if sd > 0:
+                row["sd"] = sd
+                row["detectable"] = stats.detectable_difference(sd, n_a, n_b, POWER, alpha)
+                if plan_seeds:
+                    row["detectable_planned"] = stats.detectable_difference(
+                        sd, plan_seeds, plan_seeds, POWER, alpha
+                    )
+                if plan_effect:
+                    row["seeds_needed"] = stats.seeds_needed(plan_effect, sd, POWER, alpha)
+        out.append(row)
+    return out
+
+
+def sensitivity_markdown(rows: list[dict]) -> str:
+    """The sensitivity rows as a Markdown table, under the verdicts."""
+    if not rows:
+        return ""
+    first = rows[0]
+    power = f"{100 * first['power']:.0f} % power (α = {first['alpha']:.3g})"
+    head = f"| claim | seed SD, pooled (points) | seeds | found with {power} |"
+    if first["plan_seeds"]:
+        head += f" with {first['plan_seeds']} seeds a side |"
+    if first["plan_effect"]:
+        head += f" seeds a side for {first['plan_effect']:g} points |"
+    lines = [head, "|" + " --- |" * head.count(" |")]
+
+    def points(v):
+        return "—" if v is None else f"≥ {v:.1f} points"
+
+    for r in rows:
+        sd = "— (needs 2 seeds a side)" if r["sd"] is None else f"{r['sd']:.1f}"
+        line = f"| {r['label']} ({r['metric'].upper()}) | {sd} | {r['n_a']} vs {r['n_b']} "
+        line += f"| {points(r['detectable'])} |"
+        if first["plan_seeds"]:
+            line += f" {points(r['detectable_planned'])} |"
+        if first["plan_effect"]:
+            needed = r["seeds_needed"]
+            line += " — |" if r["sd"] is None else f" {needed or 'over 10,000'} |"
+        lines.append(line)
+    return "\n".join(lines) + "\n"
 
 
 def markdown(results: list[dict]) -> str:

@@ -157,3 +157,39 @@ def test_one_run_against_several_is_over_episodes_and_says_it_is_about_checkpoin
     assert "(for these checkpoints only)" in got.verdict
     poi = stats.probability_of_improvement(got.a_runs, got.b_runs)  # 1 vs 3: no bootstrap
     assert poi.low == poi.mean == poi.high
+
+
+def test_welch_power_is_the_t_test_s_power_with_equal_seeds():
+    from statsmodels.stats.power import TTestIndPower
+
+    power = TTestIndPower()
+    for effect, n in ((1.0, 17), (0.5, 64), (0.8, 5)):
+        expected = power.power(effect, n, 0.05)
+        assert stats.welch_power(effect * 3.0, 3.0, n) == pytest.approx(expected, rel=1e-6)
+        assert stats.welch_power(-effect * 3.0, 3.0, n) == pytest.approx(expected, rel=1e-6)
+    # Textbook sample sizes (Cohen): 64 a side for d = 0.5, 17 for d = 1 at 80 %.
+    assert stats.seeds_needed(0.5, 1.0) == 64 and stats.seeds_needed(1.0, 1.0) == 17
+    assert stats.seeds_needed(0.0, 1.0) is None and stats.seeds_needed(1e-3, 1.0) is None
+    found = stats.detectable_difference(7.0, 5)
+    assert stats.welch_power(found, 7.0, 5) == pytest.approx(0.8, abs=1e-6)
+    assert found == pytest.approx(power.solve_power(None, nobs1=5, alpha=0.05, power=0.8) * 7.0)
+    with pytest.raises(ValueError, match="2 seeds per side"):
+        stats.welch_power(1.0, 1.0, 1)
+
+
+def test_welch_power_with_unequal_seeds_is_how_often_welch_s_test_rejects():
+    """Monte Carlo of scipy's Welch test itself: 5 against 9 seeds, a 1 SD difference."""
+    rng = np.random.default_rng(0)
+    reps = 40_000
+    a = rng.normal(1.0, 1.0, (reps, 5))
+    b = rng.normal(0.0, 1.0, (reps, 9))
+    rejected = sps.ttest_ind(a, b, axis=1, equal_var=False).pvalue < 0.05
+    assert stats.welch_power(1.0, 1.0, 5, 9) == pytest.approx(rejected.mean(), abs=0.01)
+
+
+def test_pooled_sd_is_the_within_group_spread():
+    groups = [[1.0, 2.0, 3.0], [10.0, 14.0], [7.0]]  # a single value adds nothing
+    by_hand = math.sqrt((2 * 1.0 + 1 * 8.0) / 3)
+    assert stats.pooled_sd(groups) == pytest.approx(by_hand)
+    with pytest.raises(ValueError, match="2 values or more"):
+        stats.pooled_sd([[1.0], [2.0]])

@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from conftest import episode_row
 
 from backend.cli import main as backend_main
 from backend.store import Store
-from backend.study import Claim, family, markdown, study_runs, verdict
+from backend.study import (
+    Claim,
+    family,
+    markdown,
+    sensitivity,
+    sensitivity_markdown,
+    study_runs,
+    verdict,
+)
 from trainer import stats
 from trainer.presets import preset_config
 
@@ -70,3 +80,42 @@ def test_the_cli_prints_the_family_and_says_what_is_missing(store: Store, capsys
     assert "no finished crfn-nofc runs (runs: crfn (3), concat (3))" in capsys.readouterr().err
     assert backend_main(["study", "--tag", "study:t", "--claim", "crfn"]) == 2
     assert "write it as A:B" in capsys.readouterr().err
+
+
+def test_sensitivity_says_what_the_family_could_find_and_what_more_seeds_would(store: Store):
+    make_study(store, {"crfn": 0.60, "concat": 0.40, "crfn-nofc": 0.60})
+    runs = study_runs(store, "study:t", "unheard")
+    claims = [Claim("crfn", "concat"), Claim("crfn", "crfn-nofc")]
+    results = family(store, runs, claims, margin=5)
+    rows = sensitivity(results, plan_seeds=10, plan_effect=3.0)
+    for r, row in zip(results, rows, strict=True):
+        sd = stats.pooled_sd([r["a_runs"], r["b_runs"]])
+        assert row["sd"] == pytest.approx(sd) and row["alpha"] == pytest.approx(0.025)
+        assert (row["n_a"], row["n_b"]) == (3, 3)
+        assert stats.welch_power(row["detectable"], sd, 3, 3, 0.025) == pytest.approx(0.8)
+        assert row["detectable_planned"] < row["detectable"]  # more seeds find less
+        n = row["seeds_needed"]
+        assert stats.welch_power(3.0, sd, n, n, 0.025) >= 0.8
+        assert stats.welch_power(3.0, sd, n - 1, n - 1, 0.025) < 0.8
+    table = sensitivity_markdown(rows)
+    assert table.count("\n") == 4 and "with 10 seeds a side" in table
+    assert "seeds a side for 3 points" in table and "80 % power (α = 0.025)" in table
+    assert all(len(line.split("|")) == 8 for line in table.splitlines())  # 6 columns each
+
+
+def test_the_cli_prints_the_sensitivity_and_refuses_a_plan_it_cannot_use(
+    store: Store, capsys, settings
+):
+    make_study(store, {"crfn": 0.55, "concat": 0.45})
+    args = ["study", "--tag", "study:t", "--claim", "crfn:concat"]
+    assert backend_main([*args, "--plan-seeds", "8"]) == 0
+    out = capsys.readouterr().out
+    assert "| claim | seed SD, pooled (points) |" in out and "with 8 seeds a side" in out
+    assert "seeds a side for" not in out  # no --plan-effect: no such column
+    assert backend_main([*args, "--plan-effect", "4", "--json"]) == 0
+    (claim,) = json.loads(capsys.readouterr().out)
+    assert claim["sensitivity"]["plan_effect"] == 4 and claim["sensitivity"]["seeds_needed"] >= 2
+    assert backend_main([*args, "--plan-seeds", "1"]) == 2
+    assert "--plan-seeds 1: a Welch test needs 2 seeds a side" in capsys.readouterr().err
+    assert backend_main([*args, "--plan-effect", "-3"]) == 2
+    assert "--plan-effect -3: must be a positive difference" in capsys.readouterr().err

@@ -15,6 +15,9 @@ over episodes is returned marked as such (``Interval.over``), never silently.
 - ``welch``, ``tost``, ``holm``, ``compare``: a difference between two methods with Welch's
   t-test over seed means, the two one-sided tests for equivalence within a margin, and Holm's
   step-down correction when several claims are tested together.
+- ``welch_power``, ``detectable_difference``, ``seeds_needed``: what a Welch test over seeds
+  can find, for reading an inconclusive verdict and planning the next study: the non-central t
+  (scipy.stats.nct) with the seeds' standard deviation.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy import optimize, stats
 
 CONFIDENCE = 0.95
 ALPHA = 0.05
@@ -215,6 +218,71 @@ def holm(pvalues: Sequence[float]) -> list[float]:
         running = max(running, min(1.0, (m - rank) * p[i]))
         adjusted[i] = running
     return adjusted.tolist()
+
+
+def welch_power(
+    difference: float, sd: float, n_a: int, n_b: int | None = None, alpha: float = ALPHA
+) -> float:
+    """The probability that Welch's two-sided test at ``alpha`` finds a true ``difference``
+    between two groups of ``n_a`` and ``n_b`` seeds whose scores spread by ``sd`` each (the
+    same in both: a planning value, e.g. the pooled SD of earlier runs)."""
+    n_b = n_a if n_b is None else n_b
+    if n_a < 2 or n_b < 2:
+        raise ValueError(f"welch_power: needs 2 seeds per side, got {n_a} and {n_b}")
+    if sd <= 0:
+        raise ValueError(f"welch_power: sd must be positive, got {sd}")
+    va, vb = sd**2 / n_a, sd**2 / n_b
+    df = (va + vb) ** 2 / (va**2 / (n_a - 1) + vb**2 / (n_b - 1))  # Welch-Satterthwaite
+    critical = stats.t.ppf(1 - alpha / 2, df)
+    shift = abs(difference) / math.sqrt(va + vb)
+    power = stats.nct.sf(critical, df, shift) + stats.nct.cdf(-critical, df, shift)
+    if not math.isfinite(power):  # scipy's nct fails far in its tails (df, shift large)
+        power = stats.norm.sf(critical - shift) + stats.norm.cdf(-critical - shift)
+    return float(power)
+
+
+def detectable_difference(
+    sd: float, n_a: int, n_b: int | None = None, power: float = 0.8, alpha: float = ALPHA
+) -> float:
+    """The smallest true difference Welch's test finds with probability ``power`` (same units
+    as ``sd``)."""
+    if not 0 < power < 1:
+        raise ValueError(f"detectable_difference: power must be in (0, 1), got {power}")
+    high = sd
+    while welch_power(high, sd, n_a, n_b, alpha) < power:
+        high *= 2
+    return float(optimize.brentq(lambda d: welch_power(d, sd, n_a, n_b, alpha) - power, 0.0, high))
+
+
+def seeds_needed(
+    difference: float, sd: float, power: float = 0.8, alpha: float = ALPHA, most: int = 10_000
+) -> int | None:
+    """The fewest seeds per side with which Welch's test finds a true ``difference`` with
+    probability ``power``; None if even ``most`` do not."""
+    if difference == 0:
+        return None
+    high = 2  # power grows with the seeds: double until it is reached, then bisect
+    while welch_power(difference, sd, high, high, alpha) < power:
+        if high >= most:
+            return None
+        high = min(2 * high, most)
+    low = max(2, high // 2)
+    while low < high:
+        mid = (low + high) // 2
+        if welch_power(difference, sd, mid, mid, alpha) >= power:
+            high = mid
+        else:
+            low = mid + 1
+    return low
+
+
+def pooled_sd(groups: Sequence[Sequence[float]]) -> float:
+    """The standard deviation within groups, pooled over them (each with 2 values or more)."""
+    kept = [np.asarray(g, dtype=np.float64) for g in groups if len(g) >= 2]
+    if not kept:
+        raise ValueError("pooled_sd: needs a group with 2 values or more")
+    dof = sum(g.size - 1 for g in kept)
+    return float(math.sqrt(sum((g.size - 1) * g.var(ddof=1) for g in kept) / dof))
 
 
 @dataclass
