@@ -355,6 +355,8 @@ def compare(
         margin=margin,
     )
     improvement = stats.probability_of_improvement(result.a_runs, result.b_runs)
+    # What a test over these seeds can find at all: an "inconclusive" is read against it.
+    sd, detectable = stats.sensitivity(result.a_runs, result.b_runs)
     # Labelled together, so two groups of one method are told apart by what differs.
     together = groups([*a, *b])
     labels = []
@@ -371,6 +373,7 @@ def compare(
         draws=sorted({r["draws"] for side in sides for r in side}),
         checkpoints={str(r["run"]): r["checkpoint"] for side in sides for r in side},
         probability_of_improvement=improvement.to_dict(),
+        sensitivity={"seed_sd": sd, "detectable": detectable, "power": 0.8, "alpha": stats.ALPHA},
         sentence=sentence(labels[0], labels[1], split, result),
     )
     return out

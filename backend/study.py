@@ -121,17 +121,15 @@ def sensitivity(
             plan_effect=plan_effect,
             seeds_needed=None,
         )
-        if n_a >= 2 and n_b >= 2:
-            sd = stats.pooled_sd([r["a_runs"], r["b_runs"]])
-            if sd > 0:
-                row["sd"] = sd
-                row["detectable"] = stats.detectable_difference(sd, n_a, n_b, POWER, alpha)
-                if plan_seeds:
-                    row["detectable_planned"] = stats.detectable_difference(
-                        sd, plan_seeds, plan_seeds, POWER, alpha
-                    )
-                if plan_effect:
-                    row["seeds_needed"] = stats.seeds_needed(plan_effect, sd, POWER, alpha)
+        sd, row["detectable"] = stats.sensitivity(r["a_runs"], r["b_runs"], alpha, POWER)
+        if sd is not None:
+            row["sd"] = sd
+            if plan_seeds:
+                row["detectable_planned"] = stats.detectable_difference(
+                    sd, plan_seeds, plan_seeds, POWER, alpha
+                )
+            if plan_effect:
+                row["seeds_needed"] = stats.seeds_needed(plan_effect, sd, POWER, alpha)
         out.append(row)
     return out
 

@@ -515,6 +515,11 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
         assert verdict.startswith("CRFN (β=0.2) − AV-Nav (concat), test SPL:")
         assert "over 3 seeds" in verdict and expected["sentence"] in verdict
         assert ("not significant" in verdict) != expected["significant"]
+        # ... and what 3 seeds a side could have found at all.
+        found = page.locator("#paired-sensitivity").inner_text()
+        sens = expected["sensitivity"]
+        assert f"SD {sens['seed_sd']:.1f} points), 3 vs 3 seeds" in found
+        assert f"80 % power only if it is at least {sens['detectable']:.1f} points" in found
         rows = page.locator("#forest-plot g.forest-row")
         assert rows.count() == 4  # three seed pairs and the overall difference
         overall = page.locator("#forest-plot g.overall")

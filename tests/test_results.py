@@ -14,6 +14,7 @@ from PIL import Image
 
 from backend import export
 from backend.store import Store
+from trainer import stats
 from trainer.presets import preset_config
 
 
@@ -254,6 +255,11 @@ def test_compare_two_groups_paired_on_episodes(client, store: Store):
     assert body["sentence"].startswith("CRFN (β=0.2) \u2212 AV-Nav (concat), test SPL: ")
     assert "over 3 seeds" in body["sentence"] and "within ±2" in body["sentence"]
     assert 0 <= body["probability_of_improvement"]["mean"] <= 1
+    # What 3 seeds a side could find: the pooled SD and the difference at 80 % power.
+    sens = body["sensitivity"]
+    sd = np.sqrt((means_a.var(ddof=1) + means_b.var(ddof=1)) / 2)
+    assert sens["seed_sd"] == pytest.approx(sd) and (sens["power"], sens["alpha"]) == (0.8, 0.05)
+    assert stats.welch_power(sens["detectable"], sd, 3, 3) == pytest.approx(0.8)
     # Errors name what is wrong.
     bad = client.get("/api/compare", params={"a": a, "b": a})
     assert bad.status_code == 422 and "in both a and b" in bad.json()["detail"]
@@ -278,6 +284,7 @@ def test_degenerate_comparisons_and_curves_answer_with_nulls_not_a_server_error(
     assert [p["p"] for p in body["pairs"]] == [None, None] and body["p"] is not None
     one = client.get("/api/compare", params={"a": crfn[0], "b": concat[0], "split": "val"}).json()
     assert one["p"] is None and "no test: one episode" in one["sentence"]
+    assert one["sensitivity"]["seed_sd"] is None and one["sensitivity"]["detectable"] is None
     store.add_points(crfn[0], [(u, 16 * u, "train/spl", 0.1 * u) for u in range(1, 5)])
     store.add_points(crfn[1], [(u, 16 * u, "train/spl", 0.1) for u in range(20, 25)])
     curves = client.get("/api/aggregate/curves", params={"runs": a, "key": "train/spl"})

@@ -276,6 +276,20 @@ def seeds_needed(
     return low
 
 
+def sensitivity(
+    a: Sequence[float], b: Sequence[float], alpha: float = ALPHA, power: float = 0.8
+) -> tuple[float | None, float | None]:
+    """(the seed SD pooled over runs ``a`` and ``b``, the smallest true difference Welch's
+    test over as many seeds finds with ``power``); (None, None) with fewer than 2 runs a side
+    or no spread at all."""
+    if len(a) < 2 or len(b) < 2:
+        return None, None
+    sd = pooled_sd([a, b])
+    if sd == 0:
+        return None, None
+    return sd, detectable_difference(sd, len(a), len(b), power, alpha)
+
+
 def pooled_sd(groups: Sequence[Sequence[float]]) -> float:
     """The standard deviation within groups, pooled over them (each with 2 values or more)."""
     kept = [np.asarray(g, dtype=np.float64) for g in groups if len(g) >= 2]

@@ -489,6 +489,18 @@ class PairOut(Out):
     p: float | None = Field(description="null: one shared episode, no test")
 
 
+class SensitivityOut(Out):
+    """What a Welch test over these seeds can find: its smallest difference at this power."""
+
+    seed_sd: float | None = Field(description="the runs' SD pooled over A and B, in points")
+    detectable: float | None = Field(
+        description="the smallest true difference found with this power (points); null with "
+        "fewer than 2 runs a side or no spread"
+    )
+    power: float
+    alpha: float
+
+
 class ComparisonOut(Out):
     """Method A minus method B, paired on the episodes all their runs share (points)."""
 
@@ -515,3 +527,4 @@ class ComparisonOut(Out):
     draws: list[int]
     checkpoints: dict[str, int] = Field(description="run id -> the update it was scored at")
     probability_of_improvement: IntervalOut
+    sensitivity: SensitivityOut

@@ -354,6 +354,7 @@ export interface components {
        * @description methods (over seeds) or these checkpoints (one run a side)
        */
       scope: string;
+      sensitivity: components["schemas"]["SensitivityOut"];
       /** Sentence */
       sentence: string;
       /** Significant */
@@ -1103,6 +1104,26 @@ export interface components {
       success: number;
       /** Success Ci95 */
       success_ci95: number;
+    };
+    /**
+     * SensitivityOut
+     * @description What a Welch test over these seeds can find: its smallest difference at this power.
+     */
+    SensitivityOut: {
+      /** Alpha */
+      alpha: number;
+      /**
+       * Detectable
+       * @description the smallest true difference found with this power (points); null with fewer than 2 runs a side or no spread
+       */
+      detectable: number | null;
+      /** Power */
+      power: number;
+      /**
+       * Seed Sd
+       * @description the runs' SD pooled over A and B, in points
+       */
+      seed_sd: number | null;
     };
     /** Series */
     Series: {

@@ -11,6 +11,7 @@ function comparison(over: string, pairs: number): Comparison {
     verdict: "", sentence: "", a: { label: "CRFN", runs: [1, 2, 3] }, b: { label: "AV-Nav", runs: [4, 5, 6] },
     a_runs: [], b_runs: [], pairs: Array.from({ length: pairs }, (_, i) => ({ seed: i, difference: interval(i - 5, 1), p: 0.5 })),
     draws: [3], checkpoints: {}, probability_of_improvement: interval(0.6, 0.2),
+    sensitivity: { seed_sd: 4.0, detectable: 9.5, power: 0.8, alpha: 0.05 },
   };
 }
 

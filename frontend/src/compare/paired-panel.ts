@@ -4,7 +4,7 @@ import { api } from "../api";
 import { clear, empty, errorBox, h, loading } from "../dom";
 import { forestPlot } from "../forest";
 import type { Panel } from "../panel";
-import type { ResultsTable } from "../types";
+import type { Comparison, ResultsTable } from "../types";
 
 /** The groups, metric and margin compared: the page keeps them while it lives (a new split
  * keeps the choice). */
@@ -89,6 +89,7 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
       const poi = c.probability_of_improvement;
       result.append(
         h("p", { id: "paired-verdict", class: `paired-verdict ${verdict}` }, c.sentence + "."),
+        sensitivityNote(c),
         forestPlot(c),
         h(
           "div",
@@ -107,3 +108,18 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
   void loadPaired();
   return { destroy: () => (stopped = true) };
 }
+
+/** What a test over these seeds can find at all, so that "not significant" is read against
+ * it: with few seeds and a wide spread, only a large difference would have shown. */
+function sensitivityNote(c: Comparison): HTMLElement {
+  const { seed_sd: sd, detectable, power } = c.sensitivity;
+  if (sd == null || detectable == null) return h("span", { hidden: true });
+  const pct = Math.round(100 * power);
+  return h(
+    "p",
+    { id: "paired-sensitivity", class: "field-hint" },
+    `With this spread between seeds (SD ${sd.toFixed(1)} points), ${c.n_a} vs ${c.n_b} seeds find a true ` +
+      `difference with ${pct} % power only if it is at least ${detectable.toFixed(1)} points.`,
+  );
+}
+
