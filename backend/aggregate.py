@@ -373,7 +373,12 @@ def compare(
         draws=sorted({r["draws"] for side in sides for r in side}),
         checkpoints={str(r["run"]): r["checkpoint"] for side in sides for r in side},
         probability_of_improvement=improvement.to_dict(),
-        sensitivity={"seed_sd": sd, "detectable": detectable, "power": 0.8, "alpha": stats.ALPHA},
+        sensitivity={
+            "seed_sd": sd,
+            "detectable": detectable,
+            "power": stats.POWER,
+            "alpha": stats.ALPHA,
+        },
         sentence=sentence(labels[0], labels[1], split, result),
     )
     return out

@@ -154,7 +154,7 @@ def cmd_bundle_import(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from .study import Claim, family, markdown, sensitivity, sensitivity_markdown, study_runs
+    from .study import Claim, family, markdown, sensitivity_markdown, sensitivity_rows, study_runs
 
     if args.plan_seeds is not None and args.plan_seeds < 2:
         raise ValueError(f"--plan-seeds {args.plan_seeds}: a Welch test needs 2 seeds a side")
@@ -164,13 +164,13 @@ def cmd_study(args) -> int:
     store = _store()
     runs = study_runs(store, args.tag, args.sounds)
     results = family(store, runs, claims, args.metric, args.split, args.margin)
-    power = sensitivity(results, args.plan_seeds, args.plan_effect)
+    rows = sensitivity_rows(results, args.plan_seeds, args.plan_effect)
     if args.json:
-        for r, row in zip(results, power, strict=True):
+        for r, row in zip(results, rows, strict=True):
             r["sensitivity"] = row
         print(json.dumps(results, indent=2, default=str))
     else:
-        print(markdown(results) + "\n" + sensitivity_markdown(power), end="")
+        print(markdown(results) + "\n" + sensitivity_markdown(rows), end="")
     return 0
 
 

@@ -91,17 +91,15 @@ def family(
     return out
 
 
-POWER = 0.8
-
-
-def sensitivity(
+def sensitivity_rows(
     results: list[dict], plan_seeds: int | None = None, plan_effect: float | None = None
 ) -> list[dict]:
     """Per claim of a family: the seeds' SD pooled over its two groups (points), and the true
-    difference Welch's test finds with 80 % power at alpha / (claims) (Holm's first step, so
-    a lower bound on what the family needs) with the seeds it has and, if given, with
-    ``plan_seeds`` a side; the seeds a side ``plan_effect`` points would need (None: more than
-    10,000)."""
+    difference Welch's test finds with 80 % power at alpha / (claims), Holm's first step (so
+    the difference is a conservative, upper figure for the family), with the seeds it has and,
+    if given, with ``plan_seeds`` a side; the seeds a side ``plan_effect`` points would need
+    (None: more than stats.MOST_SEEDS). Both groups are taken to spread alike (the pooled SD);
+    with unequal spreads the power is lower."""
     alpha = results[0]["alpha"] / len(results) if results else stats.ALPHA
     out = []
     for r in results:
@@ -111,25 +109,25 @@ def sensitivity(
             label=f"{r['a']['label']} − {r['b']['label']}",
             metric=r["metric"],
             alpha=alpha,
-            power=POWER,
+            power=stats.POWER,
             n_a=n_a,
             n_b=n_b,
-            sd=None,
+            seed_sd=None,
             detectable=None,
             plan_seeds=plan_seeds,
             detectable_planned=None,
             plan_effect=plan_effect,
             seeds_needed=None,
         )
-        sd, row["detectable"] = stats.sensitivity(r["a_runs"], r["b_runs"], alpha, POWER)
+        sd, row["detectable"] = stats.sensitivity(r["a_runs"], r["b_runs"], alpha)
         if sd is not None:
-            row["sd"] = sd
+            row["seed_sd"] = sd
             if plan_seeds:
                 row["detectable_planned"] = stats.detectable_difference(
-                    sd, plan_seeds, plan_seeds, POWER, alpha
+                    sd, plan_seeds, plan_seeds, alpha=alpha
                 )
             if plan_effect:
-                row["seeds_needed"] = stats.seeds_needed(plan_effect, sd, POWER, alpha)
+                row["seeds_needed"] = stats.seeds_needed(plan_effect, sd, alpha=alpha)
         out.append(row)
     return out
 
@@ -151,14 +149,19 @@ def sensitivity_markdown(rows: list[dict]) -> str:
         return "—" if v is None else f"≥ {v:.1f} points"
 
     for r in rows:
-        sd = "— (needs 2 seeds a side)" if r["sd"] is None else f"{r['sd']:.1f}"
+        if r["seed_sd"] is not None:
+            sd = f"{r['seed_sd']:.1f}"
+        else:
+            sd = "— (needs 2 seeds a side)" if min(r["n_a"], r["n_b"]) < 2 else "— (no spread)"
         line = f"| {r['label']} ({r['metric'].upper()}) | {sd} | {r['n_a']} vs {r['n_b']} "
         line += f"| {points(r['detectable'])} |"
         if first["plan_seeds"]:
             line += f" {points(r['detectable_planned'])} |"
         if first["plan_effect"]:
             needed = r["seeds_needed"]
-            line += " — |" if r["sd"] is None else f" {needed or 'over 10,000'} |"
+            line += (
+                " — |" if r["seed_sd"] is None else f" {needed or f'over {stats.MOST_SEEDS:,}'} |"
+            )
         lines.append(line)
     return "\n".join(lines) + "\n"
 

@@ -326,6 +326,7 @@ def test_launch_watch_open_compare_export(server, page):
     page.wait_for_selector("#paired-verdict")
     verdict = page.locator("#paired-verdict").inner_text()
     assert "no interval over seeds" in verdict and "for these checkpoints only" in verdict
+    assert page.locator("#paired-sensitivity").count() == 0  # no seeds' spread to go on
     shot(page, "compare")
     with page.expect_download() as info:
         page.click('a.export[data-format="pdf"]')

@@ -159,32 +159,62 @@ def test_one_run_against_several_is_over_episodes_and_says_it_is_about_checkpoin
     assert poi.low == poi.mean == poi.high
 
 
-def test_welch_power_is_the_t_test_s_power_with_equal_seeds():
+def test_welch_power_is_how_often_welch_s_test_rejects():
+    """A Monte Carlo of scipy's Welch test itself, where its random degrees of freedom make
+    it weaker than the t-test's textbook power (few seeds, a small alpha, unequal groups)."""
     from statsmodels.stats.power import TTestIndPower
 
-    power = TTestIndPower()
-    for effect, n in ((1.0, 17), (0.5, 64), (0.8, 5)):
-        expected = power.power(effect, n, 0.05)
-        assert stats.welch_power(effect * 3.0, 3.0, n) == pytest.approx(expected, rel=1e-6)
-        assert stats.welch_power(-effect * 3.0, 3.0, n) == pytest.approx(expected, rel=1e-6)
-    # Textbook sample sizes (Cohen): 64 a side for d = 0.5, 17 for d = 1 at 80 %.
-    assert stats.seeds_needed(0.5, 1.0) == 64 and stats.seeds_needed(1.0, 1.0) == 17
-    assert stats.seeds_needed(0.0, 1.0) is None and stats.seeds_needed(1e-3, 1.0) is None
-    found = stats.detectable_difference(7.0, 5)
-    assert stats.welch_power(found, 7.0, 5) == pytest.approx(0.8, abs=1e-6)
-    assert found == pytest.approx(power.solve_power(None, nobs1=5, alpha=0.05, power=0.8) * 7.0)
+    rng = np.random.default_rng(0)
+    reps = 40_000
+    cases = ((2, 2, 0.005, 17.94), (5, 5, 0.025, 2.33), (5, 9, 0.05, 1.0), (3, 3, 0.05, 3.3))
+    for n_a, n_b, alpha, difference in cases:
+        a = rng.normal(difference, 1.0, (reps, n_a))
+        b = rng.normal(0.0, 1.0, (reps, n_b))
+        rejected = sps.ttest_ind(a, b, axis=1, equal_var=False).pvalue < alpha
+        assert stats.welch_power(difference, 1.0, n_a, n_b, alpha) == pytest.approx(
+            rejected.mean(), abs=0.01
+        ), (n_a, n_b, alpha, difference)
+        assert stats.welch_power(-difference, 1.0, n_a, n_b, alpha) == pytest.approx(
+            stats.welch_power(difference, 1.0, n_a, n_b, alpha)
+        )
+    # 2 seeds a side: Student's t-test finds 17.94 SD 80 % of the time, Welch's 30 %.
+    a, b = rng.normal(17.94, 1.0, (reps, 2)), rng.normal(0.0, 1.0, (reps, 2))
+    student = sps.ttest_ind(a, b, axis=1).pvalue < 0.005
+    assert student.mean() == pytest.approx(0.80, abs=0.01)
+    assert stats.welch_power(17.94, 1.0, 2, 2, 0.005) < 0.35
+    assert TTestIndPower().power(1.0, 40, 0.05) == pytest.approx(
+        stats.welch_power(1.0, 1.0, 40), abs=1e-3
+    )  # many seeds: the two tests agree
     with pytest.raises(ValueError, match="2 seeds per side"):
         stats.welch_power(1.0, 1.0, 1)
 
 
-def test_welch_power_with_unequal_seeds_is_how_often_welch_s_test_rejects():
-    """Monte Carlo of scipy's Welch test itself: 5 against 9 seeds, a 1 SD difference."""
-    rng = np.random.default_rng(0)
-    reps = 40_000
-    a = rng.normal(1.0, 1.0, (reps, 5))
-    b = rng.normal(0.0, 1.0, (reps, 9))
-    rejected = sps.ttest_ind(a, b, axis=1, equal_var=False).pvalue < 0.05
-    assert stats.welch_power(1.0, 1.0, 5, 9) == pytest.approx(rejected.mean(), abs=0.01)
+def test_with_many_seeds_welch_s_power_is_the_t_test_s_and_the_textbook_sample_sizes():
+    from statsmodels.stats.power import TTestIndPower
+
+    assert stats.welch_power(1.5, 3.0, 64) == pytest.approx(
+        TTestIndPower().power(0.5, 64, 0.05), abs=1e-3
+    )
+    # Cohen's sample sizes: 64 a side for d = 0.5, 17 for d = 1, at 80 % and alpha 0.05.
+    assert stats.seeds_needed(0.5, 1.0) == 64 and stats.seeds_needed(1.0, 1.0) == 17
+    assert stats.seeds_needed(0.0, 1.0) is None and stats.seeds_needed(1e-3, 1.0) is None
+    found = stats.detectable_difference(7.0, 5)
+    assert stats.welch_power(found, 7.0, 5) == pytest.approx(0.8, abs=1e-6)
+
+
+def test_power_figures_refuse_what_they_cannot_use():
+    with pytest.raises(ValueError, match="sd must be a positive number"):
+        stats.seeds_needed(3.0, float("nan"))
+    with pytest.raises(ValueError, match="alpha must be in"):
+        stats.welch_power(1.0, 1.0, 3, 3, alpha=1.5)
+    with pytest.raises(ValueError, match="power must be in"):
+        stats.detectable_difference(1.0, 3, power=0.01)
+    assert stats.sensitivity([50.0], [40.0, 45.0]) == (None, None)  # one seed a side
+    assert stats.sensitivity([50.0, 50.0], [40.0, 40.0]) == (None, None)  # no spread
+    sd, found = stats.sensitivity([50.0, 54.0], [40.0, 44.0])
+    assert sd == pytest.approx(math.sqrt(8.0)) and found == pytest.approx(
+        stats.detectable_difference(sd, 2, 2)
+    )
 
 
 def test_pooled_sd_is_the_within_group_spread():

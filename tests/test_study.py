@@ -14,8 +14,8 @@ from backend.study import (
     Claim,
     family,
     markdown,
-    sensitivity,
     sensitivity_markdown,
+    sensitivity_rows,
     study_runs,
     verdict,
 )
@@ -87,20 +87,28 @@ def test_sensitivity_says_what_the_family_could_find_and_what_more_seeds_would(s
     runs = study_runs(store, "study:t", "unheard")
     claims = [Claim("crfn", "concat"), Claim("crfn", "crfn-nofc")]
     results = family(store, runs, claims, margin=5)
-    rows = sensitivity(results, plan_seeds=10, plan_effect=3.0)
+    rows = sensitivity_rows(results, plan_seeds=10, plan_effect=3.0)
     for r, row in zip(results, rows, strict=True):
         sd = stats.pooled_sd([r["a_runs"], r["b_runs"]])
-        assert row["sd"] == pytest.approx(sd) and row["alpha"] == pytest.approx(0.025)
+        assert row["seed_sd"] == pytest.approx(sd) and row["alpha"] == pytest.approx(0.025)
         assert (row["n_a"], row["n_b"]) == (3, 3)
         assert stats.welch_power(row["detectable"], sd, 3, 3, 0.025) == pytest.approx(0.8)
         assert row["detectable_planned"] < row["detectable"]  # more seeds find less
         n = row["seeds_needed"]
-        assert stats.welch_power(3.0, sd, n, n, 0.025) >= 0.8
+        assert n > 2 and stats.welch_power(3.0, sd, n, n, 0.025) >= 0.8
         assert stats.welch_power(3.0, sd, n - 1, n - 1, 0.025) < 0.8
     table = sensitivity_markdown(rows)
     assert table.count("\n") == 4 and "with 10 seeds a side" in table
     assert "seeds a side for 3 points" in table and "80 % power (α = 0.025)" in table
     assert all(len(line.split("|")) == 8 for line in table.splitlines())  # 6 columns each
+    # Without a plan: 4 columns. A claim with one seed a side, or with its seeds all alike,
+    # has no spread to go on, and says which.
+    plain = sensitivity_rows(results)
+    assert all(len(line.split("|")) == 6 for line in sensitivity_markdown(plain).splitlines())
+    one = dict(results[0], a_runs=[50.0], b_runs=[40.0, 45.0])
+    alike = dict(results[0], a_runs=[50.0, 50.0], b_runs=[40.0, 40.0])
+    text = sensitivity_markdown(sensitivity_rows([one, alike]))
+    assert "— (needs 2 seeds a side) | 1 vs 2 | — |" in text and "— (no spread) | 2 vs 2" in text
 
 
 def test_the_cli_prints_the_sensitivity_and_refuses_a_plan_it_cannot_use(

@@ -31,6 +31,8 @@ from scipy import optimize, stats
 
 CONFIDENCE = 0.95
 ALPHA = 0.05
+POWER = 0.8  # the power sensitivity and planning figures are given at
+MOST_SEEDS = 10_000  # seeds_needed looks no further
 BOOTSTRAP_REPS = 2000
 
 
@@ -220,34 +222,56 @@ def holm(pvalues: Sequence[float]) -> list[float]:
     return adjusted.tolist()
 
 
+def _check_power_inputs(sd: float, alpha: float, power: float | None = None) -> None:
+    if not (math.isfinite(sd) and sd > 0):
+        raise ValueError(f"sd must be a positive number, got {sd}")
+    if not 0 < alpha < 1:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    if power is not None and not alpha < power < 1:
+        raise ValueError(f"power must be in (alpha, 1) = ({alpha:g}, 1), got {power}")
+
+
+_GRID = (np.arange(64) + 0.5) / 64  # quantiles at which welch_power integrates (see there)
+
+
 def welch_power(
     difference: float, sd: float, n_a: int, n_b: int | None = None, alpha: float = ALPHA
 ) -> float:
     """The probability that Welch's two-sided test at ``alpha`` finds a true ``difference``
     between two groups of ``n_a`` and ``n_b`` seeds whose scores spread by ``sd`` each (the
-    same in both: a planning value, e.g. the pooled SD of earlier runs)."""
+    same in both: a planning value, e.g. the pooled SD of earlier runs; with unequal spreads
+    the true power is lower).
+
+    Welch's critical value depends on the two sample variances through its degrees of
+    freedom, so the t-test's power (non-central t with fixed degrees of freedom) overstates it
+    with few seeds: 0.80 against 0.30 at 2 seeds a side and alpha 0.005, 0.80 against 0.77 at
+    5 and 0.025. With normal scores the difference of means is independent of the sample
+    variances, so the power is the normal probability of passing each pair of sample
+    variances' critical value, averaged over their scaled chi-square laws: here on a grid of
+    64 x 64 quantile midpoints (within 0.005 of a Monte Carlo of scipy's Welch test).
+    """
     n_b = n_a if n_b is None else n_b
     if n_a < 2 or n_b < 2:
         raise ValueError(f"welch_power: needs 2 seeds per side, got {n_a} and {n_b}")
-    if sd <= 0:
-        raise ValueError(f"welch_power: sd must be positive, got {sd}")
-    va, vb = sd**2 / n_a, sd**2 / n_b
+    _check_power_inputs(sd, alpha)
+    va = sd**2 / n_a * stats.chi2.ppf(_GRID, n_a - 1)[:, None] / (n_a - 1)  # s_a^2 / n_a
+    vb = sd**2 / n_b * stats.chi2.ppf(_GRID, n_b - 1)[None, :] / (n_b - 1)
     df = (va + vb) ** 2 / (va**2 / (n_a - 1) + vb**2 / (n_b - 1))  # Welch-Satterthwaite
-    critical = stats.t.ppf(1 - alpha / 2, df)
-    shift = abs(difference) / math.sqrt(va + vb)
-    power = stats.nct.sf(critical, df, shift) + stats.nct.cdf(-critical, df, shift)
-    if not math.isfinite(power):  # scipy's nct fails far in its tails (df, shift large)
-        power = stats.norm.sf(critical - shift) + stats.norm.cdf(-critical - shift)
-    return float(power)
+    critical = stats.t.ppf(1 - alpha / 2, df) * np.sqrt(va + vb)  # |mean difference| beyond
+    spread = sd * math.sqrt(1 / n_a + 1 / n_b)  # of the difference of means
+    shift = abs(difference)
+    rejects = stats.norm.sf((critical - shift) / spread) + stats.norm.cdf(
+        (-critical - shift) / spread
+    )
+    return float(rejects.mean())
 
 
 def detectable_difference(
-    sd: float, n_a: int, n_b: int | None = None, power: float = 0.8, alpha: float = ALPHA
+    sd: float, n_a: int, n_b: int | None = None, power: float = POWER, alpha: float = ALPHA
 ) -> float:
     """The smallest true difference Welch's test finds with probability ``power`` (same units
     as ``sd``)."""
-    if not 0 < power < 1:
-        raise ValueError(f"detectable_difference: power must be in (0, 1), got {power}")
+    _check_power_inputs(sd, alpha, power)
     high = sd
     while welch_power(high, sd, n_a, n_b, alpha) < power:
         high *= 2
@@ -255,10 +279,15 @@ def detectable_difference(
 
 
 def seeds_needed(
-    difference: float, sd: float, power: float = 0.8, alpha: float = ALPHA, most: int = 10_000
+    difference: float,
+    sd: float,
+    power: float = POWER,
+    alpha: float = ALPHA,
+    most: int = MOST_SEEDS,
 ) -> int | None:
     """The fewest seeds per side with which Welch's test finds a true ``difference`` with
     probability ``power``; None if even ``most`` do not."""
+    _check_power_inputs(sd, alpha, power)
     if difference == 0:
         return None
     high = 2  # power grows with the seeds: double until it is reached, then bisect
@@ -277,11 +306,11 @@ def seeds_needed(
 
 
 def sensitivity(
-    a: Sequence[float], b: Sequence[float], alpha: float = ALPHA, power: float = 0.8
+    a: Sequence[float], b: Sequence[float], alpha: float = ALPHA, power: float = POWER
 ) -> tuple[float | None, float | None]:
     """(the seed SD pooled over runs ``a`` and ``b``, the smallest true difference Welch's
-    test over as many seeds finds with ``power``); (None, None) with fewer than 2 runs a side
-    or no spread at all."""
+    test over as many seeds finds with ``power`` if both spread by it); (None, None) with
+    fewer than 2 runs a side or no spread at all."""
     if len(a) < 2 or len(b) < 2:
         return None, None
     sd = pooled_sd([a, b])

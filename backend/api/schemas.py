@@ -494,8 +494,8 @@ class SensitivityOut(Out):
 
     seed_sd: float | None = Field(description="the runs' SD pooled over A and B, in points")
     detectable: float | None = Field(
-        description="the smallest true difference found with this power (points); null with "
-        "fewer than 2 runs a side or no spread"
+        description="the smallest true difference found with this power if both groups spread "
+        "by seed_sd (points); null with fewer than 2 runs a side or no spread"
     )
     power: float
     alpha: float

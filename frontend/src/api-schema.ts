@@ -1114,7 +1114,7 @@ export interface components {
       alpha: number;
       /**
        * Detectable
-       * @description the smallest true difference found with this power (points); null with fewer than 2 runs a side or no spread
+       * @description the smallest true difference found with this power if both groups spread by seed_sd (points); null with fewer than 2 runs a side or no spread
        */
       detectable: number | null;
       /** Power */

@@ -122,4 +122,3 @@ function sensitivityNote(c: Comparison): HTMLElement {
       `difference with ${pct} % power only if it is at least ${detectable.toFixed(1)} points.`,
   );
 }
-
