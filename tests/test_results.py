@@ -435,7 +435,11 @@ def test_figures_keep_the_legend_off_the_data_and_bands_to_several_seeds(client,
     # One run: no band, so no caption saying what a band means
     one = export.curves_figure(store, chosen[:1], ["val/spl"], "update", "std", "one")
     assert one.fig.get_suptitle() == "" and not one.fig.axes[0].collections
+    assert one.fig.axes[0].get_title() == "val SPL"
     one.render("png")
+    where = export.curves_figure(store, chosen[:1], ["val/spl"], "update", "std", "one", where="x")
+    assert where.fig.axes[0].get_title() == "val SPL, x"  # e.g. "unheard sounds"
+    where.render("png")
     two = export.curves_figure(store, chosen[:2], ["val/spl"], "update", "std", "one")
     assert "standard deviation" in two.fig.get_suptitle() and two.fig.axes[0].collections
     assert two.fig.axes[0].get_title() == "val SPL" == two.fig.axes[0].get_ylabel()
