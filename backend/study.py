@@ -9,7 +9,7 @@ words are the pre-registered rule of docs/STUDY.md:
 * *equivalent*: otherwise, the Holm-adjusted TOST p < alpha (the difference lies within ±margin);
 * *inconclusive*: neither (the interval is reported either way).
 
-``sensitivity`` says what such a family can find at all: with the seeds' spread, the smallest
+``sensitivity_rows`` says what such a family can find at all: with the seeds' spread, the smallest
 difference each claim's Welch test finds with 80 % power, and, for planning, the same with more
 seeds or the seeds a given difference needs. An "inconclusive" verdict means little on its own
 when that difference is larger than any effect one expects.
@@ -133,36 +133,35 @@ def sensitivity_rows(
 
 
 def sensitivity_markdown(rows: list[dict]) -> str:
-    """The sensitivity rows as a Markdown table, under the verdicts."""
+    """The sensitivity rows as a Markdown table, under the verdicts (the plan's columns only
+    when it was asked for)."""
     if not rows:
         return ""
     first = rows[0]
     power = f"{100 * first['power']:.0f} % power (α = {first['alpha']:.3g})"
-    head = f"| claim | seed SD, pooled (points) | seeds | found with {power} |"
+    head = ["claim", "seed SD, pooled (points)", "seeds", f"found with {power}"]
     if first["plan_seeds"]:
-        head += f" with {first['plan_seeds']} seeds a side |"
+        head.append(f"with {first['plan_seeds']} seeds a side")
     if first["plan_effect"]:
-        head += f" seeds a side for {first['plan_effect']:g} points |"
-    lines = [head, "|" + " --- |" * head.count(" |")]
+        head.append(f"seeds a side for {first['plan_effect']:g} points")
 
     def points(v):
         return "—" if v is None else f"≥ {v:.1f} points"
 
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for r in rows:
         if r["seed_sd"] is not None:
             sd = f"{r['seed_sd']:.1f}"
         else:
             sd = "— (needs 2 seeds a side)" if min(r["n_a"], r["n_b"]) < 2 else "— (no spread)"
-        line = f"| {r['label']} ({r['metric'].upper()}) | {sd} | {r['n_a']} vs {r['n_b']} "
-        line += f"| {points(r['detectable'])} |"
+        cells = [f"{r['label']} ({r['metric'].upper()})", sd, f"{r['n_a']} vs {r['n_b']}"]
+        cells.append(points(r["detectable"]))
         if first["plan_seeds"]:
-            line += f" {points(r['detectable_planned'])} |"
+            cells.append(points(r["detectable_planned"]))
         if first["plan_effect"]:
-            needed = r["seeds_needed"]
-            line += (
-                " — |" if r["seed_sd"] is None else f" {needed or f'over {stats.MOST_SEEDS:,}'} |"
-            )
-        lines.append(line)
+            needed = r["seeds_needed"] or f"over {stats.MOST_SEEDS:,}"
+            cells.append("—" if r["seed_sd"] is None else str(needed))
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

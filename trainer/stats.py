@@ -15,9 +15,9 @@ over episodes is returned marked as such (``Interval.over``), never silently.
 - ``welch``, ``tost``, ``holm``, ``compare``: a difference between two methods with Welch's
   t-test over seed means, the two one-sided tests for equivalence within a margin, and Holm's
   step-down correction when several claims are tested together.
-- ``welch_power``, ``detectable_difference``, ``seeds_needed``: what a Welch test over seeds
-  can find, for reading an inconclusive verdict and planning the next study: the non-central t
-  (scipy.stats.nct) with the seeds' standard deviation.
+- ``welch_power``, ``detectable_difference``, ``seeds_needed``, ``sensitivity``: what a Welch
+  test over seeds can find, for reading an inconclusive verdict and planning the next study
+  (Welch's own power, integrated over the sample variances; see ``welch_power``).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy import optimize, stats
@@ -222,7 +223,11 @@ def holm(pvalues: Sequence[float]) -> list[float]:
     return adjusted.tolist()
 
 
-def _check_power_inputs(sd: float, alpha: float, power: float | None = None) -> None:
+def _check_power_inputs(
+    sd: float, alpha: float, power: float | None = None, seeds: tuple[int, ...] = ()
+) -> None:
+    if any(n < 2 for n in seeds):
+        raise ValueError(f"needs 2 seeds per side, got {' and '.join(map(str, seeds))}")
     if not (math.isfinite(sd) and sd > 0):
         raise ValueError(f"sd must be a positive number, got {sd}")
     if not 0 < alpha < 1:
@@ -232,6 +237,30 @@ def _check_power_inputs(sd: float, alpha: float, power: float | None = None) -> 
 
 
 _GRID = (np.arange(64) + 0.5) / 64  # quantiles at which welch_power integrates (see there)
+
+
+@lru_cache(maxsize=512)
+def _welch_critical(n_a: int, n_b: int, alpha: float) -> tuple[np.ndarray, float]:
+    """For scores of SD 1: the |difference of means| beyond which Welch's test rejects, at
+    each grid pair of sample variances (64 x 64), and the SD of the difference of means. Both
+    scale with the SD, so power depends on difference / SD only and this is computed once per
+    (seeds, alpha): the root-finding below evaluates the power ~20 times."""
+    va = stats.chi2.ppf(_GRID, n_a - 1)[:, None] / (n_a - 1) / n_a  # s_a^2 / n_a
+    vb = stats.chi2.ppf(_GRID, n_b - 1)[None, :] / (n_b - 1) / n_b
+    df = (va + vb) ** 2 / (va**2 / (n_a - 1) + vb**2 / (n_b - 1))  # Welch-Satterthwaite
+    critical = stats.t.ppf(1 - alpha / 2, df) * np.sqrt(va + vb)
+    critical.flags.writeable = False
+    return critical, math.sqrt(1 / n_a + 1 / n_b)
+
+
+def _power(shift: float, n_a: int, n_b: int, alpha: float) -> float:
+    """welch_power of a true difference of ``shift`` SDs (inputs already checked)."""
+    critical, spread = _welch_critical(n_a, n_b, alpha)
+    shift = abs(shift)
+    rejects = stats.norm.sf((critical - shift) / spread) + stats.norm.cdf(
+        (-critical - shift) / spread
+    )
+    return float(rejects.mean())
 
 
 def welch_power(
@@ -248,22 +277,12 @@ def welch_power(
     5 and 0.025. With normal scores the difference of means is independent of the sample
     variances, so the power is the normal probability of passing each pair of sample
     variances' critical value, averaged over their scaled chi-square laws: here on a grid of
-    64 x 64 quantile midpoints (within 0.005 of a Monte Carlo of scipy's Welch test).
+    64 x 64 quantile midpoints (within 0.005 of a Monte Carlo of scipy's Welch test with
+    40,000 draws in the cases tests/test_stats.py checks).
     """
     n_b = n_a if n_b is None else n_b
-    if n_a < 2 or n_b < 2:
-        raise ValueError(f"welch_power: needs 2 seeds per side, got {n_a} and {n_b}")
-    _check_power_inputs(sd, alpha)
-    va = sd**2 / n_a * stats.chi2.ppf(_GRID, n_a - 1)[:, None] / (n_a - 1)  # s_a^2 / n_a
-    vb = sd**2 / n_b * stats.chi2.ppf(_GRID, n_b - 1)[None, :] / (n_b - 1)
-    df = (va + vb) ** 2 / (va**2 / (n_a - 1) + vb**2 / (n_b - 1))  # Welch-Satterthwaite
-    critical = stats.t.ppf(1 - alpha / 2, df) * np.sqrt(va + vb)  # |mean difference| beyond
-    spread = sd * math.sqrt(1 / n_a + 1 / n_b)  # of the difference of means
-    shift = abs(difference)
-    rejects = stats.norm.sf((critical - shift) / spread) + stats.norm.cdf(
-        (-critical - shift) / spread
-    )
-    return float(rejects.mean())
+    _check_power_inputs(sd, alpha, seeds=(n_a, n_b))
+    return _power(difference / sd, n_a, n_b, alpha)
 
 
 def detectable_difference(
@@ -271,11 +290,13 @@ def detectable_difference(
 ) -> float:
     """The smallest true difference Welch's test finds with probability ``power`` (same units
     as ``sd``)."""
-    _check_power_inputs(sd, alpha, power)
-    high = sd
-    while welch_power(high, sd, n_a, n_b, alpha) < power:
+    n_b = n_a if n_b is None else n_b
+    _check_power_inputs(sd, alpha, power, seeds=(n_a, n_b))
+    high = 1.0  # in SDs
+    while _power(high, n_a, n_b, alpha) < power:
         high *= 2
-    return float(optimize.brentq(lambda d: welch_power(d, sd, n_a, n_b, alpha) - power, 0.0, high))
+    found = optimize.brentq(lambda d: _power(d, n_a, n_b, alpha) - power, 0.0, high, xtol=1e-13)
+    return float(sd * found)
 
 
 def seeds_needed(
@@ -290,15 +311,16 @@ def seeds_needed(
     _check_power_inputs(sd, alpha, power)
     if difference == 0:
         return None
+    shift = difference / sd
     high = 2  # power grows with the seeds: double until it is reached, then bisect
-    while welch_power(difference, sd, high, high, alpha) < power:
+    while _power(shift, high, high, alpha) < power:
         if high >= most:
             return None
         high = min(2 * high, most)
     low = max(2, high // 2)
     while low < high:
         mid = (low + high) // 2
-        if welch_power(difference, sd, mid, mid, alpha) >= power:
+        if _power(shift, mid, mid, alpha) >= power:
             high = mid
         else:
             low = mid + 1
