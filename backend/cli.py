@@ -9,6 +9,7 @@ from pathlib import Path
 
 from trainer.cli import build_parser, run
 from trainer.cli_options import config_sources, json_output
+from trainer.time_left import duration_text
 from trainer.tracking import STATUSES
 
 
@@ -61,6 +62,8 @@ def cmd_runs(args) -> int:
             "best_val_spl": r.best_val_spl,
             "worker": r.worker_id,
             "error": r.error,
+            "phase": r.phase,
+            "eta_seconds": r.eta_seconds if r.status == "running" else None,
         }
         for r in runs
     ]
@@ -72,9 +75,10 @@ def cmd_runs(args) -> int:
         return 0
     print(f"{'id':>5}  {'status':<9} {'progress':>8}  {'fusion':<10} {'dataset':<13} seed  name")
     for r in rows:
+        now = f"  ({r['phase']}, {duration_text(r['eta_seconds'])} left)" if r["phase"] else ""
         print(
             f"{r['id']:>5}  {r['status']:<9} {100 * r['progress']:7.1f}%  {r['fusion']:<10} "
-            f"{r['dataset'][:13]:<13} {r['seed']:>4}  {r['name']}"
+            f"{r['dataset'][:13]:<13} {r['seed']:>4}  {r['name']}{now}"
         )
     return 0
 

@@ -75,6 +75,9 @@ class Run(Base):
     bundle_id: Mapped[str | None] = mapped_column(String(32), unique=True, index=True)
     # What a running run is doing now, as its trainer says (migration 0008); None otherwise.
     phase: Mapped[str | None] = mapped_column(String(120))
+    # The seconds it has left, as its trainer measures them (trainer/time_left.py, migration
+    # 0010): training, val checks and the final evaluation; None otherwise.
+    eta_seconds: Mapped[float | None] = mapped_column(Float)
 
 
 class Worker(Base):

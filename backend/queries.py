@@ -341,7 +341,7 @@ def episodes_after(
 
 STATE_FIELDS = (
     "status", "progress", "update", "env_steps", "fps", "best_val_spl", "best_val_sr",
-    "best_val_sna", "num_updates", "frames_per_update", "phase",
+    "best_val_sna", "num_updates", "frames_per_update", "phase", "eta_seconds",
 )  # fmt: skip
 
 
@@ -370,20 +370,14 @@ def run_states(store: Store, stopped: tuple | None = None) -> tuple[tuple, dict[
         return fingerprint, {r[0]: tuple(r[1:]) for r in rows}, whole
 
 
-def eta_seconds(
-    status: str, fps: float | None, num_updates: int, update: int, frames_per_update: int
-) -> float | None:
-    """Seconds a running run has left at its current frames/s (None if it is not running or
-    has no speed yet): the one place every ETA the API sends comes from."""
-    if status != "running" or not fps:
-        return None
-    return max(0, num_updates - update) * frames_per_update / fps
+def eta_seconds(status: str, stored: float | None) -> float | None:
+    """The seconds a run has left, as its trainer last measured them (trainer/time_left.py:
+    training, val checks and the final evaluation); None unless it is running. The one place
+    every ETA the API sends comes from."""
+    return stored if status == "running" else None
 
 
 def state_row(run_id: int, state: tuple) -> dict[str, Any]:
     """A run list stream row, with the ETA of a running run."""
     row = {"id": run_id, **dict(zip(STATE_FIELDS, state, strict=True))}
-    eta = eta_seconds(
-        row["status"], row["fps"], row["num_updates"], row["update"], row["frames_per_update"]
-    )
-    return row | {"eta_seconds": eta}
+    return row | {"eta_seconds": eta_seconds(row["status"], row["eta_seconds"])}

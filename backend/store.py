@@ -115,7 +115,9 @@ def member_name(base: str, config: RunConfig, sweep: dict) -> str:
 
 
 # What a running run's heartbeat may set (train()'s set_status info).
-PROGRESS_FIELDS = ("progress", "update", "env_steps", "fps", "phase")
+# What only a running run has: cleared whenever a run stops running.
+NOT_RUNNING = {"phase": None, "eta_seconds": None}
+PROGRESS_FIELDS = ("progress", "update", "env_steps", "fps", "phase", "eta_seconds")
 
 
 class Store:
@@ -232,6 +234,7 @@ class Store:
                     attempts=Run.attempts + 1,
                     error=None,
                     phase="starting",
+                    eta_seconds=None,
                 )
                 .returning(Run.id)
             ).scalar_one_or_none()
@@ -330,7 +333,7 @@ class Store:
     def finish(self, run_id: int, status: str, error: str | None = None, **progress: Any) -> None:
         """End a run's attempt: finished / failed / cancelled, or queued to be picked up again."""
         values: dict[str, Any] = {"status": status, "error": error, "worker_id": None}
-        values["phase"] = None
+        values.update(NOT_RUNNING)
         if status in ("finished", "failed", "cancelled"):
             values["finished_at"] = utcnow()
         values.update(
@@ -355,13 +358,13 @@ class Store:
             s.execute(
                 update(Run)
                 .where(Run.status == "running", which, Run.cancel_requested)
-                .values(status="cancelled", worker_id=None, finished_at=utcnow(), phase=None)
+                .values(status="cancelled", worker_id=None, finished_at=utcnow(), **NOT_RUNNING)
             )
             return list(
                 s.scalars(
                     update(Run)
                     .where(Run.status == "running", which)
-                    .values(status="queued", worker_id=None, phase=None)
+                    .values(status="queued", worker_id=None, **NOT_RUNNING)
                     .returning(Run.id)
                 )
             )

@@ -301,13 +301,15 @@ def read_sse(client, url, **kw) -> list[tuple[str, str, object]]:
     return events
 
 
-def test_a_running_run_s_progress_events_carry_the_server_s_eta(client, store: Store):
+def test_a_running_run_s_progress_events_carry_its_trainer_s_eta(client, store: Store):
     (run,) = store.create_runs([preset_config("smoke")])
     assert store.claim("w1").id == run
-    store.heartbeat(run, "w1", update=2, env_steps=32, progress=0.1, fps=8.0)
-    frames = store.get_run(run).frames_per_update
-    left = (store.get_run(run).num_updates - 2) * frames / 8.0  # updates left x frames / fps
+    assert client.get(f"/api/runs/{run}").json()["eta_seconds"] is None  # nothing measured
+    left = 1234.5  # as trainer/time_left.py measured it: training, val checks, final test
+    store.heartbeat(run, "w1", update=2, env_steps=32, progress=0.1, fps=8.0, eta_seconds=left)
     assert client.get(f"/api/runs/{run}").json()["eta_seconds"] == pytest.approx(left)
+    (listed,) = client.get("/api/runs").json()["items"]
+    assert listed["eta_seconds"] == pytest.approx(left)
     client.app.state.closing.set()  # a live stream then ends after its first events
     try:
         (progress,) = read_sse(client, f"/api/runs/{run}/events", params={"after": "0.0.running"})
@@ -326,7 +328,9 @@ def test_a_running_run_s_progress_events_carry_the_server_s_eta(client, store: S
         client.app.state.closing.clear()
     assert event[2]["phase"] == "val check of update 2"
     store.finish(run, "finished", update=2)
-    assert client.get(f"/api/runs/{run}").json()["phase"] is None
+    stopped = client.get(f"/api/runs/{run}").json()
+    assert stopped["phase"] is None and stopped["eta_seconds"] is None
+    assert store.get_run(run).eta_seconds is None  # cleared, not only hidden
 
 
 def test_streams_resume_after_a_cursor_and_filter(client, store: Store):

@@ -188,3 +188,51 @@ def test_fanout_clients_run_under_the_policy_asked_for(policy, expected):
     scheduler, nice = map(int, r.stdout.split())
     assert scheduler == expected
     assert nice == (19 if policy == "nice" else os.getpriority(os.PRIO_PROCESS, 0))
+
+
+def test_bench_eta_replays_a_finished_run_s_timings(tmp_path):
+    """A run trained as a worker trains it (database, run folder, worker.log): the replay finds
+    its val checks and final phases in order, and what the ETA said against the time left."""
+    import bench_eta
+
+    from backend.db_sink import DBSink
+    from backend.store import Store
+    from trainer.console_sink import ConsoleSink
+    from trainer.presets import preset_config
+    from trainer.tracking import FanOut, JsonlSink
+    from trainer.train import train
+
+    url = f"sqlite:///{tmp_path}/eta.db"
+    store = Store(url)
+    config = preset_config("smoke", num_updates=4, eval_interval=2, eval_episodes=2,
+                           test_episodes=2, test_draws=2, probe="shuffle")  # fmt: skip
+    (run_id,) = store.create_runs([config])
+    assert store.claim("w1").id == run_id
+    out = tmp_path / "run"
+    store.set_paths(run_id, str(out), str(out / "recording.rrd"))
+    with open(tmp_path / "log.txt", "w") as log:
+        sinks = FanOut(JsonlSink(out), DBSink(store, run_id, "w1"), ConsoleSink(log))
+        assert train(config, out, sinks).status == "finished"
+        sinks.close()
+    (out / "worker.log").write_text((tmp_path / "log.txt").read_text())
+    store.finish(run_id, "finished", progress=1.0)
+    run = store.get_run(run_id)
+    events, end = bench_eta.timeline(store, run)
+    begun = [(e[2], e[3], e[4]) for e in events if e[0] == "begin"]
+    assert begun == [("val", 2, 0), ("val", 2, 0), ("final", 4, 0), ("final", 4, 1),
+                     ("final", 4, 2)]  # fmt: skip
+    assert [e[2] for e in events if e[0] == "update"] == [1, 2, 3, 4]
+    assert events[-1][1] == pytest.approx(end)  # the last count: when the last probe ended
+    assert [e[2] for e in events if e[0] == "count"][-1] == 4  # each phase counted to its end
+    result = bench_eta.replay(store, run)
+    assert [row["share"] for row in result["rows"]] == list(bench_eta.SHARES)
+    assert all(row["actual_min"] > 0 for row in result["rows"])
+    assert result["rows"][-1]["eta_min"] is not None
+    r = subprocess.run(
+        [sys.executable, "benchmarks/bench_eta.py", "--db", url, "--runs", "99"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 1 and "run 99 is not a finished run" in r.stderr

@@ -126,8 +126,11 @@ def test_an_interrupted_evaluation_goes_on_after_its_last_whole_draw(
                  should_stop=lambda: done[0] > 8, kept=KeptDraws(tmp_path, key))  # fmt: skip
     assert played == [0, 1, 2] and len(list(tmp_path.glob("*.json.gz"))) == 2
     played.clear()
-    summary, again = evaluate(policy, config, "test", **args, kept=KeptDraws(tmp_path, key))
-    assert played == [2]  # draws 0 and 1 were kept
+    told: list[int] = []  # the ETA's count of kept episodes (trainer/time_left.py)
+    summary, again = evaluate(
+        policy, config, "test", **args, kept=KeptDraws(tmp_path, key), on_kept=told.append
+    )
+    assert played == [2] and told == [4, 4]  # draws 0 and 1 were kept, told apart
     assert [r.to_dict() for r in again] == [r.to_dict() for r in whole]
     assert summary == evaluate_module.summarize(whole)
     played.clear()

@@ -194,8 +194,11 @@ def test_a_run_says_what_it_is_doing(tmp_path):
         def __init__(self, out):
             super().__init__(out)
             self.phases: list[str] = []
+            self.etas: list[tuple[str, float | None]] = []  # (phase, ETA) as each status says
 
         def set_status(self, status, **info):
+            if status == "running":
+                self.etas.append((info.get("phase"), info.get("eta_seconds")))
             if "phase" in info:  # as the dashboard's phase line reads it
                 count = {k: info[k] for k in ("episodes_done", "episodes_total") if k in info}
                 phase = phase_text(info["phase"], **count)
@@ -223,3 +226,10 @@ def test_a_run_says_what_it_is_doing(tmp_path):
         f"modality probe (visual blanked): best val checkpoint (update {best})",
         "finishing",  # the last update's own report, once its evaluations are in
     ]
+    # The ETA (trainer/time_left.py): none until an update is timed, then a time left after
+    # every report, nothing left once the evaluations are in.
+    assert [eta for _, eta in tracker.etas[:2]] == [None, None]  # building, training
+    timed = [eta for _, eta in tracker.etas[2:]]
+    assert all(isinstance(eta, float) and eta >= 0 for eta in timed)
+    assert tracker.etas[-1] == ("finishing", 0.0)
+    assert any(eta > 0 for phase, eta in tracker.etas if phase.startswith("modality probe"))

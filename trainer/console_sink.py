@@ -12,6 +12,8 @@ import sys
 import time
 from typing import TextIO
 
+from .time_left import duration_text
+
 # The training keys a summary line shows, in this order, and how.
 SUMMARY = (("train/spl", "SPL", 100, ".1f", " %"), ("train/success", "SR", 100, ".1f", " %"),
            ("train/return", "return", 1, ".2f", ""), ("loss/entropy", "entropy", 1, ".2f", ""),
@@ -24,6 +26,7 @@ class ConsoleSink:
         self.summary_seconds = summary_seconds
         self._last_summary = -float("inf")
         self._phase: str | None = None
+        self._eta: float | None = None  # the run's ETA, as the last status said it
 
     def _line(self, text: str) -> None:
         stamp = time.strftime("%H:%M:%S", time.gmtime())
@@ -47,6 +50,8 @@ class ConsoleSink:
                 for key, name, scale, fmt, unit in SUMMARY
                 if key in values
             ]
+            if self._eta is not None:
+                parts.append(f"{duration_text(self._eta)} left")
             self._line(f"update {update} ({env_steps:,} frames): " + " · ".join(parts))
 
     def log_episodes(self, update: int, env_steps: int, kind: str, episodes) -> None:
@@ -57,6 +62,8 @@ class ConsoleSink:
 
     def set_status(self, status: str, **info) -> None:
         phase = info.get("phase")
+        if "eta_seconds" in info or status != "running":
+            self._eta = info.get("eta_seconds")
         if status != "running":
             detail = f": {info['error'].strip().splitlines()[-1]}" if info.get("error") else ""
             self._line(f"{status}{detail}")

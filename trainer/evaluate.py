@@ -237,11 +237,13 @@ def evaluate(
     should_stop: Callable[[], bool] | None = None,
     checkpoint_update: int | None = None,
     kept: KeptDraws | None = None,
+    on_kept: Callable[[int], object] | None = None,
 ) -> tuple[dict, list[EpisodeRecord]]:
     """Play the first ``num_episodes`` fixed episodes of ``split`` ``draws`` times (draw k
     with seed ``seed + k``); returns (summary, records). Raises ``Stopped`` if ``should_stop``
     says so between steps. With ``kept``, a draw kept there is not played again and each draw
-    played is kept as soon as it is whole (an interrupted evaluation goes on from there)."""
+    played is kept as soon as it is whole (an interrupted evaluation goes on from there);
+    ``progress`` counts a kept draw's episodes too, and ``on_kept`` is told them apart."""
     if split not in ("val", "test"):
         raise ValueError(f"split={split!r}: evaluation uses the fixed 'val' or 'test' episodes")
     if blank is not None and blank not in BLANKS:
@@ -281,6 +283,8 @@ def evaluate(
     for k in range(draws):
         if done.get(k) is not None:
             records += done[k]
+            if on_kept is not None:
+                on_kept(len(done[k]))
             if progress is not None:
                 progress(len(done[k]))
             continue

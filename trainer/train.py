@@ -32,6 +32,7 @@ from .kept_draws import KeptDraws, weights_digest
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, bf16_autocast, make_optimizer, ppo_update
 from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped, resolve_dataset
+from .time_left import TimeLeft
 from .tracking import Tracker
 
 TRAIN_MAPS_PER_LOG = 4  # finished training episodes recorded each train_episode_log_interval
@@ -75,6 +76,9 @@ class _EpisodeStats:
         }
         self.finished = 0
         self.recent: deque = deque(maxlen=TRAIN_MAPS_PER_LOG)
+        # Lengths of recent episodes, for the ETA's first guess at an evaluation's time (not
+        # logged, not checkpointed: a resumed run refills it).
+        self.steps: deque = deque(maxlen=window)
 
     def add(self, rewards: np.ndarray, done: np.ndarray, infos: dict) -> None:
         self.returns += rewards
@@ -84,6 +88,7 @@ class _EpisodeStats:
             for k in ("success", "spl", "sna", "softspl"):
                 self.window[k].append(float(final[k]))
             self.recent.append(final)
+            self.steps.append(int(final["num_steps"]))
             self.returns[i] = 0.0
             self.finished += 1
 
@@ -105,6 +110,9 @@ class _EpisodeStats:
         if "returns" in state:  # checkpoints before exact resume hold only the window
             self.returns[:] = state["returns"]
             self.recent.extend(state["recent"])
+
+    def mean_steps(self) -> float | None:
+        return float(np.mean(self.steps)) if self.steps else None
 
     def scalars(self) -> dict[str, float]:
         out = {f"train/{k}": float(np.mean(v)) for k, v in self.window.items() if v}
@@ -241,18 +249,21 @@ def train(
     for k, v in obs.items():
         storage.obs[k][0].copy_(torch.from_numpy(v))
     tracker.resume_from(start - 1)
+    clock = time_left(config)
+    clock.at(start - 1, check_pending=pending_eval)
     tracker.set_status(
         "running",
         update=start - 1,
         env_steps=env_steps,
         progress=(start - 1) / config.num_updates,
         phase="training",
+        eta_seconds=clock.seconds(),
     )
     last_checkpoint: Path | None = None
     between = _snapshot(env, storage, generator, stats, env_steps)  # as of the last update
 
     def set_phase(phase: str, **count: int) -> None:
-        tracker.set_status("running", phase=phase, **count)
+        tracker.set_status("running", phase=phase, eta_seconds=clock.seconds(), **count)
 
     def checkpoint(update: int, pending: bool = False) -> Path:
         nonlocal last_checkpoint
@@ -289,7 +300,7 @@ def train(
                 num_episodes=config.eval_episodes,
                 device=device,
                 record_frames=2,
-                progress=EpisodeCount(what, _fixed(config, "val", config.eval_episodes), set_phase),
+                progress=EpisodeCount(what, clock.val_episodes, set_phase, clock, "val"),
                 should_stop=should_stop,
                 checkpoint_update=update,
             )
@@ -309,7 +320,7 @@ def train(
                 )
             final = []
             if update == config.num_updates and config.test_episodes:
-                final = final_evaluation(config, out_dir, device, should_stop, set_phase)
+                final = final_evaluation(config, out_dir, device, should_stop, set_phase, clock)
         except Stopped:
             policy.train()
             path = checkpoint(update, pending=True)
@@ -387,6 +398,7 @@ def train(
         storage.after_update()
         env_steps += config.rollout_steps * config.num_envs
         t_end = time.perf_counter()
+        clock.trained(update, t_end - t0, stats.mean_steps())
         values = {
             **stats.scalars(),
             **losses,
@@ -420,6 +432,7 @@ def train(
             progress=update / config.num_updates,
             fps=values["perf/fps"],
             phase="finishing" if last else "training",
+            eta_seconds=clock.seconds(),
         )
         if on_update is not None:
             on_update(update, values)
@@ -478,20 +491,58 @@ def _fixed(config: RunConfig, split: str, asked: int | None) -> int:
     return episodes_played(len(fixed), asked)
 
 
+def time_left(config: RunConfig, now: Callable[[], float] = time.monotonic) -> TimeLeft:
+    """The ETA of a run of ``config``: its updates, val checks and final phases to time."""
+    return TimeLeft(
+        config.num_updates,
+        config.eval_interval,
+        _fixed(config, "val", config.eval_episodes),
+        _final_episodes(config),
+        config.rollout_steps * config.num_envs,
+        now=now,
+    )
+
+
+def _final_episodes(config: RunConfig) -> list[int]:
+    """Episodes of each phase of the final evaluation: the test, then each modality probe."""
+    if not config.test_episodes:
+        return []
+    phases = 3 if config.probe != "none" else 1
+    return [_fixed(config, "test", config.test_episodes) * config.test_draws] * phases
+
+
 class EpisodeCount:
     """An evaluation's progress in its phase (``say(what, episodes_done=240,
     episodes_total=500)``), said about every ``SECONDS`` and at the end (each report is a
     database write). The count goes apart from the phase's name so that sinks need not parse it
-    (tracking.phase_text writes both as one line)."""
+    (tracking.phase_text writes both as one line). With ``clock``, the phase (``kind`` and
+    ``index``: TimeLeft.begin) and every count go to the run's ETA."""
 
     SECONDS = 2.0
 
-    def __init__(self, what: str, total: int, say: Callable[..., None]):
-        self.what, self.total, self.say = what, total, say
+    def __init__(
+        self,
+        what: str,
+        total: int,
+        say: Callable[..., None],
+        clock: TimeLeft | None = None,
+        kind: str = "val",
+        index: int = 0,
+    ):
+        self.what, self.total, self.say, self.clock = what, total, say, clock
         self.done, self.said = 0, time.monotonic()
+        if clock is not None:
+            clock.begin(kind, total, index)
+
+    def kept(self, episodes: int) -> None:
+        """Episodes of a kept draw: counted (by ``__call__``) but not played."""
+        if self.clock is not None:
+            self.clock.kept(episodes)
 
     def __call__(self, episodes: int) -> None:
         self.done += episodes
+        if self.clock is not None:
+            self.clock.played(self.done)
         if time.monotonic() - self.said >= self.SECONDS or self.done >= self.total:
             self.said = time.monotonic()
             self.say(self.what, episodes_done=self.done, episodes_total=self.total)
@@ -520,6 +571,7 @@ def final_evaluation(
     device,
     should_stop: Callable[[], bool],
     on_phase: Callable[..., None] = lambda phase, **count: None,
+    clock: TimeLeft | None = None,
 ) -> list[tuple[dict[str, float], list]]:
     """The run's result, as SoundSpaces reports it: the best val checkpoint on the test
     episodes (sampled actions, the task's step limit), ``test_draws`` draws averaged; with
@@ -528,11 +580,12 @@ def final_evaluation(
     weights = weights_digest(policy)
     policy.to(device)
     out = []
-    for blank in (None, *(("audio", "visual") if config.probe != "none" else ())):
+    for index, blank in enumerate((None, *(("audio", "visual") if config.probe != "none" else ()))):
         what = "test" if blank is None else f"modality probe ({blank} blanked)"
         what = f"{what}: best val checkpoint (update {ckpt['update']})"
         on_phase(what)
         total = _fixed(config, "test", config.test_episodes) * config.test_draws
+        count = EpisodeCount(what, total, on_phase, clock, "final", index)
         summary, records = evaluate(
             policy,
             config,
@@ -542,7 +595,8 @@ def final_evaluation(
             blank_mode=config.probe if blank else "shuffle",
             draws=config.test_draws,
             device=device,
-            progress=EpisodeCount(what, total, on_phase),
+            progress=count,
+            on_kept=count.kept,
             should_stop=should_stop,
             checkpoint_update=ckpt["update"],
             kept=KeptDraws(out_dir / "final", _final_key(config, weights, ckpt["update"], blank)),

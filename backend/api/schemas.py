@@ -68,7 +68,11 @@ class RunOut(Out):
     env_steps: int
     num_updates: int = 0
     fps: float | None
-    eta_seconds: float | None = None
+    eta_seconds: float | None = Field(
+        None,
+        description="seconds a running run has left (its training, val checks and final "
+        "evaluation at the rates its trainer measured); null otherwise or before it measured",
+    )
     best_val_spl: float | None
     best_val_sr: float | None
     best_val_sna: float | None
@@ -97,16 +101,15 @@ def run_summary(run) -> dict[str, Any]:
         out = {name: getattr(run, name) for name in SUMMARY_COLUMNS}
     for name in TIMESTAMPS:
         out[name] = iso_utc(out[name])
-    frames = mapping["frames_per_update"] if mapping is not None else run.frames_per_update
-    eta = eta_seconds(out["status"], out["fps"], out["num_updates"], out["update"], frames)
     recording = mapping["recording_path"] if mapping is not None else run.recording_path
-    out.update(eta_seconds=eta, has_recording=bool(recording))
+    out.update(eta_seconds=eta_seconds(out["status"], out["eta_seconds"]))
+    out.update(has_recording=bool(recording))
     return out
 
 
 # What run_summary adds to the run's own columns; every other RunOut field is a column of the
 # runs table with the same name (tests/test_api.py checks both).
-COMPUTED = ("eta_seconds", "has_recording")
+COMPUTED = ("has_recording",)
 SUMMARY_COLUMNS = tuple(name for name in RunOut.model_fields if name not in COMPUTED)
 
 

@@ -889,7 +889,10 @@ export interface components {
       env_steps: number;
       /** Error */
       error: string | null;
-      /** Eta Seconds */
+      /**
+       * Eta Seconds
+       * @description seconds a running run has left (its training, val checks and final evaluation at the rates its trainer measured); null otherwise or before it measured
+       */
       eta_seconds: number | null;
       /** Finished At */
       finished_at: string | null;
@@ -976,7 +979,10 @@ export interface components {
       dataset: string;
       /** Env Steps */
       env_steps: number;
-      /** Eta Seconds */
+      /**
+       * Eta Seconds
+       * @description seconds a running run has left (its training, val checks and final evaluation at the rates its trainer measured); null otherwise or before it measured
+       */
       eta_seconds: number | null;
       /**
        * Fields

@@ -147,9 +147,7 @@ async def run_events(
             progress = {
                 k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps", "phase")
             }
-            progress["eta_seconds"] = queries.eta_seconds(
-                run.status, run.fps, run.num_updates, run.update, run.frames_per_update
-            )
+            progress["eta_seconds"] = queries.eta_seconds(run.status, run.eta_seconds)
             out.append(sse("progress", to_json(progress), cursor()))
         points, points_seen = await feed.points_after(points_seen, key_set)
         if points:

@@ -138,7 +138,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   }
 
   // The stream sends `status` when the status changes and `progress` (update, frames, fps and
-  // the server's ETA) after each update: the header is redrawn at most once a second.
+  // the trainer's ETA) after each update: the header is redrawn at most once a second.
   let headerTimer: ReturnType<typeof setTimeout> | null = null;
   function advance(progress: RunProgress): void {
     if (!run) return;
@@ -280,9 +280,9 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         meta("seed", String(r.seed)),
         meta("preset", r.preset ?? "—"),
         meta("fps", num(r.fps, 0)),
-        // The server's ETA covers the training updates left at the current frames/s; val
-        // checks and the final test (tens of minutes for a study's 1,000 x 3) come on top.
-        meta("training ETA", r.status !== "running" ? "—" : r.update >= r.num_updates ? "done (evaluating)" : duration(left)),
+        // The trainer's ETA: the updates, val checks and final evaluation still to do at the
+        // rates it measured ("—" until it has measured them).
+        meta("ETA", r.status !== "running" ? "—" : duration(left)),
         meta("best val SPL / SR / SNA", `${pct(r.best_val_spl)} / ${pct(r.best_val_sr)} / ${pct(r.best_val_sna)}`),
         meta(
           "test SPL / SR / SNA",

@@ -68,7 +68,7 @@ const COLUMNS: Column[] = [
   { title: "Status", sort: "status" },
   { title: "Progress", sort: "progress", desc: true, cls: "col-progress" },
   { title: "FPS", sort: "fps", desc: true, cls: "num", tip: "frames per second" },
-  { title: "ETA", cls: "num", tip: "the training updates left at the current frames/s (val checks and the final test come on top)" },
+  { title: "ETA", cls: "num", tip: "time left: the training updates, val checks and final test and probes still to do, at the rates the run measured" },
   { title: "Name", sort: "name" },
   { title: "Fusion", sort: "fusion" },
   { title: "Dataset", sort: "dataset" },
