@@ -46,6 +46,8 @@ def cmd_submit(args) -> int:
 
 
 def cmd_runs(args) -> int:
+    from .queries import eta_seconds
+
     runs = _store().list_runs(args.status)
     rows = [
         {
@@ -63,7 +65,7 @@ def cmd_runs(args) -> int:
             "worker": r.worker_id,
             "error": r.error,
             "phase": r.phase,
-            "eta_seconds": r.eta_seconds if r.status == "running" else None,
+            "eta_seconds": eta_seconds(r.status, r.eta_seconds),
         }
         for r in runs
     ]
@@ -75,7 +77,9 @@ def cmd_runs(args) -> int:
         return 0
     print(f"{'id':>5}  {'status':<9} {'progress':>8}  {'fusion':<10} {'dataset':<13} seed  name")
     for r in rows:
-        now = f"  ({r['phase']}, {duration_text(r['eta_seconds'])} left)" if r["phase"] else ""
+        left = r["eta_seconds"]
+        now = f"{r['phase']}, {duration_text(left)} left" if left is not None else r["phase"]
+        now = f"  ({now})" if now else ""
         print(
             f"{r['id']:>5}  {r['status']:<9} {100 * r['progress']:7.1f}%  {r['fusion']:<10} "
             f"{r['dataset'][:13]:<13} {r['seed']:>4}  {r['name']}{now}"

@@ -341,7 +341,7 @@ def episodes_after(
 
 STATE_FIELDS = (
     "status", "progress", "update", "env_steps", "fps", "best_val_spl", "best_val_sr",
-    "best_val_sna", "num_updates", "frames_per_update", "phase", "eta_seconds",
+    "best_val_sna", "num_updates", "phase", "eta_seconds",
 )  # fmt: skip
 
 

@@ -6,7 +6,9 @@ For each run (one that trained in one attempt, with its run folder's worker.log)
 rebuilds when each update ended and each evaluation began and ended (the metric points' wall
 times, seconds late at most; the final evaluation's phases from the log), feeds those events
 to ``TimeLeft`` on a clock it sets, as the trainer would have, with each evaluation's episodes
-counted evenly over its time, and compares the ETA at shares of the run's wall time with the
+counted as they ended (their stored lengths played 32 side by side, as an evaluation plays
+them, so the short ones end first; evenly over the phase if its records are not all there),
+and compares the ETA at shares of the run's wall time with the
 time the run really had left (before the first update ended: nothing said). Next to it, the
 ETA the dashboard showed before (the training updates left at the last update's frames/s,
 nothing for evaluations).
@@ -15,6 +17,7 @@ nothing for evaluations).
 from __future__ import annotations
 
 import argparse
+import heapq
 import json
 import re
 import statistics
@@ -73,14 +76,55 @@ def episode_steps(run_dir: Path) -> dict[int, float]:
     return out
 
 
+def played_steps(store, run_id: int) -> dict[tuple, list[list[int]]]:
+    """The evaluation episodes' lengths, per draw in the order stored, by (split, checkpoint
+    update or None for the test, blank)."""
+    from sqlalchemy import select
+
+    from backend.models import Episode
+
+    out: dict[tuple, dict[int, list[int]]] = {}
+    with store.read() as s:
+        rows = s.execute(
+            select(Episode.split, Episode.checkpoint_update, Episode.blank, Episode.draw,
+                   Episode.num_steps)
+            .where(Episode.run_id == run_id, Episode.kind == "eval")
+            .order_by(Episode.id)
+        )  # fmt: skip
+        for split, update, blank, draw, steps in rows:
+            key = (split, update if split == "val" else None, blank)
+            out.setdefault(key, {}).setdefault(draw or 0, []).append(steps)
+    return {k: [v[d] for d in sorted(v)] for k, v in out.items()}
+
+
+def finish_shares(draws: list[list[int]], envs: int) -> list[float]:
+    """When each episode of a phase ends, as shares of the phase's time: each draw's episodes
+    handed in order to ``envs`` rows that play side by side (as play_episodes does), an episode
+    taking as long as its steps, the draws one after another."""
+    ends, offset = [], 0
+    for steps in draws:
+        rows = [0] * min(envs, len(steps))
+        heapq.heapify(rows)
+        finished = []
+        for n in steps:
+            t = heapq.heappop(rows) + n
+            finished.append(t)
+            heapq.heappush(rows, t)
+        ends += [offset + t for t in sorted(finished)]
+        offset += max(finished)
+    return [t / offset for t in ends] if offset else []
+
+
 def timeline(store, run) -> tuple[list[tuple], float]:
     """The run's events in time order and its end: ("update", t, u, seconds), ("begin", t,
     kind, total, index), ("count", t, done)."""
     from trainer.config import make_config
-    from trainer.train import _final_episodes, _fixed
+    from trainer.evaluate import EVAL_ENVS
+    from trainer.train import _final_episodes, _fixed, final_blanks
 
     config = make_config(run.config)
     p = points(store, run.id)
+    lengths = played_steps(store, run.id)
     ended = {u: wall for u, (_, wall) in p["perf/fps"].items()}
     seconds = {u: p["perf/rollout_seconds"][u][0] + p["perf/update_seconds"][u][0] for u in ended}
     val_end = {u: wall for u, (_, wall) in p["val/spl"].items()}
@@ -91,22 +135,29 @@ def timeline(store, run) -> tuple[list[tuple], float]:
     finals = _final_episodes(config)
     events: list[tuple] = []
 
-    def phase(kind, total, index, began, ended_at):
+    def phase(kind, total, index, began, ended_at, key):
+        """A phase's counts: as its stored episodes' lengths say they ended, else evenly."""
         events.append(("begin", began, kind, total, index))
-        for k in range(1, COUNTS + 1):
-            events.append(("count", began + (ended_at - began) * k / COUNTS, total * k // COUNTS))
+        shares = finish_shares(lengths.get(key, []), EVAL_ENVS)
+        if len(shares) != total:
+            shares = [k / COUNTS for k in range(1, COUNTS + 1)]
+        for k, share in enumerate(shares, 1):
+            done = k if len(shares) == total else total * k // COUNTS
+            events.append(("count", began + (ended_at - began) * share, done))
 
     for u in sorted(ended):
         events.append(("update", ended[u], u, seconds[u]))
         if u in val_seconds:
             began = val_end[u] - val_seconds[u] if u < n else ended[u]
-            phase("val", val_episodes, 0, began, began + val_seconds[u])
+            phase("val", val_episodes, 0, began, began + val_seconds[u], ("val", u, None))
     starts = final_starts(Path(run.run_dir) / "worker.log", end)
     if len(starts) != len(finals):
         found = f"{len(starts)} final phases in worker.log, not {len(finals)}"
         raise SystemExit(f"run {run.id}: {found}")
-    for i, (began, total) in enumerate(zip(starts, finals, strict=True)):
-        phase("final", total, i, began, starts[i + 1] if i + 1 < len(starts) else end)
+    phases = zip(starts, finals, final_blanks(config), strict=True)
+    for i, (began, total, blank) in enumerate(phases):
+        ended_at = starts[i + 1] if i + 1 < len(starts) else end
+        phase("final", total, i, began, ended_at, ("test", None, blank))
     # A point's wall time is when the database sink wrote it (a few seconds late at most) and
     # the log's stamps are whole seconds: no event is taken to come before the one it follows.
     for i in range(1, len(events)):

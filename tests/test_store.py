@@ -73,12 +73,14 @@ def test_heartbeat_stale_requeue_and_cancel(db_url):
     a, b, c = store.create_runs(smoke(3))
     run = store.claim("w1")
     assert run.id == a and run.attempts == 1 and run.worker_id == "w1"
-    assert store.heartbeat(a, "w1", progress=0.5, update=3)
+    assert store.heartbeat(a, "w1", progress=0.5, update=3, phase="training", eta_seconds=60.0)
     assert not store.heartbeat(a, "someone-else")
-    assert store.get_run(a).progress == 0.5
+    assert store.get_run(a).progress == 0.5 and store.get_run(a).eta_seconds == 60.0
     assert store.requeue_stale(3600) == []
     assert store.requeue_stale(0) == [a]
-    assert store.get_run(a).status == "queued" and store.get_run(a).worker_id is None
+    requeued = store.get_run(a)
+    assert requeued.status == "queued" and requeued.worker_id is None
+    assert requeued.phase is None and requeued.eta_seconds is None  # what only a running run has
     assert store.claim("w2").attempts == 2
     assert store.request_cancel(b) == "cancelled"  # queued: cancelled at once
     assert store.request_cancel(a) == "running" and store.cancel_requested(a)
@@ -89,9 +91,11 @@ def test_heartbeat_stale_requeue_and_cancel(db_url):
     assert [r.id for r in store.list_runs("queued")] == [c]
     # A run asked to stop whose worker then died is cancelled, not trained again.
     assert store.claim("w3").id == c and store.request_cancel(c) == "running"
+    assert store.heartbeat(c, "w3", eta_seconds=30.0)
     assert store.requeue_stale(0) == []
     run = store.get_run(c)
     assert run.status == "cancelled" and run.worker_id is None and run.finished_at is not None
+    assert run.eta_seconds is None
 
 
 def record(i, update):

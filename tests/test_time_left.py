@@ -157,3 +157,19 @@ def test_the_run_log_s_summary_says_the_time_left():
     first, second = (line[9:] for line in out.getvalue().splitlines()[1:])
     assert first == "update 1 (64 frames): 100 frames/s"
     assert second == "update 2 (128 frames): 100 frames/s · 1h 2m left"
+
+
+@pytest.mark.parametrize(
+    ("fields", "phases"),
+    [({"test_episodes": 3, "test_draws": 2, "probe": "shuffle"}, [6, 6, 6]),
+     ({"test_episodes": 3, "test_draws": 1, "probe": "none"}, [3]),
+     ({"test_episodes": 0, "probe": "none"}, [])],
+)  # fmt: skip
+def test_a_run_s_final_phases_are_the_test_and_each_probe(fields, phases):
+    from trainer.presets import preset_config
+    from trainer.train import _final_episodes, final_blanks, time_left
+
+    config = preset_config("smoke", **fields)
+    assert _final_episodes(config) == phases
+    assert final_blanks(config) == (None, "audio", "visual")[: len(phases)]
+    assert time_left(config).final_episodes == phases

@@ -226,10 +226,11 @@ def test_a_run_says_what_it_is_doing(tmp_path):
         f"modality probe (visual blanked): best val checkpoint (update {best})",
         "finishing",  # the last update's own report, once its evaluations are in
     ]
-    # The ETA (trainer/time_left.py): none until an update is timed, then a time left after
-    # every report, nothing left once the evaluations are in.
+    # The ETA (trainer/time_left.py): none until an update is timed, a time left after every
+    # report once an evaluation has been (at the latest), nothing left once they are all in.
     assert [eta for _, eta in tracker.etas[:2]] == [None, None]  # building, training
-    timed = [eta for _, eta in tracker.etas[2:]]
+    first_check = next(i for i, (p, _) in enumerate(tracker.etas) if p.startswith("val check"))
+    timed = [eta for _, eta in tracker.etas[first_check + 1 :]]
     assert all(isinstance(eta, float) and eta >= 0 for eta in timed)
     assert tracker.etas[-1] == ("finishing", 0.0)
     assert any(eta > 0 for phase, eta in tracker.etas if phase.startswith("modality probe"))

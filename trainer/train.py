@@ -503,12 +503,18 @@ def time_left(config: RunConfig, now: Callable[[], float] = time.monotonic) -> T
     )
 
 
-def _final_episodes(config: RunConfig) -> list[int]:
-    """Episodes of each phase of the final evaluation: the test, then each modality probe."""
+def final_blanks(config: RunConfig) -> tuple[str | None, ...]:
+    """The final evaluation's phases, by what each blanks: the test, then each modality probe
+    (none without test episodes)."""
     if not config.test_episodes:
-        return []
-    phases = 3 if config.probe != "none" else 1
-    return [_fixed(config, "test", config.test_episodes) * config.test_draws] * phases
+        return ()
+    return (None, *(("audio", "visual") if config.probe != "none" else ()))
+
+
+def _final_episodes(config: RunConfig) -> list[int]:
+    """Episodes each phase of the final evaluation plays (all its draws)."""
+    total = _fixed(config, "test", config.test_episodes) * config.test_draws
+    return [total for _ in final_blanks(config)]
 
 
 class EpisodeCount:
@@ -580,11 +586,11 @@ def final_evaluation(
     weights = weights_digest(policy)
     policy.to(device)
     out = []
-    for index, blank in enumerate((None, *(("audio", "visual") if config.probe != "none" else ()))):
+    phases = zip(final_blanks(config), _final_episodes(config), strict=True)
+    for index, (blank, total) in enumerate(phases):
         what = "test" if blank is None else f"modality probe ({blank} blanked)"
         what = f"{what}: best val checkpoint (update {ckpt['update']})"
         on_phase(what)
-        total = _fixed(config, "test", config.test_episodes) * config.test_draws
         count = EpisodeCount(what, total, on_phase, clock, "final", index)
         summary, records = evaluate(
             policy,
