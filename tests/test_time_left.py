@@ -4,7 +4,7 @@ the test sets."""
 import pytest
 
 from trainer.console_sink import ConsoleSink
-from trainer.time_left import TimeLeft, duration_text
+from trainer.time_left import TimeLeft, duration_text, val_check_due
 
 
 class Clock:
@@ -129,6 +129,8 @@ def test_a_run_resumed_in_its_last_val_check_counts_it_and_the_final_evaluation(
 def test_val_checks_still_to_come(update, every, checks):
     """Every ``eval_interval``-th update and always the last (of 10)."""
     assert TimeLeft(10, every, 1, [], 1).checks_after(update) == checks
+    # the same rule as the one train() checks by after each update
+    assert sum(val_check_due(u, 10, every) for u in range(update + 1, 11)) == checks
 
 
 def test_bad_phase_kind_is_refused():

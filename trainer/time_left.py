@@ -28,6 +28,12 @@ MEASURED_SHARE = 0.1
 EARLIER_WEIGHT = 0.5  # each phase measured counts half as much as the one after it
 
 
+def val_check_due(update: int, num_updates: int, eval_interval: int) -> bool:
+    """Whether update ``update`` is followed by a val check: every ``eval_interval``-th and
+    the last (the rule train() follows and the ETA counts by)."""
+    return update == num_updates or bool(eval_interval and update % eval_interval == 0)
+
+
 @dataclass
 class _Phase:
     kind: str  # "val" (a val check of the update trained last) or "final"
@@ -88,9 +94,7 @@ class TimeLeft:
         ``episode_steps``: the mean length of recent training episodes, if any ended."""
         self._end_phase()
         self.update = update
-        self._check_pending = update == self.num_updates or bool(
-            self.eval_interval and update % self.eval_interval == 0
-        )
+        self._check_pending = val_check_due(update, self.num_updates, self.eval_interval)
         self._update_seconds.append(seconds)
         if episode_steps is not None:
             self._episode_steps = episode_steps

@@ -32,7 +32,7 @@ from .kept_draws import KeptDraws, weights_digest
 from .models.policy import HIDDEN_SIZE
 from .ppo import RolloutStorage, bf16_autocast, make_optimizer, ppo_update
 from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped, resolve_dataset
-from .time_left import TimeLeft
+from .time_left import TimeLeft, val_check_due
 from .tracking import Tracker
 
 TRAIN_MAPS_PER_LOG = 4  # finished training episodes recorded each train_episode_log_interval
@@ -417,7 +417,7 @@ def train(
             stats.recent.clear()
         between = _snapshot(env, storage, generator, stats, env_steps)
         last = update == config.num_updates
-        if (config.eval_interval and update % config.eval_interval == 0) or last:
+        if val_check_due(update, config.num_updates, config.eval_interval):
             evaluated = evaluate_now(update)
             if evaluated is None:
                 return RunResult("stopped", update, env_steps, best_spl, last_checkpoint)

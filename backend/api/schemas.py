@@ -102,8 +102,9 @@ def run_summary(run) -> dict[str, Any]:
     for name in TIMESTAMPS:
         out[name] = iso_utc(out[name])
     recording = mapping["recording_path"] if mapping is not None else run.recording_path
-    out.update(eta_seconds=eta_seconds(out["status"], out["eta_seconds"]))
-    out.update(has_recording=bool(recording))
+    out.update(
+        eta_seconds=eta_seconds(out["status"], out["eta_seconds"]), has_recording=bool(recording)
+    )
     return out
 
 
