@@ -46,9 +46,15 @@ def cmd_submit(args) -> int:
 
 
 def cmd_runs(args) -> int:
+    from .forecast import forecast
     from .queries import eta_seconds
+    from .settings import load_settings
 
-    runs = _store().list_runs(args.status)
+    settings = load_settings()
+    store = _store()
+    runs = store.list_runs(args.status)
+    plan = forecast(store, settings.heartbeat_timeout)
+    ahead = {r.id: r for r in plan.runs}
     rows = [
         {
             "id": r.id,
@@ -66,6 +72,8 @@ def cmd_runs(args) -> int:
             "error": r.error,
             "phase": r.phase,
             "eta_seconds": eta_seconds(r.status, r.eta_seconds),
+            "starts_in_seconds": ahead[r.id].starts_in if r.status == "queued" else None,
+            "done_in_seconds": ahead[r.id].done_in if r.status == "queued" else None,
         }
         for r in runs
     ]
@@ -77,14 +85,43 @@ def cmd_runs(args) -> int:
         return 0
     print(f"{'id':>5}  {'status':<9} {'progress':>8}  {'fusion':<10} {'dataset':<13} seed  name")
     for r in rows:
-        left = r["eta_seconds"]
-        now = f"{r['phase']}, {duration_text(left)} left" if left is not None else r["phase"]
-        now = f"  ({now})" if now else ""
+        now = _now_text(r)
         print(
             f"{r['id']:>5}  {r['status']:<9} {100 * r['progress']:7.1f}%  {r['fusion']:<10} "
-            f"{r['dataset'][:13]:<13} {r['seed']:>4}  {r['name']}{now}"
+            f"{r['dataset'][:13]:<13} {r['seed']:>4}  {r['name']}{f'  ({now})' if now else ''}"
         )
+    queued = sum(r.status == "queued" for r in plan.runs)
+    if queued and args.status in (None, "queued", "running"):
+        print(_queue_text(queued, plan))
     return 0
+
+
+def _now_text(row: dict) -> str:
+    """What a run is doing, and when it will be done: '(training, 1h 26m left)'; a queued
+    run's forecast: '(starts in ~1h 30m, done in ~3h 7m)'."""
+    if row["status"] == "queued":
+        start, done = row["starts_in_seconds"], row["done_in_seconds"]
+        if start is None:
+            return ""
+        starts = f"starts in ~{duration_text(start)}" if start >= 1 else "starts now"
+        return starts if done is None else f"{starts}, done in ~{duration_text(done)}"
+    left = row["eta_seconds"]
+    if row["phase"] and left is not None:
+        return f"{row['phase']}, {duration_text(left)} left"
+    return row["phase"] or ""
+
+
+def _queue_text(queued: int, plan) -> str:
+    """The queue's forecast in a line (backend/forecast.py says how it is made)."""
+    runs = f"{queued} run{'s' if queued != 1 else ''} queued"
+    if not plan.slots:
+        work = plan.work_seconds
+        todo = f" (~{duration_text(work)} of running)" if work is not None else ""
+        return f"{runs}{todo}; no worker is alive to take them (start one: avnav worker)"
+    slots = f"{plan.slots} worker slot{'s' if plan.slots != 1 else ''}"
+    if plan.done_in is None:
+        return f"{runs} on {slots}; some have no finished run of their length to time them by"
+    return f"{runs}: all done in ~{duration_text(plan.done_in)} on {slots}"
 
 
 def cmd_cancel(args) -> int:

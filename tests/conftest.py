@@ -119,6 +119,30 @@ def finished_runs(store) -> list[int]:
     return ids
 
 
+def finished_like(store, seconds: list[float], **fields) -> list[int]:
+    """Smoke runs (seeds 0, 1, ...; ``fields`` of the preset replaced) that finished in one
+    attempt, trained here (a run folder), taking ``seconds`` each: what times a queue."""
+    from datetime import timedelta
+
+    from sqlalchemy import update
+
+    from backend.models import Run
+    from backend.store import utcnow
+    from trainer.presets import preset_config
+
+    ids = store.create_runs([preset_config("smoke", seed=i, **fields) for i in range(len(seconds))])
+    end = utcnow()
+    with store.write() as s:
+        for run, took in zip(ids, seconds, strict=True):
+            s.execute(
+                update(Run)
+                .where(Run.id == run)
+                .values(status="finished", attempts=1, run_dir=f"/runs/run-{run}", progress=1.0,
+                        started_at=end - timedelta(seconds=took), finished_at=end)
+            )  # fmt: skip
+    return ids
+
+
 def training_processes(run_id: int, database_url: str) -> list[int]:
     """The ``backend.child`` processes training run ``run_id`` of the database at
     ``database_url`` only: a test that kills one must not hit a real worker's run that happens

@@ -236,3 +236,47 @@ def test_bench_eta_replays_a_finished_run_s_timings(tmp_path):
         timeout=120,
     )
     assert r.returncode == 1 and "run 99 is not a finished run" in r.stderr
+
+
+def test_bench_forecast_times_each_run_by_those_finished_before_it(tmp_path):
+    """Three runs one after another (10, 20, 40 min) and one resumed: the first has nothing to be
+    timed by, the second is timed by the first, the third by the median of both."""
+    from datetime import timedelta
+
+    import bench_forecast
+    from conftest import finished_like
+    from sqlalchemy import update
+
+    from backend.models import Run
+    from backend.store import Store, utcnow
+
+    url = f"sqlite:///{tmp_path}/forecast.db"
+    store = Store(url)
+    ids = finished_like(store, [600.0, 1200.0, 2400.0, 60.0])
+    start = utcnow() - timedelta(hours=5)
+    with store.write() as s:
+        for run, (begin, took) in zip(ids, [(0, 600), (700, 1200), (2000, 2400)], strict=False):
+            s.execute(
+                update(Run)
+                .where(Run.id == run)
+                .values(started_at=start + timedelta(seconds=begin),
+                        finished_at=start + timedelta(seconds=begin + took))
+            )  # fmt: skip
+        s.execute(update(Run).where(Run.id == ids[3]).values(attempts=2))
+    rows = bench_forecast.replay(store)
+    assert [r["took_min"] for r in rows] == [10.0, 20.0, 40.0]
+    assert [r["expected_min"] for r in rows] == [None, 10.0, 15.0]
+    assert [r["from_runs"] for r in rows] == [0, 1, 2]
+    summary = bench_forecast.summary(rows)
+    assert summary["timed"] == 2 and summary["median_ratio"] == pytest.approx((0.5 + 0.375) / 2)
+    assert summary["worst_factor_off"] == pytest.approx(1 / 0.375)
+    empty = f"sqlite:///{tmp_path}/empty.db"
+    Store(empty)
+    r = subprocess.run(
+        [sys.executable, "benchmarks/bench_forecast.py", "--db", empty],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 1 and "finished in one attempt: nothing to replay" in r.stderr

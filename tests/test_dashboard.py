@@ -618,6 +618,50 @@ def test_the_runs_table_shows_config_columns_and_groups_by_sweep(browser, tmp_pa
         assert not errors, errors
 
 
+def test_queued_runs_show_when_they_should_be_done(browser, tmp_path):
+    """Three finished smoke runs (20 min median) time two queued ones on one worker slot: their
+    ETA cells, the line over the list, a group's title and a queued run's page say so."""
+    from conftest import finished_like
+
+    from backend.store import Store
+    from trainer.presets import preset_config
+
+    url = f"sqlite:///{tmp_path / 'queue.db'}"
+    store = Store(url)
+    finished_like(store, [600.0, 1200.0, 1800.0])
+    first, second = store.create_runs([preset_config("smoke", seed=s) for s in (5, 6)])
+    store.worker_alive("w1", max_parallel=1)
+    with serving(url, AVNAV_HEARTBEAT_TIMEOUT="3600") as base:
+        context, page, errors = desktop(browser)
+        page.goto(f"{base}/#/runs")
+        page.wait_for_function("document.querySelector('#runs-queue')?.textContent.length > 0")
+        note = page.inner_text("#runs-queue")
+        assert note == "· 2 queued · all done in ~40m 0s on 1 worker slot", note
+        cell = page.locator(f'tr[data-run-id="{first}"] td.eta-queued')
+        assert cell.inner_text() == "~20m 0s"
+        assert cell.get_attribute("title") == (
+            "it starts as soon as a worker takes it; it should take ~20m 0s: the median of 3"
+            " finished runs of its length (as many updates, envs and evaluations; any fusion,"
+            " seed or sound split)"
+        )
+        later = page.locator(f'tr[data-run-id="{second}"] td.eta-queued')
+        assert later.inner_text() == "~40m 0s"
+        assert later.get_attribute("title").startswith("it starts in ~20m 0s;")
+        page.select_option("#group-by", "preset")
+        page.wait_for_selector("table#runs tr.group-row[data-group-by=preset]")
+        title = page.inner_text("table#runs tr.group-row th")
+        assert title.endswith(" · 5 on this page · done in ~40m 0s"), title
+        shot(page, "runs-queue")
+        page.goto(f"{base}/#/run/{second}")
+        eta = page.locator(".meta-item", has=page.get_by_text("ETA", exact=True))
+        page.wait_for_function(
+            "[...document.querySelectorAll('.meta-item')].some(m => m.textContent === 'ETA~40m 0s')"
+        )
+        assert eta.get_attribute("title").startswith("it starts in ~20m 0s;")
+        context.close()
+        assert not errors, errors
+
+
 def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path):
     from backend.store import Store
     from trainer.presets import preset_config

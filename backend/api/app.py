@@ -23,7 +23,7 @@ from ..settings import Settings, load_settings
 from ..store import Store
 from .feeds import Feeds
 from .guard import RequestGuard, allowed_hosts
-from .routers import episodes, events, meta, metrics, results, runs, shipped, sweeps, viewer
+from .routers import episodes, events, meta, metrics, queue, results, runs, shipped, sweeps, viewer
 from .schemas import ErrorOut
 
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
@@ -109,7 +109,7 @@ def create_app(
     async def store_error(_: Request, exc: StoreError):
         return _problem(503, str(exc))
 
-    for module in (meta, runs, sweeps, metrics, episodes, events, results, shipped, viewer):
+    for module in (meta, runs, queue, sweeps, metrics, episodes, events, results, shipped, viewer):
         app.include_router(module.router)
 
     if (FRONTEND_DIST / "index.html").is_file():

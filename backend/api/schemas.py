@@ -380,6 +380,31 @@ class HealthOut(Out):
     local_worker: LocalWorker | None
 
 
+class QueuedRunOut(Out):
+    id: int
+    status: Literal["running", "queued"]
+    expected_seconds: float | None = Field(
+        description="its duration: the median wall-clock of the latest finished runs that did"
+        " the same work here (as many updates, envs and evaluations, the same device and"
+        " precision; any fusion, seed or sound split); null: none has"
+    )
+    expected_from: int = Field(description="how many finished runs that median is of")
+    starts_in_seconds: float | None = Field(
+        description="0 for a running run; null while no worker is alive or the slot it waits"
+        " for is held by a run of unknown length"
+    )
+    done_in_seconds: float | None = Field(description="a running run's own ETA; null: unknown")
+
+
+class QueueOut(Out):
+    """When the running and queued runs will be done (backend/forecast.py)."""
+
+    slots: int = Field(description="runs the workers alive now take at once")
+    runs: list[QueuedRunOut] = Field(description="running runs, then queued in the order taken")
+    done_in_seconds: float | None = Field(description="until the last is done; null: unknown")
+    work_seconds: float | None = Field(description="their running time added up; null: unknown")
+
+
 class PresetOut(Out):
     name: str
     group: str = Field(description="the paper's experiments first")

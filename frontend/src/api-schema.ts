@@ -95,6 +95,15 @@ export interface paths {
      */
     get: operations["presets_api_presets_get"];
   };
+  "/api/queue": {
+    /**
+     * Queue
+     * @description The running runs (their own ETA) and the queued ones (each the median wall-clock of the
+     * latest finished runs that did the same work), laid onto the live workers' slots oldest
+     * first.
+     */
+    get: operations["queue_api_queue_get"];
+  };
   "/api/runs": {
     /** List Runs */
     get: operations["list_runs_api_runs_get"];
@@ -811,6 +820,62 @@ export interface components {
       field: string;
       /** Message */
       message: string;
+    };
+    /**
+     * QueueOut
+     * @description When the running and queued runs will be done (backend/forecast.py).
+     */
+    QueueOut: {
+      /**
+       * Done In Seconds
+       * @description until the last is done; null: unknown
+       */
+      done_in_seconds: number | null;
+      /**
+       * Runs
+       * @description running runs, then queued in the order taken
+       */
+      runs: components["schemas"]["QueuedRunOut"][];
+      /**
+       * Slots
+       * @description runs the workers alive now take at once
+       */
+      slots: number;
+      /**
+       * Work Seconds
+       * @description their running time added up; null: unknown
+       */
+      work_seconds: number | null;
+    };
+    /** QueuedRunOut */
+    QueuedRunOut: {
+      /**
+       * Done In Seconds
+       * @description a running run's own ETA; null: unknown
+       */
+      done_in_seconds: number | null;
+      /**
+       * Expected From
+       * @description how many finished runs that median is of
+       */
+      expected_from: number;
+      /**
+       * Expected Seconds
+       * @description its duration: the median wall-clock of the latest finished runs that did the same work here (as many updates, envs and evaluations, the same device and precision; any fusion, seed or sound split); null: none has
+       */
+      expected_seconds: number | null;
+      /** Id */
+      id: number;
+      /**
+       * Starts In Seconds
+       * @description 0 for a running run; null while no worker is alive or the slot it waits for is held by a run of unknown length
+       */
+      starts_in_seconds: number | null;
+      /**
+       * Status
+       * @enum {string}
+       */
+      status: "running" | "queued";
     };
     /** ResultsTableOut */
     ResultsTableOut: {
@@ -2228,6 +2293,70 @@ export interface operations {
       200: {
         content: {
           "application/json": components["schemas"]["PresetOut"][];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or file, or viewer) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the run's state does not allow it */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description bad input: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Queue
+   * @description The running runs (their own ETA) and the queued ones (each the median wall-clock of the
+   * latest finished runs that did the same work), laid onto the live workers' slots oldest
+   * first.
+   */
+  queue_api_queue_get: {
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["QueueOut"];
         };
       };
       /** @description a Host this server does not answer */

@@ -14,6 +14,7 @@ import type {
   MetricCatalog,
   Preset,
   Problem,
+  Queue,
   ResultsTable,
   RunBatch,
   RunDetail,
@@ -132,6 +133,7 @@ const once = <T>(path: string) => memoized(unchanging, path, () => get<T>(path))
 
 export const api = {
   health: () => get<Health>("/api/health"),
+  queue: (signal?: AbortSignal) => get<Queue>("/api/queue", undefined, signal),
   configSchema: () => once<ConfigSchema>("/api/config/schema"),
   presets: () => once<Preset[]>("/api/presets"),
   metricCatalog: () => once<MetricCatalog>("/api/metrics"),

@@ -3,11 +3,12 @@
 import { api, ApiError, urls } from "../api";
 import { reportConnection } from "../banners";
 import { append, clear, empty, errorBox, errorText, h, loading } from "../dom";
+import { queuedEta } from "../forecast";
 import { date, duration, int, num, pct } from "../format";
 import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
 import { SseClient } from "../sse";
-import { TERMINAL, type Episode, type LivePoint, type MetricCatalog, type RunDetail, type RunProgress, type RunSummary } from "../types";
+import { TERMINAL, type Episode, type LivePoint, type MetricCatalog, type QueuedRun, type RunDetail, type RunProgress, type RunSummary } from "../types";
 import { logPanel } from "../log-panel";
 import type { Panel } from "../panel";
 import { notesPanel } from "../run-notes";
@@ -24,6 +25,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   let log: Panel | null = null;
   let run: RunDetail | null = null;
   let catalog: MetricCatalog | null = null;
+  let ahead: QueuedRun | undefined; // a queued run's place in the queue's forecast
   root.append(loading(`Loading run ${id}…`));
 
   const start = async () => {
@@ -84,6 +86,16 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       h("section", { class: "card" }, h("h2", {}, "Log"), logBox),
     );
     renderHeader(header, r);
+    if (r.status === "queued") {
+      // Asked once: the forecast of a run that has not started moves slowly.
+      api
+        .queue()
+        .then((q) => {
+          ahead = q.runs.find((x) => x.id === r.id);
+          if (!disposed && run?.status === "queued") renderHeader(header, run);
+        })
+        .catch(() => undefined); // its ETA stays "—"
+    }
 
     charts = runCharts(r.id, chartGrid, betas, betaInit, metrics);
     viewer = viewerPanel(viewerBox);
@@ -282,7 +294,8 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         meta("fps", num(r.fps, 0)),
         // The trainer's ETA: the updates, val checks and final evaluation still to do at the
         // rates it measured ("—" until it has measured them).
-        meta("ETA", r.status !== "running" ? "—" : duration(left)),
+        // A queued run's: when it should be done, after the runs ahead of it (GET /api/queue).
+        r.status === "queued" ? metaTip("ETA", queuedEta(ahead)) : meta("ETA", r.status !== "running" ? "—" : duration(left)),
         meta("best val SPL / SR / SNA", `${pct(r.best_val_spl)} / ${pct(r.best_val_sr)} / ${pct(r.best_val_sna)}`),
         meta(
           "test SPL / SR / SNA",
@@ -337,6 +350,12 @@ export function mountRun(root: HTMLElement, id: number): () => void {
 function meta(label: string, value: string): HTMLElement {
   // A div around each dt/dd pair keeps label and value together in the grid.
   return h("div", { class: "meta-item" }, h("dt", {}, label), h("dd", {}, value));
+}
+
+function metaTip(label: string, value: { text: string; tip: string }): HTMLElement {
+  const item = meta(label, value.tip && value.text === "—" ? "— (waiting)" : value.text);
+  item.title = value.tip;
+  return item;
 }
 
 function resultCell(mean: number, half: number): string {

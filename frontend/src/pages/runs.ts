@@ -3,11 +3,16 @@
 import { api, ApiError } from "../api";
 import { reportConnection } from "../banners";
 import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom";
+import { doneIn, queuedEta, queueSummary } from "../forecast";
 import { duration, int, num, pct } from "../format";
 import { compareHash } from "../router";
 import { notesPanel } from "../run-notes";
 import { SseClient } from "../sse";
-import { STATUSES, TERMINAL, type RunListItem, type RunState } from "../types";
+import { STATUSES, TERMINAL, type Queue, type QueuedRun, type RunListItem, type RunState } from "../types";
+
+// How often the queue's forecast is asked again: a running run's ETA moves every update, but a
+// forecast of hours needs no second-by-second redraw.
+const QUEUE_EVERY_MS = 15_000;
 
 const PAGE_SIZES = [50, 100];
 
@@ -68,7 +73,7 @@ const COLUMNS: Column[] = [
   { title: "Status", sort: "status" },
   { title: "Progress", sort: "progress", desc: true, cls: "col-progress" },
   { title: "FPS", sort: "fps", desc: true, cls: "num", tip: "frames per second" },
-  { title: "ETA", cls: "num", tip: "time left: the training updates, val checks and final test and probes still to do, at the rates the run measured" },
+  { title: "ETA", cls: "num", tip: "time left: the training updates, val checks and final test and probes still to do, at the rates the run measured; a queued run (~): when it should be done, after the runs ahead of it, timed by the finished runs of its length" },
   { title: "Name", sort: "name" },
   { title: "Fusion", sort: "fusion" },
   { title: "Dataset", sort: "dataset" },
@@ -98,6 +103,10 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   const cancelling = new Set<number>();
   // Open tag and note editors, one row under their run's: kept while the list redraws.
   const editors = new Map<number, HTMLTableRowElement>();
+  // The queue's forecast: each queued run's ETA, and when the whole queue is done.
+  let queue: Queue | null = null;
+  let forecast = new Map<number, QueuedRun>();
+  const queueNote = h("span", { class: "muted queue-note", id: "runs-queue", title: "from the running runs' own ETAs and, for each queued run, the finished runs that did the same work" });
 
   const compareBtn = h("button", { id: "compare-selected", class: "btn btn-primary", onclick: () => goCompare() });
   const clearSel = h("button", { class: "btn btn-link", onclick: () => (selection.clear(), renderSelection(), renderTable()) }, "clear");
@@ -150,6 +159,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       { class: "page-head" },
       h("h1", {}, "Runs"),
       h("span", { class: "muted", id: "runs-total" }),
+      queueNote,
       h("div", { class: "spacer" }),
       h("a", { class: "btn", href: "#/launch" }, "+ Launch"),
     ),
@@ -220,6 +230,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       rows = new Map(page.items.map((r) => [r.id, overlay(r)]));
       renderTable();
       renderPager();
+      void loadQueue();
     } catch (err) {
       if ((err as Error).name === "AbortError" || disposed) return;
       clear(body);
@@ -347,7 +358,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     const tbody = h("tbody", {});
     for (const { key, title, runs } of grouped([...rows.values()], view.group)) {
       if (title !== null) {
-        tbody.append(h("tr", { class: "group-row", "data-group-by": view.group, "data-group": key }, h("th", { colspan: headers.length, scope: "rowgroup" }, title, h("span", { class: "muted" }, ` · ${runs.length} on this page`))));
+        tbody.append(h("tr", { class: "group-row", "data-group-by": view.group, "data-group": key }, h("th", { colspan: headers.length, scope: "rowgroup" }, title, h("span", { class: "muted" }, ` · ${runs.length} on this page${groupDone(runs)}`))));
       }
       for (const run of runs) {
         tbody.append(rowFor(run));
@@ -357,6 +368,13 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     }
     body.append(h("table", { id: "runs", class: "data" }, h("thead", {}, head), tbody));
     renderSelection();
+  }
+
+  /** " · done in ~5h 12m" when the group's running and queued runs have a forecast. */
+  function groupDone(runs: RunListItem[]): string {
+    const ids = runs.filter((r) => r.status === "queued" || r.status === "running").map((r) => r.id);
+    const left = doneIn(queue, ids);
+    return left === null ? "" : ` · done in ~${duration(left)}`;
   }
 
   /** On an empty list: the studies shipped with AVNav Lab as result bundles, one click each. */
@@ -416,6 +434,29 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     return box;
   }
 
+  async function loadQueue(): Promise<void> {
+    try {
+      const fresh = await api.queue();
+      if (disposed) return;
+      queue = fresh;
+      forecast = new Map(fresh.runs.map((r) => [r.id, r]));
+      queueNote.textContent = queueSummary(fresh) ? `· ${queueSummary(fresh)}` : "";
+      // Only queued runs' cells and the group titles change with it (running runs carry their own ETA).
+      if (view.group) renderTable();
+      else for (const run of rows.values()) if (run.status === "queued") renderRow(run.id);
+    } catch {
+      // A forecast missed is asked again in a moment; the list itself reports the connection.
+    }
+  }
+  const queueTimer = window.setInterval(() => void loadQueue(), QUEUE_EVERY_MS);
+
+  function etaCell(run: RunListItem): HTMLElement {
+    if (run.status === "running") return h("td", { class: "num" }, duration(run.eta_seconds));
+    if (run.status !== "queued") return h("td", { class: "num" }, "—");
+    const { text, tip } = queuedEta(forecast.get(run.id));
+    return h("td", { class: "num eta-queued", title: tip }, text);
+  }
+
   function renderRow(id: number): void {
     const old = body.querySelector(`tr[data-run-id="${id}"]`);
     const run = rows.get(id);
@@ -470,7 +511,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
         run.status === "running" && run.phase && run.phase !== "training" ? h("div", { class: "run-phase" }, run.phase) : null,
       ),
       h("td", { class: "num" }, run.status === "running" || run.fps ? num(run.fps, 0) : "—"),
-      h("td", { class: "num" }, duration(run.status === "running" ? run.eta_seconds : null)),
+      etaCell(run),
       h("td", { class: "name" }, h("a", { href: `#/run/${run.id}`, title: run.preset ?? "" }, run.name || `run ${run.id}`)),
       h("td", {}, run.fusion),
       h("td", {}, run.dataset),
@@ -620,6 +661,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     disposed = true;
     controller?.abort();
     reload.cancel();
+    window.clearInterval(queueTimer);
     stream.close();
   };
 }

@@ -1,0 +1,45 @@
+// The queue's forecast (GET /api/queue, backend/forecast.py) in words: a queued run's ETA cell
+// and the line over the run list that says when the whole queue is done.
+import { duration } from "./format";
+import type { Queue, QueuedRun } from "./types";
+
+/** How long a queued run should take, and from what: "it should take ~1h 37m: the median of 4 finished runs of its length …". */
+export function expectedText(run: QueuedRun): string {
+  if (run.expected_seconds === null) return "no finished run here did the same work, so there is nothing to time it by";
+  const runs = run.expected_from === 1 ? "1 finished run" : `the median of ${run.expected_from} finished runs`;
+  return `it should take ~${duration(run.expected_seconds)}: ${runs} of its length (as many updates, envs and evaluations; any fusion, seed or sound split)`;
+}
+
+/** A queued run's ETA cell: when it should be done (from now), and its tooltip. */
+export function queuedEta(run: QueuedRun | undefined): { text: string; tip: string } {
+  if (!run) return { text: "—", tip: "" };
+  const expected = expectedText(run);
+  if (run.starts_in_seconds === null) {
+    return { text: "—", tip: `it starts when a worker is free to take it; ${expected}` };
+  }
+  const starts = run.starts_in_seconds < 1 ? "it starts as soon as a worker takes it" : `it starts in ~${duration(run.starts_in_seconds)}`;
+  if (run.done_in_seconds === null) return { text: "—", tip: `${starts}; ${expected}` };
+  return { text: `~${duration(run.done_in_seconds)}`, tip: `${starts}; ${expected}` };
+}
+
+/** The line over the run list: "9 queued · all done in ~16h 25m on 1 worker slot" (empty: none queued). */
+export function queueSummary(queue: Queue): string {
+  const queued = queue.runs.filter((r) => r.status === "queued").length;
+  if (!queued) return "";
+  const runs = `${queued} queued`;
+  if (!queue.slots) {
+    const work = queue.work_seconds === null ? "" : ` (~${duration(queue.work_seconds)} of running)`;
+    return `${runs}${work} · no worker is alive to take them`;
+  }
+  const slots = `${queue.slots} worker slot${queue.slots === 1 ? "" : "s"}`;
+  if (queue.done_in_seconds === null) return `${runs} on ${slots} · some have no finished run of their length to time them by`;
+  return `${runs} · all done in ~${duration(queue.done_in_seconds)} on ${slots}`;
+}
+
+/** When the last of ``ids`` that is running or queued should be done; null if unknown or none is. */
+export function doneIn(queue: Queue | null, ids: number[]): number | null {
+  if (!queue) return null;
+  const mine = queue.runs.filter((r) => ids.includes(r.id));
+  if (!mine.length || mine.some((r) => r.done_in_seconds === null)) return null;
+  return Math.max(...mine.map((r) => r.done_in_seconds as number));
+}

@@ -1,0 +1,48 @@
+import { describe, expect, it } from "vitest";
+import { doneIn, queuedEta, queueSummary } from "../src/forecast";
+import type { Queue, QueuedRun } from "../src/types";
+
+const run = (id: number, fields: Partial<QueuedRun> = {}): QueuedRun => ({
+  id,
+  status: "queued",
+  expected_seconds: 5841,
+  expected_from: 4,
+  starts_in_seconds: 5400,
+  done_in_seconds: 11241,
+  ...fields,
+});
+const queue = (runs: QueuedRun[], slots = 1, fields: Partial<Queue> = {}): Queue => ({ slots, runs, done_in_seconds: 11241, work_seconds: 11241, ...fields });
+
+describe("a queued run's ETA", () => {
+  it("says when it should be done, when it starts and what it is timed by", () => {
+    const eta = queuedEta(run(16));
+    expect(eta.text).toBe("~3h 7m");
+    expect(eta.tip).toBe("it starts in ~1h 30m; it should take ~1h 37m: the median of 4 finished runs of its length (as many updates, envs and evaluations; any fusion, seed or sound split)");
+    expect(queuedEta(run(2, { expected_from: 1, starts_in_seconds: 0, done_in_seconds: 60, expected_seconds: 60 })).tip).toBe(
+      "it starts as soon as a worker takes it; it should take ~1m 0s: 1 finished run of its length (as many updates, envs and evaluations; any fusion, seed or sound split)",
+    );
+  });
+  it("is a dash, with why, when nothing can time it or no worker will take it", () => {
+    const unknown = queuedEta(run(3, { expected_seconds: null, expected_from: 0, done_in_seconds: null }));
+    expect(unknown).toEqual({ text: "—", tip: "it starts in ~1h 30m; no finished run here did the same work, so there is nothing to time it by" });
+    expect(queuedEta(run(4, { starts_in_seconds: null, done_in_seconds: null })).tip).toMatch(/^it starts when a worker is free to take it; it should take ~1h 37m/);
+    expect(queuedEta(undefined)).toEqual({ text: "—", tip: "" });
+  });
+});
+
+describe("the queue's line", () => {
+  it("counts the queued runs and says when all are done, on how many slots", () => {
+    const running = run(15, { status: "running", starts_in_seconds: 0, done_in_seconds: 5400 });
+    expect(queueSummary(queue([running, run(16)]))).toBe("1 queued · all done in ~3h 7m on 1 worker slot");
+    expect(queueSummary(queue([running, run(16), run(17)], 2, { done_in_seconds: null }))).toBe("2 queued on 2 worker slots · some have no finished run of their length to time them by");
+    expect(queueSummary(queue([run(16)], 0, { done_in_seconds: null, work_seconds: 7200 }))).toBe("1 queued (~2h 0m of running) · no worker is alive to take them");
+    expect(queueSummary(queue([running]))).toBe(""); // nothing waits
+  });
+  it("gives a group of runs the end of its last one", () => {
+    const q = queue([run(15, { status: "running", done_in_seconds: 100 }), run(16), run(17, { done_in_seconds: null })]);
+    expect(doneIn(q, [15, 16])).toBe(11241);
+    expect(doneIn(q, [15, 17])).toBeNull();
+    expect(doneIn(q, [1, 2])).toBeNull(); // none of them running or queued
+    expect(doneIn(null, [15])).toBeNull();
+  });
+});
