@@ -39,7 +39,7 @@ VERSION = 1
 # the runs table travels, so a new one is exported without touching this file.
 LOCAL = (
     "id", "sweep_id", "heartbeat_at", "worker_id", "cancel_requested", "run_dir",
-    "recording_path", "archived_at", "bundle_id", "phase", "eta_seconds",
+    "recording_path", "archived_at", "bundle_id", "phase", "eta_seconds", "trained_seconds",
 )  # fmt: skip
 RUN_FIELDS = tuple(c.name for c in Run.__table__.columns if c.name not in LOCAL)
 DATES = tuple(n for n in RUN_FIELDS if isinstance(Run.__table__.c[n].type, DateTime))

@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import traceback
 from pathlib import Path
 
@@ -41,6 +42,12 @@ def main(run_id: int) -> int:
     store = Store(settings.database_url)
     worker_id = os.environ["AVNAV_WORKER_ID"]
     run = store.get_run(run_id)
+    # The seconds the run has trained: its earlier attempts' and this one's so far.
+    began, before = time.monotonic(), run.trained_seconds or 0.0
+
+    def trained() -> float:
+        return before + time.monotonic() - began
+
     config = make_config(run.config)
     threads = int(os.environ.get("AVNAV_TORCH_THREADS", "0"))
     if not config.torch_threads and threads:
@@ -58,7 +65,7 @@ def main(run_id: int) -> int:
 
     def heartbeat() -> None:
         while not stop.wait(settings.heartbeat_interval):
-            if not store.heartbeat(run_id, worker_id):
+            if not store.heartbeat(run_id, worker_id, trained_seconds=trained()):
                 request_stop("lost")  # re-queued or taken over: this attempt must end
             elif store.cancel_requested(run_id):
                 request_stop("cancel")
@@ -87,13 +94,17 @@ def main(run_id: int) -> int:
         except Exception as closing:
             text += f"\n(closing the run's sinks also failed: {type(closing).__name__}: {closing})"
         if why["reason"] != "lost":
-            store.finish(run_id, "failed", error=text[-LOG_TAIL:])
+            store.finish(run_id, "failed", error=text[-LOG_TAIL:], trained_seconds=trained())
         return 1
     tracker.close()
     stop.set()
     if db.lost or why["reason"] == "lost":
         return 0  # another attempt owns the run now; it records the outcome
-    progress = {"update": result.update, "env_steps": result.env_steps}
+    progress = {
+        "update": result.update,
+        "env_steps": result.env_steps,
+        "trained_seconds": trained(),
+    }
     if result.status == "finished":
         store.finish(run_id, "finished", progress=1.0, **progress)
     elif why["reason"] == "cancel" or store.cancel_requested(run_id):

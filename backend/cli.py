@@ -53,8 +53,9 @@ def cmd_runs(args) -> int:
     settings = load_settings()
     store = _store()
     runs = store.list_runs(args.status)
-    plan = forecast(store, settings.heartbeat_timeout)
-    ahead = {r.id: r for r in plan.runs}
+    waiting = any(r.status == "queued" for r in runs)
+    plan = forecast(store, settings.heartbeat_timeout) if waiting else None
+    ahead = {r.id: r for r in plan.runs} if plan else {}
     rows = [
         {
             "id": r.id,
@@ -72,8 +73,8 @@ def cmd_runs(args) -> int:
             "error": r.error,
             "phase": r.phase,
             "eta_seconds": eta_seconds(r.status, r.eta_seconds),
-            "starts_in_seconds": ahead[r.id].starts_in if r.status == "queued" else None,
-            "done_in_seconds": ahead[r.id].done_in if r.status == "queued" else None,
+            "starts_in_seconds": ahead[r.id].starts_in if r.id in ahead else None,
+            "done_in_seconds": ahead[r.id].done_in if r.id in ahead else None,
         }
         for r in runs
     ]
@@ -90,9 +91,8 @@ def cmd_runs(args) -> int:
             f"{r['id']:>5}  {r['status']:<9} {100 * r['progress']:7.1f}%  {r['fusion']:<10} "
             f"{r['dataset'][:13]:<13} {r['seed']:>4}  {r['name']}{f'  ({now})' if now else ''}"
         )
-    queued = sum(r.status == "queued" for r in plan.runs)
-    if queued and args.status in (None, "queued", "running"):
-        print(_queue_text(queued, plan))
+    if plan is not None:
+        print(_queue_text(sum(r.status == "queued" for r in plan.runs), plan))
     return 0
 
 
@@ -121,7 +121,18 @@ def _queue_text(queued: int, plan) -> str:
     slots = f"{plan.slots} worker slot{'s' if plan.slots != 1 else ''}"
     if plan.done_in is None:
         return f"{runs} on {slots}; some have no finished run of their length to time them by"
-    return f"{runs}: all done in ~{duration_text(plan.done_in)} on {slots}"
+    return f"{runs}: all done in ~{duration_text(plan.done_in)} ({_clock(plan.done_in)}) on {slots}"
+
+
+def _clock(seconds: float) -> str:
+    """The local time ``seconds`` from now: 'about 18:35 today' / 'tomorrow' / 'Sat 24 Dec'."""
+    import datetime as dt
+
+    now = dt.datetime.now().astimezone()
+    then = now + dt.timedelta(seconds=seconds)
+    days = (then.date() - now.date()).days
+    day = "today" if days == 0 else "tomorrow" if days == 1 else then.strftime("%a %d %b")
+    return f"about {then:%H:%M} {day}"
 
 
 def cmd_cancel(args) -> int:

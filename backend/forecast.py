@@ -3,27 +3,32 @@ did the same work, laid onto the live workers' slots in the order they claim run
 
 A sweep of ten study runs is half a day of CPU; a researcher wants to know whether it is done
 tonight or tomorrow. A running run's time left is its own ETA (trainer/time_left.py, measured by
-its trainer); a queued run has not started, so its duration is the median wall-clock of the
-latest finished runs on this database that did the same work (WORK_FIELDS: as many updates,
-envs and evaluations, on the same device and precision), whatever their fusion, seed or sound
-split: on the study's runs those changed a run's time less than the machine's load did, and
-pooling them times a queue better than matching the fusion too (docs/BENCHMARKS.md, "The
-queue's forecast"). Only runs that finished in one attempt count: a resumed run's wall-clock
-includes the time it waited between attempts. Runs imported from bundles trained elsewhere and
-do not count either.
+its trainer); a queued run has not started, so its duration is the median of what the latest
+finished runs on this database that did the same work took (WORK_FIELDS: as many updates,
+envs and evaluations, the same device setting and precision), whatever their fusion, seed or
+sound split: on the study's runs those changed a run's time less than the machine's load did,
+and pooling them timed the runs better than matching the fusion too (docs/BENCHMARKS.md, "The
+queue's forecast"). What a run took is the seconds its attempts trained (runs.trained_seconds,
+counted by each attempt's process), not its start to end, which counts the waits between
+attempts. Runs imported from bundles trained elsewhere and time nothing.
+
+Not modelled: under Ray, a run that needs more CPUs or a GPU than are free waits inside Ray
+while it counts as running; and a worker's runs share its cores, so what a run takes depends on
+how many ran beside it (its ``--max-parallel``).
 """
 
 from __future__ import annotations
 
 import heapq
 import statistics
+from collections import defaultdict
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import datetime, timedelta
 
 from sqlalchemy import select
 
 from .models import Run
-from .store import Store
+from .store import Store, utcnow
 
 # The config fields that set a run's work: how many frames it trains and evaluates, on what.
 WORK_FIELDS = (
@@ -31,24 +36,71 @@ WORK_FIELDS = (
     "eval_interval", "eval_episodes", "eval_max_episode_steps", "test_episodes", "test_draws",
     "probe", "device", "precision", "torch_threads",
 )  # fmt: skip
-# Fields a worker resolves when it claims a run ("auto" -> what its machine has): a queued
-# run's "auto" matches whatever the finished runs were resolved to.
-RESOLVED_AT_CLAIM = ("device", "precision")
 # The machine a run trains on changes from day to day: the latest runs say most about the next.
 RECENT = 5
+# Finished runs read to time a queue, the latest first: enough for every kind still in use.
+HISTORY = 1000
 
 
 @dataclass(frozen=True)
 class Expected:
-    """A queued run's expected duration: the median of ``runs`` finished runs, or unknown."""
+    """A run's expected duration: the median of ``runs`` finished runs, or unknown."""
 
     seconds: float | None = None
     runs: int = 0
 
 
+def _work(config: dict, any_precision: bool = False) -> tuple:
+    return tuple(
+        None if any_precision and f == "precision" else repr(config.get(f)) for f in WORK_FIELDS
+    )
+
+
+class Durations:
+    """What finished runs took, by the work they did: ``finished`` is (config, seconds), oldest
+    first. A finished run's config holds the precision it trained in, so a queued run's
+    "auto" (resolved when it starts, from the machine) matches any precision."""
+
+    def __init__(self, finished: list[tuple[dict, float]]):
+        self._same: dict[tuple, list[float]] = defaultdict(list)
+        self._any_precision: dict[tuple, list[float]] = defaultdict(list)
+        for config, seconds in finished:
+            self._same[_work(config)].append(seconds)
+            self._any_precision[_work(config, any_precision=True)].append(seconds)
+
+    def expected(self, config: dict) -> Expected:
+        """The median duration of the latest finished runs that did the work of ``config``."""
+        auto = config.get("precision") == "auto"
+        table = self._any_precision if auto else self._same
+        latest = table.get(_work(config, any_precision=auto), [])[-RECENT:]
+        return Expected(statistics.median(latest), len(latest)) if latest else Expected()
+
+
 @dataclass(frozen=True)
-class Slot:
-    """One run in the forecast: when it starts and when it is done, seconds from now."""
+class Active:
+    """A run the queue still holds: training on a slot, or waiting for one."""
+
+    id: int
+    status: str  # as stored: "running" or "queued"
+    expected: Expected
+    progress: float = 0.0
+    eta: float | None = None  # a running run's own ETA
+    on_slot: bool = False  # running on a live worker (a dead worker's run waits again)
+
+    @property
+    def left(self) -> float | None:
+        """Seconds it still has to train: its ETA, else its expected duration for the share of
+        updates left (a run queued again resumes from its checkpoint)."""
+        if self.eta is not None:
+            return self.eta
+        if self.expected.seconds is None:
+            return None
+        return self.expected.seconds * max(0.0, 1.0 - self.progress)
+
+
+@dataclass(frozen=True)
+class RunForecast:
+    """When a run starts and when it is done, seconds from now (None: unknown)."""
 
     id: int
     status: str
@@ -60,7 +112,8 @@ class Slot:
 @dataclass(frozen=True)
 class Forecast:
     slots: int  # runs the live workers take at once
-    runs: list[Slot]  # the running runs, then the queued ones in the order they are taken
+    runs: list[RunForecast]  # those on a slot, then the waiting ones in the order taken
+    work_seconds: float | None  # their training left, added up (None: some unknown)
 
     @property
     def done_in(self) -> float | None:
@@ -70,98 +123,84 @@ class Forecast:
             return None
         return max(ends, default=0.0)
 
-    @property
-    def work_seconds(self) -> float | None:
-        """Seconds of running left in all of them (one slot's worth), whatever the slots."""
-        left = [_left(r) for r in self.runs]
-        return sum(left) if None not in left else None
 
+def plan(runs: list[Active], slots: int) -> Forecast:
+    """Lay ``runs`` onto ``slots``: those on a slot where they are, the others in turn (in the
+    order given: the order workers take them), each on the slot that frees first.
 
-def _left(slot: Slot) -> float | None:
-    if slot.done_in is not None and slot.starts_in is not None:
-        return slot.done_in - slot.starts_in
-    return slot.expected.seconds
-
-
-def _work(config: dict, wildcards: set[str]) -> tuple:
-    return tuple(None if f in wildcards else repr(config.get(f)) for f in WORK_FIELDS)
-
-
-def expected_duration(config: dict, finished: list[tuple[dict, float]]) -> Expected:
-    """The median duration of the latest finished runs (config, seconds; oldest first) that did
-    the same work as a run of ``config``."""
-    wildcards = {f for f in RESOLVED_AT_CLAIM if config.get(f) == "auto"}
-    want = _work(config, wildcards)
-    same = [seconds for c, seconds in finished if _work(c, wildcards) == want][-RECENT:]
-    return Expected(statistics.median(same), len(same)) if same else Expected()
-
-
-def plan(
-    running: list[tuple[int, float | None, Expected, float]],
-    queued: list[tuple[int, Expected]],
-    slots: int,
-) -> Forecast:
-    """Lay runs onto ``slots``: the running ones (id, ETA, expected, progress) where they are,
-    the queued (id, expected) in turn, each on the slot that frees first.
-
-    A running run with no ETA yet counts its expected duration for the share of updates left.
     A run whose end is unknown holds its slot for good, so the runs after it wait on the other
     slots; with no live worker nothing starts. More running runs than slots (a worker's
     ``--max-parallel`` lowered under it) count as that many slots."""
-    out: list[Slot] = []
+    out: list[RunForecast] = []
+    busy = [r for r in runs if r.on_slot]
     free: list[float] = []  # when each slot frees, seconds from now
-    for run_id, eta, expected, progress in running:
-        left = eta
-        if left is None and expected.seconds is not None:
-            left = expected.seconds * max(0.0, 1.0 - progress)
-        out.append(Slot(run_id, "running", expected, 0.0, left))
-        if left is not None:
-            free.append(left)
-    free = free + [0.0] * max(0, slots - len(running)) if slots else []
+    for r in busy:
+        out.append(RunForecast(r.id, r.status, r.expected, 0.0, r.left))
+        if r.left is not None:
+            free.append(r.left)
+    free = (free + [0.0] * max(0, slots - len(busy))) if slots else []
     heapq.heapify(free)
-    for run_id, expected in queued:
+    for r in (r for r in runs if not r.on_slot):
         start = heapq.heappop(free) if free else None
-        end = None if start is None or expected.seconds is None else start + expected.seconds
+        end = None if start is None or r.left is None else start + r.left
         if end is not None:
             heapq.heappush(free, end)
-        out.append(Slot(run_id, "queued", expected, start, end))
-    return Forecast(slots, out)
+        out.append(RunForecast(r.id, r.status, r.expected, start, end))
+    left = [r.left for r in runs]
+    return Forecast(slots, out, None if None in left else sum(left))
 
 
 def durations(store: Store, imported: bool = False) -> list[tuple[dict, float, datetime]]:
-    """(config, wall-clock seconds, finished at) of the finished runs that time a queue, oldest
-    first: one attempt each, trained here unless ``imported`` (bundles keep their timestamps)."""
-    where = [Run.status == "finished", Run.attempts == 1]
-    if not imported:
-        where.append(Run.run_dir.is_not(None))
+    """(config, seconds trained, finished at) of the latest finished runs, oldest first: the
+    seconds their attempts trained, as each attempt measured it, so a run stopped and resumed
+    counts its training and not its waits. Runs imported from bundles carry no such count
+    (they trained elsewhere); ``imported`` takes the start to end of those that trained in one
+    attempt instead (the bundles keep both): a benchmark's choice."""
     with store.read() as s:
         rows = s.execute(
-            select(Run.config, Run.started_at, Run.finished_at)
-            .where(*where)
-            .order_by(Run.finished_at)
+            select(
+                Run.config,
+                Run.trained_seconds,
+                Run.started_at,
+                Run.finished_at,
+                Run.run_dir,
+                Run.attempts,
+            )
+            .where(Run.status == "finished", Run.finished_at.is_not(None))
+            .order_by(Run.finished_at.desc())
+            .limit(HISTORY)
         ).all()
-    return [
-        (config, (end - start).total_seconds(), end)
-        for config, start, end in rows
-        if start is not None and end is not None and end > start
-    ]
+    out = []
+    for config, trained, start, end, folder, attempts in reversed(rows):
+        if folder is None and imported and start is not None and attempts == 1:
+            trained = (end - start).total_seconds()
+        if trained and trained > 0:
+            out.append((config, trained, end))
+    return out
 
 
 def forecast(store: Store, heartbeat_timeout: float) -> Forecast:
-    """The queue's forecast now: the running and queued runs, the live workers' slots."""
-    finished = [(config, seconds) for config, seconds, _ in durations(store)]
+    """The queue's forecast now: the running and queued runs, the live workers' slots.
+
+    A running run whose heartbeat is older than ``heartbeat_timeout`` lost its worker: one
+    will queue it again, and it waits in its id's turn. One asked to cancel is done."""
+    timings = Durations([(config, seconds) for config, seconds, _ in durations(store)])
+    stale = utcnow() - timedelta(seconds=heartbeat_timeout)
     with store.read() as s:
-        active = s.execute(
-            select(Run.id, Run.status, Run.config, Run.eta_seconds, Run.progress)
+        rows = s.execute(
+            select(Run.id, Run.status, Run.config, Run.eta_seconds, Run.progress,
+                   Run.heartbeat_at, Run.cancel_requested)
             .where(Run.status.in_(("running", "queued")))
             .order_by(Run.id)
-        ).all()
+        ).all()  # fmt: skip
+    runs = []
+    for run_id, status, config, eta, progress, beat, cancelling in rows:
+        alive = status == "running" and beat is not None and beat >= stale
+        runs.append(
+            Active(
+                run_id, status, timings.expected(config), progress or 0.0,
+                eta=(0.0 if cancelling else eta) if alive else None, on_slot=alive,
+            )
+        )  # fmt: skip
     slots = sum(w.max_parallel for w in store.active_workers(heartbeat_timeout))
-    running, queued = [], []
-    for run_id, status, config, eta, progress in active:
-        expected = expected_duration(config, finished)
-        if status == "running":
-            running.append((run_id, eta, expected, progress or 0.0))
-        else:
-            queued.append((run_id, expected))
-    return plan(running, queued, slots)
+    return plan(runs, slots)

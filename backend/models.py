@@ -78,6 +78,10 @@ class Run(Base):
     # The seconds it has left, as its trainer measures them (trainer/time_left.py, migration
     # 0010): training, val checks and the final evaluation; None otherwise.
     eta_seconds: Mapped[float | None] = mapped_column(Float)
+    # The seconds its attempts have trained, each as its own process measured it (heartbeats
+    # keep it current; migration 0011): what a finished run took, without the waits between
+    # attempts, for the queue's forecast (backend/forecast.py).
+    trained_seconds: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
 
 
 class Worker(Base):

@@ -114,10 +114,13 @@ def member_name(base: str, config: RunConfig, sweep: dict) -> str:
     return f"{base} {values}".strip()[:200]
 
 
-# What a running run's heartbeat may set (train()'s set_status info).
 # What only a running run has: cleared whenever a run stops running.
 NOT_RUNNING = {"phase": None, "eta_seconds": None}
-PROGRESS_FIELDS = ("progress", "update", "env_steps", "fps", "phase", "eta_seconds")
+# What a running run's heartbeat may set (train()'s set_status info, and the child's count of
+# the seconds the run has trained).
+PROGRESS_FIELDS = (
+    "progress", "update", "env_steps", "fps", "phase", "eta_seconds", "trained_seconds",
+)  # fmt: skip
 
 
 class Store:
@@ -337,7 +340,11 @@ class Store:
         if status in ("finished", "failed", "cancelled"):
             values["finished_at"] = utcnow()
         values.update(
-            {k: v for k, v in progress.items() if k in ("progress", "update", "env_steps", "fps")}
+            {
+                k: v
+                for k, v in progress.items()
+                if k in ("progress", "update", "env_steps", "fps", "trained_seconds")
+            }
         )
         with self.write() as s:
             s.execute(update(Run).where(Run.id == run_id).values(**values))

@@ -4,8 +4,9 @@
     python benchmarks/bench_forecast.py --db sqlite:////path/experiments.db [--imported]
         [--json OUT]
 
-Every run that finished in one attempt is taken in the order it started; its expected duration
-is ``expected_duration`` over the runs that had finished by then (as the queue saw them), next
+Every finished run is taken in the order it started (what it took: the seconds its attempts
+trained); its expected duration
+is ``Durations.expected`` over the runs that had finished by then (as the queue saw them), next
 to the wall-clock it really took. ``--imported`` also counts runs imported from bundles, which
 keep the timestamps of the machine that trained them (the queue leaves them out, since that
 machine may not be this one).
@@ -22,14 +23,14 @@ from machine import describe, save
 
 def replay(store, imported: bool = False) -> list[dict]:
     """One row per timed run: what the forecast expected of it, what it took."""
-    from backend.forecast import durations, expected_duration
+    from backend.forecast import Durations, durations
 
     runs = durations(store, imported)
     rows = []
     for config, seconds, end in sorted(runs, key=lambda r: r[2].timestamp() - r[1]):
         start = end.timestamp() - seconds
         before = [(c, s) for c, s, e in runs if e.timestamp() <= start]
-        expected = expected_duration(config, before)
+        expected = Durations(before).expected(config)
         rows.append({
             "fusion": config.get("fusion"), "sounds": config.get("sounds"),
             "seed": config.get("seed"),

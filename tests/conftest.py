@@ -121,7 +121,8 @@ def finished_runs(store) -> list[int]:
 
 def finished_like(store, seconds: list[float], **fields) -> list[int]:
     """Smoke runs (seeds 0, 1, ...; ``fields`` of the preset replaced) that finished in one
-    attempt, trained here (a run folder), taking ``seconds`` each: what times a queue."""
+    attempt, trained here (a run folder), having trained ``seconds`` each (from their start
+    to their end): what times a queue."""
     from datetime import timedelta
 
     from sqlalchemy import update
@@ -138,7 +139,8 @@ def finished_like(store, seconds: list[float], **fields) -> list[int]:
                 update(Run)
                 .where(Run.id == run)
                 .values(status="finished", attempts=1, run_dir=f"/runs/run-{run}", progress=1.0,
-                        started_at=end - timedelta(seconds=took), finished_at=end)
+                        started_at=end - timedelta(seconds=took), finished_at=end,
+                        trained_seconds=took)
             )  # fmt: skip
     return ids
 

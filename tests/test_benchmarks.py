@@ -239,8 +239,9 @@ def test_bench_eta_replays_a_finished_run_s_timings(tmp_path):
 
 
 def test_bench_forecast_times_each_run_by_those_finished_before_it(tmp_path):
-    """Three runs one after another (10, 20, 40 min) and one resumed: the first has nothing to be
-    timed by, the second is timed by the first, the third by the median of both."""
+    """Three runs one after another (10, 20, 40 min) and one imported from a bundle: the first
+    has nothing to be timed by, the second is timed by the first, the third by the median of
+    both; the imported one counts with --imported only."""
     from datetime import timedelta
 
     import bench_forecast
@@ -262,7 +263,8 @@ def test_bench_forecast_times_each_run_by_those_finished_before_it(tmp_path):
                 .values(started_at=start + timedelta(seconds=begin),
                         finished_at=start + timedelta(seconds=begin + took))
             )  # fmt: skip
-        s.execute(update(Run).where(Run.id == ids[3]).values(attempts=2))
+        s.execute(update(Run).where(Run.id == ids[3]).values(run_dir=None, trained_seconds=0))
+    assert len(bench_forecast.replay(store, imported=True)) == 4
     rows = bench_forecast.replay(store)
     assert [r["took_min"] for r in rows] == [10.0, 20.0, 40.0]
     assert [r["expected_min"] for r in rows] == [None, 10.0, 15.0]

@@ -636,17 +636,19 @@ def test_queued_runs_show_when_they_should_be_done(browser, tmp_path):
         page.goto(f"{base}/#/runs")
         page.wait_for_function("document.querySelector('#runs-queue')?.textContent.length > 0")
         note = page.inner_text("#runs-queue")
-        assert note == "· 2 queued · all done in ~40m 0s on 1 worker slot", note
+        assert note.startswith("· 2 queued · all done in ~40m 0s (about "), note
+        assert note.endswith(") on 1 worker slot"), note
         cell = page.locator(f'tr[data-run-id="{first}"] td.eta-queued')
         assert cell.inner_text() == "~20m 0s"
-        assert cell.get_attribute("title") == (
+        assert cell.get_attribute("title").split(": ", 1)[1] == (
             "it starts as soon as a worker takes it; it should take ~20m 0s: the median of 3"
             " finished runs of its length (as many updates, envs and evaluations; any fusion,"
             " seed or sound split)"
         )
         later = page.locator(f'tr[data-run-id="{second}"] td.eta-queued')
         assert later.inner_text() == "~40m 0s"
-        assert later.get_attribute("title").startswith("it starts in ~20m 0s;")
+        assert later.get_attribute("title").startswith("done about ")
+        assert ": it starts in ~20m 0s;" in later.get_attribute("title")
         page.select_option("#group-by", "preset")
         page.wait_for_selector("table#runs tr.group-row[data-group-by=preset]")
         title = page.inner_text("table#runs tr.group-row th")
@@ -657,7 +659,7 @@ def test_queued_runs_show_when_they_should_be_done(browser, tmp_path):
         page.wait_for_function(
             "[...document.querySelectorAll('.meta-item')].some(m => m.textContent === 'ETA~40m 0s')"
         )
-        assert eta.get_attribute("title").startswith("it starts in ~20m 0s;")
+        assert ": it starts in ~20m 0s;" in eta.get_attribute("title")
         context.close()
         assert not errors, errors
 

@@ -2,98 +2,149 @@
 onto the live workers' slots (backend/forecast.py), served by GET /api/queue and printed by
 `avnav runs`."""
 
+from datetime import timedelta
+
 import pytest
 from conftest import finished_like
 from sqlalchemy import update
 
 from backend.cli import main
-from backend.forecast import RECENT, Expected, expected_duration, plan
+from backend.forecast import RECENT, Active, Durations, Expected, forecast, plan
 from backend.models import Run
-from backend.store import Store
+from backend.store import Store, utcnow
 from trainer.presets import preset_config
 
 BASE = preset_config("smoke").model_dump()
+HOUR = Expected(3600.0, 3)
 
 
 def config(**fields) -> dict:
     return {**BASE, **fields}
 
 
-def test_a_queued_run_is_timed_by_the_finished_runs_that_did_the_same_work():
-    finished = [
+def test_a_run_is_timed_by_the_finished_runs_that_did_the_same_work():
+    timings = Durations([
         (config(seed=0), 100.0),
         (config(seed=1, fusion="concat", sounds="unheard", lr=0.1), 300.0),  # the same work
         (config(seed=0, num_updates=BASE["num_updates"] * 2), 5000.0),  # twice the updates
         (config(seed=0, test_draws=BASE["test_draws"] + 2), 7000.0),  # more evaluation
         (config(seed=0, precision="bf16"), 60.0),  # another precision
-    ]
-    assert expected_duration(config(seed=7, fusion="concat-ln"), finished) == Expected(200.0, 2)
-    assert expected_duration(config(num_updates=BASE["num_updates"] * 2), finished) == Expected(
-        5000.0, 1
-    )
-    assert expected_duration(config(num_envs=BASE["num_envs"] + 1), finished) == Expected()
-    assert expected_duration(config(), []) == Expected()
+        (config(seed=0, device="cuda"), 10.0),  # another device setting
+    ])  # fmt: skip
+    assert timings.expected(config(seed=7, fusion="concat-ln")) == Expected(200.0, 2)
+    assert timings.expected(config(num_updates=BASE["num_updates"] * 2)) == Expected(5000.0, 1)
+    assert timings.expected(config(device="cuda")) == Expected(10.0, 1)
+    assert timings.expected(config(num_envs=BASE["num_envs"] + 1)) == Expected()
+    assert Durations([]).expected(config()) == Expected()
 
 
-def test_auto_fields_match_what_workers_resolved_them_to_and_the_latest_runs_count():
-    # Finished runs hold their resolved precision; a queued "auto" matches any of them.
+def test_precision_auto_matches_what_runs_trained_in_and_the_latest_runs_count():
+    # Finished runs hold the precision they trained in; a queued "auto" matches any of them.
     finished = [(config(precision="fp32", seed=s), 10.0 * (s + 1)) for s in range(RECENT + 3)]
-    got = expected_duration(config(precision="auto"), finished)
-    # The median of the latest RECENT (the machine changes from day to day): 40..80 -> 60.
-    assert got == Expected(60.0, RECENT)
-    assert expected_duration(config(precision="bf16"), finished) == Expected()
+    finished.append((config(precision="bf16"), 1000.0))
+    timings = Durations(finished)
+    # The median of the latest RECENT (the machine changes from day to day): 50..80 and 1000.
+    assert timings.expected(config(precision="auto")) == Expected(70.0, RECENT)
+    assert timings.expected(config(precision="fp32")) == Expected(60.0, RECENT)
+    assert timings.expected(config(precision="bf16")) == Expected(1000.0, 1)
 
 
-def test_queued_runs_take_the_slot_that_frees_first():
-    hour = Expected(3600.0, 3)
-    running = [(1, 600.0, hour, 0.8), (2, None, hour, 0.25)]  # run 2: no ETA yet
-    queued = [(3, hour), (4, Expected(60.0, 1)), (5, hour)]
-    got = plan(running, queued, slots=2)
+def test_waiting_runs_take_the_slot_that_frees_first():
+    runs = [
+        Active(1, "running", HOUR, 0.8, eta=600.0, on_slot=True),
+        Active(2, "running", HOUR, 0.25, on_slot=True),  # no ETA yet: 3/4 of its hour left
+        Active(3, "queued", HOUR),
+        Active(4, "queued", Expected(60.0, 1)),
+        Active(5, "queued", HOUR, progress=0.5),  # queued again: resumes halfway
+    ]
+    got = plan(runs, slots=2)
     ends = {r.id: (r.starts_in, r.done_in) for r in got.runs}
-    # Run 2 has 3/4 of its hour left; run 3 takes run 1's slot at 600 s.
     assert ends[1] == (0.0, 600.0) and ends[2] == (0.0, 2700.0)
-    assert ends[3] == (600.0, 4200.0)
-    assert ends[4] == (2700.0, 2760.0)  # run 2's slot freed first
-    assert ends[5] == (2760.0, 6360.0)
-    assert got.done_in == 6360.0
-    assert got.work_seconds == pytest.approx(600 + 2700 + 3600 + 60 + 3600)
+    assert ends[3] == (600.0, 4200.0)  # run 1's slot frees first
+    assert ends[4] == (2700.0, 2760.0)  # then run 2's
+    assert ends[5] == (2760.0, 4560.0)
+    assert got.done_in == 4560.0
+    assert got.work_seconds == pytest.approx(600 + 2700 + 3600 + 60 + 1800)
 
 
 def test_one_slot_runs_them_in_turn_and_a_run_of_unknown_length_holds_its_slot():
-    hour = Expected(3600.0, 2)
-    got = plan([], [(1, hour), (2, Expected()), (3, hour)], slots=1)
+    runs = [Active(1, "queued", HOUR), Active(2, "queued", Expected()), Active(3, "queued", HOUR)]
+    got = plan(runs, slots=1)
     assert [(r.starts_in, r.done_in) for r in got.runs] == [
-        (0.0, 3600.0),
-        (3600.0, None),
-        (None, None),
-    ]
+        (0.0, 3600.0), (3600.0, None), (None, None),
+    ]  # fmt: skip
     assert got.done_in is None and got.work_seconds is None
-    two = plan([], [(1, hour), (2, Expected()), (3, hour)], slots=2)
+    two = plan(runs, slots=2)
     assert [(r.starts_in, r.done_in) for r in two.runs] == [
-        (0.0, 3600.0),
-        (0.0, None),
-        (3600.0, 7200.0),
-    ]
+        (0.0, 3600.0), (0.0, None), (3600.0, 7200.0),
+    ]  # fmt: skip
 
 
-def test_with_no_worker_alive_nothing_starts_but_the_work_is_still_counted():
-    hour = Expected(3600.0, 2)
-    got = plan([], [(1, hour), (2, hour)], slots=0)
-    assert [(r.starts_in, r.done_in) for r in got.runs] == [(None, None), (None, None)]
-    assert got.done_in is None and got.work_seconds == 7200.0
-    assert plan([], [], slots=1).done_in == 0.0  # nothing queued: done now
+def test_more_running_runs_than_slots_and_no_worker_at_all():
+    # A worker's --max-parallel lowered under its runs: each running run still frees a slot.
+    running = [Active(i, "running", HOUR, eta=100.0 * i, on_slot=True) for i in (1, 2)]
+    got = plan([*running, Active(3, "queued", HOUR)], slots=1)
+    assert [(r.starts_in, r.done_in) for r in got.runs][2] == (100.0, 3700.0)
+    # No worker alive: nothing starts, but the queue's running time is known.
+    idle = plan([Active(1, "queued", HOUR), Active(2, "queued", HOUR)], slots=0)
+    assert [(r.starts_in, r.done_in) for r in idle.runs] == [(None, None), (None, None)]
+    assert idle.done_in is None and idle.work_seconds == 7200.0
+    assert plan([], slots=1).done_in == 0.0  # nothing queued: done now
+
+
+def test_a_dead_worker_s_run_waits_its_turn_and_a_cancelled_one_is_done(store_only):
+    store = store_only
+    finished_like(store, [1000.0])
+    dead, cancelling, queued = store.create_runs(
+        [preset_config("smoke", seed=s) for s in (5, 6, 7)]
+    )
+    for run in (dead, cancelling):
+        assert store.claim("w1").id == run
+        store.heartbeat(run, "w1", eta_seconds=500.0, progress=0.5)
+    store.request_cancel(cancelling)
+    with store.write() as s:  # the dead worker's run last beat an hour ago
+        s.execute(
+            update(Run).where(Run.id == dead).values(heartbeat_at=utcnow() - timedelta(hours=1))
+        )
+    store.worker_alive("w2", max_parallel=1)
+    got = {r.id: (r.starts_in, r.done_in) for r in forecast(store, heartbeat_timeout=60).runs}
+    # The cancelled run frees its slot now; the dead one resumes halfway, then the queued one.
+    assert got[cancelling] == (0.0, 0.0)
+    assert got[dead] == (0.0, 500.0) and got[queued] == (500.0, 1500.0)
+
+
+def test_a_resumed_run_is_timed_by_what_it_trained_not_by_its_wait(store_only):
+    """`avnav resume` starts a run's attempts anew, days after it failed: the seconds its
+    attempts trained time the queue, not its start to end."""
+    store = store_only
+    run, later = store.create_runs([preset_config("smoke", seed=s) for s in (0, 1)])
+    assert store.claim("w1").id == run
+    store.heartbeat(run, "w1", trained_seconds=400.0)
+    store.finish(run, "failed", error="killed", trained_seconds=600.0)
+    with store.write() as s:  # it failed two days ago
+        s.execute(update(Run).where(Run.id == run).values(started_at=utcnow() - timedelta(days=2)))
+    store.resume(run)
+    assert store.claim("w1").id == run
+    store.finish(run, "finished", progress=1.0, trained_seconds=900.0)
+    assert store.get_run(run).attempts == 1  # resume started its attempts anew
+    store.worker_alive("w1", max_parallel=1)
+    (queued,) = [r for r in forecast(store, heartbeat_timeout=60).runs if r.id == later]
+    assert queued.expected == Expected(900.0, 1) and queued.done_in == 900.0
+
+
+@pytest.fixture
+def store_only(settings):
+    from backend.settings import load_settings
+
+    return Store(load_settings().database_url)
 
 
 def test_the_api_and_the_cli_say_when_the_queue_is_done(client, store: Store, capsys):
     finished_like(store, [1000.0, 1200.0, 1400.0])
-    # A resumed run's wall-clock counts its wait between attempts; an imported one trained
-    # elsewhere: neither times the queue.
-    finished_like(store, [99_000.0])
-    with store.write() as s:
-        s.execute(update(Run).where(Run.id == 4).values(attempts=3))
+    # A run imported from a bundle trained elsewhere: it times nothing here.
     finished_like(store, [50.0])
     with store.write() as s:
-        s.execute(update(Run).where(Run.id == 5).values(run_dir=None))
+        s.execute(update(Run).where(Run.id == 4).values(run_dir=None, trained_seconds=0))
 
     running, a, b = store.create_runs([preset_config("smoke", seed=s) for s in (7, 8, 9)])
     assert store.claim("w1").id == running
@@ -101,13 +152,12 @@ def test_the_api_and_the_cli_say_when_the_queue_is_done(client, store: Store, ca
     body = client.get("/api/queue").json()
     # No worker alive: the queue waits, but each run's duration is known.
     assert body["slots"] == 0 and body["done_in_seconds"] is None
-    assert body["work_seconds"] == pytest.approx(300 + 2 * 1200)
+    assert body["work_seconds"] == pytest.approx(300 + 2 * 1200)  # the running run: its ETA
     by_id = {r["id"]: r for r in body["runs"]}
     assert list(by_id) == [running, a, b]
     assert by_id[a] == {
         "id": a, "status": "queued", "expected_seconds": pytest.approx(1200.0),
-        "expected_from": 3,
-        "starts_in_seconds": None, "done_in_seconds": None,
+        "expected_from": 3, "starts_in_seconds": None, "done_in_seconds": None,
     }  # fmt: skip
 
     store.worker_alive("w1", max_parallel=1)
@@ -122,7 +172,8 @@ def test_the_api_and_the_cli_say_when_the_queue_is_done(client, store: Store, ca
     assert main(["runs"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[-2].endswith("(starts in ~25m 0s, done in ~45m 0s)"), lines
-    assert lines[-1] == "2 runs queued: all done in ~45m 0s on 1 worker slot"
+    assert lines[-1].startswith("2 runs queued: all done in ~45m 0s (about ")
+    assert lines[-1].endswith(") on 1 worker slot")
     assert main(["runs", "--status", "finished"]) == 0
     assert "queued" not in capsys.readouterr().out  # no forecast under a list of finished runs
 

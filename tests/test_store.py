@@ -22,7 +22,7 @@ def smoke(n=1, **kw):
 
 def test_schema_is_created_and_migrated_once(db_url):
     store = Store(db_url)
-    assert current_revision(store.engine) == head_revision() == "0010"
+    assert current_revision(store.engine) == head_revision() == "0011"
     Store(db_url)  # a second opener finds the schema at head and changes nothing
     assert store.create_runs(smoke(2)) == [1, 2]
 
@@ -311,13 +311,40 @@ def test_upgrade_from_the_first_migration_keeps_data(db_url):
             )
         )
     store = Store(db_url)  # migrates to head
-    assert current_revision(store.engine) == "0010"
+    assert current_revision(store.engine) == "0011"
     assert store.get_run(1).phase is None  # 0008: an old run is doing nothing
     assert store.get_run(1).eta_seconds is None  # 0010: nor has time left
+    assert store.get_run(1).trained_seconds == 0.0  # 0011: no start or folder, nothing trained
     assert store.get_run(1).notes == "kept"
     (episode,) = store.episodes(1)
     assert episode.episode_id == "7" and episode.spl == 0.9 and episode.blank is None
     assert episode.draw == 0 and episode.blank_mode is None  # 0005: one draw, no probe
+
+
+def test_the_trained_seconds_of_finished_runs_are_filled_in_by_0011(db_url):
+    """A run of one attempt that finished here trained from its start to its end; a run of
+    several, or one imported (no run folder), is left at 0: its waits are not known."""
+    engine = make_engine(db_url)
+    migrate(engine, db_url, "0010")
+    with engine.begin() as conn:
+        for run, attempts, folder in (
+            (1, 1, "'/runs/run-1'"),
+            (2, 2, "'/runs/run-2'"),
+            (3, 1, "NULL"),
+        ):
+            conn.execute(
+                text(
+                    "INSERT INTO runs (id, name, status, config, seed, fusion, dataset, sounds,"
+                    ' tags, notes, created_at, cancel_requested, attempts, progress, "update",'
+                    " env_steps, started_at, finished_at, run_dir)"
+                    f" VALUES ({run}, 'old', 'finished', '{{}}', 0, 'crfn', 'tiny', 'heard', '[]',"
+                    f" '', '2026-01-01 00:00:00', false, {attempts}, 1.0, 5, 80,"
+                    f" '2026-01-01 10:00:00', '2026-01-01 11:30:00', {folder})"
+                )
+            )
+    store = Store(db_url)
+    trained = [store.get_run(i).trained_seconds for i in (1, 2, 3)]
+    assert trained == [pytest.approx(5400.0, abs=1e-3), 0.0, 0.0]
 
 
 def test_point_ids_are_never_reused_after_a_truncation(db_url):

@@ -91,6 +91,8 @@ def test_two_workers_finish_ten_runs_exactly_once(env, tmp_path):
     for r in runs:
         assert_series_complete(store, r.id, 3)
         assert r.config["precision"] == resolved  # recorded when it started
+        # What it trained, as its process counted it: within its claim to its end.
+        assert 0 < r.trained_seconds <= (r.finished_at - r.started_at).total_seconds() + 0.5
     logs = all_logs(tmp_path)
     assert "database is locked" not in logs.lower()
     started = Counter(
@@ -133,6 +135,10 @@ def test_a_killed_worker_s_run_resumes_elsewhere_without_gaps(env, tmp_path):
     assert "stale heartbeat" in (tmp_path / "second.log").read_text()
     assert_series_complete(store, 1, 10)
     assert [c.update for c in [store.latest_checkpoint(1)]] == [10]
+    # Its two attempts' training counted (the first up to its last heartbeat), not the wait for
+    # the stale heartbeat (6 s) between them.
+    span = (run.finished_at - run.started_at).total_seconds()
+    assert 0 < run.trained_seconds < span - 4, (run.trained_seconds, span)
 
 
 def test_cancel_a_running_run_and_sigterm_requeues(env, tmp_path):

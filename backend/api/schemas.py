@@ -380,27 +380,35 @@ class HealthOut(Out):
     local_worker: LocalWorker | None
 
 
-class QueuedRunOut(Out):
+class RunForecastOut(Out):
+    """One running or queued run in the queue's forecast."""
+
     id: int
     status: Literal["running", "queued"]
     expected_seconds: float | None = Field(
-        description="its duration: the median wall-clock of the latest finished runs that did"
-        " the same work here (as many updates, envs and evaluations, the same device and"
-        " precision; any fusion, seed or sound split); null: none has"
+        description="its whole duration: the median of what the latest finished runs that did"
+        " the same work here took (as many updates, envs and evaluations, the same device"
+        " setting and precision; any fusion, seed or sound split); null: none has"
     )
     expected_from: int = Field(description="how many finished runs that median is of")
     starts_in_seconds: float | None = Field(
         description="0 for a running run; null while no worker is alive or the slot it waits"
         " for is held by a run of unknown length"
     )
-    done_in_seconds: float | None = Field(description="a running run's own ETA; null: unknown")
+    done_in_seconds: float | None = Field(
+        description="when it should be done: a running run's own ETA, a queued run's start plus"
+        " its expected duration (for the updates it has left); null: unknown"
+    )
 
 
 class QueueOut(Out):
     """When the running and queued runs will be done (backend/forecast.py)."""
 
     slots: int = Field(description="runs the workers alive now take at once")
-    runs: list[QueuedRunOut] = Field(description="running runs, then queued in the order taken")
+    runs: list[RunForecastOut] = Field(
+        description="the runs on a live worker, then the waiting ones in the order workers take"
+        " them (a dead worker's run waits again)"
+    )
     done_in_seconds: float | None = Field(description="until the last is done; null: unknown")
     work_seconds: float | None = Field(description="their running time added up; null: unknown")
 

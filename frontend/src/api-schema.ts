@@ -833,9 +833,9 @@ export interface components {
       done_in_seconds: number | null;
       /**
        * Runs
-       * @description running runs, then queued in the order taken
+       * @description the runs on a live worker, then the waiting ones in the order workers take them (a dead worker's run waits again)
        */
-      runs: components["schemas"]["QueuedRunOut"][];
+      runs: components["schemas"]["RunForecastOut"][];
       /**
        * Slots
        * @description runs the workers alive now take at once
@@ -846,36 +846,6 @@ export interface components {
        * @description their running time added up; null: unknown
        */
       work_seconds: number | null;
-    };
-    /** QueuedRunOut */
-    QueuedRunOut: {
-      /**
-       * Done In Seconds
-       * @description a running run's own ETA; null: unknown
-       */
-      done_in_seconds: number | null;
-      /**
-       * Expected From
-       * @description how many finished runs that median is of
-       */
-      expected_from: number;
-      /**
-       * Expected Seconds
-       * @description its duration: the median wall-clock of the latest finished runs that did the same work here (as many updates, envs and evaluations, the same device and precision; any fusion, seed or sound split); null: none has
-       */
-      expected_seconds: number | null;
-      /** Id */
-      id: number;
-      /**
-       * Starts In Seconds
-       * @description 0 for a running run; null while no worker is alive or the slot it waits for is held by a run of unknown length
-       */
-      starts_in_seconds: number | null;
-      /**
-       * Status
-       * @enum {string}
-       */
-      status: "running" | "queued";
     };
     /** ResultsTableOut */
     ResultsTableOut: {
@@ -1022,6 +992,39 @@ export interface components {
       update: number;
       /** Worker Id */
       worker_id: string | null;
+    };
+    /**
+     * RunForecastOut
+     * @description One running or queued run in the queue's forecast.
+     */
+    RunForecastOut: {
+      /**
+       * Done In Seconds
+       * @description when it should be done: a running run's own ETA, a queued run's start plus its expected duration (for the updates it has left); null: unknown
+       */
+      done_in_seconds: number | null;
+      /**
+       * Expected From
+       * @description how many finished runs that median is of
+       */
+      expected_from: number;
+      /**
+       * Expected Seconds
+       * @description its whole duration: the median of what the latest finished runs that did the same work here took (as many updates, envs and evaluations, the same device setting and precision; any fusion, seed or sound split); null: none has
+       */
+      expected_seconds: number | null;
+      /** Id */
+      id: number;
+      /**
+       * Starts In Seconds
+       * @description 0 for a running run; null while no worker is alive or the slot it waits for is held by a run of unknown length
+       */
+      starts_in_seconds: number | null;
+      /**
+       * Status
+       * @enum {string}
+       */
+      status: "running" | "queued";
     };
     /** RunListItem */
     RunListItem: {

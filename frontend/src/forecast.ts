@@ -1,17 +1,30 @@
 // The queue's forecast (GET /api/queue, backend/forecast.py) in words: a queued run's ETA cell
 // and the line over the run list that says when the whole queue is done.
 import { duration } from "./format";
-import type { Queue, QueuedRun } from "./types";
+import type { Queue, RunForecast } from "./types";
+
+const DAYS = ["Sun", "Mon", "Tue", "Wed", "Thu", "Fri", "Sat"];
+
+/** The local time ``seconds`` after ``now``: "18:35 today", "07:40 tomorrow", "Sat 09:10". */
+export function clock(seconds: number, now: Date = new Date()): string {
+  const then = new Date(now.getTime() + seconds * 1000);
+  const hm = `${String(then.getHours()).padStart(2, "0")}:${String(then.getMinutes()).padStart(2, "0")}`;
+  const midnight = (d: Date) => new Date(d.getFullYear(), d.getMonth(), d.getDate()).getTime();
+  const days = Math.round((midnight(then) - midnight(now)) / 86_400_000);
+  if (days === 0) return `${hm} today`;
+  if (days === 1) return `${hm} tomorrow`;
+  return days < 7 ? `${DAYS[then.getDay()]} ${hm}` : then.toISOString().slice(0, 10);
+}
 
 /** How long a queued run should take, and from what: "it should take ~1h 37m: the median of 4 finished runs of its length …". */
-export function expectedText(run: QueuedRun): string {
+export function expectedText(run: RunForecast): string {
   if (run.expected_seconds === null) return "no finished run here did the same work, so there is nothing to time it by";
   const runs = run.expected_from === 1 ? "1 finished run" : `the median of ${run.expected_from} finished runs`;
   return `it should take ~${duration(run.expected_seconds)}: ${runs} of its length (as many updates, envs and evaluations; any fusion, seed or sound split)`;
 }
 
 /** A queued run's ETA cell: when it should be done (from now), and its tooltip. */
-export function queuedEta(run: QueuedRun | undefined): { text: string; tip: string } {
+export function queuedEta(run: RunForecast | undefined, now: Date = new Date()): { text: string; tip: string } {
   if (!run) return { text: "—", tip: "" };
   const expected = expectedText(run);
   if (run.starts_in_seconds === null) {
@@ -19,11 +32,11 @@ export function queuedEta(run: QueuedRun | undefined): { text: string; tip: stri
   }
   const starts = run.starts_in_seconds < 1 ? "it starts as soon as a worker takes it" : `it starts in ~${duration(run.starts_in_seconds)}`;
   if (run.done_in_seconds === null) return { text: "—", tip: `${starts}; ${expected}` };
-  return { text: `~${duration(run.done_in_seconds)}`, tip: `${starts}; ${expected}` };
+  return { text: `~${duration(run.done_in_seconds)}`, tip: `done about ${clock(run.done_in_seconds, now)}: ${starts}; ${expected}` };
 }
 
-/** The line over the run list: "9 queued · all done in ~16h 25m on 1 worker slot" (empty: none queued). */
-export function queueSummary(queue: Queue): string {
+/** The line over the run list: "9 queued · all done in ~16h 25m (about 07:40 tomorrow) on 1 worker slot" (empty: none queued). */
+export function queueSummary(queue: Queue, now: Date = new Date()): string {
   const queued = queue.runs.filter((r) => r.status === "queued").length;
   if (!queued) return "";
   const runs = `${queued} queued`;
@@ -33,7 +46,7 @@ export function queueSummary(queue: Queue): string {
   }
   const slots = `${queue.slots} worker slot${queue.slots === 1 ? "" : "s"}`;
   if (queue.done_in_seconds === null) return `${runs} on ${slots} · some have no finished run of their length to time them by`;
-  return `${runs} · all done in ~${duration(queue.done_in_seconds)} on ${slots}`;
+  return `${runs} · all done in ~${duration(queue.done_in_seconds)} (about ${clock(queue.done_in_seconds, now)}) on ${slots}`;
 }
 
 /** When the last of ``ids`` that is running or queued should be done; null if unknown or none is. */

@@ -31,7 +31,7 @@ export type Evaluation = Schemas["Evaluation"];
 export type Health = Schemas["HealthOut"];
 /** When the running and queued runs should be done (GET /api/queue). */
 export type Queue = Schemas["QueueOut"];
-export type QueuedRun = Schemas["QueuedRunOut"];
+export type RunForecast = Schemas["RunForecastOut"];
 export type Worker = Schemas["WorkerOut"];
 export type Preset = Schemas["PresetOut"];
 export type Fusion = Schemas["FusionOut"];

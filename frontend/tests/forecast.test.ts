@@ -1,8 +1,8 @@
 import { describe, expect, it } from "vitest";
-import { doneIn, queuedEta, queueSummary } from "../src/forecast";
-import type { Queue, QueuedRun } from "../src/types";
+import { clock, doneIn, queuedEta, queueSummary } from "../src/forecast";
+import type { Queue, RunForecast } from "../src/types";
 
-const run = (id: number, fields: Partial<QueuedRun> = {}): QueuedRun => ({
+const run = (id: number, fields: Partial<RunForecast> = {}): RunForecast => ({
   id,
   status: "queued",
   expected_seconds: 5841,
@@ -11,15 +11,17 @@ const run = (id: number, fields: Partial<QueuedRun> = {}): QueuedRun => ({
   done_in_seconds: 11241,
   ...fields,
 });
-const queue = (runs: QueuedRun[], slots = 1, fields: Partial<Queue> = {}): Queue => ({ slots, runs, done_in_seconds: 11241, work_seconds: 11241, ...fields });
+// Thursday 24 December 2026, 04:00 on the machine's clock (the texts give local times).
+const NOW = new Date(2026, 11, 24, 4, 0);
+const queue = (runs: RunForecast[], slots = 1, fields: Partial<Queue> = {}): Queue => ({ slots, runs, done_in_seconds: 11241, work_seconds: 11241, ...fields });
 
 describe("a queued run's ETA", () => {
   it("says when it should be done, when it starts and what it is timed by", () => {
-    const eta = queuedEta(run(16));
+    const eta = queuedEta(run(16), NOW);
     expect(eta.text).toBe("~3h 7m");
-    expect(eta.tip).toBe("it starts in ~1h 30m; it should take ~1h 37m: the median of 4 finished runs of its length (as many updates, envs and evaluations; any fusion, seed or sound split)");
-    expect(queuedEta(run(2, { expected_from: 1, starts_in_seconds: 0, done_in_seconds: 60, expected_seconds: 60 })).tip).toBe(
-      "it starts as soon as a worker takes it; it should take ~1m 0s: 1 finished run of its length (as many updates, envs and evaluations; any fusion, seed or sound split)",
+    expect(eta.tip).toBe("done about 07:07 today: it starts in ~1h 30m; it should take ~1h 37m: the median of 4 finished runs of its length (as many updates, envs and evaluations; any fusion, seed or sound split)");
+    expect(queuedEta(run(2, { expected_from: 1, starts_in_seconds: 0, done_in_seconds: 60, expected_seconds: 60 }), NOW).tip).toBe(
+      "done about 04:01 today: it starts as soon as a worker takes it; it should take ~1m 0s: 1 finished run of its length (as many updates, envs and evaluations; any fusion, seed or sound split)",
     );
   });
   it("is a dash, with why, when nothing can time it or no worker will take it", () => {
@@ -30,10 +32,19 @@ describe("a queued run's ETA", () => {
   });
 });
 
+describe("the clock", () => {
+  it("names the day as a person would", () => {
+    expect(clock(0, NOW)).toBe("04:00 today");
+    expect(clock(21 * 3600, NOW)).toBe("01:00 tomorrow");
+    expect(clock(3 * 86400, NOW)).toBe("Sun 04:00");
+    expect(clock(30 * 86400, NOW)).toMatch(/^2027-01-2[23]$/); // a date, in UTC
+  });
+});
+
 describe("the queue's line", () => {
   it("counts the queued runs and says when all are done, on how many slots", () => {
     const running = run(15, { status: "running", starts_in_seconds: 0, done_in_seconds: 5400 });
-    expect(queueSummary(queue([running, run(16)]))).toBe("1 queued · all done in ~3h 7m on 1 worker slot");
+    expect(queueSummary(queue([running, run(16)]), NOW)).toBe("1 queued · all done in ~3h 7m (about 07:07 today) on 1 worker slot");
     expect(queueSummary(queue([running, run(16), run(17)], 2, { done_in_seconds: null }))).toBe("2 queued on 2 worker slots · some have no finished run of their length to time them by");
     expect(queueSummary(queue([run(16)], 0, { done_in_seconds: null, work_seconds: 7200 }))).toBe("1 queued (~2h 0m of running) · no worker is alive to take them");
     expect(queueSummary(queue([running]))).toBe(""); // nothing waits

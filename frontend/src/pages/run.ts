@@ -8,7 +8,7 @@ import { date, duration, int, num, pct } from "../format";
 import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
 import { SseClient } from "../sse";
-import { TERMINAL, type Episode, type LivePoint, type MetricCatalog, type QueuedRun, type RunDetail, type RunProgress, type RunSummary } from "../types";
+import { TERMINAL, type Episode, type LivePoint, type MetricCatalog, type RunForecast, type RunDetail, type RunProgress, type RunSummary } from "../types";
 import { logPanel } from "../log-panel";
 import type { Panel } from "../panel";
 import { notesPanel } from "../run-notes";
@@ -25,7 +25,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   let log: Panel | null = null;
   let run: RunDetail | null = null;
   let catalog: MetricCatalog | null = null;
-  let ahead: QueuedRun | undefined; // a queued run's place in the queue's forecast
+  let ahead: RunForecast | undefined; // a queued run's place in the queue's forecast
   root.append(loading(`Loading run ${id}…`));
 
   const start = async () => {

@@ -8,7 +8,7 @@ import { duration, int, num, pct } from "../format";
 import { compareHash } from "../router";
 import { notesPanel } from "../run-notes";
 import { SseClient } from "../sse";
-import { STATUSES, TERMINAL, type Queue, type QueuedRun, type RunListItem, type RunState } from "../types";
+import { STATUSES, TERMINAL, type Queue, type RunForecast, type RunListItem, type RunState } from "../types";
 
 // How often the queue's forecast is asked again: a running run's ETA moves every update, but a
 // forecast of hours needs no second-by-second redraw.
@@ -105,7 +105,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   const editors = new Map<number, HTMLTableRowElement>();
   // The queue's forecast: each queued run's ETA, and when the whole queue is done.
   let queue: Queue | null = null;
-  let forecast = new Map<number, QueuedRun>();
+  let forecast = new Map<number, RunForecast>();
   const queueNote = h("span", { class: "muted queue-note", id: "runs-queue", title: "from the running runs' own ETAs and, for each queued run, the finished runs that did the same work" });
 
   const compareBtn = h("button", { id: "compare-selected", class: "btn btn-primary", onclick: () => goCompare() });
@@ -448,7 +448,12 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       // A forecast missed is asked again in a moment; the list itself reports the connection.
     }
   }
-  const queueTimer = window.setInterval(() => void loadQueue(), QUEUE_EVERY_MS);
+  // Asked again only while it can have changed: a run on the page or in the queue is running
+  // or waiting, and someone can see the page (a submitted run reloads the list, and with it this).
+  const queueTimer = window.setInterval(() => {
+    const active = [...rows.values()].some((r) => r.status === "queued" || r.status === "running");
+    if (!document.hidden && (active || queue?.runs.length)) void loadQueue();
+  }, QUEUE_EVERY_MS);
 
   function etaCell(run: RunListItem): HTMLElement {
     if (run.status === "running") return h("td", { class: "num" }, duration(run.eta_seconds));
