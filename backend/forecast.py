@@ -22,6 +22,7 @@ from __future__ import annotations
 import heapq
 import statistics
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
@@ -179,8 +180,10 @@ def durations(store: Store, imported: bool = False) -> list[tuple[dict, float, d
     return out
 
 
-def forecast(store: Store, heartbeat_timeout: float) -> Forecast:
-    """The queue's forecast now: the running and queued runs, the live workers' slots.
+def forecast(store: Store, heartbeat_timeout: float, extra: Sequence[dict] = ()) -> Forecast:
+    """The queue's forecast now: the running and queued runs, the live workers' slots; with
+    ``extra``, the configs of runs not queued yet (a sweep before it is submitted) queued after
+    them, as ids -1, -2, ...
 
     A running run whose heartbeat is older than ``heartbeat_timeout`` lost its worker: one
     will queue it again, and it waits in its id's turn. One asked to cancel is done."""
@@ -202,5 +205,6 @@ def forecast(store: Store, heartbeat_timeout: float) -> Forecast:
                 eta=(0.0 if cancelling else eta) if alive else None, on_slot=alive,
             )
         )  # fmt: skip
+    runs += [Active(-i, "queued", timings.expected(c)) for i, c in enumerate(extra, 1)]
     slots = sum(w.max_parallel for w in store.active_workers(heartbeat_timeout))
     return plan(runs, slots)

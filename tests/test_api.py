@@ -87,6 +87,7 @@ def test_bad_input_is_a_clear_4xx(client):
 def test_sweeps_count_before_and_after(client):
     body = {"preset": "smoke", "grid": {"fusion": ["concat", "crfn"], "beta_init": [0.1, 0.3]}}
     dry = client.post("/api/sweeps", json={**body, "seeds": 2, "dry_run": True}).json()
+    assert dry.pop("estimate")["timed"] == 0  # nothing finished here to time them by
     assert dry == {"ids": [], "count": 0, "sweep_id": None, "planned": 8, "dry_run": True}
     assert client.get("/api/runs").json()["total"] == 0
     done = client.post("/api/sweeps", json={**body, "seeds": 2}).json()

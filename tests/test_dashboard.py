@@ -620,7 +620,8 @@ def test_the_runs_table_shows_config_columns_and_groups_by_sweep(browser, tmp_pa
 
 def test_queued_runs_show_when_they_should_be_done(browser, tmp_path):
     """Three finished smoke runs (20 min median) time two queued ones on one worker slot: their
-    ETA cells, the line over the list, a group's title and a queued run's page say so."""
+    ETA cells, the line over the list, a group's title and a queued run's page say so, and the
+    launch page says what one more would take before it is queued."""
     from conftest import finished_like
 
     from backend.store import Store
@@ -660,6 +661,20 @@ def test_queued_runs_show_when_they_should_be_done(browser, tmp_path):
             "[...document.querySelectorAll('.meta-item')].some(m => m.textContent === 'ETA~40m 0s')"
         )
         assert ": it starts in ~20m 0s;" in eta.get_attribute("title")
+        # Before a run is queued, the launch page says what it should take, measured here.
+        page.goto(f"{base}/#/launch")
+        page.wait_for_selector('#preset option[value="smoke"]', state="attached")
+        page.select_option("#preset", "smoke")
+        page.wait_for_function(
+            "document.querySelector('#estimate')?.textContent.startsWith('Measured')"
+        )
+        text = page.inner_text("#estimate")
+        assert text.startswith(
+            "Measured here: ~20m 0s per run (the median of 3 finished runs of its length)"
+            " · all done in ~1h 0m (about "
+        ), text
+        assert text.endswith("), after 2 runs ahead, on 1 worker slot."), text
+        shot(page, "launch-estimate")
         context.close()
         assert not errors, errors
 

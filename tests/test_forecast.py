@@ -183,3 +183,26 @@ def test_the_api_and_the_cli_say_when_the_queue_is_done(client, store: Store, ca
         "2 runs queued (~45m 0s of running); no worker is alive to take them"
         " (start one: avnav worker)"
     )
+
+
+def test_a_sweep_s_dry_run_says_how_long_its_runs_should_take(client, store: Store):
+    finished_like(store, [1000.0, 1200.0, 1400.0])
+    (ahead,) = store.create_runs([preset_config("smoke", seed=9)])
+    store.worker_alive("w1", max_parallel=1)
+    grid = {"num_updates": [BASE["num_updates"], BASE["num_updates"] + 1]}
+    body = {"preset": "smoke", "grid": grid, "seeds": 2, "dry_run": True}
+    out = client.post("/api/sweeps", json=body).json()
+    assert out["planned"] == 4 and out["ids"] == []
+    # Two of its four runs are of the finished runs' length (1,200 s); two are one update longer.
+    assert out["estimate"] == {
+        "timed": 2, "shortest_seconds": 1200.0, "longest_seconds": 1200.0, "timed_from": 3,
+        "work_seconds": None, "ahead": 1, "slots": 1, "done_in_seconds": None,
+    }  # fmt: skip
+    same = {**body, "grid": {}, "seeds": 3}
+    est = client.post("/api/sweeps", json=same).json()["estimate"]
+    # After the run ahead (1,200 s), three more on one slot.
+    assert est["work_seconds"] == pytest.approx(3600.0)
+    assert est["done_in_seconds"] == pytest.approx(4800.0)
+    assert store.get_run(ahead).status == "queued" and len(store.list_runs()) == 4  # nothing queued
+    submitted = client.post("/api/sweeps", json={**same, "dry_run": False}).json()
+    assert len(submitted["ids"]) == 3 and submitted["estimate"] is None

@@ -215,9 +215,27 @@ class SweepIn(CreateRuns):
     dry_run: bool = Field(False, description="only count (and validate) the runs")
 
 
+class SweepEstimate(Out):
+    """How long a sweep's runs should take, before it is queued (backend/forecast.py)."""
+
+    timed: int = Field(description="its runs with a finished run of their length to time them")
+    shortest_seconds: float | None = Field(description="the quickest timed run's duration")
+    longest_seconds: float | None = Field(description="the slowest timed run's duration")
+    timed_from: int = Field(description="finished runs the fewest-timed run's median is of")
+    work_seconds: float | None = Field(description="all its runs' durations added up")
+    ahead: int = Field(description="runs queued or running before it")
+    slots: int = Field(description="runs the live workers take at once")
+    done_in_seconds: float | None = Field(
+        description="when its last run should be done, after the runs ahead (null: unknown)"
+    )
+
+
 class SweepOut(CreatedRuns):
     planned: int = Field(description="runs the grid x seeds expands to")
     dry_run: bool
+    estimate: SweepEstimate | None = Field(
+        None, description="a dry run's: how long its runs should take, measured here"
+    )
 
 
 class RunPatch(Strict):

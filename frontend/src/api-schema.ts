@@ -1281,6 +1281,52 @@ export interface components {
        */
       split?: "val" | "test";
     };
+    /**
+     * SweepEstimate
+     * @description How long a sweep's runs should take, before it is queued (backend/forecast.py).
+     */
+    SweepEstimate: {
+      /**
+       * Ahead
+       * @description runs queued or running before it
+       */
+      ahead: number;
+      /**
+       * Done In Seconds
+       * @description when its last run should be done, after the runs ahead (null: unknown)
+       */
+      done_in_seconds: number | null;
+      /**
+       * Longest Seconds
+       * @description the slowest timed run's duration
+       */
+      longest_seconds: number | null;
+      /**
+       * Shortest Seconds
+       * @description the quickest timed run's duration
+       */
+      shortest_seconds: number | null;
+      /**
+       * Slots
+       * @description runs the live workers take at once
+       */
+      slots: number;
+      /**
+       * Timed
+       * @description its runs with a finished run of their length to time them
+       */
+      timed: number;
+      /**
+       * Timed From
+       * @description finished runs the fewest-timed run's median is of
+       */
+      timed_from: number;
+      /**
+       * Work Seconds
+       * @description all its runs' durations added up
+       */
+      work_seconds: number | null;
+    };
     /** SweepIn */
     SweepIn: {
       /**
@@ -1324,6 +1370,8 @@ export interface components {
       count: number;
       /** Dry Run */
       dry_run: boolean;
+      /** @description a dry run's: how long its runs should take, measured here */
+      estimate: components["schemas"]["SweepEstimate"] | null;
       /** Ids */
       ids: number[];
       /**

@@ -1,7 +1,7 @@
 // The queue's forecast (GET /api/queue, backend/forecast.py) in words: a queued run's ETA cell
 // and the line over the run list that says when the whole queue is done.
-import { duration } from "./format";
-import type { Queue, RunForecast } from "./types";
+import { duration, int } from "./format";
+import type { Queue, RunForecast, SweepEstimate } from "./types";
 
 const DAYS = ["Sun", "Mon", "Tue", "Wed", "Thu", "Fri", "Sat"];
 
@@ -55,4 +55,23 @@ export function doneIn(queue: Queue | null, ids: number[]): number | null {
   const mine = queue.runs.filter((r) => ids.includes(r.id));
   if (!mine.length || mine.some((r) => r.done_in_seconds === null)) return null;
   return Math.max(...mine.map((r) => r.done_in_seconds as number));
+}
+
+/**
+ * A sweep's dry run, in words, before it is queued: "Measured here: ~1h 37m per run (the median of
+ * 5 finished runs of its length), ~9h 42m for all 6 · all done in ~19h 20m (about 23:40 today),
+ * after 9 runs ahead, on 1 worker slot". Null when none of its runs can be timed.
+ */
+export function sweepEstimateText(e: SweepEstimate, planned: number, now: Date = new Date()): string | null {
+  if (!e.timed || e.shortest_seconds === null || e.longest_seconds === null) return null;
+  const each =
+    Math.round(e.shortest_seconds) === Math.round(e.longest_seconds) ? `~${duration(e.longest_seconds)}` : `~${duration(e.shortest_seconds)} to ${duration(e.longest_seconds)}`;
+  const from = e.timed_from === 1 ? "1 finished run" : `the median of ${e.timed_from}${e.shortest_seconds === e.longest_seconds ? "" : " or more"} finished runs`;
+  let text = e.timed === planned ? `Measured here: ${each} per run (${from} of its length)` : `Measured here for ${int(e.timed)} of ${int(planned)} runs: ${each} each (${from} of their length; the others have none yet)`;
+  if (planned > 1 && e.work_seconds !== null) text += `, ~${duration(e.work_seconds)} for all ${int(planned)}`;
+  const ahead = e.ahead ? `, after ${int(e.ahead)} run${e.ahead === 1 ? "" : "s"} ahead` : "";
+  if (!e.slots) return `${text} · no worker is alive to take them${ahead ? ` (${int(e.ahead)} ahead)` : ""}.`;
+  if (e.done_in_seconds === null) return `${text}.`;
+  const slots = `${e.slots} worker slot${e.slots === 1 ? "" : "s"}`;
+  return `${text} · all done in ~${duration(e.done_in_seconds)} (about ${clock(e.done_in_seconds, now)})${ahead}, on ${slots}.`;
 }

@@ -23,6 +23,8 @@ export type FloorPlan = Schemas["FloorPlanOut"];
 export type Rect = FloorPlan["bounds"];
 export type Problem = Schemas["Problem"];
 export type SweepOut = Schemas["SweepOut"];
+/** A sweep's dry run: how long its runs should take, measured by the finished runs here. */
+export type SweepEstimate = Schemas["SweepEstimate"];
 /** A study shipped as result bundles (results/<name>/). */
 export type ShippedStudy = Schemas["ShippedStudy"];
 export type ShippedImport = Schemas["ShippedImport"];

@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
-import { clock, doneIn, queuedEta, queueSummary } from "../src/forecast";
-import type { Queue, RunForecast } from "../src/types";
+import { clock, doneIn, queuedEta, queueSummary, sweepEstimateText } from "../src/forecast";
+import type { Queue, RunForecast, SweepEstimate } from "../src/types";
 
 const run = (id: number, fields: Partial<RunForecast> = {}): RunForecast => ({
   id,
@@ -55,5 +55,27 @@ describe("the queue's line", () => {
     expect(doneIn(q, [15, 17])).toBeNull();
     expect(doneIn(q, [1, 2])).toBeNull(); // none of them running or queued
     expect(doneIn(null, [15])).toBeNull();
+  });
+});
+
+describe("a sweep's estimate before it is queued", () => {
+  const est = (fields: Partial<SweepEstimate> = {}): SweepEstimate => ({
+    timed: 6, shortest_seconds: 5820, longest_seconds: 5820, timed_from: 5, work_seconds: 6 * 5820,
+    ahead: 9, slots: 1, done_in_seconds: 6 * 5820 + 50000, ...fields,
+  });
+  it("says what each run should take, from what, and when all are done after the queue ahead", () => {
+    expect(sweepEstimateText(est(), 6, NOW)).toBe(
+      "Measured here: ~1h 37m per run (the median of 5 finished runs of its length), ~9h 42m for all 6 · all done in ~23h 35m (about 03:35 tomorrow), after 9 runs ahead, on 1 worker slot.",
+    );
+    expect(sweepEstimateText(est({ timed: 1, timed_from: 1, work_seconds: 5820, ahead: 0, done_in_seconds: 5820 }), 1, NOW)).toBe(
+      "Measured here: ~1h 37m per run (1 finished run of its length) · all done in ~1h 37m (about 05:37 today), on 1 worker slot.",
+    );
+  });
+  it("says which runs it could not time, and when no worker will take them", () => {
+    expect(sweepEstimateText(est({ timed: 4, shortest_seconds: 600, work_seconds: null, done_in_seconds: null }), 6, NOW)).toBe(
+      "Measured here for 4 of 6 runs: ~10m 0s to 1h 37m each (the median of 5 or more finished runs of their length; the others have none yet).",
+    );
+    expect(sweepEstimateText(est({ slots: 0, done_in_seconds: null }), 6, NOW)).toMatch(/for all 6 · no worker is alive to take them \(9 ahead\)\.$/);
+    expect(sweepEstimateText(est({ timed: 0, shortest_seconds: null, longest_seconds: null }), 6, NOW)).toBeNull();
   });
 });

@@ -4,7 +4,8 @@ import { api, ApiError } from "../api";
 import { clear, debounce, errorBox, errorText, h, loading } from "../dom";
 import { duration, int } from "../format";
 import { fieldControl, parseValues, setFieldError, type FieldControl } from "../schema-form";
-import type { ConfigSchema, Preset, Problem } from "../types";
+import { sweepEstimateText } from "../forecast";
+import type { ConfigSchema, Preset, Problem, SweepEstimate } from "../types";
 
 // The paper's experiments first (docs/API.md: "the paper's tables first").
 const GROUP_ORDER = ["Table 1", "w/o fusion controller", "beta_init"];
@@ -65,6 +66,7 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
   const datasets = [...new Set(presets.map((p) => p.config.dataset).filter((d): d is string => typeof d === "string"))];
   let prefilled: Record<string, unknown> = {};
   let planned: number | null = null;
+  let measured: SweepEstimate | null = null; // the last dry run's, from finished runs here
   let countSeq = 0;
   let submitting = false;
 
@@ -277,6 +279,7 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
     try {
       const out = await api.sweep(payload);
       if (seq !== countSeq || isDisposed()) return;
+      measured = out.estimate;
       setCount(out.planned);
     } catch (err) {
       if (seq !== countSeq || isDisposed()) return;
@@ -291,6 +294,7 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
 
   function setCount(n: number | null, text?: string): void {
     planned = n;
+    if (n === null) measured = null;
     count.classList.toggle("muted", n === null);
     count.textContent = n === null ? (text ?? "…") : `${int(n)} run${n === 1 ? "" : "s"} will be queued`;
     launch.textContent = n === null ? "Queue" : `Queue ${int(n)} run${n === 1 ? "" : "s"}`;
@@ -317,11 +321,16 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
       return;
     }
     const runs = planned ?? null;
+    const known = measured && runs ? sweepEstimateText(measured, runs) : null;
+    if (known) {
+      estimate.textContent = known;
+      return;
+    }
     const longest = perRun / FRAMES_PER_SECOND;
     estimate.textContent =
       `Rough estimate: ${int(perRun)} frames ≈ ${duration(longest)} per run` +
       (runs && runs > 1 ? `, ≈ ${duration(total / FRAMES_PER_SECOND)} of compute for all ${int(runs)}` : "") +
-      ` (assumes ~${FRAMES_PER_SECOND} frames/s per run; real speed depends on the machine).`;
+      ` (assumes ~${FRAMES_PER_SECOND} frames/s per run, no evaluations; no finished run here did this work to measure it by).`;
   }
 
   // --- problems: next to their field when we can tell which one
