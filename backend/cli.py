@@ -366,8 +366,15 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tag", action="append", help="a tag (repeatable)")
     p.set_defaults(func=cmd_submit)
 
-    p = sub.add_parser("runs", help="list the runs in the database", parents=[json_output()])
-    p.add_argument("--status", choices=STATUSES)
+    p = sub.add_parser(
+        "runs",
+        help="list the runs in the database",
+        description="Each run's status and progress; a running run's phase and time left; a"
+        " queued run's forecast (when it starts and should be done, timed by the finished runs"
+        " of its length) and, last, when the whole queue should be done.",
+        parents=[json_output()],
+    )
+    p.add_argument("--status", choices=STATUSES, help="only the runs with this status")
     p.set_defaults(func=cmd_runs)
 
     p = sub.add_parser("cancel", help="cancel a queued or running run")
