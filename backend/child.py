@@ -93,7 +93,7 @@ def main(run_id: int) -> int:
             tracker.close()
         except Exception as closing:
             text += f"\n(closing the run's sinks also failed: {type(closing).__name__}: {closing})"
-        if why["reason"] != "lost":
+        if why["reason"] != "lost" and not db.lost:  # a lost run is another attempt's now
             store.finish(run_id, "failed", error=text[-LOG_TAIL:], trained_seconds=trained())
         return 1
     tracker.close()

@@ -73,8 +73,12 @@ def cmd_runs(args) -> int:
             "error": r.error,
             "phase": r.phase,
             "eta_seconds": eta_seconds(r.status, r.eta_seconds),
-            "starts_in_seconds": ahead[r.id].starts_in if r.id in ahead else None,
-            "done_in_seconds": ahead[r.id].done_in if r.id in ahead else None,
+            "starts_in_seconds": getattr(ahead.get(r.id), "starts_in", None)
+            if r.status == "queued"
+            else None,
+            "done_in_seconds": getattr(ahead.get(r.id), "done_in", None)
+            if r.status == "queued"
+            else None,
         }
         for r in runs
     ]
@@ -125,14 +129,19 @@ def _queue_text(queued: int, plan) -> str:
 
 
 def _clock(seconds: float) -> str:
-    """The local time ``seconds`` from now: 'about 18:35 today' / 'tomorrow' / 'Sat 24 Dec'."""
+    """The local time ``seconds`` from now, as the dashboard writes it: 'about 18:35 today',
+    '07:40 tomorrow', 'Sat 09:10' within a week, '2027-01-23 09:10' after."""
     import datetime as dt
 
     now = dt.datetime.now().astimezone()
     then = now + dt.timedelta(seconds=seconds)
     days = (then.date() - now.date()).days
-    day = "today" if days == 0 else "tomorrow" if days == 1 else then.strftime("%a %d %b")
-    return f"about {then:%H:%M} {day}"
+    hm = f"{then:%H:%M}"
+    if days == 0:
+        return f"about {hm} today"
+    if days == 1:
+        return f"about {hm} tomorrow"
+    return f"about {then:%a} {hm}" if days < 7 else f"about {then:%Y-%m-%d} {hm}"
 
 
 def cmd_cancel(args) -> int:

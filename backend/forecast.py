@@ -28,6 +28,8 @@ from datetime import datetime, timedelta
 
 from sqlalchemy import select
 
+from trainer.config import RunConfig
+
 from .models import Run
 from .store import Store, utcnow
 
@@ -51,9 +53,14 @@ class Expected:
     runs: int = 0
 
 
+# A field a stored config lacks (saved before the field existed) had its default.
+_DEFAULTS = RunConfig().model_dump()
+
+
 def _work(config: dict, any_precision: bool = False) -> tuple:
     return tuple(
-        None if any_precision and f == "precision" else repr(config.get(f)) for f in WORK_FIELDS
+        None if any_precision and f == "precision" else repr(config.get(f, _DEFAULTS.get(f)))
+        for f in WORK_FIELDS
     )
 
 
@@ -151,12 +158,15 @@ def plan(runs: list[Active], slots: int) -> Forecast:
     return Forecast(slots, out, None if None in left else sum(left))
 
 
-def durations(store: Store, imported: bool = False) -> list[tuple[dict, float, datetime]]:
+def durations(
+    store: Store, imported: bool = False, latest: int | None = HISTORY
+) -> list[tuple[dict, float, datetime]]:
     """(config, seconds trained, finished at) of the latest finished runs, oldest first: the
     seconds their attempts trained, as each attempt measured it, so a run stopped and resumed
     counts its training and not its waits. Runs imported from bundles carry no such count
     (they trained elsewhere); ``imported`` takes the start to end of those that trained in one
-    attempt instead (the bundles keep both): a benchmark's choice."""
+    attempt instead (the bundles keep both): a benchmark's choice. ``latest``: how many of
+    the latest to read (None: all)."""
     with store.read() as s:
         rows = s.execute(
             select(
@@ -169,7 +179,7 @@ def durations(store: Store, imported: bool = False) -> list[tuple[dict, float, d
             )
             .where(Run.status == "finished", Run.finished_at.is_not(None))
             .order_by(Run.finished_at.desc())
-            .limit(HISTORY)
+            .limit(latest)
         ).all()
     out = []
     for config, trained, start, end, folder, attempts in reversed(rows):
@@ -186,7 +196,8 @@ def forecast(store: Store, heartbeat_timeout: float, extra: Sequence[dict] = ())
     them, as ids -1, -2, ...
 
     A running run whose heartbeat is older than ``heartbeat_timeout`` lost its worker: one
-    will queue it again, and it waits in its id's turn. One asked to cancel is done."""
+    will queue it again, and it waits in its id's turn (unless it was asked to cancel: then
+    it ends there). A live run asked to cancel is done."""
     timings = Durations([(config, seconds) for config, seconds, _ in durations(store)])
     stale = utcnow() - timedelta(seconds=heartbeat_timeout)
     with store.read() as s:
@@ -199,6 +210,8 @@ def forecast(store: Store, heartbeat_timeout: float, extra: Sequence[dict] = ())
     runs = []
     for run_id, status, config, eta, progress, beat, cancelling in rows:
         alive = status == "running" and beat is not None and beat >= stale
+        if cancelling and not alive:
+            continue  # its worker died: it is marked cancelled, never trained again
         runs.append(
             Active(
                 run_id, status, timings.expected(config), progress or 0.0,

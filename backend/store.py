@@ -121,6 +121,8 @@ NOT_RUNNING = {"phase": None, "eta_seconds": None}
 PROGRESS_FIELDS = (
     "progress", "update", "env_steps", "fps", "phase", "eta_seconds", "trained_seconds",
 )  # fmt: skip
+# What an attempt's end may set as well: the progress it got to (not what only runs have).
+FINISH_FIELDS = tuple(f for f in PROGRESS_FIELDS if f not in NOT_RUNNING)
 
 
 class Store:
@@ -339,13 +341,7 @@ class Store:
         values.update(NOT_RUNNING)
         if status in ("finished", "failed", "cancelled"):
             values["finished_at"] = utcnow()
-        values.update(
-            {
-                k: v
-                for k, v in progress.items()
-                if k in ("progress", "update", "env_steps", "fps", "trained_seconds")
-            }
-        )
+        values.update({k: v for k, v in progress.items() if k in FINISH_FIELDS})
         with self.write() as s:
             s.execute(update(Run).where(Run.id == run_id).values(**values))
 

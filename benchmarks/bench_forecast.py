@@ -25,7 +25,7 @@ def replay(store, imported: bool = False) -> list[dict]:
     """One row per timed run: what the forecast expected of it, what it took."""
     from backend.forecast import Durations, durations
 
-    runs = durations(store, imported)
+    runs = durations(store, imported, latest=None)
     rows = []
     for config, seconds, end in sorted(runs, key=lambda r: r[2].timestamp() - r[1]):
         start = end.timestamp() - seconds

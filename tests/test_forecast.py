@@ -95,22 +95,29 @@ def test_more_running_runs_than_slots_and_no_worker_at_all():
 def test_a_dead_worker_s_run_waits_its_turn_and_a_cancelled_one_is_done(store_only):
     store = store_only
     finished_like(store, [1000.0])
-    dead, cancelling, queued = store.create_runs(
-        [preset_config("smoke", seed=s) for s in (5, 6, 7)]
+    dead, cancelling, dead_cancelled, queued = store.create_runs(
+        [preset_config("smoke", seed=s) for s in (5, 6, 7, 8)]
     )
-    for run in (dead, cancelling):
+    for run in (dead, cancelling, dead_cancelled):
         assert store.claim("w1").id == run
         store.heartbeat(run, "w1", eta_seconds=500.0, progress=0.5)
     store.request_cancel(cancelling)
-    with store.write() as s:  # the dead worker's run last beat an hour ago
+    store.request_cancel(dead_cancelled)
+    with store.write() as s:  # two runs' worker died: they last beat an hour ago
         s.execute(
-            update(Run).where(Run.id == dead).values(heartbeat_at=utcnow() - timedelta(hours=1))
+            update(Run)
+            .where(Run.id.in_((dead, dead_cancelled)))
+            .values(heartbeat_at=utcnow() - timedelta(hours=1))
         )
     store.worker_alive("w2", max_parallel=1)
     got = {r.id: (r.starts_in, r.done_in) for r in forecast(store, heartbeat_timeout=60).runs}
-    # The cancelled run frees its slot now; the dead one resumes halfway, then the queued one.
+    # The cancelled run frees its slot now; the dead one resumes halfway, then the queued one;
+    # the dead one asked to cancel will be marked cancelled: it trains no more.
     assert got[cancelling] == (0.0, 0.0)
     assert got[dead] == (0.0, 500.0) and got[queued] == (500.0, 1500.0)
+    assert dead_cancelled not in got
+    assert store.requeue_stale(60) == [dead]  # as the worker will do
+    assert store.get_run(dead_cancelled).status == "cancelled"
 
 
 def test_a_resumed_run_is_timed_by_what_it_trained_not_by_its_wait(store_only):
@@ -206,3 +213,22 @@ def test_a_sweep_s_dry_run_says_how_long_its_runs_should_take(client, store: Sto
     assert store.get_run(ahead).status == "queued" and len(store.list_runs()) == 4  # nothing queued
     submitted = client.post("/api/sweeps", json={**same, "dry_run": False}).json()
     assert len(submitted["ids"]) == 3 and submitted["estimate"] is None
+
+
+def test_the_cli_names_the_clock_time_as_the_dashboard_does(monkeypatch):
+    import datetime as dt
+
+    from backend import cli
+
+    fixed = dt.datetime(2026, 12, 24, 4, 0).astimezone()
+
+    class Clock(dt.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return fixed
+
+    monkeypatch.setattr(dt, "datetime", Clock)
+    assert cli._clock(0) == "about 04:00 today"
+    assert cli._clock(21 * 3600) == "about 01:00 tomorrow"
+    assert cli._clock(3 * 86400) == "about Sun 04:00"
+    assert cli._clock(30 * 86400 + 600) == "about 2027-01-23 04:10"

@@ -5,15 +5,16 @@ import type { Queue, RunForecast, SweepEstimate } from "./types";
 
 const DAYS = ["Sun", "Mon", "Tue", "Wed", "Thu", "Fri", "Sat"];
 
-/** The local time ``seconds`` after ``now``: "18:35 today", "07:40 tomorrow", "Sat 09:10". */
+/** The local time ``seconds`` after ``now``: "18:35 today", "07:40 tomorrow", "Sat 09:10" within a week, "2027-01-23 09:10" after (as `avnav runs` writes it). */
 export function clock(seconds: number, now: Date = new Date()): string {
   const then = new Date(now.getTime() + seconds * 1000);
-  const hm = `${String(then.getHours()).padStart(2, "0")}:${String(then.getMinutes()).padStart(2, "0")}`;
+  const pad = (n: number) => String(n).padStart(2, "0");
+  const hm = `${pad(then.getHours())}:${pad(then.getMinutes())}`;
   const midnight = (d: Date) => new Date(d.getFullYear(), d.getMonth(), d.getDate()).getTime();
   const days = Math.round((midnight(then) - midnight(now)) / 86_400_000);
   if (days === 0) return `${hm} today`;
   if (days === 1) return `${hm} tomorrow`;
-  return days < 7 ? `${DAYS[then.getDay()]} ${hm}` : then.toISOString().slice(0, 10);
+  return days < 7 ? `${DAYS[then.getDay()]} ${hm}` : `${then.getFullYear()}-${pad(then.getMonth() + 1)}-${pad(then.getDate())} ${hm}`;
 }
 
 /** How long a queued run should take, and from what: "it should take ~1h 37m: the median of 4 finished runs of its length …". */
@@ -66,7 +67,7 @@ export function sweepEstimateText(e: SweepEstimate, planned: number, now: Date =
   if (!e.timed || e.shortest_seconds === null || e.longest_seconds === null) return null;
   const each =
     Math.round(e.shortest_seconds) === Math.round(e.longest_seconds) ? `~${duration(e.longest_seconds)}` : `~${duration(e.shortest_seconds)} to ${duration(e.longest_seconds)}`;
-  const from = e.timed_from === 1 ? "1 finished run" : `the median of ${e.timed_from}${e.shortest_seconds === e.longest_seconds ? "" : " or more"} finished runs`;
+  const from = e.timed_from === 1 ? "1 finished run" : `the median of ${e.timed_from}${each.includes(" to ") ? " or more" : ""} finished runs`;
   let text = e.timed === planned ? `Measured here: ${each} per run (${from} of its length)` : `Measured here for ${int(e.timed)} of ${int(planned)} runs: ${each} each (${from} of their length; the others have none yet)`;
   if (planned > 1 && e.work_seconds !== null) text += `, ~${duration(e.work_seconds)} for all ${int(planned)}`;
   const ahead = e.ahead ? `, after ${int(e.ahead)} run${e.ahead === 1 ? "" : "s"} ahead` : "";

@@ -37,7 +37,7 @@ describe("the clock", () => {
     expect(clock(0, NOW)).toBe("04:00 today");
     expect(clock(21 * 3600, NOW)).toBe("01:00 tomorrow");
     expect(clock(3 * 86400, NOW)).toBe("Sun 04:00");
-    expect(clock(30 * 86400, NOW)).toMatch(/^2027-01-2[23]$/); // a date, in UTC
+    expect(clock(30 * 86400 + 600, NOW)).toBe("2027-01-23 04:10"); // a date after a week
   });
 });
 

@@ -1,5 +1,5 @@
 """Runs: the seconds their attempts have trained, as each attempt's process measured it (what
-times the queue's forecast). Finished runs of one attempt trained here get their wall-clock.
+times the queue's forecast). Finished runs of one attempt trained here get their start to end.
 
 Revision ID: 0011
 Revises: 0010
@@ -17,8 +17,9 @@ depends_on = None
 def upgrade() -> None:
     with op.batch_alter_table("runs") as batch:
         batch.add_column(sa.Column("trained_seconds", sa.Float, nullable=False, server_default="0"))
-    # Before this column, a run of one attempt that finished here had trained from its start
-    # to its end (a run resumed by `avnav resume` may have waited between, and is left at 0).
+    # Before this column, a run of one attempt that finished here trained from its start to
+    # its end. Not told apart: a run `avnav resume` queued again (it starts its attempts anew,
+    # so it looks like one attempt) gets its start to end too, its waits included.
     if op.get_bind().dialect.name == "postgresql":
         took = "EXTRACT(EPOCH FROM finished_at - started_at)"
     else:

@@ -66,13 +66,15 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
   const datasets = [...new Set(presets.map((p) => p.config.dataset).filter((d): d is string => typeof d === "string"))];
   let prefilled: Record<string, unknown> = {};
   let planned: number | null = null;
-  let measured: SweepEstimate | null = null; // the last dry run's, from finished runs here
+  // The last dry run's measure, from the finished runs here (undefined: being asked; null: none).
+  let measured: SweepEstimate | null | undefined = undefined;
   let countSeq = 0;
   let submitting = false;
 
   const changed = () => {
     clearProblems();
     markSwept();
+    measured = undefined; // the last dry run's measure was of another config
     renderEstimate();
     recount();
   };
@@ -294,7 +296,7 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
 
   function setCount(n: number | null, text?: string): void {
     planned = n;
-    if (n === null) measured = null;
+    if (n === null) measured = null; // no dry run answered: nothing measured
     count.classList.toggle("muted", n === null);
     count.textContent = n === null ? (text ?? "…") : `${int(n)} run${n === 1 ? "" : "s"} will be queued`;
     launch.textContent = n === null ? "Queue" : `Queue ${int(n)} run${n === 1 ? "" : "s"}`;
@@ -321,6 +323,10 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
       return;
     }
     const runs = planned ?? null;
+    if (measured === undefined) {
+      estimate.textContent = "Estimating how long they take…";
+      return;
+    }
     const known = measured && runs ? sweepEstimateText(measured, runs) : null;
     if (known) {
       estimate.textContent = known;
@@ -330,7 +336,7 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
     estimate.textContent =
       `Rough estimate: ${int(perRun)} frames ≈ ${duration(longest)} per run` +
       (runs && runs > 1 ? `, ≈ ${duration(total / FRAMES_PER_SECOND)} of compute for all ${int(runs)}` : "") +
-      ` (assumes ~${FRAMES_PER_SECOND} frames/s per run, no evaluations; no finished run here did this work to measure it by).`;
+      ` (assumes ~${FRAMES_PER_SECOND} frames/s per run, no evaluations${measured?.timed === 0 ? "; no finished run here did this work to measure it by" : ""}).`;
   }
 
   // --- problems: next to their field when we can tell which one
