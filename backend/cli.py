@@ -55,7 +55,7 @@ def cmd_runs(args) -> int:
     runs = store.list_runs(args.status)
     waiting = any(r.status == "queued" for r in runs)
     plan = forecast(store, settings.heartbeat_timeout) if waiting else None
-    ahead = {r.id: r for r in plan.runs} if plan else {}
+    ahead = {r.id: r for r in plan.runs if r.status == "queued"} if plan else {}
     rows = [
         {
             "id": r.id,
@@ -73,12 +73,9 @@ def cmd_runs(args) -> int:
             "error": r.error,
             "phase": r.phase,
             "eta_seconds": eta_seconds(r.status, r.eta_seconds),
-            "starts_in_seconds": getattr(ahead.get(r.id), "starts_in", None)
-            if r.status == "queued"
-            else None,
-            "done_in_seconds": getattr(ahead.get(r.id), "done_in", None)
-            if r.status == "queued"
-            else None,
+            # A queued run's forecast (None if it was taken or cancelled since it was listed).
+            "starts_in_seconds": getattr(ahead.get(r.id), "starts_in", None),
+            "done_in_seconds": getattr(ahead.get(r.id), "done_in", None),
         }
         for r in runs
     ]

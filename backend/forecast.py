@@ -126,10 +126,13 @@ class Forecast:
     @property
     def done_in(self) -> float | None:
         """Seconds until the last run is done; None when some run's time is unknown."""
-        ends = [r.done_in for r in self.runs]
-        if None in ends:
-            return None
-        return max(ends, default=0.0)
+        return last_done(self.runs)
+
+
+def last_done(runs: Sequence[RunForecast]) -> float | None:
+    """Seconds until the last of ``runs`` is done (0 for none); None if one's end is unknown."""
+    ends = [r.done_in for r in runs]
+    return None if None in ends else max(ends, default=0.0)
 
 
 def plan(runs: list[Active], slots: int) -> Forecast:
@@ -158,36 +161,19 @@ def plan(runs: list[Active], slots: int) -> Forecast:
     return Forecast(slots, out, None if None in left else sum(left))
 
 
-def durations(
-    store: Store, imported: bool = False, latest: int | None = HISTORY
-) -> list[tuple[dict, float, datetime]]:
-    """(config, seconds trained, finished at) of the latest finished runs, oldest first: the
-    seconds their attempts trained, as each attempt measured it, so a run stopped and resumed
-    counts its training and not its waits. Runs imported from bundles carry no such count
-    (they trained elsewhere); ``imported`` takes the start to end of those that trained in one
-    attempt instead (the bundles keep both): a benchmark's choice. ``latest``: how many of
-    the latest to read (None: all)."""
+def durations(store: Store, latest: int | None = HISTORY) -> list[tuple[dict, float, datetime]]:
+    """(config, seconds trained, finished at) of the latest ``latest`` finished runs that
+    counted their training (None: all), oldest first: the seconds their attempts trained, as
+    each attempt measured it, so a run stopped and resumed counts its training and not its
+    waits. Runs imported from bundles carry no such count: they trained elsewhere."""
     with store.read() as s:
         rows = s.execute(
-            select(
-                Run.config,
-                Run.trained_seconds,
-                Run.started_at,
-                Run.finished_at,
-                Run.run_dir,
-                Run.attempts,
-            )
-            .where(Run.status == "finished", Run.finished_at.is_not(None))
+            select(Run.config, Run.trained_seconds, Run.finished_at)
+            .where(Run.status == "finished", Run.trained_seconds > 0)
             .order_by(Run.finished_at.desc())
             .limit(latest)
         ).all()
-    out = []
-    for config, trained, start, end, folder, attempts in reversed(rows):
-        if folder is None and imported and start is not None and attempts == 1:
-            trained = (end - start).total_seconds()
-        if trained and trained > 0:
-            out.append((config, trained, end))
-    return out
+    return [tuple(row) for row in reversed(rows)]
 
 
 def forecast(store: Store, heartbeat_timeout: float, extra: Sequence[dict] = ()) -> Forecast:

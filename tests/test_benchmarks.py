@@ -282,3 +282,11 @@ def test_bench_forecast_times_each_run_by_those_finished_before_it(tmp_path):
         timeout=120,
     )
     assert r.returncode == 1 and "finished in one attempt: nothing to replay" in r.stderr
+
+
+def test_bench_forecast_times_one_forecast_over_a_database_of_runs():
+    import bench_forecast
+
+    result = bench_forecast.cost(finished=30, queued=4, kinds=3, calls=2)
+    assert (result["finished"], result["queued"], result["kinds"]) == (30, 4, 3)
+    assert 0 < result["median_seconds"] < 60

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, HTTPException
 
-from ...forecast import forecast
+from ...forecast import forecast, last_done
 from ...settings import Settings
 from ...store import Store
 from ...sweeps import MAX_RUNS, base_config, count_runs, expand
@@ -46,7 +46,6 @@ def estimate_sweep(store: Store, settings: Settings, configs: list[dict]) -> Swe
     mine = [r for r in plan.runs if r.id < 0]
     timed = [r.expected for r in mine if r.expected.seconds is not None]
     seconds = [e.seconds for e in timed]
-    ends = [r.done_in for r in mine]
     return SweepEstimate(
         timed=len(timed),
         shortest_seconds=min(seconds, default=None),
@@ -55,5 +54,5 @@ def estimate_sweep(store: Store, settings: Settings, configs: list[dict]) -> Swe
         work_seconds=sum(seconds) if len(timed) == len(mine) else None,
         ahead=len(plan.runs) - len(mine),
         slots=plan.slots,
-        done_in_seconds=max(ends) if ends and None not in ends else None,
+        done_in_seconds=last_done(mine),
     )

@@ -440,7 +440,8 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       if (disposed) return;
       queue = fresh;
       forecast = new Map(fresh.runs.map((r) => [r.id, r]));
-      queueNote.textContent = queueSummary(fresh) ? `· ${queueSummary(fresh)}` : "";
+      const line = queueSummary(fresh);
+      queueNote.textContent = line ? `· ${line}` : "";
       // Only queued runs' cells and the group titles change with it (running runs carry their own ETA).
       if (view.group) renderTable();
       else for (const run of rows.values()) if (run.status === "queued") renderRow(run.id);
