@@ -172,7 +172,7 @@ def test_shipped_studies_are_listed_and_imported_once(client, store, tmp_path):
     try:
         (study,) = client.get("/api/shipped").json()
         assert study == {"name": "crfn-quick-v1", "title": "CRFN reproduction study", "runs": 4,
-                         "imported": 0, "tag": "study:crfn-quick-v1"}  # fmt: skip
+                         "imported": 0, "tag": "study:crfn-quick-v1", "run_ids": []}  # fmt: skip
         r = client.post("/api/shipped/crfn-quick-v1/import", headers=headers)
         assert r.status_code == 200, r.text
         assert r.json()["imported"] == 4 and r.json()["present"] == 0
@@ -181,7 +181,8 @@ def test_shipped_studies_are_listed_and_imported_once(client, store, tmp_path):
         assert all("shipped" in x["tags"] for x in runs)
         again = client.post("/api/shipped/crfn-quick-v1/import", headers=headers).json()
         assert again["imported"] == 0 and again["present"] == 4
-        assert client.get("/api/shipped").json()[0]["imported"] == 4
+        listed = client.get("/api/shipped").json()[0]
+        assert listed["imported"] == 4 and listed["run_ids"] == r.json()["run_ids"]
         for name in ("broken", "nope", "%2E%2E"):
             r = client.post(f"/api/shipped/{name}/import", headers=headers)
             assert r.status_code == 404, (name, r.status_code)

@@ -467,6 +467,19 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         tags = page.locator("table#runs td.tags").all_inner_texts()
         assert len(tags) == 4 and all("shipped" in t for t in tags)
         shot(page, "runs-shipped-imported")
+        # Listed by the study's tag, a note says what the runs are and links their comparison.
+        note = page.locator("#study-note")
+        assert "The CRFN reproduction study: 4 runs shipped" in note.inner_text()
+        assert "best val check" in note.inner_text()
+        ids = sorted(int(x) for x in page.locator("table#runs tbody tr[data-run-id]")
+                     .evaluate_all("rows => rows.map(r => r.dataset.runId)"))  # fmt: skip
+        assert note.locator("#study-compare").get_attribute("href") == (
+            "#/compare?runs=" + ",".join(map(str, ids))
+        )
+        page.locator("#filter-tag").fill("other")
+        page.wait_for_selector("#study-note", state="hidden")  # only for the study's own tag
+        page.locator("#filter-tag").fill("study:crfn-quick-v1")
+        note.wait_for()
         # A shipped run's val checks: its bundle keeps no val episodes, so the page draws them
         # from the run's val/spl series (in %, no intervals) and says so.
         run = page.locator("table#runs tbody tr[data-run-id]").first.get_attribute("data-run-id")
@@ -476,9 +489,11 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         spl = page.locator('#val-table tbody td[data-metric="spl"]').all_inner_texts()
         assert spl == [f"{100 * v:.1f}" for v in series["series"][0]["y"]] and len(spl) == 8
         assert "val/* metrics" in page.locator("#val-note").inner_text()
-        # Compared, the study's runs open on their val SPL (the paper's learning curve).
-        page.goto(f"{base}/#/compare?runs=1,2,3,4")
+        # Compared from the note, the study's runs open on their val SPL (the paper's curve).
+        page.goto(f"{base}/#/runs?tag=study:crfn-quick-v1")
+        page.locator("#study-compare").click()
         page.wait_for_selector("#compare-key option", state="attached")
+        assert page.url.endswith("#/compare?runs=" + ",".join(map(str, ids)))
         assert page.locator("#compare-key").input_value() == "val/spl"
         context.close()
         # Imported once: the offer is gone, and a second import would add nothing.

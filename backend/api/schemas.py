@@ -343,6 +343,7 @@ class ShippedStudy(Out):
     runs: int = Field(description="runs in its bundles")
     imported: int = Field(description="of them, already in this database")
     tag: str = Field(description="the tag its imported runs carry")
+    run_ids: list[int] = Field(description="the ids of its runs in this database, oldest first")
 
 
 class ShippedImport(Out):

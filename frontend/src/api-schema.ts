@@ -1250,6 +1250,11 @@ export interface components {
       /** Name */
       name: string;
       /**
+       * Run Ids
+       * @description the ids of its runs in this database, oldest first
+       */
+      run_ids: number[];
+      /**
        * Runs
        * @description runs in its bundles
        */

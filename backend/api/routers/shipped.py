@@ -36,7 +36,11 @@ def list_shipped(store: Store = Depends(get_store), settings: Settings = Depends
     for name, manifest in _studies(settings).items():
         runs = manifest.get("runs", [])
         with store.read() as s:
-            present = s.scalars(select(Run.id).where(Run.bundle_id.in_(runs))).all() if runs else []
+            present = (
+                s.scalars(select(Run.id).where(Run.bundle_id.in_(runs)).order_by(Run.id)).all()
+                if runs
+                else []
+            )
         out.append(
             {
                 "name": name,
@@ -44,6 +48,7 @@ def list_shipped(store: Store = Depends(get_store), settings: Settings = Depends
                 "runs": len(runs),
                 "imported": len(present),
                 "tag": f"study:{name}",
+                "run_ids": list(present),
             }
         )
     return out

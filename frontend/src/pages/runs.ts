@@ -8,7 +8,7 @@ import { duration, int, num, pct } from "../format";
 import { compareHash } from "../router";
 import { notesPanel } from "../run-notes";
 import { SseClient } from "../sse";
-import { STATUSES, TERMINAL, type Queue, type RunForecast, type RunListItem, type RunState } from "../types";
+import { STATUSES, TERMINAL, type Queue, type RunForecast, type RunListItem, type RunState, type ShippedStudy } from "../types";
 
 // How often the queue's forecast is asked again: a running run's ETA moves every update, but a
 // forecast of hours needs no second-by-second redraw.
@@ -116,6 +116,10 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   const body = h("div", { class: "table-wrap" });
   // A shipped study's import, while it runs: above the table, which fills as runs land.
   const importNote = h("div", { id: "import-progress", class: "import-progress", role: "status", hidden: true });
+  // Listed by a shipped study's tag: what the runs are and where their answer is (the compare
+  // page: Table 1, the paired verdict, the probes), since a new user lands here after the import.
+  const studyNote = h("div", { id: "study-note", class: "study-note", hidden: true });
+  let studies: ShippedStudy[] = [];
   const pager = h("div", { class: "pager" });
 
   const q = h("input", {
@@ -165,6 +169,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     ),
     h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, addColumn, groupSel, h("div", { class: "spacer" }), clearSel, archiveBtn, deleteBtn, compareBtn),
     importNote,
+    studyNote,
     body,
     pager,
   );
@@ -192,7 +197,35 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     Object.assign(view, patch);
     if (!("offset" in patch)) view.offset = 0;
     history.replaceState(null, "", runsHash(view));
+    renderStudyNote();
     void load();
+  }
+
+  async function loadStudies(): Promise<void> {
+    try {
+      studies = await api.shipped();
+    } catch {
+      return; // no note is no loss: the runs are listed either way
+    }
+    if (!disposed) renderStudyNote();
+  }
+  void loadStudies();
+
+  function renderStudyNote(): void {
+    const study = studies.find((s) => s.tag === view.tag && s.run_ids.length > 0);
+    studyNote.hidden = !study;
+    if (!study) return;
+    const held = study.run_ids.length;
+    clear(studyNote);
+    studyNote.append(
+      h("strong", {}, `The ${study.title}`),
+      held === study.runs
+        ? `: ${int(held)} runs shipped with AVNav Lab as result bundles (results only, no checkpoints). `
+        : `: ${int(held)} of its ${int(study.runs)} shipped runs are in this database. `,
+      "The SPL, SR and SNA listed are each run's best val check; the study scores its test episodes: Table 1 with 95 % intervals, the paired verdict of CRFN against AV-Nav, the curves and the modality probes are on the compare page. ",
+      h("a", { class: "btn btn-primary btn-small", id: "study-compare", href: compareHash(study.run_ids) }, "Compare them"),
+      h("span", { class: "muted" }, " The write-up (pre-registration, verdicts, limits): docs/STUDY.md in the repository."),
+    );
   }
 
   const filtered = () => Boolean(view.status || view.fusion || view.tag || view.q || view.archived);
@@ -410,6 +443,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
               const done = await api.importShipped(study.name);
               tag.value = done.tag;
               setView({ tag: done.tag });
+              void loadStudies();
             } catch (err) {
               btn.disabled = false;
               btn.textContent = label;
