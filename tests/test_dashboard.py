@@ -473,8 +473,9 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         assert "best val check" in note.inner_text()
         ids = sorted(int(x) for x in page.locator("table#runs tbody tr[data-run-id]")
                      .evaluate_all("rows => rows.map(r => r.dataset.runId)"))  # fmt: skip
+        study_view = "&key=val/spl&mode=groups&band=ci95&axis=env_steps"  # seed bands, frames
         assert note.locator("#study-compare").get_attribute("href") == (
-            "#/compare?runs=" + ",".join(map(str, ids))
+            "#/compare?runs=" + ",".join(map(str, ids)) + study_view
         )
         page.locator("#filter-tag").fill("other")
         page.wait_for_selector("#study-note", state="hidden")  # only for the study's own tag
@@ -493,7 +494,8 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         page.goto(f"{base}/#/runs?tag=study:crfn-quick-v1")
         page.locator("#study-compare").click()
         page.wait_for_selector("#compare-key option", state="attached")
-        assert page.url.endswith("#/compare?runs=" + ",".join(map(str, ids)))
+        assert page.url.endswith("#/compare?runs=" + ",".join(map(str, ids)) + study_view)
+        assert page.locator("#compare-mode").input_value() == "groups"
         assert page.locator("#compare-key").input_value() == "val/spl"
         context.close()
         # Imported once: the offer is gone, and a second import would add nothing.

@@ -5,6 +5,7 @@ import { reportConnection } from "../banners";
 import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom";
 import { doneIn, queuedEta, queueSummary } from "../forecast";
 import { duration, int, num, pct } from "../format";
+import { viewHash } from "../compare/view";
 import { compareHash } from "../router";
 import { notesPanel } from "../run-notes";
 import { SseClient } from "../sse";
@@ -15,6 +16,10 @@ import { STATUSES, TERMINAL, type Queue, type RunForecast, type RunListItem, typ
 const QUEUE_EVERY_MS = 15_000;
 
 const PAGE_SIZES = [50, 100];
+
+// A shipped study opens on its learning curves as a study draws them: val SPL against frames,
+// the mean over seeds per method with a 95 % band.
+const STUDY_VIEW = { key: "val/spl", mode: "groups", band: "ci95", axis: "env_steps", smooth: 0, split: "test" } as const;
 
 // Kept across visits, so going to a run and back returns to the same view.
 const DEFAULT_VIEW = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0, cols: [] as string[], group: "" as Grouping };
@@ -223,7 +228,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
         ? `: ${int(held)} runs shipped with AVNav Lab as result bundles (results only, no checkpoints). `
         : `: ${int(held)} of its ${int(study.runs)} shipped runs are in this database. `,
       "The SPL, SR and SNA listed are each run's best val check; the study scores its test episodes: Table 1 with 95 % intervals, the paired verdict of CRFN against AV-Nav, the curves and the modality probes are on the compare page. ",
-      h("a", { class: "btn btn-primary btn-small", id: "study-compare", href: compareHash(study.run_ids) }, "Compare them"),
+      h("a", { class: "btn btn-primary btn-small", id: "study-compare", href: viewHash(study.run_ids, STUDY_VIEW) }, "Compare them"),
       h("span", { class: "muted" }, " The write-up (pre-registration, verdicts, limits): docs/STUDY.md in the repository."),
     );
   }
