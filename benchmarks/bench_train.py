@@ -308,11 +308,14 @@ def overlap(policy, envs: int, steps: int, epochs: int, minibatches: int, bf16: 
     return alone
 
 
-def end_to_end_fps(preset: str, fusion: str, updates: int) -> dict[str, float]:
+def end_to_end_fps(
+    preset: str, fusion: str, updates: int, precision: str | None = None
+) -> dict[str, float]:
     from trainer.presets import preset_config
     from trainer.tracking import JsonlSink
     from trainer.train import train
 
+    overrides = {"precision": precision} if precision else {}
     config = preset_config(
         preset,
         fusion=fusion,
@@ -320,15 +323,22 @@ def end_to_end_fps(preset: str, fusion: str, updates: int) -> dict[str, float]:
         eval_episodes=1,
         eval_interval=0,
         checkpoint_interval=10_000,
+        **overrides,
     )
-    fps: list[float] = []
+    logged: list[dict] = []
     out = tempfile.mkdtemp(prefix="avnav-bench-train-")
-    train(config, out, JsonlSink(out), on_update=lambda u, v: fps.append(v["perf/fps"]))
+    train(config, out, JsonlSink(out), on_update=lambda u, v: logged.append(dict(v)))
     from trainer.hardware import resolve_precision
 
+    def mean(key: str) -> float:  # over the measured updates (the first one warms up)
+        return sum(v[key] for v in logged[1 : updates + 1]) / updates
+
     return {
-        "first_update_fps": fps[0],
-        "fps": sum(fps[1 : updates + 1]) / updates,
+        "first_update_fps": logged[0]["perf/fps"],
+        "fps": mean("perf/fps"),
+        # Where an update's wall time goes: the rollout (simulator + forwards) and PPO.
+        "rollout_s": mean("perf/rollout_seconds"),
+        "update_s": mean("perf/update_seconds"),
         "precision": resolve_precision(config.precision, torch.device("cpu")),
     }
 
@@ -346,6 +356,11 @@ def main() -> None:
                         choices=["soundspaces", "quick"])  # fmt: skip
     parser.add_argument(
         "--overlap", action="store_true", help="only measure first visits during the update"
+    )
+    parser.add_argument(
+        "--precision",
+        choices=["auto", "fp32", "bf16"],
+        help="end to end in this precision (default: the preset's, auto)",
     )
     args = parser.parse_args()
     os.environ.setdefault("AVNAV_CACHE", tempfile.mkdtemp(prefix="avnav-bench-cache-"))
@@ -417,7 +432,7 @@ def main() -> None:
                     if name == "soundspaces"
                     else "replica-depth-concat-quick"
                 )
-                row.update(end_to_end_fps(preset, fusion, args.updates))
+                row.update(end_to_end_fps(preset, fusion, args.updates, args.precision))
             results[f"{fusion}/{name}"] = row
             shown = ", ".join(f"{k} {v:,.2f}" if isinstance(v, float) else f"{k} {v}"
                               for k, v in row.items())  # fmt: skip
