@@ -57,3 +57,56 @@ def test_the_study_s_figures_and_tables_come_from_its_bundles(tmp_path):
     assert len(episodes) == EPISODES
     assert {m for _, m in drawn} == {"AV-Nav (concat)", "CRFN (β=0.2)"}
     assert len(drawn) == 2 * EPISODES  # each episode walked by both
+
+
+@pytest.fixture(scope="module")
+def imported_db(tmp_path_factory):
+    """A database file holding the shipped bundles; each test works on its own copy."""
+    path = tmp_path_factory.mktemp("shipped") / "study.db"
+    import_bundles(Store(f"sqlite:///{path}"), STUDY)
+    return path
+
+
+def copy_of(db: Path, tmp_path: Path) -> Store:
+    import sqlite3
+
+    # SQLite's backup reads through the write-ahead log, which a plain file copy would miss.
+    with sqlite3.connect(db) as src, sqlite3.connect(tmp_path / "copy.db") as dst:
+        src.backup(dst)
+    return Store(f"sqlite:///{tmp_path / 'copy.db'}")
+
+
+def test_restore_queues_the_rest_of_the_plan_in_its_order_with_the_study_s_settings(
+    imported_db, tmp_path
+):
+    import study_restore as sr
+
+    store = copy_of(imported_db, tmp_path)
+    shipped = sorted(store.list_runs(), key=lambda r: r.id)
+    plan = sr.plan()
+    assert len(plan) == 24 and len({p[1:] for p in plan}) == 24
+    # The shipped runs are the plan's first runs, in its order (ids 1, 2, ...).
+    assert [(r.id, r.sounds, r.fusion, r.seed) for r in shipped] == [
+        (i + 1, *plan[i][1:]) for i in range(len(shipped))
+    ]
+    ids = sr.restore(store, STUDY)
+    assert ids == list(range(len(shipped) + 1, 25))
+    gate = store.get_run(1).config
+    for run_id, (_, sounds, fusion, seed) in zip(ids, plan[len(shipped) :], strict=True):
+        run = store.get_run(run_id)
+        assert (run.status, run.sounds, run.fusion, run.seed) == ("queued", sounds, fusion, seed)
+        assert run.tags == [sr.TAG]
+        differing = {k for k in gate if gate[k] != run.config[k]}
+        assert differing <= {"seed", "fusion", "sounds"}
+    assert sr.restore(store, STUDY) == []  # run again: the plan is whole, nothing more queued
+
+
+def test_restore_refuses_settings_that_are_not_the_study_s(imported_db, tmp_path, monkeypatch):
+    import study_restore as sr
+
+    store = copy_of(imported_db, tmp_path)
+    before = len(store.list_runs())
+    monkeypatch.setitem(sr.SETTINGS, "test_draws", 2)
+    with pytest.raises(SystemExit, match=r"test_draws was 3, now 2"):
+        sr.restore(store, STUDY)
+    assert len(store.list_runs()) == before  # nothing queued
