@@ -36,8 +36,12 @@ STYLE = {
     "axes.spines.right": False,
     "pdf.fonttype": 42,  # embed TrueType: text stays text in the PDF
     "svg.fonttype": "none",
+    "svg.hashsalt": "avnav",  # fixed ids in the SVG, with UNDATED: the same figure, the same bytes
     "savefig.bbox": "tight",
 }
+# No creation date in the file: a figure drawn again from the same runs is the same bytes, so a
+# committed figure only shows as changed when what it draws has changed.
+UNDATED = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}
 AXIS_LABEL = {"update": "PPO update", "env_steps": "frames"}
 # How a figure names a logged key (titles and y labels); others read as "prefix name".
 _PREFIX = {"train": "training", "val": "val", "test": "test", "ppo": "PPO", "loss": "loss"}
@@ -76,7 +80,7 @@ class Figure:
         buf = io.BytesIO()
         # Font embedding (pdf.fonttype, svg.fonttype) is read when saving, not when drawing.
         with plt.rc_context(STYLE):
-            self.fig.savefig(buf, format=fmt, dpi=300)
+            self.fig.savefig(buf, format=fmt, dpi=300, metadata=UNDATED.get(fmt))
         plt.close(self.fig)
         return buf.getvalue()
 

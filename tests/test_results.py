@@ -387,6 +387,16 @@ def test_latex_tables_compile_with_pdflatex(client, runs, tmp_path):
     assert "50% & lr" in words and "#1 {a}" in words and "100% {odd}" in words
 
 
+def test_a_figure_drawn_again_from_the_same_runs_is_the_same_file(client, runs):
+    ids = ",".join(map(str, runs))
+    for fmt in ("pdf", "svg", "png"):
+        first, again = (
+            client.get(f"/api/export/figures/betas.{fmt}", params={"runs": ids}).content
+            for _ in range(2)
+        )
+        assert first == again, f"betas.{fmt} differs between two exports of the same runs"
+
+
 def test_pdf_figures_embed_no_type3_fonts(client, runs, tmp_path):
     ids = ",".join(map(str, runs))
     for name in ("betas", "curves"):
