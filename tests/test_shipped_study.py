@@ -76,6 +76,24 @@ def copy_of(db: Path, tmp_path: Path) -> Store:
     return Store(f"sqlite:///{tmp_path / 'copy.db'}")
 
 
+def lose_last_runs(store: Store, tmp_path: Path, count: int) -> tuple[int, Path]:
+    """A machine that lost the newest ``count`` runs, database and bundles both (once the whole
+    plan has shipped there would be nothing left to queue): deletes them from ``store`` and
+    returns how many runs stay and a bundle folder without them."""
+    runs = sorted(store.list_runs(), key=lambda r: r.id)
+    lost = runs[len(runs) - count :]
+    for run in lost:
+        store.delete(run.id)
+    folder = tmp_path / "bundles"
+    folder.mkdir()
+    manifest = json.loads((STUDY / "manifest.json").read_text())
+    manifest["runs"] = [b for b in manifest["runs"] if b not in {r.bundle_id for r in lost}]
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    for bundle in manifest["runs"]:
+        (folder / bundle).symlink_to(STUDY / bundle)
+    return len(runs) - count, folder
+
+
 def test_restore_queues_the_rest_of_the_plan_in_its_order_with_the_study_s_settings(
     imported_db, tmp_path
 ):
@@ -89,24 +107,25 @@ def test_restore_queues_the_rest_of_the_plan_in_its_order_with_the_study_s_setti
     assert [(r.id, r.sounds, r.fusion, r.seed) for r in shipped] == [
         (i + 1, *plan[i][1:]) for i in range(len(shipped))
     ]
-    ids = sr.restore(store, STUDY)
-    assert ids == list(range(len(shipped) + 1, 25))
+    kept, bundles = lose_last_runs(store, tmp_path, 2)
+    ids = sr.restore(store, bundles)
+    assert len(ids) == len(plan) - kept
     gate = store.get_run(1).config
-    for run_id, (_, sounds, fusion, seed) in zip(ids, plan[len(shipped) :], strict=True):
+    for run_id, (_, sounds, fusion, seed) in zip(ids, plan[kept:], strict=True):
         run = store.get_run(run_id)
         assert (run.status, run.sounds, run.fusion, run.seed) == ("queued", sounds, fusion, seed)
         assert run.tags == [sr.TAG]
         differing = {k for k in gate if gate[k] != run.config[k]}
         assert differing <= {"seed", "fusion", "sounds"}
-    assert sr.restore(store, STUDY) == []  # run again: the plan is whole, nothing more queued
+    assert sr.restore(store, bundles) == []  # run again: the plan is whole, nothing more queued
 
 
 def test_restore_refuses_settings_that_are_not_the_study_s(imported_db, tmp_path, monkeypatch):
     import study_restore as sr
 
     store = copy_of(imported_db, tmp_path)
-    before = len(store.list_runs())
+    before, bundles = lose_last_runs(store, tmp_path, 1)
     monkeypatch.setitem(sr.SETTINGS, "test_draws", 2)
     with pytest.raises(SystemExit, match=r"test_draws was 3, now 2"):
-        sr.restore(store, STUDY)
+        sr.restore(store, bundles)
     assert len(store.list_runs()) == before  # nothing queued
