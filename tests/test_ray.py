@@ -13,6 +13,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from datetime import UTC
 from pathlib import Path
 
 import pytest
@@ -95,15 +96,31 @@ def parent_pid(pid: int) -> int:
     return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
 
 
+def training_window(store: Store, run_id: int) -> tuple[float, float]:
+    """From the run's first logged update (its wall time) to its end: while it was training."""
+    from sqlalchemy import func, select
+
+    from backend.models import MetricPoint
+
+    with store.read() as s:
+        first = s.scalar(
+            select(func.min(MetricPoint.wall_time)).where(
+                MetricPoint.run_id == run_id, MetricPoint.key == "perf/fps"
+            )
+        )
+    end = store.get_run(run_id).finished_at.replace(tzinfo=UTC).timestamp()
+    return first, end
+
+
 def check_ray_worker(env, store, log, w, long_run):
 
     # Two smoke runs train at the same time on the 2 CPUs and finish with their metrics.
-    def both_training():
-        return all(store.get_run(i).status == "running" and store.series(i, "perf/fps")
-                   for i in (1, 2))  # fmt: skip
-
-    assert wait_for(both_training, timeout=180, every=0.2), log.read_text()[-3000:]
-    assert wait_for(lambda: {r.status for r in store.list_runs()} == {"finished"}, timeout=180)
+    finished = wait_for(lambda: {r.status for r in store.list_runs()} == {"finished"}, timeout=360)
+    assert finished, log.read_text()[-3000:]
+    (start_1, end_1), (start_2, end_2) = (training_window(store, i) for i in (1, 2))
+    # Read from what the runs logged, not polled: on a loaded machine a poll can miss the
+    # moment both are training when the smoke runs are short.
+    assert max(start_1, start_2) < min(end_1, end_2), "runs 1 and 2 did not train at once"
     for run_id in (1, 2):
         assert store.get_run(run_id).error is None
         assert_series_complete(store, run_id, 6)

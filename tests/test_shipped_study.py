@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from backend.bundles import import_bundles
+from backend.bundles import import_bundles, read_manifest
 from backend.store import Store
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,8 +86,9 @@ def lose_last_runs(store: Store, tmp_path: Path, count: int) -> tuple[int, Path]
         store.delete(run.id)
     folder = tmp_path / "bundles"
     folder.mkdir()
-    manifest = json.loads((STUDY / "manifest.json").read_text())
-    manifest["runs"] = [b for b in manifest["runs"] if b not in {r.bundle_id for r in lost}]
+    manifest = read_manifest(STUDY)
+    gone = {r.bundle_id for r in lost}
+    manifest["runs"] = [b for b in manifest["runs"] if b not in gone]
     (folder / "manifest.json").write_text(json.dumps(manifest))
     for bundle in manifest["runs"]:
         (folder / bundle).symlink_to(STUDY / bundle)
