@@ -17,6 +17,7 @@ keep it open and a vanished client is noticed.
 
 from __future__ import annotations
 
+import asyncio
 import time
 from collections.abc import AsyncIterator
 from typing import Literal
@@ -27,7 +28,7 @@ from fastapi.sse import KEEPALIVE_COMMENT, format_sse_event
 
 from ... import queries
 from ...store import Store
-from ..deps import MAX_ID, RunId, get_store
+from ..deps import CURSOR, MAX_ID, RunId, get_store
 from ..feeds import Feeds, to_json
 from ..schemas import RunOut
 from .runs import get_run
@@ -67,9 +68,12 @@ def parse_cursor(value: str | None) -> tuple[int, int, str]:
 def stream_start(
     run_id: RunId,
     store: Store = Depends(get_store),
-    last_event_id: str | None = Header(None, max_length=200),
+    last_event_id: str | None = Header(None, max_length=200, pattern=CURSOR),
     after: str | None = Query(
-        None, max_length=200, description="start after this cursor (Last-Event-ID wins)"
+        None,
+        max_length=200,
+        pattern=CURSOR,
+        description="start after this cursor (Last-Event-ID wins)",
     ),
 ) -> tuple[int, int, str]:
     """Checked before the stream starts, so a bad id or cursor is a plain 404 / 422."""
@@ -101,6 +105,8 @@ def event_stream(request: Request, subscription, chunks) -> StreamingResponse:
                     return
                 if version is not None:
                     await feed.wait(version)
+                else:  # on at once, but through the event loop: a stream that went on at once
+                    await asyncio.sleep(0)  # without a real wait froze every other client
 
     headers = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}  # no proxy buffering
     return StreamingResponse(events(), media_type="text/event-stream", headers=headers)
@@ -159,7 +165,11 @@ async def run_events(
             new_episodes, episodes_seen = await feed.episodes_after(episodes_seen, kind)
         out += [sse("episode", e, cursor()) for e in new_episodes]
         state = (points_seen, episodes_seen, status_seen, update_seen)
-        caught_up = feed.caught_up(points_seen, episodes_seen)
+        # A stream without episodes never moves its episode cursor: it is caught up with
+        # them whatever the feed holds (else it went on at once forever: issue 39).
+        caught_up = feed.caught_up(
+            points_seen, episodes_seen if episodes != "none" else feed.episode_head
+        )
         if final and caught_up and not points and not new_episodes:
             out.append(sse("end", to_json({"status": run.status}), cursor()))
             return b"".join(out), state, None, True
