@@ -58,7 +58,11 @@ def create_app(
             from ..viewer import Viewer
 
             app.state.viewer = Viewer(
-                app.state.store, host=settings.viewer_host, port=settings.viewer_port
+                app.state.store,
+                host=settings.viewer_host,
+                port=settings.viewer_port,
+                token_required=settings.token is not None,
+                hosts=allowed_hosts(settings.viewer_host, settings.allowed_hosts),
             )
         try:
             yield

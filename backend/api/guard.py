@@ -47,6 +47,17 @@ def allowed_hosts(bind_host: str, extra: tuple[str, ...] = ()) -> frozenset[str]
     return frozenset(names)
 
 
+def host_answered(host: str, hosts: frozenset[str] | None) -> bool:
+    """A request's ``Host`` header names a host this server answers (``hosts``: allowed_hosts)."""
+    return hosts is None or _host_name(host) in hosts
+
+
+def foreign_origin(origin: str | None, host: str) -> bool:
+    """A browser's ``Origin`` that is not the server it talks to (no Origin: not a browser's
+    cross-site request, which always sends one)."""
+    return origin is not None and urlsplit(origin).netloc.lower() != host.strip().lower()
+
+
 def _host_name(host: str) -> str:
     """'example.org:8000' -> 'example.org'; '[::1]:8000' -> '::1'."""
     host = host.strip().lower()
@@ -66,7 +77,7 @@ class RequestGuard:
         headers = Headers(scope=scope)
         host = headers.get("host", "")
         problem = None
-        if self.hosts is not None and _host_name(host) not in self.hosts:
+        if not host_answered(host, self.hosts):
             problem = (
                 400,
                 f"Host {host!r} is not one this server answers ({', '.join(sorted(self.hosts))});"
@@ -85,7 +96,7 @@ class RequestGuard:
         if site in ("cross-site", "same-site"):
             return 403, f"cross-site request refused (Sec-Fetch-Site: {site})"
         origin = headers.get("origin")
-        if origin is not None and urlsplit(origin).netloc.lower() != host.strip().lower():
+        if foreign_origin(origin, host):
             return 403, f"cross-origin request refused (Origin {origin!r}, Host {host!r})"
         media = headers.get("content-type", "").split(";", 1)[0].strip().lower()
         if media != "application/json" and CLIENT_HEADER not in headers:

@@ -175,8 +175,8 @@ export const api = {
   shipped: () => get<ShippedStudy[]>("/api/shipped"),
   importShipped: (name: string) => post<ShippedImport>(`/api/shipped/${encodeURIComponent(name)}/import`, {}),
 
-  viewer: () => get<{ port: number; runs: number[]; episode_id: string | null }>("/api/viewer"),
-  viewerShow: (body: { runs: number[]; episode_id: string; split: string; sounds: string }) =>
+  viewer: () => get<{ port: number }>("/api/viewer"),
+  viewerShow: (body: { view: string; runs: number[]; episode_id: string; split: string; sounds: string }) =>
     post<unknown>("/api/viewer/show", body),
   openRerun: (id: number) => post<{ url: string }>(`/api/runs/${id}/rerun`, {}),
 };

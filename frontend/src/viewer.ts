@@ -1,4 +1,5 @@
-// The viser 3D viewer, embedded: GET /api/viewer says its port, POST /api/viewer/show draws.
+// The viser 3D viewer, embedded: GET /api/viewer says its port, POST /api/viewer/show draws
+// in this panel's own view (its key), which no other tab shares.
 import { api, ApiError } from "./api";
 import { clear, empty, errorBox, errorText, h, loading } from "./dom";
 import type { Episode } from "./types";
@@ -8,7 +9,13 @@ export interface ViewerPanel extends Panel {
   show(runId: number, ep: Episode, baseline: number | null): void;
 }
 
+/** 32 random hex digits (crypto.randomUUID needs a secure context; a team server is http). */
+export function newViewKey(): string {
+  return Array.from(crypto.getRandomValues(new Uint8Array(16)), (b) => b.toString(16).padStart(2, "0")).join("");
+}
+
 export function viewerPanel(root: HTMLElement): ViewerPanel {
+  const view = newViewKey();
   let disposed = false;
   let enabled = false;
   const status = h("div", { class: "field-hint viewer-status" });
@@ -20,8 +27,11 @@ export function viewerPanel(root: HTMLElement): ViewerPanel {
       if (disposed) return;
       enabled = true;
       clear(root);
-      // viser listens on the API's host: embed it under the name the browser used for us.
-      const src = `http://${location.hostname}:${port}/`;
+      // viser listens on the API's host: embed it under the name the browser used for us. Its
+      // websocket URL carries this panel's view key: what it shows is this tab's own, and only
+      // a caller with the key (this page) chooses it.
+      const server = `ws://${location.hostname}:${port}/view/${view}`;
+      const src = `http://${location.hostname}:${port}/?websocket=${encodeURIComponent(server)}`;
       root.append(
         h("iframe", { id: "viser", src, title: "viser 3D viewer", loading: "lazy", allow: "fullscreen" }),
         h("div", { class: "viewer-foot" }, status, h("a", { href: src, target: "_blank", rel: "noopener" }, "open in a new tab ↗")),
@@ -40,7 +50,7 @@ export function viewerPanel(root: HTMLElement): ViewerPanel {
       const runs = baseline === null ? [runId] : [runId, baseline];
       status.textContent = `Drawing episode ${ep.episode_id}…`;
       api
-        .viewerShow({ runs, episode_id: ep.episode_id, split: ep.split, sounds: ep.sounds })
+        .viewerShow({ view, runs, episode_id: ep.episode_id, split: ep.split, sounds: ep.sounds })
         .then(() => {
           if (!disposed) status.textContent = `Showing episode ${ep.episode_id} (${ep.split}/${ep.sounds}) of run${runs.length > 1 ? "s" : ""} ${runs.map((r) => `#${r}`).join(" and ")}.`;
         })

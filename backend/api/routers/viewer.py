@@ -8,6 +8,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
+from ...viewer import VIEW_KEY
 from ..deps import MAX_ID, require_token
 
 router = APIRouter(prefix="/api/viewer", tags=["viewer"])
@@ -16,6 +17,11 @@ router = APIRouter(prefix="/api/viewer", tags=["viewer"])
 class Show(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
+    view: str = Field(
+        pattern=f"^{VIEW_KEY}$",
+        description="the view key of the tab to draw in (the dashboard makes one per viewer "
+        "it embeds, in its websocket URL ws://<host>:<port>/view/<key>)",
+    )
     runs: list[Annotated[int, Field(ge=0, le=MAX_ID)]] = Field(min_length=1, max_length=8)
     episode_id: str = Field(max_length=64)
     split: Literal["val", "test"] = "val"
@@ -32,17 +38,17 @@ def _viewer(request: Request):
 @router.get("")
 def viewer_info(request: Request):
     """The viewer's port (the dashboard embeds http://<this host>:<port>/ in an iframe)."""
-    viewer = _viewer(request)
-    sel = viewer.selection
-    return {"port": viewer.port, "runs": sel.runs, "episode_id": sel.episode_id}
+    return {"port": _viewer(request).port}
 
 
 @router.post("/show", dependencies=[Depends(require_token)])
 async def viewer_show(body: Show, request: Request):
-    """Draw one episode as each run last walked it (it changes what every viewer sees, so it
-    needs the token when one is set)."""
+    """Draw one episode as each run last walked it, in the tabs of one view (with a token set,
+    changing what a viewer shows needs it, as every change does)."""
     viewer = _viewer(request)
     for run_id in body.runs:
         if request.app.state.store.get_run(run_id) is None:
             raise HTTPException(404, f"run {run_id} does not exist")
-    return await run_in_threadpool(viewer.show, body.runs, body.episode_id, body.split, body.sounds)
+    return await run_in_threadpool(
+        viewer.show, body.view, body.runs, body.episode_id, body.split, body.sounds
+    )
