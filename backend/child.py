@@ -19,22 +19,53 @@ from pathlib import Path
 
 import torch
 
+from trainer.checkpoint import newest_good_checkpoint
 from trainer.config import make_config
 from trainer.console_sink import ConsoleSink
+from trainer.files import RunFault
 from trainer.rerun_sink import RerunSink
 from trainer.tracking import FanOut, JsonlSink
-from trainer.train import effective_config, train
+from trainer.train import effective_config, say_on_stderr, train
 
+from .db import StoreError
 from .db_sink import DBSink
 from .executors import LOG_TAIL
 from .settings import load_settings
 from .store import Store
 
 
-def resume_point(store: Store, run_id: int) -> str | None:
-    """The latest checkpoint the database has recorded whose file still exists."""
+def resume_point(store: Store, run_id: int, out: Path) -> Path | None:
+    """The run folder's newest checkpoint that loads, of those the database has recorded (its
+    points are all stored): at or before the latest recorded. The ones after it that are gone
+    or damaged are passed over (a damaged one is said in the run's log); None: none is left,
+    and the run starts again as one that never checkpointed."""
     latest = store.latest_checkpoint(run_id)
-    return latest.path if latest is not None and Path(latest.path).is_file() else None
+    if latest is None:
+        return None
+    if not Path(latest.path).is_file():
+        say_on_stderr(f"checkpoint {latest.path} is gone: skipped")
+    found = newest_good_checkpoint(out, latest.update, say_on_stderr)
+    if found is None:
+        say_on_stderr(f"no checkpoint of update {latest.update} or before loads: starting over")
+        return None
+    return found[0]
+
+
+def failure_text(exc: BaseException) -> str:
+    """What a failed run records: the one line of a fault that says what it is (a full disk,
+    the run folder removed, a database that cannot be written), else the traceback."""
+    if isinstance(exc, RunFault | StoreError):
+        return str(exc)
+    return "".join(traceback.format_exception(exc))
+
+
+def record_failure(store: Store, run_id: int, text: str, trained_seconds: float) -> None:
+    """Mark the run failed; if the database cannot take even that, the worker does once it
+    can (it finds the run still running, and the reason at the end of this log)."""
+    try:
+        store.finish(run_id, "failed", error=text[-LOG_TAIL:], trained_seconds=trained_seconds)
+    except StoreError as exc:
+        print(f"(the failure could not be recorded: {exc})", file=sys.stderr, flush=True)
 
 
 def main(run_id: int) -> int:
@@ -76,7 +107,7 @@ def main(run_id: int) -> int:
     # The console sink writes the run's log for people (stdout: the run folder's worker.log).
     tracker = FanOut(JsonlSink(out), db, rerun, ConsoleSink())
     try:
-        resume = resume_point(store, run_id)
+        resume = resume_point(store, run_id, out)
         config = effective_config(config, resume)
         store.record_config(run_id, worker_id, config)
         result = train(
@@ -87,14 +118,14 @@ def main(run_id: int) -> int:
             should_stop=lambda: stop.is_set() or db.lost,
         )
     except BaseException as exc:  # the run failed: record why first, whatever it was
-        text = "".join(traceback.format_exception(exc))
+        text = failure_text(exc)
         print(text, file=sys.stderr, flush=True)  # the run's log shows it in full
         try:  # closing can fail too (an unwritable run folder): it must not hide the cause
             tracker.close()
         except Exception as closing:
             text += f"\n(closing the run's sinks also failed: {type(closing).__name__}: {closing})"
         if why["reason"] != "lost" and not db.lost:  # a lost run is another attempt's now
-            store.finish(run_id, "failed", error=text[-LOG_TAIL:], trained_seconds=trained())
+            record_failure(store, run_id, text, trained())
         return 1
     tracker.close()
     stop.set()

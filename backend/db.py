@@ -23,6 +23,8 @@ from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, DBAPIError, OperationalError
 
+from trainer.files import no_space
+
 MIGRATIONS = Path(__file__).parent / "migrations"
 BUSY_TIMEOUT_MS = 30_000
 _PG_LOCK = 0x415641  # "AVA": advisory lock id for migrations
@@ -94,11 +96,13 @@ def writer(engine: Engine) -> Engine:
 
 
 def describe_error(url: str, exc: BaseException) -> str:
-    """A one-line explanation of why a database cannot be opened."""
+    """A one-line explanation of why a database cannot be opened or written."""
     message = str(getattr(exc, "orig", exc))
     path = sqlite_path(url)
     where = f"database {path}" if path else f"database {make_url(url).render_as_string()}"
     lowered = message.lower()
+    if "database or disk is full" in lowered and path is not None:
+        return no_space(path)  # as a full disk under a run folder says it
     if "file is not a database" in lowered or "malformed" in lowered:
         return f"{where} is not a SQLite database or is corrupt ({message}); move it away"
     if "readonly" in lowered or "read-only" in lowered:

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import socket
+import sqlite3
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import MISSING
@@ -20,16 +22,28 @@ from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import JSON, Engine, delete, func, select, update
+import psycopg
+from sqlalchemy import JSON, Engine, delete, func, select, text, update
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
 from trainer.config import RunConfig
+from trainer.files import free_bytes, no_space
 from trainer.tracking import stored_fields
 
 from . import rollups
-from .db import StoreError, describe_error, open_engine, writer
+from .db import StoreError, describe_error, open_engine, sqlite_path, writer
 from .models import Checkpoint, Episode, MetricPoint, MetricRollup, Run, Sweep, Worker, utcnow
+
+# What a transaction can raise: SQLAlchemy's wrapped errors, and the drivers' own from the bulk
+# inserts that go to the driver directly (_copy_rows).
+DATABASE_ERRORS = (DBAPIError, sqlite3.Error, psycopg.Error)
+# Whether the database takes writes is tried by a write at most this often (health is polled by
+# every open dashboard, and SQLite has one writer at a time).
+WRITE_PROBE_SECONDS = 10.0
+# Less free than this on the disk under a SQLite file (a few hundred pages) fails its next
+# writes or soon will: health says so before they fail.
+LOW_SPACE_BYTES = 1 << 20
 
 SCORE_COLUMNS = ("episode_id", "draw", "checkpoint_update", "blank_mode", "spl", "success", "sna",
                  "softspl")  # fmt: skip
@@ -130,6 +144,7 @@ class Store:
         self.url = url
         self.engine = engine or open_engine(url)
         self._writer = writer(self.engine)
+        self._probed_at, self._write_problem = -math.inf, None
 
     # ---- sessions --------------------------------------------------------------------------
 
@@ -147,8 +162,30 @@ class Store:
         try:
             with Session(engine, expire_on_commit=False) as s, s.begin():
                 yield s
-        except DBAPIError as exc:
+        except DATABASE_ERRORS as exc:
             raise StoreError(describe_error(self.url, exc)) from None
+
+    def write_problem(self) -> str | None:
+        """Why the database cannot be written now, or None: the disk under a SQLite file
+        (next to) full, or what a write that changes nothing met (tried at most every
+        WRITE_PROBE_SECONDS)."""
+        path = sqlite_path(self.url)
+        if path is not None and free_bytes(path) < LOW_SPACE_BYTES:
+            return no_space(path)
+        now = time.monotonic()
+        if now - self._probed_at >= WRITE_PROBE_SECONDS:
+            self._probed_at, self._write_problem = now, self._probe_write()
+        return self._write_problem
+
+    def _probe_write(self) -> str | None:
+        """Rewrite, unchanged, the one row every migrated database has: a write that commits
+        (so it reaches the disk, or fails as the next real write would) and changes nothing."""
+        try:
+            with self.write() as s:
+                s.execute(text("UPDATE alembic_version SET version_num = version_num"))
+        except StoreError as exc:
+            return str(exc)
+        return None
 
     # ---- runs ------------------------------------------------------------------------------
 

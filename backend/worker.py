@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from trainer.config import make_config
 
-from .db import absolute_url
+from .db import StoreError, absolute_url
 from .executors import Ended, Executor, Job, LocalExecutor, stop_with_parent
 from .settings import Settings
 from .store import Store
@@ -66,6 +66,7 @@ class Worker:
         self.stopping = False
         self._last_beat = -float("inf")
         self._claims = 0
+        self._store_error: str | None = None  # the last one said, so a long outage says it once
 
     def capacity(self) -> int:
         return self.max_parallel or self.executor.capacity()
@@ -101,11 +102,13 @@ class Worker:
             ended = claim.job.poll()
             if ended is None:
                 continue
-            del self.children[run_id]
             run = self.store.get_run(run_id)
             if run is not None and run.status == "running" and run.worker_id == claim.owner:
                 self._record_outcome(run, ended)  # it ended without recording one
                 run = self.store.get_run(run_id)
+            # Only once its outcome is in: a database that cannot be written keeps the claim
+            # for the next pass, instead of leaving the run "running" for good.
+            del self.children[run_id]
             status = run.status if run is not None else "gone"
             print(f"worker {self.worker_id}: run {run_id} ended ({status})", flush=True)
 
@@ -136,7 +139,18 @@ class Worker:
                 claim.job.stop()  # the child sees the request and records the run cancelled
 
     def step(self) -> None:
-        """One pass of the loop (also used by tests)."""
+        """One pass of the loop (also used by tests). A database that cannot be written (a full
+        disk) does not end the worker: it says so and tries again at the next pass."""
+        try:
+            self._pass()
+        except StoreError as exc:
+            if str(exc) != self._store_error:
+                print(f"worker {self.worker_id}: {exc}; trying again", flush=True)
+            self._store_error = str(exc)
+        else:
+            self._store_error = None
+
+    def _pass(self) -> None:
         now = time.monotonic()
         if now - self._last_beat >= self.settings.heartbeat_interval:
             # One write per heartbeat interval, not per poll: many workers share one database.

@@ -809,6 +809,39 @@ def test_a_page_that_lost_the_server_recovers_when_it_returns(browser, tmp_path)
         context.close()
 
 
+def test_a_database_that_cannot_be_written_is_said_on_every_page(browser, tmp_path):
+    """/api/health degraded (its disk full: tests/test_faults.py makes it so for real): a red
+    banner says why on every page, and goes once the database takes writes again."""
+    import json
+
+    degraded = {"on": True}
+    reason = "no space left on device: /data/experiments.db (0 bytes free)"
+
+    def health(route):
+        answer = route.fetch()
+        body = answer.json()
+        if degraded["on"]:
+            body |= {"status": "degraded", "reason": reason}
+        route.fulfill(response=answer, body=json.dumps(body))
+
+    with serving(f"sqlite:///{tmp_path / 'e.db'}") as base:
+        context, page, errors = desktop(browser)
+        page.route("**/api/health", health)
+        page.goto(f"{base}/#/runs")
+        banner = page.locator("#banner-health")
+        banner.wait_for(state="visible")
+        assert banner.inner_text() == (
+            f"The server cannot store results: {reason}. Runs fail until it can."
+        )
+        shot(page, "banner-database-full")
+        page.evaluate("location.hash = '#/launch'")
+        assert banner.is_visible()
+        degraded["on"] = False  # the next health check (every 5 s) finds it writable
+        banner.wait_for(state="hidden", timeout=30_000)
+        context.close()
+        assert not errors, errors
+
+
 # Elements that stick out of the viewport, outside any scrolling (or clipping) box.
 OVERFLOWING = """() => {
   const width = document.documentElement.clientWidth, out = [];

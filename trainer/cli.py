@@ -8,6 +8,7 @@ the same parser for the ``avnav`` console script.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -18,6 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .cli_options import config_sources, fixed_episodes, json_output
+from .files import RunFault
 from .sim_cli import add_sim_commands
 
 # --------------------------------------------------------------------------------------------
@@ -64,8 +66,9 @@ def cmd_train(args) -> int:
 
     config, name = _resolve_config(args)
     out = Path(args.resume or args.out or default_run_dir(name or "run"))
-    # Checked before anything in the run folder is touched.
-    saved = check_resumable(out, config) if args.resume else None
+    # Checked before anything in the run folder is touched (and the checkpoint it picks is the
+    # one train() resumes from, so the damaged ones it skips are said once).
+    resume, saved = check_resumable(out, config) if args.resume else (False, None)
     out.mkdir(parents=True, exist_ok=True)
     # "auto" fields as the run trains with them (a resumed run keeps its checkpoint's).
     config = effective_config(config, saved)
@@ -95,12 +98,14 @@ def cmd_train(args) -> int:
             config,
             out,
             tracker,
-            resume=bool(args.resume),
+            resume=resume,
             should_stop=lambda: stop["asked"],
             on_update=on_update,
         )
     except BaseException as exc:
-        tracker.set_status("failed", error=f"{type(exc).__name__}: {exc}")
+        error = str(exc) if isinstance(exc, RunFault) else f"{type(exc).__name__}: {exc}"
+        with contextlib.suppress(RunFault):  # the full disk that failed the run fails this too
+            tracker.set_status("failed", error=error)
         raise
     finally:
         bar.close()
@@ -271,7 +276,7 @@ def run(
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, *errors) as exc:
+    except (ValueError, FileNotFoundError, RunFault, *errors) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -15,12 +15,12 @@ from __future__ import annotations
 import gzip
 import hashlib
 import json
-import os
 from dataclasses import fields
 from pathlib import Path
 
 import torch
 
+from .files import explaining, write_atomic
 from .tracking import EpisodeRecord
 
 _FIELDS = {f.name for f in fields(EpisodeRecord)}
@@ -63,13 +63,11 @@ class KeptDraws:
 
     def put(self, draw: int, records: list[EpisodeRecord]) -> None:
         """Keep a finished draw (written whole under a temporary name, then renamed)."""
-        self.folder.mkdir(parents=True, exist_ok=True)
-        path = self._path(draw)
-        tmp = path.with_suffix(".tmp")
+        path, run_dir = self._path(draw), self.folder.parent  # <run folder>/final/
+        with explaining(path, run_dir):
+            self.folder.mkdir(exist_ok=True)  # not its parents: a removed run folder stays so
         data = {"key": self.key, "draw": draw, "records": [r.to_dict() for r in records]}
-        with gzip.open(tmp, "wt") as f:
-            json.dump(data, f, default=_plain)
-        os.replace(tmp, path)
+        write_atomic(path, gzip.compress(json.dumps(data, default=_plain).encode()), run_dir)
 
 
 def _plain(value):

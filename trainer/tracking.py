@@ -8,10 +8,11 @@ and the backend adds a database sink). ``FanOut`` sends every call to several si
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import Field, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Protocol, get_type_hints
+
+from .files import explaining, write_atomic
 
 # Fixed, distinct colours (RGB) for the two fusion weights, so every plot of them reads the same
 # way: the Rerun recording, the exported figures and the dashboard (frontend/src/charts.ts,
@@ -206,33 +207,32 @@ class JsonlSink:
             "env_steps": env_steps,
             **{k: float(v) for k, v in values.items()},
         }
-        self._metrics.write(json.dumps(line) + "\n")
-        self._metrics.flush()
+        with explaining(self.metrics_path, self.dir):
+            self._metrics.write(json.dumps(line) + "\n")
+            self._metrics.flush()
 
     def log_episodes(self, update: int, env_steps: int, kind: str, episodes) -> None:
-        for e in episodes:
-            line = {"update": update, "env_steps": env_steps, "kind": kind, **e.to_dict()}
-            self._episodes.write(json.dumps(line) + "\n")
-        self._episodes.flush()
+        with explaining(self.episodes_path, self.dir):
+            for e in episodes:
+                line = {"update": update, "env_steps": env_steps, "kind": kind, **e.to_dict()}
+                self._episodes.write(json.dumps(line) + "\n")
+            self._episodes.flush()
 
     def log_checkpoint(self, update: int, env_steps: int, path: str, metrics: dict) -> None:
         line = {"update": update, "env_steps": env_steps, "path": str(path), **metrics}
-        with open(self.dir / "checkpoints.jsonl", "a") as f:
+        log = self.dir / "checkpoints.jsonl"
+        with explaining(log, self.dir), open(log, "a") as f:
             f.write(json.dumps(line) + "\n")
 
     def set_status(self, status: str, **info) -> None:
-        tmp = self.dir / "status.json.tmp"
-        tmp.write_text(json.dumps({"status": status, **info}))
-        os.replace(tmp, self.dir / "status.json")
+        write_atomic(self.dir / "status.json", json.dumps({"status": status, **info}), self.dir)
 
     def resume_from(self, update: int) -> None:
         self._metrics.close()
         self._episodes.close()
         for path in (self.metrics_path, self.episodes_path, self.dir / "checkpoints.jsonl"):
             kept = [line for line in read_jsonl(path) if line["update"] <= update]
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text("".join(json.dumps(line) + "\n" for line in kept))
-            os.replace(tmp, path)
+            write_atomic(path, "".join(json.dumps(line) + "\n" for line in kept), self.dir)
         self._metrics = open(self.metrics_path, "a")
         self._episodes = open(self.episodes_path, "a")
 

@@ -8,6 +8,7 @@ asks the tracker to forget anything logged after u.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections import deque
 from collections.abc import Callable
@@ -20,9 +21,11 @@ import torch
 from .checkpoint import (
     build_policy,
     checkpoint_path,
+    checksum_path,
     list_checkpoints,
     load_checkpoint,
     load_policy,
+    newest_good_checkpoint,
     save_checkpoint,
 )
 from .config import ConfigError, RunConfig, make_config, sim_version_of
@@ -128,16 +131,29 @@ def _decayed(config: RunConfig, update: int) -> tuple[float, float]:
     return lr, clip
 
 
-def check_resumable(out_dir: str | Path, config: RunConfig, path: str | Path | None = None) -> dict:
-    """The checkpoint to resume from (``path``, or the run folder's last), if it holds the
-    network ``config`` describes."""
+def say_on_stderr(text: str) -> None:
+    """A line of the run's log from the trainer itself (a worker's run log has stderr too)."""
+    print(text, file=sys.stderr, flush=True)
+
+
+def check_resumable(
+    out_dir: str | Path, config: RunConfig, path: str | Path | None = None
+) -> tuple[Path, dict]:
+    """The checkpoint to resume from, loaded, if it holds the network ``config`` describes:
+    ``path``, or the run folder's newest that loads (the damaged ones after it are said on
+    stderr and skipped; the resume drops what was logged after the one it takes)."""
     if path is None:
-        found = list_checkpoints(out_dir)
-        if not found:
+        found = newest_good_checkpoint(out_dir, None, say_on_stderr)
+        if found is None:
             folder = Path(out_dir) / "checkpoints"
+            if list_checkpoints(out_dir):
+                raise FileNotFoundError(
+                    f"--resume {out_dir}: none of the checkpoints in {folder} loads (see above)"
+                )
             raise FileNotFoundError(f"--resume {out_dir}: no checkpoints in {folder}")
-        path = found[-1][1]
-    ckpt = load_checkpoint(path)
+        path, ckpt = found
+    else:
+        path, ckpt = Path(path), load_checkpoint(path)
     trained_on = sim_version_of(ckpt["config"])
     if trained_on != SIM_VERSION:
         raise ConfigError(
@@ -152,7 +168,7 @@ def check_resumable(out_dir: str | Path, config: RunConfig, path: str | Path | N
             f"{k}: {saved[k]!r} saved, {wanted[k]!r} asked" for k in saved if saved[k] != wanted[k]
         )
         raise ConfigError(f"--resume {out_dir}: its checkpoints hold a different network ({diff})")
-    return ckpt
+    return path, ckpt
 
 
 def _snapshot(env, storage: RolloutStorage, generator: torch.Generator, stats, env_steps):
@@ -178,7 +194,8 @@ def train(
 ) -> RunResult:
     """Run (or resume) ``config`` in ``out_dir``; returns when finished or asked to stop.
 
-    ``resume``: True for the run folder's last checkpoint, or the path of the one to use.
+    ``resume``: True for the run folder's newest checkpoint that loads, or the path of the one
+    to use.
     Whatever the tracker holds beyond the starting point is dropped first (a fresh start drops
     everything), so a restarted run never duplicates points. A resumed run replays the
     uninterrupted one: the checkpoint holds the envs' episodes, the recurrent state and the
@@ -195,7 +212,9 @@ def train(
     # scenes are built or a val check or the test runs.
     tracker.set_status("running", phase="building scenes, episodes and the networks")
     device = pick_device(config)
-    ckpt = check_resumable(out_dir, config, None if resume is True else resume) if resume else None
+    ckpt = None
+    if resume:
+        _, ckpt = check_resumable(out_dir, config, None if resume is True else resume)
     config = effective_config(config, ckpt)
     bf16 = config.precision == "bf16"
     if config.torch_threads:
@@ -281,6 +300,7 @@ def train(
         )
         for _, old in list_checkpoints(out_dir)[: -config.keep_checkpoints]:
             old.unlink(missing_ok=True)
+            checksum_path(old).unlink(missing_ok=True)
         last_checkpoint = path
         return path
 
@@ -473,6 +493,7 @@ def repair_best(out_dir: Path, ckpt: dict, config: RunConfig) -> None:
     saved = load_checkpoint(path)["update"] if path.is_file() else None
     if saved is not None and saved > ckpt["update"]:
         path.unlink()
+        checksum_path(path).unlink(missing_ok=True)
         saved = None
     if ckpt.get("best_update") == ckpt["update"] and saved != ckpt["update"]:
         save_checkpoint(

@@ -1,4 +1,5 @@
-// The two global banners: no worker (from /api/health) and a live stream that is down.
+// The global banners: no worker and a database that cannot be written (from /api/health), and a
+// live stream that is down.
 import { api, getToken, setToken } from "./api";
 import { h, clear } from "./dom";
 import type { SseClient, SseState } from "./sse";
@@ -26,6 +27,7 @@ export function startHealthWatch(): void {
     try {
       const health = await api.health();
       if (banner) banner.hidden = health.workers.length > 0;
+      renderDegraded(health.status === "degraded" ? (health.reason ?? "the database cannot be written") : null);
       renderToken(health.token_required);
     } catch {
       // The API is unreachable: say nothing about workers (the pages show the error).
@@ -34,6 +36,14 @@ export function startHealthWatch(): void {
   };
   void check();
   healthTimer ??= setInterval(check, HEALTH_EVERY_MS);
+}
+
+// Runs fail while the database cannot be written (a full disk): say so on every page, with why.
+function renderDegraded(reason: string | null): void {
+  const banner = document.getElementById("banner-health");
+  if (!banner) return;
+  banner.hidden = reason === null;
+  banner.textContent = reason === null ? "" : `The server cannot store results: ${reason}. Runs fail until it can.`;
 }
 
 let tokenShown = false;

@@ -26,13 +26,16 @@ def health(
     store: Store = Depends(get_store),
     settings: Settings = Depends(get_settings),
 ):
-    """Database reachable; run counts by status; the workers with a recent heartbeat; under
-    ``avnav up``, the state of the worker it runs and restarts (``local_worker``)."""
+    """Database reachable, and "degraded" with the reason while it cannot be written (runs
+    would fail); run counts by status; the workers with a recent heartbeat; under ``avnav
+    up``, the state of the worker it runs and restarts (``local_worker``)."""
     with store.read() as s:
         counts = dict(s.execute(select(Run.status, func.count()).group_by(Run.status)).all())
     workers = store.active_workers(settings.heartbeat_timeout)
+    problem = store.write_problem()
     return {
-        "status": "ok",
+        "status": "ok" if problem is None else "degraded",
+        "reason": problem,
         "database": store.engine.url.render_as_string(hide_password=True),
         "runs": counts,
         "token_required": settings.token is not None,
