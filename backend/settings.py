@@ -10,7 +10,7 @@
 | AVNAV_DATA | ./data | the only folder API clients may name SoundSpaces data in |
 | AVNAV_VIEWER_PORT | 8080 | the viser 3D viewer's port (0: any free port, off: none) |
 | AVNAV_VIEWER_HOST | 127.0.0.1 | where the viewer listens (it has no login: 0.0.0.0 exposes it) |
-| AVNAV_ALLOWED_HOSTS | (unset) | comma list of extra host names the API and the viewer answer (api/guard.py) |
+| AVNAV_ALLOWED_HOSTS | (unset) | extra host names the API and the viewer answer (api/guard.py) |
 """
 
 from __future__ import annotations

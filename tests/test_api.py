@@ -59,16 +59,22 @@ def test_create_list_filter_sort_and_paginate(client):
 
 
 def test_bad_input_is_a_clear_4xx(client):
+    # A field's own rules are the document's (a 422 naming it); how fields go together, or a
+    # path outside AVNAV_DATA, no schema can say: a 409.
     r = client.post("/api/runs", json={"preset": "smoke", "config": {"beta_init": -1}})
-    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "beta_init"
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "config.beta_init"
     r = client.post("/api/runs", json={"config": {"fusion": "nope"}})
-    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "fusion"
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "config.fusion"
     r = client.post("/api/runs", json={"config": {"output_dir": "/etc"}})  # no paths from clients
-    assert r.status_code == 422 and "unknown field" in r.json()["detail"]
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "config.output_dir"
+    r = client.post("/api/runs", json={"config": {"dataset": "/etc"}})
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "config.dataset"
     r = client.post("/api/runs", json={"config": {"dataset": "soundspaces:/etc"}})  # a path
-    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "dataset"
+    assert r.status_code == 409 and r.json()["problems"][0]["field"] == "dataset"
     r = client.post("/api/sweeps", json={"grid": {"dataset": ["tiny", "soundspaces:../.."]}})
-    assert r.status_code == 422 and "AVNAV_DATA" in r.json()["detail"]
+    assert r.status_code == 409 and "AVNAV_DATA" in r.json()["detail"]
+    r = client.post("/api/runs", json={"config": {"num_envs": 5, "num_mini_batch": 2}})
+    assert r.status_code == 409 and "must divide num_envs" in r.json()["detail"]
     r = client.post("/api/runs", json={"preset": "nope"})
     assert r.status_code == 422 and r.json()["problems"][0]["field"] == "preset"
     r = client.post("/api/runs", json={"preset": "smoke", "surprise": 1})
@@ -101,10 +107,12 @@ def test_sweeps_count_before_and_after(client):
     r = client.post("/api/sweeps", json={"preset": "smoke", "grid": {"nope": [1, 2]}})
     assert r.status_code == 422 and r.json()["problems"][0]["field"] == "grid.nope"
     big = {"preset": "smoke", "grid": {"seed": list(range(1001))}}
-    r = client.post("/api/sweeps", json=big)
-    assert r.status_code == 422 and "maximum" in r.json()["detail"]
+    r = client.post("/api/sweeps", json=big)  # each value fine, the product too large: a 409
+    assert r.status_code == 409 and "maximum" in r.json()["detail"]
     r = client.post("/api/sweeps", json={"preset": "smoke", "grid": {"beta_init": [0.1, -1]}})
-    assert r.status_code == 422 and "beta_init" in r.json()["detail"]
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "grid.beta_init.1"
+    r = client.post("/api/sweeps", json={"preset": "smoke", "grid": {"seed": []}})
+    assert r.status_code == 422 and r.json()["problems"][0]["field"] == "grid.seed"
     assert client.get("/api/runs").json()["total"] == 8  # the bad sweeps queued nothing
 
 
@@ -358,7 +366,7 @@ def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
     assert rest[2][2]["kind"] == "eval"
     # A cursor beyond the database's 64-bit ids is refused up front, not an OverflowError.
     huge = client.get(f"/api/runs/{run}/events", params={"after": f"{10**23}.0.x"})
-    assert huge.status_code == 422 and "ids 0..2^62" in huge.json()["detail"]
+    assert huge.status_code == 422 and "after: String should match" in huge.json()["detail"]
     assert client.get(f"/api/runs/{run}/events?after=x.y").status_code == 422
 
 
@@ -424,7 +432,7 @@ def test_an_episode_step_s_depth_frame_and_spectrogram(client, store: Store):
     assert images[0][:, :256].std() > 1  # a rendered room, not a blank
     assert np.abs(images[0] - images[1]).mean() > 1  # another place looks and sounds different
     r = client.get(f"/api/runs/{run}/episodes/{val_id}/frame.png", params={"t": 5})
-    assert r.status_code == 422
+    assert r.status_code == 404 and "steps 0..1" in r.json()["detail"]  # it has no step 5
     assert client.get(f"/api/runs/{run}/episodes/{train_id}/frame.png").status_code == 404
     assert client.get(f"/api/runs/{run}/episodes/999/frame.png").status_code == 404
 
@@ -464,7 +472,7 @@ def test_an_episode_step_s_binaural_audio_as_the_geometry_says(client, store: St
     (left0, right0), (left1, right1) = ears
     assert left0 > 1.3 * right0 and right1 > 1.3 * left1, ears
     assert abs(left0 - right1) < 0.02 * left0  # the same place turned round: ears swapped
-    assert client.get(f"/api/runs/{run}/episodes/{val_id}/audio.wav?t=2").status_code == 422
+    assert client.get(f"/api/runs/{run}/episodes/{val_id}/audio.wav?t=2").status_code == 404
     assert client.get(f"/api/runs/{run}/episodes/{train_id}/audio.wav").status_code == 404
 
 
@@ -474,8 +482,10 @@ def test_tags_are_bounded_and_found_in_any_script(client):
     (run,) = r.json()["ids"]
     assert client.get("/api/runs", params={"tag": "réseau"}).json()["total"] == 1
     assert client.get("/api/runs", params={"tag": "résea"}).json()["total"] == 0
+    # Spaces around a tag are refused, not stripped: a tag of spaces passes no minLength.
     for tags, what in ((["x" * 65], "at most 64"), ([f"t{i}" for i in range(21)], "at most 20"),
-                       ([""], "at least 1")):  # fmt: skip
+                       ([""], "at least 1"), (["  "], "match pattern"),
+                       (["x" * 64 + " "], "at most 64")):  # fmt: skip
         bad = client.post("/api/runs", json={"preset": "smoke", "tags": tags})
         assert bad.status_code == 422 and what in bad.text, bad.text
         assert client.patch(f"/api/runs/{run}", json={"tags": tags}).status_code == 422
@@ -519,7 +529,7 @@ def test_resume_archive_and_delete(client, store: Store, settings):
     (folder / "metrics.jsonl").write_text("{}\n")
     store.set_paths(b, str(folder), str(folder / "recording.rrd"))
     hdr = {"x-avnav-client": "test"}  # a DELETE has no body to be JSON
-    assert client.delete(f"/api/runs/{b}?confirm={a}", headers=hdr).status_code == 422
+    assert client.delete(f"/api/runs/{b}?confirm={a}", headers=hdr).status_code == 409
     assert client.delete(f"/api/runs/{c}?confirm={c}", headers=hdr).status_code == 409
     r = client.delete(f"/api/runs/{b}?confirm={b}", headers=hdr)
     assert r.status_code == 200 and r.json()["run_folder_removed"] == str(folder.resolve())
@@ -613,3 +623,24 @@ def test_the_run_list_sends_the_config_fields_asked_for(client, store: Store):
     assert client.get("/api/runs").json()["items"][0]["fields"] is None  # only when asked
     bad = client.get("/api/runs", params={"fields": "lr,learning_rate"})
     assert bad.status_code == 422 and "learning_rate" in bad.json()["detail"]
+
+
+def test_text_a_postgres_column_cannot_hold_is_a_422_naming_the_field(client):
+    """A NUL character (JSON's "\\u0000") or a dataset past its column's 300 characters: Postgres
+    refuses them as the run is written (a 503, "database unreachable"); here they are a 422."""
+    (run,) = client.post("/api/runs", json={"preset": "smoke"}).json()["ids"]
+    long = "d" * 300
+    cases = [
+        ("post", "/api/runs", {"preset": "smoke", "name": "a\x00b"}, "name"),
+        ("post", "/api/runs", {"preset": "smoke", "tags": ["a\x00b"]}, "tags.0"),
+        ("post", "/api/runs", {"preset": "smoke", "config": {"dataset": "soundspaces:a\x00"}},
+         "config.dataset"),
+        ("post", "/api/runs", {"preset": "smoke", "config": {"dataset": f"soundspaces:{long}"}},
+         "config.dataset"),
+        ("patch", f"/api/runs/{run}", {"notes": "x\x00"}, "notes"),
+    ]  # fmt: skip
+    for method, path, body, field in cases:
+        r = getattr(client, method)(path, json=body)
+        assert r.status_code == 422, (body, r.text)
+        assert field in [p["field"] for p in r.json()["problems"]], (body, r.json())
+    assert client.get("/api/runs").json()["total"] == 1

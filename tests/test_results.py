@@ -216,10 +216,15 @@ def test_figures_are_valid_files_showing_the_series(client, runs):
 
 def test_export_errors_say_what_is_wrong(client, runs):
     concat = f"{runs[2]}"
+    # Well-formed, but not for these runs or this figure: a 409 (a 422 breaks the document).
     r = client.get("/api/export/figures/betas.pdf", params={"runs": concat})
-    assert r.status_code == 422 and "CRFN" in r.json()["detail"]
+    assert r.status_code == 409 and "CRFN" in r.json()["detail"]
     r = client.get("/api/export/figures/trajectories.pdf", params={"runs": concat})
-    assert r.status_code == 422 and "episode" in r.json()["detail"]
+    assert r.status_code == 409 and "episode" in r.json()["detail"]
+    more = client.app.state.store.create_runs([preset_config("smoke", seed=s) for s in range(12)])
+    many = {"runs": ",".join(map(str, [*runs, *more])), "episodes": "0"}  # 17: one too many
+    r = client.get("/api/export/figures/trajectories.pdf", params=many)
+    assert r.status_code == 409 and "at most 16 runs" in r.json()["detail"]
     assert client.get("/api/export/figures/betas.gif?runs=1").status_code == 422
     assert client.get("/api/export/figures/betas.pdf?runs=999").status_code == 404
     assert re.search("run 999", client.get("/api/export/tables/results.tex?runs=999").text)
@@ -262,9 +267,9 @@ def test_compare_two_groups_paired_on_episodes(client, store: Store):
     assert stats.welch_power(sens["detectable"], sd, 3, 3) == pytest.approx(0.8)
     # Errors name what is wrong.
     bad = client.get("/api/compare", params={"a": a, "b": a})
-    assert bad.status_code == 422 and "in both a and b" in bad.json()["detail"]
+    assert bad.status_code == 409 and "in both a and b" in bad.json()["detail"]
     val = client.get("/api/compare", params={"a": a, "b": b, "split": "val"})
-    assert val.status_code == 422 and "have no val evaluation" in val.json()["detail"]
+    assert val.status_code == 409 and "have no val evaluation" in val.json()["detail"]
     assert client.get("/api/compare", params={"a": a, "b": b, "metric": "x"}).status_code == 422
     assert client.get("/api/compare", params={"a": a, "b": b, "margin": 0}).status_code == 422
 
@@ -330,7 +335,7 @@ def test_compare_refuses_runs_of_different_datasets_or_simulators(client, store:
     for run in (*tiny, *other):
         store.add_episodes(run, [episode_row("0", 0.5, split="test")])
     r = client.get("/api/compare", params={"a": f"{tiny[0]},{tiny[1]}", "b": str(other[0])})
-    assert r.status_code == 422 and "dataset" in r.json()["detail"]
+    assert r.status_code == 409 and "dataset" in r.json()["detail"]
 
 
 def test_a_checkpoint_saved_twice_is_one_row(store: Store):

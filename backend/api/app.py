@@ -23,6 +23,7 @@ from ..settings import Settings, load_settings
 from ..store import Store
 from .feeds import Feeds
 from .guard import RequestGuard, allowed_hosts
+from .methods import AllowedMethods
 from .routers import episodes, events, meta, metrics, queue, results, runs, shipped, sweeps, viewer
 from .schemas import ErrorOut
 
@@ -76,10 +77,11 @@ def create_app(
         400: "a Host this server does not answer",
         401: "the token is missing or wrong (AVNAV_TOKEN)",
         403: "a cross-site change, or a file outside the runs folder",
-        404: "no such run (or file, or viewer)",
-        409: "the run's state does not allow it",
+        404: "no such run (or episode, step, file, viewer or API path)",
+        409: "well-formed, but it conflicts: with the run's state, or its values with each "
+        "other, the stored data or the server's settings (rules no schema can state)",
         415: "a change without a JSON body or the X-AVNav-Client header",
-        422: "bad input: 'problems' names each field",
+        422: "the request breaks this document's rules: 'problems' names each field",
         503: "the database cannot be reached",
     }
     app = FastAPI(
@@ -96,12 +98,16 @@ def create_app(
     app.state.store = store or Store(settings.database_url)
     app.state.closing = threading.Event()  # set when the server stops: live streams end
     app.state.feeds = Feeds(app.state.store)  # one database poller per live source
+    # Added first, so inside the guard: a request from a foreign Host is refused before either.
+    app.add_middleware(AllowedMethods, router=app.router)
     app.add_middleware(RequestGuard, hosts=allowed_hosts(bind_host, settings.allowed_hosts))
 
+    # Every rule of a single field is in the document (FastAPI's 422s); what reaches RunConfig
+    # and fails is how fields go together, or a path outside AVNAV_DATA: a conflict.
     @app.exception_handler(ConfigError)
     async def config_error(_: Request, exc: ConfigError):
         problems = [{"field": f, "message": m} for f, m in exc.problems]
-        return _problem(422, str(exc), problems)
+        return _problem(409, str(exc), problems)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_: Request, exc: RequestValidationError):

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import hmac
-from pathlib import Path as PathLib
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request
 
+from ..inputs import check_data_folder
 from ..settings import Settings
 from ..store import Store
 
@@ -20,12 +20,18 @@ def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
+def bearer_token(authorization: str) -> str:
+    """The token of an ``Authorization: Bearer <token>`` header ('' for any other): the scheme
+    is case-insensitive (RFC 9110 section 11.1), so 'bearer' and 'BEARER' are the same."""
+    scheme, _, token = authorization.strip().partition(" ")
+    return token.strip() if scheme.lower() == "bearer" else ""
+
+
 def require_token(request: Request, settings: Settings = Depends(get_settings)) -> None:
     """With AVNAV_TOKEN set, a mutating call must carry it (``Authorization: Bearer <token>``)."""
     if settings.token is None:
         return
-    header = request.headers.get("authorization", "")
-    given = header.removeprefix("Bearer ").strip() if header.startswith("Bearer ") else ""
+    given = bearer_token(request.headers.get("authorization", ""))
     given = given or request.headers.get("x-avnav-token", "")
     if not given or not hmac.compare_digest(given.encode(), settings.token.encode()):
         raise HTTPException(
@@ -41,19 +47,25 @@ def not_found(what: str, key) -> HTTPException:
 
 
 # The largest id (or offset) a request may name: the database stores 64-bit integers, so an
-# absurd id is a 404 or 422, never an overflow deep in a driver.
-MAX_ID = 2**62
+# absurd id is a 404 or 422, never an overflow deep in a driver. 10^18, not 2^62: a JSON float
+# says it exactly, while 2^62 as a float reads back as 4611686018427388000, past the limit.
+MAX_ID = 10**18
 RunId = Annotated[int, Path(ge=0, le=MAX_ID, description="run id")]
+
+# Patterns the OpenAPI document states and validation enforces as written: ASCII classes only
+# (JSON Schema's, Python's and Rust's regex engines agree on those), ids of at most 18 digits
+# (under MAX_ID, so a matching id is never out of range).
+ID = "[0-9]{1,18}"
+# A stream's cursor, ``<point id>.<episode id>.<status>`` (events.py), or nothing.
+CURSOR = rf"^({ID}\.{ID}\.[a-z]*)?$"
+
+
+def id_list(most: int) -> str:
+    """'3,7,9': 1 to ``most`` comma-separated ids, nothing else (no blanks, no spaces)."""
+    return rf"^{ID}(,{ID}){{0,{most - 1}}}$"
 
 
 def check_client_configs(configs, settings: Settings) -> None:
     """Configs from API clients name no paths outside AVNAV_DATA (``soundspaces:<root>``)."""
-    from trainer.config import ConfigError
-
-    root = settings.data_dir.resolve()
     for config in configs:
-        if config.dataset.startswith("soundspaces:"):
-            path = PathLib(config.dataset.removeprefix("soundspaces:")).resolve()
-            if not path.is_relative_to(root):
-                message = f"SoundSpaces data must lie inside AVNAV_DATA ({root})"
-                raise ConfigError(f"dataset: {message}", [("dataset", message)])
+        check_data_folder(config, settings.data_dir)

@@ -6,14 +6,17 @@ import dataclasses
 from datetime import UTC, datetime
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, create_model
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, create_model
 
+from trainer.presets import PRESETS
 from trainer.tracking import STATUSES, stored_fields
 
 from ..aggregate import METRICS as TABLE_METRICS
 from ..aggregate import learns_betas, method_label
+from ..inputs import MAX_NAME, MAX_NOTES, MAX_TAGS, NO_NUL, Tag
 from ..queries import eta_seconds
 from ..sweeps import MAX_RUNS
+from .run_fields import RunConfigFields, SweepGrid
 
 Status = Literal[STATUSES]
 Axis = Literal["update", "env_steps"]
@@ -25,11 +28,6 @@ def _aware(value: datetime) -> datetime:
 
 # A timestamp as the API sends it: UTC with its offset (RFC 3339 'date-time').
 Timestamp = Annotated[datetime, AfterValidator(_aware)]
-
-# Tags are shown in every run list: a few short words, not documents (50 tags of 1 MB made each
-# list response 54 MB).
-MAX_TAGS = 20
-Tag = Annotated[str, StringConstraints(min_length=1, max_length=64, strip_whitespace=True)]
 
 
 class Strict(BaseModel):
@@ -192,13 +190,16 @@ class RunPage(Out):
     items: list[RunListItem]
 
 
+PresetName = Literal[tuple(PRESETS)]
+
+
 class CreateRuns(Strict):
     """A preset (optional) with config fields on top, and how many seeds (seed, seed+1, ...)."""
 
-    preset: str | None = Field(None, description="a name from GET /api/presets")
-    config: dict[str, Any] = Field(default_factory=dict, description="RunConfig fields")
+    preset: PresetName | None = Field(None, description="a name from GET /api/presets")
+    config: RunConfigFields = Field(default_factory=RunConfigFields)
     seeds: int = Field(1, ge=1, le=MAX_RUNS)
-    name: str | None = Field(None, max_length=200)
+    name: str | None = Field(None, max_length=MAX_NAME, pattern=NO_NUL)
     tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS)
 
 
@@ -209,9 +210,7 @@ class CreatedRuns(Out):
 
 
 class SweepIn(CreateRuns):
-    grid: dict[str, list[Any]] = Field(
-        default_factory=dict, description="RunConfig field -> the values to sweep over"
-    )
+    grid: SweepGrid = Field(default_factory=SweepGrid)
     dry_run: bool = Field(False, description="only count (and validate) the runs")
 
 
@@ -240,7 +239,7 @@ class SweepOut(CreatedRuns):
 
 class RunPatch(Strict):
     tags: list[Tag] | None = Field(None, max_length=MAX_TAGS)
-    notes: str | None = Field(None, max_length=20_000)
+    notes: str | None = Field(None, max_length=MAX_NOTES, pattern=NO_NUL)
 
 
 class Series(Out):
@@ -289,7 +288,8 @@ EpisodeOut = create_model(
 )
 
 
-Rect = tuple[float, float, float, float]
+# A list, not a tuple: schemathesis (4.32) cannot validate a response against a 3.1 tuple.
+Rect = Annotated[list[float], Field(min_length=4, max_length=4)]
 
 
 class FloorPlanOut(Out):
@@ -391,7 +391,10 @@ class LocalWorker(Out):
 
 
 class HealthOut(Out):
-    status: str
+    status: str = Field(description='"ok", or "degraded" while the database cannot be written')
+    reason: str | None = Field(
+        description="why it is degraded, e.g. 'no space left on device: PATH (N bytes free)'"
+    )
     database: str = Field(description="the database URL, password hidden")
     runs: dict[str, int] = Field(description="runs per status")
     token_required: bool

@@ -76,8 +76,9 @@ export interface paths {
   "/api/health": {
     /**
      * Health
-     * @description Database reachable; run counts by status; the workers with a recent heartbeat; under
-     * ``avnav up``, the state of the worker it runs and restarts (``local_worker``).
+     * @description Database reachable, and "degraded" with the reason while it cannot be written (runs
+     * would fail); run counts by status; the workers with a recent heartbeat; under ``avnav
+     * up``, the state of the worker it runs and restarts (``local_worker``).
      */
     get: operations["health_api_health_get"];
   };
@@ -274,8 +275,8 @@ export interface paths {
   "/api/viewer/show": {
     /**
      * Viewer Show
-     * @description Draw one episode as each run last walked it (it changes what every viewer sees, so it
-     * needs the token when one is set).
+     * @description Draw one episode as each run last walked it, in the tabs of one view (with a token set,
+     * changing what a viewer shows needs it, as every change does).
      */
     post: operations["viewer_show_api_viewer_show_post"];
   };
@@ -378,20 +379,14 @@ export interface components {
      * @description A preset (optional) with config fields on top, and how many seeds (seed, seed+1, ...).
      */
     CreateRuns: {
-      /**
-       * Config
-       * @description RunConfig fields
-       */
-      config?: {
-        [key: string]: unknown;
-      };
+      config?: components["schemas"]["RunConfigFields"];
       /** Name */
       name?: string | null;
       /**
        * Preset
        * @description a name from GET /api/presets
        */
-      preset?: string | null;
+      preset?: ("replica-depth-concat" | "replica-depth-crfn" | "replica-depth-crfn-nofc" | "replica-depth-concat-unheard" | "replica-depth-crfn-unheard" | "replica-depth-crfn-nofc-unheard" | "replica-depth-crfn-beta0.1" | "replica-depth-crfn-beta0.2" | "replica-depth-crfn-beta0.3" | "mp3d-depth-concat" | "mp3d-depth-crfn" | "mp3d-depth-crfn-nofc" | "mp3d-depth-concat-unheard" | "mp3d-depth-crfn-unheard" | "mp3d-depth-crfn-nofc-unheard" | "mp3d-depth-crfn-beta0.1" | "mp3d-depth-crfn-beta0.2" | "mp3d-depth-crfn-beta0.3" | "replica-depth-concat-quick" | "replica-depth-crfn-quick" | "tiny-depth-concat-quick" | "tiny-depth-crfn-quick" | "smoke") | null;
       /**
        * Seeds
        * @default 1
@@ -625,7 +620,7 @@ export interface components {
      */
     FloorPlanOut: {
       /** Bounds */
-      bounds: [number, number, number, number];
+      bounds: number[];
       /**
        * Colours
        * @description CSS colour of each layer (and 'outside')
@@ -637,18 +632,18 @@ export interface components {
        * Doors
        * @description the openings in the walls
        */
-      doors: [number, number, number, number][];
+      doors: number[][];
       /**
        * Free
        * @description rooms and corridors (SoundSpaces: navigable cells)
        */
-      free: [number, number, number, number][];
+      free: number[][];
       /** Furniture */
-      furniture: [number, number, number, number][];
+      furniture: number[][];
       /** Scene Id */
       scene_id: string;
       /** Walls */
-      walls: [number, number, number, number][];
+      walls: number[][];
     };
     /**
      * FusionOut
@@ -691,13 +686,21 @@ export interface components {
       database: string;
       local_worker: components["schemas"]["LocalWorker"] | null;
       /**
+       * Reason
+       * @description why it is degraded, e.g. 'no space left on device: PATH (N bytes free)'
+       */
+      reason: string | null;
+      /**
        * Runs
        * @description runs per status
        */
       runs: {
         [key: string]: number;
       };
-      /** Status */
+      /**
+       * Status
+       * @description "ok", or "degraded" while the database cannot be written
+       */
       status: string;
       /** Token Required */
       token_required: boolean;
@@ -894,6 +897,195 @@ export interface components {
        * @description in the order asked, without the missing ones
        */
       runs: components["schemas"]["RunDetail"][];
+    };
+    /**
+     * RunConfigFields
+     * @description RunConfig fields on top of the preset (GET /api/config/schema describes them).
+     */
+    RunConfigFields: {
+      /** Adam Eps */
+      adam_eps?: number;
+      /** Audio */
+      audio?: boolean;
+      /**
+       * Beta Init
+       * @description CRFN: initial beta_v, beta_a
+       */
+      beta_init?: number;
+      /**
+       * Checkpoint Interval
+       * @description updates between checkpoints
+       */
+      checkpoint_interval?: number;
+      /** Clip */
+      clip?: number;
+      /**
+       * Clip Value Loss
+       * @description clip the value update to +-clip around the rollout's values
+       */
+      clip_value_loss?: boolean;
+      /**
+       * Cpus
+       * @description CPUs a cluster scheduler reserves
+       */
+      cpus?: number;
+      /**
+       * Dataset
+       * @description replica-like, mp3d-like, tiny
+       */
+      dataset?: string;
+      /**
+       * Device
+       * @enum {string}
+       */
+      device?: "auto" | "cpu" | "cuda";
+      /** Entropy Coef */
+      entropy_coef?: number;
+      /**
+       * Eval Deterministic
+       * @description greedy actions (SoundSpaces samples)
+       */
+      eval_deterministic?: boolean;
+      /**
+       * Eval Episodes
+       * @description val episodes per evaluation
+       */
+      eval_episodes?: number;
+      /**
+       * Eval Interval
+       * @description updates between val evaluations; 0 = at the end
+       */
+      eval_interval?: number;
+      /**
+       * Eval Max Episode Steps
+       * @description evaluation episodes: the task's limit (SoundSpaces: 500)
+       */
+      eval_max_episode_steps?: number;
+      /**
+       * Fusion
+       * @description concat = SoundSpaces AV-Nav baseline
+       * @enum {string}
+       */
+      fusion?: "concat" | "crfn" | "crfn-nofc" | "concat-ln" | "attention";
+      /** Gae Lambda */
+      gae_lambda?: number;
+      /** Gamma */
+      gamma?: number;
+      /**
+       * Gpus
+       * @description GPUs a cluster scheduler reserves
+       */
+      gpus?: number;
+      /**
+       * Init
+       * @description encoder init: habitat's kaiming_normal_(a=gain('relu')), which starts features ~0.6x smaller per layer, or proper He init (quick presets)
+       * @enum {string}
+       */
+      init?: "soundspaces" | "he";
+      /**
+       * Interaction Layers
+       * @description CRFN: Linear+ReLU layers in U_v, U_a
+       */
+      interaction_layers?: number;
+      /**
+       * Keep Checkpoints
+       * @description most recent checkpoints kept (+ best)
+       */
+      keep_checkpoints?: number;
+      /** Linear Clip Decay */
+      linear_clip_decay?: boolean;
+      /** Linear Lr Decay */
+      linear_lr_decay?: boolean;
+      /** Lr */
+      lr?: number;
+      /**
+       * Max Episode Steps
+       * @description training episodes are cut after this many actions
+       */
+      max_episode_steps?: number;
+      /** Max Grad Norm */
+      max_grad_norm?: number;
+      /**
+       * Num Envs
+       * @description parallel environments
+       */
+      num_envs?: number;
+      /**
+       * Num Mini Batch
+       * @description must divide num_envs
+       */
+      num_mini_batch?: number;
+      /** Num Updates */
+      num_updates?: number;
+      /** Ppo Epochs */
+      ppo_epochs?: number;
+      /**
+       * Precision
+       * @description the networks' arithmetic: bf16 autocast or fp32; auto = bf16 where the hardware has it (AMX / AVX-512 BF16, CUDA), fp32 elsewhere; a run records the one used
+       * @enum {string}
+       */
+      precision?: "auto" | "fp32" | "bf16";
+      /**
+       * Probe
+       * @description modality probe at the end: the test episodes again with audio and with vision replaced by another episode's observation (shuffle), the split's mean, or zeros
+       * @enum {string}
+       */
+      probe?: "none" | "shuffle" | "mean" | "zero";
+      /** Rollout Steps */
+      rollout_steps?: number;
+      /**
+       * Seed
+       * @description stored as a 32-bit integer
+       */
+      seed?: number;
+      /**
+       * Sim Version
+       * @description simulator version (trainer/sim/cache.py), set for you
+       */
+      sim_version?: number;
+      /**
+       * Sounds
+       * @description telephone, or 73/11/18 sounds
+       * @enum {string}
+       */
+      sounds?: "heard" | "unheard";
+      /**
+       * Stats Window
+       * @description episodes in the train/* running means
+       */
+      stats_window?: number;
+      /**
+       * Stop Logit Init
+       * @description initial bias of the STOP logit; negative keeps early episodes from ending after a few random steps
+       */
+      stop_logit_init?: number;
+      /**
+       * Test Draws
+       * @description test evaluation draws (draw k samples with seed k), averaged
+       */
+      test_draws?: number;
+      /**
+       * Test Episodes
+       * @description the run's result: its best val checkpoint on this many test episodes at the end (SoundSpaces: all 1,000); 0 = no test evaluation
+       */
+      test_episodes?: number;
+      /**
+       * Torch Threads
+       * @description 0 = one per core
+       */
+      torch_threads?: number;
+      /**
+       * Train Episode Log Interval
+       * @description updates between train maps
+       */
+      train_episode_log_interval?: number;
+      /** Value Loss Coef */
+      value_loss_coef?: number;
+      /**
+       * Visual
+       * @enum {string}
+       */
+      visual?: "depth" | "rgb" | "both" | "none";
     };
     /** RunDetail */
     RunDetail: {
@@ -1285,6 +1477,11 @@ export interface components {
        * @enum {string}
        */
       split?: "val" | "test";
+      /**
+       * View
+       * @description the view key of the tab to draw in (the dashboard makes one per viewer it embeds, in its websocket URL ws://<host>:<port>/view/<key>)
+       */
+      view: string;
     };
     /**
      * SweepEstimate
@@ -1332,35 +1529,249 @@ export interface components {
        */
       work_seconds: number | null;
     };
+    /**
+     * SweepGrid
+     * @description RunConfig field -> the values to sweep over (a non-empty list of valid values).
+     */
+    SweepGrid: {
+      /**
+       * Adam Eps
+       * @description values of adam_eps
+       */
+      adam_eps?: number[];
+      /**
+       * Audio
+       * @description values of audio
+       */
+      audio?: boolean[];
+      /**
+       * Beta Init
+       * @description values of beta_init
+       */
+      beta_init?: number[];
+      /**
+       * Checkpoint Interval
+       * @description values of checkpoint_interval
+       */
+      checkpoint_interval?: number[];
+      /**
+       * Clip
+       * @description values of clip
+       */
+      clip?: number[];
+      /**
+       * Clip Value Loss
+       * @description values of clip_value_loss
+       */
+      clip_value_loss?: boolean[];
+      /**
+       * Cpus
+       * @description values of cpus
+       */
+      cpus?: number[];
+      /**
+       * Dataset
+       * @description values of dataset
+       */
+      dataset?: string[];
+      /**
+       * Device
+       * @description values of device
+       */
+      device?: ("auto" | "cpu" | "cuda")[];
+      /**
+       * Entropy Coef
+       * @description values of entropy_coef
+       */
+      entropy_coef?: number[];
+      /**
+       * Eval Deterministic
+       * @description values of eval_deterministic
+       */
+      eval_deterministic?: boolean[];
+      /**
+       * Eval Episodes
+       * @description values of eval_episodes
+       */
+      eval_episodes?: number[];
+      /**
+       * Eval Interval
+       * @description values of eval_interval
+       */
+      eval_interval?: number[];
+      /**
+       * Eval Max Episode Steps
+       * @description values of eval_max_episode_steps
+       */
+      eval_max_episode_steps?: number[];
+      /**
+       * Fusion
+       * @description values of fusion
+       */
+      fusion?: ("concat" | "crfn" | "crfn-nofc" | "concat-ln" | "attention")[];
+      /**
+       * Gae Lambda
+       * @description values of gae_lambda
+       */
+      gae_lambda?: number[];
+      /**
+       * Gamma
+       * @description values of gamma
+       */
+      gamma?: number[];
+      /**
+       * Gpus
+       * @description values of gpus
+       */
+      gpus?: number[];
+      /**
+       * Init
+       * @description values of init
+       */
+      init?: ("soundspaces" | "he")[];
+      /**
+       * Interaction Layers
+       * @description values of interaction_layers
+       */
+      interaction_layers?: number[];
+      /**
+       * Keep Checkpoints
+       * @description values of keep_checkpoints
+       */
+      keep_checkpoints?: number[];
+      /**
+       * Linear Clip Decay
+       * @description values of linear_clip_decay
+       */
+      linear_clip_decay?: boolean[];
+      /**
+       * Linear Lr Decay
+       * @description values of linear_lr_decay
+       */
+      linear_lr_decay?: boolean[];
+      /**
+       * Lr
+       * @description values of lr
+       */
+      lr?: number[];
+      /**
+       * Max Episode Steps
+       * @description values of max_episode_steps
+       */
+      max_episode_steps?: number[];
+      /**
+       * Max Grad Norm
+       * @description values of max_grad_norm
+       */
+      max_grad_norm?: number[];
+      /**
+       * Num Envs
+       * @description values of num_envs
+       */
+      num_envs?: number[];
+      /**
+       * Num Mini Batch
+       * @description values of num_mini_batch
+       */
+      num_mini_batch?: number[];
+      /**
+       * Num Updates
+       * @description values of num_updates
+       */
+      num_updates?: number[];
+      /**
+       * Ppo Epochs
+       * @description values of ppo_epochs
+       */
+      ppo_epochs?: number[];
+      /**
+       * Precision
+       * @description values of precision
+       */
+      precision?: ("auto" | "fp32" | "bf16")[];
+      /**
+       * Probe
+       * @description values of probe
+       */
+      probe?: ("none" | "shuffle" | "mean" | "zero")[];
+      /**
+       * Rollout Steps
+       * @description values of rollout_steps
+       */
+      rollout_steps?: number[];
+      /**
+       * Seed
+       * @description values of seed
+       */
+      seed?: number[];
+      /**
+       * Sim Version
+       * @description values of sim_version
+       */
+      sim_version?: number[];
+      /**
+       * Sounds
+       * @description values of sounds
+       */
+      sounds?: ("heard" | "unheard")[];
+      /**
+       * Stats Window
+       * @description values of stats_window
+       */
+      stats_window?: number[];
+      /**
+       * Stop Logit Init
+       * @description values of stop_logit_init
+       */
+      stop_logit_init?: number[];
+      /**
+       * Test Draws
+       * @description values of test_draws
+       */
+      test_draws?: number[];
+      /**
+       * Test Episodes
+       * @description values of test_episodes
+       */
+      test_episodes?: number[];
+      /**
+       * Torch Threads
+       * @description values of torch_threads
+       */
+      torch_threads?: number[];
+      /**
+       * Train Episode Log Interval
+       * @description values of train_episode_log_interval
+       */
+      train_episode_log_interval?: number[];
+      /**
+       * Value Loss Coef
+       * @description values of value_loss_coef
+       */
+      value_loss_coef?: number[];
+      /**
+       * Visual
+       * @description values of visual
+       */
+      visual?: ("depth" | "rgb" | "both" | "none")[];
+    };
     /** SweepIn */
     SweepIn: {
-      /**
-       * Config
-       * @description RunConfig fields
-       */
-      config?: {
-        [key: string]: unknown;
-      };
+      config?: components["schemas"]["RunConfigFields"];
       /**
        * Dry Run
        * @description only count (and validate) the runs
        * @default false
        */
       dry_run?: boolean;
-      /**
-       * Grid
-       * @description RunConfig field -> the values to sweep over
-       */
-      grid?: {
-        [key: string]: unknown[];
-      };
+      grid?: components["schemas"]["SweepGrid"];
       /** Name */
       name?: string | null;
       /**
        * Preset
        * @description a name from GET /api/presets
        */
-      preset?: string | null;
+      preset?: ("replica-depth-concat" | "replica-depth-crfn" | "replica-depth-crfn-nofc" | "replica-depth-concat-unheard" | "replica-depth-crfn-unheard" | "replica-depth-crfn-nofc-unheard" | "replica-depth-crfn-beta0.1" | "replica-depth-crfn-beta0.2" | "replica-depth-crfn-beta0.3" | "mp3d-depth-concat" | "mp3d-depth-crfn" | "mp3d-depth-crfn-nofc" | "mp3d-depth-concat-unheard" | "mp3d-depth-crfn-unheard" | "mp3d-depth-crfn-nofc-unheard" | "mp3d-depth-crfn-beta0.1" | "mp3d-depth-crfn-beta0.2" | "mp3d-depth-crfn-beta0.3" | "replica-depth-concat-quick" | "replica-depth-crfn-quick" | "tiny-depth-concat-quick" | "tiny-depth-crfn-quick" | "smoke") | null;
       /**
        * Seeds
        * @default 1
@@ -1590,13 +2001,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1608,7 +2019,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1664,13 +2075,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1682,7 +2093,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1745,13 +2156,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1763,7 +2174,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1807,13 +2218,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1825,7 +2236,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1846,7 +2257,7 @@ export interface operations {
   compare_api_episodes_compare_get: {
     parameters: {
       query: {
-        /** @description comma-separated run ids */
+        /** @description comma-separated run ids (at most 16) */
         runs: string;
         episode_id: string;
         split?: "val" | "test";
@@ -1880,13 +2291,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1898,7 +2309,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1943,13 +2354,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1961,7 +2372,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -1985,12 +2396,12 @@ export interface operations {
       query: {
         /** @description comma-separated run ids */
         runs: string;
-        /** @description curves: comma-separated keys */
+        /** @description curves: up to 6 keys */
         keys?: string;
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
         width?: "one" | "two";
-        /** @description trajectories: episode ids */
+        /** @description trajectories: up to 8 ids */
         episodes?: string;
         /** @description test: each run's best val checkpoint (the protocol) */
         split?: "val" | "test";
@@ -2041,13 +2452,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2059,7 +2470,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2119,13 +2530,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2137,7 +2548,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2182,13 +2593,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2200,7 +2611,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2216,8 +2627,9 @@ export interface operations {
   };
   /**
    * Health
-   * @description Database reachable; run counts by status; the workers with a recent heartbeat; under
-   * ``avnav up``, the state of the worker it runs and restarts (``local_worker``).
+   * @description Database reachable, and "degraded" with the reason while it cannot be written (runs
+   * would fail); run counts by status; the workers with a recent heartbeat; under ``avnav
+   * up``, the state of the worker it runs and restarts (``local_worker``).
    */
   health_api_health_get: {
     responses: {
@@ -2245,13 +2657,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2263,7 +2675,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2307,13 +2719,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2325,7 +2737,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2369,13 +2781,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2387,7 +2799,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2433,13 +2845,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2451,7 +2863,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2476,8 +2888,8 @@ export interface operations {
         sweep_id?: number | null;
         /** @description search name, preset, dataset, notes */
         q?: string | null;
-        /** @description one of id, name, status, created_at, progress, fps, seed, fusion, dataset, best_val_spl, best_val_sr, best_val_sna; '-' = desc */
-        sort?: string;
+        /** @description a column; '-' first: descending */
+        sort?: "-id" | "id" | "-name" | "name" | "-status" | "status" | "-created_at" | "created_at" | "-progress" | "progress" | "-fps" | "fps" | "-seed" | "seed" | "-fusion" | "fusion" | "-dataset" | "dataset" | "-best_val_spl" | "best_val_spl" | "-best_val_sr" | "best_val_sr" | "-best_val_sna" | "best_val_sna";
         limit?: number;
         offset?: number;
         /** @description true: only archived runs (hidden otherwise) */
@@ -2511,13 +2923,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2529,7 +2941,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2578,13 +2990,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2596,7 +3008,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2647,13 +3059,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2665,7 +3077,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2715,13 +3127,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2733,7 +3145,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2788,13 +3200,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2806,7 +3218,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2861,13 +3273,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2879,7 +3291,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2933,13 +3345,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -2951,7 +3363,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3001,13 +3413,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3019,7 +3431,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3066,13 +3478,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3084,7 +3496,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3143,13 +3555,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3161,7 +3573,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3218,13 +3630,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3236,7 +3648,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3292,13 +3704,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3310,7 +3722,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3364,13 +3776,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3382,7 +3794,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3412,7 +3824,7 @@ export interface operations {
         after?: string | null;
       };
       header?: {
-        "last-event-id"?: string | null;
+        "last-event-id"?: string;
       };
       path: {
         /** @description run id */
@@ -3444,13 +3856,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3462,7 +3874,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3517,13 +3929,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3535,7 +3947,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3557,7 +3969,7 @@ export interface operations {
   metrics_api_runs__run_id__metrics_get: {
     parameters: {
       query: {
-        /** @description comma-separated metric keys */
+        /** @description 1 to 32 metric keys, a,b */
         keys: string;
         axis?: "update" | "env_steps";
         /** @description first step (inclusive) */
@@ -3596,13 +4008,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3614,7 +4026,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3661,13 +4073,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3679,7 +4091,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3729,13 +4141,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3747,7 +4159,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3797,13 +4209,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3815,7 +4227,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3866,13 +4278,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3884,7 +4296,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3935,13 +4347,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3953,7 +4365,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -3997,13 +4409,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4015,7 +4427,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4064,13 +4476,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4082,7 +4494,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4133,13 +4545,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4151,7 +4563,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4195,13 +4607,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4213,7 +4625,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4229,8 +4641,8 @@ export interface operations {
   };
   /**
    * Viewer Show
-   * @description Draw one episode as each run last walked it (it changes what every viewer sees, so it
-   * needs the token when one is set).
+   * @description Draw one episode as each run last walked it, in the tabs of one view (with a token set,
+   * changing what a viewer shows needs it, as every change does).
    */
   viewer_show_api_viewer_show_post: {
     requestBody: {
@@ -4263,13 +4675,13 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description no such run (or file, or viewer) */
+      /** @description no such run (or episode, step, file, viewer or API path) */
       404: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description the run's state does not allow it */
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
       409: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];
@@ -4281,7 +4693,7 @@ export interface operations {
           "application/json": components["schemas"]["ErrorOut"];
         };
       };
-      /** @description bad input: 'problems' names each field */
+      /** @description the request breaks this document's rules: 'problems' names each field */
       422: {
         content: {
           "application/json": components["schemas"]["ErrorOut"];

@@ -13,7 +13,7 @@ from ...maps import scene_plan
 from ...store import Store
 from ..deps import MAX_ID, RunId, get_store
 from ..schemas import EpisodeOut, EpisodePage, FloorPlanOut
-from .runs import get_run, runs_by_ids
+from .runs import get_run, run_ids, runs_by_ids
 
 router = APIRouter(tags=["episodes"])
 
@@ -42,13 +42,13 @@ def run_episodes(
 @router.get("/api/episodes/compare", response_model=dict[str, EpisodeOut | None])
 def compare(
     store: Store = Depends(get_store),
-    runs: str = Query(..., max_length=500, description="comma-separated run ids"),
+    runs: str = run_ids(16, "comma-separated run ids (at most 16)"),
     episode_id: str = Query(..., max_length=64),
     split: Literal["val", "test"] = "val",
     sounds: Literal["heard", "unheard"] = "heard",
 ):
     """The same episode as each run last evaluated it (null where a run has not)."""
-    ids = [r.id for r in runs_by_ids(store, runs, most=16)]
+    ids = [r.id for r in runs_by_ids(store, runs)]
     found = queries.same_episode(store, ids, episode_id, split, sounds)
     return {str(k): v for k, v in found.items()}
 
@@ -59,8 +59,8 @@ def _step(store: Store, run_id: int, row_id: int, t: int):
     episode = queries.episode(store, run_id, row_id)
     if episode is None:
         raise HTTPException(404, f"run {run_id} has no episode row {row_id}")
-    if not 0 <= t < len(episode.trajectory):
-        raise HTTPException(422, f"t: the episode has steps 0..{len(episode.trajectory) - 1}")
+    if not 0 <= t < len(episode.trajectory):  # a step it does not have, like a row it lacks
+        raise HTTPException(404, f"t: the episode has steps 0..{len(episode.trajectory) - 1}")
     return run, episode, episode.trajectory[t]
 
 

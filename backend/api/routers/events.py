@@ -61,14 +61,15 @@ def parse_cursor(value: str | None) -> tuple[int, int, str]:
     except ValueError:
         raise HTTPException(
             422,
-            f"Last-Event-ID {value!r}: expected <point id>.<episode id>.<status>, ids 0..2^62",
+            f"Last-Event-ID {value!r}: expected <point id>.<episode id>.<status>, ids 0..10^18",
         ) from None
 
 
 def stream_start(
     run_id: RunId,
     store: Store = Depends(get_store),
-    last_event_id: str | None = Header(None, max_length=200, pattern=CURSOR),
+    # Not nullable: a header has no null (schemathesis sends the word), '' is no cursor.
+    last_event_id: str = Header("", max_length=200, pattern=CURSOR),
     after: str | None = Query(
         None,
         max_length=200,

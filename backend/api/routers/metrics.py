@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi import APIRouter, Depends, Query
 
 from ... import queries
 from ...store import Store
@@ -12,6 +12,8 @@ from .runs import get_run
 
 router = APIRouter(prefix="/api/runs", tags=["metrics"])
 MAX_KEYS = 32
+# Metric keys hold no comma or space ("val/spl"): 1 to MAX_KEYS of them, as the pattern says.
+KEY_LIST = rf"^[^, ]+(,[^, ]+){{0,{MAX_KEYS - 1}}}$"
 
 
 @router.get("/{run_id}/metrics/keys", response_model=list[str])
@@ -24,7 +26,9 @@ def metric_keys(run_id: RunId, store: Store = Depends(get_store)):
 def metrics(
     run_id: RunId,
     store: Store = Depends(get_store),
-    keys: str = Query(..., max_length=2000, description="comma-separated metric keys"),
+    keys: str = Query(
+        ..., max_length=2000, pattern=KEY_LIST, description=f"1 to {MAX_KEYS} metric keys, a,b"
+    ),
     axis: Axis = "update",
     start: float | None = Query(None, ge=-1e18, le=1e18, description="first step (inclusive)"),
     end: float | None = Query(None, ge=-1e18, le=1e18, description="last step (inclusive)"),
@@ -33,11 +37,7 @@ def metrics(
     """Series of ``keys`` along ``axis``; over ``max_points`` points a series is bucketed,
     each bucket giving its mean and its min and max (so spikes survive downsampling)."""
     get_run(store, run_id)
-    names = [k.strip() for k in keys.split(",") if k.strip()]
-    if not names:
-        raise HTTPException(422, "keys: give at least one metric key")
-    if len(names) > MAX_KEYS:
-        raise HTTPException(422, f"keys: at most {MAX_KEYS} per request")
+    names = keys.split(",")
     # Read first: a stream started from here may repeat a point, never skip one.
     cursor = queries.last_point_id(store)
     episodes = queries.last_episode_id(store)

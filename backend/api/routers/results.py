@@ -8,17 +8,21 @@ from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 
 from ... import aggregate, export
+from ...models import Run
 from ...store import Store
 from ..deps import get_store
 from ..schemas import Axis, ComparisonOut, CurvesOut, ResultsTableOut
-from .runs import runs_by_ids
+from .runs import run_ids, runs_by_ids
 
 router = APIRouter(tags=["results"])
 Band = Literal["std", "ci95"]
 Width = Literal["one", "two"]
 Split = Literal["val", "test"]
 BlankMode = Literal["shuffle", "mean", "zero"]
-RUNS = Query(..., max_length=2000, description="comma-separated run ids")
+RUNS = run_ids()
+# Metric keys or episode ids, comma-separated: no blanks, no spaces (as metrics.py's keys).
+WORDS = "[^, ]+(,[^, ]+)*"
+MOST_DRAWN = 16  # runs a trajectory grid draws (columns)
 SPLIT = Query("test", description="test: each run's best val checkpoint (the protocol)")
 BLANK_MODE = Query(None, description="probe: what replaced the input (default: as stored)")
 
@@ -51,8 +55,8 @@ def aggregate_table(
 
 @router.get("/api/compare", response_model=ComparisonOut)
 def compare(
-    a: str = Query(..., max_length=2000, description="comma-separated run ids of method A"),
-    b: str = Query(..., max_length=2000, description="comma-separated run ids of method B"),
+    a: str = run_ids(description="comma-separated run ids of method A"),
+    b: str = run_ids(description="comma-separated run ids of method B"),
     metric: Literal["spl", "sr", "sna", "softspl"] = "spl",
     split: Split = SPLIT,
     margin: float = Query(2.0, gt=0, le=100, description="equivalence margin, in points"),
@@ -65,12 +69,23 @@ def compare(
     the verdict as a sentence."""
     runs_a, runs_b = runs_by_ids(store, a), runs_by_ids(store, b)
     overlap = sorted({r.id for r in runs_a} & {r.id for r in runs_b})
+    # Well-formed, but the runs do not go together (in both groups, other datasets, no such
+    # evaluation): a 409, which no schema could have told.
     if overlap:
-        raise HTTPException(422, f"runs {', '.join(map(str, overlap))} are in both a and b")
+        raise HTTPException(409, f"runs {', '.join(map(str, overlap))} are in both a and b")
     try:
         return aggregate.compare(store, runs_a, runs_b, metric, split, margin, blank, blank_mode)
     except ValueError as exc:
-        raise HTTPException(422, str(exc)) from None
+        raise HTTPException(409, str(exc)) from None
+
+
+def _trajectories(store: Store, chosen: list[Run], episodes: str, split: str, sounds: str, width):
+    """The trajectory grid: its rules on top of the parameters' own (ValueError: a 409)."""
+    if len(chosen) > MOST_DRAWN:
+        raise ValueError(f"runs: a trajectory grid draws at most {MOST_DRAWN} runs")
+    if not episodes:
+        raise ValueError("episodes: give the episode ids to draw, e.g. 3,17")
+    return export.trajectory_grid(store, chosen, episodes.split(",")[:8], split, sounds, width)
 
 
 def _public(table: dict) -> dict:
@@ -95,11 +110,15 @@ def export_figure(
     name: Literal["curves", "betas", "trajectories"],
     fmt: Literal["pdf", "svg", "png", "csv"],
     runs: str = RUNS,
-    keys: str = Query("val/spl", max_length=500, description="curves: comma-separated keys"),
+    keys: str = Query(
+        "val/spl", max_length=500, pattern=f"^{WORDS}$", description="curves: up to 6 keys"
+    ),
     axis: Axis = "update",
     band: Band = "std",
     width: Width = "two",
-    episodes: str = Query("", max_length=500, description="trajectories: episode ids"),
+    episodes: str = Query(
+        "", max_length=500, pattern=f"^({WORDS})?$", description="trajectories: up to 8 ids"
+    ),
     split: Split = SPLIT,
     sounds: Literal["heard", "unheard"] = "heard",
     smooth: float = Query(0.0, ge=0, le=0.99, description="curves, betas: EMA as on Compare"),
@@ -115,23 +134,20 @@ def export_figure(
 ):
     """A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
     export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows."""
-    chosen = runs_by_ids(store, runs, most=16 if name == "trajectories" else 200)
+    chosen = runs_by_ids(store, runs)
+    # What goes wrong past the parameters' own rules depends on the figure and the runs
+    # (no CRFN run for betas, no episode of theirs, ...): a 409.
     try:
         if name == "curves":
-            names = [k.strip() for k in keys.split(",") if k.strip()][:6]
-            if not names:
-                raise ValueError("keys: give at least one metric key")
+            names = keys.split(",")[:6]
             view = export.PlotView(mode == "runs", (x_min, x_max), (y_min, y_max), y_log)
             figure = export.curves_figure(store, chosen, names, axis, band, width, smooth, view)
         elif name == "betas":
             figure = export.beta_figure(store, chosen, axis, band, width, smooth)
         else:
-            ids = [e.strip() for e in episodes.split(",") if e.strip()][:8]
-            if not ids:
-                raise ValueError("episodes: give the episode ids to draw, e.g. 3,17")
-            figure = export.trajectory_grid(store, chosen, ids, split, sounds, width)
+            figure = _trajectories(store, chosen, episodes, split, sounds, width)
     except ValueError as exc:
-        raise HTTPException(422, str(exc)) from None
+        raise HTTPException(409, str(exc)) from None
     return _download(figure.render(fmt), fmt, name)
 
 

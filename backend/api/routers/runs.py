@@ -24,9 +24,11 @@ from ..deps import (
     check_client_configs,
     get_settings,
     get_store,
+    id_list,
     not_found,
     require_token,
 )
+from ..run_fields import given
 from ..schemas import (
     CheckpointOut,
     CreatedRuns,
@@ -42,6 +44,9 @@ from ..schemas import (
 )
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
+Sort = Literal[tuple(f"{order}{column}" for column in queries.SORTABLE for order in ("-", ""))]
+_FIELD = "|".join(RunConfig.model_fields)
+FIELD_LIST = f"^(({_FIELD})(,({_FIELD}))*)?$"  # RunConfig field names, comma-separated
 
 
 def get_run(store: Store, run_id: int) -> Run:
@@ -51,22 +56,20 @@ def get_run(store: Store, run_id: int) -> Run:
     return run
 
 
-def parse_run_ids(text: str, most: int = 200, name: str = "runs") -> list[int]:
-    """``"3,7,9,3"`` -> [3, 7, 9] (422 naming the parameter if they are not 1 to ``most`` ids)."""
-    try:
-        ids = list(dict.fromkeys(int(r) for r in text.split(",") if r.strip()))
-    except ValueError:
-        raise HTTPException(422, f"{name}: expected comma-separated run ids, e.g. 3,7") from None
-    if not ids or len(ids) > most:
-        raise HTTPException(422, f"{name}: give 1 to {most} run ids")
-    if any(not 0 <= i <= MAX_ID for i in ids):
-        raise HTTPException(422, f"{name}: ids are positive integers")
-    return ids
+def run_ids(most: int = 200, description: str = "comma-separated run ids"):
+    """A query parameter of 1 to ``most`` run ids, e.g. ``3,7,9``: its pattern (in the OpenAPI
+    document) is what FastAPI checks, so a request that breaks it is a 422 before the route."""
+    return Query(..., max_length=2000, pattern=id_list(most), description=description)
 
 
-def runs_by_ids(store: Store, text: str, most: int = 200) -> list[Run]:
-    """``"3,7,9"`` -> those runs (422 if not ids, 404 naming the first missing one)."""
-    return [get_run(store, i) for i in parse_run_ids(text, most)]
+def parse_run_ids(text: str) -> list[int]:
+    """``"3,7,9,3"`` (checked by ``run_ids``) -> [3, 7, 9]."""
+    return list(dict.fromkeys(int(r) for r in text.split(",")))
+
+
+def runs_by_ids(store: Store, text: str) -> list[Run]:
+    """``"3,7,9"`` -> those runs (404 naming the first missing one)."""
+    return [get_run(store, i) for i in parse_run_ids(text)]
 
 
 @router.get("", response_model=RunPage)
@@ -78,23 +81,24 @@ def list_runs(
     tag: str | None = Query(None, max_length=100),
     sweep_id: int | None = Query(None, ge=0, le=MAX_ID),
     q: str | None = Query(None, max_length=200, description="search name, preset, dataset, notes"),
-    sort: str = Query("-id", description=f"one of {', '.join(queries.SORTABLE)}; '-' = desc"),
+    sort: Sort = Query("-id", description="a column; '-' first: descending"),
     limit: int = Query(50, ge=1, le=1000),
     offset: int = Query(0, ge=0, le=MAX_ID),
     archived: bool = Query(False, description="true: only archived runs (hidden otherwise)"),
     fields: str = Query(
-        "", max_length=500, description="comma-separated RunConfig fields to send per run"
+        "",
+        max_length=500,
+        description="comma-separated RunConfig fields to send per run",
+        # Checked below (naming the unknown ones), exactly as the document's pattern says.
+        json_schema_extra={"pattern": FIELD_LIST},
     ),
 ):
     where = queries.RunFilter(status, preset, fusion, tag, sweep_id, q, archived)
-    chosen = [f.strip() for f in fields.split(",") if f.strip()]
+    chosen = fields.split(",") if fields else []
     unknown = [f for f in chosen if f not in RunConfig.model_fields]
     if unknown:
-        raise HTTPException(422, f"fields: not RunConfig fields: {', '.join(unknown)}")
-    try:
-        total, page = queries.list_runs(store, where, sort, limit, offset, bool(chosen))
-    except ValueError as exc:
-        raise HTTPException(422, str(exc)) from None
+        raise HTTPException(422, f"fields: not RunConfig fields: {', '.join(map(repr, unknown))}")
+    total, page = queries.list_runs(store, where, sort, limit, offset, bool(chosen))
     items = [run_summary(r) for r in page]
     defaults = {f: RunConfig.model_fields[f].default for f in chosen}
     for item, row in zip(items, page, strict=True):
@@ -110,7 +114,7 @@ def create_runs(
     settings: Settings = Depends(get_settings),
 ):
     """Queue one run (or one per seed) from a preset and/or ``RunConfig`` fields."""
-    configs = expand(base_config(body.preset, body.config), {}, body.seeds)
+    configs = expand(base_config(body.preset, given(body.config)), {}, body.seeds)
     check_client_configs(configs, settings)
     sweep = None
     if body.seeds > 1:
@@ -121,12 +125,12 @@ def create_runs(
 
 @router.get("/batch", response_model=RunBatch)
 def run_batch(
-    ids: str = Query(..., max_length=2000, description="comma-separated run ids (at most 200)"),
+    ids: str = run_ids(description="comma-separated run ids (at most 200)"),
     store: Store = Depends(get_store),
 ):
     """Several runs with their results, which of the ids have no run, and the metric keys they
     logged: what the Compare page needs, in one request."""
-    found = {i: store.get_run(i) for i in parse_run_ids(ids, name="ids")}
+    found = {i: store.get_run(i) for i in parse_run_ids(ids)}
     present = [r for r in found.values() if r]
     return RunBatch(
         runs=[RunDetail.of(r, aggregate.run_summary(store, r)) for r in present],
@@ -136,14 +140,16 @@ def run_batch(
     )
 
 
-@router.get("/{run_id}", response_model=RunDetail)
+# ``{run_id:int}``: only digits route here, so PATCH /api/runs/batch is a 405 (GET is batch's
+# only method), not a run id that fails to parse.
+@router.get("/{run_id:int}", response_model=RunDetail)
 def run_detail(run_id: RunId, store: Store = Depends(get_store)):
     """The run, with its result (test episodes of its best val checkpoint) once it has one."""
     run = get_run(store, run_id)
     return RunDetail.of(run, aggregate.run_summary(store, run))
 
 
-@router.patch("/{run_id}", response_model=RunDetail, dependencies=[Depends(require_token)])
+@router.patch("/{run_id:int}", response_model=RunDetail, dependencies=[Depends(require_token)])
 def patch_run(run_id: RunId, body: RunPatch, store: Store = Depends(get_store)):
     """Change a run's tags or notes (nothing else of a run is editable)."""
     if not store.set_meta(run_id, tags=body.tags, notes=body.notes):
@@ -170,7 +176,7 @@ def archive_run(
         return RunDetail.of(store.set_archived(run_id, not undo))
 
 
-@router.delete("/{run_id}", dependencies=[Depends(require_token)])
+@router.delete("/{run_id:int}", dependencies=[Depends(require_token)])
 def delete_run(
     run_id: RunId,
     store: Store = Depends(get_store),
@@ -180,7 +186,7 @@ def delete_run(
     """Delete a run that is not queued or running: its points, episodes, checkpoints and its
     run folder (when it lies in the runs folder). ``confirm`` must repeat the id."""
     if confirm != run_id:
-        raise HTTPException(422, f"confirm={confirm}: repeat the run id ({run_id}) to delete it")
+        raise HTTPException(409, f"confirm={confirm}: repeat the run id ({run_id}) to delete it")
     with _run_errors(run_id):
         folder = store.delete(run_id)
     removed = remove_run_folder(folder, settings.runs_dir)

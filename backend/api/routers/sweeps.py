@@ -9,6 +9,7 @@ from ...settings import Settings
 from ...store import Store
 from ...sweeps import MAX_RUNS, base_config, count_runs, expand
 from ..deps import check_client_configs, get_settings, get_store, require_token
+from ..run_fields import given
 from ..schemas import SweepEstimate, SweepIn, SweepOut
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
@@ -24,16 +25,17 @@ def create_sweep(
 
     All runs are validated before any is queued, and they are queued in one transaction.
     """
-    planned = count_runs(body.grid, body.seeds)
-    if planned > MAX_RUNS:
-        raise HTTPException(422, f"the sweep would queue {planned} runs; the maximum is {MAX_RUNS}")
-    base = base_config(body.preset, body.config)
-    configs = expand(base, body.grid, body.seeds)
+    grid = given(body.grid)
+    planned = count_runs(grid, body.seeds)
+    if planned > MAX_RUNS:  # grid x seeds: no schema can bound a product (a 409, not a 422)
+        raise HTTPException(409, f"the sweep would queue {planned} runs; the maximum is {MAX_RUNS}")
+    base = base_config(body.preset, given(body.config))
+    configs = expand(base, grid, body.seeds)
     check_client_configs(configs, settings)
     if body.dry_run:
         estimate = estimate_sweep(store, settings, [c.model_dump() for c in configs])
         return SweepOut(ids=[], count=0, planned=planned, dry_run=True, estimate=estimate)
-    sweep = {"base_config": base, "grid": body.grid, "seeds": body.seeds}
+    sweep = {"base_config": base, "grid": grid, "seeds": body.seeds}
     ids = store.create_runs(configs, body.preset, body.name, body.tags, sweep)
     sweep_id = store.get_run(ids[0]).sweep_id
     return SweepOut(ids=ids, count=len(ids), sweep_id=sweep_id, planned=planned, dry_run=False)

@@ -12,6 +12,12 @@ const GROUP_ORDER = ["Table 1", "w/o fusion controller", "beta_init"];
 const FRAMES_PER_SECOND = 100; // a rough per-run rate for the estimate
 const COST_FIELDS = ["num_updates", "num_envs", "rollout_steps"] as const;
 
+/** The API refused the form's values: a field's own rule (422) or fields that do not go together,
+ * a sweep too large, data outside AVNAV_DATA (409); either names the fields it can. */
+function refused(err: unknown): err is ApiError {
+  return err instanceof ApiError && (err.status === 422 || err.status === 409);
+}
+
 export function orderGroups(presets: Preset[]): [string, Preset[]][] {
   const groups = new Map<string, Preset[]>();
   for (const p of presets) {
@@ -285,7 +291,7 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
       setCount(out.planned);
     } catch (err) {
       if (seq !== countSeq || isDisposed()) return;
-      if (err instanceof ApiError && err.status === 422) {
+      if (refused(err)) {
         showProblems(err.problems, err.detail);
         setCount(null, "Fix the errors to see how many runs will be queued");
       } else {
@@ -409,9 +415,9 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
     } catch (err) {
       if (isDisposed()) return;
       submitting = false;
-      if (err instanceof ApiError && err.status === 422) setCount(null, "Fix the errors to see how many runs will be queued");
+      if (refused(err)) setCount(null, "Fix the errors to see how many runs will be queued");
       else setCount(planned);
-      if (err instanceof ApiError && err.status === 422) showProblems(err.problems, err.detail);
+      if (refused(err)) showProblems(err.problems, err.detail);
       else if (err instanceof ApiError && err.status === 401) showProblems([], "This server needs its token: paste it in the top bar.");
       else showProblems([], errorText(err));
       root.querySelector(".invalid, .form-errors:not([hidden])")?.scrollIntoView({ block: "center", behavior: "smooth" });
