@@ -14,6 +14,13 @@ Floats are written with ``repr`` (JSON and CSV), so an import stores exactly the
 that were exported. A run's bundle id is derived from what identifies it (name, creation time,
 config), stored with the exported run and with the run an import creates, so importing a
 bundle twice, or into the database it came from, adds nothing.
+
+A bundle is untrusted input: anyone may have written it. An import checks each run as an API
+create checks its body (a result's status only, the config and its data folder, the limits on
+names, tags and notes), every row for its types and finite numbers, opens only regular files
+inside the bundle (plain names, no links), reads them streaming within the limits below, and
+writes all of a bundle's runs in one transaction or none. A refusal is a BundleError of one
+line that names the file, and the field.
 """
 
 from __future__ import annotations
@@ -22,21 +29,44 @@ import csv
 import gzip
 import hashlib
 import json
-from dataclasses import dataclass, field
-from datetime import datetime
+import math
+import re
+from array import array
+from collections.abc import Iterator
+from dataclasses import MISSING, dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
+from typing import Annotated, Any, Literal, get_args, get_origin
 
-from sqlalchemy import DateTime, select
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    GetPydanticSchema,
+    StringConstraints,
+    TypeAdapter,
+    ValidationError,
+    create_model,
+)
+from pydantic_core import core_schema
+from sqlalchemy import DateTime, select, text
+from sqlalchemy.orm import Session
+
+from trainer.config import ConfigError, RunConfig, problems
+from trainer.tracking import stored_fields
 
 from . import rollups
+from .bundle_files import BundleError, Folder, csv_rows, json_bytes, lines
+from .inputs import MAX_NAME, MAX_NOTES, MAX_TAGS, Tag, check_data_folder
 from .models import Checkpoint, Episode, MetricPoint, Run
-from .store import Store, _insert_episodes, _insert_points
+from .store import _EPISODE_COLUMNS, _EPISODE_JSON, Store, _copy_rows, _insert_points
 
 FORMAT = "avnav-bundle"
 VERSION = 1
 # Columns of a run that say where and how it ran on this machine, not what it found: a bundle
 # leaves them out (an imported run gets its own bundle id and no folder). Every other column of
-# the runs table travels, so a new one is exported without touching this file.
+# the runs table travels, and BundleRun below says what an import accepts in it.
 LOCAL = (
     "id", "sweep_id", "heartbeat_at", "worker_id", "cancel_requested", "run_dir",
     "recording_path", "archived_at", "bundle_id", "phase", "eta_seconds", "trained_seconds",
@@ -47,15 +77,143 @@ EPISODE_SKIP = ("id", "run_id")
 HEAVY = ("trajectory", "shortest_path")
 POINT_HEADER = ("update", "env_steps", "key", "value", "wall_time")
 
-
-class BundleError(ValueError):
-    """A bundle that cannot be read or imported; the message says why."""
+RESULT_STATUSES = ("finished", "failed", "cancelled")  # a bundle is a result: nothing to train
+BUNDLE_ID = re.compile(r"[A-Za-z0-9_-]{1,32}")  # a folder's name, never a path (the column: 32)
+INT4 = 2**31 - 1  # the largest value Postgres' integer columns hold
+MAX_POSES = 10_001  # a trajectory's: RunConfig allows episodes of at most 10,000 actions
+MAX_KEY = 100  # a metric key's length (metric_points.key)
+CONFIG_COPIES = ("seed", "fusion", "dataset", "sounds")  # run columns copied from its config
+_PG_IMPORT_LOCK = 0x415642  # "AVB": one import writes at a time (SQLite's writes are serial)
 
 
 @dataclass
 class ImportReport:
     imported: dict[str, int] = field(default_factory=dict)  # bundle id -> new run id
     present: dict[str, int] = field(default_factory=dict)  # bundle id -> run id already there
+
+
+# ---- what an import accepts: every column a bundle carries, typed, finite, within the API's
+# limits (a value a column or a response cannot hold would fail later, as a 500) -------------
+
+
+def _utc(value: datetime) -> datetime:
+    """The database keeps UTC without an offset: a time with one is converted."""
+    return value.astimezone(UTC).replace(tzinfo=None) if value.tzinfo else value
+
+
+Count = Annotated[int, Field(ge=0, le=INT4)]
+Int4 = Annotated[int, Field(ge=-INT4 - 1, le=INT4)]
+Time = Annotated[datetime, AfterValidator(_utc)]
+Key = Annotated[str, StringConstraints(min_length=1, max_length=MAX_KEY)]
+# Floats are finite everywhere (allow_inf_nan): JSON responses cannot send NaN or infinity.
+_STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+
+
+class BundleRun(BaseModel):
+    """run.json. A field a bundle lacks (written before the column existed) takes the column's
+    default; tests/test_bundle_attacks.py checks that every column a bundle carries is here."""
+
+    model_config = _STRICT
+
+    bundle_id: str
+    name: Annotated[str, StringConstraints(min_length=1, max_length=MAX_NAME)]
+    status: Literal[RESULT_STATUSES]
+    preset: Annotated[str, StringConstraints(max_length=100)] | None = None
+    config: dict[str, Any]  # RunConfig's fields, checked by _check_config
+    seed: int
+    fusion: str
+    dataset: Annotated[str, StringConstraints(max_length=300)]  # its column's (a config's: any)
+    sounds: str
+    tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS)
+    notes: Annotated[str, StringConstraints(max_length=MAX_NOTES)] = ""
+    created_at: Time
+    started_at: Time | None = None
+    finished_at: Time | None = None
+    attempts: Count = 0
+    progress: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    update: Count = 0
+    env_steps: Count = 0
+    fps: Annotated[float, Field(ge=0.0)] | None = None
+    error: str | None = None
+    best_val_spl: float | None = None
+    best_val_sr: float | None = None
+    best_val_sna: float | None = None
+    num_updates: Count = 0
+    frames_per_update: Count = 0
+
+
+class BundleCheckpoint(BaseModel):
+    model_config = _STRICT
+
+    update: Count
+    env_steps: Count
+    metrics: dict[Key, float]
+
+
+_CHECKPOINTS = TypeAdapter(list[BundleCheckpoint])
+_IMPORT_TAGS = TypeAdapter(list[Tag])
+
+# A position's coordinate (metres, and degrees for a pose's rotation), kept int or float as
+# written so that an import stores what was exported; refused as one error, not one per type.
+Coordinate = Annotated[
+    int | float,
+    GetPydanticSchema(
+        lambda _type, _handler: core_schema.union_schema(
+            [
+                core_schema.int_schema(ge=-(10**6), le=10**6, strict=True),
+                core_schema.float_schema(ge=-1e6, le=1e6, allow_inf_nan=False, strict=True),
+            ],
+            custom_error_type="coordinate",
+            custom_error_message="not a number within ±1,000,000",
+        )
+    ),
+]
+_PATHS = {
+    "trajectory": Annotated[  # poses [x, y, rotation], one per step
+        list[Annotated[list[Coordinate], Field(min_length=3, max_length=3)]],
+        Field(max_length=MAX_POSES),
+    ],
+    "shortest_path": Annotated[  # positions [x, y]
+        list[Annotated[list[Coordinate], Field(min_length=2, max_length=2)]],
+        Field(max_length=MAX_POSES),
+    ],
+}
+
+
+def _record_type(name: str, hint: Any, spec) -> Any:
+    """What an import accepts in one EpisodeRecord field: its type from the annotation (an
+    optional one may be null), a text field's length from its declaration."""
+    optional = type(None) in get_args(hint)
+    inner = next(a for a in get_args(hint) if a is not type(None)) if optional else hint
+    base = get_origin(inner) or inner
+    if base is str:
+        checked = Annotated[str, StringConstraints(max_length=spec.metadata["max_length"])]
+    elif base is list:
+        checked = _PATHS[name]  # a new list field needs its shape here
+    else:
+        checked = {int: Int4, float: float}[base]
+    return checked | None if optional else checked
+
+
+def _episode_model() -> type[BaseModel]:
+    """An episode line: the row's own columns and every stored EpisodeRecord field, derived
+    from the record so that they cannot drift apart."""
+    fields: dict[str, Any] = {
+        "kind": (Literal["eval", "train"], ...),
+        "update": (Count, ...),
+        "env_steps": (Count, ...),
+    }
+    for name, hint, spec in stored_fields():
+        default = ... if spec.default is MISSING else spec.default
+        fields[name] = (_record_type(name, hint, spec), default)
+    return create_model("BundleEpisode", __config__=_STRICT, **fields)
+
+
+_EPISODE = _episode_model()
+# An episode row as an import holds it: its values in this order (list fields as JSON text),
+# the run's id put first once the run is written.
+EPISODE_ROW = tuple(c for c in _EPISODE_COLUMNS if c != "run_id")
+_EPISODE_PLAN = tuple((c, c in _EPISODE_JSON) for c in EPISODE_ROW)
 
 
 def bundle_id_of(run: Run) -> str:
@@ -149,82 +307,218 @@ def export_runs(
     return ids
 
 
-def import_bundles(store: Store, path: Path, tags: list[str] = ()) -> ImportReport:
-    """Load every run of the bundle folder ``path`` (one transaction per run); runs already in
-    the database (same bundle id) are left as they are. ``tags`` are added to imported runs.
+# ---- import ---------------------------------------------------------------------------------
+
+
+@dataclass
+class _Run:
+    """A run of a bundle, checked; its rows once read (None: present here, not read)."""
+
+    bundle_id: str
+    columns: dict[str, Any]
+    points: _Points | None = None
+    episodes: list[tuple] | None = None
+    checkpoints: list[dict] | None = None
+
+
+def import_bundles(
+    store: Store, path: Path, tags: list[str] = (), data_dir: Path | None = None
+) -> ImportReport:
+    """Load every run of the bundle folder ``path``, all of them in one transaction or none;
+    runs already in the database (same bundle id) are left as they are. ``tags`` are added to
+    imported runs; ``data_dir`` is the folder SoundSpaces data must lie in (AVNAV_DATA).
 
     Runs are loaded in the order they were created, not the manifest's (bundle ids): a study
     imported into an empty database gets back its run numbers, so its notes stay readable."""
-    path = Path(path)
-    runs = [(path / bid, _read_json(path / bid / "run.json"))
-            for bid in read_manifest(path).get("runs", [])]  # fmt: skip
-    runs.sort(key=lambda r: (r[1].get("created_at") or "", r[0].name))
-    report = ImportReport()
-    for folder, run_json in runs:
-        bid = run_json.get("bundle_id")
-        if bid != folder.name:
-            raise BundleError(f"{folder / 'run.json'}: bundle_id {bid!r} is not its folder name")
+    if data_dir is None:
+        from .settings import load_settings
+
+        data_dir = load_settings().data_dir
+    tags = _import_tags(tags)
+    with Folder.root(Path(path)) as bundle:
+        runs = [_run(bundle, bid, tags, data_dir) for bid in _manifest(bundle)["runs"]]
+        runs.sort(key=lambda r: (r.columns["created_at"], r.bundle_id))
         with store.read() as s:
-            existing = s.scalar(select(Run.id).where(Run.bundle_id == bid))
-        if existing is not None:
-            report.present[bid] = existing
-            continue
-        points = _read_points(folder / "points.csv.gz")
-        episodes = _read_episodes(folder / "episodes.jsonl.gz")
-        checkpoints = _read_json(folder / "checkpoints.json")
-        with store.write() as s:
-            # A field a bundle lacks (written before the column existed) takes its default.
-            row = {k: run_json[k] for k in RUN_FIELDS if k in run_json}
-            for k in DATES:
-                row[k] = datetime.fromisoformat(row[k]) if row.get(k) else None
-            row["tags"] = list(dict.fromkeys([*(row.get("tags") or []), *tags]))
-            run = Run(**row, bundle_id=bid, cancel_requested=False)
-            s.add(run)
-            s.flush()
-            by_time: dict[float, list] = {}  # the points keep the times they were written at
-            for p in points:
-                by_time.setdefault(p[4], []).append(p[:4])
-            for wall_time, rows in by_time.items():
-                _insert_points(s, run.id, rows, wall_time)
-            rollups.after_insert(s, run.id, [p[:4] for p in points])
-            try:
-                _insert_episodes(s, run.id, episodes)
-            except ValueError as exc:  # a field the record requires is missing
-                raise BundleError(f"{folder / 'episodes.jsonl.gz'}: {exc}") from None
-            for c in checkpoints:
-                s.add(Checkpoint(run_id=run.id, path="", **c))
-            report.imported[bid] = run.id
+            present = _present(s, runs)
+        for run in runs:
+            if run.bundle_id not in present:  # what is here already is not read again
+                _read_rows(bundle, run)
+    return _write(store, runs)
+
+
+def _import_tags(tags) -> list[str]:
+    try:
+        return _IMPORT_TAGS.validate_python(list(tags))
+    except ValidationError as exc:
+        raise BundleError(f"import tags {list(tags)}: {_problem(exc)}") from None
+
+
+def _run(bundle: Folder, bid: str, tags: list[str], data_dir: Path) -> _Run:
+    """A run's run.json, checked: its columns as the import writes them."""
+    with bundle.folder(bid) as folder:
+        shown = folder.shown / "run.json"
+        try:
+            run = BundleRun.model_validate_json(json_bytes(folder, "run.json"))
+        except ValidationError as exc:
+            raise BundleError(f"{shown}: {_problem(exc)}") from None
+    if run.bundle_id != bid:
+        raise BundleError(f"{shown}: bundle_id: {run.bundle_id!r} is not its folder's name")
+    _check_config(run, shown, data_dir)
+    columns = run.model_dump(exclude={"bundle_id"})
+    _refuse_nul(columns, shown)
+    columns["tags"] = list(dict.fromkeys([*run.tags, *tags]))
+    if len(columns["tags"]) > MAX_TAGS:
+        raise BundleError(
+            f"{shown}: tags: {len(columns['tags'])} with the import's, more than {MAX_TAGS}"
+        )
+    return _Run(bid, columns)
+
+
+def _check_config(run: BundleRun, shown: Path, data_dir: Path) -> None:
+    """The config as an API create checks it (strictly: a bundle holds what an export wrote,
+    so a value that only converts is not one), and the run's copies of its fields."""
+    try:
+        config = RunConfig.model_validate(run.config, strict=True)
+        check_data_folder(config, data_dir)
+    except ValidationError as exc:
+        first, *rest = problems(exc)
+        raise BundleError(f"{shown}: {_config_problem(*first)}{_more(rest)}") from None
+    except ConfigError as exc:
+        raise BundleError(f"{shown}: {_config_problem(*exc.problems[0])}") from None
+    for name in CONFIG_COPIES:
+        if getattr(run, name) != getattr(config, name):
+            raise BundleError(
+                f"{shown}: {name}: {getattr(run, name)!r} is not its config's "
+                f"{getattr(config, name)!r}"
+            )
+
+
+def _refuse_nul(values: dict[str, Any], where: object) -> None:
+    """Postgres' text columns cannot hold a NUL character, which JSON can carry (\\u0000):
+    refused here, by field, rather than by the database as the run is written."""
+    for name, value in values.items():
+        if isinstance(value, str) and "\x00" in value:
+            raise BundleError(f"{where}: {name}: a NUL character, which a text column cannot hold")
+
+
+def _config_problem(name: str, message: str) -> str:
+    return f"config: {message}" if name == "config" else f"config.{name}: {message}"
+
+
+def _read_rows(bundle: Folder, run: _Run) -> None:
+    with bundle.folder(run.bundle_id) as folder:
+        run.points = _read_points(folder)
+        run.episodes = _read_episodes(folder)
+        run.checkpoints = _read_checkpoints(folder)
+
+
+def _present(s: Session, runs: list[_Run]) -> dict[str, int]:
+    """bundle id -> run id of the bundle's runs this database holds."""
+    ids = [r.bundle_id for r in runs]
+    return dict(s.execute(select(Run.bundle_id, Run.id).where(Run.bundle_id.in_(ids))).all())
+
+
+def _write(store: Store, runs: list[_Run]) -> ImportReport:
+    """Every run not here yet, in one transaction. Imports of one bundle at once (a double
+    click) take turns and the second finds the runs present: on SQLite a write transaction
+    waits for the other, on Postgres an advisory lock makes it."""
+    report = ImportReport()
+    with store.write() as s:
+        if s.get_bind().dialect.name == "postgresql":
+            s.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_IMPORT_LOCK})
+        present = _present(s, runs)
+        for run in runs:
+            if run.bundle_id in present:
+                report.present[run.bundle_id] = present[run.bundle_id]
+            elif run.points is None:  # deleted between the two looks
+                raise BundleError(f"run {run.bundle_id} left the database during the import")
+            else:
+                report.imported[run.bundle_id] = _insert(s, run)
     return report
 
 
-def _write_json(path: Path, data) -> None:
-    path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+def _insert(s: Session, run: _Run) -> int:
+    row = Run(**run.columns, bundle_id=run.bundle_id, cancel_requested=False)
+    s.add(row)
+    s.flush()
+    by_time: dict[float, list] = {}  # the points keep the times they were written at
+    for *point, wall_time in run.points.rows():
+        by_time.setdefault(wall_time, []).append(point)
+    for wall_time, rows in by_time.items():
+        _insert_points(s, row.id, rows, wall_time)
+    rollups.after_insert(s, row.id, [p for rows in by_time.values() for p in rows])
+    _copy_rows(s, "episodes", ("run_id", *EPISODE_ROW), ((row.id, *e) for e in run.episodes))
+    for c in run.checkpoints:
+        s.add(Checkpoint(run_id=row.id, path="", **c))
+    return row.id
 
 
-def _read_json(path: Path):
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise BundleError(f"{path} is missing: not a complete bundle") from None
-    except json.JSONDecodeError as exc:
-        raise BundleError(f"{path} is not valid JSON ({exc})") from None
+def _problem(exc: ValidationError) -> str:
+    """A validation error as 'field: what is wrong', after 'item N: ' in a list (numbered from
+    1): the first problem, and how many more."""
+    first, *rest = exc.errors()
+    loc = list(first["loc"])
+    item = f"item {loc.pop(0) + 1}: " if loc and isinstance(loc[0], int) else ""
+    where = ".".join(map(str, loc))
+    message = {"extra_forbidden": "not a field a bundle carries", "missing": "missing"}.get(
+        first["type"], first["msg"]
+    )
+    value = first.get("input")  # a short value, to recognise; a long text is its length's fault
+    if isinstance(value, str | int | float | None) and len(repr(value)) <= 40:
+        message += f" (got {value!r})"
+    return f"{item}{where}: {message}{_more(rest)}" if where else f"{item}{message}{_more(rest)}"
+
+
+def _more(rest: list) -> str:
+    return f" (and {len(rest)} more problems)" if rest else ""
 
 
 def read_manifest(path: Path) -> dict:
-    """The manifest of the bundle folder ``path``, checked (format, version)."""
-    if not path.is_dir():
-        raise BundleError(f"{path} is not a folder (give the folder `avnav bundle export` wrote)")
-    manifest = _read_json(path / "manifest.json")
+    """The manifest of the bundle folder ``path``, checked (format, version, runs, title)."""
+    with Folder.root(Path(path)) as bundle:
+        return _manifest(bundle)
+
+
+def _manifest(bundle: Folder) -> dict:
+    shown = bundle.shown / "manifest.json"
+    try:
+        manifest = json.loads(json_bytes(bundle, "manifest.json"))
+    except (ValueError, RecursionError) as exc:  # not JSON, not UTF-8, nested past the stack
+        raise BundleError(f"{shown} is not valid JSON ({exc})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise BundleError(f"{path / 'manifest.json'} is not an AVNav Lab bundle manifest")
+        raise BundleError(f"{shown} is not an AVNav Lab bundle manifest")
     version = manifest.get("version")
     if version != VERSION:
         newer = isinstance(version, int) and version > VERSION
         raise BundleError(
-            f"{path} is bundle format version {version}; this AVNav Lab reads version {VERSION}"
-            + (" (upgrade AVNav Lab to import it)" if newer else "")
+            f"{bundle.shown} is bundle format version {version}; this AVNav Lab reads version "
+            f"{VERSION}" + (" (upgrade AVNav Lab to import it)" if newer else "")
         )
+    _check_runs(manifest.get("runs", []), shown)
+    title = manifest.get("title")
+    if title is not None and not (isinstance(title, str) and len(title) <= MAX_NAME):
+        raise BundleError(f"{shown}: title: not a text of at most {MAX_NAME} characters")
     return manifest
+
+
+def _check_runs(runs, shown: Path) -> None:
+    """The manifest's runs: names of folders in the bundle, each once (never a path)."""
+    if not isinstance(runs, list):
+        raise BundleError(f"{shown}: runs: not a list of run folders")
+    seen = set()
+    for i, bid in enumerate(runs):
+        if not (isinstance(bid, str) and BUNDLE_ID.fullmatch(bid)):
+            raise BundleError(
+                f"{shown}: runs[{i}]: {bid!r} is not a run folder's name (letters, digits, "
+                "'_' and '-', at most 32: no path)"
+            )
+        if bid in seen:
+            raise BundleError(f"{shown}: runs[{i}]: {bid!r} is listed twice")
+        seen.add(bid)
+
+
+def _write_json(path: Path, data) -> None:
+    path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
 
 
 def _write_points(path: Path, rows) -> None:
@@ -235,32 +529,103 @@ def _write_points(path: Path, rows) -> None:
             w.writerow((u, e, k, repr(v), repr(t)))
 
 
-def _read_points(path: Path) -> list[tuple[int, int, str, float, float]]:
-    try:
-        with gzip.open(path, "rt", encoding="utf-8", newline="") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            rows = [(int(u), int(e), k, float(v), float(t)) for u, e, k, v, t in reader]
-    except FileNotFoundError:
-        raise BundleError(f"{path} is missing: not a complete bundle") from None
-    except (OSError, ValueError) as exc:
-        raise BundleError(f"{path} cannot be read ({exc})") from None
+class _Points:
+    """A run's metric points as columns: 28 bytes a point, where tuples of Python objects took
+    220 (a bundle of short lines would have cost 20 times its inflated size in memory)."""
+
+    def __init__(self):
+        self.update, self.env_steps, self.key = array("i"), array("i"), array("i")
+        self.value, self.wall_time = array("d"), array("d")
+        self.keys: dict[str, int] = {}  # key -> its number, in the order first seen
+
+    def append(self, update: int, env_steps: int, key: str, value: float, wall_time: float):
+        self.update.append(update)
+        self.env_steps.append(env_steps)
+        self.key.append(self.keys.setdefault(key, len(self.keys)))
+        self.value.append(value)
+        self.wall_time.append(wall_time)
+
+    def rows(self) -> Iterator[tuple[int, int, str, float, float]]:
+        """(update, env_steps, key, value, wall_time) of each point, in the file's order."""
+        keys = list(self.keys)
+        return zip(
+            self.update,
+            self.env_steps,
+            (keys[k] for k in self.key),
+            self.value,
+            self.wall_time,
+            strict=True,
+        )
+
+
+def _read_points(folder: Folder) -> _Points:
+    shown = folder.shown / "points.csv.gz"
+    rows = csv_rows(folder, "points.csv.gz")
+    _, header = next(rows, (1, None))
     if header != list(POINT_HEADER):
-        raise BundleError(f"{path}: unexpected header {header}")
-    return rows
+        raise BundleError(f"{shown} line 1: header: {header}, expected {list(POINT_HEADER)}")
+    points = _Points()
+    for number, fields in rows:
+        points.append(*_point(fields, f"{shown} line {number}"))
+    return points
 
 
-def _read_episodes(path: Path) -> list[dict]:
-    columns = {c.name for c in Episode.__table__.columns} - set(EPISODE_SKIP)
+def _point(fields: list[str], where: str) -> tuple[int, int, str, float, float]:
+    if len(fields) != len(POINT_HEADER):
+        raise BundleError(f"{where}: {len(fields)} columns, expected {len(POINT_HEADER)}")
+    update, env_steps, key, value, wall_time = fields
+    if not 0 < len(key) <= MAX_KEY:
+        raise BundleError(f"{where}: key: {len(key)} characters, expected 1 to {MAX_KEY}")
+    _refuse_nul({"key": key}, where)
+    return (
+        _count(update, "update", where),
+        _count(env_steps, "env_steps", where),
+        key,
+        _finite(value, "value", where),
+        _finite(wall_time, "wall_time", where),
+    )
+
+
+def _count(raw: str, name: str, where: str) -> int:
     try:
-        with gzip.open(path, "rt", encoding="utf-8") as f:
-            rows = [json.loads(line) for line in f if line.strip()]
-    except FileNotFoundError:
-        raise BundleError(f"{path} is missing: not a complete bundle") from None
-    except (OSError, ValueError) as exc:
-        raise BundleError(f"{path} cannot be read ({exc})") from None
-    for i, row in enumerate(rows):
-        unknown = set(row) - columns
-        if unknown:
-            raise BundleError(f"{path} line {i + 1}: unknown episode fields {sorted(unknown)}")
+        value = int(raw)
+    except ValueError:  # also past Python's 4,300 digits
+        raise BundleError(f"{where}: {name}: {raw[:40]!r} is not a whole number") from None
+    if not 0 <= value <= INT4:
+        raise BundleError(f"{where}: {name}: {value} is not in 0 to {INT4:,}")
+    return value
+
+
+def _finite(raw: str, name: str, where: str) -> float:
+    try:
+        value = float(raw)
+    except ValueError:
+        raise BundleError(f"{where}: {name}: {raw[:40]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise BundleError(f"{where}: {name}: {raw!r} is not a finite number")
+    return value
+
+
+def _read_episodes(folder: Folder) -> list[tuple]:
+    shown = folder.shown / "episodes.jsonl.gz"
+    rows = []
+    for number, line in lines(folder, "episodes.jsonl.gz"):
+        if not line.strip():
+            continue
+        try:
+            record = _EPISODE.model_validate_json(line)
+        except ValidationError as exc:
+            raise BundleError(f"{shown} line {number}: {_problem(exc)}") from None
+        values = record.__dict__
+        _refuse_nul(values, f"{shown} line {number}")
+        rows.append(tuple(json.dumps(values[c]) if j else values[c] for c, j in _EPISODE_PLAN))
     return rows
+
+
+def _read_checkpoints(folder: Folder) -> list[dict]:
+    shown = folder.shown / "checkpoints.json"
+    try:
+        rows = _CHECKPOINTS.validate_json(json_bytes(folder, "checkpoints.json"))
+    except ValidationError as exc:
+        raise BundleError(f"{shown}: {_problem(exc)}") from None
+    return [r.model_dump() for r in rows]

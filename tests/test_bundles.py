@@ -110,10 +110,10 @@ def test_bad_bundles_and_unfinished_runs_are_refused_with_the_reason(store, tmp_
     broken = max(created, key=created.get)
     with gzip.open(out / broken / "points.csv.gz", "wt") as f:
         f.write("update,env_steps,key,value,wall_time\n1,16,loss,not-a-number,0\n")
-    with pytest.raises(BundleError, match="points.csv.gz cannot be read"):
+    with pytest.raises(BundleError, match="points.csv.gz line 2: value: 'not-a-number' is not"):
         import_bundles(other, out)
-    # The runs before the broken one were imported whole, the broken one not at all.
-    assert sorted(r.bundle_id for r in other.list_runs()) == sorted(set(created) - {broken})
+    # All or nothing: the runs before the broken one were read, none of them written.
+    assert other.list_runs() == []
     # An episode line without a field the record requires: refused by name, nothing written.
     export_runs(store, ids, tmp_path / "good")
     shutil.copy(tmp_path / "good" / broken / "points.csv.gz", out / broken / "points.csv.gz")
@@ -122,9 +122,9 @@ def test_bad_bundles_and_unfinished_runs_are_refused_with_the_reason(store, tmp_
     del first["spl"]
     with gzip.open(out / broken / "episodes.jsonl.gz", "wt") as f:
         f.write("\n".join([json.dumps(first), *lines[1:]]) + "\n")
-    with pytest.raises(BundleError, match=r"episodes.jsonl.gz: an episode row lacks \['spl'\]"):
+    with pytest.raises(BundleError, match=r"episodes.jsonl.gz line 1: spl: missing"):
         import_bundles(other, out)
-    assert broken not in {r.bundle_id for r in other.list_runs()}
+    assert other.list_runs() == []
     with pytest.raises(BundleError, match="not a folder"):
         import_bundles(other, tmp_path / "missing")
 

@@ -2,6 +2,7 @@
 fresh database, give exactly the results table written from the database it trained in."""
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -90,8 +91,8 @@ def lose_last_runs(store: Store, tmp_path: Path, count: int) -> tuple[int, Path]
     gone = {r.bundle_id for r in lost}
     manifest["runs"] = [b for b in manifest["runs"] if b not in gone]
     (folder / "manifest.json").write_text(json.dumps(manifest))
-    for bundle in manifest["runs"]:
-        (folder / bundle).symlink_to(STUDY / bundle)
+    for bundle in manifest["runs"]:  # copies: an import follows no link inside a bundle
+        shutil.copytree(STUDY / bundle, folder / bundle)
     return len(runs) - count, folder
 
 

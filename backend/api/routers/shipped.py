@@ -64,9 +64,9 @@ async def import_shipped(
     folder = settings.results_dir / name
     tags = ["shipped", f"study:{name}"]
     try:
-        report = await run_in_threadpool(import_bundles, store, folder, tags)
-    except BundleError as exc:
-        raise HTTPException(422, str(exc)) from None
+        report = await run_in_threadpool(import_bundles, store, folder, tags, settings.data_dir)
+    except BundleError as exc:  # the request is right; the study on this server is not
+        raise HTTPException(409, str(exc)) from None
     return {
         "name": name,
         "tag": f"study:{name}",

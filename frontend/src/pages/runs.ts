@@ -427,8 +427,9 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
           btn.onclick = async () => {
             btn.disabled = true;
             btn.textContent = "Importing…";
-            // Each run is its own transaction, so the listing's count says how far it got (a
-            // whole study takes tens of seconds); the note stays while the table fills.
+            // The study's runs are written in one transaction (all or none), so the listing's
+            // count moves only for runs already in (another tab's import); the note and its
+            // spinner stay until the import answers (a whole study takes tens of seconds).
             const say = (imported: number) => {
               clear(importNote);
               importNote.append(h("span", { class: "spinner" }), `Importing the ${study.title}: ${int(imported)} of ${int(study.runs)} runs imported…`);
