@@ -11,7 +11,9 @@ import itertools
 import os
 import subprocess
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
@@ -26,6 +28,7 @@ from trainer.presets import preset_config
 
 HEALTH_TIMEOUT = 3.0  # s: an idle server answers in milliseconds; a frozen one never does
 OPEN_SECONDS = 0.2  # how long each stream is read before the client leaves
+PARALLEL = 4  # streams open at once
 ENDS_WITHIN = 10.0  # s: a finished run's stream sends what it has, then ``end``
 
 
@@ -122,13 +125,22 @@ def test_no_stream_freezes_the_server(server):
     cases = stream_cases(runs, heads)
     assert len(cases) == 3 * 4 * 3 * 5 + 3 * 4 + 1
     finished = f"/api/runs/{runs['finished']}/events"
-    problems = []
-    with httpx.Client(base_url=base) as client:
-        for path, query, headers in cases:
-            found = probe(client, base, path, query, headers, ends=path == finished)
-            problems += [(p, path, query, headers) for p in found]
-            if any(p[0] != "did not end" for p in problems):
-                break  # a frozen server stays frozen: the cases after it say nothing
+    frozen = threading.Event()  # a frozen server stays frozen: the cases after it say nothing
+
+    def run(case) -> list[tuple]:
+        if frozen.is_set():
+            return []
+        path, query, headers = case
+        found = probe(client, base, path, query, headers, ends=path == finished)
+        if any(p != "did not end" for p in found):
+            frozen.set()
+        return [(p, path, query, headers) for p in found]
+
+    # A few streams open at once (each still probed while it is open): the cases take a
+    # quarter of the time they take one after the other.
+    limits = httpx.Limits(max_connections=4 * PARALLEL)
+    with httpx.Client(base_url=base, limits=limits) as client, ThreadPoolExecutor(PARALLEL) as pool:
+        problems = [p for found in pool.map(run, cases) for p in found]
     assert problems == [], problems
 
 
