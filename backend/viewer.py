@@ -40,7 +40,9 @@ RUN_COLOURS = [(31, 119, 180), (255, 127, 14), (148, 103, 189), (140, 86, 75), (
 PATH_HEIGHT = 0.05  # m above the floor, so lines are not hidden in it
 SHORTEST = (0, 200, 0)
 START, GOAL = (0, 0, 200), (200, 0, 0)
-VIEW_KEY = r"[A-Za-z0-9_-]{8,64}"  # what the dashboard makes: 32 random hex digits
+# What the dashboard makes: 32 random hex digits (128 bits: a view nobody was given cannot be
+# guessed, so only the tab that made it, through the API, chooses what it shows).
+VIEW_KEY = r"[0-9a-f]{32}"
 _VIEW_PATH = re.compile(rf"/view/({VIEW_KEY})/?")
 KEPT_VIEWS = 1024  # selections remembered for keys no tab has open (a reload gets its own back)
 MAX_RUNS = 8

@@ -175,7 +175,8 @@ def test_text_from_data_is_drawn_literally(store, viewer):
 def test_view_keys_come_only_from_the_view_path():
     assert view_key(f"/view/{KEY_A}") == KEY_A
     assert view_key(f"/view/{KEY_A}/?x=1") == KEY_A
-    for path in ("/", "/view/", "/view/short", f"/view/{KEY_A}/../x", f"/other/{KEY_A}"):
+    for path in ("/", "/view/", "/view/short", f"/view/{KEY_A}/../x", f"/other/{KEY_A}",
+                 f"/view/{KEY_A.upper()}", f"/view/{KEY_A}0"):  # fmt: skip
         assert view_key(path) is None, path
 
 
@@ -205,7 +206,7 @@ def test_the_app_starts_and_stops_its_viewer(settings):
         # An id beyond what the database stores is a 422, not a 500 from the driver.
         huge = client.post("/api/viewer/show", json=body | {"runs": [2**70]})
         assert huge.status_code == 422
-        for bad_view in ("", "short", "../../etc", KEY_A + "!"):
+        for bad_view in ("", "short", "../../etc", KEY_A + "!", "g" * 32, KEY_A[:-1]):
             r = client.post("/api/viewer/show", json=body | {"view": bad_view})
             assert r.status_code == 422, bad_view
         no_view = {k: v for k, v in body.items() if k != "view"}
