@@ -39,9 +39,10 @@ services:
       <<: *env
       AVNAV_VIEWER_PORT: "8080"
       # The viser viewer has no login: each browser tab is its own view, chosen through the API
-      # (with the token), and its websocket refuses other sites' pages. Published so that the
-      # dashboard can embed it; set AVNAV_ALLOWED_HOSTS to this server's name(s) so that a
-      # rebound DNS name is refused too. Remove AVNAV_VIEWER_HOST to keep it in-container.
+      # (with the token); its websocket refuses other sites' pages and every connection without
+      # a view key the API issued. Published so that the dashboard can embed it; set
+      # AVNAV_ALLOWED_HOSTS to this server's name(s) so that a rebound DNS name is refused too.
+      # Remove AVNAV_VIEWER_HOST to keep it in-container.
       AVNAV_VIEWER_HOST: "0.0.0.0"
     ports:
       - "8000:8000"

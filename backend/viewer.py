@@ -1,19 +1,22 @@
 """The 3D viewer (viser, on its own port): a scene's mesh and several runs' walks of one episode.
 
 Every browser tab is a view of its own: what one tab shows (its selection, its scene, its
-camera) changes no other tab's. The dashboard embeds the viewer in an ``<iframe>`` whose
-websocket URL carries a random view key (``ws://<host>:<port>/view/<key>``) and picks what
-that view shows through the API (``POST /api/viewer/show`` with the key); every tab connected
-with the key (the iframe, its "open in a new tab", a reload) shows the same, and nobody without
-the key can change it. Without a token the viewer also has controls of its own (runs, episode),
-which change only the tab they are clicked in; with ``AVNAV_TOKEN`` set it has none: what it
-shows is chosen through the API, which needs the token.
+camera) changes no other tab's. The dashboard asks the API for a view key (``GET
+/api/viewer``: 128 random bits, issued by the viewer), embeds the viewer in an ``<iframe>``
+whose websocket URL carries it (``ws://<host>:<port>/view/<key>``) and picks what that view
+shows through the API (``POST /api/viewer/show`` with the key, and the token when one is set);
+every tab connected with the key (the iframe, its "open in a new tab", a reload) shows the
+same. The viewer has no controls of its own that choose what it shows.
 
-The viewer has no login, so it guards its websocket as the API guards its changes
-(api/guard.py): a connection whose ``Origin`` is another site's, or whose ``Host`` the server
-does not answer (DNS rebinding), is closed before anything is sent to it. Every text drawn from
-data (episode ids, errors) is escaped: viser renders a markdown's raw HTML as it is. viser's
-share button (a public tunnel to the viewer) is gone, and its request ignored.
+The viewer has no login, so its websocket admits only what the dashboard opens: a connection
+is closed before anything is sent to it when its ``Host`` is not one the server answers (DNS
+rebinding), its ``Origin`` is another site's, or its view key is not one the API issued. The
+key is what a hostile page cannot have: viser's page takes its websocket server from its URL
+and runs the JavaScript that server sends, so a page elsewhere can run script with the
+viewer's own origin; it still cannot read the dashboard's key (another origin: the dashboard's
+port), so the viewer admits it to nothing. Every text drawn from data (episode ids, errors) is
+escaped: viser renders a markdown's raw HTML as it is. viser's share button (a public tunnel to
+the viewer) is gone, and its request ignored.
 
 With "live" on, a background thread looks for newer evaluations of each view's episode every few
 seconds, so a running job's new checkpoint shows up without a reload.
@@ -24,6 +27,7 @@ from __future__ import annotations
 import html
 import logging
 import re
+import secrets
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -44,10 +48,12 @@ START, GOAL = (0, 0, 200), (200, 0, 0)
 # guessed, so only the tab that made it, through the API, chooses what it shows).
 VIEW_KEY = r"[0-9a-f]{32}"
 _VIEW_PATH = re.compile(rf"/view/({VIEW_KEY})/?")
-KEPT_VIEWS = 1024  # selections remembered for keys no tab has open (a reload gets its own back)
-MAX_RUNS = 8
+# Issued keys remembered, with their selections (a reload gets its own back); past this, the
+# oldest with no tab open are forgotten (anyone can ask for keys: a tab open keeps its own).
+KEPT_VIEWS = 1024
 POLICY_VIOLATION = 1008  # websocket close code
 INTRO = "**AVNav Lab**: the same episode walked by several runs"
+NOTHING_YET = "Open an episode on the dashboard's run page to draw it here."
 
 log = logging.getLogger(__name__)
 
@@ -62,16 +68,14 @@ class Selection:
 
 @dataclass
 class ClientView:
-    """One connected tab: its selection, what it has drawn and its own GUI."""
+    """One connected tab: its view key, selection, what it has drawn and its own GUI."""
 
     client: object  # viser.ClientHandle
-    key: str | None
+    key: str
     selection: Selection = field(default_factory=Selection)
     shown: dict[int, int] = field(default_factory=dict)  # run -> id of the episode row drawn
     legend: object = None
     live: object = None
-    runs: object = None  # the run and episode fields, without a token only
-    episode: object = None
 
 
 def segments(points: np.ndarray) -> np.ndarray:
@@ -99,7 +103,7 @@ _MARKDOWN = re.compile(r"([\\`*_{}\[\]()#+\-.!|~>])")
 def plain(text: object) -> str:
     """``text`` as markdown that shows it literally: HTML escaped (viser renders raw HTML) and
     markdown's punctuation backslashed (no links, emphasis or lists made from data)."""
-    return _MARKDOWN.sub(r"\\\1", html.escape(str(text), quote=True))
+    return _MARKDOWN.sub(r"\\\1", html.escape(str(text), quote=False))
 
 
 def view_key(path: str) -> str | None:
@@ -125,32 +129,30 @@ class Viewer:
         host: str = "127.0.0.1",
         port: int = 0,
         poll: float = 3.0,
-        token_required: bool = False,
         hosts: frozenset[str] | None = None,
     ):
-        """``token_required``: the server has a token, so the viewer has no controls of its own;
-        ``hosts``: the Host names it answers (api.guard.allowed_hosts), None for any."""
+        """``hosts``: the Host names it answers (api.guard.allowed_hosts), None for any."""
         import viser
         from viser._messages import ShareUrlRequest
 
         self.store = store
-        self.token_required = token_required
         self.hosts = hosts
         self.server = viser.ViserServer(host=host, port=port, label="AVNav Lab", verbose=False)
         self._views: dict[int, ClientView] = {}  # by viser client id
-        self._keys: dict[int, str | None] = {}  # client id -> view key, set at the handshake
-        self._kept: OrderedDict[str, Selection] = OrderedDict()  # view key -> its selection
+        self._keys: dict[int, str] = {}  # client id -> view key, set as its handshake passed
+        self._kept: OrderedDict[str, Selection] = OrderedDict()  # issued key -> its selection
         self._lock = threading.RLock()
         self._stop = threading.Event()
+        infra = self.server._websock_server
         # Before viser's own client handling: the check runs at the handshake, before any
         # message (the scene, the GUI) is sent to the connection.
-        self.server._websock_server.on_client_connect(self._admit)
+        infra.on_client_connect(self._admit)
+        infra.on_client_disconnect(self._gone)  # also the connections never admitted
         # viser's share button asks the server to open a public tunnel to it (share.viser.studio):
         # from any tab, the whole viewer on the internet. Neither the button nor the request.
         self.server.gui.configure_theme(show_share_button=False)
-        self.server._websock_server.unregister_handler(ShareUrlRequest)
+        infra.unregister_handler(ShareUrlRequest)
         self.server.on_client_connect(self._connect)
-        self.server.on_client_disconnect(self._disconnect)
         self._poller = threading.Thread(target=self._poll, args=(poll,), daemon=True)
         self._poller.start()
 
@@ -158,92 +160,83 @@ class Viewer:
     def port(self) -> int:
         return self.server.get_port()
 
+    def issue_view(self) -> str:
+        """A new view key, which a tab's websocket URL must carry to be admitted."""
+        key = secrets.token_hex(16)
+        with self._lock:
+            self._kept[key] = Selection()
+            open_keys = {v.key for v in self._views.values()}
+            closed = [k for k in self._kept if k not in open_keys]  # the oldest used first
+            for old in closed[: max(len(self._kept) - KEPT_VIEWS, 0)]:
+                del self._kept[old]
+        return key
+
     async def _admit(self, conn) -> None:
-        """At the websocket handshake: refuse a foreign Origin or Host, note the view key.
-        viser offers no hook here, so this reads its raw connection (the handshake's request);
-        if it cannot be found the connection is refused, never admitted unchecked."""
+        """At the websocket handshake: refuse a foreign Host or Origin and a key the API did
+        not issue. viser offers no hook here, so this reads its raw connection (the handshake's
+        request); one it cannot find gets no key, so no view: it is sent nothing of a run. On
+        viser's event loop, so no lock is taken (a redraw holds it through database reads)."""
         connection = getattr(self.server._websock_server, "_live_connections", {}).get(
             conn.client_id
         )
         request = getattr(connection, "request", None)
-        problem = "cannot check the connection" if request is None else None
-        problem = problem or refusal(request.headers, self.hosts)
+        if request is None:
+            log.warning("viewer: cannot check a connection's handshake: not admitted")
+            return
+        key = view_key(request.path)
+        problem = refusal(request.headers, self.hosts)
+        if problem is None and key not in self._kept:
+            problem = "not a view the dashboard opened (reload the run page for a new one)"
         if problem is not None:
             log.warning("viewer: %s", problem)
-            if connection is not None:
-                await connection.close(POLICY_VIOLATION, problem)
+            await connection.close(POLICY_VIOLATION, problem)
             return
-        with self._lock:
-            self._keys[conn.client_id] = view_key(request.path)
+        self._keys[conn.client_id] = key  # one dict assignment: atomic under the GIL
+
+    def _gone(self, conn) -> None:
+        """On viser's event loop too: no lock, single dict operations (atomic under the GIL)."""
+        self._keys.pop(conn.client_id, None)
+        self._views.pop(conn.client_id, None)
 
     def _connect(self, client) -> None:
+        key = self._keys.get(client.client_id)
+        if key is None:  # refused at the handshake, or gone since
+            return
         with self._lock:
-            if client.client_id not in self._keys:  # refused at the handshake
-                return
-            key = self._keys[client.client_id]
             view = ClientView(client, key)
             if key in self._kept:  # a reload, or a tab opened after the dashboard chose
                 self._kept.move_to_end(key)
                 view.selection = self._kept[key]
-            self._gui(view)
+            gui = client.gui
+            gui.add_markdown(INTRO)
+            view.live = gui.add_checkbox("Live", True, hint="follow new evaluations")
+            view.legend = gui.add_markdown(NOTHING_YET)
+            if client.client_id not in self._keys:  # it left meanwhile
+                return
             self._views[client.client_id] = view
             self._redraw(view, force=True)
 
-    def _disconnect(self, client) -> None:
-        with self._lock:
-            self._views.pop(client.client_id, None)
-            self._keys.pop(client.client_id, None)
-
-    def _gui(self, view: ClientView) -> None:
-        gui = view.client.gui
-        gui.add_markdown(INTRO)
-        if not self.token_required:  # with a token, what it shows is the API's to choose
-            view.runs = gui.add_text("Runs", "", hint="comma-separated run ids")
-            view.episode = gui.add_text("Episode", "", hint="episode id")
-        view.live = gui.add_checkbox("Live", True, hint="follow new evaluations")
-        if not self.token_required:
-            show = gui.add_button("Show")
-
-            @show.on_click
-            def _(_event) -> None:
-                runs = [int(r) for r in view.runs.value.split(",") if r.strip().isdigit()]
-                episode = view.episode.value.strip()[:64] or None
-                self._choose(view.key, [view], Selection(runs[:MAX_RUNS], episode))
-
-        view.legend = gui.add_markdown("")
-
-    def show(self, key: str, runs: list[int], episode_id: str | None, split: str = "val",
+    def show(self, key: str, runs: list[int], episode_id: str, split: str = "val",
              sounds: str = "heard") -> dict:  # fmt: skip
         """Draw ``episode_id`` as each of ``runs`` last walked it, in every tab of view
-        ``key`` (and in any that opens it later); returns the runs that walked it."""
+        ``key`` (and in any that opens it later); returns the runs that walked it. KeyError
+        for a key the viewer did not issue (or has forgotten)."""
+        selection = Selection(list(runs), episode_id, split, sounds)
         with self._lock:
-            views = [v for v in self._views.values() if v.key == key]
-            self._choose(key, views, Selection(list(runs), episode_id, split, sounds))
-        found = same_episode(self.store, runs, episode_id, split, sounds) if episode_id else {}
+            if key not in self._kept:
+                raise KeyError(key)
+            self._kept[key] = selection
+            self._kept.move_to_end(key)
+            for view in list(self._views.values()):
+                if view.key == key:
+                    view.selection = selection
+                    self._redraw(view, force=True)
+        found = same_episode(self.store, runs, episode_id, split, sounds)
         return {"drawn": sorted(r for r, e in found.items() if e is not None)}
-
-    def _choose(self, key: str | None, views: list[ClientView], selection: Selection) -> None:
-        with self._lock:
-            if key is not None:
-                self._kept[key] = selection
-                self._kept.move_to_end(key)
-                while len(self._kept) > KEPT_VIEWS:
-                    self._kept.popitem(last=False)
-            for view in views:
-                view.selection = selection
-                if view.runs is not None:
-                    view.runs.value = ",".join(map(str, selection.runs))
-                    view.episode.value = selection.episode_id or ""
-                self._redraw(view, force=True)
 
     def _redraw(self, view: ClientView, force: bool = False) -> None:
         sel, scene = view.selection, view.client.scene
         if not sel.runs or sel.episode_id is None:
-            view.legend.content = (
-                "Open an episode on the dashboard's run page to draw it here."
-                if self.token_required
-                else "Give run ids and an episode id, then Show."
-            )
             return
         found = same_episode(self.store, sel.runs, sel.episode_id, sel.split, sel.sounds)
         latest = {r: e.id for r, e in found.items() if e is not None}
@@ -299,8 +292,7 @@ class Viewer:
 
     def views(self) -> dict[int, ClientView]:
         """The connected tabs by viser client id (for tests and benchmarks)."""
-        with self._lock:
-            return dict(self._views)
+        return dict(self._views)
 
     @staticmethod
     def node_names(view: ClientView) -> list[str]:

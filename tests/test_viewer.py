@@ -16,10 +16,10 @@ from conftest import episode_row
 from fastapi.testclient import TestClient
 
 from backend.api.app import create_app
-from backend.viewer import Viewer, plain, refusal, view_key
+from backend.viewer import NOTHING_YET, Viewer, plain, refusal, view_key
 from trainer.presets import preset_config
 
-KEY_A, KEY_B = "a" * 32, "b" * 32
+KEY_A = "a" * 32  # a well-formed key (view_key), never issued
 
 
 @pytest.fixture
@@ -77,10 +77,16 @@ def wait_for(condition, timeout: float = 10.0):
     return condition()
 
 
-def view_of(viewer, key):
-    """The one connected tab of view ``key`` (waits for it to connect)."""
-    found = wait_for(lambda: [v for v in viewer.views().values() if v.key == key])
-    assert len(found) == 1, found
+def view_of(viewer, key, not_client: int | None = None):
+    """The one connected tab of view ``key`` (waits for it to connect; ``not_client``: and for
+    that client, which has left, to be gone)."""
+
+    def one():
+        found = [v for v in viewer.views().values() if v.key == key]
+        return found if len(found) == 1 and found[0].client.client_id != not_client else None
+
+    found = wait_for(one)
+    assert found, [v.key for v in viewer.views().values()]
     return found[0]
 
 
@@ -96,10 +102,13 @@ def test_each_view_draws_its_own_episode_and_follows_new_evaluations(store, view
     assert port_open(viewer.port)
     page = httpx.get(f"http://127.0.0.1:{viewer.port}/")
     assert page.status_code == 200 and "x-frame-options" not in page.headers  # embeddable
-    tab_a, tab_b = Tab(viewer.port, KEY_A), Tab(viewer.port, KEY_B)
-    view_a, view_b = view_of(viewer, KEY_A), view_of(viewer, KEY_B)
-    assert viewer.show(KEY_A, [a, b], "3") == {"drawn": [a]}
-    assert viewer.show(KEY_B, [a], "5") == {"drawn": [a]}
+    key_a, key_b = viewer.issue_view(), viewer.issue_view()
+    assert key_a != key_b and view_key(f"/view/{key_a}") == key_a
+    tab_a, tab_b = Tab(viewer.port, key_a), Tab(viewer.port, key_b)
+    view_a, view_b = view_of(viewer, key_a), view_of(viewer, key_b)
+    assert view_a.legend.content == NOTHING_YET
+    assert viewer.show(key_a, [a, b], "3") == {"drawn": [a]}
+    assert viewer.show(key_b, [a], "5") == {"drawn": [a]}
     nodes = viewer.node_names(view_a)
     for name in ("/scene/mesh", "/episode/shortest_path", "/episode/start", "/episode/goal",
                  f"/runs/run{a}"):  # fmt: skip
@@ -119,20 +128,30 @@ def test_each_view_draws_its_own_episode_and_follows_new_evaluations(store, view
     assert f"/runs/run{b}" not in viewer.node_names(view_b) and "episode 5" in view_b.legend.content
     # A second tab of view A (a reload, "open in a new tab") gets A's selection; B's is B's.
     tab_a.close()
-    tab_a2 = Tab(viewer.port, KEY_A)
-    again = wait_for(lambda: "SPL 0.40" in (view_of(viewer, KEY_A).legend.content or ""))
-    assert again and f"/runs/run{b}" in viewer.node_names(view_of(viewer, KEY_A))
+    tab_a2 = Tab(viewer.port, key_a)
+    again = view_of(viewer, key_a, not_client=view_a.client.client_id)
+    assert "SPL 0.40" in again.legend.content and f"/runs/run{b}" in viewer.node_names(again)
+    with pytest.raises(KeyError):  # a key the viewer did not issue draws nowhere
+        viewer.show(KEY_A, [a], "3")
     for tab in (tab_a2, tab_b):
         tab.close()
 
 
-def test_a_foreign_origin_or_host_is_refused_before_anything_is_sent(store, viewer):
-    refused = Tab(viewer.port, KEY_A, origin="http://evil.example")
-    assert wait_for(lambda: refused.closed_with == 1008), refused.closed_with
-    assert refused.received == 0 and viewer.views() == {}
-    # The viewer's own page (its Origin is the viewer's) is admitted.
-    own = Tab(viewer.port, KEY_A, origin=f"http://127.0.0.1:{viewer.port}")
-    assert view_of(viewer, KEY_A) and own.received > 0 and own.closed_with is None
+def test_a_foreign_origin_host_or_key_is_refused_before_anything_is_sent(store, viewer):
+    key = viewer.issue_view()
+    # Another site's page; the viewer's own page with a key nobody issued, or none (a page of
+    # the viewer's origin runs whatever script the server in its ?websocket= sends it, so a
+    # hostile page can run script there, but it cannot have the dashboard's key).
+    for origin, path_key in (("http://evil.example", key),
+                             (f"http://127.0.0.1:{viewer.port}", KEY_A),
+                             (f"http://127.0.0.1:{viewer.port}", None)):  # fmt: skip
+        refused = Tab(viewer.port, path_key, origin=origin)
+        assert wait_for(lambda t=refused: t.closed_with == 1008), (origin, path_key)
+        assert refused.received == 0 and viewer.views() == {}, (origin, path_key)
+    # The viewer's own page with an issued key is admitted.
+    own = Tab(viewer.port, key, origin=f"http://127.0.0.1:{viewer.port}")
+    assert view_of(viewer, key) and wait_for(lambda: own.received > 0)
+    assert own.closed_with is None
     own.close()
     # A DNS-rebinding page: same origin as far as the browser knows, but a Host not ours.
     hosts = frozenset({"127.0.0.1", "localhost", "::1"})
@@ -142,14 +161,27 @@ def test_a_foreign_origin_or_host_is_refused_before_anything_is_sent(store, view
     assert refusal({"Host": "localhost:8080"}, hosts) is None  # no Origin: not a browser page
 
 
+def test_issued_keys_are_kept_within_a_bound_but_never_an_open_tab_s(viewer, monkeypatch):
+    import backend.viewer
+
+    monkeypatch.setattr(backend.viewer, "KEPT_VIEWS", 3)
+    first = viewer.issue_view()
+    tab = Tab(viewer.port, first)
+    view_of(viewer, first)
+    later = [viewer.issue_view() for _ in range(5)]
+    assert set(viewer._kept) == {first, *later[-2:]}  # the open tab's, and the newest
+    tab.close()
+
+
 def test_no_tab_can_open_a_public_share_tunnel(viewer, monkeypatch):
     import msgspec
     from viser._messages import ShareUrlRequest
 
     asked = []
     monkeypatch.setattr(viewer.server, "request_share_url", lambda *a, **k: asked.append(a))
-    tab = Tab(viewer.port, KEY_A)
-    view_of(viewer, KEY_A)
+    key = viewer.issue_view()
+    tab = Tab(viewer.port, key)
+    view_of(viewer, key)
     tab.ws.send(msgspec.msgpack.encode(ShareUrlRequest().as_serializable_dict()))
     time.sleep(1.0)
     assert asked == [] and tab.closed_with is None
@@ -160,15 +192,17 @@ def test_text_from_data_is_drawn_literally(store, viewer):
     (a,) = store.create_runs([preset_config("smoke")])
     evil = "<img src=x onerror=alert(1)>[x](javascript:alert(2))"
     store.add_episodes(a, [episode_row(evil, 0.5, scene_id="tiny-000")])
-    tab = Tab(viewer.port, KEY_A)
-    view = view_of(viewer, KEY_A)
-    assert viewer.show(KEY_A, [a], evil) == {"drawn": [a]}
+    key = viewer.issue_view()
+    tab = Tab(viewer.port, key)
+    view = view_of(viewer, key)
+    assert viewer.show(key, [a], evil) == {"drawn": [a]}
     legend = view.legend.content
     assert "<img" not in legend and "&lt;img src=x onerror=alert\\(1\\)&gt;" in legend
     assert "\\[x\\]\\(javascript:alert\\(2\\)\\)" in legend
-    viewer.show(KEY_A, [a], "<b>never</b>")
+    viewer.show(key, [a], "<b>never</b>")
     assert "<b>" not in view.legend.content
     assert plain("a_b*c") == "a\\_b\\*c"
+    assert plain('it\'s "so"') == 'it\'s "so"'  # quotes are text here, not attributes
     tab.close()
 
 
@@ -180,27 +214,29 @@ def test_view_keys_come_only_from_the_view_path():
         assert view_key(path) is None, path
 
 
-def test_without_a_token_the_viewer_has_its_own_controls_and_with_one_it_has_none(store):
-    for token_required, controls in ((False, True), (True, False)):
-        v = Viewer(store, port=0, poll=0.2, token_required=token_required)
-        try:
-            tab = Tab(v.port)
-            view = view_of(v, None)
-            assert (view.runs is not None) is controls and (view.episode is not None) is controls
-            tab.close()
-        finally:
-            v.stop()
+def test_the_viewer_has_no_controls_that_choose_what_it_shows(store, viewer):
+    """What a view shows is chosen through the API only (with the token, when one is set): its
+    GUI has the Live switch and text, no run or episode fields, no buttons."""
+    key = viewer.issue_view()
+    tab = Tab(viewer.port, key)
+    gui = view_of(viewer, key).client.gui
+    inputs = sorted(type(h).__name__ for h in gui._gui_input_handle_from_uuid.values())
+    assert inputs == ["GuiCheckboxHandle"], inputs
+    tab.close()
 
 
 def test_the_app_starts_and_stops_its_viewer(settings):
     with TestClient(create_app(dataclasses.replace(settings, viewer_port=0))) as client:
         info = client.get("/api/viewer").json()
         port = info["port"]
-        assert port_open(port) and set(info) == {"port"}  # nothing of what anyone views
+        assert port_open(port) and set(info) == {"port", "view"}  # nothing of anyone's view
+        assert client.get("/api/viewer").json()["view"] != info["view"]  # one for each panel
         client.post("/api/runs", json={"preset": "smoke"})
-        body = {"view": KEY_A, "runs": [1], "episode_id": "9"}
+        body = {"view": info["view"], "runs": [1], "episode_id": "9"}
         r = client.post("/api/viewer/show", json=body)
         assert r.status_code == 200 and r.json() == {"drawn": []}
+        r = client.post("/api/viewer/show", json=body | {"view": KEY_A})  # never issued
+        assert r.status_code == 404 and "reload the page" in r.json()["detail"]
         assert client.post("/api/viewer/show", json=body | {"runs": [7]}).status_code == 404
         assert client.post("/api/viewer/show", json=body | {"runs": []}).status_code == 422
         # An id beyond what the database stores is a 422, not a 500 from the driver.
@@ -257,8 +293,7 @@ def test_the_viewer_stays_on_loopback_and_drawing_needs_the_token(settings):
         port = client.get("/api/viewer").json()["port"]
         assert port_open(port)
         assert listening_addresses(port) == {"127.0.0.1"}
-        assert app.state.viewer.token_required
-        body = {"view": KEY_A, "runs": [1], "episode_id": "9"}
+        body = {"view": client.get("/api/viewer").json()["view"], "runs": [1], "episode_id": "9"}
         assert client.post("/api/viewer/show", json=body).status_code == 401
         headers = {"Authorization": "Bearer s3cret"}
         client.post("/api/runs", json={"preset": "smoke"}, headers=headers)

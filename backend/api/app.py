@@ -62,7 +62,6 @@ def create_app(
                 app.state.store,
                 host=settings.viewer_host,
                 port=settings.viewer_port,
-                token_required=settings.token is not None,
                 hosts=allowed_hosts(settings.viewer_host, settings.allowed_hosts),
             )
         try:

@@ -268,7 +268,10 @@ export interface paths {
   "/api/viewer": {
     /**
      * Viewer Info
-     * @description The viewer's port (the dashboard embeds http://<this host>:<port>/ in an iframe).
+     * @description The viewer's port and a new view key: the dashboard embeds
+     * http://<this host>:<port>/?websocket=ws://<this host>:<port>/view/<view> in an iframe and
+     * draws in it with POST /api/viewer/show (the viewer admits no connection without a key it
+     * issued).
      */
     get: operations["viewer_info_api_viewer_get"];
   };
@@ -1479,7 +1482,7 @@ export interface components {
       split?: "val" | "test";
       /**
        * View
-       * @description the view key of the tab to draw in (the dashboard makes one per viewer it embeds, in its websocket URL ws://<host>:<port>/view/<key>)
+       * @description the view key of the tabs to draw in (GET /api/viewer issues one for each viewer the dashboard embeds, in its websocket URL ws://<host>:<port>/view/<key>)
        */
       view: string;
     };
@@ -4579,7 +4582,10 @@ export interface operations {
   };
   /**
    * Viewer Info
-   * @description The viewer's port (the dashboard embeds http://<this host>:<port>/ in an iframe).
+   * @description The viewer's port and a new view key: the dashboard embeds
+   * http://<this host>:<port>/?websocket=ws://<this host>:<port>/view/<view> in an iframe and
+   * draws in it with POST /api/viewer/show (the viewer admits no connection without a key it
+   * issued).
    */
   viewer_info_api_viewer_get: {
     responses: {

@@ -175,7 +175,7 @@ export const api = {
   shipped: () => get<ShippedStudy[]>("/api/shipped"),
   importShipped: (name: string) => post<ShippedImport>(`/api/shipped/${encodeURIComponent(name)}/import`, {}),
 
-  viewer: () => get<{ port: number }>("/api/viewer"),
+  viewer: () => get<{ port: number; view: string }>("/api/viewer"),
   viewerShow: (body: { view: string; runs: number[]; episode_id: string; split: string; sounds: string }) =>
     post<unknown>("/api/viewer/show", body),
   openRerun: (id: number) => post<{ url: string }>(`/api/runs/${id}/rerun`, {}),

@@ -1,5 +1,5 @@
 // The viser 3D viewer, embedded: GET /api/viewer says its port, POST /api/viewer/show draws
-// in this panel's own view (its key), which no other tab shares.
+// in this panel's own view (the key GET /api/viewer issued it), which no other tab shares.
 import { api, ApiError } from "./api";
 import { clear, empty, errorBox, errorText, h, loading } from "./dom";
 import type { Episode } from "./types";
@@ -9,13 +9,8 @@ export interface ViewerPanel extends Panel {
   show(runId: number, ep: Episode, baseline: number | null): void;
 }
 
-/** 32 random hex digits (crypto.randomUUID needs a secure context; a team server is http). */
-export function newViewKey(): string {
-  return Array.from(crypto.getRandomValues(new Uint8Array(16)), (b) => b.toString(16).padStart(2, "0")).join("");
-}
-
 export function viewerPanel(root: HTMLElement): ViewerPanel {
-  const view = newViewKey();
+  let view = ""; // this panel's view key, issued by the server with its port
   let disposed = false;
   let enabled = false;
   const status = h("div", { class: "field-hint viewer-status" });
@@ -23,13 +18,15 @@ export function viewerPanel(root: HTMLElement): ViewerPanel {
 
   api
     .viewer()
-    .then(({ port }) => {
+    .then((info) => {
       if (disposed) return;
+      const port = info.port;
+      view = info.view;
       enabled = true;
       clear(root);
       // viser listens on the API's host: embed it under the name the browser used for us. Its
-      // websocket URL carries this panel's view key: what it shows is this tab's own, and only
-      // a caller with the key (this page) chooses it.
+      // websocket URL carries this panel's view key (the viewer admits no other): what it
+      // shows is this tab's own, and only a caller with the key (this page) chooses it.
       const server = `ws://${location.hostname}:${port}/view/${view}`;
       const src = `http://${location.hostname}:${port}/?websocket=${encodeURIComponent(server)}`;
       root.append(

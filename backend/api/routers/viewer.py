@@ -19,8 +19,8 @@ class Show(BaseModel):
 
     view: str = Field(
         pattern=f"^{VIEW_KEY}$",
-        description="the view key of the tab to draw in (the dashboard makes one per viewer "
-        "it embeds, in its websocket URL ws://<host>:<port>/view/<key>)",
+        description="the view key of the tabs to draw in (GET /api/viewer issues one for each "
+        "viewer the dashboard embeds, in its websocket URL ws://<host>:<port>/view/<key>)",
     )
     runs: list[Annotated[int, Field(ge=0, le=MAX_ID)]] = Field(min_length=1, max_length=8)
     episode_id: str = Field(max_length=64)
@@ -37,8 +37,12 @@ def _viewer(request: Request):
 
 @router.get("")
 def viewer_info(request: Request):
-    """The viewer's port (the dashboard embeds http://<this host>:<port>/ in an iframe)."""
-    return {"port": _viewer(request).port}
+    """The viewer's port and a new view key: the dashboard embeds
+    http://<this host>:<port>/?websocket=ws://<this host>:<port>/view/<view> in an iframe and
+    draws in it with POST /api/viewer/show (the viewer admits no connection without a key it
+    issued)."""
+    viewer = _viewer(request)
+    return {"port": viewer.port, "view": viewer.issue_view()}
 
 
 @router.post("/show", dependencies=[Depends(require_token)])
@@ -49,6 +53,11 @@ async def viewer_show(body: Show, request: Request):
     for run_id in body.runs:
         if request.app.state.store.get_run(run_id) is None:
             raise HTTPException(404, f"run {run_id} does not exist")
-    return await run_in_threadpool(
-        viewer.show, body.view, body.runs, body.episode_id, body.split, body.sounds
-    )
+    try:
+        return await run_in_threadpool(
+            viewer.show, body.view, body.runs, body.episode_id, body.split, body.sounds
+        )
+    except KeyError:
+        raise HTTPException(
+            404, "no such view (the viewer was restarted): reload the page for a new one"
+        ) from None
