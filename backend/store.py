@@ -15,6 +15,7 @@ import os
 import shutil
 import socket
 import sqlite3
+import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import MISSING
@@ -41,6 +42,7 @@ DATABASE_ERRORS = (DBAPIError, sqlite3.Error, psycopg.Error)
 # Whether the database takes writes is tried by a write at most this often (health is polled by
 # every open dashboard, and SQLite has one writer at a time).
 WRITE_PROBE_SECONDS = 10.0
+PROBE_WAIT_SECONDS = 2.0  # what /api/health waits for a probe (it answers in ms when all is well)
 # Less free than this on the disk under a SQLite file (a few hundred pages) fails its next
 # writes or soon will: health says so before they fail.
 LOW_SPACE_BYTES = 1 << 20
@@ -145,6 +147,7 @@ class Store:
         self.engine = engine or open_engine(url)
         self._writer = writer(self.engine)
         self._probed_at, self._write_problem = -math.inf, None
+        self._probing = threading.Lock()  # one write probe at a time (write_problem)
 
     # ---- sessions --------------------------------------------------------------------------
 
@@ -167,25 +170,33 @@ class Store:
 
     def write_problem(self) -> str | None:
         """Why the database cannot be written now, or None: the disk under a SQLite file
-        (next to) full, or what a write that changes nothing met (tried at most every
-        WRITE_PROBE_SECONDS)."""
+        (next to) full, or what a write that changes nothing met. The write is tried at most
+        every WRITE_PROBE_SECONDS, by one caller at a time, and waited for at most
+        PROBE_WAIT_SECONDS: behind a long transaction (a study's import) health answers with
+        what the last probe found rather than waiting, and a database busy is not unwritable."""
         path = sqlite_path(self.url)
         if path is not None and free_bytes(path) < LOW_SPACE_BYTES:
             return no_space(path)
         now = time.monotonic()
-        if now - self._probed_at >= WRITE_PROBE_SECONDS:
-            self._probed_at, self._write_problem = now, self._probe_write()
+        if now - self._probed_at >= WRITE_PROBE_SECONDS and self._probing.acquire(blocking=False):
+            self._probed_at = now
+            probe = threading.Thread(target=self._probe_write, daemon=True)
+            probe.start()
+            probe.join(PROBE_WAIT_SECONDS)
         return self._write_problem
 
-    def _probe_write(self) -> str | None:
+    def _probe_write(self) -> None:
         """Rewrite, unchanged, the one row every migrated database has: a write that commits
         (so it reaches the disk, or fails as the next real write would) and changes nothing."""
         try:
             with self.write() as s:
                 s.execute(text("UPDATE alembic_version SET version_num = version_num"))
+            self._write_problem = None
         except StoreError as exc:
-            return str(exc)
-        return None
+            if "locked" not in str(exc).lower():  # busy past the timeout: not a fault
+                self._write_problem = str(exc)
+        finally:
+            self._probing.release()
 
     # ---- runs ------------------------------------------------------------------------------
 

@@ -20,7 +20,7 @@ from trainer.checkpoint import checkpoint_path, load_checkpoint, save_checkpoint
 from trainer.cli import main as trainer_cli
 from trainer.presets import preset_config
 from trainer.tracking import JsonlSink, read_jsonl
-from trainer.train import train
+from trainer.train import repair_best, train
 
 CONFIG = {"num_updates": 6, "checkpoint_interval": 2}
 
@@ -355,3 +355,58 @@ def test_health_is_degraded_while_the_database_cannot_be_written(client, monkeyp
     health = client.get("/api/health").json()
     assert health["status"] == "degraded"
     assert health["reason"] == f"no space left on device: {database} (4,096 bytes free)"
+
+
+def test_a_damaged_best_checkpoint_is_rebuilt_from_the_checkpoint_of_its_update(tmp_path, capsys):
+    """best.pt (the best val check's weights, which the final test plays) is damaged while the
+    run is stopped: the resume says so and writes it again from the numbered checkpoint of
+    that update, and the run finishes."""
+    config = preset_config("smoke", num_updates=6, checkpoint_interval=2, eval_interval=4)
+    done = {"update": 0}
+    stopped = train(config, tmp_path, JsonlSink(tmp_path), should_stop=lambda: done["update"] >= 5,
+                    on_update=lambda update, values: done.update(update=update))  # fmt: skip
+    assert stopped.status == "stopped"
+    best = tmp_path / "checkpoints" / "best.pt"
+    assert load_checkpoint(best)["update"] == 4  # the val check of update 4
+    damage(best)
+    resumed = load_checkpoint(checkpoint_path(tmp_path, 5))
+    assert resumed["best_update"] == 4
+    repair_best(tmp_path, resumed, config)  # what a resume does first
+    assert f"checkpoint {best} is damaged" in capsys.readouterr().err
+    rebuilt, source = load_checkpoint(best), load_checkpoint(checkpoint_path(tmp_path, 4))
+    assert rebuilt["update"] == 4
+    assert all(torch.equal(rebuilt["model"][k], v) for k, v in source["model"].items())
+    damage(best)
+    result = train(config, tmp_path, JsonlSink(tmp_path), resume=True)
+    assert result.status == "finished", result
+
+
+def test_health_answers_at_once_behind_a_long_write(client, monkeypatch):
+    """A transaction holding SQLite's write lock (a study's import holds it for seconds): the
+    health's write probe waits behind it, health does not, and a busy database is no fault."""
+    import threading
+    import time
+
+    import backend.store
+
+    monkeypatch.setattr(backend.store, "WRITE_PROBE_SECONDS", 0.0)
+    store = client.app.state.store
+    holding, release = threading.Event(), threading.Event()
+
+    def long_write():
+        with store.write():
+            holding.set()
+            release.wait(20)
+
+    writer = threading.Thread(target=long_write)
+    writer.start()
+    try:
+        assert holding.wait(10)
+        began = time.monotonic()
+        health = client.get("/api/health").json()
+        waited = time.monotonic() - began
+        assert health["status"] == "ok", health
+        assert waited < backend.store.PROBE_WAIT_SECONDS + 2, waited
+    finally:
+        release.set()
+        writer.join()

@@ -30,6 +30,7 @@ from .checkpoint import (
 )
 from .config import ConfigError, RunConfig, make_config, sim_version_of
 from .evaluate import episode_record, episodes_played, evaluate
+from .files import RunFault
 from .hardware import resolve_precision
 from .kept_draws import KeptDraws, weights_digest
 from .models.policy import HIDDEN_SIZE
@@ -490,20 +491,50 @@ def repair_best(out_dir: Path, ckpt: dict, config: RunConfig) -> None:
     update the resume replays (dropped: the replay writes it again), or a checkpoint that says
     it is the best while best.pt is older (rewritten from the checkpoint's weights)."""
     path = out_dir / "checkpoints" / "best.pt"
-    saved = load_checkpoint(path)["update"] if path.is_file() else None
+    saved = _best_update(path)
     if saved is not None and saved > ckpt["update"]:
         path.unlink()
         checksum_path(path).unlink(missing_ok=True)
         saved = None
-    if ckpt.get("best_update") == ckpt["update"] and saved != ckpt["update"]:
-        save_checkpoint(
-            path,
-            config=config.model_dump(),
-            model=ckpt["model"],
-            update=ckpt["update"],
-            env_steps=ckpt["env_steps"],
-            val={"val/spl": ckpt.get("best_val_spl")},
-        )
+    best = ckpt.get("best_update")
+    if best is None or saved == best:
+        return
+    # best.pt is missing or damaged: rewritten from the checkpoint of the best update, if one
+    # on disk loads (the resumed one, or an older numbered one still kept).
+    source = ckpt if best == ckpt["update"] else _loadable(checkpoint_path(out_dir, best))
+    if source is None:
+        if saved is None and path.exists():
+            raise RunFault(
+                f"{path} is damaged and no checkpoint of its update {best} is left to rebuild "
+                "it from: the run's best val checkpoint is lost"
+            )
+        return  # no best.pt of that update was ever kept (runs without val checks)
+    save_checkpoint(
+        path,
+        config=config.model_dump(),
+        model=source["model"],
+        update=best,
+        env_steps=source["env_steps"],
+        val={"val/spl": ckpt.get("best_val_spl")},
+    )
+
+
+def _best_update(path: Path) -> int | None:
+    """The update best.pt holds; None if there is none or it is damaged (said on stderr)."""
+    if not path.is_file():
+        return None
+    found = _loadable(path)
+    return None if found is None else found["update"]
+
+
+def _loadable(path: Path) -> dict | None:
+    if not path.is_file():
+        return None
+    try:
+        return load_checkpoint(path)
+    except ValueError as exc:
+        say_on_stderr(f"{exc}: skipped")
+        return None
 
 
 def _fixed(config: RunConfig, split: str, asked: int | None) -> int:
