@@ -28,6 +28,7 @@ from __future__ import annotations
 import csv
 import gzip
 import hashlib
+import itertools
 import json
 import math
 import re
@@ -60,7 +61,7 @@ from . import rollups
 from .bundle_files import BundleError, Folder, csv_rows, json_bytes, lines
 from .inputs import MAX_NAME, MAX_NOTES, MAX_TAGS, Tag, check_data_folder
 from .models import Checkpoint, Episode, MetricPoint, Run
-from .store import _EPISODE_COLUMNS, _EPISODE_JSON, Store, _copy_rows, _insert_points
+from .store import _EPISODE_COLUMNS, _EPISODE_JSON, _POINT_COLUMNS, Store, _copy_rows
 
 FORMAT = "avnav-bundle"
 VERSION = 1
@@ -83,6 +84,7 @@ INT4 = 2**31 - 1  # the largest value Postgres' integer columns hold
 MAX_POSES = 10_001  # a trajectory's: RunConfig allows episodes of at most 10,000 actions
 MAX_KEY = 100  # a metric key's length (metric_points.key)
 CONFIG_COPIES = ("seed", "fusion", "dataset", "sounds")  # run columns copied from its config
+POINT_CHUNK = 100_000  # points written (and rolled up) at a time by an import
 _PG_IMPORT_LOCK = 0x415642  # "AVB": one import writes at a time (SQLite's writes are serial)
 
 
@@ -441,12 +443,14 @@ def _insert(s: Session, run: _Run) -> int:
     row = Run(**run.columns, bundle_id=run.bundle_id, cancel_requested=False)
     s.add(row)
     s.flush()
-    by_time: dict[float, list] = {}  # the points keep the times they were written at
-    for *point, wall_time in run.points.rows():
-        by_time.setdefault(wall_time, []).append(point)
-    for wall_time, rows in by_time.items():
-        _insert_points(s, row.id, rows, wall_time)
-    rollups.after_insert(s, row.id, [p for rows in by_time.values() for p in rows])
+    # In chunks, so that the rows as Python tuples (~200 bytes a point, where _Points holds
+    # 28) never outgrow one chunk; rollups merge exactly chunk by chunk. The points keep the
+    # times they were written at.
+    points = run.points.rows()
+    while chunk := list(itertools.islice(points, POINT_CHUNK)):
+        _copy_rows(s, "metric_points", _POINT_COLUMNS,
+                   ((row.id, k, u, e, v, t) for u, e, k, v, t in chunk))  # fmt: skip
+        rollups.after_insert(s, row.id, [(u, e, k, v) for u, e, k, v, _ in chunk])
     _copy_rows(s, "episodes", ("run_id", *EPISODE_ROW), ((row.id, *e) for e in run.episodes))
     for c in run.checkpoints:
         s.add(Checkpoint(run_id=row.id, path="", **c))
