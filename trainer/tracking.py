@@ -62,7 +62,6 @@ METRICS: dict[str, str] = {
     **_split_metrics("probe/audio", "the test episodes with audio blanked"),
     **_split_metrics("probe/visual", "the test episodes with vision blanked"),
 }
-METRIC_KEYS = tuple(METRICS)
 # The dashboard's first layouts: the run page's panels and the compare page's first curve.
 RUN_PANELS = ("train/return", "train/success", "train/spl", "train/sna", "loss/policy",
               "loss/value", "loss/entropy", "perf/fps")  # fmt: skip
