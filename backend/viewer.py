@@ -213,8 +213,10 @@ class Viewer:
             view.legend = gui.add_markdown(NOTHING_YET)
             if client.client_id not in self._keys:  # it left meanwhile
                 return
-            self._views[client.client_id] = view
-            self._redraw(view, force=True)
+            try:
+                self._redraw(view, force=True)
+            finally:  # listed once drawn: a view is seen whole (tests, the poller) or not yet
+                self._views[client.client_id] = view
 
     def show(self, key: str, runs: list[int], episode_id: str, split: str = "val",
              sounds: str = "heard") -> dict:  # fmt: skip

@@ -130,7 +130,8 @@ def test_each_view_draws_its_own_episode_and_follows_new_evaluations(store, view
     tab_a.close()
     tab_a2 = Tab(viewer.port, key_a)
     again = view_of(viewer, key_a, not_client=view_a.client.client_id)
-    assert "SPL 0.40" in again.legend.content and f"/runs/run{b}" in viewer.node_names(again)
+    assert wait_for(lambda: "SPL 0.40" in again.legend.content), again.legend.content
+    assert f"/runs/run{b}" in viewer.node_names(again)
     with pytest.raises(KeyError):  # a key the viewer did not issue draws nowhere
         viewer.show(KEY_A, [a], "3")
     for tab in (tab_a2, tab_b):
