@@ -52,7 +52,11 @@ def group_config(config: dict, ignore: tuple[str, ...] = ()) -> dict:
 
 
 def method_label(config: dict) -> str:
-    """How the paper names a method: the fusion, CRFN's beta_init, single-modality agents."""
+    """How the paper names a method: the fusion, CRFN's beta_init, single-modality agents. A
+    config from elsewhere without a fusion is named by its ``method`` (or says it has none):
+    every config of ours has one."""
+    if "fusion" not in config and "num_updates" not in config:
+        return str(config.get("method") or "unnamed method")[:100]
     fusion = config.get("fusion", "concat")
     if not config.get("audio", True):
         name = f"{config.get('visual', 'depth')} only"
@@ -171,10 +175,17 @@ def _episode_means(episodes, metrics) -> dict[str, dict[str, float]]:
     values: dict[str, dict[str, list[float]]] = {m: {} for m in metrics}
     for e in episodes:
         for m in metrics:
-            values[m].setdefault(e.episode_id, []).append(getattr(e, m))
+            v = getattr(e, m)
+            if v is not None:  # a run trained elsewhere may not have measured it (SNA, ...)
+                values[m].setdefault(e.episode_id, []).append(v)
     # sum / len, not np.mean: the same float for a few draws (numpy sums fewer than 8 values in
     # order too), at a tenth of the cost over a study's 9,000 records a run.
     return {m: {k: sum(v) / len(v) for k, v in d.items()} for m, d in values.items()}
+
+
+def _mean(values) -> float:
+    values = list(values)
+    return float(np.mean(values)) if values else math.nan
 
 
 def run_result(
@@ -203,7 +214,11 @@ def run_result(
         "episodes": len(means["spl"]),
         "draws": len({e.draw for e in chosen}),
         "blank_mode": chosen[0].blank_mode,
-        **{m: float(np.mean(list(means[m].values()))) for m in METRICS},
+        # None: not measured on these episodes (a run trained elsewhere without SNA, say)
+        **{
+            m: _mean(means[m].values()) if len(means[m]) == len(means["spl"]) else None
+            for m in METRICS
+        },  # fmt: skip
         "_per_episode": means,
     }
 
@@ -221,6 +236,9 @@ def evaluations(store: Store, run: Run, split: str = "val") -> list[dict]:
         row: dict = {"update": update, "episodes": len(means["spl"])}
         row["draws"] = len({e.draw for e in episodes})
         for m in METRICS:
+            if not means[m]:  # not measured (a run trained elsewhere)
+                row.update({m: None, f"{m}_low": None, f"{m}_high": None})
+                continue
             interval = stats.t_interval([100 * v for v in means[m].values()], "episodes")
             row.update({m: interval.mean, f"{m}_low": interval.low, f"{m}_high": interval.high})
         out.append(row)
@@ -255,6 +273,9 @@ def cell(results: list[dict]) -> dict:
         "note": None if len(results) > 1 else "1 seed: interval over episodes",
     }
     for m in METRICS:
+        if any(r[m] is None for r in results):  # a run that did not measure it: no number
+            out[m] = out[f"{m}_ci95"] = None
+            continue
         if len(results) > 1:
             interval = stats.t_interval([r[m] for r in results], over="seeds")
             robust = stats.stratified_bootstrap([[100 * r[m] for r in results]])

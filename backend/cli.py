@@ -215,6 +215,23 @@ def cmd_bundle_import(args) -> int:
     return 0
 
 
+def cmd_sync(args) -> int:
+    import avnav
+    from avnav._transport import Refused, Unreachable
+
+    try:
+        rows = avnav.sync(args.folder, args.url)
+    except (Unreachable, Refused) as exc:
+        raise ValueError(f"{exc} (nothing was lost: the spool is kept; sync again later)") from None
+    if args.json:
+        print(json.dumps(rows))
+    for row in [] if args.json else rows:
+        print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
+    if not rows:
+        print(f"{args.folder}: no run spools to send")
+    return 0
+
+
 def cmd_study(args) -> int:
     from .study import Claim, family, markdown, sensitivity_markdown, sensitivity_rows, study_runs
 
@@ -448,6 +465,18 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         help="also the seeds a side each claim needs to find a true difference of D points",
     )
     p.set_defaults(func=cmd_study)
+
+    p = sub.add_parser(
+        "sync",
+        help="send the run spools in a folder (runs logged while the server was unreachable)",
+        description="A script that logs with `import avnav` keeps what the store has not "
+        "acknowledged in a spool folder (./avnav-spool, or $AVNAV_SPOOL); this sends it. Points "
+        "are kept once per key and step, so syncing again never duplicates.",
+        parents=[json_output()],
+    )
+    p.add_argument("folder", type=Path, help="a run's spool, or a folder of them")
+    p.add_argument("--url", help="the server (default $AVNAV_URL; none: this machine's database)")
+    p.set_defaults(func=cmd_sync)
 
     p = sub.add_parser("worker", help="claim queued runs and train them")
     p.add_argument(

@@ -82,6 +82,12 @@ class Run(Base):
     # keep it current; migration 0011): what a finished run took, without the waits between
     # attempts, for the queue's forecast (backend/forecast.py).
     trained_seconds: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
+    # Where the run comes from (SOURCES) and, for one trained elsewhere, the key that finds it
+    # again: a client's run key, an imported folder's (migration 0012).
+    source: Mapped[str] = mapped_column(
+        String(16), index=True, default="worker", server_default="worker"
+    )
+    external_id: Mapped[str | None] = mapped_column(String(64), unique=True, index=True)
 
 
 class Worker(Base):
@@ -187,3 +193,15 @@ class Checkpoint(Base):
     path: Mapped[str] = mapped_column(String(1000))
     metrics: Mapped[dict] = mapped_column(JSON, default=dict)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class FloorPlan(Base):
+    """A scene of a run trained elsewhere, seen from above (maps.py's layers of rectangles, made
+    from the occupancy grid or image its client sent), for its episodes' top-down maps
+    (migration 0012). Our simulator's scenes are drawn from the scene itself."""
+
+    __tablename__ = "floor_plans"
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    scene_id: Mapped[str] = mapped_column(String(200), primary_key=True)
+    plan: Mapped[dict] = mapped_column(JSON)

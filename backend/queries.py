@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import String, cast, func, or_, select
 
-from .models import Checkpoint, Episode, MetricPoint, MetricRollup, Run
+from .models import Checkpoint, Episode, FloorPlan, MetricPoint, MetricRollup, Run
 from .rollups import LEVELS
 from .store import Store
 
@@ -32,6 +32,7 @@ class RunFilter:
     sweep_id: int | None = None
     q: str | None = None  # text search over name, preset, dataset and notes
     archived: bool = False  # True: only the archived runs; False: only the others
+    source: str | None = None  # worker, client, tensorboard, soundspaces
 
 
 def _equal(*pairs) -> list:
@@ -63,6 +64,7 @@ def list_runs(
         (Run.preset, where.preset),
         (Run.fusion, where.fusion),
         (Run.sweep_id, where.sweep_id),
+        (Run.source, where.source),
     )
     conditions.append(Run.archived_at.is_not(None) if where.archived else Run.archived_at.is_(None))
     if where.tag:
@@ -381,3 +383,10 @@ def state_row(run_id: int, state: tuple) -> dict[str, Any]:
     """A run list stream row, with the ETA of a running run."""
     row = {"id": run_id, **dict(zip(STATE_FIELDS, state, strict=True))}
     return row | {"eta_seconds": eta_seconds(row["status"], row["eta_seconds"])}
+
+
+def floor_plan(store: Store, run_id: int, scene_id: str) -> dict | None:
+    """The floor plan a run trained elsewhere sent for one of its scenes (None: it sent none)."""
+    with store.read() as s:
+        row = s.get(FloorPlan, (run_id, scene_id))
+        return None if row is None else row.plan

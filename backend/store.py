@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import psycopg
-from sqlalchemy import JSON, Engine, delete, func, select, text, update
+from sqlalchemy import JSON, Engine, and_, delete, func, select, text, update
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
@@ -34,7 +34,17 @@ from trainer.tracking import stored_fields
 
 from . import rollups
 from .db import StoreError, describe_error, open_engine, sqlite_path, writer
-from .models import Checkpoint, Episode, MetricPoint, MetricRollup, Run, Sweep, Worker, utcnow
+from .models import (
+    Checkpoint,
+    Episode,
+    FloorPlan,
+    MetricPoint,
+    MetricRollup,
+    Run,
+    Sweep,
+    Worker,
+    utcnow,
+)
 
 # What a transaction can raise: SQLAlchemy's wrapped errors, and the drivers' own from the bulk
 # inserts that go to the driver directly (_copy_rows).
@@ -342,6 +352,12 @@ class Store:
                 raise RunStateError(
                     f"run {run_id} is {run.status}: only failed or cancelled runs resume"
                 )
+            if run.source != "worker":
+                how = "logged by a script" if run.source == "client" else "imported"
+                raise RunStateError(
+                    f"run {run_id} was {how} ({run.source}): it was trained elsewhere, and only "
+                    "runs trained here resume"
+                )
             if run.bundle_id is not None and run.run_dir is None:
                 raise RunStateError(
                     f"run {run_id} was imported from a result bundle: it has no checkpoint to "
@@ -370,7 +386,7 @@ class Store:
             if run.status in ("queued", "running"):
                 raise RunStateError(f"run {run_id} is {run.status}: cancel it before deleting it")
             folder = run.run_dir
-            for table in (MetricPoint, MetricRollup, Episode, Checkpoint):
+            for table in (MetricPoint, MetricRollup, Episode, Checkpoint, FloorPlan):
                 s.execute(delete(table).where(table.run_id == run_id))
             s.delete(run)
             return folder
@@ -404,6 +420,9 @@ class Store:
         return self._requeue(Run.worker_id.startswith(worker_prefix, autoescape=True))
 
     def _requeue(self, which) -> list[int]:
+        # Only runs a worker trains: a script's run (source client) is failed when its script
+        # goes quiet (ingest.fail_stale); no worker could train it.
+        which = and_(which, Run.source == "worker")
         with self.write() as s:
             # A cancelled run whose worker died stays cancelled: it must not train again.
             s.execute(

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from trainer.config import make_config
 
+from . import ingest
 from .db import StoreError, absolute_url
 from .executors import Ended, Executor, Job, LocalExecutor, stop_with_parent
 from .settings import Settings
@@ -58,6 +59,7 @@ class Worker:
             raise ValueError(f"--max-parallel {max_parallel}: must be at least 1")
         self.store = store
         self.settings = settings
+        self._born = time.monotonic()
         self.executor = executor or LocalExecutor(max_parallel or 1)
         self.max_parallel = max_parallel  # None: as many as the executor has room for
         self.poll_seconds = poll_seconds
@@ -157,6 +159,15 @@ class Worker:
             self._last_beat = now
             self.store.worker_alive(self.worker_id, self.capacity(), self.executor.name)
             self._heartbeat()
+        # A script that logged with `import avnav` and died; only once this worker has been up
+        # a whole timeout (the server may have been down, and the script unable to reach it).
+        quiet = time.monotonic() - self._born >= self.settings.heartbeat_timeout
+        if quiet:
+            with self.store.write() as s:
+                failed = ingest.fail_stale(s, self.settings.heartbeat_timeout)
+            for run_id in failed:
+                print(f"worker {self.worker_id}: run {run_id}'s script went quiet; failed",
+                      flush=True)  # fmt: skip
         for run_id in self.store.requeue_stale(self.settings.heartbeat_timeout):
             print(
                 f"worker {self.worker_id}: run {run_id} had a stale heartbeat; re-queued",

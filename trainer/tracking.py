@@ -71,6 +71,9 @@ COMPARE_KEYS = ("val/spl", "train/spl", "train/success", "train/return")
 
 # Run states, in the words the backend's schema uses.
 STATUSES = ("queued", "running", "finished", "failed", "cancelled")
+# Where a run comes from: trained by a worker here, logged by a script through the client
+# (``import avnav``), or imported from TensorBoard logs or a SoundSpaces run folder.
+SOURCES = ("worker", "client", "tensorboard", "soundspaces")
 
 
 def _text(max_length: int, description: str = "", **default) -> Any:
@@ -100,14 +103,27 @@ class EpisodeRecord:
     sound: str = _text(200, "the goal's sound")
     success: float = _about("1 when the agent stopped within the goal radius")
     spl: float = _about("success weighted by shortest path length over the path walked")
-    sna: float = _about("success weighted by the minimum number of actions over those taken")
-    softspl: float = _about("SPL without the success factor (distance progress)")
-    num_steps: int = _about("actions taken")
-    num_action: int = _about("the fewest actions that reach the goal")
-    geodesic_distance: float = _about("shortest path length from the start, metres")
-    distance_to_goal: float = _about("geodesic distance left at the end, metres")
-    trajectory: list[list[float]] = _about("poses [x, y, rotation in degrees] per step")
-    shortest_path: list[list[float]] = _about("positions [x, y] of a shortest path")
+    # Our simulator measures all of these; a run trained elsewhere (the client, a SoundSpaces
+    # import) may not have them: null, never a made-up 0.
+    sna: float | None = _about(
+        "success weighted by the minimum number of actions over those taken", default=None
+    )
+    softspl: float | None = _about("SPL without the success factor (distance progress)",
+                                   default=None)  # fmt: skip
+    num_steps: int | None = _about("actions taken", default=None)
+    num_action: int | None = _about("the fewest actions that reach the goal", default=None)
+    geodesic_distance: float | None = _about(
+        "shortest path length from the start, metres", default=None
+    )
+    distance_to_goal: float | None = _about(
+        "geodesic distance left at the end, metres", default=None
+    )
+    trajectory: list[list[float]] = _about(
+        "poses [x, y, rotation in degrees] per step", default_factory=list
+    )
+    shortest_path: list[list[float]] = _about(
+        "positions [x, y] of a shortest path", default_factory=list
+    )
     checkpoint_update: int | None = _about("update of the evaluated checkpoint", default=None)
     blank: str | None = _text(16, "modality blanked in a probe: audio or visual", default=None)
     blank_mode: str | None = _text(16, "probe: shuffle, mean or zero", default=None)

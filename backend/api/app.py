@@ -17,6 +17,7 @@ from fastapi.staticfiles import StaticFiles
 
 from trainer.config import ConfigError
 
+from .. import ingest
 from ..db import StoreError
 from ..rerun_web import RerunViewers
 from ..settings import Settings, load_settings
@@ -24,7 +25,19 @@ from ..store import Store
 from .feeds import Feeds
 from .guard import RequestGuard, allowed_hosts
 from .methods import AllowedMethods
-from .routers import episodes, events, meta, metrics, queue, results, runs, shipped, sweeps, viewer
+from .routers import (
+    client,
+    episodes,
+    events,
+    meta,
+    metrics,
+    queue,
+    results,
+    runs,
+    shipped,
+    sweeps,
+    viewer,
+)
 from .schemas import ErrorOut
 
 FRONTEND_DIST = Path(__file__).resolve().parents[2] / "frontend" / "dist"
@@ -41,6 +54,21 @@ def _field(loc: tuple) -> str:
     """('body', 'config', 'beta_init') -> 'config.beta_init'; queries keep their name."""
     parts = [str(p) for p in loc if p not in ("body", "query", "path", "header")]
     return ".".join(parts) or "body"
+
+
+def _fail_quiet_scripts(app: FastAPI) -> None:
+    """Mark failed the client runs whose script went quiet (it died without finish()), as a
+    worker re-queues its own dead runs. The first look waits a whole timeout after the server
+    starts: a script that could not reach a server that was down is not dead."""
+    settings, store = app.state.settings, app.state.store
+    wait = settings.heartbeat_timeout
+    while not app.state.closing.wait(wait):
+        wait = min(5.0, settings.heartbeat_timeout / 4)
+        try:
+            with store.write() as s:
+                ingest.fail_stale(s, settings.heartbeat_timeout)
+        except StoreError:
+            pass  # the database is down: /api/health says so; try again later
 
 
 def create_app(
@@ -64,9 +92,12 @@ def create_app(
                 port=settings.viewer_port,
                 hosts=allowed_hosts(settings.viewer_host, settings.allowed_hosts),
             )
+        stale = threading.Thread(target=_fail_quiet_scripts, args=(app,), daemon=True)
+        stale.start()
         try:
             yield
         finally:
+            app.state.closing.set()
             app.state.rerun.close_all()
             app.state.feeds.stop_all()
             if app.state.viewer is not None:
@@ -118,7 +149,8 @@ def create_app(
     async def store_error(_: Request, exc: StoreError):
         return _problem(503, str(exc))
 
-    for module in (meta, runs, queue, sweeps, metrics, episodes, events, results, shipped, viewer):
+    for module in (meta, runs, client, queue, sweeps, metrics, episodes, events, results, shipped,
+                   viewer):  # fmt: skip
         app.include_router(module.router)
 
     if (FRONTEND_DIST / "index.html").is_file():

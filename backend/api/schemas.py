@@ -9,7 +9,7 @@ from typing import Annotated, Any, Literal, get_args
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, create_model
 
 from trainer.presets import PRESETS
-from trainer.tracking import STATUSES, stored_fields
+from trainer.tracking import SOURCES, STATUSES, stored_fields
 
 from ..aggregate import METRICS as TABLE_METRICS
 from ..aggregate import learns_betas, method_label
@@ -19,6 +19,7 @@ from ..sweeps import MAX_RUNS
 from .run_fields import RunConfigFields, SweepGrid
 
 Status = Literal[STATUSES]
+Source = Literal[SOURCES]
 Axis = Literal["update", "env_steps"]
 
 
@@ -79,6 +80,11 @@ class RunOut(Out):
     phase: str | None = Field(
         None, description="what a running run is doing now: training, a val check, the test, ..."
     )
+    source: Source = Field(
+        "worker",
+        description="worker: trained here; client: logged by a script (import avnav); "
+        "tensorboard, soundspaces: imported from a folder",
+    )
 
     @classmethod
     def of(cls, run) -> RunOut:
@@ -130,8 +136,8 @@ class RunResult(Out):
     spl_ci95: float = Field(description="95 % Student-t half-width over episodes")
     success: float
     success_ci95: float
-    sna: float
-    sna_ci95: float
+    sna: float | None = Field(description="null: not measured (a run trained elsewhere)")
+    sna_ci95: float | None
 
 
 class RunDetail(RunOut):
@@ -332,9 +338,9 @@ class Evaluation(Out):
     success: float
     success_low: float
     success_high: float
-    sna: float
-    sna_low: float
-    sna_high: float
+    sna: float | None = Field(description="null: not measured (a run trained elsewhere)")
+    sna_low: float | None
+    sna_high: float | None
 
 
 class ShippedStudy(Out):
@@ -490,8 +496,9 @@ def _metric_fields(metrics: tuple[str, ...]) -> dict[str, Any]:
     """Each metric's mean and interval half-width, and its IQM with a bootstrap interval."""
     fields: dict[str, Any] = {}
     for m in metrics:
-        fields[m] = (float, Field(description="mean over the cell's runs, in %"))
-        fields[f"{m}_ci95"] = (float, Field(description="95 % Student-t half-width"))
+        # null: a run of the cell was trained elsewhere and did not measure it (SNA, say)
+        fields[m] = (float | None, Field(description="mean over the cell's runs, in %"))
+        fields[f"{m}_ci95"] = (float | None, Field(description="95 % Student-t half-width"))
         for suffix in ("iqm", "iqm_low", "iqm_high"):
             fields[f"{m}_{suffix}"] = (float | None, Field(None, description="several runs only"))
     return fields

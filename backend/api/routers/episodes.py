@@ -108,6 +108,11 @@ def floor_plan(
 ):
     """The floor plan of one of the run's scenes, for top-down maps (walls, doors, furniture)."""
     run = get_run(store, run_id)
+    if run.source != "worker":  # trained elsewhere: the plan its client sent, if it did
+        plan = queries.floor_plan(store, run_id, scene_id)
+        if plan is None:
+            raise HTTPException(404, f"scene {scene_id!r}: run {run_id} sent no floor plan")
+        return FloorPlanOut(**plan)
     try:
         plan = scene_plan(run.dataset, scene_id)
     except KeyError as exc:

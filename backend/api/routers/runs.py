@@ -39,6 +39,7 @@ from ..schemas import (
     RunLog,
     RunPage,
     RunPatch,
+    Source,
     Status,
     run_summary,
 )
@@ -85,6 +86,7 @@ def list_runs(
     limit: int = Query(50, ge=1, le=1000),
     offset: int = Query(0, ge=0, le=MAX_ID),
     archived: bool = Query(False, description="true: only archived runs (hidden otherwise)"),
+    source: Source | None = Query(None, description="where the runs come from"),
     fields: str = Query(
         "",
         max_length=500,
@@ -93,7 +95,7 @@ def list_runs(
         json_schema_extra={"pattern": FIELD_LIST},
     ),
 ):
-    where = queries.RunFilter(status, preset, fusion, tag, sweep_id, q, archived)
+    where = queries.RunFilter(status, preset, fusion, tag, sweep_id, q, archived, source)
     chosen = fields.split(",") if fields else []
     unknown = [f for f in chosen if f not in RunConfig.model_fields]
     if unknown:

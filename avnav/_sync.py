@@ -1,0 +1,38 @@
+"""``avnav sync DIR``: send what spools still hold (runs logged while the store was unreachable)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import uuid
+from pathlib import Path
+
+from ._sender import Sender
+from ._spool import Spool, spools
+from ._transport import transport
+
+
+def sync(folder: str | os.PathLike, url: str | None = None, token: str | None = None) -> list[dict]:
+    """Send every run spool in ``folder`` (a spool, or a folder of them); per run what was sent.
+    A spool without its finish line (its script was killed) ends its run as failed, saying so.
+    Sent spools are removed; one the store refused stays. Raises ``Unreachable`` when the store
+    cannot be reached (nothing is lost: sync again later)."""
+    store = transport(url, token)
+    out = []
+    for path in spools(Path(folder)):
+        spool = Spool(path)
+        owner = f"sync:{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        sender = Sender(spool, store, owner)
+        points = sender.send()
+        if not sender.finished and not sender.gone:
+            sender.transport.finish(sender.run_id, {
+                "owner": owner, "status": "failed",
+                "error": "its script ended without finish() (sent later by avnav sync)",
+            })  # fmt: skip
+        out.append({"spool": str(path), "run": sender.run_id, "points": points,
+                    "gone": sender.gone})  # fmt: skip
+        if not sender.gone:
+            import shutil
+
+            shutil.rmtree(path, ignore_errors=True)
+    return out
