@@ -219,13 +219,14 @@ def add_points(s: Session, run_id: int, rows: Sequence[tuple[str, int, float, fl
         return 0
     lo = min(r[1] for r in rows)
     hi = max(r[1] for r in rows)
-    have = set(
-        s.execute(
+    have = {
+        tuple(r)
+        for r in s.execute(
             select(MetricPoint.key, MetricPoint.update).where(
                 MetricPoint.run_id == run_id, MetricPoint.update.between(lo, hi)
             )
-        ).tuples()
-    )
+        )
+    }
     fresh = []
     for key, step, value, wall in rows:
         if (key, step) not in have:
