@@ -19,6 +19,13 @@ export interface paths {
      */
     get: operations["aggregate_table_api_aggregate_table_get"];
   };
+  "/api/client/runs": {
+    /**
+     * Open Client Run
+     * @description Open the run of ``key`` (created if new, running under ``owner``).
+     */
+    post: operations["open_client_run_api_client_runs_post"];
+  };
   "/api/compare": {
     /**
      * Compare
@@ -193,6 +200,13 @@ export interface paths {
      */
     get: operations["run_events_api_runs__run_id__events_get"];
   };
+  "/api/runs/{run_id}/finish": {
+    /**
+     * Finish Run
+     * @description End a run trained elsewhere: finished, failed (with its reason) or cancelled.
+     */
+    post: operations["finish_run_api_runs__run_id__finish_post"];
+  };
   "/api/runs/{run_id}/log": {
     /**
      * Run Log
@@ -200,6 +214,11 @@ export interface paths {
      * evaluation, checkpoints, warnings and tracebacks), from ``offset`` or its last 64 KiB.
      */
     get: operations["run_log_api_runs__run_id__log_get"];
+    /**
+     * Log To Run
+     * @description Points, episodes and floor plans of a run trained elsewhere; also its heartbeat.
+     */
+    post: operations["log_to_run_api_runs__run_id__log_post"];
   };
   "/api/runs/{run_id}/metrics": {
     /**
@@ -304,6 +323,55 @@ export interface components {
       };
       /** Update */
       update: number;
+    };
+    /** ClientRunIn */
+    ClientRunIn: {
+      /**
+       * Config
+       * @description settings, as the script has them
+       */
+      config?: {
+        [key: string]: unknown;
+      };
+      /**
+       * Key
+       * @description the client's id for the run (finds it again)
+       */
+      key: string;
+      /** Name */
+      name: string;
+      /**
+       * Notes
+       * @default
+       */
+      notes?: string;
+      /**
+       * Owner
+       * @description the process logging it (host:pid:...)
+       */
+      owner: string;
+      /**
+       * Source
+       * @default client
+       * @enum {string}
+       */
+      source?: "client" | "tensorboard" | "soundspaces";
+      /** Tags */
+      tags?: string[];
+    };
+    /** ClientRunOut */
+    ClientRunOut: {
+      /** Cancel Requested */
+      cancel_requested: boolean;
+      /**
+       * Created
+       * @description false: the key's run already existed (a re-sync)
+       */
+      created: boolean;
+      /** Id */
+      id: number;
+      /** Status */
+      status: string;
     };
     /**
      * ComparisonOut
@@ -475,7 +543,7 @@ export interface components {
        * Distance To Goal
        * @description geodesic distance left at the end, metres
        */
-      distance_to_goal: number;
+      distance_to_goal: number | null;
       /**
        * Draw
        * @description evaluation draw (actions sampled with seed + draw)
@@ -490,7 +558,7 @@ export interface components {
        * Geodesic Distance
        * @description shortest path length from the start, metres
        */
-      geodesic_distance: number;
+      geodesic_distance: number | null;
       /** Id */
       id: number;
       /**
@@ -502,12 +570,12 @@ export interface components {
        * Num Action
        * @description the fewest actions that reach the goal
        */
-      num_action: number;
+      num_action: number | null;
       /**
        * Num Steps
        * @description actions taken
        */
-      num_steps: number;
+      num_steps: number | null;
       /** Run Id */
       run_id: number;
       /** Scene Id */
@@ -521,12 +589,12 @@ export interface components {
        * Sna
        * @description success weighted by the minimum number of actions over those taken
        */
-      sna: number;
+      sna: number | null;
       /**
        * Softspl
        * @description SPL without the success factor (distance progress)
        */
-      softspl: number;
+      softspl: number | null;
       /**
        * Sound
        * @description the goal's sound
@@ -593,12 +661,15 @@ export interface components {
       draws: number;
       /** Episodes */
       episodes: number;
-      /** Sna */
-      sna: number;
+      /**
+       * Sna
+       * @description null: not measured (a run trained elsewhere)
+       */
+      sna: number | null;
       /** Sna High */
-      sna_high: number;
+      sna_high: number | null;
       /** Sna Low */
-      sna_low: number;
+      sna_low: number | null;
       /** Spl */
       spl: number;
       /** Spl High */
@@ -616,6 +687,30 @@ export interface components {
        * @description the checkpoint's PPO update
        */
       update: number;
+    };
+    /** FinishIn */
+    FinishIn: {
+      /** Error */
+      error?: string | null;
+      /** Owner */
+      owner: string;
+      /**
+       * Status
+       * @enum {string}
+       */
+      status: "finished" | "failed" | "cancelled";
+    };
+    /** FloorPlanIn */
+    FloorPlanIn: {
+      /**
+       * Plan
+       * @description {grid: rows of 0/1, cell: metres, origin: [x, y]} or {image: base64 PNG, bounds: [x0, y0, x1, y1]}
+       */
+      plan: {
+        [key: string]: unknown;
+      };
+      /** Scene Id */
+      scene_id: string;
     };
     /**
      * FloorPlanOut
@@ -743,6 +838,46 @@ export interface components {
        * @enum {string}
        */
       state: "starting" | "running" | "restarting" | "stopped";
+    };
+    /** LogIn */
+    LogIn: {
+      /** Episodes */
+      episodes?: {
+          [key: string]: unknown;
+        }[];
+      /** Floor Plans */
+      floor_plans?: components["schemas"]["FloorPlanIn"][];
+      /** Owner */
+      owner: string;
+      /**
+       * Points
+       * @description [key, step, value] or [key, step, value, wall_time]
+       */
+      points?: unknown[][];
+    };
+    /** LogOut */
+    LogOut: {
+      /**
+       * Cancel Requested
+       * @description the dashboard asked the run to stop
+       */
+      cancel_requested: boolean;
+      /** Episodes Written */
+      episodes_written: number;
+      /**
+       * Points Present
+       * @description already stored (a retry): not written again
+       */
+      points_present: number;
+      /** Points Written */
+      points_written: number;
+      /**
+       * Problems
+       * @description what was skipped, and why (naming the key)
+       */
+      problems: string[];
+      /** Status */
+      status: string;
     };
     /**
      * MetricCatalog
@@ -1172,6 +1307,13 @@ export interface components {
       seed: number;
       /** Sounds */
       sounds: string;
+      /**
+       * Source
+       * @description worker: trained here; client: logged by a script (import avnav); tensorboard, soundspaces: imported from a folder
+       * @default worker
+       * @enum {string}
+       */
+      source: "worker" | "client" | "tensorboard" | "soundspaces";
       /** Started At */
       started_at: string | null;
       /**
@@ -1291,6 +1433,13 @@ export interface components {
       seed: number;
       /** Sounds */
       sounds: string;
+      /**
+       * Source
+       * @description worker: trained here; client: logged by a script (import avnav); tensorboard, soundspaces: imported from a folder
+       * @default worker
+       * @enum {string}
+       */
+      source: "worker" | "client" | "tensorboard" | "soundspaces";
       /** Started At */
       started_at: string | null;
       /**
@@ -1356,10 +1505,13 @@ export interface components {
       draws: number;
       /** Episodes */
       episodes: number;
-      /** Sna */
-      sna: number;
+      /**
+       * Sna
+       * @description null: not measured (a run trained elsewhere)
+       */
+      sna: number | null;
       /** Sna Ci95 */
-      sna_ci95: number;
+      sna_ci95: number | null;
       /** Spl */
       spl: number;
       /**
@@ -1837,12 +1989,12 @@ export interface components {
        * Sna
        * @description mean over the cell's runs, in %
        */
-      sna: number;
+      sna: number | null;
       /**
        * Sna Ci95
        * @description 95 % Student-t half-width
        */
-      sna_ci95: number;
+      sna_ci95: number | null;
       /**
        * Sna Iqm
        * @description several runs only
@@ -1862,12 +2014,12 @@ export interface components {
        * Spl
        * @description mean over the cell's runs, in %
        */
-      spl: number;
+      spl: number | null;
       /**
        * Spl Ci95
        * @description 95 % Student-t half-width
        */
-      spl_ci95: number;
+      spl_ci95: number | null;
       /**
        * Spl Iqm
        * @description several runs only
@@ -1887,12 +2039,12 @@ export interface components {
        * Success
        * @description mean over the cell's runs, in %
        */
-      success: number;
+      success: number | null;
       /**
        * Success Ci95
        * @description 95 % Student-t half-width
        */
-      success_ci95: number;
+      success_ci95: number | null;
       /**
        * Success Iqm
        * @description several runs only
@@ -2058,6 +2210,73 @@ export interface operations {
       200: {
         content: {
           "application/json": components["schemas"]["ResultsTableOut"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Open Client Run
+   * @description Open the run of ``key`` (created if new, running under ``owner``).
+   */
+  open_client_run_api_client_runs_post: {
+    requestBody: {
+      content: {
+        "application/json": components["schemas"]["ClientRunIn"];
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["ClientRunOut"];
         };
       };
       /** @description a Host this server does not answer */
@@ -2897,6 +3116,8 @@ export interface operations {
         offset?: number;
         /** @description true: only archived runs (hidden otherwise) */
         archived?: boolean;
+        /** @description where the runs come from */
+        source?: ("worker" | "client" | "tensorboard" | "soundspaces") | null;
         /** @description comma-separated RunConfig fields to send per run */
         fields?: string;
       };
@@ -3892,6 +4113,79 @@ export interface operations {
     };
   };
   /**
+   * Finish Run
+   * @description End a run trained elsewhere: finished, failed (with its reason) or cancelled.
+   */
+  finish_run_api_runs__run_id__finish_post: {
+    parameters: {
+      path: {
+        /** @description run id */
+        run_id: number;
+      };
+    };
+    requestBody: {
+      content: {
+        "application/json": components["schemas"]["FinishIn"];
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["RunDetail"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Run Log
    * @description What the run's training processes wrote (its log: phases, a summary every 30 s, each
    * evaluation, checkpoints, warnings and tracebacks), from ``offset`` or its last 64 KiB.
@@ -3912,6 +4206,79 @@ export interface operations {
       200: {
         content: {
           "application/json": components["schemas"]["RunLog"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Log To Run
+   * @description Points, episodes and floor plans of a run trained elsewhere; also its heartbeat.
+   */
+  log_to_run_api_runs__run_id__log_post: {
+    parameters: {
+      path: {
+        /** @description run id */
+        run_id: number;
+      };
+    };
+    requestBody: {
+      content: {
+        "application/json": components["schemas"]["LogIn"];
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["LogOut"];
         };
       };
       /** @description a Host this server does not answer */

@@ -1,8 +1,9 @@
 // The opened evaluation episode: its top-down view with a time slider, the depth frame,
 // spectrogram and binaural audio of the chosen step, and the same episode walked by another run.
 import { api, urls } from "./api";
-import { clear, empty, errorBox, exportLink, h, loading } from "./dom";
-import { num, pct } from "./format";
+import { append, clear, empty, errorBox, exportLink, h, loading } from "./dom";
+import { isExternal } from "./external";
+import { int, num, pct } from "./format";
 import type { Panel } from "./panel";
 import { mapExtent, trajectoryView, type TrajectoryView } from "./trajectory";
 import type { Episode, RunDetail, RunSummary } from "./types";
@@ -22,6 +23,8 @@ export function episodeDetail(
   let views: TrajectoryView[] = [];
   let compareSeq = 0;
   let showHeat = false; // the heat map of visits, on every map, kept from episode to episode
+  // A run trained elsewhere has no scene here to re-create frames and sounds from.
+  const recreatable = !isExternal(run);
   detail.append(empty("Click an episode to see its trajectory."));
 
   const baselineSel = h("select", {
@@ -114,7 +117,7 @@ export function episodeDetail(
     if (!main) return;
     const pose = main.setStep(t);
     for (const v of views.slice(1)) v.setStep(t);
-    if (opened && pose) {
+    if (opened && pose && recreatable) {
       const ep = opened;
       if (frameTimer) clearTimeout(frameTimer);
       frameTimer = setTimeout(() => (frame.src = `/api/runs/${ep.run_id}/episodes/${ep.id}/frame.png?t=${pose.step}`), 120);
@@ -147,8 +150,14 @@ export function episodeDetail(
     slider.max = String(Math.max(0, view.steps - 1));
     slider.value = "0";
     slider.disabled = view.steps < 2;
+    // A map only where the run logged the path (a run trained elsewhere may send metrics alone).
+    const walked = ep.trajectory.length > 0;
+    frame.hidden = !recreatable;
+    frameNote.textContent = recreatable ? frameNote.textContent : "";
+    audioRow.hidden = !recreatable;
+    if (!recreatable) frame.removeAttribute("src");
     clear(detail);
-    detail.append(
+    append(detail, [
       h(
         "div",
         { class: "episode-head" },
@@ -161,14 +170,15 @@ export function episodeDetail(
         stat("success", ep.success >= 0.5 ? "yes" : "no"),
         stat("SPL", pct(ep.spl)),
         stat("SNA", pct(ep.sna)),
-        stat("steps", String(ep.num_steps)),
+        stat("steps", int(ep.num_steps)),
         stat("collisions", ep.collisions == null ? "—" : String(ep.collisions)),
         stat("geodesic", `${num(ep.geodesic_distance, 1)} m`),
         stat("left to goal", `${num(ep.distance_to_goal, 2)} m`),
       ),
+      walked ? null : h("div", { class: "state state-empty", id: "no-trajectory" }, "This episode has no trajectory: its run logged only its metrics."),
       h(
         "div",
-        { class: "trajectory-box" },
+        { class: "trajectory-box", hidden: !walked },
         view.el,
         h(
           "div",
@@ -181,14 +191,14 @@ export function episodeDetail(
           h("label", { class: "heat-toggle", title: "where the agent spent its steps (turns and bumps count)" }, heatToggle, " visits (heat map)"),
         ),
       ),
-      h("div", { class: "slider-row" }, h("label", { for: "time-slider" }, "Time"), slider),
-      stepLabel,
+      h("div", { class: "slider-row", hidden: !walked }, h("label", { for: "time-slider" }, "Time"), slider),
+      walked ? stepLabel : null,
       frame,
       frameNote,
       audioRow,
       h("div", { class: "baseline-row" }, h("label", { for: "baseline" }, "Compare with baseline"), baselineSel),
       compareBox,
-    );
+    ]);
     setStep(0);
     void showCompare(ep);
     onShow(ep, baseline);
@@ -223,7 +233,7 @@ export function episodeDetail(
           "div",
           { class: "compare-side" },
           h("h4", {}, title, h("span", { class: "spl" }, ` SPL ${pct(e.spl)} · ${e.success >= 0.5 ? "success" : "failure"}`)),
-          h("div", { class: "muted" }, `checkpoint ${e.checkpoint_update ?? "—"} · ${e.num_steps} steps`),
+          h("div", { class: "muted" }, `checkpoint ${e.checkpoint_update ?? "—"} · ${int(e.num_steps)} steps`),
           v.el,
         );
       };

@@ -17,7 +17,7 @@ const COLUMNS: [string, (ep: Episode) => string, string?][] = [
   ["success", (ep) => (ep.success >= 0.5 ? "✓" : "✗"), "num"],
   ["SPL %", (ep) => pct(ep.spl), "num"],
   ["SNA %", (ep) => pct(ep.sna), "num"],
-  ["steps", (ep) => String(ep.num_steps), "num"],
+  ["steps", (ep) => int(ep.num_steps), "num"],
   ["collisions", (ep) => (ep.collisions == null ? "—" : String(ep.collisions)), "num"],
   ["geodesic m", (ep) => num(ep.geodesic_distance, 1), "num"],
   ["left m", (ep) => num(ep.distance_to_goal, 2), "num"],

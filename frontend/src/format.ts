@@ -33,3 +33,11 @@ export function date(iso: string | null | undefined): string {
   const d = new Date(/[zZ]|[+-]\d\d:?\d\d$/.test(iso) ? iso : `${iso}Z`);
   return Number.isNaN(d.getTime()) ? iso : d.toLocaleString();
 }
+
+/** "42.1 ± 3.0" (already in %); "—" for a metric not measured (null: a run trained elsewhere
+ * without SNA, say), never "NaN" or "null". */
+export function meanPm(mean: number | null | undefined, half: number | null | undefined, digits = 1): string {
+  if (mean === null || mean === undefined || !Number.isFinite(mean)) return "—";
+  const pm = half === null || half === undefined || !Number.isFinite(half) ? "—" : half.toFixed(digits);
+  return `${mean.toFixed(digits)} ± ${pm}`;
+}

@@ -1,10 +1,12 @@
 // The run page's curves: server series (downsampled, with their min/max band) kept live by
-// the run stream's points.
+// the run stream's points. A run trained here shows the panels of the saved layout; a run
+// trained elsewhere shows every key it logged (and each new one as it comes).
 import { api } from "./api";
 import { BETA_A_COLOR, BETA_V_COLOR, Chart, colorAt, frameThrottle, withAlpha } from "./charts";
 import { h } from "./dom";
+import { chunks, earliestCursor, externalPanels, xLabelFor, type Source } from "./external";
 import { align, emptySeries, fromResponse, mergePoints, pointsByKey, type SeriesData } from "./series";
-import type { LivePoint, MetricCatalog } from "./types";
+import type { LivePoint, MetricCatalog, Metrics } from "./types";
 import type { Panel } from "./panel";
 
 export const BETA_KEYS = ["fusion/beta_v", "fusion/beta_a"] as const;
@@ -37,21 +39,46 @@ export function prefixOf(key: string): string {
   return i < 0 ? "other" : key.slice(0, i);
 }
 
+/** Keys a metrics request takes at once (backend/api/routers/metrics.py MAX_KEYS). */
+const MAX_KEYS = 32;
+/** What a key in a metrics request cannot hold (the endpoint's pattern: no comma or space). */
+const UNASKABLE = /[, ]/;
+
 export interface RunCharts extends Panel {
   /** Fetches the series (once, before the stream is opened); resolves to the stream cursor. */
   load(): Promise<string>;
   addPoints(points: LivePoint[]): void;
 }
 
+export interface RunChartsOptions {
+  /** CRFN's beta_init: the beta plot's dashed line (null: none). */
+  betaInit: number | null;
+  /** The beta plot is drawn from the start (a run trained here that learns the weights). */
+  betas: boolean;
+  /** A run trained elsewhere: every key it logged is a panel, none saved as the layout; the
+   * beta plot appears once it logged a weight (``onBetas``). */
+  external?: {
+    source: Source;
+    /** config.x_axis: the x label of the keys it names. */
+    xAxis: Map<string, string>;
+    onBetas?: () => void;
+  };
+}
+
 /** The panels of `panels` (grouped by prefix, each removable, more added from the run's logged
- * keys by `#add-panel`) and the beta chart; the layout is saved for every run page. */
-export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement, betaInit: number | null, catalog: MetricCatalog): RunCharts {
+ * keys by `#add-panel`) and the beta chart; the layout is saved for every run page. A run
+ * trained elsewhere instead charts each key it logged, in groups by prefix, without controls. */
+export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement, options: RunChartsOptions, catalog: MetricCatalog): RunCharts {
   const about = new Map(catalog.metrics.map((m) => [m.key, m.description]));
-  const wantBetas = betaInit !== null;
+  const catalogKeys = catalog.metrics.map((m) => m.key);
+  const external = options.external ?? null;
+  const betaInit = options.betaInit;
+  let wantBetas = options.betas;
   const series = new Map<string, SeriesData>();
   const charts = new Map<string, Chart>();
   const dirty = new Set<string>();
-  let panels = savedPanels(catalog.run_panels).filter((k) => !(BETA_KEYS as readonly string[]).includes(k));
+  const isBeta = (k: string) => (BETA_KEYS as readonly string[]).includes(k);
+  let panels = external ? [] : savedPanels(catalog.run_panels).filter((k) => !isBeta(k));
   let logged: string[] = [];
   let loaded = false;
   if (wantBetas) for (const k of BETA_KEYS) series.set(k, emptySeries());
@@ -59,7 +86,8 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
   const adder = h("select", { id: "add-panel", "aria-label": "add a panel" }) as HTMLSelectElement;
   const reset = h("button", { class: "btn btn-small", type: "button" }, "Default panels");
   const groups = h("div", { class: "panel-groups" });
-  grid.append(h("div", { class: "panel-controls" }, adder, reset), groups);
+  const controls = h("div", { class: "panel-controls", hidden: external !== null }, adder, reset);
+  grid.append(controls, groups);
 
   function groupGrid(prefix: string): HTMLElement {
     let group = groups.querySelector<HTMLElement>(`details[data-prefix="${CSS.escape(prefix)}"]`);
@@ -72,16 +100,19 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
 
   function addChart(key: string): void {
     const color = colorAt(Math.max(0, panels.indexOf(key)) % 10);
-    const remove = h("button", { class: "panel-remove", type: "button", title: `remove the ${key} panel`, "aria-label": `remove ${key}` }, "×");
+    const remove = external
+      ? null
+      : h("button", { class: "panel-remove", type: "button", title: `remove the ${key} panel`, "aria-label": `remove ${key}` }, "×");
     const el = h("div", { class: "chart-card", id: `chart-${key.replaceAll("/", "-")}`, "data-key": key, title: about.get(key) ?? "" }, remove);
-    remove.addEventListener("click", () => removePanel(key));
+    remove?.addEventListener("click", () => removePanel(key));
     groupGrid(prefixOf(key)).append(el);
     series.set(key, series.get(key) ?? emptySeries());
+    const ownX = external?.xAxis.get(key);
     charts.set(
       key,
       new Chart(el, {
         title: key,
-        xLabel: "update",
+        xLabel: external ? xLabelFor(key, external.source, external.xAxis) : "update",
         height: 190,
         lines: [
           { label: "value", color },
@@ -91,6 +122,8 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
         bands: [{ upper: 2, lower: 1, color: withAlpha(color, 0.18) }],
       }),
     );
+    // An imported curve whose x is not the run's steps (a checkpoint index) says so.
+    if (ownX) el.append(h("div", { class: "field-hint x-axis-note" }, `x: ${ownX}`));
     dirty.add(key);
   }
 
@@ -107,21 +140,24 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
     fillAdder();
   }
 
-  async function addPanel(key: string): Promise<void> {
+  /** A panel for ``key`` (with ``live`` points the stream just brought), its series fetched. */
+  async function addPanel(key: string, live: { x: number; y: number }[] = []): Promise<void> {
     if (charts.has(key)) return;
     panels = [...panels, key];
-    savePanels(panels);
+    if (!external) savePanels(panels);
     addChart(key);
+    if (live.length) mergePoints(series.get(key)!, live);
     fillAdder();
     if (!loaded) return; // load() fetches every panel's series
+    if (UNASKABLE.test(key)) return; // live points only
     try {
       const metrics = await api.metrics(runId, [key], "update", 2000);
       const fetched = metrics.series.find((x) => x.key === key);
-      const live = series.get(key);
-      if (fetched && live) {
+      const now = series.get(key);
+      if (fetched && now) {
         const s = fromResponse(fetched);
         // Points the stream brought while the series was on its way.
-        mergePoints(s, live.x.map((x, i) => ({ x, y: live.y[i] })));
+        mergePoints(s, now.x.map((x, i) => ({ x, y: now.y[i] })));
         series.set(key, s);
       }
       dirty.add(key);
@@ -134,7 +170,7 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
   /** The keys the run has logged and no panel shows, by prefix. */
   function fillAdder(): void {
     adder.replaceChildren(h("option", { value: "" }, "+ add a panel…"));
-    const free = logged.filter((k) => !charts.has(k) && !(BETA_KEYS as readonly string[]).includes(k));
+    const free = logged.filter((k) => !charts.has(k) && !isBeta(k));
     for (const prefix of [...new Set(free.map(prefixOf))].sort()) {
       const og = h("optgroup", { label: prefix });
       for (const k of free.filter((x) => prefixOf(x) === prefix)) og.append(h("option", { value: k, title: about.get(k) ?? "" }, k));
@@ -151,39 +187,47 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
     for (const key of [...charts.keys()]) removePanel(key);
     for (const key of catalog.run_panels) void addPanel(key);
   });
-  for (const key of panels) addChart(key);
-  fillAdder();
-  void api.metricKeys(runId).then(
-    (keys) => {
-      logged = keys;
-      fillAdder();
-    },
-    () => undefined, // the panels shown still work; nothing to add from
-  );
+  if (!external) {
+    for (const key of panels) addChart(key);
+    fillAdder();
+    void api.metricKeys(runId).then(
+      (keys) => {
+        logged = keys;
+        fillAdder();
+      },
+      () => undefined, // the panels shown still work; nothing to add from
+    );
+  }
 
   let betaChart: Chart | null = null;
-  if (wantBetas) {
+  function makeBetaChart(): void {
+    wantBetas = true;
+    for (const k of BETA_KEYS) if (!series.has(k)) series.set(k, emptySeries());
     betaChart = new Chart(betasEl, {
       title: "modality weights",
-      xLabel: "update",
+      xLabel: external ? xLabelFor(BETA_KEYS[0], external.source, external.xAxis) : "update",
       height: 240,
       lines: [
         { label: "β_v (visual)", color: BETA_V_COLOR, width: 2 },
         { label: "β_a (audio)", color: BETA_A_COLOR, width: 2 },
-        { label: `β init = ${betaInit}`, color: "#666", dash: [6, 5], width: 1.5 },
+        ...(betaInit !== null ? [{ label: `β init = ${betaInit}`, color: "#666", dash: [6, 5], width: 1.5 }] : []),
       ],
     });
+    external?.onBetas?.();
   }
+  if (wantBetas) makeBetaChart();
 
   const draw = frameThrottle(() => {
     for (const key of dirty) {
-      const s = series.get(key)!;
+      const s = series.get(key);
       const chart = charts.get(key);
-      if (chart) {
+      if (chart && s) {
         chart.setData([s.x, s.y, s.yMin, s.yMax]);
-        chart.setNote(s.x.length ? null : "no points yet");
+        chart.setNote(s.x.length ? null : UNASKABLE.test(key) ? "only new points (a key with a comma or space cannot be fetched)" : "no points yet");
         chart.el.classList.toggle("downsampled", s.downsampled);
         chart.el.dataset.points = String(s.x.length); // what is drawn, for tests and a11y tools
+        const last = s.y.length ? s.y[s.y.length - 1] : null;
+        chart.el.dataset.last = last === null ? "" : String(last);
       }
     }
     if (betaChart && (dirty.has(BETA_KEYS[0]) || dirty.has(BETA_KEYS[1]))) {
@@ -191,23 +235,42 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
       const a = series.get(BETA_KEYS[1])!;
       const [x, yv, ya] = align([v, a]);
       // The initial value as a dashed line across the whole run.
-      betaChart.setData([x, yv, ya, x.map(() => betaInit)]);
+      betaChart.setData(betaInit !== null ? [x, yv, ya, x.map(() => betaInit)] : [x, yv, ya]);
       betasEl.dataset.points = String(x.length);
       betaChart.setNote(x.length ? null : "no points yet");
     }
     dirty.clear();
   });
 
+  /** The series of ``keys``, MAX_KEYS a request; the earliest cursor of the answers. */
+  async function fetchSeries(keys: string[]): Promise<string> {
+    const cursors: string[] = [];
+    const askable = keys.filter((k) => !UNASKABLE.test(k));
+    // No key to ask (a run that logged nothing yet): one request all the same, for the cursor.
+    for (const part of askable.length ? chunks(askable, MAX_KEYS) : [[BETA_KEYS[0]]]) {
+      const metrics: Metrics = await api.metrics(runId, part, "update", 2000);
+      cursors.push(metrics.cursor);
+      for (const s of metrics.series) if (series.has(s.key)) series.set(s.key, fromResponse(s));
+    }
+    return earliestCursor(cursors);
+  }
+
   return {
     async load() {
-      const keys = [...panels, ...(wantBetas ? BETA_KEYS : [])];
       try {
-        const metrics = await api.metrics(runId, keys, "update", 2000);
-        for (const s of metrics.series) if (series.has(s.key)) series.set(s.key, fromResponse(s));
+        if (external) {
+          // Every key the run logged, in groups by prefix (the catalog's first, in its order).
+          logged = await api.metricKeys(runId);
+          for (const key of externalPanels(logged, catalogKeys, BETA_KEYS)) void addPanel(key);
+          if (!wantBetas && logged.some(isBeta)) makeBetaChart();
+          if (!charts.size) grid.append(h("div", { class: "state state-empty", id: "no-curves" }, "This run has logged no curves yet."));
+        }
+        const keys = [...panels, ...(wantBetas ? BETA_KEYS : [])];
+        const cursor = await fetchSeries(keys);
         for (const k of keys) dirty.add(k);
         loaded = true;
         draw();
-        return metrics.cursor;
+        return cursor;
       } catch (err) {
         const text = `cannot load the series: ${(err as Error).message}`;
         for (const chart of charts.values()) chart.setNote(text);
@@ -217,6 +280,17 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
     },
     addPoints(points) {
       for (const [key, pts] of pointsByKey(points)) {
+        if (external && !series.has(key)) {
+          // A key the run had not logged when the page opened: its panel (or the beta plot) now.
+          if (isBeta(key)) {
+            makeBetaChart();
+          } else {
+            grid.querySelector("#no-curves")?.remove();
+            logged = [...logged, key];
+            void addPanel(key, pts);
+            continue;
+          }
+        }
         const s = series.get(key);
         if (s && mergePoints(s, pts)) dirty.add(key); // keys we do not chart are dropped
       }

@@ -52,7 +52,14 @@ export interface ValPanel extends Panel {
   refresh(): void;
 }
 
-export function valPanel(runId: number, root: HTMLElement): ValPanel {
+/** A number to draw (null, NaN: "—", never "NaN" or "null"). */
+function finite(v: number | null | undefined): v is number {
+  return typeof v === "number" && Number.isFinite(v);
+}
+
+/** ``onRows``: how many val checks there are, after each load (a run trained elsewhere shows
+ * the panel only when it has some). */
+export function valPanel(runId: number, root: HTMLElement, onRows?: (n: number) => void): ValPanel {
   let disposed = false;
   let chart: Chart | null = null;
   let timer: ReturnType<typeof setTimeout> | null = null;
@@ -78,6 +85,7 @@ export function valPanel(runId: number, root: HTMLElement): ValPanel {
     }
     if (disposed) return;
     chartEl.dataset.points = String(rows.length);
+    onRows?.(rows.length);
     if (!rows.length) {
       clear(tableBox);
       tableBox.append(empty("No val check yet: the first comes at the run's first eval_interval."));
@@ -103,17 +111,21 @@ export function valPanel(runId: number, root: HTMLElement): ValPanel {
     }
     const data: ChartData = [rows.map((r) => r.update)];
     for (const [key] of METRICS) {
-      const bound = (v: number) => (Number.isFinite(v) ? v : null);
+      const bound = (v: number | null) => (finite(v) ? v : null);
       data.push(rows.map((r) => bound(r[key])), rows.map((r) => bound(r[`${key}_high`])), rows.map((r) => bound(r[`${key}_low`])));
     }
     chart.setData(data);
   }
 
   function table(rows: ValRow[], intervals: boolean): void {
-    const interval = (r: ValRow, key: (typeof METRICS)[number][0]) =>
-      Number.isFinite(r[`${key}_low`]) ? ` [${r[`${key}_low`].toFixed(1)}, ${r[`${key}_high`].toFixed(1)}]` : "";
-    const cell = (r: ValRow, key: (typeof METRICS)[number][0]) =>
-      h("td", { class: "num", "data-metric": key }, Number.isFinite(r[key]) ? `${r[key].toFixed(1)}${interval(r, key)}` : "—");
+    const interval = (r: ValRow, key: (typeof METRICS)[number][0]) => {
+      const [low, high] = [r[`${key}_low`], r[`${key}_high`]];
+      return finite(low) && finite(high) ? ` [${low.toFixed(1)}, ${high.toFixed(1)}]` : "";
+    };
+    const cell = (r: ValRow, key: (typeof METRICS)[number][0]) => {
+      const v = r[key];
+      return h("td", { class: "num", "data-metric": key }, finite(v) ? `${v.toFixed(1)}${interval(r, key)}` : "—");
+    };
     const count = (n: number | null) => h("td", { class: "num" }, n === null ? "—" : String(n));
     clear(tableBox);
     tableBox.append(

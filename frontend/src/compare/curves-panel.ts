@@ -3,6 +3,7 @@
 import { api, mapLimit, memoized, urls } from "../api";
 import { Chart, colorAt, withAlpha, type ChartData, type LineDef } from "../charts";
 import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
+import { compareXLabel } from "../external";
 import type { Panel } from "../panel";
 import { align, ema } from "../series";
 import type { Axis, Band, Curves, RunDetail, Series } from "../types";
@@ -127,11 +128,11 @@ export function curvesPanel(box: HTMLElement, ctx: CurvesContext): Panel {
           (v.smooth ? `EMA smoothing ${v.smooth.toFixed(2)} (debiased).` : "Raw values (bucket means where a series is long).");
         if (data[0].length === 0) note = `no run has logged ${v.key}`;
       }
-      const signature = JSON.stringify([v.mode, v.axis, lines.map((l) => l.label)]);
+      const signature = JSON.stringify([v.mode, v.axis, v.key, lines.map((l) => l.label)]);
       if (!chart || signature !== chartSignature) {
         setChart(null);
         clear(chartBox);
-        chart = new Chart(chartBox, { title: v.key, xLabel: v.axis === "update" ? "update" : "frames", height: 360, lines, bands, onView: () => renderExports() });
+        chart = new Chart(chartBox, { title: v.key, xLabel: compareXLabel(runs, v.key, v.axis), height: 360, lines, bands, onView: () => renderExports() });
         chartSignature = signature;
       }
       chart.setData(data);

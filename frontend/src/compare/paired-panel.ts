@@ -1,6 +1,6 @@
 // The paired comparison of two groups of runs (cells of the results table): A minus B on the
 // episodes both were evaluated on, Welch over seeds, equivalence within a margin, a forest plot.
-import { api } from "../api";
+import { api, ApiError } from "../api";
 import { clear, empty, errorBox, h, loading } from "../dom";
 import { forestPlot } from "../forest";
 import type { Panel } from "../panel";
@@ -102,11 +102,20 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
     } catch (err) {
       if (disposed() || seq !== pairedSeq) return;
       clear(result);
-      result.append(errorBox(err, () => void loadPaired()));
+      result.append(refusal(err) ?? errorBox(err, () => void loadPaired()));
     }
   }
   void loadPaired();
   return { destroy: () => (stopped = true) };
+}
+
+/**
+ * A comparison the API refuses (409: the groups share no episode ids, mix datasets, one has no
+ * evaluation on the split...): its reason, as the API words it, with nothing to retry.
+ */
+export function refusal(err: unknown): HTMLElement | null {
+  if (!(err instanceof ApiError) || err.status !== 409) return null;
+  return h("div", { id: "paired-refusal", class: "state state-refused", role: "status" }, h("strong", {}, "Not comparable: "), err.detail);
 }
 
 /** What a test over these seeds can find at all, so that "not significant" is read against

@@ -2,6 +2,7 @@
 // their exports; the results table's cells feed the paired comparison.
 import { api, urls } from "../api";
 import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
+import { meanPm } from "../format";
 import type { Panel } from "../panel";
 import type { ResultsTable, TableCell } from "../types";
 import { pairedPanel, type PairedChoice } from "./paired-panel";
@@ -85,6 +86,8 @@ export function resultsPanel(
 
 function cellText(cell: TableCell | undefined, metric: "spl" | "success" | "sna"): HTMLElement {
   if (!cell) return h("td", { class: "num muted" }, "—");
+  const name = { spl: "SPL", success: "SR", sna: "SNA" }[metric];
+  if (cell[metric] === null) return h("td", { class: "num muted", "data-metric": metric, title: `${name} not measured by every run of this cell (a run trained elsewhere may not log it)` }, "—");
   const mean = cell[metric];
   const ci = cell[`${metric}_ci95` as const];
   const title =
@@ -92,8 +95,8 @@ function cellText(cell: TableCell | undefined, metric: "spl" | "success" | "sna"
     `checkpoints ${cell.checkpoints.join(", ")}; interval over ${cell.over}`;
   return h(
     "td",
-    { class: cell.n === 1 ? "num one-seed" : "num", title },
-    `${mean.toFixed(1)} ± ${Number.isFinite(ci) ? ci.toFixed(1) : "—"}`,
+    { class: cell.n === 1 ? "num one-seed" : "num", "data-metric": metric, title },
+    meanPm(mean, ci),
     cell.n === 1 ? h("sup", { class: "one-seed-mark", title: cell.note ?? "" }, "†") : null,
   );
 }

@@ -1,10 +1,12 @@
 // One run: header, live curves, modality weights, evaluation episodes with their trajectories,
-// the 3D viewer and the Rerun recording.
+// the 3D viewer and the Rerun recording. A run trained elsewhere (a client script, an import)
+// shows what it has: its curves always, the rest only once it logged it.
 import { api, ApiError, urls } from "../api";
 import { reportConnection } from "../banners";
 import { append, clear, empty, errorBox, errorText, h, loading } from "../dom";
 import { queuedEta } from "../forecast";
-import { date, duration, int, num, pct } from "../format";
+import { isExternal, SOURCE_TEXT, sourceBadge, xAxisLabels } from "../external";
+import { date, duration, int, meanPm, num, pct } from "../format";
 import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
 import { SseClient } from "../sse";
@@ -60,8 +62,9 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     const logBox = h("div", {});
     const fusion = String(r.config.fusion ?? r.fusion);
     const betaInit = r.learns_betas && typeof r.config.beta_init === "number" ? (r.config.beta_init as number) : null;
+    const external = isExternal(r);
 
-    if (!r.learns_betas) {
+    if (!r.learns_betas && !external) {
       betas.append(empty(`Only CRFN's fusion controller learns modality weights; this run uses ${r.method} (${fusion}).`));
     }
     const notes = notesPanel(r, (fresh) => {
@@ -69,22 +72,27 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       run = { ...run, tags: fresh.tags, notes: fresh.notes };
       renderHeader(header, run);
     });
-    root.append(
+    // A run trained elsewhere: the weights, val checks and episodes appear once it logged
+    // them; it has no 3D view (no scene here to walk) and no log (its script keeps its own).
+    const betasCard = h(
+      "section",
+      { class: "card", id: "betas-card", hidden: external },
+      h("h2", {}, "Modality weights (β_v, β_a)"),
+      betas,
+      betaInit !== null ? h("div", { class: "field-hint" }, `Dashed: the initial value (beta_init = ${betaInit}).`) : null,
+    );
+    const valCard = h("section", { class: "card", id: "val-card", hidden: external }, h("h2", {}, "Validation: SPL, SR, SNA per check"), valBox);
+    const episodesCard = h("section", { class: "card", id: "episodes-card", hidden: external }, h("h2", {}, "Evaluation episodes"), episodesBox);
+    append(root, [
       header,
       h("section", { class: "card" }, h("details", { class: "notes-card", open: r.tags.length > 0 || r.notes !== "" }, h("summary", {}, "Tags and notes"), notes)),
-      h("section", { class: "card" }, h("h2", {}, "Training"), chartGrid),
-      h(
-        "section",
-        { class: "card" },
-        h("h2", {}, "Modality weights (β_v, β_a)"),
-        betas,
-        betaInit !== null ? h("div", { class: "field-hint" }, `Dashed: the initial value (beta_init = ${betaInit}).`) : null,
-      ),
-      h("section", { class: "card" }, h("h2", {}, "Validation: SPL, SR, SNA per check"), valBox),
-      h("section", { class: "card" }, h("h2", {}, "Evaluation episodes"), episodesBox),
-      h("section", { class: "card" }, h("h2", {}, "3D viewer"), viewerBox),
-      h("section", { class: "card" }, h("h2", {}, "Log"), logBox),
-    );
+      h("section", { class: "card" }, h("h2", {}, external ? "Curves" : "Training"), chartGrid),
+      betasCard,
+      valCard,
+      episodesCard,
+      external ? null : h("section", { class: "card" }, h("h2", {}, "3D viewer"), viewerBox),
+      external ? null : h("section", { class: "card" }, h("h2", {}, "Log"), logBox),
+    ]);
     renderHeader(header, r);
     if (r.status === "queued") {
       // Asked once: the forecast of a run that has not started moves slowly.
@@ -97,11 +105,34 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         .catch(() => undefined); // its ETA stays "—"
     }
 
-    charts = runCharts(r.id, chartGrid, betas, betaInit, metrics);
-    viewer = viewerPanel(viewerBox);
-    log = logPanel(r.id, logBox, () => !disposed && run !== null && !TERMINAL.includes(run.status));
-    val = valPanel(r.id, valBox);
+    charts = runCharts(
+      r.id,
+      chartGrid,
+      betas,
+      {
+        betaInit,
+        betas: !external && betaInit !== null,
+        external: external ? { source: r.source, xAxis: xAxisLabels(r.config), onBetas: () => (betasCard.hidden = false) } : undefined,
+      },
+      metrics,
+    );
+    if (!external) {
+      viewer = viewerPanel(viewerBox);
+      log = logPanel(r.id, logBox, () => !disposed && run !== null && !TERMINAL.includes(run.status));
+    }
+    val = valPanel(r.id, valBox, (n) => {
+      if (n > 0) valCard.hidden = false;
+    });
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
+    if (external) {
+      // Shown once the run has an episode (asked now; the stream tells of later ones).
+      api
+        .episodes(r.id, { limit: 1 })
+        .then((page) => {
+          if (!disposed && page.total > 0) episodesCard.hidden = false;
+        })
+        .catch(() => (episodesCard.hidden = false)); // the panel itself says what failed
+    }
 
     // The series first, then the stream from their cursor: only newer points (of every key,
     // so that a panel added later is live too) and new episodes (evaluations and training
@@ -128,6 +159,8 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         progress: (data: RunProgress) => advance(data),
         points: (data: LivePoint[]) => charts?.addPoints(data),
         episode: (data: Episode) => {
+          const card = root.querySelector<HTMLElement>("#episodes-card");
+          if (card) card.hidden = false;
           episodes?.onLiveEpisode(data);
           if (data.split === "val") val?.refresh();
         },
@@ -218,8 +251,10 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         label,
       );
     const ended = TERMINAL.includes(r.status);
+    const external = isExternal(r);
     const lifecycle = [
-      r.status === "failed" || r.status === "cancelled"
+      // Only runs trained here resume (the API refuses the others with a 409).
+      !external && (r.status === "failed" || r.status === "cancelled")
         ? act("resume-run", "Resume", async () => refresh(await api.resume(r.id)))
         : null,
       ended ? act("archive-run", r.archived_at ? "Unarchive" : "Archive", async () => refresh(await api.archive(r.id, !!r.archived_at))) : null,
@@ -267,35 +302,43 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         h("span", { id: "run-status", class: `badge status-${r.status}`, "data-status": r.status }, r.status),
         r.cancel_requested && !ended ? h("span", { class: "muted" }, "cancel requested") : null,
         r.archived_at ? h("span", { id: "run-archived", class: "badge", title: "hidden from the run list" }, "archived") : null,
+        external ? sourceBadge(r.source, "run-source") : null,
         h("div", { class: "spacer" }),
         cancelBtn,
         ...lifecycle,
-        download,
-        rerun,
+        // A run trained elsewhere has a recording only if one was made here (none so far).
+        external && !r.has_recording ? null : download,
+        external && !r.has_recording ? null : rerun,
         h("a", { class: "btn", href: `#/compare?runs=${r.id}` }, "Compare…"),
       ),
-      h(
-        "div",
-        { class: `progress progress-large progress-${r.status}`, role: "progressbar", "aria-valuenow": Math.round(progress * 100), "aria-valuemin": 0, "aria-valuemax": 100 },
-        h("div", { class: "progress-fill", style: `width:${(progress * 100).toFixed(1)}%` }),
-        h("span", { class: "progress-text" }, `${(progress * 100).toFixed(1)}% · update ${int(r.update)} / ${int(r.num_updates)} · ${int(r.env_steps)} frames`),
-      ),
+      external
+        ? // Its script alone knows how long it trains: how far it got, in its own steps.
+          h("div", { id: "run-steps", class: "run-steps muted" }, `${SOURCE_TEXT[r.source]} · last step logged: ${int(r.update)}`)
+        : h(
+            "div",
+            { class: `progress progress-large progress-${r.status}`, role: "progressbar", "aria-valuenow": Math.round(progress * 100), "aria-valuemin": 0, "aria-valuemax": 100 },
+            h("div", { class: "progress-fill", style: `width:${(progress * 100).toFixed(1)}%` }),
+            h("span", { class: "progress-text" }, `${(progress * 100).toFixed(1)}% · update ${int(r.update)} / ${int(r.num_updates)} · ${int(r.env_steps)} frames`),
+          ),
       r.status === "running" && r.phase ? h("div", { id: "run-phase", class: "run-phase" }, `Now: ${r.phase}`) : null,
       h(
         "dl",
         { class: "meta" },
-        meta("fusion", r.fusion),
+        external ? meta("source", SOURCE_TEXT[r.source]) : null,
+        external ? meta("method", r.method) : null,
+        meta("fusion", r.fusion || "—"),
         meta("beta_init", r.learns_betas ? String(r.config.beta_init) : "—"),
-        meta("dataset", r.dataset),
-        meta("sounds", r.sounds),
+        meta("dataset", r.dataset || "—"),
+        meta("sounds", r.sounds || "—"),
         meta("visual", String(r.config.visual ?? "—")),
-        meta("seed", String(r.seed)),
+        // A run trained elsewhere has a seed only if its config says one.
+        meta("seed", external && typeof r.config.seed !== "number" ? "—" : String(r.seed)),
         meta("preset", r.preset ?? "—"),
-        meta("fps", num(r.fps, 0)),
+        external ? null : meta("fps", num(r.fps, 0)),
         // The trainer's ETA: the updates, val checks and final evaluation still to do at the
         // rates it measured ("—" until it has measured them).
         // A queued run's: when it should be done, after the runs ahead of it (GET /api/queue).
-        r.status === "queued" ? metaTip("ETA", queuedEta(ahead)) : meta("ETA", r.status !== "running" ? "—" : duration(left)),
+        external ? null : r.status === "queued" ? metaTip("ETA", queuedEta(ahead)) : meta("ETA", r.status !== "running" ? "—" : duration(left)),
         meta("best val SPL / SR / SNA", `${pct(r.best_val_spl)} / ${pct(r.best_val_sr)} / ${pct(r.best_val_sna)}`),
         meta(
           "test SPL / SR / SNA",
@@ -306,7 +349,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         ),
         meta("created", date(r.created_at)),
         meta("finished", date(r.finished_at)),
-        meta("worker", r.worker_id ?? "—"),
+        meta(external ? "logged by" : "worker", r.worker_id ?? "—"),
         meta("tags", r.tags.join(", ") || "—"),
       ),
       r.error ? h("details", { class: "run-error", open: true }, h("summary", {}, "Error"), h("pre", {}, r.error)) : null,
@@ -358,6 +401,7 @@ function metaTip(label: string, value: { text: string; tip: string }): HTMLEleme
   return item;
 }
 
-function resultCell(mean: number, half: number): string {
-  return `${mean.toFixed(1)} ± ${half.toFixed(1)} %`;
+function resultCell(mean: number | null, half: number | null): string {
+  const text = meanPm(mean, half);
+  return text === "—" ? text : `${text} %`;
 }

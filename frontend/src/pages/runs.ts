@@ -4,6 +4,7 @@ import { api, ApiError } from "../api";
 import { reportConnection } from "../banners";
 import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom";
 import { doneIn, queuedEta, queueSummary } from "../forecast";
+import { isSource, SOURCE_TEXT, SOURCES, sourceBadge } from "../external";
 import { duration, int, num, pct } from "../format";
 import { viewHash } from "../compare/view";
 import { compareHash } from "../router";
@@ -22,7 +23,7 @@ const PAGE_SIZES = [50, 100];
 const STUDY_VIEW = { key: "val/spl", mode: "groups", band: "ci95", axis: "env_steps", smooth: 0, split: "test" } as const;
 
 // Kept across visits, so going to a run and back returns to the same view.
-const DEFAULT_VIEW = { status: "", fusion: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0, cols: [] as string[], group: "" as Grouping };
+const DEFAULT_VIEW = { status: "", fusion: "", source: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0, cols: [] as string[], group: "" as Grouping };
 type View = typeof DEFAULT_VIEW;
 
 /** How the list can be grouped: the runs of a sweep, or of a preset, together. */
@@ -40,6 +41,7 @@ export function viewFromParams(params: URLSearchParams): View {
     ...DEFAULT_VIEW,
     status: params.get("status") ?? "",
     fusion: params.get("fusion") ?? "",
+    source: isSource(params.get("source")) ? (params.get("source") as string) : "",
     tag: params.get("tag") ?? "",
     q: params.get("q") ?? "",
     archived: params.get("archived") === "1",
@@ -53,7 +55,7 @@ export function viewFromParams(params: URLSearchParams): View {
 /** `#/runs?...` with what differs from the defaults. */
 export function runsHash(v: View): string {
   const p = new URLSearchParams();
-  for (const key of ["status", "fusion", "tag", "q", "sort"] as const) if (v[key] !== DEFAULT_VIEW[key]) p.set(key, v[key]);
+  for (const key of ["status", "fusion", "source", "tag", "q", "sort"] as const) if (v[key] !== DEFAULT_VIEW[key]) p.set(key, v[key]);
   if (v.archived) p.set("archived", "1");
   if (v.offset) p.set("offset", String(v.offset));
   if (v.cols.length) p.set("cols", v.cols.join(","));
@@ -137,6 +139,9 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
   });
   const statusSel = select("filter-status", "status", ["", ...STATUSES], view.status, (v) => setView({ status: v }));
   const fusionSel = select("filter-fusion", "fusion", [""], view.fusion, (v) => setView({ fusion: v }));
+  // Where runs come from: trained here, logged by a script (import avnav), or imported.
+  const sourceSel = h("select", { id: "filter-source", "aria-label": "source", title: "where the runs come from", onchange: () => setView({ source: sourceSel.value }) }) as HTMLSelectElement;
+  for (const v of ["", ...SOURCES]) sourceSel.append(h("option", { value: v, selected: v === view.source }, v ? `${v} (${SOURCE_TEXT[v as (typeof SOURCES)[number]]})` : "any source"));
   const tag = h("input", {
     type: "text",
     id: "filter-tag",
@@ -172,7 +177,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       h("div", { class: "spacer" }),
       h("a", { class: "btn", href: "#/launch" }, "+ Launch"),
     ),
-    h("div", { class: "toolbar" }, q, statusSel, fusionSel, tag, archivedToggle, addColumn, groupSel, h("div", { class: "spacer" }), clearSel, archiveBtn, deleteBtn, compareBtn),
+    h("div", { class: "toolbar" }, q, statusSel, fusionSel, sourceSel, tag, archivedToggle, addColumn, groupSel, h("div", { class: "spacer" }), clearSel, archiveBtn, deleteBtn, compareBtn),
     importNote,
     studyNote,
     body,
@@ -233,7 +238,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     );
   }
 
-  const filtered = () => Boolean(view.status || view.fusion || view.tag || view.q || view.archived);
+  const filtered = () => Boolean(view.status || view.fusion || view.source || view.tag || view.q || view.archived);
 
   async function load(showSpinner = true): Promise<void> {
     controller?.abort();
@@ -248,6 +253,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
         {
           status: view.status,
           fusion: view.fusion,
+          source: view.source,
           tag: view.tag,
           q: view.q,
           archived: view.archived || undefined,
@@ -365,9 +371,9 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
                 {
                   class: "btn btn-small",
                   onclick: () => {
-                    q.value = tag.value = statusSel.value = fusionSel.value = "";
+                    q.value = tag.value = statusSel.value = fusionSel.value = sourceSel.value = "";
                     archived.checked = false;
-                    setView({ status: "", fusion: "", tag: "", q: "", archived: false });
+                    setView({ status: "", fusion: "", source: "", tag: "", q: "", archived: false });
                   },
                 },
                 "Clear filters",
@@ -558,10 +564,16 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       ),
       h("td", { class: "num" }, run.status === "running" || run.fps ? num(run.fps, 0) : "—"),
       etaCell(run),
-      h("td", { class: "name" }, h("a", { href: `#/run/${run.id}`, title: run.preset ?? "" }, run.name || `run ${run.id}`)),
-      h("td", {}, run.fusion),
-      h("td", {}, run.dataset),
-      h("td", {}, run.sounds),
+      h(
+        "td",
+        { class: "name" },
+        h("a", { href: `#/run/${run.id}`, title: run.preset ?? "" }, run.name || `run ${run.id}`),
+        // Runs trained elsewhere say where from; the worker's own need no badge.
+        run.source && run.source !== "worker" ? [" ", sourceBadge(run.source)] : null,
+      ),
+      h("td", {}, run.fusion || "—"),
+      h("td", {}, run.dataset || "—"),
+      h("td", {}, run.sounds || "—"),
       h("td", { class: "num" }, String(run.seed)),
       h("td", { class: "num" }, pct(run.best_val_spl)),
       h("td", { class: "num" }, pct(run.best_val_sr)),
