@@ -102,6 +102,7 @@ export class Chart {
     private readonly options: ChartOptions,
   ) {
     el.classList.add("chart");
+    el.dataset.xLabel = options.xLabel; // uPlot draws it on the canvas: here for tests and readers
     this.holder = h("div", { class: "chart-plot" });
     this.noteEl = h("div", { class: "chart-note", hidden: true });
     el.append(this.holder, this.noteEl);

@@ -162,7 +162,8 @@ export function episodeDetail(
         "div",
         { class: "episode-head" },
         h("h3", {}, `Episode ${ep.episode_id}`),
-        h("span", { class: "muted" }, `${ep.scene_id} · ${ep.sound} · ${ep.split}/${ep.sounds} · checkpoint ${ep.checkpoint_update ?? "—"}`),
+        // A run trained elsewhere may not say its scene or sound: left out, not " ·  · ".
+        h("span", { class: "muted" }, [ep.scene_id, ep.sound, `${ep.split}/${ep.sounds}`, `checkpoint ${ep.checkpoint_update ?? "—"}`].filter(Boolean).join(" · ")),
       ),
       h(
         "div",
@@ -172,8 +173,8 @@ export function episodeDetail(
         stat("SNA", pct(ep.sna)),
         stat("steps", int(ep.num_steps)),
         stat("collisions", ep.collisions == null ? "—" : String(ep.collisions)),
-        stat("geodesic", `${num(ep.geodesic_distance, 1)} m`),
-        stat("left to goal", `${num(ep.distance_to_goal, 2)} m`),
+        stat("geodesic", metres(ep.geodesic_distance, 1)),
+        stat("left to goal", metres(ep.distance_to_goal, 2)),
       ),
       walked ? null : h("div", { class: "state state-empty", id: "no-trajectory" }, "This episode has no trajectory: its run logged only its metrics."),
       h(
@@ -280,6 +281,12 @@ function drawPlan(view: TrajectoryView, ep: Episode): void {
     (plan) => view.setPlan(plan),
     () => view.el.classList.add("no-plan"),
   );
+}
+
+/** "3.2 m", or "—" alone for a distance not measured. */
+export function metres(v: number | null, digits: number): string {
+  const text = num(v, digits);
+  return text === "—" ? text : `${text} m`;
 }
 
 function stat(label: string, value: string): HTMLElement {

@@ -3,6 +3,7 @@
 import { api } from "./api";
 import { clear, debounce, empty, errorBox, h, loading } from "./dom";
 import { episodeDetail } from "./episode-detail";
+import { isExternal } from "./external";
 import { int, num, pct } from "./format";
 import type { Panel } from "./panel";
 import type { Episode, RunDetail } from "./types";
@@ -40,6 +41,10 @@ export function episodesPanel(
   let openedId: number | null = null;
 
   const filters = { kind: "eval", split: "", sounds: "", blank: "" };
+  // A run trained elsewhere numbers its checkpoints and steps its own way (a SoundSpaces
+  // checkpoint index, a script's step).
+  const external = isExternal(run);
+  const stepWord = external ? "step" : "update";
   const tableBox = h("div", { class: "episodes-table" });
   const pager = h("div", { class: "pager" });
   const detail = h("div", { class: "episode-detail" });
@@ -125,7 +130,9 @@ export function episodesPanel(
             h(
               "th",
               { colspan: COLUMNS.length, scope: "rowgroup" },
-              ep.kind === "train" ? `Training episodes sampled at update ${int(ep.update)}` : `Checkpoint at update ${ep.checkpoint_update === null ? "—" : int(ep.checkpoint_update)}`,
+              ep.kind === "train"
+                ? `Training episodes sampled at ${stepWord} ${int(ep.update)}`
+                : `Checkpoint ${external ? "" : "at update "}${ep.checkpoint_update === null ? "—" : int(ep.checkpoint_update)}`,
               h(
                 "span",
                 { class: "muted" },

@@ -202,6 +202,11 @@ describe("metrics a run did not measure", () => {
     expect(meanPm(42.123, 3.04)).toBe("42.1 ± 3.0");
     expect(pct(null)).toBe("—");
   });
+
+  it("leave a distance not measured without its unit", async () => {
+    const { metres } = await import("../src/episode-detail");
+    expect([metres(null, 1), metres(3.21, 1)]).toEqual(["—", "3.2 m"]);
+  });
 });
 
 describe("a comparison the API refuses", () => {

@@ -326,26 +326,29 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         { class: "meta" },
         external ? meta("source", SOURCE_TEXT[r.source]) : null,
         external ? meta("method", r.method) : null,
-        meta("fusion", r.fusion || "—"),
-        meta("beta_init", r.learns_betas ? String(r.config.beta_init) : "—"),
+        // A run trained elsewhere: only what its config says (no beta_init, visual, preset...).
+        !external || r.fusion ? meta("fusion", r.fusion || "—") : null,
+        external ? null : meta("beta_init", r.learns_betas ? String(r.config.beta_init) : "—"),
         meta("dataset", r.dataset || "—"),
         meta("sounds", r.sounds || "—"),
-        meta("visual", String(r.config.visual ?? "—")),
+        external ? null : meta("visual", String(r.config.visual ?? "—")),
         // A run trained elsewhere has a seed only if its config says one.
         meta("seed", external && typeof r.config.seed !== "number" ? "—" : String(r.seed)),
-        meta("preset", r.preset ?? "—"),
+        external ? null : meta("preset", r.preset ?? "—"),
         external ? null : meta("fps", num(r.fps, 0)),
         // The trainer's ETA: the updates, val checks and final evaluation still to do at the
         // rates it measured ("—" until it has measured them).
         // A queued run's: when it should be done, after the runs ahead of it (GET /api/queue).
         external ? null : r.status === "queued" ? metaTip("ETA", queuedEta(ahead)) : meta("ETA", r.status !== "running" ? "—" : duration(left)),
-        meta("best val SPL / SR / SNA", `${pct(r.best_val_spl)} / ${pct(r.best_val_sr)} / ${pct(r.best_val_sna)}`),
+        external && r.best_val_spl === null ? null : meta("best val SPL / SR / SNA", `${pct(r.best_val_spl)} / ${pct(r.best_val_sr)} / ${pct(r.best_val_sna)}`),
         meta(
           "test SPL / SR / SNA",
           r.result
             ? `${resultCell(r.result.spl, r.result.spl_ci95)} / ${resultCell(r.result.success, r.result.success_ci95)} / ${resultCell(r.result.sna, r.result.sna_ci95)} ` +
-                `(update ${r.result.checkpoint}, ${r.result.episodes} episodes × ${r.result.draws} draw${r.result.draws === 1 ? "" : "s"})`
-            : "— (at the end: the best val checkpoint on the test episodes)",
+                `(${external ? "checkpoint" : "update"} ${r.result.checkpoint}, ${r.result.episodes} episodes × ${r.result.draws} draw${r.result.draws === 1 ? "" : "s"})`
+            : external
+              ? "— (no test episodes logged)"
+              : "— (at the end: the best val checkpoint on the test episodes)",
         ),
         meta("created", date(r.created_at)),
         meta("finished", date(r.finished_at)),
