@@ -80,7 +80,7 @@ class Run:
         owner = f"client:{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self._sender = Sender(self._spool, transport, owner)
         self._lock = threading.Lock()
-        self._points: list[list] = []
+        self._points: list[tuple] = []
         self._episodes: list[dict] = []
         self._plans: list[dict] = []
         self._planned: set[str] = set()
@@ -136,7 +136,7 @@ class Run:
                 self._skip(k, step, v, last)
                 continue
             self._last[k] = step
-            rows.append([k, step, v, now])
+            rows.append((k, step, v, now))  # a tuple of numbers: the GC leaves it alone
         with self._lock:
             self._points += rows
             self._step = max(self._step, step)

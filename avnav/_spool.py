@@ -18,6 +18,11 @@ from pathlib import Path
 RUN_FILE = "run.json"
 LOG_FILE = "log.jsonl"
 SENT_FILE = "sent"
+# Points (episodes) per line at most. One json.dumps holds the interpreter's lock for all of its
+# line, so a script logging a burst is never held up for longer than one short line takes
+# (~1 ms); and a batch of lines stays within what the server takes in one request.
+LINE_POINTS = 5_000
+LINE_EPISODES = 200
 
 
 def default_root() -> Path:
@@ -45,10 +50,12 @@ class Spool:
         return json.loads((self.folder / RUN_FILE).read_text())
 
     def append(self, record: dict) -> None:
-        """One line; flushed, so a killed script loses at most the line being written."""
+        """One line (several for a large record); flushed, so a killed script loses at most the
+        line being written."""
         if self._log is None:
             self._log = open(self.log_path, "a", encoding="utf-8")
-        self._log.write(json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n")
+        for part in _lines(record):
+            self._log.write(json.dumps(part, allow_nan=False, separators=(",", ":")) + "\n")
         self._log.flush()
 
     def sent(self) -> int:
@@ -62,7 +69,9 @@ class Spool:
         tmp.write_text(str(offset))
         os.replace(tmp, self.folder / SENT_FILE)
 
-    def unsent(self, most_points: int = 20_000) -> Iterator[tuple[list[dict], int]]:
+    def unsent(
+        self, most_points: int = 20_000, most_episodes: int = 1_000
+    ) -> Iterator[tuple[list[dict], int]]:
         """Batches of the complete lines not yet sent, each with the offset after it: lines
         are joined until ``most_points`` (a torn last line, from a killed writer, is left)."""
         try:
@@ -71,7 +80,7 @@ class Spool:
             return
         with f:
             f.seek(self.sent())
-            batch, points, end = [], 0, f.tell()
+            batch, points, episodes, end = [], 0, 0, f.tell()
             for line in f:
                 if not line.endswith(b"\n"):
                     break
@@ -83,9 +92,10 @@ class Spool:
                 end += len(line)
                 batch.append(record)
                 points += len(record.get("points", ()))
-                if points >= most_points or "finish" in record:
+                episodes += len(record.get("episodes", ()))
+                if points >= most_points or episodes >= most_episodes or "finish" in record:
                     yield batch, end
-                    batch, points = [], 0
+                    batch, points, episodes = [], 0, 0
             if batch:
                 yield batch, end
 
@@ -99,6 +109,20 @@ class Spool:
         if self._log is not None:
             self._log.close()
             self._log = None
+
+
+def _lines(record: dict) -> Iterator[dict]:
+    """A record cut into lines of at most LINE_POINTS points and LINE_EPISODES episodes."""
+    points, episodes = record.get("points", ()), record.get("episodes", ())
+    if len(points) <= LINE_POINTS and len(episodes) <= LINE_EPISODES:
+        yield record
+        return
+    for i in range(0, len(points), LINE_POINTS):
+        yield {"points": points[i : i + LINE_POINTS]}
+    for i in range(0, len(episodes), LINE_EPISODES):
+        yield {"episodes": episodes[i : i + LINE_EPISODES]}
+    if record.get("floor_plans"):
+        yield {"floor_plans": record["floor_plans"]}
 
 
 def spools(folder: Path) -> list[Path]:

@@ -192,6 +192,15 @@ def check_points(rows: Iterable[Sequence]) -> tuple[list[tuple[str, int, float, 
 
     now = time.time()
     for row in rows:
+        # The common point, as the client sends it, checked in one go (a third of the time).
+        if type(row) is list and len(row) == 4:
+            key, step, value, wall = row
+            if (type(key) is str and type(step) is int and type(value) is float
+                    and type(wall) is float and 0 < len(key) <= MAX_KEY
+                    and 0 <= step <= MAX_STEP and value - value == 0.0 and wall - wall == 0.0
+                    and "\x00" not in key):  # fmt: skip
+                good.append((key, step, value, wall))
+                continue
         if not isinstance(row, list | tuple) or len(row) not in (3, 4):
             bad(row, "a point is [key, step, value] or [key, step, value, wall_time]")
             continue
@@ -219,11 +228,14 @@ def add_points(s: Session, run_id: int, rows: Sequence[tuple[str, int, float, fl
         return 0
     lo = min(r[1] for r in rows)
     hi = max(r[1] for r in rows)
+    # By key, then step: the series index answers it without reading the run's other points.
     have = {
         tuple(r)
         for r in s.execute(
             select(MetricPoint.key, MetricPoint.update).where(
-                MetricPoint.run_id == run_id, MetricPoint.update.between(lo, hi)
+                MetricPoint.run_id == run_id,
+                MetricPoint.key.in_({r[0] for r in rows}),
+                MetricPoint.update.between(lo, hi),
             )
         )
     }
