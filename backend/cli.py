@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -232,6 +233,70 @@ def cmd_sync(args) -> int:
     return 0
 
 
+def _import_overrides(items: list[str]) -> dict:
+    """``--set K=V`` of an import: any key (a foreign run's settings), V read as JSON when it
+    parses (seed=0 is a number), else as text."""
+    out = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected key=value")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+def _print_import(report, as_json: bool) -> None:
+    import sys
+
+    if as_json:
+        print(json.dumps(report.to_dict(), indent=2))
+        return
+    for folder, run_id in report.runs.items():
+        points, episodes = report.run_points[folder], report.run_episodes[folder]
+        made = "" if report.created[folder] else " (already here: only what it lacked added)"
+        more = f", {episodes:,} episodes" if episodes else ""
+        print(f"{folder}: run {run_id}, {points:,} points{more}{made}")
+    if report.points_present:
+        print(f"{report.points_present:,} points were already stored: not written again")
+    for line in report.skipped:
+        print(f"skipped: {line}", file=sys.stderr)
+
+
+def _say(text: str) -> None:
+    import sys
+
+    print(text, file=sys.stderr, flush=True)
+
+
+def cmd_import_tensorboard(args) -> int:
+    from .importers import tensorboard
+
+    store = _store()
+    if args.follow:
+        _say(f"following {args.folder} every {args.poll:g} s (Ctrl-C stops and finishes the runs)")
+    report = tensorboard.import_folder(
+        store, args.folder, name=args.name, tags=args.tag or [], follow=args.follow,
+        poll_s=args.poll, progress=None if args.json else _say,
+    )  # fmt: skip
+    _print_import(report, args.json)
+    return 0
+
+
+def cmd_import_soundspaces(args) -> int:
+    from .importers import soundspaces
+
+    report = soundspaces.import_folder(
+        _store(), args.folder, name=args.name, overrides=_import_overrides(args.set or []),
+        tags=args.tag or [], progress=None if args.json else _say,
+    )  # fmt: skip
+    _print_import(report, args.json)
+    return 0
+
+
 def cmd_study(args) -> int:
     from .study import Claim, family, markdown, sensitivity_markdown, sensitivity_rows, study_runs
 
@@ -300,6 +365,10 @@ def serve_app(app, host: str, port: int) -> None:
     config = uvicorn.Config(
         app, host=host, port=port, log_level="warning", timeout_graceful_shutdown=3
     )
+    # What was imported (torch, the simulator: millions of objects) lives as long as the
+    # server: out of the garbage collector's sight, a full collection while a client's batch
+    # of points is parsed takes microseconds instead of most of the request (profiled).
+    gc.freeze()
     Server(config).run()
 
 
@@ -434,6 +503,54 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("folder", type=Path)
     q.add_argument("--tag", action="append", help="a tag for the imported runs (repeatable)")
     q.set_defaults(func=cmd_bundle_import)
+
+    p = sub.add_parser(
+        "import",
+        help="runs trained elsewhere: TensorBoard event folders, SoundSpaces model folders",
+        description="Each run is written in one transaction; importing again finds the same "
+        "runs and adds only what they lack. What could not be read is listed (skipped: ...), "
+        "the rest imported. docs/IMPORTERS.md describes what is read and how names map.",
+    )
+    imports = p.add_subparsers(dest="import_command", required=True, metavar="KIND")
+    q = imports.add_parser(
+        "tensorboard",
+        help="every folder under DIR with event files, as a run (scalars, hparams)",
+        parents=[json_output("print the report as JSON")],
+    )
+    q.add_argument("folder", type=Path, metavar="DIR")
+    q.add_argument(
+        "--follow",
+        action="store_true",
+        help="keep reading the growing files (live on the dashboard) until Ctrl-C",
+    )
+    q.add_argument(
+        "--poll",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="with --follow, seconds between reads (default 1)",
+    )
+    q.add_argument("--name", help="the run's name (default: its folder's)")
+    q.add_argument("--tag", action="append", help="a tag for the imported runs (repeatable)")
+    q.set_defaults(func=cmd_import_tensorboard)
+    q = imports.add_parser(
+        "soundspaces",
+        help="an ss_baselines model folder D: tb/ curves and stats files, data/ckpt.N.pth, "
+        "train.log",
+        parents=[json_output("print the report as JSON")],
+    )
+    q.add_argument("folder", type=Path, metavar="D")
+    q.add_argument("--name", help="the run's name (default: the folder's)")
+    q.add_argument(
+        "--set",
+        action="append",
+        metavar="K=V",
+        help="a setting of the run's config, e.g. method=AV-Nav seed=0 "
+        "sounds=unheard dataset=replica; checkpoint=N: the stats files evaluated "
+        "ckpt.N (repeatable)",
+    )
+    q.add_argument("--tag", action="append", help="a tag for the run (repeatable)")
+    q.set_defaults(func=cmd_import_soundspaces)
 
     p = sub.add_parser(
         "study",
