@@ -71,12 +71,12 @@ def test_runs_trained_elsewhere_keep_to_their_own(client):
     run = open_run(client, key="k-own")
     r = client.post("/api/client/runs", json={"key": "k-own", "name": "x", "source": "tensorboard",
                                               **OWNER})  # fmt: skip
-    assert r.status_code == 422 and "came from client" in r.json()["detail"]
+    assert r.status_code == 409 and "came from client" in r.json()["detail"]
     assert client.post("/api/client/runs", json={"key": "k-own", "name": "x", **OWNER}).json()[
         "created"] is False  # fmt: skip
     worker = client.post("/api/runs", json={"preset": "smoke"}).json()["ids"][0]
     r = client.post(f"/api/runs/{worker}/log", json={**OWNER, "points": [["a", 1, 1.0]]})
-    assert r.status_code == 422 and "only its worker logs to it" in r.json()["detail"]
+    assert r.status_code == 409 and "only its worker logs to it" in r.json()["detail"]
     assert client.post("/api/runs/999/log", json=OWNER).status_code == 404
     listed = client.get("/api/runs", params={"source": "client"}).json()["items"]
     assert [x["id"] for x in listed] == [run]
@@ -154,3 +154,22 @@ def test_without_a_server_the_client_writes_the_local_database(client, monkeypat
     assert set(keys) >= {"train/spl", "custom/thing"}
     assert client.get(f"/api/runs/{run.id}/scenes/room/plan").status_code == 200
     assert not (tmp_path / "spool" / run.key).exists()  # all stored: nothing left to sync
+
+
+def test_a_paired_comparison_needs_shared_episodes_of_one_dataset(client):
+    def run(key, dataset, ids, seed):
+        rid = open_run(client, key=key, config={"method": key[:1], "seed": seed,
+                                                "dataset": dataset})  # fmt: skip
+        episodes = [{"episode_id": i, "spl": 0.5, "success": 1} for i in ids]
+        client.post(f"/api/runs/{rid}/log", json={**OWNER, "episodes": episodes})
+        return str(rid)
+
+    a = ",".join(run(f"a{s}", "mp3d", ["1", "2", "3"], s) for s in range(2))
+    b = ",".join(run(f"b{s}", "mp3d", ["7", "8"], s) for s in range(2))
+    c = ",".join(run(f"c{s}", "replica", ["1", "2", "3"], s) for s in range(2))
+    r = client.get("/api/compare", params={"a": a, "b": b})
+    assert r.status_code == 409 and "share no evaluated episode" in r.json()["detail"]
+    r = client.get("/api/compare", params={"a": a, "b": c})
+    assert r.status_code == 409 and "mix dataset values ['mp3d', 'replica']" in r.json()["detail"]
+    same = ",".join(run(f"d{s}", "mp3d", ["1", "2", "3"], s) for s in range(2))
+    assert client.get("/api/compare", params={"a": a, "b": same}).json()["difference"]["mean"] == 0

@@ -82,7 +82,8 @@ class FinishIn(Strict):
 
 
 def _ingest_errors(run_id: int | None = None):
-    """IngestError -> 422 naming the field; a missing run -> 404."""
+    """IngestError -> 409 naming what conflicts (a key of another source's run, a run a worker
+    trains here, a config past its size: what the schema cannot state); a missing run -> 404."""
     import contextlib
 
     @contextlib.contextmanager
@@ -92,7 +93,7 @@ def _ingest_errors(run_id: int | None = None):
         except KeyError:
             raise not_found("run", run_id) from None
         except ingest.IngestError as exc:
-            raise HTTPException(422, str(exc)) from None
+            raise HTTPException(409, str(exc)) from None
 
     return guard()
 
