@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import atexit
 import base64
+import contextlib
 import io
 import math
 import operator
@@ -208,6 +209,8 @@ class Run:
         if self._sender.finished and self._spool.pending_bytes() == 0:
             self._spool.close()
             shutil.rmtree(self._spool.folder, ignore_errors=True)
+            with contextlib.suppress(OSError):  # the spool root, once nothing is left in it
+                self._spool.folder.parent.rmdir()
         else:
             warn(f"run {self.name!r}: the store ({self._sender.transport.describe()}) could not be"
                  f" reached; what it lacks is in {self._spool.folder}: send it with "

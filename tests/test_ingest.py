@@ -153,7 +153,7 @@ def test_without_a_server_the_client_writes_the_local_database(client, monkeypat
     keys = client.get(f"/api/runs/{run.id}/metrics/keys").json()
     assert set(keys) >= {"train/spl", "custom/thing"}
     assert client.get(f"/api/runs/{run.id}/scenes/room/plan").status_code == 200
-    assert not (tmp_path / "spool" / run.key).exists()  # all stored: nothing left to sync
+    assert not (tmp_path / "spool").exists()  # all stored: nothing left to sync
 
 
 def test_a_paired_comparison_needs_shared_episodes_of_one_dataset(client):
