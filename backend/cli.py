@@ -249,12 +249,13 @@ def _import_overrides(items: list[str]) -> dict:
     return out
 
 
-def _print_import(report, as_json: bool) -> None:
+def _print_import(report, as_json: bool) -> int:
+    """The report, per run and what was skipped; 1 when nothing could be imported."""
     import sys
 
     if as_json:
         print(json.dumps(report.to_dict(), indent=2))
-        return
+        return 0 if report.runs else 1
     for folder, run_id in report.runs.items():
         points, episodes = report.run_points[folder], report.run_episodes[folder]
         made = "" if report.created[folder] else " (already here: only what it lacked added)"
@@ -264,6 +265,10 @@ def _print_import(report, as_json: bool) -> None:
         print(f"{report.points_present:,} points were already stored: not written again")
     for line in report.skipped:
         print(f"skipped: {line}", file=sys.stderr)
+    if not report.runs:
+        print("nothing imported", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _say(text: str) -> None:
@@ -275,6 +280,8 @@ def _say(text: str) -> None:
 def cmd_import_tensorboard(args) -> int:
     from .importers import tensorboard
 
+    if not args.poll > 0:
+        raise ValueError(f"--poll {args.poll:g}: seconds between reads, more than 0")
     store = _store()
     if args.follow:
         _say(f"following {args.folder} every {args.poll:g} s (Ctrl-C stops and finishes the runs)")
@@ -282,8 +289,7 @@ def cmd_import_tensorboard(args) -> int:
         store, args.folder, name=args.name, tags=args.tag or [], follow=args.follow,
         poll_s=args.poll, progress=None if args.json else _say,
     )  # fmt: skip
-    _print_import(report, args.json)
-    return 0
+    return _print_import(report, args.json)
 
 
 def cmd_import_soundspaces(args) -> int:
@@ -293,8 +299,7 @@ def cmd_import_soundspaces(args) -> int:
         _store(), args.folder, name=args.name, overrides=_import_overrides(args.set or []),
         tags=args.tag or [], progress=None if args.json else _say,
     )  # fmt: skip
-    _print_import(report, args.json)
-    return 0
+    return _print_import(report, args.json)
 
 
 def cmd_study(args) -> int:
@@ -517,7 +522,7 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         help="every folder under DIR with event files, as a run (scalars, hparams)",
         parents=[json_output("print the report as JSON")],
     )
-    q.add_argument("folder", type=Path, metavar="DIR")
+    q.add_argument("folder", type=Path, metavar="DIR", help="a folder of event files (or of runs)")
     q.add_argument(
         "--follow",
         action="store_true",
@@ -539,7 +544,7 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         "train.log",
         parents=[json_output("print the report as JSON")],
     )
-    q.add_argument("folder", type=Path, metavar="D")
+    q.add_argument("folder", type=Path, metavar="D", help="the model folder (its MODEL_DIR)")
     q.add_argument("--name", help="the run's name (default: the folder's)")
     q.add_argument(
         "--set",

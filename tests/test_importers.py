@@ -248,6 +248,32 @@ def test_checkpoint_index_becomes_frames_only_where_the_checkpoints_say_their_st
     assert run2.config["x_axis"]["val/spl"] == NO_STEPS
 
 
+def test_the_evaluated_checkpoint_and_the_sounds_a_split_names(client, store, tmp_path):
+    d = tmp_path / "unheard"
+    write_model_dir(d, log=False)
+    tb = d / "tb"
+    (tb / "test_stats_0.json").rename(tb / "test_multiple_unheard_stats_0.json")
+    (tb / "val_stats_0.json").rename(tb / "val_multiple_unheard_stats_0.json")
+    report = soundspaces.import_folder(store, d, overrides={"checkpoint": 2, "method": "X"})
+    run = store.get_run(report.runs[str(d)])
+    assert run.sounds == "unheard" and "checkpoint" not in run.config
+    step = (20 * 2 + 1) * FRAMES_PER_UPDATE  # ckpt.2's extra_state.step
+    assert {e.checkpoint_update for e in store.episodes(run.id)} == {step}
+    table = client.get(f"/api/aggregate/table?runs={run.id}").json()
+    cell = table["rows"][0]["cells"]["unheard"]
+    assert cell["checkpoints"] == [step] and cell["episodes"] == [EPISODES]
+    # A stats file whose split says other sounds than the run's is left out, named.
+    d2 = tmp_path / "mixed"
+    write_model_dir(d2, log=False)
+    (d2 / "tb" / "val_stats_0.json").rename(d2 / "tb" / "val_multiple_unheard_stats_0.json")
+    mixed = soundspaces.import_folder(store, d2, overrides={"sounds": "heard"})
+    assert mixed.episodes == EPISODES
+    assert any(
+        "val_multiple_unheard_stats_0.json: its split says unheard" in line
+        for line in mixed.skipped
+    )
+
+
 def test_a_checkpoint_that_needs_habitat_and_a_damaged_one(store, tmp_path, monkeypatch):
     d = tmp_path / "habitat"
     write_model_dir(d, log=False)

@@ -11,8 +11,10 @@ describes both importers.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -100,3 +102,17 @@ def merge_config(run: Run, settings: dict) -> None:
     run.config = config
     for column, value in ingest._copied(config).items():
         setattr(run, column, value)
+
+
+@contextlib.contextmanager
+def cycles_uncollected() -> Iterator[None]:
+    """Python's cycle collector off while an import builds its points (tuples and lists that
+    hold no cycles): collecting every few hundred allocations took 40 % of importing a million
+    scalars (15.4 s with it, 9.2 s without, docs/BENCHMARKS.md "Imports")."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()

@@ -43,7 +43,7 @@ class Points:
                 bad = self._nonfinite.setdefault(key, [0, step, value])
                 bad[0] += 1
                 continue
-            chunk.append((key, step, value, wall))
+            chunk.append([key, step, value, wall])  # a list: check_points' quick path
             if len(chunk) >= ingest.CHUNK:
                 written += self._flush(s, run_id, chunk)
                 chunk = []

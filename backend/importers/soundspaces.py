@@ -42,7 +42,15 @@ from sqlalchemy import delete
 from .. import ingest
 from ..models import Checkpoint
 from ..store import Store
-from . import ImportReport, Progress, check_folder, external_id, merge_config, run_name
+from . import (
+    ImportReport,
+    Progress,
+    check_folder,
+    cycles_uncollected,
+    external_id,
+    merge_config,
+    run_name,
+)
 from .events import EVENT_GLOB, EventFile, Scalars
 from .names import (
     EVAL_TAG,
@@ -426,7 +434,7 @@ def import_folder(
     spec = ingest.ExternalRun(
         SOURCE, external_id("ss:", root), run_name(name, root.name), config, list(tags)
     )
-    with store.write() as s:
+    with cycles_uncollected(), store.write() as s:
         run, created = ingest.open_run(s, spec, "finished")
         if not created and any(run.config.get(k) != v for k, v in config.items()):
             skip(

@@ -28,6 +28,7 @@ from . import (
     ImportReport,
     Progress,
     check_folder,
+    cycles_uncollected,
     external_id,
     merge_config,
     run_name,
@@ -160,7 +161,7 @@ def import_folder(
         whole: the files are read from where they were again next time)."""
         offsets = {p: (f.offset, f.records, f.broken) for p, f in r.files.items()}
         try:
-            with store.write() as s:
+            with cycles_uncollected(), store.write() as s:
                 run, created = _open(s, r)
                 r.points.write(s, run.id, r.scalars.rows(r.records()))
                 if created and not follow and not r.scalars.hparams and not r.points.read:
