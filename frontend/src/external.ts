@@ -50,9 +50,20 @@ export function xAxisLabels(config: Record<string, unknown> | null | undefined):
   return out;
 }
 
-/** The x label of ``key``'s chart: its own (config.x_axis) else the source's. */
+/**
+ * An x_axis text as an axis label: without its explanation in brackets ("checkpoint index (the
+ * checkpoints do not say their step)" -> "checkpoint index"), at most 32 characters; the chart's
+ * note says it whole.
+ */
+export function shortXLabel(text: string): string {
+  const short = text.replace(/\s*\(.*\)\s*$/, "").trim() || text.trim();
+  return short.length > 32 ? `${short.slice(0, 31)}…` : short;
+}
+
+/** The x label of ``key``'s chart: its own (config.x_axis, short) else the source's. */
 export function xLabelFor(key: string, source: Source, xAxis: Map<string, string>): string {
-  return xAxis.get(key) ?? defaultXLabel(source);
+  const own = xAxis.get(key);
+  return own !== undefined ? shortXLabel(own) : defaultXLabel(source);
 }
 
 /**
@@ -104,7 +115,7 @@ export function sourceBadge(source: Source, id?: string): HTMLElement {
  */
 export function compareXLabel(runs: readonly { source?: Source; config: Record<string, unknown> }[], key: string, axis: "update" | "env_steps"): string {
   const own = new Set(runs.map((r) => xAxisLabels(r.config).get(key)).filter((t): t is string => t !== undefined));
-  if (own.size === 1) return [...own][0];
+  if (own.size === 1) return shortXLabel([...own][0]);
   const sources = new Set(runs.map((r) => r.source ?? "worker"));
   if (runs.length && !sources.has("worker")) return sources.size === 1 ? defaultXLabel([...sources][0]) : "step";
   return axis === "update" ? "update" : "frames";

@@ -57,9 +57,21 @@ function finite(v: number | null | undefined): v is number {
   return typeof v === "number" && Number.isFinite(v);
 }
 
-/** ``onRows``: how many val checks there are, after each load (a run trained elsewhere shows
- * the panel only when it has some). */
-export function valPanel(runId: number, root: HTMLElement, onRows?: (n: number) => void): ValPanel {
+const EXTERNAL_NOTE = "From the run's val/* curves: it logged no val episodes, so no intervals.";
+
+export interface ValOptions {
+  /** How many val checks there are, after each load (a run trained elsewhere shows the panel
+   * only when it has some). */
+  onRows?: (n: number) => void;
+  /** What the checks' x is: the update here; a run trained elsewhere may count otherwise (a
+   * SoundSpaces checkpoint index). */
+  xLabel?: string;
+  /** A run trained elsewhere: no bundle to export its val episodes from. */
+  external?: boolean;
+}
+
+export function valPanel(runId: number, root: HTMLElement, options: ValOptions = {}): ValPanel {
+  const { onRows, xLabel = "update", external = false } = options;
   let disposed = false;
   let chart: Chart | null = null;
   let timer: ReturnType<typeof setTimeout> | null = null;
@@ -91,7 +103,7 @@ export function valPanel(runId: number, root: HTMLElement, onRows?: (n: number) 
       tableBox.append(empty("No val check yet: the first comes at the run's first eval_interval."));
       return;
     }
-    note.textContent = fromMetrics ? METRICS_NOTE : EPISODES_NOTE;
+    note.textContent = fromMetrics ? (external ? EXTERNAL_NOTE : METRICS_NOTE) : EPISODES_NOTE;
     draw(rows);
     table(rows, !fromMetrics);
   }
@@ -107,7 +119,7 @@ export function valPanel(runId: number, root: HTMLElement, onRows?: (n: number) 
         lines.push({ label: `${name} low`, color: withAlpha(color, 0.25), width: 0.5, legend: false });
         bands.push({ upper: 3 * i + 1, lower: 3 * i + 2, color: withAlpha(color, 0.12) });
       }
-      chart = new Chart(chartEl, { title: "val checks", xLabel: "update", height: 240, lines, bands });
+      chart = new Chart(chartEl, { title: "val checks", xLabel, height: 240, lines, bands });
     }
     const data: ChartData = [rows.map((r) => r.update)];
     for (const [key] of METRICS) {
@@ -132,7 +144,7 @@ export function valPanel(runId: number, root: HTMLElement, onRows?: (n: number) 
       h(
         "table",
         { id: "val-table", class: "data compact" },
-        h("thead", {}, h("tr", {}, ...["update", "episodes", "draws", ...METRICS.map(([, n]) => `${n} (%)${intervals ? " [95 % CI]" : ""}`)].map((t) => h("th", { class: "num" }, t)))),
+        h("thead", {}, h("tr", {}, ...[xLabel, "episodes", "draws", ...METRICS.map(([, n]) => `${n} (%)${intervals ? " [95 % CI]" : ""}`)].map((t) => h("th", { class: "num" }, t)))),
         h(
           "tbody",
           {},

@@ -2,10 +2,10 @@
 // Runs trained elsewhere (a client script, TensorBoard or SoundSpaces imports) on the dashboard.
 import { afterEach, beforeEach, describe, expect, it, vi } from "vitest";
 import { ApiError } from "../src/api";
-import { refusal } from "../src/compare/paired-panel";
-import { chunks, compareXLabel, defaultXLabel, earliestCursor, externalPanels, isExternal, isSource, sourceBadge, xAxisLabels, xLabelFor } from "../src/external";
+import { refusal, unmeasured } from "../src/compare/paired-panel";
+import { chunks, compareXLabel, defaultXLabel, earliestCursor, externalPanels, isExternal, isSource, shortXLabel, sourceBadge, xAxisLabels, xLabelFor } from "../src/external";
 import { meanPm, pct } from "../src/format";
-import type { MetricCatalog, Metrics } from "../src/types";
+import type { MetricCatalog, Metrics, TableCell } from "../src/types";
 
 // The charts are uPlot canvases: here a stand-in that keeps what each was asked to draw.
 const drawn = vi.hoisted(() => ({ charts: [] as { el: HTMLElement; options: { title?: string; xLabel: string; lines: unknown[] }; data: unknown[][]; note: string | null }[] }));
@@ -86,6 +86,11 @@ describe("sources", () => {
     expect(xLabelFor("eval/spl", "soundspaces", xAxis)).toBe("checkpoint index");
     expect(xLabelFor("train/spl", "soundspaces", xAxis)).toBe("frames");
     expect(xAxisLabels({ x_axis: ["eval/spl"] }).size).toBe(0);
+    // An axis label without its explanation (the chart's note says it whole).
+    const long = new Map([["val/spl", "checkpoint index (the checkpoints do not say their step)"]]);
+    expect(xLabelFor("val/spl", "soundspaces", long)).toBe("checkpoint index");
+    expect(shortXLabel("a very long description of what this axis counts, really")).toBe("a very long description of what…");
+    expect(shortXLabel("(only brackets)")).toBe("(only brackets)");
     expect(xAxisLabels(undefined).size).toBe(0);
   });
 
@@ -217,6 +222,12 @@ describe("a comparison the API refuses", () => {
     expect(box.querySelector("button")).toBeNull();
     expect(refusal(new ApiError(503, "down"))).toBeNull();
     expect(refusal(new Error("x"))).toBeNull();
+  });
+
+  it("is not asked for a metric a group did not measure", () => {
+    const cell = (sna: number | null) => ({ spl: 40, success: 80, sna }) as TableCell;
+    expect(unmeasured(cell(null))).toEqual(["sna"]);
+    expect(unmeasured(cell(30))).toEqual([]);
   });
 });
 

@@ -3,7 +3,7 @@
 import { api, mapLimit, memoized, urls } from "../api";
 import { Chart, colorAt, withAlpha, type ChartData, type LineDef } from "../charts";
 import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
-import { compareXLabel } from "../external";
+import { compareXLabel, isExternal } from "../external";
 import type { Panel } from "../panel";
 import { align, ema } from "../series";
 import type { Axis, Band, Curves, RunDetail, Series } from "../types";
@@ -64,7 +64,9 @@ export function curvesPanel(box: HTMLElement, ctx: CurvesContext): Panel {
     bandSel.value = v.band;
     bandSel.addEventListener("change", () => update({ band: bandSel.value as Band }));
 
-    const axisSel = h("select", { id: "compare-axis", "aria-label": "x axis" });
+    // Runs trained elsewhere log at one step of their own (both axes are the same there): no
+    // choice to offer when every run is such a run.
+    const axisSel = h("select", { id: "compare-axis", "aria-label": "x axis", hidden: runs.every(isExternal) });
     axisSel.append(h("option", { value: "update" }, "x: update"), h("option", { value: "env_steps" }, "x: frames"));
     axisSel.value = v.axis;
     axisSel.addEventListener("change", () => update({ axis: axisSel.value as Axis }));

@@ -4,7 +4,7 @@ import { api, ApiError } from "../api";
 import { clear, empty, errorBox, h, loading } from "../dom";
 import { forestPlot } from "../forest";
 import type { Panel } from "../panel";
-import type { Comparison, ResultsTable } from "../types";
+import type { Comparison, ResultsTable, TableCell } from "../types";
 
 /** The groups, metric and margin compared: the page keeps them while it lives (a new split
  * keeps the choice). */
@@ -20,11 +20,11 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
   let stopped = false;
   const disposed = () => stopped || isDisposed();
   clear(pairedBox);
-  const options: { key: string; label: string; runs: number[] }[] = [];
+  const options: { key: string; label: string; runs: number[]; unmeasured: string[] }[] = [];
   for (const row of table.rows) {
     for (const sounds of ["heard", "unheard"] as const) {
       const cell = row.cells[sounds];
-      if (cell) options.push({ key: `${row.label}|${sounds}`, label: `${row.label}, ${sounds} (${cell.n} run${cell.n === 1 ? "" : "s"})`, runs: cell.runs });
+      if (cell) options.push({ key: `${row.label}|${sounds}`, label: `${row.label}, ${sounds} (${cell.n} run${cell.n === 1 ? "" : "s"})`, runs: cell.runs, unmeasured: unmeasured(cell) });
     }
   }
   if (options.length < 2) {
@@ -43,6 +43,7 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
     for (const o of options) el.append(h("option", { value: o.key, selected: o.key === value }, o.label));
     el.addEventListener("change", () => {
       set(el.value);
+      syncMetric();
       void loadPaired();
     });
     return el;
@@ -52,6 +53,18 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
     paired.metric = metric.value;
     void loadPaired();
   });
+  /** A metric one of the two groups did not measure (runs trained elsewhere without SNA)
+   * cannot be compared: not offered, and SPL instead if it was chosen. */
+  function syncMetric(): void {
+    const missing = new Set([paired.a, paired.b].flatMap((k) => options.find((o) => o.key === k)?.unmeasured ?? []));
+    for (const opt of metric.querySelectorAll("option")) {
+      opt.disabled = missing.has(opt.value);
+      opt.title = opt.disabled ? `${opt.value.toUpperCase()} was not measured by every run of these groups` : "";
+    }
+    if (missing.has(paired.metric)) paired.metric = "spl";
+    metric.value = paired.metric;
+  }
+  syncMetric();
   const margin = h("input", { id: "paired-margin", type: "number", min: 0.1, step: 0.5, value: String(paired.margin), "aria-label": "equivalence margin" });
   margin.addEventListener("change", () => {
     const m = Number(margin.value);
@@ -107,6 +120,11 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
   }
   void loadPaired();
   return { destroy: () => (stopped = true) };
+}
+
+/** The paired metrics (spl, sr, sna) a cell has no number for: a run of it did not measure it. */
+export function unmeasured(cell: TableCell): string[] {
+  return (["spl", "sr", "sna"] as const).filter((m) => cell[m === "sr" ? "success" : m] === null);
 }
 
 /**

@@ -5,7 +5,7 @@ import { api, ApiError, urls } from "../api";
 import { reportConnection } from "../banners";
 import { append, clear, empty, errorBox, errorText, h, loading } from "../dom";
 import { queuedEta } from "../forecast";
-import { isExternal, SOURCE_TEXT, sourceBadge, xAxisLabels } from "../external";
+import { isExternal, SOURCE_TEXT, sourceBadge, xAxisLabels, xLabelFor } from "../external";
 import { date, duration, int, meanPm, num, pct } from "../format";
 import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
@@ -105,6 +105,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         .catch(() => undefined); // its ETA stays "—"
     }
 
+    const xAxis = xAxisLabels(r.config);
     charts = runCharts(
       r.id,
       chartGrid,
@@ -112,7 +113,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       {
         betaInit,
         betas: !external && betaInit !== null,
-        external: external ? { source: r.source, xAxis: xAxisLabels(r.config), onBetas: () => (betasCard.hidden = false) } : undefined,
+        external: external ? { source: r.source, xAxis, onBetas: () => (betasCard.hidden = false) } : undefined,
       },
       metrics,
     );
@@ -120,8 +121,13 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       viewer = viewerPanel(viewerBox);
       log = logPanel(r.id, logBox, () => !disposed && run !== null && !TERMINAL.includes(run.status));
     }
-    val = valPanel(r.id, valBox, (n) => {
-      if (n > 0) valCard.hidden = false;
+    val = valPanel(r.id, valBox, {
+      onRows: (n) => {
+        if (n > 0) valCard.hidden = false;
+      },
+      // Drawn from val/spl when no val episodes are stored: its x, as the run logged it.
+      xLabel: external ? xLabelFor("val/spl", r.source, xAxis) : "update",
+      external,
     });
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
     if (external) {
@@ -345,14 +351,15 @@ export function mountRun(root: HTMLElement, id: number): () => void {
           "test SPL / SR / SNA",
           r.result
             ? `${resultCell(r.result.spl, r.result.spl_ci95)} / ${resultCell(r.result.success, r.result.success_ci95)} / ${resultCell(r.result.sna, r.result.sna_ci95)} ` +
-                `(${external ? "checkpoint" : "update"} ${r.result.checkpoint}, ${r.result.episodes} episodes × ${r.result.draws} draw${r.result.draws === 1 ? "" : "s"})`
+                // (a run trained elsewhere may not say which checkpoint its episodes are of)
+                `(${external ? "" : `update ${r.result.checkpoint}, `}${r.result.episodes} episodes × ${r.result.draws} draw${r.result.draws === 1 ? "" : "s"})`
             : external
               ? "— (no test episodes logged)"
               : "— (at the end: the best val checkpoint on the test episodes)",
         ),
         meta("created", date(r.created_at)),
         meta("finished", date(r.finished_at)),
-        meta(external ? "logged by" : "worker", r.worker_id ?? "—"),
+        external && !r.worker_id ? null : meta(external ? "logged by" : "worker", r.worker_id ?? "—"),
         meta("tags", r.tags.join(", ") || "—"),
       ),
       r.error ? h("details", { class: "run-error", open: true }, h("summary", {}, "Error"), h("pre", {}, r.error)) : null,

@@ -4,7 +4,7 @@ import { api, ApiError } from "../api";
 import { reportConnection } from "../banners";
 import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom";
 import { doneIn, queuedEta, queueSummary } from "../forecast";
-import { isSource, SOURCE_TEXT, SOURCES, sourceBadge } from "../external";
+import { isExternal, isSource, SOURCE_TEXT, SOURCES, sourceBadge } from "../external";
 import { duration, int, num, pct } from "../format";
 import { viewHash } from "../compare/view";
 import { compareHash } from "../router";
@@ -547,20 +547,24 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
       h(
         "td",
         { class: "col-progress" },
-        h(
-          "div",
-          {
-            class: `progress progress-${run.status}`,
-            role: "progressbar",
-            "aria-valuemin": 0,
-            "aria-valuemax": 100,
-            "aria-valuenow": Math.round(progress * 100),
-            title: `update ${int(run.update)} of ${int(run.num_updates)}${run.status === "running" && run.phase ? ` · ${run.phase}` : ""}`,
-          },
-          h("div", { class: "progress-fill", style: `width:${(progress * 100).toFixed(1)}%` }),
-          h("span", { class: "progress-text" }, `${Math.round(progress * 100)}%`),
-        ),
-        run.status === "running" && run.phase && run.phase !== "training" ? h("div", { class: "run-phase" }, run.phase) : null,
+        // A run trained elsewhere: its script alone knows how long it trains; the last step it
+        // logged instead of a bar.
+        isExternal(run)
+          ? h("span", { class: "muted external-step", title: "the last step it logged (its own count)" }, `step ${int(run.update)}`)
+          : h(
+            "div",
+            {
+              class: `progress progress-${run.status}`,
+              role: "progressbar",
+              "aria-valuemin": 0,
+              "aria-valuemax": 100,
+              "aria-valuenow": Math.round(progress * 100),
+              title: `update ${int(run.update)} of ${int(run.num_updates)}${run.status === "running" && run.phase ? ` · ${run.phase}` : ""}`,
+            },
+            h("div", { class: "progress-fill", style: `width:${(progress * 100).toFixed(1)}%` }),
+            h("span", { class: "progress-text" }, `${Math.round(progress * 100)}%`),
+          ),
+        !isExternal(run) && run.status === "running" && run.phase && run.phase !== "training" ? h("div", { class: "run-phase" }, run.phase) : null,
       ),
       h("td", { class: "num" }, run.status === "running" || run.fps ? num(run.fps, 0) : "—"),
       etaCell(run),
