@@ -349,13 +349,15 @@ def _best(table: dict) -> dict[tuple[str, str], float]:
     for row in table["rows"]:
         for sounds, cell in row["cells"].items():
             for metric, _ in METRICS:
+                if cell[metric] is None:  # not measured (a run trained elsewhere): no best
+                    continue
                 shown = round(cell[metric], 1)
                 best[(sounds, metric)] = max(best.get((sounds, metric), shown), shown)
     return best
 
 
 def _cell(cell: dict | None, metric: str, best: float | None) -> str:
-    if cell is None:
+    if cell is None or cell[metric] is None:  # None: a run of it did not measure the metric
         return "--"
     mean = f"{cell[metric]:.1f}"
     if best is not None and round(cell[metric], 1) == best:
