@@ -274,6 +274,20 @@ def test_the_evaluated_checkpoint_and_the_sounds_a_split_names(client, store, tm
     )
 
 
+def test_a_seed_whose_checkpoints_lack_their_step_stays_in_its_method_s_group(store, tmp_path):
+    from backend.aggregate import groups
+
+    ids = []
+    for seed, steps in ((0, True), (1, False)):
+        d = tmp_path / f"s{seed}"
+        write_model_dir(d, seed=seed, steps=steps, log=False)
+        report = soundspaces.import_folder(store, d, overrides={"method": "AV-Nav"})
+        ids.append(report.runs[str(d)])
+    runs = [store.get_run(i) for i in ids]
+    assert "x_axis" in runs[1].config and "x_axis" not in runs[0].config
+    assert [(g.label, len(g.runs)) for g in groups(runs)] == [("AV-Nav", 2)]
+
+
 def test_a_checkpoint_that_needs_habitat_and_a_damaged_one(store, tmp_path, monkeypatch):
     d = tmp_path / "habitat"
     write_model_dir(d, log=False)
@@ -366,6 +380,10 @@ def test_mistakes_give_one_line(settings, tmp_path, capsys):
     assert "not an ss_baselines model folder" in capsys.readouterr().err
     assert avnav(["import", "soundspaces", str(tmp_path), "--set", "sounds=loud"]) == 2
     assert "heard or unheard" in capsys.readouterr().err
+    (tmp_path / "empty" / "tb").mkdir()  # a model folder with nothing in it: no run
+    assert avnav(["import", "soundspaces", str(tmp_path / "empty")]) == 1
+    err = capsys.readouterr().err
+    assert "nothing readable in it: no run made" in err and "nothing imported" in err
     with pytest.raises(SystemExit):
         avnav(["import", "--help"])
     assert "tensorboard" in capsys.readouterr().out
@@ -472,6 +490,24 @@ def test_follow_retries_a_record_cut_mid_write(store, tmp_path):
         stop.set()
         thread.join(10)
     assert result["report"].skipped == [] and store.get_run(run.id).status == "finished"
+
+
+def test_a_cancel_from_the_dashboard_ends_following(store, tmp_path):
+    root = tmp_path / "cancelled"
+    root.mkdir()
+    (root / "events.out.tfevents.1.host.1.0").write_bytes(_event(0, 1.0))
+    thread = threading.Thread(
+        target=tensorboard.import_folder,
+        args=(store, root),
+        kwargs={"follow": True, "poll_s": 0.05},
+    )
+    thread.start()
+    _wait(lambda: store.list_runs() and store.list_runs()[0].status == "running")
+    (run,) = store.list_runs()
+    assert store.request_cancel(run.id) == "running"
+    thread.join(10)
+    assert not thread.is_alive() and store.get_run(run.id).status == "cancelled"
+    assert series(store, run.id, "loss") == [(0, 1.0)]
 
 
 def test_follow_streams_new_points_live_over_sse(live, tmp_path):  # noqa: F811

@@ -434,67 +434,73 @@ def import_folder(
     spec = ingest.ExternalRun(
         SOURCE, external_id("ss:", root), run_name(name, root.name), config, list(tags)
     )
-    with cycles_uncollected(), store.write() as s:
-        run, created = ingest.open_run(s, spec, "finished")
-        if not created and any(run.config.get(k) != v for k, v in config.items()):
-            skip(
-                f"{given}: already imported as run {run.id} with other settings: its settings "
-                "are kept (delete the run to import the folder with these)"
-            )
-        points.write(s, run.id, training(scalars.rows(records())))
-        x_axis: dict[str, str] = {}
-        points.write(s, run.id, _eval_rows(evals, ckpts, x_axis))
-        fps_mapped = all(u in log.frames for u, _, _ in log.fps)
-        if log.fps and not fps_mapped:
-            x_axis[LOG_FPS_KEY] = NO_FRAMES
-        points.write(
-            s,
-            run.id,
-            (
-                (LOG_FPS_KEY, log.frames[u] if fps_mapped else u, fps, when)
-                for u, fps, when in log.fps
-            ),
-        )
-        for c in ckpts.values():
-            at = c.step if c.step is not None else c.index
-            s.execute(
-                delete(Checkpoint).where(Checkpoint.run_id == run.id, Checkpoint.update == at)
-            )
-            metrics = {"index": float(c.index)}
-            if c.parameters is not None:
-                metrics["parameters"] = float(c.parameters)
-            s.add(
-                Checkpoint(
-                    run_id=run.id, update=at, env_steps=at, path=str(c.path), metrics=metrics
-                )
-            )
-        if chosen is not None and chosen not in ckpts:
-            skip(
-                f"{given}: --set checkpoint={chosen}: there is no data/ckpt.{chosen}.pth: "
-                "its index is kept as the evaluated checkpoint"
-            )
-        evaluated = None
-        if chosen is not None:
-            c = ckpts.get(chosen)
-            evaluated = c.step if c is not None and c.step is not None else chosen
-        s.flush()
-        s.refresh(run, ["update"])
-        update = evaluated if evaluated is not None else run.update
-        episodes = 0
-        for st in stats:
-            where = str(st.path).replace(str(root), given, 1)
-            if st.sounds and st.sounds != sounds:
+    try:
+        with cycles_uncollected(), store.write() as s:
+            run, created = ingest.open_run(s, spec, "finished")
+            if not created and any(run.config.get(k) != v for k, v in config.items()):
                 skip(
-                    f"{where}: its split says {st.sounds} sounds, the run is {sounds}: not "
-                    "imported (import it from a folder of its own, or --set sounds)"
+                    f"{given}: already imported as run {run.id} with other settings: its settings "
+                    "are kept (delete the run to import the folder with these)"
                 )
-                continue
-            rows = read_stats(st, where, run, sounds, evaluated, update, skip)
-            episodes += ingest.add_episodes(s, run, rows)
-        if created:
-            merge_config(run, {"x_axis": x_axis} if x_axis else {})
-        if created or run.status != "finished":
-            ingest.finish(s, run, "finished")
+            points.write(s, run.id, training(scalars.rows(records())))
+            x_axis: dict[str, str] = {}
+            points.write(s, run.id, _eval_rows(evals, ckpts, x_axis))
+            fps_mapped = all(u in log.frames for u, _, _ in log.fps)
+            if log.fps and not fps_mapped:
+                x_axis[LOG_FPS_KEY] = NO_FRAMES
+            points.write(
+                s,
+                run.id,
+                (
+                    (LOG_FPS_KEY, log.frames[u] if fps_mapped else u, fps, when)
+                    for u, fps, when in log.fps
+                ),
+            )
+            for c in ckpts.values():
+                at = c.step if c.step is not None else c.index
+                s.execute(
+                    delete(Checkpoint).where(Checkpoint.run_id == run.id, Checkpoint.update == at)
+                )
+                metrics = {"index": float(c.index)}
+                if c.parameters is not None:
+                    metrics["parameters"] = float(c.parameters)
+                s.add(
+                    Checkpoint(
+                        run_id=run.id, update=at, env_steps=at, path=str(c.path), metrics=metrics
+                    )
+                )
+            if chosen is not None and chosen not in ckpts:
+                skip(
+                    f"{given}: --set checkpoint={chosen}: there is no data/ckpt.{chosen}.pth: "
+                    "its index is kept as the evaluated checkpoint"
+                )
+            evaluated = None
+            if chosen is not None:
+                c = ckpts.get(chosen)
+                evaluated = c.step if c is not None and c.step is not None else chosen
+            s.flush()
+            s.refresh(run, ["update"])
+            update = evaluated if evaluated is not None else run.update
+            episodes = 0
+            for st in stats:
+                where = str(st.path).replace(str(root), given, 1)
+                if st.sounds and st.sounds != sounds:
+                    skip(
+                        f"{where}: its split says {st.sounds} sounds, the run is {sounds}: not "
+                        "imported (import it from a folder of its own, or --set sounds)"
+                    )
+                    continue
+                rows = read_stats(st, where, run, sounds, evaluated, update, skip)
+                episodes += ingest.add_episodes(s, run, rows)
+            if created and not (points.read or episodes or ckpts):
+                raise _Empty  # nothing readable: no run (rolled back)
+            if created:
+                merge_config(run, {"x_axis": x_axis} if x_axis else {})
+            if created or run.status != "finished":
+                ingest.finish(s, run, "finished")
+    except _Empty:
+        report.skip(f"{given}: nothing readable in it: no run made")
+        return report
     for note in [*scalars.notes(f"{given}/tb"), *points.notes()]:
         skip(note)
     for f in files:
@@ -513,3 +519,7 @@ def import_folder(
     points.commit(report, given)
     report.count(given, episodes=episodes)
     return report
+
+
+class _Empty(Exception):
+    """A folder with nothing readable: its run is not made (rolled back)."""

@@ -167,9 +167,9 @@ def import_folder(
                 if created and not follow and not r.scalars.hparams and not r.points.read:
                     raise _Empty
                 merge_config(run, r.scalars.hparams)
-                if follow and run.cancel_requested and not final:
-                    r.status = "cancelled"
-                if final or not follow:
+                if follow and run.cancel_requested and r.status == "running":
+                    r.status = "cancelled"  # asked on the dashboard: its following ends
+                if final or not follow or r.status != "running":
                     ending = "finished" if r.status == "running" else r.status
                     if created or run.status != ending:
                         ingest.finish(s, run, ending)
@@ -191,6 +191,7 @@ def import_folder(
         run, created = ingest.open_run(s, spec, "running" if follow else "finished")
         if follow and run.status != "running":  # followed again: it runs until stopped
             run.status, run.error, run.finished_at = "running", None, None
+            run.cancel_requested = False
         return run, created
 
     add_new(found)
