@@ -55,9 +55,9 @@ from sqlalchemy import DateTime, select, text
 from sqlalchemy.orm import Session
 
 from trainer.config import ConfigError, RunConfig, problems
-from trainer.tracking import stored_fields
+from trainer.tracking import SOURCES, stored_fields
 
-from . import rollups
+from . import ingest, rollups
 from .bundle_files import BundleError, Folder, csv_rows, json_bytes, lines
 from .inputs import MAX_NAME, MAX_NOTES, MAX_TAGS, Tag, check_data_folder
 from .models import Checkpoint, Episode, MetricPoint, Run
@@ -71,6 +71,7 @@ VERSION = 1
 LOCAL = (
     "id", "sweep_id", "heartbeat_at", "worker_id", "cancel_requested", "run_dir",
     "recording_path", "archived_at", "bundle_id", "phase", "eta_seconds", "trained_seconds",
+    "external_id",  # a client's key finds its live run; a copy elsewhere is not that run
 )  # fmt: skip
 RUN_FIELDS = tuple(c.name for c in Run.__table__.columns if c.name not in LOCAL)
 DATES = tuple(n for n in RUN_FIELDS if isinstance(Run.__table__.c[n].type, DateTime))
@@ -120,6 +121,7 @@ class BundleRun(BaseModel):
     bundle_id: str
     name: Annotated[str, StringConstraints(min_length=1, max_length=MAX_NAME)]
     status: Literal[RESULT_STATUSES]
+    source: Literal[SOURCES] = "worker"
     preset: Annotated[str, StringConstraints(max_length=100)] | None = None
     config: dict[str, Any]  # RunConfig's fields, checked by _check_config
     seed: int
@@ -378,7 +380,19 @@ def _run(bundle: Folder, bid: str, tags: list[str], data_dir: Path) -> _Run:
 
 def _check_config(run: BundleRun, shown: Path, data_dir: Path) -> None:
     """The config as an API create checks it (strictly: a bundle holds what an export wrote,
-    so a value that only converts is not one), and the run's copies of its fields."""
+    so a value that only converts is not one), and the run's copies of its fields. A run
+    trained elsewhere has its script's own settings: checked as the client API checks them."""
+    if run.source != "worker":
+        try:
+            ingest.ExternalRun(run.source, run.bundle_id, run.name, run.config).check()
+        except ingest.IngestError as exc:
+            raise BundleError(f"{shown}: {exc.problems[0]}") from None
+        copies = ingest._copied(run.config)
+        for name in CONFIG_COPIES:
+            if getattr(run, name) != copies[name]:
+                raise BundleError(f"{shown}: {name}: {getattr(run, name)!r} is not its "
+                                  f"config's {copies[name]!r}")  # fmt: skip
+        return
     try:
         config = RunConfig.model_validate(run.config, strict=True)
         check_data_folder(config, data_dir)

@@ -173,3 +173,25 @@ def test_a_paired_comparison_needs_shared_episodes_of_one_dataset(client):
     assert r.status_code == 409 and "mix dataset values ['mp3d', 'replica']" in r.json()["detail"]
     same = ",".join(run(f"d{s}", "mp3d", ["1", "2", "3"], s) for s in range(2))
     assert client.get("/api/compare", params={"a": a, "b": same}).json()["difference"]["mean"] == 0
+
+
+def test_a_run_trained_elsewhere_travels_as_a_bundle(client, tmp_path):
+    from backend.bundles import export_runs, import_bundles
+    from backend.store import Store
+
+    run = open_run(client, key="k-bundle", config={"method": "SAVi", "seed": 1, "x": [1, 2]})
+    points = [["my/loss", s, 1.0 / (s + 1)] for s in range(30)]
+    episodes = [{"episode_id": str(i), "spl": 0.25 * i, "success": 1} for i in range(3)]
+    client.post(f"/api/runs/{run}/log", json={**OWNER, "points": points, "episodes": episodes})
+    client.post(f"/api/runs/{run}/finish", json={**OWNER, "status": "finished"})
+    (bid,) = export_runs(client.app.state.store, [run], tmp_path / "bundles")
+    other = Store(f"sqlite:///{tmp_path / 'other.db'}")
+    (copy,) = import_bundles(other, tmp_path / "bundles").imported.values()
+    got = other.get_run(copy)
+    assert (got.source, got.external_id, got.seed, got.config["x"]) == ("client", None, 1, [1, 2])
+    assert other.get_run(copy).name == "elsewhere"
+    from backend import aggregate
+
+    assert aggregate.run_result(other, got, "test")["spl"] == pytest.approx(
+        0.25
+    )  # mean of 0, .25, .5
