@@ -284,6 +284,12 @@ def cmd_import_tensorboard(args) -> int:
         raise ValueError(f"--poll {args.poll:g}: seconds between reads, more than 0")
     store = _store()
     if args.follow:
+        import signal
+
+        def terminated(*_):
+            raise KeyboardInterrupt  # as Ctrl-C: what is there is read, the runs finished
+
+        signal.signal(signal.SIGTERM, terminated)
         _say(f"following {args.folder} every {args.poll:g} s (Ctrl-C stops and finishes the runs)")
     report = tensorboard.import_folder(
         store, args.folder, name=args.name, tags=args.tag or [], follow=args.follow,

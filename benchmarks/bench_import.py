@@ -16,6 +16,7 @@ same files with TensorBoard's stock ``EventFileLoader`` (pure-Python CRC) for co
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -81,8 +82,6 @@ def main() -> None:
         written = write_events(folder, args.scalars, args.tags, args.step_every)
         url = f"sqlite:///{tmp}/experiments.db"
         Store(url)  # created and migrated before the clock starts
-        import os
-
         os.environ["AVNAV_DATABASE_URL"] = url
         t = time.perf_counter()
         assert avnav(["import", "tensorboard", str(folder)]) == 0
