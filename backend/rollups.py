@@ -13,9 +13,7 @@ from __future__ import annotations
 from operator import itemgetter
 
 import numpy as np
-from sqlalchemy import case, delete, func, insert, literal, select
-from sqlalchemy.dialects.postgresql import insert as pg_insert
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy import delete, func, insert, literal, select
 from sqlalchemy.orm import Session
 
 from .models import MetricPoint, MetricRollup
@@ -61,9 +59,13 @@ def _rebuild(s: Session, run_id: int, level: int, where) -> None:
     )
 
 
-def _merge(rows) -> list[dict]:
-    """Rollup rows of the new (update, env_steps, key, value) rows alone, every level
-    (grouped in numpy: a flush carries up to ~100k points)."""
+_COLUMNS = ("key", "level", "bucket", "upd_lo", "upd_hi", "env_lo", "env_hi", "vmin", "vmax",
+            "vsum", "n")  # fmt: skip
+
+
+def _merge(rows) -> list[tuple]:
+    """Rollup rows (_COLUMNS) of the new (update, env_steps, key, value) rows alone, every
+    level (grouped in numpy: a flush carries up to ~100k points)."""
     n = len(rows)
 
     def column(i, dtype):
@@ -80,53 +82,45 @@ def _merge(rows) -> list[dict]:
         c, b = code[order], bucket[order]
         starts = np.flatnonzero(np.r_[True, (c[1:] != c[:-1]) | (b[1:] != b[:-1])])
         u, e, v = upd[order], env[order], val[order]
-        columns = {
-            "upd_lo": np.minimum.reduceat(u, starts),
-            "upd_hi": np.maximum.reduceat(u, starts),
-            "env_lo": np.minimum.reduceat(e, starts),
-            "env_hi": np.maximum.reduceat(e, starts),
-            "vmin": np.minimum.reduceat(v, starts),
-            "vmax": np.maximum.reduceat(v, starts),
-            "vsum": np.add.reduceat(v, starts),
-            "n": np.diff(np.r_[starts, len(c)]),
-        }
-        lists = {name: col.tolist() for name, col in columns.items()}  # Python ints / floats
-        for i, (ci, bi) in enumerate(zip(c[starts].tolist(), b[starts].tolist(), strict=True)):
-            out.append(
-                {"key": names[ci], "level": level, "bucket": bi}
-                | {name: col[i] for name, col in lists.items()}
-            )
+        columns = [
+            [names[i] for i in c[starts].tolist()],
+            [level] * len(starts),
+            b[starts].tolist(),
+            np.minimum.reduceat(u, starts).tolist(),  # Python ints / floats
+            np.maximum.reduceat(u, starts).tolist(),
+            np.minimum.reduceat(e, starts).tolist(),
+            np.maximum.reduceat(e, starts).tolist(),
+            np.minimum.reduceat(v, starts).tolist(),
+            np.maximum.reduceat(v, starts).tolist(),
+            np.add.reduceat(v, starts).tolist(),
+            np.diff(np.r_[starts, len(c)]).tolist(),
+        ]
+        out.extend(zip(*columns, strict=True))
     return out
 
 
-def _upsert(s: Session):
-    """INSERT .. ON CONFLICT DO UPDATE merging into the stored bucket (SQLite and Postgres
-    spell it the same way in SQLAlchemy; CASE keeps min/max portable: LEAST is not SQLite)."""
-    dialect = s.get_bind().dialect.name
-    insert_ = {"sqlite": sqlite_insert, "postgresql": pg_insert}[dialect]
-    table = MetricRollup.__table__
-    stmt = insert_(table)
-    new, old = stmt.excluded, table.c
+def _upsert_sql(mark: str) -> str:
+    """INSERT .. ON CONFLICT DO UPDATE merging into the stored bucket, in the SQL SQLite and
+    Postgres share (CASE keeps min/max portable: LEAST is not SQLite); ``mark`` is the
+    driver's parameter placeholder."""
+    table = "metric_rollups"
 
-    def lower(col):
-        return case((new[col] < old[col], new[col]), else_=old[col])
+    def lower(c):
+        return f"{c} = CASE WHEN excluded.{c} < {table}.{c} THEN excluded.{c} ELSE {table}.{c} END"
 
-    def upper(col):
-        return case((new[col] > old[col], new[col]), else_=old[col])
+    def upper(c):
+        return f"{c} = CASE WHEN excluded.{c} > {table}.{c} THEN excluded.{c} ELSE {table}.{c} END"
 
-    return stmt.on_conflict_do_update(
-        index_elements=["run_id", "key", "level", "bucket"],
-        set_={
-            "upd_lo": lower("upd_lo"),
-            "upd_hi": upper("upd_hi"),
-            "env_lo": lower("env_lo"),
-            "env_hi": upper("env_hi"),
-            "vmin": lower("vmin"),
-            "vmax": upper("vmax"),
-            "vsum": old.vsum + new.vsum,
-            "n": old.n + new.n,
-        },
-    )
+    names = ", ".join(f'"{c}"' for c in ("run_id", *_COLUMNS))
+    marks = ", ".join([mark] * (1 + len(_COLUMNS)))
+    merged = [lower("upd_lo"), upper("upd_hi"), lower("env_lo"), upper("env_hi"),
+              lower("vmin"), upper("vmax"), f"vsum = {table}.vsum + excluded.vsum",
+              f"n = {table}.n + excluded.n"]  # fmt: skip
+    return (f"INSERT INTO {table} ({names}) VALUES ({marks}) ON CONFLICT "
+            f'(run_id, "key", level, bucket) DO UPDATE SET {", ".join(merged)}')  # fmt: skip
+
+
+_SQL = {"sqlite": _upsert_sql("?"), "postgresql": _upsert_sql("%s")}
 
 
 def after_insert(s: Session, run_id: int, rows) -> None:
@@ -136,9 +130,20 @@ def after_insert(s: Session, run_id: int, rows) -> None:
     min / max / sum / count merge exactly with the new rows' own: the write costs what it
     adds, where rebuilding the touched 1,024-update buckets from the points read up to 20k
     points per flush (16 writer runs starved on SQLite: docs/BENCHMARKS.md "Ingestion").
+    Straight through the driver, as the points are (store._copy_rows): SQLAlchemy building
+    each bucket's parameters cost more than the upsert (58 % of importing a million points
+    logged every 7,500 frames, where every point is a bucket of its own).
     """
-    if rows:
-        s.execute(_upsert(s), [{"run_id": run_id, **m} for m in _merge(rows)])
+    if not rows:
+        return
+    sql = _SQL[s.get_bind().dialect.name]
+    dbapi = s.connection().connection.driver_connection
+    values = [(run_id, *m) for m in _merge(rows)]
+    if s.get_bind().dialect.name == "postgresql":
+        with dbapi.cursor() as cur:
+            cur.executemany(sql, values)
+    else:
+        dbapi.executemany(sql, values)
 
 
 def after_truncate(s: Session, run_id: int, update: int) -> None:
