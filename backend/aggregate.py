@@ -25,7 +25,7 @@ from .store import Store
 # Fields that do not change what is learned (or that aggregation is over).
 # Evaluation never touches training's random state, so how often val is checked, how many test
 # draws are played and whether the probe runs do not change what is learned either.
-# An imported run's x_axis (docs/IMPORTERS.md) says how its curves' steps were found (a seed
+# An imported run's x_axis (docs/TRACKING.md) says how its curves' steps were found (a seed
 # whose checkpoints do not say their step), not what it learned.
 NOT_IN_GROUP = ("seed", "torch_threads", "device", "cpus", "gpus", "checkpoint_interval",
                 "keep_checkpoints", "train_episode_log_interval", "eval_interval", "test_draws",

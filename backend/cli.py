@@ -520,7 +520,7 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         help="runs trained elsewhere: TensorBoard event folders, SoundSpaces model folders",
         description="Each run is written in one transaction; importing again finds the same "
         "runs and adds only what they lack. What could not be read is listed (skipped: ...), "
-        "the rest imported. docs/IMPORTERS.md describes what is read and how names map.",
+        "the rest imported. docs/TRACKING.md describes what is read and how names map.",
     )
     imports = p.add_subparsers(dest="import_command", required=True, metavar="KIND")
     q = imports.add_parser(

@@ -5,7 +5,7 @@ Each run is written in one transaction: an import that fails part-way leaves not
 run. What could not be read (a file cut mid-record, a NaN, a duplicated episode, a checkpoint
 that needs habitat) is left out and listed in the report's ``skipped``, naming the file, tag or
 key; the rest is imported. Importing a folder again finds the same runs (their key is derived
-from the folder's resolved path) and writes only what they do not have yet. docs/IMPORTERS.md
+from the folder's resolved path) and writes only what they do not have yet. docs/TRACKING.md
 describes both importers.
 """
 

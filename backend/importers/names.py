@@ -1,6 +1,6 @@
 """Their names, ours: how the SoundSpaces ``ss_baselines`` trainers' TensorBoard tags, stats
 files and train.log map to the metric keys of the dashboard's catalog (trainer/tracking.py
-METRICS) and to episode fields. docs/IMPORTERS.md shows the same table.
+METRICS) and to episode fields. docs/TRACKING.md shows the same table.
 
 A tag outside the table keeps its own name (a TensorBoard import keeps every tag's own name);
 a name longer than a metric key's 100 characters is cut to them, with a note.
