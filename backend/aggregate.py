@@ -426,6 +426,16 @@ def sentence(label_a: str, label_b: str, split: str, result: stats.Comparison) -
     else:
         over = f"over {result.n_a} vs {result.n_b} seeds"
     numbers = _minus(f"{d.mean:+.1f} [{d.low:.1f}, {d.high:.1f}]")
-    return f"{label_a} \u2212 {label_b}, {split} {metric}: {numbers} points {over}; " + (
+    text = f"{label_a} \u2212 {label_b}, {split} {metric}: {numbers} points {over}; " + (
         result.describe(".2g")
     )
+    return text + (f"; {without_assumptions(result)}" if result.permutation else "")
+
+
+def without_assumptions(result: stats.Comparison) -> str:
+    """The tests over seeds that assume no distribution, in words: "permutation p = 0.1 (all 20
+    relabellings), Mann-Whitney p = 0.1"."""
+    perm = result.permutation
+    how = (f"all {perm.relabellings:,} relabellings" if perm.exact
+           else f"{perm.relabellings:,} random relabellings, \u00b1{perm.error:.2g}")  # fmt: skip
+    return f"permutation p = {perm.p:.2g} ({how}), Mann-Whitney p = {result.p_mann_whitney:.2g}"

@@ -168,16 +168,22 @@ def sensitivity_markdown(rows: list[dict]) -> str:
 def markdown(results: list[dict]) -> str:
     """The family as a Markdown table (the form docs/STUDY.md reports it in)."""
     lines = [
-        "| claim | difference [95 % CI] (points) | seeds | episodes | p | p, Holm | TOST p | "
-        "TOST p, Holm | verdict |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| claim | difference [95 % CI] (points) | seeds | episodes | p | p, Holm | "
+        "permutation p | Mann-Whitney p | TOST p | TOST p, Holm | verdict |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+
+    def p(value) -> str:
+        return "—" if value is None else f"{value:.3g}"
+
     for r in results:
         d = r["difference"]
         lines.append(
             f"| {r['a']['label']} − {r['b']['label']} ({r['split']} {r['metric'].upper()}) "
             f"| {d['mean']:+.1f} [{d['low']:.1f}, {d['high']:.1f}] | {r['n_a']} vs {r['n_b']} "
-            f"| {r['episodes']} | {r['p']:.3g} | {r['p_holm']:.3g} | {r['p_equivalence']:.3g} "
-            f"| {r['p_equivalence_holm']:.3g} | **{r['verdict_word']}** |"
+            f"| {r['episodes']} | {r['p']:.3g} | {r['p_holm']:.3g} "
+            f"| {p(r.get('p_permutation'))} | {p(r.get('p_mann_whitney'))} "
+            f"| {r['p_equivalence']:.3g} | {r['p_equivalence_holm']:.3g} "
+            f"| **{r['verdict_word']}** |"
         )
     return "\n".join(lines) + "\n"

@@ -131,3 +131,23 @@ def test_restore_refuses_settings_that_are_not_the_study_s(imported_db, tmp_path
     with pytest.raises(SystemExit, match=r"test_draws was 3, now 2"):
         sr.restore(store, bundles)
     assert len(store.list_runs()) == before  # nothing queued
+
+
+def test_the_heard_verdict_s_permutation_p_is_the_smallest_3_vs_3_seeds_allow(imported_db):
+    """Welch's p of CRFN - concat on heard is 0.009 with 2.1 degrees of freedom; the exact
+    permutation test over the 3 vs 3 seeds cannot go below 2 / 20 relabellings."""
+    from backend.study import Claim, family, markdown, study_runs
+
+    store = Store(f"sqlite:///{imported_db}")
+    runs = study_runs(store, "study:crfn-quick-v1", "heard")
+    (result,) = family(store, runs, [Claim.parse("crfn:concat")])
+    assert (result["n_a"], result["n_b"]) == (3, 3)
+    assert result["p"] == pytest.approx(0.0092, abs=5e-4)
+    assert result["p_permutation"] == pytest.approx(0.1)
+    assert result["permutation"] == {"p": pytest.approx(0.1), "exact": True,
+                                     "relabellings": 20, "error": 0.0}  # fmt: skip
+    assert result["p_mann_whitney"] == pytest.approx(0.1)
+    assert "| 0.1 | 0.1 |" in markdown([result])
+    assert result["sentence"].endswith(
+        "permutation p = 0.1 (all 20 relabellings), Mann-Whitney p = 0.1"
+    )

@@ -1,5 +1,6 @@
 """trainer.stats against independent computations (numpy by hand, scipy, statsmodels)."""
 
+import itertools
 import math
 
 import numpy as np
@@ -223,3 +224,63 @@ def test_pooled_sd_is_the_within_group_spread():
     assert stats.pooled_sd(groups) == pytest.approx(by_hand)
     with pytest.raises(ValueError, match="2 values or more"):
         stats.pooled_sd([[1.0], [2.0]])
+
+
+def _enumerated_p(a, b) -> float:
+    """The two-sided permutation p by hand: every split of the runs into groups of a's and b's
+    sizes, the share whose |difference of means| reaches the observed one."""
+    pooled = np.concatenate([a, b])
+    observed = abs(np.mean(a) - np.mean(b))
+    hits = total = 0
+    for chosen in itertools.combinations(range(pooled.size), len(a)):
+        mask = np.zeros(pooled.size, bool)
+        mask[list(chosen)] = True
+        d = abs(pooled[mask].mean() - pooled[~mask].mean())
+        hits += d >= observed - 1e-9
+        total += 1
+    return hits / total
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_the_permutation_test_is_every_relabelling_of_the_seeds(n):
+    rng = np.random.default_rng(n)
+    for shift in (0.0, 0.8, 3.0):
+        a, b = rng.normal(shift, 1, n), rng.normal(0, 1, n)
+        got = stats.permutation(a, b)
+        assert got.exact and got.error == 0 and got.relabellings == math.comb(2 * n, n)
+        assert got.p == pytest.approx(_enumerated_p(a, b))
+    # Three seeds a side, fully separated: the smallest p they allow, 2 of 20 relabellings.
+    assert stats.permutation([71.6, 73.0, 74.7], [81.4, 80.7, 82.1]).p == pytest.approx(0.1)
+
+
+def test_past_the_exact_limit_the_permutation_p_is_within_its_stated_error(monkeypatch):
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0.9, 1, 8), rng.normal(0, 1, 8)  # 12,870 relabellings
+    exact = stats.permutation(a, b)
+    monkeypatch.setattr(stats, "PERMUTATION_EXACT", 1_000)
+    monkeypatch.setattr(stats, "PERMUTATION_RESAMPLES", 20_000)
+    sampled = stats.permutation(a, b)
+    assert not sampled.exact and sampled.relabellings == 20_000
+    assert sampled.error == pytest.approx(math.sqrt(sampled.p * (1 - sampled.p) / 20_000))
+    assert abs(sampled.p - exact.p) < 4 * sampled.error
+
+
+def test_mann_whitney_is_scipy_s_exact_u_test():
+    assert stats.mann_whitney([1, 2, 3], [4, 5, 6]) == pytest.approx(0.1)  # 2 of 20 orders
+    assert stats.mann_whitney([1, 5, 3], [4, 2, 6]) == pytest.approx(0.7)
+    assert stats.mann_whitney([2, 2], [2, 2]) == 1.0
+
+
+def test_compare_reports_the_permutation_and_mann_whitney_tests_beside_welch():
+    episodes = [str(i) for i in range(10)]
+
+    def runs(base):
+        return [(s, {e: base + 0.01 * s + 0.001 * int(e) for e in episodes}) for s in range(3)]
+
+    result = stats.compare(runs(0.6), runs(0.5))
+    assert result.permutation.p == pytest.approx(0.1) and result.permutation.exact
+    assert result.p_mann_whitney == pytest.approx(0.1)
+    out = result.to_dict()
+    assert out["p_permutation"] == pytest.approx(0.1) and out["permutation"]["relabellings"] == 20
+    one = stats.compare(runs(0.6)[:1], runs(0.5))  # over episodes: no test over seeds
+    assert one.permutation is None and one.to_dict()["p_permutation"] is None

@@ -15,6 +15,10 @@ over episodes is returned marked as such (``Interval.over``), never silently.
 - ``welch``, ``tost``, ``holm``, ``compare``: a difference between two methods with Welch's
   t-test over seed means, the two one-sided tests for equivalence within a margin, and Holm's
   step-down correction when several claims are tested together.
+- ``permutation``, ``mann_whitney``: tests over seeds that assume no distribution, beside Welch
+  (whose t approximation leans on normality that 3 seeds a side cannot show): the exact
+  permutation test over every relabelling of the seeds (Monte Carlo, its error stated, past
+  PERMUTATION_EXACT of them), and Mann-Whitney's U (exact for few seeds).
 - ``welch_power``, ``detectable_difference``, ``seeds_needed``, ``sensitivity``: what a Welch
   test over seeds can find, for reading an inconclusive verdict and planning the next study
   (Welch's own power, integrated over the sample variances; see ``welch_power``).
@@ -35,6 +39,8 @@ ALPHA = 0.05
 POWER = 0.8  # the power sensitivity and planning figures are given at
 MOST_SEEDS = 10_000  # seeds_needed looks no further
 BOOTSTRAP_REPS = 2000
+PERMUTATION_EXACT = 100_000  # relabellings enumerated at most (10 vs 10 seeds: 184,756)
+PERMUTATION_RESAMPLES = 100_000  # past that, random relabellings (p's error ~0.0016 at most)
 
 
 @dataclass(frozen=True)
@@ -184,6 +190,56 @@ def paired_t(d: Sequence[float], over: str = "episodes", confidence=CONFIDENCE) 
     if np.all(d == d[0]):
         return Test(interval, 1.0 if d[0] == 0 else 0.0, float(d.size - 1))
     return Test(interval, float(stats.ttest_1samp(d, 0.0).pvalue), float(d.size - 1))
+
+
+@dataclass(frozen=True)
+class Permutation:
+    """The permutation test of mean(a) - mean(b) over seeds: two-sided p, whether every
+    relabelling was counted, how many were, and p's standard error (0 when exact)."""
+
+    p: float
+    exact: bool
+    relabellings: int
+    error: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def permutation(a: Sequence[float], b: Sequence[float], seed: int = 0) -> Permutation:
+    """Two-sided permutation test of the difference of means: of every way to split the runs
+    into groups of these sizes, the share whose difference is at least as far from 0 as the one
+    observed (scipy.stats.permutation_test). Exact up to PERMUTATION_EXACT relabellings (3 vs 3
+    seeds have 20, so p is at least 0.1: what 3 seeds a side can show at all), else a Monte
+    Carlo estimate from PERMUTATION_RESAMPLES of them, with its standard error."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.size < 1 or b.size < 1 or a.size + b.size < 3:
+        raise ValueError(f"permutation: needs 3 runs in all, got {a.size} and {b.size}")
+    total = math.comb(a.size + b.size, a.size)
+    exact = total <= PERMUTATION_EXACT
+    result = stats.permutation_test(
+        (a, b),
+        lambda x, y, axis: np.mean(x, axis=axis) - np.mean(y, axis=axis),
+        permutation_type="independent",
+        vectorized=True,
+        n_resamples=math.inf if exact else PERMUTATION_RESAMPLES,
+        alternative="two-sided",
+        rng=np.random.default_rng(seed),
+    )
+    p = float(result.pvalue)
+    n = total if exact else PERMUTATION_RESAMPLES
+    return Permutation(p, exact, n, 0.0 if exact else math.sqrt(p * (1 - p) / n))
+
+
+def mann_whitney(a: Sequence[float], b: Sequence[float]) -> float:
+    """Two-sided Mann-Whitney U test's p over the runs' scores (exact for few runs and no ties:
+    scipy's choice)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.size < 1 or b.size < 1:
+        raise ValueError(f"mann_whitney: needs a run per side, got {a.size} and {b.size}")
+    if np.ptp(np.concatenate([a, b])) == 0:
+        return 1.0  # every run scored the same: no order to test
+    return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
 
 
 def tost(a: Sequence[float], b: Sequence[float] | None, margin: float) -> float:
@@ -367,6 +423,9 @@ class Comparison:
     a_runs: list[float] = field(default_factory=list)  # per-run scores of A, B (points)
     b_runs: list[float] = field(default_factory=list)
     pairs: list[dict] = field(default_factory=list)  # same-seed pairs: seed, difference
+    # Over seeds, beside Welch (None with one run on a side: the test is over episodes then).
+    permutation: Permutation | None = None
+    p_mann_whitney: float | None = None
 
     @property
     def scope(self) -> str:
@@ -390,6 +449,7 @@ class Comparison:
     def to_dict(self) -> dict:
         out = asdict(self)
         out["difference"] = self.difference.to_dict()
+        out["p_permutation"] = self.permutation.p if self.permutation else None
         out["p"] = self.p if math.isfinite(self.p) else None  # JSON has no NaN: "no test"
         out["verdict"] = self.verdict
         out["scope"] = self.scope
@@ -424,9 +484,11 @@ def compare(
 
     ma, mb = matrix(a), matrix(b)
     a_runs, b_runs = ma.mean(axis=1), mb.mean(axis=1)
+    perm = mw = None
     if len(a) >= 2 and len(b) >= 2:
         test = welch(a_runs, b_runs)
         p_eq = tost(a_runs, b_runs, margin)
+        perm, mw = permutation(a_runs, b_runs), mann_whitney(a_runs, b_runs)
     else:
         test = paired_t(ma.mean(axis=0) - mb.mean(axis=0), over="episodes")
         p_eq = tost(ma.mean(axis=0) - mb.mean(axis=0), None, margin)
@@ -452,4 +514,6 @@ def compare(
         a_runs=a_runs.tolist(),
         b_runs=b_runs.tolist(),
         pairs=pairs,
+        permutation=perm,
+        p_mann_whitney=mw,
     )

@@ -567,6 +567,13 @@ class SensitivityOut(Out):
     alpha: float
 
 
+class PermutationOut(Out):
+    p: float
+    exact: bool = Field(description="every relabelling of the seeds counted (else Monte Carlo)")
+    relabellings: int
+    error: float = Field(description="p's standard error (0 when exact)")
+
+
 class ComparisonOut(Out):
     """Method A minus method B, paired on the episodes all their runs share (points)."""
 
@@ -578,7 +585,13 @@ class ComparisonOut(Out):
     n_b: int
     episodes: int = Field(description="shared episodes per run")
     difference: IntervalOut
-    p: float | None = Field(description="null: one shared episode, no test")
+    p: float | None = Field(description="Welch's over seeds (one run a side: a paired t over "
+                            "episodes); null: one shared episode, no test")  # fmt: skip
+    p_permutation: float | None = Field(
+        None, description="the permutation test's over seeds (null with one run a side)"
+    )
+    permutation: PermutationOut | None = None
+    p_mann_whitney: float | None = Field(None, description="Mann-Whitney U's over seeds")
     p_equivalence: float = Field(description="TOST within the margin")
     significant: bool
     equivalent: bool

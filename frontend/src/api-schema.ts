@@ -416,7 +416,7 @@ export interface components {
       n_b: number;
       /**
        * P
-       * @description null: one shared episode, no test
+       * @description Welch's over seeds (one run a side: a paired t over episodes); null: one shared episode, no test
        */
       p: number | null;
       /**
@@ -425,10 +425,21 @@ export interface components {
        */
       p_equivalence: number;
       /**
+       * P Mann Whitney
+       * @description Mann-Whitney U's over seeds
+       */
+      p_mann_whitney: number | null;
+      /**
+       * P Permutation
+       * @description the permutation test's over seeds (null with one run a side)
+       */
+      p_permutation: number | null;
+      /**
        * Pairs
        * @description same-seed pairs, over episodes
        */
       pairs: components["schemas"]["PairOut"][];
+      permutation: components["schemas"]["PermutationOut"] | null;
       probability_of_improvement: components["schemas"]["IntervalOut"];
       /**
        * Scope
@@ -938,6 +949,23 @@ export interface components {
       p: number | null;
       /** Seed */
       seed: number;
+    };
+    /** PermutationOut */
+    PermutationOut: {
+      /**
+       * Error
+       * @description p's standard error (0 when exact)
+       */
+      error: number;
+      /**
+       * Exact
+       * @description every relabelling of the seeds counted (else Monte Carlo)
+       */
+      exact: boolean;
+      /** P */
+      p: number;
+      /** Relabellings */
+      relabellings: number;
     };
     /** PresetOut */
     PresetOut: {

@@ -7,7 +7,7 @@ const interval = (mean: number, half: number, over = "episodes"): Interval => ({
 function comparison(over: string, pairs: number): Comparison {
   return {
     metric: "spl", split: "test", blank: null, scope: "methods", margin: 2, n_a: 3, n_b: 3, episodes: 1000,
-    difference: interval(2.1, 2.9, over), p: 0.14, p_equivalence: 0.5, significant: false, equivalent: false,
+    difference: interval(2.1, 2.9, over), p: 0.14, p_permutation: null, permutation: null, p_mann_whitney: null, p_equivalence: 0.5, significant: false, equivalent: false,
     verdict: "", sentence: "", a: { label: "CRFN", runs: [1, 2, 3] }, b: { label: "AV-Nav", runs: [4, 5, 6] },
     a_runs: [], b_runs: [], pairs: Array.from({ length: pairs }, (_, i) => ({ seed: i, difference: interval(i - 5, 1), p: 0.5 })),
     draws: [3], checkpoints: {}, probability_of_improvement: interval(0.6, 0.2),
