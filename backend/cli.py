@@ -311,6 +311,11 @@ def cmd_import_soundspaces(args) -> int:
 def cmd_study(args) -> int:
     from .study import Claim, family, markdown, sensitivity_markdown, sensitivity_rows, study_runs
 
+    if args.study_command == "plan":
+        return cmd_study_plan(args)
+    if not args.tag or not args.claim:
+        raise ValueError("avnav study: give --tag and at least one --claim A:B (or: study plan)")
+
     if args.plan_seeds is not None and args.plan_seeds < 2:
         raise ValueError(f"--plan-seeds {args.plan_seeds}: a Welch test needs 2 seeds a side")
     if args.plan_effect is not None and not args.plan_effect > 0:
@@ -326,6 +331,18 @@ def cmd_study(args) -> int:
         print(json.dumps(results, indent=2, default=str))
     else:
         print(markdown(results) + "\n" + sensitivity_markdown(rows), end="")
+    return 0
+
+
+def cmd_study_plan(args) -> int:
+    from . import study_plan
+    from .study import study_runs
+
+    runs = study_runs(_store(), args.tag, args.sounds)
+    arms = args.arms.split(",") if args.arms else None
+    plan = study_plan.plan(_store(), runs, args.effect, args.claims, args.frames, args.metric,
+                           args.split, arms)  # fmt: skip
+    print(json.dumps(plan, indent=2) if args.json else study_plan.markdown(plan), end="")
     return 0
 
 
@@ -572,11 +589,9 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         "equivalent (Holm TOST p < 0.05), else inconclusive.",
         parents=[json_output()],
     )
-    p.add_argument("--tag", required=True, help="the study's runs carry this tag")
+    p.add_argument("--tag", help="the study's runs carry this tag (required)")
     p.add_argument("--sounds", choices=("heard", "unheard"), default="unheard")
-    p.add_argument(
-        "--claim", action="append", required=True, metavar="A:B", help="e.g. crfn:concat"
-    )
+    p.add_argument("--claim", action="append", metavar="A:B", help="e.g. crfn:concat (required)")
     p.add_argument("--metric", choices=("spl", "sr", "sna", "softspl"), default="spl")
     p.add_argument("--split", choices=("test", "val"), default="test")
     p.add_argument("--margin", type=float, default=2.0, help="equivalence margin in points")
@@ -592,7 +607,27 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         metavar="D",
         help="also the seeds a side each claim needs to find a true difference of D points",
     )
-    p.set_defaults(func=cmd_study)
+    p.set_defaults(func=cmd_study, study_command=None)
+    plans = p.add_subparsers(dest="study_command", metavar="plan")
+    q = plans.add_parser(
+        "plan",
+        help="size the next study from pilot runs: seed SD, seeds per arm, hours",
+        description="From the finished pilot runs tagged --tag (each fusion an arm): every "
+        "run's score, the seeds' SD pooled over the arms, the seeds per arm Welch's test needs "
+        "to find a true --effect with 80 % power at 0.05 / --claims (Holm's first step), and "
+        "the hours that takes at the frames/s the pilot trained at.",
+        parents=[json_output()],
+    )
+    q.add_argument("--tag", required=True, help="the pilot's runs carry this tag")
+    q.add_argument("--sounds", choices=("heard", "unheard"), default="unheard")
+    q.add_argument("--effect", type=float, required=True, metavar="D",
+                   help="the true difference to find, in points (e.g. 6.9)")  # fmt: skip
+    q.add_argument("--claims", type=int, default=1, help="claims in the family (Holm)")
+    q.add_argument("--arms", metavar="A,B", help="the fusions of the study (default: the pilot's)")
+    q.add_argument("--frames", type=int, help="frames per run (default: the pilot's)")
+    q.add_argument("--metric", choices=("spl", "sr", "sna", "softspl"), default="spl")
+    q.add_argument("--split", choices=("test", "val"), default="test")
+    q.set_defaults(func=cmd_study)
 
     p = sub.add_parser(
         "sync",

@@ -127,3 +127,49 @@ def test_the_cli_prints_the_sensitivity_and_refuses_a_plan_it_cannot_use(
     assert "--plan-seeds 1: a Welch test needs 2 seeds a side" in capsys.readouterr().err
     assert backend_main([*args, "--plan-effect", "-3"]) == 2
     assert "--plan-effect -3: must be a positive difference" in capsys.readouterr().err
+
+
+def _welch_power_by_simulation(effect: float, sd: float, n: int, alpha: float) -> float:
+    """How often Welch's test over n vs n normal seeds rejects, by brute force."""
+    rng = np.random.default_rng(n)
+    a = rng.normal(effect, sd, (20_000, n))
+    b = rng.normal(0.0, sd, (20_000, n))
+    from scipy import stats as sps
+
+    return float(np.mean(sps.ttest_ind(a, b, axis=1, equal_var=False).pvalue < alpha))
+
+
+def test_a_plan_sizes_the_study_from_the_pilot_s_spread_and_speed(store: Store, capsys, settings):
+    from backend import study_plan
+
+    ids = make_study(store, {"crfn": 0.50, "concat": 0.45, "crfn-nofc": 0.47}, seeds=3)
+    with store.write() as s:  # each pilot run trained 4,096 frames in 8 s: 512 frames/s
+        from backend.models import Run
+
+        for run in s.query(Run):
+            run.env_steps, run.trained_seconds = 4096, 8.0
+    runs = study_runs(store, "study:t", "unheard")
+    plan = study_plan.plan(store, runs, effect=2.0, claims=2, arms=["crfn", "concat"])
+    scores = [row["scores"] for row in plan["arms"]]
+    assert [len(s) for s in scores] == [3, 3]
+    assert plan["seed_sd"] == pytest.approx(stats.pooled_sd(scores))
+    # The seeds per arm: the fewest with which a simulated Welch test rejects 80 % of the time.
+    alpha, sd, n = 0.025, plan["seed_sd"], plan["seeds_per_arm"]
+    assert plan["alpha"] == alpha
+    simulated = next(
+        k for k in range(2, 60) if _welch_power_by_simulation(2.0, sd, k, alpha) >= 0.8
+    )
+    assert abs(n - simulated) <= 1, (n, simulated)
+    pilot = store.get_run(ids["crfn"][0])
+    frames = pilot.num_updates * pilot.frames_per_update  # what the pilot runs were set to train
+    assert plan["frames_per_second"] == 512 and plan["frames_per_run"] == frames
+    assert plan["hours"] == pytest.approx(2 * n * frames / 512 / 3600)
+    assert backend_main(["study", "plan", "--tag", "study:t", "--effect", "2", "--claims", "2",
+                         "--arms", "crfn,concat"]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert f"**{n} seeds per arm**" in out and "| crfn | 3 |" in out
+    assert backend_main(["study", "plan", "--tag", "study:t", "--effect", "2",
+                         "--arms", "crfn,film"]) == 2  # fmt: skip
+    assert "arms film: no finished pilot run" in capsys.readouterr().err
+    assert backend_main(["study", "--tag", "study:t"]) == 2
+    assert "give --tag and at least one --claim" in capsys.readouterr().err

@@ -1,0 +1,123 @@
+"""``avnav study plan``: the next study, sized from a pilot's measured spread and speed.
+
+From the pilot runs of each arm (fusion): every run's score (as Table 1 and ``GET
+/api/compare`` score it), the seeds' SD pooled over the arms, the seeds per arm that find a true
+difference of ``effect`` points with 80 % power in Welch's test at alpha / claims (Holm's first,
+strictest step: the plan holds for every claim of the family), and what that costs at the
+frames per second the pilot runs trained at. Planning from a measured SD, not an assumed one,
+is the practice of Henderson et al. (2018) and Colas et al. (2018): pilot, then power.
+"""
+
+from __future__ import annotations
+
+import statistics
+
+from trainer import stats
+
+from . import aggregate
+from .models import Run
+from .store import Store
+
+
+def _frames_per_second(run: Run) -> float | None:
+    """What the run trained at: its frames over the seconds its attempts trained (waits left
+    out), else the last rate it reported."""
+    if run.trained_seconds and run.env_steps:
+        return run.env_steps / run.trained_seconds
+    return run.fps or None
+
+
+def plan(
+    store: Store,
+    runs: dict[str, list[Run]],
+    effect: float,
+    claims: int,
+    frames: int | None = None,
+    metric: str = "spl",
+    split: str = "test",
+    arms: list[str] | None = None,
+) -> dict:
+    """The plan as a dict (``markdown`` writes it): per arm its runs, scores and speed; the
+    pooled seed SD; seeds per arm; frames per run (the pilot's, unless ``frames``); hours."""
+    if not effect > 0:
+        raise ValueError(f"effect {effect:g}: give the true difference to find, in points (> 0)")
+    if claims < 1:
+        raise ValueError(f"claims {claims}: the family has at least one claim")
+    arms = arms or sorted(runs)
+    missing = [a for a in arms if not runs.get(a)]
+    if missing:
+        raise ValueError(f"arms {', '.join(missing)}: no finished pilot run (have: "
+                         f"{', '.join(sorted(runs)) or 'none'})")  # fmt: skip
+    key = aggregate.COMPARE_METRICS[metric]
+    rows, groups, speeds, lengths = [], [], [], []
+    for arm in arms:
+        scores, ids = [], []
+        for run in runs[arm]:
+            result = aggregate.run_result(store, run, split)
+            per_episode = (result or {}).get("_per_episode", {}).get(key)
+            if not per_episode:
+                continue  # not evaluated on the split: it says nothing of the spread
+            scores.append(100 * statistics.fmean(per_episode.values()))
+            ids.append(run.id)
+            if (fps := _frames_per_second(run)) is not None:
+                speeds.append(fps)
+            lengths.append(run.num_updates * run.frames_per_update or run.env_steps)
+        rows.append({"arm": arm, "runs": ids, "scores": scores,
+                     "mean": statistics.fmean(scores) if scores else None,
+                     "sd": statistics.stdev(scores) if len(scores) >= 2 else None})  # fmt: skip
+        groups.append(scores)
+    if sum(len(g) >= 2 for g in groups) == 0:
+        raise ValueError(f"no arm has 2 {split}-evaluated pilot runs: the seeds' spread is unknown")
+    sd = stats.pooled_sd(groups)
+    if sd == 0:
+        raise ValueError("the pilot runs of each arm scored the same: no spread to plan from")
+    alpha = stats.ALPHA / claims
+    seeds = stats.seeds_needed(effect, sd, alpha=alpha)
+    frames = frames or (max(lengths) if lengths else None)
+    fps = statistics.median(speeds) if speeds else None
+    hours = None
+    if seeds is not None and frames and fps:
+        hours = len(arms) * seeds * frames / fps / 3600
+    return {
+        "metric": metric,
+        "split": split,
+        "arms": rows,
+        "seed_sd": sd,
+        "effect": effect,
+        "claims": claims,
+        "alpha": alpha,
+        "power": stats.POWER,
+        "seeds_per_arm": seeds,
+        "frames_per_run": frames,
+        "frames_per_second": fps,
+        "runs": None if seeds is None else len(arms) * seeds,
+        "hours": hours,
+    }
+
+
+def markdown(p: dict) -> str:
+    lines = [
+        f"Pilot ({p['split']} {p['metric'].upper()}, points):",
+        "",
+        "| arm | runs | mean | SD |",
+        "| --- | --- | --- | --- |",
+    ]
+    for row in p["arms"]:
+        mean = "—" if row["mean"] is None else f"{row['mean']:.1f}"
+        sd = "—" if row["sd"] is None else f"{row['sd']:.1f}"
+        lines.append(f"| {row['arm']} | {len(row['runs'])} | {mean} | {sd} |")
+    seeds = p["seeds_per_arm"]
+    lines += [
+        "",
+        f"Seed SD pooled over the arms: {p['seed_sd']:.2f} points. To find a true difference of "
+        f"{p['effect']:g} points with {100 * p['power']:.0f} % power (Welch, alpha {p['alpha']:.3g} = "
+        f"0.05 / {p['claims']} claims, Holm's first step): "
+        + (f"**{seeds} seeds per arm**" if seeds else f"more than {stats.MOST_SEEDS:,} seeds"),
+    ]
+    if p["hours"] is not None:
+        lines.append(
+            f"{p['runs']} runs of {p['frames_per_run']:,} frames at {p['frames_per_second']:,.0f}"
+            f" frames/s (the pilot's median): **{p['hours']:,.1f} hours** one run at a time on "
+            "the machine the pilot trained on."
+        )
+    return "\n".join(lines) + "\n"
