@@ -110,8 +110,8 @@ def markdown(p: dict) -> str:
     lines += [
         "",
         f"Seed SD pooled over the arms: {p['seed_sd']:.2f} points. To find a true difference of "
-        f"{p['effect']:g} points with {100 * p['power']:.0f} % power (Welch, alpha {p['alpha']:.3g} = "
-        f"0.05 / {p['claims']} claims, Holm's first step): "
+        f"{p['effect']:g} points with {100 * p['power']:.0f} % power (Welch, alpha "
+        f"{p['alpha']:.3g} = 0.05 / {p['claims']} claims, Holm's first step): "
         + (f"**{seeds} seeds per arm**" if seeds else f"more than {stats.MOST_SEEDS:,} seeds"),
     ]
     if p["hours"] is not None:
