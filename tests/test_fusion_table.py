@@ -92,6 +92,8 @@ def test_a_run_says_its_method_and_whether_it_learns_betas(client: TestClient):
         ({"fusion": "crfn", "beta_init": 0.3}, "CRFN (β=0.3)", True),
         ({"fusion": "concat-ln"}, "concat + LayerNorm", False),
         ({"fusion": "crfn-nofc"}, "CRFN w/o fusion controller", False),
+        ({"fusion": "crfn-fixed", "beta_init": 0.1}, "CRFN, β fixed at 0.1", False),
+        ({"fusion": "concat-matched"}, "concat with CRFN's parameters", False),
         ({"fusion": "concat", "audio": False}, "depth only", False),
     ]
     for config, method, betas in cases:

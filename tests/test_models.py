@@ -180,3 +180,55 @@ def test_gru_sequence_under_bf16_autocast_equals_its_steps():
             h = gru_step(gru, x[t], h, masks[t])
             assert h.dtype == torch.float32
             assert torch.allclose(h, out[t], atol=1e-6)
+
+
+def test_crfn_fixed_is_crfn_whose_betas_never_train(tmp_path):
+    from trainer.models.fusion import CRFNFixedFusion
+
+    torch.manual_seed(0)
+    fixed = CRFNFixedFusion(size=8, beta_init=0.3)
+    crfn = CRFNFusion(size=8, beta_init=0.3)
+    crfn.load_state_dict(fixed.state_dict())  # the same names: a checkpoint reads either way
+    v, a = torch.randn(4, 8), torch.randn(4, 8)
+    assert torch.allclose(fixed(v, a), crfn(v, a))
+    assert "beta_v" not in dict(fixed.named_parameters()) and "beta_v" in dict(fixed.state_dict())
+    optimizer = torch.optim.Adam(fixed.parameters(), lr=0.1)
+    for _ in range(3):
+        optimizer.zero_grad()
+        fixed(v, a).square().sum().backward()
+        optimizer.step()
+    assert (fixed.beta_v.item(), fixed.beta_a.item()) == pytest.approx((0.3, 0.3))
+    policy = AudioNavPolicy(REPLICA, "crfn-fixed")
+    assert count(policy) == count(AudioNavPolicy(REPLICA, "crfn")) - 2  # the two betas
+    assert policy.modality_weights() == {}  # nothing learned to plot
+
+
+def test_concat_matched_has_crfn_s_parameters_each_layer_on_its_own_modality():
+    torch.manual_seed(0)
+    fusion = make_fusion("concat-matched", size=6)
+    v, a = torch.randn(3, 6), torch.randn(3, 6)
+    p = {k: t.detach() for k, t in fusion.named_parameters()}
+
+    def own(x, m):
+        return x + torch.relu(x @ p[f"own.{m}.0.weight"].T + p[f"own.{m}.0.bias"])
+
+    assert torch.allclose(fusion(v, a), torch.cat([own(v, "u_v"), own(a, "u_a")], -1))
+    # Changing the audio leaves the visual half alone: no cross-modal path.
+    assert torch.equal(fusion(v, a + 1)[:, :6], fusion(v, a)[:, :6])
+    crfn, concat = count(AudioNavPolicy(REPLICA, "crfn")), count(AudioNavPolicy(REPLICA, "concat"))
+    matched = count(AudioNavPolicy(REPLICA, "concat-matched"))
+    assert abs(matched - crfn) / crfn < 0.01 and matched - concat == 2 * (512 * 512 + 512)
+    assert crfn / concat == pytest.approx(1.121, abs=1e-3)  # CRFN's 12 % more
+
+
+@pytest.mark.parametrize("fusion", ["crfn-fixed", "concat-matched"])
+def test_the_controls_train_a_smoke_run(fusion, tmp_path):
+    from trainer.presets import PRESETS, preset_config
+    from trainer.tracking import JsonlSink
+    from trainer.train import train
+
+    sink = JsonlSink(tmp_path)
+    result = train(preset_config("smoke", fusion=fusion), tmp_path, sink)
+    sink.close()
+    assert result.status == "finished"
+    assert PRESETS[f"replica-depth-{fusion}-quick"]["config"]["fusion"] == fusion

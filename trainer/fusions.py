@@ -49,6 +49,18 @@ FUSIONS: dict[str, FusionSpec] = {
         params=("interaction_layers",),
         in_paper=True,
     ),
+    "crfn-fixed": FusionSpec(
+        "trainer.models.fusion:CRFNFixedFusion",
+        "CRFN, β fixed at {beta_init}",
+        learns_betas=False,  # they stay at beta_init: nothing to plot
+        params=("beta_init", "interaction_layers"),
+    ),
+    "concat-matched": FusionSpec(
+        "trainer.models.fusion:ConcatMatchedFusion",
+        "concat with CRFN's parameters",
+        learns_betas=False,
+        params=("interaction_layers",),
+    ),
     "concat-ln": FusionSpec(
         "trainer.models.fusion:ConcatLNFusion",
         "concat + LayerNorm",

@@ -106,6 +106,17 @@ for _ds, _dataset, _updates, _schedule in (
             },
         )
 
+# The controls a reviewer asks for (CRFN with its betas frozen; concat with CRFN's parameter
+# count), at the quick replica-like settings the study's runs used.
+for _fusion in ("crfn-fixed", "concat-matched"):
+    _add(
+        f"replica-depth-{_fusion}-quick",
+        "Quick (2-core CPU)",
+        f"{FUSIONS[_fusion].label.format(beta_init=0.2)} on replica-like, CPU-sized",
+        {"dataset": "replica-like", "fusion": _fusion, **QUICK, **DECAY, **REPLICA_QUICK,
+         "num_updates": 400},
+    )  # fmt: skip
+
 _add(
     "smoke",
     "Tests",

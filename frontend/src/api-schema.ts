@@ -468,7 +468,7 @@ export interface components {
        * Preset
        * @description a name from GET /api/presets
        */
-      preset?: ("replica-depth-concat" | "replica-depth-crfn" | "replica-depth-crfn-nofc" | "replica-depth-concat-unheard" | "replica-depth-crfn-unheard" | "replica-depth-crfn-nofc-unheard" | "replica-depth-crfn-beta0.1" | "replica-depth-crfn-beta0.2" | "replica-depth-crfn-beta0.3" | "mp3d-depth-concat" | "mp3d-depth-crfn" | "mp3d-depth-crfn-nofc" | "mp3d-depth-concat-unheard" | "mp3d-depth-crfn-unheard" | "mp3d-depth-crfn-nofc-unheard" | "mp3d-depth-crfn-beta0.1" | "mp3d-depth-crfn-beta0.2" | "mp3d-depth-crfn-beta0.3" | "replica-depth-concat-quick" | "replica-depth-crfn-quick" | "tiny-depth-concat-quick" | "tiny-depth-crfn-quick" | "smoke") | null;
+      preset?: ("replica-depth-concat" | "replica-depth-crfn" | "replica-depth-crfn-nofc" | "replica-depth-concat-unheard" | "replica-depth-crfn-unheard" | "replica-depth-crfn-nofc-unheard" | "replica-depth-crfn-beta0.1" | "replica-depth-crfn-beta0.2" | "replica-depth-crfn-beta0.3" | "mp3d-depth-concat" | "mp3d-depth-crfn" | "mp3d-depth-crfn-nofc" | "mp3d-depth-concat-unheard" | "mp3d-depth-crfn-unheard" | "mp3d-depth-crfn-nofc-unheard" | "mp3d-depth-crfn-beta0.1" | "mp3d-depth-crfn-beta0.2" | "mp3d-depth-crfn-beta0.3" | "replica-depth-concat-quick" | "replica-depth-crfn-quick" | "tiny-depth-concat-quick" | "tiny-depth-crfn-quick" | "replica-depth-crfn-fixed-quick" | "replica-depth-concat-matched-quick" | "smoke") | null;
       /**
        * Seeds
        * @default 1
@@ -1132,7 +1132,7 @@ export interface components {
        * @description concat = SoundSpaces AV-Nav baseline
        * @enum {string}
        */
-      fusion?: "concat" | "crfn" | "crfn-nofc" | "concat-ln" | "attention";
+      fusion?: "concat" | "crfn" | "crfn-nofc" | "crfn-fixed" | "concat-matched" | "concat-ln" | "attention";
       /** Gae Lambda */
       gae_lambda?: number;
       /** Gamma */
@@ -1791,7 +1791,7 @@ export interface components {
        * Fusion
        * @description values of fusion
        */
-      fusion?: ("concat" | "crfn" | "crfn-nofc" | "concat-ln" | "attention")[];
+      fusion?: ("concat" | "crfn" | "crfn-nofc" | "crfn-fixed" | "concat-matched" | "concat-ln" | "attention")[];
       /**
        * Gae Lambda
        * @description values of gae_lambda
@@ -1954,7 +1954,7 @@ export interface components {
        * Preset
        * @description a name from GET /api/presets
        */
-      preset?: ("replica-depth-concat" | "replica-depth-crfn" | "replica-depth-crfn-nofc" | "replica-depth-concat-unheard" | "replica-depth-crfn-unheard" | "replica-depth-crfn-nofc-unheard" | "replica-depth-crfn-beta0.1" | "replica-depth-crfn-beta0.2" | "replica-depth-crfn-beta0.3" | "mp3d-depth-concat" | "mp3d-depth-crfn" | "mp3d-depth-crfn-nofc" | "mp3d-depth-concat-unheard" | "mp3d-depth-crfn-unheard" | "mp3d-depth-crfn-nofc-unheard" | "mp3d-depth-crfn-beta0.1" | "mp3d-depth-crfn-beta0.2" | "mp3d-depth-crfn-beta0.3" | "replica-depth-concat-quick" | "replica-depth-crfn-quick" | "tiny-depth-concat-quick" | "tiny-depth-crfn-quick" | "smoke") | null;
+      preset?: ("replica-depth-concat" | "replica-depth-crfn" | "replica-depth-crfn-nofc" | "replica-depth-concat-unheard" | "replica-depth-crfn-unheard" | "replica-depth-crfn-nofc-unheard" | "replica-depth-crfn-beta0.1" | "replica-depth-crfn-beta0.2" | "replica-depth-crfn-beta0.3" | "mp3d-depth-concat" | "mp3d-depth-crfn" | "mp3d-depth-crfn-nofc" | "mp3d-depth-concat-unheard" | "mp3d-depth-crfn-unheard" | "mp3d-depth-crfn-nofc-unheard" | "mp3d-depth-crfn-beta0.1" | "mp3d-depth-crfn-beta0.2" | "mp3d-depth-crfn-beta0.3" | "replica-depth-concat-quick" | "replica-depth-crfn-quick" | "tiny-depth-concat-quick" | "tiny-depth-crfn-quick" | "replica-depth-crfn-fixed-quick" | "replica-depth-concat-matched-quick" | "smoke") | null;
       /**
        * Seeds
        * @default 1

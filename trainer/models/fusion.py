@@ -8,6 +8,13 @@ beta_v, beta_a starting at ``beta_init``; output [v^, a^] (the paper does not sa
 reach the GRU; we concatenate them as SoundSpaces concatenates v and a).
 ``crfn-nofc``: the "w/o fusion controller" ablation read literally: no LayerNorm, no learnable
 beta, no tanh: v^ = v + h, a^ = a + h.
+``crfn-fixed``: a control the paper does not run: CRFN with beta_v, beta_a frozen at
+``beta_init`` (buffers, not parameters): in every run of the first study beta moved less than
+0.02 from 0.2, so is a CRFN result the controller's learning, or the interaction alone?
+``concat-matched``: a control the paper does not run: concat with CRFN's parameters, the same
+Linear + ReLU layers where CRFN has its interaction layers, each kept to its own modality:
+[v + U_v(v), a + U_a(a)] (CRFN has 2,050 more: its LayerNorms and betas, 0.04 % of the policy).
+Is a CRFN gain its cross-modal residual, or ~12 % more parameters?
 ``concat-ln``: a control the paper does not run: LayerNorm on each modality, then [v, a]; CRFN's
 normalisation without its interaction or beta, to ask whether a CRFN gain is just normalisation.
 ``attention``: self-attention over the two modality tokens in the style of FSAAVN (multi-head
@@ -76,6 +83,28 @@ class CRFNFusion(nn.Module):
         v_hat = torch.tanh(self.norm_v(v) + self.beta_v * h)
         a_hat = torch.tanh(self.norm_a(a) + self.beta_a * h)
         return torch.cat([v_hat, a_hat], dim=-1)
+
+
+class CRFNFixedFusion(CRFNFusion):
+    """CRFN whose betas stay at ``beta_init``: kept with the module (saved, moved to its device)
+    but never trained."""
+
+    def __init__(self, size: int = 512, beta_init: float = 0.2, interaction_layers: int = 1):
+        super().__init__(size, beta_init, interaction_layers)
+        del self.beta_v, self.beta_a
+        self.register_buffer("beta_v", torch.tensor(float(beta_init)))
+        self.register_buffer("beta_a", torch.tensor(float(beta_init)))
+
+
+class ConcatMatchedFusion(nn.Module):
+    def __init__(self, size: int = 512, interaction_layers: int = 1):
+        super().__init__()
+        # The interaction's own layers (u_v, u_a), neither seeing the other modality.
+        self.own = Interaction(size, interaction_layers)
+        self.output_size = 2 * size
+
+    def forward(self, v: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return torch.cat([v + self.own.u_v(v), a + self.own.u_a(a)], dim=-1)
 
 
 class CRFNNoFCFusion(nn.Module):
