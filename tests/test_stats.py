@@ -284,3 +284,24 @@ def test_compare_reports_the_permutation_and_mann_whitney_tests_beside_welch():
     assert out["p_permutation"] == pytest.approx(0.1) and out["permutation"]["relabellings"] == 20
     one = stats.compare(runs(0.6)[:1], runs(0.5))  # over episodes: no test over seeds
     assert one.permutation is None and one.to_dict()["p_permutation"] is None
+
+
+def test_few_seeds_get_the_exact_bootstrap_interval_every_resample_counted():
+    tasks = [[41.0, 47.5, 52.0], [60.0, 58.5, 66.0]]
+    got = stats.stratified_bootstrap(tasks)
+    by_hand = []
+    for i in itertools.product(range(3), repeat=3):
+        for j in itertools.product(range(3), repeat=3):
+            pooled = [tasks[0][k] for k in i] + [tasks[1][k] for k in j]
+            by_hand.append(sps.trim_mean(pooled, 0.25))
+    assert len(by_hand) == 729
+    low, high = np.percentile(by_hand, [2.5, 97.5])
+    assert (got.low, got.high) == (pytest.approx(low), pytest.approx(high))
+    assert stats.stratified_bootstrap(tasks, seed=5) == got  # no Monte Carlo: no seed in it
+    # Five seeds (3,125 resamples): the exact interval is what many random draws approach.
+    five = [[0.1, 0.4, 0.35, 0.2, 0.3]]
+    exact = stats.stratified_bootstrap(five)
+    rng = np.random.default_rng(0)
+    draws = sps.trim_mean(rng.choice(five[0], size=(200_000, 5)), 0.25, axis=1)
+    assert exact.low == pytest.approx(np.percentile(draws, 2.5), abs=0.005)
+    assert exact.high == pytest.approx(np.percentile(draws, 97.5), abs=0.005)

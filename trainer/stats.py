@@ -26,6 +26,7 @@ over episodes is returned marked as such (``Interval.over``), never silently.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -39,6 +40,9 @@ ALPHA = 0.05
 POWER = 0.8  # the power sensitivity and planning figures are given at
 MOST_SEEDS = 10_000  # seeds_needed looks no further
 BOOTSTRAP_REPS = 2000
+# Up to this many, every bootstrap resample is counted instead of drawing BOOTSTRAP_REPS: 5
+# seeds have 3,125, so a study's few seeds get an interval without Monte Carlo noise.
+BOOTSTRAP_EXACT = 100_000
 PERMUTATION_EXACT = 100_000  # relabellings enumerated at most (10 vs 10 seeds: 184,756)
 PERMUTATION_RESAMPLES = 100_000  # past that, random relabellings (p's error ~0.0016 at most)
 
@@ -111,12 +115,18 @@ def stratified_bootstrap(
 ) -> Interval:
     """``statistic`` of all runs pooled, with a percentile bootstrap interval that resamples
     runs within each task (rliable's stratified bootstrap): one list of run scores per task.
+    Exact (every resample counted) when there are at most BOOTSTRAP_EXACT of them.
     ``statistic(x, axis)`` reduces along ``axis`` (numpy style)."""
     samples = [np.asarray(t, dtype=np.float64) for t in tasks]
     point = float(statistic(np.concatenate(samples), axis=None))
     n = int(sum(s.size for s in samples))
     if all(s.size < 2 for s in samples):
         return Interval(point, point, point, n, "runs")
+    if math.prod(s.size**s.size for s in samples) <= BOOTSTRAP_EXACT:
+        values = statistic(_every_resample(samples), axis=-1)
+        tail = 100 * (1 - confidence) / 2
+        low, high = np.percentile(values, [tail, 100 - tail])
+        return Interval(point, float(low), float(high), n, "runs")
     result = stats.bootstrap(
         samples,
         lambda *xs, axis=-1: statistic(np.concatenate(xs, axis=axis), axis=axis),
@@ -128,6 +138,21 @@ def stratified_bootstrap(
     )
     ci = result.confidence_interval
     return Interval(point, float(ci.low), float(ci.high), n, "runs")
+
+
+def _every_resample(samples: list[np.ndarray]) -> np.ndarray:
+    """Every bootstrap resample of runs within each task, each once (they are equally likely):
+    n^n per task of n runs, all combinations over the tasks, as rows of the pooled runs."""
+    blocks = []
+    for s in samples:
+        index = np.array(list(itertools.product(range(s.size), repeat=s.size)), dtype=np.int64)
+        blocks.append(s[index])  # (n^n, n)
+    rows = blocks[0]
+    for block in blocks[1:]:  # the combinations of this task's resamples with the others'
+        rows = np.concatenate(
+            [np.repeat(rows, len(block), axis=0), np.tile(block, (len(rows), 1))], axis=1
+        )
+    return rows
 
 
 def probability_of_improvement(
