@@ -151,3 +151,16 @@ def test_the_heard_verdict_s_permutation_p_is_the_smallest_3_vs_3_seeds_allow(im
     assert result["sentence"].endswith(
         "permutation p = 0.1 (all 20 relabellings), Mann-Whitney p = 0.1"
     )
+
+
+def test_the_review_s_numbers_are_the_bundles(imported_db):
+    """docs/STUDY.md's review quotes scripts/study_review.py's tables as they come out of the
+    shipped bundles: a change of the statistics or of the bundles shows here."""
+    from study_review import markdown, review
+
+    tables = markdown(review(Store(f"sqlite:///{imported_db}")))
+    assert tables in (ROOT / "docs" / "STUDY.md").read_text()
+    assert (
+        "| crfn - concat (heard) | -8.4 [-12.0, -4.7] | 3 vs 3 | 0.00924 (2.1) | 0.1 (of 20)"
+        in (tables)
+    )
