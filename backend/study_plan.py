@@ -43,16 +43,16 @@ def plan(
         raise ValueError(f"effect {effect:g}: give the true difference to find, in points (> 0)")
     if claims < 1:
         raise ValueError(f"claims {claims}: the family has at least one claim")
+    # The study's arms may be more than the pilot's (controls not piloted): the spread and the
+    # speed come from the pilot's arms, the cost counts the study's.
     arms = arms or sorted(runs)
-    missing = [a for a in arms if not runs.get(a)]
-    if missing:
-        raise ValueError(f"arms {', '.join(missing)}: no finished pilot run (have: "
-                         f"{', '.join(sorted(runs)) or 'none'})")  # fmt: skip
+    if not runs:
+        raise ValueError("no finished pilot run with that tag and sounds")
     key = aggregate.COMPARE_METRICS[metric]
     rows, groups, speeds, lengths = [], [], [], []
-    for arm in arms:
+    for arm in dict.fromkeys([*sorted(runs), *arms]):
         scores, ids = [], []
-        for run in runs[arm]:
+        for run in runs.get(arm, []):
             result = aggregate.run_result(store, run, split)
             per_episode = (result or {}).get("_per_episode", {}).get(key)
             if not per_episode:
@@ -62,7 +62,7 @@ def plan(
             if (fps := _frames_per_second(run)) is not None:
                 speeds.append(fps)
             lengths.append(run.num_updates * run.frames_per_update or run.env_steps)
-        rows.append({"arm": arm, "runs": ids, "scores": scores,
+        rows.append({"arm": arm, "runs": ids, "scores": scores, "in_study": arm in arms,
                      "mean": statistics.fmean(scores) if scores else None,
                      "sd": statistics.stdev(scores) if len(scores) >= 2 else None})  # fmt: skip
         groups.append(scores)
@@ -77,7 +77,7 @@ def plan(
     fps = statistics.median(speeds) if speeds else None
     hours = None
     if seeds is not None and frames and fps:
-        hours = len(arms) * seeds * frames / fps / 3600
+        hours = len(arms) * seeds * frames / fps / 3600  # the study's arms, piloted or not
     return {
         "metric": metric,
         "split": split,
@@ -99,13 +99,14 @@ def markdown(p: dict) -> str:
     lines = [
         f"Pilot ({p['split']} {p['metric'].upper()}, points):",
         "",
-        "| arm | runs | mean | SD |",
-        "| --- | --- | --- | --- |",
+        "| arm | pilot runs | mean | SD | in the study |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for row in p["arms"]:
         mean = "—" if row["mean"] is None else f"{row['mean']:.1f}"
         sd = "—" if row["sd"] is None else f"{row['sd']:.1f}"
-        lines.append(f"| {row['arm']} | {len(row['runs'])} | {mean} | {sd} |")
+        study = "yes" if row["in_study"] else "no"
+        lines.append(f"| {row['arm']} | {len(row['runs'])} | {mean} | {sd} | {study} |")
     seeds = p["seeds_per_arm"]
     lines += [
         "",
@@ -117,7 +118,7 @@ def markdown(p: dict) -> str:
     if p["hours"] is not None:
         lines.append(
             f"{p['runs']} runs of {p['frames_per_run']:,} frames at {p['frames_per_second']:,.0f}"
-            f" frames/s (the pilot's median): **{p['hours']:,.1f} hours** one run at a time on "
+            f" frames/s (the pilot's median): **{p['hours']:,.3g} hours** one run at a time on "
             "the machine the pilot trained on."
         )
     return "\n".join(lines) + "\n"

@@ -150,8 +150,9 @@ def test_a_plan_sizes_the_study_from_the_pilot_s_spread_and_speed(store: Store, 
             run.env_steps, run.trained_seconds = 4096, 8.0
     runs = study_runs(store, "study:t", "unheard")
     plan = study_plan.plan(store, runs, effect=2.0, claims=2, arms=["crfn", "concat"])
-    scores = [row["scores"] for row in plan["arms"]]
-    assert [len(s) for s in scores] == [3, 3]
+    scores = [row["scores"] for row in plan["arms"]]  # the pilot's arms: all three
+    assert [row["arm"] for row in plan["arms"]] == ["concat", "crfn", "crfn-nofc"]
+    assert [len(s) for s in scores] == [3, 3, 3]
     assert plan["seed_sd"] == pytest.approx(stats.pooled_sd(scores))
     # The seeds per arm: the fewest with which a simulated Welch test rejects 80 % of the time.
     alpha, sd, n = 0.025, plan["seed_sd"], plan["seeds_per_arm"]
@@ -168,8 +169,11 @@ def test_a_plan_sizes_the_study_from_the_pilot_s_spread_and_speed(store: Store, 
                          "--arms", "crfn,concat"]) == 0  # fmt: skip
     out = capsys.readouterr().out
     assert f"**{n} seeds per arm**" in out and "| crfn | 3 |" in out
-    assert backend_main(["study", "plan", "--tag", "study:t", "--effect", "2",
-                         "--arms", "crfn,film"]) == 2  # fmt: skip
-    assert "arms film: no finished pilot run" in capsys.readouterr().err
+    assert "| crfn-nofc | 3 |" in out and "| no |" in out  # its spread counts, its cost not
+    # A study arm the pilot did not run (a control) is costed at the pilot's spread and speed.
+    wider = study_plan.plan(store, runs, effect=2.0, claims=2, arms=["crfn", "concat-matched"])
+    assert wider["hours"] == pytest.approx(plan["hours"]) and wider["runs"] == 2 * n
+    assert backend_main(["study", "plan", "--tag", "none", "--effect", "2"]) == 2
+    assert "no finished pilot run" in capsys.readouterr().err
     assert backend_main(["study", "--tag", "study:t"]) == 2
     assert "give --tag and at least one --claim" in capsys.readouterr().err
