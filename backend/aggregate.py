@@ -426,8 +426,9 @@ def sentence(label_a: str, label_b: str, split: str, result: stats.Comparison) -
     else:
         over = f"over {result.n_a} vs {result.n_b} seeds"
     numbers = _minus(f"{d.mean:+.1f} [{d.low:.1f}, {d.high:.1f}]")
+    # The p of one claim: several compared together need Holm (avnav study does it).
     text = f"{label_a} \u2212 {label_b}, {split} {metric}: {numbers} points {over}; " + (
-        result.describe(".2g")
+        result.describe(".2g", ", unadjusted: one claim")
     )
     return text + (f"; {without_assumptions(result)}" if result.permutation else "")
 

@@ -277,6 +277,15 @@ def test_imported_soundspaces_runs_compare_paired_and_filter_by_source(imported,
         for href in links:
             got = httpx.get(base + href)
             assert got.status_code == 200 and got.content, href
+        # The verdict as a paper cites it: the forest plot and the table of this comparison.
+        paired = page.locator("#paired-exports a.export").evaluate_all(
+            "as => as.map(a => a.getAttribute('href'))"
+        )
+        assert len(paired) == 5 and all(f"a={a}&b={b}" in h for h in paired), paired
+        for href in paired:
+            got = httpx.get(base + href)
+            assert got.status_code == 200 and got.content, href
+        assert want["sentence"].replace("−", "$-$")[:20] in httpx.get(base + paired[-1]).text
         # A refusal (409: another dataset) shows the API's reason.
         page.select_option("#paired-b", f"{OTHER}|heard")
         page.wait_for_selector("#paired-refusal")

@@ -463,12 +463,12 @@ class Comparison:
         """Significance and equivalence in words, as a reviewer would read them."""
         return self.describe(".3g")
 
-    def describe(self, p_format: str) -> str:
-        """The verdict with p written as ``p_format``."""
+    def describe(self, p_format: str, p_note: str = "") -> str:
+        """The verdict with p written as ``p_format`` (and ``p_note`` after it)."""
         first = "significant" if self.significant else "not significant"
         second = "equivalent" if self.equivalent else "not equivalent"
         about = "" if self.scope == "methods" else " (for these checkpoints only)"
-        p = f"p = {self.p:{p_format}}" if math.isfinite(self.p) else "no test: one episode"
+        p = f"p = {self.p:{p_format}}{p_note}" if math.isfinite(self.p) else "no test: one episode"
         return f"{first} ({p}); {second} within ±{self.margin:g}{about}"
 
     def to_dict(self) -> dict:

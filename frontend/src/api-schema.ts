@@ -57,6 +57,14 @@ export interface paths {
      */
     get: operations["run_list_events_api_events_get"];
   };
+  "/api/export/figures/paired.{fmt}": {
+    /**
+     * Export Paired Figure
+     * @description The paired comparison's forest plot (as the Compare page draws it; ``csv``: its rows),
+     * for the same ``a``, ``b``, ``metric``, ``split`` and ``margin`` as ``GET /api/compare``.
+     */
+    get: operations["export_paired_figure_api_export_figures_paired__fmt__get"];
+  };
   "/api/export/figures/{name}.{fmt}": {
     /**
      * Export Figure
@@ -64,6 +72,14 @@ export interface paths {
      * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
      */
     get: operations["export_figure_api_export_figures__name___fmt__get"];
+  };
+  "/api/export/tables/paired.tex": {
+    /**
+     * Export Paired Table
+     * @description The paired comparison as a LaTeX table (booktabs): each same-seed pair, A - B with
+     * Welch, permutation, Mann-Whitney and TOST p; its caption the verdict's sentence.
+     */
+    get: operations["export_paired_table_api_export_tables_paired_tex_get"];
   };
   "/api/export/tables/{name}.{fmt}": {
     /**
@@ -2637,6 +2653,89 @@ export interface operations {
     };
   };
   /**
+   * Export Paired Figure
+   * @description The paired comparison's forest plot (as the Compare page draws it; ``csv``: its rows),
+   * for the same ``a``, ``b``, ``metric``, ``split`` and ``margin`` as ``GET /api/compare``.
+   */
+  export_paired_figure_api_export_figures_paired__fmt__get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids of method A */
+        a: string;
+        /** @description comma-separated run ids of method B */
+        b: string;
+        metric?: "spl" | "sr" | "sna" | "softspl";
+        /** @description test: each run's best val checkpoint (the protocol) */
+        split?: "val" | "test";
+        /** @description equivalence margin, in points */
+        margin?: number;
+        width?: "one" | "two";
+      };
+      path: {
+        fmt: "pdf" | "svg" | "png" | "csv";
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/pdf": unknown;
+          "image/png": unknown;
+          "image/svg+xml": unknown;
+          "text/csv": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Export Figure
    * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
    * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
@@ -2682,6 +2781,82 @@ export interface operations {
           "image/png": unknown;
           "image/svg+xml": unknown;
           "text/csv": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Export Paired Table
+   * @description The paired comparison as a LaTeX table (booktabs): each same-seed pair, A - B with
+   * Welch, permutation, Mann-Whitney and TOST p; its caption the verdict's sentence.
+   */
+  export_paired_table_api_export_tables_paired_tex_get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids of method A */
+        a: string;
+        /** @description comma-separated run ids of method B */
+        b: string;
+        metric?: "spl" | "sr" | "sna" | "softspl";
+        /** @description test: each run's best val checkpoint (the protocol) */
+        split?: "val" | "test";
+        /** @description equivalence margin, in points */
+        margin?: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/x-tex": unknown;
         };
       };
       /** @description a Host this server does not answer */

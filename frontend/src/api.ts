@@ -187,6 +187,9 @@ export const urls = {
     withQuery(`/api/export/figures/${name}.${fmt}`, query),
   table: (name: "results" | "probe-audio" | "probe-visual", fmt: string, query: Query) =>
     withQuery(`/api/export/tables/${name}.${fmt}`, query),
+  /** The paired verdict: its forest plot (pdf, svg, png, csv) or its LaTeX table (tex). */
+  paired: (fmt: string, query: Query) =>
+    withQuery(fmt === "tex" ? "/api/export/tables/paired.tex" : `/api/export/figures/paired.${fmt}`, query),
 };
 
 /** Runs `fn` over `items` with at most `limit` requests in flight (lists of many runs). */

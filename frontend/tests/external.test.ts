@@ -240,3 +240,15 @@ describe("the runs page's source filter", () => {
     expect(viewFromParams(new URLSearchParams("source=habitat")).source).toBe("");
   });
 });
+
+describe("the verdict's exports", () => {
+  it("link the forest plot and the LaTeX table of exactly the comparison shown", async () => {
+    const { pairedExports } = await import("../src/compare/paired-panel");
+    const box = pairedExports([3, 7], [9], "sr", "val", 1.5);
+    const links = [...box.querySelectorAll("a")].map((a) => a.getAttribute("href"));
+    expect(links).toHaveLength(5);
+    expect(links[0]).toBe("/api/export/figures/paired.pdf?a=3,7&b=9&metric=sr&split=val&margin=1.5");
+    expect(links[4]).toBe("/api/export/tables/paired.tex?a=3,7&b=9&metric=sr&split=val&margin=1.5");
+    expect(box.textContent).toContain("LaTeX");
+  });
+});

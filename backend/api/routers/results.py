@@ -7,7 +7,7 @@ from typing import Literal
 from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 
-from ... import aggregate, export
+from ... import aggregate, export, export_paired
 from ...models import Run
 from ...store import Store
 from ..deps import get_store
@@ -99,6 +99,48 @@ def _download(body: bytes, fmt: str, name: str) -> Response:
     media = {**export.FORMATS, "csv": "text/csv", "tex": "application/x-tex"}[fmt]
     headers = {"Content-Disposition": f'attachment; filename="{name}.{fmt}"'}
     return Response(body, media_type=media, headers=headers)
+
+
+# Declared before the figures and tables of run lists: their paths would take "paired" as a
+# name and refuse it.
+@router.get(
+    "/api/export/figures/paired.{fmt}",
+    response_class=Response,
+    responses={200: {"content": {m: {} for m in (*export.FORMATS.values(), "text/csv")}}},
+)
+def export_paired_figure(
+    fmt: Literal["pdf", "svg", "png", "csv"],
+    a: str = run_ids(description="comma-separated run ids of method A"),
+    b: str = run_ids(description="comma-separated run ids of method B"),
+    metric: Literal["spl", "sr", "sna", "softspl"] = "spl",
+    split: Split = SPLIT,
+    margin: float = Query(2.0, gt=0, le=100, description="equivalence margin, in points"),
+    width: Width = "one",
+    store: Store = Depends(get_store),
+):
+    """The paired comparison's forest plot (as the Compare page draws it; ``csv``: its rows),
+    for the same ``a``, ``b``, ``metric``, ``split`` and ``margin`` as ``GET /api/compare``."""
+    c = compare(a, b, metric, split, margin, None, None, store)
+    return _download(export_paired.paired_figure(c, width).render(fmt), fmt, "paired")
+
+
+@router.get(
+    "/api/export/tables/paired.tex",
+    response_class=Response,
+    responses={200: {"content": {"application/x-tex": {}}}},
+)
+def export_paired_table(
+    a: str = run_ids(description="comma-separated run ids of method A"),
+    b: str = run_ids(description="comma-separated run ids of method B"),
+    metric: Literal["spl", "sr", "sna", "softspl"] = "spl",
+    split: Split = SPLIT,
+    margin: float = Query(2.0, gt=0, le=100, description="equivalence margin, in points"),
+    store: Store = Depends(get_store),
+):
+    """The paired comparison as a LaTeX table (booktabs): each same-seed pair, A - B with
+    Welch, permutation, Mann-Whitney and TOST p; its caption the verdict's sentence."""
+    c = compare(a, b, metric, split, margin, None, None, store)
+    return _download(export_paired.paired_latex(c).encode(), "tex", "paired")
 
 
 @router.get(

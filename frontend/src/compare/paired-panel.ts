@@ -1,7 +1,7 @@
 // The paired comparison of two groups of runs (cells of the results table): A minus B on the
 // episodes both were evaluated on, Welch over seeds, equivalence within a margin, a forest plot.
-import { api, ApiError } from "../api";
-import { clear, empty, errorBox, h, loading } from "../dom";
+import { api, ApiError, urls } from "../api";
+import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
 import { forestPlot } from "../forest";
 import type { Panel } from "../panel";
 import type { Comparison, ResultsTable, TableCell } from "../types";
@@ -111,6 +111,7 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
             `equivalence p = ${c.p_equivalence.toPrecision(2)}; P(A > B) = ${poi.mean.toFixed(2)} [${poi.low.toFixed(2)}, ${poi.high.toFixed(2)}] over runs. ` +
             `Checkpoints: ${Object.entries(c.checkpoints).map(([r, u]) => `#${r} @ ${u}`).join(", ")}.`,
         ),
+        pairedExports(a.runs, b.runs, paired.metric, table.split, paired.margin),
       );
     } catch (err) {
       if (disposed() || seq !== pairedSeq) return;
@@ -120,6 +121,21 @@ export function pairedPanel(pairedBox: HTMLElement, table: ResultsTable, paired:
   }
   void loadPaired();
   return { destroy: () => (stopped = true) };
+}
+
+/** Download buttons for the verdict as a paper cites it: the forest plot and the LaTeX table,
+ * of exactly the comparison shown (the same a, b, metric, split and margin). */
+export function pairedExports(a: number[], b: number[], metric: string, split: string, margin: number): HTMLElement {
+  const query = { a: a.join(","), b: b.join(","), metric, split, margin };
+  return h(
+    "div",
+    { class: "exports", id: "paired-exports" },
+    h("span", { class: "exports-label" }, "Export verdict:"),
+    h("span", { class: "muted" }, "forest plot"),
+    ...["pdf", "svg", "png", "csv"].map((f) => exportLink("paired", f, urls.paired(f, query))),
+    h("span", { class: "muted" }, "table"),
+    exportLink("paired", "tex", urls.paired("tex", query), "LaTeX"),
+  );
 }
 
 /** The paired metrics (spl, sr, sna) a cell has no number for: a run of it did not measure it. */
