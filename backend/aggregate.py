@@ -228,7 +228,7 @@ def run_result(
 def evaluations(store: Store, run: Run, split: str = "val") -> list[dict]:
     """Every checkpoint's evaluation on ``split`` (the paper's numbers, in %): per metric the
     mean over episodes (each averaged over its draws) with its 95 % Student-t interval over
-    episodes; modality probes left out. In checkpoint order."""
+    episodes, clipped to [0, 100]; modality probes left out. In checkpoint order."""
     by_checkpoint: dict[int, list] = {}
     for e in store.eval_scores(run.id, split):
         by_checkpoint.setdefault(e.checkpoint_update or 0, []).append(e)
@@ -242,7 +242,9 @@ def evaluations(store: Store, run: Run, split: str = "val") -> list[dict]:
                 row.update({m: None, f"{m}_low": None, f"{m}_high": None})
                 continue
             interval = stats.t_interval([100 * v for v in means[m].values()], "episodes")
-            row.update({m: interval.mean, f"{m}_low": interval.low, f"{m}_high": interval.high})
+            # A proportion's t interval can reach past 0 or 100 %, where no run can: clipped.
+            row.update({m: interval.mean, f"{m}_low": max(0.0, interval.low),
+                        f"{m}_high": min(100.0, interval.high)})  # fmt: skip
         out.append(row)
     return out
 

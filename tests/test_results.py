@@ -513,8 +513,12 @@ def test_a_runs_evaluations_per_checkpoint_with_intervals_over_episodes(client, 
         low, high = sps.t.interval(0.95, 2, loc=per_episode.mean(), scale=sps.sem(per_episode))
         assert (e["episodes"], e["draws"]) == (3, 2)
         assert e["spl"] == pytest.approx(per_episode.mean())
-        assert (e["spl_low"], e["spl_high"]) == (pytest.approx(low), pytest.approx(high))
+        # A proportion's interval stays within [0, 100] %: clipped where Student-t leaves it.
+        assert (e["spl_low"], e["spl_high"]) == (
+            pytest.approx(max(0.0, low)), pytest.approx(min(100.0, high)))  # fmt: skip
         assert e["success"] == pytest.approx(100.0)  # every spl > 0 succeeded
+        assert e["success_high"] == 100.0  # no spread: the interval is the point
+    assert body[0]["spl_low"] == 0.0  # 50 ± 66: t reaches -16 % for checkpoint 2
     assert client.get(f"/api/runs/{run}/evaluations?split=test").json()[0]["spl"] == 100.0
     assert client.get("/api/runs/999/evaluations").status_code == 404
     assert client.get(f"/api/runs/{run}/evaluations?split=train").status_code == 422
