@@ -13,12 +13,20 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m avnav", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("sync", help="send the runs a spool folder holds to the store")
-    p.add_argument("folder", help="a run's spool, or a folder of them (default ./avnav-spool)")
+    p.add_argument(
+        "folder",
+        nargs="?",
+        default="avnav-spool",
+        help="a run's spool, or a folder of them (./avnav-spool by default)",
+    )
     p.add_argument("--url", help="the server (default $AVNAV_URL; none: the local database)")
     args = parser.parse_args(argv)
     try:
         for row in sync(args.folder, args.url):
-            print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
+            if row.get("busy"):
+                print(f"{row['spool']}: in use by a live script (it sends it): left alone")
+            else:
+                print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
     except (Unreachable, Refused, FileNotFoundError) as exc:
         print(f"avnav sync: {exc}", file=sys.stderr)
         return 1

@@ -12,9 +12,11 @@ import atexit
 import base64
 import contextlib
 import io
+import json
 import math
 import operator
 import os
+import re
 import shutil
 import socket
 import sys
@@ -65,6 +67,10 @@ def init(
     config = dict(config or {})
     for k, v in config.items():
         config[k] = to_json(v)
+    try:  # what the store keeps of it: JSON, without NaN or infinity
+        json.dumps(config, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"config: {exc} (give numbers, texts, lists or dicts of them)") from None
     key = key or uuid.uuid4().hex
     spec = {"key": key, "name": name, "config": config, "tags": list(tags), "notes": notes,
             "source": "client"}  # fmt: skip
@@ -78,6 +84,9 @@ class Run:
         self.key = spec["key"]
         self.name = spec["name"]
         self._spool = Spool.create(Path(spool_root) / self.key, spec)
+        if not self._spool.hold():
+            raise RuntimeError(f"run key {self.key!r}: its spool {self._spool.folder} is in use "
+                               "by another process (a live run, or avnav sync)")  # fmt: skip
         owner = f"client:{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self._sender = Sender(self._spool, transport, owner)
         self._lock = threading.Lock()
@@ -165,12 +174,16 @@ class Run:
         sound: str = "",
         step: int | None = None,
         shortest_path=None,
+        checkpoint: int | None = None,
     ) -> None:
         """One evaluated episode: ``metrics`` holds at least spl and success (also sna,
         softspl, distance_to_goal, num_steps, ...); ``trajectory`` [(x, y, heading_deg), ...];
         ``goal`` (x, y); ``floor_plan`` of ``scene`` once: {"grid": 2-D 0/1 array (1:
         occupied, row 0 at the lowest y), "cell": metres, "origin": (x, y)} or {"image": a PIL
-        image or PNG bytes (dark: occupied), "bounds": (x0, y0, x1, y1)}."""
+        image or PNG bytes (dark: occupied), "bounds": (x0, y0, x1, y1)}. ``checkpoint``: the
+        step of the weights this evaluation scored, the same for all its episodes (an episode
+        is kept once per split, id and checkpoint; Table 1 reads the latest checkpoint's).
+        A value that is not a finite number is an error (ValueError), raised here."""
         unknown = sorted(set(metrics) - set(EPISODE_METRICS))
         if unknown:
             raise ValueError(f"episode {episode_id!r}: unknown metrics {unknown} "
@@ -184,7 +197,13 @@ class Run:
         )
         if path is not None:
             episode["shortest_path"] = [list(to_json(p))[:2] for p in path]
+        if checkpoint is not None:
+            episode["checkpoint_update"] = operator.index(checkpoint)
         plan = _floor_plan(floor_plan, scene) if floor_plan is not None else None
+        try:  # here, not in the background: a NaN would cost the whole flush there
+            json.dumps([episode, plan], allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"episode {episode_id!r}: {exc} (numbers must be finite)") from None
         with self._lock:
             episode["update"] = self._step if step is None else operator.index(step)
             self._episodes.append(episode)
@@ -250,8 +269,10 @@ class Run:
                 if ending is not None and not ended:
                     self._spool.append({"finish": ending})
                     ended = True
-            except (OSError, ValueError) as exc:  # a full disk: said, and logging goes on
+            except Exception as exc:  # a full disk: said, kept in memory, written next time
                 self._note(f"cannot write the spool {self._spool.folder}: {exc}")
+                if record is not None:
+                    self._put_back(record)
             now = time.monotonic()
             if now >= retry_at and not self._sender.gone:
                 try:
@@ -267,6 +288,9 @@ class Run:
                 except Refused as exc:  # e.g. a wrong token: said; the spool keeps everything
                     self._note(str(exc))
                     retry_at, backoff = now + MAX_BACKOFF, MAX_BACKOFF
+                except Exception as exc:  # anything else: said; the thread (and spool) go on
+                    self._note(f"sending failed ({type(exc).__name__}: {exc})")
+                    retry_at, backoff = now + MAX_BACKOFF, MAX_BACKOFF
             if ended and (self._sender.finished or self._sender.gone):
                 self._done.set()
             if self._stopping:
@@ -274,6 +298,13 @@ class Run:
 
     _stopping = False
     _noted: str | None = None
+
+    def _put_back(self, record: dict) -> None:
+        """A record the spool could not take, back in front of what was logged since."""
+        with self._lock:
+            self._points = list(record["points"]) + self._points
+            self._episodes = list(record["episodes"]) + self._episodes
+            self._plans = list(record["floor_plans"]) + self._plans
 
     def _note(self, text: str) -> None:
         if text != self._noted:  # each new problem once, not every retry
@@ -303,6 +334,9 @@ def _floor_plan(plan: dict, scene: str) -> dict:
     """A floor plan as the store takes it: arrays as lists, an image as base64 PNG."""
     if not scene:
         raise ValueError("floor_plan: give the episode's scene, whose plan it is")
+    if not re.fullmatch(r"[\w.-]{1,128}", scene):
+        raise ValueError(f"floor_plan: scene {_shown(scene)} must be 1 to 128 letters, digits, "
+                         "'_', '.' or '-' to carry a floor plan")  # fmt: skip
     out = {k: to_json(v) for k, v in plan.items() if k != "image"}
     if "image" in plan:
         image = plan["image"]

@@ -37,14 +37,26 @@ class Sender:
         self.status, self.cancel_requested = out["status"], out["cancel_requested"]
         for problem in out.get("problems", ()):
             warn(f"run {self.run_id}: skipped {problem}")
+        if out.get("episodes_present") and not self._told_present:
+            self._told_present = True
+            warn(f"run {self.run_id}: {out['episodes_present']} episode(s) were stored already "
+                 "(the same split, id and checkpoint): kept once; give log_episode(checkpoint=...) "
+                 "to keep each evaluation")  # fmt: skip
+
+    _told_present = False
+    most_points = 20_000  # a batch's points; halved while a proxy refuses the size (413)
 
     def send(self) -> int:
-        """Send every unsent line; the number of points sent."""
+        """Send every unsent line; the number of points sent. A batch the store cannot take
+        (it names why: 409, 422) is said and skipped, so it never blocks what follows; one
+        refused for who sends it (a wrong token: 401, 403) or how (400) raises ``Refused`` and
+        stays in the spool, sent again once that is mended."""
         if self.gone:
             return 0
         self.open()
         sent = 0
-        for batch, end in self.spool.unsent():
+        batches = self.spool.unsent(self.most_points)
+        for batch, end in batches:
             body = {"owner": self.owner, "points": [], "episodes": [], "floor_plans": []}
             ending = None
             for record in batch:
@@ -54,19 +66,28 @@ class Sender:
                 ending = record.get("finish", ending)
             try:
                 self._answer(self.transport.log(self.run_id, body))
-                if ending is not None:
-                    self.transport.finish(self.run_id, {"owner": self.owner, **ending})
-                    self.finished = True
             except Refused as exc:
                 if exc.status == 404:
                     self.gone = f"run {self.run_id} no longer exists in {self.transport.describe()}"
                     warn(self.gone + ": nothing more is sent")
                     return sent
-                # Not storable, and never will be: said, and not sent again (it would block
-                # everything after it).
-                warn(
-                    f"run {self.run_id}: a batch of {len(body['points'])} points was refused: {exc}"
-                )
+                if exc.status == 413 and self.most_points > 1_000:
+                    self.most_points //= 2  # a proxy's body limit: smaller batches, from here
+                    batches.close()
+                    return sent + self.send()
+                if exc.status not in (409, 413, 422):
+                    raise
+                warn(f"run {self.run_id}: a batch of {len(body['points'])} points was refused: "
+                     f"{exc}")  # fmt: skip
+            if ending is not None:
+                try:
+                    self.transport.finish(self.run_id, {"owner": self.owner, **ending})
+                except Refused as exc:
+                    if exc.status != 404:
+                        raise
+                    self.gone = f"run {self.run_id} no longer exists in {self.transport.describe()}"
+                    return sent
+                self.finished = True
             self.spool.mark_sent(end)
             sent += len(body["points"])
         return sent

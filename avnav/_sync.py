@@ -14,13 +14,18 @@ from ._transport import transport
 
 def sync(folder: str | os.PathLike, url: str | None = None, token: str | None = None) -> list[dict]:
     """Send every run spool in ``folder`` (a spool, or a folder of them); per run what was sent.
-    A spool without its finish line (its script was killed) ends its run as failed, saying so.
+    A spool without its finish line (its script was killed) ends its run as failed, saying so;
+    one a live script still holds is left to it (``busy``).
     Sent spools are removed; one the store refused stays. Raises ``Unreachable`` when the store
     cannot be reached (nothing is lost: sync again later)."""
     store = transport(url, token)
     out = []
     for path in spools(Path(folder)):
         spool = Spool(path)
+        if not spool.hold():  # its script is still logging: it sends the spool itself
+            out.append({"spool": str(path), "run": None, "points": 0, "gone": None,
+                        "busy": True})  # fmt: skip
+            continue
         owner = f"sync:{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         sender = Sender(spool, store, owner)
         points = sender.send()
@@ -30,7 +35,8 @@ def sync(folder: str | os.PathLike, url: str | None = None, token: str | None = 
                 "error": "its script ended without finish() (sent later by avnav sync)",
             })  # fmt: skip
         out.append({"spool": str(path), "run": sender.run_id, "points": points,
-                    "gone": sender.gone})  # fmt: skip
+                    "gone": sender.gone, "busy": False})  # fmt: skip
+        spool.close()
         if not sender.gone:
             import shutil
 

@@ -227,7 +227,10 @@ def cmd_sync(args) -> int:
     if args.json:
         print(json.dumps(rows))
     for row in [] if args.json else rows:
-        print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
+        if row.get("busy"):
+            print(f"{row['spool']}: in use by a live script (it sends it): left alone")
+        else:
+            print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
     if not rows:
         print(f"{args.folder}: no run spools to send")
     return 0

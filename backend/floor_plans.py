@@ -22,6 +22,7 @@ from .ingest import IngestError
 
 MAX_CELLS = 1024 * 1024  # a 1,024 x 1,024 grid: a 50 m house at 5 cm
 MAX_IMAGE_PIXELS = 4096 * 4096
+MAX_RECTANGLES = 100_000  # drawn as a map: a 50 m house at 5 cm has a few thousand
 
 
 def _css(rgb: tuple[int, int, int]) -> str:
@@ -41,6 +42,12 @@ def _rects(mask: np.ndarray, x0: float, y0: float, cell: float) -> list[tuple[fl
 
 def _plan(scene_id: str, occupied: np.ndarray, x0: float, y0: float, cell: float) -> dict:
     rows, cols = occupied.shape
+    # A rectangle per run of equal cells: a noisy plan (a checkerboard) would be one per cell,
+    # megabytes of JSON every map load draws.
+    runs = int(np.count_nonzero(occupied[:, 1:] != occupied[:, :-1])) + rows
+    if runs > MAX_RECTANGLES:
+        raise IngestError([f"floor_plan: {runs:,} runs of equal cells along its rows, at most "
+                           f"{MAX_RECTANGLES:,} (threshold or downsample it)"])  # fmt: skip
     colours = {"outside": topdown.OUTSIDE, **topdown.LAYER_COLOURS}
     return {
         "scene_id": scene_id,
@@ -55,7 +62,10 @@ def _plan(scene_id: str, occupied: np.ndarray, x0: float, y0: float, cell: float
 
 def _finite(values, n: int, what: str) -> list[float]:
     ok = isinstance(values, list | tuple) and len(values) == n
-    if not ok or not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
+    if not ok or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) and abs(v) < 1e9 and math.isfinite(v)
+        for v in values
+    ):
         raise IngestError([f"floor_plan: {what} must be {n} finite numbers"])
     return [float(v) for v in values]
 
@@ -78,7 +88,7 @@ def from_client(scene_id: str, plan: dict[str, Any]) -> dict:
             )
         try:
             occupied = np.asarray(grid, dtype=np.float64) > 0.5
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise IngestError(
                 ["floor_plan: grid cells must be numbers (0 free, 1 occupied)"]
             ) from None

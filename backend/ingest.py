@@ -212,9 +212,9 @@ def check_points(rows: Iterable[Sequence]) -> tuple[list[tuple[str, int, float, 
             bad(key, f"step {shown(step, 20)} is not a whole number from 0 to {MAX_STEP:,}")
         elif isinstance(value, bool) or not isinstance(value, int | float):
             bad(key, f"value {shown(value, 20)} at step {step} is not a number")
-        elif not math.isfinite(value):
-            bad(key, f"value {value} at step {step} is not finite (skipped)")
-        elif isinstance(wall, bool) or not isinstance(wall, int | float) or not math.isfinite(wall):
+        elif not _finite(value):
+            bad(key, f"value {shown(value, 20)} at step {step} is not finite (skipped)")
+        elif isinstance(wall, bool) or not isinstance(wall, int | float) or not _finite(wall):
             bad(key, f"wall_time {shown(wall, 20)} at step {step} is not a number")
         else:
             good.append((key, step, float(value), float(wall)))
@@ -264,6 +264,14 @@ def add_points(s: Session, run_id: int, rows: Sequence[tuple[str, int, float, fl
     return len(fresh)
 
 
+def _finite(value: int | float) -> bool:
+    """A finite float64 (an int past it, 10**400, is not: math.isfinite would raise)."""
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
 def _number(value, name: str, problems: list[str], where: str, whole: bool = False):
     if value is None:
         return None
@@ -272,8 +280,11 @@ def _number(value, name: str, problems: list[str], where: str, whole: bool = Fal
             f"{where}: {name} {shown(value, 20)} is not a {'whole ' if whole else ''}number"
         )
         return None
-    if not math.isfinite(value):
-        problems.append(f"{where}: {name} is {value}")
+    if not _finite(value):
+        problems.append(f"{where}: {name} {shown(value, 20)} is not finite")
+        return None
+    if whole and not 0 <= value <= MAX_STEP:  # the integer columns' range, on every database
+        problems.append(f"{where}: {name} {shown(value, 20)} is not from 0 to {MAX_STEP:,}")
         return None
     return value if whole else float(value)
 
@@ -288,7 +299,7 @@ def _poses(value, width: int, name: str, problems: list[str], where: str) -> lis
     out = []
     for p in value:
         ok = isinstance(p, list | tuple) and len(p) in (2, width) and all(
-            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in p
+            isinstance(v, int | float) and not isinstance(v, bool) and _finite(v) for v in p
         )  # fmt: skip
         if not ok:
             problems.append(f"{where}: {name} has a point that is not {width} finite numbers")

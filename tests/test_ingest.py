@@ -195,3 +195,138 @@ def test_a_run_trained_elsewhere_travels_as_a_bundle(client, tmp_path):
     assert aggregate.run_result(other, got, "test")["spl"] == pytest.approx(
         0.25
     )  # mean of 0, .25, .5
+
+
+class Picky:
+    """A store that refuses with ``status`` the first ``times`` log calls, then takes them."""
+
+    def __init__(self, status: int, times: int = 1):
+        self.status, self.times, self.logged, self.finished = status, times, [], []
+
+    def describe(self):
+        return "picky"
+
+    def open(self, spec):
+        return {"id": 1, "status": "running", "cancel_requested": False}
+
+    def log(self, run_id, body):
+        from avnav._transport import Refused
+
+        if self.times and body.get("points"):
+            self.times -= 1
+            raise Refused(f"refused ({self.status})", self.status)
+        self.logged.append(body)
+        return {"status": "running", "cancel_requested": False, "problems": []}
+
+    def finish(self, run_id, body):
+        self.finished.append(body)
+        return {}
+
+
+def spooled(tmp_path, points: int = 30_000) -> Spool:
+    spool = Spool.create(tmp_path / "r", {"key": "r", "name": "r"})
+    spool.append({"points": [["a", i, 1.0] for i in range(points)], "episodes": [],
+                  "floor_plans": []})  # fmt: skip
+    spool.append({"finish": {"status": "finished", "error": None}})
+    return spool
+
+
+def test_a_batch_refused_for_who_sends_it_stays_in_the_spool(tmp_path):
+    from avnav._sender import Sender
+    from avnav._transport import Refused
+
+    spool, store = spooled(tmp_path), Picky(401)
+    sender = Sender(spool, store, "me")
+    with pytest.raises(Refused):  # a wrong token: said, and nothing is marked sent
+        sender.send()
+    assert spool.sent() == 0 and store.logged == []
+    assert sender.send() == 30_000 and sender.finished  # the token mended: everything goes
+    assert sum(len(b["points"]) for b in store.logged) == 30_000
+
+
+def test_a_proxy_s_size_limit_halves_the_batches_and_loses_nothing(tmp_path):
+    from avnav._sender import Sender
+
+    spool, store = spooled(tmp_path), Picky(413, times=2)
+    sender = Sender(spool, store, "me")
+    assert sender.send() == 30_000 and sender.most_points == 5_000
+    assert max(len(b["points"]) for b in store.logged) <= 5_000
+    assert sorted(p[1] for b in store.logged for p in b["points"]) == list(range(30_000))
+
+
+def test_a_restarted_script_does_not_glue_its_first_line_to_a_torn_one(tmp_path):
+    spool = Spool.create(tmp_path / "r", {"key": "r", "name": "r"})
+    spool.append({"points": [["a", 1, 1.0]]})
+    spool.close()
+    with open(spool.log_path, "a") as f:
+        f.write('{"points": [["a", 2')  # killed mid-line
+    again = Spool(spool.folder)
+    again.append({"points": [["a", 3, 1.0], ["a", 4, 1.0]]})
+    steps = [p[1] for batch, _ in again.unsent() for r in batch for p in r["points"]]
+    assert steps == [1, 3, 4]
+
+
+def test_bad_values_are_refused_when_logged_not_lost_in_the_background(tmp_path, monkeypatch):
+    monkeypatch.delenv("AVNAV_URL", raising=False)
+    with pytest.raises(ValueError, match="config: Out of range float values"):
+        avnav.init(name="x", config={"max_grad_norm": float("inf")}, url="http://127.0.0.1:9")
+    run = avnav.init(name="x", url="http://127.0.0.1:9", spool=tmp_path / "spool")
+    run.log({"a": 1.0}, step=1)
+    with pytest.raises(ValueError, match="episode '3'.*finite"):
+        run.log_episode("val", "3", {"spl": float("nan"), "success": 1})
+    with pytest.raises(ValueError, match="scene 'mp3d/17DRP' must be 1 to 128"):
+        run.log_episode("val", "4", {"spl": 0.5, "success": 1}, scene="mp3d/17DRP",
+                        floor_plan={"grid": [[0]], "cell": 1.0})  # fmt: skip
+    run.log_episode("val", "5", {"spl": 0.5, "success": 1})
+    run.finish(timeout=1)  # nothing listens at port 9: all of it stays in the spool
+    lines = [json.loads(x) for x in (run.spool_folder / "log.jsonl").read_text().splitlines()]
+    assert [p[1] for x in lines for p in x.get("points", ())] == [1]
+    assert [e["episode_id"] for x in lines for e in x.get("episodes", ())] == ["5"]
+
+
+def test_avnav_sync_leaves_a_live_script_s_spool_alone(tmp_path, monkeypatch, client):
+    run = avnav.init(name="live", url="http://127.0.0.1:9", spool=tmp_path / "spool")
+    run.log({"a": 1.0}, step=1)
+    rows = avnav.sync(tmp_path / "spool", url=str(client.base_url) + "x")  # never reached
+    assert rows == [{"spool": str(run.spool_folder), "run": None, "points": 0, "gone": None,
+                     "busy": True}]  # fmt: skip
+    assert run.spool_folder.exists()
+    run.finish(timeout=1)
+
+
+def test_repeated_evaluations_are_kept_by_checkpoint_and_repeats_are_counted(client):
+    run = open_run(client)
+
+    def log(checkpoint):
+        episode = {"episode_id": "e1", "spl": 0.1 * checkpoint, "success": 1, "split": "val",
+                   "checkpoint_update": checkpoint}  # fmt: skip
+        return client.post(f"/api/runs/{run}/log", json={**OWNER, "episodes": [episode]}).json()
+
+    assert log(1)["episodes_written"] == 1 and log(2)["episodes_written"] == 1
+    again = log(2)
+    assert (again["episodes_written"], again["episodes_present"]) == (0, 1)
+    checks = client.get(f"/api/runs/{run}/evaluations").json()
+    assert [(c["update"], c["spl"]) for c in checks] == [(1, pytest.approx(10)),
+                                                        (2, pytest.approx(20))]  # fmt: skip
+
+
+def test_numbers_past_what_the_columns_hold_are_named_not_a_500(client):
+    run = open_run(client)
+    huge = "1" + "0" * 400  # a number JSON may carry and no float holds
+    body = (
+        f'{{"owner": "o", "points": [["a", 1, {huge}], ["a", 2, 1.5]], "episodes": ['
+        '{"episode_id": "1", "spl": 0.5, "success": 1, "num_steps": 3000000000}, '
+        f'{{"episode_id": "2", "spl": 0.5, "success": 1, "trajectory": [[{huge}, 0, 0]]}}]}}'
+    )
+    r = client.post(f"/api/runs/{run}/log", content=body,
+                    headers={"Content-Type": "application/json"})  # fmt: skip
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert (out["points_written"], out["episodes_written"]) == (1, 0)
+    text = " ".join(out["problems"])
+    assert "is not finite" in text and "num_steps '3000000000' is not from 0 to" in text
+    assert "trajectory has a point that is not 3 finite numbers" in text
+    checkers = [[(i + j) % 2 for i in range(600)] for j in range(600)]
+    plan = {"scene_id": "noise", "plan": {"grid": checkers, "cell": 0.1}}
+    out = client.post(f"/api/runs/{run}/log", json={**OWNER, "floor_plans": [plan]}).json()
+    assert "runs of equal cells along its rows, at most 100,000" in out["problems"][0]

@@ -269,6 +269,8 @@ def test_mann_whitney_is_scipy_s_exact_u_test():
     assert stats.mann_whitney([1, 2, 3], [4, 5, 6]) == pytest.approx(0.1)  # 2 of 20 orders
     assert stats.mann_whitney([1, 5, 3], [4, 2, 6]) == pytest.approx(0.7)
     assert stats.mann_whitney([2, 2], [2, 2]) == 1.0
+    # Tied scores (SR means are multiples of 1 / episodes): still exact, never below 2 of 20.
+    assert stats.mann_whitney([1, 1, 2], [3, 4, 5]) == pytest.approx(0.1)
 
 
 def test_compare_reports_the_permutation_and_mann_whitney_tests_beside_welch():

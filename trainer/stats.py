@@ -257,14 +257,27 @@ def permutation(a: Sequence[float], b: Sequence[float], seed: int = 0) -> Permut
 
 
 def mann_whitney(a: Sequence[float], b: Sequence[float]) -> float:
-    """Two-sided Mann-Whitney U test's p over the runs' scores (exact for few runs and no ties:
-    scipy's choice)."""
+    """Two-sided Mann-Whitney U test's p over the runs' scores, exact for few runs: scipy's
+    exact U distribution without ties; with ties (SR means are multiples of 1 / episodes) the
+    U statistic over every relabelling, where scipy would fall back to a normal
+    approximation that can go below what so few runs allow."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if a.size < 1 or b.size < 1:
         raise ValueError(f"mann_whitney: needs a run per side, got {a.size} and {b.size}")
-    if np.ptp(np.concatenate([a, b])) == 0:
+    pooled = np.concatenate([a, b])
+    if np.ptp(pooled) == 0:
         return 1.0  # every run scored the same: no order to test
-    return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
+    ties = np.unique(pooled).size < pooled.size
+    if not ties or math.comb(pooled.size, a.size) > PERMUTATION_EXACT:
+        return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
+    centre = a.size * b.size / 2
+
+    def u(x, y, axis):
+        return stats.mannwhitneyu(x, y, axis=axis).statistic - centre
+
+    result = stats.permutation_test((a, b), u, permutation_type="independent",
+                                    vectorized=True, n_resamples=math.inf)  # fmt: skip
+    return float(result.pvalue)
 
 
 def tost(a: Sequence[float], b: Sequence[float] | None, margin: float) -> float:

@@ -889,6 +889,12 @@ export interface components {
        * @description the dashboard asked the run to stop
        */
       cancel_requested: boolean;
+      /**
+       * Episodes Present
+       * @description already stored (the same split, id and checkpoint): not written again
+       * @default 0
+       */
+      episodes_present: number;
       /** Episodes Written */
       episodes_written: number;
       /**

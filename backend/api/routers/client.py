@@ -9,6 +9,7 @@ past 100 characters) are skipped and named in the answer; the rest are kept.
 
 from __future__ import annotations
 
+import re
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException
@@ -48,7 +49,8 @@ class ClientRunOut(Out):
 
 
 class FloorPlanIn(Strict):
-    scene_id: str = Field(min_length=1, max_length=128, pattern=r"^[\w.-]+$")
+    # Checked with the plan (a bad one is a problem named in the answer, the rest is kept).
+    scene_id: str = Field(min_length=1, max_length=200)
     plan: dict[str, Any] = Field(
         description="{grid: rows of 0/1, cell: metres, origin: [x, y]} or "
         "{image: base64 PNG, bounds: [x0, y0, x1, y1]}"
@@ -70,6 +72,9 @@ class LogOut(Out):
     points_written: int
     points_present: int = Field(description="already stored (a retry): not written again")
     episodes_written: int
+    episodes_present: int = Field(
+        0, description="already stored (the same split, id and checkpoint): not written again"
+    )
     problems: list[str] = Field(description="what was skipped, and why (naming the key)")
     status: str
     cancel_requested: bool = Field(description="the dashboard asked the run to stop")
@@ -124,6 +129,10 @@ def log_to_run(run_id: RunId, body: LogIn, store: Store = Depends(get_store)):
                 rows.append(row)
         episodes = ingest.add_episodes(s, run, rows)
         for fp in body.floor_plans:
+            if not re.fullmatch(r"[\w.-]{1,128}", fp.scene_id):
+                problems.append(f"scene {ingest.shown(fp.scene_id)}: a floor plan's scene is 1 "
+                                "to 128 letters, digits, '_', '.' or '-'")  # fmt: skip
+                continue
             try:
                 ingest.add_floor_plan(
                     s, run_id, fp.scene_id, floor_plans.from_client(fp.scene_id, fp.plan)
@@ -135,6 +144,7 @@ def log_to_run(run_id: RunId, body: LogIn, store: Store = Depends(get_store)):
             points_written=written,
             points_present=len(good) - written,
             episodes_written=episodes,
+            episodes_present=len(rows) - episodes,
             problems=problems[:100],
             status=run.status,
             cancel_requested=run.cancel_requested,
