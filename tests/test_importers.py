@@ -344,7 +344,7 @@ def test_bad_stats_files_are_named_and_the_rest_imported(store, tmp_path):
     (d / "tb" / "val_stats_0.json").write_text("{not json")
     report = soundspaces.import_folder(store, d)
     skipped = "\n".join(report.skipped)
-    assert "test_stats_0.json: episode" in skipped and "spl is nan" in skipped
+    assert "test_stats_0.json: episode" in skipped and "spl 'nan' is not finite" in skipped
     assert f"{keys[5]!r} appears more than once" in skipped
     assert "val_stats_0.json: not readable as JSON" in skipped
     assert "reward" in skipped and "not stored" in skipped  # fields we have no column for
@@ -558,3 +558,15 @@ def test_follow_streams_new_points_live_over_sse(live, tmp_path):  # noqa: F811
         w.close()
     assert store.get_run(run.id).status == "finished"
     assert series(store, run.id, "train/loss") == [(s, float(s)) for s in range(10)]
+
+
+def test_a_second_evaluation_of_one_split_and_seed_is_named_not_merged(store, tmp_path):
+    d = tmp_path / "two-vals"
+    write_model_dir(d, log=False)
+    (d / "tb" / "val_telephone_stats_0.json").write_text(json.dumps(stats_json(episode_spls(1, 0))))
+    report = soundspaces.import_folder(store, d)
+    skipped = "\n".join(report.skipped)
+    assert (
+        "val_telephone_stats_0.json: val_stats_0.json is this run's val evaluation of seed 0"
+        in (skipped)
+    )

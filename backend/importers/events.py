@@ -126,9 +126,15 @@ class Scalars:
     def rows(self, records: Iterable[bytes]) -> Iterator[tuple[str, int, float, float]]:
         """(tag, step, value, wall_time) of every scalar in ``records``: ``simple_value``
         summaries, and tensors of the scalars plugin (torch's ``new_style``, TF 2)."""
+        from google.protobuf.message import DecodeError
+
         parse = event_pb2.Event.FromString
         for data in records:
-            ev = parse(data)
+            try:
+                ev = parse(data)
+            except DecodeError:  # a frame whose checksum holds but is no Event: noted, skipped
+                self.other("record that is not an Event", f"{len(data)} bytes")
+                continue
             if ev.WhichOneof("what") != "summary":
                 if ev.HasField("graph_def") or ev.HasField("meta_graph_def"):
                     self.other("graph", "graph")

@@ -118,13 +118,13 @@ def _load(path: Path):
             stubs.append(found.group(1))
 
 
-def _tensors(value) -> int:
+def _tensors(value, depth: int = 0) -> int:
     import torch
 
     if isinstance(value, torch.Tensor):
         return value.numel()
-    if isinstance(value, dict):
-        return sum(_tensors(v) for v in value.values())
+    if isinstance(value, dict) and depth < 32:  # a state_dict is flat; deeper is not weights
+        return sum(_tensors(v, depth + 1) for v in value.values())
     return 0
 
 
@@ -246,7 +246,8 @@ class _Stats:
 
 def find_stats(root: Path, shown: str, skip) -> list[_Stats]:
     """The stats files in D/tb (and D): their split, seed and what the split says of sounds."""
-    out = []
+    out: list[_Stats] = []
+    seen: dict[tuple[str, int], str] = {}  # (base split, seed) -> the file read for it
     for folder in (root / "tb", root):
         for path in sorted(folder.glob("*_stats_*.json")) if folder.is_dir() else []:
             m = STATS_FILE.match(path.name)
@@ -256,10 +257,13 @@ def find_stats(root: Path, shown: str, skip) -> list[_Stats]:
                     f"{where}: not a {{split}}_stats_{{seed}}.json file of an evaluation: not read"
                 )
                 continue
-            split = m.group("split")
-            out.append(
-                _Stats(path, split, m.group("base"), int(m.group("seed")), sounds_of_split(split))
-            )
+            split, base, seed = m.group("split"), m.group("base"), int(m.group("seed"))
+            if (base, seed) in seen:  # val_stats_0 and val_telephone_stats_0: one would shadow
+                skip(f"{where}: {seen[base, seed]} is this run's {base} evaluation of seed {seed}"
+                     ": not read (import the other as a run of its own)")  # fmt: skip
+                continue
+            seen[base, seed] = path.name
+            out.append(_Stats(path, split, base, seed, sounds_of_split(split)))
     return out
 
 
