@@ -25,6 +25,8 @@ def main(argv=None) -> int:
         for row in sync(args.folder, args.url):
             if row.get("busy"):
                 print(f"{row['spool']}: in use by a live script (it sends it): left alone")
+            elif row.get("refused"):
+                print(f"{row['spool']}: refused, kept: {row['refused']}")
             else:
                 print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
     except (Unreachable, Refused, FileNotFoundError) as exc:

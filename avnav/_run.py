@@ -224,7 +224,8 @@ class Run:
         self._wake.set()
         self._done.wait(timeout)
         self._stop_thread()
-        sys.excepthook = self._hook
+        if sys.excepthook == self._excepthook:  # another run's hook, set since, stays
+            sys.excepthook = self._hook
         if self._sender.finished and self._spool.pending_bytes() == 0:
             self._spool.close()
             shutil.rmtree(self._spool.folder, ignore_errors=True)

@@ -9,15 +9,16 @@ from pathlib import Path
 
 from ._sender import Sender
 from ._spool import Spool, spools
-from ._transport import transport
+from ._transport import Refused, transport
 
 
 def sync(folder: str | os.PathLike, url: str | None = None, token: str | None = None) -> list[dict]:
     """Send every run spool in ``folder`` (a spool, or a folder of them); per run what was sent.
     A spool without its finish line (its script was killed) ends its run as failed, saying so;
     one a live script still holds is left to it (``busy``).
-    Sent spools are removed; one the store refused stays. Raises ``Unreachable`` when the store
-    cannot be reached (nothing is lost: sync again later)."""
+    Sent spools are removed; one whose run the store refuses to open stays (``refused``).
+    Raises ``Unreachable`` when the store cannot be reached (nothing is lost: sync again
+    later)."""
     store = transport(url, token)
     out = []
     for path in spools(Path(folder)):
@@ -28,7 +29,13 @@ def sync(folder: str | os.PathLike, url: str | None = None, token: str | None = 
             continue
         owner = f"sync:{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         sender = Sender(spool, store, owner)
-        points = sender.send()
+        try:
+            points = sender.send()
+        except Refused as exc:  # this spool's run cannot go (its key is another's): the rest can
+            out.append({"spool": str(path), "run": sender.run_id, "points": 0, "gone": None,
+                        "busy": False, "refused": str(exc)})  # fmt: skip
+            spool.close()
+            continue
         if not sender.finished and not sender.gone:
             sender.transport.finish(sender.run_id, {
                 "owner": owner, "status": "failed",

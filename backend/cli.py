@@ -229,6 +229,8 @@ def cmd_sync(args) -> int:
     for row in [] if args.json else rows:
         if row.get("busy"):
             print(f"{row['spool']}: in use by a live script (it sends it): left alone")
+        elif row.get("refused"):
+            print(f"{row['spool']}: refused, kept: {row['refused']}")
         else:
             print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
     if not rows:

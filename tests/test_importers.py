@@ -570,3 +570,17 @@ def test_a_second_evaluation_of_one_split_and_seed_is_named_not_merged(store, tm
         "val_telephone_stats_0.json: val_stats_0.json is this run's val evaluation of seed 0"
         in (skipped)
     )
+
+
+def test_a_reimport_keeps_each_curve_on_the_axis_it_was_first_imported_on(store, tmp_path):
+    d = tmp_path / "growing"
+    write_model_dir(d, log=False)
+    run = soundspaces.import_folder(store, d).runs[str(d)]
+    first = series(store, run, "val/spl")
+    assert [s for s, _ in first] == [(20 * i + 1) * FRAMES_PER_UPDATE for i in CHECKPOINTS]
+    # A checkpoint being rewritten (no step readable now): nothing lands at its index.
+    (d / "data" / "ckpt.1.pth").write_bytes(b"half-writ")
+    again = soundspaces.import_folder(store, d)
+    assert again.runs[str(d)] == run and again.points == 0
+    assert series(store, run, "val/spl") == first
+    assert "x_axis" not in store.get_run(run).config

@@ -346,9 +346,14 @@ def read_stats(stats: _Stats, where: str, run, sounds: str, checkpoint, update: 
     return rows
 
 
-def _eval_rows(evals: dict, ckpts: dict[int, _Checkpoint], x_axis: dict[str, str]):
+def _eval_rows(
+    evals: dict, ckpts: dict[int, _Checkpoint], x_axis: dict[str, str], kept: dict | None = None
+):
     """The evaluation curves' points, each curve's index -> frames when every checkpoint it
-    uses says its step (else its index, named in ``x_axis``)."""
+    uses says its step (else its index, named in ``x_axis``). ``kept``: a re-import's run
+    config's x_axis; a curve stays on the axis it was first imported on (frames, unless
+    named there), and a point whose checkpoint cannot say its frames now waits for a later
+    import rather than landing at its index."""
     splits: dict[str, set[str]] = {}
     for split, _ in evals:
         splits.setdefault(EVAL_TAG.match(f"{split}/x").group("base"), set()).add(split)
@@ -357,10 +362,15 @@ def _eval_rows(evals: dict, ckpts: dict[int, _Checkpoint], x_axis: dict[str, str
         key = eval_key(base if len(splits[base]) == 1 else split, measure)
         steps = {i: ckpts[i].step if i in ckpts else None for i, _, _ in rows}
         mapped = all(s is not None for s in steps.values())
+        if kept is not None:  # the axis chosen at the first import
+            mapped = key not in kept
         if not mapped:
             x_axis[key] = NO_STEPS
         for index, value, wall in rows:
-            yield key, steps[index] if mapped else index, value, wall
+            if not mapped:
+                yield key, index, value, wall
+            elif steps[index] is not None:
+                yield key, steps[index], value, wall
 
 
 def import_folder(
@@ -448,8 +458,11 @@ def import_folder(
                 )
             points.write(s, run.id, training(scalars.rows(records())))
             x_axis: dict[str, str] = {}
-            points.write(s, run.id, _eval_rows(evals, ckpts, x_axis))
+            kept = None if created else dict(run.config.get("x_axis") or {})
+            points.write(s, run.id, _eval_rows(evals, ckpts, x_axis, kept))
             fps_mapped = all(u in log.frames for u, _, _ in log.fps)
+            if kept is not None:
+                fps_mapped = LOG_FPS_KEY not in kept
             if log.fps and not fps_mapped:
                 x_axis[LOG_FPS_KEY] = NO_FRAMES
             points.write(
@@ -458,6 +471,7 @@ def import_folder(
                 (
                     (LOG_FPS_KEY, log.frames[u] if fps_mapped else u, fps, when)
                     for u, fps, when in log.fps
+                    if not fps_mapped or u in log.frames  # frames not logged yet: a later import
                 ),
             )
             for c in ckpts.values():
