@@ -15,6 +15,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from . import spectrum_store
+from .audio_tables import SpectrogramTable, rir_table
+from .batched_audio import full_spectrum
 from .datasets import Dataset, resolve_dataset
 from .episodes import Episode, sample_episode
 from .families import check_split
@@ -30,7 +32,6 @@ from .observations import (
     view_shapes,
 )
 from .render import IMAGE_SIZE
-from .spectrogram import binaural_spectrogram
 from .topdown import top_down_map
 
 VISUAL_MODES = ("depth", "rgb", "both", "none")
@@ -128,6 +129,8 @@ class AudioGoalCore:
         self._sampled = 0
         self._views = shared_cache("views")
         self._spectra = shared_cache("audio")
+        self._rirs = shared_cache("rirs")
+        self._clips: dict[str, np.ndarray] = {}  # full spectra of the sounds (batched_audio)
         self._sound_source = str(sound_folder or "procedural")
         self._fft_size = audio_fft_size(self.dataset.fs)
         sim_threads()  # a bad $AVNAV_SIM_THREADS fails here, not at the first step
@@ -249,29 +252,39 @@ class AudioGoalCore:
             table.fill_all(stored)
         return table
 
-    def audio_table(self, scene_id: str, goal: int, sound: str) -> NodeTable:
+    def audio_table(self, scene_id: str, goal: int, sound: str) -> SpectrogramTable:
         """The spectrograms of ``sound`` at ``goal`` heard from every (node, heading): read
-        from disk where stored (spectrum_store.py), computed on first use elsewhere."""
+        from disk where stored (spectrum_store.py), computed on first use elsewhere from the
+        goal's RIR table, which every sound played at that goal shares (audio_tables.py)."""
         ds = self.dataset
         n = ds.scene(scene_id).graph.num_nodes
+        if sound not in self._clips:
+            self._clips[sound] = full_spectrum(
+                ds.sounds.spectrum(sound, self._fft_size), self._fft_size
+            )
 
-        def compute(nodes: np.ndarray, headings: np.ndarray) -> dict:
-            rirs = ds.rirs_at(scene_id, goal, nodes, headings)
-            clip = ds.sounds.spectrum(sound, self._fft_size)
-            return {"spectrogram": binaural_spectrogram(binaural_audio(clip, rirs, ds.fs))}
+        def make_rirs() -> NodeTable:
+            return rir_table(n, ds.fs, lambda nodes, hs: ds.rirs_at(scene_id, goal, nodes, hs))
 
-        shape = (ds.spectrogram_shape, np.dtype(np.float32))
+        key = (ds.name, scene_id, goal)
+        shared = self._rirs.budget > 0 and len(self.sound_names) > 1
+
+        def rirs() -> NodeTable:
+            # With one sound per goal (heard) a goal's RIRs are never read again: none kept.
+            return self._rirs.get(key, make_rirs) if shared else make_rirs()
+
+        clip, shape = self._clips[sound], ds.spectrogram_shape
         if not spectrum_store.budget_bytes():
-            return NodeTable(n, {"spectrogram": shape}, compute)
+            return SpectrogramTable(n, shape, clip, ds.fs, rirs)
         path = spectrum_store.table_path(ds.name, self._sound_source, scene_id, goal, sound)
-        stored = spectrum_store.load(path, n, ds.spectrogram_shape)
+        stored = spectrum_store.load(path, n, shape)
 
         def save(table: NodeTable) -> None:
             spectrum_store.save(path, table.ready, table.arrays["spectrogram"])
 
         if stored is not None:
             stored = (stored[0], {"spectrogram": stored[1]})
-        return NodeTable(n, {"spectrogram": shape}, compute, stored, save)
+        return SpectrogramTable(n, shape, clip, ds.fs, rirs, stored, save)
 
     # ---- stepping --------------------------------------------------------------------------
 
@@ -361,6 +374,7 @@ class AudioGoalCore:
         if compute_missing(jobs):
             self._views.trim()
             self._spectra.trim()
+            self._rirs.trim()
         for i in rows:
             agent = self.agents[i]
             for table in (agent.views, agent.spectra):

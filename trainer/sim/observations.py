@@ -93,6 +93,12 @@ class NodeTable:
         """The arrays of views (nodes[k], headings[k]), not stored (thread-safe)."""
         return self._compute(nodes, headings)
 
+    @classmethod
+    def compute_jobs(cls, jobs: list[tuple[NodeTable, int, int]]) -> list[dict[str, np.ndarray]]:
+        """The arrays of (table, node, heading) jobs of this kind of table, one job per
+        thread of the simulator; kinds whose entries batch better override it."""
+        return in_parallel(lambda j: j[0].compute(j[1], j[2]), jobs)
+
     def store(self, node: int, heading: int, values: dict[str, np.ndarray]) -> None:
         if self.ready[node, heading]:
             return
@@ -165,20 +171,24 @@ def view_shapes(depth: bool, rgb: bool) -> dict:
 
 VIEW_BUDGET_ENV = "AVNAV_VIEW_CACHE_MB"
 AUDIO_BUDGET_ENV = "AVNAV_AUDIO_CACHE_MB"
+RIR_BUDGET_ENV = "AVNAV_RIR_CACHE_MB"  # the goals' RIR tables (audio_tables.py)
 
 
 _SHARED: dict[str, LRUTables] = {}
 
 
 def shared_cache(kind: str) -> LRUTables:
-    """The process-wide cache of views or spectrograms, shared by every env in the process.
+    """The process-wide cache of views, spectrograms or RIRs, shared by every env in the process.
 
-    Budgets (MiB) come from $AVNAV_VIEW_CACHE_MB (default 4096) and $AVNAV_AUDIO_CACHE_MB (2048).
+    Budgets (MiB) come from $AVNAV_VIEW_CACHE_MB (default 4096), $AVNAV_AUDIO_CACHE_MB (2048)
+    and $AVNAV_RIR_CACHE_MB (1024: ~3,000 binaural RIRs at 44.1 kHz, 353 KB each; 0 = off).
     """
     if kind not in _SHARED:
-        env_var, default = {"views": (VIEW_BUDGET_ENV, 4096), "audio": (AUDIO_BUDGET_ENV, 2048)}[
-            kind
-        ]
+        env_var, default = {
+            "views": (VIEW_BUDGET_ENV, 4096),
+            "audio": (AUDIO_BUDGET_ENV, 2048),
+            "rirs": (RIR_BUDGET_ENV, 1024),
+        }[kind]
         _SHARED[kind] = LRUTables(_budget(env_var, default))
         atexit.register(_SHARED[kind].persist_all)  # what a process filled outlives it
     return _SHARED[kind]
@@ -210,14 +220,18 @@ def sim_threads() -> int:
 def compute_missing(jobs: list[tuple[NodeTable, int, int]]) -> bool:
     """Compute and store the (table, node, heading) views not filled yet; True if any was.
 
-    With several jobs and threads they run in parallel; tables are written by this thread.
+    With several jobs and threads they run in parallel, each kind of table computing its jobs
+    together (``NodeTable.compute_jobs``); tables are written by this thread.
     """
     jobs = [j for j in dict.fromkeys(jobs) if not j[0].ready[j[1], j[2]]]
     if not jobs:
         return False
-    results = _parallel(lambda j: j[0].compute(j[1], j[2]), jobs)
-    for (table, node, heading), values in zip(jobs, results, strict=True):
-        table.store(node, heading, values)
+    kinds: dict[type, list] = {}
+    for job in jobs:
+        kinds.setdefault(type(job[0]), []).append(job)
+    for kind, group in kinds.items():
+        for (table, node, heading), values in zip(group, kind.compute_jobs(group), strict=True):
+            table.store(node, heading, values)
     return True
 
 
@@ -225,13 +239,13 @@ def fill_nodes(table: NodeTable, nodes: list[int]) -> None:
     """Compute and store all four headings of each of ``nodes``, one job per node (the
     headings share a RIR's paths and tail), in parallel: how prewarming fills whole tables."""
     headings = np.arange(4)
-    results = _parallel(lambda n: table.compute_many(np.full(4, n), headings), nodes)
+    results = in_parallel(lambda n: table.compute_many(np.full(4, n), headings), nodes)
     for node, values in zip(nodes, results, strict=True):
         for h in headings:
             table.store(node, int(h), {k: v[h : h + 1] for k, v in values.items()})
 
 
-def _parallel(fn: Callable, items: list) -> list:
+def in_parallel(fn: Callable, items: list) -> list:
     """``[fn(x) for x in items]`` on the simulator's threads (sim_threads)."""
     global _POOL
     threads = sim_threads()

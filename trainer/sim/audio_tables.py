@@ -1,0 +1,85 @@
+"""Spectrogram tables filled from their goal's RIR table: a first visit split at the sound.
+
+A first visit of (goal, sound, node, heading) is a binaural RIR (paths, reflections, the
+directional tail, the head model) and then the sound's part (the convolution with the clip and
+the STFT). The RIR does not depend on the sound, so it is kept per (scene, goal) in a RIR table
+of its own ($AVNAV_RIR_CACHE_MB, least recently used first, as the other caches) and every sound
+played at that goal reads it there: an unheard run (73 training sounds at every goal) pays the
+RIR once per (goal, node, heading) while it stays in memory, and per (goal, sound) only the
+sound's part, which runs batched (batched_audio.py) over all the spectrograms a step needs.
+Either way the spectrograms are the numbers the per-observation path gives
+(tests/test_batched_audio.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .batched_audio import spectrograms, spectrograms_in_parallel
+from .observations import NodeTable, in_parallel, sim_threads
+
+
+def rir_table(num_nodes: int, fs: int, compute_rirs: Callable) -> NodeTable:
+    """The binaural RIRs (2 ears, fs samples) from one goal to every (node, heading), filled on
+    first use; ``compute_rirs(nodes, headings)`` gives (K, 2, fs) float32."""
+    return NodeTable(
+        num_nodes,
+        {"rir": ((2, fs), np.dtype(np.float32))},
+        lambda nodes, headings: {"rir": compute_rirs(nodes, headings)},
+    )
+
+
+class SpectrogramTable(NodeTable):
+    """The spectrograms of one sound at one goal, from (node, heading), filled on first use.
+
+    ``rirs()`` gives the goal's RIR table: looked up in its cache at each use rather than held,
+    so a table evicted there is freed even while spectrogram tables of its goal live on.
+    ``clip``: the sound's full spectrum (batched_audio.full_spectrum).
+    """
+
+    def __init__(
+        self,
+        num_nodes: int,
+        shape: tuple[int, ...],
+        clip: np.ndarray,
+        fs: int,
+        rirs: Callable[[], NodeTable],
+        stored: tuple[np.ndarray, dict[str, np.ndarray]] | None = None,
+        save: Callable[[NodeTable], None] | None = None,
+    ):
+        super().__init__(
+            num_nodes, {"spectrogram": (shape, np.dtype(np.float32))}, self._of, stored, save
+        )
+        self.clip, self.fs, self.rirs = clip, fs, rirs
+
+    def _of(self, nodes: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
+        """Entries computed without storing anything (thread-safe): how prewarming fills
+        whole tables. RIRs already in the goal's table are read, the others computed."""
+        table = self.rirs()
+        rirs = np.empty((len(nodes), *table.arrays["rir"].shape[2:]), dtype=np.float32)
+        held = table.ready[nodes, headings]
+        rirs[held] = table.arrays["rir"][nodes[held], headings[held]]
+        if (~held).any():
+            rirs[~held] = table.compute_many(nodes[~held], headings[~held])["rir"]
+        return {"spectrogram": spectrograms(rirs, [self.clip] * len(nodes), self.fs)}
+
+    @classmethod
+    def compute_jobs(cls, jobs: list[tuple[NodeTable, int, int]]) -> list[dict[str, np.ndarray]]:
+        """The spectrograms of (table, node, heading) jobs: the RIRs their goals' tables lack
+        computed in parallel and stored there (by this thread), then the sound's part of all
+        of them as one batch across the simulator's threads."""
+        tables = {}  # one look-up of each goal's RIR table per spectrogram table and call
+        for table, _, _ in jobs:
+            if id(table) not in tables:
+                tables[id(table)] = table.rirs()
+        wanted = [(tables[id(t)], n, h) for t, n, h in jobs]
+        missing = [j for j in dict.fromkeys(wanted, None) if not j[0].ready[j[1], j[2]]]
+        computed = in_parallel(lambda j: j[0].compute(j[1], j[2]), missing)
+        for (table, node, heading), values in zip(missing, computed, strict=True):
+            table.store(node, heading, values)
+        rirs = np.stack([t.arrays["rir"][n, h] for t, n, h in wanted])
+        clips = [t.clip for t, _, _ in jobs]
+        batch = spectrograms_in_parallel(rirs, clips, jobs[0][0].fs, in_parallel, sim_threads())
+        return [{"spectrogram": s[None]} for s in batch]
