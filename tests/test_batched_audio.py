@@ -113,3 +113,39 @@ def test_unheard_rollouts_do_not_depend_on_threads_or_the_rir_cache(fresh, monke
     for threads, rir_mb in (("3", "0"), ("1", "1024"), ("3", "1024"), ("2", "1")):
         for a, b in zip(baseline, rollout(threads, rir_mb), strict=True):
             assert np.array_equal(a, b)
+
+
+def test_prewarmed_rir_tables_serve_a_fresh_process(tmp_path, monkeypatch):
+    from trainer.sim import spectrum_store
+    from trainer.sim.prewarm import goals, planned_rir_bytes, prewarm_rirs
+
+    monkeypatch.setenv("AVNAV_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(observations, "_SHARED", {})
+    core = AudioGoalCore(dataset="tiny", split="train", sounds="unheard", visual="none")
+    ds, two = core.dataset, goals(core)[:2]
+    assert planned_rir_bytes(core) > 0
+    assert prewarm_rirs(core, lambda makers: list(makers)[:2]) == (2, 0, None)
+    assert prewarm_rirs(core, lambda makers: list(makers)[:2]) == (0, 2, None)  # complete
+    nodes = ds.scene(two[0][0]).graph.num_nodes
+    path = spectrum_store.rir_table_path("tiny", *two[0])
+    ready, rirs = spectrum_store.load(path, nodes, (2, ds.fs))
+    assert ready.all()  # every (node, heading), bit for bit
+    assert np.array_equal(rirs[1, 2], ds.rirs_at(*two[0], np.array([1]), np.array([2]))[0])
+
+    calls = []
+    original = ProceduralDataset.rirs_at
+
+    def counted(self, scene_id, source, receivers, headings):
+        calls.append(len(receivers))
+        return original(self, scene_id, source, receivers, headings)
+
+    monkeypatch.setattr(ProceduralDataset, "rirs_at", counted)
+    monkeypatch.setattr(observations, "_SHARED", {})  # a fresh process
+    core = AudioGoalCore(dataset="tiny", split="train", sounds="unheard", visual="none")
+    (scene_id, goal), sound = two[1], core.sound_names[5]
+    table = core.audio_table(scene_id, goal, sound)
+    compute_missing([(table, n, h) for n in range(5) for h in range(4)])
+    assert calls == []  # every RIR read from the store
+    for n, h in [(0, 0), (4, 3)]:
+        want = reference(ds, scene_id, goal, sound, n, h)
+        assert np.array_equal(table.arrays["spectrogram"][n, h], want)

@@ -53,6 +53,19 @@ def test_prewarm_stores_views(tmp_path):
     assert list(cache.glob("sim-v*/scenes/tiny-004/depth.npy"))
 
 
+def test_prewarm_of_unheard_train_stores_rir_tables_within_the_cap(tmp_path, monkeypatch):
+    # 73 sounds at every goal: the goals' RIRs are stored, not a table per (goal, sound); a
+    # 40 MB cap holds a few of tiny's (128 KB per view at 16 kHz) and the prewarm says it stopped.
+    monkeypatch.setenv("AVNAV_CACHE", str(tmp_path))
+    monkeypatch.setenv("AVNAV_SPECTRA_GB", str(40 / 1024))
+    args = ("--dataset", "tiny", "--splits", "train", "--sounds", "unheard", "--views", "none")
+    r = avnav("sim", "prewarm", *args, "--spectrograms")
+    assert r.returncode == 1 and "the store reached its cap" in r.stderr
+    assert "RIR tables" in r.stdout, r.stdout
+    stored = list(tmp_path.glob("sim-v*/spectra/rirs-*/tiny-*/*.spec"))
+    assert stored and not list(tmp_path.glob("sim-v*/spectra/*/tiny-*/*/*.spec"))
+
+
 def test_mistakes_give_one_clear_line():
     r = avnav("sim", "demo", "--episode", "5000", "--dataset", "tiny")
     assert r.returncode == 2 and "--episode 5000 is outside" in r.stderr

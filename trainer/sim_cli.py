@@ -226,23 +226,37 @@ def cmd_sim_prewarm(args) -> int:
 
 
 def prewarm_spectrograms(dataset: str, split: str, sounds: str) -> bool:
-    from .sim import AudioGoalCore, planned_bytes, prewarm_spectra, spectrum_store, tables
+    from .sim import (
+        AudioGoalCore,
+        goals,
+        planned_bytes,
+        planned_rir_bytes,
+        prewarm_rirs,
+        prewarm_spectra,
+        spectrum_store,
+        tables,
+    )
 
     core = AudioGoalCore(dataset=dataset, split=split, sounds=sounds, visual="none")
-    # Said before hours of work: an unheard train split has a table per sound and goal.
-    planned, budget = planned_bytes(core), spectrum_store.budget_bytes()
-    used = spectrum_store.disk_bytes()[0]
+    # A split that plays several sounds at every goal (unheard train: 73) stores each goal's
+    # RIRs, which all its sounds read, instead of a spectrogram table per (goal, sound).
+    per_goal = not core.fixed_episodes and len(core.sound_names) > 1
+    what, count = ("RIR tables", len(goals(core))) if per_goal else ("tables", len(tables(core)))
+    planned = planned_rir_bytes(core) if per_goal else planned_bytes(core)
+    # Said before hours of work: an unheard train split is large.
+    budget, used = spectrum_store.budget_bytes(), spectrum_store.disk_bytes()[0]
     gib = 2**30
-    print(f"{split}/{sounds}: {len(tables(core)):,} tables, {planned / gib:.1f} GiB when "
+    print(f"{split}/{sounds}: {count:,} {what}, {planned / gib:.1f} GiB when "
           f"complete (the store: {used / gib:.1f} of its {budget / gib:.0f} GiB used)")  # fmt: skip
     if budget and planned > budget - used:  # (tables already complete count twice here)
         cap = spectrum_store.BUDGET_ENV
         print(f"  more than the room left: the prewarm stops when the store is full; choose "
               f"fewer (--splits, --sounds) or raise ${cap}", file=sys.stderr)  # fmt: skip
-    desc = f"{split}/{sounds}: spectrogram tables"
-    written, complete, stopped = prewarm_spectra(core, lambda it: tqdm(list(it), desc=desc))
+    desc = f"{split}/{sounds}: {'RIR' if per_goal else 'spectrogram'} tables"
+    prewarm = prewarm_rirs if per_goal else prewarm_spectra
+    written, complete, stopped = prewarm(core, lambda it: tqdm(list(it), desc=desc))
     used, _ = spectrum_store.disk_bytes()
-    print(f"{split}/{sounds}: {written} tables written, {complete} already complete; the store "
+    print(f"{split}/{sounds}: {written} {what} written, {complete} already complete; the store "
           f"takes {used / 2**30:.1f} GiB in {spectrum_store.root()}")  # fmt: skip
     if stopped:
         print(f"stopped early: {stopped}", file=sys.stderr)
@@ -352,7 +366,8 @@ def add_sim_commands(sub: argparse._SubParsersAction) -> None:
         "--spectrograms",
         action="store_true",
         help="also compute every spectrogram of the splits and store it on disk (train: all "
-        "goals, replica-like heard 31 GiB and ~70 min on 2 cores; capped by $AVNAV_SPECTRA_GB)",
+        "goals, replica-like heard 31 GiB and ~70 min on 2 cores; unheard train: every goal's "
+        "RIRs, which all its sounds share; capped by $AVNAV_SPECTRA_GB)",
     )
     p.set_defaults(func=cmd_sim_prewarm)
 

@@ -26,7 +26,14 @@ from .env import AudioGoalCore, AudioGoalEnv, AudioGoalVectorEnv
 from .families import FAMILIES, get_family
 from .navgraph import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from .observations import audio_fft_size, binaural_audio
-from .prewarm import planned_bytes, prewarm_spectra, tables
+from .prewarm import (
+    goals,
+    planned_bytes,
+    planned_rir_bytes,
+    prewarm_rirs,
+    prewarm_spectra,
+    tables,
+)
 from .scene import load_scene
 from .soundspaces import export_soundspaces
 from .spectrogram import binaural_spectrogram
@@ -77,12 +84,15 @@ __all__ = [
     "export_soundspaces",
     "floor_plan",
     "get_family",
+    "goals",
     "head_frame",
     "load_scene",
     "oracle_action",
     "path_colours",
     "planned_bytes",
+    "planned_rir_bytes",
     "play_episodes",
+    "prewarm_rirs",
     "prewarm_spectra",
     "random_action",
     "resolve_dataset",

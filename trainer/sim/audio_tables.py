@@ -21,13 +21,22 @@ from .batched_audio import spectrograms, spectrograms_in_parallel
 from .observations import NodeTable, in_parallel, sim_threads
 
 
-def rir_table(num_nodes: int, fs: int, compute_rirs: Callable) -> NodeTable:
+def rir_table(
+    num_nodes: int,
+    fs: int,
+    compute_rirs: Callable,
+    stored: tuple[np.ndarray, np.ndarray] | None = None,
+    save: Callable[[NodeTable], None] | None = None,
+) -> NodeTable:
     """The binaural RIRs (2 ears, fs samples) from one goal to every (node, heading), filled on
-    first use; ``compute_rirs(nodes, headings)`` gives (K, 2, fs) float32."""
+    first use; ``compute_rirs(nodes, headings)`` gives (K, 2, fs) float32. ``stored``: (ready
+    mask, RIRs) read from disk (spectrum_store.py), ``save`` writes the table back."""
     return NodeTable(
         num_nodes,
         {"rir": ((2, fs), np.dtype(np.float32))},
         lambda nodes, headings: {"rir": compute_rirs(nodes, headings)},
+        None if stored is None else (stored[0], {"rir": stored[1]}),
+        save,
     )
 
 

@@ -263,15 +263,14 @@ class AudioGoalCore:
                 ds.sounds.spectrum(sound, self._fft_size), self._fft_size
             )
 
-        def make_rirs() -> NodeTable:
-            return rir_table(n, ds.fs, lambda nodes, hs: ds.rirs_at(scene_id, goal, nodes, hs))
-
         key = (ds.name, scene_id, goal)
         shared = self._rirs.budget > 0 and len(self.sound_names) > 1
 
         def rirs() -> NodeTable:
             # With one sound per goal (heard) a goal's RIRs are never read again: none kept.
-            return self._rirs.get(key, make_rirs) if shared else make_rirs()
+            if shared:
+                return self._rirs.get(key, lambda: self.goal_rirs(scene_id, goal))
+            return self.goal_rirs(scene_id, goal, stored=False)
 
         clip, shape = self._clips[sound], ds.spectrogram_shape
         if not spectrum_store.budget_bytes():
@@ -285,6 +284,30 @@ class AudioGoalCore:
         if stored is not None:
             stored = (stored[0], {"spectrogram": stored[1]})
         return SpectrogramTable(n, shape, clip, ds.fs, rirs, stored, save)
+
+    def goal_rirs(
+        self, scene_id: str, goal: int, stored: bool = True, save: bool = False
+    ) -> NodeTable:
+        """The binaural RIRs from ``goal`` to every (node, heading): read from disk where
+        ``avnav sim prewarm`` stored them (``stored``), computed on first use elsewhere;
+        ``save``: the table writes itself back (the prewarm's: a cold unheard run computes
+        hundreds of RIRs a second, 353 KB each at 44.1 kHz, and writing them would soon fill
+        the store's cap)."""
+        ds = self.dataset
+        n = ds.scene(scene_id).graph.num_nodes
+
+        def compute(nodes: np.ndarray, headings: np.ndarray) -> np.ndarray:
+            return ds.rirs_at(scene_id, goal, nodes, headings)
+
+        if not spectrum_store.budget_bytes() or not (stored or save):
+            return rir_table(n, ds.fs, compute)
+        path = spectrum_store.rir_table_path(ds.name, scene_id, goal)
+        held = spectrum_store.load(path, n, (2, ds.fs)) if stored else None
+
+        def write(table: NodeTable) -> None:
+            spectrum_store.save(path, table.ready, table.arrays["rir"])
+
+        return rir_table(n, ds.fs, compute, held, write if save else None)
 
     # ---- stepping --------------------------------------------------------------------------
 

@@ -32,7 +32,7 @@ import numpy as np
 from .cache import cache_root
 
 MAGIC = b"AVNSPEC1"
-_HEAD = struct.Struct("<8sIIII")  # magic, nodes, then the spectrogram's shape (F, T, C)
+_HEAD = struct.Struct("<8sIIII")  # magic, nodes, an entry's shape ((F, T, C); a RIR's (2, fs, 1))
 PAGE = 4096
 BUDGET_ENV = "AVNAV_SPECTRA_GB"
 DEFAULT_GB = 40.0
@@ -62,6 +62,19 @@ def table_path(dataset: str, source: str, scene_id: str, goal: int, sound: str) 
     return root() / tag / scene_id / sound / f"{goal}.spec"
 
 
+def rir_table_path(dataset: str, scene_id: str, goal: int) -> Path:
+    """Where the RIR table of (scene, goal) lives (audio_tables.py): beside the spectrogram
+    tables and under the same cap; RIRs do not depend on the sounds."""
+    return root() / f"rirs-{zlib.crc32(dataset.encode()):08x}" / scene_id / f"{goal}.spec"
+
+
+def _dims(shape: tuple[int, ...]) -> tuple[int, int, int]:
+    """An entry's shape as the header holds it: three dimensions (a RIR's (2, fs) as (2, fs, 1))."""
+    if len(shape) > 3:
+        raise ValueError(f"entries of shape {shape} do not fit the header")
+    return (*shape, *(1,) * (3 - len(shape)))
+
+
 def _layout(nodes: int, shape: tuple[int, ...]) -> tuple[int, int, int]:
     """(offset of the mask, offset of the data, bytes of one entry)."""
     mask = _HEAD.size
@@ -80,7 +93,7 @@ def load(path: Path, nodes: int, shape: tuple[int, ...]) -> tuple[np.ndarray, np
     if raw.size < data_at + nodes * 4 * entry:
         return None
     magic, n, *dims = _HEAD.unpack(raw[: _HEAD.size].tobytes())
-    if magic != MAGIC or n != nodes or tuple(dims) != tuple(shape):
+    if magic != MAGIC or n != nodes or tuple(dims) != _dims(shape):
         return None
     ready = np.array(raw[mask_at : mask_at + nodes * 4], dtype=bool).reshape(nodes, 4)
     data = raw[data_at : data_at + nodes * 4 * entry].view(np.float32)
@@ -117,7 +130,7 @@ def save(path: Path, ready: np.ndarray, data: np.ndarray) -> None:
                 put(other[1], extra)
                 ready[tuple(extra.T)] = True
             f.seek(0)
-            f.write(_HEAD.pack(MAGIC, nodes, *shape))
+            f.write(_HEAD.pack(MAGIC, nodes, *_dims(shape)))
             f.seek(mask_at)
             f.write(ready.astype(np.uint8).tobytes())
         except BaseException:
