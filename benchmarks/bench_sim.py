@@ -9,6 +9,16 @@ pass, first-visit costs (depth/RGB render, RIR, audio + spectrogram) at 44.1 and
 generation time, and cache memory per scene. Run it on an idle machine; it pins numerical
 libraries and the simulator to one thread so "per core" means one core, then repeats the cold
 pass with first visits computed on all cores ($AVNAV_SIM_THREADS).
+
+``--parts unheard`` (issue 41) times unheard first visits on replica-like train (44.1 kHz),
+today's per-observation path ("before": one job per observation, RIR, convolution and STFT
+each) against the goal's RIR table and the batched sound part ("after"), alternated, in ms per
+observation: the whole first visit (a goal whose RIRs are not held) and the sound's part
+alone (its RIRs held, as when another sound played at that goal), on one thread and on all
+cores; then a cold vector env (32 unheard agents, episodes of ~50 steps) before and after, in
+agent-steps/s, with the share of its spectrograms whose RIR was already held.
+``--parts rir-reuse`` counts, without acoustics, how often a whole quick-preset unheard run's
+first visits would find their RIR held, in memory budgets of 1-16 GB and in an unbounded store.
 """
 
 from __future__ import annotations
@@ -142,6 +152,232 @@ def first_visit_costs(family: str) -> dict:
     return {f"{family}/{k}": v for k, v in out.items()}
 
 
+def todays_audio_table(core, scene_id: str, goal: int, sound: str):
+    """``AudioGoalCore.audio_table`` before issue 41 (store off): each (node, heading) one job
+    that computes its RIR, convolves it with the clip and takes the STFT."""
+    from trainer.sim.observations import NodeTable, audio_fft_size, binaural_audio
+    from trainer.sim.spectrogram import binaural_spectrogram
+
+    ds = core.dataset
+    n = ds.scene(scene_id).graph.num_nodes
+
+    def compute(nodes, headings):
+        rirs = ds.rirs_at(scene_id, goal, nodes, headings)
+        clip = ds.sounds.spectrum(sound, audio_fft_size(ds.fs))
+        return {"spectrogram": binaural_spectrogram(binaural_audio(clip, rirs, ds.fs))}
+
+    return NodeTable(n, {"spectrogram": (ds.spectrogram_shape, np.dtype(np.float32))}, compute)
+
+
+def _fresh_first_visits(core) -> None:
+    """Forget every RIR, arrival and tail the process holds: the next visits are first visits."""
+    from trainer.sim import observations
+
+    observations._SHARED.clear()
+    core._rirs = observations.shared_cache("rirs")
+    for scene_id in core.scene_ids:
+        core.dataset.acoustics(scene_id).forget_recent()
+
+
+def unheard_first_visits(batch: int = 32, repeats: int = 7) -> dict:
+    """ms per observation of a step's ``batch`` first visits, each at its own goal with its own
+    unheard train sound (one view each), before and after issue 41: the whole first visit, and
+    the sound's part alone (before: the per-observation convolution and STFT on RIRs computed
+    beforehand; after: a second sound at the same goals and views, their RIRs held)."""
+    from trainer.sim.batched_audio import full_spectrum, spectrograms_in_parallel
+    from trainer.sim.env import AudioGoalCore
+    from trainer.sim.observations import (
+        audio_fft_size,
+        binaural_audio,
+        compute_missing,
+        in_parallel,
+        sim_threads,
+    )
+    from trainer.sim.spectrogram import binaural_spectrogram
+
+    core = AudioGoalCore(dataset="replica-like", split="train", sounds="unheard", visual="none")
+    rng = np.random.default_rng(41)
+    poses = []
+    for _ in range(batch):
+        scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
+        nodes = core.dataset.scene(scene_id).graph.num_nodes
+        sounds = rng.choice(core.sound_names, size=2, replace=False)
+        pose = (scene_id, int(rng.integers(nodes)), int(rng.integers(nodes)), int(rng.integers(4)))
+        poses.append((*pose, [str(s) for s in sounds]))
+    for scene_id in core.scene_ids:
+        core.dataset.acoustics(scene_id)  # built once per process, not timed
+
+    def timed_jobs(make, sound: int) -> float:
+        jobs = [(make(core, s, g, sounds[sound]), n, h) for s, g, n, h, sounds in poses]
+        t = time.perf_counter()
+        compute_missing(jobs)
+        return 1e3 * (time.perf_counter() - t) / batch
+
+    def after(core, scene_id, goal, sound):
+        return core.audio_table(scene_id, goal, sound)
+
+    # Today's sound part alone: the per-observation functions on RIRs computed beforehand.
+    ds = core.dataset
+    rirs = [ds.rirs_at(s, g, np.array([n]), np.array([h])) for s, g, n, h, _ in poses]
+    clips = [ds.sounds.spectrum(sounds[1], audio_fft_size(ds.fs)) for *_, sounds in poses]
+
+    def todays_sound_part() -> float:
+        t = time.perf_counter()
+        in_parallel(
+            lambda i: binaural_spectrogram(binaural_audio(clips[i], rirs[i], ds.fs)),
+            list(range(batch)),
+        )
+        return 1e3 * (time.perf_counter() - t) / batch
+
+    # The batched sound part alone, on the same RIRs and sounds (no tables).
+    stacked = np.concatenate(rirs)
+    full = [full_spectrum(c, audio_fft_size(ds.fs)) for c in clips]
+
+    def batched_sound_part() -> float:
+        t = time.perf_counter()
+        spectrograms_in_parallel(stacked, full, ds.fs, in_parallel, sim_threads())
+        return 1e3 * (time.perf_counter() - t) / batch
+
+    out = {}
+    cores = len(os.sched_getaffinity(0))
+    for make in (todays_audio_table, after):  # untimed: FFT plans, first page faults
+        _fresh_first_visits(core)
+        timed_jobs(make, 0)
+    runs: dict[str, list[float]] = {}
+    for _ in range(repeats):  # every configuration in turn: the VM's speed drifts
+        for threads in sorted({1, cores}):
+            os.environ["AVNAV_SIM_THREADS"] = str(threads)
+            _fresh_first_visits(core)
+            runs.setdefault(f"{threads}_threads/before_whole", []).append(
+                timed_jobs(todays_audio_table, 0)
+            )
+            runs.setdefault(f"{threads}_threads/before_sound_part", []).append(todays_sound_part())
+            runs.setdefault(f"{threads}_threads/after_sound_part_no_tables", []).append(
+                batched_sound_part()
+            )
+            _fresh_first_visits(core)
+            runs.setdefault(f"{threads}_threads/after_whole", []).append(timed_jobs(after, 0))
+            # The same views with a second sound: the goals' RIRs are held.
+            runs.setdefault(f"{threads}_threads/after_sound_part", []).append(timed_jobs(after, 1))
+    for k, v in runs.items():
+        out[f"unheard/{k}_ms_per_obs"] = float(np.median(v))
+        out[f"unheard/{k}_ms_per_obs_runs"] = [round(x, 2) for x in v]
+    out.update(unheard_vector_rates(core, cores))
+    os.environ["AVNAV_SIM_THREADS"] = "1"
+    return out
+
+
+def unheard_vector_rates(core, threads: int, agents: int = 32, steps: int = 60) -> dict:
+    """Agent-steps/s of a cold vector env on unheard train episodes, before and after."""
+    from trainer.sim.audio_tables import SpectrogramTable
+    from trainer.sim.env import AudioGoalCore, AudioGoalVectorEnv
+
+    os.environ["AVNAV_SIM_THREADS"] = str(threads)
+    rng = np.random.default_rng(0)
+    # Forward / left / right, STOP with probability 0.02: episodes of ~50 steps.
+    actions = rng.integers(1, 4, size=(steps, agents))
+    actions[rng.random((steps, agents)) < 0.02] = 0
+    kwargs = dict(dataset="replica-like", split="train", sounds="unheard", visual="none")
+    held = {"jobs": 0, "rirs_held": 0}
+    compute_jobs = SpectrogramTable.compute_jobs.__func__
+
+    def counted(cls, jobs):
+        held["jobs"] += len(jobs)
+        held["rirs_held"] += sum(bool(t.rirs().ready[n, h]) for t, n, h in jobs)
+        return compute_jobs(cls, jobs)
+
+    out, rates = {}, {"before": [], "after": []}
+    original = AudioGoalCore.audio_table
+    try:
+        SpectrogramTable.compute_jobs = classmethod(counted)
+        for _ in range(3):
+            for label in ("before", "after"):
+                AudioGoalCore.audio_table = original if label == "after" else todays_audio_table
+                _fresh_first_visits(core)
+                env = AudioGoalVectorEnv(num_envs=agents, copy=False, **kwargs)
+                env.reset(seed=0)
+                t = time.perf_counter()
+                for a in actions:
+                    env.step(a)
+                rates[label].append(agents * steps / (time.perf_counter() - t))
+    finally:
+        AudioGoalCore.audio_table = original
+        SpectrogramTable.compute_jobs = classmethod(compute_jobs)
+    for label, v in rates.items():
+        key = f"unheard/vector_{agents}_cold_{threads}_threads/{label}_steps_per_s"
+        out[key] = float(np.median(v))
+        out[f"{key}_runs"] = [round(x) for x in v]
+    out["unheard/vector_share_of_spectrograms_with_rir_held"] = held["rirs_held"] / max(
+        1, held["jobs"]
+    )
+    return out
+
+
+def rir_reuse(frames: int = 409_600, oracle: float = 0.8, agents: int = 32) -> dict:
+    """How often an unheard training run's first-visit spectrogram finds its goal's RIR held.
+
+    No acoustics, only the bookkeeping: ``agents`` rows on replica-like train episodes (the
+    trainer's sampler), each action the oracle's with probability ``oracle`` (else forward,
+    left or right; STOP at the goal), for ``frames`` agent-steps (the quick preset's 409,600).
+    Every (goal, sound, node, heading) met for the first time is a first visit; its RIR is held
+    if its (goal, node, heading) was computed before and its goal's RIR table is still within a
+    budget of 1, 4 or 16 GB (least recently used goals go first, 353 KB per RIR) or within an
+    unbounded store.
+    """
+    from collections import OrderedDict
+
+    from trainer.sim.agents import oracle_action
+    from trainer.sim.env import AudioGoalCore
+
+    core = AudioGoalCore(
+        dataset="replica-like",
+        split="train",
+        sounds="unheard",
+        visual="none",
+        audio=False,
+        num_agents=agents,
+    )
+    rng = np.random.default_rng(0)
+    per_rir = 2 * core.dataset.fs * 4
+    budgets = {f"{gb}_gb": gb * 2**30 // per_rir for gb in (1, 4, 16)}
+    held = {k: OrderedDict() for k in budgets}  # goal -> its (node, heading)s computed
+    counts = dict.fromkeys(budgets, 0)
+    sizes = dict.fromkeys(budgets, 0)
+    seen, ever, ever_hits, first = set(), set(), 0, 0
+    for i in range(agents):
+        core.start(i, core.next_episode(rng))
+    for _ in range(frames // agents):
+        for i in range(agents):
+            agent = core.agents[i]
+            goal, view = (agent.episode.scene_id, agent.episode.goal), (agent.node, agent.heading)
+            if (goal, agent.episode.sound, view) not in seen:
+                seen.add((goal, agent.episode.sound, view))
+                first += 1
+                ever_hits += (goal, view) in ever
+                ever.add((goal, view))
+                for k, cap in budgets.items():
+                    table = held[k].setdefault(goal, set())
+                    held[k].move_to_end(goal)
+                    counts[k] += view in table
+                    if view not in table:
+                        table.add(view)
+                        sizes[k] += 1
+                    while sizes[k] > cap and len(held[k]) > 1:
+                        sizes[k] -= len(held[k].popitem(last=False)[1])
+            if rng.random() < oracle:
+                action = oracle_action(core, i)
+            else:
+                action = int(rng.integers(1, 4))
+            _, terminated, truncated = core.step_agent(i, action)
+            if terminated or truncated:
+                core.start(i, core.next_episode(rng))
+    out = {"rir_reuse/first_visits_per_frame": first / frames}
+    for k in budgets:
+        out[f"rir_reuse/held_in_{k}"] = counts[k] / first
+    out["rir_reuse/held_if_all_kept"] = ever_hits / first
+    return out
+
+
 def generation_costs() -> dict:
     from trainer.sim.families import FAMILIES
     from trainer.sim.floorplan import generate_floor_plan
@@ -171,12 +407,12 @@ def main() -> None:
     )
     parser.add_argument(
         "--parts",
-        default="generation,first-visit,vector",
-        help="comma list of generation, first-visit, vector (default: all)",
+        default="generation,first-visit,vector,unheard,rir-reuse",
+        help="comma list of generation, first-visit, vector, unheard, rir-reuse (default: all)",
     )
     args = parser.parse_args()
     parts = set(args.parts.split(","))
-    unknown = parts - {"generation", "first-visit", "vector"}
+    unknown = parts - {"generation", "first-visit", "vector", "unheard", "rir-reuse"}
     if unknown:
         parser.error(f"--parts: unknown {sorted(unknown)}")
     if not args.keep_cache:
@@ -190,6 +426,8 @@ def main() -> None:
             lambda: {**first_visit_costs("replica-like"), **first_visit_costs("mp3d-like")},
         ),
         ("vector", lambda: vector_rates(args.agents, args.steps)),
+        ("unheard", unheard_first_visits),
+        ("rir-reuse", rir_reuse),
     ):
         if label not in parts:
             continue
@@ -198,7 +436,7 @@ def main() -> None:
         results.update(part)
         print(f"\n## {label} ({time.perf_counter() - t:.0f} s)")
         for k, v in part.items():
-            print(f"{k:>55}: {v:,.2f}")
+            print(f"{k:>55}: {v}" if isinstance(v, list) else f"{k:>55}: {v:,.2f}")
     save(results, args.json)
 
 

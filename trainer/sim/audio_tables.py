@@ -88,7 +88,12 @@ class SpectrogramTable(NodeTable):
         computed = in_parallel(lambda j: j[0].compute(j[1], j[2]), missing)
         for (table, node, heading), values in zip(missing, computed, strict=True):
             table.store(node, heading, values)
-        rirs = np.stack([t.arrays["rir"][n, h] for t, n, h in wanted])
-        clips = [t.clip for t, _, _ in jobs]
-        batch = spectrograms_in_parallel(rirs, clips, jobs[0][0].fs, in_parallel, sim_threads())
-        return [{"spectrogram": s[None]} for s in batch]
+        out: list = [None] * len(jobs)
+        for fs in {t.fs for t, _, _ in jobs}:  # one rate per env; envs may share a step's call
+            rows = [i for i, (t, _, _) in enumerate(jobs) if t.fs == fs]
+            rirs = np.stack([wanted[i][0].arrays["rir"][wanted[i][1], wanted[i][2]] for i in rows])
+            clips = [jobs[i][0].clip for i in rows]
+            batch = spectrograms_in_parallel(rirs, clips, fs, in_parallel, sim_threads())
+            for i, spectrogram in zip(rows, batch, strict=True):
+                out[i] = {"spectrogram": spectrogram[None]}
+        return out

@@ -3,11 +3,13 @@
 Per observation it is ``binaural_spectrogram(binaural_audio(clip, rir, fs))`` (observations.py,
 spectrogram.py), the reference this module must equal (tests/test_batched_audio.py). Here the
 missing observations of a vector step, each with its own RIR and possibly its own sound, go
-through the same operations as arrays: one FFT call each way for the whole batch, every clip's
-full spectrum made once per sound instead of once per call, the STFT in small groups (larger
-frame arrays fall out of the cache and cost more per observation), the batch split across the
-simulator's threads (pocketfft and numpy release the GIL). The arithmetic per observation is the
-reference's, so the results are the same numbers.
+through the same operations as arrays: one FFT call each way per group of ``CONV_GROUP`` rows
+(pocketfft runs several rows' transforms in one pass of vector instructions: 3.4 -> 1.5 ms per
+observation for the whole sound part on one core, docs/BENCHMARKS.md), every clip's full
+spectrum made once per sound instead of once per call, the STFT in groups of ``STFT_GROUP``
+(larger groups fall out of the cache and cost more per observation), the batch split across
+the simulator's threads (pocketfft and numpy release the GIL). The arithmetic per observation
+is the reference's, so the results are the same numbers.
 """
 
 from __future__ import annotations
@@ -19,7 +21,10 @@ import scipy.fft as sfft
 
 from .spectrogram import binaural_spectrogram
 
-STFT_GROUP = 2  # observations per STFT call; bench_sim's --parts batched-audio measured 1, 2, 4
+# Rows per convolution and per STFT call; measured 1-32 at 44.1 kHz on a 2-core Zen 5: 1 row
+# 3.4 ms, 2 rows 2.1, 4 rows 1.6, 8 rows 1.5, 32 rows 1.5 (the STFT in 1 or 2 alike).
+CONV_GROUP = 8
+STFT_GROUP = 2
 
 
 def full_spectrum(half: np.ndarray, n: int) -> np.ndarray:
@@ -48,10 +53,14 @@ def convolve(rirs: np.ndarray, clips: Sequence[np.ndarray], fs: int) -> np.ndarr
 
 def spectrograms(rirs: np.ndarray, clips: Sequence[np.ndarray], fs: int) -> np.ndarray:
     """The spectrograms of rows (B, 2, L) of RIRs, each heard with its clip: (B, F, T, 2)."""
-    audio = convolve(rirs, clips, fs)
-    return np.concatenate(
-        [binaural_spectrogram(audio[i : i + STFT_GROUP]) for i in range(0, len(audio), STFT_GROUP)]
-    )
+    parts = []
+    for i in range(0, len(rirs), CONV_GROUP):
+        audio = convolve(rirs[i : i + CONV_GROUP], clips[i : i + CONV_GROUP], fs)
+        parts += [
+            binaural_spectrogram(audio[j : j + STFT_GROUP])
+            for j in range(0, len(audio), STFT_GROUP)
+        ]
+    return np.concatenate(parts)
 
 
 def spectrograms_in_parallel(
