@@ -15,7 +15,8 @@ today's per-observation path ("before": one job per observation, RIR, convolutio
 each) against the goal's RIR table and the batched sound part ("after"), alternated, in ms per
 observation: the whole first visit (a goal whose RIRs are not held) and the sound's part
 alone (its RIRs held, as when another sound played at that goal), on one thread and on all
-cores; then a cold vector env (32 unheard agents, episodes of ~50 steps) before and after, in
+cores; the whole first visit of heard episodes (no RIR kept: the batch only) on one thread;
+then a cold vector env (32 unheard agents, episodes of ~50 steps) before and after, in
 agent-steps/s, with the share of its spectrograms whose RIR was already held.
 ``--parts rir-reuse`` counts, without acoustics, how often a whole quick-preset unheard run's
 first visits would find their RIR held, in memory budgets of 1-16 GB and in an unbounded store.
@@ -262,6 +263,22 @@ def unheard_first_visits(batch: int = 32, repeats: int = 7) -> dict:
     for k, v in runs.items():
         out[f"unheard/{k}_ms_per_obs"] = float(np.median(v))
         out[f"unheard/{k}_ms_per_obs_runs"] = [round(x, 2) for x in v]
+    # Heard (one sound per goal: no RIR kept, the batch only), whole first visits, one thread.
+    os.environ["AVNAV_SIM_THREADS"] = "1"
+    heard = AudioGoalCore(dataset="replica-like", split="train", sounds="heard", visual="none")
+    for _ in range(repeats):
+        for label, make in (("before", todays_audio_table), ("after", after)):
+            _fresh_first_visits(heard)
+            jobs = [(make(heard, s, g, "telephone"), n, h) for s, g, n, h, _ in poses]
+            t = time.perf_counter()
+            compute_missing(jobs)
+            runs.setdefault(f"heard_1_thread/{label}_whole", []).append(
+                1e3 * (time.perf_counter() - t) / batch
+            )
+    for label in ("before", "after"):
+        v = runs[f"heard_1_thread/{label}_whole"]
+        out[f"heard/1_thread/{label}_whole_ms_per_obs"] = float(np.median(v))
+        out[f"heard/1_thread/{label}_whole_ms_per_obs_runs"] = [round(x, 2) for x in v]
     out.update(unheard_vector_rates(core, cores))
     os.environ["AVNAV_SIM_THREADS"] = "1"
     return out
@@ -283,7 +300,7 @@ def unheard_vector_rates(core, threads: int, agents: int = 32, steps: int = 60) 
 
     def counted(cls, jobs):
         held["jobs"] += len(jobs)
-        held["rirs_held"] += sum(bool(t.rirs().ready[n, h]) for t, n, h in jobs)
+        held["rirs_held"] += sum(t.rirs is not None and t.rirs().ready[n, h] for t, n, h in jobs)
         return compute_jobs(cls, jobs)
 
     out, rates = {}, {"before": [], "after": []}

@@ -43,8 +43,10 @@ def rir_table(
 class SpectrogramTable(NodeTable):
     """The spectrograms of one sound at one goal, from (node, heading), filled on first use.
 
-    ``rirs()`` gives the goal's RIR table: looked up in its cache at each use rather than held,
-    so a table evicted there is freed even while spectrogram tables of its goal live on.
+    ``compute_rirs(nodes, headings)`` gives the goal's RIRs (K, 2, fs). ``rirs()``, if given,
+    the goal's RIR table, where they are kept for every sound played there: looked up in its
+    cache at each use rather than held, so a table evicted there is freed even while
+    spectrogram tables of its goal live on. Without it each RIR is computed for its use only.
     ``clip``: the sound's full spectrum (batched_audio.full_spectrum).
     """
 
@@ -54,44 +56,61 @@ class SpectrogramTable(NodeTable):
         shape: tuple[int, ...],
         clip: np.ndarray,
         fs: int,
-        rirs: Callable[[], NodeTable],
+        compute_rirs: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        rirs: Callable[[], NodeTable] | None = None,
         stored: tuple[np.ndarray, dict[str, np.ndarray]] | None = None,
         save: Callable[[NodeTable], None] | None = None,
     ):
         super().__init__(
             num_nodes, {"spectrogram": (shape, np.dtype(np.float32))}, self._of, stored, save
         )
-        self.clip, self.fs, self.rirs = clip, fs, rirs
+        self.clip, self.fs, self.compute_rirs, self.rirs = clip, fs, compute_rirs, rirs
 
     def _of(self, nodes: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
         """Entries computed without storing anything (thread-safe): how prewarming fills
         whole tables. RIRs already in the goal's table are read, the others computed."""
-        table = self.rirs()
-        rirs = np.empty((len(nodes), *table.arrays["rir"].shape[2:]), dtype=np.float32)
-        held = table.ready[nodes, headings]
-        rirs[held] = table.arrays["rir"][nodes[held], headings[held]]
-        if (~held).any():
-            rirs[~held] = table.compute_many(nodes[~held], headings[~held])["rir"]
+        if self.rirs is None:
+            rirs = self.compute_rirs(nodes, headings)
+        else:
+            table = self.rirs()
+            rirs = np.empty((len(nodes), *table.arrays["rir"].shape[2:]), dtype=np.float32)
+            held = table.ready[nodes, headings]
+            rirs[held] = table.arrays["rir"][nodes[held], headings[held]]
+            if (~held).any():
+                rirs[~held] = self.compute_rirs(nodes[~held], headings[~held])
         return {"spectrogram": spectrograms(rirs, [self.clip] * len(nodes), self.fs)}
 
     @classmethod
     def compute_jobs(cls, jobs: list[tuple[NodeTable, int, int]]) -> list[dict[str, np.ndarray]]:
-        """The spectrograms of (table, node, heading) jobs: the RIRs their goals' tables lack
-        computed in parallel and stored there (by this thread), then the sound's part of all
-        of them as one batch across the simulator's threads."""
-        tables = {}  # one look-up of each goal's RIR table per spectrogram table and call
+        """The spectrograms of (table, node, heading) jobs: the RIRs they lack computed in
+        parallel (stored in their goal's table by this thread where one keeps them), then the
+        sound's part of all of them as one batch across the simulator's threads."""
+        goal_tables = {}  # one look-up of each goal's RIR table per spectrogram table and call
         for table, _, _ in jobs:
-            if id(table) not in tables:
-                tables[id(table)] = table.rirs()
-        wanted = [(tables[id(t)], n, h) for t, n, h in jobs]
-        missing = [j for j in dict.fromkeys(wanted, None) if not j[0].ready[j[1], j[2]]]
-        computed = in_parallel(lambda j: j[0].compute(j[1], j[2]), missing)
-        for (table, node, heading), values in zip(missing, computed, strict=True):
-            table.store(node, heading, values)
+            if id(table) not in goal_tables:
+                goal_tables[id(table)] = table.rirs() if table.rirs is not None else None
+        kept = [(goal_tables[id(t)], n, h) for t, n, h in jobs]
+        missing = [
+            j
+            for j in dict.fromkeys(k for k in kept if k[0] is not None)
+            if not j[0].ready[j[1], j[2]]
+        ]
+        alone = [i for i, k in enumerate(kept) if k[0] is None]
+        fetch = [(lambda ns, hs, t=t: t.compute_many(ns, hs)["rir"], n, h) for t, n, h in missing]
+        fetch += [(jobs[i][0].compute_rirs, jobs[i][1], jobs[i][2]) for i in alone]
+        computed = in_parallel(lambda f: f[0](np.array([f[1]]), np.array([f[2]])), fetch)
+        for (table, node, heading), rir in zip(missing, computed[: len(missing)], strict=True):
+            table.store(node, heading, {"rir": rir})
+        own = dict(zip(alone, computed[len(missing) :], strict=True))
         out: list = [None] * len(jobs)
         for fs in {t.fs for t, _, _ in jobs}:  # one rate per env; envs may share a step's call
             rows = [i for i, (t, _, _) in enumerate(jobs) if t.fs == fs]
-            rirs = np.stack([wanted[i][0].arrays["rir"][wanted[i][1], wanted[i][2]] for i in rows])
+            rirs = np.stack(
+                [
+                    own[i][0] if i in own else kept[i][0].arrays["rir"][kept[i][1], kept[i][2]]
+                    for i in rows
+                ]
+            )
             clips = [jobs[i][0].clip for i in rows]
             batch = spectrograms_in_parallel(rirs, clips, fs, in_parallel, sim_threads())
             for i, spectrogram in zip(rows, batch, strict=True):

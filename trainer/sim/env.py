@@ -263,18 +263,18 @@ class AudioGoalCore:
                 ds.sounds.spectrum(sound, self._fft_size), self._fft_size
             )
 
-        key = (ds.name, scene_id, goal)
+        def compute_rirs(nodes: np.ndarray, headings: np.ndarray) -> np.ndarray:
+            return ds.rirs_at(scene_id, goal, nodes, headings)
+
+        def kept_rirs() -> NodeTable:
+            return self._rirs.get((ds.name, scene_id, goal), lambda: self.goal_rirs(scene_id, goal))
+
+        # With one sound per goal (heard) a goal's RIRs are never read again: none are kept.
         shared = self._rirs.budget > 0 and len(self.sound_names) > 1
-
-        def rirs() -> NodeTable:
-            # With one sound per goal (heard) a goal's RIRs are never read again: none kept.
-            if shared:
-                return self._rirs.get(key, lambda: self.goal_rirs(scene_id, goal))
-            return self.goal_rirs(scene_id, goal, stored=False)
-
         clip, shape = self._clips[sound], ds.spectrogram_shape
+        args = (n, shape, clip, ds.fs, compute_rirs, kept_rirs if shared else None)
         if not spectrum_store.budget_bytes():
-            return SpectrogramTable(n, shape, clip, ds.fs, rirs)
+            return SpectrogramTable(*args)
         path = spectrum_store.table_path(ds.name, self._sound_source, scene_id, goal, sound)
         stored = spectrum_store.load(path, n, shape)
 
@@ -283,13 +283,11 @@ class AudioGoalCore:
 
         if stored is not None:
             stored = (stored[0], {"spectrogram": stored[1]})
-        return SpectrogramTable(n, shape, clip, ds.fs, rirs, stored, save)
+        return SpectrogramTable(*args, stored, save)
 
-    def goal_rirs(
-        self, scene_id: str, goal: int, stored: bool = True, save: bool = False
-    ) -> NodeTable:
+    def goal_rirs(self, scene_id: str, goal: int, save: bool = False) -> NodeTable:
         """The binaural RIRs from ``goal`` to every (node, heading): read from disk where
-        ``avnav sim prewarm`` stored them (``stored``), computed on first use elsewhere;
+        ``avnav sim prewarm`` stored them, computed on first use elsewhere;
         ``save``: the table writes itself back (the prewarm's: a cold unheard run computes
         hundreds of RIRs a second, 353 KB each at 44.1 kHz, and writing them would soon fill
         the store's cap)."""
@@ -299,10 +297,10 @@ class AudioGoalCore:
         def compute(nodes: np.ndarray, headings: np.ndarray) -> np.ndarray:
             return ds.rirs_at(scene_id, goal, nodes, headings)
 
-        if not spectrum_store.budget_bytes() or not (stored or save):
+        if not spectrum_store.budget_bytes():
             return rir_table(n, ds.fs, compute)
         path = spectrum_store.rir_table_path(ds.name, scene_id, goal)
-        held = spectrum_store.load(path, n, (2, ds.fs)) if stored else None
+        held = spectrum_store.load(path, n, (2, ds.fs))
 
         def write(table: NodeTable) -> None:
             spectrum_store.save(path, table.ready, table.arrays["rir"])
