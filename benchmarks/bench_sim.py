@@ -260,6 +260,14 @@ def unheard_first_visits(batch: int = 32, repeats: int = 7) -> dict:
             runs.setdefault(f"{threads}_threads/after_whole", []).append(timed_jobs(after, 0))
             # The same views with a second sound: the goals' RIRs are held.
             runs.setdefault(f"{threads}_threads/after_sound_part", []).append(timed_jobs(after, 1))
+            # What keeping the RIRs costs a first visit: the same with none kept.
+            os.environ["AVNAV_RIR_CACHE_MB"] = "0"
+            _fresh_first_visits(core)
+            runs.setdefault(f"{threads}_threads/after_whole_rirs_not_kept", []).append(
+                timed_jobs(after, 0)
+            )
+            del os.environ["AVNAV_RIR_CACHE_MB"]
+            _fresh_first_visits(core)
     for k, v in runs.items():
         out[f"unheard/{k}_ms_per_obs"] = float(np.median(v))
         out[f"unheard/{k}_ms_per_obs_runs"] = [round(x, 2) for x in v]
