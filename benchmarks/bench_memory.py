@@ -1,12 +1,13 @@
 """Does a process's memory stay near the simulator's cache budgets? (results: docs/BENCHMARKS.md)
 
-    python benchmarks/bench_memory.py [--workload train|oracle-test-unheard] [--steps 3000]
-                                      [--budget-mb 256] [--json FILE]
+    python benchmarks/bench_memory.py [--workload train|train-unheard|oracle-test-unheard]
+                                      [--steps 3000] [--budget-mb 256] [--json FILE]
 
 The training workload's observation demand without the learner: a 16-agent vector env on
 replica-like train (random train episodes, so new goals and nodes all the time), random
-actions, with both cache budgets set small (``--budget-mb`` each for views and spectrograms)
-so that tables are evicted early. Prints the process's resident memory every 500 steps next to
+actions, with the cache budgets set small (``--budget-mb`` each for views, spectrograms and
+the goals' RIRs) so that tables are evicted early; ``train-unheard`` the same on unheard train
+sounds, where the RIR tables fill too. Prints the process's resident memory every 500 steps next to
 the bytes the caches count; with memory that follows the budget, the last RSS stays near the
 two budgets plus the scenes, and does not keep growing.
 """
@@ -41,14 +42,15 @@ def main() -> None:
     parser.add_argument("--json", help="also write the samples to this file")
     parser.add_argument(
         "--workload",
-        choices=("train", "oracle-test-unheard"),
+        choices=("train", "train-unheard", "oracle-test-unheard"),
         default="train",
-        help="train: random actions on train episodes (dense tables); oracle-test-unheard: "
+        help="train: random actions on train episodes (dense tables); train-unheard: the same "
+        "with unheard sounds (the goals' RIR tables fill too); oracle-test-unheard: "
         "the shortest-path agent on the test episodes of unheard sounds, a new (goal, sound) "
         "table per episode of which it visits only its path (sparse tables, as evaluation)",
     )
     args = parser.parse_args()
-    for var in ("AVNAV_VIEW_CACHE_MB", "AVNAV_AUDIO_CACHE_MB"):
+    for var in ("AVNAV_VIEW_CACHE_MB", "AVNAV_AUDIO_CACHE_MB", "AVNAV_RIR_CACHE_MB"):
         os.environ[var] = str(args.budget_mb)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import numpy as np
@@ -59,6 +61,8 @@ def main() -> None:
 
     oracle = args.workload == "oracle-test-unheard"
     split, sounds = ("test", "unheard") if oracle else ("train", "heard")
+    if args.workload == "train-unheard":
+        sounds = "unheard"
     env = AudioGoalVectorEnv(
         num_envs=AGENTS,
         dataset="replica-like",
@@ -77,8 +81,9 @@ def main() -> None:
         else:
             env.step(rng.integers(1, 4, size=AGENTS))
         if step % 500 == 0:
-            cached = (shared_cache("views").nbytes + shared_cache("audio").nbytes) / 2**20
-            samples.append({"step": step, "rss_mb": rss_mb(), "cached_mb": cached})
+            caches = {k: shared_cache(k).nbytes / 2**20 for k in ("views", "audio", "rirs")}
+            cached = sum(caches.values())
+            samples.append({"step": step, "rss_mb": rss_mb(), "cached_mb": cached} | caches)
             print(json.dumps(samples[-1]), flush=True)
     out = {
         "machine": describe(),

@@ -149,3 +149,27 @@ def test_prewarmed_rir_tables_serve_a_fresh_process(tmp_path, monkeypatch):
     for n, h in [(0, 0), (4, 3)]:
         want = reference(ds, scene_id, goal, sound, n, h)
         assert np.array_equal(table.arrays["spectrogram"][n, h], want)
+
+
+def test_an_evicted_table_is_freed_at_once(fresh, monkeypatch):
+    """Tables hold no reference to themselves: dropped, or evicted from their cache, their
+    memory goes back without waiting for the cyclic garbage collector."""
+    import gc
+    import weakref
+
+    monkeypatch.setenv("AVNAV_RIR_CACHE_MB", "0.01")  # one goal's few RIRs at most
+    core = AudioGoalCore(dataset="tiny", split="train", sounds="unheard", visual="none")
+    scene_id, sound = core.scene_ids[0], core.sound_names[0]
+    first = core.audio_table(scene_id, 2, sound)
+    compute_missing([(first, 0, 0)])
+    spectra, rirs = weakref.ref(first), weakref.ref(first.rirs())
+    gc.disable()
+    try:
+        del first
+        assert spectra() is None  # no cycle through its compute function
+        second = core.audio_table(scene_id, 3, sound)
+        compute_missing([(second, 0, 0)])
+        core._rirs.trim()  # over budget: the older goal's table goes
+        assert rirs() is None
+    finally:
+        gc.enable()

@@ -61,12 +61,16 @@ class SpectrogramTable(NodeTable):
         stored: tuple[np.ndarray, dict[str, np.ndarray]] | None = None,
         save: Callable[[NodeTable], None] | None = None,
     ):
+        # No compute function: ``compute_many`` is overridden. (Passing the bound method
+        # would make a reference cycle, and evicted tables would keep their memory until the
+        # cyclic garbage collector ran: resident memory 1.5 GB -> 2.3 GB and growing over
+        # 6,000 steps of bench_memory.py's train-unheard, caches counting 0.5 GB.)
         super().__init__(
-            num_nodes, {"spectrogram": (shape, np.dtype(np.float32))}, self._of, stored, save
+            num_nodes, {"spectrogram": (shape, np.dtype(np.float32))}, None, stored, save
         )
         self.clip, self.fs, self.compute_rirs, self.rirs = clip, fs, compute_rirs, rirs
 
-    def _of(self, nodes: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
+    def compute_many(self, nodes: np.ndarray, headings: np.ndarray) -> dict[str, np.ndarray]:
         """Entries computed without storing anything (thread-safe): how prewarming fills
         whole tables. RIRs already in the goal's table are read, the others computed."""
         if self.rirs is None:

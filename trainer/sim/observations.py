@@ -43,14 +43,15 @@ def anonymous_array(shape: tuple[int, ...], dtype) -> np.ndarray:
 class NodeTable:
     """Per-view arrays of shape (num_nodes, 4 headings, ...), filled on first use.
 
-    ``compute(nodes, headings)`` returns the arrays for those (node, heading) pairs.
+    ``compute(nodes, headings)`` returns the arrays for those (node, heading) pairs; None
+    for a subclass that overrides ``compute_many``.
     """
 
     def __init__(
         self,
         num_nodes: int,
         shapes: dict[str, tuple[tuple[int, ...], np.dtype]],
-        compute: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]],
+        compute: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]] | None,
         stored: tuple[np.ndarray, dict[str, np.ndarray]] | None = None,
         save: Callable[[NodeTable], None] | None = None,
     ):
