@@ -15,6 +15,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from . import spectrum_store
+from .audio_tables import SpectrogramTable, rir_table
+from .batched_audio import full_spectrum
 from .datasets import Dataset, resolve_dataset
 from .episodes import Episode, sample_episode
 from .families import check_split
@@ -30,7 +32,6 @@ from .observations import (
     view_shapes,
 )
 from .render import IMAGE_SIZE
-from .spectrogram import binaural_spectrogram
 from .topdown import top_down_map
 
 VISUAL_MODES = ("depth", "rgb", "both", "none")
@@ -128,6 +129,8 @@ class AudioGoalCore:
         self._sampled = 0
         self._views = shared_cache("views")
         self._spectra = shared_cache("audio")
+        self._rirs = shared_cache("rirs")
+        self._clips: dict[str, np.ndarray] = {}  # full spectra of the sounds (batched_audio)
         self._sound_source = str(sound_folder or "procedural")
         self._fft_size = audio_fft_size(self.dataset.fs)
         sim_threads()  # a bad $AVNAV_SIM_THREADS fails here, not at the first step
@@ -249,29 +252,60 @@ class AudioGoalCore:
             table.fill_all(stored)
         return table
 
-    def audio_table(self, scene_id: str, goal: int, sound: str) -> NodeTable:
+    def audio_table(self, scene_id: str, goal: int, sound: str) -> SpectrogramTable:
         """The spectrograms of ``sound`` at ``goal`` heard from every (node, heading): read
-        from disk where stored (spectrum_store.py), computed on first use elsewhere."""
+        from disk where stored (spectrum_store.py), computed on first use elsewhere from the
+        goal's RIR table, which every sound played at that goal shares (audio_tables.py)."""
         ds = self.dataset
         n = ds.scene(scene_id).graph.num_nodes
+        if sound not in self._clips:
+            self._clips[sound] = full_spectrum(
+                ds.sounds.spectrum(sound, self._fft_size), self._fft_size
+            )
 
-        def compute(nodes: np.ndarray, headings: np.ndarray) -> dict:
-            rirs = ds.rirs_at(scene_id, goal, nodes, headings)
-            clip = ds.sounds.spectrum(sound, self._fft_size)
-            return {"spectrogram": binaural_spectrogram(binaural_audio(clip, rirs, ds.fs))}
+        def compute_rirs(nodes: np.ndarray, headings: np.ndarray) -> np.ndarray:
+            return ds.rirs_at(scene_id, goal, nodes, headings)
 
-        shape = (ds.spectrogram_shape, np.dtype(np.float32))
+        def kept_rirs() -> NodeTable:
+            return self._rirs.get((ds.name, scene_id, goal), lambda: self.goal_rirs(scene_id, goal))
+
+        # With one sound per goal (heard) a goal's RIRs are never read again: none are kept.
+        shared = self._rirs.budget > 0 and len(self.sound_names) > 1
+        clip, shape = self._clips[sound], ds.spectrogram_shape
+        args = (n, shape, clip, ds.fs, compute_rirs, kept_rirs if shared else None)
         if not spectrum_store.budget_bytes():
-            return NodeTable(n, {"spectrogram": shape}, compute)
+            return SpectrogramTable(*args)
         path = spectrum_store.table_path(ds.name, self._sound_source, scene_id, goal, sound)
-        stored = spectrum_store.load(path, n, ds.spectrogram_shape)
+        stored = spectrum_store.load(path, n, shape)
 
         def save(table: NodeTable) -> None:
             spectrum_store.save(path, table.ready, table.arrays["spectrogram"])
 
         if stored is not None:
             stored = (stored[0], {"spectrogram": stored[1]})
-        return NodeTable(n, {"spectrogram": shape}, compute, stored, save)
+        return SpectrogramTable(*args, stored, save)
+
+    def goal_rirs(self, scene_id: str, goal: int, save: bool = False) -> NodeTable:
+        """The binaural RIRs from ``goal`` to every (node, heading): read from disk where
+        ``avnav sim prewarm`` stored them, computed on first use elsewhere;
+        ``save``: the table writes itself back (the prewarm's: a cold unheard run computes
+        hundreds of RIRs a second, 353 KB each at 44.1 kHz, and writing them would soon fill
+        the store's cap)."""
+        ds = self.dataset
+        n = ds.scene(scene_id).graph.num_nodes
+
+        def compute(nodes: np.ndarray, headings: np.ndarray) -> np.ndarray:
+            return ds.rirs_at(scene_id, goal, nodes, headings)
+
+        if not spectrum_store.budget_bytes():
+            return rir_table(n, ds.fs, compute)
+        path = spectrum_store.rir_table_path(ds.name, scene_id, goal)
+        held = spectrum_store.load(path, n, (2, ds.fs))
+
+        def write(table: NodeTable) -> None:
+            spectrum_store.save(path, table.ready, table.arrays["rir"])
+
+        return rir_table(n, ds.fs, compute, held, write if save else None)
 
     # ---- stepping --------------------------------------------------------------------------
 
@@ -361,6 +395,7 @@ class AudioGoalCore:
         if compute_missing(jobs):
             self._views.trim()
             self._spectra.trim()
+            self._rirs.trim()
         for i in rows:
             agent = self.agents[i]
             for table in (agent.views, agent.spectra):
