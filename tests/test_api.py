@@ -25,6 +25,8 @@ def test_health_schema_and_presets(client):
         "concat",
         "crfn",
         "crfn-nofc",
+        "crfn-fixed",
+        "concat-matched",
         "concat-ln",
         "attention",
     }
