@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._sync import sync
+from ._sync import said, sync
 from ._transport import Refused, Unreachable
 
 
@@ -23,12 +23,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         for row in sync(args.folder, args.url):
-            if row.get("busy"):
-                print(f"{row['spool']}: in use by a live script (it sends it): left alone")
-            elif row.get("refused"):
-                print(f"{row['spool']}: refused, kept: {row['refused']}")
-            else:
-                print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
+            print(said(row))
     except (Unreachable, Refused, FileNotFoundError) as exc:
         print(f"avnav sync: {exc}", file=sys.stderr)
         return 1

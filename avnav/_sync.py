@@ -49,3 +49,12 @@ def sync(folder: str | os.PathLike, url: str | None = None, token: str | None = 
 
             shutil.rmtree(path, ignore_errors=True)
     return out
+
+
+def said(row: dict) -> str:
+    """What ``sync`` did with one spool, in one line (the CLI's and ``python -m avnav``'s)."""
+    if row.get("busy"):
+        return f"{row['spool']}: in use by a live script (it sends it): left alone"
+    if row.get("refused"):
+        return f"{row['spool']}: refused, kept: {row['refused']}"
+    return f"{row['spool']}: run {row['run']}, {row['points']:,} points sent"

@@ -218,6 +218,7 @@ def cmd_bundle_import(args) -> int:
 
 def cmd_sync(args) -> int:
     import avnav
+    from avnav._sync import said
     from avnav._transport import Refused, Unreachable
 
     try:
@@ -227,12 +228,7 @@ def cmd_sync(args) -> int:
     if args.json:
         print(json.dumps(rows))
     for row in [] if args.json else rows:
-        if row.get("busy"):
-            print(f"{row['spool']}: in use by a live script (it sends it): left alone")
-        elif row.get("refused"):
-            print(f"{row['spool']}: refused, kept: {row['refused']}")
-        else:
-            print(f"{row['spool']}: run {row['run']}, {row['points']:,} points sent")
+        print(said(row))
     if not rows:
         print(f"{args.folder}: no run spools to send")
     return 0

@@ -25,6 +25,11 @@ WORDS = "[^, ]+(,[^, ]+)*"
 MOST_DRAWN = 16  # runs a trajectory grid draws (columns)
 SPLIT = Query("test", description="test: each run's best val checkpoint (the protocol)")
 BLANK_MODE = Query(None, description="probe: what replaced the input (default: as stored)")
+# A paired comparison's parameters: GET /api/compare and its exports take the same.
+Metric = Literal["spl", "sr", "sna", "softspl"]
+RUNS_A = run_ids(description="comma-separated run ids of method A")
+RUNS_B = run_ids(description="comma-separated run ids of method B")
+MARGIN = Query(2.0, gt=0, le=100, description="equivalence margin, in points")
 
 
 @router.get("/api/aggregate/curves", response_model=CurvesOut)
@@ -55,11 +60,11 @@ def aggregate_table(
 
 @router.get("/api/compare", response_model=ComparisonOut)
 def compare(
-    a: str = run_ids(description="comma-separated run ids of method A"),
-    b: str = run_ids(description="comma-separated run ids of method B"),
-    metric: Literal["spl", "sr", "sna", "softspl"] = "spl",
+    a: str = RUNS_A,
+    b: str = RUNS_B,
+    metric: Metric = "spl",
     split: Split = SPLIT,
-    margin: float = Query(2.0, gt=0, le=100, description="equivalence margin, in points"),
+    margin: float = MARGIN,
     blank: Literal["audio", "visual"] | None = Query(None, description="modality probe"),
     blank_mode: BlankMode | None = BLANK_MODE,
     store: Store = Depends(get_store),
@@ -110,11 +115,11 @@ def _download(body: bytes, fmt: str, name: str) -> Response:
 )
 def export_paired_figure(
     fmt: Literal["pdf", "svg", "png", "csv"],
-    a: str = run_ids(description="comma-separated run ids of method A"),
-    b: str = run_ids(description="comma-separated run ids of method B"),
-    metric: Literal["spl", "sr", "sna", "softspl"] = "spl",
+    a: str = RUNS_A,
+    b: str = RUNS_B,
+    metric: Metric = "spl",
     split: Split = SPLIT,
-    margin: float = Query(2.0, gt=0, le=100, description="equivalence margin, in points"),
+    margin: float = MARGIN,
     width: Width = "one",
     store: Store = Depends(get_store),
 ):
@@ -130,11 +135,11 @@ def export_paired_figure(
     responses={200: {"content": {"application/x-tex": {}}}},
 )
 def export_paired_table(
-    a: str = run_ids(description="comma-separated run ids of method A"),
-    b: str = run_ids(description="comma-separated run ids of method B"),
-    metric: Literal["spl", "sr", "sna", "softspl"] = "spl",
+    a: str = RUNS_A,
+    b: str = RUNS_B,
+    metric: Metric = "spl",
     split: Split = SPLIT,
-    margin: float = Query(2.0, gt=0, le=100, description="equivalence margin, in points"),
+    margin: float = MARGIN,
     store: Store = Depends(get_store),
 ):
     """The paired comparison as a LaTeX table (booktabs): each same-seed pair, A - B with
