@@ -136,23 +136,36 @@ def _rows(group: dict, series: str, extra: list) -> list[list]:
 CURVE_HEADER = ["panel", "group", "series", "step", "mean", "lower", "upper", "n_runs"]
 
 
-def ema(values, weight: float) -> list[float | None]:
+def ema(values, weight: float, x=None) -> list[float | None]:
     """Debiased exponential moving average, as the dashboard draws it (series.ts ``ema``):
     ``weight`` in [0, 1), 0 leaves the values as they are; gaps (None / NaN) stay gaps and do
-    not reset the average."""
+    not reset the average. With ``x`` the average runs by x: a point ``dx`` after the previous
+    one decays it by ``weight ** (dx / step)``, ``step`` the median spacing of the finite
+    points, so uneven val checks are smoothed by distance (even spacing: the same numbers)."""
     w = min(max(weight, 0.0), 0.999)
     if w == 0:
         return list(values)
+    xs = list(range(len(values))) if x is None else list(x)
+    finite = [v is not None and bool(np.isfinite(v)) for v in values]
+    step = _median_spacing([xi for xi, ok in zip(xs, finite, strict=True) if ok])
     out: list[float | None] = []
-    last, seen = 0.0, 0
-    for v in values:
-        if v is None or not np.isfinite(v):
+    last = norm = 0.0
+    prev = None
+    for xi, v, ok in zip(xs, values, finite, strict=True):
+        if not ok:
             out.append(None)
             continue
-        last = last * w + (1 - w) * v
-        seen += 1
-        out.append(last / (1 - w**seen))
+        d = w if prev is None else w ** ((xi - prev) / step)
+        last = last * d + (1 - d) * v
+        norm = norm * d + (1 - d)
+        prev = xi
+        out.append(last / norm)
     return out
+
+
+def _median_spacing(xs: list) -> float:
+    gaps = [b - a for a, b in zip(xs, xs[1:], strict=False) if b > a]
+    return float(np.median(gaps)) if gaps else 1.0
 
 
 def smoothed(group: dict, weight: float) -> dict:

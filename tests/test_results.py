@@ -157,6 +157,11 @@ def test_the_export_smooths_as_the_dashboard_does(client, runs):
     assert ema([0, 1], 0.5) == pytest.approx([0, 2 / 3])
     out = ema([2, None, 2, float("nan"), 4], 0.5)
     assert out[1] is None and out[3] is None and out[4] == pytest.approx(2.75 / 0.875)
+    # By x (frontend/tests/series.test.ts has the same cases): uneven points decay by distance.
+    assert ema([0, 1, 1], 0.5, [0, 1, 3]) == pytest.approx(
+        [0, 0.5401880482872456, 0.857142857142857]
+    )
+    assert ema([1, 3, 5, 7], 0.6, [0, 10, 20, 30]) == pytest.approx(ema([1, 3, 5, 7], 0.6))
     ids = ",".join(map(str, runs))
     params = {"runs": ids, "keys": "fusion/beta_v"}
 

@@ -99,24 +99,51 @@ export function pointsByKey(points: LivePoint[], axis: Axis = "update"): Map<str
  * Exponential moving average with TensorBoard's debiasing (the first points are not pulled
  * towards 0). `weight` in [0, 1): 0 returns the values unchanged. Gaps (null / NaN) stay gaps
  * and do not reset the average.
+ *
+ * With `x`, the average is taken by x, not by index, so unevenly spaced points (val checks
+ * every 50 updates, then a resumed run's denser ones) decay by the distance between them: a
+ * point `dx` after the previous one decays it by `weight ** (dx / step)`, `step` being the
+ * median spacing of the finite points. On evenly spaced points both give the same numbers.
+ * backend/export.py `ema` computes the same (the exports draw what the page shows).
  */
-export function ema(values: readonly (number | null)[], weight: number): (number | null)[] {
+export function ema(values: readonly (number | null)[], weight: number, x?: readonly number[]): (number | null)[] {
   const w = Math.min(Math.max(weight, 0), 0.999);
   if (w === 0) return values.slice();
+  const at = (i: number) => (x ? x[i] : i);
+  const finite = (v: number | null | undefined): v is number => v !== null && v !== undefined && Number.isFinite(v);
+  const step = medianSpacing(values.map((v, i) => (finite(v) ? at(i) : null)));
   const out: (number | null)[] = new Array(values.length);
   let last = 0;
-  let seen = 0;
+  let norm = 0;
+  let prev: number | null = null;
   for (let i = 0; i < values.length; i++) {
     const v = values[i];
-    if (v === null || !Number.isFinite(v)) {
+    if (!finite(v)) {
       out[i] = null;
       continue;
     }
-    last = last * w + (1 - w) * v;
-    seen++;
-    out[i] = last / (1 - w ** seen);
+    const d = prev === null ? w : w ** ((at(i) - prev) / step);
+    last = last * d + (1 - d) * v;
+    norm = norm * d + (1 - d);
+    prev = at(i);
+    out[i] = last / norm;
   }
   return out;
+}
+
+/** The median positive distance between consecutive xs (nulls skipped); 1 when there is none. */
+function medianSpacing(xs: readonly (number | null)[]): number {
+  const gaps: number[] = [];
+  let prev: number | null = null;
+  for (const x of xs) {
+    if (x === null) continue;
+    if (prev !== null && x > prev) gaps.push(x - prev);
+    prev = x;
+  }
+  if (!gaps.length) return 1;
+  gaps.sort((a, b) => a - b);
+  const mid = gaps.length >> 1;
+  return gaps.length % 2 ? gaps[mid] : (gaps[mid - 1] + gaps[mid]) / 2;
 }
 
 /**

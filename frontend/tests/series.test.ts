@@ -128,6 +128,15 @@ describe("ema", () => {
     // Third real value: last = 0.5*1.5 + 0.5*4 = 2.75; debias 1 - 0.125 -> 3.142857...
     expect(out[4]).toBeCloseTo(2.75 / 0.875, 10);
   });
+
+  it("smooths by x: uneven points decay by their distance (tests/test_results.py has the same cases)", () => {
+    // Median spacing 1.5: the second point decays the first by 0.5 ** (1 / 1.5), the third by 0.5 ** (2 / 1.5).
+    const out = ema([0, 1, 1], 0.5, [0, 1, 3]);
+    expect(out[1]).toBeCloseTo(0.5401880482872456, 12);
+    expect(out[2]).toBeCloseTo(0.8571428571428571, 12);
+    // Evenly spaced xs give the index EMA whatever the spacing.
+    expect(ema([1, 3, 5, 7], 0.6, [0, 10, 20, 30])).toEqual(ema([1, 3, 5, 7], 0.6));
+  });
 });
 
 describe("align", () => {
