@@ -459,6 +459,33 @@ def _bind_options() -> argparse.ArgumentParser:
     return parent
 
 
+def cmd_export_video(args) -> int:
+    import sys
+
+    from tqdm import tqdm
+
+    from . import video
+
+    out = args.out or Path(f"run{args.run}-episode{args.episode}.mp4")
+    fmt = out.suffix.lower().lstrip(".")
+    if fmt not in video.FORMATS:
+        raise ValueError(f"--out {out}: end it in .mp4, .gif or .webp (the format)")
+    walks = video.walks(_store(), args.run, args.episode, args.baseline)
+    steps = max(w.steps for w in walks)
+    with tqdm(total=steps, desc=out.name, unit="step", file=sys.stderr) as bar:
+
+        def progress(done: int, _: int) -> None:
+            bar.update(done - bar.n)
+
+        try:
+            body = video.render(walks, fmt, args.view, args.fps, progress)
+        except KeyError as exc:  # an episode id the dataset's fixed set lacks
+            raise ValueError(f"{exc.args[0]}: its frames cannot be re-created") from None
+    out.write_bytes(body)
+    print(f"{out}: {steps} steps at {args.fps} per second, {len(body) / 1e6:.2f} MB")
+    return 0
+
+
 def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     bind = _bind_options()
     p = sub.add_parser(
@@ -665,6 +692,28 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         help="stop once no run is queued or running (a dead worker's runs are waited for)",
     )
     p.set_defaults(func=cmd_worker)
+
+    p = sub.add_parser("export", help="export an episode as a video (more exports: the API)")
+    exports = p.add_subparsers(dest="export_command", required=True, metavar="WHAT")
+    q = exports.add_parser(
+        "video",
+        help="an evaluation episode as MP4 (with its sound), GIF or WebP",
+        description="The agent's depth (or RGB) view, the top-down map with the path so far "
+        "and a title line (method, episode, SPL), a step per 1/FPS s; in an MP4 also the "
+        "binaural audio heard at each step (the first 1/FPS s of its 1 s clip). With "
+        "--baseline, that run's walk of the same episode beside it. docs/VIDEO.md.",
+    )
+    q.add_argument("run", type=int, metavar="RUN", help="the run")
+    q.add_argument(
+        "episode", type=int, metavar="EPISODE", help="the episode's row id (as in the API's URLs)"
+    )
+    q.add_argument("--baseline", type=int, metavar="RUN", help="side by side with this run")
+    q.add_argument(
+        "--out", type=Path, help="the file; .mp4, .gif or .webp (default RUN-EPISODE.mp4)"
+    )
+    q.add_argument("--fps", type=int, default=4, help="steps per second, 1 to 30 (default 4)")
+    q.add_argument("--view", choices=("depth", "rgb"), default="depth", help="what the agent sees")
+    q.set_defaults(func=cmd_export_video)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

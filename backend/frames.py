@@ -21,11 +21,14 @@ SCALE = 2  # pixels per observation pixel
 AUDIO_GAIN = 0.5
 
 
+VIEWS = ("depth", "rgb")  # what an agent can see, as the episode views and videos show it
+
+
 @functools.lru_cache(maxsize=8)
-def _core(dataset: str, split: str, sounds: str):
+def _core(dataset: str, split: str, sounds: str, visual: str = "depth"):
     from trainer.sim import AudioGoalCore
 
-    return AudioGoalCore(dataset, split, sounds, visual="depth", audio=True), threading.Lock()
+    return AudioGoalCore(dataset, split, sounds, visual=visual, audio=True), threading.Lock()
 
 
 def _depth_image(depth: np.ndarray) -> Image.Image:
@@ -44,9 +47,26 @@ def _spectrogram_image(spec: np.ndarray, height: int) -> Image.Image:
     return Image.fromarray(rgb).resize((width, height), Image.NEAREST)
 
 
+def _rgb_image(rgb: np.ndarray) -> Image.Image:
+    return Image.fromarray(rgb).resize((rgb.shape[1] * SCALE, rgb.shape[0] * SCALE))
+
+
+def view_image(
+    dataset: str, split: str, sounds: str, episode_id: str, pose, view: str = "depth"
+) -> Image.Image:
+    """What ``episode_id``'s agent sees at ``pose``, as the episode view shows it (``view`` is
+    "depth", brighter = farther, or "rgb"), ``SCALE`` times the observation's size."""
+    if view not in VIEWS:
+        raise ValueError(f"view={view!r} is not one of {VIEWS}")
+    core, lock = _core(dataset, split, sounds, view)
+    with lock:
+        obs = core.observation_at(episode_id, float(pose[0]), float(pose[1]), float(pose[2]))
+    return _depth_image(obs["depth"]) if view == "depth" else _rgb_image(obs["rgb"])
+
+
 def frame_png(dataset: str, split: str, sounds: str, episode_id: str, pose) -> bytes:
     """Depth frame and binaural spectrogram of ``episode_id`` at ``pose`` = (x, y, heading)."""
-    core, lock = _core(dataset, split, sounds)
+    core, lock = _core(dataset, split, sounds, "depth")
     with lock:
         obs = core.observation_at(episode_id, float(pose[0]), float(pose[1]), float(pose[2]))
     depth = _depth_image(obs["depth"])
@@ -59,17 +79,24 @@ def frame_png(dataset: str, split: str, sounds: str, episode_id: str, pose) -> b
     return buf.getvalue()
 
 
-def episode_wav(dataset: str, split: str, sounds: str, episode_id: str, pose) -> bytes:
-    """The 1 s of binaural audio (stereo, left first, 16-bit PCM at the dataset's rate) that
-    ``episode_id``'s agent hears at ``pose`` = (x, y, heading): what its spectrogram shows."""
-    core, lock = _core(dataset, split, sounds)
+def episode_pcm(
+    dataset: str, split: str, sounds: str, episode_id: str, pose
+) -> tuple[np.ndarray, int]:
+    """The 1 s of binaural audio ``episode_id``'s agent hears at ``pose`` = (x, y, heading),
+    what its spectrogram shows: 16-bit samples (2 ears, left first; fs of them) and fs."""
+    core, lock = _core(dataset, split, sounds, "depth")
     with lock:
         audio = core.audio_at(episode_id, float(pose[0]), float(pose[1]), float(pose[2]))
-    pcm = np.round(np.clip(audio * AUDIO_GAIN, -1.0, 1.0) * 32767).astype("<i2")
+    return np.round(np.clip(audio * AUDIO_GAIN, -1.0, 1.0) * 32767).astype("<i2"), core.dataset.fs
+
+
+def episode_wav(dataset: str, split: str, sounds: str, episode_id: str, pose) -> bytes:
+    """``episode_pcm`` as a WAV: stereo (left first), 16-bit PCM at the dataset's rate."""
+    pcm, fs = episode_pcm(dataset, split, sounds, episode_id, pose)
     buf = io.BytesIO()
     with wave.open(buf, "wb") as out:
         out.setnchannels(2)
         out.setsampwidth(2)
-        out.setframerate(core.dataset.fs)
+        out.setframerate(fs)
         out.writeframes(pcm.T.tobytes())  # frames interleave the ears
     return buf.getvalue()

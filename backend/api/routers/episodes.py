@@ -7,7 +7,7 @@ from typing import Literal
 from fastapi import APIRouter, Depends, HTTPException, Path, Query
 from fastapi.responses import Response
 
-from ... import queries
+from ... import queries, video
 from ...frames import episode_wav, frame_png
 from ...maps import scene_plan
 from ...store import Store
@@ -121,4 +121,47 @@ def floor_plan(
         FloorPlanOut(**plan).model_dump_json(),
         media_type="application/json",
         headers={"Cache-Control": "max-age=3600"},  # a scene never changes within a version
+    )
+
+
+@router.get(
+    "/api/runs/{run_id}/episodes/{row_id}/video.{fmt}",
+    response_class=Response,
+    responses={200: {"content": {m: {} for m in video.MEDIA_TYPES.values()}}},
+)
+def episode_video(
+    run_id: RunId,
+    fmt: Literal["mp4", "gif", "webp"],
+    row_id: int = STEP,
+    baseline: int | None = Query(
+        None, ge=0, le=MAX_ID, description="side by side with this run's walk of the episode"
+    ),
+    fps: int = Query(
+        4, ge=1, le=video.MAX_STEPS_PER_SECOND, description="steps per second (a frame a step)"
+    ),
+    view: Literal["depth", "rgb"] = "depth",
+    store: Store = Depends(get_store),
+):
+    """The episode as a video: the agent's view, the top-down map with the path so far and a
+    title line (method, episode, SPL), a step per 1/``fps`` s. ``mp4``: H.264 + stereo AAC of
+    what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
+    silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
+    right (the shorter walk holds its last frame; the sound is this run's)."""
+    try:
+        walks = video.walks(store, run_id, row_id, baseline)
+        body = video.render(walks, fmt, view, fps)
+    except video.NotFound as exc:
+        raise HTTPException(404, str(exc)) from None
+    except video.CannotRender as exc:
+        raise HTTPException(409, str(exc)) from None
+    except KeyError as exc:  # an episode id the dataset's fixed set lacks
+        raise HTTPException(409, f"{exc.args[0]}: its frames cannot be re-created") from None
+    name = video.filename(walks, run_id, fmt, baseline)
+    return Response(
+        body,
+        media_type=video.MEDIA_TYPES[fmt],
+        headers={
+            "Content-Disposition": f'inline; filename="{name}"',
+            "Cache-Control": "max-age=3600",
+        },
     )
