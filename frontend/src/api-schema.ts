@@ -200,6 +200,17 @@ export interface paths {
      */
     get: operations["episode_frame_api_runs__run_id__episodes__row_id__frame_png_get"];
   };
+  "/api/runs/{run_id}/episodes/{row_id}/video.{fmt}": {
+    /**
+     * Episode Video
+     * @description The episode as a video: the agent's view, the top-down map with the path so far and a
+     * title line (method, episode, SPL), a step per 1/``fps`` s. ``mp4``: H.264 + stereo AAC of
+     * what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
+     * silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
+     * right (the shorter walk holds its last frame; the sound is this run's).
+     */
+    get: operations["episode_video_api_runs__run_id__episodes__row_id__video__fmt__get"];
+  };
   "/api/runs/{run_id}/evaluations": {
     /**
      * Run Evaluations
@@ -4117,6 +4128,90 @@ export interface operations {
       200: {
         content: {
           "image/png": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Episode Video
+   * @description The episode as a video: the agent's view, the top-down map with the path so far and a
+   * title line (method, episode, SPL), a step per 1/``fps`` s. ``mp4``: H.264 + stereo AAC of
+   * what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
+   * silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
+   * right (the shorter walk holds its last frame; the sound is this run's).
+   */
+  episode_video_api_runs__run_id__episodes__row_id__video__fmt__get: {
+    parameters: {
+      query?: {
+        /** @description side by side with this run's walk of the episode */
+        baseline?: number | null;
+        /** @description steps per second (a frame a step) */
+        fps?: number;
+        view?: "depth" | "rgb";
+      };
+      path: {
+        /** @description run id */
+        run_id: number;
+        fmt: "mp4" | "gif" | "webp";
+        /** @description the episode row's id */
+        row_id: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "image/gif": unknown;
+          "image/webp": unknown;
+          "video/mp4": unknown;
         };
       };
       /** @description a Host this server does not answer */

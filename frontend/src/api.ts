@@ -192,6 +192,47 @@ export const urls = {
     withQuery(fmt === "tex" ? "/api/export/tables/paired.tex" : `/api/export/figures/paired.${fmt}`, query),
 };
 
+/** An episode's video (mp4 with its sound; gif or webp silent), rendered by the server. */
+export function videoUrl(runId: number, rowId: number, fmt: "mp4" | "gif" | "webp", query: Query = {}): string {
+  return withQuery(`/api/runs/${runId}/episodes/${rowId}/video.${fmt}`, query);
+}
+
+/** A GET of a file as a Blob, reporting the bytes received (and the total when the server
+ * says it) as they arrive; a 4xx/5xx is an ApiError with the API's detail. */
+export async function fetchBlob(path: string, onBytes?: (received: number, total: number | null) => void, signal?: AbortSignal): Promise<Blob> {
+  let response: Response;
+  try {
+    response = await fetch(path, { signal });
+  } catch (err) {
+    if ((err as Error).name === "AbortError") throw err;
+    throw new ApiError(0, "the API cannot be reached. Is AVNav Lab running?");
+  }
+  if (!response.ok) {
+    const text = await response.text();
+    let detail = response.statusText;
+    try {
+      const obj = JSON.parse(text) as { detail?: unknown };
+      if (typeof obj.detail === "string") detail = obj.detail;
+    } catch {
+      if (text) detail = text;
+    }
+    throw new ApiError(response.status, detail);
+  }
+  const total = Number(response.headers.get("content-length")) || null;
+  if (!response.body) return response.blob();
+  const reader = response.body.getReader();
+  const chunks: Uint8Array[] = [];
+  let received = 0;
+  for (;;) {
+    const { done, value } = await reader.read();
+    if (done) break;
+    chunks.push(value);
+    received += value.length;
+    onBytes?.(received, total);
+  }
+  return new Blob(chunks as BlobPart[], { type: response.headers.get("content-type") ?? "" });
+}
+
 /** Runs `fn` over `items` with at most `limit` requests in flight (lists of many runs). */
 export async function mapLimit<T, R>(items: T[], limit: number, fn: (item: T) => Promise<R>): Promise<R[]> {
   const out: R[] = new Array(items.length);

@@ -1,6 +1,6 @@
 // The opened evaluation episode: its top-down view with a time slider, the depth frame,
 // spectrogram and binaural audio of the chosen step, and the same episode walked by another run.
-import { api, urls } from "./api";
+import { api, fetchBlob, urls, videoUrl } from "./api";
 import { append, clear, empty, errorBox, exportLink, h, loading } from "./dom";
 import { isExternal } from "./external";
 import { int, num, pct } from "./format";
@@ -32,6 +32,7 @@ export function episodeDetail(
     "aria-label": "compare with run",
     onchange: () => {
       baseline = baselineSel.value ? Number(baselineSel.value) : null;
+      resetVideo();
       if (opened) {
         void showCompare(opened);
         onShow(opened, baseline);
@@ -89,6 +90,98 @@ export function episodeDetail(
     tick();
     playing = setInterval(tick, 1000); // a step per second: each clip is 1 s
   });
+
+  // The episode as a video (the view, the map and the sound, step by step), rendered by the
+  // server: fetched with a spinner and the bytes received, then saved and shown.
+  const videoView = h("select", { id: "video-view", "aria-label": "what the agent sees" }, h("option", { value: "depth" }, "depth"), h("option", { value: "rgb" }, "RGB"));
+  const videoFps = h("input", { id: "video-fps", type: "number", min: 1, max: 30, step: 1, value: 4, "aria-label": "steps per second" }) as HTMLInputElement;
+  const videoButton = h("button", { id: "export-video", class: "btn btn-small", type: "button" }, "Export video (MP4)");
+  const videoStatus = h("div", { id: "video-status", class: "video-status", "aria-live": "polite" });
+  const slideLinks = h("span", { class: "video-slides" });
+  const videoRow = h(
+    "div",
+    { class: "video-row", id: "video-export" },
+    h("span", { class: "exports-label" }, "Video:"),
+    h("label", {}, "view ", videoView),
+    h("label", {}, "steps/s ", videoFps),
+    videoButton,
+    slideLinks,
+  );
+  let videoSeq = 0;
+  let videoObjectUrl: string | null = null;
+  const videoQuery = () => ({ baseline, fps: videoFps.value, view: videoView.value });
+  function videoName(ep: Episode, fmt: string): string {
+    const side = baseline === null ? "" : `-vs-run${baseline}`;
+    return `run${ep.run_id}${side}-episode${ep.episode_id.replace(/[^\w-]/g, "_")}.${fmt}`;
+  }
+  function resetVideo(): void {
+    videoSeq += 1;
+    clear(videoStatus);
+    videoButton.disabled = false;
+    if (videoObjectUrl) URL.revokeObjectURL(videoObjectUrl);
+    videoObjectUrl = null;
+    if (!opened) return;
+    const ep = opened;
+    videoButton.textContent = baseline === null ? "Export video (MP4)" : `Export video beside run #${baseline} (MP4)`;
+    clear(slideLinks);
+    slideLinks.append(
+      h("span", { class: "muted" }, "silent, for slides: "),
+      ...(["gif", "webp"] as const).map((fmt) => {
+        const a = exportLink("episode-video", fmt, videoUrl(ep.run_id, ep.id, fmt, videoQuery()), fmt === "webp" ? "WebP" : "GIF");
+        a.download = videoName(ep, fmt);
+        return a;
+      }),
+    );
+  }
+  videoView.addEventListener("change", resetVideo);
+  videoFps.addEventListener("change", resetVideo);
+  videoButton.addEventListener("click", () => void exportVideo());
+  async function exportVideo(): Promise<void> {
+    if (!opened) return;
+    const ep = opened;
+    const fps = Number(videoFps.value);
+    if (!Number.isInteger(fps) || fps < 1 || fps > 30) {
+      clear(videoStatus);
+      videoStatus.append(h("div", { class: "state state-error", role: "alert" }, "Steps per second: a whole number from 1 to 30."));
+      return;
+    }
+    resetVideo();
+    const seq = videoSeq;
+    videoButton.disabled = true;
+    const started = Date.now();
+    const bar = h("progress", { id: "video-progress", max: 1 }) as HTMLProgressElement;
+    bar.removeAttribute("value"); // indeterminate while the server renders
+    const text = h("span", {}, `Rendering ${ep.trajectory.length} steps…`);
+    videoStatus.append(h("div", { class: "state state-loading", role: "status" }, h("span", { class: "spinner" }), text, bar));
+    const timer = setInterval(() => {
+      if (bar.hasAttribute("value")) return;
+      text.textContent = `Rendering ${ep.trajectory.length} steps… ${Math.round((Date.now() - started) / 1000)} s`;
+    }, 1000);
+    try {
+      const blob = await fetchBlob(videoUrl(ep.run_id, ep.id, "mp4", videoQuery()), (received, total) => {
+        if (seq !== videoSeq) return;
+        if (total) bar.value = received / total;
+        text.textContent = `Downloading ${(received / 1e6).toFixed(1)} MB`;
+      });
+      if (disposed || seq !== videoSeq) return;
+      clear(videoStatus);
+      videoObjectUrl = URL.createObjectURL(blob);
+      const name = videoName(ep, "mp4");
+      const save = h("a", { id: "video-download", class: "btn btn-small", href: videoObjectUrl, download: name }, `Save ${name} again`);
+      videoStatus.append(
+        h("div", { class: "muted" }, `${name}: ${(blob.size / 1e6).toFixed(2)} MB, made in ${((Date.now() - started) / 1000).toFixed(1)} s. `, save),
+        h("video", { id: "video-preview", class: "video-preview", src: videoObjectUrl, controls: true, preload: "metadata" }),
+      );
+      save.click(); // the download itself
+    } catch (err) {
+      if (disposed || seq !== videoSeq) return;
+      clear(videoStatus);
+      videoStatus.append(errorBox(err, () => void exportVideo()));
+    } finally {
+      clearInterval(timer);
+      if (seq === videoSeq) videoButton.disabled = false;
+    }
+  }
 
   // Other runs to compare with, the same task first (concat baselines on top of each block).
   void api
@@ -197,10 +290,13 @@ export function episodeDetail(
       frame,
       frameNote,
       audioRow,
+      recreatable ? videoRow : null,
+      recreatable ? videoStatus : null,
       h("div", { class: "baseline-row" }, h("label", { for: "baseline" }, "Compare with baseline"), baselineSel),
       compareBox,
     ]);
     setStep(0);
+    resetVideo();
     void showCompare(ep);
     onShow(ep, baseline);
   }
@@ -270,6 +366,7 @@ export function episodeDetail(
     destroy() {
       disposed = true;
       stopPlaying();
+      if (videoObjectUrl) URL.revokeObjectURL(videoObjectUrl);
     },
   };
 }
