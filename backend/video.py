@@ -204,7 +204,7 @@ def _panel(walk: Walk, maps: _MapMaker, t: int, view: str) -> Image.Image:
     seen = view_image(
         walk.dataset, walk.split, walk.sounds, walk.episode_id, walk.trajectory[t], view
     )
-    out.paste(seen.convert("RGB").resize((VIEW_SIZE, VIEW_SIZE)), (0, TITLE_HEIGHT))
+    out.paste(seen.convert("RGB").resize((VIEW_SIZE, VIEW_SIZE), Image.BILINEAR), (0, TITLE_HEIGHT))
     m = maps.at(t)
     out.paste(
         m, (VIEW_SIZE + (VIEW_SIZE - m.width) // 2, TITLE_HEIGHT + (VIEW_SIZE - m.height) // 2)
@@ -302,6 +302,7 @@ def _mp4(ws: list[Walk], view: str, sps: int, progress: Progress | None) -> byte
             video.options = {"crf": "20", "preset": "veryfast"}
             audio = out.add_stream("aac", rate=fs, layout="stereo")
             audio.bit_rate = AUDIO_BIT_RATE
+            audio.options = {"aac_coder": "fast"}  # 1/7 of twoloop's time; AAC-LC still
             start = 0
             for t, (image, pcm) in enumerate(zip(frames(ws, view), sound, strict=True)):
                 frame = av.VideoFrame.from_ndarray(image, format="rgb24")
