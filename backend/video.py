@@ -171,8 +171,7 @@ class _MapMaker:
     """A walk's top-down map at each step: the scene and its path so far, the agent marked."""
 
     def __init__(self, walk: Walk):
-        from trainer.sim import resolve_dataset
-        from trainer.sim.topdown import MapFrame
+        from trainer.sim import MapFrame, resolve_dataset
 
         try:
             self.scene = resolve_dataset(walk.dataset).scene(walk.scene_id)

@@ -1,7 +1,7 @@
 """The episode view's "Export video" button in real headless Chromium against a live
 ``avnav serve``: it renders with a spinner, downloads the MP4 and shows it (a video of the
 episode's length); a baseline that lacks the episode gets the API's reason. Screenshots go to
-test-artifacts/screenshots/video-*.png (desktop 1280 px and phone 390 px).
+test-artifacts/screenshots/video-episode-view-*.png (desktop 1280 px and phone 390 px).
 """
 
 from pathlib import Path
@@ -56,10 +56,9 @@ def browser():
         b.close()
 
 
-@pytest.mark.parametrize("width", [1280, 390])
-def test_export_video_button_downloads_and_shows_the_episode(served, browser, width):
+def test_export_video_button_downloads_and_shows_the_episode(served, browser):
     base, (run, baseline, other), steps = served
-    context = browser.new_context(viewport={"width": width, "height": 900}, accept_downloads=True)
+    context = browser.new_context(viewport={"width": 1280, "height": 900}, accept_downloads=True)
     context.set_default_timeout(90_000)  # a loaded 2-core machine is slow, not broken
     page = context.new_page()
     errors: list[str] = []
@@ -94,6 +93,12 @@ def test_export_video_button_downloads_and_shows_the_episode(served, browser, wi
     gif = page.locator("a.export[data-format=gif]").get_attribute("href")
     assert gif.endswith(f"video.gif?baseline={baseline}&fps=2&view=depth"), gif
     SHOTS.mkdir(parents=True, exist_ok=True)  # the episode view, not the whole run page
-    page.locator(".episode-detail").screenshot(path=str(SHOTS / f"video-episode-view-{width}.png"))
+    page.add_style_tag(content=".topbar { position: static !important; }")  # not drawn over it
+    for width in (1280, 390):  # desktop, then the same page on a phone
+        page.set_viewport_size({"width": width, "height": 900})
+        preview = page.locator("#video-preview").bounding_box()
+        assert preview and preview["width"] <= width  # the player fits the screen
+        shot = SHOTS / f"video-episode-view-{width}.png"
+        page.locator(".episode-detail").screenshot(path=str(shot))
     context.close()
     assert not errors, errors
