@@ -4,6 +4,7 @@ the silent GIF / WebP, bad input, and ``avnav export video``."""
 
 import io
 import wave
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from conftest import episode_row
 av = pytest.importorskip("av")
 
 FPS = 4  # steps per second (the default)
+SHOTS = Path(__file__).resolve().parents[1] / "test-artifacts" / "screenshots"
 
 
 def oracle_walk(episode_id: str) -> tuple[list, list]:
@@ -144,6 +146,8 @@ def test_an_episode_s_mp4_has_a_frame_per_step_and_the_sound_the_api_serves(clie
 
 
 def test_side_by_side_with_the_baseline_s_walk_of_the_episode(client, finished):
+    from PIL import Image
+
     run, baseline, _, (row, _), path, turned = finished
     r = client.get(
         f"/api/runs/{run}/episodes/{row}/video.mp4", params={"baseline": baseline, "fps": 2}
@@ -154,6 +158,8 @@ def test_side_by_side_with_the_baseline_s_walk_of_the_episode(client, finished):
     assert (got["width"], got["height"]) == (1280, 360)
     assert len(got["frames"]) == len(turned) == len(path) + 4  # the longer walk's steps
     first, last = got["frames"][0].astype(float), got["frames"][-1].astype(float)
+    SHOTS.mkdir(parents=True, exist_ok=True)  # a decoded frame, to look at
+    Image.fromarray(got["frames"][len(path) // 2]).save(SHOTS / "video-frame.png")
     # Both panels are drawn: a view and a map on either side.
     for half in (first[40:, :640], first[40:, 640:]):
         assert half[:, :320].std() > 10 and half[:, 320:].std() > 20
