@@ -146,3 +146,25 @@ def preset_config(name: str, **overrides) -> RunConfig:
         hint = f" (did you mean {', '.join(close)}?)" if close else ""
         raise ValueError(f"preset {name!r} is unknown{hint}; `avnav presets` lists them")
     return make_config(PRESETS[name]["config"], **overrides)
+
+
+# ---- sweep presets: a preset, a grid and seeds, queued together as one sweep ----------------
+# The paper's beta_init ablation: CRFN with its modality weights starting at 0.1, 0.2 and 0.3
+# (the values of the "beta_init 0.1/0.2/0.3" presets above; 0.2 is the paper's default). The
+# paper does not say how many seeds; 3 is the least that gives a Student-t interval with more
+# than one degree of freedom (`--seeds` / the form's seeds change it).
+BETA_INITS = [0.1, 0.2, 0.3]
+SWEEP_PRESETS: dict[str, dict] = {
+    f"beta_init{_suffix}": {
+        "label": f"CRFN's beta_init ablation, 0.1/0.2/0.3 x {_seeds} seeds ({_where})",
+        "preset": _preset,
+        "grid": {"beta_init": BETA_INITS},
+        "seeds": _seeds,
+    }
+    for _suffix, _preset, _seeds, _where in (
+        ("", "replica-depth-crfn", 3, "Replica, the paper's scale"),
+        ("-mp3d", "mp3d-depth-crfn", 3, "MP3D, the paper's scale"),
+        ("-quick", "replica-depth-crfn-quick", 3, "replica-like, CPU-sized"),
+        ("-smoke", "smoke", 2, "tiny smoke runs, for tests"),
+    )
+}

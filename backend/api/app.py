@@ -35,6 +35,7 @@ from .routers import (
     results,
     runs,
     shipped,
+    sweep_view,
     sweeps,
     viewer,
 )
@@ -149,8 +150,9 @@ def create_app(
     async def store_error(_: Request, exc: StoreError):
         return _problem(503, str(exc))
 
-    for module in (meta, runs, client, queue, sweeps, metrics, episodes, events, results, shipped,
-                   viewer):  # fmt: skip
+    # sweep_view before results: its figure path is more specific than results' {name}.{fmt}.
+    for module in (meta, runs, client, queue, sweeps, sweep_view, metrics, episodes, events,
+                   results, shipped, viewer):  # fmt: skip
         app.include_router(module.router)
 
     if (FRONTEND_DIST / "index.html").is_file():

@@ -607,3 +607,78 @@ class ComparisonOut(Out):
     checkpoints: dict[str, int] = Field(description="run id -> the update it was scored at")
     probability_of_improvement: IntervalOut
     sensitivity: SensitivityOut
+
+
+# ---- the sweep view (backend/sweep_view.py) --------------------------------------------------
+
+
+class SweepSummaryOut(Out):
+    id: int
+    name: str
+    preset: str | None
+    created_at: Timestamp
+    fields: list[str] = Field(description="the grid's fields, less seed")
+    seeds: int
+    runs: int
+    finished: int
+
+
+class SweepPresetOut(Out):
+    """A named sweep: a preset, a grid over its fields and seeds (trainer/presets.py)."""
+
+    name: str
+    label: str
+    preset: str
+    grid: dict[str, list[Any]]
+    seeds: int
+
+
+class SweepPointOut(Out):
+    run: int
+    seed: int
+    metric: float = Field(description="the run's score, in %")
+
+
+class SweepValueOut(Out):
+    """The runs that had one value of a field: their points, mean and 95 % Student-t interval
+    over them (null with no scored run; low = high = mean with one)."""
+
+    value: Any = None
+    points: list[SweepPointOut]
+    n: int
+    mean: float | None
+    low: float | None
+    high: float | None
+    half: float | None
+
+
+class SweepFieldOut(Out):
+    field: str
+    values: list[SweepValueOut] = Field(description="in axis order: numbers ascending")
+
+
+class SweepRunOut(Out):
+    id: int
+    name: str
+    status: Status
+    seed: int
+    values: dict[str, Any] = Field(description="the swept fields' values")
+    metric: float | None = Field(description="its score in %; null: none yet")
+
+
+class SweepViewOut(Out):
+    id: int
+    name: str
+    preset: str | None
+    created_at: Timestamp
+    grid: dict[str, list[Any]]
+    seeds: int
+    fields: list[str] = Field(description="the swept fields: the grid's, less seed")
+    metric: str
+    metric_label: str
+    unit: str
+    interval: str
+    runs: list[SweepRunOut] = Field(description="best first; runs without a score last")
+    scored: int = Field(description="runs with a score")
+    per_field: list[SweepFieldOut]
+    overall: SweepValueOut = Field(description="every scored run together")

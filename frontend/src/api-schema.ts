@@ -65,6 +65,13 @@ export interface paths {
      */
     get: operations["export_paired_figure_api_export_figures_paired__fmt__get"];
   };
+  "/api/export/figures/sweep.{fmt}": {
+    /**
+     * Export Sweep Figure
+     * @description The sweep page's figure (``csv``: its points and means), for the same ``metric``.
+     */
+    get: operations["export_sweep_figure_api_export_figures_sweep__fmt__get"];
+  };
   "/api/export/figures/{name}.{fmt}": {
     /**
      * Export Figure
@@ -293,12 +300,34 @@ export interface paths {
   };
   "/api/sweeps": {
     /**
+     * List Sweeps
+     * @description Every sweep, newest first: its swept fields, seeds and how many of its runs finished.
+     */
+    get: operations["list_sweeps_api_sweeps_get"];
+    /**
      * Create Sweep
      * @description Every grid combination times ``seeds``; ``dry_run`` validates and counts only.
      *
      * All runs are validated before any is queued, and they are queued in one transaction.
      */
     post: operations["create_sweep_api_sweeps_post"];
+  };
+  "/api/sweeps/presets": {
+    /**
+     * Sweep Presets
+     * @description Named sweeps (the paper's beta_init ablation): a preset, a grid and seeds, which
+     * ``POST /api/sweeps`` (or ``avnav submit --sweep-preset``) queues.
+     */
+    get: operations["sweep_presets_api_sweeps_presets_get"];
+  };
+  "/api/sweeps/{sweep_id}": {
+    /**
+     * Get Sweep
+     * @description The sweep's runs with their swept values and score on ``metric`` (in %, best first), and
+     * per swept field and value: the runs' points, their mean with its 95 % Student-t interval
+     * and n.
+     */
+    get: operations["get_sweep_api_sweeps__sweep_id__get"];
   };
   "/api/viewer": {
     /**
@@ -1734,6 +1763,16 @@ export interface components {
        */
       work_seconds: number | null;
     };
+    /** SweepFieldOut */
+    SweepFieldOut: {
+      /** Field */
+      field: string;
+      /**
+       * Values
+       * @description in axis order: numbers ascending
+       */
+      values: components["schemas"]["SweepValueOut"][];
+    };
     /**
      * SweepGrid
      * @description RunConfig field -> the values to sweep over (a non-empty list of valid values).
@@ -2002,6 +2041,155 @@ export interface components {
       planned: number;
       /** Sweep Id */
       sweep_id: number | null;
+    };
+    /** SweepPointOut */
+    SweepPointOut: {
+      /**
+       * Metric
+       * @description the run's score, in %
+       */
+      metric: number;
+      /** Run */
+      run: number;
+      /** Seed */
+      seed: number;
+    };
+    /**
+     * SweepPresetOut
+     * @description A named sweep: a preset, a grid over its fields and seeds (trainer/presets.py).
+     */
+    SweepPresetOut: {
+      /** Grid */
+      grid: {
+        [key: string]: unknown[];
+      };
+      /** Label */
+      label: string;
+      /** Name */
+      name: string;
+      /** Preset */
+      preset: string;
+      /** Seeds */
+      seeds: number;
+    };
+    /** SweepRunOut */
+    SweepRunOut: {
+      /** Id */
+      id: number;
+      /**
+       * Metric
+       * @description its score in %; null: none yet
+       */
+      metric: number | null;
+      /** Name */
+      name: string;
+      /** Seed */
+      seed: number;
+      /**
+       * Status
+       * @enum {string}
+       */
+      status: "queued" | "running" | "finished" | "failed" | "cancelled";
+      /**
+       * Values
+       * @description the swept fields' values
+       */
+      values: {
+        [key: string]: unknown;
+      };
+    };
+    /** SweepSummaryOut */
+    SweepSummaryOut: {
+      /**
+       * Created At
+       * Format: date-time
+       */
+      created_at: string;
+      /**
+       * Fields
+       * @description the grid's fields, less seed
+       */
+      fields: string[];
+      /** Finished */
+      finished: number;
+      /** Id */
+      id: number;
+      /** Name */
+      name: string;
+      /** Preset */
+      preset: string | null;
+      /** Runs */
+      runs: number;
+      /** Seeds */
+      seeds: number;
+    };
+    /**
+     * SweepValueOut
+     * @description The runs that had one value of a field: their points, mean and 95 % Student-t interval
+     * over them (null with no scored run; low = high = mean with one).
+     */
+    SweepValueOut: {
+      /** Half */
+      half: number | null;
+      /** High */
+      high: number | null;
+      /** Low */
+      low: number | null;
+      /** Mean */
+      mean: number | null;
+      /** N */
+      n: number;
+      /** Points */
+      points: components["schemas"]["SweepPointOut"][];
+      /** Value */
+      value: unknown;
+    };
+    /** SweepViewOut */
+    SweepViewOut: {
+      /**
+       * Created At
+       * Format: date-time
+       */
+      created_at: string;
+      /**
+       * Fields
+       * @description the swept fields: the grid's, less seed
+       */
+      fields: string[];
+      /** Grid */
+      grid: {
+        [key: string]: unknown[];
+      };
+      /** Id */
+      id: number;
+      /** Interval */
+      interval: string;
+      /** Metric */
+      metric: string;
+      /** Metric Label */
+      metric_label: string;
+      /** Name */
+      name: string;
+      /** @description every scored run together */
+      overall: components["schemas"]["SweepValueOut"];
+      /** Per Field */
+      per_field: components["schemas"]["SweepFieldOut"][];
+      /** Preset */
+      preset: string | null;
+      /**
+       * Runs
+       * @description best first; runs without a score last
+       */
+      runs: components["schemas"]["SweepRunOut"][];
+      /**
+       * Scored
+       * @description runs with a score
+       */
+      scored: number;
+      /** Seeds */
+      seeds: number;
+      /** Unit */
+      unit: string;
     };
     /** TableCellOut */
     TableCellOut: {
@@ -2675,6 +2863,83 @@ export interface operations {
         split?: "val" | "test";
         /** @description equivalence margin, in points */
         margin?: number;
+        width?: "one" | "two";
+      };
+      path: {
+        fmt: "pdf" | "svg" | "png" | "csv";
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/pdf": unknown;
+          "image/png": unknown;
+          "image/svg+xml": unknown;
+          "text/csv": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Export Sweep Figure
+   * @description The sweep page's figure (``csv``: its points and means), for the same ``metric``.
+   */
+  export_sweep_figure_api_export_figures_sweep__fmt__get: {
+    parameters: {
+      query: {
+        /** @description sweep id */
+        sweep: number;
+        /** @description test_spl: the test SPL of each run's best val checkpoint */
+        metric?: "test_spl" | "test_sr" | "test_sna" | "val_spl" | "val_sr" | "val_sna";
         width?: "one" | "two";
       };
       path: {
@@ -5088,6 +5353,68 @@ export interface operations {
     };
   };
   /**
+   * List Sweeps
+   * @description Every sweep, newest first: its swept fields, seeds and how many of its runs finished.
+   */
+  list_sweeps_api_sweeps_get: {
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["SweepSummaryOut"][];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Create Sweep
    * @description Every grid combination times ``seeds``; ``dry_run`` validates and counts only.
    *
@@ -5104,6 +5431,143 @@ export interface operations {
       200: {
         content: {
           "application/json": components["schemas"]["SweepOut"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Sweep Presets
+   * @description Named sweeps (the paper's beta_init ablation): a preset, a grid and seeds, which
+   * ``POST /api/sweeps`` (or ``avnav submit --sweep-preset``) queues.
+   */
+  sweep_presets_api_sweeps_presets_get: {
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["SweepPresetOut"][];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Get Sweep
+   * @description The sweep's runs with their swept values and score on ``metric`` (in %, best first), and
+   * per swept field and value: the runs' points, their mean with its 95 % Student-t interval
+   * and n.
+   */
+  get_sweep_api_sweeps__sweep_id__get: {
+    parameters: {
+      query?: {
+        /** @description test_spl: the test SPL of each run's best val checkpoint */
+        metric?: "test_spl" | "test_sr" | "test_sna" | "val_spl" | "val_sr" | "val_sna";
+      };
+      path: {
+        /** @description sweep id */
+        sweep_id: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["SweepViewOut"];
         };
       };
       /** @description a Host this server does not answer */
