@@ -27,15 +27,15 @@ def cmd_submit(args) -> int:
     from .sweeps import base_config, expand, parse_sweep
 
     overrides = parse_set(args.set or [])
+    named = _sweep_preset(args)
     if not (args.preset or args.config):
         raise ValueError("give --preset NAME (see `avnav presets`) or --config FILE")
     fields = load_config_file(args.config) if args.config else {}
     base = base_config(args.preset, {**fields, **overrides})
-    grid = parse_sweep(args.sweep or [])
-    configs = expand(base, grid, args.seeds)  # every config is validated before anything is queued
-    sweep = (
-        {"base_config": base, "grid": grid, "seeds": args.seeds} if grid or args.seeds > 1 else None
-    )
+    grid = {**named.get("grid", {}), **parse_sweep(args.sweep or [])}
+    seeds = args.seeds if args.seeds is not None else named.get("seeds", 1)
+    configs = expand(base, grid, seeds)  # every config is validated before anything is queued
+    sweep = {"base_config": base, "grid": grid, "seeds": seeds} if grid or seeds > 1 else None
     ids = _store().create_runs(
         configs, preset=args.preset, name=args.name, tags=args.tag or [], sweep=sweep
     )
@@ -43,6 +43,54 @@ def cmd_submit(args) -> int:
         print(json.dumps(ids))
     else:
         print(" ".join(map(str, ids)))
+    return 0
+
+
+def _sweep_preset(args) -> dict:
+    """``--sweep-preset NAME``: its preset, grid and seeds (``--sweep`` rows and ``--seeds``
+    over them), named after it unless ``--name`` says otherwise; {} without one."""
+    if not args.sweep_preset:
+        return {}
+    from trainer.presets import SWEEP_PRESETS
+
+    named = SWEEP_PRESETS.get(args.sweep_preset)
+    if named is None:
+        raise ValueError(
+            f"sweep preset {args.sweep_preset!r} is unknown; `avnav presets --sweeps` lists them"
+        )
+    if args.preset and args.preset != named["preset"]:
+        raise ValueError(
+            f"--sweep-preset {args.sweep_preset} is of preset {named['preset']}: give no --preset"
+        )
+    args.preset = named["preset"]
+    args.name = args.name or args.sweep_preset
+    return named
+
+
+def cmd_sweep(args) -> int:
+    """One sweep as its page reads it: per swept value the mean, its interval and n."""
+    from .sweep_view import UnknownSweep, sweep_view
+
+    try:
+        view = sweep_view(_store(), args.id, args.metric)
+    except UnknownSweep as exc:
+        raise ValueError(f"{exc}; `avnav runs` lists the runs and their sweep ids") from None
+    if args.json:
+        print(json.dumps(view, indent=2, default=str))
+        return 0
+    print(f"sweep {view['id']} {view['name']}: {view['metric_label']} (%), {view['interval']}")
+    for f in view["per_field"]:
+        print(f"\n{f['field']}")
+        for v in f["values"]:
+            if v["mean"] is None:
+                print(f"  {v['value']!s:>12}  no run scored yet")
+                continue
+            interval = f" [{v['low']:.1f}, {v['high']:.1f}]" if v["n"] > 1 else ""
+            print(f"  {v['value']!s:>12}  {v['mean']:6.1f}{interval}  n={v['n']}")
+    print(f"\n{view['scored']} of {len(view['runs'])} runs scored; best first:")
+    for r in view["runs"]:
+        score = "—" if r["metric"] is None else f"{r['metric']:.1f}"
+        print(f"  #{r['id']:<6} {score:>6}  {r['status']:<9} {r['name']}")
     return 0
 
 
@@ -479,13 +527,33 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         help="queue runs (a preset, seeds, a sweep grid) in the database",
         parents=[config_sources(), json_output("print the ids as JSON")],
     )
-    p.add_argument("--seeds", type=int, default=1, help="runs per grid point, seeds S, S+1, ...")
+    p.add_argument(
+        "--seeds", type=int, help="runs per grid point, seeds S, S+1, ... (default 1, or the "
+        "sweep preset's)"
+    )  # fmt: skip
     p.add_argument(
         "--sweep", action="append", metavar="KEY=V1,V2", help="grid over a field (repeatable)"
+    )
+    p.add_argument(
+        "--sweep-preset",
+        metavar="NAME",
+        help="a named sweep: its preset, grid and seeds (`avnav presets --sweeps`), e.g. beta_init",
     )
     p.add_argument("--name", help="a name for the runs (default: the preset)")
     p.add_argument("--tag", action="append", help="a tag (repeatable)")
     p.set_defaults(func=cmd_submit)
+
+    p = sub.add_parser(
+        "sweep",
+        help="a sweep's metric per swept value: mean, 95 % Student-t interval, n",
+        parents=[json_output("print the view as JSON (GET /api/sweeps/ID)")],
+    )
+    p.add_argument("id", type=int)
+    p.add_argument(
+        "--metric", default="test_spl", choices=("test_spl", "test_sr", "test_sna", "val_spl",
+        "val_sr", "val_sna"), help="default: test SPL of each run's best val checkpoint",
+    )  # fmt: skip
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser(
         "runs",

@@ -3,6 +3,7 @@ choice, errors, the list, the sweep presets and the figure exports."""
 
 import csv
 import io
+import json
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
@@ -105,3 +106,29 @@ def test_the_sweep_figure_exports_as_the_view_says(client, sweeps, tmp_path):
         [v["low"] for v in view["per_field"][0]["values"]]
     )
     assert len([r for r in rows if r["row"] == "point"]) == 6
+
+
+def test_the_cli_queues_a_sweep_preset_and_reads_a_sweep(settings, sweeps, capsys):
+    """`avnav submit --sweep-preset beta_init-smoke` queues its 3 x 2 runs as one sweep, and
+    `avnav sweep ID` prints the numbers GET /api/sweeps/ID gives (same database)."""
+    from backend import cli, sweep_view
+
+    (beta, _), _ = sweeps
+    assert cli.main(["sweep", str(beta), "--json"]) == 0
+    view = json.loads(capsys.readouterr().out)
+    assert [v["mean"] for v in view["per_field"][0]["values"]] == pytest.approx([45, 65, 35])
+    assert cli.main(["sweep", str(beta)]) == 0
+    assert "0.2    65.0 [" in capsys.readouterr().out
+    assert cli.main(["submit", "--sweep-preset", "beta_init-smoke", "--json"]) == 0
+    ids = json.loads(capsys.readouterr().out)
+    assert len(ids) == 6
+    assert cli.main(["sweep", str(beta + 2), "--json"]) == 0  # the third sweep: the preset's
+    queued = json.loads(capsys.readouterr().out)
+    assert queued["name"] == "beta_init-smoke" and queued["grid"] == {"beta_init": [0.1, 0.2, 0.3]}
+    assert sorted(r["id"] for r in queued["runs"]) == ids
+    assert cli.main(["sweep", "999"]) != 0
+    assert "sweep 999 does not exist" in capsys.readouterr().err
+    # The CLI offers every metric the API takes.
+    parser = cli.build_parser(cli.add_backend_commands)
+    for metric in sweep_view.METRICS:
+        assert parser.parse_args(["sweep", "1", "--metric", metric]).metric == metric

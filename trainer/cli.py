@@ -186,6 +186,16 @@ def cmd_presets(args) -> int:
     from .config import RunConfig
     from .presets import PRESETS, preset_config
 
+    if args.sweeps:
+        from .presets import SWEEP_PRESETS
+
+        if args.json:
+            print(json.dumps(SWEEP_PRESETS, indent=2))
+            return 0
+        for name, p in SWEEP_PRESETS.items():
+            grid = " ".join(f"{k}={','.join(map(str, v))}" for k, v in p["grid"].items())
+            print(f"  {name:<18} {p['preset']:<26} {grid} x {p['seeds']} seeds  {p['label']}")
+        return 0
     if args.fields:
         for name, field in RunConfig.model_fields.items():
             desc = f"  {field.description}" if field.description else ""
@@ -253,6 +263,9 @@ def add_trainer_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--show", metavar="NAME", help="print one preset's full config")
     p.add_argument("--fields", action="store_true", help="list RunConfig fields and defaults")
+    p.add_argument(
+        "--sweeps", action="store_true", help="list the sweep presets (`submit --sweep-preset`)"
+    )
     p.set_defaults(func=cmd_presets)
 
 
