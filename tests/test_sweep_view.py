@@ -49,7 +49,8 @@ def test_the_metric_is_chosen_and_a_bad_one_or_sweep_is_refused(client, sweeps):
     bad = client.get(f"/api/sweeps/{sweep_id}", params={"metric": "spl"})
     assert bad.status_code == 422 and bad.json()["problems"][0]["field"] == "metric"
     assert client.get("/api/sweeps/999").status_code == 404
-    assert client.get("/api/sweeps/-1").status_code == 422
+    assert client.get("/api/sweeps/-1").status_code == 404  # only digits route to a sweep
+    assert client.get("/api/sweeps/null").status_code == 404
     assert client.get("/api/export/figures/sweep.pdf", params={"sweep": 999}).status_code == 404
 
 

@@ -23,6 +23,9 @@ import type {
   ShippedImport,
   ShippedStudy,
   SweepOut,
+  SweepPreset,
+  SweepSummary,
+  SweepView,
 } from "./types";
 
 let failures = 0;
@@ -144,6 +147,9 @@ export const api = {
   evaluations: (id: number, split: "val" | "test") => get<Evaluation[]>(`/api/runs/${id}/evaluations`, { split }),
   createRuns: (body: unknown) => post<{ ids: number[]; count: number; sweep_id: number | null }>("/api/runs", body),
   sweep: (body: unknown) => post<SweepOut>("/api/sweeps", body),
+  sweeps: () => get<SweepSummary[]>("/api/sweeps"),
+  sweepPresets: () => once<SweepPreset[]>("/api/sweeps/presets"),
+  sweepView: (id: number, metric: string) => get<SweepView>(`/api/sweeps/${id}`, { metric }),
   cancel: (id: number) => post<RunDetail>(`/api/runs/${id}/cancel`, {}),
   resume: (id: number) => post<RunDetail>(`/api/runs/${id}/resume`, {}),
   archive: (id: number, undo = false) => post<RunDetail>(withQuery(`/api/runs/${id}/archive`, { undo: undo || undefined }), {}),
@@ -187,6 +193,8 @@ export const urls = {
     withQuery(`/api/export/figures/${name}.${fmt}`, query),
   table: (name: "results" | "probe-audio" | "probe-visual", fmt: string, query: Query) =>
     withQuery(`/api/export/tables/${name}.${fmt}`, query),
+  /** A sweep's figure (pdf, svg, png) or its points and means (csv). */
+  sweepFigure: (fmt: string, query: Query) => withQuery(`/api/export/figures/sweep.${fmt}`, query),
   /** The paired verdict: its forest plot (pdf, svg, png, csv) or its LaTeX table (tex). */
   paired: (fmt: string, query: Query) =>
     withQuery(fmt === "tex" ? "/api/export/tables/paired.tex" : `/api/export/figures/paired.${fmt}`, query),

@@ -1,10 +1,13 @@
-// Hash routes: #/runs?status=running&tag=x, #/launch, #/run/<id>, #/compare?runs=1,2,3.
+// Hash routes: #/runs?status=running&tag=x, #/launch, #/run/<id>, #/compare?runs=1,2,3,
+// #/sweeps, #/sweeps/<id>?metric=val_spl.
 
 export type Route =
   | { page: "runs"; params: URLSearchParams }
   | { page: "launch" }
   | { page: "run"; id: number }
   | { page: "compare"; runs: number[]; params: URLSearchParams }
+  | { page: "sweeps" }
+  | { page: "sweep"; id: number; params: URLSearchParams }
   | { page: "notfound"; hash: string };
 
 export function parseRoute(hash: string): Route {
@@ -16,6 +19,8 @@ export function parseRoute(hash: string): Route {
   if (parts[0] === "launch" && parts.length === 1) return { page: "launch" };
   if (parts[0] === "run" && parts.length === 2 && /^\d+$/.test(parts[1])) return { page: "run", id: Number(parts[1]) };
   if (parts[0] === "compare" && parts.length === 1) return { page: "compare", runs: parseIds(params.get("runs") ?? ""), params };
+  if (parts[0] === "sweeps" && parts.length === 1) return { page: "sweeps" };
+  if (parts[0] === "sweeps" && parts.length === 2 && /^\d+$/.test(parts[1])) return { page: "sweep", id: Number(parts[1]), params };
   return { page: "notfound", hash };
 }
 
@@ -30,4 +35,8 @@ export function parseIds(text: string): number[] {
 
 export function compareHash(ids: number[]): string {
   return `#/compare?runs=${ids.join(",")}`;
+}
+
+export function sweepHash(id: number, metric?: string): string {
+  return metric && metric !== "test_spl" ? `#/sweeps/${id}?metric=${metric}` : `#/sweeps/${id}`;
 }

@@ -109,3 +109,12 @@ export type Interval = Schemas["IntervalOut"];
 /** GET /api/compare: method A minus method B, paired on shared episodes (points). */
 export type Comparison = Schemas["ComparisonOut"];
 
+
+/** GET /api/sweeps/{id}: a sweep's runs scored on one metric, per swept value the points and
+ * their mean with its 95 % Student-t interval (backend/sweep_view.py). */
+export type SweepView = Schemas["SweepViewOut"];
+export type SweepField = Schemas["SweepFieldOut"];
+export type SweepValue = Schemas["SweepValueOut"];
+export type SweepRun = Schemas["SweepRunOut"];
+export type SweepSummary = Schemas["SweepSummaryOut"];
+export type SweepPreset = Schemas["SweepPresetOut"];

@@ -5,7 +5,7 @@ Registered before results.py: its figure path would take "sweep" as a figure nam
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query
 from fastapi.responses import Response
@@ -20,7 +20,7 @@ from ..schemas import SweepPresetOut, SweepSummaryOut, SweepViewOut
 router = APIRouter(tags=["sweeps"])
 SweepMetric = Literal[tuple(sweep_view.METRICS)]
 METRIC = Query("test_spl", description="test_spl: the test SPL of each run's best val checkpoint")
-SweepId = Path(ge=0, le=MAX_ID, description="sweep id")
+SweepId = Annotated[int, Path(ge=0, le=MAX_ID, description="sweep id")]
 
 
 @router.get("/api/sweeps", response_model=list[SweepSummaryOut])
@@ -29,7 +29,6 @@ def list_sweeps(store: Store = Depends(get_store)):
     return sweep_view.list_sweeps(store)
 
 
-# Before /api/sweeps/{sweep_id}: "presets" is no id.
 @router.get("/api/sweeps/presets", response_model=list[SweepPresetOut])
 def sweep_presets():
     """Named sweeps (the paper's beta_init ablation): a preset, a grid and seeds, which
@@ -44,10 +43,10 @@ def _view(store: Store, sweep_id: int, metric: str) -> dict:
         raise not_found("sweep", sweep_id) from None
 
 
-@router.get("/api/sweeps/{sweep_id}", response_model=SweepViewOut)
-def get_sweep(
-    sweep_id: int = SweepId, metric: SweepMetric = METRIC, store: Store = Depends(get_store)
-):
+# ``{sweep_id:int}``: only digits route here (as run ids do), so a dry run's null sweep_id
+# followed as a link (/api/sweeps/null) is a 404, not an id that fails to parse.
+@router.get("/api/sweeps/{sweep_id:int}", response_model=SweepViewOut)
+def get_sweep(sweep_id: SweepId, metric: SweepMetric = METRIC, store: Store = Depends(get_store)):
     """The sweep's runs with their swept values and score on ``metric`` (in %, best first), and
     per swept field and value: the runs' points, their mean with its 95 % Student-t interval
     and n."""

@@ -9,6 +9,7 @@ import { isExternal, SOURCE_TEXT, sourceBadge, xAxisLabels, xLabelFor } from "..
 import { date, duration, int, meanPm, num, pct } from "../format";
 import { episodesPanel, type EpisodesPanel } from "../episodes";
 import { runCharts, type RunCharts } from "../run-charts";
+import { sweepHash } from "../router";
 import { SseClient } from "../sse";
 import { TERMINAL, type Episode, type LivePoint, type MetricCatalog, type RunForecast, type RunDetail, type RunProgress, type RunSummary } from "../types";
 import { logPanel } from "../log-panel";
@@ -341,6 +342,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         // A run trained elsewhere has a seed only if its config says one.
         meta("seed", external && typeof r.config.seed !== "number" ? "—" : String(r.seed)),
         external ? null : meta("preset", r.preset ?? "—"),
+        r.sweep_id === null ? null : sweepMeta(r.sweep_id),
         external ? null : meta("fps", num(r.fps, 0)),
         // The trainer's ETA: the updates, val checks and final evaluation still to do at the
         // rates it measured ("—" until it has measured them).
@@ -403,6 +405,11 @@ export function mountRun(root: HTMLElement, id: number): () => void {
 function meta(label: string, value: string): HTMLElement {
   // A div around each dt/dd pair keeps label and value together in the grid.
   return h("div", { class: "meta-item" }, h("dt", {}, label), h("dd", {}, value));
+}
+
+/** The run's sweep, linked to its page (the metric against the swept fields). */
+function sweepMeta(id: number): HTMLElement {
+  return h("div", { class: "meta-item" }, h("dt", {}, "sweep"), h("dd", {}, h("a", { href: sweepHash(id), id: "run-sweep-link" }, `#${id}`)));
 }
 
 function metaTip(label: string, value: { text: string; tip: string }): HTMLElement {

@@ -7,7 +7,7 @@ import { doneIn, queuedEta, queueSummary } from "../forecast";
 import { isExternal, isSource, SOURCE_TEXT, SOURCES, sourceBadge } from "../external";
 import { duration, int, num, pct } from "../format";
 import { viewHash } from "../compare/view";
-import { compareHash } from "../router";
+import { compareHash, sweepHash } from "../router";
 import { notesPanel } from "../run-notes";
 import { SseClient } from "../sse";
 import { STATUSES, TERMINAL, type Queue, type RunForecast, type RunListItem, type RunState, type ShippedStudy } from "../types";
@@ -402,7 +402,9 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
     const tbody = h("tbody", {});
     for (const { key, title, runs } of grouped([...rows.values()], view.group)) {
       if (title !== null) {
-        tbody.append(h("tr", { class: "group-row", "data-group-by": view.group, "data-group": key }, h("th", { colspan: headers.length, scope: "rowgroup" }, title, h("span", { class: "muted" }, ` · ${runs.length} on this page${groupDone(runs)}`))));
+        // A sweep's heading links to its page (the metric against its swept fields).
+        const heading = view.group === "sweep" && key !== "none" ? h("a", { href: sweepHash(Number(key)), class: "sweep-link" }, title) : title;
+        tbody.append(h("tr", { class: "group-row", "data-group-by": view.group, "data-group": key }, h("th", { colspan: headers.length, scope: "rowgroup" }, heading, h("span", { class: "muted" }, ` · ${runs.length} on this page${groupDone(runs)}`))));
       }
       for (const run of runs) {
         tbody.append(rowFor(run));

@@ -1,0 +1,200 @@
+"""The sweep page in real headless Chromium against a live ``avnav serve``: a beta_init sweep
+(3 values x 2 seeds, finished runs stored directly) draws and lists the API's points, means and
+Student-t intervals; a two-field sweep's parallel coordinates select runs by brushing an axis,
+and the compare link carries them; the figure exports open. Screenshots (desktop 1280 px and
+phone 390 px) go to test-artifacts/screenshots/sweep-*.png.
+"""
+
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from sweep_data import beta_sweep, two_field_sweep
+from test_dashboard import CHROMIUM, DIST, OVERFLOWING, desktop, serving, shot
+
+from backend.store import Store
+
+pytestmark = pytest.mark.skipif(
+    not DIST.exists() or not Path(CHROMIUM).exists(),
+    reason="needs the built dashboard (make test builds it) and Debian's chromium",
+)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(
+            executable_path=CHROMIUM,
+            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+        )
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    url = f"sqlite:///{tmp_path_factory.mktemp('sweeps') / 'sweeps.db'}"
+    store = Store(url)
+    beta, _ = beta_sweep(store)
+    two, _ = two_field_sweep(store)
+    with serving(url) as base:
+        yield base, beta, two
+
+
+def _floats(locator, attribute: str) -> list[float]:
+    found = locator.evaluate_all("(es, name) => es.map(e => e.getAttribute(name))", attribute)
+    return [float(v) for v in found]
+
+
+def test_the_points_and_intervals_drawn_are_the_apis(site, browser):
+    base, beta, _ = site
+    view = httpx.get(f"{base}/api/sweeps/{beta}").json()
+    context, page, errors = desktop(browser, height=900)
+    page.goto(f"{base}/#/sweeps")
+    page.wait_for_selector(f'#sweeps tr[data-sweep-id="{beta}"]')
+    page.click(f'#sweeps tr[data-sweep-id="{beta}"] a')
+    chart = page.locator('svg.sweep-chart[data-field="beta_init"]')
+    chart.wait_for()
+    (field,) = view["per_field"]
+    heights, values = [], []  # every mark's y pixel and the number it stands for
+    for v in field["values"]:
+        g = chart.locator(f'g.sweep-value[data-value="{v["value"]}"]')
+        points = g.locator("circle.sweep-point")
+        assert sorted(_floats(points, "data-metric")) == pytest.approx(
+            sorted(p["metric"] for p in v["points"])
+        )
+        heights += _floats(points, "cy")
+        values += _floats(points, "data-metric")
+        mean = g.locator("path.sweep-mean")
+        assert float(mean.get_attribute("data-mean")) == pytest.approx(v["mean"])
+        assert int(mean.get_attribute("data-n")) == v["n"] == 2
+        interval = g.locator("line.sweep-interval")
+        assert float(interval.get_attribute("data-low")) == pytest.approx(v["low"])
+        assert float(interval.get_attribute("data-high")) == pytest.approx(v["high"])
+        box = mean.bounding_box()
+        heights.append(float(mean.evaluate("e => e.getPointAtLength(0).y")) + 6)  # its centre
+        values.append(v["mean"])
+        assert box["height"] > 0
+        # The table under the chart lists the same numbers.
+        row = page.locator(f'table.sweep-stats tr[data-value="{v["value"]}"]')
+        assert row.locator(".sweep-mean-cell").inner_text() == f"{v['mean']:.1f}"
+        assert row.locator(".sweep-interval-cell").inner_text() == (
+            f"[{v['low']:.1f}, {v['high']:.1f}]"
+        )
+    # Drawn where their numbers say: every mark on one linear y scale, higher scores higher.
+    slope, offset = np.polyfit(values, heights, 1)
+    assert slope < 0 and np.allclose(np.polyval([slope, offset], values), heights, atol=0.5)
+    # The runs best first, and Compare takes them all.
+    scores = page.locator("#sweep-table td.sweep-run-metric").all_inner_texts()
+    assert scores == [f"{r['metric']:.1f}" for r in view["runs"]]
+    assert [float(s) for s in scores] == sorted(map(float, scores), reverse=True)
+    ids = sorted(r["id"] for r in view["runs"])
+    assert (
+        page.locator("#sweep-compare")
+        .get_attribute("href")
+        .endswith(f"runs={','.join(map(str, ids))}")
+    )
+    shot(page, "sweep-beta-init")
+    # Another metric: the page asks the API again and says what it got.
+    page.select_option("#sweep-metric", "val_spl")
+    val = httpx.get(f"{base}/api/sweeps/{beta}", params={"metric": "val_spl"}).json()
+    first = val["per_field"][0]["values"][0]
+    page.wait_for_function(
+        "t => document.querySelector('table.sweep-stats .sweep-mean-cell')?.textContent === t",
+        arg=f"{first['mean']:.1f}",
+    )
+    assert page.url.endswith(f"#/sweeps/{beta}?metric=val_spl")
+    # The exports open: a PDF with no Type 3 font, an SVG whose text is text, a PNG, the CSV.
+    page.select_option("#sweep-metric", "test_spl")
+    page.wait_for_selector('#sweep-exports a[data-format="pdf"][href*="metric=test_spl"]')
+    hrefs = {
+        a.get_attribute("data-format"): a.get_attribute("href")
+        for a in page.locator("#sweep-exports a").all()
+    }
+    assert set(hrefs) == {"pdf", "svg", "png", "csv"}
+    got = {fmt: httpx.get(base + href) for fmt, href in hrefs.items()}
+    assert all(r.status_code == 200 for r in got.values())
+    texts = [
+        e.text for e in ET.fromstring(got["svg"].content).iter("{http://www.w3.org/2000/svg}text")
+    ]
+    assert "beta_init" in texts
+    assert got["png"].content.startswith(b"\x89PNG")
+    assert got["csv"].text.startswith("row,field,value,run,seed,metric,mean,low,high,n")
+    pdffonts = shutil.which("pdffonts")
+    if pdffonts:
+        fonts = (
+            subprocess.run(
+                [pdffonts, "-"], input=got["pdf"].content, capture_output=True, check=True
+            )
+            .stdout.decode()
+            .splitlines()[2:]
+        )
+        assert fonts and not [f for f in fonts if "Type 3" in f], fonts
+    # A run of the sweep links back to it.
+    page.goto(f"{base}/#/run/{ids[0]}")
+    assert page.locator("#run-sweep-link").get_attribute("href") == f"#/sweeps/{beta}"
+    context.close()
+    assert not errors, errors
+
+
+def test_brushing_an_axis_selects_runs_to_compare(site, browser):
+    base, _, two = site
+    view = httpx.get(f"{base}/api/sweeps/{two}").json()
+    context, page, errors = desktop(browser, height=1000)
+    page.goto(f"{base}/#/sweeps/{two}")
+    page.wait_for_selector("#sweep-parcoords path.pc-line")
+    assert page.locator("#sweep-parcoords path.pc-line").count() == 4
+    assert page.locator('svg.sweep-chart[data-field="lr"]').count() == 1
+    # Drag along the lr axis over its tick 0.0005: the two runs at lr 0.0005 are kept.
+    axis = page.locator('#sweep-parcoords g.pc-axis[data-dim="lr"]')
+    page.locator("#sweep-parcoords").scroll_into_view_if_needed()  # the mouse moves in view
+    tick = axis.locator("g.tick", has_text="0.0005").locator("line").bounding_box()
+    brush = axis.locator(".pc-brush .overlay").bounding_box()
+    x, y = brush["x"] + brush["width"] / 2, tick["y"] + tick["height"] / 2
+    page.mouse.move(x, y - 12)
+    page.mouse.down()
+    page.mouse.move(x, y + 12, steps=4)
+    page.mouse.up()
+    kept = sorted(r["id"] for r in view["runs"] if r["values"]["lr"] == 0.0005)
+    page.wait_for_function(
+        "t => document.querySelector('#sweep-selection')?.textContent === t", arg="2 runs selected"
+    )
+    dim = page.locator("#sweep-parcoords path.pc-line.pc-dim")
+    assert sorted(int(i) for i in dim.evaluate_all("es => es.map(e => e.dataset.run)")) == sorted(
+        r["id"] for r in view["runs"] if r["id"] not in kept
+    )
+    selected = page.locator("#sweep-table tr.selected").evaluate_all(
+        "rs => rs.map(r => Number(r.dataset.runId))"
+    )
+    assert sorted(selected) == kept
+    compare = page.locator("#sweep-compare")
+    assert compare.inner_text() == "Compare 2 runs"
+    shot(page, "sweep-parallel")
+    compare.click()
+    page.wait_for_selector("#paired, .run-chips a")
+    assert page.url.endswith(f"#/compare?runs={kept[0]},{kept[1]}")
+    context.close()
+    assert not errors, errors
+
+
+def test_the_sweep_page_fits_a_phone(site, browser):
+    base, beta, two = site
+    context = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True)
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    for sweep, name in ((beta, "sweep-beta-init-phone"), (two, "sweep-parallel-phone")):
+        page.goto(f"{base}/#/sweeps/{sweep}")
+        page.wait_for_selector("#sweep-table tbody tr")
+        page.wait_for_selector("svg.sweep-chart")
+        shot(page, name)
+        assert page.evaluate(OVERFLOWING) == [], name  # the top bar's five links too
+        assert page.evaluate("document.documentElement.scrollWidth") <= 390, name
+    context.close()
+    assert not errors, errors
