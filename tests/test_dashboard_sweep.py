@@ -118,14 +118,12 @@ def test_the_points_and_intervals_drawn_are_the_apis(site, browser):
         for a in page.locator("#sweep-exports a").all()
     }
     assert set(hrefs) == {"pdf", "svg", "png", "csv"}
-    got = {fmt: httpx.get(base + href) for fmt, href in hrefs.items()}
+    # (PNG and CSV are the same route, checked in test_sweep_view.py.)
+    got = {fmt: httpx.get(base + hrefs[fmt]) for fmt in ("pdf", "svg")}
     assert all(r.status_code == 200 for r in got.values())
-    texts = [
-        e.text for e in ET.fromstring(got["svg"].content).iter("{http://www.w3.org/2000/svg}text")
-    ]
-    assert "beta_init" in texts
-    assert got["png"].content.startswith(b"\x89PNG")
-    assert got["csv"].text.startswith("row,field,value,run,seed,metric,mean,low,high,n")
+    assert got["pdf"].content.startswith(b"%PDF")
+    svg_text = ET.fromstring(got["svg"].content).iter("{http://www.w3.org/2000/svg}text")
+    assert "beta_init" in [e.text for e in svg_text]
     pdffonts = shutil.which("pdffonts")
     if pdffonts:
         fonts = (
@@ -196,5 +194,38 @@ def test_the_sweep_page_fits_a_phone(site, browser):
         shot(page, name)
         assert page.evaluate(OVERFLOWING) == [], name  # the top bar's five links too
         assert page.evaluate("document.documentElement.scrollWidth") <= 390, name
+    context.close()
+    assert not errors, errors
+
+
+def test_the_beta_init_sweep_preset_is_launched_from_the_form(site, browser):
+    """The launch form's sweep preset fills the preset, the grid and the seeds; queued, it is
+    one sweep of 3 x 2 runs whose page lists them (none scored yet)."""
+    base, _, _ = site
+    context, page, errors = desktop(browser, height=900)
+    page.goto(f"{base}/#/launch")
+    page.wait_for_selector('#sweep-preset option[value="beta_init-smoke"]', state="attached")
+    page.select_option("#sweep-preset", "beta_init-smoke")
+    assert page.locator("#preset").input_value() == "smoke"
+    assert page.locator(".grid-row .grid-field").input_value() == "beta_init"
+    assert page.locator(".grid-row .grid-values").input_value() == "0.1, 0.2, 0.3"
+    assert page.locator("#seeds").input_value() == "2"
+    page.wait_for_function(
+        "document.querySelector('#run-count')?.textContent === '6 runs will be queued'"
+    )
+    before = {s["id"] for s in httpx.get(f"{base}/api/sweeps").json()}
+    page.click("#launch")
+    page.wait_for_url("**/#/runs")
+    (new,) = [s for s in httpx.get(f"{base}/api/sweeps").json() if s["id"] not in before]
+    assert (new["name"], new["fields"], new["runs"], new["seeds"]) == (
+        "beta_init-smoke",
+        ["beta_init"],
+        6,
+        2,
+    )
+    page.goto(f"{base}/#/sweeps/{new['id']}")
+    page.wait_for_selector("#sweep-table tbody tr")
+    assert page.locator("#sweep-table tbody tr").count() == 6
+    assert "No run of this sweep has a score" in page.locator("#sweep-fields").inner_text()
     context.close()
     assert not errors, errors

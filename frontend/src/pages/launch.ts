@@ -5,7 +5,7 @@ import { clear, debounce, errorBox, errorText, h, loading } from "../dom";
 import { duration, int } from "../format";
 import { fieldControl, parseValues, setFieldError, type FieldControl } from "../schema-form";
 import { sweepEstimateText } from "../forecast";
-import type { ConfigSchema, Preset, Problem, SweepEstimate } from "../types";
+import type { ConfigSchema, Preset, Problem, SweepEstimate, SweepPreset } from "../types";
 
 // The paper's experiments first (docs/API.md: "the paper's tables first").
 const GROUP_ORDER = ["Table 1", "w/o fusion controller", "beta_init"];
@@ -47,11 +47,11 @@ export function mountLaunch(root: HTMLElement): () => void {
   const start = () => {
     clear(holder);
     holder.append(loading("Loading the config schema and presets…"));
-    Promise.all([api.configSchema(), api.presets()])
-      .then(([schema, presets]) => {
+    Promise.all([api.configSchema(), api.presets(), api.sweepPresets()])
+      .then(([schema, presets, sweepPresets]) => {
         if (disposed) return;
         clear(holder);
-        build(holder, schema, presets, () => disposed);
+        build(holder, schema, presets, () => disposed, sweepPresets);
       })
       .catch((err) => {
         if (disposed) return;
@@ -65,7 +65,7 @@ export function mountLaunch(root: HTMLElement): () => void {
   };
 }
 
-function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDisposed: () => boolean): void {
+function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDisposed: () => boolean, sweepPresets: SweepPreset[] = []): void {
   const props = schema.properties;
   const names = Object.keys(props);
   const byName = new Map(presets.map((p) => [p.name, p]));
@@ -150,6 +150,23 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
     changed();
   }
 
+  // --- a named sweep (the paper's beta_init ablation): fills the preset, the grid and seeds
+  const sweepPresetSel = h("select", { id: "sweep-preset", "aria-label": "sweep preset", onchange: () => applySweepPreset() });
+  sweepPresetSel.append(h("option", { value: "" }, "— a sweep preset… —"));
+  for (const p of sweepPresets) sweepPresetSel.append(h("option", { value: p.name }, `${p.label} — ${p.name}`));
+  const sweepPresetRow = sweepPresets.length ? topRow("sweep-preset", "Sweep preset", sweepPresetSel, "sets the preset, the grid rows and the seeds; change any of them after") : null;
+  function applySweepPreset(): void {
+    const p = sweepPresets.find((s) => s.name === sweepPresetSel.value);
+    if (!p) return;
+    presetSel.value = p.preset;
+    applyPreset();
+    for (const gr of gridRows.splice(0)) gr.row.remove();
+    for (const [field, values] of Object.entries(p.grid)) addGridRow(field, values.map((v) => (typeof v === "string" ? v : JSON.stringify(v))).join(", "));
+    seeds.value = String(p.seeds);
+    if (!runName.value.trim()) runName.value = p.name;
+    changed();
+  }
+
   // --- summary and submit
   const count = h("div", { id: "run-count", class: "run-count", "aria-live": "polite" }, "…");
   const estimate = h("div", { id: "estimate", class: "field-hint" });
@@ -184,6 +201,7 @@ function build(root: HTMLElement, schema: ConfigSchema, presets: Preset[], isDis
         tagsRow,
         h("h3", {}, "Sweep grid"),
         h("div", { class: "field-hint" }, "Every combination of the rows' values, times the seeds."),
+        sweepPresetRow,
         gridList,
         addRow,
         h("div", { class: "summary" }, count, estimate),
