@@ -173,6 +173,7 @@ def test_brushing_an_axis_selects_runs_to_compare(site, browser):
     assert sorted(selected) == kept
     compare = page.locator("#sweep-compare")
     assert compare.inner_text() == "Compare 2 runs"
+    page.evaluate("window.scrollTo(0, 0)")  # the full-page shot from the top (a sticky bar)
     shot(page, "sweep-parallel")
     compare.click()
     page.wait_for_selector("#paired, .run-chips a")
