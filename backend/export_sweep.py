@@ -61,6 +61,8 @@ def _parallel_panel(ax, view: dict) -> None:
     hi = max((r["metric"] for r in scored), default=1.0)
     span = hi - lo or 1.0
     cmap = plt.get_cmap("viridis")
+    # A run whose value is not on the field's axis (none that the grid expanded) is left out.
+    scored = [r for r in scored if all(value_text(r["values"][f]) in order[f] for f in fields)]
     for r in scored:
         ys = [order[f].index(value_text(r["values"][f])) / max(len(order[f]) - 1, 1) * top
               for f in fields]  # fmt: skip

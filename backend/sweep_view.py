@@ -94,13 +94,27 @@ def summary(points: list[dict]) -> dict:
     return {"n": ci.n, "mean": ci.mean, "low": ci.low, "high": ci.high, "half": ci.half}
 
 
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
 def _same(a: Any, b: Any) -> bool:
+    """A run's value is the grid's: numerically for numbers (a grid's 1 is a float field's
+    1.0), as JSON otherwise (lists, strings, null)."""
+    if _number(a) and _number(b):
+        return a == b
     return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def _as_in_grid(grid_values: list, value: Any) -> Any:
+    """The run's value as the grid wrote it (1, not 1.0), so that pages and figures find it on
+    the field's axis; a value the grid lacks as it is."""
+    return next((g for g in grid_values if _same(g, value)), value)
 
 
 def ordered_values(values: list) -> list:
     """A grid's values in axis order: numbers ascending, anything else as given."""
-    numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+    numeric = all(_number(v) for v in values)
     return sorted(values) if numeric else list(values)
 
 
@@ -122,7 +136,7 @@ def sweep_view(store: Store, sweep_id: int, metric: str = "test_spl") -> dict:
                 "name": run.name,
                 "status": run.status,
                 "seed": run.seed,
-                "values": {f: run.config.get(f) for f in fields},
+                "values": {f: _as_in_grid(sweep.grid[f], run.config.get(f)) for f in fields},
                 "metric": run_metric(store, run, metric),
             }
         )

@@ -11,7 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 from scipy import stats
-from sweep_data import TEST_SPL, beta_sweep, two_field_sweep
+from sweep_data import TEST_SPL, beta_sweep, make_sweep, two_field_sweep
 
 
 @pytest.fixture
@@ -133,3 +133,23 @@ def test_the_cli_queues_a_sweep_preset_and_reads_a_sweep(settings, sweeps, capsy
     parser = cli.build_parser(cli.add_backend_commands)
     for metric in sweep_view.METRICS:
         assert parser.parse_args(["sweep", "1", "--metric", metric]).metric == metric
+
+
+def test_every_sweep_preset_expands_and_an_integer_grid_value_finds_its_float_runs(client, store):
+    from backend.sweeps import base_config, count_runs, expand
+    from trainer.presets import SWEEP_PRESETS
+
+    for name, p in SWEEP_PRESETS.items():
+        configs = expand(base_config(p["preset"], {}), p["grid"], p["seeds"])
+        assert len(configs) == count_runs(p["grid"], p["seeds"]) == 3 * p["seeds"], name
+        assert sorted({c.beta_init for c in configs}) == [0.1, 0.2, 0.3], name
+    # beta_init=1 on the command line is the int 1; the run's config says 1.0.
+    sweep_id, ids = make_sweep(store, "smoke", {"beta_init": [1, 0.5]}, 1, "ints", lambda c: [0.4])
+    view = client.get(f"/api/sweeps/{sweep_id}").json()
+    (field,) = view["per_field"]
+    assert [(v["value"], v["n"]) for v in field["values"]] == [(0.5, 1), (1, 1)]
+    assert sorted(r["values"]["beta_init"] for r in view["runs"]) == [0.5, 1]
+    assert (
+        repr(next(r for r in view["runs"] if r["values"]["beta_init"] == 1)["values"]["beta_init"])
+        == "1"
+    )
