@@ -107,7 +107,7 @@ export function mountSweep(root: HTMLElement, id: number, params: URLSearchParam
       .join("; ");
     about.textContent =
       `${view.preset ? `Preset ${view.preset}; ` : ""}${grid || "no grid"}${view.seeds > 1 ? ` × ${view.seeds} seeds` : ""}. ` +
-      `${view.scored} of ${view.runs.length} runs scored on ${view.metric_label}, in %; intervals: ${view.interval}, drawn cut at 0–100 %.`;
+      `${view.scored} of ${view.runs.length} runs scored on ${view.metric_label}, in %; intervals: ${view.interval}. An interval is drawn cut at 0–100 %, where runs can be; the tables give its numbers.`;
     clear(body);
     const scoredIds = view.runs.filter((r) => r.metric !== null).map((r) => r.id).sort((a, b) => a - b);
 
