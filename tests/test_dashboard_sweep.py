@@ -201,7 +201,7 @@ def test_the_sweep_page_fits_a_phone(site, browser):
 
 def test_the_beta_init_sweep_preset_is_launched_from_the_form(site, browser):
     """The launch form's sweep preset fills the preset, the grid and the seeds; queued, it is
-    one sweep of 3 x 2 runs whose page lists them (none scored yet)."""
+    one sweep of 3 x 2 runs, linked from the runs list, whose page lists them (none scored)."""
     base, _, _ = site
     context, page, errors = desktop(browser, height=900)
     page.goto(f"{base}/#/launch")
@@ -224,8 +224,11 @@ def test_the_beta_init_sweep_preset_is_launched_from_the_form(site, browser):
         6,
         2,
     )
-    page.goto(f"{base}/#/sweeps/{new['id']}")
+    # The runs list grouped by sweep links each group's heading to its sweep's page.
+    page.select_option("#group-by", "sweep")
+    page.click(f'tr.group-row a.sweep-link[href="#/sweeps/{new["id"]}"]')
     page.wait_for_selector("#sweep-table tbody tr")
+    assert page.url.endswith(f"#/sweeps/{new['id']}")
     assert page.locator("#sweep-table tbody tr").count() == 6
     assert "No run of this sweep has a score" in page.locator("#sweep-fields").inner_text()
     context.close()
