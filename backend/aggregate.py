@@ -1,9 +1,9 @@
 """Seed aggregation: curves grouped by config minus seed, and the paper's results table.
 
 A *group* is every run whose config is the same once the seed (and the knobs that change speed,
-not results) are left out. Curves are resampled on a common step grid and averaged over the runs
-that reached each step, so runs of unequal length are fine: the band narrows to the runs still
-present and ``n`` says how many there are at each step.
+not results) are left out. Curves are averaged, at each step where the group's runs were
+measured, over the runs measured there, so runs of unequal length are fine: the band narrows to
+the runs still present and ``n`` says how many there are at each step.
 """
 
 from __future__ import annotations
@@ -112,14 +112,26 @@ def run_labels(runs: list[Run]) -> dict[int, str]:
     return out
 
 
+GRIDS = ("measured", "interpolated")
+
+
 def curves(
     store: Store, runs: list[Run], key: str, axis: str = "update", band: str = "std",
-    points: int = 200,
+    points: int = 200, grid: str = "measured",
 ) -> dict:  # fmt: skip
-    """Per group: the mean of ``key`` over its runs on a common step grid, with the band (cut
-    at [0, 1] for a fraction such as SPL)."""
+    """Per group: the mean of ``key`` over its runs with the band (cut at [0, 1] for a
+    fraction such as SPL) and ``n``, the runs it is over, at each step.
+
+    ``grid="measured"`` (the default, what the Compare page and every export show): only the
+    steps where at least one of the group's runs was measured, each mean over the runs measured
+    at that very step, so every number was measured. ``"interpolated"``: ``points`` steps
+    spread evenly over the group's range, each run interpolated there (never past its end).
+    Each group also carries ``series``, its runs' measured points (``run``, ``x``, ``y``), which
+    the exports write (the API's answer leaves them out)."""
     if band not in BANDS:
         raise ValueError(f"band: {band!r} is not one of {', '.join(BANDS)}")
+    if grid not in GRIDS:
+        raise ValueError(f"grid: {grid!r} is not one of {', '.join(GRIDS)}")
     out, cut = [], False
     for g in groups(runs):
         series = []
@@ -130,13 +142,19 @@ def curves(
                 series.append((run.id, x, np.array([r[2] for r in rows], dtype=np.float64)))
         if not series:
             continue
-        lo = min(s[1][0] for s in series)
-        hi = max(s[1][-1] for s in series)
-        grid = np.unique(np.linspace(lo, hi, points).round())
-        values = np.full((len(series), len(grid)), np.nan)
-        for i, (_, x, y) in enumerate(series):
-            inside = (grid >= x[0]) & (grid <= x[-1])  # no extrapolation past a run's end
-            values[i, inside] = np.interp(grid[inside], x, y)
+        if grid == "measured":
+            steps = np.unique(np.concatenate([s[1] for s in series]))
+            values = np.full((len(series), len(steps)), np.nan)
+            for i, (_, x, y) in enumerate(series):
+                values[i, np.searchsorted(steps, x)] = y
+        else:
+            lo = min(s[1][0] for s in series)
+            hi = max(s[1][-1] for s in series)
+            steps = np.unique(np.linspace(lo, hi, points).round())
+            values = np.full((len(series), len(steps)), np.nan)
+            for i, (_, x, y) in enumerate(series):
+                inside = (steps >= x[0]) & (steps <= x[-1])  # no extrapolation past a run's end
+                values[i, inside] = np.interp(steps[inside], x, y)
         n = np.sum(~np.isnan(values), axis=0)
         with warnings.catch_warnings():  # a step no run reached: NaN, sent as null
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -149,15 +167,21 @@ def curves(
             {
                 "label": g.label,
                 "runs": [s[0] for s in series],
-                "x": grid.tolist(),
+                "x": steps.tolist(),
                 "mean": _nulls(mean),
                 "lower": _nulls(lower),
                 "upper": _nulls(upper),
                 "n": n.tolist(),
+                "series": [
+                    {"run": run_id, "x": x.tolist(), "y": _nulls(y)} for run_id, x, y in series
+                ],
             }
         )
     meaning = BANDS[band] + (", cut at [0, 1]" if cut else "")
-    return {"key": key, "axis": axis, "band": band, "band_meaning": meaning, "groups": out}
+    return {
+        "key": key, "axis": axis, "band": band, "band_meaning": meaning, "grid": grid,
+        "groups": out,
+    }  # fmt: skip
 
 
 def is_fraction(key: str) -> bool:

@@ -132,10 +132,13 @@ def test_results_table_in_the_papers_layout(client, runs):
     for rule in ("\\toprule", "\\midrule", "\\bottomrule"):
         assert tex.count(rule) == 1
     line = next(x for x in tex.splitlines() if x.startswith("CRFN"))
-    assert line.startswith("CRFN ($\\beta$=0.2) & \\textbf{65.0} $\\pm$")  # best heard SPL
-    assert "& \\textbf{90.0} $\\pm$ 0.0$^\\dagger$" in line  # one seed: marked
+    # The paper's names; the best heard SPL in bold; SR 100.0 in both rows: a tie, no bold.
+    assert line.startswith("CRFN & \\textbf{65.0}{\\scriptsize$\\pm$")
+    assert "& 100.0{\\scriptsize$\\pm$0.0} &" in line and "textbf{100.0}" not in tex
+    # One seed: marked; the only unheard row: no other to be best against.
+    assert "& 90.0{\\scriptsize$\\pm$0.0$^\\dagger$}" in line
     concat_line = next(x for x in tex.splitlines() if x.startswith("AV-Nav"))
-    assert concat_line.startswith("AV-Nav (concat) & 25.0 $\\pm$")  # not the best: plain
+    assert concat_line.startswith("AV-Nav & 25.0{\\scriptsize$\\pm$")  # not the best: plain
     assert "\\label{tab:results}" in tex
     caption = next(x for x in tex.splitlines() if x.startswith("\\caption"))
     assert "test episodes of each run's best val checkpoint" in caption
@@ -162,19 +165,40 @@ def test_the_export_smooths_as_the_dashboard_does(client, runs):
         [0, 0.5401880482872456, 0.857142857142857]
     )
     assert ema([1, 3, 5, 7], 0.6, [0, 10, 20, 30]) == pytest.approx(ema([1, 3, 5, 7], 0.6))
-    ids = ",".join(map(str, runs))
+    ids = ",".join(map(str, runs[:2]))
     params = {"runs": ids, "keys": "fusion/beta_v"}
 
     def rows(**extra):
         r = client.get("/api/export/figures/curves.csv", params={**params, **extra})
+        assert r.status_code == 200, r.text
         return list(csv.DictReader(io.StringIO(r.text)))
 
-    raw, smooth = rows(), rows(smooth=0.6)
-    for group in {r["group"] for r in raw}:
-        mine = [float(r["mean"]) for r in raw if r["group"] == group]
-        want = ema(mine, 0.6)
-        got = [float(r["mean"]) for r in smooth if r["group"] == group]
-        assert len(mine) >= 3 and got == pytest.approx(want) and got != pytest.approx(mine)
+    def column(rows, name, **where):
+        return [float(r[name]) for r in rows if all(r[k] == v for k, v in where.items())]
+
+    smooth = rows(smooth=0.6)
+    # Each run's measured points, smoothed by x over them: seed 0 has updates 1..10, seed 1
+    # 1..6, beta_v 0.2 + 0.01 u + 0.1 i.
+    for i, run in enumerate(runs[:2]):
+        steps = column(smooth, "step", run=str(run), kind="run")
+        values = column(smooth, "value", run=str(run), kind="run")
+        assert steps == list(range(1, 11 if i == 0 else 7))
+        assert values == pytest.approx([0.2 + 0.01 * u + 0.1 * i for u in steps])
+        assert column(smooth, "smoothed", run=str(run), kind="run") == pytest.approx(
+            ema(values, 0.6, steps)
+        )
+    # The group: the mean at each measured step over the runs measured there (n), smoothed
+    # by x; both band edges alike.
+    steps = column(smooth, "step", kind="mean")
+    mean = column(smooth, "value", kind="mean")
+    assert steps == list(range(1, 11)) and column(smooth, "n", kind="mean") == [2] * 6 + [1] * 4
+    assert mean == pytest.approx([0.25 + 0.01 * u for u in range(1, 7)]
+                                 + [0.2 + 0.01 * u for u in range(7, 11)])  # fmt: skip
+    assert column(smooth, "smoothed", kind="mean") == pytest.approx(ema(mean, 0.6, steps))
+    upper = column(smooth, "upper", kind="mean")
+    assert column(smooth, "smoothed_upper", kind="mean") == pytest.approx(ema(upper, 0.6, steps))
+    raw = rows()
+    assert column(raw, "smoothed", kind="mean") == column(raw, "value", kind="mean") == mean
     assert (
         client.get("/api/export/figures/curves.csv", params={**params, "smooth": 1}).status_code
         == 422
@@ -188,19 +212,25 @@ def test_figures_are_valid_files_showing_the_series(client, runs):
     svg = client.get("/api/export/figures/betas.svg", params={"runs": ids})
     root = ET.fromstring(svg.content)
     assert root.tag.endswith("svg") and "β" in svg.text  # text stays text
-    png = client.get("/api/export/figures/curves.png", params={"runs": ids, "width": "one"})
-    image = Image.open(io.BytesIO(png.content))
-    assert image.format == "PNG" and image.size[0] > 500
+    # Exactly a column (3.3 in) or the page (7 in) wide at 300 dpi: set at their natural size.
+    for width, pixels in (("column", 990), ("page", 2100), ("one", 990), ("two", 2100)):
+        png = client.get("/api/export/figures/curves.png", params={"runs": ids, "width": width})
+        image = Image.open(io.BytesIO(png.content))
+        assert image.format == "PNG" and image.size[0] == pixels, width
+    assert 1.5 * 300 < image.size[1] < 3 * 300  # a row of panels (heard, unheard) and a legend
+    assert client.get(f"/api/export/figures/curves.png?runs={ids}&width=wide").status_code == 422
     table = client.get("/api/export/figures/betas.csv", params={"runs": ids}).text
     rows = list(csv.DictReader(io.StringIO(table)))
-    series = {(r["panel"], r["series"]) for r in rows}
-    assert series == {("tiny", "fusion/beta_v"), ("tiny", "fusion/beta_a")}
+    # One panel per sound condition, each with both weights; the methods by the paper's names.
+    series = {(r["panel"], r["sounds"], r["series"]) for r in rows}
+    assert series == {("tiny", s, k) for s in ("heard", "unheard") for k in export.BETA_KEYS}
+    assert {r["group"] for r in rows} == {"CRFN"}
     beta_v = [
         r
         for r in rows
-        if r["series"] == "fusion/beta_v" and r["group"].startswith("CRFN (β=0.2) (sounds=heard)")
+        if (r["series"], r["sounds"], r["kind"]) == ("fusion/beta_v", "heard", "mean")
     ]
-    assert float(beta_v[0]["mean"]) == pytest.approx(0.26)
+    assert float(beta_v[0]["value"]) == pytest.approx(0.26) and beta_v[0]["n"] == "2"
     grid = client.get(
         "/api/export/figures/trajectories.png",
         params={"runs": f"{runs[0]},{runs[2]}", "episodes": "0,1"},
@@ -297,11 +327,18 @@ def test_degenerate_comparisons_and_curves_answer_with_nulls_not_a_server_error(
     assert one["sensitivity"]["seed_sd"] is None and one["sensitivity"]["detectable"] is None
     store.add_points(crfn[0], [(u, 16 * u, "train/spl", 0.1 * u) for u in range(1, 5)])
     store.add_points(crfn[1], [(u, 16 * u, "train/spl", 0.1) for u in range(20, 25)])
-    curves = client.get("/api/aggregate/curves", params={"runs": a, "key": "train/spl"})
+    params = {"runs": a, "key": "train/spl", "grid": "interpolated"}
+    curves = client.get("/api/aggregate/curves", params=params)
     assert curves.status_code == 200, curves.text
     (group,) = curves.json()["groups"]
     gap = [m for m, n in zip(group["mean"], group["n"], strict=True) if n == 0]
     assert gap and all(m is None for m in gap)
+    # At the measured steps (the default) there is no gap: each step is some run's.
+    measured = client.get("/api/aggregate/curves", params={**params, "grid": "measured"}).json()
+    (group,) = measured["groups"]
+    assert measured["grid"] == "measured" and "series" not in group
+    assert group["x"] == [1, 2, 3, 4, 20, 21, 22, 23, 24] and group["n"] == [1] * 9
+    assert group["mean"] == pytest.approx([0.1, 0.2, 0.3, 0.4] + [0.1] * 5)
 
 
 def test_groups_of_one_method_are_told_apart_by_what_differs(store: Store):
@@ -452,18 +489,30 @@ def test_figures_keep_the_legend_off_the_data_and_bands_to_several_seeds(client,
         for ax in fig.axes:
             assert not box.overlaps(ax.get_window_extent(renderer))
         figure.render("png")  # closes it
-    # One run: no band, so no caption saying what a band means
+    # One run: no band, so no caption saying what a band means; no note in the figure.
     one = export.curves_figure(store, chosen[:1], ["val/spl"], "update", "std", "one")
     assert one.fig.get_suptitle() == "" and not one.fig.axes[0].collections
-    assert one.fig.axes[0].get_title() == "val SPL"
+    assert "shaded" not in one.caption and one.caption.startswith("val SPL against PPO update")
+    assert one.fig.axes[0].get_ylabel() == "val SPL (%)"  # SPL in % as the tables show it
     one.render("png")
     where = export.curves_figure(store, chosen[:1], ["val/spl"], "update", "std", "one", where="x")
-    assert where.fig.axes[0].get_title() == "val SPL, x"  # e.g. "unheard sounds"
+    assert where.fig.axes[0].get_title() == "x" and ", x;" in where.caption  # e.g. "unheard"
     where.render("png")
-    two = export.curves_figure(store, chosen[:2], ["val/spl"], "update", "std", "one")
-    assert "standard deviation" in two.fig.get_suptitle() and two.fig.axes[0].collections
-    assert two.fig.axes[0].get_title() == "val SPL" == two.fig.axes[0].get_ylabel()
+    two = export.curves_figure(store, chosen[:2], ["val/spl"], "update", "std", "one", 0.5)
+    assert two.fig.get_suptitle() == "" and two.fig.axes[0].collections
+    assert "shaded: mean ± 1 standard deviation" in two.caption
+    assert "EMA smoothing 0.50" in two.caption and "SPL, SR and SNA in %" in two.caption
     two.render("png")
+    caption = client.get(
+        "/api/export/figures/curves.caption.txt",
+        params={"runs": f"{runs[0]},{runs[1]}", "smooth": 0.5, "width": "one"},
+    )
+    assert caption.status_code == 200 and caption.headers["content-type"].startswith("text/plain")
+    assert caption.text == two.caption + "\n"
+    bad = client.get("/api/export/figures/nothing.caption.txt", params={"runs": runs[0]})
+    assert bad.status_code == 422
+    betas = client.get("/api/export/figures/betas.caption.txt", params={"runs": runs[2]})
+    assert betas.status_code == 409  # no CRFN run: as its figure
 
 
 def test_a_curves_export_draws_the_compare_view_it_came_from(client, runs, store):
@@ -477,17 +526,24 @@ def test_a_curves_export_draws_the_compare_view_it_came_from(client, runs, store
     grouped = client.get("/api/export/figures/curves.csv", params=base)
     assert per_run.status_code == grouped.status_code == 200
 
-    def labels(r):
-        return {row["group"] for row in csv.DictReader(io.StringIO(r.text))}
+    def drawn(r):
+        return {
+            (row["group"], row["run"], row["kind"]) for row in csv.DictReader(io.StringIO(r.text))
+        }
 
-    assert len(labels(grouped)) == 2 and len(labels(per_run)) == 4
-    assert f"seed 1 · #{runs[1]}" in " ".join(labels(per_run))
+    # Runs: each run's measured points, by the paper's name of its method; groups: those and
+    # the mean at each step.
+    per_method = {"CRFN": runs[:2], "AV-Nav": runs[2:4]}
+    assert drawn(per_run) == {(m, str(r), "run") for m, ids in per_method.items() for r in ids}
+    assert drawn(grouped) == drawn(per_run) | {(m, "", "mean") for m in per_method}
     chosen = [get_run(store, i) for i in runs[:4]]
     view = export.PlotView(per_run=True, x_range=(2, 8), y_range=(0.01, 1.0), y_log=True)
     figure = export.curves_figure(store, chosen, ["val/spl"], "update", "std", "one", 0, view)
     ax = figure.fig.axes[0]
-    assert ax.get_xlim() == (2, 8) and ax.get_ylim() == (0.01, 1.0) and ax.get_yscale() == "log"
+    assert ax.get_xlim() == (2, 8) and ax.get_yscale() == "log"
     assert len(ax.lines) == 4 and not ax.collections  # runs: no seed band
+    # The page's y range is in its units (SPL 0-1): drawn in percent.
+    assert ax.get_ylim() == (1.0, 100.0) and ax.get_ylabel() == "val SPL (%)"
     figure.render("png")
     r = client.get("/api/export/figures/curves.pdf", params={**base, "y_log": True, "x_min": 3})
     assert r.status_code == 200 and r.content.startswith(b"%PDF")

@@ -21,9 +21,15 @@ class FusionSpec:
     params: tuple[str, ...] = ()  # RunConfig fields passed to the module by name
     in_paper: bool = False  # has Table 1-style presets (paper scale and *-quick)
     preset_label: str = ""  # the presets' description of it (defaults to ``label``)
+    # The paper's short name (figure legends, LaTeX tables: AV-Nav, CRFN, w/o FC); defaults
+    # to ``label``. Exports fall back to ``label`` where two groups would share it.
+    paper_label: str = ""
 
     def method_label(self, config: dict) -> str:
         return self.label.format(**{p: config.get(p) for p in self.params})
+
+    def paper_method_label(self, config: dict) -> str:
+        return (self.paper_label or self.label).format(**{p: config.get(p) for p in self.params})
 
 
 FUSIONS: dict[str, FusionSpec] = {
@@ -33,6 +39,7 @@ FUSIONS: dict[str, FusionSpec] = {
         learns_betas=False,
         in_paper=True,
         preset_label="SoundSpaces AV-Nav baseline",
+        paper_label="AV-Nav",
     ),
     "crfn": FusionSpec(
         "trainer.models.fusion:CRFNFusion",
@@ -41,6 +48,7 @@ FUSIONS: dict[str, FusionSpec] = {
         params=("beta_init", "interaction_layers"),
         in_paper=True,
         preset_label="CRFN, beta_init 0.2",  # RunConfig's default
+        paper_label="CRFN",
     ),
     "crfn-nofc": FusionSpec(
         "trainer.models.fusion:CRFNNoFCFusion",
@@ -48,6 +56,7 @@ FUSIONS: dict[str, FusionSpec] = {
         learns_betas=False,
         params=("interaction_layers",),
         in_paper=True,
+        paper_label="w/o FC",
     ),
     "crfn-fixed": FusionSpec(
         "trainer.models.fusion:CRFNFixedFusion",

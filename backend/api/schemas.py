@@ -489,6 +489,10 @@ class CurvesOut(Out):
     axis: Axis
     band: Literal["std", "ci95"]
     band_meaning: str
+    grid: Literal["measured", "interpolated"] = Field(
+        description="measured: only steps where a run was measured (each mean over the runs "
+        "measured there); interpolated: `points` even steps, runs interpolated"
+    )
     groups: list[CurveGroupOut]
 
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 
-from ... import aggregate, export, export_paired
+from ... import aggregate, export, export_paired, paper
 from ...models import Run
 from ...store import Store
 from ..deps import get_store
@@ -16,7 +17,9 @@ from .runs import run_ids, runs_by_ids
 
 router = APIRouter(tags=["results"])
 Band = Literal["std", "ci95"]
-Width = Literal["one", "two"]
+# column (3.3 in) or page (7 in) of a two-column paper; one and two: their earlier names.
+Width = Literal["column", "page", "one", "two"]
+WIDTH = Query("column", description="a column (3.3 in) or the page (7 in) of a two-column paper")
 Split = Literal["val", "test"]
 BlankMode = Literal["shuffle", "mean", "zero"]
 RUNS = run_ids()
@@ -38,11 +41,16 @@ def aggregate_curves(
     key: str = Query(..., max_length=100),
     axis: Axis = "update",
     band: Band = "std",
-    points: int = Query(200, ge=2, le=5000),
+    points: int = Query(200, ge=2, le=5000, description="grid=interpolated: how many steps"),
+    grid: Literal["measured", "interpolated"] = Query(
+        "measured", description="measured: only steps where runs were measured (as exported)"
+    ),
     store: Store = Depends(get_store),
 ):
-    """Curves grouped by config minus seed: mean and band (``band_meaning`` says which)."""
-    return aggregate.curves(store, runs_by_ids(store, runs), key, axis, band, points)
+    """Curves grouped by config minus seed: mean and band (``band_meaning`` says which) with
+    ``n``, at the steps where the group's runs were measured (or an interpolated grid)."""
+    chosen = runs_by_ids(store, runs)
+    return aggregate.curves(store, chosen, key, axis, band, points, grid)
 
 
 @router.get("/api/aggregate/table", response_model=ResultsTableOut)
@@ -101,7 +109,8 @@ def _public(table: dict) -> dict:
 
 
 def _download(body: bytes, fmt: str, name: str) -> Response:
-    media = {**export.FORMATS, "csv": "text/csv", "tex": "application/x-tex"}[fmt]
+    media = {**export.FORMATS, "csv": "text/csv", "tex": "application/x-tex",
+             "txt": "text/plain; charset=utf-8"}[fmt]  # fmt: skip
     headers = {"Content-Disposition": f'attachment; filename="{name}.{fmt}"'}
     return Response(body, media_type=media, headers=headers)
 
@@ -120,13 +129,51 @@ def export_paired_figure(
     metric: Metric = "spl",
     split: Split = SPLIT,
     margin: float = MARGIN,
-    width: Width = "one",
+    width: Width = WIDTH,
     store: Store = Depends(get_store),
 ):
     """The paired comparison's forest plot (as the Compare page draws it; ``csv``: its rows),
     for the same ``a``, ``b``, ``metric``, ``split`` and ``margin`` as ``GET /api/compare``."""
+    figure = _paired_figure(a, b, metric, split, margin, width, store)
+    return _download(figure.render(fmt), fmt, "paired")
+
+
+@router.get(
+    "/api/export/figures/paired.caption.txt",
+    response_class=Response,
+    responses={200: {"content": {"text/plain": {}}}},
+)
+def export_paired_caption(
+    a: str = RUNS_A,
+    b: str = RUNS_B,
+    metric: Metric = "spl",
+    split: Split = SPLIT,
+    margin: float = MARGIN,
+    width: Width = WIDTH,
+    store: Store = Depends(get_store),
+):
+    """The forest plot's caption (plain text): what its rows, interval and band are."""
+    figure = _paired_figure(a, b, metric, split, margin, width, store)
+    return _download(figure.render("caption"), "txt", "paired.caption")
+
+
+def _paired_figure(a, b, metric, split, margin, width, store) -> export.Figure:
     c = compare(a, b, metric, split, margin, None, None, store)
-    return _download(export_paired.paired_figure(c, width).render(fmt), fmt, "paired")
+    names = _paired_names(store, a, b)
+    return export_paired.paired_figure(c, width, names)
+
+
+def _paired_names(store: Store, a: str, b: str) -> tuple[str, str]:
+    """A and B by the paper's short names where each side is one method (else as compared)."""
+    runs_a, runs_b = runs_by_ids(store, a), runs_by_ids(store, b)
+    names = paper.paper_labels([*runs_a, *runs_b])
+    found = aggregate.groups([*runs_a, *runs_b])
+    out = []
+    for side in (runs_a, runs_b):
+        ids = {r.id for r in side}
+        owner = [names[g.label] for g in found if ids <= {r.id for r in g.runs}]
+        out.append(owner[0] if owner else "")
+    return out[0], out[1]
 
 
 @router.get(
@@ -145,7 +192,77 @@ def export_paired_table(
     """The paired comparison as a LaTeX table (booktabs): each same-seed pair, A - B with
     Welch, permutation, Mann-Whitney and TOST p; its caption the verdict's sentence."""
     c = compare(a, b, metric, split, margin, None, None, store)
-    return _download(export_paired.paired_latex(c).encode(), "tex", "paired")
+    names = _paired_names(store, a, b)
+    return _download(export_paired.paired_latex(c, names=names).encode(), "tex", "paired")
+
+
+FigureName = Literal["curves", "betas", "trajectories"]
+
+
+@dataclass
+class FigureQuery:
+    """What a figure export takes (the figure and its caption the same)."""
+
+    runs: str = RUNS
+    keys: str = Query(
+        "val/spl", max_length=500, pattern=f"^{WORDS}$", description="curves: up to 6 keys"
+    )
+    axis: Axis = "update"
+    band: Band = "std"
+    width: Width = WIDTH
+    episodes: str = Query(
+        "", max_length=500, pattern=f"^({WORDS})?$", description="trajectories: up to 8 ids"
+    )
+    split: Split = SPLIT
+    sounds: Literal["heard", "unheard"] = "heard"
+    smooth: float = Query(
+        0.0, ge=0, le=0.99, description="curves, betas: EMA by x over the measured points"
+    )
+    mode: Literal["groups", "runs"] = Query(
+        "groups", description="curves: seed groups (mean and band) or one curve per run"
+    )
+    x_min: float | None = Query(None, ge=-1e18, le=1e18, description="curves: x range shown")
+    x_max: float | None = Query(None, ge=-1e18, le=1e18)
+    y_min: float | None = Query(
+        None, ge=-1e18, le=1e18, description="curves: y range shown (the page's units)"
+    )
+    y_max: float | None = Query(None, ge=-1e18, le=1e18)
+    y_log: bool = Query(False, description="curves: a log y axis")
+
+
+def _figure(store: Store, name: str, q: FigureQuery) -> export.Figure:
+    chosen = runs_by_ids(store, q.runs)
+    # What goes wrong past the parameters' own rules depends on the figure and the runs
+    # (no CRFN run for betas, no episode of theirs, ...): a 409.
+    try:
+        if name == "curves":
+            names = q.keys.split(",")[:6]
+            view = export.PlotView(q.mode == "runs", (q.x_min, q.x_max), (q.y_min, q.y_max),
+                                   q.y_log)  # fmt: skip
+            return export.curves_figure(
+                store, chosen, names, q.axis, q.band, q.width, q.smooth, view
+            )
+        if name == "betas":
+            return export.beta_figure(store, chosen, q.axis, q.band, q.width, q.smooth)
+        return _trajectories(store, chosen, q.episodes, q.split, q.sounds, q.width)
+    except ValueError as exc:
+        raise HTTPException(409, str(exc)) from None
+
+
+# Declared before {name}.{fmt}, which would read "curves.caption" as a name and refuse it.
+@router.get(
+    "/api/export/figures/{name}.caption.txt",
+    response_class=Response,
+    responses={200: {"content": {"text/plain": {}}}},
+)
+def export_figure_caption(
+    name: FigureName, q: FigureQuery = Depends(), store: Store = Depends(get_store)
+):
+    """A figure's caption (plain text): what it draws, its bands, smoothing and units, the
+    notes a paper's caption says (the figure itself carries none)."""
+    figure = _figure(store, name, q)
+    figure.close()
+    return _download(figure.render("caption"), "txt", f"{name}.caption")
 
 
 @router.get(
@@ -154,47 +271,18 @@ def export_paired_table(
     responses={200: {"content": {m: {} for m in (*export.FORMATS.values(), "text/csv")}}},
 )
 def export_figure(
-    name: Literal["curves", "betas", "trajectories"],
+    name: FigureName,
     fmt: Literal["pdf", "svg", "png", "csv"],
-    runs: str = RUNS,
-    keys: str = Query(
-        "val/spl", max_length=500, pattern=f"^{WORDS}$", description="curves: up to 6 keys"
-    ),
-    axis: Axis = "update",
-    band: Band = "std",
-    width: Width = "two",
-    episodes: str = Query(
-        "", max_length=500, pattern=f"^({WORDS})?$", description="trajectories: up to 8 ids"
-    ),
-    split: Split = SPLIT,
-    sounds: Literal["heard", "unheard"] = "heard",
-    smooth: float = Query(0.0, ge=0, le=0.99, description="curves, betas: EMA as on Compare"),
-    mode: Literal["groups", "runs"] = Query(
-        "groups", description="curves: seed groups (mean and band) or one curve per run"
-    ),
-    x_min: float | None = Query(None, ge=-1e18, le=1e18, description="curves: x range shown"),
-    x_max: float | None = Query(None, ge=-1e18, le=1e18),
-    y_min: float | None = Query(None, ge=-1e18, le=1e18, description="curves: y range shown"),
-    y_max: float | None = Query(None, ge=-1e18, le=1e18),
-    y_log: bool = Query(False, description="curves: a log y axis"),
+    q: FigureQuery = Depends(),
     store: Store = Depends(get_store),
 ):
-    """A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
-    export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows."""
-    chosen = runs_by_ids(store, runs)
-    # What goes wrong past the parameters' own rules depends on the figure and the runs
-    # (no CRFN run for betas, no episode of theirs, ...): a 409.
-    try:
-        if name == "curves":
-            names = keys.split(",")[:6]
-            view = export.PlotView(mode == "runs", (x_min, x_max), (y_min, y_max), y_log)
-            figure = export.curves_figure(store, chosen, names, axis, band, width, smooth, view)
-        elif name == "betas":
-            figure = export.beta_figure(store, chosen, axis, band, width, smooth)
-        else:
-            figure = _trajectories(store, chosen, episodes, split, sounds, width)
-    except ValueError as exc:
-        raise HTTPException(409, str(exc)) from None
+    """A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws (each run's measured
+    points and, for seed groups, the mean at each measured step with ``n``: docs/API.md); a
+    Compare chart's export passes its view (smoothing, grouping, ranges, scale), so it draws
+    what it shows. Its caption: ``{name}.caption.txt``."""
+    figure = _figure(store, name, q)
+    if fmt == "csv":
+        figure.close()
     return _download(figure.render(fmt), fmt, name)
 
 
@@ -220,6 +308,7 @@ def export_table(
     if fmt == "tex":
         mode = f" ({blank_mode})" if blank_mode else ""
         caption = "" if blank is None else f"Modality probe: {blank} input blanked{mode}"
-        tex = export.table_latex(table, caption, label=f"tab:{name}")
+        names = paper.paper_labels(chosen, ignore=("sounds",))
+        tex = export.table_latex(table, caption, label=f"tab:{name}", names=names)
         return _download(tex.encode(), fmt, name)
     return _download(export.table_csv(table), fmt, name)
