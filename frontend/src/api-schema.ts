@@ -8,7 +8,8 @@ export interface paths {
   "/api/aggregate/curves": {
     /**
      * Aggregate Curves
-     * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which).
+     * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which) with
+     * ``n``, at the steps where the group's runs were measured (or an interpolated grid).
      */
     get: operations["aggregate_curves_api_aggregate_curves_get"];
   };
@@ -57,6 +58,13 @@ export interface paths {
      */
     get: operations["run_list_events_api_events_get"];
   };
+  "/api/export/figures/paired.caption.txt": {
+    /**
+     * Export Paired Caption
+     * @description The forest plot's caption (plain text): what its rows, interval and band are.
+     */
+    get: operations["export_paired_caption_api_export_figures_paired_caption_txt_get"];
+  };
   "/api/export/figures/paired.{fmt}": {
     /**
      * Export Paired Figure
@@ -65,11 +73,21 @@ export interface paths {
      */
     get: operations["export_paired_figure_api_export_figures_paired__fmt__get"];
   };
+  "/api/export/figures/{name}.caption.txt": {
+    /**
+     * Export Figure Caption
+     * @description A figure's caption (plain text): what it draws, its bands, smoothing and units, the
+     * notes a paper's caption says (the figure itself carries none).
+     */
+    get: operations["export_figure_caption_api_export_figures__name__caption_txt_get"];
+  };
   "/api/export/figures/{name}.{fmt}": {
     /**
      * Export Figure
-     * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
-     * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
+     * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws (each run's measured
+     * points and, for seed groups, the mean at each measured step with ``n``: docs/API.md); a
+     * Compare chart's export passes its view (smoothing, grouping, ranges, scale), so it draws
+     * what it shows. Its caption: ``{name}.caption.txt``.
      */
     get: operations["export_figure_api_export_figures__name___fmt__get"];
   };
@@ -539,6 +557,12 @@ export interface components {
       band: "std" | "ci95";
       /** Band Meaning */
       band_meaning: string;
+      /**
+       * Grid
+       * @description measured: only steps where a run was measured (each mean over the runs measured there); interpolated: `points` even steps, runs interpolated
+       * @enum {string}
+       */
+      grid: "measured" | "interpolated";
       /** Groups */
       groups: components["schemas"]["CurveGroupOut"][];
       /** Key */
@@ -2168,7 +2192,8 @@ export interface operations {
 
   /**
    * Aggregate Curves
-   * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which).
+   * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which) with
+   * ``n``, at the steps where the group's runs were measured (or an interpolated grid).
    */
   aggregate_curves_api_aggregate_curves_get: {
     parameters: {
@@ -2178,7 +2203,10 @@ export interface operations {
         key: string;
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
+        /** @description grid=interpolated: how many steps */
         points?: number;
+        /** @description measured: only steps where runs were measured (as exported) */
+        grid?: "measured" | "interpolated";
       };
     };
     responses: {
@@ -2659,6 +2687,83 @@ export interface operations {
     };
   };
   /**
+   * Export Paired Caption
+   * @description The forest plot's caption (plain text): what its rows, interval and band are.
+   */
+  export_paired_caption_api_export_figures_paired_caption_txt_get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids of method A */
+        a: string;
+        /** @description comma-separated run ids of method B */
+        b: string;
+        metric?: "spl" | "sr" | "sna" | "softspl";
+        /** @description test: each run's best val checkpoint (the protocol) */
+        split?: "val" | "test";
+        /** @description equivalence margin, in points */
+        margin?: number;
+        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
+        width?: "column" | "page" | "one" | "two";
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "text/plain": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Export Paired Figure
    * @description The paired comparison's forest plot (as the Compare page draws it; ``csv``: its rows),
    * for the same ``a``, ``b``, ``metric``, ``split`` and ``margin`` as ``GET /api/compare``.
@@ -2675,7 +2780,8 @@ export interface operations {
         split?: "val" | "test";
         /** @description equivalence margin, in points */
         margin?: number;
-        width?: "one" | "two";
+        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
+        width?: "column" | "page" | "one" | "two";
       };
       path: {
         fmt: "pdf" | "svg" | "png" | "csv";
@@ -2742,9 +2848,106 @@ export interface operations {
     };
   };
   /**
+   * Export Figure Caption
+   * @description A figure's caption (plain text): what it draws, its bands, smoothing and units, the
+   * notes a paper's caption says (the figure itself carries none).
+   */
+  export_figure_caption_api_export_figures__name__caption_txt_get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids */
+        runs: string;
+        /** @description curves: up to 6 keys */
+        keys?: string;
+        axis?: "update" | "env_steps";
+        band?: "std" | "ci95";
+        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
+        width?: "column" | "page" | "one" | "two";
+        /** @description trajectories: up to 8 ids */
+        episodes?: string;
+        /** @description test: each run's best val checkpoint (the protocol) */
+        split?: "val" | "test";
+        sounds?: "heard" | "unheard";
+        /** @description curves, betas: EMA by x over the measured points */
+        smooth?: number;
+        /** @description curves: seed groups (mean and band) or one curve per run */
+        mode?: "groups" | "runs";
+        /** @description curves: x range shown */
+        x_min?: number | null;
+        x_max?: number | null;
+        /** @description curves: y range shown (the page's units) */
+        y_min?: number | null;
+        y_max?: number | null;
+        /** @description curves: a log y axis */
+        y_log?: boolean;
+      };
+      path: {
+        name: "curves" | "betas" | "trajectories";
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "text/plain": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Export Figure
-   * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
-   * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
+   * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws (each run's measured
+   * points and, for seed groups, the mean at each measured step with ``n``: docs/API.md); a
+   * Compare chart's export passes its view (smoothing, grouping, ranges, scale), so it draws
+   * what it shows. Its caption: ``{name}.caption.txt``.
    */
   export_figure_api_export_figures__name___fmt__get: {
     parameters: {
@@ -2755,20 +2958,21 @@ export interface operations {
         keys?: string;
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
-        width?: "one" | "two";
+        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
+        width?: "column" | "page" | "one" | "two";
         /** @description trajectories: up to 8 ids */
         episodes?: string;
         /** @description test: each run's best val checkpoint (the protocol) */
         split?: "val" | "test";
         sounds?: "heard" | "unheard";
-        /** @description curves, betas: EMA as on Compare */
+        /** @description curves, betas: EMA by x over the measured points */
         smooth?: number;
         /** @description curves: seed groups (mean and band) or one curve per run */
         mode?: "groups" | "runs";
         /** @description curves: x range shown */
         x_min?: number | null;
         x_max?: number | null;
-        /** @description curves: y range shown */
+        /** @description curves: y range shown (the page's units) */
         y_min?: number | null;
         y_max?: number | null;
         /** @description curves: a log y axis */
