@@ -421,7 +421,7 @@ def beta_figure(
         _legend(fig, handles, width)
     inits = sorted({r.config.get("beta_init") for r in crfn})
     text = [
-        f"CRFN's modality weights β_v (vision) and β_a (audio) against {AXIS_LABEL[axis]}, "
+        f"CRFN's modality weights β of vision and audio against {AXIS_LABEL[axis]}, "
         f"on {' and '.join(f'{s} sounds' for _, s, _ in panels if s) or dataset}",
         f"mean over each method's runs measured at a step ({_n_note(seen)})",
         "dotted: initial β " + "/".join(f"{b:g}" for b in inits if b is not None),
@@ -510,7 +510,9 @@ def _best(table: dict, sounds: list[str]) -> dict[tuple[str, str], float]:
                 for row in table["rows"]
                 if (c := row["cells"].get(s)) is not None and c[metric] is not None
             ]  # None: not measured (a run trained elsewhere)
-            if len(shown) > 1 and shown.count(max(shown)) == 1:
+            # One row: nothing to be best against. One measured (SNA of runs from elsewhere
+            # is "--"): the best of the measured.
+            if len(table["rows"]) > 1 and shown and shown.count(max(shown)) == 1:
                 best[(s, metric)] = max(shown)
     return best
 
@@ -529,6 +531,8 @@ def _cell(cell: dict | None, metric: str, best: float | None) -> str:
 def _caption(table: dict, bold: bool) -> str:
     """Which split, checkpoint, draws, runs and interval the numbers are (plain text)."""
     cells = [c for row in table["rows"] for c in row["cells"].values()]
+    if not cells:
+        return f"No results: none of these runs has been evaluated so ({table['protocol']})"
     runs = sorted({c["n"] for c in cells})
     episodes = sorted({e for c in cells for e in c["episodes"]})
     draws = sorted({d for c in cells for d in c["draws"]})

@@ -12,8 +12,9 @@ into one), into ``--out``:
   side by side, SPL in each title;
 - ``results.tex`` / ``probe-audio.tex`` / ``probe-visual.tex``: the Table 1-style table and the
   modality probes (test, best val checkpoint, draws averaged, 95 % intervals).
-Figures as PDF and PNG (``--formats``), each with the CSV of what it draws. Run it again as
-runs finish: every file is rewritten.
+Figures as PDF and PNG (``--formats``), each with the CSV of what it draws and its caption
+(``NAME.caption.txt``: bands, smoothing, units); the betas the page wide (a panel per sound
+set), the rest a column wide. Run it again as runs finish: every file is rewritten.
 """
 
 from __future__ import annotations
@@ -66,28 +67,29 @@ def shared_episodes(store, runs: list, count: int) -> list[str]:
 
 def write_figures(store, runs: list, out: Path, formats: list[str]) -> list[Path]:
     from backend import aggregate, export
+    from backend.paper import paper_labels
 
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
 
     def save(name: str, figure) -> None:
-        for fmt in [*formats, "csv"]:
-            path = out / f"{name}.{fmt}"
+        for fmt in ["csv", "caption", *formats]:  # the figure last: rendering closes it
+            path = out / (f"{name}.caption.txt" if fmt == "caption" else f"{name}.{fmt}")
             path.write_bytes(figure.render(fmt))
             written.append(path)
 
     if any(export.learns_betas(r.config) for r in runs):
-        save("betas", export.beta_figure(store, runs, "env_steps", "ci95", "two"))
+        save("betas", export.beta_figure(store, runs, "env_steps", "ci95", "page"))
     for sounds in sorted({r.config["sounds"] for r in runs}, reverse=True):  # unheard first
         mine = [r for r in runs if r.config["sounds"] == sounds]
         figure = export.curves_figure(
-            store, mine, ["val/spl"], "env_steps", "ci95", "two", where=f"{sounds} sounds"
+            store, mine, ["val/spl"], "env_steps", "ci95", "column", where=f"{sounds} sounds"
         )
         save(f"val-spl-{sounds}", figure)
     pair = side_by_side(runs)
     episodes = shared_episodes(store, pair, EPISODES) if pair else []
     if episodes:
-        grid = export.trajectory_grid(store, pair, episodes, "test", "unheard", "two")
+        grid = export.trajectory_grid(store, pair, episodes, "test", "unheard", "column")
         save("trajectories", grid)
     for name, blank, caption in (
         ("results", None, ""),
@@ -96,7 +98,8 @@ def write_figures(store, runs: list, out: Path, formats: list[str]) -> list[Path
     ):
         table = aggregate.results_table(store, runs, "test", blank)
         path = out / f"{name}.tex"
-        path.write_text(export.table_latex(table, caption, label=f"tab:{name}"))
+        names = paper_labels(runs, ignore=("sounds",))
+        path.write_text(export.table_latex(table, caption, label=f"tab:{name}", names=names))
         written.append(path)
     return written
 

@@ -27,7 +27,8 @@ def table() -> dict:
 
 def test_latex_writes_an_unmeasured_metric_as_missing_and_bolds_the_measured_best():
     rows = [line for line in export.table_latex(table()).splitlines() if "$\\pm$" in line]
-    av_nav, crfn, ours = (r.split(" & ") for r in rows)
+    av_nav, crfn, ours = (r.removesuffix(" \\\\").split(" & ") for r in rows)
+    assert len(ours) == 4  # heard only: no empty unheard columns
     assert av_nav[3] == "--" and crfn[3] == "--"  # heard SNA
     assert crfn[1].startswith("\\textbf{55.0}") and not av_nav[1].startswith("\\textbf")
     assert ours[3].startswith("\\textbf{30.0}")  # the only SNA measured is the best

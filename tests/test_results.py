@@ -135,8 +135,8 @@ def test_results_table_in_the_papers_layout(client, runs):
     # The paper's names; the best heard SPL in bold; SR 100.0 in both rows: a tie, no bold.
     assert line.startswith("CRFN & \\textbf{65.0}{\\scriptsize$\\pm$")
     assert "& 100.0{\\scriptsize$\\pm$0.0} &" in line and "textbf{100.0}" not in tex
-    # One seed: marked; the only unheard row: no other to be best against.
-    assert "& 90.0{\\scriptsize$\\pm$0.0$^\\dagger$}" in line
+    # One seed: marked; the only unheard row measured: its column's best.
+    assert "& \\textbf{90.0}{\\scriptsize$\\pm$0.0$^\\dagger$}" in line
     concat_line = next(x for x in tex.splitlines() if x.startswith("AV-Nav"))
     assert concat_line.startswith("AV-Nav & 25.0{\\scriptsize$\\pm$")  # not the best: plain
     assert "\\label{tab:results}" in tex

@@ -49,6 +49,9 @@ def test_the_study_s_figures_and_tables_come_from_its_bundles(tmp_path):
         f"val-spl-{s}.pdf" for s in sounds
     }  # one learning-curve figure per sound set, never the two tasks' runs in one band
     assert all(p.read_bytes().startswith(b"%PDF") for p in written if p.suffix == ".pdf")
+    # Each figure's notes in a caption file beside it, not in the figure.
+    caption = (tmp_path / "figures" / "val-spl-unheard.caption.txt").read_text()
+    assert caption.startswith("val SPL against frames, unheard sounds;") and "95 %" in caption
     tex = (tmp_path / "figures" / "results.tex").read_text()
     for row in json.loads((STUDY / "table.json").read_text())["test"]["rows"]:
         assert f"{row['cells']['unheard']['spl']:.1f}" in tex, row["label"]
@@ -56,7 +59,7 @@ def test_the_study_s_figures_and_tables_come_from_its_bundles(tmp_path):
         drawn = {(r["episode_id"], r["method"]) for r in csv.DictReader(f)}
     episodes = {e for e, _ in drawn}
     assert len(episodes) == EPISODES
-    assert {m for _, m in drawn} == {"AV-Nav (concat)", "CRFN (β=0.2)"}
+    assert {m for _, m in drawn} == {"AV-Nav", "CRFN"}  # the paper's names
     assert len(drawn) == 2 * EPISODES  # each episode walked by both
 
 
@@ -164,3 +167,31 @@ def test_the_review_s_numbers_are_the_bundles(imported_db):
         "| crfn - concat (heard) | -8.4 [-12.0, -4.7] | 3 vs 3 | 0.00924 (2.1) | 0.1 (of 20)"
         in (tables)
     )
+
+
+def test_the_study_s_curves_export_is_what_the_compare_page_draws(imported_db, tmp_path):
+    """On the study's own runs (the unheard CRFN and AV-Nav seeds: eight val checks each, and
+    their beta and training curves of every update), the curves CSV's smoothed numbers are
+    those the Compare page computes with series.ts from its own requests (issue 43)."""
+    from fastapi.testclient import TestClient
+    from page_series import assert_export_is_the_page, compile_series
+
+    from backend.api.app import create_app
+    from backend.settings import load_settings
+
+    copy_of(imported_db, tmp_path)  # tmp_path/copy.db
+    env = {"AVNAV_DATABASE_URL": f"sqlite:///{tmp_path / 'copy.db'}", "AVNAV_VIEWER_PORT": "off",
+           "AVNAV_RUNS": str(tmp_path / "runs"), "AVNAV_ALLOWED_HOSTS": "testserver"}  # fmt: skip
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in env.items():
+            mp.setenv(k, v)
+        mp.delenv("AVNAV_TOKEN", raising=False)
+        settings = load_settings()
+    folder = compile_series(tmp_path / "series")
+    with TestClient(create_app(settings)) as client:
+        runs = client.app.state.store.list_runs("finished")
+        chosen = [r.id for r in runs if r.config["sounds"] == "unheard"
+                  and r.config["fusion"] in ("crfn", "concat")]  # fmt: skip
+        assert len(chosen) >= 6
+        for key, axis in (("val/spl", "env_steps"), ("fusion/beta_v", "update")):
+            assert assert_export_is_the_page(client, folder, chosen, key, axis, 0.6) > 50
