@@ -132,9 +132,10 @@ def test_results_table_in_the_papers_layout(client, runs):
     for rule in ("\\toprule", "\\midrule", "\\bottomrule"):
         assert tex.count(rule) == 1
     line = next(x for x in tex.splitlines() if x.startswith("CRFN"))
-    # The paper's names; the best heard SPL in bold; SR 100.0 in both rows: a tie, no bold.
+    # The paper's names; the best heard SPL in bold; heard SR 100.0 in both rows: a tie, no
+    # bold (the one bold 100.0 is the unheard SR, measured in that row only).
     assert line.startswith("CRFN & \\textbf{65.0}{\\scriptsize$\\pm$")
-    assert "& 100.0{\\scriptsize$\\pm$0.0} &" in line and "textbf{100.0}" not in tex
+    assert "& 100.0{\\scriptsize$\\pm$0.0} &" in line and tex.count("textbf{100.0}") == 1
     # One seed: marked; the only unheard row measured: its column's best.
     assert "& \\textbf{90.0}{\\scriptsize$\\pm$0.0$^\\dagger$}" in line
     concat_line = next(x for x in tex.splitlines() if x.startswith("AV-Nav"))

@@ -154,6 +154,7 @@ def export_paired_caption(
 ):
     """The forest plot's caption (plain text): what its rows, interval and band are."""
     figure = _paired_figure(a, b, metric, split, margin, width, store)
+    figure.close()  # only its caption is sent
     return _download(figure.render("caption"), "txt", "paired.caption")
 
 
