@@ -269,9 +269,13 @@ def _legend_rows(labels: list[str], width: str) -> int:
 
 
 def _style_axes(ax, axis: str) -> None:
+    """The x label, and ticks in k / M: as many as the panel's width holds without touching
+    ("400k" is four characters at 6.5 pt: three ticks in half a column)."""
     ax.set_xlabel(AXIS_LABEL[axis])
     ax.xaxis.set_major_formatter(FuncFormatter(si_tick))
-    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
+    inches = ax.figure.get_figwidth() / ax.get_subplotspec().get_gridspec().ncols
+    bins = 3 if inches < 2.0 else 5
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(bins, steps=[1, 2, 2.5, 5, 10]))
 
 
 def _y_label(key: str, percent: bool) -> str:
@@ -347,8 +351,23 @@ def curves_figure(
     return Figure(fig, CURVE_HEADER, rows, caption)
 
 
+def _plain(text: str) -> str:
+    """A label as a caption's plain text says it (no mathtext)."""
+    return text.replace(r"$\beta_v$", "β_v").replace(r"$\beta_a$", "β_a")
+
+
+def _band_note(meanings: set[str], percent: bool) -> str:
+    """What the shading is, once: "cut at [0, 1]" (a fraction's band) said for those keys."""
+    cut = any(m.endswith(", cut at [0, 1]") for m in meanings)
+    base = sorted({m.removesuffix(", cut at [0, 1]") for m in meanings})
+    where = "[0, 100] %" if percent else "[0, 1]"
+    several = len(meanings) > 1
+    return "; ".join(base) + (f", cut at {where}" + (" for a fraction" if several else "")
+                              if cut else "")  # fmt: skip
+
+
 def _curves_caption(keys, axis, by_sounds, where, seen, view, banded, meanings, smooth, pct):
-    what = ", ".join(key_label(k) for k in keys)
+    what = ", ".join(_plain(key_label(k)) for k in keys)
     conditions = " and ".join(f"{s} sounds" for s, _ in by_sounds if s)
     text = [f"{what} against {AXIS_LABEL[axis]}" + (f", {where or conditions}" if
                                                      where or conditions else "")]  # fmt: skip
@@ -357,9 +376,7 @@ def _curves_caption(keys, axis, by_sounds, where, seen, view, banded, meanings, 
     else:
         text.append("mean over each method's runs measured at a step " + f"({_n_note(seen)})")
     if banded:
-        meaning = "; ".join(sorted(m.replace("cut at [0, 1]", "cut at [0, 100] %") if pct
-                                   else m for m in meanings))  # fmt: skip
-        text.append(f"shaded: {meaning}")
+        text.append(f"shaded: {_band_note(meanings, pct)}")
     if smooth:
         text.append(_smoothing_note(smooth) + (", band edges alike" if banded else ""))
     if pct:
@@ -427,7 +444,7 @@ def beta_figure(
         "dotted: initial β " + "/".join(f"{b:g}" for b in inits if b is not None),
     ]
     if banded:
-        text.append("shaded: " + "; ".join(sorted(meanings)))
+        text.append("shaded: " + _band_note(meanings, False))
     if smooth:
         text.append(_smoothing_note(smooth) + (", band edges alike" if banded else ""))
     return Figure(fig, CURVE_HEADER, rows, "; ".join(text) + ".")

@@ -77,14 +77,16 @@ def test_a_two_column_page_of_every_export_compiles_without_overfull_boxes(
             pdf = client.get(f"/api/export/figures/{name}.pdf", params=query)
             assert pdf.status_code == 200, pdf.text
             (tmp_path / f"{name}-{width}.pdf").write_bytes(pdf.content)
-            caption = client.get(f"/api/export/figures/{name}.caption.txt", params=query).text
-            body.append(_figure(f"{name}-{width}.pdf", caption.strip(), width == "page"))
+            caption = client.get(f"/api/export/figures/{name}.caption.txt", params=query)
+            assert caption.status_code == 200, caption.text
+            body.append(_figure(f"{name}-{width}.pdf", caption.text.strip(), width == "page"))
     pair = {"a": f"{runs[0]},{runs[1]}", "b": f"{runs[2]},{runs[3]}", "split": "val"}
     forest = client.get("/api/export/figures/paired.pdf", params=pair)
     assert forest.status_code == 200, forest.text
     (tmp_path / "paired.pdf").write_bytes(forest.content)
-    caption = client.get("/api/export/figures/paired.caption.txt", params=pair).text
-    body.append(_figure("paired.pdf", caption.strip(), False))
+    caption = client.get("/api/export/figures/paired.caption.txt", params=pair)
+    assert caption.status_code == 200 and "equivalence margin ±2" in caption.text, caption.text
+    body.append(_figure("paired.pdf", caption.text.strip(), False))
     for name in ("results", "probe-audio"):
         tex = client.get(f"/api/export/tables/{name}.tex", params={"runs": ids})
         assert tex.status_code == 200, tex.text

@@ -117,6 +117,27 @@ def _download(body: bytes, fmt: str, name: str) -> Response:
 
 # Declared before the figures and tables of run lists: their paths would take "paired" as a
 # name and refuse it.
+# Before paired.{fmt}, which would take "caption.txt" for a format and refuse it.
+@router.get(
+    "/api/export/figures/paired.caption.txt",
+    response_class=Response,
+    responses={200: {"content": {"text/plain": {}}}},
+)
+def export_paired_caption(
+    a: str = RUNS_A,
+    b: str = RUNS_B,
+    metric: Metric = "spl",
+    split: Split = SPLIT,
+    margin: float = MARGIN,
+    width: Width = WIDTH,
+    store: Store = Depends(get_store),
+):
+    """The forest plot's caption (plain text): what its rows, interval and band are."""
+    figure = _paired_figure(a, b, metric, split, margin, width, store)
+    figure.close()  # only its caption is sent
+    return _download(figure.render("caption"), "txt", "paired.caption")
+
+
 @router.get(
     "/api/export/figures/paired.{fmt}",
     response_class=Response,
@@ -136,26 +157,6 @@ def export_paired_figure(
     for the same ``a``, ``b``, ``metric``, ``split`` and ``margin`` as ``GET /api/compare``."""
     figure = _paired_figure(a, b, metric, split, margin, width, store)
     return _download(figure.render(fmt), fmt, "paired")
-
-
-@router.get(
-    "/api/export/figures/paired.caption.txt",
-    response_class=Response,
-    responses={200: {"content": {"text/plain": {}}}},
-)
-def export_paired_caption(
-    a: str = RUNS_A,
-    b: str = RUNS_B,
-    metric: Metric = "spl",
-    split: Split = SPLIT,
-    margin: float = MARGIN,
-    width: Width = WIDTH,
-    store: Store = Depends(get_store),
-):
-    """The forest plot's caption (plain text): what its rows, interval and band are."""
-    figure = _paired_figure(a, b, metric, split, margin, width, store)
-    figure.close()  # only its caption is sent
-    return _download(figure.render("caption"), "txt", "paired.caption")
 
 
 def _paired_figure(a, b, metric, split, margin, width, store) -> export.Figure:
