@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +22,7 @@ from trainer.config import sim_version_of
 from trainer.fusions import FUSIONS
 
 from .models import Run
-from .store import Store
+from .store import SCORE_COLUMNS, Store
 
 # Fields that do not change what is learned (or that aggregation is over).
 # Evaluation never touches training's random state, so how often val is checked, how many test
@@ -175,11 +177,15 @@ COMPARE_METRICS = {"spl": "spl", "sr": "success", "sna": "sna", "softspl": "soft
 def _episode_means(episodes, metrics) -> dict[str, dict[str, float]]:
     """Per metric, each episode's value averaged over its evaluation draws."""
     values: dict[str, dict[str, list[float]]] = {m: {} for m in metrics}
-    for e in episodes:
-        for m in metrics:
-            v = getattr(e, m)
+    # By column (store.eval_scores' rows, SCORE_COLUMNS in order): a column is one C-level
+    # transpose away, where reading each row's attributes took most of a results table's time.
+    columns = dict(zip(SCORE_COLUMNS, zip(*episodes, strict=True), strict=False))
+    ids = columns.get("episode_id", ())
+    for m in metrics:
+        into = values[m]
+        for episode, v in zip(ids, columns.get(m, ()), strict=True):
             if v is not None:  # a run trained elsewhere may not have measured it (SNA, ...)
-                values[m].setdefault(e.episode_id, []).append(v)
+                into.setdefault(episode, []).append(v)
     # sum / len, not np.mean: the same float for a few draws (numpy sums fewer than 8 values in
     # order too), at a tenth of the cost over a study's 9,000 records a run.
     return {m: {k: sum(v) / len(v) for k, v in d.items()} for m, d in values.items()}
@@ -203,6 +209,47 @@ def run_result(
     ``blank`` / ``blank_mode`` select a modality probe (None: the normal evaluation; a probe
     without a mode takes whichever mode was stored, the newest checkpoint first).
     """
+    return run_results(store, [run], split, blank, blank_mode)[0]
+
+
+def run_results(
+    store: Store,
+    runs: list[Run],
+    split: str,
+    blank: str | None = None,
+    blank_mode: str | None = None,
+) -> list[dict | None]:
+    """``run_result`` of each run, computed once per state of its episodes: a run's scores
+    change only when episodes are added (or deleted), so each is kept until its episode stamp
+    moves. A study's Compare page asks for 24 runs' results in several requests (the run
+    batch, Table 1, the two probes, the verdicts), each ~0.1 s a run to compute."""
+    stamps = store.episode_stamps([r.id for r in runs])
+    out = []
+    for run in runs:
+        # (A resumed run may drop episodes past its checkpoint and log as many anew: its status
+        # moved meanwhile.)
+        key = (store.url, run.id, run.status, split, blank, blank_mode)
+        with _RESULTS_LOCK:
+            kept = _RESULTS.get(key)
+            if kept is not None and kept[0] == stamps[run.id]:
+                _RESULTS.move_to_end(key)
+                out.append(dict(kept[1]) if kept[1] else None)
+                continue
+        result = _run_result(store, run, split, blank, blank_mode)
+        with _RESULTS_LOCK:
+            _RESULTS[key] = (stamps[run.id], result)
+            while len(_RESULTS) > MOST_KEPT_RESULTS:
+                _RESULTS.popitem(last=False)
+        out.append(dict(result) if result else None)
+    return out
+
+
+MOST_KEPT_RESULTS = 512  # run results kept (a few hundred kB each: per-episode means)
+_RESULTS: OrderedDict = OrderedDict()
+_RESULTS_LOCK = threading.Lock()
+
+
+def _run_result(store: Store, run: Run, split: str, blank: str | None, blank_mode: str | None):
     episodes = store.eval_scores(run.id, split, blank, blank_mode)
     if not episodes:
         return None
@@ -308,16 +355,14 @@ def results_table(
     many runs, episodes and draws they hold and which checkpoint of each run was scored.
     """
     rows = []
+    scored = dict(zip([r.id for r in runs], run_results(store, runs, split, blank, blank_mode),
+                      strict=True))  # fmt: skip
     for g in groups(runs, ignore=("sounds",)):
         row: dict = {"label": g.label, "runs": [r.id for r in g.runs], "cells": {}}
         for sounds in ("heard", "unheard"):
             results = [
                 r
-                for r in (
-                    run_result(store, run, split, blank, blank_mode)
-                    for run in g.runs
-                    if run.sounds == sounds
-                )
+                for r in (scored[run.id] for run in g.runs if run.sounds == sounds)
                 if r is not None
             ]
             if results:
@@ -353,19 +398,24 @@ def compare(
     key = COMPARE_METRICS[metric]
     # Pairing on episode ids only means something on the same episodes and simulator.
     for name, value in (
-        ("dataset", lambda run: run.dataset),
+        ("datasets", lambda run: run.dataset),
         ("sounds", lambda run: run.sounds),
-        ("sim_version", lambda run: sim_version_of(run.config)),
+        ("simulator versions", lambda run: sim_version_of(run.config)),
     ):
-        values = sorted({str(value(run)) for run in [*a, *b]})
+        values = {str(value(run)) for run in [*a, *b]}
         if len(values) > 1:
+            # In words, with the runs of each value (never a Python list's repr).
+            sides = "; ".join(
+                f"{v} (runs {', '.join(str(r.id) for r in [*a, *b] if str(value(r)) == v)})"
+                for v in sorted(values)
+            )
             raise ValueError(
-                f"a and b mix {name} values {values}: compare runs on the same "
+                f"a and b mix {name}: {sides}. Compare runs on the same "
                 "dataset, sounds and simulator version"
             )
     sides = []
     for name, group in (("a", a), ("b", b)):
-        results = [run_result(store, run, split, blank, blank_mode) for run in group]
+        results = run_results(store, group, split, blank, blank_mode)
         missing = [run.id for run, r in zip(group, results, strict=True) if r is None]
         if missing:
             raise ValueError(

@@ -591,13 +591,31 @@ class Store:
         None: the normal evaluation) and, if given, one ``blank_mode``. Only these columns:
         loading whole episodes decoded every trajectory's JSON, most of a results table's
         time (a study run holds 9,000 evaluated episodes)."""
-        q = (
-            select(*(getattr(Episode, c) for c in SCORE_COLUMNS))
-            .where(Episode.run_id == run_id, Episode.kind == "eval", Episode.split == split)
-            .where(Episode.blank.is_(None) if blank is None else Episode.blank == blank)
-            .order_by(Episode.id)
-        )
-        if blank is not None and blank_mode is not None:
-            q = q.where(Episode.blank_mode == blank_mode)
+        q = _scored(select(*(getattr(Episode, c) for c in SCORE_COLUMNS)), run_id, split, blank,
+                    blank_mode).order_by(Episode.id)  # fmt: skip
         with self.read() as s:
-            return list(s.execute(q))
+            # Core rows, not ORM ones: a tenth of the cost of loading a study run's 9,000.
+            return list(s.connection().execute(q))
+
+    def episode_stamps(self, run_ids: Sequence[int]) -> dict[int, tuple[int, int]]:
+        """Per run, how many episodes it has and the newest one's id: it changes whenever
+        they do (episodes are only added or deleted), so a score computed from them can be
+        kept until it does (aggregate.run_results). One query, on the run index alone."""
+        q = (
+            select(Episode.run_id, func.count(), func.max(Episode.id))
+            .where(Episode.run_id.in_(list(run_ids)))
+            .group_by(Episode.run_id)
+        )
+        with self.read() as s:
+            found = {int(r): (int(n), int(m)) for r, n, m in s.execute(q)}
+        return {r: found.get(r, (0, 0)) for r in run_ids}
+
+
+def _scored(q, run_id: int, split: str, blank: str | None, blank_mode: str | None):
+    """``q`` restricted to a run's evaluation episodes on ``split`` for one probe (``blank``;
+    None: the normal evaluation) and, if given, one ``blank_mode``."""
+    q = q.where(Episode.run_id == run_id, Episode.kind == "eval", Episode.split == split)
+    q = q.where(Episode.blank.is_(None) if blank is None else Episode.blank == blank)
+    if blank is not None and blank_mode is not None:
+        q = q.where(Episode.blank_mode == blank_mode)
+    return q

@@ -170,7 +170,7 @@ def test_a_paired_comparison_needs_shared_episodes_of_one_dataset(client):
     r = client.get("/api/compare", params={"a": a, "b": b})
     assert r.status_code == 409 and "share no evaluated episode" in r.json()["detail"]
     r = client.get("/api/compare", params={"a": a, "b": c})
-    assert r.status_code == 409 and "mix dataset values ['mp3d', 'replica']" in r.json()["detail"]
+    assert r.status_code == 409 and "mix datasets: mp3d (runs" in r.json()["detail"]
     same = ",".join(run(f"d{s}", "mp3d", ["1", "2", "3"], s) for s in range(2))
     assert client.get("/api/compare", params={"a": a, "b": same}).json()["difference"]["mean"] == 0
 

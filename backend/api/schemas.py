@@ -607,3 +607,28 @@ class ComparisonOut(Out):
     checkpoints: dict[str, int] = Field(description="run id -> the update it was scored at")
     probability_of_improvement: IntervalOut
     sensitivity: SensitivityOut
+
+
+class FamilyClaimOut(Out):
+    """One claim of a family: A minus this B, its raw and its Holm-adjusted p values."""
+
+    a: GroupOut
+    b: GroupOut
+    difference: IntervalOut
+    p: float | None = Field(description="Welch's, unadjusted (null: no test, counted as 1)")
+    p_holm: float = Field(description="Holm-adjusted over the family's claims")
+    p_equivalence: float = Field(description="TOST within the margin, unadjusted")
+    p_equivalence_holm: float = Field(description="TOST, Holm-adjusted over the family")
+    verdict: Literal["better", "worse", "equivalent", "inconclusive"] = Field(
+        description="by the adjusted p values, docs/STUDY.md's rule"
+    )
+
+
+class FamilyOut(Out):
+    """A against several B groups as one family of claims (``avnav study``'s Holm)."""
+
+    metric: str
+    split: str
+    margin: float
+    alpha: float
+    claims: list[FamilyClaimOut] = Field(description="in the order of the B groups asked")

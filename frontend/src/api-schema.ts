@@ -35,6 +35,15 @@ export interface paths {
      */
     get: operations["compare_api_compare_get"];
   };
+  "/api/compare/family": {
+    /**
+     * Compare Family
+     * @description A against each B group, the claims one family: each comparison's raw p values beside
+     * the Holm-adjusted ones (over the family's p, and separately over its TOST p), and the
+     * verdict by the adjusted ones, as ``avnav study`` draws it (backend/study.py).
+     */
+    get: operations["compare_family_api_compare_family_get"];
+  };
   "/api/config/schema": {
     /**
      * Config Schema
@@ -714,6 +723,60 @@ export interface components {
        * @description the checkpoint's PPO update
        */
       update: number;
+    };
+    /**
+     * FamilyClaimOut
+     * @description One claim of a family: A minus this B, its raw and its Holm-adjusted p values.
+     */
+    FamilyClaimOut: {
+      a: components["schemas"]["GroupOut"];
+      b: components["schemas"]["GroupOut"];
+      difference: components["schemas"]["IntervalOut"];
+      /**
+       * P
+       * @description Welch's, unadjusted (null: no test, counted as 1)
+       */
+      p: number | null;
+      /**
+       * P Equivalence
+       * @description TOST within the margin, unadjusted
+       */
+      p_equivalence: number;
+      /**
+       * P Equivalence Holm
+       * @description TOST, Holm-adjusted over the family
+       */
+      p_equivalence_holm: number;
+      /**
+       * P Holm
+       * @description Holm-adjusted over the family's claims
+       */
+      p_holm: number;
+      /**
+       * Verdict
+       * @description by the adjusted p values, docs/STUDY.md's rule
+       * @enum {string}
+       */
+      verdict: "better" | "worse" | "equivalent" | "inconclusive";
+    };
+    /**
+     * FamilyOut
+     * @description A against several B groups as one family of claims (``avnav study``'s Holm).
+     */
+    FamilyOut: {
+      /** Alpha */
+      alpha: number;
+      /**
+       * Claims
+       * @description in the order of the B groups asked
+       */
+      claims: components["schemas"]["FamilyClaimOut"][];
+      /** Margin */
+      margin: number;
+      /** Metric */
+      metric: string;
+      /** Split */
+      split: string;
     };
     /** FinishIn */
     FinishIn: {
@@ -2461,6 +2524,83 @@ export interface operations {
     };
   };
   /**
+   * Compare Family
+   * @description A against each B group, the claims one family: each comparison's raw p values beside
+   * the Holm-adjusted ones (over the family's p, and separately over its TOST p), and the
+   * verdict by the adjusted ones, as ``avnav study`` draws it (backend/study.py).
+   */
+  compare_family_api_compare_family_get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids of method A */
+        a: string;
+        /** @description the B groups, each comma-separated run ids, ';' between groups (at most 12) */
+        b: string;
+        metric?: "spl" | "sr" | "sna" | "softspl";
+        /** @description test: each run's best val checkpoint (the protocol) */
+        split?: "val" | "test";
+        /** @description equivalence margin, in points */
+        margin?: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["FamilyOut"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Config Schema
    * @description The JSON schema of ``RunConfig`` (unknown fields are rejected).
    */
@@ -3465,6 +3605,8 @@ export interface operations {
       query: {
         /** @description comma-separated run ids (at most 200) */
         ids: string;
+        /** @description false: without each run's test result (``result`` null), the costliest part; the Compare page takes Table 1 for the results instead */
+        results?: boolean;
       };
     };
     responses: {

@@ -108,4 +108,5 @@ export type ResultsTable = Schemas["ResultsTableOut"];
 export type Interval = Schemas["IntervalOut"];
 /** GET /api/compare: method A minus method B, paired on shared episodes (points). */
 export type Comparison = Schemas["ComparisonOut"];
+export type Family = Schemas["FamilyOut"];
 

@@ -7,11 +7,13 @@ from typing import Literal
 from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import JSONResponse, Response
 
-from ... import aggregate, export, export_paired
+from trainer import stats
+
+from ... import aggregate, export, export_paired, study
 from ...models import Run
 from ...store import Store
 from ..deps import get_store
-from ..schemas import Axis, ComparisonOut, CurvesOut, ResultsTableOut
+from ..schemas import Axis, ComparisonOut, CurvesOut, FamilyOut, ResultsTableOut
 from .runs import run_ids, runs_by_ids
 
 router = APIRouter(tags=["results"])
@@ -82,6 +84,49 @@ def compare(
         return aggregate.compare(store, runs_a, runs_b, metric, split, margin, blank, blank_mode)
     except ValueError as exc:
         raise HTTPException(409, str(exc)) from None
+
+
+# B groups of a family: each a comma-separated id list, the groups ';'-separated.
+FAMILY_B = Query(
+    ...,
+    max_length=4000,
+    pattern=r"^[1-9][0-9]{0,8}(,[1-9][0-9]{0,8})*(;[1-9][0-9]{0,8}(,[1-9][0-9]{0,8})*){0,11}$",
+    description="the B groups, each comma-separated run ids, ';' between groups (at most 12)",
+)
+
+
+@router.get("/api/compare/family", response_model=FamilyOut)
+def compare_family(
+    a: str = RUNS_A,
+    b: str = FAMILY_B,
+    metric: Metric = "spl",
+    split: Split = SPLIT,
+    margin: float = MARGIN,
+    store: Store = Depends(get_store),
+):
+    """A against each B group, the claims one family: each comparison's raw p values beside
+    the Holm-adjusted ones (over the family's p, and separately over its TOST p), and the
+    verdict by the adjusted ones, as ``avnav study`` draws it (backend/study.py)."""
+    results = [compare(a, one, metric, split, margin, None, None, store) for one in b.split(";")]
+    # A p that cannot be computed (one shared episode) counts as 1: it adjusts nothing away.
+    p_holm = stats.holm([1.0 if r["p"] is None else r["p"] for r in results])
+    p_eq_holm = stats.holm([r["p_equivalence"] for r in results])
+    claims = []
+    for r, p, p_eq in zip(results, p_holm, p_eq_holm, strict=True):
+        claims.append(
+            {
+                "a": r["a"],
+                "b": r["b"],
+                "difference": r["difference"],
+                "p": r["p"],
+                "p_holm": p,
+                "p_equivalence": r["p_equivalence"],
+                "p_equivalence_holm": p_eq,
+                "verdict": study.verdict(r["difference"]["mean"], p, p_eq, stats.ALPHA),
+            }
+        )
+    return {"metric": metric, "split": split, "margin": margin, "alpha": stats.ALPHA,
+            "claims": claims}  # fmt: skip
 
 
 def _trajectories(store: Store, chosen: list[Run], episodes: str, split: str, sounds: str, width):

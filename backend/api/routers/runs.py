@@ -128,6 +128,11 @@ def create_runs(
 @router.get("/batch", response_model=RunBatch)
 def run_batch(
     ids: str = run_ids(description="comma-separated run ids (at most 200)"),
+    results: bool = Query(
+        True,
+        description="false: without each run's test result (``result`` null), the costliest "
+        "part; the Compare page takes Table 1 for the results instead",
+    ),
     store: Store = Depends(get_store),
 ):
     """Several runs with their results, which of the ids have no run, and the metric keys they
@@ -135,7 +140,9 @@ def run_batch(
     found = {i: store.get_run(i) for i in parse_run_ids(ids)}
     present = [r for r in found.values() if r]
     return RunBatch(
-        runs=[RunDetail.of(r, aggregate.run_summary(store, r)) for r in present],
+        runs=[
+            RunDetail.of(r, aggregate.run_summary(store, r) if results else None) for r in present
+        ],  # fmt: skip
         missing=[i for i, r in found.items() if r is None],
         keys=queries.metric_keys_of(store, [r.id for r in present]) if present else [],
         labels=aggregate.run_labels(present),
