@@ -116,10 +116,11 @@ def run_labels(runs: list[Run]) -> dict[int, str]:
 
 def curves(
     store: Store, runs: list[Run], key: str, axis: str = "update", band: str = "std",
-    points: int = 200,
+    points: int = 200, measured: bool = False,
 ) -> dict:  # fmt: skip
     """Per group: the mean of ``key`` over its runs on a common step grid, with the band (cut
-    at [0, 1] for a fraction such as SPL)."""
+    at [0, 1] for a fraction such as SPL). ``measured``: only at the steps some run of the
+    group measured, each over the runs measured there (``n``), nothing interpolated."""
     if band not in BANDS:
         raise ValueError(f"band: {band!r} is not one of {', '.join(BANDS)}")
     out, cut = [], False
@@ -132,13 +133,19 @@ def curves(
                 series.append((run.id, x, np.array([r[2] for r in rows], dtype=np.float64)))
         if not series:
             continue
-        lo = min(s[1][0] for s in series)
-        hi = max(s[1][-1] for s in series)
-        grid = np.unique(np.linspace(lo, hi, points).round())
-        values = np.full((len(series), len(grid)), np.nan)
-        for i, (_, x, y) in enumerate(series):
-            inside = (grid >= x[0]) & (grid <= x[-1])  # no extrapolation past a run's end
-            values[i, inside] = np.interp(grid[inside], x, y)
+        if measured:
+            grid = np.unique(np.concatenate([s[1] for s in series]))
+            values = np.full((len(series), len(grid)), np.nan)
+            for i, (_, x, y) in enumerate(series):
+                values[i, np.searchsorted(grid, x)] = y  # each run at its own steps only
+        else:
+            lo = min(s[1][0] for s in series)
+            hi = max(s[1][-1] for s in series)
+            grid = np.unique(np.linspace(lo, hi, points).round())
+            values = np.full((len(series), len(grid)), np.nan)
+            for i, (_, x, y) in enumerate(series):
+                inside = (grid >= x[0]) & (grid <= x[-1])  # no extrapolation past a run's end
+                values[i, inside] = np.interp(grid[inside], x, y)
         n = np.sum(~np.isnan(values), axis=0)
         with warnings.catch_warnings():  # a step no run reached: NaN, sent as null
             warnings.simplefilter("ignore", RuntimeWarning)

@@ -2242,6 +2242,8 @@ export interface operations {
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
         points?: number;
+        /** @description grid: interpolated on ``points`` steps; measured: only at the steps the group's runs measured, each over the runs measured there (``n``) */
+        at?: "grid" | "measured";
       };
     };
     responses: {

@@ -3,6 +3,7 @@ import type {
   Axis,
   Band,
   Comparison,
+  Family,
   ConfigSchema,
   Curves,
   Episode,
@@ -140,7 +141,7 @@ export const api = {
 
   listRuns: (query: Query, signal?: AbortSignal) => get<RunPage>("/api/runs", query, signal),
   run: (id: number) => get<RunDetail>(`/api/runs/${id}`),
-  runBatch: (ids: number[]) => get<RunBatch>("/api/runs/batch", { ids: ids.join(",") }),
+  runBatch: (ids: number[], results = true) => get<RunBatch>("/api/runs/batch", { ids: ids.join(","), results: results ? undefined : "false" }),
   evaluations: (id: number, split: "val" | "test") => get<Evaluation[]>(`/api/runs/${id}/evaluations`, { split }),
   createRuns: (body: unknown) => post<{ ids: number[]; count: number; sweep_id: number | null }>("/api/runs", body),
   sweep: (body: unknown) => post<SweepOut>("/api/sweeps", body),
@@ -166,11 +167,13 @@ export const api = {
     }),
 
   curves: (runs: number[], key: string, axis: Axis, band: Band) =>
-    get<Curves>("/api/aggregate/curves", { runs: runs.join(","), key, axis, band, points: 300 }),
+    get<Curves>("/api/aggregate/curves", { runs: runs.join(","), key, axis, band, at: "measured" }),
   table: (runs: number[], split: string, blank?: "audio" | "visual") =>
     get<ResultsTable>("/api/aggregate/table", { runs: runs.join(","), split, blank }),
   compare: (a: number[], b: number[], metric: string, split: string, margin: number) =>
     get<Comparison>("/api/compare", { a: a.join(","), b: b.join(","), metric, split, margin }),
+  family: (a: number[], bs: number[][], metric: string, split: string, margin: number) =>
+    get<Family>("/api/compare/family", { a: a.join(","), b: bs.map((b) => b.join(",")).join(";"), metric, split, margin }),
 
   shipped: () => get<ShippedStudy[]>("/api/shipped"),
   importShipped: (name: string) => post<ShippedImport>(`/api/shipped/${encodeURIComponent(name)}/import`, {}),

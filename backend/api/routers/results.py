@@ -41,10 +41,16 @@ def aggregate_curves(
     axis: Axis = "update",
     band: Band = "std",
     points: int = Query(200, ge=2, le=5000),
+    at: Literal["grid", "measured"] = Query(
+        "grid",
+        description="grid: interpolated on ``points`` steps; measured: only at the steps the "
+        "group's runs measured, each over the runs measured there (``n``)",
+    ),
     store: Store = Depends(get_store),
 ):
     """Curves grouped by config minus seed: mean and band (``band_meaning`` says which)."""
-    return aggregate.curves(store, runs_by_ids(store, runs), key, axis, band, points)
+    chosen = runs_by_ids(store, runs)
+    return aggregate.curves(store, chosen, key, axis, band, points, at == "measured")
 
 
 @router.get("/api/aggregate/table", response_model=ResultsTableOut)

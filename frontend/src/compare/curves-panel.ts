@@ -139,6 +139,9 @@ export function curvesPanel(box: HTMLElement, ctx: CurvesContext): Panel {
       }
       chart.setData(data);
       chart.setNote(note || null);
+      // What is drawn, for tests and readers: the lines' labels and the smoothed columns.
+      chartBox.dataset.points = String(data[0].length);
+      chartBox.dataset.series = JSON.stringify({ x: data[0], lines: Object.fromEntries(lines.map((l, i) => [l.label, data[i + 1]])) });
     } catch (err) {
       if (disposed() || seq !== curveSeq) return;
       setChart(null);
@@ -156,7 +159,9 @@ export function curvesPanel(box: HTMLElement, ctx: CurvesContext): Panel {
   function perRunData(shown: RunDetail[], series: (Series | null)[], smooth: number): { lines: LineDef[]; data: ChartData } {
     const present = shown.map((r, i) => ({ r, s: series[i], i })).filter((e) => e.s && e.s.x.length);
     const lines = present.map(({ r, i }) => ({ label: labels.get(r.id) ?? `#${r.id}`, color: colorAt(i) }));
-    const data = align(present.map(({ s }) => ({ x: s!.x, y: ema(s!.y, smooth) })));
+    // Smoothed by x over each run's own points (val checks every eval_interval), as the
+    // export smooths them (backend/export.py ema).
+    const data = align(present.map(({ s }) => ({ x: s!.x, y: ema(s!.y, smooth, s!.x) })));
     return { lines, data };
   }
 
@@ -211,7 +216,9 @@ export function groupedData(curves: Curves, smooth: number): { lines: LineDef[];
       { label: `${g.label} upper`, color: "transparent", width: 1, legend: false },
     );
     bands.push({ upper: base + 2, lower: base + 1, color: withAlpha(color, 0.15) });
-    columns.push({ x: g.x, y: ema(g.mean, smooth) }, { x: g.x, y: ema(g.lower, smooth) }, { x: g.x, y: ema(g.upper, smooth) });
+    // The group's steps are those its runs measured (GET /api/aggregate/curves?at=measured):
+    // smoothed by x over them, as the export does.
+    columns.push({ x: g.x, y: ema(g.mean, smooth, g.x) }, { x: g.x, y: ema(g.lower, smooth, g.x) }, { x: g.x, y: ema(g.upper, smooth, g.x) });
   });
   return { lines, data: align(columns), bands };
 }

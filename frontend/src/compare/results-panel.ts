@@ -4,8 +4,8 @@ import { api, urls } from "../api";
 import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
 import { meanPm } from "../format";
 import type { Panel } from "../panel";
-import type { ResultsTable, TableCell } from "../types";
-import { pairedPanel, type PairedChoice } from "./paired-panel";
+import type { ResultsTable, RunDetail, TableCell } from "../types";
+import { pairedPanel } from "./paired-panel";
 import type { CompareView } from "./view";
 
 export interface ResultsPanel extends Panel {
@@ -20,13 +20,15 @@ export function resultsPanel(
   pairedBox: HTMLElement,
   runIds: number[],
   v: CompareView,
+  /** The runs' details (the paired panel groups and checks them by their configs). */
+  details: Promise<Map<number, RunDetail>>,
+  onView: () => void,
   isDisposed: () => boolean,
 ): ResultsPanel {
   const tableExports = h("div", { class: "exports" });
   const tablesBox = h("div", {});
   resultsBox.append(tablesBox, tableExports);
   let paired: Panel | null = null;
-  const choice: PairedChoice = { a: "", b: "", metric: "spl", margin: 2 };
   const disposed = isDisposed;
 
   async function loadTables(): Promise<void> {
@@ -50,8 +52,15 @@ export function resultsPanel(
           if (!blank || table.rows.length) box.append(resultsTable(table, blank ? `probe-${blank}` : "results", none));
           else box.append(empty(none));
           if (!blank) {
-            paired?.destroy();
-            paired = pairedPanel(pairedBox, table, choice, isDisposed);
+            // The runs were asked at the same time as the tables (the page's first request).
+            details.then(
+              (runs) => {
+                if (disposed()) return;
+                paired?.destroy();
+                paired = pairedPanel(pairedBox, table, v, runs, onView, isDisposed);
+              },
+              () => undefined, // the page says it, above the curves
+            );
           }
         } catch (err) {
           if (disposed()) return;

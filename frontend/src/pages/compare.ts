@@ -8,6 +8,7 @@ import { viewFromParams, viewHash, type CompareView } from "../compare/view";
 import { clear, empty, errorBox, h, loading } from "../dom";
 import type { Panel } from "../panel";
 import { compareHash } from "../router";
+import type { RunDetail } from "../types";
 import { selection } from "./runs";
 
 export function mountCompare(root: HTMLElement, ids: number[], params: URLSearchParams): () => void {
@@ -39,7 +40,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
   splitSel.addEventListener("change", () => {
     v.split = splitSel.value as CompareView["split"];
     saveView();
-    results?.reload();
+    results.reload();
   });
 
   root.append(
@@ -64,32 +65,60 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
   );
   curvesBox.append(loading("Loading runs…"));
   let curves: Panel | null = null;
-  let results: ResultsPanel | null = null;
 
   // The view lives in the URL (shareable), without a hashchange that would rebuild the page.
   const saveView = () => history.replaceState(null, "", viewHash(ids, v));
+  /** Other runs compared: a new page (its URL keeps the rest of the view). */
+  const goTo = (next: number[]) => {
+    if (next.length) location.hash = viewHash([...new Set(next)], v);
+  };
+
+  // Every request at once: the runs (without their results: Table 1 has them), the tables
+  // and, once the runs are in, the curves and the paired verdict.
+  const batch = Promise.all([api.runBatch(ids, false), api.metricCatalog()]);
+  const details = batch.then(([b]) => new Map(b.runs.map((r) => [r.id, r])));
+  const results: ResultsPanel = resultsPanel(resultsBox, probeAudio, probeVisual, pairedBox, ids, v, details, saveView, isDisposed);
 
   async function start(): Promise<void> {
-    // One request for all the runs: their details, the metric keys they logged and their
-    // labels; a missing id is reported, the rest still compared.
-    const [batch, catalog] = await Promise.all([api.runBatch(ids), api.metricCatalog()]);
+    // A missing id is reported, the rest still compared.
+    const [found, catalog] = await batch;
     if (disposed) return;
-    const runs = batch.runs;
-    const labels = new Map(runs.map((r) => [r.id, batch.labels[r.id] ?? `#${r.id}`]));
-    clear(runsBox);
-    for (const r of runs) {
-      runsBox.append(h("a", { class: "chip", href: `#/run/${r.id}`, title: labels.get(r.id) }, `#${r.id} ${r.name || ""}`));
-    }
-    if (batch.missing.length) runsBox.append(h("span", { class: "state-inline-error" }, `not found: ${batch.missing.map((m) => `#${m}`).join(", ")}`));
+    const runs = found.runs;
+    const labels = new Map(runs.map((r) => [r.id, found.labels[r.id] ?? `#${r.id}`]));
+    renderChips(runs, labels, found.missing);
     clear(curvesBox);
     if (!runs.length) {
       curvesBox.append(empty("None of these runs exist."));
       return;
     }
-    const keys = batch.keys;
+    const keys = found.keys;
     if (!v.key || !keys.includes(v.key)) v.key = catalog.compare_keys.find((k) => keys.includes(k)) ?? keys[0] ?? "";
     curves = curvesPanel(curvesBox, { runs, labels, keys, view: v, onView: saveView, isDisposed });
-    results = resultsPanel(resultsBox, probeAudio, probeVisual, pairedBox, runs.map((r) => r.id), v, isDisposed);
+  }
+
+  /** The runs compared, each removable, and a field to add more by id. */
+  function renderChips(runs: RunDetail[], labels: Map<number, string>, missing: number[]): void {
+    clear(runsBox);
+    for (const r of runs) {
+      const remove = h("button", { class: "chip-remove", type: "button", title: `compare without #${r.id}`, "aria-label": `remove run ${r.id}`, "data-run": String(r.id), disabled: ids.length < 2 }, "×");
+      remove.addEventListener("click", () => goTo(ids.filter((i) => i !== r.id)));
+      runsBox.append(h("span", { class: "chip" }, h("a", { href: `#/run/${r.id}`, title: labels.get(r.id) }, `#${r.id} ${r.name || ""}`), remove));
+    }
+    if (missing.length) runsBox.append(h("span", { class: "state-inline-error" }, `not found: ${missing.map((m) => `#${m}`).join(", ")}`));
+    const input = h("input", { id: "add-runs", type: "text", inputmode: "numeric", placeholder: "run ids, e.g. 12, 14", "aria-label": "runs to add", size: 14 });
+    const problem = h("span", { class: "state-inline-error", id: "add-runs-error" });
+    const add = h("form", { class: "add-runs" }, input, h("button", { class: "btn btn-small", type: "submit" }, "Add"), problem);
+    add.addEventListener("submit", (e) => {
+      e.preventDefault();
+      const words = input.value.split(/[\s,#]+/).filter(Boolean);
+      const bad = words.filter((w) => !/^[1-9][0-9]{0,8}$/.test(w));
+      if (!words.length || bad.length) {
+        problem.textContent = bad.length ? `not a run id: ${bad.join(", ")}` : "give run ids, e.g. 12, 14";
+        return;
+      }
+      goTo([...ids, ...words.map(Number)]);
+    });
+    runsBox.append(add);
   }
 
   start().catch((err) => {
@@ -101,7 +130,7 @@ export function mountCompare(root: HTMLElement, ids: number[], params: URLSearch
   return () => {
     disposed = true;
     curves?.destroy();
-    results?.destroy();
+    results.destroy();
   };
 }
 

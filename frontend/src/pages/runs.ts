@@ -6,7 +6,7 @@ import { clear, debounce, empty, errorBox, errorText, h, loading } from "../dom"
 import { doneIn, queuedEta, queueSummary } from "../forecast";
 import { isExternal, isSource, SOURCE_TEXT, SOURCES, sourceBadge } from "../external";
 import { duration, int, num, pct } from "../format";
-import { viewHash } from "../compare/view";
+import { viewHash, type CompareView } from "../compare/view";
 import { compareHash } from "../router";
 import { notesPanel } from "../run-notes";
 import { SseClient } from "../sse";
@@ -20,7 +20,12 @@ const PAGE_SIZES = [50, 100];
 
 // A shipped study opens on its learning curves as a study draws them: val SPL against frames,
 // the mean over seeds per method with a 95 % band.
-const STUDY_VIEW = { key: "val/spl", mode: "groups", band: "ci95", axis: "env_steps", smooth: 0, split: "test" } as const;
+// The study's pre-registered primary comparison (docs/STUDY.md): CRFN against concat and
+// against CRFN w/o FC on unheard sounds, one Holm family; the page opens on its first claim.
+const STUDY_VIEW: CompareView = {
+  key: "val/spl", mode: "groups", band: "ci95", axis: "env_steps", smooth: 0, split: "test",
+  a: "", b: "", family: [], metric: "spl", margin: 2, claims: "crfn:concat,crfn:crfn-nofc", sounds: "unheard",
+}; // prettier-ignore
 
 // Kept across visits, so going to a run and back returns to the same view.
 const DEFAULT_VIEW = { status: "", fusion: "", source: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0, cols: [] as string[], group: "" as Grouping };
