@@ -8,6 +8,7 @@ present and ``n`` says how many there are at each step.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import threading
@@ -225,12 +226,13 @@ def run_results(
     split: str,
     blank: str | None = None,
     blank_mode: str | None = None,
+    stamps: dict[int, tuple[int, int]] | None = None,
 ) -> list[dict | None]:
     """``run_result`` of each run, computed once per state of its episodes: a run's scores
     change only when episodes are added (or deleted), so each is kept until its episode stamp
     moves. A study's Compare page asks for 24 runs' results in several requests (the run
     batch, Table 1, the two probes, the verdicts), each ~0.1 s a run to compute."""
-    stamps = store.episode_stamps([r.id for r in runs])
+    stamps = stamps or store.episode_stamps([r.id for r in runs])
     out = []
     for run in runs:
         # (A resumed run may drop episodes past its checkpoint and log as many anew: its status
@@ -361,9 +363,30 @@ def results_table(
     one run the interval is over that run's episodes and the cell says so. Cells also say how
     many runs, episodes and draws they hold and which checkpoint of each run was scored.
     """
+    # Kept as the run results are, whole: its cells' bootstrap intervals are most of its time
+    # once the results are kept.
+    stamps = store.episode_stamps([r.id for r in runs])
+    key = (store.url, split, blank, blank_mode,
+           tuple((r.id, r.status, stamps[r.id]) for r in runs))  # fmt: skip
+    with _RESULTS_LOCK:
+        kept = _TABLES.get(key)
+    if kept is None:
+        kept = _results_table(store, runs, split, blank, blank_mode, stamps)
+        with _RESULTS_LOCK:
+            _TABLES[key] = kept
+            while len(_TABLES) > MOST_KEPT_TABLES:
+                _TABLES.popitem(last=False)
+    return copy.deepcopy(kept)
+
+
+MOST_KEPT_TABLES = 64
+_TABLES: OrderedDict = OrderedDict()
+
+
+def _results_table(store, runs, split, blank, blank_mode, stamps) -> dict:
     rows = []
-    scored = dict(zip([r.id for r in runs], run_results(store, runs, split, blank, blank_mode),
-                      strict=True))  # fmt: skip
+    results = run_results(store, runs, split, blank, blank_mode, stamps)
+    scored = dict(zip([r.id for r in runs], results, strict=True))
     for g in groups(runs, ignore=("sounds",)):
         row: dict = {"label": g.label, "runs": [r.id for r in g.runs], "cells": {}}
         for sounds in ("heard", "unheard"):
@@ -399,7 +422,27 @@ def compare(
     blank_mode: str | None = None,
 ) -> dict:
     """Group ``a`` minus group ``b`` on ``metric`` (points), paired on shared episodes, with
-    Welch's test over seeds, TOST within ``margin`` and the probability of improvement."""
+    Welch's test over seeds, TOST within ``margin`` and the probability of improvement.
+    Kept as the run results are (the page asks for a claim alone and in its family)."""
+    stamps = store.episode_stamps([r.id for r in [*a, *b]])
+    key = (store.url, metric, split, margin, blank, blank_mode,
+           tuple((r.id, r.status, stamps[r.id]) for r in a),
+           tuple((r.id, r.status, stamps[r.id]) for r in b))  # fmt: skip
+    with _RESULTS_LOCK:
+        kept = _COMPARISONS.get(key)
+    if kept is None:
+        kept = _compare(store, a, b, metric, split, margin, blank, blank_mode, stamps)
+        with _RESULTS_LOCK:
+            _COMPARISONS[key] = kept
+            while len(_COMPARISONS) > MOST_KEPT_TABLES:
+                _COMPARISONS.popitem(last=False)
+    return copy.deepcopy(kept)
+
+
+_COMPARISONS: OrderedDict = OrderedDict()
+
+
+def _compare(store, a, b, metric, split, margin, blank, blank_mode, stamps) -> dict:
     if metric not in COMPARE_METRICS:
         raise ValueError(f"metric: {metric!r} is not one of {', '.join(COMPARE_METRICS)}")
     key = COMPARE_METRICS[metric]
@@ -422,7 +465,7 @@ def compare(
             )
     sides = []
     for name, group in (("a", a), ("b", b)):
-        results = run_results(store, group, split, blank, blank_mode)
+        results = run_results(store, group, split, blank, blank_mode, stamps)
         missing = [run.id for run, r in zip(group, results, strict=True) if r is None]
         if missing:
             raise ValueError(

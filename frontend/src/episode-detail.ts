@@ -90,25 +90,22 @@ export function episodeDetail(
     playing = setInterval(tick, 1000); // a step per second: each clip is 1 s
   });
 
-  // Other runs to compare with, the same task first (concat baselines on top of each block).
+  // Runs to compare with: finished ones of the same task (dataset and sounds: the same
+  // episodes), the same seed first, then the concat baselines, newest first.
   void api
-    .listRuns({ limit: 200, sort: "-id" })
+    .listRuns({ status: "finished", limit: 200, sort: "-id" })
     .then((page) => {
       if (disposed) return;
-      const others = page.items.filter((r) => r.id !== run.id);
-      const sameTask = (r: RunSummary) => r.dataset === run.dataset && r.sounds === run.sounds;
-      const byBaseline = (a: RunSummary, b: RunSummary) => Number(b.fusion === "concat") - Number(a.fusion === "concat") || b.id - a.id;
-      const blocks: [string, RunSummary[]][] = [
-        [`same task (${run.dataset}, ${run.sounds})`, others.filter(sameTask).sort(byBaseline)],
-        ["other runs", others.filter((r) => !sameTask(r)).sort(byBaseline)],
-      ];
-      for (const [label, runs] of blocks) {
-        if (!runs.length) continue;
-        const og = h("optgroup", { label });
-        for (const r of runs) og.append(h("option", { value: r.id }, `#${r.id} ${r.name || ""} (${r.fusion}, ${r.status})`));
-        baselineSel.append(og);
+      const fit = page.items.filter((r) => r.id !== run.id && r.dataset === run.dataset && r.sounds === run.sounds);
+      const rank = (r: RunSummary) => [Number(r.seed !== run.seed), Number(r.fusion !== "concat"), -r.id];
+      fit.sort((a, b) => {
+        const [x, y] = [rank(a), rank(b)];
+        return x[0] - y[0] || x[1] - y[1] || x[2] - y[2];
+      });
+      for (const r of fit) {
+        baselineSel.append(h("option", { value: r.id, title: r.name || "" }, `#${r.id} ${r.fusion}, seed ${r.seed}${r.seed === run.seed ? " (same seed)" : ""}`));
       }
-      if (!others.length) baselineSel.append(h("option", { value: "", disabled: true }, "no other runs"));
+      if (!fit.length) baselineSel.append(h("option", { value: "", disabled: true }, `no finished run on ${run.dataset}, ${run.sounds}`));
     })
     .catch(() => baselineSel.append(h("option", { value: "", disabled: true }, "could not list runs")));
 

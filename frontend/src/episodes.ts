@@ -40,7 +40,10 @@ export function episodesPanel(
   let items: Episode[] = [];
   let openedId: number | null = null;
 
-  const filters = { kind: "eval", split: "", sounds: "", blank: "" };
+  // A finished run opens on its result: the test episodes of its best val checkpoint (the
+  // paper's numbers), not its first, worst val check.
+  const onResult = run.status === "finished" && run.result !== null && run.result !== undefined;
+  const filters = { kind: "eval", split: onResult ? "test" : "", sounds: "", blank: onResult ? "none" : "" };
   // A run trained elsewhere numbers its checkpoints and steps its own way (a SoundSpaces
   // checkpoint index, a script's step).
   const external = isExternal(run);
@@ -66,7 +69,7 @@ export function episodesPanel(
         void load();
       },
     });
-    for (const [v, text] of options) el.append(h("option", { value: v }, text));
+    for (const [v, text] of options) el.append(h("option", { value: v, selected: v === filters[key] }, text));
     return el;
   };
 

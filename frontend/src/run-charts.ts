@@ -5,7 +5,7 @@ import { api } from "./api";
 import { BETA_A_COLOR, BETA_V_COLOR, Chart, colorAt, frameThrottle, withAlpha } from "./charts";
 import { h } from "./dom";
 import { chunks, earliestCursor, externalPanels, xLabelFor, type Source } from "./external";
-import { align, emptySeries, fromResponse, mergePoints, pointsByKey, type SeriesData } from "./series";
+import { align, ema, emptySeries, fromResponse, mergePoints, pointsByKey, type SeriesData } from "./series";
 import type { LivePoint, MetricCatalog, Metrics } from "./types";
 import type { Panel } from "./panel";
 
@@ -23,6 +23,25 @@ export function savedPanels(defaults: readonly string[]): string[] {
     // no storage (private mode) or not ours: the default layout
   }
   return [...defaults];
+}
+
+const SMOOTHING_KEY = "avnav.run-smoothing";
+
+function savedSmoothing(): number {
+  try {
+    const w = Number(localStorage.getItem(SMOOTHING_KEY) ?? 0);
+    return Number.isFinite(w) ? Math.min(0.99, Math.max(0, w)) : 0;
+  } catch {
+    return 0;
+  }
+}
+
+function saveSmoothing(w: number): void {
+  try {
+    localStorage.setItem(SMOOTHING_KEY, String(w));
+  } catch {
+    // kept for this page only
+  }
 }
 
 function savePanels(keys: string[]): void {
@@ -86,7 +105,20 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
   const adder = h("select", { id: "add-panel", "aria-label": "add a panel" }) as HTMLSelectElement;
   const reset = h("button", { class: "btn btn-small", type: "button" }, "Default panels");
   const groups = h("div", { class: "panel-groups" });
-  const controls = h("div", { class: "panel-controls", hidden: external !== null }, adder, reset);
+  // The smoothing of Compare's curves (the same debiased EMA by x), kept per browser.
+  let smooth = savedSmoothing();
+  const smoothOut = h("output", { for: "run-smoothing", class: "smooth-value" }, smooth.toFixed(2));
+  const smoothIn = h("input", { id: "run-smoothing", type: "range", min: 0, max: 0.99, step: 0.01, value: String(smooth), "aria-label": "EMA smoothing" });
+  smoothIn.addEventListener("input", () => {
+    smooth = Math.min(0.99, Math.max(0, Number(smoothIn.value) || 0));
+    smoothOut.textContent = smooth.toFixed(2);
+    saveSmoothing(smooth);
+    for (const k of charts.keys()) dirty.add(k);
+    for (const k of BETA_KEYS) dirty.add(k);
+    draw();
+  });
+  const smoothing = h("label", { class: "smooth", title: "the line smoothed; the shaded band stays the raw values' range" }, "EMA smoothing ", smoothIn, smoothOut);
+  const controls = h("div", { class: "panel-controls" }, external ? null : adder, external ? null : reset, smoothing);
   grid.append(controls, groups);
 
   function groupGrid(prefix: string): HTMLElement {
@@ -222,10 +254,12 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
       const s = series.get(key);
       const chart = charts.get(key);
       if (chart && s) {
-        chart.setData([s.x, s.y, s.yMin, s.yMax]);
+        chart.setData([s.x, ema(s.y, smooth, s.x), s.yMin, s.yMax]);
         chart.setNote(s.x.length ? null : UNASKABLE.test(key) ? "only new points (a key with a comma or space cannot be fetched)" : "no points yet");
         chart.el.classList.toggle("downsampled", s.downsampled);
         chart.el.dataset.points = String(s.x.length); // what is drawn, for tests and a11y tools
+        const smoothed = ema(s.y, smooth, s.x);
+        chart.el.dataset.series = JSON.stringify({ x: s.x, y: smoothed }); // what is drawn, for tests
         const last = s.y.length ? s.y[s.y.length - 1] : null;
         chart.el.dataset.last = last === null ? "" : String(last);
       }
@@ -233,7 +267,10 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
     if (betaChart && (dirty.has(BETA_KEYS[0]) || dirty.has(BETA_KEYS[1]))) {
       const v = series.get(BETA_KEYS[0])!;
       const a = series.get(BETA_KEYS[1])!;
-      const [x, yv, ya] = align([v, a]);
+      const [x, yv, ya] = align([
+        { x: v.x, y: ema(v.y, smooth, v.x) },
+        { x: a.x, y: ema(a.y, smooth, a.x) },
+      ]);
       // The initial value as a dashed line across the whole run.
       betaChart.setData(betaInit !== null ? [x, yv, ya, x.map(() => betaInit)] : [x, yv, ya]);
       betasEl.dataset.points = String(x.length);

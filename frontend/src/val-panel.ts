@@ -18,7 +18,9 @@ const METRICS = [
 // The val/* metric each column is logged as (fractions, where evaluations are in %).
 const SERIES = { spl: "val/spl", success: "val/sr", sna: "val/sna" } as const;
 
-const EPISODES_NOTE = "Each val check: the mean over its episodes (draws averaged), shaded and in brackets its 95 % Student-t interval over episodes.";
+const EPISODES_NOTE =
+  "Each val check: the mean over its episodes (draws averaged), shaded and in brackets its 95 % Student-t interval over episodes, " +
+  "clipped to [0, 100] % (a proportion cannot leave it; the clipped interval is not a Wilson one).";
 const METRICS_NOTE =
   "From the run's val/* metrics: this database holds no val episodes of the run (a result bundle keeps the test split's; `avnav bundle export --all-episodes` keeps them all), so no intervals.";
 
