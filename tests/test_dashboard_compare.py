@@ -248,7 +248,7 @@ def test_the_run_page_smooths_opens_on_its_result_and_fits_a_phone(base, browser
         .filter(e => { for (let p = e.parentElement; p; p = p.parentElement)
             if (['auto', 'scroll', 'hidden'].includes(getComputedStyle(p).overflowX)) return false;
             return true; })
-        .map(e => e.tagName + '.' + e.className + '#' + e.id + ' ' + e.getBoundingClientRect().right)
+        .map(e => `${e.tagName}.${e.className}#${e.id} ${e.getBoundingClientRect().right}`)
         .slice(0, 12)""")  # what sticks out, if anything
     assert width <= 390, (width, wide)
     shot(page, "run-phone-baseline")
