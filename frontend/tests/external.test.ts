@@ -136,10 +136,12 @@ describe("the panels of a run trained elsewhere", () => {
     expect(panels).toContain("my/loss");
     expect(panels).not.toContain("fusion/beta_v"); // the beta plot's
     expect(panels.length).toBe(43);
-    // Groups by prefix; no layout controls (every key is shown), nothing saved as the layout.
+    // Groups by prefix; no layout controls (every key is shown), nothing saved as the layout;
+    // the smoothing, as on every run page.
     const groups = [...grid.querySelectorAll<HTMLElement>(".panel-group")].map((g) => g.dataset.prefix);
     expect(groups).toEqual(["train", "eval", "many", "my"]);
-    expect(grid.querySelector<HTMLElement>(".panel-controls")!.hidden).toBe(true);
+    expect(grid.querySelector("#add-panel")).toBeNull();
+    expect(grid.querySelector("#run-smoothing")).not.toBeNull();
     expect(grid.querySelector(".panel-remove")).toBeNull();
     expect(localStorage.getItem("avnav.run-panels")).toBeNull();
     // 43 panels and the two weights: two requests; the stream starts from the first's cursor.
