@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -46,12 +47,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--loads", type=int, default=7)
     parser.add_argument("--json", action="store_true", help="one JSON line of the results")
+    parser.add_argument("--db", type=Path, help="a database that holds the study already "
+                        "(copied first; the import takes minutes on 2 cores)")  # fmt: skip
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
     with tempfile.TemporaryDirectory() as tmp:
         url = f"sqlite:///{Path(tmp) / 'study.db'}"
-        import_bundles(Store(url), STUDY, ["shipped", "study:crfn-quick-v1"])
+        if args.db:
+            import sqlite3
+
+            with sqlite3.connect(args.db) as src, sqlite3.connect(Path(tmp) / "study.db") as dst:
+                src.backup(dst)
+        else:
+            import_bundles(Store(url), STUDY, ["shipped", "study:crfn-quick-v1"])
         with serving(url) as base, sync_playwright() as p:
             shipped = json.loads(_get(f"{base}/api/shipped"))
             ids = shipped[0]["run_ids"]
@@ -83,11 +92,14 @@ def main() -> None:
                 took = time.perf_counter() - start
                 if i:
                     times.append(took)
+                else:
+                    first = took
                 requests = seen
                 context.close()
             browser.close()
     result = {
         "runs": len(ids),
+        "first_load_s": first,
         "loads": len(times),
         "median_s": statistics.median(times),
         "min_s": min(times),
@@ -99,7 +111,8 @@ def main() -> None:
         return
     spread = f"min {result['min_s']:.2f}, max {result['max_s']:.2f}"
     print(f"Compare of {len(ids)} runs, complete: median {result['median_s']:.2f} s ({spread}) "
-          f"over {len(times)} loads")  # fmt: skip
+          f"over {len(times)} loads; the first after the server started {first:.2f} s")  # fmt: skip
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
     print("slowest requests of the last load (ms from their start):")
     api = [(u.split("/", 3)[-1][:90], t) for u, t in requests if "/api/" in u]
     for u, t in sorted(api, key=lambda x: -x[1])[:8]:

@@ -277,6 +277,9 @@ def test_launch_watch_open_compare_export(server, page):
         for key in ("spl", "success", "sna"):
             want = f"{check[key]:.1f} [{check[key + '_low']:.1f}, {check[key + '_high']:.1f}]"
             assert row.locator(f'td[data-metric="{key}"]').inner_text() == want
+    # (A finished run's panel opens on its test episodes; a val one walks a path to draw.)
+    page.select_option("select.episode-filter-split", "val")
+    page.wait_for_selector("th:has-text('· val ·')")
     page.locator("table#episodes tr[data-episode-id]").first.click()
     page.wait_for_selector("svg#trajectory path.agent-path")
     assert page.locator("svg#trajectory path.shortest-path").count() >= 1
@@ -350,7 +353,8 @@ def test_launch_watch_open_compare_export(server, page):
     assert tables | figures <= offered, (tables | figures) - offered
     for _, _, href in links:
         assert httpx.get(server + href).status_code == 200, href
-    # The same val episode walked by both runs, side by side, exported as a figure.
+    # The same test episode (the panel opens on the result) walked by both runs, side by side,
+    # exported as a figure.
     page.goto(f"{server}/#/run/1")
     page.wait_for_selector("table#episodes tr[data-episode-id]")
     page.locator("table#episodes tr[data-episode-id]").first.click()

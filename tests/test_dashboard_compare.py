@@ -156,6 +156,11 @@ def test_compare_opens_on_claims_with_holm_and_keeps_its_state_in_the_url(base, 
     mine = [(x, y) for x, y in zip(drawn["x"], drawn["lines"][label], strict=True) if y is not None]
     assert [x for x, _ in mine] == series["x"]
     assert [y for _, y in mine] == pytest.approx(ema(series["y"], 0.6, series["x"]))
+    # On a phone the page keeps to the screen (wide tables scroll in their own box).
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.wait_for_timeout(300)
+    assert page.evaluate("document.documentElement.scrollWidth") <= 390
+    shot(page, "compare-family-phone")
     context.close()
     assert not errors, errors
 

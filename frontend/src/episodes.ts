@@ -65,6 +65,14 @@ export function episodesPanel(
       class: `episode-filter-${key}`,
       onchange: () => {
         filters[key] = el.value;
+        if (key === "kind" && el.value === "train") {
+          // Training samples have no evaluation split or probe: the result's filters go.
+          filters.split = filters.blank = "";
+          for (const k of ["split", "blank"]) {
+            const other = root.querySelector<HTMLSelectElement>(`.episode-filter-${k}`);
+            if (other) other.value = "";
+          }
+        }
         offset = 0;
         void load();
       },
