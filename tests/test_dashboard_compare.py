@@ -84,6 +84,17 @@ def ids_of(base: str) -> dict[tuple[str, str], list[int]]:
     return out
 
 
+def sticking_out(page) -> list[str]:
+    """The elements past a 390 px screen that no scrolling box holds (what widens the page)."""
+    return page.evaluate("""[...document.querySelectorAll('body *')]
+        .filter(e => e.getBoundingClientRect().right > 391)
+        .filter(e => { for (let p = e.parentElement; p; p = p.parentElement)
+            if (['auto', 'scroll', 'hidden'].includes(getComputedStyle(p).overflowX)) return false;
+            return true; })
+        .map(e => `${e.tagName}.${e.className}#${e.id} ${e.getBoundingClientRect().right}`)
+        .slice(0, 12)""")
+
+
 def hash_params(page) -> dict[str, str]:
     query = urlsplit(page.evaluate("location.hash").removeprefix("#")).query
     return {k: v[0] for k, v in parse_qs(query).items()}
@@ -159,7 +170,8 @@ def test_compare_opens_on_claims_with_holm_and_keeps_its_state_in_the_url(base, 
     # On a phone the page keeps to the screen (wide tables scroll in their own box).
     page.set_viewport_size({"width": 390, "height": 844})
     page.wait_for_timeout(300)
-    assert page.evaluate("document.documentElement.scrollWidth") <= 390
+    width = page.evaluate("document.documentElement.scrollWidth")
+    assert width <= 390, (width, sticking_out(page))
     shot(page, "compare-family-phone")
     context.close()
     assert not errors, errors
@@ -248,14 +260,7 @@ def test_the_run_page_smooths_opens_on_its_result_and_fits_a_phone(base, browser
     page.select_option("#baseline", str(offered[0]))
     page.wait_for_timeout(300)
     width = page.evaluate("document.documentElement.scrollWidth")
-    wide = page.evaluate("""[...document.querySelectorAll('body *')]
-        .filter(e => e.getBoundingClientRect().right > 391)
-        .filter(e => { for (let p = e.parentElement; p; p = p.parentElement)
-            if (['auto', 'scroll', 'hidden'].includes(getComputedStyle(p).overflowX)) return false;
-            return true; })
-        .map(e => `${e.tagName}.${e.className}#${e.id} ${e.getBoundingClientRect().right}`)
-        .slice(0, 12)""")  # what sticks out, if anything
-    assert width <= 390, (width, wide)
+    assert width <= 390, (width, sticking_out(page))
     shot(page, "run-phone-baseline")
     # Smoothing: the same EMA by x as Compare's and the export's, on the drawn line.
     page.locator("#run-smoothing").fill("0.7")
