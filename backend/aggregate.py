@@ -235,9 +235,7 @@ def run_results(
     stamps = stamps or store.episode_stamps([r.id for r in runs])
     out = []
     for run in runs:
-        # (A resumed run may drop episodes past its checkpoint and log as many anew: its status
-        # moved meanwhile.)
-        key = (store.url, run.id, run.status, split, blank, blank_mode)
+        key = (store.url, _identity(run), split, blank, blank_mode)
         with _RESULTS_LOCK:
             kept = _RESULTS.get(key)
             if kept is not None and kept[0] == stamps[run.id]:
@@ -251,6 +249,12 @@ def run_results(
                 _RESULTS.popitem(last=False)
         out.append(dict(result) if result else None)
     return out
+
+
+def _identity(run: Run) -> tuple:
+    """A run as kept results know it: a run deleted and its id given to a new one is another
+    (created_at), and a resumed one may have dropped episodes past its checkpoint (status)."""
+    return (run.id, str(run.created_at), run.status)
 
 
 MOST_KEPT_RESULTS = 512  # run results kept (a few hundred kB each: per-episode means)
@@ -367,7 +371,7 @@ def results_table(
     # once the results are kept.
     stamps = store.episode_stamps([r.id for r in runs])
     key = (store.url, split, blank, blank_mode,
-           tuple((r.id, r.status, stamps[r.id]) for r in runs))  # fmt: skip
+           tuple((_identity(r), stamps[r.id]) for r in runs))  # fmt: skip
     with _RESULTS_LOCK:
         kept = _TABLES.get(key)
     if kept is None:
@@ -426,8 +430,8 @@ def compare(
     Kept as the run results are (the page asks for a claim alone and in its family)."""
     stamps = store.episode_stamps([r.id for r in [*a, *b]])
     key = (store.url, metric, split, margin, blank, blank_mode,
-           tuple((r.id, r.status, stamps[r.id]) for r in a),
-           tuple((r.id, r.status, stamps[r.id]) for r in b))  # fmt: skip
+           tuple((_identity(r), stamps[r.id]) for r in a),
+           tuple((_identity(r), stamps[r.id]) for r in b))  # fmt: skip
     with _RESULTS_LOCK:
         kept = _COMPARISONS.get(key)
     if kept is None:
