@@ -271,7 +271,7 @@ def test_the_run_page_smooths_opens_on_its_result_and_fits_a_phone(base, browser
     s = series["series"][0]
     assert drawn["x"] == s["x"] and drawn["y"] == pytest.approx(ema(s["y"], 0.7, s["x"]))
     context.close()
-    # ... and on a desktop, after a reload the smoothing is kept (per browser).
+    # ... and the same page on a desktop (its screenshot).
     context, page, errors2 = new_page(browser)
     page.goto(f"{base}/#/run/{run}")
     page.wait_for_selector("#episodes tbody tr[data-episode-id]")
