@@ -8,8 +8,7 @@ export interface paths {
   "/api/aggregate/curves": {
     /**
      * Aggregate Curves
-     * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which) with
-     * ``n``, at the steps where the group's runs were measured (or an interpolated grid).
+     * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which).
      */
     get: operations["aggregate_curves_api_aggregate_curves_get"];
   };
@@ -36,6 +35,15 @@ export interface paths {
      */
     get: operations["compare_api_compare_get"];
   };
+  "/api/compare/family": {
+    /**
+     * Compare Family
+     * @description A against each B group, the claims one family: each comparison's raw p values beside
+     * the Holm-adjusted ones (over the family's p, and separately over its TOST p), and the
+     * verdict by the adjusted ones, as ``avnav study`` draws it (backend/study.py).
+     */
+    get: operations["compare_family_api_compare_family_get"];
+  };
   "/api/config/schema": {
     /**
      * Config Schema
@@ -58,13 +66,6 @@ export interface paths {
      */
     get: operations["run_list_events_api_events_get"];
   };
-  "/api/export/figures/paired.caption.txt": {
-    /**
-     * Export Paired Caption
-     * @description The forest plot's caption (plain text): what its rows, interval and band are.
-     */
-    get: operations["export_paired_caption_api_export_figures_paired_caption_txt_get"];
-  };
   "/api/export/figures/paired.{fmt}": {
     /**
      * Export Paired Figure
@@ -73,21 +74,11 @@ export interface paths {
      */
     get: operations["export_paired_figure_api_export_figures_paired__fmt__get"];
   };
-  "/api/export/figures/{name}.caption.txt": {
-    /**
-     * Export Figure Caption
-     * @description A figure's caption (plain text): what it draws, its bands, smoothing and units, the
-     * notes a paper's caption says (the figure itself carries none).
-     */
-    get: operations["export_figure_caption_api_export_figures__name__caption_txt_get"];
-  };
   "/api/export/figures/{name}.{fmt}": {
     /**
      * Export Figure
-     * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws (each run's measured
-     * points and, for seed groups, the mean at each measured step with ``n``: docs/API.md); a
-     * Compare chart's export passes its view (smoothing, grouping, ranges, scale), so it draws
-     * what it shows. Its caption: ``{name}.caption.txt``.
+     * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
+     * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
      */
     get: operations["export_figure_api_export_figures__name___fmt__get"];
   };
@@ -557,12 +548,6 @@ export interface components {
       band: "std" | "ci95";
       /** Band Meaning */
       band_meaning: string;
-      /**
-       * Grid
-       * @description measured: only steps where a run was measured (each mean over the runs measured there); interpolated: `points` even steps, runs interpolated
-       * @enum {string}
-       */
-      grid: "measured" | "interpolated";
       /** Groups */
       groups: components["schemas"]["CurveGroupOut"][];
       /** Key */
@@ -738,6 +723,60 @@ export interface components {
        * @description the checkpoint's PPO update
        */
       update: number;
+    };
+    /**
+     * FamilyClaimOut
+     * @description One claim of a family: A minus this B, its raw and its Holm-adjusted p values.
+     */
+    FamilyClaimOut: {
+      a: components["schemas"]["GroupOut"];
+      b: components["schemas"]["GroupOut"];
+      difference: components["schemas"]["IntervalOut"];
+      /**
+       * P
+       * @description Welch's, unadjusted (null: no test, counted as 1)
+       */
+      p: number | null;
+      /**
+       * P Equivalence
+       * @description TOST within the margin, unadjusted
+       */
+      p_equivalence: number;
+      /**
+       * P Equivalence Holm
+       * @description TOST, Holm-adjusted over the family
+       */
+      p_equivalence_holm: number;
+      /**
+       * P Holm
+       * @description Holm-adjusted over the family's claims
+       */
+      p_holm: number;
+      /**
+       * Verdict
+       * @description by the adjusted p values, docs/STUDY.md's rule
+       * @enum {string}
+       */
+      verdict: "better" | "worse" | "equivalent" | "inconclusive";
+    };
+    /**
+     * FamilyOut
+     * @description A against several B groups as one family of claims (``avnav study``'s Holm).
+     */
+    FamilyOut: {
+      /** Alpha */
+      alpha: number;
+      /**
+       * Claims
+       * @description in the order of the B groups asked
+       */
+      claims: components["schemas"]["FamilyClaimOut"][];
+      /** Margin */
+      margin: number;
+      /** Metric */
+      metric: string;
+      /** Split */
+      split: string;
     };
     /** FinishIn */
     FinishIn: {
@@ -2192,8 +2231,7 @@ export interface operations {
 
   /**
    * Aggregate Curves
-   * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which) with
-   * ``n``, at the steps where the group's runs were measured (or an interpolated grid).
+   * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which).
    */
   aggregate_curves_api_aggregate_curves_get: {
     parameters: {
@@ -2203,10 +2241,9 @@ export interface operations {
         key: string;
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
-        /** @description grid=interpolated: how many steps */
         points?: number;
-        /** @description measured: only steps where runs were measured (as exported) */
-        grid?: "measured" | "interpolated";
+        /** @description grid: interpolated on ``points`` steps; measured: only at the steps the group's runs measured, each over the runs measured there (``n``) */
+        at?: "grid" | "measured";
       };
     };
     responses: {
@@ -2489,6 +2526,83 @@ export interface operations {
     };
   };
   /**
+   * Compare Family
+   * @description A against each B group, the claims one family: each comparison's raw p values beside
+   * the Holm-adjusted ones (over the family's p, and separately over its TOST p), and the
+   * verdict by the adjusted ones, as ``avnav study`` draws it (backend/study.py).
+   */
+  compare_family_api_compare_family_get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids of method A */
+        a: string;
+        /** @description the B groups, each comma-separated run ids, ';' between groups (at most 12) */
+        b: string;
+        metric?: "spl" | "sr" | "sna" | "softspl";
+        /** @description test: each run's best val checkpoint (the protocol) */
+        split?: "val" | "test";
+        /** @description equivalence margin, in points */
+        margin?: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["FamilyOut"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Config Schema
    * @description The JSON schema of ``RunConfig`` (unknown fields are rejected).
    */
@@ -2687,83 +2801,6 @@ export interface operations {
     };
   };
   /**
-   * Export Paired Caption
-   * @description The forest plot's caption (plain text): what its rows, interval and band are.
-   */
-  export_paired_caption_api_export_figures_paired_caption_txt_get: {
-    parameters: {
-      query: {
-        /** @description comma-separated run ids of method A */
-        a: string;
-        /** @description comma-separated run ids of method B */
-        b: string;
-        metric?: "spl" | "sr" | "sna" | "softspl";
-        /** @description test: each run's best val checkpoint (the protocol) */
-        split?: "val" | "test";
-        /** @description equivalence margin, in points */
-        margin?: number;
-        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
-        width?: "column" | "page" | "one" | "two";
-      };
-    };
-    responses: {
-      /** @description Successful Response */
-      200: {
-        content: {
-          "text/plain": unknown;
-        };
-      };
-      /** @description a Host this server does not answer */
-      400: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description the token is missing or wrong (AVNAV_TOKEN) */
-      401: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description a cross-site change, or a file outside the runs folder */
-      403: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description no such run (or episode, step, file, viewer or API path) */
-      404: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
-      409: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description a change without a JSON body or the X-AVNav-Client header */
-      415: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description the request breaks this document's rules: 'problems' names each field */
-      422: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description the database cannot be reached */
-      503: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-    };
-  };
-  /**
    * Export Paired Figure
    * @description The paired comparison's forest plot (as the Compare page draws it; ``csv``: its rows),
    * for the same ``a``, ``b``, ``metric``, ``split`` and ``margin`` as ``GET /api/compare``.
@@ -2780,8 +2817,7 @@ export interface operations {
         split?: "val" | "test";
         /** @description equivalence margin, in points */
         margin?: number;
-        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
-        width?: "column" | "page" | "one" | "two";
+        width?: "one" | "two";
       };
       path: {
         fmt: "pdf" | "svg" | "png" | "csv";
@@ -2848,106 +2884,9 @@ export interface operations {
     };
   };
   /**
-   * Export Figure Caption
-   * @description A figure's caption (plain text): what it draws, its bands, smoothing and units, the
-   * notes a paper's caption says (the figure itself carries none).
-   */
-  export_figure_caption_api_export_figures__name__caption_txt_get: {
-    parameters: {
-      query: {
-        /** @description comma-separated run ids */
-        runs: string;
-        /** @description curves: up to 6 keys */
-        keys?: string;
-        axis?: "update" | "env_steps";
-        band?: "std" | "ci95";
-        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
-        width?: "column" | "page" | "one" | "two";
-        /** @description trajectories: up to 8 ids */
-        episodes?: string;
-        /** @description test: each run's best val checkpoint (the protocol) */
-        split?: "val" | "test";
-        sounds?: "heard" | "unheard";
-        /** @description curves, betas: EMA by x over the measured points */
-        smooth?: number;
-        /** @description curves: seed groups (mean and band) or one curve per run */
-        mode?: "groups" | "runs";
-        /** @description curves: x range shown */
-        x_min?: number | null;
-        x_max?: number | null;
-        /** @description curves: y range shown (the page's units) */
-        y_min?: number | null;
-        y_max?: number | null;
-        /** @description curves: a log y axis */
-        y_log?: boolean;
-      };
-      path: {
-        name: "curves" | "betas" | "trajectories";
-      };
-    };
-    responses: {
-      /** @description Successful Response */
-      200: {
-        content: {
-          "text/plain": unknown;
-        };
-      };
-      /** @description a Host this server does not answer */
-      400: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description the token is missing or wrong (AVNAV_TOKEN) */
-      401: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description a cross-site change, or a file outside the runs folder */
-      403: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description no such run (or episode, step, file, viewer or API path) */
-      404: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
-      409: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description a change without a JSON body or the X-AVNav-Client header */
-      415: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description the request breaks this document's rules: 'problems' names each field */
-      422: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-      /** @description the database cannot be reached */
-      503: {
-        content: {
-          "application/json": components["schemas"]["ErrorOut"];
-        };
-      };
-    };
-  };
-  /**
    * Export Figure
-   * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws (each run's measured
-   * points and, for seed groups, the mean at each measured step with ``n``: docs/API.md); a
-   * Compare chart's export passes its view (smoothing, grouping, ranges, scale), so it draws
-   * what it shows. Its caption: ``{name}.caption.txt``.
+   * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
+   * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
    */
   export_figure_api_export_figures__name___fmt__get: {
     parameters: {
@@ -2958,21 +2897,20 @@ export interface operations {
         keys?: string;
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
-        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
-        width?: "column" | "page" | "one" | "two";
+        width?: "one" | "two";
         /** @description trajectories: up to 8 ids */
         episodes?: string;
         /** @description test: each run's best val checkpoint (the protocol) */
         split?: "val" | "test";
         sounds?: "heard" | "unheard";
-        /** @description curves, betas: EMA by x over the measured points */
+        /** @description curves, betas: EMA as on Compare */
         smooth?: number;
         /** @description curves: seed groups (mean and band) or one curve per run */
         mode?: "groups" | "runs";
         /** @description curves: x range shown */
         x_min?: number | null;
         x_max?: number | null;
-        /** @description curves: y range shown (the page's units) */
+        /** @description curves: y range shown */
         y_min?: number | null;
         y_max?: number | null;
         /** @description curves: a log y axis */
@@ -3669,6 +3607,8 @@ export interface operations {
       query: {
         /** @description comma-separated run ids (at most 200) */
         ids: string;
+        /** @description false: without each run's test result (``result`` null), the costliest part; the Compare page takes Table 1 for the results instead */
+        results?: boolean;
       };
     };
     responses: {

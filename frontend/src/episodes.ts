@@ -40,7 +40,10 @@ export function episodesPanel(
   let items: Episode[] = [];
   let openedId: number | null = null;
 
-  const filters = { kind: "eval", split: "", sounds: "", blank: "" };
+  // A finished run opens on its result: the test episodes of its best val checkpoint (the
+  // paper's numbers), not its first, worst val check.
+  const onResult = run.status === "finished" && run.result !== null && run.result !== undefined;
+  const filters = { kind: "eval", split: onResult ? "test" : "", sounds: "", blank: onResult ? "none" : "" };
   // A run trained elsewhere numbers its checkpoints and steps its own way (a SoundSpaces
   // checkpoint index, a script's step).
   const external = isExternal(run);
@@ -62,11 +65,19 @@ export function episodesPanel(
       class: `episode-filter-${key}`,
       onchange: () => {
         filters[key] = el.value;
+        if (key === "kind" && el.value === "train") {
+          // Training samples have no evaluation split or probe: the result's filters go.
+          filters.split = filters.blank = "";
+          for (const k of ["split", "blank"]) {
+            const other = root.querySelector<HTMLSelectElement>(`.episode-filter-${k}`);
+            if (other) other.value = "";
+          }
+        }
         offset = 0;
         void load();
       },
     });
-    for (const [v, text] of options) el.append(h("option", { value: v }, text));
+    for (const [v, text] of options) el.append(h("option", { value: v, selected: v === filters[key] }, text));
     return el;
   };
 

@@ -108,6 +108,7 @@ export type ResultsTable = Schemas["ResultsTableOut"];
 export type Interval = Schemas["IntervalOut"];
 /** GET /api/compare: method A minus method B, paired on shared episodes (points). */
 export type Comparison = Schemas["ComparisonOut"];
+export type Family = Schemas["FamilyOut"];
 
 
 /** GET /api/sweeps/{id}: a sweep's runs scored on one metric, per swept value the points and
