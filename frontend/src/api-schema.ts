@@ -8,7 +8,8 @@ export interface paths {
   "/api/aggregate/curves": {
     /**
      * Aggregate Curves
-     * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which).
+     * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which) with
+     * ``n``, at the steps where the group's runs were measured (or an interpolated grid).
      */
     get: operations["aggregate_curves_api_aggregate_curves_get"];
   };
@@ -66,6 +67,13 @@ export interface paths {
      */
     get: operations["run_list_events_api_events_get"];
   };
+  "/api/export/figures/paired.caption.txt": {
+    /**
+     * Export Paired Caption
+     * @description The forest plot's caption (plain text): what its rows, interval and band are.
+     */
+    get: operations["export_paired_caption_api_export_figures_paired_caption_txt_get"];
+  };
   "/api/export/figures/paired.{fmt}": {
     /**
      * Export Paired Figure
@@ -74,11 +82,28 @@ export interface paths {
      */
     get: operations["export_paired_figure_api_export_figures_paired__fmt__get"];
   };
+  "/api/export/figures/sweep.{fmt}": {
+    /**
+     * Export Sweep Figure
+     * @description The sweep page's figure (``csv``: its points and means), for the same ``metric``.
+     */
+    get: operations["export_sweep_figure_api_export_figures_sweep__fmt__get"];
+  };
+  "/api/export/figures/{name}.caption.txt": {
+    /**
+     * Export Figure Caption
+     * @description A figure's caption (plain text): what it draws, its bands, smoothing and units, the
+     * notes a paper's caption says (the figure itself carries none).
+     */
+    get: operations["export_figure_caption_api_export_figures__name__caption_txt_get"];
+  };
   "/api/export/figures/{name}.{fmt}": {
     /**
      * Export Figure
-     * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
-     * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
+     * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws (each run's measured
+     * points and, for seed groups, the mean at each measured step with ``n``: docs/API.md); a
+     * Compare chart's export passes its view (smoothing, grouping, ranges, scale), so it draws
+     * what it shows. Its caption: ``{name}.caption.txt``.
      */
     get: operations["export_figure_api_export_figures__name___fmt__get"];
   };
@@ -209,6 +234,17 @@ export interface paths {
      */
     get: operations["episode_frame_api_runs__run_id__episodes__row_id__frame_png_get"];
   };
+  "/api/runs/{run_id}/episodes/{row_id}/video.{fmt}": {
+    /**
+     * Episode Video
+     * @description The episode as a video: the agent's view, the top-down map with the path so far and a
+     * title line (method, episode, SPL), a step per 1/``fps`` s. ``mp4``: H.264 + stereo AAC of
+     * what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
+     * silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
+     * right (the shorter walk holds its last frame; the sound is this run's).
+     */
+    get: operations["episode_video_api_runs__run_id__episodes__row_id__video__fmt__get"];
+  };
   "/api/runs/{run_id}/evaluations": {
     /**
      * Run Evaluations
@@ -302,12 +338,34 @@ export interface paths {
   };
   "/api/sweeps": {
     /**
+     * List Sweeps
+     * @description Every sweep, newest first: its swept fields, seeds and how many of its runs finished.
+     */
+    get: operations["list_sweeps_api_sweeps_get"];
+    /**
      * Create Sweep
      * @description Every grid combination times ``seeds``; ``dry_run`` validates and counts only.
      *
      * All runs are validated before any is queued, and they are queued in one transaction.
      */
     post: operations["create_sweep_api_sweeps_post"];
+  };
+  "/api/sweeps/presets": {
+    /**
+     * Sweep Presets
+     * @description Named sweeps (the paper's beta_init ablation): a preset, a grid and seeds, which
+     * ``POST /api/sweeps`` (or ``avnav submit --sweep-preset``) queues.
+     */
+    get: operations["sweep_presets_api_sweeps_presets_get"];
+  };
+  "/api/sweeps/{sweep_id}": {
+    /**
+     * Get Sweep
+     * @description The sweep's runs with their swept values and score on ``metric`` (in %, best first), and
+     * per swept field and value: the runs' points, their mean with its 95 % Student-t interval
+     * and n.
+     */
+    get: operations["get_sweep_api_sweeps__sweep_id__get"];
   };
   "/api/viewer": {
     /**
@@ -548,6 +606,12 @@ export interface components {
       band: "std" | "ci95";
       /** Band Meaning */
       band_meaning: string;
+      /**
+       * Grid
+       * @description measured: only steps where a run was measured (each mean over the runs measured there); interpolated: `points` even steps, runs interpolated
+       * @enum {string}
+       */
+      grid: "measured" | "interpolated";
       /** Groups */
       groups: components["schemas"]["CurveGroupOut"][];
       /** Key */
@@ -1797,6 +1861,16 @@ export interface components {
        */
       work_seconds: number | null;
     };
+    /** SweepFieldOut */
+    SweepFieldOut: {
+      /** Field */
+      field: string;
+      /**
+       * Values
+       * @description in axis order: numbers ascending
+       */
+      values: components["schemas"]["SweepValueOut"][];
+    };
     /**
      * SweepGrid
      * @description RunConfig field -> the values to sweep over (a non-empty list of valid values).
@@ -2066,6 +2140,155 @@ export interface components {
       /** Sweep Id */
       sweep_id: number | null;
     };
+    /** SweepPointOut */
+    SweepPointOut: {
+      /**
+       * Metric
+       * @description the run's score, in %
+       */
+      metric: number;
+      /** Run */
+      run: number;
+      /** Seed */
+      seed: number;
+    };
+    /**
+     * SweepPresetOut
+     * @description A named sweep: a preset, a grid over its fields and seeds (trainer/presets.py).
+     */
+    SweepPresetOut: {
+      /** Grid */
+      grid: {
+        [key: string]: unknown[];
+      };
+      /** Label */
+      label: string;
+      /** Name */
+      name: string;
+      /** Preset */
+      preset: string;
+      /** Seeds */
+      seeds: number;
+    };
+    /** SweepRunOut */
+    SweepRunOut: {
+      /** Id */
+      id: number;
+      /**
+       * Metric
+       * @description its score in %; null: none yet
+       */
+      metric: number | null;
+      /** Name */
+      name: string;
+      /** Seed */
+      seed: number;
+      /**
+       * Status
+       * @enum {string}
+       */
+      status: "queued" | "running" | "finished" | "failed" | "cancelled";
+      /**
+       * Values
+       * @description the swept fields' values
+       */
+      values: {
+        [key: string]: unknown;
+      };
+    };
+    /** SweepSummaryOut */
+    SweepSummaryOut: {
+      /**
+       * Created At
+       * Format: date-time
+       */
+      created_at: string;
+      /**
+       * Fields
+       * @description the grid's fields, less seed
+       */
+      fields: string[];
+      /** Finished */
+      finished: number;
+      /** Id */
+      id: number;
+      /** Name */
+      name: string;
+      /** Preset */
+      preset: string | null;
+      /** Runs */
+      runs: number;
+      /** Seeds */
+      seeds: number;
+    };
+    /**
+     * SweepValueOut
+     * @description The runs that had one value of a field: their points, mean and 95 % Student-t interval
+     * over them (null with no scored run; low = high = mean with one).
+     */
+    SweepValueOut: {
+      /** Half */
+      half: number | null;
+      /** High */
+      high: number | null;
+      /** Low */
+      low: number | null;
+      /** Mean */
+      mean: number | null;
+      /** N */
+      n: number;
+      /** Points */
+      points: components["schemas"]["SweepPointOut"][];
+      /** Value */
+      value: unknown;
+    };
+    /** SweepViewOut */
+    SweepViewOut: {
+      /**
+       * Created At
+       * Format: date-time
+       */
+      created_at: string;
+      /**
+       * Fields
+       * @description the swept fields: the grid's, less seed
+       */
+      fields: string[];
+      /** Grid */
+      grid: {
+        [key: string]: unknown[];
+      };
+      /** Id */
+      id: number;
+      /** Interval */
+      interval: string;
+      /** Metric */
+      metric: string;
+      /** Metric Label */
+      metric_label: string;
+      /** Name */
+      name: string;
+      /** @description every scored run together */
+      overall: components["schemas"]["SweepValueOut"];
+      /** Per Field */
+      per_field: components["schemas"]["SweepFieldOut"][];
+      /** Preset */
+      preset: string | null;
+      /**
+       * Runs
+       * @description best first; runs without a score last
+       */
+      runs: components["schemas"]["SweepRunOut"][];
+      /**
+       * Scored
+       * @description runs with a score
+       */
+      scored: number;
+      /** Seeds */
+      seeds: number;
+      /** Unit */
+      unit: string;
+    };
     /** TableCellOut */
     TableCellOut: {
       /**
@@ -2231,7 +2454,8 @@ export interface operations {
 
   /**
    * Aggregate Curves
-   * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which).
+   * @description Curves grouped by config minus seed: mean and band (``band_meaning`` says which) with
+   * ``n``, at the steps where the group's runs were measured (or an interpolated grid).
    */
   aggregate_curves_api_aggregate_curves_get: {
     parameters: {
@@ -2241,9 +2465,10 @@ export interface operations {
         key: string;
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
+        /** @description grid=interpolated: how many steps */
         points?: number;
-        /** @description grid: interpolated on ``points`` steps; measured: only at the steps the group's runs measured, each over the runs measured there (``n``) */
-        at?: "grid" | "measured";
+        /** @description measured: only steps where runs were measured (as exported) */
+        grid?: "measured" | "interpolated";
       };
     };
     responses: {
@@ -2801,6 +3026,83 @@ export interface operations {
     };
   };
   /**
+   * Export Paired Caption
+   * @description The forest plot's caption (plain text): what its rows, interval and band are.
+   */
+  export_paired_caption_api_export_figures_paired_caption_txt_get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids of method A */
+        a: string;
+        /** @description comma-separated run ids of method B */
+        b: string;
+        metric?: "spl" | "sr" | "sna" | "softspl";
+        /** @description test: each run's best val checkpoint (the protocol) */
+        split?: "val" | "test";
+        /** @description equivalence margin, in points */
+        margin?: number;
+        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
+        width?: "column" | "page" | "one" | "two";
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "text/plain": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Export Paired Figure
    * @description The paired comparison's forest plot (as the Compare page draws it; ``csv``: its rows),
    * for the same ``a``, ``b``, ``metric``, ``split`` and ``margin`` as ``GET /api/compare``.
@@ -2817,6 +3119,84 @@ export interface operations {
         split?: "val" | "test";
         /** @description equivalence margin, in points */
         margin?: number;
+        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
+        width?: "column" | "page" | "one" | "two";
+      };
+      path: {
+        fmt: "pdf" | "svg" | "png" | "csv";
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/pdf": unknown;
+          "image/png": unknown;
+          "image/svg+xml": unknown;
+          "text/csv": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Export Sweep Figure
+   * @description The sweep page's figure (``csv``: its points and means), for the same ``metric``.
+   */
+  export_sweep_figure_api_export_figures_sweep__fmt__get: {
+    parameters: {
+      query: {
+        /** @description sweep id */
+        sweep: number;
+        /** @description test_spl: the test SPL of each run's best val checkpoint */
+        metric?: "test_spl" | "test_sr" | "test_sna" | "val_spl" | "val_sr" | "val_sna";
         width?: "one" | "two";
       };
       path: {
@@ -2884,9 +3264,106 @@ export interface operations {
     };
   };
   /**
+   * Export Figure Caption
+   * @description A figure's caption (plain text): what it draws, its bands, smoothing and units, the
+   * notes a paper's caption says (the figure itself carries none).
+   */
+  export_figure_caption_api_export_figures__name__caption_txt_get: {
+    parameters: {
+      query: {
+        /** @description comma-separated run ids */
+        runs: string;
+        /** @description curves: up to 6 keys */
+        keys?: string;
+        axis?: "update" | "env_steps";
+        band?: "std" | "ci95";
+        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
+        width?: "column" | "page" | "one" | "two";
+        /** @description trajectories: up to 8 ids */
+        episodes?: string;
+        /** @description test: each run's best val checkpoint (the protocol) */
+        split?: "val" | "test";
+        sounds?: "heard" | "unheard";
+        /** @description curves, betas: EMA by x over the measured points */
+        smooth?: number;
+        /** @description curves: seed groups (mean and band) or one curve per run */
+        mode?: "groups" | "runs";
+        /** @description curves: x range shown */
+        x_min?: number | null;
+        x_max?: number | null;
+        /** @description curves: y range shown (the page's units) */
+        y_min?: number | null;
+        y_max?: number | null;
+        /** @description curves: a log y axis */
+        y_log?: boolean;
+      };
+      path: {
+        name: "curves" | "betas" | "trajectories";
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "text/plain": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Export Figure
-   * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws; a Compare chart's
-   * export passes its view (smoothing, grouping, ranges, scale), so it draws what it shows.
+   * @description A figure as PDF / SVG / PNG, or ``csv`` for the numbers it draws (each run's measured
+   * points and, for seed groups, the mean at each measured step with ``n``: docs/API.md); a
+   * Compare chart's export passes its view (smoothing, grouping, ranges, scale), so it draws
+   * what it shows. Its caption: ``{name}.caption.txt``.
    */
   export_figure_api_export_figures__name___fmt__get: {
     parameters: {
@@ -2897,20 +3374,21 @@ export interface operations {
         keys?: string;
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
-        width?: "one" | "two";
+        /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
+        width?: "column" | "page" | "one" | "two";
         /** @description trajectories: up to 8 ids */
         episodes?: string;
         /** @description test: each run's best val checkpoint (the protocol) */
         split?: "val" | "test";
         sounds?: "heard" | "unheard";
-        /** @description curves, betas: EMA as on Compare */
+        /** @description curves, betas: EMA by x over the measured points */
         smooth?: number;
         /** @description curves: seed groups (mean and band) or one curve per run */
         mode?: "groups" | "runs";
         /** @description curves: x range shown */
         x_min?: number | null;
         x_max?: number | null;
-        /** @description curves: y range shown */
+        /** @description curves: y range shown (the page's units) */
         y_min?: number | null;
         y_max?: number | null;
         /** @description curves: a log y axis */
@@ -4314,6 +4792,90 @@ export interface operations {
     };
   };
   /**
+   * Episode Video
+   * @description The episode as a video: the agent's view, the top-down map with the path so far and a
+   * title line (method, episode, SPL), a step per 1/``fps`` s. ``mp4``: H.264 + stereo AAC of
+   * what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
+   * silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
+   * right (the shorter walk holds its last frame; the sound is this run's).
+   */
+  episode_video_api_runs__run_id__episodes__row_id__video__fmt__get: {
+    parameters: {
+      query?: {
+        /** @description side by side with this run's walk of the episode */
+        baseline?: number | null;
+        /** @description steps per second (a frame a step) */
+        fps?: number;
+        view?: "depth" | "rgb";
+      };
+      path: {
+        /** @description run id */
+        run_id: number;
+        fmt: "mp4" | "gif" | "webp";
+        /** @description the episode row's id */
+        row_id: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "image/gif": unknown;
+          "image/webp": unknown;
+          "video/mp4": unknown;
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Run Evaluations
    * @description Every checkpoint the run evaluated on ``split``: SPL / SR / SNA in % with their 95 %
    * intervals over episodes (the val checks of training, or the test evaluation).
@@ -5232,6 +5794,68 @@ export interface operations {
     };
   };
   /**
+   * List Sweeps
+   * @description Every sweep, newest first: its swept fields, seeds and how many of its runs finished.
+   */
+  list_sweeps_api_sweeps_get: {
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["SweepSummaryOut"][];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
    * Create Sweep
    * @description Every grid combination times ``seeds``; ``dry_run`` validates and counts only.
    *
@@ -5248,6 +5872,143 @@ export interface operations {
       200: {
         content: {
           "application/json": components["schemas"]["SweepOut"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Sweep Presets
+   * @description Named sweeps (the paper's beta_init ablation): a preset, a grid and seeds, which
+   * ``POST /api/sweeps`` (or ``avnav submit --sweep-preset``) queues.
+   */
+  sweep_presets_api_sweeps_presets_get: {
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["SweepPresetOut"][];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Get Sweep
+   * @description The sweep's runs with their swept values and score on ``metric`` (in %, best first), and
+   * per swept field and value: the runs' points, their mean with its 95 % Student-t interval
+   * and n.
+   */
+  get_sweep_api_sweeps__sweep_id__get: {
+    parameters: {
+      query?: {
+        /** @description test_spl: the test SPL of each run's best val checkpoint */
+        metric?: "test_spl" | "test_sr" | "test_sna" | "val_spl" | "val_sr" | "val_sna";
+      };
+      path: {
+        /** @description sweep id */
+        sweep_id: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["SweepViewOut"];
         };
       };
       /** @description a Host this server does not answer */
