@@ -8,7 +8,8 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .export import STYLE, WIDTHS, Figure
+from .export import STYLE, Figure
+from .paper import width_inches
 
 HEADER = ["row", "field", "value", "run", "seed", "metric", "mean", "low", "high", "n"]
 # A fraction's interval past [0, 100] % holds no run (2 seeds: t = 12.7): drawn cut there, the
@@ -84,7 +85,7 @@ def _parallel_panel(ax, view: dict) -> None:
     ax.tick_params(axis="x", length=0)
 
 
-def sweep_figure(view: dict, width: str = "two") -> Figure:
+def sweep_figure(view: dict, width: str = "page") -> Figure:
     """One panel per swept field; with two or more, the parallel coordinates beside them."""
     panels = len(view["per_field"]) + (len(view["fields"]) >= 2)
     if panels == 0:
@@ -94,7 +95,7 @@ def sweep_figure(view: dict, width: str = "two") -> Figure:
     label = view["metric_label"].split(" (")[0]
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(
-            1, panels, figsize=(WIDTHS[width], 2.2), squeeze=False, layout="constrained"
+            1, panels, figsize=(width_inches(width), 2.2), squeeze=False, layout="constrained"
         )
         for ax, field in zip(axes[0], view["per_field"], strict=False):
             _field_panel(ax, field, label)

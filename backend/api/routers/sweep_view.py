@@ -62,7 +62,7 @@ def export_sweep_figure(
     fmt: Literal["pdf", "svg", "png", "csv"],
     sweep: int = Query(..., ge=0, le=MAX_ID, description="sweep id"),
     metric: SweepMetric = METRIC,
-    width: Literal["one", "two"] = "two",
+    width: Literal["column", "page", "one", "two"] = "page",
     store: Store = Depends(get_store),
 ):
     """The sweep page's figure (``csv``: its points and means), for the same ``metric``."""
