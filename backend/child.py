@@ -24,6 +24,7 @@ from trainer.config import make_config
 from trainer.console_sink import ConsoleSink
 from trainer.files import RunFault
 from trainer.rerun_sink import RerunSink
+from trainer.system_metrics import machine_record
 from trainer.tracking import FanOut, JsonlSink
 from trainer.train import effective_config, say_on_stderr, train
 
@@ -109,7 +110,7 @@ def main(run_id: int) -> int:
     try:
         resume = resume_point(store, run_id, out)
         config = effective_config(config, resume)
-        store.record_config(run_id, worker_id, config)
+        store.record_config(run_id, worker_id, config, machine=machine_record())
         result = train(
             config,
             out,

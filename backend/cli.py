@@ -155,11 +155,15 @@ def cmd_cancel(args) -> int:
 
 
 def cmd_resume(args) -> int:
+    from trainer.config import parse_set
+
+    overrides = parse_set(args.set or [])  # known fields; the store checks a resume takes them
     try:
-        _store().resume(args.id)
+        _store().resume(args.id, overrides)
     except KeyError:
         raise ValueError(f"run {args.id} does not exist") from None
-    print(f"run {args.id}: queued again; a worker resumes it from its latest checkpoint")
+    changed = "".join(f", {k}={v}" for k, v in overrides.items())
+    print(f"run {args.id}: queued again; a worker resumes it from its latest checkpoint{changed}")
     return 0
 
 
@@ -504,6 +508,15 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("resume", help="queue a failed or cancelled run again (from its checkpoint)")
     p.add_argument("id", type=int)
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change a config field for the rest of the run (repeatable; e.g. lr=1e-4 after "
+        "it diverged); only the optimisation's fields: "
+        "lr, linear_lr_decay, clip, entropy_coef, value_loss_coef, max_grad_norm, "
+        "clip_value_loss, ppo_epochs, num_mini_batch",
+    )
     p.set_defaults(func=cmd_resume)
 
     p = sub.add_parser("archive", help="hide a run from lists (everything it logged is kept)")

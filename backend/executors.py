@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+import psutil
+
 from trainer.config import RunConfig
 
 PR_SET_PDEATHSIG = 1
@@ -77,12 +79,40 @@ def describe_exit(code: int) -> str:
         return f"killed by signal {-code}"
 
 
-def ended(code: int, log: Path) -> Ended:
+def tree_rss_mb(pid: int) -> float | None:
+    """The resident memory of process ``pid`` and its children, in MiB; None once it is gone."""
+    try:
+        process = psutil.Process(pid)
+        tree = [process, *process.children(recursive=True)]
+    except psutil.Error:
+        return None
+    total = 0
+    for p in tree:
+        try:
+            total += p.memory_info().rss
+        except psutil.Error:  # a child that ended between the two calls
+            pass
+    return total / 2**20
+
+
+def describe_end(code: int, rss_mb: float | None = None) -> str:
+    """How a training process ended, for people. A SIGKILL nobody here sent is most often the
+    kernel's out-of-memory killer, which says so only in the kernel log (dmesg, not readable
+    by users): the last RSS sampled before it died is the evidence the run's record keeps."""
+    how = describe_exit(code)
+    if code == -signal.SIGKILL:
+        rss = f"RSS was {rss_mb:.0f} MB" if rss_mb is not None else "no RSS was sampled"
+        how += f" (out of memory? {rss})"
+    return how
+
+
+def ended(code: int, log: Path, rss_mb: float | None = None) -> Ended:
     """A child process's end: killed by a signal (SIGKILL, the out-of-memory killer) counts as
-    lost, like a machine going away: its run resumes from its checkpoint, not fails."""
+    lost, like a machine going away: its run resumes from its checkpoint, not fails.
+    ``rss_mb``: the process's memory as last sampled while it ran."""
     detail = log_tail(log)
     if code < 0:
-        detail = f"the training process was {describe_exit(code)}\n{detail}"
+        detail = f"the training process was {describe_end(code, rss_mb)}\n{detail}"
     return Ended(code, detail, lost=code < 0)
 
 
@@ -114,10 +144,15 @@ class LocalJob:
     run_id: int
     process: subprocess.Popen
     log: Path
+    rss_mb: float | None = None  # as last sampled: what a killed process's record says it had
 
     def poll(self) -> Ended | None:
         code = self.process.poll()
-        return None if code is None else ended(code, self.log)
+        if code is None:
+            # Sampled at every poll (a worker pass, about a second): psutil reads /proc, ~50 us.
+            self.rss_mb = tree_rss_mb(self.process.pid) or self.rss_mb
+            return None
+        return ended(code, self.log, self.rss_mb)
 
     def stop(self) -> None:
         if self.process.poll() is None:

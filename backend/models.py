@@ -88,6 +88,8 @@ class Run(Base):
         String(16), index=True, default="worker", server_default="worker"
     )
     external_id: Mapped[str | None] = mapped_column(String(64), unique=True, index=True)
+    # The machine its latest attempt trained on: CPU model, flags, cores (migration 0016).
+    machine: Mapped[dict | None] = mapped_column(JSON)
 
 
 class Worker(Base):

@@ -25,7 +25,15 @@ from pathlib import Path
 
 from trainer.config import RunConfig
 
-from .executors import LOG_TAIL, Ended, ExecutorError, ended, log_tail, spawn_child
+from .executors import (
+    LOG_TAIL,
+    Ended,
+    ExecutorError,
+    ended,
+    log_tail,
+    spawn_child,
+    tree_rss_mb,
+)
 
 try:
     import ray
@@ -38,10 +46,12 @@ STOP_SECONDS = 120  # a stopping run's last update and checkpoint
 def train_run(run_id: int, env: dict[str, str], log: str) -> Ended:
     """The Ray task: the run's child process, on whichever node Ray chose."""
     process = spawn_child(run_id, env, Path(log))
+    rss = None  # as last sampled, for the record of a process the OOM killer ends
     try:
         # Poll, not wait(): ray.cancel()'s KeyboardInterrupt cannot break into a blocking
         # waitpid, only into Python code between sleeps.
         while (code := process.poll()) is None:
+            rss = tree_rss_mb(process.pid) or rss
             time.sleep(0.5)
     except KeyboardInterrupt:  # ray.cancel(): checkpoint and let the child record why it stops
         process.send_signal(signal.SIGTERM)
@@ -50,7 +60,7 @@ def train_run(run_id: int, env: dict[str, str], log: str) -> Ended:
         except subprocess.TimeoutExpired:
             process.kill()
             code = process.wait()
-    return ended(code, Path(log))
+    return ended(code, Path(log), rss)
 
 
 def _check_reachable(address: str | None, timeout: float = 5.0) -> None:

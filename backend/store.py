@@ -28,7 +28,7 @@ from sqlalchemy import JSON, Engine, and_, delete, func, select, text, update
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
-from trainer.config import RunConfig
+from trainer.config import RunConfig, resumed_config
 from trainer.files import free_bytes, no_space
 from trainer.tracking import stored_fields
 
@@ -312,10 +312,15 @@ class Store:
             values["phase"] = str(values["phase"])[:120]
         return self._update_owned(run_id, worker_id, values)
 
-    def record_config(self, run_id: int, worker_id: str, config: RunConfig) -> bool:
-        """Store the config a run trains with ("auto" fields resolved, e.g. its precision);
-        False if the run is not this worker's anymore."""
-        return self._update_owned(run_id, worker_id, {"config": config.model_dump()})
+    def record_config(
+        self, run_id: int, worker_id: str, config: RunConfig, machine: dict | None = None
+    ) -> bool:
+        """Store the config a run trains with ("auto" fields resolved, e.g. its precision) and
+        the machine it trains on; False if the run is not this worker's anymore."""
+        values: dict[str, Any] = {"config": config.model_dump()}
+        if machine is not None:
+            values["machine"] = machine
+        return self._update_owned(run_id, worker_id, values)
 
     def _update_owned(self, run_id: int, worker_id: str, values: dict[str, Any]) -> bool:
         """Write ``values`` to a run that ``worker_id`` is running; False if it is not."""
@@ -341,9 +346,11 @@ class Store:
                 run.notes = notes
             return True
 
-    def resume(self, run_id: int) -> Run:
+    def resume(self, run_id: int, overrides: dict[str, Any] | None = None) -> Run:
         """Put a failed or cancelled run back in the queue; its next worker resumes it from its
-        latest checkpoint. KeyError if there is no such run, RunStateError for other states."""
+        latest checkpoint, with ``overrides`` of its config (trainer.config.RESUMABLE: e.g. a
+        smaller lr after it diverged). KeyError if there is no such run, RunStateError for
+        other states, ConfigError for overrides a resume cannot take."""
         with self.write() as s:
             run = s.get(Run, run_id)
             if run is None:
@@ -363,6 +370,8 @@ class Store:
                     f"run {run_id} was imported from a result bundle: it has no checkpoint to "
                     "resume from (train it again with `avnav submit`)"
                 )
+            if overrides:
+                run.config = resumed_config(run.config, overrides)
             run.status, run.error, run.finished_at = "queued", None, None
             run.cancel_requested, run.worker_id, run.attempts = False, None, 0
             return run

@@ -108,11 +108,25 @@ class Worker:
             if run is not None and run.status == "running" and run.worker_id == claim.owner:
                 self._record_outcome(run, ended)  # it ended without recording one
                 run = self.store.get_run(run_id)
+                if ended.lost and run is not None:
+                    self._say_lost(run, ended)
             # Only once its outcome is in: a database that cannot be written keeps the claim
             # for the next pass, instead of leaving the run "running" for good.
             del self.children[run_id]
             status = run.status if run is not None else "gone"
             print(f"worker {self.worker_id}: run {run_id} ended ({status})", flush=True)
+
+    def _say_lost(self, run, ended: Ended) -> None:
+        """A killed training process (out of memory?) in the worker's log and the run's own, so
+        the run's log says why it started again, not only its next attempt's output."""
+        line = f"run {run.id}: {ended.detail.splitlines()[0]}; it is {run.status} now"
+        print(f"worker {self.worker_id}: {line}", flush=True)
+        if run.run_dir:
+            try:
+                with open(os.path.join(run.run_dir, LOG_FILE), "a") as f:
+                    f.write(f"avnav worker: {line}\n")
+            except OSError:
+                pass  # the run folder may be gone or full: the worker's log has it
 
     def _record_outcome(self, run, ended: Ended) -> None:
         """For a job that crashed, never started, or lost its machine."""

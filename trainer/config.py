@@ -325,6 +325,27 @@ def parse_set(items: list[str]) -> dict[str, Any]:
     return out
 
 
+# What a resume may change (`avnav resume ID --set lr=...`): the optimisation's knobs, read
+# afresh at every update. Nothing that fixes the network, the envs' episodes or the rollout's
+# shape (the checkpoint holds those), nor adam_eps (the optimiser's saved state brings its own).
+RESUMABLE = ("lr", "linear_lr_decay", "clip", "entropy_coef", "value_loss_coef",
+             "max_grad_norm", "clip_value_loss", "ppo_epochs", "num_mini_batch")  # fmt: skip
+
+
+def resumed_config(config: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """``config`` (a run's stored one) with ``overrides`` for its resume, validated like a new
+    run's; ConfigError for a field a resume cannot change or a bad value."""
+    fixed = sorted(set(overrides) - set(RESUMABLE))
+    if fixed:
+        raise ConfigError(
+            f"--set {', '.join(fixed)}: a resume cannot change "
+            f"{'this field' if len(fixed) == 1 else 'these fields'} (the checkpoint fixes it); "
+            f"it can change {', '.join(RESUMABLE)}",
+            [(k, "a resume cannot change this field") for k in fixed],
+        )
+    return make_config(config, **overrides).model_dump()
+
+
 def load_config_file(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     try:

@@ -14,6 +14,23 @@ import torch
 from torch import nn
 
 
+class NonFinite(ArithmeticError):
+    """A PPO update met a NaN or infinite ``what`` (loss, value or gradient) before it changed
+    the weights with it: the run stops there (train.py says at which update)."""
+
+    def __init__(self, what: str, value: float):
+        self.what = what
+        self.value = "NaN" if value != value else "infinite"
+        super().__init__(f"{what} became {self.value}")
+
+
+def _finite(what: str, tensor: torch.Tensor) -> None:
+    """Raise NonFinite unless every element of ``tensor`` is finite (one device sync)."""
+    if not bool(torch.isfinite(tensor).all()):
+        bad = tensor[~torch.isfinite(tensor)].flatten()[0]
+        raise NonFinite(what, float(bad))
+
+
 class RolloutStorage:
     """Observations (T+1), hidden states (T+1), actions, log-probs, values, rewards, masks.
 
@@ -121,7 +138,10 @@ def ppo_update(
     """One PPO update over the rollout; returns the mean losses and diagnostics.
 
     ``generator`` shuffles the mini-batches (the run's own, so a resumed run replays them).
+    A NaN or infinite value, loss or gradient raises ``NonFinite`` before ``optimizer.step``
+    takes it: weights already poisoned would be checkpointed and the run would train on NaNs.
     """
+    _finite("value", storage.values)
     advantages = storage.returns[:-1] - storage.values[:-1]
     advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-5)
     stats: dict[str, list[float]] = {
@@ -150,9 +170,12 @@ def ppo_update(
             value_loss = 0.5 * value_error.mean()
             entropy_mean = entropy.mean()
             loss = value_loss * value_loss_coef + action_loss - entropy_mean * entropy_coef
+            _finite("value", values)
+            _finite("loss", loss)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+            grad_norm = nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+            _finite("gradient", grad_norm)
             optimizer.step()
             with torch.no_grad():
                 stats["policy"].append(float(action_loss))

@@ -32,6 +32,23 @@ def _split_metrics(split: str, what: str) -> dict[str, str]:
     }
 
 
+# What the training process samples about itself and its machine (system_metrics.py).
+SYSTEM_METRICS: dict[str, str] = {
+    "system/cpu_percent": "CPU use of the training process, all its threads, in % of one core "
+    "(0 to 100 x cores), averaged since the previous sample",
+    "system/rss_mb": "resident memory of the training process, MiB",
+    "system/threads": "threads of the training process",
+    "system/load_1m": "the machine's 1-minute load average (runnable processes)",
+    "system/disk_free_gb": "disk free under the run's folder, GiB",
+    "system/spectra_disk_free_gb": "disk free under the spectrogram store ($AVNAV_CACHE), GiB",
+    "system/sim_wait_share": "share (0 to 1) of the updates' wall time spent stepping the "
+    "simulator (env.step), since the previous sample",
+    "system/gpu0/util": "GPU 0's utilisation, % of time a kernel ran (system/gpu1/... for the "
+    "next GPU the run uses; NVML, only on CUDA runs)",
+    "system/gpu0/mem_mb": "GPU 0's memory in use (by every process on it), MiB",
+    "system/gpu0/temp_c": "GPU 0's temperature, degrees Celsius",
+}
+
 # Every scalar key a run logs, with what it means: the one catalog the API serves
 # (GET /api/metrics), so the dashboard's panels and tooltips, the sinks and the docs agree.
 # tests/test_training.py checks that a run logs nothing outside it.
@@ -61,6 +78,7 @@ METRICS: dict[str, str] = {
     "test/checkpoint": "update of the checkpoint the test evaluated",
     **_split_metrics("probe/audio", "the test episodes with audio blanked"),
     **_split_metrics("probe/visual", "the test episodes with vision blanked"),
+    **SYSTEM_METRICS,
 }
 # The dashboard's first layouts: the run page's panels and the compare page's first curve.
 RUN_PANELS = ("train/return", "train/success", "train/spl", "train/sna", "loss/policy",

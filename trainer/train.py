@@ -8,6 +8,8 @@ asks the tracker to forget anything logged after u.
 
 from __future__ import annotations
 
+import json
+import os
 import sys
 import time
 from collections import deque
@@ -30,16 +32,25 @@ from .checkpoint import (
 )
 from .config import ConfigError, RunConfig, make_config, sim_version_of
 from .evaluate import episode_record, episodes_played, evaluate
-from .files import RunFault
+from .files import RunFault, write_atomic
 from .hardware import resolve_precision
 from .kept_draws import KeptDraws, weights_digest
 from .models.policy import HIDDEN_SIZE
-from .ppo import RolloutStorage, bf16_autocast, make_optimizer, ppo_update
-from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped, resolve_dataset
+from .ppo import NonFinite, RolloutStorage, bf16_autocast, make_optimizer, ppo_update
+from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped, resolve_dataset, spectrum_store
+from .system_metrics import SimWait, SystemSampler, machine_record, start_sampler
 from .time_left import TimeLeft, val_check_due
 from .tracking import Tracker
 
 TRAIN_MAPS_PER_LOG = 4  # finished training episodes recorded each train_episode_log_interval
+# Fault injection, for tests only (docs/RELIABILITY.md): the rewards of this update's rollout
+# are made NaN, so its PPO loss is NaN and the run must stop as diverged.
+FAULT_NAN_AT_UPDATE = "AVNAV_FAULT_NAN_AT_UPDATE"
+
+
+class Diverged(RunFault):
+    """A NaN or infinite loss, value or gradient: the run cannot go on as it is. The message
+    names what and the update; the checkpoint before it is kept (the bad update wrote none)."""
 
 
 @dataclass
@@ -192,6 +203,30 @@ def train(
     resume: bool | str | Path = False,
     should_stop: Callable[[], bool] = lambda: False,
     on_update: Callable[[int, dict], None] | None = None,
+) -> RunResult:
+    """Run (or resume) ``config`` in ``out_dir`` (``_train``), with its system metrics sampled
+    on a thread (system_metrics.py) for as long as it trains."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    # Where it ran, beside config.json (the worker also records it in the run's row).
+    write_atomic(out_dir / "machine.json", json.dumps(machine_record(), indent=2), out_dir)
+    cuda = config.sim_version == SIM_VERSION and pick_device(config).type == "cuda"
+    sampler = start_sampler(out_dir, spectrum_store.root(), cuda)
+    try:
+        return _train(config, out_dir, tracker, resume, should_stop, on_update, sampler)
+    finally:
+        if sampler is not None:
+            sampler.stop()
+
+
+def _train(
+    config: RunConfig,
+    out_dir: Path,
+    tracker: Tracker,
+    resume: bool | str | Path,
+    should_stop: Callable[[], bool],
+    on_update: Callable[[int, dict], None] | None,
+    sampler: SystemSampler | None,
 ) -> RunResult:
     """Run (or resume) ``config`` in ``out_dir``; returns when finished or asked to stop.
 
@@ -360,6 +395,20 @@ def train(
         tracker.log_checkpoint(update, env_steps, str(path), values)
         return values
 
+    def diverged(what: NonFinite, update: int) -> Diverged:
+        kept = list_checkpoints(out_dir)
+        where = (
+            f"its last good checkpoint, update {kept[-1][0]}, is kept: resume from it"
+            if kept
+            else "it has no checkpoint yet: a resume starts it over"
+        )
+        return Diverged(
+            f"{what} at update {update}; the run stopped before the update changed its "
+            f"weights, and {where} (e.g. with a smaller lr: avnav resume ID --set lr=...)"
+        )
+
+    nan_at = int(os.environ.get(FAULT_NAN_AT_UPDATE) or 0)
+    sim_wait = SimWait()
     update = start - 1
     if pending_eval and evaluate_now(update) is None:
         return RunResult("stopped", update, env_steps, best_spl, last_checkpoint)
@@ -370,6 +419,7 @@ def train(
             group["lr"] = lr
         policy.eval()
         stopped = False
+        sim_seconds = 0.0
         for t in range(config.rollout_steps):
             with torch.inference_mode(), bf16_autocast(policy, bf16):
                 step_obs = {k: v[t] for k, v in storage.obs.items()}
@@ -377,7 +427,10 @@ def train(
                 value, action, log_prob, hidden = policy.act(
                     step_obs, storage.hidden[t], storage.masks[t], uniforms=uniforms
                 )
-            obs, rewards, terminated, truncated, infos = env.step(action.cpu().numpy())
+            actions = action.cpu().numpy()
+            t_sim = time.perf_counter()
+            obs, rewards, terminated, truncated, infos = env.step(actions)
+            sim_seconds += time.perf_counter() - t_sim
             done = terminated | truncated
             stats.add(rewards, done, infos)
             storage.insert(
@@ -396,26 +449,31 @@ def train(
             update -= 1
             break
         t_rollout = time.perf_counter()
+        if update == nan_at:
+            storage.rewards.fill_(float("nan"))
         with torch.inference_mode(), bf16_autocast(policy, bf16):
             next_value = policy.value(
                 {k: v[-1] for k, v in storage.obs.items()}, storage.hidden[-1], storage.masks[-1]
             )
         storage.compute_returns(next_value, config.gamma, config.gae_lambda)
         policy.train()
-        losses = ppo_update(
-            policy,
-            optimizer,
-            storage,
-            clip,
-            config.ppo_epochs,
-            config.num_mini_batch,
-            config.value_loss_coef,
-            config.entropy_coef,
-            config.max_grad_norm,
-            bf16,
-            config.clip_value_loss,
-            generator,
-        )
+        try:
+            losses = ppo_update(
+                policy,
+                optimizer,
+                storage,
+                clip,
+                config.ppo_epochs,
+                config.num_mini_batch,
+                config.value_loss_coef,
+                config.entropy_coef,
+                config.max_grad_norm,
+                bf16,
+                config.clip_value_loss,
+                generator,
+            )
+        except NonFinite as exc:  # nothing of this update is logged or checkpointed
+            raise diverged(exc, update) from None
         storage.after_update()
         env_steps += config.rollout_steps * config.num_envs
         t_end = time.perf_counter()
@@ -431,6 +489,11 @@ def train(
             "ppo/lr": lr,
             "ppo/clip": clip,
         }
+        sim_wait.add(sim_seconds, t_end - t0)
+        if sampler is not None and (sample := sampler.take()) is not None:
+            # The newest sample goes with the update it ends (None: none since the last one).
+            share = sim_wait.share()
+            values.update(sample, **({} if share is None else {"system/sim_wait_share": share}))
         tracker.log_scalars(update, env_steps, values)
         if update % config.train_episode_log_interval == 0 and stats.recent:
             records = [episode_record(i, "train", config.sounds) for i in stats.recent]

@@ -14,7 +14,7 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, create_model
 
-from trainer.config import RunConfig
+from trainer.config import RESUMABLE, RunConfig
 from trainer.sim import FAMILIES
 
 from ..inputs import MAX_DATASET
@@ -67,6 +67,15 @@ SweepGrid = create_model(
     __module__=__name__,
     __doc__="RunConfig field -> the values to sweep over (a non-empty list of valid values).",
     **{name: _grid_field(name) for name in RunConfig.model_fields},
+)
+
+# What a resume may change (trainer/config.py RESUMABLE), each optional; any other field: 422.
+ResumeFields = create_model(
+    "ResumeFields",
+    __base__=_Fields,
+    __module__=__name__,
+    __doc__="RunConfig fields a resume may change (e.g. a smaller lr after a run diverged).",
+    **{name: _config_field(name) for name in RESUMABLE},
 )
 
 

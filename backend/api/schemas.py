@@ -16,7 +16,7 @@ from ..aggregate import learns_betas, method_label
 from ..inputs import MAX_NAME, MAX_NOTES, MAX_TAGS, NO_NUL, Tag
 from ..queries import eta_seconds
 from ..sweeps import MAX_RUNS
-from .run_fields import RunConfigFields, SweepGrid
+from .run_fields import ResumeFields, RunConfigFields, SweepGrid
 
 Status = Literal[STATUSES]
 Source = Literal[SOURCES]
@@ -147,6 +147,11 @@ class RunDetail(RunOut):
     result: RunResult | None = None
     method: str = Field(description="how results name the method (the fusion table's label)")
     learns_betas: bool = Field(description="the fusion learns beta_v, beta_a (fusion/beta_*)")
+    machine: dict[str, Any] | None = Field(
+        None,
+        description="the machine its latest attempt trained on: cpu_model, cpu_flags, cores, "
+        "physical_cores, memory_gb, host, python; null before it started or if trained elsewhere",
+    )
 
     @classmethod
     def of(cls, run, result: dict | None = None) -> RunDetail:
@@ -159,6 +164,7 @@ class RunDetail(RunOut):
             result=result,
             method=method_label(run.config),
             learns_betas=learns_betas(run.config),
+            machine=getattr(run, "machine", None),
         )
 
 
@@ -607,3 +613,9 @@ class ComparisonOut(Out):
     checkpoints: dict[str, int] = Field(description="run id -> the update it was scored at")
     probability_of_improvement: IntervalOut
     sensitivity: SensitivityOut
+
+
+class ResumeRun(Strict):
+    """A resume's changes to the run's config (none: it goes on as it was)."""
+
+    config: ResumeFields = Field(default_factory=ResumeFields)

@@ -266,7 +266,8 @@ export interface paths {
     /**
      * Resume Run
      * @description Queue a failed or cancelled run again; a worker resumes it from its latest checkpoint
-     * (409 for a run in another state).
+     * (409 for a run in another state), with the body's ``config`` changes, e.g. a smaller
+     * ``lr`` for a run that diverged (only the fields a resume may change: 422 for others).
      */
     post: operations["resume_run_api_runs__run_id__resume_post"];
   };
@@ -1059,6 +1060,43 @@ export interface components {
       split: string;
     };
     /**
+     * ResumeFields
+     * @description RunConfig fields a resume may change (e.g. a smaller lr after a run diverged).
+     */
+    ResumeFields: {
+      /** Clip */
+      clip?: number;
+      /**
+       * Clip Value Loss
+       * @description clip the value update to +-clip around the rollout's values
+       */
+      clip_value_loss?: boolean;
+      /** Entropy Coef */
+      entropy_coef?: number;
+      /** Linear Lr Decay */
+      linear_lr_decay?: boolean;
+      /** Lr */
+      lr?: number;
+      /** Max Grad Norm */
+      max_grad_norm?: number;
+      /**
+       * Num Mini Batch
+       * @description must divide num_envs
+       */
+      num_mini_batch?: number;
+      /** Ppo Epochs */
+      ppo_epochs?: number;
+      /** Value Loss Coef */
+      value_loss_coef?: number;
+    };
+    /**
+     * ResumeRun
+     * @description A resume's changes to the run's config (none: it goes on as it was).
+     */
+    ResumeRun: {
+      config?: components["schemas"]["ResumeFields"];
+    };
+    /**
      * RunBatch
      * @description Several runs at once (the Compare page's one request instead of two per run).
      */
@@ -1329,6 +1367,13 @@ export interface components {
        * @description the fusion learns beta_v, beta_a (fusion/beta_*)
        */
       learns_betas: boolean;
+      /**
+       * Machine
+       * @description the machine its latest attempt trained on: cpu_model, cpu_flags, cores, physical_cores, memory_gb, host, python; null before it started or if trained elsewhere
+       */
+      machine: {
+        [key: string]: unknown;
+      } | null;
       /**
        * Method
        * @description how results name the method (the fusion table's label)
@@ -4823,13 +4868,19 @@ export interface operations {
   /**
    * Resume Run
    * @description Queue a failed or cancelled run again; a worker resumes it from its latest checkpoint
-   * (409 for a run in another state).
+   * (409 for a run in another state), with the body's ``config`` changes, e.g. a smaller
+   * ``lr`` for a run that diverged (only the fields a resume may change: 422 for others).
    */
   resume_run_api_runs__run_id__resume_post: {
     parameters: {
       path: {
         /** @description run id */
         run_id: number;
+      };
+    };
+    requestBody?: {
+      content: {
+        "application/json": components["schemas"]["ResumeRun"] | null;
       };
     };
     responses: {

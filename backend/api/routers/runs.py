@@ -34,6 +34,7 @@ from ..schemas import (
     CreatedRuns,
     CreateRuns,
     Evaluation,
+    ResumeRun,
     RunBatch,
     RunDetail,
     RunLog,
@@ -160,11 +161,13 @@ def patch_run(run_id: RunId, body: RunPatch, store: Store = Depends(get_store)):
 
 
 @router.post("/{run_id}/resume", response_model=RunDetail, dependencies=[Depends(require_token)])
-def resume_run(run_id: RunId, store: Store = Depends(get_store)):
+def resume_run(run_id: RunId, body: ResumeRun | None = None, store: Store = Depends(get_store)):
     """Queue a failed or cancelled run again; a worker resumes it from its latest checkpoint
-    (409 for a run in another state)."""
+    (409 for a run in another state), with the body's ``config`` changes, e.g. a smaller
+    ``lr`` for a run that diverged (only the fields a resume may change: 422 for others)."""
+    overrides = given(body.config) if body is not None else {}
     with _run_errors(run_id):
-        return RunDetail.of(store.resume(run_id))
+        return RunDetail.of(store.resume(run_id, overrides))
 
 
 @router.post("/{run_id}/archive", response_model=RunDetail, dependencies=[Depends(require_token)])
