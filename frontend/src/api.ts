@@ -145,7 +145,8 @@ export const api = {
   createRuns: (body: unknown) => post<{ ids: number[]; count: number; sweep_id: number | null }>("/api/runs", body),
   sweep: (body: unknown) => post<SweepOut>("/api/sweeps", body),
   cancel: (id: number) => post<RunDetail>(`/api/runs/${id}/cancel`, {}),
-  resume: (id: number) => post<RunDetail>(`/api/runs/${id}/resume`, {}),
+  /** `config`: what the resume changes (e.g. a smaller lr after the run diverged). */
+  resume: (id: number, config: Record<string, number> = {}) => post<RunDetail>(`/api/runs/${id}/resume`, { config }),
   archive: (id: number, undo = false) => post<RunDetail>(withQuery(`/api/runs/${id}/archive`, { undo: undo || undefined }), {}),
   patchRun: (id: number, body: { tags?: string[]; notes?: string }) => request<RunDetail>("PATCH", `/api/runs/${id}`, body),
   deleteRun: (id: number) => request<{ deleted: number; run_folder_removed: string | null }>("DELETE", withQuery(`/api/runs/${id}`, { confirm: id })),

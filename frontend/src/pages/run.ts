@@ -14,6 +14,7 @@ import { TERMINAL, type Episode, type LivePoint, type MetricCatalog, type RunFor
 import { logPanel } from "../log-panel";
 import type { Panel } from "../panel";
 import { notesPanel } from "../run-notes";
+import { systemPanel, type SystemPanel } from "../system-panel";
 import { valPanel, type ValPanel } from "../val-panel";
 import { viewerPanel, type ViewerPanel } from "../viewer";
 
@@ -25,6 +26,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
   let viewer: ViewerPanel | null = null;
   let val: ValPanel | null = null;
   let log: Panel | null = null;
+  let system: SystemPanel | null = null;
   let run: RunDetail | null = null;
   let catalog: MetricCatalog | null = null;
   let ahead: RunForecast | undefined; // a queued run's place in the queue's forecast
@@ -60,6 +62,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     const valBox = h("div", { id: "val-panel" });
     const viewerBox = h("div", {});
     const logBox = h("div", {});
+    const systemBox = h("div", {});
     const fusion = String(r.config.fusion ?? r.fusion);
     const betaInit = r.learns_betas && typeof r.config.beta_init === "number" ? (r.config.beta_init as number) : null;
     const external = isExternal(r);
@@ -83,6 +86,8 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     );
     const valCard = h("section", { class: "card", id: "val-card", hidden: external }, h("h2", {}, "Validation: SPL, SR, SNA per check"), valBox);
     const episodesCard = h("section", { class: "card", id: "episodes-card", hidden: external }, h("h2", {}, "Evaluation episodes"), episodesBox);
+    // Shown once the run sampled its system metrics (or recorded its machine): imports have none.
+    const systemCard = h("section", { class: "card", id: "system-card", hidden: true }, h("h2", {}, "System"), systemBox);
     append(root, [
       header,
       h("section", { class: "card" }, h("details", { class: "notes-card", open: r.tags.length > 0 || r.notes !== "" }, h("summary", {}, "Tags and notes"), notes)),
@@ -90,6 +95,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       betasCard,
       valCard,
       episodesCard,
+      systemCard,
       external ? null : h("section", { class: "card" }, h("h2", {}, "3D viewer"), viewerBox),
       external ? null : h("section", { class: "card" }, h("h2", {}, "Log"), logBox),
     ]);
@@ -129,6 +135,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       xLabel: external ? xLabelFor("val/spl", r.source, xAxis) : "update",
       external,
     });
+    system = systemPanel(r, systemBox, metrics, () => (systemCard.hidden = false));
     episodes = episodesPanel(r, episodesBox, (ep: Episode, baseline: number | null) => viewer?.show(r.id, ep, baseline));
     if (external) {
       // Shown once the run has an episode (asked now; the stream tells of later ones).
@@ -163,7 +170,10 @@ export function mountRun(root: HTMLElement, id: number): () => void {
           if (header) renderHeader(header, run);
         },
         progress: (data: RunProgress) => advance(data),
-        points: (data: LivePoint[]) => charts?.addPoints(data),
+        points: (data: LivePoint[]) => {
+          charts?.addPoints(data);
+          system?.addPoints(data);
+        },
         episode: (data: Episode) => {
           const card = root.querySelector<HTMLElement>("#episodes-card");
           if (card) card.hidden = false;
@@ -258,11 +268,25 @@ export function mountRun(root: HTMLElement, id: number): () => void {
       );
     const ended = TERMINAL.includes(r.status);
     const external = isExternal(r);
+    const resumeLr = h("input", {
+      id: "resume-lr",
+      class: "resume-lr",
+      type: "number",
+      min: "0",
+      step: "any",
+      placeholder: `lr ${r.config.lr ?? ""}`,
+      "aria-label": "learning rate for the resume (empty: the run's)",
+      title: "resume with this learning rate (empty: the run's own)",
+    }) as HTMLInputElement;
+    const resumeChanges = (): Record<string, number> => (resumeLr.value.trim() ? { lr: Number(resumeLr.value) } : {});
     const lifecycle = [
       // Only runs trained here resume (the API refuses the others with a 409).
       !external && (r.status === "failed" || r.status === "cancelled")
-        ? act("resume-run", "Resume", async () => refresh(await api.resume(r.id)))
+        ? act("resume-run", "Resume", async () => refresh(await api.resume(r.id, resumeChanges())))
         : null,
+      // A run that diverged (a NaN loss) is resumed from its last good checkpoint, often with
+      // a smaller learning rate: empty keeps the run's own.
+      !external && (r.status === "failed" || r.status === "cancelled") ? resumeLr : null,
       ended ? act("archive-run", r.archived_at ? "Unarchive" : "Archive", async () => refresh(await api.archive(r.id, !!r.archived_at))) : null,
       ended
         ? act(
@@ -397,6 +421,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     viewer?.destroy();
     val?.destroy();
     log?.destroy();
+    system?.destroy();
   };
 }
 
