@@ -63,8 +63,8 @@ def updates(store: Store, run_id: int, key: str) -> list[int]:
 
 
 def test_a_nan_loss_fails_the_run_keeps_its_checkpoint_and_resumes_with_a_new_lr(env, tmp_path):
-    r = avnav(env, "submit", "--preset", "smoke", "--set", "num_updates=5",
-              "--set", "rollout_steps=4", "--set", "test_episodes=0")  # fmt: skip
+    short = ("num_updates=4", "rollout_steps=4", "test_episodes=0", "eval_episodes=1")
+    r = avnav(env, "submit", "--preset", "smoke", *(a for s in short for a in ("--set", s)))
     assert r.returncode == 0, r.stderr
     store = Store(env["AVNAV_DATABASE_URL"])
     work({**env, FAULT_NAN_AT_UPDATE: "3"}, tmp_path / "worker.log")
@@ -106,10 +106,10 @@ def test_a_nan_loss_fails_the_run_keeps_its_checkpoint_and_resumes_with_a_new_lr
     run = store.get_run(1)
     assert run.status == "finished", run.error
     assert run.config["lr"] == 1e-4
-    assert updates(store, 1, "loss/value") == [1, 2, 3, 4, 5]
-    # It went on from update 2 with the new lr (linearly decayed: 1e-4 x (1 - 2/5) at update 3).
+    assert updates(store, 1, "loss/value") == [1, 2, 3, 4]
+    # It went on from update 2 with the new lr (linearly decayed: 1e-4 x (1 - 2/4) at update 3).
     lr = dict((u, v) for u, _, v in store.series(1, "ppo/lr"))
-    assert lr[2] == pytest.approx(2.5e-4 * (1 - 1 / 5)) and lr[3] == pytest.approx(6e-5)
+    assert lr[2] == pytest.approx(2.5e-4 * (1 - 1 / 4)) and lr[3] == pytest.approx(5e-5)
 
 
 def test_resume_through_the_api_takes_only_the_fields_a_resume_may_change(client, store):
