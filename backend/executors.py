@@ -97,8 +97,9 @@ def tree_rss_mb(pid: int) -> float | None:
 
 def describe_end(code: int, rss_mb: float | None = None) -> str:
     """How a training process ended, for people. A SIGKILL nobody here sent is most often the
-    kernel's out-of-memory killer, which says so only in the kernel log (dmesg, not readable
-    by users): the last RSS sampled before it died is the evidence the run's record keeps."""
+    kernel's out-of-memory killer, which says so only in the kernel log (dmesg: root only where
+    kernel.dmesg_restrict is 1, unseen in a container), so nothing here reads it: the last RSS
+    sampled before it died is the evidence the run's record keeps."""
     how = describe_exit(code)
     if code == -signal.SIGKILL:
         rss = f"RSS was {rss_mb:.0f} MB" if rss_mb is not None else "no RSS was sampled"
@@ -149,7 +150,7 @@ class LocalJob:
     def poll(self) -> Ended | None:
         code = self.process.poll()
         if code is None:
-            # Sampled at every poll (a worker pass, about a second): psutil reads /proc, ~50 us.
+            # Sampled at every poll (a worker pass, about a second): psutil reads /proc.
             self.rss_mb = tree_rss_mb(self.process.pid) or self.rss_mb
             return None
         return ended(code, self.log, self.rss_mb)

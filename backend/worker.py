@@ -119,7 +119,8 @@ class Worker:
     def _say_lost(self, run, ended: Ended) -> None:
         """A killed training process (out of memory?) in the worker's log and the run's own, so
         the run's log says why it started again, not only its next attempt's output."""
-        line = f"run {run.id}: {ended.detail.splitlines()[0]}; it is {run.status} now"
+        what = (ended.detail.splitlines() or ["its training process was lost"])[0]
+        line = f"run {run.id}: {what}; it is {run.status} now"
         print(f"worker {self.worker_id}: {line}", flush=True)
         if run.run_dir:
             try:
