@@ -95,6 +95,14 @@ def tree_rss_mb(pid: int) -> float | None:
     return total / 2**20
 
 
+def rss_mb(pid: int) -> float | None:
+    """The resident memory of process ``pid`` alone, in MiB; None once it is gone."""
+    try:
+        return psutil.Process(pid).memory_info().rss / 2**20
+    except psutil.Error:
+        return None
+
+
 def describe_end(code: int, rss_mb: float | None = None) -> str:
     """How a training process ended, for people. A SIGKILL nobody here sent is most often the
     kernel's out-of-memory killer, which says so only in the kernel log (dmesg: root only where

@@ -17,7 +17,7 @@ import threading
 import time
 from datetime import UTC, datetime
 
-from .executors import describe_exit
+from .executors import describe_end, rss_mb
 from .store import Store
 from .worker import stop_with_parent, worker_id_prefix
 
@@ -38,6 +38,7 @@ class WorkerSupervisor:
         self._started_at = 0.0
         self._backoff = FIRST_BACKOFF_S
         self._restart_at: float | None = None
+        self._rss_mb: float | None = None  # the worker's, as last sampled: said if it is killed
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._watch, name="worker-supervisor", daemon=True)
@@ -66,7 +67,9 @@ class WorkerSupervisor:
                         print(f"avnav up: worker restarted (pid {self.process.pid})", flush=True)
                     continue
                 code, pid = self.process.poll(), self.process.pid
-            if code is not None:
+            if code is None:
+                self._rss_mb = rss_mb(pid) or self._rss_mb
+            else:
                 self._died(code, pid)  # outside the lock: /api/health must not wait on it
 
     def _died(self, code: int, pid: int) -> None:
@@ -78,7 +81,8 @@ class WorkerSupervisor:
             requeued = []
             print(f"avnav up: could not re-queue the dead worker's runs ({exc}); the next "
                   "worker re-queues them after the heartbeat timeout", flush=True)  # fmt: skip
-        how = describe_exit(code)
+        how = describe_end(code, self._rss_mb)  # "killed by SIGKILL (out of memory? RSS ...)"
+        self._rss_mb = None
         with self._lock:
             if time.monotonic() - self._started_at >= HEALTHY_AFTER_S:
                 self._backoff = FIRST_BACKOFF_S

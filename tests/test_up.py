@@ -54,7 +54,8 @@ def test_a_killed_worker_is_restarted_and_its_run_resumes_without_gaps(tmp_path)
         assert time.monotonic() - killed < 120
         health = httpx.get(f"{base}/api/health").json()["local_worker"]
         assert health["restarts"] == 1 and health["pid"] != first["pid"]
-        assert health["last_exit"]["how"] == "killed by SIGKILL"
+        # The supervisor sampled the worker's memory while it lived: a SIGKILL says it.
+        assert health["last_exit"]["how"].startswith("killed by SIGKILL (out of memory? RSS was ")
         assert health["last_exit"]["requeued"] == [run_id]
         run = store.get_run(run_id)
         assert run.attempts == 2, run.error
@@ -106,6 +107,7 @@ def test_the_supervisor_restarts_even_when_the_database_fails(capsys):
     supervisor.process.wait()
     supervisor._died(-9, supervisor.process.pid)
     state = supervisor.state()
-    assert state["state"] == "restarting" and state["last_exit"]["how"] == "killed by SIGKILL"
+    assert state["state"] == "restarting"
+    assert state["last_exit"]["how"] == "killed by SIGKILL (out of memory? no RSS was sampled)"
     assert state["last_exit"]["requeued"] == [] and "could not re-queue" in capsys.readouterr().out
     assert describe_exit(-99) == "killed by signal 99" and describe_exit(3) == "exit code 3"
