@@ -13,7 +13,7 @@ import torch
 from trainer.checkpoint import load_policy
 from trainer.evaluate import Blanker, evaluate
 from trainer.presets import preset_config
-from trainer.tracking import JsonlSink, read_jsonl
+from trainer.tracking import WALL_CLOCK, JsonlSink, read_jsonl
 from trainer.train import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -139,8 +139,8 @@ def test_an_interrupted_evaluation_goes_on_after_its_last_whole_draw(
 
 
 def without_timing(lines: list[dict]) -> list[dict]:
-    """Everything but the wall-clock figures (perf/fps, perf/eval_seconds)."""
-    return [{k: v for k, v in line.items() if not k.startswith("perf/")} for line in lines]
+    """Everything but the wall-clock figures (perf/fps, perf/eval_seconds, system/*)."""
+    return [{k: v for k, v in line.items() if not k.startswith(WALL_CLOCK)} for line in lines]
 
 
 class StopAfter:

@@ -19,7 +19,7 @@ from backend.worker import Worker
 from trainer.checkpoint import checkpoint_path, load_checkpoint, save_checkpoint
 from trainer.cli import main as trainer_cli
 from trainer.presets import preset_config
-from trainer.tracking import JsonlSink, read_jsonl
+from trainer.tracking import WALL_CLOCK, JsonlSink, read_jsonl
 from trainer.train import repair_best, train
 
 CONFIG = {"num_updates": 6, "checkpoint_interval": 2}
@@ -45,7 +45,7 @@ def updates(folder: Path) -> dict[int, dict]:
     by_update = {line["update"]: line for line in lines}
     assert len(by_update) == len(lines), [line["update"] for line in lines]
     return {
-        u: {k: v for k, v in line.items() if not k.startswith("perf/")}
+        u: {k: v for k, v in line.items() if not k.startswith(WALL_CLOCK)}
         for u, line in by_update.items()
     }
 

@@ -80,6 +80,9 @@ METRICS: dict[str, str] = {
     **_split_metrics("probe/visual", "the test episodes with vision blanked"),
     **SYSTEM_METRICS,
 }
+# Prefixes of the keys a resumed run does not reproduce: wall-clock times and the machine's
+# state (everything else is bit-identical; docs/TRAINING.md, "Resume is exact").
+WALL_CLOCK = ("perf/", "system/")
 # The dashboard's first layouts: the run page's panels and the compare page's first curve.
 RUN_PANELS = ("train/return", "train/success", "train/spl", "train/sna", "loss/policy",
               "loss/value", "loss/entropy", "perf/fps")  # fmt: skip
