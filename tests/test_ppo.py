@@ -121,3 +121,28 @@ def test_gae_by_hand():
         [a + v for a, v in zip(adv, [0.5, 0.4, 0.3], strict=True)]
     )
     assert explained_variance(torch.tensor([1.0, 2.0]), torch.tensor([1.0, 2.0])) == 1.0
+
+
+@pytest.mark.parametrize("what", ["value", "loss", "gradient"])
+def test_a_non_finite_value_loss_or_gradient_stops_the_update_before_the_weights_change(what):
+    """A NaN value (rollout), loss (rewards) or infinite gradient (a weight's hook) raises
+    NonFinite naming it, and optimizer.step never runs: the weights are as before."""
+    from trainer.ppo import NonFinite
+
+    torch.manual_seed(0)
+    policy = TablePolicy(2, 2)
+    opt = torch.optim.Adam(policy.parameters(), lr=0.1)
+    storage = RolloutStorage(4, 2, {"state": (2,)}, {"state": torch.float32}, 1, "cpu")
+    storage.obs["state"][:] = torch.tensor([1.0, 0.0])
+    storage.rewards[:] = 1.0
+    if what == "value":
+        storage.values[1, 0] = float("nan")
+    elif what == "loss":
+        storage.rewards[2, 1] = float("nan")
+    else:
+        policy.critic.weight.register_hook(lambda g: g * float("inf"))
+    storage.compute_returns(torch.zeros(2, 1), 0.99, 0.95)
+    before = {k: v.clone() for k, v in policy.state_dict().items()}
+    with pytest.raises(NonFinite, match=f"^{what} became (NaN|infinite)$"):
+        ppo_update(policy, opt, storage, 0.2, 1, 1, 0.5, 0.0, 0.5)
+    assert all(torch.equal(v, before[k]) for k, v in policy.state_dict().items())

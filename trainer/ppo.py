@@ -26,6 +26,7 @@ class NonFinite(ArithmeticError):
 
 def _finite(what: str, tensor: torch.Tensor) -> None:
     """Raise NonFinite unless every element of ``tensor`` is finite (one device sync)."""
+    tensor = tensor.detach()
     if not bool(torch.isfinite(tensor).all()):
         bad = tensor[~torch.isfinite(tensor)].flatten()[0]
         raise NonFinite(what, float(bad))
