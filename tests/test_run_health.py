@@ -185,3 +185,60 @@ def test_the_sampler_samples_off_the_training_thread(tmp_path, monkeypatch):
         sampling_interval()
     monkeypatch.setenv("AVNAV_SYSTEM_INTERVAL", "0")
     assert sampling_interval() == 0
+
+
+def test_gpu_series_come_from_nvml_per_device_and_stop_quietly_on_its_errors(monkeypatch):
+    """NVML as nvidia-ml-py exposes it, faked (no GPU here): the keys per device, a device
+    matched by its UUID, and an NVMLError that ends only that device's sample."""
+    import types
+
+    import pynvml  # noqa: F401  (nvidia-ml-py, a dependency: it imports without a GPU)
+
+    from trainer import system_metrics
+
+    if not torch.cuda.is_available():  # the real thing first: nothing, and no error
+        assert system_metrics._Gpus().sample() == {}
+
+    class NVMLError(Exception):
+        pass
+
+    failing = set()
+
+    def reading(value):
+        def read(handle, *_):
+            if handle in failing:
+                raise NVMLError("GPU is lost")
+            return value
+
+        return read
+
+    nvml = types.SimpleNamespace(
+        NVMLError=NVMLError,
+        NVML_TEMPERATURE_GPU=0,
+        nvmlInit=lambda: None,
+        nvmlDeviceGetHandleByUUID=lambda uuid: {"GPU-aaaa": "h0", "GPU-bbbb": "h1"}[uuid],
+        nvmlDeviceGetHandleByIndex=lambda i: f"h{i}",
+        nvmlDeviceGetUtilizationRates=reading(types.SimpleNamespace(gpu=87)),
+        nvmlDeviceGetMemoryInfo=reading(types.SimpleNamespace(used=3 * 2**30)),
+        nvmlDeviceGetTemperature=reading(61),
+    )
+    monkeypatch.setitem(sys.modules, "pynvml", nvml)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
+    uuids = ["aaaa", "bbbb"]
+    props = lambda i: types.SimpleNamespace(uuid=uuids[i])  # noqa: E731
+    monkeypatch.setattr(torch.cuda, "get_device_properties", props)
+    gpus = system_metrics._Gpus()
+    assert gpus.sample() == {
+        **{f"system/gpu{i}/util": 87.0 for i in (0, 1)},
+        **{f"system/gpu{i}/mem_mb": 3072.0 for i in (0, 1)},
+        **{f"system/gpu{i}/temp_c": 61.0 for i in (0, 1)},
+    }
+    failing.add("h0")
+    assert set(gpus.sample()) == {"system/gpu1/util", "system/gpu1/mem_mb", "system/gpu1/temp_c"}
+
+    def no_driver():
+        raise NVMLError("NVML Shared Library Not Found")
+
+    monkeypatch.setattr(nvml, "nvmlInit", no_driver)
+    assert system_metrics._Gpus().sample() == {}  # no driver: no GPU series, no error
