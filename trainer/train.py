@@ -43,8 +43,8 @@ from .time_left import TimeLeft, val_check_due
 from .tracking import Tracker
 
 TRAIN_MAPS_PER_LOG = 4  # finished training episodes recorded each train_episode_log_interval
-# Fault injection, for tests only (docs/TRAINING.md, "Diverging runs"): the rewards of this update's rollout
-# are made NaN, so its PPO loss is NaN and the run must stop as diverged.
+# Fault injection, for tests only (docs/TRAINING.md, "Diverging runs"): the rewards of this
+# update's rollout are made NaN, so its PPO loss is NaN and the run must stop as diverged.
 FAULT_NAN_AT_UPDATE = "AVNAV_FAULT_NAN_AT_UPDATE"
 
 
