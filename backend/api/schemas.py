@@ -715,6 +715,8 @@ class FamilyOut(Out):
     margin: float
     alpha: float
     claims: list[FamilyClaimOut] = Field(description="in the order of the B groups asked")
+
+
 class ResumeRun(Strict):
     """A resume's changes to the run's config (none: it goes on as it was)."""
 
