@@ -692,6 +692,8 @@ class SweepViewOut(Out):
     scored: int = Field(description="runs with a score")
     per_field: list[SweepFieldOut]
     overall: SweepValueOut = Field(description="every scored run together")
+
+
 class FamilyClaimOut(Out):
     """One claim of a family: A minus this B, its raw and its Holm-adjusted p values."""
 
