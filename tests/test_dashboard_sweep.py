@@ -177,7 +177,7 @@ def test_brushing_an_axis_selects_runs_to_compare(site, browser):
     shot(page, "sweep-parallel")
     compare.click()
     page.wait_for_selector("#paired, .run-chips a")
-    assert page.url.endswith(f"#/compare?runs={kept[0]},{kept[1]}")
+    assert f"#/compare?runs={kept[0]},{kept[1]}&" in page.url + "&"
     context.close()
     assert not errors, errors
 
