@@ -27,7 +27,7 @@ from sqlalchemy.orm import Session
 
 from trainer.tracking import EPISODE_FIELDS, SOURCES
 
-from . import rollups
+from . import notices, rollups
 from .inputs import MAX_DATASET, MAX_NAME, MAX_NOTES, MAX_TAGS
 from .models import Episode, FloorPlan, MetricPoint, Run, utcnow
 from .store import _EPISODE_COLUMNS, _EPISODE_DEFAULTS, _EPISODE_JSON, _copy_rows
@@ -429,6 +429,8 @@ def finish(s: Session, run: Run, status: str, error: str | None = None) -> None:
     run.finished_at, run.phase, run.eta_seconds = utcnow(), None, None
     if status == "finished":
         run.progress = 1.0
+    if status in notices.EVENTS:
+        notices.record_run(s, run, status, run.finished_at)
 
 
 CRASHED = "crashed:"
@@ -438,7 +440,7 @@ def fail_stale(s: Session, timeout_s: float) -> list[int]:
     """Mark failed the client runs whose script has not been heard from for ``timeout_s``
     (it died without ``finish()``); their ids."""
     cutoff = utcnow() - timedelta(seconds=timeout_s)
-    return list(
+    failed = list(
         s.scalars(
             update(Run)
             .where(Run.status == "running", Run.source == "client", Run.heartbeat_at < cutoff)
@@ -454,3 +456,7 @@ def fail_stale(s: Session, timeout_s: float) -> list[int]:
             .returning(Run.id)
         )
     )
+    for run_id in failed:
+        run = s.get(Run, run_id, populate_existing=True)
+        notices.record_run(s, run, "failed", run.finished_at)
+    return failed

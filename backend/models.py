@@ -6,7 +6,18 @@ import dataclasses
 from datetime import UTC, datetime
 from typing import Any, get_args, get_origin
 
-from sqlalchemy import JSON, Boolean, Float, ForeignKey, Index, Integer, String, Text
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+)
 from sqlalchemy.orm import DeclarativeBase, Mapped, MappedColumn, mapped_column
 
 from trainer.tracking import stored_fields
@@ -88,6 +99,9 @@ class Run(Base):
         String(16), index=True, default="worker", server_default="worker"
     )
     external_id: Mapped[str | None] = mapped_column(String(64), unique=True, index=True)
+    # While a running run is stalled (backend/stalls.py: no new update or phase for longer
+    # than its stall limit), the time it last moved; None otherwise (migration 0013).
+    stalled_at: Mapped[datetime | None] = mapped_column()
 
 
 class Worker(Base):
@@ -205,3 +219,33 @@ class FloorPlan(Base):
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
     scene_id: Mapped[str] = mapped_column(String(200), primary_key=True)
     plan: Mapped[dict] = mapped_column(JSON)
+
+
+class Notification(Base):
+    """One event of a run or a sweep (finished, failed, stalled) and its delivery to the
+    webhooks of AVNAV_NOTIFY (migration 0013). Unique by (subject, subject_id, event,
+    occurrence): the occurrence is the event's own time (ms), so an event recorded twice is one
+    row; ``claimed_by`` makes one notifier at a time deliver it (backend/notify.py)."""
+
+    __tablename__ = "notifications"
+    __table_args__ = (
+        UniqueConstraint("subject", "subject_id", "event", "occurrence", name="uq_notification"),
+        Index("ix_notifications_pending", "delivered_at", "given_up_at"),
+        {"sqlite_autoincrement": True},
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    subject: Mapped[str] = mapped_column(String(8))  # "run" or "sweep"
+    subject_id: Mapped[int] = mapped_column(Integer)
+    event: Mapped[str] = mapped_column(String(16))  # finished, failed, stalled
+    occurrence: Mapped[int] = mapped_column(BigInteger)
+    payload: Mapped[dict] = mapped_column(JSON)  # the message (notices.message)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    tries: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    next_at: Mapped[datetime] = mapped_column(default=utcnow)  # not retried before
+    claimed_by: Mapped[str | None] = mapped_column(String(200))
+    claimed_at: Mapped[datetime | None] = mapped_column()
+    done: Mapped[list] = mapped_column(JSON, default=list)  # indexes of the targets it reached
+    delivered_at: Mapped[datetime | None] = mapped_column()
+    given_up_at: Mapped[datetime | None] = mapped_column()
+    error: Mapped[str | None] = mapped_column(Text)

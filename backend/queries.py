@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -343,7 +344,7 @@ def episodes_after(
 
 STATE_FIELDS = (
     "status", "progress", "update", "env_steps", "fps", "best_val_spl", "best_val_sr",
-    "best_val_sna", "num_updates", "phase", "eta_seconds",
+    "best_val_sna", "num_updates", "phase", "eta_seconds", "stalled_at",
 )  # fmt: skip
 
 
@@ -382,7 +383,15 @@ def eta_seconds(status: str, stored: float | None) -> float | None:
 def state_row(run_id: int, state: tuple) -> dict[str, Any]:
     """A run list stream row, with the ETA of a running run."""
     row = {"id": run_id, **dict(zip(STATE_FIELDS, state, strict=True))}
-    return row | {"eta_seconds": eta_seconds(row["status"], row["eta_seconds"])}
+    return row | {
+        "eta_seconds": eta_seconds(row["status"], row["eta_seconds"]),
+        "stalled_at": iso_utc(row["stalled_at"]),
+    }
+
+
+def iso_utc(value: datetime | None) -> str | None:
+    """A stored time (UTC without its offset) as the API sends it."""
+    return None if value is None else value.replace(tzinfo=UTC).isoformat()
 
 
 def floor_plan(store: Store, run_id: int, scene_id: str) -> dict | None:

@@ -19,7 +19,7 @@ import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import MISSING
-from datetime import timedelta
+from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,7 @@ from trainer.config import RunConfig
 from trainer.files import free_bytes, no_space
 from trainer.tracking import stored_fields
 
-from . import rollups
+from . import notices, rollups
 from .db import StoreError, describe_error, open_engine, sqlite_path, writer
 from .models import (
     Checkpoint,
@@ -40,6 +40,7 @@ from .models import (
     FloorPlan,
     MetricPoint,
     MetricRollup,
+    Notification,
     Run,
     Sweep,
     Worker,
@@ -141,7 +142,7 @@ def member_name(base: str, config: RunConfig, sweep: dict) -> str:
 
 
 # What only a running run has: cleared whenever a run stops running.
-NOT_RUNNING = {"phase": None, "eta_seconds": None}
+NOT_RUNNING = {"phase": None, "eta_seconds": None, "stalled_at": None}
 # What a running run's heartbeat may set (train()'s set_status info, and the child's count of
 # the seconds the run has trained).
 PROGRESS_FIELDS = (
@@ -298,6 +299,7 @@ class Store:
                     error=None,
                     phase="starting",
                     eta_seconds=None,
+                    stalled_at=None,
                 )
                 .returning(Run.id)
             ).scalar_one_or_none()
@@ -388,6 +390,11 @@ class Store:
             folder = run.run_dir
             for table in (MetricPoint, MetricRollup, Episode, Checkpoint, FloorPlan):
                 s.execute(delete(table).where(table.run_id == run_id))
+            s.execute(  # its events too: SQLite may give its id to a new run
+                delete(Notification).where(
+                    Notification.subject == "run", Notification.subject_id == run_id
+                )
+            )
             s.delete(run)
             return folder
 
@@ -408,6 +415,36 @@ class Store:
         values.update({k: v for k, v in progress.items() if k in FINISH_FIELDS})
         with self.write() as s:
             s.execute(update(Run).where(Run.id == run_id).values(**values))
+            if status in notices.EVENTS:  # recorded with the end itself, or not at all
+                run = s.get(Run, run_id, populate_existing=True)
+                if run is not None:
+                    notices.record_run(s, run, status, run.finished_at)
+
+    # ---- stalls (backend/stalls.py decides; the run's own worker writes) ---------------
+
+    def mark_stalled(self, run_id: int, owner: str, since: datetime, quiet_s: float) -> bool:
+        """Mark ``owner``'s running run stalled since ``since`` (when it last moved) and record
+        the event; False if it is not ``owner``'s, or is marked already."""
+        with self.write() as s:
+            marked = s.execute(
+                update(Run)
+                .where(Run.id == run_id, Run.worker_id == owner, Run.status == "running")
+                .where(Run.stalled_at.is_(None))
+                .values(stalled_at=since)
+            ).rowcount
+            if marked:
+                run = s.get(Run, run_id, populate_existing=True)
+                notices.record_run(s, run, "stalled", since, quiet_s)
+            return marked == 1
+
+    def clear_stalled(self, run_id: int, owner: str) -> bool:
+        """The run moves again: no longer stalled."""
+        return self._update_owned(run_id, owner, {"stalled_at": None})
+
+    def stalled_runs(self) -> list[Run]:
+        with self.read() as s:
+            q = select(Run).where(Run.status == "running", Run.stalled_at.is_not(None))
+            return list(s.scalars(q.order_by(Run.id)))
 
     def requeue_stale(self, timeout_s: float) -> list[int]:
         """Put back in the queue the running runs whose heartbeat is older than ``timeout_s``."""

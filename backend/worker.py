@@ -14,14 +14,19 @@ import signal
 import socket
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from datetime import timedelta
+from pathlib import Path
 
 from trainer.config import make_config
 
 from . import ingest
 from .db import StoreError, absolute_url
 from .executors import Ended, Executor, Job, LocalExecutor, stop_with_parent
+from .models import utcnow
+from .notify import Notifier
 from .settings import Settings
+from .stalls import CLEAR, KILL, MARK, STOP, StallPolicy, StallWatch
 from .store import Store
 
 __all__ = ["Worker", "stop_with_parent"]
@@ -38,6 +43,10 @@ class _Claim:
 
     job: Job
     owner: str
+    log: Path
+    watch: StallWatch
+    stalled: str | None = None  # why it was killed, once it was (a stall past the limit)
+    said: set = field(default_factory=set)
 
 
 def worker_id_prefix(pid: int) -> str:
@@ -69,6 +78,16 @@ class Worker:
         self._last_beat = -float("inf")
         self._claims = 0
         self._store_error: str | None = None  # the last one said, so a long outage says it once
+        self.stall_policy = StallPolicy(
+            settings.stall_factor, settings.stall_floor_s, settings.stall_kill_s
+        )
+        # Delivers the database's events to AVNAV_NOTIFY from a thread of its own: a webhook
+        # that is down or slow never holds up this loop (or the training processes).
+        self.notifier = (
+            Notifier(store, settings.notify, settings.public_url, self.worker_id)
+            if settings.notify
+            else None
+        )
 
     def capacity(self) -> int:
         return self.max_parallel or self.executor.capacity()
@@ -96,7 +115,9 @@ class Worker:
             self.store.finish(run.id, "failed", error=str(exc))
             print(f"worker {self.worker_id}: run {run.id} failed: {exc}", flush=True)
             return
-        self.children[run.id] = _Claim(job, owner)
+        self.children[run.id] = _Claim(
+            job, owner, log, StallWatch(self.stall_policy, time.monotonic())
+        )
         print(f"worker {self.worker_id}: run {run.id} started (log {log})", flush=True)
 
     def _reap(self) -> None:
@@ -116,8 +137,16 @@ class Worker:
 
     def _record_outcome(self, run, ended: Ended) -> None:
         """For a job that crashed, never started, or lost its machine."""
+        claim = self.children.get(run.id)
+        stalled = claim.stalled if claim is not None else None
         if run.cancel_requested:
             self.store.finish(run.id, "cancelled")
+        elif stalled and run.attempts < MAX_ATTEMPTS:
+            self.store.finish(run.id, "queued")  # resumes from its last checkpoint
+        elif stalled:
+            self.store.finish(
+                run.id, "failed", error=f"{stalled} (attempt {run.attempts} of {MAX_ATTEMPTS})"
+            )
         elif self.stopping or (ended.lost and run.attempts < MAX_ATTEMPTS):
             self.store.finish(run.id, "queued")  # resumes from its last checkpoint
         else:
@@ -131,6 +160,10 @@ class Worker:
         for run_id, claim in list(self.children.items()):
             if claim.job.poll() is not None:
                 continue
+            # Before our heartbeat's write: a hung process may hold SQLite's write lock, and
+            # the stall watch reads only, so it can still kill it.
+            if self._watch_stall(run_id, claim):
+                continue
             if not self.store.heartbeat(run_id, claim.owner):
                 run = self.store.get_run(run_id)
                 if run is not None and run.status == "running":
@@ -139,6 +172,47 @@ class Worker:
                 # Otherwise the child has just recorded its outcome: it is exiting by itself.
             elif self.store.cancel_requested(run_id):
                 claim.job.stop()  # the child sees the request and records the run cancelled
+
+    def _say(self, claim: _Claim, text: str) -> None:
+        """A line in the run's log (its page shows it) and in the worker's."""
+        line = f"[avnav worker] {text}"
+        try:
+            with open(claim.log, "a") as f:
+                f.write(line + "\n")
+        except OSError:
+            pass  # a run folder gone or full: the worker's own log still has it
+        print(f"worker {self.worker_id}: run {claim.job.run_id}: {text}", flush=True)
+
+    def _watch_stall(self, run_id: int, claim: _Claim) -> bool:
+        """Mark the run stalled or clear the mark, stop it, kill it (stalls.py); True once it
+        is killed (the reaper re-queues it)."""
+        run = self.store.get_run(run_id)
+        if run is None or run.status != "running" or run.worker_id != claim.owner:
+            return False
+        watch, now = claim.watch, time.monotonic()
+        action = watch.observe(run.update, run.phase, run.fps, run.frames_per_update, now)
+        quiet, at = watch.quiet(now), f"update {run.update} ({run.phase or 'starting'})"
+        if action == MARK:
+            since = utcnow() - timedelta(seconds=quiet)
+            watch.stalled = self.store.mark_stalled(run_id, claim.owner, since, quiet)
+            if watch.stalled:
+                self._say(claim, f"stalled: no progress for {quiet:.0f} s at {at}; its limit "
+                          f"is {watch.limit:.0f} s")  # fmt: skip
+        elif action == CLEAR:
+            watch.stalled = not self.store.clear_stalled(run_id, claim.owner)
+            if not watch.stalled:
+                self._say(claim, f"moving again: {at}")
+        elif action == STOP:
+            self._say(claim, f"stalled for {quiet:.0f} s (AVNAV_STALL_KILL_S "
+                      f"{self.stall_policy.kill_s:g}): asked to checkpoint and stop")  # fmt: skip
+            claim.job.stop()
+        elif action == KILL:
+            claim.stalled = f"stalled for {quiet:.0f} s at {at}: killed"
+            self._say(claim, f"did not stop within {watch.limit:.0f} s: killed; back to the "
+                      "queue unless it used its last attempt")  # fmt: skip
+            claim.job.kill()  # not waited on: the reaper finds it ended
+            return True
+        return False
 
     def step(self) -> None:
         """One pass of the loop (also used by tests). A database that cannot be written (a full
@@ -191,6 +265,8 @@ class Worker:
         signal.signal(signal.SIGINT, ask_stop)
         where = f" on {self.executor.name}" if self.executor.name != "local" else ""
         print(f"worker {self.worker_id}: watching {self.settings.database_url}{where}", flush=True)
+        if self.notifier is not None:
+            self.notifier.start()
         try:
             while not self.stopping:
                 self.step()
@@ -218,3 +294,5 @@ class Worker:
         self._reap()
         self.store.worker_gone(self.worker_id)
         self.executor.close()
+        if self.notifier is not None:
+            self.notifier.stop()

@@ -22,7 +22,7 @@ def smoke(n=1, **kw):
 
 def test_schema_is_created_and_migrated_once(db_url):
     store = Store(db_url)
-    assert current_revision(store.engine) == head_revision() == "0012"
+    assert current_revision(store.engine) == head_revision() == "0013"
     Store(db_url)  # a second opener finds the schema at head and changes nothing
     assert store.create_runs(smoke(2)) == [1, 2]
 
@@ -311,7 +311,7 @@ def test_upgrade_from_the_first_migration_keeps_data(db_url):
             )
         )
     store = Store(db_url)  # migrates to head
-    assert current_revision(store.engine) == "0012"
+    assert current_revision(store.engine) == "0013"
     assert store.get_run(1).phase is None  # 0008: an old run is doing nothing
     assert store.get_run(1).eta_seconds is None  # 0010: nor has time left
     assert store.get_run(1).trained_seconds == 0.0  # 0011: no start or folder, nothing trained

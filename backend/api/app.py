@@ -31,6 +31,7 @@ from .routers import (
     events,
     meta,
     metrics,
+    notifications,
     queue,
     results,
     runs,
@@ -150,7 +151,7 @@ def create_app(
         return _problem(503, str(exc))
 
     for module in (meta, runs, client, queue, sweeps, metrics, episodes, events, results, shipped,
-                   viewer):  # fmt: skip
+                   viewer, notifications):  # fmt: skip
         app.include_router(module.router)
 
     if (FRONTEND_DIST / "index.html").is_file():

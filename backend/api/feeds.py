@@ -34,7 +34,7 @@ from typing import Any
 
 from fastapi.concurrency import run_in_threadpool
 
-from .. import queries
+from .. import notices, queries
 from ..models import Run
 from ..store import Store
 from .schemas import EpisodeOut
@@ -44,6 +44,7 @@ LIST_POLL_SECONDS = 1.0
 LIST_WAKE_SECONDS = 2.0  # the runs page's progress; new runs and status changes at once
 KEEP_POINTS = 20_000
 KEEP_EPISODES = 2_000
+KEEP_NOTICES = 200
 IDLE_SECONDS = 5.0
 WAKE_SECONDS = 0.5
 TICK_SECONDS = 5.0
@@ -181,7 +182,8 @@ class RunFeed(Feed):
             self.points, self.episodes = [], []
             self.point_floor = self.point_head = restart_heads[0]
             self.episode_floor = self.episode_head = restart_heads[1]
-        changed = restart or (run.update, run.phase) != (self.run.update, self.run.phase)
+        moved = (run.update, run.phase, run.stalled_at)
+        changed = restart or moved != (self.run.update, self.run.phase, self.run.stalled_at)
         self.run = run
         if points:
             self.points += points
@@ -321,6 +323,60 @@ class ListFeed(Feed):
         super()._wake(changed)
 
 
+class NoticeFeed(Feed):
+    """The events of the notifications table (notices.py), newest KEEP_NOTICES, for the
+    dashboard's toasts: one poll a second for every open tab."""
+
+    interval = LIST_POLL_SECONDS
+    wake_interval = 0.0  # an event goes out at once
+
+    def __init__(self, store: Store, configured: bool, on_idle):
+        self.configured = configured
+        self.head: int | None = None  # the newest id seen; None before the first poll
+        self.notices: list[tuple[int, str]] = []  # (id, NoticeOut JSON)
+        super().__init__(store, on_idle)
+
+    async def poll(self) -> bool:
+        head, rows = await run_in_threadpool(self._read, self.head)
+        first, self.head = self.head is None, head
+        self.urgent = bool(rows)
+        if not rows:
+            return first
+        self.notices = (self.notices + rows)[-KEEP_NOTICES:]
+        return True
+
+    def _read(self, head: int | None) -> tuple[int, list[tuple[int, str]]]:
+        with self.store.read() as s:
+            if head is None:  # the first poll starts at the newest: a new tab gets no history
+                return notices.last_id(s), []
+            rows = notices.after(s, head, KEEP_NOTICES)
+            return (rows[-1].id if rows else head), [
+                (r.id, to_json(notice_out(r, self.configured))) for r in rows
+            ]
+
+    def after(self, cursor: int) -> list[tuple[int, str]]:
+        return [n for n in self.notices if n[0] > cursor]
+
+
+def notice_out(row, configured: bool) -> dict:
+    """A notifications row as NoticeOut's JSON."""
+    p = row.payload
+    return {
+        "id": row.id,
+        "subject": row.subject,
+        "subject_id": row.subject_id,
+        "event": row.event,
+        "run_id": p.get("run_id"),
+        "sweep_id": p.get("sweep_id"),
+        "name": p.get("name", ""),
+        "text": p.get("text", ""),
+        "best_val_spl": p.get("best_val_spl"),
+        "path": p.get("path", "/"),
+        "at": p.get("at", ""),
+        "delivery": notices.delivery(row, configured),
+    }
+
+
 _id = itemgetter(0)
 
 
@@ -385,6 +441,10 @@ class Feeds:
 
     def run_list(self):
         return self._subscribe("list", lambda idle: ListFeed(self.store, idle))
+
+    def notices(self, configured: bool):
+        """``async with feeds.notices(...) as feed``: follow the events (toasts)."""
+        return self._subscribe("notices", lambda idle: NoticeFeed(self.store, configured, idle))
 
     def wake_ups(self) -> dict:
         """Changing wake-ups so far of each running feed, by source ("list", ("run", id)); for

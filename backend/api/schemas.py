@@ -85,6 +85,12 @@ class RunOut(Out):
         description="worker: trained here; client: logged by a script (import avnav); "
         "tensorboard, soundspaces: imported from a folder",
     )
+    stalled_at: Timestamp | None = Field(
+        None,
+        description="while a running run is stalled (no new update or phase for longer than "
+        "its stall limit: AVNAV_STALL_FACTOR x its update time, at least AVNAV_STALL_FLOOR_S), "
+        "when it last moved; null otherwise",
+    )
 
     @classmethod
     def of(cls, run) -> RunOut:
@@ -396,6 +402,18 @@ class LocalWorker(Out):
     last_exit: WorkerExit | None
 
 
+class StalledRunOut(Out):
+    """A running run that has stopped moving (backend/stalls.py)."""
+
+    id: int
+    name: str
+    update: int
+    phase: str | None
+    worker_id: str | None
+    stalled_at: Timestamp = Field(description="when it last moved")
+    quiet_seconds: float = Field(description="seconds since then")
+
+
 class HealthOut(Out):
     status: str = Field(description='"ok", or "degraded" while the database cannot be written')
     reason: str | None = Field(
@@ -406,6 +424,9 @@ class HealthOut(Out):
     token_required: bool
     workers: list[WorkerOut] = Field(description="workers with a recent heartbeat")
     local_worker: LocalWorker | None
+    stalled: list[StalledRunOut] = Field(
+        default_factory=list, description="running runs that have stopped moving"
+    )
 
 
 class RunForecastOut(Out):
@@ -607,3 +628,22 @@ class ComparisonOut(Out):
     checkpoints: dict[str, int] = Field(description="run id -> the update it was scored at")
     probability_of_improvement: IntervalOut
     sensitivity: SensitivityOut
+
+
+class NoticeOut(Out):
+    """An event of a run or a sweep (finished, failed, stalled), as every channel tells it."""
+
+    id: int = Field(description="its cursor: GET /api/notifications?after=ID")
+    subject: Literal["run", "sweep"]
+    subject_id: int
+    event: Literal["finished", "failed", "stalled"]
+    run_id: int | None
+    sweep_id: int | None
+    name: str
+    text: str = Field(description="one line: what happened, with the best val SPL")
+    best_val_spl: float | None
+    path: str = Field(description="the dashboard's page of it, e.g. /#/run/12")
+    at: str = Field(description="when it happened (UTC)")
+    delivery: Literal["off", "pending", "delivered", "undelivered"] = Field(
+        description="how far its delivery to AVNAV_NOTIFY got (off: none configured)"
+    )

@@ -132,8 +132,9 @@ async def run_events(
     group = (frozenset(key_set) if key_set is not None else None, episodes)
 
     async def step(feed, state: tuple[int, int, str, tuple]):
-        """From cursor ``state`` (points, episodes, status, (update, phase) seen): the events,
-        the new state, the feed version to wait after (None: on at once), whether it ended."""
+        """From cursor ``state`` (points, episodes, status, (update, phase, stalled) seen): the
+        events, the new state, the feed version to wait after (None: on at once), whether it
+        ended."""
         points_seen, episodes_seen, status_seen, update_seen = state
 
         def cursor() -> str:
@@ -147,14 +148,15 @@ async def run_events(
             return b"", state, version, False
         out = []
         if run.status != status_seen:
-            status_seen, update_seen = run.status, (run.update, run.phase)
+            status_seen, update_seen = run.status, (run.update, run.phase, run.stalled_at)
             out.append(sse("status", RunOut.of(run).model_dump_json(), cursor()))
-        elif (run.update, run.phase) != update_seen:
-            update_seen = (run.update, run.phase)
+        elif (run.update, run.phase, run.stalled_at) != update_seen:
+            update_seen = (run.update, run.phase, run.stalled_at)
             progress = {
                 k: getattr(run, k) for k in ("update", "env_steps", "progress", "fps", "phase")
             }
             progress["eta_seconds"] = queries.eta_seconds(run.status, run.eta_seconds)
+            progress["stalled_at"] = queries.iso_utc(run.stalled_at)
             out.append(sse("progress", to_json(progress), cursor()))
         points, points_seen = await feed.points_after(points_seen, key_set)
         if points:
@@ -179,7 +181,7 @@ async def run_events(
 
     async def chunks(feed) -> AsyncIterator[tuple[bytes, int | None]]:
         """(events to send, the feed version to wait after: None to go on at once)."""
-        state = (*start, (-1, None))
+        state = (*start, (-1, None, None))
         while True:
             # Streams in the same place (most: every caught-up one) share one result; one
             # that reads the database (behind the feed's window) computes its own.

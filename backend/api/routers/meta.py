@@ -11,7 +11,7 @@ from trainer.fusions import FUSIONS
 from trainer.presets import PRESETS
 from trainer.tracking import COMPARE_KEYS, METRICS, RUN_PANELS
 
-from ...models import Run
+from ...models import Run, utcnow
 from ...settings import Settings
 from ...store import Store
 from ..deps import get_settings, get_store
@@ -28,7 +28,8 @@ def health(
 ):
     """Database reachable, and "degraded" with the reason while it cannot be written (runs
     would fail); run counts by status; the workers with a recent heartbeat; under ``avnav
-    up``, the state of the worker it runs and restarts (``local_worker``)."""
+    up``, the state of the worker it runs and restarts (``local_worker``); the running runs
+    that are stalled (``stalled``: no new update or phase for longer than their limit)."""
     with store.read() as s:
         counts = dict(s.execute(select(Run.status, func.count()).group_by(Run.status)).all())
     workers = store.active_workers(settings.heartbeat_timeout)
@@ -50,6 +51,18 @@ def health(
             for w in workers
         ],
         "local_worker": _local_worker(request),
+        "stalled": [
+            {
+                "id": r.id,
+                "name": r.name,
+                "update": r.update,
+                "phase": r.phase,
+                "worker_id": r.worker_id,
+                "stalled_at": iso_utc(r.stalled_at),
+                "quiet_seconds": max(0.0, (utcnow() - r.stalled_at).total_seconds()),
+            }
+            for r in store.stalled_runs()
+        ],
     }
 
 
