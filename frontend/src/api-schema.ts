@@ -101,7 +101,8 @@ export interface paths {
      * Health
      * @description Database reachable, and "degraded" with the reason while it cannot be written (runs
      * would fail); run counts by status; the workers with a recent heartbeat; under ``avnav
-     * up``, the state of the worker it runs and restarts (``local_worker``).
+     * up``, the state of the worker it runs and restarts (``local_worker``); the running runs
+     * that are stalled (``stalled``: no new update or phase for longer than their limit).
      */
     get: operations["health_api_health_get"];
   };
@@ -111,6 +112,22 @@ export interface paths {
      * @description Every metric key a run logs and what it means, and the dashboard's first layouts.
      */
     get: operations["metric_catalog_api_metrics_get"];
+  };
+  "/api/notifications": {
+    /**
+     * List Notifications
+     * @description Events oldest first, after the id ``after``; each says how far its delivery to
+     * AVNAV_NOTIFY got.
+     */
+    get: operations["list_notifications_api_notifications_get"];
+  };
+  "/api/notifications/events": {
+    /**
+     * Notification Events
+     * @description ``notice`` (a NoticeOut) for every event after the cursor (``Last-Event-ID`` or
+     * ``after``; neither: from now on, no history).
+     */
+    get: operations["notification_events_api_notifications_events_get"];
   };
   "/api/presets": {
     /**
@@ -823,6 +840,11 @@ export interface components {
         [key: string]: number;
       };
       /**
+       * Stalled
+       * @description running runs that have stopped moving
+       */
+      stalled: components["schemas"]["StalledRunOut"][];
+      /**
        * Status
        * @description "ok", or "degraded" while the database cannot be written
        */
@@ -960,6 +982,58 @@ export interface components {
       run_id: number;
       /** Series */
       series: components["schemas"]["Series"][];
+    };
+    /**
+     * NoticeOut
+     * @description An event of a run or a sweep (finished, failed, stalled), as every channel tells it.
+     */
+    NoticeOut: {
+      /**
+       * At
+       * @description when it happened (UTC)
+       */
+      at: string;
+      /** Best Val Spl */
+      best_val_spl: number | null;
+      /**
+       * Delivery
+       * @description how far its delivery to AVNAV_NOTIFY got (off: none configured)
+       * @enum {string}
+       */
+      delivery: "off" | "pending" | "delivered" | "undelivered";
+      /**
+       * Event
+       * @enum {string}
+       */
+      event: "finished" | "failed" | "stalled";
+      /**
+       * Id
+       * @description its cursor: GET /api/notifications?after=ID
+       */
+      id: number;
+      /** Name */
+      name: string;
+      /**
+       * Path
+       * @description the dashboard's page of it, e.g. /#/run/12
+       */
+      path: string;
+      /** Run Id */
+      run_id: number | null;
+      /**
+       * Subject
+       * @enum {string}
+       */
+      subject: "run" | "sweep";
+      /** Subject Id */
+      subject_id: number;
+      /** Sweep Id */
+      sweep_id: number | null;
+      /**
+       * Text
+       * @description one line: what happened, with the best val SPL
+       */
+      text: string;
     };
     /** PairOut */
     PairOut: {
@@ -1364,6 +1438,11 @@ export interface components {
        * @enum {string}
        */
       source: "worker" | "client" | "tensorboard" | "soundspaces";
+      /**
+       * Stalled At
+       * @description while a running run is stalled (no new update or phase for longer than its stall limit: AVNAV_STALL_FACTOR x its update time, at least AVNAV_STALL_FLOOR_S), when it last moved; null otherwise
+       */
+      stalled_at: string | null;
       /** Started At */
       started_at: string | null;
       /**
@@ -1490,6 +1569,11 @@ export interface components {
        * @enum {string}
        */
       source: "worker" | "client" | "tensorboard" | "soundspaces";
+      /**
+       * Stalled At
+       * @description while a running run is stalled (no new update or phase for longer than its stall limit: AVNAV_STALL_FACTOR x its update time, at least AVNAV_STALL_FLOOR_S), when it last moved; null otherwise
+       */
+      stalled_at: string | null;
       /** Started At */
       started_at: string | null;
       /**
@@ -1687,6 +1771,33 @@ export interface components {
        * @description the view key of the tabs to draw in (GET /api/viewer issues one for each viewer the dashboard embeds, in its websocket URL ws://<host>:<port>/view/<key>)
        */
       view: string;
+    };
+    /**
+     * StalledRunOut
+     * @description A running run that has stopped moving (backend/stalls.py).
+     */
+    StalledRunOut: {
+      /** Id */
+      id: number;
+      /** Name */
+      name: string;
+      /** Phase */
+      phase: string | null;
+      /**
+       * Quiet Seconds
+       * @description seconds since then
+       */
+      quiet_seconds: number;
+      /**
+       * Stalled At
+       * Format: date-time
+       * @description when it last moved
+       */
+      stalled_at: string;
+      /** Update */
+      update: number;
+      /** Worker Id */
+      worker_id: string | null;
     };
     /**
      * SweepEstimate
@@ -3060,7 +3171,8 @@ export interface operations {
    * Health
    * @description Database reachable, and "degraded" with the reason while it cannot be written (runs
    * would fail); run counts by status; the workers with a recent heartbeat; under ``avnav
-   * up``, the state of the worker it runs and restarts (``local_worker``).
+   * up``, the state of the worker it runs and restarts (``local_worker``); the running runs
+   * that are stalled (``stalled``: no new update or phase for longer than their limit).
    */
   health_api_health_get: {
     responses: {
@@ -3130,6 +3242,148 @@ export interface operations {
       200: {
         content: {
           "application/json": components["schemas"]["MetricCatalog"];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * List Notifications
+   * @description Events oldest first, after the id ``after``; each says how far its delivery to
+   * AVNAV_NOTIFY got.
+   */
+  list_notifications_api_notifications_get: {
+    parameters: {
+      query?: {
+        /** @description only events with a greater id */
+        after?: number;
+        limit?: number;
+      };
+    };
+    responses: {
+      /** @description Successful Response */
+      200: {
+        content: {
+          "application/json": components["schemas"]["NoticeOut"][];
+        };
+      };
+      /** @description a Host this server does not answer */
+      400: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the token is missing or wrong (AVNAV_TOKEN) */
+      401: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a cross-site change, or a file outside the runs folder */
+      403: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description no such run (or episode, step, file, viewer or API path) */
+      404: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description well-formed, but it conflicts: with the run's state, or its values with each other, the stored data or the server's settings (rules no schema can state) */
+      409: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description a change without a JSON body or the X-AVNav-Client header */
+      415: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the request breaks this document's rules: 'problems' names each field */
+      422: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+      /** @description the database cannot be reached */
+      503: {
+        content: {
+          "application/json": components["schemas"]["ErrorOut"];
+        };
+      };
+    };
+  };
+  /**
+   * Notification Events
+   * @description ``notice`` (a NoticeOut) for every event after the cursor (``Last-Event-ID`` or
+   * ``after``; neither: from now on, no history).
+   */
+  notification_events_api_notifications_events_get: {
+    parameters: {
+      query?: {
+        /** @description start after this event id */
+        after?: number | null;
+      };
+      header?: {
+        "last-event-id"?: string;
+      };
+    };
+    responses: {
+      /** @description server-sent events */
+      200: {
+        content: {
+          "text/event-stream": unknown;
         };
       };
       /** @description a Host this server does not answer */

@@ -2,6 +2,7 @@
 import "uplot/dist/uPlot.min.css";
 import "./style.css";
 import { startHealthWatch } from "./banners";
+import { startNotices } from "./notices";
 import { empty, h } from "./dom";
 import { mountCompare } from "./pages/compare";
 import { mountLaunch } from "./pages/launch";
@@ -52,4 +53,5 @@ function render(): void {
 if (!location.hash || location.hash === "#" || location.hash === "#/") history.replaceState(null, "", "#/runs");
 window.addEventListener("hashchange", render);
 startHealthWatch();
+startNotices();
 render();

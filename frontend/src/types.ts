@@ -66,10 +66,15 @@ export interface RunState {
   eta_seconds: number | null;
   /** What a running run is doing now (training, a val check, the test...). */
   phase: string | null;
+  /** While a running run is stalled, when it last moved (backend/stalls.py); else null. */
+  stalled_at: string | null;
 }
 
 /** A run stream's `progress` event, after each update. */
-export type RunProgress = Pick<RunSummary, "update" | "env_steps" | "progress" | "fps" | "eta_seconds" | "phase">;
+export type RunProgress = Pick<RunSummary, "update" | "env_steps" | "progress" | "fps" | "eta_seconds" | "phase" | "stalled_at">;
+
+/** A run's or a sweep's event (finished, failed, stalled): a toast, a desktop notification. */
+export type Notice = Schemas["NoticeOut"];
 
 /** One item of a run stream's `points` event. */
 export interface LivePoint {

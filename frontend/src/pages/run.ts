@@ -1,6 +1,7 @@
 // One run: header, live curves, modality weights, evaluation episodes with their trajectories,
 // the 3D viewer and the Rerun recording. A run trained elsewhere (a client script, an import)
 // shows what it has: its curves always, the rest only once it logged it.
+import { stalledBadge } from "../stalled";
 import { api, ApiError, urls } from "../api";
 import { reportConnection } from "../banners";
 import { append, clear, empty, errorBox, errorText, h, loading } from "../dom";
@@ -306,6 +307,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
         { class: "run-title" },
         h("h1", {}, `#${r.id} ${r.name || ""}`),
         h("span", { id: "run-status", class: `badge status-${r.status}`, "data-status": r.status }, r.status),
+        stalledBadge(r, "run-stalled"),
         r.cancel_requested && !ended ? h("span", { class: "muted" }, "cancel requested") : null,
         r.archived_at ? h("span", { id: "run-archived", class: "badge", title: "hidden from the run list" }, "archived") : null,
         external ? sourceBadge(r.source, "run-source") : null,

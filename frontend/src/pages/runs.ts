@@ -10,6 +10,7 @@ import { viewHash } from "../compare/view";
 import { compareHash } from "../router";
 import { notesPanel } from "../run-notes";
 import { SseClient } from "../sse";
+import { stalledBadge } from "../stalled";
 import { STATUSES, TERMINAL, type Queue, type RunForecast, type RunListItem, type RunState, type ShippedStudy } from "../types";
 
 // How often the queue's forecast is asked again: a running run's ETA moves every update, but a
@@ -543,7 +544,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
         }),
       ),
       h("td", { class: "num" }, h("a", { href: `#/run/${run.id}` }, String(run.id))),
-      h("td", { class: "status" }, h("span", { class: `badge status-${run.status}` }, run.status)),
+      h("td", { class: "status" }, h("span", { class: `badge status-${run.status}` }, run.status), stalledBadge(run)),
       h(
         "td",
         { class: "col-progress" },
