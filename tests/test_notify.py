@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from sqlalchemy import select
+from test_api_live import live  # noqa: F401 (a fixture)
 
 from backend.models import Notification, utcnow
 from backend.notify import Notifier, targets
@@ -206,3 +207,61 @@ def test_two_workers_send_one_webhook_per_event(tmp_path, hooks):
     assert hooks.events() == [("run", 1, "finished"), ("run", 2, "finished"),
                               ("sweep", 1, "finished")]  # fmt: skip
     assert all(b["url"].startswith("http://127.0.0.1:8000/#/") for b in hooks.bodies)
+
+
+def test_the_dashboard_lists_and_streams_events_from_now_on(live):  # noqa: F811
+    import httpx
+    from test_api_live import read_events
+
+    base, store, _ = live
+    a, b = sweep_of_two(store)
+    store.claim("w/1")
+    store.claim("w/2")
+    store.finish(a, "finished", progress=1.0)  # before the stream: history, not streamed
+
+    opened = threading.Event()
+
+    def follow(got, headers=None, count=2):
+        url = f"{base}/api/notifications/events"
+        with httpx.Client(timeout=60) as c, c.stream("GET", url, headers=headers or {}) as r:
+
+            def enough(events):
+                opened.set()
+                return len([e for e in events if e[0] == "notice"]) >= count
+
+            got.extend(read_events(r, enough))
+
+    got: list = []
+    thread = threading.Thread(target=follow, args=(got,), daemon=True)
+    thread.start()
+    assert opened.wait(60)  # its first event: where "from now on" starts
+    assert got == [] and store.mark_stalled(b, "w/2", utcnow(), 130.0)
+    store.finish(b, "failed", error="RuntimeError: boom")
+    thread.join(timeout=60)
+    # The run's stall and failure, then the sweep's end; not the first run's earlier finish.
+    assert got[0][0] == "head" and got[0][2] == {"id": 1} and got[0][1] == "1"
+    assert [(e, d["subject"], d["subject_id"], d["event"]) for e, _, d in got[1:]] == [
+        ("notice", "run", b, "stalled"), ("notice", "run", b, "failed"),
+    ]  # fmt: skip
+    assert got[1][2]["path"] == f"/#/run/{b}" and got[1][2]["delivery"] == "off"
+    # A reconnect after the first gets the rest, once.
+    rest: list = []
+    follow(rest, headers={"Last-Event-ID": got[1][1]}, count=2)
+    assert [(d["subject"], d["event"]) for _, _, d in rest] == [
+        ("run", "failed"),
+        ("sweep", "failed"),
+    ]
+    listed = httpx.get(f"{base}/api/notifications").json()
+    assert [(n["subject"], n["event"]) for n in listed] == [
+        ("run", "finished"), ("run", "stalled"), ("run", "failed"), ("sweep", "failed"),
+    ]  # fmt: skip
+    assert listed[0]["text"].startswith(f"Run {a} 'pair")
+    assert (
+        httpx.get(f"{base}/api/notifications", params={"after": listed[2]["id"]}).json()[0][
+            "subject"
+        ]
+        == "sweep"
+    )
+    bad = httpx.get(f"{base}/api/notifications/events", headers={"Last-Event-ID": "x"})
+    assert bad.status_code == 422
+    assert httpx.get(f"{base}/api/notifications", params={"limit": 0}).status_code == 422

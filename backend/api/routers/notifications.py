@@ -55,7 +55,8 @@ async def notification_events(
     after: int | None = Query(None, ge=0, le=MAX_ID, description="start after this event id"),
 ) -> StreamingResponse:
     """``notice`` (a NoticeOut) for every event after the cursor (``Last-Event-ID`` or
-    ``after``; neither: from now on, no history)."""
+    ``after``); with neither, from now on: first ``head`` ({id}: the newest event's id, which
+    is also the event's id, so a reconnect resumes from there), then the new ones."""
     start = _cursor(last_event_id, after)
     configured = bool(settings.notify)
     store: Store = request.app.state.store
@@ -67,8 +68,9 @@ async def notification_events(
             if feed.head is None:  # the database could not be read yet: the poller retries
                 yield b"", version
                 continue
-            if cursor is None:
+            if cursor is None:  # from now on: say where that is (the client's cursor)
                 cursor = feed.head
+                yield sse("head", to_json({"id": cursor}), str(cursor)), None
             oldest = feed.notices[0][0] if feed.notices else feed.head + 1
             behind = cursor < oldest - 1
             if behind:  # a reconnect from before the feed's window: from the database
