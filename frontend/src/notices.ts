@@ -38,7 +38,12 @@ export function showToast(box: HTMLElement, n: Notice, timers = globalThis): HTM
 function desktop(n: Notice): void {
   if (!("Notification" in window) || Notification.permission !== "granted") return;
   // One tag per event: several open tabs make one desktop notification, not one each.
-  const d = new Notification(`AVNav Lab: ${title(n)}`, { body: n.text, tag: `avnav-notice-${n.id}` });
+  let d: Notification;
+  try {
+    d = new Notification(`AVNav Lab: ${title(n)}`, { body: n.text, tag: `avnav-notice-${n.id}` });
+  } catch {
+    return; // a browser that shows them only from a service worker (Android): the toast says it
+  }
   d.onclick = () => {
     window.focus();
     location.hash = noticeHash(n);
@@ -78,6 +83,10 @@ export function startNotices(): SseClient {
   return new SseClient({
     url: "/api/notifications/events",
     events: {
+      // Where "from now on" starts; marked on the box for tests (and for the curious).
+      head: (data: { id: number }) => {
+        box.dataset.since = String(data.id);
+      },
       notice: (n: Notice) => {
         showToast(box, n);
         desktop(n);
