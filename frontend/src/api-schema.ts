@@ -125,7 +125,8 @@ export interface paths {
     /**
      * Notification Events
      * @description ``notice`` (a NoticeOut) for every event after the cursor (``Last-Event-ID`` or
-     * ``after``; neither: from now on, no history).
+     * ``after``); with neither, from now on: first ``head`` ({id}: the newest event's id, which
+     * is also the event's id, so a reconnect resumes from there), then the new ones.
      */
     get: operations["notification_events_api_notifications_events_get"];
   };
@@ -3367,7 +3368,8 @@ export interface operations {
   /**
    * Notification Events
    * @description ``notice`` (a NoticeOut) for every event after the cursor (``Last-Event-ID`` or
-   * ``after``; neither: from now on, no history).
+   * ``after``); with neither, from now on: first ``head`` ({id}: the newest event's id, which
+   * is also the event's id, so a reconnect resumes from there), then the new ones.
    */
   notification_events_api_notifications_events_get: {
     parameters: {
