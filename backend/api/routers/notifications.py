@@ -38,8 +38,8 @@ def list_notifications(
 
 
 def _cursor(last_event_id: str, after: int | None) -> int | None:
-    if last_event_id:
-        if not last_event_id.isdigit() or int(last_event_id) > MAX_ID:
+    if last_event_id:  # digits (the header's pattern)
+        if int(last_event_id) > MAX_ID:
             raise HTTPException(422, f"Last-Event-ID {last_event_id[:40]!r}: expected an event id")
         return int(last_event_id)
     return after
@@ -51,7 +51,7 @@ def _cursor(last_event_id: str, after: int | None) -> int | None:
 async def notification_events(
     request: Request,
     settings: Settings = Depends(get_settings),
-    last_event_id: str = Header("", max_length=20),
+    last_event_id: str = Header("", max_length=20, pattern=r"^[0-9]*$"),
     after: int | None = Query(None, ge=0, le=MAX_ID, description="start after this event id"),
 ) -> StreamingResponse:
     """``notice`` (a NoticeOut) for every event after the cursor (``Last-Event-ID`` or
