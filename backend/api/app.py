@@ -31,6 +31,7 @@ from .routers import (
     events,
     meta,
     metrics,
+    notifications,
     queue,
     results,
     runs,
@@ -152,7 +153,7 @@ def create_app(
 
     # sweep_view before results: its figure path is more specific than results' {name}.{fmt}.
     for module in (meta, runs, client, queue, sweeps, sweep_view, metrics, episodes, events,
-                   results, shipped, viewer):  # fmt: skip
+                   results, shipped, viewer, notifications):  # fmt: skip
         app.include_router(module.router)
 
     if (FRONTEND_DIST / "index.html").is_file():

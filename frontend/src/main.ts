@@ -2,6 +2,7 @@
 import "uplot/dist/uPlot.min.css";
 import "./style.css";
 import { startHealthWatch } from "./banners";
+import { startNotices } from "./notices";
 import { clear, empty, errorBox, h, loading } from "./dom";
 import { mountCompare } from "./pages/compare";
 import { mountLaunch } from "./pages/launch";
@@ -78,4 +79,5 @@ function mountLazy(page: HTMLElement, mount: () => Promise<() => void>): () => v
 if (!location.hash || location.hash === "#" || location.hash === "#/") history.replaceState(null, "", "#/runs");
 window.addEventListener("hashchange", render);
 startHealthWatch();
+startNotices();
 render();

@@ -1,15 +1,15 @@
 """Runs: the machine each trained on (CPU model, flags, cores), as its process records it at
 the start of an attempt (trainer/system_metrics.py machine_record). Earlier runs: null.
 
-Revision ID: 0016
-Revises: 0012
+Revision ID: 0014
+Revises: 0013
 """
 
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0016"
-down_revision = "0012"  # the lead renumbers at merge (0013-0015 are other branches')
+revision = "0014"
+down_revision = "0013"
 branch_labels = None
 depends_on = None
 
