@@ -3354,7 +3354,7 @@ export interface operations {
         sweep: number;
         /** @description test_spl: the test SPL of each run's best val checkpoint */
         metric?: "test_spl" | "test_sr" | "test_sna" | "val_spl" | "val_sr" | "val_sna";
-        width?: "one" | "two";
+        width?: "column" | "page" | "one" | "two";
       };
       path: {
         fmt: "pdf" | "svg" | "png" | "csv";
