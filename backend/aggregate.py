@@ -268,6 +268,26 @@ def run_results(
     return out
 
 
+WARM_RUNS = 160  # the newest finished runs warm() scores: x 3 evaluations, within MOST_KEPT_RESULTS
+
+
+def warm(store: Store, closing=None) -> int:
+    """Score the newest finished runs once, on test and both probes, as a server starts: Table 1,
+    the probe tables and the verdicts then read them from the kept results, so the first
+    Compare of a study after a restart is as quick as the next (24 runs: ~10 s of work its
+    first visitor would otherwise wait for). Returns how many results it computed; stops early
+    when ``closing`` (a threading.Event) is set."""
+    runs = store.list_runs(status="finished")[-WARM_RUNS:]
+    done = 0
+    for blank in (None, "audio", "visual"):
+        for run in runs:
+            if closing is not None and closing.is_set():
+                return done
+            run_results(store, [run], "test", blank)
+            done += 1
+    return done
+
+
 def _identity(run: Run) -> tuple:
     """A run as kept results know it: a run deleted and its id given to a new one is another
     (created_at), and a resumed one may have dropped episodes past its checkpoint (status)."""

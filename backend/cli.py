@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -450,7 +452,19 @@ def serve_app(app, host: str, port: int) -> None:
     # server: out of the garbage collector's sight, a full collection while a client's batch
     # of points is parsed takes microseconds instead of most of the request (profiled).
     gc.freeze()
+    threading.Thread(target=_warm_results, args=(app,), name="avnav-warm", daemon=True).start()
     Server(config).run()
+
+
+def _warm_results(app) -> None:
+    """Scores the newest finished runs in the background while the server starts (aggregate.warm):
+    only a head start, so a failure is left for the requests to meet and report."""
+    from .aggregate import warm
+
+    try:
+        warm(app.state.store, app.state.closing)
+    except Exception as exc:  # noqa: BLE001 - e.g. the database is down: /api/health says so
+        print(f"warm-up of the run results stopped: {exc}", file=sys.stderr, flush=True)
 
 
 def cmd_serve(args) -> int:

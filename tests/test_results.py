@@ -584,3 +584,37 @@ def test_a_runs_evaluations_per_checkpoint_with_intervals_over_episodes(client, 
     assert client.get(f"/api/runs/{run}/evaluations?split=test").json()[0]["spl"] == 100.0
     assert client.get("/api/runs/999/evaluations").status_code == 404
     assert client.get(f"/api/runs/{run}/evaluations?split=train").status_code == 422
+
+
+def test_a_server_start_scores_the_finished_runs_before_the_first_compare(
+    client, runs, monkeypatch
+):
+    """aggregate.warm (run by `avnav serve` as it starts) scores the newest finished runs on
+    test and both probes: the first Table 1 then computes no run result of its own."""
+    from sqlalchemy import update
+
+    from backend import aggregate
+    from backend.models import Run
+
+    store = client.app.state.store
+    finished = runs[:4]
+    with store.write() as s:
+        s.execute(update(Run).where(Run.id.in_(finished)).values(status="finished"))
+    for kept in (aggregate._RESULTS, aggregate._TABLES):
+        kept.clear()
+    assert aggregate.warm(store) == 3 * len(finished)  # the queued run is left
+    scored = []
+    real = aggregate._run_result
+    monkeypatch.setattr(
+        aggregate, "_run_result", lambda *a, **k: scored.append(a[1].id) or real(*a, **k)
+    )
+    ids = ",".join(map(str, finished))
+    for blank in (None, "audio", "visual"):
+        params = {"runs": ids, **({"blank": blank} if blank else {})}
+        assert client.get("/api/aggregate/table", params=params).status_code == 200
+    assert scored == []
+    # A run that was not warmed is scored by the request, once.
+    with store.write() as s:
+        s.execute(update(Run).where(Run.id == runs[4]).values(status="finished"))
+    assert client.get("/api/aggregate/table", params={"runs": str(runs[4])}).status_code == 200
+    assert scored == [runs[4]]
