@@ -72,6 +72,8 @@ LOCAL = (
     "id", "sweep_id", "heartbeat_at", "worker_id", "cancel_requested", "run_dir",
     "recording_path", "archived_at", "bundle_id", "phase", "eta_seconds", "trained_seconds",
     "external_id",  # a client's key finds its live run; a copy elsewhere is not that run
+    "stalled_at",  # the state of a live attempt (backend/stalls.py)
+    "machine",  # the CPU it trained on: not yet a field an import validates (left out for now)
 )  # fmt: skip
 RUN_FIELDS = tuple(c.name for c in Run.__table__.columns if c.name not in LOCAL)
 DATES = tuple(n for n in RUN_FIELDS if isinstance(Run.__table__.c[n].type, DateTime))

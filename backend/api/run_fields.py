@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, create_model
+from pydantic import BaseModel, ConfigDict, Field, Strict, StringConstraints, create_model
 
 from trainer.config import RESUMABLE, RunConfig
 from trainer.sim import FAMILIES
@@ -39,6 +39,9 @@ def _typed(name: str) -> Any:
     metadata = [*field.metadata]
     if name == "dataset":
         metadata.append(StringConstraints(pattern=DATASET, max_length=MAX_DATASET))
+    if field.annotation in (bool, int, float):
+        # As the document says: no bool for a number (false as 0.0), no 0 / 1 for a boolean.
+        metadata.append(Strict())
     return Annotated[(field.annotation, *metadata)] if metadata else field.annotation
 
 
