@@ -12,7 +12,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, StringConstraints, create_model
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    StringConstraints,
+    create_model,
+)
 
 from trainer.config import RESUMABLE, RunConfig
 from trainer.sim import FAMILIES
@@ -33,15 +41,23 @@ class _Fields(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+def _no_bool(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError("a number, not true / false")
+    return value
+
+
 def _typed(name: str) -> Any:
     """A RunConfig field's type with its bounds (and the check of ``dataset`` as a pattern)."""
     field = RunConfig.model_fields[name]
     metadata = [*field.metadata]
     if name == "dataset":
         metadata.append(StringConstraints(pattern=DATASET, max_length=MAX_DATASET))
-    if field.annotation in (bool, int, float):
-        # As the document says: no bool for a number (false as 0.0), no 0 / 1 for a boolean.
+    if field.annotation in (bool, float):
+        # As the document says: no 0 / 1 for a boolean, no false for a number (read as 0.0).
         metadata.append(Strict())
+    elif field.annotation is int:  # 23.0 is an integer to JSON Schema, true is not
+        metadata.append(BeforeValidator(_no_bool))
     return Annotated[(field.annotation, *metadata)] if metadata else field.annotation
 
 
