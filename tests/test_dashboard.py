@@ -477,7 +477,10 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         assert "best val check" in note.inner_text()
         ids = sorted(int(x) for x in page.locator("table#runs tbody tr[data-run-id]")
                      .evaluate_all("rows => rows.map(r => r.dataset.runId)"))  # fmt: skip
-        study_view = "&key=val/spl&mode=groups&band=ci95&axis=env_steps"  # seed bands, frames
+        study_view = (  # seed bands, frames, and the registered claims (the primary first)
+            "&key=val/spl&mode=groups&band=ci95&axis=env_steps"
+            "&claims=crfn:concat,crfn:crfn-nofc&sounds=unheard"
+        )
         assert note.locator("#study-compare").get_attribute("href") == (
             "#/compare?runs=" + ",".join(map(str, ids)) + study_view
         )
@@ -498,7 +501,9 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         page.goto(f"{base}/#/runs?tag=study:crfn-quick-v1")
         page.locator("#study-compare").click()
         page.wait_for_selector("#compare-key option", state="attached")
-        assert page.url.endswith("#/compare?runs=" + ",".join(map(str, ids)) + study_view)
+        # The page keeps the view and writes the claim it chose as its A and B.
+        view = "#/compare?runs=" + ",".join(map(str, ids)) + study_view.split("&claims=")[0]
+        assert view + "&a=" in page.url, page.url
         assert page.locator("#compare-mode").input_value() == "groups"
         assert page.locator("#compare-key").input_value() == "val/spl"
         context.close()

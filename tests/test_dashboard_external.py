@@ -286,12 +286,10 @@ def test_imported_soundspaces_runs_compare_paired_and_filter_by_source(imported,
             got = httpx.get(base + href)
             assert got.status_code == 200 and got.content, href
         assert want["sentence"].replace("−", "$-$")[:20] in httpx.get(base + paired[-1]).text
-        # A refusal (409: another dataset) shows the API's reason.
-        page.select_option("#paired-b", f"{OTHER}|heard")
-        page.wait_for_selector("#paired-refusal")
-        refused = page.locator("#paired-refusal").inner_text()
-        assert refused.startswith("Not comparable: ") and "dataset" in refused, refused
-        page.select_option("#paired-b", "av-nav|heard")
+        # Another dataset's group is offered greyed, with the reason, not as a B to pick.
+        other = page.locator(f'#paired-b option[value="{OTHER}|heard"]')
+        assert other.get_attribute("disabled") is not None
+        assert "not comparable (dataset" in other.inner_text(), other.inner_text()
         page.wait_for_selector("#paired-verdict")
         # The source filter, the other way: the runs trained here (none) and back.
         page.goto(f"{base}/#/runs?source=worker")
