@@ -12,6 +12,7 @@ import torch
 
 from backend.executors import LocalJob
 from backend.settings import load_settings
+from backend.stalls import StallWatch
 from backend.store import Store
 from backend.worker import LOG_FILE, Worker, _Claim
 from trainer.checkpoint import list_checkpoints, load_checkpoint
@@ -145,7 +146,9 @@ def test_a_child_killed_by_sigkill_says_so_with_the_rss_it_had(tmp_path, monkeyp
     )
     assert process.stdout.readline() == b"ready\n"
     job = LocalJob(run_id, process, run_dir / LOG_FILE)
-    w.children[run_id] = _Claim(job, owner)
+    w.children[run_id] = _Claim(
+        job, owner, run_dir / LOG_FILE, StallWatch(w.stall_policy, time.monotonic())
+    )
     assert job.poll() is None and job.rss_mb > 200
     process.kill()
     process.wait()
