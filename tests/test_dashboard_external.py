@@ -16,7 +16,15 @@ from pathlib import Path
 
 import httpx
 import pytest
-from test_dashboard import CHROMIUM, DIST, ROOT, desktop, serving, shot
+from test_dashboard import (  # noqa: F401 (browser: a fixture)
+    CHROMIUM,
+    DIST,
+    ROOT,
+    browser,
+    desktop,
+    serving,
+    shot,
+)
 
 pytestmark = pytest.mark.skipif(
     not DIST.exists() or not Path(CHROMIUM).exists(),
@@ -111,24 +119,11 @@ def imported(tmp_path_factory):
         yield base, ids, folder
 
 
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(
-            executable_path=CHROMIUM,
-            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
-        )
-        yield b
-        b.close()
-
-
 def points(page, selector: str) -> int:
     return int(page.locator(selector).get_attribute("data-points") or 0)
 
 
-def test_a_client_run_is_charted_live_with_its_own_keys(imported, browser, tmp_path):
+def test_a_client_run_is_charted_live_with_its_own_keys(imported, browser, tmp_path):  # noqa: F811 (browser: the fixture imported above)
     base, _, _ = imported
     script = tmp_path / "train.py"
     script.write_text(CLIENT)
@@ -190,7 +185,7 @@ def test_a_client_run_is_charted_live_with_its_own_keys(imported, browser, tmp_p
     assert not errors, errors
 
 
-def test_imported_soundspaces_runs_compare_paired_and_filter_by_source(imported, browser):
+def test_imported_soundspaces_runs_compare_paired_and_filter_by_source(imported, browser):  # noqa: F811 (browser: the fixture imported above)
     base, ids, _ = imported
     every = sorted(i for group in ids.values() for i in group)
     assert len(every) == 7

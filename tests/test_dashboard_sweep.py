@@ -14,7 +14,15 @@ import httpx
 import numpy as np
 import pytest
 from sweep_data import beta_sweep, two_field_sweep
-from test_dashboard import CHROMIUM, DIST, OVERFLOWING, desktop, serving, shot
+from test_dashboard import (  # noqa: F401 (browser: a fixture)
+    CHROMIUM,
+    DIST,
+    OVERFLOWING,
+    browser,
+    desktop,
+    serving,
+    shot,
+)
 
 from backend.store import Store
 
@@ -22,19 +30,6 @@ pytestmark = pytest.mark.skipif(
     not DIST.exists() or not Path(CHROMIUM).exists(),
     reason="needs the built dashboard (make test builds it) and Debian's chromium",
 )
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(
-            executable_path=CHROMIUM,
-            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
-        )
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +47,7 @@ def _floats(locator, attribute: str) -> list[float]:
     return [float(v) for v in found]
 
 
-def test_the_points_and_intervals_drawn_are_the_apis(site, browser):
+def test_the_points_and_intervals_drawn_are_the_apis(site, browser):  # noqa: F811 (browser: the fixture imported above)
     base, beta, _ = site
     view = httpx.get(f"{base}/api/sweeps/{beta}").json()
     context, page, errors = desktop(browser, height=900)
@@ -141,7 +136,7 @@ def test_the_points_and_intervals_drawn_are_the_apis(site, browser):
     assert not errors, errors
 
 
-def test_brushing_an_axis_selects_runs_to_compare(site, browser):
+def test_brushing_an_axis_selects_runs_to_compare(site, browser):  # noqa: F811 (browser: the fixture imported above)
     base, _, two = site
     view = httpx.get(f"{base}/api/sweeps/{two}").json()
     context, page, errors = desktop(browser, height=1000)
@@ -182,7 +177,7 @@ def test_brushing_an_axis_selects_runs_to_compare(site, browser):
     assert not errors, errors
 
 
-def test_the_sweep_page_fits_a_phone(site, browser):
+def test_the_sweep_page_fits_a_phone(site, browser):  # noqa: F811 (browser: the fixture imported above)
     base, beta, two = site
     context = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True)
     page = context.new_page()
@@ -199,7 +194,7 @@ def test_the_sweep_page_fits_a_phone(site, browser):
     assert not errors, errors
 
 
-def test_the_beta_init_sweep_preset_is_launched_from_the_form(site, browser):
+def test_the_beta_init_sweep_preset_is_launched_from_the_form(site, browser):  # noqa: F811 (browser: the fixture imported above)
     """The launch form's sweep preset fills the preset, the grid and the seeds; queued, it is
     one sweep of 3 x 2 runs, linked from the runs list, whose page lists them (none scored)."""
     base, _, _ = site

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 from conftest import episode_row
-from test_dashboard import CHROMIUM, DIST, SHOTS, serving
+from test_dashboard import CHROMIUM, DIST, SHOTS, browser, serving  # noqa: F401 (a fixture)
 from test_video import oracle_walk
 
 pytestmark = pytest.mark.skipif(
@@ -43,20 +43,7 @@ def served(tmp_path_factory):
         yield base, ids, len(turned)
 
 
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(
-            executable_path=CHROMIUM,
-            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"],
-        )
-        yield b
-        b.close()
-
-
-def test_export_video_button_downloads_and_shows_the_episode(served, browser):
+def test_export_video_button_downloads_and_shows_the_episode(served, browser):  # noqa: F811 (browser: the fixture imported above)
     base, (run, baseline, other), steps = served
     context = browser.new_context(viewport={"width": 1280, "height": 900}, accept_downloads=True)
     context.set_default_timeout(90_000)  # a loaded 2-core machine is slow, not broken
