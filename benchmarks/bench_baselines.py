@@ -46,8 +46,8 @@ def main() -> None:
     from tqdm import tqdm
 
     from trainer.direction_follower import run_direction_follower, train_direction_predictor
+    from trainer.sim import resolve_dataset
     from trainer.sim.agents import run_agent
-    from trainer.sim.datasets import resolve_dataset
 
     try:
         dataset = resolve_dataset(args.dataset)  # a bad name fails before any work

@@ -10,12 +10,16 @@ bf16 autocast on CUDA and on CPUs with AMX / AVX-512 BF16, fp32 elsewhere):
   update, i.e. the ceiling the trainer can reach there;
 * ``compiled`` (``--compile``): the same with the encoders under ``torch.compile`` (CUDA
   graphs on CUDA), whose shapes are fixed (the rollout's batch, the PPO mini-batch);
-* ``end_to_end``: ``trainer.train`` on replica-like at that many envs (simulator included, on
-  this machine's CPU cores), mean ``perf/fps`` after a warm-up update; only for ``--e2e-envs``.
+* ``end to end`` (``--e2e-envs``, default 64-512): ``trainer.train`` on replica-like at that
+  many envs, simulator included on this machine's CPU cores (first visits on every core,
+  sim_pool.py), mean ``perf/fps`` after a warm-up update, heard on warm observations (a first
+  pass of the same run, or a prewarmed store with ``--prewarmed``) and unheard cold, each with
+  the share of its wall time spent waiting on the simulator (``system/sim_wait_share``).
 
-The goal (issue 15): >= 8,300 frames/s on one H100, i.e. 30 M frames, a paper-scale Replica
-run, in under an hour. ``--dry-run`` shrinks every shape so the whole script runs in seconds
-(the test suite runs it on CPU to keep it working). Results go to docs/BENCHMARKS.md.
+The goals (issues 15, 41): >= 8,300 frames/s on one H100 heard, i.e. 30 M frames, a paper-scale
+Replica run, in under an hour; unheard within 2x of heard. ``--dry-run`` shrinks every shape
+so the whole script runs in seconds (the test suite runs it on CPU to keep it working).
+Results go to docs/BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -30,7 +34,9 @@ from bench_train import SHAPES, network_fps
 from machine import describe, save
 
 
-def end_to_end_fps(device: str, envs: int, steps: int, updates: int) -> float:
+def end_to_end(device: str, envs: int, steps: int, updates: int, sounds: str) -> dict:
+    """``trainer.train`` on replica-like: mean frames/s and the share of the wall time spent
+    stepping the simulator (``system/sim_wait_share``) over the updates after the first."""
     from trainer.presets import preset_config
     from trainer.tracking import JsonlSink
     from trainer.train import train
@@ -39,6 +45,7 @@ def end_to_end_fps(device: str, envs: int, steps: int, updates: int) -> float:
         "replica-depth-crfn",
         device=device,
         precision="auto",  # as the network rows: bf16 where the device has it
+        sounds=sounds,
         num_envs=envs,
         rollout_steps=steps,
         num_updates=updates + 1,
@@ -48,9 +55,42 @@ def end_to_end_fps(device: str, envs: int, steps: int, updates: int) -> float:
         checkpoint_interval=10**6,
     )
     fps: list[float] = []
+    share: list[float] = []
+
+    def seen(update: int, values: dict) -> None:
+        if update > 1:  # the first update pays the process's start: CUDA, scenes, FFT plans
+            fps.append(values["perf/fps"])
+            if "system/sim_wait_share" in values:
+                share.append(values["system/sim_wait_share"])
+
     out = tempfile.mkdtemp(prefix="avnav-bench-gpu-")
-    train(config, out, JsonlSink(out), on_update=lambda u, v: fps.append(v["perf/fps"]))
-    return sum(fps[1:]) / len(fps[1:])
+    train(config, out, JsonlSink(out), on_update=seen)
+    return {
+        "fps": sum(fps) / len(fps),
+        "sim_share": sum(share) / len(share) if share else None,
+    }
+
+
+def end_to_end_rows(device: str, envs: int, steps: int, updates: int, prewarmed: bool) -> dict:
+    """Heard on warm observations, unheard cold (issue 41, part 4).
+
+    Heard: on a store ``avnav sim prewarm --spectrograms`` filled ($AVNAV_CACHE, with
+    ``--prewarmed``), else on the observations a first pass of the same run left in this
+    process's caches (the same seed replays the same episodes; what a prewarmed store serves,
+    read from memory). Unheard: cold, as every unheard run is (73 training sounds per goal
+    cannot be prewarmed in full)."""
+    row = {}
+    if not prewarmed:
+        end_to_end(device, envs, steps, updates, "heard")  # fills the caches
+    heard = end_to_end(device, envs, steps, updates, "heard")
+    row["heard_fps"], row["heard_sim_share"] = heard["fps"], heard["sim_share"]
+    from trainer.sim import observations
+
+    observations._SHARED.clear()  # nothing of the heard runs helps the unheard one
+    unheard = end_to_end(device, envs, steps, updates, "unheard")
+    row["unheard_fps"], row["unheard_sim_share"] = unheard["fps"], unheard["sim_share"]
+    row["unheard_over_heard"] = unheard["fps"] / heard["fps"]
+    return row
 
 
 def main() -> None:
@@ -63,8 +103,14 @@ def main() -> None:
         "--e2e-envs",
         type=int,
         nargs="*",
-        default=[64, 256],
-        help="env counts to also train end to end (simulator included)",
+        default=[64, 128, 256, 512],
+        help="env counts to also train end to end (simulator included), heard and unheard",
+    )
+    parser.add_argument(
+        "--prewarmed",
+        action="store_true",
+        help="$AVNAV_CACHE holds a store `avnav sim prewarm --splits train --sounds heard "
+        "--spectrograms` filled: heard rows read it instead of warming caches first",
     )
     parser.add_argument("--fusion", default="crfn", choices=("crfn", "concat", "crfn-nofc"))
     parser.add_argument(
@@ -93,6 +139,8 @@ def main() -> None:
     steps, epochs, e2e_steps, updates = (4, 1, 4, 1) if args.dry_run else (150, 4, 150, 2)
     if args.dry_run:
         os.environ.setdefault("AVNAV_CACHE", tempfile.mkdtemp(prefix="avnav-bench-gpu-cache-"))
+    # A system sample (with the simulator's share) every update of the end-to-end rows.
+    os.environ.setdefault("AVNAV_SYSTEM_INTERVAL", "0.5")
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else describe()["cpu"]
     results: dict = {"machine": describe(), "device": name, "precision": precision, "rows": []}
     print(
@@ -114,15 +162,26 @@ def main() -> None:
                 compiled, envs, steps, epochs, 1, precision == "bf16", device, warmup=True
             )
         if envs in args.e2e_envs:
-            row["end_to_end_fps"] = end_to_end_fps(str(device), envs, e2e_steps, updates)
+            row |= end_to_end_rows(str(device), envs, e2e_steps, updates, args.prewarmed)
         results["rows"].append(row)
         extra = "".join(
             f", {label} {row[k]:,.0f}"
-            for k, label in (("compiled_network_fps", "compiled"), ("end_to_end_fps", "end to end"))
+            for k, label in (
+                ("compiled_network_fps", "compiled"),
+                ("heard_fps", "end to end heard"),
+                ("unheard_fps", "unheard"),
+            )
             if k in row
         )
-        print(f"{envs:>4} envs: network {row['network_fps']:,.0f} frames/s{extra}", flush=True)
-    save(results, args.json)
+        shares = "".join(
+            f", simulator {row[k]:.0%} of {label}"
+            for k, label in (("heard_sim_share", "heard"), ("unheard_sim_share", "unheard"))
+            if row.get(k) is not None
+        )
+        print(
+            f"{envs:>4} envs: network {row['network_fps']:,.0f} frames/s{extra}{shares}", flush=True
+        )
+        save(results, args.json)  # after every row: a run cut short keeps what it measured
 
 
 if __name__ == "__main__":

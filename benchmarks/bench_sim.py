@@ -20,6 +20,9 @@ then a cold vector env (32 unheard agents, episodes of ~50 steps) before and aft
 agent-steps/s, with the share of its spectrograms whose RIR was already held.
 ``--parts rir-reuse`` counts, without acoustics, how often a whole quick-preset unheard run's
 first visits would find their RIR held, in memory budgets of 1-16 GB and in an unbounded store.
+``--parts scaling`` (issue 41, part 3) gives first-visit observations/s on one core, on N
+threads and on N worker processes (N = 2 and every core), and the cold unheard vector env's
+agent-steps/s the same ways.
 """
 
 from __future__ import annotations
@@ -338,6 +341,106 @@ def unheard_vector_rates(core, threads: int, agents: int = 32, steps: int = 60) 
     return out
 
 
+def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> dict:
+    """First-visit observations/s at 1, 2, ... cores (issue 41, part 3): a step's ``batch``
+    unheard first visits, each at its own goal, pose and train sound (new ones every round: no
+    RIR, arrival or tail held anywhere), computed in this process on one core, on N threads
+    ($AVNAV_SIM_PROCESSES=0) and by N worker processes (sim_pool.py); then the cold vector env
+    (``batch`` unheard agents, ``steps`` steps) in agent-steps/s the same three ways.
+    Configurations alternate within each round (the VM's speed drifts); medians."""
+    from trainer.sim import observations, sim_pool
+    from trainer.sim.env import AudioGoalCore, AudioGoalVectorEnv
+    from trainer.sim.observations import audio_fft_size, compute_missing
+
+    os.environ["AVNAV_SPECTRA_GB"] = "0"  # first visits computed, never read from a store
+    cores = len(os.sched_getaffinity(0))
+    counts = sorted({2, cores} if cores > 1 else {1})
+    configs = [("1_core", "1", "0")]
+    for n in counts:
+        configs += [(f"{n}_threads", str(n), "0"), (f"{n}_processes", str(n), "1")]
+    core = AudioGoalCore(dataset="replica-like", split="train", sounds="unheard", visual="none")
+    for scene_id in core.scene_ids:  # built here, before the workers fork: they inherit them
+        core.dataset.acoustics(scene_id)
+    for sound in core.sound_names:  # the clips' spectra too (a run makes each once per process)
+        core.dataset.sounds.spectrum(sound, audio_fft_size(core.dataset.fs))
+    rng = np.random.default_rng(3)
+
+    def new_poses() -> list:
+        out = []
+        for _ in range(batch):
+            scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
+            nodes = core.dataset.scene(scene_id).graph.num_nodes
+            sound = str(core.sound_names[int(rng.integers(len(core.sound_names)))])
+            out.append((scene_id, int(rng.integers(nodes)), sound, int(rng.integers(nodes))))
+        return out
+
+    def use(cores_: str, processes: str) -> None:
+        os.environ["AVNAV_SIM_THREADS"] = cores_
+        os.environ["AVNAV_SIM_PROCESSES"] = processes
+        _fresh_first_visits(core)
+
+    def whole(poses) -> float:
+        jobs = [
+            (core.audio_table(s, g, sound), n, int(rng.integers(4))) for s, g, sound, n in poses
+        ]
+        t = time.perf_counter()
+        compute_missing(jobs)
+        return 1e3 * (time.perf_counter() - t) / batch
+
+    actions = rng.integers(1, 4, size=(steps, batch))
+    actions[rng.random((steps, batch)) < 0.02] = 0  # STOP now and then: episodes of ~50 steps
+
+    def vector(seed: int) -> float:
+        env = AudioGoalVectorEnv(
+            num_envs=batch,
+            copy=False,
+            dataset="replica-like",
+            split="train",
+            sounds="unheard",
+            visual="none",
+        )
+        env.reset(seed=seed)
+        t = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        return batch * steps / (time.perf_counter() - t)
+
+    for n in counts:  # every worker builds the scenes and sounds first, as a run's first minutes
+        use(str(n), "1")
+        args = [(core._dataset_args, core.scene_ids, list(core.sound_names), 2.0)] * n
+        futures = sim_pool.submit(n, sim_pool.prepare, args)
+        assert futures is not None and len({f.result() for f in futures}) == n
+    for _ in range(3):  # untimed: FFT plans, first page faults
+        for _, cores_, processes in configs:
+            use(cores_, processes)
+            whole(new_poses())
+    runs: dict[str, list[float]] = {}
+    for r in range(repeats):
+        for label, cores_, processes in configs:
+            use(cores_, processes)
+            runs.setdefault(f"{label}/whole_ms_per_obs", []).append(whole(new_poses()))
+        for label, cores_, processes in configs:
+            if r < 3:  # a vector pass takes ~10 s a configuration
+                use(cores_, processes)
+                runs.setdefault(f"{label}/vector_{batch}_cold_steps_per_s", []).append(
+                    vector(seed=100 + r)
+                )
+    sim_pool.shutdown()
+    observations._SHARED.clear()
+    out = {}
+    for k, v in runs.items():
+        out[f"scaling/{k}"] = float(np.median(v))
+        out[f"scaling/{k}_runs"] = [round(x, 2) for x in v]
+    one = out["scaling/1_core/whole_ms_per_obs"]
+    for label, _, _ in configs:
+        ms = out[f"scaling/{label}/whole_ms_per_obs"]
+        out[f"scaling/{label}/first_visits_per_s"] = 1e3 / ms
+        out[f"scaling/{label}/speedup_over_1_core"] = one / ms
+    os.environ["AVNAV_SIM_THREADS"], os.environ["AVNAV_SIM_PROCESSES"] = "1", "1"
+    del os.environ["AVNAV_SPECTRA_GB"]
+    return out
+
+
 def rir_reuse(frames: int = 409_600, oracle: float = 0.8, agents: int = 32) -> dict:
     """How often an unheard training run's first-visit spectrogram finds its goal's RIR held.
 
@@ -432,12 +535,13 @@ def main() -> None:
     )
     parser.add_argument(
         "--parts",
-        default="generation,first-visit,vector,unheard,rir-reuse",
-        help="comma list of generation, first-visit, vector, unheard, rir-reuse (default: all)",
+        default="generation,first-visit,vector,unheard,rir-reuse,scaling",
+        help="comma list of generation, first-visit, vector, unheard, rir-reuse, scaling "
+        "(default: all)",
     )
     args = parser.parse_args()
     parts = set(args.parts.split(","))
-    unknown = parts - {"generation", "first-visit", "vector", "unheard", "rir-reuse"}
+    unknown = parts - {"generation", "first-visit", "vector", "unheard", "rir-reuse", "scaling"}
     if unknown:
         parser.error(f"--parts: unknown {sorted(unknown)}")
     if not args.keep_cache:
@@ -453,6 +557,7 @@ def main() -> None:
         ("vector", lambda: vector_rates(args.agents, args.steps)),
         ("unheard", unheard_first_visits),
         ("rir-reuse", rir_reuse),
+        ("scaling", first_visit_scaling),
     ):
         if label not in parts:
             continue

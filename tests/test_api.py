@@ -387,7 +387,7 @@ def test_several_runs_in_one_request(client, store: Store):
 
 
 def test_a_scene_s_floor_plan_for_the_maps(client, store: Store):
-    from trainer.sim.datasets import resolve_dataset
+    from trainer.sim import resolve_dataset
     from trainer.sim.topdown import OBSTACLE, floor_plan
 
     (run,) = store.create_runs([preset_config("smoke")])
@@ -413,7 +413,7 @@ def test_an_episode_step_s_depth_frame_and_spectrogram(client, store: Store):
     import numpy as np
     from PIL import Image
 
-    from trainer.sim.datasets import resolve_dataset
+    from trainer.sim import resolve_dataset
 
     ds = resolve_dataset("tiny")
     ep = ds.episodes("val", "heard")[0]
@@ -447,7 +447,7 @@ def test_an_episode_step_s_binaural_audio_as_the_geometry_says(client, store: St
 
     import numpy as np
 
-    from trainer.sim.datasets import resolve_dataset
+    from trainer.sim import resolve_dataset
 
     ds = resolve_dataset("tiny")
     ep = ds.episodes("val", "heard")[0]

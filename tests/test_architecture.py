@@ -67,3 +67,32 @@ def test_outside_the_simulator_only_its_public_interface_is_imported():
                         if a.name.startswith("trainer.sim.")
                     ]
     assert offenders == [], offenders
+
+
+def test_the_simulator_s_modules_import_each_other_without_cycles():
+    """Counting imports inside functions too: a deferred import hides a cycle, it does not
+    remove it (datasets.py and soundspaces.py had one until resolve.py took their common
+    caller)."""
+    sim = ROOT / "trainer" / "sim"
+    graph = {}
+    for path in sim.glob("*.py"):
+        here = f"trainer.sim.{path.stem}"
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+                targets.add(f"trainer.sim.{node.module.split('.')[0]}")
+        graph[here] = targets - {"trainer.sim.__init__", here}
+    graph.pop("trainer.sim.__init__")  # the package's public names import every module
+
+    def cycle_from(start, node, seen):
+        for nxt in graph.get(node, ()):
+            if nxt == start:
+                return [*seen, nxt]
+            if nxt not in seen:
+                found = cycle_from(start, nxt, [*seen, nxt])
+                if found:
+                    return found
+        return None
+
+    cycles = [c for m in sorted(graph) if (c := cycle_from(m, m, [m]))]
+    assert not cycles, f"import cycle: {' -> '.join(cycles[0])}"

@@ -74,6 +74,7 @@ def test_a_goal_s_rirs_are_computed_once_for_all_its_sounds(fresh, monkeypatch):
         return original(self, scene_id, source, receivers, headings)
 
     monkeypatch.setattr(ProceduralDataset, "rirs_at", counted)
+    monkeypatch.setenv("AVNAV_SIM_THREADS", "1")  # counted in this process (not in workers)
     core = AudioGoalCore(dataset="tiny", split="train", sounds="unheard", visual="none")
     scene_id, views = core.scene_ids[0], [(n, h) for n in range(6) for h in (0, 2)]
     first, second = (core.audio_table(scene_id, 3, s) for s in core.sound_names[:2])
@@ -97,21 +98,25 @@ def test_a_goal_s_rirs_are_computed_once_for_all_its_sounds(fresh, monkeypatch):
 
 
 def test_unheard_rollouts_do_not_depend_on_threads_or_the_rir_cache(fresh, monkeypatch):
-    def rollout(threads: str, rir_mb: str) -> list:
+    def rollout(threads: str, rir_mb: str, processes: str = "1") -> list:
         monkeypatch.setenv("AVNAV_SIM_THREADS", threads)
+        monkeypatch.setenv("AVNAV_SIM_PROCESSES", processes)
         monkeypatch.setenv("AVNAV_RIR_CACHE_MB", rir_mb)
         monkeypatch.setattr(observations, "_SHARED", {})
-        env = AudioGoalVectorEnv(num_envs=5, dataset="tiny", split="train", sounds="unheard")
+        env = AudioGoalVectorEnv(num_envs=8, dataset="tiny", split="train", sounds="unheard")
         obs, _ = env.reset(seed=5)
         frames, rng = [obs["spectrogram"].copy()], np.random.default_rng(5)
         for _ in range(20):
-            obs, *_ = env.step(rng.integers(4, size=5))
+            obs, *_ = env.step(rng.integers(4, size=8))
             frames.append(obs["spectrogram"].copy())
         return frames
 
     baseline = rollout("1", "0")
-    for threads, rir_mb in (("3", "0"), ("1", "1024"), ("3", "1024"), ("2", "1")):
-        for a, b in zip(baseline, rollout(threads, rir_mb), strict=True):
+    # (cores, RIR budget MB, worker processes): 3 cores on processes (sim_pool.py) and on
+    # threads only, the RIR tables kept or not, a budget that evicts them at once.
+    cases = [("3", "0", "1"), ("3", "0", "0"), ("1", "1024", "1"), ("3", "1024", "1")]
+    for case in [*cases, ("3", "1024", "0"), ("2", "1", "1")]:
+        for a, b in zip(baseline, rollout(*case), strict=True):
             assert np.array_equal(a, b)
 
 
@@ -140,6 +145,7 @@ def test_prewarmed_rir_tables_serve_a_fresh_process(tmp_path, monkeypatch):
         return original(self, scene_id, source, receivers, headings)
 
     monkeypatch.setattr(ProceduralDataset, "rirs_at", counted)
+    monkeypatch.setenv("AVNAV_SIM_THREADS", "1")  # counted in this process (not in workers)
     monkeypatch.setattr(observations, "_SHARED", {})  # a fresh process
     core = AudioGoalCore(dataset="tiny", split="train", sounds="unheard", visual="none")
     (scene_id, goal), sound = two[1], core.sound_names[5]

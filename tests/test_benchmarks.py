@@ -42,8 +42,10 @@ def test_bench_gpu_dry_run_on_cpu(tmp_path):
     assert "16 envs: network" in r.stdout and "32 envs: network" in r.stdout
     rows = json.loads(out.read_text())["rows"]
     assert [row["envs"] for row in rows] == [16, 32]
-    assert rows[0]["network_fps"] > 0 and rows[0]["end_to_end_fps"] > 0
-    assert "end_to_end_fps" not in rows[1]
+    assert rows[0]["network_fps"] > 0 and rows[0]["heard_fps"] > 0 and rows[0]["unheard_fps"] > 0
+    assert 0 < rows[0]["heard_sim_share"] < 1 and 0 < rows[0]["unheard_sim_share"] < 1
+    assert rows[0]["unheard_over_heard"] == rows[0]["unheard_fps"] / rows[0]["heard_fps"]
+    assert "heard_fps" not in rows[1]
     # A CUDA run on a machine without CUDA says so in one line, not a traceback.
     if not torch.cuda.is_available():
         r = subprocess.run(

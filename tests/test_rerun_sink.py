@@ -14,7 +14,7 @@ import rerun as rr
 from conftest import make_record
 
 from trainer.rerun_sink import RerunSink
-from trainer.sim.datasets import resolve_dataset
+from trainer.sim import resolve_dataset
 from trainer.tracking import EpisodeRecord, FanOut, JsonlSink
 
 REPO = Path(__file__).resolve().parents[1]

@@ -81,6 +81,7 @@ def test_a_fresh_process_reads_what_an_earlier_one_computed(store, monkeypatch):
         return original(self, scene_id, source, receivers, headings)
 
     monkeypatch.setattr(ProceduralDataset, "rirs_at", counted)
+    monkeypatch.setenv("AVNAV_SIM_THREADS", "1")  # counted in this process (not in workers)
 
     def play() -> np.ndarray:
         env = AudioGoalVectorEnv(num_envs=3, dataset="tiny", split="train", visual="none")

@@ -36,7 +36,7 @@ def finished(store):
     another episode only: (run, baseline, other, the first run's rows of episode 0 and of a
     training episode, the two walks)."""
     from trainer.presets import preset_config
-    from trainer.sim.datasets import resolve_dataset
+    from trainer.sim import resolve_dataset
 
     ep = resolve_dataset("tiny").episodes("val", "heard")[0]
     path, best = oracle_walk(ep.episode_id)

@@ -23,7 +23,7 @@ def served(tmp_path_factory):
     too (turning round first) and one that evaluated another episode: (url, their ids, steps)."""
     from backend.store import Store
     from trainer.presets import preset_config
-    from trainer.sim.datasets import resolve_dataset
+    from trainer.sim import resolve_dataset
 
     folder = tmp_path_factory.mktemp("video")
     url = f"sqlite:///{folder / 'experiments.db'}"

@@ -21,7 +21,7 @@ from .acoustics import AcousticModel
 from .agents import Policy, Stopped, oracle_action, play_episodes, random_action, run_agent
 from .binaural import head_frame
 from .cache import SIM_VERSION
-from .datasets import ProceduralDataset, resolve_dataset
+from .datasets import ProceduralDataset
 from .env import AudioGoalCore, AudioGoalEnv, AudioGoalVectorEnv
 from .families import FAMILIES, get_family
 from .navgraph import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
@@ -34,6 +34,7 @@ from .prewarm import (
     prewarm_spectra,
     tables,
 )
+from .resolve import resolve_dataset
 from .scene import load_scene
 from .soundspaces import export_soundspaces
 from .spectrogram import binaural_spectrogram

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import threading
 import zlib
-from functools import lru_cache
 from pathlib import Path
 from typing import Protocol
 
@@ -25,7 +24,7 @@ from .episodes import (
     read_json_gz,
     save_episodes,
 )
-from .families import Family, check_split, get_family, spectrogram_shape
+from .families import Family, check_split, spectrogram_shape
 from .render import Renderer
 from .scene import Scene, load_scene
 from .sounds import SoundBank
@@ -212,21 +211,3 @@ def all_headings(fetch, nodes: np.ndarray):
     if isinstance(got, dict):
         return {k: v.reshape(len(nodes), 4, *v.shape[1:]) for k, v in got.items()}
     return got.reshape(len(nodes), 4, *got.shape[1:])
-
-
-@lru_cache(maxsize=16)
-def resolve_dataset(
-    dataset: str, sound_folder: str | Path | None = None, allow_pickle: bool = False
-) -> Dataset:
-    """The dataset named by an env's ``dataset`` argument.
-
-    One object per process and arguments, so every env shares its scenes, acoustic models and
-    renderers.
-    """
-    if not isinstance(dataset, str):
-        raise ValueError(f"dataset={dataset!r} must be a string")
-    if dataset.startswith("soundspaces:"):
-        from .soundspaces import SoundSpacesDataset
-
-        return SoundSpacesDataset.from_spec(dataset, sound_folder, allow_pickle)
-    return ProceduralDataset(get_family(dataset), sound_folder)

@@ -14,10 +14,10 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from . import spectrum_store
+from . import sim_pool, spectrum_store
 from .audio_tables import SpectrogramTable, rir_table
 from .batched_audio import full_spectrum
-from .datasets import Dataset, resolve_dataset
+from .datasets import Dataset
 from .episodes import Episode, sample_episode
 from .families import check_split
 from .metrics import sna, soft_spl, spl
@@ -32,6 +32,7 @@ from .observations import (
     view_shapes,
 )
 from .render import IMAGE_SIZE
+from .resolve import resolve_dataset
 from .topdown import top_down_map
 
 VISUAL_MODES = ("depth", "rgb", "both", "none")
@@ -113,6 +114,8 @@ class AudioGoalCore:
         if not (isinstance(num_agents, int) and num_agents > 0):
             raise ValueError(f"num_envs={num_agents!r} must be a positive integer")
         self.dataset: Dataset = resolve_dataset(dataset, sound_folder, allow_pickle)
+        # What the simulator's worker processes rebuild the same dataset from (sim_pool.py).
+        self._dataset_args = (dataset, sound_folder, allow_pickle)
         self.split, self.sounds = split, sounds
         self.depth = visual in ("depth", "both")
         self.rgb = visual in ("rgb", "both")
@@ -133,7 +136,10 @@ class AudioGoalCore:
         self._clips: dict[str, np.ndarray] = {}  # full spectra of the sounds (batched_audio)
         self._sound_source = str(sound_folder or "procedural")
         self._fft_size = audio_fft_size(self.dataset.fs)
-        sim_threads()  # a bad $AVNAV_SIM_THREADS fails here, not at the first step
+        # A bad $AVNAV_SIM_THREADS or $AVNAV_SIM_PROCESSES fails here, not at a step. The
+        # worker processes start now, before any table exists (sim_pool.py); the goals' RIR
+        # tables are then files they fill in place.
+        self._workers = self.audio and sim_pool.pool(sim_threads()) is not None
         self.single_observation_space = self._observation_space()
         self.buffers = {
             k: np.zeros((num_agents, *s.shape), dtype=s.dtype)
@@ -273,8 +279,9 @@ class AudioGoalCore:
         shared = self._rirs.budget > 0 and len(self.sound_names) > 1
         clip, shape = self._clips[sound], ds.spectrogram_shape
         args = (n, shape, clip, ds.fs, compute_rirs, kept_rirs if shared else None)
+        source = (self._dataset_args, scene_id, goal, sound)
         if not spectrum_store.budget_bytes():
-            return SpectrogramTable(*args)
+            return SpectrogramTable(*args, source=source)
         path = spectrum_store.table_path(ds.name, self._sound_source, scene_id, goal, sound)
         stored = spectrum_store.load(path, n, shape)
 
@@ -283,7 +290,7 @@ class AudioGoalCore:
 
         if stored is not None:
             stored = (stored[0], {"spectrogram": stored[1]})
-        return SpectrogramTable(*args, stored, save)
+        return SpectrogramTable(*args, stored, save, source)
 
     def goal_rirs(self, scene_id: str, goal: int, save: bool = False) -> NodeTable:
         """The binaural RIRs from ``goal`` to every (node, heading): read from disk where
@@ -298,14 +305,14 @@ class AudioGoalCore:
             return ds.rirs_at(scene_id, goal, nodes, headings)
 
         if not spectrum_store.budget_bytes():
-            return rir_table(n, ds.fs, compute)
+            return rir_table(n, ds.fs, compute, in_files=self._workers)
         path = spectrum_store.rir_table_path(ds.name, scene_id, goal)
         held = spectrum_store.load(path, n, (2, ds.fs))
 
         def write(table: NodeTable) -> None:
             spectrum_store.save(path, table.ready, table.arrays["rir"])
 
-        return rir_table(n, ds.fs, compute, held, write if save else None)
+        return rir_table(n, ds.fs, compute, held, write if save else None, self._workers)
 
     # ---- stepping --------------------------------------------------------------------------
 

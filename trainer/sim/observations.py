@@ -14,6 +14,7 @@ import atexit
 import mmap
 import os
 import warnings
+import weakref
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -26,6 +27,30 @@ from .render import IMAGE_SIZE
 
 def _budget(env_var: str, default_mb: int) -> int:
     return int(float(os.environ.get(env_var, default_mb)) * 2**20)
+
+
+def file_array(shape: tuple[int, ...], dtype) -> tuple[np.ndarray, int] | None:
+    """``anonymous_array``'s memory as an in-memory file (Linux memfd): the same lazily
+    committed pages, which the simulator's worker processes can map and fill in place
+    (sim_pool.py) instead of sending 353 KB per RIR back through a pipe. (array, its file
+    descriptor; the map holds a second), or None where there are no memfds or descriptors
+    left."""
+    if not hasattr(os, "memfd_create"):
+        return None
+    dtype = np.dtype(dtype)
+    count = int(np.prod(shape))
+    size = max(1, count * dtype.itemsize)
+    try:
+        fd = os.memfd_create("avnav-table", os.MFD_CLOEXEC)
+    except OSError:  # out of file descriptors: a plain map, filled by this process
+        return None
+    try:
+        os.ftruncate(fd, size)
+        buffer = mmap.mmap(fd, size)
+    except OSError:
+        os.close(fd)
+        return None
+    return np.frombuffer(buffer, dtype=dtype, count=count).reshape(shape), fd
 
 
 def anonymous_array(shape: tuple[int, ...], dtype) -> np.ndarray:
@@ -54,13 +79,24 @@ class NodeTable:
         compute: Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]] | None,
         stored: tuple[np.ndarray, dict[str, np.ndarray]] | None = None,
         save: Callable[[NodeTable], None] | None = None,
+        in_files: bool = False,
     ):
         """``stored``: (ready mask, arrays) read from disk (copy-on-write maps, written only
-        where this process fills more); ``save`` writes the table back (``persist``)."""
+        where this process fills more); ``save`` writes the table back (``persist``);
+        ``in_files``: arrays in in-memory files that worker processes fill in place
+        (``location``)."""
+        self._files: dict[str, tuple[int, int]] = {}  # key -> (file descriptor, inode)
         if stored is None:
-            self.arrays = {
-                k: anonymous_array((num_nodes, 4, *shape), dt) for k, (shape, dt) in shapes.items()
-            }
+            self.arrays = {}
+            for k, (shape, dt) in shapes.items():
+                made = file_array((num_nodes, 4, *shape), dt) if in_files else None
+                if made is None:
+                    self.arrays[k] = anonymous_array((num_nodes, 4, *shape), dt)
+                else:
+                    self.arrays[k], fd = made
+                    self._files[k] = fd, os.fstat(fd).st_ino
+            if self._files:  # closed with the table (its map keeps the memory until then)
+                weakref.finalize(self, _close, [fd for fd, _ in self._files.values()])
             self.ready = np.zeros((num_nodes, 4), dtype=bool)
         else:
             self.ready, self.arrays = stored
@@ -100,11 +136,24 @@ class NodeTable:
         thread of the simulator; kinds whose entries batch better override it."""
         return in_parallel(lambda j: j[0].compute(j[1], j[2]), jobs)
 
-    def store(self, node: int, heading: int, values: dict[str, np.ndarray]) -> None:
+    def location(self, key: str, node: int, heading: int) -> tuple | None:
+        """Where a worker process writes entry (node, heading) of array ``key`` in place:
+        (this process's id, file descriptor, inode, byte offset, dtype, shape of an entry);
+        None for arrays that are not in files (read from disk, or no memfds)."""
+        if key not in self._files:
+            return None
+        a = self.arrays[key]
+        entry = a[0, 0].nbytes
+        fd, inode = self._files[key]
+        return os.getpid(), fd, inode, (node * 4 + heading) * entry, a.dtype.str, a.shape[2:]
+
+    def store(self, node: int, heading: int, values: dict[str, np.ndarray] | None) -> None:
+        """Keep entry (node, heading); ``values`` None: a worker wrote it in place."""
         if self.ready[node, heading]:
             return
         for k, a in self.arrays.items():
-            a[node, heading] = values[k][0]
+            if values is not None:
+                a[node, heading] = values[k][0]
         self.ready[node, heading] = True
         self.filled += 1
 
@@ -113,6 +162,11 @@ class NodeTable:
             a[:] = values[k]
         self.ready[:] = True
         self.filled = self.ready.size
+
+
+def _close(fds: list[int]) -> None:
+    for fd in fds:
+        os.close(fd)
 
 
 class LRUTables:
@@ -200,13 +254,13 @@ _POOL: tuple[int, ThreadPoolExecutor] | None = None  # (threads, pool)
 
 
 def sim_threads() -> int:
-    """Threads computing missing observations: $AVNAV_SIM_THREADS; else a worker's share of the
-    cores for each run ($AVNAV_TORCH_THREADS, set by ``avnav worker``); else the usable cores;
-    at most 4 unless set explicitly.
+    """Cores computing missing observations: $AVNAV_SIM_THREADS; else a worker's share of the
+    cores for each run ($AVNAV_TORCH_THREADS, set by ``avnav worker``); else every usable core.
 
-    Much of a first visit (FFTs, large numpy operations) runs outside the GIL and the network
-    is idle while the envs step: on 2 cores, 2 threads make training's env steps ~1.3x faster
-    (docs/BENCHMARKS.md).
+    Spectrograms a step sees for the first time are computed by as many worker processes
+    (sim_pool.py: a RIR holds the GIL, so threads barely scale it), views and the rest on as
+    many threads (much of them, FFTs and renders, runs outside the GIL; the network is idle
+    while the envs step).
     """
     value = os.environ.get(SIM_THREADS_ENV, "")
     if value:
@@ -214,8 +268,7 @@ def sim_threads() -> int:
             raise ValueError(f"${SIM_THREADS_ENV}={value!r} must be a positive integer")
         return int(value)
     share = os.environ.get("AVNAV_TORCH_THREADS", "")
-    cores = int(share) if share.isdigit() and int(share) > 0 else len(os.sched_getaffinity(0))
-    return max(1, min(4, cores))
+    return int(share) if share.isdigit() and int(share) > 0 else len(os.sched_getaffinity(0))
 
 
 def compute_missing(jobs: list[tuple[NodeTable, int, int]]) -> bool:
