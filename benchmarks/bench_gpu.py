@@ -140,7 +140,8 @@ def main() -> None:
     if args.dry_run:
         os.environ.setdefault("AVNAV_CACHE", tempfile.mkdtemp(prefix="avnav-bench-gpu-cache-"))
     # A system sample (with the simulator's share) every update of the end-to-end rows.
-    os.environ.setdefault("AVNAV_SYSTEM_INTERVAL", "0.5")
+    # (75 us a sample: 0.15 % of a core at this rate; updates take longer than 0.05 s.)
+    os.environ.setdefault("AVNAV_SYSTEM_INTERVAL", "0.05")
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else describe()["cpu"]
     results: dict = {"machine": describe(), "device": name, "precision": precision, "rows": []}
     print(
