@@ -590,7 +590,7 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "sweep",
-        help="a sweep's metric per swept value: mean, 95 % Student-t interval, n",
+        help="a sweep's metric per swept value: mean, 95 %% Student-t interval, n",
         parents=[json_output("print the view as JSON (GET /api/sweeps/ID)")],
     )
     p.add_argument("id", type=int)

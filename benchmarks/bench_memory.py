@@ -8,8 +8,9 @@ replica-like train (random train episodes, so new goals and nodes all the time),
 actions, with the cache budgets set small (``--budget-mb`` each for views, spectrograms and
 the goals' RIRs) so that tables are evicted early; ``train-unheard`` the same on unheard train
 sounds, where the RIR tables fill too. Prints the process's resident memory every 500 steps next to
-the bytes the caches count; with memory that follows the budget, the last RSS stays near the
-two budgets plus the scenes, and does not keep growing.
+the bytes the caches count, and that of the simulator's worker processes (sim_pool.py); with
+memory that follows the budget, the last RSS stays near the two budgets plus the scenes, and
+does not keep growing.
 """
 
 from __future__ import annotations
@@ -26,11 +27,28 @@ from machine import describe, save
 AGENTS = 16  # envs of the vector env: one agent each
 
 
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
+def rss_mb(pid: str = "self") -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
     return float("nan")
+
+
+def workers_mb() -> dict:
+    """The simulator's worker processes (this process's children, sim_pool.py): their resident
+    memory summed, and their proportional share (Pss: pages shared with this process, as a
+    fork leaves them, counted once over all who map them)."""
+    import psutil
+
+    rss = pss = 0.0
+    children = psutil.Process().children()
+    for child in children:
+        try:
+            info = child.memory_full_info()
+        except psutil.Error:
+            continue
+        rss, pss = rss + info.rss / 2**20, pss + info.pss / 2**20
+    return {"workers": len(children), "workers_rss_mb": rss, "workers_pss_mb": pss}
 
 
 def main() -> None:
@@ -83,7 +101,8 @@ def main() -> None:
         if step % 500 == 0:
             caches = {k: shared_cache(k).nbytes / 2**20 for k in ("views", "audio", "rirs")}
             cached = sum(caches.values())
-            samples.append({"step": step, "rss_mb": rss_mb(), "cached_mb": cached} | caches)
+            sample = {"step": step, "rss_mb": rss_mb(), "cached_mb": cached} | caches
+            samples.append(sample | workers_mb())
             print(json.dumps(samples[-1]), flush=True)
     out = {
         "machine": describe(),

@@ -97,3 +97,23 @@ def test_a_reader_that_leaves_early_ends_it_quietly():
     err = p.stderr.read()
     assert p.wait(timeout=120) == 141, err
     assert err == ""
+
+
+def test_every_command_s_help_renders():
+    """``avnav --help`` and each command's: argparse formats help strings with %, so a bare
+    "95 %" in one made ``avnav --help`` a traceback."""
+    import argparse
+
+    from backend.cli import add_backend_commands, build_parser
+
+    def parsers(parser):
+        yield parser
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub in action.choices.values():
+                    yield from parsers(sub)
+
+    seen = [p.format_help() for p in parsers(build_parser(add_backend_commands))]
+    assert len(seen) > 30 and "95 % Student-t interval" in seen[0]
+    r = subprocess.run([sys.executable, "-m", "backend", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "sweep" in r.stdout and "Traceback" not in r.stderr

@@ -501,7 +501,9 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         page.goto(f"{base}/#/runs?tag=study:crfn-quick-v1")
         page.locator("#study-compare").click()
         page.wait_for_selector("#compare-key option", state="attached")
-        # The page keeps the view and writes the claim it chose as its A and B.
+        # The page keeps the view and writes the claim it chose as its A and B (once its
+        # groups are in: the options above come first).
+        page.wait_for_function("location.hash.includes('&a=')")
         view = "#/compare?runs=" + ",".join(map(str, ids)) + study_view.split("&claims=")[0]
         assert view + "&a=" in page.url, page.url
         assert page.locator("#compare-mode").input_value() == "groups"

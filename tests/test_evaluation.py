@@ -158,20 +158,30 @@ class StopAfter:
         return self.calls >= self.n
 
 
+RESUMED_CONFIG = dict(num_updates=4, checkpoint_interval=1, eval_interval=2)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The run each interrupted one is compared with, trained once for all of them."""
+    whole = tmp_path_factory.mktemp("whole")
+    sink = JsonlSink(whole)
+    train(preset_config("smoke", **RESUMED_CONFIG), whole, sink)
+    sink.close()
+    return whole
+
+
 @pytest.mark.parametrize(
     "where", ["mid-rollout", "during-val-eval", "during-test-eval"], ids=lambda w: w
 )
-def test_resumed_run_equals_the_uninterrupted_one(tmp_path, monkeypatch, where):
+def test_resumed_run_equals_the_uninterrupted_one(tmp_path, monkeypatch, where, uninterrupted):
     """Bit-identical, not just close: the same operations on the same numbers in the same
     order (the resumed process restores weights, optimiser, episodes, recurrent state and
     generators exactly); only the wall-clock perf/fps differs."""
     import trainer.train as training
 
-    config = preset_config("smoke", num_updates=4, checkpoint_interval=1, eval_interval=2)
-    whole = tmp_path / "whole"
-    sink = JsonlSink(whole)
-    train(config, whole, sink)
-    sink.close()
+    config = preset_config("smoke", **RESUMED_CONFIG)
+    whole = uninterrupted
 
     # smoke: 2 envs x 8 steps; should_stop is asked every step and after every update.
     stop = {

@@ -86,7 +86,7 @@ def test_a_stopped_run_is_stalled_cleared_then_killed_and_requeued(tmp_path, cli
         "AVNAV_STALL_FACTOR": "3",
         "AVNAV_STALL_FLOOR_S": "2",
         # Also what a run gets to start (torch, its scenes): a loaded machine takes a while.
-        "AVNAV_STALL_KILL_S": "45",
+        "AVNAV_STALL_KILL_S": "20",
         "AVNAV_NOTIFY": hooks.url,
     }
     subprocess.run([sys.executable, "-m", "backend", "submit", "--preset", "smoke", "--set",

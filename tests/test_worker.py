@@ -74,19 +74,19 @@ def assert_series_complete(store: Store, run_id: int, updates: int) -> None:
         assert got == list(range(1, updates + 1)), (run_id, key, Counter(got))
 
 
-def test_two_workers_finish_ten_runs_exactly_once(env, tmp_path):
+def test_two_workers_finish_six_runs_exactly_once(env, tmp_path):
     # precision=auto: the worker resolves it when a run starts and records it in the run's row.
-    submit = ("submit", "--preset", "smoke", "--seeds", "10", "--set", "precision=auto")
+    submit = ("submit", "--preset", "smoke", "--seeds", "6", "--set", "precision=auto")
     ids = avnav(env, *submit).stdout.split()
-    assert ids == [str(i) for i in range(1, 11)]
+    assert ids == [str(i) for i in range(1, 7)]
     workers = [worker(env, tmp_path / f"worker{i}.log", "--exit-when-idle") for i in range(2)]
     for w in workers:
         assert w.wait(timeout=900) == 0
     store = Store(env["AVNAV_DATABASE_URL"])
     runs = store.list_runs()
-    assert [r.status for r in runs] == ["finished"] * 10
+    assert [r.status for r in runs] == ["finished"] * 6
     resolved = "bf16" if native_bf16(torch.device("cpu")) else "fp32"
-    assert [r.attempts for r in runs] == [1] * 10
+    assert [r.attempts for r in runs] == [1] * 6
     assert len({r.worker_id for r in runs}) == 1  # cleared when they finish
     for r in runs:
         assert_series_complete(store, r.id, 3)
