@@ -60,11 +60,12 @@ def default_run_dir(name: str) -> Path:
 def cmd_train(args) -> int:
     import signal
 
+    config, name = _resolve_config(args)  # a mistake is said before torch is imported (~2 s)
+
     from .rerun_sink import RerunSink
     from .tracking import FanOut, JsonlSink
     from .train import check_resumable, effective_config, train
 
-    config, name = _resolve_config(args)
     out = Path(args.resume or args.out or default_run_dir(name or "run"))
     # Checked before anything in the run folder is touched (and the checkpoint it picks is the
     # one train() resumes from, so the damaged ones it skips are said once).

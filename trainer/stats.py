@@ -26,6 +26,7 @@ over episodes is returned marked as such (``Interval.over``), never silently.
 
 from __future__ import annotations
 
+import importlib
 import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -33,7 +34,24 @@ from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from scipy import optimize, stats
+
+
+class _OnFirstUse:
+    """A module imported when first used: scipy.stats takes ~1 s to import, and most processes
+    that import this module (every training run, through evaluate.py) use it at the end or
+    never."""
+
+    def __init__(self, name: str):
+        self._name, self._module = name, None
+
+    def __getattr__(self, attr: str):
+        if self._module is None:
+            self._module = importlib.import_module(self._name)
+        return getattr(self._module, attr)
+
+
+stats = _OnFirstUse("scipy.stats")
+optimize = _OnFirstUse("scipy.optimize")
 
 CONFIDENCE = 0.95
 ALPHA = 0.05

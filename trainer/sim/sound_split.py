@@ -20,7 +20,6 @@ from functools import lru_cache
 from itertools import combinations
 
 import numpy as np
-from scipy import stats
 
 from .sounds import (
     ORIGINAL_SPLITS,
@@ -61,6 +60,8 @@ def all_features() -> dict[str, dict[str, float]]:
 
 def balance(split: dict[str, tuple[str, ...]]) -> dict[tuple[str, str, str], float]:
     """KS p-value per (feature, split a, split b)."""
+    from scipy import stats  # here: importing it costs ~1 s, and few processes balance splits
+
     features = all_features()
     out = {}
     for feature in FEATURES:
