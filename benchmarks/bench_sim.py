@@ -436,7 +436,8 @@ def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> 
         ms = out[f"scaling/{label}/whole_ms_per_obs"]
         out[f"scaling/{label}/first_visits_per_s"] = 1e3 / ms
         out[f"scaling/{label}/speedup_over_1_core"] = one / ms
-    os.environ["AVNAV_SIM_THREADS"], os.environ["AVNAV_SIM_PROCESSES"] = "1", "1"
+    os.environ["AVNAV_SIM_THREADS"] = "1"
+    del os.environ["AVNAV_SIM_PROCESSES"]
     del os.environ["AVNAV_SPECTRA_GB"]
     return out
 

@@ -78,7 +78,7 @@ def test_workers_give_this_process_s_numbers(cold, monkeypatch, family):
 
 def test_bad_processes_setting_is_refused(monkeypatch):
     monkeypatch.setenv("AVNAV_SIM_PROCESSES", "yes")
-    with pytest.raises(ValueError, match=r"AVNAV_SIM_PROCESSES='yes' must be 0 or 1"):
+    with pytest.raises(ValueError, match=r"AVNAV_SIM_PROCESSES='yes' must be auto, 0 or 1"):
         AudioGoalCore(dataset="tiny", split="val")
 
 
@@ -102,7 +102,7 @@ def test_a_killed_worker_costs_the_speed_not_the_run(cold, monkeypatch):
 
 CHILD = """
 import os, sys
-os.environ["AVNAV_SIM_THREADS"] = "2"
+os.environ.update(AVNAV_SIM_THREADS="2", AVNAV_SIM_PROCESSES="1")
 from trainer.sim import sim_pool
 executor = sim_pool.pool(2)
 executor.submit(int, 0).result()

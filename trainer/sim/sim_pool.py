@@ -2,11 +2,10 @@
 
 A first visit is a binaural RIR (paths, reflections, the directional tail, the head model:
 mostly small numpy operations that hold the GIL) and then the sound's part (large FFTs, which
-release it). On threads the RIR does not scale: two threads on two cores made first visits
-1.0-1.3x as fast (docs/BENCHMARKS.md). Here the missing spectrograms of a vector step go to
-worker processes, each of which computes whole first visits (the RIR once per (goal, node,
-heading), then the spectrogram of every sound the step asks for there) and sends back the
-spectrograms, and the RIRs only where the run keeps them (audio_tables.py).
+release it). On threads the RIR does not scale past the GIL. Here the missing spectrograms of a
+vector step go to worker processes (``AVNAV_SIM_PROCESSES``), each of which computes whole
+first visits: the RIR once per (goal, node, heading), then the spectrogram of every sound the
+step asks for there.
 
 The workers are forked when the first env of a process is made (Linux; elsewhere spawned); a
 worker builds the scenes it meets from the env's arguments (``resolve_dataset``), so its
@@ -19,6 +18,7 @@ process compute its first visits itself, with one warning, instead of failing th
 
 from __future__ import annotations
 
+import math
 import mmap
 import multiprocessing
 import os
@@ -42,19 +42,28 @@ _BROKEN = False  # a worker died: this process computes its first visits itself 
 _IN_WORKER = False
 
 
-def processes_wanted() -> bool:
-    """$AVNAV_SIM_PROCESSES: ``1`` (default) first visits in worker processes when the
-    simulator has more than one core, ``0`` on threads of this process only."""
-    value = os.environ.get(PROCESSES_ENV, "1")
-    if value not in ("0", "1"):
-        raise ValueError(f"${PROCESSES_ENV}={value!r} must be 0 or 1")
-    return value == "1"
+# With "auto", processes from this many cores. On 2 cores processes and threads gave first
+# visits alike (1.2-1.6x one core) and each worker holds its own scenes and acoustic models
+# (~0.7 GB on replica-like), so threads are the default there; with more cores the GIL, which
+# a RIR holds, caps threads (docs/BENCHMARKS.md, "First visits across cores").
+AUTO_FROM_CORES = 4
+
+
+def processes_setting() -> str:
+    """$AVNAV_SIM_PROCESSES: ``auto`` (default: worker processes from AUTO_FROM_CORES cores
+    on), ``1`` (from two cores on) or ``0`` (threads of this process only)."""
+    value = os.environ.get(PROCESSES_ENV, "auto")
+    if value not in ("auto", "0", "1"):
+        raise ValueError(f"${PROCESSES_ENV}={value!r} must be auto, 0 or 1")
+    return value
 
 
 def wanted(workers: int) -> bool:
-    """Whether first visits go to worker processes: more than one core, $AVNAV_SIM_PROCESSES
-    not 0, not inside a worker, no worker died."""
-    return workers >= 2 and not _IN_WORKER and not _BROKEN and processes_wanted()
+    """Whether first visits go to worker processes: enough cores for $AVNAV_SIM_PROCESSES,
+    not inside a worker, no worker died."""
+    setting = processes_setting()
+    least = {"auto": AUTO_FROM_CORES, "1": 2, "0": math.inf}[setting]
+    return workers >= least and not _IN_WORKER and not _BROKEN
 
 
 def pool(workers: int) -> ProcessPoolExecutor | None:
