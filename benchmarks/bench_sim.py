@@ -358,7 +358,11 @@ def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> 
     configs = [("1_core", "1", "0")]
     for n in counts:
         configs += [(f"{n}_threads", str(n), "0"), (f"{n}_processes", str(n), "1")]
-    core = AudioGoalCore(dataset="replica-like", split="train", sounds="unheard", visual="none")
+    # Two agents: a core for one starts no workers (sim_pool.py), and its RIR tables are the
+    # files the workers write in place, as a vector env's are.
+    core = AudioGoalCore(
+        dataset="replica-like", split="train", sounds="unheard", visual="none", num_agents=2
+    )
     for scene_id in core.scene_ids:  # built here, before the workers fork: they inherit them
         core.dataset.acoustics(scene_id)
     for sound in core.sound_names:  # the clips' spectra too (a run makes each once per process)

@@ -43,7 +43,9 @@ def first_visits(monkeypatch, family: str, cores: str, processes: str, todo: lis
     monkeypatch.setenv("AVNAV_SIM_THREADS", cores)
     monkeypatch.setenv("AVNAV_SIM_PROCESSES", processes)
     monkeypatch.setattr(observations, "_SHARED", {})
-    core = AudioGoalCore(dataset=family, split="train", sounds="unheard", visual="none")
+    core = AudioGoalCore(
+        dataset=family, split="train", sounds="unheard", visual="none", num_agents=2
+    )
     jobs = [(core.audio_table(s, g, sound), n, h) for s, g, sound, n, h in todo]
     for i in range(0, len(jobs), 16):
         compute_missing(jobs[i : i + 16])
@@ -52,14 +54,14 @@ def first_visits(monkeypatch, family: str, cores: str, processes: str, todo: lis
     kept = np.stack([t.arrays["rir"][k[2], k[3]] for k, t in rirs.items()])
     # With workers the goals' RIR tables are in-memory files they write in place.
     assert all(bool(t._files) == core._workers for t in rirs.values())
-    return spectra, kept
+    return spectra, kept, core._workers
 
 
 @pytest.mark.parametrize("family", ["tiny", "replica-like", "mp3d-like"])
 def test_workers_give_this_process_s_numbers(cold, monkeypatch, family):
     core = AudioGoalCore(dataset=family, split="train", sounds="unheard", visual="none")
     todo = poses(core, 40, seed=len(family))
-    here, here_rirs = first_visits(monkeypatch, family, "1", "1", todo)
+    here, here_rirs, _ = first_visits(monkeypatch, family, "1", "1", todo)
 
     # The workers start before the parent's RIR function is replaced by one that fails: the
     # forked workers keep the real one, so any RIR this process computed would raise.
@@ -70,10 +72,23 @@ def test_workers_give_this_process_s_numbers(cold, monkeypatch, family):
         raise AssertionError("a RIR was computed in the training process")
 
     monkeypatch.setattr(ProceduralDataset, "rirs_at", not_here)
-    workers, worker_rirs = first_visits(monkeypatch, family, "2", "1", todo)
+    workers, worker_rirs, in_files = first_visits(monkeypatch, family, "2", "1", todo)
+    assert in_files  # the RIRs were written in place by the workers
     assert np.array_equal(here, workers)  # bit for bit
     assert np.array_equal(here_rirs, worker_rirs)  # the RIRs came back to the goals' tables
     assert np.abs(here).max() > 0
+
+
+def test_one_agent_starts_no_workers(cold, monkeypatch):
+    """A single agent asks for one observation at a time (the dashboard's frames, videos):
+    no pool of idle processes for it; a batch of agents starts one."""
+    monkeypatch.setenv("AVNAV_SIM_THREADS", "2")
+    monkeypatch.setenv("AVNAV_SIM_PROCESSES", "1")
+    sim_pool.shutdown()
+    AudioGoalCore(dataset="tiny", split="val", sounds="unheard")
+    assert sim_pool._POOL is None
+    AudioGoalCore(dataset="tiny", split="val", sounds="unheard", num_agents=4)
+    assert sim_pool._POOL is not None and len(sim_pool._POOL[1]._processes) == 2
 
 
 def test_bad_processes_setting_is_refused(monkeypatch):
@@ -85,7 +100,7 @@ def test_bad_processes_setting_is_refused(monkeypatch):
 def test_a_killed_worker_costs_the_speed_not_the_run(cold, monkeypatch):
     core = AudioGoalCore(dataset="tiny", split="train", sounds="unheard", visual="none")
     todo = poses(core, 24, seed=7)
-    here, _ = first_visits(monkeypatch, "tiny", "1", "1", todo)
+    here, *_ = first_visits(monkeypatch, "tiny", "1", "1", todo)
     executor = sim_pool.pool(2)
     assert executor is not None
     executor.submit(int, 0).result()  # the workers are up
@@ -94,7 +109,7 @@ def test_a_killed_worker_costs_the_speed_not_the_run(cold, monkeypatch):
     time.sleep(0.5)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        after, _ = first_visits(monkeypatch, "tiny", "2", "1", todo)
+        after, *_ = first_visits(monkeypatch, "tiny", "2", "1", todo)
     assert any("simulator worker process died" in str(w.message) for w in caught)
     assert np.array_equal(here, after)
     assert sim_pool.pool(2) is None  # this process computes them from now on

@@ -137,9 +137,12 @@ class AudioGoalCore:
         self._sound_source = str(sound_folder or "procedural")
         self._fft_size = audio_fft_size(self.dataset.fs)
         # A bad $AVNAV_SIM_THREADS or $AVNAV_SIM_PROCESSES fails here, not at a step. The
-        # worker processes start now, before any table exists (sim_pool.py); the goals' RIR
-        # tables are then files they fill in place.
-        self._workers = self.audio and sim_pool.pool(sim_threads()) is not None
+        # worker processes start now, before any table exists (sim_pool.py), for batches of
+        # agents only (one agent asks for one observation at a time: the dashboard's frames);
+        # the goals' RIR tables are then files they fill in place.
+        sim_pool.processes_setting()
+        workers = self.audio and num_agents > 1 and sim_pool.wanted(sim_threads())
+        self._workers = workers and sim_pool.pool(sim_threads()) is not None
         self.single_observation_space = self._observation_space()
         self.buffers = {
             k: np.zeros((num_agents, *s.shape), dtype=s.dtype)

@@ -7,9 +7,10 @@ vector step go to worker processes (``AVNAV_SIM_PROCESSES``), each of which comp
 first visits: the RIR once per (goal, node, heading), then the spectrogram of every sound the
 step asks for there.
 
-The workers are forked when the first env of a process is made (Linux; elsewhere spawned); a
-worker builds the scenes it meets from the env's arguments (``resolve_dataset``), so its
-numbers are those of the process itself (tests/test_sim_pool.py).
+The workers are forked when a process makes its first env of several agents (Linux; elsewhere
+spawned; one agent asks for one observation at a time and starts none). A worker builds the
+scenes it meets from the env's arguments (``resolve_dataset``), so its numbers are those of
+the process itself (tests/test_sim_pool.py).
 They write the RIRs a run keeps straight into its tables (in-memory files,
 observations.file_array) and send back the spectrograms. Workers exit when the process that
 started them is gone (a watchdog thread), and a worker that dies (out of memory) makes this
