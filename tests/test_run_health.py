@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_worker import worker_env
 
 from backend.executors import LocalJob
 from backend.settings import load_settings
@@ -27,15 +28,8 @@ ALWAYS = {k for k in SYSTEM_METRICS if "/gpu" not in k}  # all but the GPUs' (no
 
 @pytest.fixture
 def env(tmp_path):
-    return {
-        **os.environ,
-        "AVNAV_DATABASE_URL": f"sqlite:///{tmp_path / 'experiments.db'}",
-        "AVNAV_RUNS": str(tmp_path / "runs"),
-        "AVNAV_HEARTBEAT_INTERVAL": "1",
-        "AVNAV_HEARTBEAT_TIMEOUT": "6",
-        "AVNAV_TORCH_THREADS": "1",
-        "AVNAV_SYSTEM_INTERVAL": "0.2",  # a sample every update of a smoke run
-    }
+    # test_worker's, with a system sample every update of a smoke run.
+    return worker_env(tmp_path) | {"AVNAV_SYSTEM_INTERVAL": "0.2"}
 
 
 def avnav(env, *args):

@@ -18,8 +18,9 @@ from trainer.hardware import native_bf16
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture
-def env(tmp_path):
+def worker_env(tmp_path) -> dict:
+    """What a worker and its runs get in these tests: a database and run folder of the test's
+    own, a quick heartbeat, one torch thread a run."""
     return {
         **os.environ,
         "AVNAV_DATABASE_URL": f"sqlite:///{tmp_path / 'experiments.db'}",
@@ -28,6 +29,11 @@ def env(tmp_path):
         "AVNAV_HEARTBEAT_TIMEOUT": "6",
         "AVNAV_TORCH_THREADS": "1",
     }
+
+
+@pytest.fixture
+def env(tmp_path):
+    return worker_env(tmp_path)
 
 
 def avnav(env, *args, check=True):

@@ -34,8 +34,8 @@ def rir_table(
     first use; ``compute_rirs(nodes, headings)`` gives (K, 2, fs) float32. ``stored``: (ready
     mask, RIRs) read from disk (spectrum_store.py), ``save`` writes the table back;
     ``in_files``: in in-memory files, which the simulator's worker processes fill in place
-    (353 KB a RIR through a pipe, and its page faults here, cost ~0.7 ms of this process's
-    time: half of what a second core gave, docs/BENCHMARKS.md)."""
+    (instead of sending 353 KB a RIR back through a pipe to be copied and page-faulted into
+    the table by this process)."""
     return NodeTable(
         num_nodes,
         {"rir": ((2, fs), np.dtype(np.float32))},
@@ -121,11 +121,7 @@ class SpectrogramTable(NodeTable):
                             node, heading, rir if rir is None else {"rir": rir[None]}
                         )
                     for i, spectrogram in zip(rows, spectra, strict=True):
-                        out[i] = (
-                            spectrogram
-                            if spectrogram is None
-                            else {"spectrogram": spectrogram[None]}
-                        )
+                        out[i] = {"spectrogram": spectrogram[None]}
         return [out[i] for i in range(len(jobs))]
 
 
@@ -154,8 +150,8 @@ def _send(jobs: list, kept: list) -> tuple[list, list | None]:
     for spec in dict.fromkeys(key[0] for key in requests):  # one dataset per env
         keys = [key for key in requests if key[0] == spec]
         # SHARES_PER_WORKER shares a worker: first visits differ in cost (scenes, paths), and
-        # smaller shares let the pool even the workers out (one share each: 1.3-1.6x on 2
-        # cores, the slower share last; docs/BENCHMARKS.md).
+        # with one share each the slower finished 20-30 % after the faster (four measured no
+        # better or worse on 2 cores; docs/BENCHMARKS.md), smaller ones even the workers out.
         count = min(len(keys), workers * SHARES_PER_WORKER)
         for part in np.array_split(np.arange(len(keys)), count):
             share = [requests[keys[j]] for j in part]
@@ -171,14 +167,14 @@ def _send(jobs: list, kept: list) -> tuple[list, list | None]:
 
 
 def _request(key: tuple, rows: list[int], jobs: list, kept: list) -> tuple:
-    """A worker's request for the jobs ``rows`` at one (goal, node, heading): where the RIR
-    goes (in place into the goal's table, back here, or nowhere when the goal keeps none) and
-    where each spectrogram goes (back here: 36 KB, and their tables are many)."""
+    """A worker's request for the jobs ``rows`` at one (goal, node, heading): the sounds they
+    play there and where the RIR goes (in place into the goal's table, back here, or nowhere
+    when the goal keeps none); the spectrograms (36 KB) always come back here."""
     _, scene_id, goal, node, heading = key
     goal_table = kept[rows[0]]
     rir_to = None if goal_table is None else goal_table.location("rir", node, heading) or "return"
     sounds = tuple(jobs[i][0].source[3] for i in rows)
-    return scene_id, goal, node, heading, sounds, rir_to, ["return"] * len(rows)
+    return scene_id, goal, node, heading, sounds, rir_to
 
 
 def _compute_here(jobs: list, kept: list, rows: list[int]) -> dict[int, dict[str, np.ndarray]]:

@@ -188,35 +188,35 @@ _CLIPS: dict[tuple, np.ndarray] = {}
 
 def first_visits(spec: tuple, requests: list[tuple]) -> list[tuple]:
     """Whole first visits in a worker. ``spec``: the env's (dataset, sound_folder,
-    allow_pickle); each request (scene_id, goal, node, heading, sounds, rir_to, spectra_to):
-    the RIR once, then the spectrogram of each sound. ``rir_to`` is where the RIR goes (a
-    table's ``location``, "return", or None: not kept), ``spectra_to`` one such place per sound.
-    Returns per request (the RIR or None, [the spectrogram or None per sound]): None where it
-    was written in place."""
-    from .batched_audio import full_spectrum, spectrograms
-    from .observations import audio_fft_size
+    allow_pickle); each request (scene_id, goal, node, heading, sounds, rir_to): the RIR once,
+    then the spectrogram of each sound. ``rir_to`` is where the RIR goes (a table's
+    ``location``, "return", or None: not kept). Returns per request (the RIR, or None where it
+    was written in place or is not kept; the spectrograms (len(sounds), F, T, 2))."""
+    from .batched_audio import spectrograms
     from .resolve import resolve_dataset
 
     ds = resolve_dataset(*spec)
     rirs = [ds.rirs_at(s, g, np.array([n]), np.array([h]))[0] for s, g, n, h, *_ in requests]
-    n_fft = audio_fft_size(ds.fs)
-    rows, clips = [], []
-    for k, (*_, sounds, _, _) in enumerate(requests):
-        for sound in sounds:
-            key = (spec, sound)
-            if key not in _CLIPS:
-                _CLIPS[key] = full_spectrum(ds.sounds.spectrum(sound, n_fft), n_fft)
-            rows.append(k)
-            clips.append(_CLIPS[key])
+    rows = [k for k, (*_, sounds, _) in enumerate(requests) for _ in sounds]
+    clips = [_clip(spec, ds, sound) for *_, sounds, _ in requests for sound in sounds]
     batch = spectrograms(np.stack([rirs[k] for k in rows]), clips, ds.fs)
     out, start = [], 0
     with _Files() as files:
-        for k, (*_, sounds, rir_to, spectra_to) in enumerate(requests):
-            rir = files.put(rir_to, rirs[k])
-            spectra = [files.put(to, batch[start + j]) for j, to in enumerate(spectra_to)]
-            out.append((rir, spectra))
+        for k, (*_, sounds, rir_to) in enumerate(requests):
+            out.append((files.put(rir_to, rirs[k]), batch[start : start + len(sounds)]))
             start += len(sounds)
     return out
+
+
+def _clip(spec: tuple, ds, sound: str) -> np.ndarray:
+    """A sound's full spectrum (batched_audio.full_spectrum), made once per worker."""
+    from .batched_audio import full_spectrum
+    from .observations import audio_fft_size
+
+    if (spec, sound) not in _CLIPS:
+        n_fft = audio_fft_size(ds.fs)
+        _CLIPS[spec, sound] = full_spectrum(ds.sounds.spectrum(sound, n_fft), n_fft)
+    return _CLIPS[spec, sound]
 
 
 def prepare(spec: tuple, scene_ids: list[str], sounds: list[str], hold_s: float) -> int:
@@ -224,17 +224,13 @@ def prepare(spec: tuple, scene_ids: list[str], sounds: list[str], hold_s: float)
     for ``hold_s`` (so that each of several such tasks lands on its own worker): what a run's
     first minutes do, for a benchmark that times workers in their steady state. Returns the
     worker's process id."""
-    from .batched_audio import full_spectrum
-    from .observations import audio_fft_size
     from .resolve import resolve_dataset
 
     ds = resolve_dataset(*spec)
     for scene_id in scene_ids:
         ds.acoustics(scene_id)
-    n_fft = audio_fft_size(ds.fs)
     for sound in sounds:
-        if (spec, sound) not in _CLIPS:
-            _CLIPS[spec, sound] = full_spectrum(ds.sounds.spectrum(sound, n_fft), n_fft)
+        _clip(spec, ds, sound)
     time.sleep(hold_s)
     return os.getpid()
 
