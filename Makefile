@@ -36,10 +36,16 @@ types: setup $(FRONT_STAMP)
 	cd frontend && npm run types && rm openapi.json
 
 # PostgreSQL and Chromium for the tests come from Debian (installed once if missing, as root).
+# pytest in TEST_WORKERS processes (pytest-xdist), each taking whole test files so a file's
+# module fixtures (one trained run shared by its tests) are built once. Most tests wait on
+# subprocesses, servers and browsers, so 2 workers help even on 2 cores (23.6 -> 13.7 min,
+# docs/BENCHMARKS.md "The test suite"); TEST_WORKERS=0 runs them in this process.
+TEST_WORKERS ?= 2
+
 test: setup frontend
 	scripts/ensure-test-services.sh
 	cd frontend && npm test
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # The dashboard, API, 3D viewer and one worker on http://127.0.0.1:8000 (Ctrl-C stops).
 run: setup frontend
