@@ -73,7 +73,6 @@ LOCAL = (
     "recording_path", "archived_at", "bundle_id", "phase", "eta_seconds", "trained_seconds",
     "external_id",  # a client's key finds its live run; a copy elsewhere is not that run
     "stalled_at",  # the state of a live attempt (backend/stalls.py)
-    "machine",  # the CPU it trained on: not yet a field an import validates (left out for now)
 )  # fmt: skip
 RUN_FIELDS = tuple(c.name for c in Run.__table__.columns if c.name not in LOCAL)
 DATES = tuple(n for n in RUN_FIELDS if isinstance(Run.__table__.c[n].type, DateTime))
@@ -114,6 +113,30 @@ Key = Annotated[str, StringConstraints(min_length=1, max_length=MAX_KEY)]
 _STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
 
 
+Short = Annotated[str, StringConstraints(max_length=100)]
+
+
+class BundleMachine(BaseModel):
+    """The machine a run trained on (trainer.system_metrics.machine_record): a study's numbers
+    (frames/s, hours) mean something only with the CPU that gave them. Every field may be
+    missing or null (a record written before it existed, or a machine that did not say)."""
+
+    model_config = _STRICT
+
+    cpu_model: Short | None = None
+    cpu_family: Short | None = None
+    cpu_model_number: Short | None = None
+    # /proc/cpuinfo's flags: lower-case words; ~170 on the CPUs seen, room for more.
+    cpu_flags: list[Annotated[str, StringConstraints(pattern=r"^[a-z0-9_.]{1,40}$")]] = Field(
+        default_factory=list, max_length=1000
+    )
+    cores: Count | None = None
+    physical_cores: Count | None = None
+    memory_gb: Annotated[float, Field(ge=0.0)] | None = None
+    host: Annotated[str, StringConstraints(max_length=255)] | None = None
+    python: Short | None = None
+
+
 class BundleRun(BaseModel):
     """run.json. A field a bundle lacks (written before the column existed) takes the column's
     default; tests/test_bundle_attacks.py checks that every column a bundle carries is here."""
@@ -146,6 +169,7 @@ class BundleRun(BaseModel):
     best_val_sna: float | None = None
     num_updates: Count = 0
     frames_per_update: Count = 0
+    machine: BundleMachine | None = None
 
 
 class BundleCheckpoint(BaseModel):
@@ -411,12 +435,18 @@ def _check_config(run: BundleRun, shown: Path, data_dir: Path) -> None:
             )
 
 
-def _refuse_nul(values: dict[str, Any], where: object) -> None:
+def _refuse_nul(values: dict, where: object, prefix: str = "") -> None:
     """Postgres' text columns cannot hold a NUL character, which JSON can carry (\\u0000):
-    refused here, by field, rather than by the database as the run is written."""
+    refused here, by field (``machine.host``), rather than by the database as it is written."""
     for name, value in values.items():
-        if isinstance(value, str) and "\x00" in value:
-            raise BundleError(f"{where}: {name}: a NUL character, which a text column cannot hold")
+        field = f"{prefix}{name}"
+        if isinstance(value, dict):  # the config, the machine
+            _refuse_nul(value, where, f"{field}.")
+        elif isinstance(value, list):  # texts (tags, CPU flags); a path's numbers are skipped
+            texts = {i: v for i, v in enumerate(value) if isinstance(v, str)}
+            _refuse_nul(texts, where, f"{field}.")
+        elif isinstance(value, str) and "\x00" in value:
+            raise BundleError(f"{where}: {field}: a NUL character, which a text column cannot hold")
 
 
 def _config_problem(name: str, message: str) -> str:

@@ -315,6 +315,19 @@ CRAFTED = {
     "attempts-negative": (run_json(attempts=-1), RUN, "attempts"),
     "env-steps-huge": (run_json(env_steps=2**63), RUN, "env_steps"),
     "error-not-a-string": (run_json(error={"a": 1}), RUN, "error"),
+    # ... the machine it trained on: the record a run writes, text the run page draws
+    "machine-not-an-object": (run_json(machine="Zen 5"), RUN, "machine"),
+    "machine-unknown-field": (run_json(machine={"gpu_model": "H100"}), RUN, "machine.gpu_model"),
+    "machine-flag-markup": (
+        run_json(machine={"cpu_flags": ["avx2", "<img src=x onerror=alert(1)>"]}),
+        RUN,
+        "machine.cpu_flags",
+    ),
+    "machine-flags-too-many": (run_json(machine={"cpu_flags": ["f"] * 1001}), RUN, "machine"),
+    "machine-cores-negative": (run_json(machine={"cores": -2}), RUN, "machine.cores"),
+    "machine-memory-string": (run_json(machine={"memory_gb": "lots"}), RUN, "machine.memory_gb"),
+    "machine-host-too-long": (run_json(machine={"host": "h" * 256}), RUN, "machine.host"),
+    "machine-host-nul": (run_json(machine={"host": "vm\x00"}), RUN, "machine.host"),
     # ... no field a bundle does not carry (where it ran here, its folder)
     "run-dir-planted": (run_json(run_dir="/etc"), RUN, "run_dir"),
     "wrong-bundle-id": (run_json(bundle_id="0123456789abcdef"), RUN, "bundle_id"),

@@ -2,6 +2,7 @@
 
 import gzip
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -30,7 +31,13 @@ def _without_ids(data):
 
 
 def test_a_bundle_imported_elsewhere_gives_the_same_table_and_series(client, store, tmp_path):
+    from backend.models import Run
+    from trainer.system_metrics import machine_record
+
     ids = finished_runs(store)
+    with store.write() as s:  # the machine its training process recorded (two of the four)
+        s.get(Run, ids[0]).machine = machine_record()
+        s.get(Run, ids[1]).machine = {"cpu_model": "AMD EPYC", "cpu_family": "26", "cores": 2}
     out = tmp_path / "bundle"
     bundle_ids = export_runs(store, ids, out)
     assert len(set(bundle_ids)) == 4
@@ -53,6 +60,14 @@ def test_a_bundle_imported_elsewhere_gives_the_same_table_and_series(client, sto
         assert b.run_dir is None and b.bundle_id is not None
         for key in ("val/spl", "loss"):
             assert other.series(new, key) == store.series(old, key)  # exact floats
+    # The machine comes along: a whole record as it was, a partial one with the rest empty.
+    machines = [other.get_run(i).machine for i in new_ids]
+    assert machines[0] == store.get_run(ids[0]).machine and machines[0]["cores"] == os.cpu_count()
+    assert machines[1] == {
+        "cpu_model": "AMD EPYC", "cpu_family": "26", "cpu_model_number": None, "cpu_flags": [],
+        "cores": 2, "physical_cores": None, "memory_gb": None, "host": None, "python": None,
+    }  # fmt: skip
+    assert machines[2:] == [None, None]
     # The results table of the imported runs, through the API of a server on that database.
     client.app.state.store = other
     imported = _table(client, new_ids)
