@@ -12,18 +12,33 @@ from __future__ import annotations
 
 import statistics
 
+from sqlalchemy import func, select
+
 from trainer import stats
 
 from . import aggregate
-from .models import Run
+from .models import MetricPoint, Run
 from .store import Store
 
+# The seconds a trainer reports for each update's parts (trainer/train.py): what a run
+# imported from a bundle, which does not carry its attempts' trained seconds, took to train.
+TIMED_PARTS = ("perf/rollout_seconds", "perf/update_seconds", "perf/eval_seconds")
 
-def _frames_per_second(run: Run) -> float | None:
+
+def _frames_per_second(store: Store, run: Run) -> float | None:
     """What the run trained at: its frames over the seconds its attempts trained (waits left
-    out), else the last rate it reported."""
+    out); for a run trained elsewhere, over the seconds its updates and val checks reported
+    (its last update's rate alone can be any moment's load); else the last rate it reported."""
     if run.trained_seconds and run.env_steps:
         return run.env_steps / run.trained_seconds
+    with store.read() as s:
+        seconds = s.execute(
+            select(func.sum(MetricPoint.value)).where(
+                MetricPoint.run_id == run.id, MetricPoint.key.in_(TIMED_PARTS)
+            )
+        ).scalar()
+    if seconds and run.env_steps:
+        return run.env_steps / seconds
     return run.fps or None
 
 
@@ -59,7 +74,7 @@ def plan(
                 continue  # not evaluated on the split: it says nothing of the spread
             scores.append(100 * statistics.fmean(per_episode.values()))
             ids.append(run.id)
-            if (fps := _frames_per_second(run)) is not None:
+            if (fps := _frames_per_second(store, run)) is not None:
                 speeds.append(fps)
             lengths.append(run.num_updates * run.frames_per_update or run.env_steps)
         rows.append({"arm": arm, "runs": ids, "scores": scores, "in_study": arm in arms,
