@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import statistics
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 
 from trainer import stats
 
@@ -20,25 +20,31 @@ from . import aggregate
 from .models import MetricPoint, Run
 from .store import Store
 
-# The seconds a trainer reports for each update's parts (trainer/train.py): what a run
-# imported from a bundle, which does not carry its attempts' trained seconds, took to train.
+# The seconds a trainer reports for each update's parts and each val check (trainer/train.py).
 TIMED_PARTS = ("perf/rollout_seconds", "perf/update_seconds", "perf/eval_seconds")
 
 
 def _frames_per_second(store: Store, run: Run) -> float | None:
-    """What the run trained at: its frames over the seconds its attempts trained (waits left
-    out); for a run trained elsewhere, over the seconds its updates and val checks reported
-    (its last update's rate alone can be any moment's load); else the last rate it reported."""
-    if run.trained_seconds and run.env_steps:
-        return run.env_steps / run.trained_seconds
+    """What the run trains at on its machine: its frames over the median seconds of each part
+    it reported (an update's rollout and PPO epochs, a val check) times how often it did each.
+    Medians, because a study's runs share machines with other work for minutes at a time, and
+    are paused: the v2 pilot's first run, at update 470, had trained 481,280 frames in 17,871 s
+    of its attempts (27 frames/s), ~100 frames/s by its medians. A run that reported none: its
+    frames over the seconds its attempts trained, else its last rate."""
     with store.read() as s:
-        seconds = s.execute(
-            select(func.sum(MetricPoint.value)).where(
+        rows = s.execute(
+            select(MetricPoint.key, MetricPoint.value).where(
                 MetricPoint.run_id == run.id, MetricPoint.key.in_(TIMED_PARTS)
             )
-        ).scalar()
-    if seconds and run.env_steps:
+        ).all()
+    parts: dict[str, list[float]] = {}
+    for key, value in rows:
+        parts.setdefault(key, []).append(value)
+    seconds = sum(statistics.median(v) * len(v) for v in parts.values())
+    if seconds > 0 and run.env_steps:
         return run.env_steps / seconds
+    if run.trained_seconds and run.env_steps:
+        return run.env_steps / run.trained_seconds
     return run.fps or None
 
 

@@ -139,9 +139,10 @@ def _welch_power_by_simulation(effect: float, sd: float, n: int, alpha: float) -
     return float(np.mean(sps.ttest_ind(a, b, axis=1, equal_var=False).pvalue < alpha))
 
 
-def test_a_plan_from_bundled_runs_times_them_by_their_reported_seconds(store: Store):
-    """An imported run carries no trained seconds: its speed is its frames over the seconds its
-    updates and val checks reported, not its last update's rate (any moment's load)."""
+def test_a_plan_times_runs_by_the_median_seconds_they_reported(store: Store):
+    """A run's speed is its frames over the median seconds of its updates and val checks times
+    their number: not its attempts' wall time (pauses, other work beside it), not its last
+    update's rate; an imported run carries no trained seconds anyway."""
     from backend import study_plan
     from backend.models import Run
 
@@ -150,8 +151,12 @@ def test_a_plan_from_bundled_runs_times_them_by_their_reported_seconds(store: St
     with store.write() as s:
         for run in s.query(Run):
             run.env_steps, run.trained_seconds, run.fps = 4096, 0.0, 999.0
-    # 4 updates of 2 + 1 s and one val check of 4 s: 16 s for 4,096 frames, 256 frames/s.
-    parts = [(u, 1024 * u, "perf/rollout_seconds", 2.0) for u in range(1, 5)]
+        s.get(Run, timed).trained_seconds = 1000.0
+        s.get(Run, ids["concat"][1]).trained_seconds = 8.0  # no points: its attempts' seconds
+    # 4 updates of 2 + 1 s (one paused for 100 s) and a val check of 4 s: 16 s for 4,096
+    # frames, 256 frames/s, whatever the attempts' seconds say.
+    rollouts = [2.0, 2.0, 100.0, 2.0]
+    parts = [(u, 1024 * u, "perf/rollout_seconds", rollouts[u - 1]) for u in range(1, 5)]
     parts += [(u, 1024 * u, "perf/update_seconds", 1.0) for u in range(1, 5)]
     for run in ids["crfn"]:
         store.add_points(run, [*parts, (4, 4096, "perf/eval_seconds", 4.0), (4, 4096, "loss", 9)])
@@ -159,7 +164,7 @@ def test_a_plan_from_bundled_runs_times_them_by_their_reported_seconds(store: St
         assert study_plan._frames_per_second(store, s.get(Run, timed)) == 256
         assert study_plan._frames_per_second(store, s.get(Run, untimed)) == 999  # nothing else
     plan = study_plan.plan(store, study_runs(store, "study:t", "unheard"), effect=2.0, claims=1)
-    assert plan["frames_per_second"] == (256 + 999) / 2  # the median of 256, 256, 999, 999
+    assert plan["frames_per_second"] == (256 + 512) / 2  # the median of 256, 256, 512, 999
 
 
 def test_a_plan_sizes_the_study_from_the_pilot_s_spread_and_speed(store: Store, capsys, settings):
