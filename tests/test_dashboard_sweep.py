@@ -18,6 +18,7 @@ from test_dashboard import (  # noqa: F401 (browser: a fixture)
     CHROMIUM,
     DIST,
     OVERFLOWING,
+    SHOTS,
     browser,
     desktop,
     serving,
@@ -33,8 +34,13 @@ pytestmark = pytest.mark.skipif(
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory):
-    url = f"sqlite:///{tmp_path_factory.mktemp('sweeps') / 'sweeps.db'}"
+def site_db(tmp_path_factory) -> str:
+    return f"sqlite:///{tmp_path_factory.mktemp('sweeps') / 'sweeps.db'}"
+
+
+@pytest.fixture(scope="module")
+def site(site_db):
+    url = site_db
     store = Store(url)
     beta, _ = beta_sweep(store)
     two, _ = two_field_sweep(store)
@@ -226,5 +232,64 @@ def test_the_beta_init_sweep_preset_is_launched_from_the_form(site, browser):  #
     assert page.url.endswith(f"#/sweeps/{new['id']}")
     assert page.locator("#sweep-table tbody tr").count() == 6
     assert "No run of this sweep has a score" in page.locator("#sweep-fields").inner_text()
+    context.close()
+    assert not errors, errors
+
+
+def _finish(store: Store, run: int, spl: float) -> None:
+    from conftest import episode_row
+
+    store.add_episodes(run, [episode_row(str(k), spl, split="test") for k in range(2)])
+    store.finish(run, "finished")
+
+
+def test_the_page_follows_its_runs_live_and_keeps_a_brush(site, site_db, browser):  # noqa: F811 (browser: the fixture imported above)
+    """A run of the sweep that finishes shows on the open page (no reload); while runs are
+    brushed, the page offers the change instead of redrawing the brush away."""
+    from backend.sweeps import base_config, expand
+
+    base, _, _ = site
+    store = Store(site_db)
+    grid, config = {"beta_init": [0.1, 0.3], "lr": [0.0005, 0.001]}, base_config("smoke", {})
+    ids = store.create_runs(expand(config, grid, 1), "smoke", "live", [],
+                            {"base_config": config, "grid": grid, "seeds": 1})  # fmt: skip
+    for i, run in enumerate(ids[:2]):
+        _finish(store, run, 0.2 + 0.2 * i)
+    sweep = store.get_run(ids[0]).sweep_id
+    context, page, errors = desktop(browser, height=1000)
+    page.goto(f"{base}/#/sweeps/{sweep}")
+    about = "t => document.querySelector('#sweep-about')?.textContent.includes(t)"
+    page.wait_for_function(about, arg="2 of 4 runs scored")
+    page.evaluate("window.__notReloaded = true")
+    _finish(store, ids[2], 0.7)
+    page.wait_for_function(about, arg="3 of 4 runs scored", timeout=20_000)
+    badge = page.locator(f'#sweep-table tr[data-run-id="{ids[2]}"] .badge')
+    assert badge.inner_text() == "finished"
+    assert page.evaluate("window.__notReloaded") is True
+    # Brush the lr axis, then finish the last run: the brush stays, a button offers the change.
+    page.wait_for_selector("#sweep-parcoords path.pc-line")
+    axis = page.locator('#sweep-parcoords g.pc-axis[data-dim="lr"]')
+    page.locator("#sweep-parcoords").scroll_into_view_if_needed()
+    tick = axis.locator("g.tick", has_text="0.0005").locator("line").bounding_box()
+    brush = axis.locator(".pc-brush .overlay").bounding_box()
+    x, y = brush["x"] + brush["width"] / 2, tick["y"] + tick["height"] / 2
+    page.mouse.move(x, y - 12)
+    page.mouse.down()
+    page.mouse.move(x, y + 12, steps=4)
+    page.mouse.up()
+    page.wait_for_function(
+        "() => / selected$/.test(document.querySelector('#sweep-selection')?.textContent)"
+    )
+    selected = page.locator("#sweep-selection").inner_text()
+    _finish(store, ids[3], 0.9)
+    offer = page.locator("#sweep-refresh")
+    offer.wait_for(state="visible", timeout=20_000)
+    assert page.locator("#sweep-selection").inner_text() == selected  # the brush is kept
+    offer.scroll_into_view_if_needed()
+    page.screenshot(path=str(SHOTS / "sweep-live-offer.png"))  # the view, not the full page
+    assert "3 of 4 runs scored" in page.locator("#sweep-about").inner_text()
+    offer.click()
+    page.wait_for_function(about, arg="4 of 4 runs scored")
+    assert page.locator("#sweep-refresh").is_hidden()
     context.close()
     assert not errors, errors

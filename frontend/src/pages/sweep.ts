@@ -1,14 +1,17 @@
 // The sweeps: a list (#/sweeps) and a page per sweep (#/sweeps/<id>?metric=...): the metric
 // against each swept field (one point per seed, the mean with its Student-t interval), with two
 // fields or more parallel coordinates whose brushed runs can be compared, the runs best first,
-// and the figure's exports. Every number is the API's (GET /api/sweeps/{id}).
+// and the figure's exports. Every number is the API's (GET /api/sweeps/{id}). The page follows
+// the run-list stream and fetches the view again when one of its runs changes what it shows.
 import { api, urls } from "../api";
-import { clear, empty, errorBox, exportLink, h, loading } from "../dom";
+import { reportConnection } from "../banners";
+import { clear, debounce, empty, errorBox, exportLink, h, loading } from "../dom";
 import { date } from "../format";
 import { parallelCoordinates } from "../parcoords";
 import { compareHash, sweepHash } from "../router";
+import { SseClient } from "../sse";
 import { fieldChart, valueText } from "../sweep-chart";
-import type { SweepField, SweepView } from "../types";
+import type { RunState, SweepField, SweepView } from "../types";
 
 // GET /api/sweeps/{id}'s metric choices (backend/sweep_view.py METRICS), the default first.
 export const SWEEP_METRICS: [string, string][] = [
@@ -88,11 +91,59 @@ export function mountSweep(root: HTMLElement, id: number, params: URLSearchParam
   const body = h("div", {}, loading("Loading the sweep…"));
   root.append(h("div", { class: "page-head" }, title, h("label", { class: "sweep-metric" }, "metric ", metricSel)), about, body);
 
+  // What the stream last said of each run of the view; a change of what the view shows of a
+  // run (its status; its val checks for a val metric) fetches the view again, unless the user
+  // is brushing the parallel coordinates: then a button offers it, so the brush is not lost.
+  let statuses = new Map<number, string>(); // the runs of the view shown, with their status
+  const seen = new Map<number, string>();
+  let brushing = false;
+  let recheck = false; // this fetch is the one more that a stream ahead of the view asked for
+  let refreshOffer: HTMLElement | null = null;
+  const shown = (s: RunState) => (metric.startsWith("val_") ? `${s.status}|${s.phase}|${s.best_val_spl}` : s.status);
+  const refresh = debounce(() => {
+    if (brushing && refreshOffer) refreshOffer.hidden = false;
+    else void load();
+  }, 1500);
+  const stream = new SseClient({
+    url: "/api/events",
+    events: {
+      runs: (states: RunState[]) => onStates(states),
+      run: (state: RunState) => onStates([state]),
+    },
+    onState: reportConnection,
+  });
+
+  function onStates(states: RunState[]): void {
+    let changed = false;
+    for (const s of states) {
+      const now = shown(s);
+      const before = seen.get(s.id);
+      seen.set(s.id, now);
+      if (!statuses.has(s.id)) continue; // not a run of this sweep (or the view is not in yet)
+      // First word of a run: against the status the view shows (the stream's snapshot can
+      // come after the view was fetched); then against what the stream said before.
+      if (before === undefined ? statuses.get(s.id) !== s.status : before !== now) changed = true;
+    }
+    if (changed) refresh();
+  }
+
   async function load(): Promise<void> {
     try {
       const view = await api.sweepView(id, metric);
       if (disposed || view.metric !== metric) return;
+      statuses = new Map(view.runs.map((r) => [r.id, r.status]));
+      // A run the view shows with another status than the stream said: the stream's word may
+      // be newer (it came while the view was fetched): fetch once more; if they still differ,
+      // the view is (the stream's newer word is on its way) and the next word is read against it.
+      const behind = view.runs.filter((r) => seen.has(r.id) && seen.get(r.id)!.split("|")[0] !== r.status);
       render(view);
+      if (behind.length && !recheck) {
+        recheck = true;
+        refresh();
+      } else {
+        recheck = false;
+        for (const r of behind) seen.delete(r.id);
+      }
     } catch (err) {
       if (disposed) return;
       clear(body);
@@ -142,7 +193,10 @@ export function mountSweep(root: HTMLElement, id: number, params: URLSearchParam
       compare.setAttribute("aria-disabled", String(!ids.length));
     };
     const table = runsTable(view);
+    brushing = false;
+    refreshOffer = h("button", { class: "btn btn-small", id: "sweep-refresh", hidden: true, onclick: () => void load() }, "Runs changed: show them");
     const select = (ids: number[] | null) => {
+      brushing = ids !== null;
       const kept = new Set(ids ?? []);
       for (const tr of table.querySelectorAll<HTMLTableRowElement>("tbody tr")) tr.classList.toggle("selected", kept.has(Number(tr.dataset.runId)));
       selection.textContent = ids === null ? "Drag along an axis to select runs." : `${ids.length} run${ids.length === 1 ? "" : "s"} selected`;
@@ -160,7 +214,7 @@ export function mountSweep(root: HTMLElement, id: number, params: URLSearchParam
         ),
       );
     }
-    body.append(h("section", { class: "card" }, h("div", { class: "section-head" }, h("h2", {}, "Runs, best first"), h("div", { class: "sweep-actions" }, selection, compare)), h("div", { class: "table-wrap" }, table)));
+    body.append(h("section", { class: "card" }, h("div", { class: "section-head" }, h("h2", {}, "Runs, best first"), h("div", { class: "sweep-actions" }, refreshOffer, selection, compare)), h("div", { class: "table-wrap" }, table)));
     select(null);
     if (view.fields.length < 2) selection.textContent = "";
   }
@@ -168,6 +222,8 @@ export function mountSweep(root: HTMLElement, id: number, params: URLSearchParam
   void load();
   return () => {
     disposed = true;
+    refresh.cancel();
+    stream.close();
   };
 }
 
