@@ -152,6 +152,34 @@ def test_metrics_downsampling_keeps_min_and_max(client, store: Store):
     assert client.get(f"/api/runs/{run}/metrics?keys=a&axis=time").status_code == 422
 
 
+def test_any_stored_key_is_fetched_with_key_once_per_key(client, store: Store):
+    """A script or an imported TensorBoard log may name a metric with a comma or a space:
+    `keys=a,b` cannot ask for it, `key=` (repeated) can, in the series, the live stream and the
+    curves export; naming none or too many is a conflict, a NUL a bad request."""
+    (run,) = store.create_runs([preset_config("smoke")])
+    odd = ["Train/Episode Reward", "eval/spl, heard", " lead"]
+    store.add_points(run, [(u, 16 * u, k, u + i) for u in (1, 2) for i, k in enumerate(odd)])
+    store.add_points(run, [(1, 16, "loss", 9.0)])
+    r = client.get(f"/api/runs/{run}/metrics", params={"keys": "loss", "key": odd})
+    assert r.status_code == 200, r.text
+    assert [s["key"] for s in r.json()["series"]] == ["loss", *odd]
+    assert [s["y"] for s in r.json()["series"]] == [[9.0], [1, 2], [2, 3], [3, 4]]
+    once = client.get(f"/api/runs/{run}/metrics", params={"keys": "loss", "key": ["loss"]})
+    assert [s["key"] for s in once.json()["series"]] == ["loss"]  # a key named twice: once
+    r = client.get(f"/api/runs/{run}/metrics")
+    assert r.status_code == 409 and "key=" in r.json()["detail"]
+    r = client.get(
+        f"/api/runs/{run}/metrics", params={"keys": "loss", "key": [f"k{i}" for i in range(32)]}
+    )
+    assert r.status_code == 409 and "33 metric keys: at most 32" in r.json()["detail"]
+    assert client.get(f"/api/runs/{run}/metrics", params={"key": "a\x00b"}).status_code == 422
+    assert client.get(f"/api/runs/{run}/metrics", params={"key": "x" * 101}).status_code == 422
+    # The curves figure draws the odd key (its CSV names it), and none still means val/spl.
+    store.finish(run, "finished")
+    csv = client.get("/api/export/figures/curves.csv", params={"runs": run, "key": odd[1]})
+    assert csv.status_code == 200 and "eval/spl, heard" in csv.text, csv.text[:300]
+
+
 def test_episodes_filters_and_side_by_side(client, store: Store):
     a, b = store.create_runs([preset_config("smoke"), preset_config("smoke", fusion="concat")])
     store.add_episodes(a, [episode_row("7", 0.9), episode_row("8", 0.0)])
@@ -366,6 +394,14 @@ def test_streams_resume_after_a_cursor_and_filter(client, store: Store):
     assert rest[0][2]["update"] == 2
     assert rest[1][2] == [{"key": "fusion/beta_v", "update": 3, "env_steps": 48, "value": 0.3}]
     assert rest[2][2]["kind"] == "eval"
+    # `key` filters as `keys` does, for any key (here one with a space, next to keys=).
+    store.add_points(run, [(3, 48, "eval/spl heard", 0.7)])
+    params = {"after": after, "keys": "loss/value", "key": "eval/spl heard"}
+    odd = read_sse(client, f"/api/runs/{run}/events", params=params)
+    (points,) = [d for e, _, d in odd if e == "points"]
+    assert sorted((p["key"], p["value"]) for p in points) == [
+        ("eval/spl heard", 0.7), ("loss/value", 0.3)
+    ]  # fmt: skip
     # A cursor beyond the database's 64-bit ids is refused up front, not an OverflowError.
     huge = client.get(f"/api/runs/{run}/events", params={"after": f"{10**23}.0.x"})
     assert huge.status_code == 422 and "after: String should match" in huge.json()["detail"]

@@ -42,7 +42,7 @@ CLIENT = textwrap.dedent(
     step, deadline = 0, time.time() + 120
     while not os.path.exists(stop) and time.time() < deadline:
         run.log({"train/spl": min(1.0, step / 100), "my/loss": 1 / (1 + step),
-                 "my/acc": step / 400}, step=step * 64)
+                 "my/acc": step / 400, "my/acc, top-1": step / 800}, step=step * 64)
         if run.id is not None and not os.path.exists(ready):
             with open(ready + ".tmp", "w") as f:
                 f.write(str(run.id))
@@ -144,6 +144,9 @@ def test_a_client_run_is_charted_live_with_its_own_keys(imported, browser, tmp_p
         page.wait_for_selector(f"{loss} canvas")
         page.wait_for_selector('.panel-group[data-prefix="my"] #chart-my-acc canvas')
         page.wait_for_selector('.panel-group[data-prefix="train"] #chart-train-spl canvas')
+        # A key with a comma and a space is fetched and charted as any other.
+        odd = '.panel-group[data-prefix="my"] .chart-card[data-key="my/acc, top-1"]'
+        page.wait_for_selector(f"{odd} canvas")
         assert page.locator(f"{loss} .u-title").inner_text() == "my/loss"
         assert page.locator(loss).get_attribute("data-x-label") == "step"
         # New points arrive over the run's stream while the page stays open.
@@ -176,6 +179,9 @@ def test_a_client_run_is_charted_live_with_its_own_keys(imported, browser, tmp_p
             f"document.querySelector('#chart-my-loss').dataset.points === "
             f"'{stored.json()['series'][0]['count']}'"
         )
+        stored = httpx.get(f"{base}/api/runs/{run_id}/metrics", params={"key": "my/acc, top-1"})
+        (series,) = stored.json()["series"]
+        assert series["count"] == int(page.locator(odd).get_attribute("data-points")) > 1
         page_text = page.locator("body").inner_text()
         assert "NaN" not in page_text and "null" not in page_text
     finally:

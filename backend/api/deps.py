@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import hmac
+from collections.abc import Sequence
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request
+from pydantic import StringConstraints
 
 from ..inputs import check_data_folder
 from ..settings import Settings
@@ -69,3 +71,29 @@ def check_client_configs(configs, settings: Settings) -> None:
     """Configs from API clients name no paths outside AVNAV_DATA (``soundspaces:<root>``)."""
     for config in configs:
         check_data_folder(config, settings.data_dir)
+
+
+# Metric keys in a query. `keys=a,b` reads well in a link, but a key may hold a comma or a
+# space (any script logs what it likes; a TensorBoard tag "Train/Episode Reward" is stored as
+# it is): `key=...` once per key takes any stored key.
+MAX_KEY = 100  # the metric_points key column
+MAX_KEYS = 32  # keys a request may name (a run page asks for its panels' keys in one)
+# Any text but NUL, which Postgres' text cannot hold (a query could send %00).
+MetricKey = Annotated[
+    str, StringConstraints(min_length=1, max_length=MAX_KEY, pattern=r"^[^\x00]+$")
+]
+
+
+def named_keys(
+    keys: str | None, key: list[str], most: int, default: Sequence[str] = ()
+) -> list[str]:
+    """The keys a request names, ``keys`` (comma-separated) then each ``key``, once each: 1 to
+    ``most`` of them (``default`` when it names none); a conflict (409) otherwise."""
+    names = list(dict.fromkeys([*(keys.split(",") if keys else []), *key])) or list(default)
+    if not names:
+        raise HTTPException(
+            409, "name the metric keys: keys=a,b, or key=... once per key (any key, commas too)"
+        )
+    if len(names) > most:
+        raise HTTPException(409, f"{len(names)} metric keys: at most {most} in one request")
+    return names

@@ -302,8 +302,9 @@ export interface paths {
   "/api/runs/{run_id}/metrics": {
     /**
      * Metrics
-     * @description Series of ``keys`` along ``axis``; over ``max_points`` points a series is bucketed,
-     * each bucket giving its mean and its min and max (so spikes survive downsampling).
+     * @description Series of ``keys`` and each ``key`` (1 to 32 in all, else 409) along ``axis``; over
+     * ``max_points`` points a series is bucketed, each bucket giving its mean and its min and
+     * max (so spikes survive downsampling).
      */
     get: operations["metrics_api_runs__run_id__metrics_get"];
   };
@@ -3430,8 +3431,10 @@ export interface operations {
       query: {
         /** @description comma-separated run ids */
         runs: string;
-        /** @description curves: up to 6 keys */
-        keys?: string;
+        /** @description curves: up to 6 keys (val/spl) */
+        keys?: string | null;
+        /** @description curves: a key, once per key (any key) */
+        key?: string[];
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
         /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
@@ -3527,8 +3530,10 @@ export interface operations {
       query: {
         /** @description comma-separated run ids */
         runs: string;
-        /** @description curves: up to 6 keys */
-        keys?: string;
+        /** @description curves: up to 6 keys (val/spl) */
+        keys?: string | null;
+        /** @description curves: a key, once per key (any key) */
+        key?: string[];
         axis?: "update" | "env_steps";
         band?: "std" | "ci95";
         /** @description a column (3.3 in) or the page (7 in) of a two-column paper */
@@ -5256,8 +5261,10 @@ export interface operations {
   run_events_api_runs__run_id__events_get: {
     parameters: {
       query?: {
-        /** @description only these metric keys */
+        /** @description only these metric keys: a,b */
         keys?: string | null;
+        /** @description only this metric key, once per key (any key) */
+        key?: string[];
         /** @description which episodes to send */
         episodes?: "all" | "eval" | "train" | "none";
         /** @description start after this cursor (Last-Event-ID wins) */
@@ -5549,14 +5556,17 @@ export interface operations {
   };
   /**
    * Metrics
-   * @description Series of ``keys`` along ``axis``; over ``max_points`` points a series is bucketed,
-   * each bucket giving its mean and its min and max (so spikes survive downsampling).
+   * @description Series of ``keys`` and each ``key`` (1 to 32 in all, else 409) along ``axis``; over
+   * ``max_points`` points a series is bucketed, each bucket giving its mean and its min and
+   * max (so spikes survive downsampling).
    */
   metrics_api_runs__run_id__metrics_get: {
     parameters: {
-      query: {
-        /** @description 1 to 32 metric keys, a,b */
-        keys: string;
+      query?: {
+        /** @description metric keys: a,b */
+        keys?: string | null;
+        /** @description a metric key, once per key: any key (commas, spaces) */
+        key?: string[];
         axis?: "update" | "env_steps";
         /** @description first step (inclusive) */
         start?: number | null;

@@ -67,12 +67,15 @@ export function setToken(token: string): void {
   }
 }
 
-type Query = Record<string, string | number | boolean | null | undefined>;
+type Scalar = string | number | boolean | null | undefined;
+/** A query's parameters; a list is the parameter once per item (`key=a&key=b`). */
+type Query = Record<string, Scalar | readonly string[]>;
 
 export function withQuery(path: string, query: Query = {}): string {
   const params = new URLSearchParams();
   for (const [k, v] of Object.entries(query)) {
-    if (v !== undefined && v !== null && v !== "") params.set(k, String(v));
+    if (Array.isArray(v)) for (const item of v) params.append(k, item);
+    else if (v !== undefined && v !== null && v !== "") params.set(k, String(v));
   }
   // Commas and slashes are fine in a query: "runs=1,2&keys=val/spl" reads better in links.
   const text = params.toString().replace(/%2C/gi, ",").replace(/%2F/gi, "/");
@@ -161,7 +164,8 @@ export const api = {
   runLog: (id: number, offset: number) => get<RunLog>(`/api/runs/${id}/log`, { offset }),
   metricKeys: (id: number) => get<string[]>(`/api/runs/${id}/metrics/keys`),
   metrics: (id: number, keys: string[], axis: Axis = "update", maxPoints = 2000) =>
-    get<Metrics>(`/api/runs/${id}/metrics`, { keys: keys.join(","), axis, max_points: maxPoints }),
+    // `key` once per key: a key may hold a comma or a space (a script's, an imported log's).
+    get<Metrics>(`/api/runs/${id}/metrics`, { key: keys, axis, max_points: maxPoints }),
 
   episodes: (id: number, query: Query) => get<EpisodePage>(`/api/runs/${id}/episodes`, query),
   floorPlan: (id: number, scene: string) => once<FloorPlan>(`/api/runs/${id}/scenes/${encodeURIComponent(scene)}/plan`),

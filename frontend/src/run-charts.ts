@@ -58,10 +58,8 @@ export function prefixOf(key: string): string {
   return i < 0 ? "other" : key.slice(0, i);
 }
 
-/** Keys a metrics request takes at once (backend/api/routers/metrics.py MAX_KEYS). */
+/** Keys a metrics request takes at once (backend/api/deps.py MAX_KEYS). */
 const MAX_KEYS = 32;
-/** What a key in a metrics request cannot hold (the endpoint's pattern: no comma or space). */
-const UNASKABLE = /[, ]/;
 
 export interface RunCharts extends Panel {
   /** Fetches the series (once, before the stream is opened); resolves to the stream cursor. */
@@ -181,7 +179,6 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
     if (live.length) mergePoints(series.get(key)!, live);
     fillAdder();
     if (!loaded) return; // load() fetches every panel's series
-    if (UNASKABLE.test(key)) return; // live points only
     try {
       const metrics = await api.metrics(runId, [key], "update", 2000);
       const fetched = metrics.series.find((x) => x.key === key);
@@ -255,7 +252,7 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
       const chart = charts.get(key);
       if (chart && s) {
         chart.setData([s.x, ema(s.y, smooth, s.x), s.yMin, s.yMax]);
-        chart.setNote(s.x.length ? null : UNASKABLE.test(key) ? "only new points (a key with a comma or space cannot be fetched)" : "no points yet");
+        chart.setNote(s.x.length ? null : "no points yet");
         chart.el.classList.toggle("downsampled", s.downsampled);
         chart.el.dataset.points = String(s.x.length); // what is drawn, for tests and a11y tools
         const smoothed = ema(s.y, smooth, s.x);
@@ -282,9 +279,8 @@ export function runCharts(runId: number, grid: HTMLElement, betasEl: HTMLElement
   /** The series of ``keys``, MAX_KEYS a request; the earliest cursor of the answers. */
   async function fetchSeries(keys: string[]): Promise<string> {
     const cursors: string[] = [];
-    const askable = keys.filter((k) => !UNASKABLE.test(k));
     // No key to ask (a run that logged nothing yet): one request all the same, for the cursor.
-    for (const part of askable.length ? chunks(askable, MAX_KEYS) : [[BETA_KEYS[0]]]) {
+    for (const part of keys.length ? chunks(keys, MAX_KEYS) : [[BETA_KEYS[0]]]) {
       const metrics: Metrics = await api.metrics(runId, part, "update", 2000);
       cursors.push(metrics.cursor);
       for (const s of metrics.series) if (series.has(s.key)) series.set(s.key, fromResponse(s));

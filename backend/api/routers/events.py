@@ -28,7 +28,7 @@ from fastapi.sse import KEEPALIVE_COMMENT, format_sse_event
 
 from ... import queries
 from ...store import Store
-from ..deps import CURSOR, MAX_ID, RunId, get_store
+from ..deps import CURSOR, MAX_ID, MAX_KEYS, MetricKey, RunId, get_store
 from ..feeds import Feeds, to_json
 from ..schemas import RunOut
 from .runs import get_run
@@ -119,14 +119,18 @@ async def run_events(
     request: Request,
     store: Store = Depends(get_store),
     start: tuple[int, int, str] = Depends(stream_start),
-    keys: str | None = Query(None, max_length=2000, description="only these metric keys"),
+    keys: str | None = Query(None, max_length=2000, description="only these metric keys: a,b"),
+    key: list[MetricKey] = Query(
+        [], max_length=MAX_KEYS, description="only this metric key, once per key (any key)"
+    ),
     episodes: Literal["all", "eval", "train", "none"] = Query(
         "all", description="which episodes to send"
     ),
 ) -> StreamingResponse:
     """``after`` (or ``Last-Event-ID``) skips what a client already has, e.g. the cursor
     ``<last_point_id>.<last episode id>.`` of a /metrics and /episodes fetch."""
-    key_set = {k.strip() for k in keys.split(",") if k.strip()} if keys else None
+    key_set = {k.strip() for k in keys.split(",") if k.strip()} if keys else set()
+    key_set = (key_set | set(key)) or None  # None: every key
     kind = None if episodes in ("all", "none") else episodes
 
     group = (frozenset(key_set) if key_set is not None else None, episodes)

@@ -6,14 +6,18 @@ from fastapi import APIRouter, Depends, Query
 
 from ... import queries
 from ...store import Store
-from ..deps import RunId, get_store
+from ..deps import MAX_KEYS, MetricKey, RunId, get_store, named_keys
 from ..schemas import Axis, Metrics, Series
 from .runs import get_run
 
 router = APIRouter(prefix="/api/runs", tags=["metrics"])
-MAX_KEYS = 32
-# Metric keys hold no comma or space ("val/spl"): 1 to MAX_KEYS of them, as the pattern says.
+# `keys`: keys without a comma or a space ("val/spl,loss/value"), as the pattern says; `key`
+# (repeated) takes any key. 1 to MAX_KEYS of them in all.
 KEY_LIST = rf"^[^, ]+(,[^, ]+){{0,{MAX_KEYS - 1}}}$"
+KEYS = Query(None, max_length=2000, pattern=KEY_LIST, description="metric keys: a,b")
+KEY = Query(
+    [], max_length=MAX_KEYS, description="a metric key, once per key: any key (commas, spaces)"
+)
 
 
 @router.get("/{run_id}/metrics/keys", response_model=list[str])
@@ -26,18 +30,18 @@ def metric_keys(run_id: RunId, store: Store = Depends(get_store)):
 def metrics(
     run_id: RunId,
     store: Store = Depends(get_store),
-    keys: str = Query(
-        ..., max_length=2000, pattern=KEY_LIST, description=f"1 to {MAX_KEYS} metric keys, a,b"
-    ),
+    keys: str | None = KEYS,
+    key: list[MetricKey] = KEY,
     axis: Axis = "update",
     start: float | None = Query(None, ge=-1e18, le=1e18, description="first step (inclusive)"),
     end: float | None = Query(None, ge=-1e18, le=1e18, description="last step (inclusive)"),
     max_points: int = Query(2000, ge=2, le=100_000),
 ):
-    """Series of ``keys`` along ``axis``; over ``max_points`` points a series is bucketed,
-    each bucket giving its mean and its min and max (so spikes survive downsampling)."""
+    """Series of ``keys`` and each ``key`` (1 to 32 in all, else 409) along ``axis``; over
+    ``max_points`` points a series is bucketed, each bucket giving its mean and its min and
+    max (so spikes survive downsampling)."""
     get_run(store, run_id)
-    names = keys.split(",")
+    names = named_keys(keys, key, MAX_KEYS)
     # Read first: a stream started from here may repeat a point, never skip one.
     cursor = queries.last_point_id(store)
     episodes = queries.last_episode_id(store)

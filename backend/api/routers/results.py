@@ -13,7 +13,7 @@ from trainer import stats
 from ... import aggregate, export, export_paired, paper, study
 from ...models import Run
 from ...store import Store
-from ..deps import get_store
+from ..deps import MetricKey, get_store, named_keys
 from ..schemas import Axis, ComparisonOut, CurvesOut, FamilyOut, ResultsTableOut
 from .runs import run_ids, runs_by_ids
 
@@ -27,6 +27,7 @@ BlankMode = Literal["shuffle", "mean", "zero"]
 RUNS = run_ids()
 # Metric keys or episode ids, comma-separated: no blanks, no spaces (as metrics.py's keys).
 WORDS = "[^, ]+(,[^, ]+)*"
+CURVE_KEYS = 6  # panels of a curves figure
 MOST_DRAWN = 16  # runs a trajectory grid draws (columns)
 SPLIT = Query("test", description="test: each run's best val checkpoint (the protocol)")
 BLANK_MODE = Query(None, description="probe: what replaced the input (default: as stored)")
@@ -251,8 +252,11 @@ class FigureQuery:
     """What a figure export takes (the figure and its caption the same)."""
 
     runs: str = RUNS
-    keys: str = Query(
-        "val/spl", max_length=500, pattern=f"^{WORDS}$", description="curves: up to 6 keys"
+    keys: str | None = Query(
+        None, max_length=500, pattern=f"^{WORDS}$", description="curves: up to 6 keys (val/spl)"
+    )
+    key: list[MetricKey] = Query(
+        [], max_length=CURVE_KEYS, description="curves: a key, once per key (any key)"
     )
     axis: Axis = "update"
     band: Band = "std"
@@ -283,7 +287,7 @@ def _figure(store: Store, name: str, q: FigureQuery) -> export.Figure:
     # (no CRFN run for betas, no episode of theirs, ...): a 409.
     try:
         if name == "curves":
-            names = q.keys.split(",")[:6]
+            names = named_keys(q.keys, q.key, CURVE_KEYS, default=["val/spl"])
             view = export.PlotView(q.mode == "runs", (q.x_min, q.x_max), (q.y_min, q.y_max),
                                    q.y_log)  # fmt: skip
             return export.curves_figure(

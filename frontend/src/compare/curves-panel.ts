@@ -171,7 +171,7 @@ export function curvesPanel(box: HTMLElement, ctx: CurvesContext): Panel {
     // smoothing, one curve per run or seed groups, the x range zoomed to, the y range and scale.
     const shown = chart?.view();
     const curvesView = {
-      keys: v.key,
+      key: [v.key], // any key: one with a comma or a space too
       mode: v.mode,
       x_min: shown?.x?.[0],
       x_max: shown?.x?.[1],
