@@ -47,10 +47,12 @@ HISTORY = 1000
 
 @dataclass(frozen=True)
 class Expected:
-    """A run's expected duration: the median of ``runs`` finished runs, or unknown."""
+    """A run's expected duration: the median of ``runs`` finished runs, or unknown; with
+    ``projected``, of ``runs`` running runs' own projections (seconds trained plus ETA)."""
 
     seconds: float | None = None
     runs: int = 0
+    projected: bool = False
 
 
 # A field a stored config lacks (saved before the field existed) had its default.
@@ -67,21 +69,34 @@ def _work(config: dict, any_precision: bool = False) -> tuple:
 class Durations:
     """What finished runs took, by the work they did: ``finished`` is (config, seconds), oldest
     first. A finished run's config holds the precision it trained in, so a queued run's
-    "auto" (resolved when it starts, from the machine) matches any precision."""
+    "auto" (resolved when it starts, from the machine) matches any precision.
 
-    def __init__(self, finished: list[tuple[dict, float]]):
-        self._same: dict[tuple, list[float]] = defaultdict(list)
-        self._any_precision: dict[tuple, list[float]] = defaultdict(list)
-        for config, seconds in finished:
-            self._same[_work(config)].append(seconds)
-            self._any_precision[_work(config, any_precision=True)].append(seconds)
+    ``running`` (config, seconds trained so far + its ETA) times a work no finished run did:
+    a study queued as N runs of one work has a forecast from its first run's ETA on, not only
+    once that run has finished (said as ``projected``)."""
+
+    def __init__(self, finished: list[tuple[dict, float]], running=()):
+        self._tables = [self._index(finished), self._index(running)]
+
+    @staticmethod
+    def _index(timed) -> tuple[dict, dict]:
+        same: dict[tuple, list[float]] = defaultdict(list)
+        any_precision: dict[tuple, list[float]] = defaultdict(list)
+        for config, seconds in timed:
+            same[_work(config)].append(seconds)
+            any_precision[_work(config, any_precision=True)].append(seconds)
+        return same, any_precision
 
     def expected(self, config: dict) -> Expected:
-        """The median duration of the latest finished runs that did the work of ``config``."""
+        """The median duration of the latest finished runs that did the work of ``config``;
+        if none, of the running runs' projections."""
         auto = config.get("precision") == "auto"
-        table = self._any_precision if auto else self._same
-        latest = table.get(_work(config, any_precision=auto), [])[-RECENT:]
-        return Expected(statistics.median(latest), len(latest)) if latest else Expected()
+        for projected, (same, any_precision) in enumerate(self._tables):
+            table = any_precision if auto else same
+            latest = table.get(_work(config, any_precision=auto), [])[-RECENT:]
+            if latest:
+                return Expected(statistics.median(latest), len(latest), bool(projected))
+        return Expected()
 
 
 @dataclass(frozen=True)
@@ -184,17 +199,25 @@ def forecast(store: Store, heartbeat_timeout: float, extra: Sequence[dict] = ())
     A running run whose heartbeat is older than ``heartbeat_timeout`` lost its worker: one
     will queue it again, and it waits in its id's turn (unless it was asked to cancel: then
     it ends there). A live run asked to cancel is done."""
-    timings = Durations([(config, seconds) for config, seconds, _ in durations(store)])
     stale = utcnow() - timedelta(seconds=heartbeat_timeout)
     with store.read() as s:
         rows = s.execute(
             select(Run.id, Run.status, Run.config, Run.eta_seconds, Run.progress,
-                   Run.heartbeat_at, Run.cancel_requested)
+                   Run.heartbeat_at, Run.cancel_requested, Run.trained_seconds)
             .where(Run.status.in_(("running", "queued")))
             .order_by(Run.id)
         ).all()  # fmt: skip
+    # A live run's own projection of its whole duration: what it trained plus its ETA.
+    projections = [
+        (config, (trained or 0.0) + eta)
+        for _, status, config, eta, _, beat, cancelling, trained in rows
+        if status == "running" and eta is not None and not cancelling
+        and beat is not None and beat >= stale
+    ]  # fmt: skip
+    finished = [(config, seconds) for config, seconds, _ in durations(store)]
+    timings = Durations(finished, projections)
     runs = []
-    for run_id, status, config, eta, progress, beat, cancelling in rows:
+    for run_id, status, config, eta, progress, beat, cancelling, _ in rows:
         alive = status == "running" and beat is not None and beat >= stale
         if cancelling and not alive:
             continue  # its worker died: it is marked cancelled, never trained again

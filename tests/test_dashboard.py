@@ -713,7 +713,7 @@ def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path
 
     url = f"sqlite:///{tmp_path / 'lifecycle.db'}"
     store = Store(url)
-    a, b = store.create_runs([preset_config("smoke", seed=s) for s in range(2)])
+    a, b = store.create_runs([preset_config("smoke"), preset_config("smoke", fusion="concat")])
     store.finish(a, "failed", error="boom")
     store.finish(b, "cancelled")
     with serving(url) as base:
@@ -723,6 +723,8 @@ def test_run_lifecycle_resume_archive_delete_from_the_run_page(browser, tmp_path
         page.wait_for_selector('#run-status[data-status="queued"]')
         assert store.get_run(a).status == "queued"
         page.goto(f"{base}/#/run/{b}")
+        # A concat run learns no modality weights: the card says so, naming its method once.
+        assert page.locator("#chart-betas").inner_text().endswith("this run uses AV-Nav (concat).")
         page.click("#archive-run")
         page.wait_for_function(
             "document.querySelector('#archive-run')?.textContent === 'Unarchive'"

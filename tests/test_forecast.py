@@ -139,6 +139,29 @@ def test_a_resumed_run_is_timed_by_what_it_trained_not_by_its_wait(store_only):
     assert queued.expected == Expected(900.0, 1) and queued.done_in == 900.0
 
 
+def test_a_study_s_queued_runs_are_timed_by_its_first_run_still_training(client, store: Store):
+    """Six runs of one work queued at once: none has finished, but the first one training
+    projects its duration (what it trained plus its ETA), and that times the others."""
+    first, second, third, other = store.create_runs(
+        [preset_config("smoke", seed=s) for s in (0, 1, 2)]
+        + [preset_config("smoke", num_updates=7)]  # another work: nothing to time it by
+    )
+    assert store.claim("w1").id == first
+    store.heartbeat(first, "w1", trained_seconds=600.0, eta_seconds=1800.0, progress=0.25)
+    store.worker_alive("w1", max_parallel=1)
+    got = {r.id: r for r in forecast(store, heartbeat_timeout=60).runs}
+    assert got[second].expected == Expected(2400.0, 1, projected=True)
+    assert (got[second].starts_in, got[second].done_in) == (1800.0, 4200.0)
+    assert got[third].done_in == 6600.0 and got[other].expected == Expected()
+    queued = {r["id"]: r for r in client.get("/api/queue").json()["runs"]}
+    assert queued[second]["expected_projected"] is True and queued[second]["expected_from"] == 1
+    assert queued[other]["expected_seconds"] is None and not queued[other]["expected_projected"]
+    # Once a run of that work has finished, what it took times the others, not the projection.
+    finished_like(store, [1000.0])
+    got = {r.id: r for r in forecast(store, heartbeat_timeout=60).runs}
+    assert got[second].expected == Expected(1000.0, 1)
+
+
 @pytest.fixture
 def store_only(settings):
     from backend.settings import load_settings
@@ -164,7 +187,8 @@ def test_the_api_and_the_cli_say_when_the_queue_is_done(client, store: Store, ca
     assert list(by_id) == [running, a, b]
     assert by_id[a] == {
         "id": a, "status": "queued", "expected_seconds": pytest.approx(1200.0),
-        "expected_from": 3, "starts_in_seconds": None, "done_in_seconds": None,
+        "expected_from": 3, "expected_projected": False, "starts_in_seconds": None,
+        "done_in_seconds": None,
     }  # fmt: skip
 
     store.worker_alive("w1", max_parallel=1)
@@ -203,6 +227,7 @@ def test_a_sweep_s_dry_run_says_how_long_its_runs_should_take(client, store: Sto
     # Two of its four runs are of the finished runs' length (1,200 s); two are one update longer.
     assert out["estimate"] == {
         "timed": 2, "shortest_seconds": 1200.0, "longest_seconds": 1200.0, "timed_from": 3,
+        "projected": False,
         "work_seconds": None, "ahead": 1, "slots": 1, "done_in_seconds": None,
     }  # fmt: skip
     same = {**body, "grid": {}, "seeds": 3}

@@ -239,6 +239,9 @@ class SweepEstimate(Out):
     shortest_seconds: float | None = Field(description="the quickest timed run's duration")
     longest_seconds: float | None = Field(description="the slowest timed run's duration")
     timed_from: int = Field(description="finished runs the fewest-timed run's median is of")
+    projected: bool = Field(
+        False, description="some runs are timed by running runs' projections (their ETA)"
+    )
     work_seconds: float | None = Field(description="all its runs' durations added up")
     ahead: int = Field(description="runs queued or running before it")
     slots: int = Field(description="runs the live workers take at once")
@@ -446,6 +449,11 @@ class RunForecastOut(Out):
         " setting and precision; any fusion, seed or sound split); null: none has"
     )
     expected_from: int = Field(description="how many finished runs that median is of")
+    expected_projected: bool = Field(
+        False,
+        description="no finished run did its work: expected_seconds is the median of what"
+        " expected_from running runs of its work project (seconds trained plus their ETA)",
+    )
     starts_in_seconds: float | None = Field(
         description="0 for a running run; null while no worker is alive or the slot it waits"
         " for is held by a run of unknown length"

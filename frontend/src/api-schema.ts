@@ -175,8 +175,8 @@ export interface paths {
     /**
      * Queue
      * @description The running runs (their own ETA) and the queued ones (each the median wall-clock of the
-     * latest finished runs that did the same work), laid onto the live workers' slots oldest
-     * first.
+     * latest finished runs that did the same work, or else of the running ones' projections),
+     * laid onto the live workers' slots oldest first.
      */
     get: operations["queue_api_queue_get"];
   };
@@ -1649,6 +1649,12 @@ export interface components {
        */
       expected_from: number;
       /**
+       * Expected Projected
+       * @description no finished run did its work: expected_seconds is the median of what expected_from running runs of its work project (seconds trained plus their ETA)
+       * @default false
+       */
+      expected_projected: boolean;
+      /**
        * Expected Seconds
        * @description its whole duration: the median of what the latest finished runs that did the same work here took (as many updates, envs and evaluations, the same device setting and precision; any fusion, seed or sound split); null: none has
        */
@@ -1993,6 +1999,12 @@ export interface components {
        * @description the slowest timed run's duration
        */
       longest_seconds: number | null;
+      /**
+       * Projected
+       * @description some runs are timed by running runs' projections (their ETA)
+       * @default false
+       */
+      projected: boolean;
       /**
        * Shortest Seconds
        * @description the quickest timed run's duration
@@ -4173,8 +4185,8 @@ export interface operations {
   /**
    * Queue
    * @description The running runs (their own ETA) and the queued ones (each the median wall-clock of the
-   * latest finished runs that did the same work), laid onto the live workers' slots oldest
-   * first.
+   * latest finished runs that did the same work, or else of the running ones' projections),
+   * laid onto the live workers' slots oldest first.
    */
   queue_api_queue_get: {
     responses: {

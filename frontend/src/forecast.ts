@@ -20,8 +20,13 @@ export function clock(seconds: number, now: Date = new Date()): string {
 /** How long a queued run should take, and from what: "it should take ~1h 37m: the median of 4 finished runs of its length …". */
 export function expectedText(run: RunForecast): string {
   if (run.expected_seconds === null) return "no finished run here did the same work, so there is nothing to time it by";
+  const same = "(as many updates, envs and evaluations; any fusion, seed or sound split)";
+  if (run.expected_projected) {
+    const runs = run.expected_from === 1 ? "1 run of its length still training projects" : `${run.expected_from} runs of its length still training project (the median)`;
+    return `it should take ~${duration(run.expected_seconds)}: what ${runs} from its time so far and its ETA ${same}; no finished run here did the same work yet`;
+  }
   const runs = run.expected_from === 1 ? "1 finished run" : `the median of ${run.expected_from} finished runs`;
-  return `it should take ~${duration(run.expected_seconds)}: ${runs} of its length (as many updates, envs and evaluations; any fusion, seed or sound split)`;
+  return `it should take ~${duration(run.expected_seconds)}: ${runs} of its length ${same}`;
 }
 
 /** A queued run's ETA cell: when it should be done (from now), and its tooltip. */
@@ -69,6 +74,8 @@ export function sweepEstimateText(e: SweepEstimate, planned: number, now: Date =
     Math.round(e.shortest_seconds) === Math.round(e.longest_seconds) ? `~${duration(e.longest_seconds)}` : `~${duration(e.shortest_seconds)} to ${duration(e.longest_seconds)}`;
   const from = e.timed_from === 1 ? "1 finished run" : `the median of ${e.timed_from}${each.includes(" to ") ? " or more" : ""} finished runs`;
   let text = e.timed === planned ? `Measured here: ${each} per run (${from} of its length)` : `Measured here for ${int(e.timed)} of ${int(planned)} runs: ${each} each (${from} of their length; the others have none yet)`;
+  // A work no finished run did is timed by the runs of it still training (their ETA).
+  if (e.projected) text = text.replace("Measured here", "Projected from the runs still training here").replace(/finished runs?/, (m) => `finished or running run${m.endsWith("s") ? "s" : ""}`);
   if (planned > 1 && e.work_seconds !== null) text += `, ~${duration(e.work_seconds)} for all ${int(planned)}`;
   const ahead = e.ahead ? `, after ${int(e.ahead)} run${e.ahead === 1 ? "" : "s"} ahead` : "";
   if (!e.slots) return `${text} · no worker is alive to take them${ahead ? ` (${int(e.ahead)} ahead)` : ""}.`;

@@ -7,6 +7,7 @@ const run = (id: number, fields: Partial<RunForecast> = {}): RunForecast => ({
   status: "queued",
   expected_seconds: 5841,
   expected_from: 4,
+  expected_projected: false,
   starts_in_seconds: 5400,
   done_in_seconds: 11241,
   ...fields,
@@ -22,6 +23,13 @@ describe("a queued run's ETA", () => {
     expect(eta.tip).toBe("done about 07:07 today: it starts in ~1h 30m; it should take ~1h 37m: the median of 4 finished runs of its length (as many updates, envs and evaluations; any fusion, seed or sound split)");
     expect(queuedEta(run(2, { expected_from: 1, starts_in_seconds: 0, done_in_seconds: 60, expected_seconds: 60 }), NOW).tip).toBe(
       "done about 04:01 today: it starts as soon as a worker takes it; it should take ~1m 0s: 1 finished run of its length (as many updates, envs and evaluations; any fusion, seed or sound split)",
+    );
+  });
+  it("is timed by a run of its length still training when none has finished", () => {
+    const eta = queuedEta(run(5, { expected_projected: true, expected_from: 1 }), NOW);
+    expect(eta.text).toBe("~3h 7m");
+    expect(eta.tip).toBe(
+      "done about 07:07 today: it starts in ~1h 30m; it should take ~1h 37m: what 1 run of its length still training projects from its time so far and its ETA (as many updates, envs and evaluations; any fusion, seed or sound split); no finished run here did the same work yet",
     );
   });
   it("is a dash, with why, when nothing can time it or no worker will take it", () => {
@@ -60,7 +68,7 @@ describe("the queue's line", () => {
 
 describe("a sweep's estimate before it is queued", () => {
   const est = (fields: Partial<SweepEstimate> = {}): SweepEstimate => ({
-    timed: 6, shortest_seconds: 5820, longest_seconds: 5820, timed_from: 5, work_seconds: 6 * 5820,
+    timed: 6, shortest_seconds: 5820, longest_seconds: 5820, timed_from: 5, projected: false, work_seconds: 6 * 5820,
     ahead: 9, slots: 1, done_in_seconds: 6 * 5820 + 50000, ...fields,
   });
   it("says what each run should take, from what, and when all are done after the queue ahead", () => {
@@ -69,6 +77,11 @@ describe("a sweep's estimate before it is queued", () => {
     );
     expect(sweepEstimateText(est({ timed: 1, timed_from: 1, work_seconds: 5820, ahead: 0, done_in_seconds: 5820 }), 1, NOW)).toBe(
       "Measured here: ~1h 37m per run (1 finished run of its length) · all done in ~1h 37m (about 05:37 today), on 1 worker slot.",
+    );
+  });
+  it("says when its runs are timed by runs still training (their ETA), none having finished", () => {
+    expect(sweepEstimateText(est({ projected: true, timed_from: 1 }), 6, NOW)).toBe(
+      "Projected from the runs still training here: ~1h 37m per run (1 finished or running run of its length), ~9h 42m for all 6 · all done in ~23h 35m (about 03:35 tomorrow), after 9 runs ahead, on 1 worker slot.",
     );
   });
   it("says which runs it could not time, and when no worker will take them", () => {

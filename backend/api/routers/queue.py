@@ -16,8 +16,8 @@ router = APIRouter(prefix="/api", tags=["runs"])
 @router.get("/queue", response_model=QueueOut)
 def queue(store: Store = Depends(get_store), settings: Settings = Depends(get_settings)):
     """The running runs (their own ETA) and the queued ones (each the median wall-clock of the
-    latest finished runs that did the same work), laid onto the live workers' slots oldest
-    first."""
+    latest finished runs that did the same work, or else of the running ones' projections),
+    laid onto the live workers' slots oldest first."""
     plan = forecast(store, settings.heartbeat_timeout)
     return {
         "slots": plan.slots,
@@ -27,6 +27,7 @@ def queue(store: Store = Depends(get_store), settings: Settings = Depends(get_se
                 "status": r.status,
                 "expected_seconds": r.expected.seconds,
                 "expected_from": r.expected.runs,
+                "expected_projected": r.expected.projected,
                 "starts_in_seconds": r.starts_in,
                 "done_in_seconds": r.done_in,
             }

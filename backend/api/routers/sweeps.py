@@ -53,6 +53,7 @@ def estimate_sweep(store: Store, settings: Settings, configs: list[dict]) -> Swe
         shortest_seconds=min(seconds, default=None),
         longest_seconds=max(seconds, default=None),
         timed_from=min((e.runs for e in timed), default=0),
+        projected=any(e.projected for e in timed),
         work_seconds=sum(seconds) if len(timed) == len(mine) else None,
         ahead=len(plan.runs) - len(mine),
         slots=plan.slots,

@@ -70,7 +70,9 @@ export function mountRun(root: HTMLElement, id: number): () => void {
     const external = isExternal(r);
 
     if (!r.learns_betas && !external) {
-      betas.append(empty(`Only CRFN's fusion controller learns modality weights; this run uses ${r.method} (${fusion}).`));
+      // The method's label may already name the fusion ("AV-Nav (concat)"): say it once.
+      const method = r.method.includes(fusion) ? r.method : `${r.method} (${fusion})`;
+      betas.append(empty(`Only CRFN's fusion controller learns modality weights; this run uses ${method}.`));
     }
     const notes = notesPanel(r, (fresh) => {
       if (disposed || !run) return;
