@@ -575,6 +575,10 @@ def test_compare_page_shows_a_paired_verdict(browser, tmp_path):
             "document.querySelector('#paired-verdict')?.textContent.includes('test SNA')"
         )
         shot(page, "compare-paired")
+        # The concat runs alone learn no modality weights: no β figure is offered for them.
+        page.goto(f"{base}/#/compare?runs=4,5,6")
+        page.wait_for_selector('a.export[data-name="curves"]')
+        assert page.locator('a.export[data-name="betas"]').count() == 0
         context.close()
         assert not errors, errors
 

@@ -190,9 +190,11 @@ export function curvesPanel(box: HTMLElement, ctx: CurvesContext): Panel {
       h("span", { class: "exports-label" }, "Export figure:"),
       h("span", { class: "muted" }, `curves (${v.key || "—"})`),
       ...["pdf", "svg", "png", "csv"].map((f) => fig("curves", f)),
-      h("span", { class: "muted" }, "β weights"),
-      ...["pdf", "svg", "png", "csv"].map((f) => fig("betas", f)),
     );
+    // The β figure draws the runs whose fusion learns modality weights: none, no figure.
+    if (runs.some((r) => r.learns_betas)) {
+      figureExports.append(h("span", { class: "muted" }, "β weights"), ...["pdf", "svg", "png", "csv"].map((f) => fig("betas", f)));
+    }
   }
 
   renderControls(keys);
