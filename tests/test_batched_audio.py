@@ -26,8 +26,19 @@ def reference(ds, scene_id: str, goal: int, sound: str, node: int, heading: int)
     return binaural_spectrogram(binaural_audio(clip, rir, ds.fs))[0]
 
 
+@pytest.fixture(params=["numpy", "torch"])
+def audio(request):
+    """The sound's part on numpy and scipy (the default), or in torch (a run on CUDA sets the
+    device; "cpu" runs the same code here)."""
+    from trainer.sim import batched_audio
+
+    batched_audio.use_device(None if request.param == "numpy" else "cpu")
+    yield request.param
+    batched_audio.use_device(None)
+
+
 @pytest.mark.parametrize("family", ["tiny", "replica-like", "mp3d-like"])
-def test_batched_first_visits_equal_the_per_observation_path_on_200_poses(fresh, family):
+def test_batched_first_visits_equal_the_per_observation_path_on_200_poses(fresh, audio, family):
     core = AudioGoalCore(dataset=family, split="val", sounds="unheard", visual="none")
     ds = core.dataset
     rng = np.random.default_rng(41)
@@ -48,7 +59,7 @@ def test_batched_first_visits_equal_the_per_observation_path_on_200_poses(fresh,
     for (table, node, heading), pose in zip(jobs, poses, strict=True):
         got = table.arrays["spectrogram"][node, heading]
         worst = max(worst, float(np.abs(got - reference(ds, *pose)).max()))
-    assert worst < 1e-4  # log1p units; in practice the same numbers (0.0)
+    assert worst < 1e-4  # log1p units; numpy: the same numbers (0.0); torch: ~3e-6
 
 
 def test_a_batch_equals_its_rows_alone():

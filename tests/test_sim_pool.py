@@ -57,6 +57,32 @@ def first_visits(monkeypatch, family: str, cores: str, processes: str, todo: lis
     return spectra, kept, core._workers
 
 
+def test_with_a_gpu_for_the_sound_the_workers_send_rirs_only(cold, monkeypatch):
+    """A run on CUDA (batched_audio.use_device; "cpu" here runs the same torch code): the
+    workers compute the RIRs, in place or back through the pipe, and this process the sound's
+    part of every first visit, as one batch on the device: the spectrograms of the numpy path."""
+    from trainer.sim import batched_audio
+
+    core = AudioGoalCore(dataset="tiny", split="train", sounds="unheard", visual="none")
+    todo = poses(core, 40, seed=7)
+    here, here_rirs, _ = first_visits(monkeypatch, "tiny", "1", "1", todo)
+    monkeypatch.setenv("AVNAV_SIM_THREADS", "2")
+    sim_pool.pool(2).submit(int, 0).result()  # forked before the RIR function fails here
+    monkeypatch.setattr(ProceduralDataset, "rirs_at", lambda *a, **k: 1 / 0)
+    on_device = []
+    real = batched_audio.spectrograms_torch
+    monkeypatch.setattr(batched_audio, "spectrograms_torch",
+                        lambda rirs, *a: on_device.append(len(rirs)) or real(rirs, *a))  # fmt: skip
+    batched_audio.use_device("cpu")
+    try:
+        gpu, gpu_rirs, in_files = first_visits(monkeypatch, "tiny", "2", "1", todo)
+    finally:
+        batched_audio.use_device(None)
+    assert in_files and np.array_equal(here_rirs, gpu_rirs)  # the workers' RIRs, kept
+    assert sum(on_device) == len(todo)  # every spectrogram was computed here, on the device
+    assert np.abs(gpu - here).max() < 1e-4 and np.abs(here).max() > 0  # log1p units
+
+
 @pytest.mark.parametrize("family", ["tiny", "replica-like", "mp3d-like"])
 def test_workers_give_this_process_s_numbers(cold, monkeypatch, family):
     core = AudioGoalCore(dataset=family, split="train", sounds="unheard", visual="none")

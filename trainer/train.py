@@ -37,7 +37,14 @@ from .hardware import resolve_precision
 from .kept_draws import KeptDraws, weights_digest
 from .models.policy import HIDDEN_SIZE
 from .ppo import NonFinite, RolloutStorage, bf16_autocast, make_optimizer, ppo_update
-from .sim import SIM_VERSION, AudioGoalVectorEnv, Stopped, resolve_dataset, spectrum_store
+from .sim import (
+    SIM_VERSION,
+    AudioGoalVectorEnv,
+    Stopped,
+    batched_audio,
+    resolve_dataset,
+    spectrum_store,
+)
 from .system_metrics import SimWait, SystemSampler, machine_record, start_sampler
 from .time_left import TimeLeft, val_check_due
 from .tracking import Tracker
@@ -210,11 +217,16 @@ def train(
     out_dir.mkdir(parents=True, exist_ok=True)
     # Where it ran, beside config.json (the worker also records it in the run's row).
     write_atomic(out_dir / "machine.json", json.dumps(machine_record(), indent=2), out_dir)
-    cuda = config.sim_version == SIM_VERSION and pick_device(config).type == "cuda"
+    device = pick_device(config)
+    cuda = config.sim_version == SIM_VERSION and device.type == "cuda"
     sampler = start_sampler(out_dir, spectrum_store.root(), cuda)
+    # On a GPU the sound's part of the simulator's first visits (convolution, STFT) runs
+    # there too, batched; the RIRs stay on the CPU's threads or worker processes.
+    batched_audio.use_device(str(device) if device.type == "cuda" else None)
     try:
         return _train(config, out_dir, tracker, resume, should_stop, on_update, sampler)
     finally:
+        batched_audio.use_device(None)
         if sampler is not None:
             sampler.stop()
 

@@ -18,7 +18,12 @@ from collections.abc import Callable
 import numpy as np
 
 from . import sim_pool
-from .batched_audio import spectrograms, spectrograms_in_parallel
+from .batched_audio import (
+    audio_device,
+    spectrograms,
+    spectrograms_in_parallel,
+    spectrograms_torch,
+)
 from .observations import NodeTable, in_parallel, sim_threads
 
 
@@ -92,7 +97,10 @@ class SpectrogramTable(NodeTable):
             rirs[held] = table.arrays["rir"][nodes[held], headings[held]]
             if (~held).any():
                 rirs[~held] = self.compute_rirs(nodes[~held], headings[~held])
-        return {"spectrogram": spectrograms(rirs, [self.clip] * len(nodes), self.fs)}
+        clips = [self.clip] * len(nodes)
+        if audio_device() is not None:  # a run on a GPU: the sound's part there
+            return {"spectrogram": spectrograms_torch(rirs, clips, self.fs, audio_device())}
+        return {"spectrogram": spectrograms(rirs, clips, self.fs)}
 
     @classmethod
     def compute_jobs(cls, jobs: list[tuple[NodeTable, int, int]]) -> list[dict[str, np.ndarray]]:
@@ -112,6 +120,18 @@ class SpectrogramTable(NodeTable):
         results = sim_pool.gather(futures) if futures else None
         if results is None:  # no workers, or one died: this process computes their share
             out.update(_compute_here(jobs, kept, sorted(sent)))
+        elif audio_device() is not None:  # the workers sent RIRs: the sound's part on the GPU
+            known = {}
+            for share, result in zip(shares, results, strict=True):
+                for rows, (rir, _) in zip(share, result, strict=True):
+                    _, node, heading = jobs[rows[0]]
+                    if kept[rows[0]] is None:
+                        known.update((i, rir[None]) for i in rows)
+                    else:  # rir None: the worker wrote it in place
+                        kept[rows[0]].store(
+                            node, heading, rir if rir is None else {"rir": rir[None]}
+                        )
+            out.update(_compute_here(jobs, kept, sorted(sent), known))
         else:
             for share, result in zip(shares, results, strict=True):
                 for rows, (rir, spectra) in zip(share, result, strict=True):
@@ -173,13 +193,19 @@ def _request(key: tuple, rows: list[int], jobs: list, kept: list) -> tuple:
     _, scene_id, goal, node, heading = key
     goal_table = kept[rows[0]]
     rir_to = None if goal_table is None else goal_table.location("rir", node, heading) or "return"
+    if audio_device() is not None:  # the RIR only, always to this process (its GPU hears it)
+        return scene_id, goal, node, heading, (), rir_to or "return"
     sounds = tuple(jobs[i][0].source[3] for i in rows)
     return scene_id, goal, node, heading, sounds, rir_to
 
 
-def _compute_here(jobs: list, kept: list, rows: list[int]) -> dict[int, dict[str, np.ndarray]]:
+def _compute_here(
+    jobs: list, kept: list, rows: list[int], known: dict | None = None
+) -> dict[int, dict[str, np.ndarray]]:
     """The spectrograms of jobs ``rows`` in this process: the RIRs they lack on the simulator's
-    threads, then the sound's part as one batch across them."""
+    threads (``known``: row -> RIR (1, 2, L) computed already, of a goal keeping none), then
+    the sound's part as one batch across them (or on the GPU, batched_audio.use_device)."""
+    known = known or {}
     if not rows:
         return {}
     missing = [
@@ -189,13 +215,13 @@ def _compute_here(jobs: list, kept: list, rows: list[int]) -> dict[int, dict[str
         )
         if not j[0].ready[j[1], j[2]]
     ]
-    alone = [i for i in rows if kept[i] is None]
+    alone = [i for i in rows if kept[i] is None and i not in known]
     fetch = [(lambda ns, hs, t=t: t.compute_many(ns, hs)["rir"], n, h) for t, n, h in missing]
     fetch += [(jobs[i][0].compute_rirs, jobs[i][1], jobs[i][2]) for i in alone]
     computed = in_parallel(lambda f: f[0](np.array([f[1]]), np.array([f[2]])), fetch)
     for (table, node, heading), rir in zip(missing, computed[: len(missing)], strict=True):
         table.store(node, heading, {"rir": rir})
-    own = dict(zip(alone, computed[len(missing) :], strict=True))
+    own = {**known, **dict(zip(alone, computed[len(missing) :], strict=True))}
     out = {}
     for fs in {jobs[i][0].fs for i in rows}:  # one rate per env; envs may share a step's call
         same = [i for i in rows if jobs[i][0].fs == fs]

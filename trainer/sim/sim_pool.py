@@ -189,9 +189,10 @@ _CLIPS: dict[tuple, np.ndarray] = {}
 def first_visits(spec: tuple, requests: list[tuple]) -> list[tuple]:
     """Whole first visits in a worker. ``spec``: the env's (dataset, sound_folder,
     allow_pickle); each request (scene_id, goal, node, heading, sounds, rir_to): the RIR once,
-    then the spectrogram of each sound. ``rir_to`` is where the RIR goes (a table's
-    ``location``, "return", or None: not kept). Returns per request (the RIR, or None where it
-    was written in place or is not kept; the spectrograms (len(sounds), F, T, 2))."""
+    then the spectrogram of each sound (none: the RIR only). ``rir_to`` is where the RIR goes
+    (a table's ``location``, "return", or None: not kept). Returns per request (the RIR, or
+    None where it was written in place or is not kept; the spectrograms (len(sounds), F, T,
+    2))."""
     from .batched_audio import spectrograms
     from .resolve import resolve_dataset
 
@@ -199,7 +200,8 @@ def first_visits(spec: tuple, requests: list[tuple]) -> list[tuple]:
     rirs = [ds.rirs_at(s, g, np.array([n]), np.array([h]))[0] for s, g, n, h, *_ in requests]
     rows = [k for k, (*_, sounds, _) in enumerate(requests) for _ in sounds]
     clips = [_clip(spec, ds, sound) for *_, sounds, _ in requests for sound in sounds]
-    batch = spectrograms(np.stack([rirs[k] for k in rows]), clips, ds.fs)
+    # No sounds: the RIRs only (the run computes the sound's part on its GPU).
+    batch = spectrograms(np.stack([rirs[k] for k in rows]), clips, ds.fs) if rows else []
     out, start = [], 0
     with _Files() as files:
         for k, (*_, sounds, rir_to) in enumerate(requests):
