@@ -41,9 +41,9 @@ from .sim import (
     SIM_VERSION,
     AudioGoalVectorEnv,
     Stopped,
-    batched_audio,
     resolve_dataset,
     spectrum_store,
+    use_audio_device,
 )
 from .system_metrics import SimWait, SystemSampler, machine_record, start_sampler
 from .time_left import TimeLeft, val_check_due
@@ -222,11 +222,11 @@ def train(
     sampler = start_sampler(out_dir, spectrum_store.root(), cuda)
     # On a GPU the sound's part of the simulator's first visits (convolution, STFT) runs
     # there too, batched; the RIRs stay on the CPU's threads or worker processes.
-    batched_audio.use_device(str(device) if device.type == "cuda" else None)
+    use_audio_device(str(device) if device.type == "cuda" else None)
     try:
         return _train(config, out_dir, tracker, resume, should_stop, on_update, sampler)
     finally:
-        batched_audio.use_device(None)
+        use_audio_device(None)
         if sampler is not None:
             sampler.stop()
 

@@ -19,6 +19,7 @@ import gymnasium as gym
 from . import cache, sound_split, sounds, spectrum_store, topdown
 from .acoustics import AcousticModel
 from .agents import Policy, Stopped, oracle_action, play_episodes, random_action, run_agent
+from .batched_audio import use_device as use_audio_device
 from .binaural import head_frame
 from .cache import SIM_VERSION
 from .datasets import ProceduralDataset
@@ -106,4 +107,5 @@ __all__ = [
     "tables",
     "top_down_map",
     "topdown",
+    "use_audio_device",
 ]
