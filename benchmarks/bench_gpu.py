@@ -71,14 +71,17 @@ def end_to_end(device: str, envs: int, steps: int, updates: int, sounds: str) ->
     }
 
 
-def end_to_end_rows(device: str, envs: int, steps: int, updates: int, prewarmed: bool) -> dict:
+def end_to_end_rows(
+    device: str, envs: int, steps: int, updates: int, prewarmed: bool, audio_both: bool = False
+) -> dict:
     """Heard on warm observations, unheard cold (issue 41, part 4).
 
     Heard: on a store ``avnav sim prewarm --spectrograms`` filled ($AVNAV_CACHE, with
     ``--prewarmed``), else on the observations a first pass of the same run left in this
     process's caches (the same seed replays the same episodes; what a prewarmed store serves,
     read from memory). Unheard: cold, as every unheard run is (73 training sounds per goal
-    cannot be prewarmed in full)."""
+    cannot be prewarmed in full). ``audio_both``: unheard once more with the sound's part of
+    first visits on the CPU ($AVNAV_SIM_AUDIO_DEVICE=cpu) instead of the GPU."""
     row = {}
     if not prewarmed:
         end_to_end(device, envs, steps, updates, "heard")  # fills the caches
@@ -90,6 +93,17 @@ def end_to_end_rows(device: str, envs: int, steps: int, updates: int, prewarmed:
     unheard = end_to_end(device, envs, steps, updates, "unheard")
     row["unheard_fps"], row["unheard_sim_share"] = unheard["fps"], unheard["sim_share"]
     row["unheard_over_heard"] = unheard["fps"] / heard["fps"]
+    if audio_both and device.startswith("cuda"):  # the sound's part on the CPU, to compare
+        observations._SHARED.clear()
+        os.environ["AVNAV_SIM_AUDIO_DEVICE"] = "cpu"
+        try:
+            cpu = end_to_end(device, envs, steps, updates, "unheard")
+        finally:
+            del os.environ["AVNAV_SIM_AUDIO_DEVICE"]
+        row["unheard_cpu_audio_fps"], row["unheard_cpu_audio_sim_share"] = (
+            cpu["fps"],
+            cpu["sim_share"],
+        )
     return row
 
 
@@ -123,6 +137,11 @@ def main() -> None:
         action="store_true",
         help="also time the network with its encoders under torch.compile (fixed shapes; on "
         "CUDA with CUDA graphs)",
+    )
+    parser.add_argument(
+        "--audio-both",
+        action="store_true",
+        help="also train unheard with the sound's part on the CPU (to compare with the GPU)",
     )
     parser.add_argument("--json", help="also write the results to this file")
     args = parser.parse_args()
@@ -163,7 +182,9 @@ def main() -> None:
                 compiled, envs, steps, epochs, 1, precision == "bf16", device, warmup=True
             )
         if envs in args.e2e_envs:
-            row |= end_to_end_rows(str(device), envs, e2e_steps, updates, args.prewarmed)
+            row |= end_to_end_rows(
+                str(device), envs, e2e_steps, updates, args.prewarmed, args.audio_both
+            )
         results["rows"].append(row)
         extra = "".join(
             f", {label} {row[k]:,.0f}"
@@ -171,6 +192,7 @@ def main() -> None:
                 ("compiled_network_fps", "compiled"),
                 ("heard_fps", "end to end heard"),
                 ("unheard_fps", "unheard"),
+                ("unheard_cpu_audio_fps", "unheard, sound on the CPU"),
             )
             if k in row
         )

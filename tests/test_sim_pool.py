@@ -176,3 +176,18 @@ def test_workers_exit_when_their_run_is_killed(tmp_path):
     while any(alive(p) for p in pids) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not any(alive(p) for p in pids)
+
+
+def test_the_audio_device_setting_is_checked(monkeypatch):
+    """$AVNAV_SIM_AUDIO_DEVICE: auto (a CUDA run hears on its GPU) or cpu; anything else is
+    said, naming the variable, before a run starts."""
+    from trainer.config import ConfigError
+    from trainer.train import audio_on_gpu
+
+    monkeypatch.delenv("AVNAV_SIM_AUDIO_DEVICE", raising=False)
+    assert audio_on_gpu()
+    monkeypatch.setenv("AVNAV_SIM_AUDIO_DEVICE", "cpu")
+    assert not audio_on_gpu()
+    monkeypatch.setenv("AVNAV_SIM_AUDIO_DEVICE", "gpu")
+    with pytest.raises(ConfigError, match=r"\$AVNAV_SIM_AUDIO_DEVICE='gpu' must be auto or cpu"):
+        audio_on_gpu()

@@ -69,6 +69,18 @@ class RunResult:
     checkpoint: Path | None
 
 
+AUDIO_ENV = "AVNAV_SIM_AUDIO_DEVICE"
+
+
+def audio_on_gpu() -> bool:
+    """$AVNAV_SIM_AUDIO_DEVICE: ``auto`` (default: a run on CUDA computes the sound's part of
+    first visits there) or ``cpu`` (on the CPU with numpy, as a CPU run does: to compare)."""
+    value = os.environ.get(AUDIO_ENV, "auto")
+    if value not in ("auto", "cpu"):
+        raise ConfigError(f"${AUDIO_ENV}={value!r} must be auto or cpu")
+    return value == "auto"
+
+
 def pick_device(config: RunConfig) -> torch.device:
     if config.device == "cuda" and not torch.cuda.is_available():
         raise ConfigError("device: 'cuda' was asked for but no CUDA device is available")
@@ -222,7 +234,7 @@ def train(
     sampler = start_sampler(out_dir, spectrum_store.root(), cuda)
     # On a GPU the sound's part of the simulator's first visits (convolution, STFT) runs
     # there too, batched; the RIRs stay on the CPU's threads or worker processes.
-    use_audio_device(str(device) if device.type == "cuda" else None)
+    use_audio_device(str(device) if audio_on_gpu() and device.type == "cuda" else None)
     try:
         return _train(config, out_dir, tracker, resume, should_stop, on_update, sampler)
     finally:
