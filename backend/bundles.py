@@ -294,6 +294,8 @@ def export_runs(
             folder = out / bid
             folder.mkdir(exist_ok=True)
             row = {k: getattr(run, k) for k in RUN_FIELDS}
+            if row["machine"]:  # the CPU goes with a result; the host's name stays here
+                row["machine"] = {k: v for k, v in row["machine"].items() if k != "host"}
             for k in DATES:
                 row[k] = row[k].isoformat() if row[k] else None
             _write_json(folder / "run.json", {"bundle_id": bid, **row})

@@ -41,7 +41,8 @@ def _frames_per_second(store: Store, run: Run) -> float | None:
     for key, value in rows:
         parts.setdefault(key, []).append(value)
     seconds = sum(statistics.median(v) * len(v) for v in parts.values())
-    if seconds > 0 and run.env_steps:
+    updates = {"perf/rollout_seconds", "perf/update_seconds"} <= parts.keys()
+    if updates and seconds > 0 and run.env_steps:  # a log of some parts only times nothing
         return run.env_steps / seconds
     if run.trained_seconds and run.env_steps:
         return run.env_steps / run.trained_seconds

@@ -170,7 +170,12 @@ def markdown(r: dict) -> str:
         + ", no verdict (three seeds a side cannot give one).",
     ]
     answer = r["answer"]
-    if answer["complete"]:
+    if answer["complete"] and answer["plateau"] is None:  # e.g. a run without 2 val checks
+        lines.append(  # in the window: its slope, and so the rule, cannot be read
+            "All runs are scored, but not every run has a slope over the window: plateau "
+            f"unknown; the end seed SD is {answer['seed_sd']:.2f} points."
+        )
+    elif answer["complete"]:
         said = "plateaus" if answer["plateau"] else "does not plateau"
         lines.append(f"**The pilot {said}; the end seed SD is {answer['seed_sd']:.2f} points.**")
     else:
@@ -189,7 +194,10 @@ def main() -> None:
     from backend.store import Store
 
     if args.database:
-        result = review(Store(args.database), args.tag)  # reads only
+        from backend.db import make_engine
+
+        # Its own engine: Store(url) would migrate the schema under the pilot's worker.
+        result = review(Store(args.database, engine=make_engine(args.database)), args.tag)
     else:
         if not (args.bundles / "manifest.json").is_file():
             p.error(f"{args.bundles}: no bundles there yet (no manifest.json); see --database")

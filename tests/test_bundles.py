@@ -62,7 +62,11 @@ def test_a_bundle_imported_elsewhere_gives_the_same_table_and_series(client, sto
             assert other.series(new, key) == store.series(old, key)  # exact floats
     # The machine comes along: a whole record as it was, a partial one with the rest empty.
     machines = [other.get_run(i).machine for i in new_ids]
-    assert machines[0] == store.get_run(ids[0]).machine and machines[0]["cores"] == os.cpu_count()
+    # ... less the host's name, which a shipped bundle would give away.
+    assert machines[0] == {**store.get_run(ids[0]).machine, "host": None}
+    assert machines[0]["cores"] == os.cpu_count()
+    written = [p.read_text() for p in out.glob("*/run.json")]
+    assert sum('"cpu_model"' in t for t in written) == 2 and not any('"host"' in t for t in written)
     assert machines[1] == {
         "cpu_model": "AMD EPYC", "cpu_family": "26", "cpu_model_number": None, "cpu_flags": [],
         "cores": 2, "physical_cores": None, "memory_gb": None, "host": None, "python": None,

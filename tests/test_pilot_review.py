@@ -63,6 +63,7 @@ def test_a_run_short_of_the_window_s_end_has_no_slope_and_the_pilot_no_answer(st
     r = pilot_review.review(store)
     assert r["runs"][-1]["slope"] is None and r["arms"]["crfn"]["plateaus"] is None
     assert r["arms"]["concat"]["plateaus"] is True and r["answer"]["plateau"] is None
+    assert "plateau unknown" in pilot_review.markdown(r)  # not "does not plateau"
 
 
 def test_the_cli_reads_a_database_and_says_when_there_are_no_bundles(store: Store, tmp_path):

@@ -68,6 +68,7 @@ def test_with_a_gpu_for_the_sound_the_workers_send_rirs_only(cold, monkeypatch):
     here, here_rirs, _ = first_visits(monkeypatch, "tiny", "1", "1", todo)
     monkeypatch.setenv("AVNAV_SIM_THREADS", "2")
     sim_pool.pool(2).submit(int, 0).result()  # forked before the RIR function fails here
+    real_rirs = ProceduralDataset.rirs_at
     monkeypatch.setattr(ProceduralDataset, "rirs_at", lambda *a, **k: 1 / 0)
     on_device = []
     real = batched_audio.spectrograms_torch
@@ -81,6 +82,33 @@ def test_with_a_gpu_for_the_sound_the_workers_send_rirs_only(cold, monkeypatch):
     assert in_files and np.array_equal(here_rirs, gpu_rirs)  # the workers' RIRs, kept
     assert sum(on_device) == len(todo)  # every spectrogram was computed here, on the device
     assert np.abs(gpu - here).max() < 1e-4 and np.abs(here).max() > 0  # log1p units
+    # A goal that keeps no RIR (no RIR table): the workers send each one back for this batch
+    # (new workers, forked with the new setting: the real RIR function again).
+    from trainer.sim import audio_tables
+
+    monkeypatch.setattr(ProceduralDataset, "rirs_at", real_rirs)
+    monkeypatch.setenv("AVNAV_RIR_CACHE_MB", "0")
+    monkeypatch.setattr(observations, "_SHARED", {})
+    sent_back = []
+    compute_here = audio_tables._compute_here
+    monkeypatch.setattr(audio_tables, "_compute_here",
+                        lambda jobs, kept, rows, known=None: sent_back.append(len(known or {}))
+                        or compute_here(jobs, kept, rows, known))  # fmt: skip
+    core = AudioGoalCore(
+        dataset="tiny", split="train", sounds="unheard", visual="none", num_agents=2
+    )
+    jobs = [(core.audio_table(s, g, sound), n, h) for s, g, sound, n, h in todo]
+    assert all(t.rirs is None for t, _, _ in jobs)  # nothing to write in place
+    on_device.clear()
+    batched_audio.use_device("cpu")
+    try:
+        for i in range(0, len(jobs), 16):
+            compute_missing(jobs[i : i + 16])
+    finally:
+        batched_audio.use_device(None)
+    unkept = np.stack([t.arrays["spectrogram"][n, h] for t, n, h in jobs])
+    assert sum(on_device) == len(todo) and np.abs(unkept - here).max() < 1e-4
+    assert sum(sent_back) == len(todo)  # every RIR came back from a worker
 
 
 @pytest.mark.parametrize("family", ["tiny", "replica-like", "mp3d-like"])

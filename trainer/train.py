@@ -230,12 +230,13 @@ def train(
     # Where it ran, beside config.json (the worker also records it in the run's row).
     write_atomic(out_dir / "machine.json", json.dumps(machine_record(), indent=2), out_dir)
     device = pick_device(config)
-    cuda = config.sim_version == SIM_VERSION and device.type == "cuda"
-    sampler = start_sampler(out_dir, spectrum_store.root(), cuda)
     # On a GPU the sound's part of the simulator's first visits (convolution, STFT) runs
     # there too, batched; the RIRs stay on the CPU's threads or worker processes.
-    use_audio_device(str(device) if audio_on_gpu() and device.type == "cuda" else None)
+    audio = str(device) if audio_on_gpu() and device.type == "cuda" else None
+    cuda = config.sim_version == SIM_VERSION and device.type == "cuda"
+    sampler = start_sampler(out_dir, spectrum_store.root(), cuda)
     try:
+        use_audio_device(audio)
         return _train(config, out_dir, tracker, resume, should_stop, on_update, sampler)
     finally:
         use_audio_device(None)

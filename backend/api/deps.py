@@ -9,6 +9,7 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Path, Request
 from pydantic import StringConstraints
 
+from ..ingest import MAX_KEY  # the metric_points key column
 from ..inputs import check_data_folder
 from ..settings import Settings
 from ..store import Store
@@ -76,7 +77,6 @@ def check_client_configs(configs, settings: Settings) -> None:
 # Metric keys in a query. `keys=a,b` reads well in a link, but a key may hold a comma or a
 # space (any script logs what it likes; a TensorBoard tag "Train/Episode Reward" is stored as
 # it is): `key=...` once per key takes any stored key.
-MAX_KEY = 100  # the metric_points key column
 MAX_KEYS = 32  # keys a request may name (a run page asks for its panels' keys in one)
 # Any text but NUL, which Postgres' text cannot hold (a query could send %00).
 MetricKey = Annotated[

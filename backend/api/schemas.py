@@ -238,7 +238,9 @@ class SweepEstimate(Out):
     timed: int = Field(description="its runs with a finished run of their length to time them")
     shortest_seconds: float | None = Field(description="the quickest timed run's duration")
     longest_seconds: float | None = Field(description="the slowest timed run's duration")
-    timed_from: int = Field(description="finished runs the fewest-timed run's median is of")
+    timed_from: int = Field(
+        description="runs the fewest-timed run's median is of (running ones where projected)"
+    )
     projected: bool = Field(
         False, description="some runs are timed by running runs' projections (their ETA)"
     )
@@ -448,7 +450,10 @@ class RunForecastOut(Out):
         " the same work here took (as many updates, envs and evaluations, the same device"
         " setting and precision; any fusion, seed or sound split); null: none has"
     )
-    expected_from: int = Field(description="how many finished runs that median is of")
+    expected_from: int = Field(
+        description="how many runs that median is of: finished ones, or running ones where"
+        " expected_projected"
+    )
     expected_projected: bool = Field(
         False,
         description="no finished run did its work: expected_seconds is the median of what"

@@ -1645,7 +1645,7 @@ export interface components {
       done_in_seconds: number | null;
       /**
        * Expected From
-       * @description how many finished runs that median is of
+       * @description how many runs that median is of: finished ones, or running ones where expected_projected
        */
       expected_from: number;
       /**
@@ -2022,7 +2022,7 @@ export interface components {
       timed: number;
       /**
        * Timed From
-       * @description finished runs the fewest-timed run's median is of
+       * @description runs the fewest-timed run's median is of (running ones where projected)
        */
       timed_from: number;
       /**

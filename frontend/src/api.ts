@@ -74,7 +74,7 @@ type Query = Record<string, Scalar | readonly string[]>;
 export function withQuery(path: string, query: Query = {}): string {
   const params = new URLSearchParams();
   for (const [k, v] of Object.entries(query)) {
-    if (Array.isArray(v)) for (const item of v) params.append(k, item);
+    if (Array.isArray(v)) for (const item of v.filter((x) => x !== "")) params.append(k, item);
     else if (v !== undefined && v !== null && v !== "") params.set(k, String(v));
   }
   // Commas and slashes are fine in a query: "runs=1,2&keys=val/spl" reads better in links.

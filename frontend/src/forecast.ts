@@ -75,7 +75,7 @@ export function sweepEstimateText(e: SweepEstimate, planned: number, now: Date =
   const from = e.timed_from === 1 ? "1 finished run" : `the median of ${e.timed_from}${each.includes(" to ") ? " or more" : ""} finished runs`;
   let text = e.timed === planned ? `Measured here: ${each} per run (${from} of its length)` : `Measured here for ${int(e.timed)} of ${int(planned)} runs: ${each} each (${from} of their length; the others have none yet)`;
   // A work no finished run did is timed by the runs of it still training (their ETA).
-  if (e.projected) text = text.replace("Measured here", "Projected from the runs still training here").replace(/finished runs?/, (m) => `finished or running run${m.endsWith("s") ? "s" : ""}`);
+  if (e.projected) text = text.replace("Measured here", "Measured here (or projected from the runs still training)").replace(/finished runs?/, (m) => `finished or running run${m.endsWith("s") ? "s" : ""}`);
   if (planned > 1 && e.work_seconds !== null) text += `, ~${duration(e.work_seconds)} for all ${int(planned)}`;
   const ahead = e.ahead ? `, after ${int(e.ahead)} run${e.ahead === 1 ? "" : "s"} ahead` : "";
   if (!e.slots) return `${text} · no worker is alive to take them${ahead ? ` (${int(e.ahead)} ahead)` : ""}.`;

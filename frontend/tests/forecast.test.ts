@@ -81,7 +81,7 @@ describe("a sweep's estimate before it is queued", () => {
   });
   it("says when its runs are timed by runs still training (their ETA), none having finished", () => {
     expect(sweepEstimateText(est({ projected: true, timed_from: 1 }), 6, NOW)).toBe(
-      "Projected from the runs still training here: ~1h 37m per run (1 finished or running run of its length), ~9h 42m for all 6 · all done in ~23h 35m (about 03:35 tomorrow), after 9 runs ahead, on 1 worker slot.",
+      "Measured here (or projected from the runs still training): ~1h 37m per run (1 finished or running run of its length), ~9h 42m for all 6 · all done in ~23h 35m (about 03:35 tomorrow), after 9 runs ahead, on 1 worker slot.",
     );
   });
   it("says which runs it could not time, and when no worker will take them", () => {

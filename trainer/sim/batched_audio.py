@@ -9,7 +9,9 @@ observation for the whole sound part on one core, docs/BENCHMARKS.md), every cli
 spectrum made once per sound instead of once per call, the STFT in groups of ``STFT_GROUP``
 (larger groups fall out of the cache and cost more per observation), the batch split across
 the simulator's threads (pocketfft and numpy release the GIL). The arithmetic per observation
-is the reference's, so the results are the same numbers.
+is the reference's, so the results are the same numbers. A run on a GPU (``use_device``) runs
+the same operations in torch there: the same numbers to float32 rounding (~3e-6 in log1p
+units), and the spectrogram tables on disk may hold either.
 """
 
 from __future__ import annotations

@@ -120,17 +120,18 @@ async def run_events(
     store: Store = Depends(get_store),
     start: tuple[int, int, str] = Depends(stream_start),
     keys: str | None = Query(None, max_length=2000, description="only these metric keys: a,b"),
-    key: list[MetricKey] = Query(
-        [], max_length=MAX_KEYS, description="only this metric key, once per key (any key)"
-    ),
+    key: list[MetricKey] = Query([], description="only this metric key, once per key (any key)"),
     episodes: Literal["all", "eval", "train", "none"] = Query(
         "all", description="which episodes to send"
     ),
 ) -> StreamingResponse:
     """``after`` (or ``Last-Event-ID``) skips what a client already has, e.g. the cursor
     ``<last_point_id>.<last episode id>.`` of a /metrics and /episodes fetch."""
-    key_set = {k.strip() for k in keys.split(",") if k.strip()} if keys else set()
-    key_set = (key_set | set(key)) or None  # None: every key
+    key_set = {k.strip() for k in keys.split(",") if k.strip()} if keys else None  # None: all
+    if key:
+        key_set = (key_set or set()) | set(key)
+    if key_set is not None and len(key_set) > MAX_KEYS:
+        raise HTTPException(409, f"{len(key_set)} metric keys: at most {MAX_KEYS} in one request")
     kind = None if episodes in ("all", "none") else episodes
 
     group = (frozenset(key_set) if key_set is not None else None, episodes)

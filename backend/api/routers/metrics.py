@@ -15,9 +15,7 @@ router = APIRouter(prefix="/api/runs", tags=["metrics"])
 # (repeated) takes any key. 1 to MAX_KEYS of them in all.
 KEY_LIST = rf"^[^, ]+(,[^, ]+){{0,{MAX_KEYS - 1}}}$"
 KEYS = Query(None, max_length=2000, pattern=KEY_LIST, description="metric keys: a,b")
-KEY = Query(
-    [], max_length=MAX_KEYS, description="a metric key, once per key: any key (commas, spaces)"
-)
+KEY = Query([], description="a metric key, once per key: any key (commas, spaces)")
 
 
 @router.get("/{run_id}/metrics/keys", response_model=list[str])

@@ -255,9 +255,7 @@ class FigureQuery:
     keys: str | None = Query(
         None, max_length=500, pattern=f"^{WORDS}$", description="curves: up to 6 keys (val/spl)"
     )
-    key: list[MetricKey] = Query(
-        [], max_length=CURVE_KEYS, description="curves: a key, once per key (any key)"
-    )
+    key: list[MetricKey] = Query([], description="curves: a key, once per key (any key)")
     axis: Axis = "update"
     band: Band = "std"
     width: Width = WIDTH

@@ -99,7 +99,8 @@ export function mountSweep(root: HTMLElement, id: number, params: URLSearchParam
   let brushing = false;
   let recheck = false; // this fetch is the one more that a stream ahead of the view asked for
   let refreshOffer: HTMLElement | null = null;
-  const shown = (s: RunState) => (metric.startsWith("val_") ? `${s.status}|${s.phase}|${s.best_val_spl}` : s.status);
+  // A phase without its count ("val check of update 200: 240 / 500 episodes" moves every 2 s).
+  const shown = (s: RunState) => (metric.startsWith("val_") ? `${s.status}|${(s.phase ?? "").split(":")[0]}|${s.best_val_spl}` : s.status);
   const refresh = debounce(() => {
     if (brushing && refreshOffer) refreshOffer.hidden = false;
     else void load();
