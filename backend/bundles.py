@@ -82,6 +82,9 @@ POINT_HEADER = ("update", "env_steps", "key", "value", "wall_time")
 
 RESULT_STATUSES = ("finished", "failed", "cancelled")  # a bundle is a result: nothing to train
 BUNDLE_ID = re.compile(r"[A-Za-z0-9_-]{1,32}")  # a folder's name, never a path (the column: 32)
+# A study's claims, "A:B" between fusions, as the Compare page takes them (at most 12).
+_FUSION = r"[a-z0-9][a-z0-9_-]{0,39}"
+CLAIMS = re.compile(rf"{_FUSION}:{_FUSION}(,{_FUSION}:{_FUSION}){{0,11}}")
 INT4 = 2**31 - 1  # the largest value Postgres' integer columns hold
 MAX_POSES = 10_001  # a trajectory's: RunConfig allows episodes of at most 10,000 actions
 MAX_KEY = 100  # a metric key's length (metric_points.key)
@@ -274,10 +277,17 @@ def export_runs(
     out: Path,
     all_episodes: bool = False,
     title: str | None = None,
+    claims: str | None = None,
+    sounds: str | None = None,
 ) -> list:
-    """Write one bundle folder per run under ``out`` (and the manifest, with ``title`` if
-    given, else the one it had); returns the bundle ids. Runs still queued or running are
-    refused: a bundle is a result."""
+    """Write one bundle folder per run under ``out`` (and the manifest, with ``title``, the
+    study's ``claims`` ("crfn:concat,crfn:crfn-nofc", what its Compare page opens on) and
+    ``sounds`` if given, else those it had); returns the bundle ids. Runs still queued or
+    running are refused: a bundle is a result."""
+    if claims is not None and not CLAIMS.fullmatch(claims):
+        raise BundleError(f"claims {claims!r}: write them as A:B,A:C between fusions")
+    if sounds not in (None, "heard", "unheard"):
+        raise BundleError(f"sounds {sounds!r}: heard or unheard")
     out = Path(out)
     with store.write() as s:  # writes only the runs' bundle ids
         runs = [s.get(Run, i) for i in run_ids]
@@ -333,8 +343,9 @@ def export_runs(
     before = read_manifest(out) if manifest.is_file() else {}
     fields = {"format": FORMAT, "version": VERSION,
               "runs": sorted(set(before.get("runs", [])) | set(ids))}  # fmt: skip
-    if title or before.get("title"):
-        fields["title"] = title or before["title"]
+    for name, value in (("title", title), ("claims", claims), ("sounds", sounds)):
+        if value or before.get(name):
+            fields[name] = value or before[name]
     _write_json(manifest, fields)
     return ids
 
@@ -550,6 +561,11 @@ def _manifest(bundle: Folder) -> dict:
     title = manifest.get("title")
     if title is not None and not (isinstance(title, str) and len(title) <= MAX_NAME):
         raise BundleError(f"{shown}: title: not a text of at most {MAX_NAME} characters")
+    claims, sounds = manifest.get("claims"), manifest.get("sounds")
+    if claims is not None and not (isinstance(claims, str) and CLAIMS.fullmatch(claims)):
+        raise BundleError(f"{shown}: claims: not claims A:B between fusions, e.g. crfn:concat")
+    if sounds not in (None, "heard", "unheard"):
+        raise BundleError(f"{shown}: sounds: {sounds!r} is not heard or unheard")
     return manifest
 
 

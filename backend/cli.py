@@ -252,7 +252,13 @@ def cmd_bundle_export(args) -> int:
     from .bundles import export_runs
 
     ids = export_runs(
-        _store(), args.ids, args.out, all_episodes=args.all_episodes, title=args.title
+        _store(),
+        args.ids,
+        args.out,
+        all_episodes=args.all_episodes,
+        title=args.title,
+        claims=args.claims,
+        sounds=args.sounds,
     )
     for run_id, bid in zip(args.ids, ids, strict=True):
         print(f"run {run_id} -> {args.out}/{bid}")
@@ -649,6 +655,10 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         help="also the val checks' and training episodes, and every trajectory (larger)",
     )
     q.add_argument("--title", help="the study's title, shown by the dashboard")
+    q.add_argument("--claims", metavar="A:B,...",
+                   help="the study's claims between fusions, what its Compare page opens on "
+                   "(e.g. crfn:concat,crfn:crfn-nofc)")  # fmt: skip
+    q.add_argument("--sounds", choices=("heard", "unheard"), help="the split of its claims")
     q.set_defaults(func=cmd_bundle_export)
     q = bundle.add_parser("import", help="load a bundle folder into the database (idempotent)")
     q.add_argument("folder", type=Path)

@@ -412,6 +412,9 @@ CRAFTED = {
     "manifest-listed-twice": (listed_twice, MANIFEST, "runs"),
     "manifest-runs-not-a-list": (manifest_fields(runs="abc"), MANIFEST, "runs"),
     "manifest-title-not-a-string": (manifest_fields(title=["x"]), MANIFEST, "title"),
+    "manifest-claims-markup": (manifest_fields(claims="crfn:<b>x</b>"), MANIFEST, "claims"),
+    "manifest-claims-not-a-string": (manifest_fields(claims=["crfn:concat"]), MANIFEST, "claims"),
+    "manifest-sounds-unknown": (manifest_fields(sounds="both"), MANIFEST, "sounds"),
     "manifest-deep-nesting": (
         lambda bundle, bid: (bundle / "manifest.json").write_text("[" * 100_000),
         MANIFEST,

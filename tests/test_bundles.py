@@ -182,7 +182,11 @@ def test_shipped_studies_are_listed_and_imported_once(client, store, tmp_path):
     source = Store(f"sqlite:///{tmp_path / 'source.db'}")
     ids = finished_runs(source)
     results = tmp_path / "results"
-    export_runs(source, ids, results / "crfn-quick-v1", title="CRFN reproduction study")
+    export_runs(source, ids[:2], results / "crfn-quick-v1", title="CRFN reproduction study",
+                claims="crfn:concat", sounds="unheard")  # fmt: skip
+    export_runs(source, ids[2:], results / "crfn-quick-v1")  # more runs: the manifest keeps them
+    with pytest.raises(BundleError, match="claims 'crfn-concat': write them as A:B"):
+        export_runs(source, ids, tmp_path / "other", claims="crfn-concat")
     (results / "broken").mkdir()
     (results / "broken" / "manifest.json").write_text("{}")  # not offered
     settings = client.app.state.settings
@@ -191,7 +195,8 @@ def test_shipped_studies_are_listed_and_imported_once(client, store, tmp_path):
     try:
         (study,) = client.get("/api/shipped").json()
         assert study == {"name": "crfn-quick-v1", "title": "CRFN reproduction study", "runs": 4,
-                         "imported": 0, "tag": "study:crfn-quick-v1", "run_ids": []}  # fmt: skip
+                         "imported": 0, "tag": "study:crfn-quick-v1", "run_ids": [],
+                         "claims": "crfn:concat", "sounds": "unheard"}  # fmt: skip
         r = client.post("/api/shipped/crfn-quick-v1/import", headers=headers)
         assert r.status_code == 200, r.text
         assert r.json()["imported"] == 4 and r.json()["present"] == 0

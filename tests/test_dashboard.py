@@ -433,7 +433,14 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
     runs = finished_runs(source)
     for run in runs:  # a training curve beside the val checks
         source.add_points(run, [(u, 16 * u, "train/spl", u / 10) for u in range(1, 9)])
-    export_runs(source, runs, results / "crfn-quick-v1", title="CRFN reproduction study")
+    export_runs(
+        source,
+        runs,
+        results / "crfn-quick-v1",
+        title="CRFN reproduction study",
+        claims="crfn:concat,crfn:crfn-nofc",
+        sounds="unheard",
+    )  # its manifest's claims
     with serving(f"sqlite:///{tmp_path / 'empty.db'}", AVNAV_RESULTS=str(results)) as base:
         context, page, _ = desktop(browser)
         page.goto(f"{base}/#/runs")
@@ -477,7 +484,7 @@ def test_an_empty_database_offers_the_shipped_study_in_one_click(browser, tmp_pa
         assert "best val check" in note.inner_text()
         ids = sorted(int(x) for x in page.locator("table#runs tbody tr[data-run-id]")
                      .evaluate_all("rows => rows.map(r => r.dataset.runId)"))  # fmt: skip
-        study_view = (  # seed bands, frames, and the registered claims (the primary first)
+        study_view = (  # seed bands, frames, and its manifest's claims (the primary first)
             "&key=val/spl&mode=groups&band=ci95&axis=env_steps"
             "&claims=crfn:concat,crfn:crfn-nofc&sounds=unheard"
         )

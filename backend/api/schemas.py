@@ -367,6 +367,10 @@ class ShippedStudy(Out):
     imported: int = Field(description="of them, already in this database")
     tag: str = Field(description="the tag its imported runs carry")
     run_ids: list[int] = Field(description="the ids of its runs in this database, oldest first")
+    claims: str | None = Field(
+        None, description="its claims between fusions (crfn:concat,...), as Compare takes them"
+    )
+    sounds: Literal["heard", "unheard"] | None = Field(None, description="the split they are on")
 
 
 class ShippedImport(Out):

@@ -1904,6 +1904,11 @@ export interface components {
     /** ShippedStudy */
     ShippedStudy: {
       /**
+       * Claims
+       * @description its claims between fusions (crfn:concat,...), as Compare takes them
+       */
+      claims: string | null;
+      /**
        * Imported
        * @description of them, already in this database
        */
@@ -1920,6 +1925,11 @@ export interface components {
        * @description runs in its bundles
        */
       runs: number;
+      /**
+       * Sounds
+       * @description the split they are on
+       */
+      sounds: ("heard" | "unheard") | null;
       /**
        * Tag
        * @description the tag its imported runs carry

@@ -49,6 +49,8 @@ def list_shipped(store: Store = Depends(get_store), settings: Settings = Depends
                 "imported": len(present),
                 "tag": f"study:{name}",
                 "run_ids": list(present),
+                "claims": manifest.get("claims"),
+                "sounds": manifest.get("sounds"),
             }
         )
     return out

@@ -20,13 +20,13 @@ const QUEUE_EVERY_MS = 15_000;
 const PAGE_SIZES = [50, 100];
 
 // A shipped study opens on its learning curves as a study draws them: val SPL against frames,
-// the mean over seeds per method with a 95 % band.
-// The study's pre-registered primary comparison (docs/STUDY.md): CRFN against concat and
-// against CRFN w/o FC on unheard sounds, one Holm family; the page opens on its first claim.
-const STUDY_VIEW: CompareView = {
+// the mean over seeds per method with a 95 % band; and on its claims, as its manifest names
+// them (crfn-quick-v1: CRFN against concat and against CRFN w/o FC on unheard sounds, one
+// Holm family, docs/STUDY.md), the first of them in the paired panel.
+const studyView = (study: ShippedStudy): CompareView => ({
   key: "val/spl", mode: "groups", band: "ci95", axis: "env_steps", smooth: 0, split: "test",
-  a: "", b: "", family: [], metric: "spl", margin: 2, claims: "crfn:concat,crfn:crfn-nofc", sounds: "unheard",
-}; // prettier-ignore
+  a: "", b: "", family: [], metric: "spl", margin: 2, claims: study.claims ?? "", sounds: study.sounds ?? "unheard",
+}); // prettier-ignore
 
 // Kept across visits, so going to a run and back returns to the same view.
 const DEFAULT_VIEW = { status: "", fusion: "", source: "", tag: "", q: "", archived: false, sort: "-id", limit: 50, offset: 0, cols: [] as string[], group: "" as Grouping };
@@ -239,7 +239,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
         ? `: ${int(held)} runs shipped with AVNav Lab as result bundles (results only, no checkpoints). `
         : `: ${int(held)} of its ${int(study.runs)} shipped runs are in this database. `,
       "The SPL, SR and SNA listed are each run's best val check; the study scores its test episodes: Table 1 with 95 % intervals, the paired verdict of CRFN against AV-Nav, the curves and the modality probes are on the compare page. ",
-      h("a", { class: "btn btn-primary btn-small", id: "study-compare", href: viewHash(study.run_ids, STUDY_VIEW) }, "Compare them"),
+      h("a", { class: "btn btn-primary btn-small", id: "study-compare", href: viewHash(study.run_ids, studyView(study)) }, "Compare them"),
       h("span", { class: "muted" }, " The write-up (pre-registration, verdicts, limits): docs/STUDY.md in the repository."),
     );
   }
