@@ -26,6 +26,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))  # study_review's slope
 
 TAG = "study:crfn-v2-pilot"
 SOUNDS = "unheard"
@@ -38,24 +39,9 @@ PLATEAU = 1.0  # points of val SPL per 100 updates
 def window_slope(store, run, window=WINDOW) -> float | None:
     """val SPL (points) per 100 updates over the val checks inside ``window``; None until the
     run has trained past its end (a slope over part of it is not the registered one)."""
-    import numpy as np
+    from study_review import slope
 
-    from backend import queries
-
-    if run.update < window[1]:
-        return None
-    s = queries.series(store, run.id, "val/spl", "update", max_points=100_000)
-    x, y = np.asarray(s["x"], float), 100 * np.asarray(s["y"], float)
-    keep = (x >= window[0]) & (x <= window[1])
-    if keep.sum() < 2:
-        return None
-    return float(100 * np.polyfit(x[keep], y[keep], 1)[0])
-
-
-def _frames_per_second(store, run) -> float | None:
-    from backend.study_plan import _frames_per_second
-
-    return _frames_per_second(store, run)
+    return None if run.update < window[1] else slope(store, run, window)
 
 
 def _cpu(machine: dict | None) -> str:
@@ -71,7 +57,7 @@ def _cpu(machine: dict | None) -> str:
 def review(store, tag: str = TAG) -> dict:
     import numpy as np
 
-    from backend import aggregate
+    from backend import aggregate, study_plan
     from trainer import stats
 
     runs = [r for r in store.list_runs() if tag in (r.tags or []) and r.sounds == SOUNDS]
@@ -87,7 +73,7 @@ def review(store, tag: str = TAG) -> dict:
             "slope": window_slope(store, run),
             "best_val_spl": None if run.best_val_spl is None else 100 * run.best_val_spl,
             "test_spl": None if test is None else 100 * test["spl"],
-            "fps": _frames_per_second(store, run), "cpu": _cpu(run.machine),
+            "fps": study_plan._frames_per_second(store, run), "cpu": _cpu(run.machine),
         })  # fmt: skip
     arms = {}
     for fusion in ARMS:

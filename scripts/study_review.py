@@ -36,15 +36,19 @@ CLAIMS = [
 LAST_UPDATES = 100
 
 
-def slope(store, run) -> float | None:
-    """val SPL (points) per 100 updates over the run's last LAST_UPDATES updates."""
+def slope(store, run, window: tuple[float, float] | None = None) -> float | None:
+    """val SPL (points) per 100 updates, a least-squares line through the run's val checks
+    over its last LAST_UPDATES updates, or inside ``window`` (first, last update)."""
     import numpy as np
 
     from backend import queries
 
     s = queries.series(store, run.id, "val/spl", "update", max_points=100_000)
     x, y = np.asarray(s["x"], float), 100 * np.asarray(s["y"], float)
-    keep = x >= x.max() - LAST_UPDATES if x.size else x
+    if window is not None:
+        keep = (x >= window[0]) & (x <= window[1])
+    else:
+        keep = x >= x.max() - LAST_UPDATES if x.size else x
     if keep.sum() < 2:
         return None
     return float(100 * np.polyfit(x[keep], y[keep], 1)[0])

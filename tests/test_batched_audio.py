@@ -59,7 +59,7 @@ def test_batched_first_visits_equal_the_per_observation_path_on_200_poses(fresh,
     for (table, node, heading), pose in zip(jobs, poses, strict=True):
         got = table.arrays["spectrogram"][node, heading]
         worst = max(worst, float(np.abs(got - reference(ds, *pose)).max()))
-    assert worst < 1e-4  # log1p units; numpy: the same numbers (0.0); torch: ~3e-6
+    assert worst < 1e-4  # log1p units; numpy: the same numbers (0.0); torch: ~1e-6
 
 
 def test_a_batch_equals_its_rows_alone():

@@ -292,3 +292,17 @@ def test_bench_forecast_times_one_forecast_over_a_database_of_runs():
     result = bench_forecast.cost(finished=30, queued=4, kinds=3, calls=2)
     assert (result["finished"], result["queued"], result["kinds"]) == (30, 4, 3)
     assert 0 < result["median_seconds"] < 60
+
+
+def test_bench_audio_paths_times_both_halves_and_compares_torch(tmp_path):
+    out = tmp_path / "paths.json"
+    r = subprocess.run(
+        [sys.executable, "benchmarks/bench_audio_paths.py", "--rows", "2", "--json", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = json.loads(out.read_text())
+    assert result["machine"]["cores"] >= 1 and result["rows"] == 2
+    assert 0 < result["tail_ms"] < result["rir_ms"] and 0 < result["arrivals_ms"] < result["rir_ms"]
+    assert result["sound_numpy_ms"] > 0 and result["sound_torch_ms"] > 0
+    assert result["torch_max_abs_diff_log1p"] < 1e-4

@@ -142,6 +142,19 @@ def test_the_points_and_intervals_drawn_are_the_apis(site, browser):  # noqa: F8
     assert not errors, errors
 
 
+def brush_lr_at(page, tick_text: str) -> None:
+    """Drag along the parallel coordinates' lr axis, 12 px either side of its tick."""
+    axis = page.locator('#sweep-parcoords g.pc-axis[data-dim="lr"]')
+    page.locator("#sweep-parcoords").scroll_into_view_if_needed()  # the mouse moves in view
+    tick = axis.locator("g.tick", has_text=tick_text).locator("line").bounding_box()
+    brush = axis.locator(".pc-brush .overlay").bounding_box()
+    x, y = brush["x"] + brush["width"] / 2, tick["y"] + tick["height"] / 2
+    page.mouse.move(x, y - 12)
+    page.mouse.down()
+    page.mouse.move(x, y + 12, steps=4)
+    page.mouse.up()
+
+
 def test_brushing_an_axis_selects_runs_to_compare(site, browser):  # noqa: F811 (browser: the fixture imported above)
     base, _, two = site
     view = httpx.get(f"{base}/api/sweeps/{two}").json()
@@ -151,15 +164,7 @@ def test_brushing_an_axis_selects_runs_to_compare(site, browser):  # noqa: F811 
     assert page.locator("#sweep-parcoords path.pc-line").count() == 4
     assert page.locator('svg.sweep-chart[data-field="lr"]').count() == 1
     # Drag along the lr axis over its tick 0.0005: the two runs at lr 0.0005 are kept.
-    axis = page.locator('#sweep-parcoords g.pc-axis[data-dim="lr"]')
-    page.locator("#sweep-parcoords").scroll_into_view_if_needed()  # the mouse moves in view
-    tick = axis.locator("g.tick", has_text="0.0005").locator("line").bounding_box()
-    brush = axis.locator(".pc-brush .overlay").bounding_box()
-    x, y = brush["x"] + brush["width"] / 2, tick["y"] + tick["height"] / 2
-    page.mouse.move(x, y - 12)
-    page.mouse.down()
-    page.mouse.move(x, y + 12, steps=4)
-    page.mouse.up()
+    brush_lr_at(page, "0.0005")
     kept = sorted(r["id"] for r in view["runs"] if r["values"]["lr"] == 0.0005)
     page.wait_for_function(
         "t => document.querySelector('#sweep-selection')?.textContent === t", arg="2 runs selected"
@@ -268,15 +273,7 @@ def test_the_page_follows_its_runs_live_and_keeps_a_brush(site, site_db, browser
     assert page.evaluate("window.__notReloaded") is True
     # Brush the lr axis, then finish the last run: the brush stays, a button offers the change.
     page.wait_for_selector("#sweep-parcoords path.pc-line")
-    axis = page.locator('#sweep-parcoords g.pc-axis[data-dim="lr"]')
-    page.locator("#sweep-parcoords").scroll_into_view_if_needed()
-    tick = axis.locator("g.tick", has_text="0.0005").locator("line").bounding_box()
-    brush = axis.locator(".pc-brush .overlay").bounding_box()
-    x, y = brush["x"] + brush["width"] / 2, tick["y"] + tick["height"] / 2
-    page.mouse.move(x, y - 12)
-    page.mouse.down()
-    page.mouse.move(x, y + 12, steps=4)
-    page.mouse.up()
+    brush_lr_at(page, "0.0005")
     page.wait_for_function(
         "() => / selected$/.test(document.querySelector('#sweep-selection')?.textContent)"
     )

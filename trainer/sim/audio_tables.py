@@ -18,12 +18,7 @@ from collections.abc import Callable
 import numpy as np
 
 from . import sim_pool
-from .batched_audio import (
-    audio_device,
-    spectrograms,
-    spectrograms_in_parallel,
-    spectrograms_torch,
-)
+from .batched_audio import audio_device, spectrograms, spectrograms_in_parallel
 from .observations import NodeTable, in_parallel, sim_threads
 
 
@@ -97,10 +92,7 @@ class SpectrogramTable(NodeTable):
             rirs[held] = table.arrays["rir"][nodes[held], headings[held]]
             if (~held).any():
                 rirs[~held] = self.compute_rirs(nodes[~held], headings[~held])
-        clips = [self.clip] * len(nodes)
-        if audio_device() is not None:  # a run on a GPU: the sound's part there
-            return {"spectrogram": spectrograms_torch(rirs, clips, self.fs, audio_device())}
-        return {"spectrogram": spectrograms(rirs, clips, self.fs)}
+        return {"spectrogram": spectrograms(rirs, [self.clip] * len(nodes), self.fs)}
 
     @classmethod
     def compute_jobs(cls, jobs: list[tuple[NodeTable, int, int]]) -> list[dict[str, np.ndarray]]:
@@ -120,28 +112,20 @@ class SpectrogramTable(NodeTable):
         results = sim_pool.gather(futures) if futures else None
         if results is None:  # no workers, or one died: this process computes their share
             out.update(_compute_here(jobs, kept, sorted(sent)))
-        elif audio_device() is not None:  # the workers sent RIRs: the sound's part on the GPU
-            known = {}
-            for share, result in zip(shares, results, strict=True):
-                for rows, (rir, _) in zip(share, result, strict=True):
-                    _, node, heading = jobs[rows[0]]
-                    if kept[rows[0]] is None:
-                        known.update((i, rir[None]) for i in rows)
-                    else:  # rir None: the worker wrote it in place
-                        kept[rows[0]].store(
-                            node, heading, rir if rir is None else {"rir": rir[None]}
-                        )
+            return [out[i] for i in range(len(jobs))]
+        on_device = audio_device() is not None  # the workers sent RIRs only (a GPU hears)
+        known = {}
+        for share, result in zip(shares, results, strict=True):
+            for rows, (rir, spectra) in zip(share, result, strict=True):
+                _, node, heading = jobs[rows[0]]
+                if kept[rows[0]] is not None:  # rir None: the worker wrote it in place
+                    kept[rows[0]].store(node, heading, rir if rir is None else {"rir": rir[None]})
+                elif on_device:
+                    known.update((i, rir[None]) for i in rows)
+                for i, spectrogram in zip(rows, spectra, strict=not on_device):
+                    out[i] = {"spectrogram": spectrogram[None]}
+        if on_device:  # the sound's part of all of them here, as one batch on the device
             out.update(_compute_here(jobs, kept, sorted(sent), known))
-        else:
-            for share, result in zip(shares, results, strict=True):
-                for rows, (rir, spectra) in zip(share, result, strict=True):
-                    _, node, heading = jobs[rows[0]]
-                    if kept[rows[0]] is not None:  # None: the worker wrote it in place
-                        kept[rows[0]].store(
-                            node, heading, rir if rir is None else {"rir": rir[None]}
-                        )
-                    for i, spectrogram in zip(rows, spectra, strict=True):
-                        out[i] = {"spectrogram": spectrogram[None]}
         return [out[i] for i in range(len(jobs))]
 
 

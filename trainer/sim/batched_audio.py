@@ -10,7 +10,7 @@ spectrum made once per sound instead of once per call, the STFT in groups of ``S
 (larger groups fall out of the cache and cost more per observation), the batch split across
 the simulator's threads (pocketfft and numpy release the GIL). The arithmetic per observation
 is the reference's, so the results are the same numbers. A run on a GPU (``use_device``) runs
-the same operations in torch there: the same numbers to float32 rounding (~3e-6 in log1p
+the same operations in torch there: the same numbers to float32 rounding (~1e-6 in log1p
 units), and the spectrogram tables on disk may hold either.
 """
 
@@ -55,7 +55,10 @@ def convolve(rirs: np.ndarray, clips: Sequence[np.ndarray], fs: int) -> np.ndarr
 
 
 def spectrograms(rirs: np.ndarray, clips: Sequence[np.ndarray], fs: int) -> np.ndarray:
-    """The spectrograms of rows (B, 2, L) of RIRs, each heard with its clip: (B, F, T, 2)."""
+    """The spectrograms of rows (B, 2, L) of RIRs, each heard with its clip: (B, F, T, 2); on
+    the torch device ``use_device`` set, if any."""
+    if _DEVICE is not None:
+        return spectrograms_torch(rirs, clips, fs, _DEVICE)
     parts = []
     for i in range(0, len(rirs), CONV_GROUP):
         audio = convolve(rirs[i : i + CONV_GROUP], clips[i : i + CONV_GROUP], fs)
@@ -76,8 +79,8 @@ def spectrograms_in_parallel(
     """``spectrograms`` with the batch cut into one share per thread, run by ``parallel`` (a
     map over the simulator's threads); rows computed alone or in any share give the same
     numbers. With a torch device set (``use_device``), the whole batch runs there."""
-    if _DEVICE is not None:
-        return spectrograms_torch(rirs, clips, fs, _DEVICE)
+    if _DEVICE is not None:  # one batch on the device, not a small one per thread
+        threads = 1
     shares = [s for s in np.array_split(np.arange(len(rirs)), max(1, threads)) if len(s)]
     parts = parallel(lambda rows: spectrograms(rirs[rows], [clips[i] for i in rows], fs), shares)
     return np.concatenate(parts)

@@ -141,8 +141,7 @@ class AudioGoalCore:
         # agents only (one agent asks for one observation at a time: the dashboard's frames);
         # the goals' RIR tables are then files they fill in place.
         sim_pool.processes_setting()
-        workers = self.audio and num_agents > 1 and sim_pool.wanted(sim_threads())
-        self._workers = workers and sim_pool.pool(sim_threads()) is not None
+        self._workers = self.audio and num_agents > 1 and sim_pool.pool(sim_threads()) is not None
         self.single_observation_space = self._observation_space()
         self.buffers = {
             k: np.zeros((num_agents, *s.shape), dtype=s.dtype)

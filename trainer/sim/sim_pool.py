@@ -166,6 +166,9 @@ def _start_worker(settings: dict) -> None:
     started it is gone, even by SIGKILL."""
     global _IN_WORKER, _POOL
     _IN_WORKER, _POOL = True, None
+    from .batched_audio import use_device
+
+    use_device(None)  # a worker hears on the CPU: a forked CUDA context is unusable
     for k in [k for k in os.environ if k.startswith("AVNAV_")]:
         del os.environ[k]
     os.environ.update(settings, AVNAV_SIM_THREADS="1")
