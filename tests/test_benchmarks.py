@@ -306,3 +306,44 @@ def test_bench_audio_paths_times_both_halves_and_compares_torch(tmp_path):
     assert 0 < result["tail_ms"] < result["rir_ms"] and 0 < result["arrivals_ms"] < result["rir_ms"]
     assert result["sound_numpy_ms"] > 0 and result["sound_torch_ms"] > 0
     assert result["torch_max_abs_diff_log1p"] < 1e-4
+
+
+def test_bench_unheard_trains_both_trees_alternately_and_heard_warm(tmp_path):
+    """Issue 41's end-to-end comparison, on the smoke preset with HEAD as the old tree: one row
+    per tree and repetition in alternating order, this tree's simulator share, heard warm."""
+    out = tmp_path / "unheard.json"
+    args = ["--old", "HEAD", "--reps", "2", "--updates", "1", "--preset", "smoke"]
+    r = subprocess.run(
+        [sys.executable, "benchmarks/bench_unheard.py", *args, "--json", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+        env={**os.environ, "AVNAV_SIM_THREADS": "1"},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = json.loads(out.read_text())
+    rows = result["rows"]
+    assert [(row["tree"], row["sounds"], row["seed"]) for row in rows] == [
+        ("before", "unheard", 0), ("now", "unheard", 0), ("now", "unheard", 1),
+        ("before", "unheard", 1), ("now", "heard", 0),
+    ]  # fmt: skip
+    assert all(row["fps"] > 0 for row in rows)
+    assert all(0 <= row["sim_share"] <= 1 for row in rows if row["tree"] == "now")
+    summary = result["summary"]
+    speed_up = [rows[1]["fps"] / rows[0]["fps"], rows[2]["fps"] / rows[3]["fps"]]
+    assert summary["speed_up_per_rep"] == pytest.approx(speed_up)
+    assert summary["unheard_over_heard"] == pytest.approx(
+        summary["unheard_now_median"] / rows[4]["fps"]
+    )
+    assert result["machine"]["cores"] == os.cpu_count()
+    assert (
+        "avnav-bench-old-"
+        not in subprocess.run(
+            ["git", "worktree", "list"], cwd=ROOT, capture_output=True, text=True
+        ).stdout
+    )  # the old tree's worktree is gone again
+    # A revision that is not one: one line saying so.
+    r = subprocess.run(
+        [sys.executable, "benchmarks/bench_unheard.py", "--old", "no-such-rev"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 1 and "cannot check out --old 'no-such-rev'" in r.stderr
+    assert "Traceback" not in r.stderr
