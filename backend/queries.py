@@ -250,13 +250,22 @@ def _episode_conditions(where: EpisodeFilter) -> list:
 
 
 def episodes(
-    store: Store, run_id: int, where: EpisodeFilter, limit: int = 100, offset: int = 0
+    store: Store,
+    run_id: int,
+    where: EpisodeFilter,
+    limit: int = 100,
+    offset: int = 0,
+    newest_first: bool = False,
 ) -> tuple[int, list[Episode]]:
+    """A page of the run's episodes in the order it logged them, or ``newest_first``: those
+    logged at the latest update first (a long run's latest val check, or its result, on the
+    first page instead of its first, worst check), each evaluation's rows in their order."""
     conditions = [Episode.run_id == run_id, *_episode_conditions(where)]
+    order = (Episode.update.desc(), Episode.id) if newest_first else (Episode.id,)
     with store.read() as s:
         total = s.scalar(select(func.count()).select_from(Episode).where(*conditions))
         page = s.scalars(
-            select(Episode).where(*conditions).order_by(Episode.id).limit(limit).offset(offset)
+            select(Episode).where(*conditions).order_by(*order).limit(limit).offset(offset)
         )
         return int(total or 0), list(page)
 

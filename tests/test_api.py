@@ -192,6 +192,16 @@ def test_episodes_filters_and_side_by_side(client, store: Store):
     assert client.get(f"/api/runs/{a}/episodes?blank=audio").json()["total"] == 1
     assert client.get(f"/api/runs/{a}/episodes?blank=none").json()["total"] == 3
     assert client.get(f"/api/runs/{a}/episodes?limit=1&offset=1").json()["items"][0]["spl"] == 0.0
+    # Newest first: the rows logged at the latest update lead, each evaluation in its order.
+    store.add_episodes(
+        a, [episode_row("9", 0.3, checkpoint=6), episode_row("10", 0.4, checkpoint=6)]
+    )
+    newest = client.get(f"/api/runs/{a}/episodes?order=newest").json()["items"]
+    assert [(e["update"], e["episode_id"]) for e in newest][:2] == [(6, "9"), (6, "10")]
+    assert [e["update"] for e in newest] == sorted((e["update"] for e in newest), reverse=True)
+    logged = client.get(f"/api/runs/{a}/episodes").json()["items"]
+    assert [e["id"] for e in logged] == sorted(e["id"] for e in logged)
+    assert client.get(f"/api/runs/{a}/episodes?order=oldest").status_code == 422
     both = client.get("/api/episodes/compare", params={"runs": f"{a},{b}", "episode_id": "7"})
     got = both.json()
     assert got[str(a)]["spl"] == 0.95 and got[str(b)]["spl"] == 0.5  # latest, unprobed

@@ -223,6 +223,18 @@ def test_launch_watch_open_compare_export(server, page):
     page.wait_for_selector("svg#trajectory path.agent-path", state="attached")  # maybe a line
     page.select_option("select.episode-filter-kind", "eval")
     page.wait_for_selector("th:has-text('Checkpoint at update')")
+    # Newest first: the latest val check leads (a long run's first check is its worst);
+    # "oldest first" is the order they were logged in.
+    val = httpx.get(f"{server}/api/runs/1/episodes", params={"split": "val", "limit": 500})
+    checks = sorted({e["checkpoint_update"] for e in val.json()["items"]})
+    assert len(checks) >= 2, checks
+    page.select_option("select.episode-filter-split", "val")
+    first_group = "document.querySelector('table#episodes tr.group-row th')?.textContent ?? ''"
+    page.wait_for_function(f"({first_group}).startsWith('Checkpoint at update {checks[-1]} · val')")
+    page.select_option("select.episode-filter-order", "logged")
+    page.wait_for_function(f"({first_group}).startsWith('Checkpoint at update {checks[0]} · val')")
+    page.select_option("select.episode-filter-order", "newest")
+    page.select_option("select.episode-filter-split", "")
     # The run's log, as its training process wrote it: its val checks and how it ended.
     page.wait_for_function("document.querySelector('#run-log')?.textContent.includes('finished')")
     assert "val at update 3: SPL" in page.locator("#run-log").inner_text()

@@ -4907,6 +4907,8 @@ export interface operations {
         episode_id?: string | null;
         limit?: number;
         offset?: number;
+        /** @description logged: in the order the run logged them; newest: those logged at the latest update first (each evaluation's episodes in their order) */
+        order?: "logged" | "newest";
       };
       path: {
         /** @description run id */

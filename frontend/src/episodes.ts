@@ -43,7 +43,8 @@ export function episodesPanel(
   // A finished run opens on its result: the test episodes of its best val checkpoint (the
   // paper's numbers), not its first, worst val check.
   const onResult = run.status === "finished" && run.result !== null && run.result !== undefined;
-  const filters = { kind: "eval", split: onResult ? "test" : "", sounds: "", blank: onResult ? "none" : "" };
+  // Newest first: a long run's latest check (or its result) opens, not its first, worst one.
+  const filters = { kind: "eval", split: onResult ? "test" : "", sounds: "", blank: onResult ? "none" : "", order: "newest" };
   // A run trained elsewhere numbers its checkpoints and steps its own way (a SoundSpaces
   // checkpoint index, a script's step).
   const external = isExternal(run);
@@ -89,6 +90,7 @@ export function episodesPanel(
       filter("split", "split", [["", "any split"], ["val", "val"], ["test", "test"]]),
       filter("sounds", "sounds", [["", "heard + unheard"], ["heard", "heard"], ["unheard", "unheard"]]),
       filter("blank", "modality probe", [["", "all inputs"], ["none", "normal (no probe)"], ["audio", "audio blanked"], ["visual", "visual blanked"]]),
+      filter("order", "order", [["newest", "newest first"], ["logged", "oldest first"]]),
     ),
     h("div", { class: "episodes-layout" }, h("div", { class: "episodes-left" }, tableBox, pager), detail),
   );

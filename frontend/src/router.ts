@@ -1,5 +1,6 @@
-// Hash routes: #/runs?status=running&tag=x, #/launch, #/run/<id>, #/compare?runs=1,2,3,
-// #/sweeps, #/sweeps/<id>?metric=val_spl.
+// Hash routes: #/runs?status=running&tag=x, #/launch, #/run/<id> (also #/runs/<id>, as the
+// API's /api/runs/<id> and the sweeps' #/sweeps/<id> read), #/compare?runs=1,2,3, #/sweeps,
+// #/sweeps/<id>?metric=val_spl.
 
 export type Route =
   | { page: "runs"; params: URLSearchParams }
@@ -17,7 +18,7 @@ export function parseRoute(hash: string): Route {
   const parts = path.split("/").filter(Boolean);
   if (parts.length === 0 || (parts[0] === "runs" && parts.length === 1)) return { page: "runs", params };
   if (parts[0] === "launch" && parts.length === 1) return { page: "launch" };
-  if (parts[0] === "run" && parts.length === 2 && /^\d+$/.test(parts[1])) return { page: "run", id: Number(parts[1]) };
+  if ((parts[0] === "run" || parts[0] === "runs") && parts.length === 2 && /^\d+$/.test(parts[1])) return { page: "run", id: Number(parts[1]) };
   if (parts[0] === "compare" && parts.length === 1) return { page: "compare", runs: parseIds(params.get("runs") ?? ""), params };
   if (parts[0] === "sweeps" && parts.length === 1) return { page: "sweeps" };
   if (parts[0] === "sweeps" && parts.length === 2 && /^\d+$/.test(parts[1])) return { page: "sweep", id: Number(parts[1]), params };

@@ -13,6 +13,8 @@ describe("routes", () => {
     expect(runs.page === "runs" && runs.params.get("tag")).toBe("réseau");
     expect(parseRoute("#/launch")).toEqual({ page: "launch" });
     expect(parseRoute("#/run/42")).toEqual({ page: "run", id: 42 });
+    expect(parseRoute("#/runs/42")).toEqual({ page: "run", id: 42 });
+    expect(parseRoute("#/runs/x").page).toBe("notfound");
     const c = parseRoute("#/compare?runs=3,1,3,x");
     expect(c.page === "compare" && c.runs).toEqual([3, 1]);
     expect(parseRoute("#/nope").page).toBe("notfound");

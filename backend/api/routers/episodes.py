@@ -32,10 +32,15 @@ def run_episodes(
     episode_id: str | None = Query(None, max_length=64),
     limit: int = Query(100, ge=1, le=1000),
     offset: int = Query(0, ge=0, le=MAX_ID),
+    order: Literal["logged", "newest"] = Query(
+        "logged",
+        description="logged: in the order the run logged them; newest: those logged at the "
+        "latest update first (each evaluation's episodes in their order)",
+    ),
 ):
     get_run(store, run_id)
     where = queries.EpisodeFilter(kind, split, sounds, checkpoint, blank, episode_id)
-    total, page = queries.episodes(store, run_id, where, limit, offset)
+    total, page = queries.episodes(store, run_id, where, limit, offset, order == "newest")
     return EpisodePage(total=total, limit=limit, offset=offset, items=page)
 
 
