@@ -542,6 +542,8 @@ def cmd_export_video(args) -> int:
     fmt = out.suffix.lower().lstrip(".")
     if fmt not in video.FORMATS:
         raise ValueError(f"--out {out}: end it in .mp4, .gif or .webp (the format)")
+    if args.audio == "baseline" and args.baseline is None:
+        raise ValueError("--audio baseline needs --baseline RUN: whose walk to hear")
     walks = video.walks(_store(), args.run, args.episode, args.baseline)
     steps = max(w.steps for w in walks)
     with tqdm(total=steps, desc=out.name, unit="step", file=sys.stderr) as bar:
@@ -550,7 +552,9 @@ def cmd_export_video(args) -> int:
             bar.update(done - bar.n)
 
         try:
-            body = video.render(walks, fmt, args.view, args.fps, progress)
+            body = video.render(
+                walks, fmt, args.view, args.fps, progress, heard=int(args.audio == "baseline")
+            )
         except KeyError as exc:  # an episode id the dataset's fixed set lacks
             raise ValueError(f"{exc.args[0]}: its frames cannot be re-created") from None
     out.write_bytes(body)
@@ -818,6 +822,12 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     )
     q.add_argument("--fps", type=int, default=4, help="steps per second, 1 to 30 (default 4)")
     q.add_argument("--view", choices=("depth", "rgb"), default="depth", help="what the agent sees")
+    q.add_argument(
+        "--audio",
+        choices=("run", "baseline"),
+        default="run",
+        help="whose sound an MP4 plays with --baseline (default: the run's)",
+    )
     q.set_defaults(func=cmd_export_video)
 
 

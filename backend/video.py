@@ -14,7 +14,9 @@ recorded poses by the same functions as the episode view's frame.png and audio.w
 A step's sound: audio.wav of step t is 1 s (the clip the agent's spectrogram is computed
 from). In the video a step lasts 1/steps_per_second s and plays the first that long of its
 clip: step t spans samples round(t * fs / sps) to round((t + 1) * fs / sps) of the track, so at
-1 step per second the track is the steps' WAVs one after the other.
+1 step per second the track is the steps' WAVs one after the other. Side by side, the MP4
+plays one walk's sound (``heard``: the run's, or the baseline's), and that panel's title starts
+with a note sign: two binaural tracks mixed would place neither source.
 """
 
 from __future__ import annotations
@@ -151,7 +153,7 @@ def _check(steps_per_second: int, view: str) -> None:
 # ---- frames ---------------------------------------------------------------------------------
 
 
-@functools.lru_cache(maxsize=1)
+@functools.lru_cache(maxsize=4)  # the title's and the step's sizes: loaded once each
 def _font(size: int) -> ImageFont.FreeTypeFont:
     from matplotlib import font_manager  # ships DejaVu Sans: the same text on every machine
 
@@ -195,8 +197,9 @@ class _MapMaker:
         return img
 
 
-def _panel(walk: Walk, maps: _MapMaker, t: int, view: str) -> Image.Image:
-    """Step ``t`` of a walk (its last step held once it has ended)."""
+def _panel(walk: Walk, maps: _MapMaker, t: int, view: str, heard: bool = False) -> Image.Image:
+    """Step ``t`` of a walk (its last step held once it has ended); ``heard``: the video plays
+    this walk's sound (a note sign before the title)."""
     held = t >= walk.steps
     t = min(t, walk.steps - 1)
     out = Image.new("RGB", (PANEL_WIDTH, PANEL_HEIGHT), "white")
@@ -212,20 +215,24 @@ def _panel(walk: Walk, maps: _MapMaker, t: int, view: str) -> Image.Image:
     big, small = _font(17), _font(13)
     step = f"step {t} / {walk.steps - 1}" + (" (ended)" if held else "")
     step_w = draw.textlength(step, font=small)
-    title = f"{walk.label} · episode {walk.episode_id} · SPL {walk.spl:.2f}"
+    title = (
+        "\u266a " if heard else ""
+    ) + f"{walk.label} · episode {walk.episode_id} · SPL {walk.spl:.2f}"
     draw.text((10, 10), _fit(draw, title, big, PANEL_WIDTH - step_w - 30), fill="black", font=big)
     draw.text((PANEL_WIDTH - 10 - step_w, 13), step, fill=(90, 90, 90), font=small)
     return out
 
 
-def frames(ws: list[Walk], view: str = "depth") -> Iterator[np.ndarray]:
+def frames(ws: list[Walk], view: str = "depth", heard: int | None = None) -> Iterator[np.ndarray]:
     """The video's frames, one per step of the longest walk: the walks' panels side by side
-    (RGB uint8, PANEL_HEIGHT x PANEL_WIDTH * len(ws)); a walk that has ended holds its last."""
+    (RGB uint8, PANEL_HEIGHT x PANEL_WIDTH * len(ws)); a walk that has ended holds its last.
+    ``heard``: the walk whose sound plays, marked when there are several."""
     maps = [_MapMaker(w) for w in ws]
     for t in range(max(w.steps for w in ws)):
         row = Image.new("RGB", (PANEL_WIDTH * len(ws), PANEL_HEIGHT), "white")
         for i, (w, m) in enumerate(zip(ws, maps, strict=True)):
-            row.paste(_panel(w, m, t, view), (i * PANEL_WIDTH, 0))
+            marked = heard == i and len(ws) > 1
+            row.paste(_panel(w, m, t, view, marked), (i * PANEL_WIDTH, 0))
             if i:  # a rule between the runs
                 ImageDraw.Draw(row).line([(i * PANEL_WIDTH, 0), (i * PANEL_WIDTH, PANEL_HEIGHT)],
                                          fill=(120, 120, 120), width=2)  # fmt: skip
@@ -272,24 +279,28 @@ def render(
     view: str = "depth",
     steps_per_second: int = 4,
     progress: Progress | None = None,
+    heard: int = 0,
 ) -> bytes:
-    """The video of walks ``ws`` (the first one's sound) as ``fmt`` ("mp4", "gif", "webp")."""
+    """The video of walks ``ws`` as ``fmt`` ("mp4", "gif", "webp"); an MP4 plays the sound of
+    walk ``heard`` (0: the run's, 1: the baseline's beside it)."""
     _check(steps_per_second, view)
     if fmt not in FORMATS:
         raise ValueError(f"format {fmt!r} is not one of {FORMATS}")
     if not ws:
         raise ValueError("no walk to show")
+    if not 0 <= heard < len(ws):
+        raise CannotRender("audio=baseline: the video has no baseline (give baseline=RUN)")
     with _exports:
         if fmt == "mp4":
-            return _mp4(ws, view, steps_per_second, progress)
+            return _mp4(ws, view, steps_per_second, progress, heard)
         return _animation(ws, fmt, view, steps_per_second, progress)
 
 
-def _mp4(ws: list[Walk], view: str, sps: int, progress: Progress | None) -> bytes:
+def _mp4(ws: list[Walk], view: str, sps: int, progress: Progress | None, heard: int) -> bytes:
     import av
 
     steps = max(w.steps for w in ws)
-    sound, fs = soundtrack(ws[0], steps, sps)
+    sound, fs = soundtrack(ws[heard], steps, sps)
     with tempfile.TemporaryDirectory(prefix="avnav-video-") as tmp:
         # A file, not a buffer: +faststart moves the index to the front in a second pass.
         path = Path(tmp) / "episode.mp4"
@@ -303,7 +314,7 @@ def _mp4(ws: list[Walk], view: str, sps: int, progress: Progress | None) -> byte
             audio.bit_rate = AUDIO_BIT_RATE
             audio.options = {"aac_coder": "fast"}  # 1/7 of twoloop's time; AAC-LC still
             start = 0
-            for t, (image, pcm) in enumerate(zip(frames(ws, view), sound, strict=True)):
+            for t, (image, pcm) in enumerate(zip(frames(ws, view, heard), sound, strict=True)):
                 frame = av.VideoFrame.from_ndarray(image, format="rgb24")
                 frame.pts = t
                 out.mux(video.encode(frame))

@@ -175,6 +175,30 @@ def test_side_by_side_with_the_baseline_s_walk_of_the_episode(client, finished):
     assert np.sqrt(np.mean(tail**2)) < 1e-3 < np.sqrt(np.mean(sound[:, : fs // 2] ** 2))
 
 
+def test_side_by_side_plays_the_baseline_s_sound_when_asked(client, store, finished):
+    """audio=baseline: the track is the baseline's walk (its WAVs, step by step, no silence:
+    it is the longer walk), and the heard panel's title is marked, not the view."""
+    run, baseline, _, (row, _), path, turned = finished
+    url = f"/api/runs/{run}/episodes/{row}/video.mp4"
+    ours = read_mp4(client.get(url, params={"baseline": baseline}).content)
+    r = client.get(url, params={"baseline": baseline, "audio": "baseline"})
+    assert r.status_code == 200, r.text
+    theirs = read_mp4(r.content)
+    (baseline_row,) = [e.id for e in store_episodes(store, baseline)]
+    want, fs = served_sound(client, baseline, baseline_row, len(turned))
+    sound = aligned(theirs["sound"], want)
+    for ear in (0, 1):
+        assert np.corrcoef(sound[ear], want[ear])[0, 1] > 0.99, ear
+    run_sound, _ = served_sound(client, run, row, len(path))
+    n = run_sound.shape[1]
+    assert np.corrcoef(sound[0, :n], run_sound[0])[0, 1] < 0.9  # not the run's track
+    # Only the titles differ: the note sign moves from the left panel's to the right one's.
+    a, b = ours["frames"][0].astype(float), theirs["frames"][0].astype(float)
+    assert np.abs(a[40:] - b[40:]).mean() < 1.5
+    for side in (slice(0, 60), slice(640, 700)):
+        assert np.abs(a[:40, side] - b[:40, side]).mean() > 3, side
+
+
 @pytest.mark.parametrize("fmt", ["gif", "webp"])
 def test_a_silent_animation_for_slides(client, finished, fmt):
     from PIL import Image
@@ -207,6 +231,8 @@ def test_bad_requests_say_what_is_wrong(client, finished):
         (url, {"fps": 31}, 422, "fps"),
         (url, {"fps": "fast"}, 422, "fps"),
         (url, {"view": "infrared"}, 422, "view"),
+        (url, {"audio": "baseline"}, 422, "audio=baseline needs baseline=RUN"),
+        (url, {"audio": "both", "baseline": baseline}, 422, "audio"),
         (f"/api/runs/{run}/episodes/{row}/video.avi", {}, 422, "fmt"),
         (f"/api/runs/{run}/episodes/-1/video.mp4", {}, 422, "row_id"),
     ]
@@ -235,3 +261,5 @@ def test_the_cli_writes_the_video_with_a_progress_bar(client, finished, tmp_path
     assert ".mp4, .gif or .webp" in capsys.readouterr().err
     assert main(["export", "video", str(run), str(row), "--baseline", str(other)]) == 2
     assert "has not evaluated episode 0" in capsys.readouterr().err
+    assert main(["export", "video", str(run), str(row), "--audio", "baseline"]) == 2
+    assert "--audio baseline needs --baseline RUN" in capsys.readouterr().err

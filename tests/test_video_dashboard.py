@@ -53,6 +53,7 @@ def test_export_video_button_downloads_and_shows_the_episode(served, browser):  
     page.goto(f"{base}/#/run/{run}")
     page.locator("table#episodes tr[data-episode-id]").first.click()
     page.wait_for_selector("#export-video")
+    assert not page.is_visible("#video-audio")  # whose sound: a choice only side by side
     # A baseline that never evaluated this episode: the API's reason, no download.
     page.wait_for_selector(f"select#baseline option[value='{other}']", state="attached")
     page.select_option("select#baseline", str(other))
@@ -79,6 +80,16 @@ def test_export_video_button_downloads_and_shows_the_episode(served, browser):  
     # The silent versions for slides, linked with the same choices.
     gif = page.locator("a.export[data-format=gif]").get_attribute("href")
     assert gif.endswith(f"video.gif?baseline={baseline}&fps=2&view=depth"), gif
+    # The baseline's sound instead: the MP4 asks for it; the silent GIF's link stays as it was.
+    assert page.is_visible("#video-audio")
+    page.select_option("#video-audio", "baseline")
+    with page.expect_request(lambda r: "video.mp4" in r.url) as asked:
+        page.click("#export-video")
+    assert asked.value.url.endswith(
+        f"video.mp4?baseline={baseline}&fps=2&view=depth&audio=baseline"
+    )
+    page.wait_for_function("document.querySelector('#video-preview')?.readyState >= 1")
+    assert page.locator("a.export[data-format=gif]").get_attribute("href") == gif
     SHOTS.mkdir(parents=True, exist_ok=True)  # the episode view, not the whole run page
     page.add_style_tag(content=".topbar { position: static !important; }")  # not drawn over it
     for width in (1280, 390):  # desktop, then the same page on a phone

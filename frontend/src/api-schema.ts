@@ -259,7 +259,8 @@ export interface paths {
      * title line (method, episode, SPL), a step per 1/``fps`` s. ``mp4``: H.264 + stereo AAC of
      * what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
      * silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
-     * right (the shorter walk holds its last frame; the sound is this run's).
+     * right (the shorter walk holds its last frame); the sound is this run's, or with
+     * ``audio=baseline`` the baseline's (its panel's title starts with a note sign).
      */
     get: operations["episode_video_api_runs__run_id__episodes__row_id__video__fmt__get"];
   };
@@ -5127,7 +5128,8 @@ export interface operations {
    * title line (method, episode, SPL), a step per 1/``fps`` s. ``mp4``: H.264 + stereo AAC of
    * what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
    * silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
-   * right (the shorter walk holds its last frame; the sound is this run's).
+   * right (the shorter walk holds its last frame); the sound is this run's, or with
+   * ``audio=baseline`` the baseline's (its panel's title starts with a note sign).
    */
   episode_video_api_runs__run_id__episodes__row_id__video__fmt__get: {
     parameters: {
@@ -5137,6 +5139,8 @@ export interface operations {
         /** @description steps per second (a frame a step) */
         fps?: number;
         view?: "depth" | "rgb";
+        /** @description whose sound an MP4 plays side by side: this run's or the baseline's */
+        audio?: "run" | "baseline";
       };
       path: {
         /** @description run id */

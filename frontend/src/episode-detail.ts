@@ -95,6 +95,9 @@ export function episodeDetail(
   // server: fetched with a spinner and the bytes received, then saved and shown.
   const videoView = h("select", { id: "video-view", "aria-label": "what the agent sees" }, h("option", { value: "depth" }, "depth"), h("option", { value: "rgb" }, "RGB"));
   const videoFps = h("input", { id: "video-fps", type: "number", min: 1, max: 30, step: 1, value: 4, "aria-label": "steps per second" }) as HTMLInputElement;
+  // Side by side, an MP4 plays one walk's binaural sound (two mixed would place neither source).
+  const videoAudio = h("select", { id: "video-audio", "aria-label": "whose sound the video plays" }, h("option", { value: "run" }, "this run's"), h("option", { value: "baseline" }, "the baseline's"));
+  const videoAudioLabel = h("label", { hidden: true }, "sound ", videoAudio);
   const videoButton = h("button", { id: "export-video", class: "btn btn-small", type: "button" }, "Export video (MP4)");
   const videoStatus = h("div", { id: "video-status", class: "video-status", "aria-live": "polite" });
   const slideLinks = h("span", { class: "video-slides" });
@@ -104,12 +107,18 @@ export function episodeDetail(
     h("span", { class: "exports-label" }, "Video:"),
     h("label", {}, "view ", videoView),
     h("label", {}, "steps/s ", videoFps),
+    videoAudioLabel,
     videoButton,
     slideLinks,
   );
   let videoSeq = 0;
   let videoObjectUrl: string | null = null;
-  const videoQuery = () => ({ baseline, fps: videoFps.value, view: videoView.value });
+  const videoQuery = (fmt: "mp4" | "gif" | "webp") => ({
+    baseline,
+    fps: videoFps.value,
+    view: videoView.value,
+    audio: fmt === "mp4" && baseline !== null && videoAudio.value === "baseline" ? "baseline" : null,
+  });
   function videoName(ep: Episode, fmt: string): string {
     const side = baseline === null ? "" : `-vs-run${baseline}`;
     return `run${ep.run_id}${side}-episode${ep.episode_id.replace(/[^\w-]/g, "_")}.${fmt}`;
@@ -123,11 +132,12 @@ export function episodeDetail(
     if (!opened) return;
     const ep = opened;
     videoButton.textContent = baseline === null ? "Export video (MP4)" : `Export video beside run #${baseline} (MP4)`;
+    videoAudioLabel.hidden = baseline === null;
     clear(slideLinks);
     slideLinks.append(
       h("span", { class: "muted" }, "silent, for slides: "),
       ...(["gif", "webp"] as const).map((fmt) => {
-        const a = exportLink("episode-video", fmt, videoUrl(ep.run_id, ep.id, fmt, videoQuery()), fmt === "webp" ? "WebP" : "GIF");
+        const a = exportLink("episode-video", fmt, videoUrl(ep.run_id, ep.id, fmt, videoQuery(fmt)), fmt === "webp" ? "WebP" : "GIF");
         a.download = videoName(ep, fmt);
         return a;
       }),
@@ -135,6 +145,7 @@ export function episodeDetail(
   }
   videoView.addEventListener("change", resetVideo);
   videoFps.addEventListener("change", resetVideo);
+  videoAudio.addEventListener("change", resetVideo);
   videoButton.addEventListener("click", () => void exportVideo());
   async function exportVideo(): Promise<void> {
     if (!opened) return;
@@ -158,7 +169,7 @@ export function episodeDetail(
       text.textContent = `Rendering ${ep.trajectory.length} steps… ${Math.round((Date.now() - started) / 1000)} s`;
     }, 1000);
     try {
-      const blob = await fetchBlob(videoUrl(ep.run_id, ep.id, "mp4", videoQuery()), (received, total) => {
+      const blob = await fetchBlob(videoUrl(ep.run_id, ep.id, "mp4", videoQuery("mp4")), (received, total) => {
         if (seq !== videoSeq) return;
         if (total) bar.value = received / total;
         text.textContent = `Downloading ${(received / 1e6).toFixed(1)} MB`;

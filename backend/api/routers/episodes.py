@@ -145,16 +145,22 @@ def episode_video(
         4, ge=1, le=video.MAX_STEPS_PER_SECOND, description="steps per second (a frame a step)"
     ),
     view: Literal["depth", "rgb"] = "depth",
+    audio: Literal["run", "baseline"] = Query(
+        "run", description="whose sound an MP4 plays side by side: this run's or the baseline's"
+    ),
     store: Store = Depends(get_store),
 ):
     """The episode as a video: the agent's view, the top-down map with the path so far and a
     title line (method, episode, SPL), a step per 1/``fps`` s. ``mp4``: H.264 + stereo AAC of
     what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
     silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
-    right (the shorter walk holds its last frame; the sound is this run's)."""
+    right (the shorter walk holds its last frame); the sound is this run's, or with
+    ``audio=baseline`` the baseline's (its panel's title starts with a note sign)."""
+    if audio == "baseline" and baseline is None:
+        raise HTTPException(422, "audio=baseline needs baseline=RUN: whose walk to hear")
     try:
         walks = video.walks(store, run_id, row_id, baseline)
-        body = video.render(walks, fmt, view, fps)
+        body = video.render(walks, fmt, view, fps, heard=int(audio == "baseline"))
     except video.NotFound as exc:
         raise HTTPException(404, str(exc)) from None
     except video.CannotRender as exc:
