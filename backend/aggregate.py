@@ -303,8 +303,11 @@ def _run_result(store: Store, run: Run, split: str, blank: str | None, blank_mod
     episodes = store.eval_scores(run.id, split, blank, blank_mode)
     if not episodes:
         return None
-    last = max(e.checkpoint_update or 0 for e in episodes)
-    chosen = [e for e in episodes if (e.checkpoint_update or 0) == last]
+    # The latest numbered checkpoint; None where the run numbered none (a script that logs
+    # episodes without ``checkpoint=``): said so, not passed off as update 0.
+    numbered = [e.checkpoint_update for e in episodes if e.checkpoint_update is not None]
+    last = max(numbered) if numbered else None
+    chosen = [e for e in episodes if e.checkpoint_update == last]
     means = _episode_means(chosen, COMPARE_METRICS.values())
     return {
         "run": run.id,

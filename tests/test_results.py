@@ -106,6 +106,23 @@ def test_a_fraction_logged_in_percent_keeps_its_band(client, store):
     assert not data["band_meaning"].endswith("cut at [0, 1]")
 
 
+def test_a_run_that_numbered_no_checkpoint_says_so(client, store: Store):
+    """Episodes logged without a checkpoint (a script's ``log_episode`` without
+    ``checkpoint=``): scored all the same, their checkpoint null, not update 0."""
+    from conftest import make_record
+
+    (run,) = store.create_runs([preset_config("smoke")])
+    for i, spl in enumerate((0.5, 0.7)):
+        row = make_record(episode_id=str(i), split="test", spl=spl).to_dict()
+        store.add_episodes(run, [{**row, "kind": "eval", "update": 3, "env_steps": 48}])
+    store.finish(run, "finished")
+    table = client.get("/api/aggregate/table", params={"runs": run}).json()
+    (cell,) = [c for r in table["rows"] for c in r["cells"].values() if c is not None]
+    assert cell["checkpoints"] == [None] and cell["spl"] == pytest.approx(60.0)
+    result = client.get(f"/api/runs/{run}").json()["result"]
+    assert result["checkpoint"] is None and result["episodes"] == 2
+
+
 def test_results_table_in_the_papers_layout(client, runs):
     table = client.get("/api/aggregate/table", params={"runs": ",".join(map(str, runs))}).json()
     rows = {r["label"]: r for r in table["rows"]}

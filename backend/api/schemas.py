@@ -135,7 +135,7 @@ class RunResult(Out):
     """The run's result: its best val checkpoint on the test episodes, in %."""
 
     split: str
-    checkpoint: int
+    checkpoint: int | None = Field(description="the update it was scored at (null: not numbered)")
     episodes: int
     draws: int
     spl: float
@@ -557,7 +557,9 @@ class _CellBase(Out):
     runs: list[int]
     episodes: list[int] = Field(description="episodes per run (distinct values)")
     draws: list[int] = Field(description="evaluation draws per run (distinct values)")
-    checkpoints: list[int] = Field(description="the update each run was scored at")
+    checkpoints: list[int | None] = Field(
+        description="the update each run was scored at (null: the run numbered none)"
+    )
     over: Literal["seeds", "episodes"] = Field(description="episodes: one run, say so")
     note: str | None
 
@@ -652,7 +654,9 @@ class ComparisonOut(Out):
     b_runs: list[float]
     pairs: list[PairOut] = Field(description="same-seed pairs, over episodes")
     draws: list[int]
-    checkpoints: dict[str, int] = Field(description="run id -> the update it was scored at")
+    checkpoints: dict[str, int | None] = Field(
+        description="run id -> the update it was scored at (null: the run numbered none)"
+    )
     probability_of_improvement: IntervalOut
     sensitivity: SensitivityOut
 

@@ -495,10 +495,10 @@ export interface components {
       blank: string | null;
       /**
        * Checkpoints
-       * @description run id -> the update it was scored at
+       * @description run id -> the update it was scored at (null: the run numbered none)
        */
       checkpoints: {
-        [key: string]: number;
+        [key: string]: number | null;
       };
       difference: components["schemas"]["IntervalOut"];
       /** Draws */
@@ -1814,8 +1814,11 @@ export interface components {
      * @description The run's result: its best val checkpoint on the test episodes, in %.
      */
     RunResult: {
-      /** Checkpoint */
-      checkpoint: number;
+      /**
+       * Checkpoint
+       * @description the update it was scored at (null: not numbered)
+       */
+      checkpoint: number | null;
       /** Draws */
       draws: number;
       /** Episodes */
@@ -2474,9 +2477,9 @@ export interface components {
     TableCellOut: {
       /**
        * Checkpoints
-       * @description the update each run was scored at
+       * @description the update each run was scored at (null: the run numbered none)
        */
-      checkpoints: number[];
+      checkpoints: (number | null)[];
       /**
        * Draws
        * @description evaluation draws per run (distinct values)

@@ -215,7 +215,7 @@ export function pairedPanel(
           { class: "field-hint" },
           `n = ${c.n_a} vs ${c.n_b} runs, ${c.episodes} shared ${c.split} episodes per run, ${c.draws.join("/")} draw(s); ` +
             `equivalence p = ${c.p_equivalence.toPrecision(2)}; P(A > B) = ${poi.mean.toFixed(2)} [${poi.low.toFixed(2)}, ${poi.high.toFixed(2)}] over runs. ` +
-            `Checkpoints: ${Object.entries(c.checkpoints).map(([r, u]) => `#${r} @ ${u}`).join(", ")}.`,
+            `Checkpoints: ${Object.entries(c.checkpoints).map(([r, u]) => (u === null ? `#${r} (not numbered)` : `#${r} @ ${u}`)).join(", ")}.`,
         ),
         pairedExports(a.runs, b.runs, v.metric, table.split, v.margin),
       );

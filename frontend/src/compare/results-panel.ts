@@ -101,7 +101,7 @@ function cellText(cell: TableCell | undefined, metric: "spl" | "success" | "sna"
   const ci = cell[`${metric}_ci95` as const];
   const title =
     `${cell.n} run${cell.n === 1 ? "" : "s"}, ${cell.episodes.join("/")} episodes, ${cell.draws.join("/")} draw(s), ` +
-    `checkpoints ${cell.checkpoints.join(", ")}; interval over ${cell.over}`;
+    `checkpoints ${cell.checkpoints.map((u) => u ?? "not numbered").join(", ")}; interval over ${cell.over}`;
   return h(
     "td",
     { class: cell.n === 1 ? "num one-seed" : "num", "data-metric": metric, title },

@@ -382,7 +382,7 @@ export function mountRun(root: HTMLElement, id: number): () => void {
           r.result
             ? `${resultCell(r.result.spl, r.result.spl_ci95)} / ${resultCell(r.result.success, r.result.success_ci95)} / ${resultCell(r.result.sna, r.result.sna_ci95)} ` +
                 // (a run trained elsewhere may not say which checkpoint its episodes are of)
-                `(${external ? "" : `update ${r.result.checkpoint}, `}${r.result.episodes} episodes × ${r.result.draws} draw${r.result.draws === 1 ? "" : "s"})`
+                `(${external || r.result.checkpoint === null ? "" : `update ${r.result.checkpoint}, `}${r.result.episodes} episodes × ${r.result.draws} draw${r.result.draws === 1 ? "" : "s"})`
             : external
               ? "— (no test episodes logged)"
               : "— (at the end: the best val checkpoint on the test episodes)",
