@@ -542,8 +542,6 @@ def cmd_export_video(args) -> int:
     fmt = out.suffix.lower().lstrip(".")
     if fmt not in video.FORMATS:
         raise ValueError(f"--out {out}: end it in .mp4, .gif or .webp (the format)")
-    if args.audio == "baseline" and args.baseline is None:
-        raise ValueError("--audio baseline needs --baseline RUN: whose walk to hear")
     walks = video.walks(_store(), args.run, args.episode, args.baseline)
     steps = max(w.steps for w in walks)
     with tqdm(total=steps, desc=out.name, unit="step", file=sys.stderr) as bar:
@@ -826,7 +824,7 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         "--audio",
         choices=("run", "baseline"),
         default="run",
-        help="whose sound an MP4 plays with --baseline (default: the run's)",
+        help="whose sound an MP4 plays with --baseline (default: the run's; GIF, WebP: silent)",
     )
     q.set_defaults(func=cmd_export_video)
 

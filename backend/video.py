@@ -53,6 +53,10 @@ class NotFound(ValueError):
     """A run or episode that is not there (the API's 404)."""
 
 
+class BadRequest(ValueError):
+    """Choices that do not go together (the API's 422)."""
+
+
 class CannotRender(ValueError):
     """An episode that is there but cannot be made into a video (the API's 409)."""
 
@@ -289,7 +293,7 @@ def render(
     if not ws:
         raise ValueError("no walk to show")
     if not 0 <= heard < len(ws):
-        raise CannotRender("audio=baseline: the video has no baseline (give baseline=RUN)")
+        raise BadRequest("audio=baseline needs a baseline (baseline=RUN): whose walk to hear")
     with _exports:
         if fmt == "mp4":
             return _mp4(ws, view, steps_per_second, progress, heard)

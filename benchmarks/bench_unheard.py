@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -38,7 +39,7 @@ PRESET = "replica-depth-crfn-quick"
 # Runs inside the tree under test (cwd first on sys.path), so it may use only what both trees
 # have: preset_config, train(config, out, tracker, on_update=...), JsonlSink.
 TRAIN = """
-import json, sys, tempfile
+import json, shutil, sys, tempfile
 from trainer.presets import preset_config
 from trainer.tracking import JsonlSink
 from trainer.train import train
@@ -55,6 +56,7 @@ for _ in range(passes):  # every pass but the last only fills the caches (heard 
                            eval_interval=0, test_episodes=0, checkpoint_interval=10**6)
     out = tempfile.mkdtemp(prefix="avnav-bench-unheard-")
     train(config, out, JsonlSink(out), on_update=seen)
+    shutil.rmtree(out, ignore_errors=True)
 print(json.dumps({"fps": sum(fps) / len(fps),
                   "sim_share": sum(share) / len(share) if share else None}))
 """
@@ -64,26 +66,30 @@ def train_in(
     tree: Path, preset: str, sounds: str, seed: int, updates: int, passes: int = 1
 ) -> dict:
     """One fresh process of ``tree`` training ``preset``; its result line as a dict."""
-    env = os.environ | {
-        "AVNAV_CACHE": tempfile.mkdtemp(prefix="avnav-bench-unheard-cache-"),  # cold: no store
-        "AVNAV_SYSTEM_INTERVAL": "0.05",  # a system sample (the share) every update
-        "PYTHONPATH": str(tree),
-    }
-    done = subprocess.run(
-        [sys.executable, "-c", TRAIN, preset, sounds, str(seed), str(updates), str(passes)],
-        cwd=tree,
-        env=env,
-        capture_output=True,
-        text=True,
-    )
+    with tempfile.TemporaryDirectory(prefix="avnav-bench-unheard-cache-") as cache:
+        env = os.environ | {
+            "AVNAV_CACHE": cache,  # cold: no store
+            # A system sample (the share) every update that lasts longer than this.
+            "AVNAV_SYSTEM_INTERVAL": "0.05",
+            "PYTHONPATH": str(tree),
+        }
+        done = subprocess.run(
+            [sys.executable, "-c", TRAIN, preset, sounds, str(seed), str(updates), str(passes)],
+            cwd=tree,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
     if done.returncode != 0:
         raise SystemExit(f"bench_unheard: training in {tree} failed:\n{done.stderr[-3000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def worktree(rev: str) -> Path:
-    """A detached git worktree of ``rev`` in a temporary folder (removed by ``main``)."""
-    path = Path(tempfile.mkdtemp(prefix="avnav-bench-old-")) / "tree"
+def worktree(rev: str, parent: Path) -> Path:
+    """A detached git worktree of ``rev`` under ``parent`` (removed by ``main``); worktrees of
+    earlier invocations that were killed before they removed theirs are pruned first."""
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], check=False)
+    path = parent / "tree"
     done = subprocess.run(
         ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), rev],
         capture_output=True,
@@ -106,9 +112,10 @@ def main() -> None:
     args = parser.parse_args()
     if args.reps < 1 or args.updates < 1:
         parser.error("--reps and --updates must be at least 1")
-    old = worktree(args.old)
+    parent = Path(tempfile.mkdtemp(prefix="avnav-bench-old-"))
     rows: list[dict] = []
     try:
+        old = worktree(args.old, parent)
         for rep in range(args.reps):
             order = [("before", old), ("now", ROOT)]
             for label, tree in order if rep % 2 == 0 else order[::-1]:
@@ -128,10 +135,11 @@ def main() -> None:
         print(f"heard warm now {heard['fps']:7.1f} frames/s", flush=True)
     finally:
         subprocess.run(
-            ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)],
+            ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(parent / "tree")],
             check=False,
             capture_output=True,
         )
+        shutil.rmtree(parent, ignore_errors=True)
 
     def fps(tree: str) -> list[float]:
         return [r["fps"] for r in rows if r["tree"] == tree and r["sounds"] == "unheard"]
@@ -154,6 +162,7 @@ def main() -> None:
     result = {
         "machine": describe(),
         "old": args.old,
+        "old_tree": str(parent / "tree"),
         "preset": args.preset,
         "updates": args.updates,
         "rows": rows,

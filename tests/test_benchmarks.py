@@ -326,7 +326,10 @@ def test_bench_unheard_trains_both_trees_alternately_and_heard_warm(tmp_path):
         ("before", "unheard", 1), ("now", "heard", 0),
     ]  # fmt: skip
     assert all(row["fps"] > 0 for row in rows)
-    assert all(0 <= row["sim_share"] <= 1 for row in rows if row["tree"] == "now")
+    shares = [r["sim_share"] for r in rows if r["tree"] == "now" and r["sounds"] == "unheard"]
+    assert all(0 <= share <= 1 for share in shares), shares
+    # (a warm heard smoke update can end within the 0.05 s sampling interval: no share then)
+    assert rows[4]["sim_share"] is None or 0 <= rows[4]["sim_share"] <= 1
     summary = result["summary"]
     speed_up = [rows[1]["fps"] / rows[0]["fps"], rows[2]["fps"] / rows[3]["fps"]]
     assert summary["speed_up_per_rep"] == pytest.approx(speed_up)
@@ -334,12 +337,9 @@ def test_bench_unheard_trains_both_trees_alternately_and_heard_warm(tmp_path):
         summary["unheard_now_median"] / rows[4]["fps"]
     )
     assert result["machine"]["cores"] == os.cpu_count()
-    assert (
-        "avnav-bench-old-"
-        not in subprocess.run(
-            ["git", "worktree", "list"], cwd=ROOT, capture_output=True, text=True
-        ).stdout
-    )  # the old tree's worktree is gone again
+    listed = subprocess.run(["git", "worktree", "list"], cwd=ROOT, capture_output=True, text=True)
+    assert result["old_tree"] not in listed.stdout  # the old tree's worktree is gone again
+    assert not Path(result["old_tree"]).parent.exists()
     # A revision that is not one: one line saying so.
     r = subprocess.run(
         [sys.executable, "benchmarks/bench_unheard.py", "--old", "no-such-rev"],

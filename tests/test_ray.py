@@ -168,6 +168,14 @@ def check_ray_worker(env, store, log, w, long_run):
     assert store.latest_checkpoint(6).update == run.update
 
 
+def gone(pid: int) -> bool:
+    """The process has exited: no longer in /proc, or a zombie its new parent has not reaped."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
 def test_a_stalled_ray_task_is_stopped_then_killed_and_its_run_requeued(ray_env, tmp_path):
     """The stall watch under Ray (issue 44): a training process stopped (SIGSTOP) past
     AVNAV_STALL_KILL_S is asked to stop (ray.cancel: it cannot), then killed (ray.cancel with
@@ -178,8 +186,10 @@ def test_a_stalled_ray_task_is_stopped_then_killed_and_its_run_requeued(ray_env,
     from backend.ray_executor import STOP_SECONDS
 
     env, address = ray_env
+    # 45 s also to start (a Ray worker, torch, the scenes) on a loaded machine; still far below
+    # the task's own STOP_SECONDS, which a kill that did not work would wait out.
     env = env | {"AVNAV_STALL_FACTOR": "3", "AVNAV_STALL_FLOOR_S": "2",
-                 "AVNAV_STALL_KILL_S": "20"}  # fmt: skip
+                 "AVNAV_STALL_KILL_S": "45"}  # fmt: skip
     store = Store(env["AVNAV_DATABASE_URL"])
     long_run = ["--preset", "smoke", "--set", "num_updates=2000", "--set", "rollout_steps=2"]
     assert avnav(env, "submit", *long_run).stdout.split() == ["1"]
@@ -189,11 +199,15 @@ def test_a_stalled_ray_task_is_stopped_then_killed_and_its_run_requeued(ray_env,
         assert wait_for(lambda: (c := store.latest_checkpoint(1)) is not None and c.update >= 2,
                         timeout=180), log.read_text()[-3000:]  # fmt: skip
         pid = child_pid(1, env["AVNAV_DATABASE_URL"])
+        attempts = store.get_run(1).attempts
         _stop_outside_a_write(pid, tmp_path / "experiments.db")
         stopped = time.monotonic()
-        assert wait_for(lambda: store.get_run(1).attempts == 2, timeout=180), log.read_text()
-        assert time.monotonic() - stopped < STOP_SECONDS  # killed, not waited out
-        assert wait_for(lambda: not Path(f"/proc/{pid}").exists(), timeout=10)
+        assert wait_for(lambda: store.get_run(1).attempts == attempts + 1, timeout=240), (
+            log.read_text()
+        )
+        # A working kill takes ~45 s and a few; one Ray ignored would wait 120 s more.
+        assert time.monotonic() - stopped < 45 + STOP_SECONDS / 2
+        assert wait_for(lambda: gone(pid), timeout=10)
         text = log.read_text()
         assert "asked to checkpoint and stop" in text and "killed; back to the queue" in text
         resumed_from = store.latest_checkpoint(1).update

@@ -231,7 +231,7 @@ def test_bad_requests_say_what_is_wrong(client, finished):
         (url, {"fps": 31}, 422, "fps"),
         (url, {"fps": "fast"}, 422, "fps"),
         (url, {"view": "infrared"}, 422, "view"),
-        (url, {"audio": "baseline"}, 422, "audio=baseline needs baseline=RUN"),
+        (url, {"audio": "baseline"}, 422, "audio=baseline needs a baseline (baseline=RUN)"),
         (url, {"audio": "both", "baseline": baseline}, 422, "audio"),
         (f"/api/runs/{run}/episodes/{row}/video.avi", {}, 422, "fmt"),
         (f"/api/runs/{run}/episodes/-1/video.mp4", {}, 422, "row_id"),
@@ -262,4 +262,4 @@ def test_the_cli_writes_the_video_with_a_progress_bar(client, finished, tmp_path
     assert main(["export", "video", str(run), str(row), "--baseline", str(other)]) == 2
     assert "has not evaluated episode 0" in capsys.readouterr().err
     assert main(["export", "video", str(run), str(row), "--audio", "baseline"]) == 2
-    assert "--audio baseline needs --baseline RUN" in capsys.readouterr().err
+    assert "audio=baseline needs a baseline" in capsys.readouterr().err

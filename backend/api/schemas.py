@@ -346,7 +346,7 @@ class CheckpointOut(Out):
 class Evaluation(Out):
     """One checkpoint on one split, in %: means over episodes with 95 % intervals over them."""
 
-    update: int = Field(description="the checkpoint's PPO update")
+    update: int = Field(description="the checkpoint's PPO update (0 where the run numbered none)")
     episodes: int
     draws: int
     spl: float

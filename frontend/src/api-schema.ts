@@ -260,7 +260,8 @@ export interface paths {
      * what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
      * silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
      * right (the shorter walk holds its last frame); the sound is this run's, or with
-     * ``audio=baseline`` the baseline's (its panel's title starts with a note sign).
+     * ``audio=baseline`` the baseline's (its panel's title starts with a note sign; GIF and WebP
+     * are silent whatever it says).
      */
     get: operations["episode_video_api_runs__run_id__episodes__row_id__video__fmt__get"];
   };
@@ -805,7 +806,7 @@ export interface components {
       success_low: number;
       /**
        * Update
-       * @description the checkpoint's PPO update
+       * @description the checkpoint's PPO update (0 where the run numbered none)
        */
       update: number;
     };
@@ -5132,7 +5133,8 @@ export interface operations {
    * what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
    * silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
    * right (the shorter walk holds its last frame); the sound is this run's, or with
-   * ``audio=baseline`` the baseline's (its panel's title starts with a note sign).
+   * ``audio=baseline`` the baseline's (its panel's title starts with a note sign; GIF and WebP
+   * are silent whatever it says).
    */
   episode_video_api_runs__run_id__episodes__row_id__video__fmt__get: {
     parameters: {

@@ -115,8 +115,20 @@ export function episodesPanel(
 
   const reloadSoon = debounce(() => void load(), 2000);
 
+  /** The first row in sight and how far below the box's top it is: newest first, a live
+   * reload adds rows above it, so the list is put back on that row, not on a scroll offset. */
+  function firstInSight(): { id: string; top: number } | null {
+    const box = tableBox.getBoundingClientRect();
+    for (const tr of tableBox.querySelectorAll<HTMLElement>("tr[data-id]")) {
+      const r = tr.getBoundingClientRect();
+      if (r.bottom > box.top) return { id: tr.dataset.id ?? "", top: r.top - box.top };
+    }
+    return null;
+  }
+
   function render(): void {
     const scroll = tableBox.scrollTop; // live reloads must not jump the list
+    const anchor = scroll > 0 ? firstInSight() : null;
     clear(tableBox);
     clear(pager);
     if (!items.length) {
@@ -181,6 +193,8 @@ export function episodesPanel(
     );
     tableBox.append(h("table", { id: "episodes", class: "data compact" }, h("thead", {}, head), tbody));
     tableBox.scrollTop = scroll;
+    const row = anchor && tableBox.querySelector<HTMLElement>(`tr[data-id="${anchor.id}"]`);
+    if (anchor && row) tableBox.scrollTop += row.getBoundingClientRect().top - tableBox.getBoundingClientRect().top - anchor.top;
     if (total > PAGE) {
       pager.append(
         h("span", {}, `${int(offset + 1)}–${int(Math.min(total, offset + PAGE))} of ${int(total)}`),
@@ -195,6 +209,9 @@ export function episodesPanel(
   void load();
   return {
     onLiveEpisode(ep) {
+      // Newest first, a later page holds older rows that do not change: reloading it would
+      // only shift it by the rows that came in on page 1.
+      if (filters.order === "newest" && offset > 0) return;
       if (ep.kind === filters.kind) reloadSoon(); // training samples too, live as the run trains
     },
     destroy() {

@@ -155,14 +155,15 @@ def episode_video(
     what the agent heard (each step the first 1/``fps`` s of its audio.wav); ``gif``/``webp``:
     silent, for slides. With ``baseline``, the baseline run's walk of the same episode on the
     right (the shorter walk holds its last frame); the sound is this run's, or with
-    ``audio=baseline`` the baseline's (its panel's title starts with a note sign)."""
-    if audio == "baseline" and baseline is None:
-        raise HTTPException(422, "audio=baseline needs baseline=RUN: whose walk to hear")
+    ``audio=baseline`` the baseline's (its panel's title starts with a note sign; GIF and WebP
+    are silent whatever it says)."""
     try:
         walks = video.walks(store, run_id, row_id, baseline)
         body = video.render(walks, fmt, view, fps, heard=int(audio == "baseline"))
     except video.NotFound as exc:
         raise HTTPException(404, str(exc)) from None
+    except video.BadRequest as exc:
+        raise HTTPException(422, str(exc)) from None
     except video.CannotRender as exc:
         raise HTTPException(409, str(exc)) from None
     except KeyError as exc:  # an episode id the dataset's fixed set lacks
