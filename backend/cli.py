@@ -38,6 +38,8 @@ def cmd_submit(args) -> int:
     seeds = args.seeds if args.seeds is not None else named.get("seeds", 1)
     configs = expand(base, grid, seeds)  # every config is validated before anything is queued
     sweep = {"base_config": base, "grid": grid, "seeds": seeds} if grid or seeds > 1 else None
+    if args.dry_run:
+        return _dry_run(configs, grid, args.json)
     ids = _store().create_runs(
         configs, preset=args.preset, name=args.name, tags=args.tag or [], sweep=sweep
     )
@@ -46,6 +48,56 @@ def cmd_submit(args) -> int:
     else:
         print(" ".join(map(str, ids)))
     return 0
+
+
+def _dry_run(configs, grid: dict, as_json: bool) -> int:
+    """``avnav submit --dry-run``: the runs it would queue (what tells them apart) and how long
+    the queue's forecast says they take, with nothing queued."""
+    from .forecast import estimate
+    from .settings import load_settings
+
+    dumped = [c.model_dump() for c in configs]
+    times = estimate(_store(), load_settings().heartbeat_timeout, dumped)
+    if as_json:
+        print(json.dumps({"dry_run": True, "planned": len(dumped), "configs": dumped,
+                          "estimate": times}, indent=2))  # fmt: skip
+        return 0
+    shown = ("fusion", "dataset", "sounds", "seed", "num_updates")  # columns of their own
+    swept = [k for k in grid if k not in shown]
+    print(f"would queue {len(dumped)} run{'s' if len(dumped) != 1 else ''} (--dry-run: "
+          "nothing queued)")  # fmt: skip
+    print(f"{'':>5}  {'fusion':<14} {'dataset':<13} {'sounds':<7} {'seed':>4} {'updates':>8}"
+          + "".join(f"  {k}" for k in swept))  # fmt: skip
+    for i, c in enumerate(dumped, 1):
+        print(f"{i:>5}  {c['fusion']:<14} {c['dataset'][:13]:<13} {c['sounds']:<7} "
+              f"{c['seed']:>4} {c['num_updates']:>8,}"
+              + "".join(f"  {k}={c[k]}" for k in swept))  # fmt: skip
+    print(_estimate_text(times, len(dumped)))
+    return 0
+
+
+def _estimate_text(times: dict, runs: int) -> str:
+    """SweepEstimate's fields in a line, as the launch page says them."""
+    if not times["timed"]:
+        return ("time: unknown (no finished or running run here did this work to time it by); "
+                "`avnav study plan` sizes one from pilot runs")  # fmt: skip
+    low, high = times["shortest_seconds"], times["longest_seconds"]
+    each = f"~{duration_text(low)}" + (f" to ~{duration_text(high)}" if high > low * 1.05 else "")
+    basis = "running runs' projections" if times["projected"] else "finished runs"
+    text = f"each {each} (the median of {times['timed_from']}+ {basis} of its work)"
+    if times["timed"] < runs:
+        text += f"; {runs - times['timed']} of them untimed"
+    if times["work_seconds"] is not None:
+        text += f"; {duration_text(times['work_seconds'])} of training in all"
+    if not times["slots"]:
+        return text + "; no worker is alive to take them (start one: avnav worker)"
+    if times["done_in_seconds"] is not None:
+        ahead = f" after {times['ahead']} run{'s' if times['ahead'] != 1 else ''} ahead"
+        slots = f"{times['slots']} worker slot{'s' if times['slots'] != 1 else ''}"
+        text += (f"; all done in ~{duration_text(times['done_in_seconds'])} "
+                 f"({_clock(times['done_in_seconds'])}){ahead if times['ahead'] else ''} "
+                 f"on {slots}")  # fmt: skip
+    return text
 
 
 def _sweep_preset(args) -> dict:
@@ -594,6 +646,11 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--name", help="a name for the runs (default: the preset)")
     p.add_argument("--tag", action="append", help="a tag (repeatable)")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="queue nothing: list the runs it would queue and the queue's forecast for them",
+    )
     p.set_defaults(func=cmd_submit)
 
     p = sub.add_parser(

@@ -230,3 +230,24 @@ def forecast(store: Store, heartbeat_timeout: float, extra: Sequence[dict] = ())
     runs += [Active(-i, "queued", timings.expected(c)) for i, c in enumerate(extra, 1)]
     slots = sum(w.max_parallel for w in store.active_workers(heartbeat_timeout))
     return plan(runs, slots)
+
+
+def estimate(store: Store, heartbeat_timeout: float, configs: Sequence[dict]) -> dict:
+    """The queue's forecast with ``configs`` queued after the others (a sweep before it is
+    submitted): how long each should take and when the last should be done (SweepEstimate's
+    fields)."""
+    whole = forecast(store, heartbeat_timeout, configs)
+    mine = [r for r in whole.runs if r.id < 0]
+    timed = [r.expected for r in mine if r.expected.seconds is not None]
+    seconds = [e.seconds for e in timed]
+    return {
+        "timed": len(timed),
+        "shortest_seconds": min(seconds, default=None),
+        "longest_seconds": max(seconds, default=None),
+        "timed_from": min((e.runs for e in timed), default=0),
+        "projected": any(e.projected for e in timed),
+        "work_seconds": sum(seconds) if len(timed) == len(mine) else None,
+        "ahead": len(whole.runs) - len(mine),
+        "slots": whole.slots,
+        "done_in_seconds": last_done(mine),
+    }

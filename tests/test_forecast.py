@@ -2,6 +2,7 @@
 onto the live workers' slots (backend/forecast.py), served by GET /api/queue and printed by
 `avnav runs`."""
 
+import json
 from datetime import timedelta
 
 import pytest
@@ -238,6 +239,36 @@ def test_a_sweep_s_dry_run_says_how_long_its_runs_should_take(client, store: Sto
     assert store.get_run(ahead).status == "queued" and len(store.list_runs()) == 4  # nothing queued
     submitted = client.post("/api/sweeps", json={**same, "dry_run": False}).json()
     assert len(submitted["ids"]) == 3 and submitted["estimate"] is None
+
+
+def test_avnav_submit_dry_run_lists_the_runs_and_their_forecast(client, store: Store, capsys):
+    """`avnav submit --dry-run`: the runs a sweep would queue, what tells them apart and the
+    forecast the API's dry run gives (same numbers), with nothing queued."""
+    from backend.cli import main
+
+    finished_like(store, [1000.0, 1200.0, 1400.0])
+    store.create_runs([preset_config("smoke", seed=9)])
+    store.worker_alive("w1", max_parallel=1)
+    before = len(store.list_runs())
+    argv = ["submit", "--preset", "smoke", "--seeds", "3", "--sweep", "lr=0.001", "--dry-run"]
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "would queue 3 runs (--dry-run: nothing queued)"
+    assert lines[1].split() == ["fusion", "dataset", "sounds", "seed", "updates", "lr"]
+    assert [line.split()[4] for line in lines[2:5]] == ["0", "1", "2"]  # the seeds
+    assert all(line.endswith("lr=0.001") for line in lines[2:5])
+    assert lines[5].startswith("each ~20m 0s (the median of 3+ finished runs of its work)")
+    assert "; 1h 0m of training in all; all done in ~1h 20m (about " in lines[5], lines[5]
+    assert lines[5].endswith(") after 1 run ahead on 1 worker slot")
+    assert len(store.list_runs()) == before  # nothing queued
+    assert main([*argv, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    body = {"preset": "smoke", "config": {"lr": 0.001}, "seeds": 3, "dry_run": True}
+    assert out["estimate"] == client.post("/api/sweeps", json=body).json()["estimate"]
+    assert [c["seed"] for c in out["configs"]] == [0, 1, 2] and out["planned"] == 3
+    # Work no run here has done: said so, and where to size it from.
+    assert main(["submit", "--preset", "smoke", "--set", "num_updates=7", "--dry-run"]) == 0
+    assert "time: unknown (no finished or running run here" in capsys.readouterr().out
 
 
 def test_the_cli_names_the_clock_time_as_the_dashboard_does(monkeypatch):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, HTTPException
 
-from ...forecast import forecast, last_done
+from ...forecast import estimate
 from ...settings import Settings
 from ...store import Store
 from ...sweeps import MAX_RUNS, base_config, count_runs, expand
@@ -33,29 +33,11 @@ def create_sweep(
     configs = expand(base, grid, body.seeds)
     check_client_configs(configs, settings)
     if body.dry_run:
-        estimate = estimate_sweep(store, settings, [c.model_dump() for c in configs])
-        return SweepOut(ids=[], count=0, planned=planned, dry_run=True, estimate=estimate)
+        times = estimate(store, settings.heartbeat_timeout, [c.model_dump() for c in configs])
+        return SweepOut(
+            ids=[], count=0, planned=planned, dry_run=True, estimate=SweepEstimate(**times)
+        )
     sweep = {"base_config": base, "grid": grid, "seeds": body.seeds}
     ids = store.create_runs(configs, body.preset, body.name, body.tags, sweep)
     sweep_id = store.get_run(ids[0]).sweep_id
     return SweepOut(ids=ids, count=len(ids), sweep_id=sweep_id, planned=planned, dry_run=False)
-
-
-def estimate_sweep(store: Store, settings: Settings, configs: list[dict]) -> SweepEstimate:
-    """The queue's forecast with these runs queued after the others: how long each should take
-    and when the last should be done."""
-    plan = forecast(store, settings.heartbeat_timeout, configs)
-    mine = [r for r in plan.runs if r.id < 0]
-    timed = [r.expected for r in mine if r.expected.seconds is not None]
-    seconds = [e.seconds for e in timed]
-    return SweepEstimate(
-        timed=len(timed),
-        shortest_seconds=min(seconds, default=None),
-        longest_seconds=max(seconds, default=None),
-        timed_from=min((e.runs for e in timed), default=0),
-        projected=any(e.projected for e in timed),
-        work_seconds=sum(seconds) if len(timed) == len(mine) else None,
-        ahead=len(plan.runs) - len(mine),
-        slots=plan.slots,
-        done_in_seconds=last_done(mine),
-    )
