@@ -478,7 +478,7 @@ export function mountRuns(root: HTMLElement, params: URLSearchParams = new URLSe
               "p",
               {},
               btn,
-              ` ${int(study.runs)} runs trained by AVNav Lab and shipped with it as result bundles: `,
+              ` ${int(study.runs)} run${study.runs === 1 ? "" : "s"} trained by AVNav Lab and shipped with it as result bundles: `,
               "imported, they are tagged “shipped” (results only, no checkpoints).",
             ),
           );
