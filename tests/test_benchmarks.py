@@ -311,6 +311,9 @@ def test_bench_audio_paths_times_both_halves_and_compares_torch(tmp_path):
 def test_bench_unheard_trains_both_trees_alternately_and_heard_warm(tmp_path):
     """Issue 41's end-to-end comparison, on the smoke preset with HEAD as the old tree: one row
     per tree and repetition in alternating order, this tree's simulator share, heard warm."""
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout: the script compares two revisions of one")
     out = tmp_path / "unheard.json"
     args = ["--old", "HEAD", "--reps", "2", "--updates", "1", "--preset", "smoke"]
     r = subprocess.run(
