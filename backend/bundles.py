@@ -28,6 +28,7 @@ from __future__ import annotations
 import csv
 import gzip
 import hashlib
+import io
 import itertools
 import json
 import math
@@ -324,7 +325,7 @@ def export_runs(
             q = select(Episode).where(Episode.run_id == run.id).order_by(Episode.id)
             if not all_episodes:
                 q = q.where(Episode.kind == "eval", Episode.split == "test")
-            with gzip.open(folder / "episodes.jsonl.gz", "wt", encoding="utf-8") as f:
+            with _gzip_text(folder / "episodes.jsonl.gz") as f:
                 for e in s.scalars(q):
                     keep = all_episodes or (e.draw == 0 and e.blank is None)
                     f.write(json.dumps(_episode_row(e, keep)) + "\n")
@@ -589,8 +590,15 @@ def _write_json(path: Path, data) -> None:
     path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
 
 
+def _gzip_text(path: Path, newline: str | None = None) -> io.TextIOWrapper:
+    """A gzip text file whose bytes depend on its content alone (no time in its header):
+    exporting a run again rewrites the same bytes, so a committed bundle shows no change."""
+    raw = gzip.GzipFile(path, "wb", mtime=0)
+    return io.TextIOWrapper(raw, encoding="utf-8", newline=newline)
+
+
 def _write_points(path: Path, rows) -> None:
-    with gzip.open(path, "wt", encoding="utf-8", newline="") as f:
+    with _gzip_text(path, newline="") as f:
         w = csv.writer(f)
         w.writerow(POINT_HEADER)
         for u, e, k, v, t in rows:

@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 import pytest
 from conftest import finished_runs
@@ -101,8 +102,14 @@ def test_import_is_idempotent_and_keeps_trajectories_of_the_first_draw_only(stor
     again = import_bundles(other, out)
     assert again.present == first.imported and not again.imported
     assert len(other.list_runs()) == 1 and len(other.episodes(first.imported[bid])) == 13
-    # Exported again from the importing database: the same bundle id.
+    # Exported again from the importing database: the same bundle id, and the same bytes in
+    # every file (no export time in the gzip headers: a committed bundle re-exported is no diff).
+    time.sleep(1.1)  # a header with a time in it would differ by now
     assert export_runs(other, list(first.imported.values()), tmp_path / "b2") == [bid]
+    names = sorted(p.name for p in (out / bid).iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "b2" / bid).iterdir())
+    for name in names:
+        assert (out / bid / name).read_bytes() == (tmp_path / "b2" / bid / name).read_bytes(), name
     other.finish(first.imported[bid], "failed")
     with pytest.raises(RunStateError, match="imported from a result bundle"):
         other.resume(first.imported[bid])
