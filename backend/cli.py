@@ -301,10 +301,25 @@ def cmd_delete(args) -> int:
 
 
 def cmd_bundle_export(args) -> int:
+    import sys
+
     from .bundles import export_runs
 
+    store = _store()
+    wanted = list(args.ids)
+    if args.tag:
+        tagged = [r for r in store.list_runs() if args.tag in (r.tags or [])]
+        if not tagged:
+            raise ValueError(f"no run has the tag {args.tag!r} (`avnav runs` lists the runs)")
+        for r in tagged:
+            if r.status != "finished":
+                print(f"run {r.id} ({r.status}): left, not finished", file=sys.stderr)
+        wanted += [r.id for r in tagged if r.status == "finished" and r.id not in wanted]
+    if not wanted:
+        raise ValueError("nothing to export: give run ids, or --tag with finished runs")
+    args.ids = wanted
     ids = export_runs(
-        _store(),
+        store,
         args.ids,
         args.out,
         all_episodes=args.all_episodes,
@@ -706,7 +721,12 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bundle", help="result bundles: a run's result without its weights")
     bundle = p.add_subparsers(dest="bundle_command", required=True, metavar="COMMAND")
     q = bundle.add_parser("export", help="write finished runs as bundles (no checkpoints)")
-    q.add_argument("ids", type=int, nargs="+", metavar="ID")
+    q.add_argument("ids", type=int, nargs="*", metavar="ID", help="runs to export")
+    q.add_argument(
+        "--tag",
+        help="also every finished run with this tag (a study's; the others are named and left): "
+        "run again as runs finish, it adds the new ones and rewrites the others' bytes unchanged",
+    )
     q.add_argument("--out", type=Path, required=True, help="the bundle folder (added to)")
     q.add_argument(
         "--all-episodes",

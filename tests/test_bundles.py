@@ -168,6 +168,23 @@ def test_cli_exports_and_imports(settings, store, tmp_path):
     assert r.returncode != 0 and "no run with id 12345" in r.stderr and "Traceback" not in r.stderr
     r = subprocess.run([*avnav, "bundle", "import", str(out)], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.count("already here as run") == 2, r.stdout + r.stderr
+    # A study's finished runs by their tag; a run of it still queued is named and left.
+    (queued,) = store.create_runs([preset_config("smoke")], tags=["study"])
+    study = tmp_path / "study"
+    r = subprocess.run([*avnav, "bundle", "export", "--tag", "study", "--out", str(study)],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert [line.split()[1] for line in r.stdout.splitlines()] == [str(i) for i in ids]
+    assert f"run {queued} (queued): left, not finished" in r.stderr
+    assert len([p for p in study.iterdir() if p.is_dir()]) == len(ids)
+    for args in (["--tag", "nobody"], []):
+        r = subprocess.run([*avnav, "bundle", "export", *args, "--out", str(study)],
+                           capture_output=True, text=True)  # fmt: skip
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "no run has the tag 'nobody'" in subprocess.run(
+        [*avnav, "bundle", "export", "--tag", "nobody", "--out", str(study)],
+        capture_output=True, text=True,
+    ).stderr  # fmt: skip
 
 
 def test_import_into_postgres(store, tmp_path, postgres_server):
