@@ -468,8 +468,10 @@ def cmd_study_plan(args) -> int:
 
     runs = study_runs(_store(), args.tag, args.sounds)
     arms = args.arms.split(",") if args.arms else None
+    tag = args.study_tag or args.tag.removesuffix("-pilot") + ("" if args.tag.endswith(
+        "-pilot") else "-study")  # fmt: skip
     plan = study_plan.plan(_store(), runs, args.effect, args.claims, args.frames, args.metric,
-                           args.split, arms)  # fmt: skip
+                           args.split, arms, tag)  # fmt: skip
     print(json.dumps(plan, indent=2) if args.json else study_plan.markdown(plan), end="")
     return 0
 
@@ -837,6 +839,12 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--claims", type=int, default=1, help="claims in the family (Holm)")
     q.add_argument("--arms", metavar="A,B", help="the fusions of the study (default: the pilot's)")
     q.add_argument("--frames", type=int, help="frames per run (default: the pilot's)")
+    q.add_argument(
+        "--study-tag",
+        metavar="TAG",
+        help="the study's tag in the command that queues it (default: the pilot's without "
+        "-pilot, e.g. study:crfn-v2)",
+    )
     q.add_argument("--metric", choices=("spl", "sr", "sna", "softspl"), default="spl")
     q.add_argument("--split", choices=("test", "val"), default="test")
     q.set_defaults(func=cmd_study)

@@ -5,11 +5,15 @@ From the pilot runs of each arm (fusion): every run's score (as Table 1 and ``GE
 difference of ``effect`` points with 80 % power in Welch's test at alpha / claims (Holm's first,
 strictest step: the plan holds for every claim of the family), and what that costs at the
 frames per second the pilot runs trained at. Planning from a measured SD, not an assumed one,
-is the practice of Henderson et al. (2018) and Colas et al. (2018): pilot, then power.
+is the practice of Henderson et al. (2018) and Colas et al. (2018): pilot, then power. The
+plan ends with the one command that queues it: the pilot's settings, the study's arms and seeds.
 """
 
 from __future__ import annotations
 
+import json
+import math
+import shlex
 import statistics
 
 from sqlalchemy import select
@@ -22,6 +26,49 @@ from .store import Store
 
 # The seconds a trainer reports for each update's parts and each val check (trainer/train.py).
 TIMED_PARTS = ("perf/rollout_seconds", "perf/update_seconds", "perf/eval_seconds")
+# What the study's command sets itself (its sweep, its seeds, its length), not the pilot's.
+OWN_FIELDS = ("fusion", "seed", "num_updates")
+
+
+def submit_command(
+    pilot: list[Run], arms: list[str], seeds: int, frames: int, tag: str
+) -> tuple[str | None, str | None]:
+    """The ``avnav submit`` line that queues the study: the pilot runs' preset and the fields
+    they set beyond it (one setting for all of them, or no command: which field differs),
+    ``fusion`` swept over ``arms``, ``seeds`` seeds, runs of at least ``frames`` frames.
+    (command, None) or (None, why not)."""
+    from trainer.presets import PRESETS, preset_config
+
+    runs = [r for r in pilot if r.preset in PRESETS]
+    if not runs:
+        return None, "the pilot runs name no preset to start from"
+    preset = runs[0].preset
+    base = preset_config(preset).model_dump()
+    sets: dict[str, object] = {}
+    for run in runs:
+        given = {k: v for k, v in run.config.items() if k not in OWN_FIELDS and base.get(k) != v}
+        if sets and given != sets:
+            field = sorted(set(given.items()) ^ set(sets.items()), key=str)[0][0]
+            return None, f"the pilot runs differ in {field} beyond their fusion and seed"
+        sets = given
+    per_update = runs[0].frames_per_update
+    updates = math.ceil(frames / per_update)
+    words = ["avnav", "submit", "--preset", preset]
+    for key, value in sorted(sets.items()):
+        text = value if isinstance(value, str) and not _json_like(value) else json.dumps(value)
+        words += ["--set", f"{key}={text}"]
+    words += ["--set", f"num_updates={updates}", "--sweep", f"fusion={','.join(arms)}"]
+    words += ["--seeds", str(seeds), "--tag", tag, "--name", tag.removeprefix("study:")]
+    return shlex.join(words), None
+
+
+def _json_like(text: str) -> bool:
+    """A string --set would read as another type (a number, true, null): it goes quoted."""
+    try:
+        json.loads(text)
+    except json.JSONDecodeError:
+        return False
+    return True
 
 
 def _frames_per_second(store: Store, run: Run) -> float | None:
@@ -58,9 +105,11 @@ def plan(
     metric: str = "spl",
     split: str = "test",
     arms: list[str] | None = None,
+    tag: str = "study:next",
 ) -> dict:
     """The plan as a dict (``markdown`` writes it): per arm its runs, scores and speed; the
-    pooled seed SD; seeds per arm; frames per run (the pilot's, unless ``frames``); hours."""
+    pooled seed SD; seeds per arm; frames per run (the pilot's, unless ``frames``); hours; the
+    command that queues it, its runs tagged ``tag``."""
     if not effect > 0:
         raise ValueError(f"effect {effect:g}: give the true difference to find, in points (> 0)")
     if claims < 1:
@@ -100,6 +149,10 @@ def plan(
     hours = None
     if seeds is not None and frames and fps:
         hours = len(arms) * seeds * frames / fps / 3600  # the study's arms, piloted or not
+    command, no_command = None, "no seed count to queue"
+    if seeds is not None and frames:
+        pilot = sorted((r for group in runs.values() for r in group), key=lambda r: r.id)
+        command, no_command = submit_command(pilot, arms, seeds, frames, tag)
     return {
         "metric": metric,
         "split": split,
@@ -114,6 +167,8 @@ def plan(
         "frames_per_second": fps,
         "runs": None if seeds is None else len(arms) * seeds,
         "hours": hours,
+        "command": command,
+        "no_command": None if command else no_command,
     }
 
 
@@ -143,4 +198,9 @@ def markdown(p: dict) -> str:
             f" frames/s (the pilot's median): **{p['hours']:,.3g} hours** one run at a time on "
             "the machine the pilot trained on."
         )
+    if p["command"]:
+        lines += ["", "Queue it (`--dry-run` first lists the runs and the queue's forecast):", "",
+                  f"    {p['command']}"]  # fmt: skip
+    else:
+        lines += ["", f"No command to queue it: {p['no_command']}."]
     return "\n".join(lines) + "\n"

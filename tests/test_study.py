@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 
 import numpy as np
 import pytest
@@ -137,6 +138,69 @@ def _welch_power_by_simulation(effect: float, sd: float, n: int, alpha: float) -
     from scipy import stats as sps
 
     return float(np.mean(sps.ttest_ind(a, b, axis=1, equal_var=False).pvalue < alpha))
+
+
+def _pilot(store: Store, tag: str, **fields) -> None:
+    """Finished unheard smoke-preset pilot runs, 3 seeds of crfn and concat, ``fields`` set
+    beyond the preset as a pilot's registered settings are, scored on test."""
+    rng = np.random.default_rng(2)
+    for fusion, mean in (("crfn", 0.5), ("concat", 0.45)):
+        configs = [
+            preset_config("smoke", fusion=fusion, sounds="unheard", seed=s, **fields)
+            for s in range(3)
+        ]
+        for run in store.create_runs(configs, preset="smoke", tags=[tag]):
+            spl = np.clip(mean + rng.normal(0, 0.02, EPISODES), 0, 1)
+            rows = [episode_row(str(k), float(v), split="test", sounds="unheard")
+                    for k, v in enumerate(spl)]  # fmt: skip
+            store.add_episodes(run, rows)
+            store.finish(run, "finished")
+
+
+def test_the_plan_s_command_queues_the_pilot_s_settings_for_the_study_s_arms(
+    store: Store, capsys, settings
+):
+    """The one command the plan ends with: run with --dry-run it lists arms x seeds runs whose
+    every field is the pilot's, but the fusion, the seed and the length the plan asks for."""
+    _pilot(store, "study:p-pilot", eval_episodes=5, lr=0.0004)
+    args = ["study", "plan", "--tag", "study:p-pilot", "--effect", "2", "--claims", "2",
+            "--arms", "crfn,concat,crfn-fixed", "--frames", "1000"]  # fmt: skip
+    assert backend_main([*args, "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    command, n = plan["command"], plan["seeds_per_arm"]
+    assert command.startswith(
+        "avnav submit --preset smoke --set eval_episodes=5 --set lr=0.0004 --set sounds=unheard "
+    )
+    assert " --sweep fusion=crfn,concat,crfn-fixed " in command
+    assert command.endswith(f" --seeds {n} --tag study:p --name p")  # the pilot's tag, less -pilot
+    assert backend_main([*args]) == 0
+    assert f"    {command}" in capsys.readouterr().out
+    words = shlex.split(command)
+    assert words[:2] == ["avnav", "submit"]
+    queued = len(store.list_runs())
+    assert backend_main([*words[1:], "--dry-run", "--json"]) == 0
+    planned = json.loads(capsys.readouterr().out)
+    assert len(store.list_runs()) == queued  # a dry run
+    pilot = store.list_runs()[0].config
+    per_update = pilot["num_envs"] * pilot["rollout_steps"]
+    assert planned["planned"] == 3 * n
+    for config in planned["configs"]:
+        differs = {k for k, v in config.items() if pilot.get(k) != v}
+        assert differs <= {"fusion", "seed", "num_updates"}, differs
+        assert config["num_updates"] == -(-1000 // per_update)  # at least the frames asked
+    assert sorted({c["fusion"] for c in planned["configs"]}) == ["concat", "crfn", "crfn-fixed"]
+    assert sorted({c["seed"] for c in planned["configs"]}) == list(range(n))
+    # A pilot whose runs were set differently has no one command: which field, said.
+    _pilot(store, "study:q", eval_episodes=5)
+    config = preset_config("smoke", fusion="crfn", sounds="unheard", seed=7, eval_episodes=6)
+    (odd,) = store.create_runs([config], preset="smoke", tags=["study:q"])
+    store.add_episodes(odd, [episode_row(str(k), 0.5, split="test", sounds="unheard")
+                             for k in range(EPISODES)])  # fmt: skip
+    store.finish(odd, "finished")
+    assert backend_main(["study", "plan", "--tag", "study:q", "--effect", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "No command to queue it: the pilot runs differ in eval_episodes" in out
+    assert "study:q-study" not in out
 
 
 def test_a_plan_times_runs_by_the_median_seconds_they_reported(store: Store):
