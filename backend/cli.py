@@ -59,8 +59,9 @@ def _dry_run(configs, grid: dict, as_json: bool) -> int:
     dumped = [c.model_dump() for c in configs]
     times = estimate(_store(), load_settings().heartbeat_timeout, dumped)
     if as_json:
-        print(json.dumps({"dry_run": True, "planned": len(dumped), "configs": dumped,
-                          "estimate": times}, indent=2))  # fmt: skip
+        # POST /api/sweeps' dry run (SweepOut), with the configs it would queue.
+        print(json.dumps({"ids": [], "count": 0, "planned": len(dumped), "dry_run": True,
+                          "estimate": times, "configs": dumped}, indent=2))  # fmt: skip
         return 0
     shown = ("fusion", "dataset", "sounds", "seed", "num_updates")  # columns of their own
     swept = [k for k in grid if k not in shown]
@@ -311,10 +312,15 @@ def cmd_bundle_export(args) -> int:
         tagged = [r for r in store.list_runs() if args.tag in (r.tags or [])]
         if not tagged:
             raise ValueError(f"no run has the tag {args.tag!r} (`avnav runs` lists the runs)")
-        for r in tagged:
-            if r.status != "finished":
+        for r in tagged:  # as the study's verdicts read it: finished, not archived
+            if r.id in wanted:
+                continue  # asked for by id: export_runs says why, if it cannot
+            if r.archived_at is not None:
+                print(f"run {r.id}: left, archived", file=sys.stderr)
+            elif r.status != "finished":
                 print(f"run {r.id} ({r.status}): left, not finished", file=sys.stderr)
-        wanted += [r.id for r in tagged if r.status == "finished" and r.id not in wanted]
+            else:
+                wanted.append(r.id)
     if not wanted:
         raise ValueError("nothing to export: give run ids, or --tag with finished runs")
     args.ids = wanted
@@ -843,7 +849,7 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         "--study-tag",
         metavar="TAG",
         help="the study's tag in the command that queues it (default: the pilot's without "
-        "-pilot, e.g. study:crfn-v2)",
+        "-pilot, e.g. study:crfn-v2; a tag without -pilot gets -study added)",
     )
     q.add_argument("--metric", choices=("spl", "sr", "sna", "softspl"), default="spl")
     q.add_argument("--split", choices=("test", "val"), default="test")

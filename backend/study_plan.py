@@ -39,19 +39,21 @@ def submit_command(
     (command, None) or (None, why not)."""
     from trainer.presets import PRESETS, preset_config
 
-    runs = [r for r in pilot if r.preset in PRESETS]
-    if not runs:
+    if not pilot:
+        return None, "no pilot run"
+    first = {k: v for k, v in pilot[0].config.items() if k not in OWN_FIELDS}
+    for run in pilot[1:]:
+        config = {k: v for k, v in run.config.items() if k not in OWN_FIELDS}
+        differs = sorted(k for k in first.keys() | config.keys() if first.get(k) != config.get(k))
+        if differs:
+            return None, f"the pilot runs differ in {differs[0]} beyond their fusion and seed"
+    # One setting for all of them: any of their presets plus what they set beyond it.
+    preset = next((r.preset for r in pilot if r.preset in PRESETS), None)
+    if preset is None:
         return None, "the pilot runs name no preset to start from"
-    preset = runs[0].preset
     base = preset_config(preset).model_dump()
-    sets: dict[str, object] = {}
-    for run in runs:
-        given = {k: v for k, v in run.config.items() if k not in OWN_FIELDS and base.get(k) != v}
-        if sets and given != sets:
-            field = sorted(set(given.items()) ^ set(sets.items()), key=str)[0][0]
-            return None, f"the pilot runs differ in {field} beyond their fusion and seed"
-        sets = given
-    per_update = runs[0].frames_per_update
+    sets = {k: v for k, v in first.items() if base.get(k) != v}
+    per_update = first["num_envs"] * first["rollout_steps"]
     updates = math.ceil(frames / per_update)
     words = ["avnav", "submit", "--preset", preset]
     for key, value in sorted(sets.items()):
@@ -149,7 +151,8 @@ def plan(
     hours = None
     if seeds is not None and frames and fps:
         hours = len(arms) * seeds * frames / fps / 3600  # the study's arms, piloted or not
-    command, no_command = None, "no seed count to queue"
+    command = None
+    no_command = "no seed count to queue" if seeds is None else "no frames per run to queue"
     if seeds is not None and frames:
         pilot = sorted((r for group in runs.values() for r in group), key=lambda r: r.id)
         command, no_command = submit_command(pilot, arms, seeds, frames, tag)

@@ -6,7 +6,6 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 
 import pytest
 from conftest import finished_runs
@@ -104,7 +103,8 @@ def test_import_is_idempotent_and_keeps_trajectories_of_the_first_draw_only(stor
     assert len(other.list_runs()) == 1 and len(other.episodes(first.imported[bid])) == 13
     # Exported again from the importing database: the same bundle id, and the same bytes in
     # every file (no export time in the gzip headers: a committed bundle re-exported is no diff).
-    time.sleep(1.1)  # a header with a time in it would differ by now
+    for gz in (out / bid).glob("*.gz"):
+        assert gz.read_bytes()[4:8] == b"\0\0\0\0", gz.name  # the header's MTIME field
     assert export_runs(other, list(first.imported.values()), tmp_path / "b2") == [bid]
     names = sorted(p.name for p in (out / bid).iterdir())
     assert names == sorted(p.name for p in (tmp_path / "b2" / bid).iterdir())
@@ -168,23 +168,23 @@ def test_cli_exports_and_imports(settings, store, tmp_path):
     assert r.returncode != 0 and "no run with id 12345" in r.stderr and "Traceback" not in r.stderr
     r = subprocess.run([*avnav, "bundle", "import", str(out)], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.count("already here as run") == 2, r.stdout + r.stderr
-    # A study's finished runs by their tag; a run of it still queued is named and left.
+    # A study's finished runs by their tag; a run of it still queued, or archived, is named and
+    # left (as the study's verdicts leave them).
     (queued,) = store.create_runs([preset_config("smoke")], tags=["study"])
+    store.set_archived(ids[-1], True)
     study = tmp_path / "study"
     r = subprocess.run([*avnav, "bundle", "export", "--tag", "study", "--out", str(study)],
                        capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert [line.split()[1] for line in r.stdout.splitlines()] == [str(i) for i in ids]
+    assert [line.split()[1] for line in r.stdout.splitlines()] == [str(i) for i in ids[:-1]]
     assert f"run {queued} (queued): left, not finished" in r.stderr
-    assert len([p for p in study.iterdir() if p.is_dir()]) == len(ids)
-    for args in (["--tag", "nobody"], []):
+    assert f"run {ids[-1]}: left, archived" in r.stderr
+    assert len([p for p in study.iterdir() if p.is_dir()]) == len(ids) - 1
+    for args, said in ((["--tag", "nobody"], "no run has the tag 'nobody'"),
+                       ([], "nothing to export: give run ids")):  # fmt: skip
         r = subprocess.run([*avnav, "bundle", "export", *args, "--out", str(study)],
                            capture_output=True, text=True)  # fmt: skip
-        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
-    assert "no run has the tag 'nobody'" in subprocess.run(
-        [*avnav, "bundle", "export", "--tag", "nobody", "--out", str(study)],
-        capture_output=True, text=True,
-    ).stderr  # fmt: skip
+        assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_import_into_postgres(store, tmp_path, postgres_server):

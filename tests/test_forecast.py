@@ -266,6 +266,7 @@ def test_avnav_submit_dry_run_lists_the_runs_and_their_forecast(client, store: S
     body = {"preset": "smoke", "config": {"lr": 0.001}, "seeds": 3, "dry_run": True}
     assert out["estimate"] == client.post("/api/sweeps", json=body).json()["estimate"]
     assert [c["seed"] for c in out["configs"]] == [0, 1, 2] and out["planned"] == 3
+    assert (out["ids"], out["count"], out["dry_run"]) == ([], 0, True)  # SweepOut's shape
     # Work no run here has done: said so, and where to size it from.
     assert main(["submit", "--preset", "smoke", "--set", "num_updates=7", "--dry-run"]) == 0
     assert "time: unknown (no finished or running run here" in capsys.readouterr().out

@@ -190,17 +190,22 @@ def test_the_plan_s_command_queues_the_pilot_s_settings_for_the_study_s_arms(
         assert config["num_updates"] == -(-1000 // per_update)  # at least the frames asked
     assert sorted({c["fusion"] for c in planned["configs"]}) == ["concat", "crfn", "crfn-fixed"]
     assert sorted({c["seed"] for c in planned["configs"]}) == list(range(n))
-    # A pilot whose runs were set differently has no one command: which field, said.
+    # A tag without -pilot: the study's is the tag with -study added.
     _pilot(store, "study:q", eval_episodes=5)
-    config = preset_config("smoke", fusion="crfn", sounds="unheard", seed=7, eval_episodes=6)
-    (odd,) = store.create_runs([config], preset="smoke", tags=["study:q"])
+    assert backend_main(["study", "plan", "--tag", "study:q", "--effect", "2"]) == 0
+    assert "--tag study:q-study --name q-study" in capsys.readouterr().out
+    # A pilot whose runs were set differently has no one command: which field, said; also when
+    # the odd one is the first run (the preset's own settings) and the others set more.
+    config = preset_config("smoke", fusion="crfn", sounds="unheard", seed=7)
+    (odd,) = store.create_runs([config], preset="smoke", tags=["study:r"])
     store.add_episodes(odd, [episode_row(str(k), 0.5, split="test", sounds="unheard")
                              for k in range(EPISODES)])  # fmt: skip
     store.finish(odd, "finished")
-    assert backend_main(["study", "plan", "--tag", "study:q", "--effect", "2"]) == 0
+    _pilot(store, "study:r", eval_episodes=5)
+    assert backend_main(["study", "plan", "--tag", "study:r", "--effect", "2"]) == 0
     out = capsys.readouterr().out
     assert "No command to queue it: the pilot runs differ in eval_episodes" in out
-    assert "study:q-study" not in out
+    assert "avnav submit" not in out
 
 
 def test_a_plan_times_runs_by_the_median_seconds_they_reported(store: Store):
