@@ -85,6 +85,12 @@ def train_in(
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def in_turn(rep: int, trees: list) -> list:
+    """The trees in repetition ``rep``'s order: alternated, so that neither is always first
+    (a machine warms up, or another process starts, within an invocation)."""
+    return trees if rep % 2 == 0 else trees[::-1]
+
+
 def worktree(rev: str, parent: Path) -> Path:
     """A detached git worktree of ``rev`` under ``parent`` (removed by ``main``); worktrees of
     earlier invocations that were killed before they removed theirs are pruned first."""
@@ -117,8 +123,7 @@ def main() -> None:
     try:
         old = worktree(args.old, parent)
         for rep in range(args.reps):
-            order = [("before", old), ("now", ROOT)]
-            for label, tree in order if rep % 2 == 0 else order[::-1]:
+            for label, tree in in_turn(rep, [("before", old), ("now", ROOT)]):
                 result = train_in(tree, args.preset, "unheard", rep, args.updates)
                 rows.append({"tree": label, "sounds": "unheard", "seed": rep} | result)
                 print(

@@ -315,7 +315,7 @@ def test_bench_unheard_trains_both_trees_alternately_and_heard_warm(tmp_path):
     if head.returncode != 0:
         pytest.skip("not a git checkout: the script compares two revisions of one")
     out = tmp_path / "unheard.json"
-    args = ["--old", "HEAD", "--reps", "2", "--updates", "1", "--preset", "smoke"]
+    args = ["--old", "HEAD", "--reps", "1", "--updates", "1", "--preset", "smoke"]
     r = subprocess.run(
         [sys.executable, "benchmarks/bench_unheard.py", *args, "--json", str(out)],
         cwd=ROOT, capture_output=True, text=True, timeout=600,
@@ -325,20 +325,22 @@ def test_bench_unheard_trains_both_trees_alternately_and_heard_warm(tmp_path):
     result = json.loads(out.read_text())
     rows = result["rows"]
     assert [(row["tree"], row["sounds"], row["seed"]) for row in rows] == [
-        ("before", "unheard", 0), ("now", "unheard", 0), ("now", "unheard", 1),
-        ("before", "unheard", 1), ("now", "heard", 0),
+        ("before", "unheard", 0), ("now", "unheard", 0), ("now", "heard", 0),
+    ]  # fmt: skip
+    # Later repetitions alternate which tree goes first (seed r in repetition r).
+    import bench_unheard
+
+    assert [bench_unheard.in_turn(r, ["before", "now"]) for r in range(3)] == [
+        ["before", "now"], ["now", "before"], ["before", "now"],
     ]  # fmt: skip
     assert all(row["fps"] > 0 for row in rows)
     shares = [r["sim_share"] for r in rows if r["tree"] == "now" and r["sounds"] == "unheard"]
     assert all(0 <= share <= 1 for share in shares), shares
     # (a warm heard smoke update can end within the 0.05 s sampling interval: no share then)
-    assert rows[4]["sim_share"] is None or 0 <= rows[4]["sim_share"] <= 1
+    assert rows[2]["sim_share"] is None or 0 <= rows[2]["sim_share"] <= 1
     summary = result["summary"]
-    speed_up = [rows[1]["fps"] / rows[0]["fps"], rows[2]["fps"] / rows[3]["fps"]]
-    assert summary["speed_up_per_rep"] == pytest.approx(speed_up)
-    assert summary["unheard_over_heard"] == pytest.approx(
-        summary["unheard_now_median"] / rows[4]["fps"]
-    )
+    assert summary["speed_up_per_rep"] == pytest.approx([rows[1]["fps"] / rows[0]["fps"]])
+    assert summary["unheard_over_heard"] == pytest.approx(rows[1]["fps"] / rows[2]["fps"])
     assert result["machine"]["cores"] == os.cpu_count()
     listed = subprocess.run(["git", "worktree", "list"], cwd=ROOT, capture_output=True, text=True)
     assert result["old_tree"] not in listed.stdout  # the old tree's worktree is gone again

@@ -186,10 +186,10 @@ def test_a_stalled_ray_task_is_stopped_then_killed_and_its_run_requeued(ray_env,
     from backend.ray_executor import STOP_SECONDS
 
     env, address = ray_env
-    # 45 s also to start (a Ray worker, torch, the scenes) on a loaded machine; still far below
+    # 30 s also to start (a Ray worker, torch, the scenes) on a loaded machine; still far below
     # the task's own STOP_SECONDS, which a kill that did not work would wait out.
     env = env | {"AVNAV_STALL_FACTOR": "3", "AVNAV_STALL_FLOOR_S": "2",
-                 "AVNAV_STALL_KILL_S": "45"}  # fmt: skip
+                 "AVNAV_STALL_KILL_S": "30"}  # fmt: skip
     store = Store(env["AVNAV_DATABASE_URL"])
     long_run = ["--preset", "smoke", "--set", "num_updates=2000", "--set", "rollout_steps=2"]
     assert avnav(env, "submit", *long_run).stdout.split() == ["1"]
@@ -205,8 +205,8 @@ def test_a_stalled_ray_task_is_stopped_then_killed_and_its_run_requeued(ray_env,
         assert wait_for(lambda: store.get_run(1).attempts == attempts + 1, timeout=240), (
             log.read_text()
         )
-        # A working kill takes ~45 s and a few; one Ray ignored would wait 120 s more.
-        assert time.monotonic() - stopped < 45 + STOP_SECONDS / 2
+        # A working kill takes ~30 s and a few; one Ray ignored would wait 120 s more.
+        assert time.monotonic() - stopped < 30 + STOP_SECONDS / 2
         assert wait_for(lambda: gone(pid), timeout=10)
         text = log.read_text()
         assert "asked to checkpoint and stop" in text and "killed; back to the queue" in text
