@@ -140,7 +140,11 @@ def plan(
                      "sd": statistics.stdev(scores) if len(scores) >= 2 else None})  # fmt: skip
         groups.append(scores)
     if sum(len(g) >= 2 for g in groups) == 0:
-        raise ValueError(f"no arm has 2 {split}-evaluated pilot runs: the seeds' spread is unknown")
+        have = ", ".join(f"{row['arm']} {len(row['runs'])}" for row in rows if row["runs"])
+        raise ValueError(
+            f"no arm has 2 {split}-evaluated pilot runs ({have or 'none yet'}): the seeds' "
+            "spread is unknown; plan once the pilot's runs have finished"
+        )
     sd = stats.pooled_sd(groups)
     if sd == 0:
         raise ValueError("the pilot runs of each arm scored the same: no spread to plan from")

@@ -206,6 +206,14 @@ def test_the_plan_s_command_queues_the_pilot_s_settings_for_the_study_s_arms(
     out = capsys.readouterr().out
     assert "No command to queue it: the pilot runs differ in eval_episodes" in out
     assert "avnav submit" not in out
+    # One finished run a side so far: no spread yet, and what the pilot has is said.
+    config = preset_config("smoke", fusion="concat", sounds="unheard")
+    (one,) = store.create_runs([config], preset="smoke", tags=["study:one"])
+    store.add_episodes(one, [episode_row(str(k), 0.5, split="test", sounds="unheard")
+                             for k in range(EPISODES)])  # fmt: skip
+    store.finish(one, "finished")
+    assert backend_main(["study", "plan", "--tag", "study:one", "--effect", "2"]) == 2
+    assert "no arm has 2 test-evaluated pilot runs (concat 1)" in capsys.readouterr().err
 
 
 def test_a_plan_times_runs_by_the_median_seconds_they_reported(store: Store):
