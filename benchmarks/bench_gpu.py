@@ -63,8 +63,8 @@ def end_to_end(device: str, envs: int, steps: int, updates: int, sounds: str) ->
             if "system/sim_wait_share" in values:
                 share.append(values["system/sim_wait_share"])
 
-    out = tempfile.mkdtemp(prefix="avnav-bench-gpu-")
-    train(config, out, JsonlSink(out), on_update=seen)
+    with tempfile.TemporaryDirectory(prefix="avnav-bench-gpu-") as out:  # ~75 MB a run
+        train(config, out, JsonlSink(out), on_update=seen)
     return {
         "fps": sum(fps) / len(fps),
         "sim_share": sum(share) / len(share) if share else None,

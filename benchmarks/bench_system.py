@@ -71,8 +71,8 @@ def train_fps(updates: int, interval: float) -> float:
         train_episode_log_interval=10_000,
     )
     logged: list[dict] = []
-    out = tempfile.mkdtemp(prefix="avnav-bench-system-")
-    train(config, out, JsonlSink(out), on_update=lambda u, v: logged.append(dict(v)))
+    with tempfile.TemporaryDirectory(prefix="avnav-bench-system-") as out:  # its checkpoints
+        train(config, out, JsonlSink(out), on_update=lambda u, v: logged.append(dict(v)))
     measured = logged[1 : updates + 1]  # the first update builds scenes
     fps = sum(v["perf/fps"] for v in measured) / len(measured)
     samples = sum("system/rss_mb" in v for v in logged)
