@@ -474,8 +474,7 @@ def cmd_study_plan(args) -> int:
 
     runs = study_runs(_store(), args.tag, args.sounds)
     arms = args.arms.split(",") if args.arms else None
-    tag = args.study_tag or args.tag.removesuffix("-pilot") + ("" if args.tag.endswith(
-        "-pilot") else "-study")  # fmt: skip
+    tag = args.study_tag or study_plan.study_tag(args.tag)
     plan = study_plan.plan(_store(), runs, args.effect, args.claims, args.frames, args.metric,
                            args.split, arms, tag)  # fmt: skip
     print(json.dumps(plan, indent=2) if args.json else study_plan.markdown(plan), end="")

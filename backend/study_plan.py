@@ -30,6 +30,14 @@ TIMED_PARTS = ("perf/rollout_seconds", "perf/update_seconds", "perf/eval_seconds
 OWN_FIELDS = ("fusion", "seed", "num_updates")
 
 
+def study_tag(pilot_tag: str) -> str:
+    """The study's tag by default: the pilot's without ``-pilot`` (study:crfn-v2-pilot ->
+    study:crfn-v2), or with ``-study`` added where it has none (study:q -> study:q-study)."""
+    if pilot_tag.endswith("-pilot"):
+        return pilot_tag.removesuffix("-pilot")
+    return pilot_tag + "-study"
+
+
 def submit_command(
     pilot: list[Run], arms: list[str], seeds: int, frames: int, tag: str
 ) -> tuple[str | None, str | None]:
