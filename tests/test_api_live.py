@@ -197,7 +197,7 @@ def test_many_streams_share_one_poller_and_each_gets_every_point_once(live, monk
 def test_streams_of_one_run_share_coalesced_wake_ups_and_one_encoding(live, monkeypatch):
     """20 streams of a run logging 10 updates a second for 6 s: each gets every point once,
     while the points events are woken about twice a second (not after every 0.25 s poll) and
-    encoded once per wake-up for all streams in the same place (not 20 times)."""
+    encoded once per wake-up for all streams in the same place (not once per stream)."""
     from trainer.presets import preset_config
 
     base, store, _ = live
@@ -227,8 +227,14 @@ def test_streams_of_one_run_share_coalesced_wake_ups_and_one_encoding(live, monk
     for i, stream in got.items():
         points = [p["update"] for e, _, d in stream if e == "points" for p in d]
         assert points == list(range(1, 61)), i  # all of them, once, in order
-    # Per stream and poll this would be 20 x ~24; once per poll ~24; coalesced ~12.
-    assert encoded["points"] <= 16, encoded
+    # Woken about twice a second: ~12 points events a stream in the 6 s (a 0.25 s poll: ~24).
+    sent = sorted(sum(e == "points" for e, _, _ in stream) for stream in got.values())
+    assert sent[len(sent) // 2] <= 18, sent
+    # Encoded once per wake-up for the streams in the same place: far fewer encodings than
+    # events sent (one per event if each stream encoded its own). A stream that fell behind
+    # on a loaded machine computes its own from the database, so the bound is a share, not a
+    # count (CI on 2 busy cores: 32 encodings where a quiet machine has ~12).
+    assert encoded["points"] * 4 <= sum(sent), (encoded, sum(sent))
 
 
 def test_the_run_list_stream_sends_changes_and_removals(live):
