@@ -328,10 +328,13 @@ def _run_result(store: Store, run: Run, split: str, blank: str | None, blank_mod
 def evaluations(store: Store, run: Run, split: str = "val") -> list[dict]:
     """Every checkpoint's evaluation on ``split`` (the paper's numbers, in %): per metric the
     mean over episodes (each averaged over its draws) with its 95 % Student-t interval over
-    episodes, clipped to [0, 100]; modality probes left out. In checkpoint order."""
+    episodes, clipped to [0, 100]; modality probes left out. In checkpoint order. Episodes
+    logged without a checkpoint (a script's) are filed under the update they were logged at:
+    the panel's chart needs a number, and that one is the run's own, not a made-up 0."""
     by_checkpoint: dict[int, list] = {}
     for e in store.eval_scores(run.id, split):
-        by_checkpoint.setdefault(e.checkpoint_update or 0, []).append(e)
+        update = e.checkpoint_update if e.checkpoint_update is not None else e.update
+        by_checkpoint.setdefault(update, []).append(e)
     out = []
     for update, episodes in sorted(by_checkpoint.items()):
         means = _episode_means(episodes, METRICS)

@@ -59,7 +59,7 @@ PROBE_WAIT_SECONDS = 2.0  # what /api/health waits for a probe (it answers in ms
 LOW_SPACE_BYTES = 1 << 20
 
 SCORE_COLUMNS = ("episode_id", "draw", "checkpoint_update", "blank_mode", "spl", "success", "sna",
-                 "softspl")  # fmt: skip
+                 "softspl", "update")  # fmt: skip
 
 
 def remove_run_folder(folder: str | None, runs_dir: Path) -> Path | None:
@@ -633,8 +633,9 @@ class Store:
         self, run_id: int, split: str, blank: str | None = None, blank_mode: str | None = None
     ) -> list:
         """A run's evaluation scores on ``split`` (rows with episode_id, draw,
-        checkpoint_update, blank_mode, spl, success, sna, softspl), for one probe (``blank``;
-        None: the normal evaluation) and, if given, one ``blank_mode``. Only these columns:
+        checkpoint_update, blank_mode, spl, success, sna, softspl and the update it was logged
+        at), for one probe (``blank``; None: the normal evaluation) and, if given, one
+        ``blank_mode``. Only these columns:
         loading whole episodes decoded every trajectory's JSON, most of a results table's
         time (a study run holds 9,000 evaluated episodes)."""
         q = _scored(select(*(getattr(Episode, c) for c in SCORE_COLUMNS)), run_id, split, blank,

@@ -121,6 +121,9 @@ def test_a_run_that_numbered_no_checkpoint_says_so(client, store: Store):
     assert cell["checkpoints"] == [None] and cell["spl"] == pytest.approx(60.0)
     result = client.get(f"/api/runs/{run}").json()["result"]
     assert result["checkpoint"] is None and result["episodes"] == 2
+    # The run page's panel files them under the update they were logged at (not 0).
+    (check,) = client.get(f"/api/runs/{run}/evaluations", params={"split": "test"}).json()
+    assert check["update"] == 3 and check["episodes"] == 2
 
 
 def test_results_table_in_the_papers_layout(client, runs):

@@ -346,7 +346,10 @@ class CheckpointOut(Out):
 class Evaluation(Out):
     """One checkpoint on one split, in %: means over episodes with 95 % intervals over them."""
 
-    update: int = Field(description="the checkpoint's PPO update (0 where the run numbered none)")
+    update: int = Field(
+        description="the checkpoint's PPO update (where the run numbered none: the update its"
+        " episodes were logged at)"
+    )
     episodes: int
     draws: int
     spl: float

@@ -806,7 +806,7 @@ export interface components {
       success_low: number;
       /**
        * Update
-       * @description the checkpoint's PPO update (0 where the run numbered none)
+       * @description the checkpoint's PPO update (where the run numbered none: the update its episodes were logged at)
        */
       update: number;
     };
