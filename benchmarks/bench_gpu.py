@@ -32,6 +32,7 @@ import tempfile
 import torch
 from bench_train import SHAPES, network_fps
 from machine import describe, save
+from scratch import scratch_folder
 
 
 def end_to_end(device: str, envs: int, steps: int, updates: int, sounds: str) -> dict:
@@ -157,7 +158,8 @@ def main() -> None:
     precision = resolve_precision("auto", device)
     steps, epochs, e2e_steps, updates = (4, 1, 4, 1) if args.dry_run else (150, 4, 150, 2)
     if args.dry_run:
-        os.environ.setdefault("AVNAV_CACHE", tempfile.mkdtemp(prefix="avnav-bench-gpu-cache-"))
+        if "AVNAV_CACHE" not in os.environ:
+            os.environ["AVNAV_CACHE"] = str(scratch_folder("avnav-bench-gpu-cache-"))
     # A system sample (with the simulator's share) every update of the end-to-end rows.
     # (75 us a sample: 0.15 % of a core at this rate; updates take longer than 0.05 s.)
     os.environ.setdefault("AVNAV_SYSTEM_INTERVAL", "0.05")

@@ -15,11 +15,11 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import tempfile
 import time
 from pathlib import Path
 
 from machine import describe
+from scratch import scratch_folder
 
 
 def main() -> None:
@@ -57,7 +57,7 @@ def main() -> None:
     if not found:
         parser.error(f"{args.run} has no checkpoints")
     update, path = found[-1]
-    out = Path(tempfile.mkdtemp(prefix="avnav-bench-resumed-"))
+    out = scratch_folder("avnav-bench-resumed-")
     (out / "checkpoints").mkdir()
     shutil.copy(path, out / "checkpoints" / path.name)
     shutil.copy(args.run / "checkpoints.jsonl", out / "checkpoints.jsonl")
@@ -81,7 +81,6 @@ def main() -> None:
     result = {"machine": describe(), "fps": sum(fps[1:]) / (len(fps) - 1),
               "seconds_per_update": per_update, "all": fps}  # fmt: skip
     print(json.dumps(result))
-    shutil.rmtree(out, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -34,11 +34,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "AVNA
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 from machine import describe, save  # noqa: E402
+from scratch import scratch_folder  # noqa: E402
 
 
 def machine() -> dict:
@@ -550,7 +550,7 @@ def main() -> None:
     if unknown:
         parser.error(f"--parts: unknown {sorted(unknown)}")
     if not args.keep_cache:
-        os.environ["AVNAV_CACHE"] = tempfile.mkdtemp(prefix="avnav-bench-")
+        os.environ["AVNAV_CACHE"] = str(scratch_folder("avnav-bench-"))
     results = {"machine": machine()}
     print("machine:", json.dumps(results["machine"]))
     for label, fn in (

@@ -21,7 +21,6 @@ import argparse
 import json
 import multiprocessing
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -31,6 +30,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from latency import percentiles  # noqa: E402
 from machine import describe, save  # noqa: E402
+from scratch import scratch_folder  # noqa: E402
 
 KEYS = 20
 
@@ -131,7 +131,7 @@ def main() -> None:
     parser.add_argument("--postgres", help="a PostgreSQL URL (default: start a throwaway server)")
     parser.add_argument("--json", help="also write the results here")
     args = parser.parse_args()
-    folder = Path(tempfile.mkdtemp(prefix="avnav-bench-store-"))
+    folder = scratch_folder("avnav-bench-store-")
 
     def run_all(url: str, name: str) -> dict:
         out = bench(url, args.points)

@@ -22,16 +22,16 @@ import statistics
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 from machine import describe, report
+from scratch import scratch_folder
 
 
 def per_sample_us(samples: int = 2000) -> dict[str, float]:
     from trainer.sim import spectrum_store
     from trainer.system_metrics import SystemSampler
 
-    folder = Path(tempfile.mkdtemp(prefix="avnav-bench-system-"))
+    folder = scratch_folder("avnav-bench-system-")
     folders = {"system/disk_free_gb": folder, "system/spectra_disk_free_gb": spectrum_store.root()}
     sampler = SystemSampler(5.0, folders, gpus=True)  # not started: sampled here, timed
     for _ in range(50):

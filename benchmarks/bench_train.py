@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import tempfile
 import time
 
 import torch
 from machine import describe, save
+from scratch import scratch_folder
 from torch.utils.flop_counter import FlopCounterMode
 
 SHAPES = {"depth": (128, 128, 1), "spectrogram": (65, 69, 2)}
@@ -326,7 +326,7 @@ def end_to_end_fps(
         **overrides,
     )
     logged: list[dict] = []
-    out = tempfile.mkdtemp(prefix="avnav-bench-train-")
+    out = scratch_folder("avnav-bench-train-")
     train(config, out, JsonlSink(out), on_update=lambda u, v: logged.append(dict(v)))
     from trainer.hardware import resolve_precision
 
@@ -363,7 +363,8 @@ def main() -> None:
         help="end to end in this precision (default: the preset's, auto)",
     )
     args = parser.parse_args()
-    os.environ.setdefault("AVNAV_CACHE", tempfile.mkdtemp(prefix="avnav-bench-cache-"))
+    if "AVNAV_CACHE" not in os.environ:
+        os.environ["AVNAV_CACHE"] = str(scratch_folder("avnav-bench-cache-"))
     if args.overlap:
         os.environ["AVNAV_SPECTRA_GB"] = "0"  # first visits must be computed, not read
         from trainer.hardware import resolve_precision

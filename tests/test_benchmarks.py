@@ -59,6 +59,32 @@ def test_bench_gpu_dry_run_on_cpu(tmp_path):
         assert "no CUDA device is available" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("ending", ["exit", "raise"])
+def test_a_benchmark_s_scratch_folders_go_when_it_exits(tmp_path, ending):
+    """Run folders and caches of a benchmark run by hand are removed at its exit, also when
+    it fails (before, each run left up to hundreds of MB in /tmp)."""
+    code = (
+        "import sys; from scratch import scratch_folder, scratch_api_env\n"
+        "a = scratch_folder('avnav-bench-x-'); (a / 'run').mkdir()\n"
+        "(a / 'run' / 'f').write_text('1')\n"
+        "b = scratch_api_env('avnav-bench-y-'); (b / 'experiments.db').write_text('')\n"
+        "print(a, b, flush=True)\n"
+        f"{'raise RuntimeError(1)' if ending == 'raise' else 'sys.exit(0)'}\n"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT / "benchmarks",
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "TMPDIR": str(tmp_path)},
+    )
+    assert r.returncode == (1 if ending == "raise" else 0), r.stderr
+    a, b = map(Path, r.stdout.split())
+    assert a.parent == tmp_path and b.parent == tmp_path  # they were made, in the temp folder
+    assert not a.exists() and not b.exists() and list(tmp_path.iterdir()) == []
+
+
 def test_time_to_result_counts_training_time_until_the_first_check_over_target():
     per_update = 1000
     lines = [
