@@ -22,7 +22,11 @@ agent-steps/s, with the share of its spectrograms whose RIR was already held.
 first visits would find their RIR held, in memory budgets of 1-16 GB and in an unbounded store.
 ``--parts scaling`` (issue 41, part 3) gives first-visit observations/s on one core, on N
 threads and on N worker processes (N = 2 and every core), and the cold unheard vector env's
-agent-steps/s the same ways.
+agent-steps/s the same ways. ``--parts pool`` times the same kind of share of 16 whole
+first visits in this process, in one worker process alone and in two at once: the pool's own
+scaling and what a worker loses against the training process; ``--parts shares`` the step's
+first visits with two workers in 1, 2, 4 and 8 shares a worker. ``benchmarks/bench_cores.py``
+gives the machine's ceiling for any of these (perfectly parallel work).
 """
 
 from __future__ import annotations
@@ -341,6 +345,158 @@ def unheard_vector_rates(core, threads: int, agents: int = 32, steps: int = 60) 
     return out
 
 
+def _core_with_workers(workers: int):
+    """A replica-like train core (two agents, unheard, no vision) made with ``workers``
+    simulator processes asked for, so that its RIR tables are files the workers fill in
+    place (sim_pool.py), as a training run's are; the settings are put back after."""
+    from trainer.sim.env import AudioGoalCore
+
+    before = {k: os.environ.get(k) for k in ("AVNAV_SIM_THREADS", "AVNAV_SIM_PROCESSES")}
+    os.environ.update(AVNAV_SIM_THREADS=str(workers), AVNAV_SIM_PROCESSES="1")
+    try:
+        return AudioGoalCore(
+            dataset="replica-like", split="train", sounds="unheard", visual="none", num_agents=2
+        )
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def pool_efficiency(share: int = 16, repeats: int = 9) -> dict:
+    """What the worker processes lose (issue 41, part 3): the same kind of work, a share of
+    ``share`` whole unheard first visits (``sim_pool.first_visits``: each at its own goal, pose
+    and train sound, new every time, RIRs written into the goals' tables in place), computed in
+    this process, by one worker alone and by two workers at once (a share each); alternated
+    within each round, medians in ms. Two workers over one is the pool's scaling; this process
+    over one worker is what a share costs more in a worker (pickling, the table files' maps)."""
+    from trainer.sim import sim_pool
+    from trainer.sim.observations import audio_fft_size
+
+    os.environ["AVNAV_SPECTRA_GB"] = "0"
+    core = _core_with_workers(2)
+    for scene_id in core.scene_ids:
+        core.dataset.acoustics(scene_id)
+    for sound in core.sound_names:
+        core.dataset.sounds.spectrum(sound, audio_fft_size(core.dataset.fs))
+    os.environ.update(AVNAV_SIM_THREADS="2", AVNAV_SIM_PROCESSES="1")
+    executor = sim_pool.pool(2)
+    assert executor is not None, "no worker processes (one core?)"
+    ready = sim_pool.submit(2, sim_pool.prepare, [(core._dataset_args, core.scene_ids,
+                                                   list(core.sound_names), 2.0)] * 2)  # fmt: skip
+    assert ready is not None and len({f.result() for f in ready}) == 2
+    rng = np.random.default_rng(5)
+
+    def requests() -> tuple:
+        out = []
+        for _ in range(share):
+            scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
+            nodes = core.dataset.scene(scene_id).graph.num_nodes
+            sound = str(core.sound_names[int(rng.integers(len(core.sound_names)))])
+            table = core.audio_table(scene_id, int(rng.integers(nodes)), sound)
+            node, heading = int(rng.integers(nodes)), int(rng.integers(4))
+            spec, _, goal, _ = table.source
+            where = table.rirs().location("rir", node, heading) or "return"
+            out.append((scene_id, goal, node, heading, (sound,), where))
+        return spec, out
+
+    def here() -> float:
+        spec, r = requests()
+        t = time.perf_counter()
+        sim_pool.first_visits(spec, r)
+        return time.perf_counter() - t
+
+    def workers(n: int) -> float:
+        args = [requests() for _ in range(n)]
+        t = time.perf_counter()
+        for f in [executor.submit(sim_pool.first_visits, *a) for a in args]:
+            f.result()
+        return time.perf_counter() - t
+
+    cases = {"this_process": here, "1_worker": lambda: workers(1), "2_workers": lambda: workers(2)}
+    runs: dict[str, list[float]] = {k: [] for k in cases}
+    for r in range(repeats + 2):  # two untimed rounds first
+        for name in list(cases)[:: 1 if r % 2 else -1]:
+            ms = 1e3 * cases[name]()
+            if r >= 2:
+                runs[name].append(ms)
+    sim_pool.shutdown()
+    del os.environ["AVNAV_SIM_PROCESSES"]
+    os.environ["AVNAV_SIM_THREADS"] = "1"
+    del os.environ["AVNAV_SPECTRA_GB"]
+    med = {k: float(np.median(v)) for k, v in runs.items()}
+    out = {f"pool/{k}_ms_per_{share}": m for k, m in med.items()}
+    out |= {f"pool/{k}_runs": [round(x, 1) for x in v] for k, v in runs.items()}
+    out["pool/2_workers_over_1_worker"] = 2 * med["1_worker"] / med["2_workers"]
+    out["pool/2_workers_over_this_process"] = 2 * med["this_process"] / med["2_workers"]
+    out["pool/1_worker_over_this_process"] = med["this_process"] / med["1_worker"]
+    return out
+
+
+def shares_per_worker(batch: int = 32, repeats: int = 14, counts=(1, 2, 4, 8)) -> dict:
+    """A step's ``batch`` unheard first visits (each at its own goal, pose and train sound, new
+    every round) through compute_missing on one core and with two worker processes in 1, 2, 4
+    and 8 shares a worker (audio_tables.SHARES_PER_WORKER), alternated within each round;
+    ms per observation (medians) and each over one core."""
+    from trainer.sim import audio_tables, sim_pool
+    from trainer.sim.observations import audio_fft_size, compute_missing
+
+    os.environ["AVNAV_SPECTRA_GB"] = "0"
+    core = _core_with_workers(2)
+    for scene_id in core.scene_ids:
+        core.dataset.acoustics(scene_id)
+    for sound in core.sound_names:
+        core.dataset.sounds.spectrum(sound, audio_fft_size(core.dataset.fs))
+    os.environ.update(AVNAV_SIM_THREADS="2", AVNAV_SIM_PROCESSES="1")
+    ready = sim_pool.submit(2, sim_pool.prepare, [(core._dataset_args, core.scene_ids,
+                                                   list(core.sound_names), 2.0)] * 2)  # fmt: skip
+    assert ready is not None and len({f.result() for f in ready}) == 2
+    rng = np.random.default_rng(3)
+    kept = audio_tables.SHARES_PER_WORKER
+
+    def whole(shares: int | None) -> float:  # None: one core, in this process
+        one = shares is None
+        os.environ.update(
+            AVNAV_SIM_THREADS="1" if one else "2", AVNAV_SIM_PROCESSES="0" if one else "1"
+        )
+        audio_tables.SHARES_PER_WORKER = shares or kept
+        _fresh_first_visits(core)
+        jobs = []
+        for _ in range(batch):
+            scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
+            nodes = core.dataset.scene(scene_id).graph.num_nodes
+            sound = str(core.sound_names[int(rng.integers(len(core.sound_names)))])
+            table = core.audio_table(scene_id, int(rng.integers(nodes)), sound)
+            jobs.append((table, int(rng.integers(nodes)), int(rng.integers(4))))
+        t = time.perf_counter()
+        compute_missing(jobs)
+        return 1e3 * (time.perf_counter() - t) / batch
+
+    cases = [None, *counts]
+    runs: dict = {c: [] for c in cases}
+    try:
+        for r in range(repeats + 2):  # two untimed rounds first
+            for c in cases[:: 1 if r % 2 else -1]:
+                ms = whole(c)
+                if r >= 2:
+                    runs[c].append(ms)
+    finally:
+        audio_tables.SHARES_PER_WORKER = kept
+        sim_pool.shutdown()
+        os.environ.update(AVNAV_SIM_THREADS="1")
+        for k in ("AVNAV_SIM_PROCESSES", "AVNAV_SPECTRA_GB"):
+            os.environ.pop(k, None)
+    one = float(np.median(runs[None]))
+    out = {"shares/1_core_ms_per_obs": one}
+    for c in counts:
+        ms = float(np.median(runs[c]))
+        out[f"shares/{c}_a_worker_ms_per_obs"] = ms
+        out[f"shares/{c}_a_worker_over_1_core"] = one / ms
+    return out
+
+
 def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> dict:
     """First-visit observations/s at 1, 2, ... cores (issue 41, part 3): a step's ``batch``
     unheard first visits, each at its own goal, pose and train sound (new ones every round: no
@@ -349,7 +505,7 @@ def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> 
     (``batch`` unheard agents, ``steps`` steps) in agent-steps/s the same three ways.
     Configurations alternate within each round (the VM's speed drifts); medians."""
     from trainer.sim import observations, sim_pool
-    from trainer.sim.env import AudioGoalCore, AudioGoalVectorEnv
+    from trainer.sim.env import AudioGoalVectorEnv
     from trainer.sim.observations import audio_fft_size, compute_missing
 
     os.environ["AVNAV_SPECTRA_GB"] = "0"  # first visits computed, never read from a store
@@ -359,10 +515,10 @@ def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> 
     for n in counts:
         configs += [(f"{n}_threads", str(n), "0"), (f"{n}_processes", str(n), "1")]
     # Two agents: a core for one starts no workers (sim_pool.py), and its RIR tables are the
-    # files the workers write in place, as a vector env's are.
-    core = AudioGoalCore(
-        dataset="replica-like", split="train", sounds="unheard", visual="none", num_agents=2
-    )
+    # files the workers write in place, as a vector env's are: made while processes are asked
+    # for (with this script's one thread the core would make plain tables, and the workers
+    # would send every RIR back through the pipe, as training with processes never does).
+    core = _core_with_workers(max(counts))
     for scene_id in core.scene_ids:  # built here, before the workers fork: they inherit them
         core.dataset.acoustics(scene_id)
     for sound in core.sound_names:  # the clips' spectra too (a run makes each once per process)
@@ -528,6 +684,9 @@ def generation_costs() -> dict:
     return out
 
 
+PARTS = ("generation", "first-visit", "vector", "unheard", "rir-reuse", "scaling", "pool", "shares")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -540,13 +699,12 @@ def main() -> None:
     )
     parser.add_argument(
         "--parts",
-        default="generation,first-visit,vector,unheard,rir-reuse,scaling",
-        help="comma list of generation, first-visit, vector, unheard, rir-reuse, scaling "
-        "(default: all)",
+        default=",".join(PARTS),
+        help=f"comma list of {', '.join(PARTS)} (default: all)",
     )
     args = parser.parse_args()
     parts = set(args.parts.split(","))
-    unknown = parts - {"generation", "first-visit", "vector", "unheard", "rir-reuse", "scaling"}
+    unknown = parts - set(PARTS)
     if unknown:
         parser.error(f"--parts: unknown {sorted(unknown)}")
     if not args.keep_cache:
@@ -563,6 +721,8 @@ def main() -> None:
         ("unheard", unheard_first_visits),
         ("rir-reuse", rir_reuse),
         ("scaling", first_visit_scaling),
+        ("pool", pool_efficiency),
+        ("shares", shares_per_worker),
     ):
         if label not in parts:
             continue

@@ -85,6 +85,27 @@ def test_a_benchmark_s_scratch_folders_go_when_it_exits(tmp_path, ending):
     assert not a.exists() and not b.exists() and list(tmp_path.iterdir()) == []
 
 
+def test_bench_cores_measures_the_machine_s_ceiling_and_refuses_unknown_work(tmp_path):
+    out = tmp_path / "cores.json"
+    r = subprocess.run(
+        [sys.executable, "benchmarks/bench_cores.py", "--workloads", "python", "--rounds", "1",
+         "--processes", "2", "--json", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    result = json.loads(out.read_text())
+    (row,) = result["workloads"].values()
+    assert row["processes"] == 2 and row["alone_s"] > 0 and row["together_s"] > 0
+    assert row["speedup"] == pytest.approx(2 * row["alone_s"] / row["together_s"])
+    assert 0.3 < row["speedup"] < 2.6  # two processes of the same work: about 1-2x one's
+    assert "python" in r.stdout and "one's throughput" in r.stdout
+    bad = subprocess.run(
+        [sys.executable, "benchmarks/bench_cores.py", "--workloads", "python,nope"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert bad.returncode == 2 and "unknown ['nope']" in bad.stderr
+
+
 def test_time_to_result_counts_training_time_until_the_first_check_over_target():
     per_update = 1000
     lines = [

@@ -154,8 +154,9 @@ def _send(jobs: list, kept: list) -> tuple[list, list | None]:
     for spec in dict.fromkeys(key[0] for key in requests):  # one dataset per env
         keys = [key for key in requests if key[0] == spec]
         # SHARES_PER_WORKER shares a worker: first visits differ in cost (scenes, paths), and
-        # with one share each the slower finished 20-30 % after the faster (four measured no
-        # better or worse on 2 cores; docs/BENCHMARKS.md), smaller ones even the workers out.
+        # with one share each the slower finished 20-30 % after the faster; on 2 cores 1, 2, 4
+        # and 8 shares alternated in one process had no consistent winner over three
+        # invocations (`bench_sim.py --parts shares`, docs/BENCHMARKS.md), so four stay.
         count = min(len(keys), workers * SHARES_PER_WORKER)
         for part in np.array_split(np.arange(len(keys)), count):
             share = [requests[keys[j]] for j in part]
