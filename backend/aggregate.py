@@ -329,16 +329,19 @@ def evaluations(store: Store, run: Run, split: str = "val") -> list[dict]:
     """Every checkpoint's evaluation on ``split`` (the paper's numbers, in %): per metric the
     mean over episodes (each averaged over its draws) with its 95 % Student-t interval over
     episodes, clipped to [0, 100]; modality probes left out. In checkpoint order. Episodes
-    logged without a checkpoint (a script's) are filed under the update they were logged at:
-    the panel's chart needs a number, and that one is the run's own, not a made-up 0."""
-    by_checkpoint: dict[int, list] = {}
+    logged without a checkpoint (a script's) are a row of their own at the update they were
+    logged at (``checkpoint`` null): the panel's chart needs a number, and that one is the
+    run's own, not a made-up 0; they are never averaged with a numbered checkpoint's."""
+    by_checkpoint: dict[tuple[int, bool], list] = {}  # (update, unnumbered) -> episodes
     for e in store.eval_scores(run.id, split):
-        update = e.checkpoint_update if e.checkpoint_update is not None else e.update
-        by_checkpoint.setdefault(update, []).append(e)
+        numbered = e.checkpoint_update is not None
+        key = (e.checkpoint_update if numbered else e.update, not numbered)
+        by_checkpoint.setdefault(key, []).append(e)
     out = []
-    for update, episodes in sorted(by_checkpoint.items()):
+    for (update, unnumbered), episodes in sorted(by_checkpoint.items()):
         means = _episode_means(episodes, METRICS)
-        row: dict = {"update": update, "episodes": len(means["spl"])}
+        row: dict = {"update": update, "checkpoint": None if unnumbered else update}
+        row["episodes"] = len(means["spl"])
         row["draws"] = len({e.draw for e in episodes})
         for m in METRICS:
             if not means[m]:  # not measured (a run trained elsewhere)

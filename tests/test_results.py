@@ -123,7 +123,17 @@ def test_a_run_that_numbered_no_checkpoint_says_so(client, store: Store):
     assert result["checkpoint"] is None and result["episodes"] == 2
     # The run page's panel files them under the update they were logged at (not 0).
     (check,) = client.get(f"/api/runs/{run}/evaluations", params={"split": "test"}).json()
-    assert check["update"] == 3 and check["episodes"] == 2
+    assert check["update"] == 3 and check["checkpoint"] is None and check["episodes"] == 2
+    # A numbered evaluation of the same episodes at that update is a row of its own, not
+    # averaged with them as if they were more draws.
+    row = make_record(episode_id="0", split="test", spl=0.1, checkpoint_update=3).to_dict()
+    store.add_episodes(run, [{**row, "kind": "eval", "update": 3, "env_steps": 48}])
+    rows = client.get(f"/api/runs/{run}/evaluations", params={"split": "test"}).json()
+    assert [(r["update"], r["checkpoint"], r["episodes"]) for r in rows] == [
+        (3, 3, 1),
+        (3, None, 2),
+    ]
+    assert rows[0]["spl"] == pytest.approx(10.0) and rows[1]["spl"] == pytest.approx(60.0)
 
 
 def test_results_table_in_the_papers_layout(client, runs):

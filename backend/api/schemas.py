@@ -347,8 +347,12 @@ class Evaluation(Out):
     """One checkpoint on one split, in %: means over episodes with 95 % intervals over them."""
 
     update: int = Field(
-        description="the checkpoint's PPO update (where the run numbered none: the update its"
-        " episodes were logged at)"
+        description="the checkpoint's PPO update (where the episodes were logged without a"
+        " checkpoint: the update they were logged at)"
+    )
+    checkpoint: int | None = Field(
+        description="the checkpoint's update; null: episodes logged without one (a script's),"
+        " never averaged with a numbered checkpoint's"
     )
     episodes: int
     draws: int

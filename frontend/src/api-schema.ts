@@ -779,6 +779,11 @@ export interface components {
      * @description One checkpoint on one split, in %: means over episodes with 95 % intervals over them.
      */
     Evaluation: {
+      /**
+       * Checkpoint
+       * @description the checkpoint's update; null: episodes logged without one (a script's), never averaged with a numbered checkpoint's
+       */
+      checkpoint: number | null;
       /** Draws */
       draws: number;
       /** Episodes */
@@ -806,7 +811,7 @@ export interface components {
       success_low: number;
       /**
        * Update
-       * @description the checkpoint's PPO update (where the run numbered none: the update its episodes were logged at)
+       * @description the checkpoint's PPO update (where the episodes were logged without a checkpoint: the update they were logged at)
        */
       update: number;
     };
