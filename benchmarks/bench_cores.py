@@ -7,15 +7,17 @@ that shares nothing: N forked processes, each computing the same amount on its o
 no locks, no shared tables), started together at a barrier, against one process alone, for
 
 * ``python``: a pure-Python loop (the interpreter alone, no memory traffic),
-* ``sound``: the sound's part of 8 first visits (batched_audio.spectrograms: the 88,200-point
-  FFT convolution and the STFT at 44.1 kHz, one thread), on synthetic RIRs and clips,
+* ``sound``: the sound's part of 32 first visits (batched_audio.spectrograms on 8 rows, 4
+  times: the 88,200-point FFT convolution and the STFT at 44.1 kHz, one thread), on synthetic
+  RIRs and clips,
 * ``first-visit``: whole unheard first visits (RIR + sound's part) at random replica-like train
   goals, poses and sounds, computed in the process on one thread (compute_missing), new poses
   every round (nothing held).
 
 Alone and together alternate within each round (the VM's speed drifts); medians over rounds.
-The result per workload: N processes' throughput over one's (N x the work / the slowest's
-time, over the work / the lone process's time).
+The result per workload: N processes' throughput over one's (N x the work / the time from the
+first start to the last end, over the work / the lone process's time). Each process does an
+untimed unit first (a forked child's copy-on-write faults, FFT plans).
 
     python benchmarks/bench_cores.py [--rounds 7] [--workloads python,sound,first-visit]
 """
@@ -26,6 +28,7 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import queue
 import statistics
 import sys
 import time
@@ -72,7 +75,7 @@ def sound_work_factory():
 
 def first_visit_work_factory():
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_sim import _fresh_first_visits
+    from bench_sim import _fresh_first_visits, random_jobs
 
     from trainer.sim.env import AudioGoalCore
     from trainer.sim.observations import audio_fft_size, compute_missing
@@ -90,13 +93,7 @@ def first_visit_work_factory():
         episode, not per visit): what is timed is computing them."""
         _fresh_first_visits(core)
         rng = np.random.default_rng(1000 * round_ + worker)  # its own poses, new each round
-        jobs = []
-        for _ in range(16):
-            scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
-            nodes = core.dataset.scene(scene_id).graph.num_nodes
-            sound = str(core.sound_names[int(rng.integers(len(core.sound_names)))])
-            table = core.audio_table(scene_id, int(rng.integers(nodes)), sound)
-            jobs.append((table, int(rng.integers(nodes)), int(rng.integers(4))))
+        jobs = random_jobs(core, rng, 16)
         return lambda: compute_missing(jobs)
 
     return prepare
@@ -109,26 +106,41 @@ def _child(prepare, round_: int, worker: int, barrier, results) -> None:
     prepare(round_, worker + 100)()
     work = prepare(round_, worker)
     barrier.wait()
-    t = time.perf_counter()
+    start = time.perf_counter()  # CLOCK_MONOTONIC: one clock for all processes (Linux)
     work()
-    results.put(time.perf_counter() - t)
+    results.put((start, time.perf_counter()))
 
 
 def timed(work, round_: int, processes: int) -> float:
-    """Seconds the slowest of ``processes`` forked processes took for one unit of work each,
-    started together."""
+    """Seconds from the first start to the last end of ``processes`` forked processes doing
+    one unit of work each, released together (a process that gets its core late counts its
+    wait)."""
     ctx = mp.get_context("fork")
-    barrier, results = ctx.Barrier(processes), ctx.Queue()
+    barrier, results = ctx.Barrier(processes, timeout=120), ctx.Queue()
     children = [
-        ctx.Process(target=_child, args=(work, round_, i, barrier, results))
+        ctx.Process(target=_child, args=(work, round_, i, barrier, results), daemon=True)
         for i in range(processes)
     ]
-    for c in children:
-        c.start()
-    times = [results.get(timeout=600) for _ in children]
-    for c in children:
-        c.join()
-    return max(times)
+    try:
+        for c in children:
+            c.start()
+        spans, waited = [], 0
+        while len(spans) < processes:
+            try:
+                spans.append(results.get(timeout=1))
+            except queue.Empty:
+                waited += 1
+                codes = [c.exitcode for c in children]
+                if any(code not in (None, 0) for code in codes) or waited > 600:
+                    raise SystemExit(
+                        f"bench_cores: a process failed (exit codes {codes})"
+                    ) from None
+        return max(end for _, end in spans) - min(start for start, _ in spans)
+    finally:
+        for c in children:
+            if c.is_alive():
+                c.terminate()
+            c.join()
 
 
 def measure(work, rounds: int, processes: int) -> dict:

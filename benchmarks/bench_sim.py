@@ -39,6 +39,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "AVNA
 import argparse  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
+from contextlib import contextmanager  # noqa: E402
 
 import numpy as np  # noqa: E402
 from machine import describe, save  # noqa: E402
@@ -345,87 +346,127 @@ def unheard_vector_rates(core, threads: int, agents: int = 32, steps: int = 60) 
     return out
 
 
-def _core_with_workers(workers: int):
-    """A replica-like train core (two agents, unheard, no vision) made with ``workers``
-    simulator processes asked for, so that its RIR tables are files the workers fill in
-    place (sim_pool.py), as a training run's are; the settings are put back after."""
-    from trainer.sim.env import AudioGoalCore
+@contextmanager
+def _settings(**values: str | None):
+    """$AVNAV_* settings for a part (None: unset), the ones before put back after."""
+    before = {k: os.environ.get(k) for k in values}
 
-    before = {k: os.environ.get(k) for k in ("AVNAV_SIM_THREADS", "AVNAV_SIM_PROCESSES")}
-    os.environ.update(AVNAV_SIM_THREADS=str(workers), AVNAV_SIM_PROCESSES="1")
-    try:
-        return AudioGoalCore(
-            dataset="replica-like", split="train", sounds="unheard", visual="none", num_agents=2
-        )
-    finally:
-        for k, v in before.items():
+    def put(pairs: dict) -> None:
+        for k, v in pairs.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
 
+    put(values)
+    try:
+        yield
+    finally:
+        put(before)
 
-def pool_efficiency(share: int = 16, repeats: int = 9) -> dict:
-    """What the worker processes lose (issue 41, part 3): the same kind of work, a share of
-    ``share`` whole unheard first visits (``sim_pool.first_visits``: each at its own goal, pose
-    and train sound, new every time, RIRs written into the goals' tables in place), computed in
-    this process, by one worker alone and by two workers at once (a share each); alternated
-    within each round, medians in ms. Two workers over one is the pool's scaling; this process
-    over one worker is what a share costs more in a worker (pickling, the table files' maps)."""
-    from trainer.sim import sim_pool
+
+@contextmanager
+def first_visit_bench(workers: int):
+    """For the parts that time first visits across cores: a replica-like train core (two
+    agents, unheard, no vision) made with ``workers`` simulator processes asked for, so that
+    its RIR tables are the files the workers fill in place, as a training run's are (made with
+    this script's one thread they would be plain maps, and the workers would send every RIR
+    back through the pipe, which training with processes never does); the scenes' acoustic
+    models and the sounds' spectra built here and in each worker, as a run's first minutes
+    do; first visits computed, never read from a store. Yields the core; after, the workers
+    stop, what this process holds is forgotten and the settings are put back."""
+    from trainer.sim import observations, sim_pool
+    from trainer.sim.env import AudioGoalCore
     from trainer.sim.observations import audio_fft_size
 
-    os.environ["AVNAV_SPECTRA_GB"] = "0"
-    core = _core_with_workers(2)
-    for scene_id in core.scene_ids:
-        core.dataset.acoustics(scene_id)
-    for sound in core.sound_names:
-        core.dataset.sounds.spectrum(sound, audio_fft_size(core.dataset.fs))
-    os.environ.update(AVNAV_SIM_THREADS="2", AVNAV_SIM_PROCESSES="1")
-    executor = sim_pool.pool(2)
-    assert executor is not None, "no worker processes (one core?)"
-    ready = sim_pool.submit(2, sim_pool.prepare, [(core._dataset_args, core.scene_ids,
-                                                   list(core.sound_names), 2.0)] * 2)  # fmt: skip
-    assert ready is not None and len({f.result() for f in ready}) == 2
+    with _settings(AVNAV_SPECTRA_GB="0", AVNAV_SIM_THREADS=str(workers), AVNAV_SIM_PROCESSES="1"):
+        try:
+            # The workers fork here, in the core's constructor, before any table exists.
+            core = AudioGoalCore(
+                dataset="replica-like", split="train", sounds="unheard", visual="none",
+                num_agents=2,
+            )  # fmt: skip
+            for scene_id in core.scene_ids:
+                core.dataset.acoustics(scene_id)
+            for sound in core.sound_names:  # a run makes each clip's spectrum once a process
+                core.dataset.sounds.spectrum(sound, audio_fft_size(core.dataset.fs))
+            if workers > 1:
+                args = [(core._dataset_args, core.scene_ids, list(core.sound_names), 2.0)]
+                ready = sim_pool.submit(workers, sim_pool.prepare, args * workers)
+                assert ready is not None, "no simulator worker processes"
+                assert len({f.result() for f in ready}) == workers  # each on its own worker
+            yield core
+        finally:
+            sim_pool.shutdown()
+            observations._SHARED.clear()
+
+
+def random_jobs(core, rng, n: int) -> list:
+    """``n`` first visits (table, node, heading), each at its own random goal, listener,
+    heading and train sound of ``core``."""
+    jobs = []
+    for _ in range(n):
+        scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
+        nodes = core.dataset.scene(scene_id).graph.num_nodes
+        sound = str(core.sound_names[int(rng.integers(len(core.sound_names)))])
+        table = core.audio_table(scene_id, int(rng.integers(nodes)), sound)
+        jobs.append((table, int(rng.integers(nodes)), int(rng.integers(4))))
+    return jobs
+
+
+def _timed_ms(fn, n: int) -> float:
+    """ms per item of ``fn()`` doing ``n`` items."""
+    t = time.perf_counter()
+    fn()
+    return 1e3 * (time.perf_counter() - t) / n
+
+
+def pool_efficiency(share: int = 16, repeats: int = 9) -> dict:
+    """The pool's own scaling (issue 41, part 3): a share of ``share`` whole unheard first
+    visits (new poses every time; RIRs written into the goals' tables in place) through the
+    workers' function, ``sim_pool.first_visits``, in this process, in one worker alone and in
+    two workers at once (a share each); alternated within each round, medians in ms a share.
+    Two workers over one is the pool's scaling; this process over one worker what running the
+    same function in a worker costs (pickles, the table files' maps). A worker's caches are not
+    cleared between rounds (a goal met again may find its paths held; this process forgets)."""
+    from trainer.sim import audio_tables, sim_pool
+
     rng = np.random.default_rng(5)
+    with first_visit_bench(2) as core:
+        executor = sim_pool.pool(2)
 
-    def requests() -> tuple:
-        out = []
-        for _ in range(share):
-            scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
-            nodes = core.dataset.scene(scene_id).graph.num_nodes
-            sound = str(core.sound_names[int(rng.integers(len(core.sound_names)))])
-            table = core.audio_table(scene_id, int(rng.integers(nodes)), sound)
-            node, heading = int(rng.integers(nodes)), int(rng.integers(4))
-            spec, _, goal, _ = table.source
-            where = table.rirs().location("rir", node, heading) or "return"
-            out.append((scene_id, goal, node, heading, (sound,), where))
-        return spec, out
+        def requests() -> tuple:
+            jobs = random_jobs(core, rng, share)
+            kept = [table.rirs() for table, _, _ in jobs]
+            out = []
+            for i, (table, node, heading) in enumerate(jobs):
+                spec, scene_id, goal, _ = table.source
+                key = (spec, scene_id, goal, node, heading)
+                out.append(audio_tables._request(key, [i], jobs, kept))
+            return spec, out
 
-    def here() -> float:
-        spec, r = requests()
-        t = time.perf_counter()
-        sim_pool.first_visits(spec, r)
-        return time.perf_counter() - t
+        def here() -> float:
+            _fresh_first_visits(core)
+            spec, r = requests()
+            return _timed_ms(lambda: sim_pool.first_visits(spec, r), 1)
 
-    def workers(n: int) -> float:
-        args = [requests() for _ in range(n)]
-        t = time.perf_counter()
-        for f in [executor.submit(sim_pool.first_visits, *a) for a in args]:
-            f.result()
-        return time.perf_counter() - t
+        def workers(n: int) -> float:
+            args = [requests() for _ in range(n)]
 
-    cases = {"this_process": here, "1_worker": lambda: workers(1), "2_workers": lambda: workers(2)}
-    runs: dict[str, list[float]] = {k: [] for k in cases}
-    for r in range(repeats + 2):  # two untimed rounds first
-        for name in list(cases)[:: 1 if r % 2 else -1]:
-            ms = 1e3 * cases[name]()
-            if r >= 2:
-                runs[name].append(ms)
-    sim_pool.shutdown()
-    del os.environ["AVNAV_SIM_PROCESSES"]
-    os.environ["AVNAV_SIM_THREADS"] = "1"
-    del os.environ["AVNAV_SPECTRA_GB"]
+            def together() -> None:
+                for f in [executor.submit(sim_pool.first_visits, *a) for a in args]:
+                    f.result()
+
+            return _timed_ms(together, 1)
+
+        cases = {"this_process": here, "1_worker": lambda: workers(1),
+                 "2_workers": lambda: workers(2)}  # fmt: skip
+        runs: dict[str, list[float]] = {k: [] for k in cases}
+        for r in range(repeats + 2):  # two untimed rounds first
+            for name in list(cases)[:: 1 if r % 2 else -1]:
+                ms = cases[name]()
+                if r >= 2:
+                    runs[name].append(ms)
     med = {k: float(np.median(v)) for k, v in runs.items()}
     out = {f"pool/{k}_ms_per_{share}": m for k, m in med.items()}
     out |= {f"pool/{k}_runs": [round(x, 1) for x in v] for k, v in runs.items()}
@@ -440,54 +481,28 @@ def shares_per_worker(batch: int = 32, repeats: int = 14, counts=(1, 2, 4, 8)) -
     every round) through compute_missing on one core and with two worker processes in 1, 2, 4
     and 8 shares a worker (audio_tables.SHARES_PER_WORKER), alternated within each round;
     ms per observation (medians) and each over one core."""
-    from trainer.sim import audio_tables, sim_pool
-    from trainer.sim.observations import audio_fft_size, compute_missing
+    from trainer.sim import audio_tables
+    from trainer.sim.observations import compute_missing
 
-    os.environ["AVNAV_SPECTRA_GB"] = "0"
-    core = _core_with_workers(2)
-    for scene_id in core.scene_ids:
-        core.dataset.acoustics(scene_id)
-    for sound in core.sound_names:
-        core.dataset.sounds.spectrum(sound, audio_fft_size(core.dataset.fs))
-    os.environ.update(AVNAV_SIM_THREADS="2", AVNAV_SIM_PROCESSES="1")
-    ready = sim_pool.submit(2, sim_pool.prepare, [(core._dataset_args, core.scene_ids,
-                                                   list(core.sound_names), 2.0)] * 2)  # fmt: skip
-    assert ready is not None and len({f.result() for f in ready}) == 2
     rng = np.random.default_rng(3)
     kept = audio_tables.SHARES_PER_WORKER
-
-    def whole(shares: int | None) -> float:  # None: one core, in this process
-        one = shares is None
-        os.environ.update(
-            AVNAV_SIM_THREADS="1" if one else "2", AVNAV_SIM_PROCESSES="0" if one else "1"
-        )
-        audio_tables.SHARES_PER_WORKER = shares or kept
-        _fresh_first_visits(core)
-        jobs = []
-        for _ in range(batch):
-            scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
-            nodes = core.dataset.scene(scene_id).graph.num_nodes
-            sound = str(core.sound_names[int(rng.integers(len(core.sound_names)))])
-            table = core.audio_table(scene_id, int(rng.integers(nodes)), sound)
-            jobs.append((table, int(rng.integers(nodes)), int(rng.integers(4))))
-        t = time.perf_counter()
-        compute_missing(jobs)
-        return 1e3 * (time.perf_counter() - t) / batch
-
-    cases = [None, *counts]
+    cases = [None, *counts]  # None: one core, in this process
     runs: dict = {c: [] for c in cases}
-    try:
-        for r in range(repeats + 2):  # two untimed rounds first
-            for c in cases[:: 1 if r % 2 else -1]:
-                ms = whole(c)
-                if r >= 2:
-                    runs[c].append(ms)
-    finally:
-        audio_tables.SHARES_PER_WORKER = kept
-        sim_pool.shutdown()
-        os.environ.update(AVNAV_SIM_THREADS="1")
-        for k in ("AVNAV_SIM_PROCESSES", "AVNAV_SPECTRA_GB"):
-            os.environ.pop(k, None)
+    with first_visit_bench(2) as core:
+        try:
+            for r in range(repeats + 2):  # two untimed rounds first
+                for c in cases[:: 1 if r % 2 else -1]:
+                    one = c is None
+                    os.environ["AVNAV_SIM_THREADS"] = "1" if one else "2"
+                    os.environ["AVNAV_SIM_PROCESSES"] = "0" if one else "1"
+                    audio_tables.SHARES_PER_WORKER = c or kept
+                    _fresh_first_visits(core)
+                    jobs = random_jobs(core, rng, batch)
+                    ms = _timed_ms(lambda jobs=jobs: compute_missing(jobs), batch)
+                    if r >= 2:
+                        runs[c].append(ms)
+        finally:
+            audio_tables.SHARES_PER_WORKER = kept
     one = float(np.median(runs[None]))
     out = {"shares/1_core_ms_per_obs": one}
     for c in counts:
@@ -504,49 +519,15 @@ def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> 
     ($AVNAV_SIM_PROCESSES=0) and by N worker processes (sim_pool.py); then the cold vector env
     (``batch`` unheard agents, ``steps`` steps) in agent-steps/s the same three ways.
     Configurations alternate within each round (the VM's speed drifts); medians."""
-    from trainer.sim import observations, sim_pool
     from trainer.sim.env import AudioGoalVectorEnv
-    from trainer.sim.observations import audio_fft_size, compute_missing
+    from trainer.sim.observations import compute_missing
 
-    os.environ["AVNAV_SPECTRA_GB"] = "0"  # first visits computed, never read from a store
     cores = len(os.sched_getaffinity(0))
     counts = sorted({2, cores} if cores > 1 else {1})
     configs = [("1_core", "1", "0")]
     for n in counts:
         configs += [(f"{n}_threads", str(n), "0"), (f"{n}_processes", str(n), "1")]
-    # Two agents: a core for one starts no workers (sim_pool.py), and its RIR tables are the
-    # files the workers write in place, as a vector env's are: made while processes are asked
-    # for (with this script's one thread the core would make plain tables, and the workers
-    # would send every RIR back through the pipe, as training with processes never does).
-    core = _core_with_workers(max(counts))
-    for scene_id in core.scene_ids:  # built here, before the workers fork: they inherit them
-        core.dataset.acoustics(scene_id)
-    for sound in core.sound_names:  # the clips' spectra too (a run makes each once per process)
-        core.dataset.sounds.spectrum(sound, audio_fft_size(core.dataset.fs))
     rng = np.random.default_rng(3)
-
-    def new_poses() -> list:
-        out = []
-        for _ in range(batch):
-            scene_id = core.scene_ids[int(rng.integers(len(core.scene_ids)))]
-            nodes = core.dataset.scene(scene_id).graph.num_nodes
-            sound = str(core.sound_names[int(rng.integers(len(core.sound_names)))])
-            out.append((scene_id, int(rng.integers(nodes)), sound, int(rng.integers(nodes))))
-        return out
-
-    def use(cores_: str, processes: str) -> None:
-        os.environ["AVNAV_SIM_THREADS"] = cores_
-        os.environ["AVNAV_SIM_PROCESSES"] = processes
-        _fresh_first_visits(core)
-
-    def whole(poses) -> float:
-        jobs = [
-            (core.audio_table(s, g, sound), n, int(rng.integers(4))) for s, g, sound, n in poses
-        ]
-        t = time.perf_counter()
-        compute_missing(jobs)
-        return 1e3 * (time.perf_counter() - t) / batch
-
     actions = rng.integers(1, 4, size=(steps, batch))
     actions[rng.random((steps, batch)) < 0.02] = 0  # STOP now and then: episodes of ~50 steps
 
@@ -565,28 +546,32 @@ def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> 
             env.step(a)
         return batch * steps / (time.perf_counter() - t)
 
-    for n in counts:  # every worker builds the scenes and sounds first, as a run's first minutes
-        use(str(n), "1")
-        args = [(core._dataset_args, core.scene_ids, list(core.sound_names), 2.0)] * n
-        futures = sim_pool.submit(n, sim_pool.prepare, args)
-        assert futures is not None and len({f.result() for f in futures}) == n
-    for _ in range(3):  # untimed: FFT plans, first page faults
-        for _, cores_, processes in configs:
-            use(cores_, processes)
-            whole(new_poses())
     runs: dict[str, list[float]] = {}
-    for r in range(repeats):
-        for label, cores_, processes in configs:
-            use(cores_, processes)
-            runs.setdefault(f"{label}/whole_ms_per_obs", []).append(whole(new_poses()))
-        for label, cores_, processes in configs:
-            if r < 3:  # a vector pass takes ~10 s a configuration
+    with first_visit_bench(max(counts)) as core:
+
+        def use(cores_: str, processes: str) -> None:
+            os.environ["AVNAV_SIM_THREADS"] = cores_
+            os.environ["AVNAV_SIM_PROCESSES"] = processes
+            _fresh_first_visits(core)
+
+        def whole() -> float:
+            jobs = random_jobs(core, rng, batch)
+            return _timed_ms(lambda: compute_missing(jobs), batch)
+
+        for _ in range(3):  # untimed: FFT plans, first page faults
+            for _, cores_, processes in configs:
                 use(cores_, processes)
-                runs.setdefault(f"{label}/vector_{batch}_cold_steps_per_s", []).append(
-                    vector(seed=100 + r)
-                )
-    sim_pool.shutdown()
-    observations._SHARED.clear()
+                whole()
+        for r in range(repeats):
+            for label, cores_, processes in configs:
+                use(cores_, processes)
+                runs.setdefault(f"{label}/whole_ms_per_obs", []).append(whole())
+            for label, cores_, processes in configs:
+                if r < 3:  # a vector pass takes ~10 s a configuration
+                    use(cores_, processes)
+                    runs.setdefault(f"{label}/vector_{batch}_cold_steps_per_s", []).append(
+                        vector(seed=100 + r)
+                    )
     out = {}
     for k, v in runs.items():
         out[f"scaling/{k}"] = float(np.median(v))
@@ -596,9 +581,6 @@ def first_visit_scaling(batch: int = 32, repeats: int = 15, steps: int = 60) -> 
         ms = out[f"scaling/{label}/whole_ms_per_obs"]
         out[f"scaling/{label}/first_visits_per_s"] = 1e3 / ms
         out[f"scaling/{label}/speedup_over_1_core"] = one / ms
-    os.environ["AVNAV_SIM_THREADS"] = "1"
-    del os.environ["AVNAV_SIM_PROCESSES"]
-    del os.environ["AVNAV_SPECTRA_GB"]
     return out
 
 

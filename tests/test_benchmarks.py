@@ -88,22 +88,54 @@ def test_a_benchmark_s_scratch_folders_go_when_it_exits(tmp_path, ending):
 def test_bench_cores_measures_the_machine_s_ceiling_and_refuses_unknown_work(tmp_path):
     out = tmp_path / "cores.json"
     r = subprocess.run(
-        [sys.executable, "benchmarks/bench_cores.py", "--workloads", "python", "--rounds", "1",
-         "--processes", "2", "--json", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        [sys.executable, "benchmarks/bench_cores.py", "--workloads", "python,sound,first-visit",
+         "--rounds", "1", "--processes", "2", "--json", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        env={**os.environ, "TMPDIR": str(tmp_path)},
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
     result = json.loads(out.read_text())
-    (row,) = result["workloads"].values()
-    assert row["processes"] == 2 and row["alone_s"] > 0 and row["together_s"] > 0
-    assert row["speedup"] == pytest.approx(2 * row["alone_s"] / row["together_s"])
-    assert 0.3 < row["speedup"] < 2.6  # two processes of the same work: about 1-2x one's
-    assert "python" in r.stdout and "one's throughput" in r.stdout
+    assert result["machine"]["cores"] >= 1
+    assert set(result["workloads"]) == {"python", "sound", "first-visit"}
+    for name, row in result["workloads"].items():
+        assert row["processes"] == 2 and row["alone_s"] > 0 and row["together_s"] > 0, name
+        assert len(row["speedups_per_round"]) == 1 and f"{name} " in r.stdout
+    assert [p.name for p in tmp_path.iterdir()] == ["cores.json"]  # its cache went at exit
     bad = subprocess.run(
         [sys.executable, "benchmarks/bench_cores.py", "--workloads", "python,nope"],
         cwd=ROOT, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert bad.returncode == 2 and "unknown ['nope']" in bad.stderr
+
+
+def test_bench_sim_parts_across_processes_run_and_put_the_settings_back(tmp_path):
+    """The parts that time first visits across worker processes (pool, shares, scaling),
+    tiny: their numbers, and
+    the $AVNAV_* settings as they were (bench_sim pins one thread at import)."""
+    code = (
+        "import json, os, bench_sim\n"
+        "out = bench_sim.pool_efficiency(share=2, repeats=1)\n"
+        "out |= bench_sim.shares_per_worker(batch=4, repeats=1, counts=(1, 2))\n"
+        "out |= bench_sim.first_visit_scaling(batch=4, repeats=1, steps=3)\n"
+        "out['env'] = {k: v for k, v in os.environ.items() if k.startswith('AVNAV_SIM')"
+        " or k == 'AVNAV_SPECTRA_GB'}\n"
+        "print(json.dumps(out))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("AVNAV_SIM")}
+    env |= {"AVNAV_CACHE": str(tmp_path / "cache"), "AVNAV_SPECTRA_GB": "7"}
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT / "benchmarks",
+                       capture_output=True, text=True, timeout=300, env=env)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    for key in ("pool/this_process_ms_per_2", "pool/1_worker_ms_per_2", "pool/2_workers_ms_per_2",
+                "shares/1_core_ms_per_obs", "shares/1_a_worker_ms_per_obs",
+                "shares/2_a_worker_ms_per_obs", "scaling/2_processes/whole_ms_per_obs",
+                "scaling/2_processes/vector_4_cold_steps_per_s"):  # fmt: skip
+        assert out[key] > 0, key
+    assert out["pool/2_workers_over_1_worker"] == pytest.approx(
+        2 * out["pool/1_worker_ms_per_2"] / out["pool/2_workers_ms_per_2"]
+    )
+    assert out["env"] == {"AVNAV_SIM_THREADS": "1", "AVNAV_SPECTRA_GB": "7"}
 
 
 def test_time_to_result_counts_training_time_until_the_first_check_over_target():
