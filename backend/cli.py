@@ -475,8 +475,13 @@ def cmd_study_plan(args) -> int:
     runs = study_runs(_store(), args.tag, args.sounds)
     arms = args.arms.split(",") if args.arms else None
     tag = args.study_tag or study_plan.study_tag(args.tag)
+    if args.part and args.budget is None:
+        raise ValueError("--part goes with --budget: the part of the study that fits it")
+    part = tuple(args.part.split(":")) if args.part else None
+    if part is not None and len(part) != 2:
+        raise ValueError(f"--part {args.part}: give two arms A:B, e.g. crfn:concat")
     plan = study_plan.plan(_store(), runs, args.effect, args.claims, args.frames, args.metric,
-                           args.split, arms, tag)  # fmt: skip
+                           args.split, arms, tag, args.budget, part)  # fmt: skip
     print(json.dumps(plan, indent=2) if args.json else study_plan.markdown(plan), end="")
     return 0
 
@@ -834,7 +839,8 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
         description="From the finished pilot runs tagged --tag (each fusion an arm): every "
         "run's score, the seeds' SD pooled over the arms, the seeds per arm Welch's test needs "
         "to find a true --effect with 80 % power at 0.05 / --claims (Holm's first step), and "
-        "the hours that takes at the frames/s the pilot trained at.",
+        "the hours that takes at the frames/s the pilot trained at; with --budget, whether it "
+        "fits, and else the largest part that answers one claim (--part A:B).",
         parents=[json_output()],
     )
     q.add_argument("--tag", required=True, help="the pilot's runs carry this tag")
@@ -852,6 +858,12 @@ def add_backend_commands(sub: argparse._SubParsersAction) -> None:
     )
     q.add_argument("--metric", choices=("spl", "sr", "sna", "softspl"), default="spl")
     q.add_argument("--split", choices=("test", "val"), default="test")
+    q.add_argument("--budget", type=float, metavar="HOURS",
+                   help="the hours this machine can train (one run at a time): does it fit, "
+                   "and what part answers one claim if not")  # fmt: skip
+    q.add_argument("--part", metavar="A:B",
+                   help="with --budget: the claim the part answers (default: the first two "
+                   "--arms)")  # fmt: skip
     q.set_defaults(func=cmd_study)
 
     p = sub.add_parser(

@@ -116,10 +116,14 @@ def plan(
     split: str = "test",
     arms: list[str] | None = None,
     tag: str = "study:next",
+    budget: float | None = None,
+    part: tuple[str, str] | None = None,
 ) -> dict:
     """The plan as a dict (``markdown`` writes it): per arm its runs, scores and speed; the
     pooled seed SD; seeds per arm; frames per run (the pilot's, unless ``frames``); hours; the
-    command that queues it, its runs tagged ``tag``."""
+    command that queues it, its runs tagged ``tag``. With a ``budget`` in hours: whether the
+    study fits, and the largest part within it that answers one claim (``part``, A:B; default
+    the first two arms): its seeds, the effect it finds, its power and its command."""
     if not effect > 0:
         raise ValueError(f"effect {effect:g}: give the true difference to find, in points (> 0)")
     if claims < 1:
@@ -129,6 +133,13 @@ def plan(
     arms = arms or sorted(runs)
     if not runs:
         raise ValueError("no finished pilot run with that tag and sounds")
+    if budget is not None and not budget > 0:
+        raise ValueError(f"budget {budget:g}: give the hours the machine can train, > 0")
+    part = part or (tuple(arms[:2]) if len(arms) >= 2 else None)
+    if budget is not None and (part is None or len(set(part)) != 2 or not set(part) <= set(arms)):
+        raise ValueError(
+            f"part {':'.join(part or ())}: name two of the study's arms A:B ({', '.join(arms)})"
+        )
     key = aggregate.COMPARE_METRICS[metric]
     rows, groups, speeds, lengths = [], [], [], []
     for arm in dict.fromkeys([*sorted(runs), *arms]):
@@ -165,9 +176,12 @@ def plan(
         hours = len(arms) * seeds * frames / fps / 3600  # the study's arms, piloted or not
     command = None
     no_command = "no seed count to queue" if seeds is None else "no frames per run to queue"
+    pilot = sorted((r for group in runs.values() for r in group), key=lambda r: r.id)
     if seeds is not None and frames:
-        pilot = sorted((r for group in runs.values() for r in group), key=lambda r: r.id)
         command, no_command = submit_command(pilot, arms, seeds, frames, tag)
+    within = None
+    if budget is not None:
+        within = _within_budget(budget, part, sd, effect, claims, frames, fps, pilot, tag)
     return {
         "metric": metric,
         "split": split,
@@ -184,7 +198,39 @@ def plan(
         "hours": hours,
         "command": command,
         "no_command": None if command else no_command,
+        "budget": within,
     }
+
+
+def _within_budget(
+    budget: float, part: tuple[str, str], sd: float, effect: float, claims: int,
+    frames: int | None, fps: float | None, pilot: list[Run], tag: str,
+) -> dict:  # fmt: skip
+    """The largest part of the study within ``budget`` hours that answers one claim A:B: as
+    many seeds a side as fit (one run at a time at the pilot's speed), the difference they find
+    with 80 % power and their power for ``effect``, at alpha 0.05 (the claim registered on its
+    own) and at 0.05 / claims (as the first step of the family's Holm); its command."""
+    out: dict = {"hours": budget, "part": list(part), "why_not": None}
+    if not frames or not fps:
+        out["why_not"] = "the pilot's frames per run or speed is unknown"
+        return out
+    hours_per_run = frames / fps / 3600
+    seeds = min(int(budget / hours_per_run) // 2, stats.MOST_SEEDS)
+    out |= {"hours_per_run": hours_per_run, "seeds_per_arm": seeds, "runs": 2 * seeds,
+            "part_hours": 2 * seeds * hours_per_run}  # fmt: skip
+    if seeds < 2:
+        out["why_not"] = (
+            f"{budget:g} hours fit {2 * seeds} runs of {hours_per_run:.3g} hours: a Welch test "
+            "needs 2 seeds a side"
+        )
+        return out
+    for name, alpha in (("alone", stats.ALPHA), ("in_family", stats.ALPHA / claims)):
+        out[f"detectable_{name}"] = stats.detectable_difference(sd, seeds, alpha=alpha)
+        out[f"power_{name}"] = stats.welch_power(effect, sd, seeds, alpha=alpha)
+    out["command"], out["no_command"] = submit_command(
+        pilot, list(part), seeds, frames, f"{tag}-{part[0]}-{part[1]}"
+    )
+    return out
 
 
 def markdown(p: dict) -> str:
@@ -218,4 +264,36 @@ def markdown(p: dict) -> str:
                   f"    {p['command']}"]  # fmt: skip
     else:
         lines += ["", f"No command to queue it: {p['no_command']}."]
+    if p["budget"] is not None:
+        lines += ["", *_budget_lines(p, p["budget"])]
     return "\n".join(lines) + "\n"
+
+
+def _budget_lines(p: dict, b: dict) -> list[str]:
+    fits = p["hours"] is not None and p["hours"] <= b["hours"]
+    head = f"Within {b['hours']:g} hours: " + (
+        "the whole study fits."
+        if fits
+        else "the whole study does not fit"
+        + ("" if p["hours"] is None else f" ({p['hours']:,.3g} hours)")
+        + "."
+    )
+    a, c = b["part"]
+    if fits:
+        return [head]
+    if b["why_not"]:
+        return [head, f"No part answering {a}:{c} fits: {b['why_not']}."]
+    n = b["seeds_per_arm"]
+    lines = [
+        head + f" The largest part that answers one claim, {a}:{c}: **{n} seeds per arm**, "
+        f"{b['runs']} runs, {b['part_hours']:,.3g} hours. With 80 % power it finds a true "
+        f"difference of {b['detectable_alone']:.1f} points registered on its own (alpha 0.05; "
+        f"power {100 * b['power_alone']:.0f} % for {p['effect']:g}), "
+        f"{b['detectable_in_family']:.1f} as the first step of the family's Holm (alpha "
+        f"{p['alpha']:.3g}; power {100 * b['power_in_family']:.0f} %).",
+    ]
+    if b["command"]:
+        lines += ["", "Queue that part:", "", f"    {b['command']}"]
+    else:
+        lines += ["", f"No command to queue that part: {b['no_command']}."]
+    return lines

@@ -34,7 +34,7 @@ def make_study(store: Store, means: dict[str, float], seeds: int = 3, tag: str =
         configs = [
             preset_config("smoke", fusion=fusion, sounds="unheard", seed=s) for s in range(seeds)
         ]
-        ids[fusion] = store.create_runs(configs, tags=[tag])
+        ids[fusion] = store.create_runs(configs, preset="smoke", tags=[tag])
         for run in ids[fusion]:
             spl = np.clip(mean + rng.normal(0, 0.02, EPISODES), 0, 1)
             store.add_episodes(
@@ -280,5 +280,40 @@ def test_a_plan_sizes_the_study_from_the_pilot_s_spread_and_speed(store: Store, 
     assert wider["hours"] == pytest.approx(plan["hours"]) and wider["runs"] == 2 * n
     assert backend_main(["study", "plan", "--tag", "none", "--effect", "2"]) == 2
     assert "no finished pilot run" in capsys.readouterr().err
+    # A budget: the whole study fits in more hours than it takes ...
+    roomy = study_plan.plan(store, runs, effect=2.0, claims=2, arms=["crfn", "concat"],
+                            budget=plan["hours"] * 1.01)  # fmt: skip
+    assert roomy["budget"]["seeds_per_arm"] >= n
+    # ... and in fewer, the largest part answering one claim: as many seeds a side as fit.
+    per_run = frames / 512 / 3600
+    budget = 9.5 * per_run  # 9 runs' worth: 4 seeds a side
+    part = study_plan.plan(store, runs, effect=2.0, claims=2, arms=["crfn", "concat"],
+                           budget=budget, part=("concat", "crfn"))["budget"]  # fmt: skip
+    assert part["seeds_per_arm"] == 4 and part["runs"] == 8
+    assert part["part_hours"] == pytest.approx(8 * per_run)
+    assert part["detectable_alone"] == pytest.approx(stats.detectable_difference(sd, 4))
+    assert part["detectable_in_family"] == pytest.approx(
+        stats.detectable_difference(sd, 4, alpha=0.025)
+    )
+    assert part["detectable_in_family"] > part["detectable_alone"]
+    assert part["power_alone"] == pytest.approx(stats.welch_power(2.0, sd, 4))
+    assert part["command"], part["no_command"]
+    words = shlex.split(part["command"])
+    assert words[words.index("--sweep") + 1] == "fusion=concat,crfn"
+    assert words[words.index("--seeds") + 1] == "4"
+    cli = ["study", "plan", "--tag", "study:t", "--effect", "2", "--claims", "2", "--arms",
+           "crfn,concat"]  # fmt: skip
+    assert backend_main([*cli, "--budget", str(budget)]) == 0
+    out = capsys.readouterr().out
+    assert "the whole study does not fit" in out and "crfn:concat: **4 seeds per arm**" in out
+    assert "Queue that part:" in out and "--sweep fusion=crfn,concat --seeds 4 " in out
+    assert "--tag study:t-study-crfn-concat" in out  # its own tag, beside the study's
+    # Too few hours for 2 seeds a side, a part that is not two of the arms, --part alone.
+    assert backend_main([*cli, "--budget", str(3 * per_run)]) == 0
+    assert "No part answering crfn:concat fits: " in capsys.readouterr().out
+    assert backend_main([*cli, "--budget", "5", "--part", "crfn:crfn-nofc"]) == 2
+    assert "name two of the study's arms A:B (crfn, concat)" in capsys.readouterr().err
+    assert backend_main([*cli, "--part", "crfn:concat"]) == 2
+    assert "--part goes with --budget" in capsys.readouterr().err
     assert backend_main(["study", "--tag", "study:t"]) == 2
     assert "give --tag and at least one --claim" in capsys.readouterr().err
