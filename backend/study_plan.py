@@ -39,12 +39,13 @@ def study_tag(pilot_tag: str) -> str:
 
 
 def submit_command(
-    pilot: list[Run], arms: list[str], seeds: int, frames: int, tag: str
+    pilot: list[Run], arms: list[str], seeds: int, frames: int, tag: str, also: str | None = None
 ) -> tuple[str | None, str | None]:
     """The ``avnav submit`` line that queues the study: the pilot runs' preset and the fields
     they set beyond it (one setting for all of them, or no command: which field differs),
-    ``fusion`` swept over ``arms``, ``seeds`` seeds, runs of at least ``frames`` frames.
-    (command, None) or (None, why not)."""
+    ``fusion`` swept over ``arms``, ``seeds`` seeds, runs of at least ``frames`` frames, tagged
+    ``tag`` (and ``also``, named after it, for a part of the study). (command, None) or
+    (None, why not)."""
     from trainer.presets import PRESETS, preset_config
 
     if not pilot:
@@ -68,7 +69,9 @@ def submit_command(
         text = value if isinstance(value, str) and not _json_like(value) else json.dumps(value)
         words += ["--set", f"{key}={text}"]
     words += ["--set", f"num_updates={updates}", "--sweep", f"fusion={','.join(arms)}"]
-    words += ["--seeds", str(seeds), "--tag", tag, "--name", tag.removeprefix("study:")]
+    words += ["--seeds", str(seeds), "--tag", tag]
+    words += ["--tag", also] if also else []
+    words += ["--name", (also or tag).removeprefix("study:")]
     return shlex.join(words), None
 
 
@@ -133,12 +136,11 @@ def plan(
     arms = arms or sorted(runs)
     if not runs:
         raise ValueError("no finished pilot run with that tag and sounds")
-    if budget is not None and not budget > 0:
+    if budget is not None and not (budget > 0 and math.isfinite(budget)):
         raise ValueError(f"budget {budget:g}: give the hours the machine can train, > 0")
-    part = part or (tuple(arms[:2]) if len(arms) >= 2 else None)
-    if budget is not None and (part is None or len(set(part)) != 2 or not set(part) <= set(arms)):
+    if part is not None and (len(set(part)) != 2 or not set(part) <= set(arms)):
         raise ValueError(
-            f"part {':'.join(part or ())}: name two of the study's arms A:B ({', '.join(arms)})"
+            f"part {':'.join(part)}: name two different arms of the study A:B ({', '.join(arms)})"
         )
     key = aggregate.COMPARE_METRICS[metric]
     rows, groups, speeds, lengths = [], [], [], []
@@ -181,7 +183,9 @@ def plan(
         command, no_command = submit_command(pilot, arms, seeds, frames, tag)
     within = None
     if budget is not None:
-        within = _within_budget(budget, part, sd, effect, claims, frames, fps, pilot, tag)
+        part = part or (tuple(arms[:2]) if len(arms) >= 2 else None)
+        within = _within_budget(budget, hours, seeds, part, sd, effect, claims, frames, fps,
+                                pilot, tag)  # fmt: skip
     return {
         "metric": metric,
         "split": split,
@@ -203,32 +207,49 @@ def plan(
 
 
 def _within_budget(
-    budget: float, part: tuple[str, str], sd: float, effect: float, claims: int,
-    frames: int | None, fps: float | None, pilot: list[Run], tag: str,
+    budget: float, hours: float | None, study_seeds: int | None, part: tuple[str, str] | None,
+    sd: float, effect: float, claims: int, frames: int | None, fps: float | None,
+    pilot: list[Run], tag: str,
 ) -> dict:  # fmt: skip
-    """The largest part of the study within ``budget`` hours that answers one claim A:B: as
-    many seeds a side as fit (one run at a time at the pilot's speed), the difference they find
-    with 80 % power and their power for ``effect``, at alpha 0.05 (the claim registered on its
-    own) and at 0.05 / claims (as the first step of the family's Holm); its command."""
-    out: dict = {"hours": budget, "part": list(part), "why_not": None}
+    """Whether the study fits in ``budget`` hours (None: its hours are unknown), and where it
+    does not, the largest part that answers one claim A:B: as many seeds a side as fit (one
+    run at a time at the pilot's speed; no more than the study's own), the difference they
+    find with 80 % power and their power for ``effect`` at alpha 0.05 (the claim registered on
+    its own) and at 0.05 / claims (the first, strictest step of the family's Holm), and the
+    command that queues them: the study's first seeds of those arms, tagged as the study and
+    as the part. The same keys whatever the case (None where there is no part, ``why_not``
+    says why)."""
+    out: dict = {
+        "hours": budget, "fits": None if hours is None else hours <= budget,
+        "part": list(part) if part else None, "why_not": None, "hours_per_run": None,
+        "seeds_per_arm": None, "runs": None, "part_hours": None, "detectable_alone": None,
+        "power_alone": None, "detectable_in_family": None, "power_in_family": None,
+        "command": None, "no_command": None,
+    }  # fmt: skip
+    if out["fits"]:
+        out["why_not"] = "the whole study fits"
+        return out
+    if part is None:
+        out["why_not"] = "a claim needs two arms and the study has one"
+        return out
     if not frames or not fps:
         out["why_not"] = "the pilot's frames per run or speed is unknown"
         return out
     hours_per_run = frames / fps / 3600
-    seeds = min(int(budget / hours_per_run) // 2, stats.MOST_SEEDS)
+    seeds = min(int(budget / hours_per_run) // 2, study_seeds or stats.MOST_SEEDS)
     out |= {"hours_per_run": hours_per_run, "seeds_per_arm": seeds, "runs": 2 * seeds,
             "part_hours": 2 * seeds * hours_per_run}  # fmt: skip
     if seeds < 2:
         out["why_not"] = (
-            f"{budget:g} hours fit {2 * seeds} runs of {hours_per_run:.3g} hours: a Welch test "
-            "needs 2 seeds a side"
+            f"{budget:g} hours fit {int(budget / hours_per_run)} runs of {hours_per_run:.3g} "
+            "hours: a Welch test needs 2 seeds a side"
         )
         return out
     for name, alpha in (("alone", stats.ALPHA), ("in_family", stats.ALPHA / claims)):
         out[f"detectable_{name}"] = stats.detectable_difference(sd, seeds, alpha=alpha)
         out[f"power_{name}"] = stats.welch_power(effect, sd, seeds, alpha=alpha)
     out["command"], out["no_command"] = submit_command(
-        pilot, list(part), seeds, frames, f"{tag}-{part[0]}-{part[1]}"
+        pilot, list(part), seeds, frames, tag, also=f"{tag}-{part[0]}-{part[1]}"
     )
     return out
 
@@ -270,27 +291,28 @@ def markdown(p: dict) -> str:
 
 
 def _budget_lines(p: dict, b: dict) -> list[str]:
-    fits = p["hours"] is not None and p["hours"] <= b["hours"]
-    head = f"Within {b['hours']:g} hours: " + (
-        "the whole study fits."
-        if fits
-        else "the whole study does not fit"
-        + ("" if p["hours"] is None else f" ({p['hours']:,.3g} hours)")
-        + "."
-    )
+    if b["fits"] is None:
+        head = f"Within {b['hours']:g} hours: whether the whole study fits is unknown."
+    elif b["fits"]:
+        return [f"Within {b['hours']:g} hours: the whole study fits ({p['hours']:,.3g} hours)."]
+    else:
+        head = (
+            f"Within {b['hours']:g} hours: the whole study does not fit ({p['hours']:,.3g} hours)."
+        )
+    if b["seeds_per_arm"] is None or b["seeds_per_arm"] < 2:
+        what = f" answering {':'.join(b['part'])}" if b["part"] else ""
+        return [head, f"No part{what} fits: {b['why_not']}."]
     a, c = b["part"]
-    if fits:
-        return [head]
-    if b["why_not"]:
-        return [head, f"No part answering {a}:{c} fits: {b['why_not']}."]
     n = b["seeds_per_arm"]
     lines = [
         head + f" The largest part that answers one claim, {a}:{c}: **{n} seeds per arm**, "
         f"{b['runs']} runs, {b['part_hours']:,.3g} hours. With 80 % power it finds a true "
         f"difference of {b['detectable_alone']:.1f} points registered on its own (alpha 0.05; "
         f"power {100 * b['power_alone']:.0f} % for {p['effect']:g}), "
-        f"{b['detectable_in_family']:.1f} as the first step of the family's Holm (alpha "
-        f"{p['alpha']:.3g}; power {100 * b['power_in_family']:.0f} %).",
+        f"{b['detectable_in_family']:.1f} at worst as a claim of the family (Holm's first step, "
+        f"alpha {p['alpha']:.3g}; power {100 * b['power_in_family']:.0f} %). Its runs are the "
+        f"study's seeds 0-{n - 1} of these two arms, tagged as the study too: the rest of the "
+        f"study starts them at seed {n} (`--set seed={n}`).",
     ]
     if b["command"]:
         lines += ["", "Queue that part:", "", f"    {b['command']}"]

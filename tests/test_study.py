@@ -281,14 +281,19 @@ def test_a_plan_sizes_the_study_from_the_pilot_s_spread_and_speed(store: Store, 
     assert backend_main(["study", "plan", "--tag", "none", "--effect", "2"]) == 2
     assert "no finished pilot run" in capsys.readouterr().err
     # A budget: the whole study fits in more hours than it takes ...
+    cli = ["study", "plan", "--tag", "study:t", "--effect", "2", "--claims", "2", "--arms",
+           "crfn,concat"]  # fmt: skip
     roomy = study_plan.plan(store, runs, effect=2.0, claims=2, arms=["crfn", "concat"],
-                            budget=plan["hours"] * 1.01)  # fmt: skip
-    assert roomy["budget"]["seeds_per_arm"] >= n
+                            budget=plan["hours"] * 1.01)["budget"]  # fmt: skip
+    assert roomy["fits"] is True and roomy["seeds_per_arm"] is None and roomy["command"] is None
+    assert backend_main([*cli, "--budget", str(plan["hours"] * 1.01)]) == 0
+    assert "the whole study fits" in capsys.readouterr().out
     # ... and in fewer, the largest part answering one claim: as many seeds a side as fit.
     per_run = frames / 512 / 3600
     budget = 9.5 * per_run  # 9 runs' worth: 4 seeds a side
     part = study_plan.plan(store, runs, effect=2.0, claims=2, arms=["crfn", "concat"],
                            budget=budget, part=("concat", "crfn"))["budget"]  # fmt: skip
+    assert part["fits"] is False and set(part) == set(roomy)  # the same keys in every case
     assert part["seeds_per_arm"] == 4 and part["runs"] == 8
     assert part["part_hours"] == pytest.approx(8 * per_run)
     assert part["detectable_alone"] == pytest.approx(stats.detectable_difference(sd, 4))
@@ -297,22 +302,33 @@ def test_a_plan_sizes_the_study_from_the_pilot_s_spread_and_speed(store: Store, 
     )
     assert part["detectable_in_family"] > part["detectable_alone"]
     assert part["power_alone"] == pytest.approx(stats.welch_power(2.0, sd, 4))
+    assert part["power_in_family"] == pytest.approx(stats.welch_power(2.0, sd, 4, alpha=0.025))
     assert part["command"], part["no_command"]
     words = shlex.split(part["command"])
     assert words[words.index("--sweep") + 1] == "fusion=concat,crfn"
     assert words[words.index("--seeds") + 1] == "4"
-    cli = ["study", "plan", "--tag", "study:t", "--effect", "2", "--claims", "2", "--arms",
-           "crfn,concat"]  # fmt: skip
+    tags = [words[k + 1] for k, w in enumerate(words) if w == "--tag"]
+    assert tags == ["study:next", "study:next-concat-crfn"]  # in the study, and the part
+    # Never more seeds a side than the study's own: a five-arm study in 90 % of its hours.
+    five = ["crfn", "concat", "crfn-nofc", "crfn-fixed", "concat-matched"]
+    whole = study_plan.plan(store, runs, effect=2.0, claims=4, arms=five)
+    capped = study_plan.plan(store, runs, effect=2.0, claims=4, arms=five,
+                             budget=0.9 * whole["hours"])["budget"]  # fmt: skip
+    assert capped["fits"] is False and capped["seeds_per_arm"] == whole["seeds_per_arm"]
     assert backend_main([*cli, "--budget", str(budget)]) == 0
     out = capsys.readouterr().out
     assert "the whole study does not fit" in out and "crfn:concat: **4 seeds per arm**" in out
     assert "Queue that part:" in out and "--sweep fusion=crfn,concat --seeds 4 " in out
-    assert "--tag study:t-study-crfn-concat" in out  # its own tag, beside the study's
-    # Too few hours for 2 seeds a side, a part that is not two of the arms, --part alone.
+    assert "starts them at seed 4 (`--set seed=4`)" in out
+    # Too few hours for 2 seeds a side; a part that is not two arms of the study; inf; --part
+    # alone.
     assert backend_main([*cli, "--budget", str(3 * per_run)]) == 0
     assert "No part answering crfn:concat fits: " in capsys.readouterr().out
-    assert backend_main([*cli, "--budget", "5", "--part", "crfn:crfn-nofc"]) == 2
-    assert "name two of the study's arms A:B (crfn, concat)" in capsys.readouterr().err
+    for bad in ("crfn:crfn-nofc", "crfn:crfn"):
+        assert backend_main([*cli, "--budget", "5", "--part", bad]) == 2
+        assert "name two different arms of the study A:B (crfn, concat)" in capsys.readouterr().err
+    assert backend_main([*cli, "--budget", "inf"]) == 2
+    assert "budget inf: give the hours" in capsys.readouterr().err
     assert backend_main([*cli, "--part", "crfn:concat"]) == 2
     assert "--part goes with --budget" in capsys.readouterr().err
     assert backend_main(["study", "--tag", "study:t"]) == 2
