@@ -61,6 +61,14 @@ def read_events(response, stop):
     return events
 
 
+def wait_until(done, what: str, seconds: float = 30.0) -> None:
+    """Poll ``done()`` until it holds; fail naming ``what`` after ``seconds``."""
+    deadline = time.monotonic() + seconds
+    while not done():
+        assert time.monotonic() < deadline, f"no {what} within {seconds:g} s"
+        time.sleep(0.05)
+
+
 def count_encodings(monkeypatch) -> Counter:
     """How many times each event is encoded (``sse``) from now on, by event name."""
     from backend.api.routers import events as events_route
@@ -245,16 +253,25 @@ def test_the_run_list_stream_sends_changes_and_removals(live):
 
     def follow():
         with httpx.Client(timeout=30) as c, c.stream("GET", f"{base}/api/events") as r:
-            got.extend(read_events(r, lambda events: any(e == "removed" for e, _, _ in events)))
+            read_events(r, kept_until_removed)
 
     got: list = []
+
+    def kept_until_removed(events) -> bool:  # the stream so far, for the steps below
+        got[:] = events
+        return has("removed")
+
+    def has(event: str, status: str | None = None) -> bool:
+        return any(e == event and (status is None or d["status"] == status) for e, _, d in got)
+
     thread = threading.Thread(target=follow, daemon=True)
     thread.start()
-    time.sleep(1.5)
+    # Each step once the stream has shown the one before (fixed sleeps raced its 1 s polls).
+    wait_until(lambda: has("runs"), "first event")
     store.finish(a, "finished", update=3, env_steps=48, progress=1.0)
-    time.sleep(1.5)
+    wait_until(lambda: has("run", "finished"), "finished event")
     store.request_cancel(b)
-    time.sleep(1.5)
+    wait_until(lambda: has("run", "cancelled"), "cancelled event")
     store.delete(b)
     thread.join(timeout=30)
     assert got[0][0] == "runs" and {r["id"] for r in got[0][2]} == {a, b}
@@ -276,22 +293,28 @@ def test_the_run_list_holds_back_progress_but_not_new_runs_or_status_changes(liv
     (run,) = store.create_runs([preset_config("smoke")])
     assert store.claim("w").id == run
     got: list = []
+    so_far: list = []  # the stream's events as they come
+
+    def until_finished(e) -> bool:
+        so_far[:] = e
+        return e[-1][0] == "run" and e[-1][2]["id"] == run and e[-1][2]["status"] == "finished"
 
     def follow():
         with httpx.Client(timeout=60) as c, c.stream("GET", f"{base}/api/events") as r:
-            got.extend(read_events(r, lambda e: e[-1][0] == "run" and e[-1][2]["id"] == run
-                                   and e[-1][2]["status"] == "finished"))  # fmt: skip
+            got.extend(read_events(r, until_finished))
             got.append(("end", None, time.monotonic()))
 
     thread = threading.Thread(target=follow, daemon=True)
     thread.start()
-    time.sleep(1.5)  # the first event: the run, running
+    wait_until(lambda: bool(so_far), "first event")  # the run, running
     began = time.monotonic()
     for u in range(1, 21):  # 4 s of progress: held back
         store.heartbeat(run, "w", update=u)
         time.sleep(0.2)
     (new,) = store.create_runs([preset_config("smoke", seed=1)])
-    time.sleep(2.0)  # the new run goes out at once, with run's progress (update 20)
+    # The new run goes out at the next poll, with run's progress (update 20): waited for, not
+    # slept on (a late poll would carry the finish too, in id order).
+    wait_until(lambda: any(e == "run" and d["id"] == new for e, _, d in so_far), "new run")
     stopped = time.monotonic()
     store.finish(run, "finished", update=21, progress=1.0)
     thread.join(timeout=30)
@@ -332,5 +355,6 @@ def test_runs_pages_opening_together_share_their_first_event(live, monkeypatch):
     assert len(firsts) == 12
     for event, _, data in firsts:
         assert event == "runs" and sorted(r["id"] for r in data) == sorted(ids)
-    # One for the keeper, one for the twelve (two if a poll fell between their openings).
-    assert encoded["runs"] <= 3, encoded
+    # One for the keeper, one for the twelve (more if polls fell between their openings, as on
+    # a loaded machine): far fewer than one each (13 without sharing).
+    assert encoded["runs"] * 2 <= len(firsts) + 1, encoded

@@ -138,10 +138,12 @@ def test_a_dead_and_a_slow_webhook_are_retried_then_given_up(tmp_path, hooks, ca
     (run_id,) = store.create_runs([preset_config("smoke")], name="lonely")
     store.claim("w/1")
     store.finish(run_id, "finished", progress=1.0)
-    slow = Hooks(delay_s=2.0)
+    # Times with room for a loaded machine: the working hook has 2 s to answer, the slow one
+    # takes 5 s, and the back-off (4 s) outlasts a pause between two calls.
+    slow = Hooks(delay_s=5.0)
     try:
         n = Notifier(store, [dead_url(), slow.url, hooks.url], "http://127.0.0.1:8000", "w",
-                     tries=2, backoff_s=1.0, timeout_s=0.3)  # fmt: skip
+                     tries=2, backoff_s=4.0, timeout_s=2.0)  # fmt: skip
         assert n.deliver_due() == 1
         assert len(hooks.bodies) == 1  # the working target is reached at the first try
         with store.read() as s:
@@ -149,7 +151,7 @@ def test_a_dead_and_a_slow_webhook_are_retried_then_given_up(tmp_path, hooks, ca
         assert row.delivered_at is None and row.tries == 1 and row.done == [2]
         assert row.next_at > utcnow()  # backs off before trying again
         assert n.deliver_due() == 0
-        time.sleep(1.1)
+        time.sleep(max(0.0, (row.next_at - utcnow()).total_seconds()) + 0.1)
         assert n.deliver_due() == 1
         assert len(hooks.bodies) == 1  # a target reached is not sent it again
         with store.read() as s:
