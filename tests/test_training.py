@@ -109,7 +109,7 @@ def test_kill_and_resume_leaves_no_gap_and_no_duplicate(tmp_path):
         "--preset",
         "smoke",
         "--set",
-        "num_updates=10",
+        "num_updates=24",  # killed at update 7 or soon after: room for a late kill under load
         "--set",
         "checkpoint_interval=3",
         "--set",
@@ -129,17 +129,17 @@ def test_kill_and_resume_leaves_no_gap_and_no_duplicate(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     killed_at = max(done)
-    assert killed_at < 10
+    assert killed_at < 24
     r = avnav("train", "--resume", str(out))
     assert r.returncode == 0, r.stderr[-2000:]
     updates = [line["update"] for line in read_jsonl(out / "metrics.jsonl") if "loss/value" in line]
-    assert updates == list(range(1, 11))
+    assert updates == list(range(1, 25))
     steps = [
         line["env_steps"] for line in read_jsonl(out / "metrics.jsonl") if "loss/value" in line
     ]
-    assert steps == [2 * 4 * u for u in range(1, 11)]  # 2 envs x 4 steps per update
+    assert steps == [2 * 4 * u for u in range(1, 25)]  # 2 envs x 4 steps per update
     series = scalar_series(out / "recording.rrd", "/train/episodes")
-    assert series == list(range(1, 11)), Counter(series)
+    assert series == list(range(1, 25)), Counter(series)
 
 
 def test_ctrl_c_checkpoints_and_resume_finishes(tmp_path):
