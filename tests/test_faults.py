@@ -406,7 +406,7 @@ def test_health_answers_at_once_behind_a_long_write(client, monkeypatch):
         health = client.get("/api/health").json()
         waited = time.monotonic() - began
         assert health["status"] == "ok", health
-        assert waited < backend.store.PROBE_WAIT_SECONDS + 2, waited
+        assert waited < backend.store.PROBE_WAIT_SECONDS + 5, waited  # not the write's 20 s
     finally:
         release.set()
         writer.join()

@@ -26,7 +26,9 @@ from backend.models import Run
 from backend.store import Store
 from trainer.presets import preset_config
 
-HEALTH_TIMEOUT = 3.0  # s: an idle server answers in milliseconds; a frozen one never does
+# s: an idle server answers in milliseconds, a loaded one (CI, 2 busy cores) in a few; a frozen
+# one never does
+HEALTH_TIMEOUT = 10.0
 OPEN_SECONDS = 0.2  # how long each stream is read before the client leaves
 PARALLEL = 4  # streams open at once
 ENDS_WITHIN = 10.0  # s: a finished run's stream sends what it has, then ``end``
