@@ -124,7 +124,8 @@ def test_each_view_draws_its_own_episode_and_follows_new_evaluations(store, view
     # the other view stays as it was.
     store.add_episodes(b, [episode_row("3", 0.4, scene_id="tiny-000")])
     assert wait_for(lambda: f"/runs/run{b}" in viewer.node_names(view_a))
-    assert "SPL 0.40" in view_a.legend.content
+    # The poll thread adds the node, then the legend: waited for too.
+    assert wait_for(lambda: "SPL 0.40" in view_a.legend.content), view_a.legend.content
     assert f"/runs/run{b}" not in viewer.node_names(view_b) and "episode 5" in view_b.legend.content
     # A second tab of view A (a reload, "open in a new tab") gets A's selection; B's is B's.
     tab_a.close()
