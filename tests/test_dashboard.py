@@ -894,6 +894,18 @@ OVERFLOWING = """() => {
 }"""
 
 
+def settle_to_phone(page, seconds: float = 10.0) -> None:
+    """Wait (up to ``seconds``) until the page fits a 390 px screen: charts size themselves to
+    their boxes from JavaScript after a resize or a new view, late on a loaded machine. Returns
+    either way; the caller's assertions say what sticks out."""
+    try:
+        page.wait_for_function(
+            "document.documentElement.scrollWidth <= 390", timeout=seconds * 1000
+        )
+    except Exception:  # playwright's TimeoutError: the assertions after it report
+        pass
+
+
 def test_every_page_fits_a_phone(server, browser):
     """390 x 844: nothing wider than the screen on the runs, launch, run (a finished run with
     episodes and a trajectory open) and compare pages; tables scroll inside their boxes."""
@@ -920,7 +932,7 @@ def test_every_page_fits_a_phone(server, browser):
             if name == "run":
                 page.locator("table#episodes tr[data-episode-id]").first.click()
                 page.wait_for_selector("svg#trajectory g.floor-plan rect", state="attached")
-            time.sleep(0.5)  # charts size themselves to their boxes
+            settle_to_phone(page)  # charts size themselves to their boxes
             shot(page, f"phone-{name}")
             assert page.evaluate(OVERFLOWING) == [], name
             assert page.evaluate("document.documentElement.scrollWidth") <= 390, name

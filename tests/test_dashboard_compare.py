@@ -15,7 +15,7 @@ import httpx
 import numpy as np
 import pytest
 from conftest import episode_row
-from test_dashboard import browser, serving, shot  # noqa: F401  (fixtures)
+from test_dashboard import browser, serving, settle_to_phone, shot  # noqa: F401  (fixtures)
 
 from backend.export import ema
 from backend.store import Store
@@ -169,7 +169,7 @@ def test_compare_opens_on_claims_with_holm_and_keeps_its_state_in_the_url(base, 
     assert [y for _, y in mine] == pytest.approx(ema(series["y"], 0.6, series["x"]))
     # On a phone the page keeps to the screen (wide tables scroll in their own box).
     page.set_viewport_size({"width": 390, "height": 844})
-    page.wait_for_timeout(300)
+    settle_to_phone(page)
     width = page.evaluate("document.documentElement.scrollWidth")
     assert width <= 390, (width, sticking_out(page))
     shot(page, "compare-family-phone")
@@ -258,7 +258,7 @@ def test_the_run_page_smooths_opens_on_its_result_and_fits_a_phone(base, browser
     assert same and seeds[:same] == [me["seed"]] * same
     assert runs[offered[0]]["fusion"] == "concat"  # the same-seed baseline on top
     page.select_option("#baseline", str(offered[0]))
-    page.wait_for_timeout(300)
+    settle_to_phone(page)
     width = page.evaluate("document.documentElement.scrollWidth")
     assert width <= 390, (width, sticking_out(page))
     shot(page, "run-phone-baseline")
