@@ -138,7 +138,8 @@ def test_every_point_arrives_once_across_a_server_kill_and_restart(server, tmp_p
     server.start()
     half = tmp_path / "half"
     train = subprocess.Popen(
-        [sys.executable, script(tmp_path, wait=0.04, finish_timeout=120), str(half), "k-restart"],
+        # ~5 s of logging after half-way: the kill lands mid-run also on a loaded machine.
+        [sys.executable, script(tmp_path, wait=0.1, finish_timeout=120), str(half), "k-restart"],
         env=client_env(server, tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         text=True,
     )  # fmt: skip
