@@ -34,7 +34,8 @@ def start_up(tmp_path: Path, url: str, **env_extra: str):
 def test_a_killed_worker_is_restarted_and_its_run_resumes_without_gaps(tmp_path):
     url = f"sqlite:///{tmp_path / 'experiments.db'}"
     store = Store(url)
-    config = preset_config("smoke", num_updates=12, checkpoint_interval=2, rollout_steps=4)
+    # Killed from update 4 of 30: room for a late kill on a loaded machine.
+    config = preset_config("smoke", num_updates=30, checkpoint_interval=2, rollout_steps=4)
     (run_id,) = store.create_runs([config])
     up, base, log = start_up(tmp_path, url, AVNAV_HEARTBEAT_INTERVAL="1",
                              AVNAV_HEARTBEAT_TIMEOUT="120", AVNAV_TORCH_THREADS="1")  # fmt: skip
@@ -59,7 +60,7 @@ def test_a_killed_worker_is_restarted_and_its_run_resumes_without_gaps(tmp_path)
         assert health["last_exit"]["requeued"] == [run_id]
         run = store.get_run(run_id)
         assert run.attempts == 2, run.error
-        assert_series_complete(store, run_id, 12)
+        assert_series_complete(store, run_id, 30)
     finally:
         up.send_signal(signal.SIGTERM)
         up.wait(timeout=200)

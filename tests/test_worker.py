@@ -120,7 +120,7 @@ def test_a_killed_worker_s_run_resumes_elsewhere_without_gaps(env, tmp_path):
         "--preset",
         "smoke",
         "--set",
-        "num_updates=10",
+        "num_updates=24",  # killed from update 4: room for a late kill on a loaded machine
         "--set",
         "checkpoint_interval=2",
         "--set",
@@ -137,10 +137,10 @@ def test_a_killed_worker_s_run_resumes_elsewhere_without_gaps(env, tmp_path):
     assert second.wait(timeout=600) == 0
     run = store.get_run(1)
     assert run.status == "finished" and run.attempts == 2, run.error
-    assert killed_at < 10
+    assert killed_at < 24
     assert "stale heartbeat" in (tmp_path / "second.log").read_text()
-    assert_series_complete(store, 1, 10)
-    assert [c.update for c in [store.latest_checkpoint(1)]] == [10]
+    assert_series_complete(store, 1, 24)
+    assert [c.update for c in [store.latest_checkpoint(1)]] == [24]
     # Its two attempts' training counted (the first up to its last heartbeat), not the wait for
     # the stale heartbeat (6 s) between them.
     span = (run.finished_at - run.started_at).total_seconds()
@@ -236,7 +236,7 @@ def test_a_failed_run_keeps_its_reason_when_closing_its_sinks_fails_too(env, mon
 def test_a_killed_training_process_resumes_from_its_checkpoint(env, tmp_path):
     """SIGKILL of backend.child (as the out-of-memory killer sends) is a lost attempt: the
     same worker re-queues the run, which resumes from its checkpoint and finishes whole."""
-    avnav(env, "submit", "--preset", "smoke", "--set", "num_updates=12",
+    avnav(env, "submit", "--preset", "smoke", "--set", "num_updates=30",
           "--set", "checkpoint_interval=2", "--set", "rollout_steps=4")  # fmt: skip
     store = Store(env["AVNAV_DATABASE_URL"])
     w = worker(env, tmp_path / "worker.log", "--exit-when-idle")
@@ -248,7 +248,7 @@ def test_a_killed_training_process_resumes_from_its_checkpoint(env, tmp_path):
     assert w.wait(timeout=600) == 0
     run = store.get_run(1)
     assert run.status == "finished" and run.attempts == 2, (run.status, run.error)
-    assert_series_complete(store, 1, 12)
+    assert_series_complete(store, 1, 30)
 
 
 def test_a_run_killed_on_every_attempt_fails_saying_so(env, tmp_path):
