@@ -32,6 +32,12 @@ type ValRow = Omit<Evaluation, "episodes" | "draws"> & { episodes: number | null
  * update of val/spl, no intervals, a metric not logged at that update NaN (drawn "—"), episodes
  * and draws unknown.
  */
+/** A row's update as the table says it: a script's episodes logged without a checkpoint are a
+ * row of their own (checkpoint null), beside a numbered evaluation of the same update. */
+export function updateLabel(r: Pick<ValRow, "update" | "checkpoint">): string {
+  return r.checkpoint === null ? `${r.update} (no checkpoint)` : String(r.update);
+}
+
 export function rowsFromSeries(m: Metrics): ValRow[] {
   const byKey = new Map(m.series.map((s) => [s.key, new Map(s.x.map((x, i) => [x, s.y[i]]))]));
   const spl = byKey.get(SERIES.spl);
@@ -151,7 +157,7 @@ export function valPanel(runId: number, root: HTMLElement, options: ValOptions =
           "tbody",
           {},
           rows.map((r) =>
-            h("tr", { "data-update": String(r.update) }, h("td", { class: "num" }, String(r.update)), count(r.episodes), count(r.draws), ...METRICS.map(([k]) => cell(r, k))),
+            h("tr", { "data-update": String(r.update) }, h("td", { class: "num" }, updateLabel(r)), count(r.episodes), count(r.draws), ...METRICS.map(([k]) => cell(r, k))),
           ),
         ),
       ),

@@ -3,7 +3,7 @@ import { duration } from "../src/format";
 import { orderGroups } from "../src/pages/launch";
 import { compareHash, parseIds, parseRoute } from "../src/router";
 import { parseValues } from "../src/schema-form";
-import { rowsFromSeries } from "../src/val-panel";
+import { rowsFromSeries, updateLabel } from "../src/val-panel";
 import type { Preset, RunListItem } from "../src/types";
 
 describe("routes", () => {
@@ -140,6 +140,13 @@ describe("val checks from a run's metrics", () => {
     expect(rows[1].sna).toBeCloseTo(10);
     expect(Number.isNaN(rows[0].sna)).toBe(true); // not logged at update 50
     expect(Number.isNaN(rows[1].spl_low) && rows[1].episodes === null).toBe(true);
+  });
+
+  it("marks a row of episodes logged without a checkpoint, not a numbered one or a metric's", () => {
+    expect(updateLabel({ update: 3, checkpoint: null })).toBe("3 (no checkpoint)");
+    expect(updateLabel({ update: 3, checkpoint: 3 })).toBe("3");
+    const [fromMetrics] = rowsFromSeries(metrics([series("val/spl", [100], [0.25])]));
+    expect(updateLabel(fromMetrics)).toBe("100");
   });
 
   it("gives nothing for a run without val/spl", () => {
