@@ -44,7 +44,7 @@ _IN_WORKER = False
 
 
 # With "auto", processes from this many cores. On 2 cores processes gave a step's first visits
-# 1.5-1.7x one core and threads 1.1-1.4x, but training end to end alike (0.97-1.26x), and each
+# 1.5-1.7x one core and threads 1.1-1.4x, but training end to end alike (~300 frames/s), and each
 # worker holds its own scenes and acoustic models (~0.7 GB on replica-like), so threads are
 # the default there; with more cores the GIL, which a RIR holds, caps threads
 # (docs/BENCHMARKS.md, "First visits across cores").
